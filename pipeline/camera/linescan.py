@@ -1,0 +1,245 @@
+"""The USGSCSM linescan camera model (``UsgsAstroLsSensorModel``), vectorised with numpy.
+
+Conventions (CSM): image coordinates are (line, sample) with the centre of the first pixel
+at (0.5, 0.5); the first line's exposure starts at the ISD's ``starting_ephemeris_time``.
+Ground points are Moon body-fixed Cartesian metres. Times are seconds from the ISD's
+``center_ephemeris_time`` (TDB): absolute ephemeris times (~8e8 s) carry only ~1e-7 s of
+float64 resolution, a thousandth of a line, so the model never computes with them.
+
+One deliberate difference from USGSCSM: the look direction depends on the sample only (the
+detector is one line, at the focal-plane position of the detector's centre line) and time
+runs continuously with the line. USGSCSM also moves the focal-plane line coordinate with the
+fractional line, which makes the model jump at every integer line; at pixel centres the two
+agree exactly.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.camera import quaternion as quat
+from pipeline.camera.adjustment import Adjustment
+from pipeline.camera.interp import lagrange
+from pipeline.camera.isd import Isd
+from pipeline.camera.surface import DemSurface
+from pipeline.errors import GeometryError
+from pipeline.geodesy import ray_sphere
+
+_VELOCITY_STEP_S = 0.5  # central-difference step for the body rotation's rate
+_LINE_TOLERANCE = 1e-5  # ground_to_image convergence, pixels
+_MAX_ITERATIONS = 30
+
+
+class LinescanCamera:
+    """Image <-> ground geometry of one linescan image described by an ISD."""
+
+    def __init__(self, isd: Isd, adjustment: Adjustment | None = None) -> None:
+        self.isd = isd
+        self.adjustment = adjustment or Adjustment()
+        self._rate = isd.line_scan_rate
+        self._focal_matrix = np.array([isd.focal2pixel_lines[1:], isd.focal2pixel_samples[1:]])
+        self._pixel_matrix = np.linalg.inv(self._focal_matrix)
+        self._detector_line = 0.5 * isd.detector_line_summing + isd.starting_detector_line
+        tc = isd.center_ephemeris_time
+        self._position_times = isd.positions.times - tc
+        self._sun_times = isd.sun.times - tc
+        self._body = quat.Slerp(isd.body_rotation.times - tc, isd.body_rotation.quaternions)
+        self._pointing = quat.Slerp(isd.pointing.times - tc, isd.pointing.quaternions)
+        self._craft_to_sensor = quat.from_matrix(isd.constant_rotation)
+
+    @property
+    def lines(self) -> int:
+        return self.isd.image_lines
+
+    @property
+    def samples(self) -> int:
+        return self.isd.image_samples
+
+    def with_adjustment(self, adjustment: Adjustment) -> "LinescanCamera":
+        """The same camera with other bundle-adjustment corrections."""
+        return LinescanCamera(self.isd, adjustment)
+
+    # --- time -----------------------------------------------------------------------
+    def time(self, line: np.ndarray) -> np.ndarray:
+        """Time (s from the centre ephemeris time) at which image line ``line`` (CSM,
+        continuous) is exposed."""
+        line = np.asarray(line, dtype=float)
+        starts = self._rate[:, 0]
+        i = np.clip(np.searchsorted(starts, line, side="right") - 1, 0, len(starts) - 1)
+        return self._rate[i, 1] + self._rate[i, 2] * (line - starts[i] + 0.5)
+
+    def line_at_time(self, t: np.ndarray) -> np.ndarray:
+        """Inverse of ``time``: the continuous image line exposed at time ``t`` (s from centre)."""
+        rel = np.asarray(t, dtype=float)
+        first = self._rate[:, 1] + self._rate[:, 2] * 0.5  # time of each segment's start line
+        i = np.clip(np.searchsorted(first, rel, side="right") - 1, 0, len(first) - 1)
+        return self._rate[i, 0] + (rel - first[i]) / self._rate[i, 2]
+
+    # --- spacecraft state -------------------------------------------------------------
+    def body_rotation(self, t: np.ndarray) -> np.ndarray:
+        """Quaternions (N, 4) of the rotation from J2000 into the Moon body-fixed frame at
+        ``t`` (s from centre)."""
+        return self._body(np.atleast_1d(t))
+
+    def position(self, t: np.ndarray) -> np.ndarray:
+        """Spacecraft position (N, 3) m, body-fixed, adjusted, at ``t`` (s from centre)."""
+        return self._pose(np.atleast_1d(np.asarray(t, dtype=float)))[0]
+
+    def position_velocity(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Spacecraft position (N, 3) m and velocity (N, 3) m/s, body-fixed, adjusted,
+        at ``t`` (s from centre)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        table, times, h = self.isd.positions, self._position_times, _VELOCITY_STEP_S
+        pos = lagrange(times, table.positions, t)
+        if table.velocities is not None:
+            vel = lagrange(times, table.velocities, t)
+        else:
+            vel = (lagrange(times, table.positions, t + h)
+                   - lagrange(times, table.positions, t - h)) / (2 * h)
+        rot_rate = (quat.rotate(self.body_rotation(t + h), pos)
+                    - quat.rotate(self.body_rotation(t - h), pos)) / (2 * h)
+        rot = self.body_rotation(t)
+        body_pos = quat.rotate(rot, pos) + self.adjustment.position_offset(t)
+        body_vel = quat.rotate(rot, vel) + rot_rate + self.adjustment.velocity_m_s
+        return body_pos, body_vel
+
+    def sun_position(self, t: np.ndarray) -> np.ndarray:
+        """Sun position (N, 3) m, body-fixed, Moon-centred, at ``t`` (s from centre)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        sun = lagrange(self._sun_times, self.isd.sun.positions, t)
+        return quat.rotate(self.body_rotation(t), sun)
+
+    def sensor_to_body(self, t: np.ndarray) -> np.ndarray:
+        """Quaternions (N, 4) taking sensor-frame vectors to body-fixed ones at ``t``
+        (s from centre), bundle-adjustment rotation included."""
+        return self._pose(np.atleast_1d(np.asarray(t, dtype=float)))[1]
+
+    def _pose(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Adjusted body-fixed position (N, 3) m and sensor-to-body quaternions (N, 4)."""
+        body = self.body_rotation(t)
+        position = quat.rotate(body, lagrange(self._position_times, self.isd.positions.positions, t))
+        j2000_to_sensor = quat.multiply(self._craft_to_sensor, self._pointing(t))
+        sensor_to_body = quat.multiply(body, quat.conjugate(j2000_to_sensor))
+        if self.adjustment.is_identity:
+            return position, sensor_to_body
+        return (position + self.adjustment.position_offset(t),
+                quat.multiply(self.adjustment.rotation(t), sensor_to_body))
+
+    # --- focal plane --------------------------------------------------------------------
+    def _focal_plane(self, sample: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Undistorted focal-plane (x, y) mm of detector samples on the detector line."""
+        isd = self.isd
+        det_sample = sample * isd.detector_sample_summing + isd.starting_detector_sample
+        t1 = np.full_like(det_sample, self._detector_line - isd.detector_center_line
+                          - isd.focal2pixel_lines[0])
+        t2 = det_sample - isd.detector_center_sample - isd.focal2pixel_samples[0]
+        x, y = np.einsum("ij,j...->i...", self._pixel_matrix, np.stack([t1, t2]))
+        return self._undistort(x, y)
+
+    def _radial_factor(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        k0, k1, k2 = self.isd.radial_distortion
+        r2 = x * x + y * y
+        return k0 + r2 * (k1 + r2 * k2)
+
+    def _undistort(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Observed (distorted) to ideal focal-plane mm, by the radial model of the ISD."""
+        f = self._radial_factor(x, y)
+        return x - f * x, y - f * y
+
+    def _distort(self, xp: np.ndarray, yp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Ideal to observed focal-plane mm (fixed-point inverse of ``_undistort``)."""
+        x, y = xp, yp
+        if np.any(self.isd.radial_distortion):
+            for _ in range(20):
+                f = self._radial_factor(x, y)
+                x, y = xp / (1.0 - f), yp / (1.0 - f)
+        return x, y
+
+    # --- image to ground ---------------------------------------------------------------
+    def look_vectors(self, line: np.ndarray, sample: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """Spacecraft positions (N, 3) m and unit look vectors (N, 3), body-fixed."""
+        line, sample = np.broadcast_arrays(np.atleast_1d(np.asarray(line, dtype=float)),
+                                           np.atleast_1d(np.asarray(sample, dtype=float)))
+        t = self.time(line.ravel())
+        x, y = self._focal_plane(sample.ravel())
+        look = np.stack([x, y, np.full_like(x, self.isd.focal_length_mm)], axis=-1)
+        look /= np.linalg.norm(look, axis=-1, keepdims=True)
+        position, sensor_to_body = self._pose(t)
+        return position, quat.rotate(sensor_to_body, look)
+
+    def image_to_ground(self, line: np.ndarray, sample: np.ndarray,
+                        height_m: np.ndarray | float = 0.0) -> np.ndarray:
+        """Ground points (N, 3) body-fixed m where pixels' rays meet the sphere of radius
+        R + height; NaN where a ray misses it."""
+        position, look = self.look_vectors(line, sample)
+        return ray_sphere(position, look, self.isd.radius_m + np.ravel(height_m))
+
+    def image_to_ground_dem(self, line: np.ndarray, sample: np.ndarray, dem: DemSurface
+                            ) -> np.ndarray:
+        """Ground points (N, 3) body-fixed m where pixels' rays first meet the DEM; NaN
+        where a ray meets no valid DEM cell."""
+        position, look = self.look_vectors(line, sample)
+        return dem.intersect(position, look)
+
+    # --- ground to image ---------------------------------------------------------------
+    def _detector_residual(self, line: np.ndarray, ground: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray]:
+        """Along-track offset (detector lines) of ground points from the detector at
+        image line ``line``, and the sample at which they would be seen then."""
+        position, sensor_to_body = self._pose(self.time(line))
+        look = quat.rotate(quat.conjugate(sensor_to_body), ground - position)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xp = self.isd.focal_length_mm * look[:, 0] / look[:, 2]
+            yp = self.isd.focal_length_mm * look[:, 1] / look[:, 2]
+        x, y = self._distort(xp, yp)
+        centred_line, centred_sample = (self._focal_matrix @ np.stack([x, y])
+                                        + np.array([self.isd.focal2pixel_lines[0],
+                                                    self.isd.focal2pixel_samples[0]])[:, None])
+        isd = self.isd
+        det_line = centred_line + isd.detector_center_line
+        det_sample = centred_sample + isd.detector_center_sample
+        sample = (det_sample - isd.starting_detector_sample) / isd.detector_sample_summing
+        residual = np.where(look[:, 2] > 0, det_line - self._detector_line, np.nan)
+        return residual, sample
+
+    def ground_to_image(self, ground: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Image (line, sample) of body-fixed ground points (N, 3) m, to 1e-5 px.
+
+        Solves for the line whose exposure sees the point on the detector (secant
+        iterations on the along-track residual). Raises GeometryError for points the
+        camera never sees in front of it.
+        """
+        ground = np.atleast_2d(np.asarray(ground, dtype=float))
+        line = np.full(len(ground), 0.5 * self.lines)
+        # Chord iterations: the along-track residual's slope (detector lines per image
+        # line) is measured once per point, then reused; it barely changes along a strip.
+        r0, _ = self._detector_residual(line, ground)
+        r1, _ = self._detector_residual(line + 1.0, ground)
+        slope = r1 - r0
+        active = np.flatnonzero(np.isfinite(r0) & np.isfinite(slope) & (slope != 0))
+        residual = r0[active]
+        for _ in range(_MAX_ITERATIONS):
+            delta = -residual / slope[active]
+            line[active] += delta
+            keep = np.abs(delta) >= _LINE_TOLERANCE
+            active = active[keep]
+            if active.size == 0:
+                break
+            residual, _ = self._detector_residual(line[active], ground[active])
+            finite = np.isfinite(residual)
+            active, residual = active[finite], residual[finite]
+        residual, sample = self._detector_residual(line, ground)
+        bad = ~(np.abs(residual) < 1e-3)
+        if np.any(bad):
+            raise GeometryError(f"{int(bad.sum())} of {len(ground)} ground points are not "
+                                f"seen by the camera (first: {ground[bad][0].round(1)} m)")
+        return line, sample
+
+    # --- derived geometry ---------------------------------------------------------------
+    def footprint(self, height_m: float = 0.0) -> np.ndarray:
+        """Ground corners (4, 3) m of the image's outer pixel edges at a height above the
+        sphere, in the order upper-left, upper-right, lower-right, lower-left."""
+        lines = np.array([0.0, 0.0, self.lines, self.lines])
+        samples = np.array([0.0, self.samples, self.samples, 0.0])
+        return self.image_to_ground(lines, samples, height_m)
+

@@ -1,0 +1,1 @@
+"""OHRC DEM Studio web application: settings, catalog database, ingestion, REST routes."""

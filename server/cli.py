@@ -1,0 +1,139 @@
+"""The ``ohrc`` command line: ``serve``, ``ingest`` and ``demo``.
+
+Results go to standard output (a readable table, or JSON with ``--json``), logs to standard
+error. Exit status 0 on success, 1 when some files failed, 2 when the command could not run.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+
+import uvicorn
+
+from server.app import create_app
+from server.db import make_engine, make_sessionmaker, upgrade_to_head
+from server.ingest import IngestPathError, IngestReport, ingest_paths
+from server.schemas import IngestReportOut
+from server.settings import Settings, SettingsError
+
+log = logging.getLogger("ohrc")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run one ``ohrc`` command and return its exit status."""
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(stream=sys.stderr, format="%(levelname)s %(name)s: %(message)s",
+                        level=logging.INFO if args.verbose else logging.WARNING)
+    try:
+        return args.command(args)
+    except (IngestPathError, SettingsError, OSError) as exc:
+        print(f"ohrc {args.name}: {exc}", file=sys.stderr)
+        return 2
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with one subcommand per implemented command."""
+    parser = argparse.ArgumentParser(prog="ohrc", description="OHRC DEM Studio")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log progress to stderr")
+    commands = parser.add_subparsers(dest="name", required=True, metavar="COMMAND")
+
+    serve = commands.add_parser("serve", help="run the web application")
+    _add_server_options(serve)
+    serve.set_defaults(command=cmd_serve)
+
+    ingest = commands.add_parser("ingest", help="add archive files and folders to the catalog")
+    ingest.add_argument("paths", nargs="+", metavar="PATH", help="file or folder (recursive)")
+    ingest.add_argument("--data-dir", help="data directory (default $OHRC_DATA_DIR or ./data)")
+    ingest.add_argument("--json", action="store_true", help="print the report as JSON")
+    ingest.set_defaults(command=cmd_ingest)
+
+    demo = commands.add_parser("demo", help="ingest <data-dir>/archive if present, then serve")
+    _add_server_options(demo)
+    demo.set_defaults(command=cmd_demo)
+    return parser
+
+
+def _add_server_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--data-dir", help="data directory (default $OHRC_DATA_DIR or ./data)")
+    parser.add_argument("--host", help="interface to listen on (default 127.0.0.1)")
+    parser.add_argument("--port", type=int, help="port to listen on (default 8000)")
+
+
+def settings_from_args(args: argparse.Namespace) -> Settings:
+    """Environment settings, overridden by the command's --data-dir, --host and --port."""
+    settings = Settings.from_env(data_dir=args.data_dir)
+    overrides = {key: getattr(args, key, None) for key in ("host", "port")}
+    return replace(settings, **{k: v for k, v in overrides.items() if v is not None})
+
+
+def run_ingest(settings: Settings, paths: Sequence[str | Path],
+               roots: Sequence[Path]) -> IngestReport:
+    """Migrate the catalog database and ingest ``paths`` into it."""
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    upgrade_to_head(settings.database_url)
+    engine = make_engine(settings.database_url)
+    try:
+        with make_sessionmaker(engine)() as session:
+            return ingest_paths(session, paths, roots)
+    finally:
+        engine.dispose()
+
+
+def format_report(report: IngestReport) -> str:
+    """The report as an aligned text table followed by the count per status."""
+    header = ("STATUS", "KIND", "PRODUCT", "PATH", "MESSAGE")
+    rows = [header] + [(line.status, line.kind, line.product_id or "-", line.path, line.message)
+                       for line in report.lines]
+    widths = [max(len(row[i]) for row in rows) for i in range(len(header) - 1)]
+    text = ["  ".join([*(cell.ljust(w) for cell, w in zip(row, widths)), row[-1]]).rstrip()
+            for row in rows]
+    counts = ", ".join(f"{n} {status}" for status, n in sorted(report.counts.items()))
+    return "\n".join([*text, counts or "no files to ingest"])
+
+
+def cmd_ingest(args: argparse.Namespace) -> int:
+    """``ohrc ingest PATH...``: the given paths become archive roots for this call."""
+    settings = settings_from_args(args)
+    roots = (*settings.allowed_roots, *(Path(p).resolve() for p in args.paths))
+    report = run_ingest(settings, args.paths, roots)
+    if args.json:
+        print(IngestReportOut.model_validate(report).model_dump_json(indent=2))
+    else:
+        print(format_report(report))
+    if report.errors:
+        print(f"ohrc ingest: {len(report.errors)} of {len(report.lines)} files failed "
+              "(see the report)", file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    """``ohrc serve``: run the web application with uvicorn until interrupted."""
+    serve(settings_from_args(args))
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """``ohrc demo``: ingest ``<data-dir>/archive`` when it exists, then serve."""
+    settings = settings_from_args(args)
+    archive = settings.data_dir / "archive"
+    if archive.is_dir():
+        report = run_ingest(settings, [archive], settings.allowed_roots)
+        print(format_report(report))
+    else:
+        log.warning("no demo archive at %s: serving the catalog as it is", archive)
+    serve(settings)
+    return 0
+
+
+def serve(settings: Settings) -> None:
+    """Serve the application on the settings' host and port."""
+    uvicorn.run(create_app(settings), host=settings.host, port=settings.port)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,350 @@
+"""Catalog ingestion: scan archive folders, record products, cameras and reference DTMs.
+
+What is read:
+
+- ``*.xml`` and ``*.lbl`` are labels (``pipeline.pds4.read_label``). Only PDS4 products are
+  catalogued; an ISIS cube label is reported as skipped.
+- A product's camera is ``<id>.json`` or ``<id>_isd.json`` next to its label. A camera that
+  fails to load or belongs to another image is an error line for the camera file, while the
+  product is still catalogued, with camera status ``invalid: <reason>``.
+- A product's image (the IMG its label names) may be missing: the product is catalogued with
+  image status "image missing". An image that disagrees with its label is an error and the
+  product is not catalogued (nor changed, if it already was).
+- ``*.tif`` / ``*.tiff`` are reference DTMs (``pipeline.dtm.read_dtm_info``).
+- Other files are ignored, unless named on their own.
+
+Each product or DTM is one transaction, together with its report lines stored as ingestion
+events; a bad file changes nothing else. Re-ingesting reports "unchanged" when the label and
+camera have the same path and SHA-256 and the image the same path, size and mtime (DTMs: size
+and mtime; images and DTMs are too large to hash at every scan).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+from collections import Counter
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from pipeline.camera import check_isd_matches_label, load_isd
+from pipeline.dtm import read_dtm_info
+from pipeline.geodesy import lonlat_bbox
+from pipeline.errors import CameraError, ImageError, OhrcError
+from pipeline.image import OhrcImage
+from pipeline.label import Corner, ProductLabel
+from pipeline.pds4 import read_label
+from server.models import Camera, IngestionEvent, Product, ReferenceDtm, utc_now
+
+log = logging.getLogger(__name__)
+
+ISIS_SKIPPED = "ISIS cube label; ingest the PDS4 product"
+NOT_INGESTIBLE = "not a PDS4/ISIS label (.xml, .lbl) or a GeoTIFF DTM (.tif, .tiff)"
+OUTSIDE_ROOTS = "resolves outside the archive roots (symbolic link?): not read"
+_LABEL_COLUMNS = tuple(
+    f.name for f in fields(ProductLabel)
+    if f.name not in {"product_id", "label_path", "corners", "missing"}
+)
+"""ProductLabel fields stored as-is in the products table, under the same name."""
+
+
+@dataclass(frozen=True)
+class ReportLine:
+    """The outcome for one file: kind "label", "image", "camera", "dtm" or "file"; status
+    "added", "updated", "unchanged", "skipped" or "error"."""
+
+    path: str
+    kind: str
+    status: str
+    product_id: str | None = None
+    message: str = ""
+
+
+@dataclass
+class IngestReport:
+    """Every report line of one ingestion, in scan order."""
+
+    lines: list[ReportLine] = field(default_factory=list)
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Number of lines per status."""
+        return dict(Counter(line.status for line in self.lines))
+
+    @property
+    def errors(self) -> list[ReportLine]:
+        """The lines whose status is "error"."""
+        return [line for line in self.lines if line.status == "error"]
+
+
+class IngestPathError(ValueError):
+    """A path given to ingest does not exist or lies outside the allowed roots."""
+
+
+@dataclass(frozen=True)
+class FileStamp:
+    """Size (bytes), modification time (ns) and, for small files, SHA-256 of a file."""
+
+    size: int
+    mtime_ns: int
+    sha256: str | None = None
+
+    @classmethod
+    def of(cls, path: Path, hash_content: bool) -> FileStamp:
+        stat = path.stat()
+        digest = hashlib.sha256(path.read_bytes()).hexdigest() if hash_content else None
+        return cls(stat.st_size, stat.st_mtime_ns, digest)
+
+
+@dataclass(frozen=True)
+class ProductFiles:
+    """The files of one product as found on disk; ``image`` is None when it is missing."""
+
+    label_path: Path
+    label: FileStamp
+    image_path: Path | None
+    image: FileStamp | None
+    isd_path: Path | None
+    isd: FileStamp | None
+
+    @classmethod
+    def find(cls, label: ProductLabel) -> ProductFiles:
+        image_path = label.image_path
+        isd_path = find_isd(label)
+        return cls(
+            label_path=label.label_path,
+            label=FileStamp.of(label.label_path, hash_content=True),
+            image_path=image_path,
+            image=(FileStamp.of(image_path, hash_content=False)
+                   if image_path and image_path.is_file() else None),
+            isd_path=isd_path,
+            isd=FileStamp.of(isd_path, hash_content=True) if isd_path else None,
+        )
+
+    def fingerprint(self) -> tuple:
+        """What decides "unchanged": compare with ``stored_fingerprint``."""
+        image = (self.image.size, self.image.mtime_ns) if self.image else None
+        isd = (str(self.isd_path), self.isd.sha256) if self.isd else None
+        return (str(self.label_path), self.label.sha256, _str(self.image_path), image, isd)
+
+
+def stored_fingerprint(row: Product) -> tuple:
+    """The fingerprint of a catalogued product, as ``ProductFiles.fingerprint`` builds it."""
+    image = (row.image_size, row.image_mtime_ns) if row.image_size is not None else None
+    isd = (row.camera.isd_path, row.camera.sha256) if row.camera else None
+    return (row.label_path, row.label_sha256, row.image_path, image, isd)
+
+
+def ingest_paths(
+    session: Session, paths: Iterable[str | Path], roots: Sequence[str | Path]
+) -> IngestReport:
+    """Ingest files and folders (recursively) into the catalog; one line per file read.
+
+    Raises IngestPathError, before any change, when a path does not exist or is not inside
+    one of ``roots``.
+    """
+    resolved_roots = [Path(root).resolve() for root in roots]
+    targets = resolve_inside(paths, resolved_roots)
+    report = IngestReport()
+    for path, named in _scan(targets):
+        report.lines.extend(_ingest_file(session, path, named, resolved_roots))
+    return report
+
+
+def resolve_inside(paths: Iterable[str | Path], roots: Sequence[Path]) -> list[Path]:
+    """Absolute paths, checked to exist and to lie inside one of the (resolved) roots."""
+    resolved = []
+    for given in paths:
+        path = Path(given).expanduser().resolve()
+        if not path.exists():
+            raise IngestPathError(f"{given}: no such file or folder")
+        if not _inside(path, roots):
+            allowed = ", ".join(map(str, roots)) or "none configured"
+            raise IngestPathError(
+                f"{given} is outside the archive roots ({allowed}): add its folder to "
+                "OHRC_ARCHIVE_ROOTS or ingest it with the ohrc command"
+            )
+        resolved.append(path)
+    return resolved
+
+
+def _inside(path: Path, roots: Sequence[Path]) -> bool:
+    return any(path.is_relative_to(root) for root in roots)
+
+
+def _scan(targets: Sequence[Path]) -> Iterator[tuple[Path, bool]]:
+    """Each file once, in sorted order per target, flagged True when named on its own."""
+    seen: set[Path] = set()
+    for target in targets:
+        files = [target] if target.is_file() else sorted(filter(Path.is_file, target.rglob("*")))
+        for path in files:
+            if path not in seen:
+                seen.add(path)
+                yield path, path == target
+
+
+def _ingest_file(session: Session, path: Path, named: bool, roots: Sequence[Path]
+                 ) -> list[ReportLine]:
+    """Ingest one file in its own transaction and record its report lines as events."""
+    kind, handler = _handler(path)
+    if handler is None:
+        return [ReportLine(str(path), "file", "skipped", message=NOT_INGESTIBLE)] if named else []
+    if not _inside(path.resolve(), roots):
+        lines = [ReportLine(str(path), kind, "skipped", message=OUTSIDE_ROOTS)]
+    else:
+        try:
+            lines = handler(session, path.resolve())
+        except (OhrcError, OSError) as exc:
+            session.rollback()
+            lines = [ReportLine(str(path), kind, "error", message=str(exc))]
+    now = utc_now()
+    session.add_all(IngestionEvent(time=now, **asdict(line)) for line in lines)
+    session.commit()
+    for line in lines:
+        log.log(logging.WARNING if line.status == "error" else logging.INFO,
+                "%s %s %s %s", line.status, line.kind, line.path, line.message)
+    return lines
+
+
+def _handler(path: Path) -> tuple[str, Callable[[Session, Path], list[ReportLine]] | None]:
+    """The kind of file and the function that ingests it (None: not ingested)."""
+    name = path.name.lower()
+    if name.endswith((".xml", ".lbl")) and not name.endswith(".aux.xml"):  # GDAL sidecars
+        return "label", ingest_label
+    if name.endswith((".tif", ".tiff")):
+        return "dtm", ingest_dtm
+    return "file", None
+
+
+def ingest_label(session: Session, path: Path) -> list[ReportLine]:
+    """Catalogue the product of a PDS4 label; ISIS cube labels are skipped."""
+    label = read_label(path)
+    if label.label_format != "pds4":
+        return [ReportLine(str(path), "label", "skipped", label.product_id, ISIS_SKIPPED)]
+    row = session.get(Product, label.product_id)
+    if row is not None and row.label_path != str(path) and Path(row.label_path).exists():
+        message = f"product {row.id} is already catalogued from {row.label_path}"
+        return [ReportLine(str(path), "label", "skipped", row.id, message)]
+    files = ProductFiles.find(label)
+    if row is not None and files.fingerprint() == stored_fingerprint(row):
+        return product_lines(row, "unchanged")
+    if files.image is not None:
+        try:
+            with OhrcImage.open(label):
+                pass
+        except ImageError as exc:
+            return [
+                ReportLine(str(files.image_path), "image", "error", label.product_id, str(exc)),
+                ReportLine(str(path), "label", "error", label.product_id,
+                           "not catalogued: its image disagrees with the label"),
+            ]
+    status = "added" if row is None else "updated"
+    row = row or Product(id=label.product_id, ingested_at=utc_now())
+    fill_product(row, label, files)
+    session.add(row)
+    return product_lines(row, status)
+
+
+def fill_product(row: Product, label: ProductLabel, files: ProductFiles) -> None:
+    """Copy the label, footprint, file stamps and camera into a products row."""
+    for name in _LABEL_COLUMNS:
+        setattr(row, name, getattr(label, name))
+    row.label_path = str(label.label_path)
+    row.missing = list(label.missing)
+    row.footprint_geojson = footprint_geojson(label.corners)
+    row.set_bbox(
+        lonlat_bbox([c.lon for c in label.corners], [c.lat for c in label.corners])
+        if label.corners else None
+    )
+    row.image_path = _str(files.image_path)
+    row.image_status = "ok" if files.image else "image missing"
+    row.image_size = files.image.size if files.image else None
+    row.image_mtime_ns = files.image.mtime_ns if files.image else None
+    row.label_size, row.label_mtime_ns = files.label.size, files.label.mtime_ns
+    row.label_sha256 = files.label.sha256
+    row.updated_at = utc_now()
+    if files.isd is None:
+        row.camera = None
+        return
+    camera = row.camera or Camera()  # updated in place: product_id is unique
+    fill_camera(camera, files.isd_path, files.isd, label)
+    row.camera = camera
+
+
+def fill_camera(camera: Camera, isd_path: Path, stamp: FileStamp, label: ProductLabel) -> None:
+    """Validate the ISD against the label and record it, valid or not."""
+    camera.isd_path = str(isd_path)
+    camera.sha256, camera.size, camera.mtime_ns = stamp.sha256, stamp.size, stamp.mtime_ns
+    try:
+        isd = load_isd(isd_path)
+        check_isd_matches_label(isd, label)
+    except CameraError as exc:
+        camera.model_name = camera.sensor_name = None
+        camera.status = f"invalid: {exc}"
+        return
+    camera.model_name, camera.sensor_name = isd.model_name, isd.sensor_name
+    camera.status = "ok"
+
+
+def product_lines(row: Product, status: str) -> list[ReportLine]:
+    """Report lines of a catalogued product: its label, image and camera files.
+
+    An invalid camera is an "error" line when just recorded, "unchanged" on later scans.
+    """
+    missing = f"image missing: {row.image_path or 'the label names no file'}"
+    lines = [ReportLine(row.label_path, "label", status, row.id,
+                        "" if row.image_status == "ok" else missing)]
+    if row.image_status == "ok":
+        lines.append(ReportLine(row.image_path, "image", status, row.id))
+    if row.camera is not None:
+        ok = row.camera.status == "ok"
+        camera_status = status if ok or status == "unchanged" else "error"
+        lines.append(ReportLine(row.camera.isd_path, "camera", camera_status, row.id,
+                                "" if ok else row.camera.status))
+    return lines
+
+
+def find_isd(label: ProductLabel) -> Path | None:
+    """The camera file next to the label: ``<id>.json`` or ``<id>_isd.json``, where id is the
+    label's file stem or the product id."""
+    folder = label.label_path.parent
+    stems = dict.fromkeys((label.label_path.stem, label.product_id))
+    candidates = (folder / f"{stem}{suffix}" for stem in stems for suffix in (".json", "_isd.json"))
+    return next((path for path in candidates if path.is_file()), None)
+
+
+def footprint_geojson(corners: Sequence[Corner] | None) -> str | None:
+    """GeoJSON Polygon of the footprint (lon, lat degrees), closed, with longitudes continuous
+    from the first corner (values may pass 360 or fall below 0 across the seam)."""
+    if corners is None:
+        return None
+    first = corners[0].lon
+    ring = [[first + (c.lon - first + 180.0) % 360.0 - 180.0, c.lat] for c in corners]
+    return json.dumps({"type": "Polygon", "coordinates": [[*ring, ring[0]]]})
+
+
+def ingest_dtm(session: Session, path: Path) -> list[ReportLine]:
+    """Record a reference DTM GeoTIFF (unchanged when its size and mtime are)."""
+    stamp = FileStamp.of(path, hash_content=False)
+    row = session.scalar(select(ReferenceDtm).where(ReferenceDtm.path == str(path)))
+    if row is not None and (row.size, row.mtime_ns) == (stamp.size, stamp.mtime_ns):
+        return [ReportLine(str(path), "dtm", "unchanged")]
+    info = read_dtm_info(path)
+    status = "added" if row is None else "updated"
+    row = row or ReferenceDtm(path=str(path), ingested_at=utc_now())
+    row.crs_wkt = info.crs_wkt
+    row.left, row.bottom, row.right, row.top = info.bounds
+    row.resolution_x, row.resolution_y = info.resolution
+    row.width, row.height, row.nodata_fraction = info.width, info.height, info.nodata_fraction
+    row.size, row.mtime_ns = stamp.size, stamp.mtime_ns
+    row.set_bbox(info.lonlat)
+    session.add(row)
+    return [ReportLine(str(path), "dtm", status)]
+
+
+def _str(path: Path | None) -> str | None:
+    return None if path is None else str(path)

@@ -1,0 +1,65 @@
+"""Application settings, read from the environment.
+
+- ``OHRC_DATA_DIR``: the data directory (default ``./data``): catalog, browse pyramids, jobs.
+- ``DATABASE_URL``: SQLAlchemy URL (default ``sqlite:///<data dir>/catalog.sqlite``).
+- ``OHRC_ARCHIVE_ROOTS``: folders the server may read products from, separated by
+  ``os.pathsep``; the data directory is always allowed too.
+- ``OHRC_HOST`` / ``OHRC_PORT``: where ``ohrc serve`` listens (default 127.0.0.1:8000).
+"""
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+from fastapi import Request
+
+
+class SettingsError(ValueError):
+    """An environment variable holds a value the application cannot use."""
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Resolved settings of one application instance."""
+
+    data_dir: Path
+    database_url: str
+    archive_roots: tuple[Path, ...] = ()
+    host: str = "127.0.0.1"
+    port: int = 8000
+
+    @classmethod
+    def from_env(
+        cls, environ: Mapping[str, str] | None = None, *, data_dir: Path | str | None = None
+    ) -> Settings:
+        """Settings from environment variables; ``data_dir`` overrides ``OHRC_DATA_DIR``."""
+        env = os.environ if environ is None else environ
+        resolved_dir = Path(data_dir or env.get("OHRC_DATA_DIR") or "data").resolve()
+        roots = env.get("OHRC_ARCHIVE_ROOTS", "")
+        port = env.get("OHRC_PORT", "8000")
+        if not port.isdigit():
+            raise SettingsError(f"OHRC_PORT must be a port number, got {port!r}")
+        return cls(
+            data_dir=resolved_dir,
+            database_url=env.get("DATABASE_URL") or sqlite_url(resolved_dir / "catalog.sqlite"),
+            archive_roots=tuple(Path(p).resolve() for p in roots.split(os.pathsep) if p),
+            host=env.get("OHRC_HOST", "127.0.0.1"),
+            port=int(port),
+        )
+
+    @property
+    def allowed_roots(self) -> tuple[Path, ...]:
+        """Folders whose files the server may read: the archive roots and the data directory."""
+        return (*self.archive_roots, self.data_dir)
+
+
+def sqlite_url(path: Path) -> str:
+    """SQLAlchemy URL of an SQLite database file."""
+    return f"sqlite:///{path}"
+
+
+def get_settings(request: Request) -> Settings:
+    """FastAPI dependency: the settings the application was created with."""
+    return request.app.state.settings

@@ -1,0 +1,77 @@
+"""The ``ohrc`` command line, run as a subprocess on real files."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from sqlalchemy import func, select
+
+from server.db import make_engine
+from server.models import Base
+from server.settings import sqlite_url
+from tests.conftest import REPO_ROOT
+
+
+def ohrc(*args: str) -> subprocess.CompletedProcess[str]:
+    """Run ``python -m server.cli ARGS`` from the repository root."""
+    return subprocess.run([sys.executable, "-m", "server.cli", *args], cwd=REPO_ROOT,
+                          capture_output=True, text=True, timeout=120)
+
+
+def table_rows(data_dir: Path) -> dict[str, int]:
+    engine = make_engine(sqlite_url(data_dir / "catalog.sqlite"))
+    with engine.connect() as connection:
+        counts = {name: connection.scalar(select(func.count()).select_from(table))
+                  for name, table in Base.metadata.tables.items()}
+    engine.dispose()
+    return counts
+
+
+def test_ingest_real_fixtures_as_json_twice(fixtures_dir: Path, tmp_path: Path):
+    data_dir = tmp_path / "data"
+    first = ohrc("ingest", str(fixtures_dir), "--data-dir", str(data_dir), "--json")
+    assert first.returncode == 0, first.stderr
+    lines = {Path(line["path"]).name: line for line in json.loads(first.stdout)["lines"]}
+    pds4 = {name: line for name, line in lines.items() if name.endswith(".xml")}
+    assert len(pds4) == 2
+    for line in pds4.values():
+        assert line["status"] == "added" and line["message"].startswith("image missing: ")
+    isis = [line for name, line in lines.items() if name.endswith(".lbl")]
+    assert len(isis) == 2
+    assert {(line["status"], line["message"]) for line in isis} == {
+        ("skipped", "ISIS cube label; ingest the PDS4 product")}
+    assert len(lines) == 4  # kernels and the ISD of the ISIS label are not reported
+    rows = table_rows(data_dir)
+    assert rows["products"] == 2 and rows["cameras"] == 0
+
+    second = ohrc("ingest", str(fixtures_dir), "--data-dir", str(data_dir), "--json")
+    assert second.returncode == 0, second.stderr
+    report = json.loads(second.stdout)
+    statuses = {line["status"] for line in report["lines"] if line["kind"] == "label"
+                and line["path"].endswith(".xml")}
+    assert statuses == {"unchanged"}
+    after = table_rows(data_dir)
+    assert after.pop("ingestion_events") == 2 * rows.pop("ingestion_events")
+    assert after == rows
+
+
+def test_table_output_and_exit_status_on_failure(tmp_path: Path):
+    archive = tmp_path / "archive"
+    archive.mkdir()
+    (archive / "broken.xml").write_text("<oops")
+    result = ohrc("ingest", str(archive), "--data-dir", str(tmp_path / "data"))
+    assert result.returncode == 1
+    assert result.stdout.splitlines()[0].split() == ["STATUS", "KIND", "PRODUCT", "PATH",
+                                                     "MESSAGE"]
+    assert "broken.xml" in result.stdout and "malformed XML" in result.stdout
+    assert result.stderr.strip().splitlines()[-1] == (
+        "ohrc ingest: 1 of 1 files failed (see the report)")
+
+
+def test_missing_path_is_a_one_line_failure(tmp_path: Path):
+    result = ohrc("ingest", str(tmp_path / "absent"), "--data-dir", str(tmp_path / "data"))
+    assert result.returncode == 2
+    assert result.stdout == ""
+    assert result.stderr.strip() == f"ohrc ingest: {tmp_path / 'absent'}: no such file or folder"
