@@ -1,6 +1,7 @@
 """Atomic file writing: a file appears under its name only once it is complete."""
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 from collections.abc import Iterator
@@ -29,3 +30,23 @@ def atomic_output(path: Path) -> Iterator[BinaryIO]:
     except BaseException:
         temporary.unlink(missing_ok=True)
         raise
+
+
+@contextmanager
+def atomic_path(path: Path) -> Iterator[Path]:
+    """A temporary path beside ``path`` for writers that need a file name (GDAL); it is
+    renamed to ``path`` when the block ends without error, removed otherwise."""
+    path = Path(path)
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix}")
+    try:
+        yield temporary
+        os.replace(temporary, path)
+    except BaseException:
+        temporary.unlink(missing_ok=True)
+        raise
+
+
+def write_json(data: object, path: Path) -> None:
+    """Write JSON (indented, UTF-8) atomically."""
+    with atomic_output(Path(path)) as stream:
+        stream.write(json.dumps(data, indent=2).encode("utf-8"))

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 from bisect import bisect_right
-from datetime import datetime, timezone
+from datetime import datetime, timedelta, timezone
 
 J2000_UTC_NOON = datetime(2000, 1, 1, 12, 0, 0, tzinfo=timezone.utc)
 """12:00 UTC on 2000-01-01; J2000 itself is 12:00 TT, which the offsets below account for."""
@@ -50,3 +50,11 @@ def utc_to_et(utc: datetime) -> float:
     tt = (utc - J2000_UTC_NOON).total_seconds() + tai_minus_utc(utc) + _TT_MINUS_TAI
     # J2000 is 12:00 TT, i.e. 11:58:55.816 UTC: the offsets above measure from 12:00 UTC.
     return tt + _tdb_minus_tt(tt)
+
+
+def et_to_utc(et: float) -> datetime:
+    """Timezone-aware UTC datetime of an ephemeris time (inverse of ``utc_to_et``, 1 us)."""
+    guess = J2000_UTC_NOON + timedelta(seconds=et - 69.184)
+    for _ in range(3):
+        guess += timedelta(seconds=et - utc_to_et(guess))
+    return guess

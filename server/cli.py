@@ -1,4 +1,4 @@
-"""The ``ohrc`` command line: ``serve``, ``ingest`` and ``demo``.
+"""The ``ohrc`` command line: ``demo``, ``serve``, ``ingest`` and ``synth``.
 
 Results go to standard output (a readable table, or JSON with ``--json``), logs to standard
 error. Exit status 0 on success, 1 when some files failed, 2 when the command could not run.
@@ -6,6 +6,7 @@ error. Exit status 0 on success, 1 when some files failed, 2 when the command co
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import sys
 from collections.abc import Sequence
@@ -14,6 +15,9 @@ from pathlib import Path
 
 import uvicorn
 
+from pipeline.errors import OhrcError
+from pipeline.synthetic.archive import build_archive
+from pipeline.synthetic.presets import PRESETS, preset
 from server.app import create_app
 from server.db import make_engine, make_sessionmaker, upgrade_to_head
 from server.ingest import IngestPathError, IngestReport, ingest_paths
@@ -30,7 +34,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                         level=logging.INFO if args.verbose else logging.WARNING)
     try:
         return args.command(args)
-    except (IngestPathError, SettingsError, OSError) as exc:
+    except (IngestPathError, SettingsError, OhrcError, OSError) as exc:
         print(f"ohrc {args.name}: {exc}", file=sys.stderr)
         return 2
 
@@ -51,9 +55,17 @@ def build_parser() -> argparse.ArgumentParser:
     ingest.add_argument("--json", action="store_true", help="print the report as JSON")
     ingest.set_defaults(command=cmd_ingest)
 
-    demo = commands.add_parser("demo", help="ingest <data-dir>/archive if present, then serve")
+    demo = commands.add_parser("demo", help="build the demo archive if absent, ingest it, serve")
     _add_server_options(demo)
     demo.set_defaults(command=cmd_demo)
+
+    synth = commands.add_parser("synth", help="build a synthetic OHRC archive with known truth")
+    synth.add_argument("out", metavar="OUT", help="output folder (archive/, truth/, manifest.json)")
+    synth.add_argument("--preset", required=True, choices=sorted(PRESETS),
+                       help="tiny (tests, seconds), demo (the app's default), paper (benchmarks)")
+    synth.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    synth.add_argument("--json", action="store_true", help="print the manifest as JSON")
+    synth.set_defaults(command=cmd_synth)
     return parser
 
 
@@ -118,16 +130,36 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    """``ohrc demo``: ingest ``<data-dir>/archive`` when it exists, then serve."""
+    """``ohrc demo``: build the demo archive in the data directory unless it is there,
+    ingest ``<data-dir>/archive`` (unchanged files are skipped), then serve."""
     settings = settings_from_args(args)
-    archive = settings.data_dir / "archive"
-    if archive.is_dir():
-        report = run_ingest(settings, [archive], settings.allowed_roots)
-        print(format_report(report))
-    else:
-        log.warning("no demo archive at %s: serving the catalog as it is", archive)
+    if not (settings.data_dir / "manifest.json").is_file():
+        print(f"building the demo archive in {settings.data_dir} ...", file=sys.stderr)
+        build_archive(preset("demo"), settings.data_dir, progress=_progress)
+    report = run_ingest(settings, [settings.data_dir / "archive"], settings.allowed_roots)
+    print(format_report(report))
     serve(settings)
     return 0
+
+
+def cmd_synth(args: argparse.Namespace) -> int:
+    """``ohrc synth OUT --preset NAME``: progress on stderr, a summary (or JSON) on stdout."""
+    manifest = build_archive(preset(args.preset, args.seed), Path(args.out), progress=_progress)
+    if args.json:
+        print(json.dumps(manifest, indent=2))
+        return 0
+    build = manifest["build"]
+    print(f"{len(manifest['images'])} images at {len(manifest['sites'])} sites in {args.out} "
+          f"({build['seconds']:.1f} s, {build['megapixels_per_second']:.2f} Mpx/s)")
+    print(f"{'LEFT':44}  {'RIGHT':44}  {'B/H':>5}  {'CONV':>5}  OVERLAP")
+    for pair in manifest["pairs"]:
+        print(f"{pair['left']:44}  {pair['right']:44}  {pair['b_over_h']:5.3f}  "
+              f"{pair['convergence_deg']:5.1f}  {pair['overlap']:.2f}")
+    return 0
+
+
+def _progress(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
 
 
 def serve(settings: Settings) -> None:

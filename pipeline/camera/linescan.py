@@ -80,10 +80,6 @@ class LinescanCamera:
         ``t`` (s from centre)."""
         return self._body(np.atleast_1d(t))
 
-    def position(self, t: np.ndarray) -> np.ndarray:
-        """Spacecraft position (N, 3) m, body-fixed, adjusted, at ``t`` (s from centre)."""
-        return self._pose(np.atleast_1d(np.asarray(t, dtype=float)))[0]
-
     def position_velocity(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Spacecraft position (N, 3) m and velocity (N, 3) m/s, body-fixed, adjusted,
         at ``t`` (s from centre)."""
@@ -108,13 +104,10 @@ class LinescanCamera:
         sun = lagrange(self._sun_times, self.isd.sun.positions, t)
         return quat.rotate(self.body_rotation(t), sun)
 
-    def sensor_to_body(self, t: np.ndarray) -> np.ndarray:
-        """Quaternions (N, 4) taking sensor-frame vectors to body-fixed ones at ``t``
-        (s from centre), bundle-adjustment rotation included."""
-        return self._pose(np.atleast_1d(np.asarray(t, dtype=float)))[1]
-
-    def _pose(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Adjusted body-fixed position (N, 3) m and sensor-to-body quaternions (N, 4)."""
+    def pose(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Spacecraft position (N, 3) m, body-fixed, and quaternions (N, 4) taking sensor
+        vectors to body-fixed ones, at ``t`` (s from centre); adjustment included."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
         body = self.body_rotation(t)
         position = quat.rotate(body, lagrange(self._position_times, self.isd.positions.positions, t))
         j2000_to_sensor = quat.multiply(self._craft_to_sensor, self._pointing(t))
@@ -160,12 +153,14 @@ class LinescanCamera:
         """Spacecraft positions (N, 3) m and unit look vectors (N, 3), body-fixed."""
         line, sample = np.broadcast_arrays(np.atleast_1d(np.asarray(line, dtype=float)),
                                            np.atleast_1d(np.asarray(sample, dtype=float)))
-        t = self.time(line.ravel())
-        x, y = self._focal_plane(sample.ravel())
+        position, sensor_to_body = self.pose(self.time(line.ravel()))
+        return position, quat.rotate(sensor_to_body, self.sensor_looks(sample.ravel()))
+
+    def sensor_looks(self, sample: np.ndarray) -> np.ndarray:
+        """Unit look vectors (N, 3) of detector samples in the sensor frame (+Z boresight)."""
+        x, y = self._focal_plane(np.asarray(sample, dtype=float))
         look = np.stack([x, y, np.full_like(x, self.isd.focal_length_mm)], axis=-1)
-        look /= np.linalg.norm(look, axis=-1, keepdims=True)
-        position, sensor_to_body = self._pose(t)
-        return position, quat.rotate(sensor_to_body, look)
+        return look / np.linalg.norm(look, axis=-1, keepdims=True)
 
     def image_to_ground(self, line: np.ndarray, sample: np.ndarray,
                         height_m: np.ndarray | float = 0.0) -> np.ndarray:
@@ -186,7 +181,7 @@ class LinescanCamera:
                            ) -> tuple[np.ndarray, np.ndarray]:
         """Along-track offset (detector lines) of ground points from the detector at
         image line ``line``, and the sample at which they would be seen then."""
-        position, sensor_to_body = self._pose(self.time(line))
+        position, sensor_to_body = self.pose(self.time(line))
         look = quat.rotate(quat.conjugate(sensor_to_body), ground - position)
         with np.errstate(divide="ignore", invalid="ignore"):
             xp = self.isd.focal_length_mm * look[:, 0] / look[:, 2]

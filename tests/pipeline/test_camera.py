@@ -109,7 +109,7 @@ def test_boresight_is_the_sensor_z_axis(camera, mid_line):
     """Sample 6000 (detector centre) on the detector line looks along sensor +Z."""
     t = camera.time(np.array([mid_line]))
     _, look = camera.look_vectors(mid_line, BORESIGHT_SAMPLE)
-    boresight = quat.rotate(camera.sensor_to_body(t), np.array([0.0, 0.0, 1.0]))
+    boresight = quat.rotate(camera.pose(t)[1], np.array([0.0, 0.0, 1.0]))
     assert look[0] == pytest.approx(boresight[0], abs=1e-12)
 
 

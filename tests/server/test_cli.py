@@ -75,3 +75,22 @@ def test_missing_path_is_a_one_line_failure(tmp_path: Path):
     assert result.returncode == 2
     assert result.stdout == ""
     assert result.stderr.strip() == f"ohrc ingest: {tmp_path / 'absent'}: no such file or folder"
+
+
+def test_synth_tiny_archive_is_ingested_whole(tmp_path: Path):
+    out = tmp_path / "synthetic"
+    synth = ohrc("synth", str(out), "--preset", "tiny", "--json")
+    assert synth.returncode == 0, synth.stderr
+    manifest = json.loads(synth.stdout)
+    assert manifest["scenario"] == "tiny" and len(manifest["images"]) == 3
+    ingest = ohrc("ingest", str(out / "archive"), "--data-dir", str(tmp_path / "data"), "--json")
+    assert ingest.returncode == 0, ingest.stderr
+    lines = json.loads(ingest.stdout)["lines"]
+    added = {(line["kind"], line["status"]) for line in lines}
+    assert added == {("label", "added"), ("image", "added"), ("camera", "added"), ("dtm", "added")}
+    assert sum(line["kind"] == "label" for line in lines) == 3
+
+
+def test_synth_refuses_an_unknown_preset(tmp_path: Path):
+    result = ohrc("synth", str(tmp_path / "x"), "--preset", "huge")
+    assert result.returncode == 2 and "invalid choice" in result.stderr

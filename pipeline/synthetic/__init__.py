@@ -1,0 +1,1 @@
+"""Synthetic OHRC archives with known truth, written in the real product formats."""

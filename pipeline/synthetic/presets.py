@@ -1,0 +1,94 @@
+"""Scenario presets: ``tiny`` (unit tests, seconds), ``demo`` (the app's embedded archive),
+``paper`` (the five regions of the source study, for benchmarks)."""
+from __future__ import annotations
+
+from pipeline.errors import OhrcError
+from pipeline.synthetic.archive import Scenario
+from pipeline.synthetic.scenario import ImageSpec, NacSpec, PeriodSpec, SiteSpec
+from pipeline.synthetic.terrain import TerrainSpec
+
+
+def tiny(seed: int = 0) -> Scenario:
+    """One mid-latitude site, three images of 256 x 320 px: a pair at B/H 0.5 and a third
+    pass; a coarse NAC DTM with voids."""
+    period = PeriodSpec(sun_elevation_deg=25.0, morning=True, altitude_m=100e3, ascending=True,
+                        images=(ImageSpec(0), ImageSpec(1, pitch_deg=8.0), ImageSpec(2)),
+                        pair_b_over_h=(0, 1, 0.5))
+    site = SiteSpec("tiny", 25.0, -13.0, TerrainSpec(size_m=130.0, posting_m=0.125, seed=seed,
+                                                     crater_min_diameter_m=3.0),
+                    (period,), lines=320, samples=256, nac=NacSpec(posting_m=2.0))
+    return Scenario("tiny", (site,), seed=seed)
+
+
+def demo(seed: int = 0) -> Scenario:
+    """Two sites, a handful of passes each: pairs of B/H from about 0.2 to 1, two sun
+    azimuths at the first site; the two sites' strips do not overlap."""
+    equatorial = SiteSpec(
+        "mare", 230.0, 4.0,
+        TerrainSpec(size_m=560.0, posting_m=0.125, seed=seed + 1),
+        (PeriodSpec(sun_elevation_deg=20.0, morning=True, altitude_m=100e3, ascending=True,
+                    images=(ImageSpec(0), ImageSpec(1, pitch_deg=4.0),
+                            ImageSpec(2, pitch_deg=-3.0), ImageSpec(3)),
+                    pair_b_over_h=(0, 1, 0.45)),
+         PeriodSpec(sun_elevation_deg=30.0, morning=False, altitude_m=100e3, ascending=False,
+                    images=(ImageSpec(0), ImageSpec(1)),
+                    days_after=3.0)),
+        lines=1600, samples=1200)
+    polar = SiteSpec(
+        "south", 32.0, -69.0,
+        TerrainSpec(size_m=500.0, posting_m=0.125, seed=seed + 2, rms_slope_deg=8.0),
+        (PeriodSpec(sun_elevation_deg=12.0, morning=True, altitude_m=100e3, ascending=False,
+                    images=(ImageSpec(0), ImageSpec(3, pitch_deg=10.0)),
+                    pair_b_over_h=(0, 1, 0.6)),),
+        lines=1400, samples=1200)
+    return Scenario("demo", (equatorial, polar), seed=seed)
+
+
+def paper(seed: int = 0) -> Scenario:
+    """The source study's five regions: locations, altitudes and B/H (site 3 has no NAC).
+
+    The first image of each pair is taken at nadir, so its GSD is the nominal one of its
+    altitude (altitude x 5.2 um / 2080 mm)."""
+    regions = [  # name, lon, lat, altitude (m), B/H, NAC
+        ("region1", 32.0, -69.0, 102.0e3, 0.396, True),
+        ("region2", 234.0, 5.0, 124.0e3, 0.414, True),
+        ("region3", 342.0, -69.0, 99.5e3, 0.559, False),
+        ("region4", 25.0, -13.0, 104.0e3, 0.877, True),
+        ("region5", 230.0, 4.0, 76.5e3, 1.161, True),
+    ]
+    sites = []
+    for index, (name, lon, lat, altitude, b_over_h, has_nac) in enumerate(regions):
+        gap = _pass_gap(lat, altitude, b_over_h)
+        period = PeriodSpec(sun_elevation_deg=12.0 if abs(lat) > 60 else 25.0, morning=True,
+                            altitude_m=altitude, ascending=index % 2 == 0,
+                            images=(ImageSpec(0), ImageSpec(gap, pitch_deg=5.0)),
+                            pair_b_over_h=(0, 1, b_over_h), overhead_pass=0.0)
+        sites.append(SiteSpec(name, lon, lat,
+                              TerrainSpec(size_m=900.0, posting_m=0.125, seed=seed + index),
+                              (period,), lines=2400, samples=2000,
+                              nac=NacSpec() if has_nac else None))
+    return Scenario("paper", tuple(sites), seed=seed)
+
+
+def _pass_gap(lat_deg: float, altitude_m: float, b_over_h: float) -> int:
+    """Orbits between the two passes: the largest gap whose cross-track baseline alone stays
+    below the target B/H (pitch supplies the rest)."""
+    import math
+
+    from pipeline.constants import MOON_RADIUS_M
+    from pipeline.synthetic.moon import DAY_S, GM_MOON_M3_S2, ROTATION_RATE_DEG_DAY
+
+    period = 2 * math.pi * math.sqrt((MOON_RADIUS_M + altitude_m) ** 3 / GM_MOON_M3_S2)
+    shift = math.radians(ROTATION_RATE_DEG_DAY * period / DAY_S) * MOON_RADIUS_M \
+        * math.cos(math.radians(lat_deg))
+    return max(1, int(b_over_h * altitude_m / shift))
+
+
+PRESETS = {"tiny": tiny, "demo": demo, "paper": paper}
+
+
+def preset(name: str, seed: int = 0) -> Scenario:
+    """The named preset's scenario."""
+    if name not in PRESETS:
+        raise OhrcError(f"unknown preset {name!r}: choose one of {', '.join(PRESETS)}")
+    return PRESETS[name](seed)

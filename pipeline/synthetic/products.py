@@ -1,0 +1,95 @@
+"""Image formation and PDS4 label records of synthetic OHRC images."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from datetime import timedelta
+from pathlib import Path
+
+import numpy as np
+from scipy.ndimage import gaussian_filter
+
+from pipeline.camera import LinescanCamera
+from pipeline.camera.surface import DemSurface
+from pipeline.constants import MOON_RADIUS_M
+from pipeline.geodesy import azimuth_elevation, xyz_to_lonlat
+from pipeline.label import Corner, ProductLabel
+from pipeline.synthetic.cameras import FOCAL_LENGTH_MM, PIXEL_PITCH_MM, ImageGeometry
+from pipeline.timeutil import et_to_utc
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """Image formation: Gaussian blur (px), full well (electrons at 255 DN), read noise
+    (DN), and the exposure: this percentile of the scene maps to ``saturation_dn``."""
+
+    blur_sigma_px: float = 0.5
+    full_well_e: float = 20000.0
+    read_noise_dn: float = 0.8
+    exposure_percentile: float = 99.9
+    exposure_dn: float = 230.0
+
+
+def form_image(scene: np.ndarray, sensor: SensorSpec, rng: np.random.Generator | None
+               ) -> np.ndarray:
+    """Blur, expose, add photon and read noise (none without ``rng``), quantise to uint8."""
+    blurred = gaussian_filter(scene.astype(np.float64), sensor.blur_sigma_px) \
+        if sensor.blur_sigma_px > 0 else scene.astype(np.float64)
+    level = np.percentile(blurred, sensor.exposure_percentile)
+    dn = blurred * (sensor.exposure_dn / level) if level > 0 else blurred
+    if rng is not None:
+        electrons_per_dn = sensor.full_well_e / 255.0
+        dn = rng.poisson(np.clip(dn, 0, None) * electrons_per_dn) / electrons_per_dn
+        dn = dn + rng.normal(0.0, sensor.read_noise_dn, dn.shape)
+    return np.clip(np.rint(dn), 0, 255).astype(np.uint8)
+
+
+def product_id(start_et: float, level: str) -> str:
+    """The OHRC file-name stem of an image starting at ``start_et``: ch2_ohr_n<r|c>p_..."""
+    utc = et_to_utc(start_et)
+    letter = {"raw": "r", "calibrated": "c"}[level]
+    return f"ch2_ohr_n{letter}p_{utc:%Y%m%dT%H%M%S}{utc.microsecond // 100:04d}_d_img_d18"
+
+
+def area_name(lat_deg: float) -> tuple[str, str]:
+    """(projection, area) as OHRC labels name them for a latitude."""
+    if lat_deg <= -60:
+        return "Polar stereographic", "South Pole"
+    if lat_deg >= 60:
+        return "Polar stereographic", "North Pole"
+    return "Equirectangular", "Equatorial"
+
+
+def make_label(geometry: ImageGeometry, camera: LinescanCamera, dem: DemSurface, level: str,
+               orbit_number: int, size_md5: tuple[int, str], path: Path) -> ProductLabel:
+    """The label record of a rendered image, its values taken from the truth camera."""
+    pid = product_id(geometry.start_time, level)
+    start = et_to_utc(geometry.start_time)
+    line, sample = 0.5 * geometry.lines, 0.5 * geometry.samples
+    centre = camera.image_to_ground_dem([line, line], [sample, sample + 1], dem)
+    position, velocity = camera.position_velocity(0.0)
+    sun_azimuth, sun_elev = azimuth_elevation(centre[0], camera.sun_position(0.0)[0])
+    corners = camera.image_to_ground_dem([0.0, 0.0, geometry.lines, geometry.lines],
+                                         [0.0, geometry.samples, geometry.samples, 0.0], dem)
+    lon, lat, _ = xyz_to_lonlat(corners)
+    projection, area = area_name(float(np.mean(lat)))
+    size, md5 = size_md5
+    return ProductLabel(
+        product_id=pid, label_path=path, label_format="pds4", processing_level=level,
+        start_utc=start,
+        stop_utc=start + timedelta(seconds=geometry.lines * geometry.line_time_s),
+        lines=geometry.lines, samples=geometry.samples, data_type="UnsignedByte",
+        offset_bytes=0, file_name=f"{pid}.img", file_size=size, md5=md5,
+        orbit_number=orbit_number, line_time_s=round(geometry.line_time_s, 10),
+        detector_pixel_width_m=round(PIXEL_PITCH_MM * 1e-3, 12),
+        focal_length_m=round(FOCAL_LENGTH_MM * 1e-3, 12),
+        altitude_m=round(float(np.linalg.norm(position[0]) - MOON_RADIUS_M), -1),
+        pixel_resolution_m=round(float(np.linalg.norm(centre[1] - centre[0])), 2),
+        roll_deg=round(geometry.roll_deg, 6), pitch_deg=round(geometry.pitch_deg, 6),
+        yaw_deg=round(geometry.yaw_deg, 6),
+        sun_azimuth_deg=round(float(sun_azimuth), 6), sun_elevation_deg=round(float(sun_elev), 6),
+        solar_incidence_deg=round(90.0 - float(sun_elev), 6),
+        orbit_direction="ascending" if velocity[0][2] > 0 else "descending",  # moving north
+        corners=tuple(Corner(float(a), float(o)) for a, o in zip(lat, lon)),
+        corners_source="refined", projection=projection, area=area,
+        job_id=f"OHRSYN{orbit_number:05d}{pid[-22:-12]}",
+    )
