@@ -152,6 +152,15 @@ def check_isd_matches_label(isd: Isd, label: ProductLabel, tolerance_s: float = 
         )
 
 
+def find_isd(label: ProductLabel) -> Path | None:
+    """The camera file next to the label: ``<id>.json`` or ``<id>_isd.json``, where id is the
+    label's file stem or the product id."""
+    folder = label.label_path.parent
+    stems = dict.fromkeys((label.label_path.stem, label.product_id))
+    candidates = (folder / f"{stem}{suffix}" for stem in stems for suffix in (".json", "_isd.json"))
+    return next((path for path in candidates if path.is_file()), None)
+
+
 def _get(obj: dict[str, Any], key: str) -> Any:
     if not isinstance(obj, dict) or key not in obj:
         raise CameraError(f"missing key {key!r}")

@@ -25,7 +25,7 @@ from pipeline.errors import GeometryError
 from pipeline.geodesy import ray_sphere
 
 _VELOCITY_STEP_S = 0.5  # central-difference step for the body rotation's rate
-_LINE_TOLERANCE = 1e-5  # ground_to_image convergence, pixels
+_LINE_TOLERANCE = 1e-7  # ground_to_image convergence, pixels
 _MAX_ITERATIONS = 30
 
 
@@ -153,8 +153,25 @@ class LinescanCamera:
         """Spacecraft positions (N, 3) m and unit look vectors (N, 3), body-fixed."""
         line, sample = np.broadcast_arrays(np.atleast_1d(np.asarray(line, dtype=float)),
                                            np.atleast_1d(np.asarray(sample, dtype=float)))
-        position, sensor_to_body = self.pose(self.time(line.ravel()))
+        position, sensor_to_body = self._poses_at_lines(line.ravel())
         return position, quat.rotate(sensor_to_body, self.sensor_looks(sample.ravel()))
+
+    def _poses_at_lines(self, line: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``pose`` at image lines. For many points on few lines (dense matching), the pose
+        is computed at the integer lines they span and interpolated linearly (position) and
+        by normalised linear quaternion interpolation: over one line (~0.2 ms) both differ
+        from the full model by far less than 1e-6 m and 1e-9 rad."""
+        first, last = np.floor(np.min(line)), np.floor(np.max(line)) + 1
+        if line.size < 64 or last - first + 1 > line.size / 4:
+            return self.pose(self.time(line))
+        positions, rotations = self.pose(self.time(np.arange(first, last + 1)))
+        index = (np.floor(line) - first).astype(int)
+        f = (line - np.floor(line))[:, None]
+        q0, q1 = rotations[index], rotations[index + 1]
+        q1 = np.where(np.sum(q0 * q1, axis=1, keepdims=True) < 0, -q1, q1)
+        q = q0 * (1 - f) + q1 * f
+        return (positions[index] * (1 - f) + positions[index + 1] * f,
+                q / np.linalg.norm(q, axis=1, keepdims=True))
 
     def sensor_looks(self, sample: np.ndarray) -> np.ndarray:
         """Unit look vectors (N, 3) of detector samples in the sensor frame (+Z boresight)."""
@@ -197,15 +214,18 @@ class LinescanCamera:
         residual = np.where(look[:, 2] > 0, det_line - self._detector_line, np.nan)
         return residual, sample
 
-    def ground_to_image(self, ground: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Image (line, sample) of body-fixed ground points (N, 3) m, to 1e-5 px.
+    def ground_to_image(self, ground: np.ndarray, initial_line: np.ndarray | None = None
+                        ) -> tuple[np.ndarray, np.ndarray]:
+        """Image (line, sample) of body-fixed ground points (N, 3) m, to 1e-7 px.
 
-        Solves for the line whose exposure sees the point on the detector (secant
-        iterations on the along-track residual). Raises GeometryError for points the
-        camera never sees in front of it.
+        Solves for the line whose exposure sees the point on the detector (chord
+        iterations on the along-track residual), from ``initial_line`` when known (e.g. an
+        observed line: then one or two iterations suffice). Raises GeometryError for points
+        the camera never sees in front of it.
         """
         ground = np.atleast_2d(np.asarray(ground, dtype=float))
-        line = np.full(len(ground), 0.5 * self.lines)
+        line = (np.full(len(ground), 0.5 * self.lines) if initial_line is None
+                else np.array(initial_line, dtype=float))
         # Chord iterations: the along-track residual's slope (detector lines per image
         # line) is measured once per point, then reused; it barely changes along a strip.
         r0, _ = self._detector_residual(line, ground)

@@ -289,3 +289,15 @@ def test_isd_matches_the_label_of_its_own_image(isd):
     full = dataclasses.replace(own, lines=FULL_LINES, samples=FULL_SAMPLES)
     with pytest.raises(CameraError, match="100 lines x 100 samples"):
         check_isd_matches_label(isd, full)
+
+
+def test_dense_look_vectors_agree_with_the_full_model(camera, mid_line):
+    """Many points on few lines take the interpolated-pose path; it matches point by point."""
+    rng = np.random.default_rng(12)
+    lines = rng.uniform(mid_line, mid_line + 300, 20000)
+    samples = rng.uniform(0, FULL_SAMPLES, 20000)
+    position, look = camera.look_vectors(lines, samples)
+    direct_position, rotation = camera.pose(camera.time(lines))
+    direct_look = quat.rotate(rotation, camera.sensor_looks(samples))
+    assert np.max(np.linalg.norm(position - direct_position, axis=1)) < 1e-6
+    assert np.max(np.linalg.norm(look - direct_look, axis=1)) < 1e-9

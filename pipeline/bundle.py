@@ -1,0 +1,171 @@
+"""Stage bundle: adjust both cameras and the tie points' ground positions together.
+
+Unknowns: per image an ``Adjustment`` (position offset and rotation, optionally drifting
+linearly in time), per tie point its body-fixed position. Residuals: reprojection errors
+(px) under a Cauchy loss of scale ~0.5 px, and priors that keep each camera near its
+supplied state. Solved by scipy's trust-region least squares with a sparse Jacobian, then
+tie points whose reprojection error is an outlier are dropped and the solve repeated.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.sparse import lil_matrix
+
+from pipeline.camera import Adjustment, LinescanCamera
+from pipeline.errors import GeometryError, OhrcError
+from pipeline.fileio import write_json
+from pipeline.product import Product
+from pipeline.stage import StageContext
+from pipeline.triangulation import midpoint
+
+PRIOR_SIGMAS = np.array([1000.0] * 3 + [10.0] * 3 + [1e-3] * 3 + [1e-5] * 3)
+"""Prior standard deviations of the 12 adjustment parameters (m, m/s, rad, rad/s)."""
+UNIT = np.array([1.0] * 6 + [1e-5] * 3 + [1e-7] * 3)
+"""Unknowns are solved in these units (about a metre on the ground each, from ~100 km), so
+that finite-difference steps of 1 mm are meaningful for every unknown alike."""
+DIFF_STEP = 1e-3
+LOSS_SCALE_PX = 0.5
+OUTLIER_PASSES = 1
+MAX_POINTS = 400
+"""Tie points used in the adjustment (a spatially even subset of the matches)."""
+MIN_OUTLIER_PX = 1.0
+
+
+def run(context: StageContext) -> dict:
+    spec = context.spec
+    cameras = [Product.open(spec[name]).camera for name in ("left", "right")]
+    ties = np.load(context.inputs["match"] / "tiepoints.npz")
+    subset = _even_subset(ties["left"], int(spec.get("bundle_max_points", MAX_POINTS)))
+    observations = [ties["left"][subset], ties["right"][subset]]
+    drift = bool(spec.get("bundle_drift", False))
+    points = initial_points(cameras, observations)
+    before = reprojection_errors(cameras, points, observations)
+    keep = np.ones(len(points), bool)
+    vectors = [np.zeros(12), np.zeros(12)]
+    for attempt in range(OUTLIER_PASSES + 1):
+        context.check_cancelled()
+        vectors, points[keep] = solve(cameras, [o[keep] for o in observations], points[keep],
+                                      vectors, drift, ("linear", "cauchy") if attempt == 0
+                                      else ("cauchy",))
+        adjusted = [c.with_adjustment(Adjustment.from_vector(v)) for c, v in zip(cameras, vectors)]
+        errors = reprojection_errors(adjusted, points, observations)
+        if attempt < OUTLIER_PASSES:
+            keep &= _inliers(errors, keep)
+        context.report((attempt + 1) / (OUTLIER_PASSES + 1))
+    if keep.sum() < 8:
+        raise OhrcError(f"bundle adjustment kept only {int(keep.sum())} tie points")
+    write_json({"left": vectors[0].tolist(), "right": vectors[1].tolist()},
+               context.out / "adjustments.json")
+    np.savez(context.out / "tiepoints.npz", left=observations[0][keep],
+             right=observations[1][keep], ground=points[keep])
+    return {"tie_points": int(keep.sum()), "removed_outliers": int((~keep).sum()),
+            "reprojection_rmse_before_px": _rms(before), "reprojection_rmse_after_px":
+            _rms(errors[keep]), "drift": drift,
+            "left_adjustment": vectors[0].tolist(), "right_adjustment": vectors[1].tolist()}
+
+
+def adjusted_cameras(bundle_dir: Path, spec: dict) -> list[LinescanCamera]:
+    """The two cameras with the bundle stage's adjustments applied."""
+    vectors = json.loads((bundle_dir / "adjustments.json").read_text())
+    return [Product.open(spec[name]).camera.with_adjustment(Adjustment.from_vector(vectors[name]))
+            for name in ("left", "right")]
+
+
+def initial_points(cameras: list[LinescanCamera], observations: list[np.ndarray]) -> np.ndarray:
+    """Ray-midpoint ground positions (N, 3) of the tie points with the given cameras."""
+    rays = [camera.look_vectors(obs[:, 0], obs[:, 1]) for camera, obs in zip(cameras, observations)]
+    points, _ = midpoint(rays[0][0], rays[0][1], rays[1][0], rays[1][1])
+    return points
+
+
+def reprojection_errors(cameras: list[LinescanCamera], points: np.ndarray,
+                        observations: list[np.ndarray]) -> np.ndarray:
+    """Per tie point, the larger of its two reprojection errors (px)."""
+    norms = []
+    for camera, obs in zip(cameras, observations):
+        line, sample = camera.ground_to_image(points, initial_line=obs[:, 0])
+        norms.append(np.hypot(line - obs[:, 0], sample - obs[:, 1]))
+    return np.maximum(*norms)
+
+
+def solve(cameras: list[LinescanCamera], observations: list[np.ndarray], points: np.ndarray,
+          vectors: list[np.ndarray], drift: bool, losses: tuple[str, ...] = ("linear", "cauchy")
+          ) -> tuple[list[np.ndarray], np.ndarray]:
+    """Least-squares solves with each loss in turn; returns the 12-vectors and the points."""
+    free = np.r_[0:3, 6:9] if not drift else np.arange(12)
+    n_cam, n = len(free), len(points)
+    origin = points.copy()
+
+    def unpack(x: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+        out = []
+        for i in range(2):
+            v = np.zeros(12)
+            v[free] = x[i * n_cam:(i + 1) * n_cam] * UNIT[free]
+            out.append(v)
+        return out, origin + x[2 * n_cam:].reshape(n, 3)
+
+    def residuals(x: np.ndarray) -> np.ndarray:
+        vecs, pts = unpack(x)
+        parts = []
+        for camera, vec, obs in zip(cameras, vecs, observations):
+            try:
+                adjusted = camera.with_adjustment(Adjustment.from_vector(vec))
+                line, sample = adjusted.ground_to_image(pts, initial_line=obs[:, 0])
+            except GeometryError:
+                line, sample = np.full(n, 1e6), np.full(n, 1e6)
+            parts += [line - obs[:, 0], sample - obs[:, 1]]
+        priors = [vec[free] / PRIOR_SIGMAS[free] for vec in vecs]
+        return np.concatenate(parts + priors)
+
+    x0 = np.concatenate([vectors[0][free] / UNIT[free], vectors[1][free] / UNIT[free],
+                         np.zeros(3 * n)])
+    # Plain least squares first: with every residual far beyond the Cauchy scale the robust
+    # cost is too flat to descend; the robust solve then starts near the optimum.
+    sparsity = _sparsity(n, n_cam)
+    for loss in losses:
+        x0 = least_squares(residuals, x0, jac_sparsity=sparsity, loss=loss,
+                           f_scale=LOSS_SCALE_PX, diff_step=DIFF_STEP, method="trf",
+                           max_nfev=50, x_scale="jac").x
+    return unpack(x0)
+
+
+def _sparsity(n: int, n_cam: int) -> lil_matrix:
+    """Which residuals depend on which unknowns: observations of image i on camera i and on
+    their point; priors on their camera."""
+    rows = 4 * n + 2 * n_cam
+    pattern = lil_matrix((rows, 2 * n_cam + 3 * n), dtype=int)
+    for i in range(2):
+        for component in range(2):
+            block = slice((2 * i + component) * n, (2 * i + component + 1) * n)
+            pattern[block, i * n_cam:(i + 1) * n_cam] = 1
+            for axis in range(3):
+                pattern[np.arange(block.start, block.stop), 2 * n_cam + 3 * np.arange(n) + axis] = 1
+        prior_rows = 4 * n + i * n_cam + np.arange(n_cam)
+        pattern[prior_rows, i * n_cam + np.arange(n_cam)] = 1
+    return pattern
+
+
+def _even_subset(points: np.ndarray, count: int) -> np.ndarray:
+    """Indices of at most ``count`` points spread evenly (a farthest-point sampling)."""
+    if len(points) <= count:
+        return np.arange(len(points))
+    chosen = [0]
+    distance = np.linalg.norm(points - points[0], axis=1)
+    for _ in range(count - 1):
+        chosen.append(int(np.argmax(distance)))
+        distance = np.minimum(distance, np.linalg.norm(points - points[chosen[-1]], axis=1))
+    return np.array(sorted(chosen))
+
+
+def _inliers(errors: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    median = np.median(errors[keep])
+    mad = 1.4826 * np.median(np.abs(errors[keep] - median))
+    return errors <= max(MIN_OUTLIER_PX, median + 3 * mad)
+
+
+def _rms(values: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(values))))

@@ -1,0 +1,127 @@
+"""Stage stereo: rectify the chips from the tie points, then dense NCC matching by tiles.
+
+Alignment choice: affine epipolar rectification from the bundle's tie points
+(``pipeline.rectify``). It needs no reference DTM (which would first have to be aligned to
+the images, kilometres away), keeps the chips at their native sampling, and over an ROI of
+a few thousand pixels leaves a row misalignment far below a pixel (reported), so the search
+is one-dimensional and as small as the relief's parallax.
+Tiles of rows, overlapping by the window's half-size, are matched independently (over a
+Dask client when the job has one); the result does not depend on the tiling.
+"""
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+
+from pipeline.crop import read_chip, write_chip
+from pipeline.errors import OhrcError
+from pipeline.ncc import match
+from pipeline.rectify import Rectification, apply, rectify, warp
+from pipeline.stage import StageContext, read_done
+
+TILE_ROWS = 512
+MAX_LEVELS = 512
+
+
+def run(context: StageContext) -> dict:
+    spec = context.spec
+    radius = int(spec.get("ncc_radius", 7))
+    min_score = float(spec.get("min_ncc", 0.5))
+    crop = context.inputs["crop"]
+    left, right = read_chip(crop / "left.tif"), read_chip(crop / "right.tif")
+    left_xy, right_xy = chip_tie_points(context.inputs["bundle"], crop)
+    rect = rectify(left_xy, right_xy, left.shape)
+    low, levels = search_range(rect, left_xy, right_xy, int(spec.get("disparity_margin_px", 6)))
+    right_matrix = rect.right.copy()
+    right_matrix[0, 2] -= low  # right rectified column u - low: levels start at 0
+    left_r = warp(left, rect.left, rect.width, rect.height)
+    right_r = warp(right, right_matrix, rect.width + levels + 2 * radius, rect.height)
+    disparity, score = match_tiles(left_r, right_r, levels, radius, min_score, context)
+    disparity = remove_speckles(disparity, int(spec.get("speckle_px", 100)))
+    write_chip(np.where(np.isfinite(disparity), disparity + low, np.nan).astype(np.float32),
+               context.out / "disparity.tif")
+    write_chip(score, context.out / "score.tif")
+    with open(context.out / "rectification.json", "w") as stream:
+        json.dump(rect.as_dict(), stream)
+    inside = np.isfinite(left_r)
+    valid = np.isfinite(disparity)
+    return {"levels": levels, "disparity_min": low, "ncc_radius": radius, "min_ncc": min_score,
+            "row_residual_px": rect.row_residual_px,
+            "valid_fraction": float(valid.sum() / max(inside.sum(), 1)),
+            "rectified_size": [rect.width, rect.height]}
+
+
+def chip_tie_points(bundle_dir, crop_dir) -> tuple[np.ndarray, np.ndarray]:
+    """The bundle's inlier tie points in chip (x, y), OpenCV convention."""
+    ties = np.load(bundle_dir / "tiepoints.npz")
+    windows = read_done(crop_dir)["figures"]
+    out = []
+    for name in ("left", "right"):
+        x0, y0 = windows[f"{name}_window"][:2]
+        line_sample = ties[name]
+        out.append(np.column_stack([line_sample[:, 1] - 0.5 - x0, line_sample[:, 0] - 0.5 - y0]))
+    return out[0], out[1]
+
+
+def search_range(rect: Rectification, left_xy: np.ndarray, right_xy: np.ndarray,
+                 margin_px: int) -> tuple[int, int]:
+    """First disparity and number of levels covering the tie points' disparities with a
+    margin (px) and a tenth of their spread."""
+    disparity = apply(rect.right, right_xy)[:, 0] - apply(rect.left, left_xy)[:, 0]
+    low, high = np.percentile(disparity, [0.5, 99.5])
+    pad = margin_px + 0.1 * (high - low)
+    first, last = int(np.floor(low - pad)), int(np.ceil(high + pad))
+    levels = last - first + 1
+    if levels > MAX_LEVELS:
+        raise OhrcError(f"the tie points' disparities span {levels} levels (more than "
+                        f"{MAX_LEVELS}): the relief is too strong for this window; use a "
+                        "smaller window or check the tie points")
+    return first, levels
+
+
+def match_tiles(left: np.ndarray, right: np.ndarray, levels: int, radius: int,
+                min_score: float, context: StageContext) -> tuple[np.ndarray, np.ndarray]:
+    """Disparity and score of the whole rectified pair, matched by row tiles."""
+    h = left.shape[0]
+    starts = list(range(0, h, TILE_ROWS))
+    disparity = np.full(left.shape, np.nan, np.float32)
+    score = np.full(left.shape, np.nan, np.float32)
+
+    def bounds(start: int) -> tuple[int, int]:
+        return max(0, start - radius), min(h, start + TILE_ROWS + radius)
+
+    def place(start: int, result) -> None:
+        lo, hi = bounds(start)
+        stop = min(h, start + TILE_ROWS)
+        disparity[start:stop] = result[0][start - lo:stop - lo]
+        score[start:stop] = result[1][start - lo:stop - lo]
+
+    if context.client is not None:
+        futures = [context.client.submit(_tile, left[slice(*bounds(s))], right[slice(*bounds(s))],
+                                         levels, radius, min_score, pure=False) for s in starts]
+        for i, (start, future) in enumerate(zip(starts, futures)):
+            context.check_cancelled()
+            place(start, future.result())
+            context.report((i + 1) / len(starts))
+    else:
+        for i, start in enumerate(starts):
+            context.check_cancelled()
+            lo, hi = bounds(start)
+            place(start, _tile(left[lo:hi], right[lo:hi], levels, radius, min_score))
+            context.report((i + 1) / len(starts))
+    return disparity, score
+
+
+def _tile(left: np.ndarray, right: np.ndarray, levels: int, radius: int, min_score: float):
+    result = match(left, right, levels, radius, min_score)
+    return result.disparity, result.score
+
+
+def remove_speckles(disparity: np.ndarray, max_size: int, max_step: float = 1.0) -> np.ndarray:
+    """Disparity with connected regions of fewer than ``max_size`` pixels (neighbours
+    within ``max_step`` levels) set invalid (OpenCV's filterSpeckles, in 1/16 levels)."""
+    fixed = np.where(np.isfinite(disparity), np.round(disparity * 16), -32768).astype(np.int16)
+    cv2.filterSpeckles(fixed, -32768, max_size, int(max_step * 16))
+    return np.where(fixed == -32768, np.nan, disparity).astype(np.float32)

@@ -1,0 +1,65 @@
+"""Accuracy of a stereo job's DEM against the synthetic truth.
+
+The DEM is first moved by one best-fit rigid transform (rotation and translation) onto the
+truth: found from the bundle's tie points, whose adjusted ground positions are paired with
+the same image points triangulated by the truth cameras (Kabsch). What remains is the
+stereo core's own error; the absolute geolocation is the align stage's job.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import rasterio
+from pyproj import CRS, Transformer
+
+from pipeline.bundle import initial_points
+from pipeline.camera import LinescanCamera, load_isd
+from pipeline.camera.surface import MOON_LONLAT, DemSurface
+from pipeline.constants import MOON_RADIUS_M
+from pipeline.geodesy import lonlat_to_xyz
+from pipeline.pds4 import read_label
+
+
+def kabsch(source: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation R and translation t minimising |R source + t - target| (N, 3 each)."""
+    cs, ct = source.mean(axis=0), target.mean(axis=0)
+    u, _, vt = np.linalg.svd((source - cs).T @ (target - ct))
+    sign = np.sign(np.linalg.det(vt.T @ u.T))
+    rotation = vt.T @ np.diag([1.0, 1.0, sign]) @ u.T
+    return rotation, ct - rotation @ cs
+
+
+def dem_errors(job_dir: Path, truth_dir: Path) -> dict[str, float]:
+    """NMAD, RMSE and bias (m) of the job's DEM against the truth DEM after the rigid
+    alignment, the number of cells compared, and the size of the alignment's shift (m);
+    ``truth_dir`` holds ``truth_dem.tif`` and the ``<id>_truth_isd.json`` cameras."""
+    job_dir, truth_dir = Path(job_dir), Path(truth_dir)
+    job = json.loads((job_dir / "job.json").read_text())
+    ties = np.load(job_dir / "30-bundle" / "tiepoints.npz")
+    cameras = [LinescanCamera(load_isd(truth_dir / f"{read_label(job[n]).product_id}_truth_isd.json"))
+               for n in ("left", "right")]
+    rotation, translation = kabsch(ties["ground"], initial_points(cameras, [ties["left"],
+                                                                             ties["right"]]))
+    moved = dem_points(job_dir / "60-grid" / "dem.tif") @ rotation.T + translation
+    truth = DemSurface.from_raster(truth_dir / "truth_dem.tif")
+    difference = np.linalg.norm(moved, axis=1) - MOON_RADIUS_M - truth.height_at_xyz(moved)
+    difference = difference[np.isfinite(difference)]
+    median = np.median(difference)
+    centre = ties["ground"].mean(axis=0)
+    return {"nmad_m": float(1.4826 * np.median(np.abs(difference - median))),
+            "rmse_m": float(np.sqrt(np.mean(difference ** 2))),
+            "bias_m": float(np.mean(difference)), "cells": int(difference.size),
+            "alignment_shift_m": float(np.linalg.norm(rotation @ centre + translation - centre))}
+
+
+def dem_points(path: Path) -> np.ndarray:
+    """Body-fixed points (N, 3) m of a DEM's valid cell centres."""
+    with rasterio.open(path) as src:
+        dem = src.read(1, masked=True)
+        rows, cols = np.nonzero(~np.ma.getmaskarray(dem))
+        xs, ys = rasterio.transform.xy(src.transform, rows, cols)
+        to_lonlat = Transformer.from_crs(CRS(src.crs), MOON_LONLAT, always_xy=True)
+    lon, lat = to_lonlat.transform(np.asarray(xs), np.asarray(ys))
+    return lonlat_to_xyz(lon, lat, dem.data[rows, cols].astype(float))
