@@ -16,6 +16,8 @@ from pipeline.stage import StageContext, read_done
 RATIO = 0.8
 RANSAC_PX = 1.5
 MIN_MATCHES = 30
+MAX_KEYPOINTS = 20000
+"""The strongest keypoints kept per chip (matching is approximate nearest neighbours)."""
 GRID = 8
 """Tie points are balanced over GRID x GRID cells of the left chip."""
 
@@ -44,12 +46,14 @@ def _windows(crop_dir: Path) -> dict[str, list[int]]:
 def tie_points(left: np.ndarray, right: np.ndarray, per_cell: int
                ) -> tuple[np.ndarray, np.ndarray, dict[str, int]]:
     """Matched (x, y) chip coordinates in each chip (OpenCV convention), and counts."""
-    sift = cv2.SIFT_create(contrastThreshold=0.01)
+    sift = cv2.SIFT_create(nfeatures=max(8 * per_cell * GRID * GRID, MAX_KEYPOINTS),
+                           contrastThreshold=0.01)
     images = [np.clip(chip * 255.0, 0, 255).astype(np.uint8) for chip in (left, right)]
     (kp1, d1), (kp2, d2) = (sift.detectAndCompute(image, None) for image in images)
     if d1 is None or d2 is None or len(kp1) < 2 or len(kp2) < 2:
         raise _too_few(0)
-    pairs = cv2.BFMatcher(cv2.NORM_L2).knnMatch(d1, d2, k=2)
+    flann = cv2.FlannBasedMatcher({"algorithm": 1, "trees": 4}, {"checks": 64})
+    pairs = flann.knnMatch(d1, d2, k=2)
     good = [(m, m.distance / n.distance) for m, n in (p for p in pairs if len(p) == 2)
             if m.distance < RATIO * n.distance]
     if len(good) < MIN_MATCHES:

@@ -70,7 +70,7 @@ def match(left: np.ndarray, right: np.ndarray, levels: int, radius: int,
     padded[:, :min(right.shape[1], padded.shape[1])] = right[:, :padded.shape[1]]
     mean_l, dev_l = window_stats(left, radius)
     mean_r, dev_r = window_stats(padded, radius)
-    inv_l, inv_r = (np.where(dev > MIN_DEVIATION, 1.0 / dev, 0.0).astype(np.float32)
+    inv_l, inv_r = (np.divide(1.0, dev, out=np.zeros_like(dev), where=dev > MIN_DEVIATION)
                     for dev in (dev_l, dev_r))
     mean_l, mean_r = (np.nan_to_num(m).astype(np.float32) for m in (mean_l, mean_r))
     disparity, score, consistent = _sweep(

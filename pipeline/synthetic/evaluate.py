@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import cv2
 import numpy as np
 import rasterio
 from pyproj import CRS, Transformer
@@ -18,7 +19,7 @@ from pipeline.bundle import initial_points
 from pipeline.camera import LinescanCamera, load_isd
 from pipeline.camera.surface import MOON_LONLAT, DemSurface
 from pipeline.constants import MOON_RADIUS_M
-from pipeline.geodesy import lonlat_to_xyz
+from pipeline.geodesy import lonlat_to_xyz, xyz_to_lonlat
 from pipeline.pds4 import read_label
 
 
@@ -48,10 +49,39 @@ def dem_errors(job_dir: Path, truth_dir: Path) -> dict[str, float]:
     difference = difference[np.isfinite(difference)]
     median = np.median(difference)
     centre = ties["ground"].mean(axis=0)
-    return {"nmad_m": float(1.4826 * np.median(np.abs(difference - median))),
+    return {"lit_coverage": lit_coverage(moved, truth_dir, truth),
+            "nmad_m": float(1.4826 * np.median(np.abs(difference - median))),
             "rmse_m": float(np.sqrt(np.mean(difference ** 2))),
             "bias_m": float(np.mean(difference)), "cells": int(difference.size),
             "alignment_shift_m": float(np.linalg.norm(rotation @ centre + translation - centre))}
+
+
+SHADOW_DN = 8
+"""Truth ortho values at or below this are cast shadow (its shadows are ~1 % of sunlit)."""
+
+
+def lit_coverage(points: np.ndarray, truth_dir: Path, truth: DemSurface) -> float:
+    """Fraction of the sunlit truth cells inside the DEM's footprint (the convex hull of its
+    aligned cells) that a DEM cell covers. The truth ortho has the left image's lighting."""
+    with rasterio.open(truth_dir / "ortho.tif") as src:
+        ortho = src.read(1)
+        to_cell = ~src.transform
+    lon, lat, _ = xyz_to_lonlat(points)
+    x, y = Transformer.from_crs(MOON_LONLAT, truth.crs, always_xy=True).transform(lon, lat)
+    col, row = to_cell @ (np.asarray(x), np.asarray(y))
+    covered = np.zeros(ortho.shape, bool)
+    inside = (row >= 0) & (col >= 0) & (row < ortho.shape[0]) & (col < ortho.shape[1])
+    covered[row[inside].astype(int), col[inside].astype(int)] = True
+    hull = np.zeros(ortho.shape, np.uint8)
+    corners = np.column_stack([col[inside], row[inside]]).astype(np.float32)
+    cv2.fillConvexPoly(hull, cv2.convexHull(corners).astype(np.int32), 1)
+    lit = (hull > 0) & (ortho > SHADOW_DN)
+    # DEM cells are coarser than truth cells: count a truth cell covered if a DEM cell lies
+    # within one DEM posting of it.
+    truth_cells_per_dem_cell = hull.sum() / max(len(points), 1)
+    radius = max(1, int(np.ceil(np.sqrt(truth_cells_per_dem_cell))))
+    grown = cv2.dilate(covered.astype(np.uint8), np.ones((2 * radius + 1,) * 2, np.uint8)) > 0
+    return float((grown & lit).sum() / max(lit.sum(), 1))
 
 
 def dem_points(path: Path) -> np.ndarray:

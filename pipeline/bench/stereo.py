@@ -1,0 +1,216 @@
+"""``ohrc bench stereo``: the crop-to-grid chain on a 2048 x 2048 ROI of a synthetic pair
+(sun 20 deg, B/H 0.6, GSD ~0.25 m), its accuracy against the truth, and the dense matcher
+beside OpenCV's StereoBM and StereoSGBM (and CNES Pandora when installed) on the same
+rectified pair, each timed and scored against the truth disparity."""
+from __future__ import annotations
+
+import json
+import resource
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from pipeline.camera import LinescanCamera, load_isd
+from pipeline.camera.surface import DemSurface
+from pipeline.crop import read_chip, write_chip
+from pipeline.ncc import match
+from pipeline.pds4 import read_label
+from pipeline.rectify import Rectification, apply, warp
+from pipeline.run import run_pipeline
+from pipeline.stage import read_done
+from pipeline.stereo import MIN_NCC, NCC_RADIUS
+from pipeline.synthetic.archive import Scenario, build_archive
+from pipeline.synthetic.evaluate import dem_errors
+from pipeline.synthetic.scenario import ImageSpec, PeriodSpec, SiteSpec
+from pipeline.synthetic.terrain import TerrainSpec
+
+ROI = 2048
+LEVELS, RADIUS = 64, 7
+
+
+def scenario() -> Scenario:
+    period = PeriodSpec(sun_elevation_deg=20.0, morning=True, altitude_m=100e3, ascending=True,
+                        images=(ImageSpec(0), ImageSpec(1, pitch_deg=8.0)),
+                        pair_b_over_h=(0, 1, 0.6))
+    site = SiteSpec("bench", 25.0, -13.0, TerrainSpec(size_m=760.0, posting_m=0.125, seed=5),
+                    (period,), lines=2300, samples=2200, nac=None)
+    return Scenario("stereo-bench", (site,), seed=5)
+
+
+def run(work: Path | None = None) -> dict:
+    """Build the pair, run the chain, score it; return the figures. The chain's timing is
+    that of its stages (``stage_seconds``), also when a reused job folder skips them."""
+    work = Path(work or tempfile.mkdtemp(prefix="ohrc-bench-stereo-"))
+    if not (work / "synthetic" / "manifest.json").is_file():  # a given work folder is reused
+        build_archive(scenario(), work / "synthetic")
+    labels = sorted((work / "synthetic" / "archive" / "bench").glob("*.xml"))
+    spec = {"left": str(labels[0]), "right": str(labels[1]),
+            "left_window": [76, 126, ROI, ROI]}
+    truth = work / "synthetic" / "truth" / "bench"
+    started = time.perf_counter()
+    results = run_pipeline(spec, work / "job")
+    chain_seconds = time.perf_counter() - started
+    figures = {"chain_seconds": sum(v["seconds"] for v in results.values()),
+               "wall_seconds": chain_seconds,
+               "peak_memory_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20,
+               "stage_seconds": {k: v["seconds"] for k, v in results.items()},
+               "bundle_rmse_before_px": results["bundle"]["figures"]["reprojection_rmse_before_px"],
+               "bundle_rmse_after_px": results["bundle"]["figures"]["reprojection_rmse_after_px"],
+               "triangulation_error_median_m":
+                   results["triangulate"]["figures"]["triangulation_error_median_m"],
+               "grid_points_per_second": results["triangulate"]["figures"]["points"]
+                   / results["grid"]["seconds"],
+               "dem": dem_errors(work / "job", truth),
+               "matchers": compare_matchers(work / "job", truth)}
+    return figures
+
+
+def compare_matchers(job: Path, truth: Path) -> dict:
+    """The matchers on the job's rectified pair over its disparity range (rounded up to a
+    multiple of 16 for OpenCV): Mpx/s, valid fraction, NMAD and bias (px) against the truth
+    disparity at sampled pixels, and the speed ratio to ours; plus our throughput at the
+    reference setting of 64 levels and a 15 x 15 window."""
+    levels = -(-read_done(job / "40-stereo")["figures"]["levels"] // 16) * 16
+    left, right, reference = _rectified_pair(job, truth, levels)
+    pixels = left.shape[0] * left.shape[1]
+    out = {}
+    started = time.perf_counter()
+    match(left, right[:, :left.shape[1] + LEVELS + 2 * RADIUS], LEVELS, RADIUS)
+    out["ohrc_ncc_64_levels_15x15"] = {"mpx_per_s": pixels / 1e6 / (time.perf_counter() - started)}
+    started = time.perf_counter()
+    ours = match(left, right, levels, NCC_RADIUS, MIN_NCC).disparity
+    out["ohrc_ncc"] = _score(ours, reference, pixels, time.perf_counter() - started)
+    # OpenCV matches its left image at x against its right image at x - d: give it our
+    # right image as its left one, so that its d is ours, indexed by our right pixel.
+    r8 = np.nan_to_num(right * 255).clip(0, 255).astype(np.uint8)
+    l8 = np.zeros_like(r8)
+    l8[:, :left.shape[1]] = np.nan_to_num(left * 255).clip(0, 255).astype(np.uint8)
+    for name, matcher in _opencv_matchers(levels).items():
+        started = time.perf_counter()
+        raw = matcher.compute(r8, l8)
+        seconds = time.perf_counter() - started
+        disparity = np.where(raw >= 0, raw / 16.0, np.nan)
+        out[name] = _score(_to_left_frame(disparity, left.shape), reference, pixels, seconds)
+    out.update(_pandora(left, right, reference, pixels, levels))
+    base = out["ohrc_ncc"]["mpx_per_s"]
+    for entry in out.values():
+        if "mpx_per_s" in entry:
+            entry["speed_ratio_to_ohrc"] = entry["mpx_per_s"] / base
+    return out
+
+
+def _rectified_pair(job: Path, truth: Path, levels: int) -> tuple[np.ndarray, np.ndarray, dict]:
+    """The stereo stage's rectified chips (levels starting at 0) and the truth disparity at
+    sampled left pixels: ((rows, cols), disparity)."""
+    rect = Rectification.from_dict(json.loads((job / "40-stereo" / "rectification.json").read_text()))
+    low = read_done(job / "40-stereo")["figures"]["disparity_min"]
+    right_matrix = rect.right.copy()
+    right_matrix[0, 2] -= low
+    left = warp(read_chip(job / "10-crop" / "left.tif"), rect.left, rect.width, rect.height)
+    right = warp(read_chip(job / "10-crop" / "right.tif"), right_matrix,
+                 rect.width + levels + 2 * RADIUS, rect.height)
+    rng = np.random.default_rng(0)
+    rows, cols = np.nonzero(np.isfinite(left))
+    pick = rng.choice(len(rows), size=min(20000, len(rows)), replace=False)
+    rows, cols = rows[pick], cols[pick]
+    spec = json.loads((job / "job.json").read_text())
+    windows = read_done(job / "10-crop")["figures"]
+    cameras = [LinescanCamera(load_isd(truth / f"{read_label(spec[n]).product_id}_truth_isd.json"))
+               for n in ("left", "right")]
+    dem = DemSurface.from_raster(truth / "truth_dem.tif")
+    x, y = rect.to_chip(rect.left, cols.astype(float), rows.astype(float))
+    x0, y0 = windows["left_window"][:2]
+    ground = cameras[0].image_to_ground_dem(y + 0.5 + y0, x + 0.5 + x0, dem)
+    ok = np.isfinite(ground[:, 0])
+    line, sample = cameras[1].ground_to_image(ground[ok])
+    rx0, ry0 = windows["right_window"][:2]
+    u_right = apply(right_matrix, np.column_stack([sample - 0.5 - rx0, line - 0.5 - ry0]))[:, 0]
+    return left, right, {"rows": rows[ok], "cols": cols[ok], "disparity": u_right - cols[ok]}
+
+
+PANDORA_PIPELINES = {
+    "pandora_zncc": {"matching_cost": {"matching_cost_method": "zncc", "window_size": 9,
+                                       "subpix": 1},
+                     "disparity": {"disparity_method": "wta", "invalid_disparity": "NaN"},
+                     "refinement": {"refinement_method": "vfit"},
+                     "validation": {"validation_method": "cross_checking_accurate"}},
+    "pandora_census_sgm": {"matching_cost": {"matching_cost_method": "census", "window_size": 5,
+                                             "subpix": 1},
+                           "optimization": {"optimization_method": "sgm",
+                                            "penalty": {"penalty_method": "sgm_penalty"}},
+                           "disparity": {"disparity_method": "wta", "invalid_disparity": "NaN"},
+                           "refinement": {"refinement_method": "vfit"},
+                           "validation": {"validation_method": "cross_checking_accurate"}},
+}
+
+
+def _pandora(left: np.ndarray, right: np.ndarray, truth: dict, pixels: int, levels: int
+             ) -> dict:
+    """CNES Pandora's ZNCC and census-SGM pipelines on the same pair (same disparity
+    convention as ours), timed without file input; skipped with the reason when absent."""
+    try:
+        import pandora
+        from pandora.check_configuration import check_conf
+        from pandora.img_tools import create_dataset_from_inputs
+        from pandora.state_machine import PandoraMachine
+    except ImportError as exc:
+        return {"pandora": {"skipped": f"pandora is not installed ({exc})"}}
+    folder = Path(tempfile.mkdtemp(prefix="ohrc-pandora-"))
+    padded = np.full(right.shape, np.nan, np.float32)
+    padded[:, :left.shape[1]] = left
+    write_chip(padded, folder / "left.tif")
+    write_chip(right, folder / "right.tif")
+    out = {}
+    for name, pipeline in PANDORA_PIPELINES.items():
+        user = {"input": {"left": {"img": str(folder / "left.tif"), "disp": [0, levels - 1],
+                                   "nodata": "NaN"},
+                          "right": {"img": str(folder / "right.tif"), "nodata": "NaN"}},
+                "pipeline": pipeline}
+        try:
+            machine = PandoraMachine()
+            config = check_conf(user, machine)
+            images = [create_dataset_from_inputs(input_config=config["input"][side])
+                      for side in ("left", "right")]
+            started = time.perf_counter()
+            result = pandora.run(machine, images[0], images[1], config)
+            seconds = time.perf_counter() - started
+        except Exception as exc:  # a missing plugin or an API change: say so, keep going
+            out[name] = {"skipped": f"{type(exc).__name__}: {exc}"}
+            continue
+        disparity = result[0]["disparity_map"].values[:, :left.shape[1]]
+        out[name] = _score(disparity.astype(np.float32), truth, pixels, seconds)
+    return out
+
+
+def _opencv_matchers(levels: int) -> dict:
+    bm = cv2.StereoBM_create(numDisparities=levels, blockSize=2 * NCC_RADIUS + 1)
+    sgbm = cv2.StereoSGBM_create(minDisparity=0, numDisparities=levels, blockSize=5,
+                                 P1=8 * 25, P2=32 * 25, uniquenessRatio=5,
+                                 mode=cv2.STEREO_SGBM_MODE_SGBM)
+    return {"opencv_stereobm": bm, "opencv_stereosgbm": sgbm}
+
+
+def _to_left_frame(disparity_right: np.ndarray, shape) -> np.ndarray:
+    """OpenCV's disparity is indexed by our right pixel; move each value to its left pixel."""
+    out = np.full(shape, np.nan, np.float32)
+    rows, cols = np.nonzero(np.isfinite(disparity_right))
+    d = disparity_right[rows, cols]
+    target = np.rint(cols - d).astype(int)
+    ok = (target >= 0) & (target < shape[1])
+    out[rows[ok], target[ok]] = d[ok]
+    return out
+
+
+def _score(disparity: np.ndarray, truth: dict, pixels: int, seconds: float) -> dict:
+    values = disparity[truth["rows"], truth["cols"]]
+    ok = np.isfinite(values)
+    difference = values[ok] - truth["disparity"][ok]
+    median = np.median(difference) if difference.size else np.nan
+    return {"mpx_per_s": pixels / 1e6 / seconds, "seconds": seconds,
+            "valid_fraction": float(np.isfinite(disparity).mean()),
+            "nmad_px": float(1.4826 * np.median(np.abs(difference - median)))
+            if difference.size else None,
+            "bias_px": float(median) if difference.size else None}
