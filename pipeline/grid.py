@@ -7,6 +7,7 @@ count, and an ortho image of the left chip.
 """
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numba
@@ -35,7 +36,9 @@ def run(context: StageContext) -> dict:
     radius = float(context.spec.get("search_radius_m") or 1.5 * posting)
     transform, shape = grid_for(x, y, posting)
     values = np.column_stack([h, error, intensity]).astype(np.float64)
+    started = time.perf_counter()
     sums, weights, counts = splat(x, y, values, transform, shape, radius)
+    splat_seconds = time.perf_counter() - started
     with np.errstate(invalid="ignore", divide="ignore"):
         means = sums / weights[..., None]
     empty = counts == 0
@@ -48,6 +51,7 @@ def run(context: StageContext) -> dict:
     ortho = np.where(empty, 0, np.clip(means[..., 2] * 254 + 1, 1, 255)).astype(np.uint8)
     write_cog(ortho, transform, crs, context.out / "ortho.tif", 0)
     return {"posting_m": posting, "search_radius_m": radius, "crs": crs,
+            "points_per_second": len(xyz) / splat_seconds,
             "size": [shape[1], shape[0]], "valid_fraction": float((~empty).mean()),
             "height_min_m": float(dem[~empty].min()), "height_max_m": float(dem[~empty].max())}
 
@@ -105,7 +109,7 @@ def write_cog(array: np.ndarray, transform: Affine, crs: str, path: Path,
     """A one-band Cloud Optimised GeoTIFF (GDAL's COG driver), written atomically."""
     profile = dict(driver="COG", width=array.shape[1], height=array.shape[0], count=1,
                    dtype=array.dtype.name, crs=crs, transform=transform, nodata=nodata,
-                   compress="deflate", blocksize=256)
+                   compress="zstd", level=1, blocksize=256)
     with atomic_path(path) as temporary:
         with rasterio.open(temporary, "w", **profile) as dst:
             dst.write(array, 1)

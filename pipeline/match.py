@@ -18,6 +18,7 @@ RANSAC_PX = 1.5
 MIN_MATCHES = 30
 MAX_KEYPOINTS = 20000
 """The strongest keypoints kept per chip (matching is approximate nearest neighbours)."""
+RANDOM_SEED = 20240816
 GRID = 8
 """Tie points are balanced over GRID x GRID cells of the left chip."""
 
@@ -46,6 +47,7 @@ def _windows(crop_dir: Path) -> dict[str, list[int]]:
 def tie_points(left: np.ndarray, right: np.ndarray, per_cell: int
                ) -> tuple[np.ndarray, np.ndarray, dict[str, int]]:
     """Matched (x, y) chip coordinates in each chip (OpenCV convention), and counts."""
+    cv2.setRNGSeed(RANDOM_SEED)  # RANSAC and FLANN's trees: the same tie points every run
     sift = cv2.SIFT_create(nfeatures=max(8 * per_cell * GRID * GRID, MAX_KEYPOINTS),
                            contrastThreshold=0.01)
     images = [np.clip(chip * 255.0, 0, 255).astype(np.uint8) for chip in (left, right)]

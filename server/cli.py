@@ -1,4 +1,4 @@
-"""The ``ohrc`` command line: ``demo``, ``serve``, ``ingest`` and ``synth``.
+"""The ``ohrc`` command line: ``demo``, ``serve``, ``ingest``, ``synth`` and ``pairs``.
 
 Results go to standard output (a readable table, or JSON with ``--json``), logs to standard
 error. Exit status 0 on success, 1 when some files failed, 2 when the command could not run.
@@ -19,8 +19,12 @@ from pipeline.errors import OhrcError
 from pipeline.synthetic.archive import build_archive
 from pipeline.synthetic.presets import PRESETS, preset
 from server.app import create_app
+from server.cli_pairs import add_pairs_command
+from server.cli_bench import add_bench_command
+from server.cli_run import add_run_command
 from server.db import make_engine, make_sessionmaker, upgrade_to_head
 from server.ingest import IngestPathError, IngestReport, ingest_paths
+from server.jobs.cli import add_worker_command
 from server.schemas import IngestReportOut
 from server.settings import Settings, SettingsError
 
@@ -32,6 +36,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(stream=sys.stderr, format="%(levelname)s %(name)s: %(message)s",
                         level=logging.INFO if args.verbose else logging.WARNING)
+    for handler in logging.getLogger().handlers:  # the job log keeps INFO; stderr follows -v
+        handler.setLevel(logging.INFO if args.verbose else logging.WARNING)
     try:
         return args.command(args)
     except (IngestPathError, SettingsError, OhrcError, OSError) as exc:
@@ -66,6 +72,11 @@ def build_parser() -> argparse.ArgumentParser:
     synth.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     synth.add_argument("--json", action="store_true", help="print the manifest as JSON")
     synth.set_defaults(command=cmd_synth)
+
+    add_pairs_command(commands, settings_from_args)
+    add_run_command(commands, settings_from_args)
+    add_bench_command(commands)
+    add_worker_command(commands, settings_from_args)
     return parser
 
 
@@ -73,6 +84,8 @@ def _add_server_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data-dir", help="data directory (default $OHRC_DATA_DIR or ./data)")
     parser.add_argument("--host", help="interface to listen on (default 127.0.0.1)")
     parser.add_argument("--port", type=int, help="port to listen on (default 8000)")
+    parser.add_argument("--no-worker", action="store_true",
+                        help="run no job worker in the server (jobs wait for `ohrc worker`)")
 
 
 def settings_from_args(args: argparse.Namespace) -> Settings:
@@ -125,7 +138,7 @@ def cmd_ingest(args: argparse.Namespace) -> int:
 
 def cmd_serve(args: argparse.Namespace) -> int:
     """``ohrc serve``: run the web application with uvicorn until interrupted."""
-    serve(settings_from_args(args))
+    serve(settings_from_args(args), worker=not args.no_worker)
     return 0
 
 
@@ -138,7 +151,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         build_archive(preset("demo"), settings.data_dir, progress=_progress)
     report = run_ingest(settings, [settings.data_dir / "archive"], settings.allowed_roots)
     print(format_report(report))
-    serve(settings)
+    serve(settings, worker=not args.no_worker)
     return 0
 
 
@@ -162,9 +175,10 @@ def _progress(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
 
 
-def serve(settings: Settings) -> None:
-    """Serve the application on the settings' host and port."""
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port)
+def serve(settings: Settings, worker: bool = True) -> None:
+    """Serve the application on the settings' host and port, with an embedded job worker
+    unless ``worker`` is false."""
+    uvicorn.run(create_app(settings, worker=worker), host=settings.host, port=settings.port)
 
 
 if __name__ == "__main__":

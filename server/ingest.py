@@ -13,6 +13,9 @@ What is read:
 - ``*.tif`` / ``*.tiff`` are reference DTMs (``pipeline.dtm.read_dtm_info``).
 - Other files are ignored, unless named on their own.
 
+A product added or updated gets its stereo pairs with its spatial neighbours recomputed
+(``server.pairs.update_pairs_for``) in its own transaction.
+
 Each product or DTM is one transaction, together with its report lines stored as ingestion
 events; a bad file changes nothing else. Re-ingesting reports "unchanged" when the label and
 camera have the same path and SHA-256 and the image the same path, size and mtime (DTMs: size
@@ -31,7 +34,7 @@ from pathlib import Path
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from pipeline.camera import check_isd_matches_label, load_isd
+from pipeline.camera import check_isd_matches_label, find_isd, load_isd
 from pipeline.dtm import read_dtm_info
 from pipeline.geodesy import lonlat_bbox
 from pipeline.errors import CameraError, ImageError, OhrcError
@@ -39,6 +42,7 @@ from pipeline.image import OhrcImage
 from pipeline.label import Corner, ProductLabel
 from pipeline.pds4 import read_label
 from server.models import Camera, IngestionEvent, Product, ReferenceDtm, utc_now
+from server.pairs import update_pairs_for
 
 log = logging.getLogger(__name__)
 
@@ -246,6 +250,7 @@ def ingest_label(session: Session, path: Path) -> list[ReportLine]:
     row = row or Product(id=label.product_id, ingested_at=utc_now())
     fill_product(row, label, files)
     session.add(row)
+    update_pairs_for(session, row)  # same transaction: neighbours only
     return product_lines(row, status)
 
 
@@ -306,15 +311,6 @@ def product_lines(row: Product, status: str) -> list[ReportLine]:
         lines.append(ReportLine(row.camera.isd_path, "camera", camera_status, row.id,
                                 "" if ok else row.camera.status))
     return lines
-
-
-def find_isd(label: ProductLabel) -> Path | None:
-    """The camera file next to the label: ``<id>.json`` or ``<id>_isd.json``, where id is the
-    label's file stem or the product id."""
-    folder = label.label_path.parent
-    stems = dict.fromkeys((label.label_path.stem, label.product_id))
-    candidates = (folder / f"{stem}{suffix}" for stem in stems for suffix in (".json", "_isd.json"))
-    return next((path for path in candidates if path.is_file()), None)
 
 
 def footprint_geojson(corners: Sequence[Corner] | None) -> str | None:

@@ -14,13 +14,16 @@ from datetime import datetime, timezone
 from sqlalchemy import (
     JSON,
     BigInteger,
+    Boolean,
     DateTime,
     Float,
     ForeignKey,
+    Index,
     Integer,
     MetaData,
     String,
     Text,
+    UniqueConstraint,
     and_,
     or_,
 )
@@ -190,6 +193,79 @@ class IngestionEvent(Base):
     message: Mapped[str] = mapped_column(Text)
 
 
+class Pair(Base):
+    """Two overlapping products and their stereo geometry over the centroid G of their
+    common footprint (every field of ``pipeline.pairs.PairFigures``); left is the earlier
+    acquisition, the box columns hold the common footprint's box. Angles in degrees,
+    lengths metres, areas square metres, times hours.
+
+    ``score``, ``candidate`` and ``recommended`` follow the criteria in ``pair_state``
+    (rescored when they change); the explanation of the score and the common footprint
+    polygon are derived when asked for (``server.pairs``). Listing filters and sorts run on
+    in-memory columns (``server.pair_listing``), hence no index beyond the keys.
+    """
+
+    __tablename__ = "pairs"
+    __table_args__ = (UniqueConstraint("left_id", "right_id"),
+                      {"sqlite_autoincrement": True})  # ids of removed pairs are not reused
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    left_id: Mapped[str] = mapped_column(
+        String(128), ForeignKey("products.id", ondelete="CASCADE"))
+    right_id: Mapped[str] = mapped_column(
+        String(128), ForeignKey("products.id", ondelete="CASCADE"), index=True)
+    geometry_source: Mapped[str] = mapped_column(String(8))  # "isd" or "label"
+    centroid_lon: Mapped[float] = mapped_column(Float)
+    centroid_lat: Mapped[float] = mapped_column(Float)
+    overlap_fraction: Mapped[float] = mapped_column(Float)
+    overlap_area_m2: Mapped[float] = mapped_column(Float)
+    baseline_m: Mapped[float] = mapped_column(Float)
+    height_m: Mapped[float] = mapped_column(Float)
+    b_over_h: Mapped[float] = mapped_column(Float)
+    convergence_deg: Mapped[float] = mapped_column(Float)
+    convergence_approx_deg: Mapped[float] = mapped_column(Float)
+    expected_precision_m: Mapped[float] = mapped_column(Float)
+    emission1_deg: Mapped[float] = mapped_column(Float)
+    emission2_deg: Mapped[float] = mapped_column(Float)
+    time_gap_hours: Mapped[float] = mapped_column(Float)
+    gsd1_m: Mapped[float] = mapped_column(Float)
+    gsd2_m: Mapped[float] = mapped_column(Float)
+    gsd_ratio: Mapped[float] = mapped_column(Float)
+    dem_posting_m: Mapped[float] = mapped_column(Float)
+    score: Mapped[float] = mapped_column(Float)
+    b_over_h_error: Mapped[float | None] = mapped_column(Float)
+    convergence_error_deg: Mapped[float | None] = mapped_column(Float)
+    incidence1_deg: Mapped[float | None] = mapped_column(Float)
+    incidence2_deg: Mapped[float | None] = mapped_column(Float)
+    incidence_diff_deg: Mapped[float | None] = mapped_column(Float)
+    sun_azimuth1_deg: Mapped[float | None] = mapped_column(Float)
+    sun_azimuth2_deg: Mapped[float | None] = mapped_column(Float)
+    sun_azimuth_diff_deg: Mapped[float | None] = mapped_column(Float)
+    sun_elevation_min_deg: Mapped[float | None] = mapped_column(Float)
+    phase1_deg: Mapped[float | None] = mapped_column(Float)
+    phase2_deg: Mapped[float | None] = mapped_column(Float)
+    orbit_gap: Mapped[int] = mapped_column(Integer)
+    candidate: Mapped[bool] = mapped_column(Boolean)
+    recommended: Mapped[bool] = mapped_column(Boolean)
+    computed_at: Mapped[datetime] = mapped_column(UtcDateTime)
+    lon_min: Mapped[float | None] = mapped_column(Float)  # box of the common footprint,
+    lon_max: Mapped[float | None] = mapped_column(Float)  # seam rule of LonLatBox
+    lat_min: Mapped[float | None] = mapped_column(Float)
+    lat_max: Mapped[float | None] = mapped_column(Float)
+
+
+class PairState(Base):
+    """One row (id 1): the pair criteria in force as a JSON object of
+    ``pipeline.pairs.PairCriteria`` fields (NULL: the defaults), and the pair table's
+    version, bumped in the transaction of every change to the table."""
+
+    __tablename__ = "pair_state"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    criteria: Mapped[dict | None] = mapped_column(JSON)
+    version: Mapped[int] = mapped_column(Integer)
+    updated_at: Mapped[datetime] = mapped_column(UtcDateTime)
+
 def bbox_overlaps(model: type[BBoxColumns], box: LonLatBox) -> ColumnElement[bool]:
     """SQL condition: the row's stored box overlaps ``box``, both under the seam rule.
 
@@ -205,3 +281,40 @@ def bbox_overlaps(model: type[BBoxColumns], box: LonLatBox) -> ColumnElement[boo
         )
     lat_ok = and_(model.lat_min <= box.lat_max, model.lat_max >= box.lat_min)
     return and_(model.lon_min.is_not(None), lon_ok, lat_ok)
+
+
+JOB_STATES = ("queued", "running", "succeeded", "failed", "cancelled")
+"""Job states; a job moves queued -> running -> one of the last three (retry: back to
+queued; a running job whose worker vanished: back to queued)."""
+
+
+class Job(Base):
+    """One pipeline run over a pair and its crop windows (DESIGN section 7); its folder is
+    ``<data dir>/jobs/<id>/``. ``spec`` is what the pipeline reads (``job.json``),
+    ``selection`` the stages to run (``FIRST..LAST``, None for all). ``progress`` is the
+    fraction of the job done, ``stage_progress`` the fraction of each stage."""
+
+    __tablename__ = "jobs"
+    __table_args__ = (Index("ix_jobs_state_created_at", "state", "created_at"),)
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    state: Mapped[str] = mapped_column(String(16))
+    left_id: Mapped[str] = mapped_column(String(128), index=True)  # no FK: jobs outlive rows
+    right_id: Mapped[str] = mapped_column(String(128), index=True)
+    pair_id: Mapped[int | None] = mapped_column(Integer, index=True)
+    spec: Mapped[dict] = mapped_column(JSON)
+    selection: Mapped[str | None] = mapped_column(String(64))
+    stage: Mapped[str | None] = mapped_column(String(32))
+    stage_started_at: Mapped[datetime | None] = mapped_column(UtcDateTime)
+    progress: Mapped[float] = mapped_column(Float)
+    stage_progress: Mapped[dict] = mapped_column(JSON)
+    attempts: Mapped[int] = mapped_column(Integer)  # claims by a worker
+    worker_id: Mapped[str | None] = mapped_column(String(128))
+    heartbeat_at: Mapped[datetime | None] = mapped_column(UtcDateTime)
+    cancel_requested: Mapped[bool] = mapped_column(Boolean)
+    error_stage: Mapped[str | None] = mapped_column(String(32))
+    error_message: Mapped[str | None] = mapped_column(Text)
+    dask_dashboard: Mapped[str | None] = mapped_column(Text)
+    created_at: Mapped[datetime] = mapped_column(UtcDateTime)
+    started_at: Mapped[datetime | None] = mapped_column(UtcDateTime)
+    finished_at: Mapped[datetime | None] = mapped_column(UtcDateTime)

@@ -5,10 +5,13 @@ Angles in degrees, longitudes 0..360 east, lengths in metres, times UTC.
 from __future__ import annotations
 
 import json
+from dataclasses import fields
 from datetime import datetime
-from typing import Any
+from typing import Any, get_type_hints
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, create_model, field_validator
+
+from pipeline.pairs import PairCriteria, PairFigures
 
 
 class CameraOut(BaseModel):
@@ -142,3 +145,77 @@ class HealthOut(BaseModel):
     status: str
     version: str
     products: int
+
+
+class ScoreTermOut(BaseModel):
+    """One named part of a pair's score: value 0..1, weight, contribution, reason."""
+
+    name: str
+    value: float
+    weight: float
+    contribution: float
+    reason: str
+
+
+class PairBase(BaseModel):
+    """Catalog state of a pair: its id and verdict under the criteria in force."""
+
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    score: float = Field(description="0..1, the sum of the terms' contributions")
+    candidate: bool = Field(description="passes every hard criterion")
+    recommended: bool = Field(description="a candidate with B/H in the recommended range")
+    flags: list[str] = Field(description="risks, one sentence each")
+
+
+def _pair_figure_fields() -> dict[str, Any]:
+    """The ``PairFigures`` fields, as a pair row returns them."""
+    return {name: (hint, ...) for name, hint in get_type_hints(PairFigures).items()}
+
+
+PairOut = create_model(
+    "PairOut", __base__=PairBase, __doc__="One stereo pair: every figure of "
+    "pipeline.pairs.PairFigures (degrees, metres, hours) and its verdict.",
+    **_pair_figure_fields())
+
+
+class PairDetailOut(PairOut):  # type: ignore[misc, valid-type]
+    """One pair with the explanation of its score and its common footprint."""
+
+    terms: list[ScoreTermOut]
+    rejections: list[str] = Field(description="the hard criteria it fails")
+    common_footprint: dict[str, Any] | None = Field(
+        description="GeoJSON Polygon (lon, lat); longitudes continuous across 0/360")
+
+
+class PairPage(BaseModel):
+    """One page of pairs and the number of pairs matching the filters."""
+
+    total: int
+    limit: int
+    offset: int
+    items: list[PairOut]  # type: ignore[valid-type]
+
+
+class PairCountsOut(BaseModel):
+    """Pairs in the table, candidates among them, recommended candidates."""
+
+    model_config = ConfigDict(from_attributes=True)
+
+    pairs: int
+    candidates: int
+    recommended: int
+
+
+class PairCriteriaOut(BaseModel):
+    """The pair criteria in force and the resulting counts."""
+
+    criteria: dict[str, float]
+    counts: PairCountsOut
+
+
+PairCriteriaIn = create_model(
+    "PairCriteriaIn", __config__=ConfigDict(extra="forbid"),
+    __doc__="Criteria to change (the others keep their values): fractions, degrees, days.",
+    **{f.name: (float | None, Field(None, ge=0)) for f in fields(PairCriteria)})

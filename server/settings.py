@@ -5,15 +5,18 @@
 - ``OHRC_ARCHIVE_ROOTS``: folders the server may read products from, separated by
   ``os.pathsep``; the data directory is always allowed too.
 - ``OHRC_HOST`` / ``OHRC_PORT``: where ``ohrc serve`` listens (default 127.0.0.1:8000).
+- Job queue, worker and Dask settings: ``server.jobs.config``.
 """
 from __future__ import annotations
 
 import os
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from fastapi import Request
+
+from server.jobs.config import JobSettings
 
 
 class SettingsError(ValueError):
@@ -29,6 +32,7 @@ class Settings:
     archive_roots: tuple[Path, ...] = ()
     host: str = "127.0.0.1"
     port: int = 8000
+    jobs: JobSettings = field(default_factory=JobSettings)
 
     @classmethod
     def from_env(
@@ -47,6 +51,7 @@ class Settings:
             archive_roots=tuple(Path(p).resolve() for p in roots.split(os.pathsep) if p),
             host=env.get("OHRC_HOST", "127.0.0.1"),
             port=int(port),
+            jobs=JobSettings.from_env(env),
         )
 
     @property

@@ -61,8 +61,7 @@ def run(work: Path | None = None) -> dict:
                "bundle_rmse_after_px": results["bundle"]["figures"]["reprojection_rmse_after_px"],
                "triangulation_error_median_m":
                    results["triangulate"]["figures"]["triangulation_error_median_m"],
-               "grid_points_per_second": results["triangulate"]["figures"]["points"]
-                   / results["grid"]["seconds"],
+               "grid_points_per_second": results["grid"]["figures"]["points_per_second"],
                "dem": dem_errors(work / "job", truth),
                "matchers": compare_matchers(work / "job", truth)}
     return figures

@@ -17,6 +17,9 @@ from server.db import make_engine, make_sessionmaker, upgrade_to_head
 from server.models import Base
 from server.settings import Settings, sqlite_url
 
+# The job tests' fixtures (both databases, the tiny archive catalogued):
+from jobs_support import catalog, database_url, job_settings, tiny_archive  # noqa: F401
+
 LUNAR_EQC = "+proj=eqc +R=1737400 +units=m +no_defs"
 LUNAR_SOUTH_POLE = "+proj=stere +lat_0=-90 +lon_0=0 +k=1 +x_0=0 +y_0=0 +R=1737400 +units=m +no_defs"
 

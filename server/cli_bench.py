@@ -1,0 +1,25 @@
+"""``ohrc bench NAME``: run a named benchmark; its figures go to stdout (JSON with --json)."""
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+from pathlib import Path
+
+BENCHMARKS = {"stereo": "pipeline.bench.stereo"}
+
+
+def add_bench_command(commands: argparse._SubParsersAction) -> None:
+    bench = commands.add_parser("bench", help="run a benchmark and print its figures")
+    bench.add_argument("benchmark", metavar="NAME", choices=sorted(BENCHMARKS),
+                       help=", ".join(sorted(BENCHMARKS)))
+    bench.add_argument("--work", metavar="DIR", help="work folder (default: a temporary one)")
+    bench.add_argument("--json", action="store_true", help="print only the figures as JSON")
+    bench.set_defaults(command=cmd_bench)
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    module = importlib.import_module(BENCHMARKS[args.benchmark])
+    figures = module.run(Path(args.work) if args.work else None)
+    print(json.dumps(figures) if args.json else json.dumps(figures, indent=2))
+    return 0

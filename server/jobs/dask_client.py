@@ -1,0 +1,66 @@
+"""The Dask client the heavy stages map their tiles over (DESIGN section 6).
+
+By default each worker starts a ``distributed.LocalCluster`` of its own: one single-threaded
+worker process per CPU core, each with an equal share of the machine's memory. With
+``OHRC_DASK_SCHEDULER=tcp://host:port`` it connects to that scheduler instead (a cluster
+started with ``dask scheduler`` / ``dask worker``, or with dask-jobqueue on SLURM or PBS).
+``OHRC_DASK_WORKERS=0`` disables Dask: stages then map their tiles serially.
+
+The job itself runs in a child process, which connects to the same scheduler by address
+(``connect``); results do not depend on where a tile ran.
+"""
+from __future__ import annotations
+
+import logging
+
+from distributed import Client, LocalCluster
+
+from server.jobs.config import JobSettings
+
+log = logging.getLogger(__name__)
+
+CONNECT_TIMEOUT_S = 30
+
+
+def get_client(settings: JobSettings) -> Client | None:
+    """A client of the configured scheduler, or of a new local cluster; None without Dask."""
+    if settings.dask_scheduler:
+        log.info("connecting to the Dask scheduler at %s", settings.dask_scheduler)
+        return connect(settings.dask_scheduler)
+    workers = settings.local_dask_workers
+    if workers == 0:
+        return None
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                           memory_limit="auto")
+    log.info("started a local Dask cluster of %d workers, dashboard %s", workers,
+             cluster.dashboard_link)
+    return Client(cluster, set_as_default=False)
+
+
+def connect(address: str) -> Client:
+    """A client of the scheduler at ``address``; raises OSError when it does not answer."""
+    try:
+        return Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+    except (OSError, TimeoutError) as exc:
+        raise OSError(f"no Dask scheduler answers at {address} ({exc}): start one, or unset "
+                      "OHRC_DASK_SCHEDULER to use a local cluster") from exc
+
+
+def close_client(client: Client | None) -> None:
+    """Close the client, and the local cluster it was given, if any."""
+    if client is None:
+        return
+    cluster = client.cluster
+    client.close()
+    if cluster is not None:
+        cluster.close()
+
+
+def scheduler_address(client: Client | None) -> str | None:
+    """The scheduler's address, for the job processes to connect to."""
+    return None if client is None else client.scheduler.address
+
+
+def dashboard_link(client: Client | None) -> str | None:
+    """The address of the Dask dashboard, shown in the job detail."""
+    return None if client is None else client.dashboard_link

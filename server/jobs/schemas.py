@@ -1,0 +1,100 @@
+"""Pydantic schemas of the job API (separate from the ``Job`` database model).
+
+Windows are <x, y, width, height> in full-image pixels (x counts samples, y lines, from 0);
+times are UTC; progress fractions run from 0 to 1.
+"""
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, StrictInt
+
+from server.models import JOB_STATES
+
+Window = Annotated[list[StrictInt], Field(min_length=4, max_length=4,
+                                         description="x, y, width, height (pixels)")]
+JobState = Literal[JOB_STATES]
+StageState = Literal["done", "running", "failed", "pending", "not selected"]
+
+
+class JobRequest(BaseModel):
+    """A job: the pair (two catalogued products, or a catalogued pair), crop windows,
+    pipeline parameters, an optional reference DTM and the stages to run."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    left: str | None = Field(None, description="product id of the left image")
+    right: str | None = Field(None, description="product id of the right image")
+    pair_id: int | None = Field(None, description="a catalogued pair (instead of left, right)")
+    left_window: Window
+    right_window: Window | None = Field(None, description="proposed by the pipeline if absent")
+    parameters: dict[str, Any] = Field(default_factory=dict,
+                                       description="pipeline parameters (see the pipeline)")
+    reference_dtm: int | str | None = Field(
+        None, description="id or path of a catalogued reference DTM")
+    stages: str | None = Field(None, description="FIRST..LAST, one stage, or all if absent")
+
+
+class JobOut(BaseModel):
+    """A job's state and progress."""
+
+    model_config = ConfigDict(from_attributes=True)
+
+    id: str
+    state: JobState
+    left_id: str
+    right_id: str
+    pair_id: int | None
+    selection: str | None
+    stage: str | None = Field(description="the stage running, or the last one that ran")
+    progress: float = Field(description="fraction of the selected stages done")
+    stage_progress: dict[str, float]
+    attempts: int
+    worker_id: str | None
+    heartbeat_at: datetime | None
+    cancel_requested: bool
+    error_stage: str | None
+    error_message: str | None
+    dask_dashboard: str | None
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+
+
+class StageOut(BaseModel):
+    """One stage of a job: its state, progress, timing and the figures of its done.json."""
+
+    name: str
+    folder: str
+    state: StageState
+    fraction: float
+    seconds: float | None = Field(description="run time of the finished stage, or so far")
+    finished: str | None
+    parameters: dict[str, Any] | None
+    figures: dict[str, Any] | None
+
+
+class JobDetail(JobOut):
+    """A job with its spec and its stages."""
+
+    spec: dict[str, Any]
+    stages: list[StageOut]
+
+
+class JobPage(BaseModel):
+    """One page of jobs (newest first) and the number of jobs matching the filters."""
+
+    total: int
+    limit: int
+    offset: int
+    items: list[JobOut]
+
+
+class ArtifactOut(BaseModel):
+    """A file of the job folder, relative to it, and where to download it."""
+
+    path: str
+    size: int
+    modified: datetime
+    url: str

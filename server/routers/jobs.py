@@ -1,0 +1,174 @@
+"""Jobs: submit (validated against the catalog before queueing), list, detail, live
+progress as server-sent events, cancel, retry, the log, and the artifacts (with HTTP range
+requests, for large rasters)."""
+from __future__ import annotations
+
+from datetime import datetime, timezone
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, HTTPException, Query, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import FileResponse, PlainTextResponse, Response, StreamingResponse
+from sqlalchemy import func, or_, select
+
+from server.db import SessionDep
+from server.jobs import queue
+from server.jobs.detail import job_detail
+from server.jobs.events import job_events
+from server.jobs.files import ArtifactError, job_folder, list_artifacts, resolve_artifact
+from server.jobs.runner import JobPipeline, default_pipeline
+from server.jobs.schemas import ArtifactOut, JobDetail, JobOut, JobPage, JobRequest, JobState
+from server.jobs.submit import JobRequestError, prepare
+from server.models import Job
+from server.settings import Settings, get_settings
+
+router = APIRouter(prefix="/api/jobs", tags=["jobs"])
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+
+
+def get_pipeline(request: Request) -> JobPipeline:
+    """The pipeline jobs run: ``app.state.job_pipeline``, by default ``pipeline.run``'s."""
+    if getattr(request.app.state, "job_pipeline", None) is None:
+        request.app.state.job_pipeline = default_pipeline()
+    return request.app.state.job_pipeline
+
+
+PipelineDep = Annotated[JobPipeline, Depends(get_pipeline)]
+
+
+def _wake_worker(request: Request) -> None:
+    worker = getattr(request.app.state, "job_worker", None)
+    if worker is not None:
+        worker.wake()
+
+
+def _job(session, job_id: str) -> Job:
+    job = session.get(Job, job_id, populate_existing=True)
+    if job is None:
+        raise HTTPException(404, f"no job {job_id!r}: list jobs with GET /api/jobs")
+    return job
+
+
+def _folder(settings: Settings, job_id: str):
+    try:
+        return job_folder(settings.data_dir, job_id)
+    except ArtifactError as exc:
+        raise HTTPException(404, str(exc)) from exc
+
+
+@router.post("", status_code=201, response_model=JobDetail)
+def submit_job(body: JobRequest, request: Request, session: SessionDep,
+               settings: SettingsDep, pipeline: PipelineDep) -> JobDetail:
+    """Queue a job; 422 naming the field when the pair, a window, the reference DTM, the
+    stages or a parameter is wrong (then nothing is queued)."""
+    try:
+        prepared = prepare(session, body, pipeline)
+    except JobRequestError as exc:
+        raise RequestValidationError([{"type": "value_error", "loc": ("body", *exc.loc),
+                                       "msg": str(exc), "input": None}]) from exc
+    job = queue.submit(session, prepared.spec, prepared.left_id, prepared.right_id,
+                       prepared.pair_id, prepared.selection)
+    _wake_worker(request)
+    return job_detail(job, _folder(settings, job.id), pipeline)
+
+
+@router.get("", response_model=JobPage)
+def list_jobs(
+    session: SessionDep,
+    state: Annotated[list[JobState] | None, Query(description="one or more states")] = None,
+    pair_id: int | None = None,
+    product: Annotated[str | None, Query(description="jobs of this product, either side")
+                       ] = None,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+    offset: Annotated[int, Query(ge=0)] = 0,
+) -> JobPage:
+    """Jobs matching the filters, newest first, with the total number of matches."""
+    query = select(Job)
+    if state:
+        query = query.where(Job.state.in_(state))
+    if pair_id is not None:
+        query = query.where(Job.pair_id == pair_id)
+    if product is not None:
+        query = query.where(or_(Job.left_id == product, Job.right_id == product))
+    total = session.scalar(select(func.count()).select_from(query.subquery())) or 0
+    rows = session.scalars(query.order_by(Job.created_at.desc(), Job.id).limit(limit)
+                           .offset(offset))
+    return JobPage(total=total, limit=limit, offset=offset,
+                   items=[JobOut.model_validate(row) for row in rows])
+
+
+@router.get("/{job_id}", response_model=JobDetail)
+def get_job(job_id: str, session: SessionDep, settings: SettingsDep,
+            pipeline: PipelineDep) -> JobDetail:
+    """State, current stage, progress overall and per stage, timings, each stage's figures
+    and the Dask dashboard address."""
+    return job_detail(_job(session, job_id), _folder(settings, job_id), pipeline)
+
+
+@router.get("/{job_id}/events")
+def job_event_stream(job_id: str, request: Request, session: SessionDep) -> Response:
+    """Live progress as server-sent events, until the job finishes."""
+    _job(session, job_id)
+    sessions = request.app.state.sessionmaker
+
+    def load() -> dict | None:
+        with sessions() as events_session:
+            job = events_session.get(Job, job_id)
+            return None if job is None else JobOut.model_validate(job).model_dump(mode="json")
+
+    return StreamingResponse(job_events(request, load), media_type="text/event-stream",
+                             headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
+
+
+@router.post("/{job_id}/cancel", response_model=JobOut)
+def cancel_job(job_id: str, session: SessionDep) -> JobOut:
+    """Cancel a queued job now, or stop a running one at its next tile (within seconds);
+    409 for a finished job."""
+    _job(session, job_id)
+    try:
+        return JobOut.model_validate(queue.cancel(session, job_id))
+    except queue.JobStateError as exc:
+        raise HTTPException(409, str(exc)) from exc
+
+
+@router.post("/{job_id}/retry", response_model=JobOut)
+def retry_job(job_id: str, request: Request, session: SessionDep) -> JobOut:
+    """Queue a failed or cancelled job again; it resumes after its finished stages."""
+    _job(session, job_id)
+    try:
+        job = queue.retry(session, job_id)
+    except queue.JobStateError as exc:
+        raise HTTPException(409, str(exc)) from exc
+    _wake_worker(request)
+    return JobOut.model_validate(job)
+
+
+@router.get("/{job_id}/log", response_class=PlainTextResponse)
+def job_log(job_id: str, session: SessionDep, settings: SettingsDep) -> Response:
+    """The job's log.txt (empty before the job starts); accepts Range to read the tail."""
+    _job(session, job_id)
+    path = _folder(settings, job_id) / "log.txt"
+    if not path.is_file():
+        return PlainTextResponse("")
+    return FileResponse(path, media_type="text/plain; charset=utf-8")
+
+
+@router.get("/{job_id}/artifacts", response_model=list[ArtifactOut])
+def job_artifacts(job_id: str, session: SessionDep, settings: SettingsDep) -> list[ArtifactOut]:
+    """The finished files of the job folder, by path."""
+    _job(session, job_id)
+    return [ArtifactOut(path=a.path, size=a.size, url=f"/api/jobs/{job_id}/artifacts/{a.path}",
+                        modified=datetime.fromtimestamp(a.modified, timezone.utc))
+            for a in list_artifacts(_folder(settings, job_id))]
+
+
+@router.get("/{job_id}/artifacts/{path:path}")
+def job_artifact(job_id: str, path: str, session: SessionDep,
+                 settings: SettingsDep) -> FileResponse:
+    """Download one artifact; HTTP range requests return 206 with the bytes asked for."""
+    _job(session, job_id)
+    try:
+        file = resolve_artifact(settings.data_dir, _folder(settings, job_id), path)
+    except ArtifactError as exc:
+        raise HTTPException(404, str(exc)) from exc
+    return FileResponse(file, filename=file.name)
