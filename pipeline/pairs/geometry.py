@@ -12,14 +12,13 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from pipeline.constants import MOON_RADIUS_M
+from pipeline.constants import orbital_period_s
 from pipeline.geodesy import xyz_to_lonlat
 from pipeline.pairs.footprints import common_footprints, corner_vectors
 from pipeline.pairs.label_model import NOMINAL_ALTITUDE_M, label_poses
 from pipeline.pairs.states import view_states
 from pipeline.pairs.view import View, ViewStates
 from pipeline.stereo_geometry import illumination, pair_geometry_arrays
-from pipeline.synthetic.moon import GM_MOON_M3_S2
 
 DEM_POSTING_FACTOR = 1.0
 """Expected DEM posting as a multiple of the coarser image's GSD at G (the source study
@@ -198,8 +197,3 @@ def _columns(ground: np.ndarray, first: ViewStates, second: ViewStates) -> dict[
     lon, lat, _ = xyz_to_lonlat(ground)
     columns["centroid_lon"], columns["centroid_lat"] = lon, lat
     return columns
-
-
-def orbital_period_s(altitude_m: np.ndarray | float) -> np.ndarray | float:
-    """Period (s) of a circular lunar orbit at altitudes (m) above the reference sphere."""
-    return 2 * np.pi * np.sqrt((MOON_RADIUS_M + altitude_m) ** 3 / GM_MOON_M3_S2)

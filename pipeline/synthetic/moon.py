@@ -14,7 +14,6 @@ from scipy.spatial.transform import Rotation
 
 AU_M = 1.495978707e11
 DAY_S = 86400.0
-GM_MOON_M3_S2 = 4.9028e12
 ROTATION_RATE_DEG_DAY = 13.17635815
 """Sidereal rotation of the prime meridian (IAU 2015), degrees per day."""
 

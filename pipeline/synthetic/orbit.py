@@ -14,10 +14,10 @@ import numpy as np
 from scipy.optimize import brentq
 from scipy.spatial.transform import Rotation
 
-from pipeline.constants import MOON_RADIUS_M
+from pipeline.constants import GM_MOON_M3_S2, MOON_RADIUS_M
 from pipeline.errors import OhrcError
 from pipeline.geodesy import lonlat_to_xyz
-from pipeline.synthetic.moon import GM_MOON_M3_S2, body_rotation
+from pipeline.synthetic.moon import body_rotation
 
 
 @dataclass(frozen=True)

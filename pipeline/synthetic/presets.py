@@ -2,8 +2,12 @@
 ``paper`` (the five regions of the source study, for benchmarks)."""
 from __future__ import annotations
 
+import math
+
+from pipeline.constants import MOON_RADIUS_M, orbital_period_s
 from pipeline.errors import OhrcError
 from pipeline.synthetic.archive import Scenario
+from pipeline.synthetic.moon import DAY_S, ROTATION_RATE_DEG_DAY
 from pipeline.synthetic.scenario import ImageSpec, NacSpec, PeriodSpec, SiteSpec
 from pipeline.synthetic.terrain import TerrainSpec
 
@@ -73,12 +77,7 @@ def paper(seed: int = 0) -> Scenario:
 def _pass_gap(lat_deg: float, altitude_m: float, b_over_h: float) -> int:
     """Orbits between the two passes: the largest gap whose cross-track baseline alone stays
     below the target B/H (pitch supplies the rest)."""
-    import math
-
-    from pipeline.constants import MOON_RADIUS_M
-    from pipeline.synthetic.moon import DAY_S, GM_MOON_M3_S2, ROTATION_RATE_DEG_DAY
-
-    period = 2 * math.pi * math.sqrt((MOON_RADIUS_M + altitude_m) ** 3 / GM_MOON_M3_S2)
+    period = float(orbital_period_s(altitude_m))
     shift = math.radians(ROTATION_RATE_DEG_DAY * period / DAY_S) * MOON_RADIUS_M \
         * math.cos(math.radians(lat_deg))
     return max(1, int(b_over_h * altitude_m / shift))
