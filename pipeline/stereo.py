@@ -25,7 +25,7 @@ NCC_RADIUS = 4
 """Default matching window 9 x 9 (2.25 m at 0.25 m GSD): on the synthetic benchmark it keeps
 crater rims sharper than 15 x 15 (NMAD 0.14 m against 0.17 m, RMSE 0.27 against 0.71 m)."""
 MIN_NCC = 0.7
-TILE_ROWS = 512
+TILE_ROWS = 128
 MAX_LEVELS = 512
 
 

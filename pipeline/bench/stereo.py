@@ -63,7 +63,8 @@ def run(work: Path | None = None) -> dict:
                    results["triangulate"]["figures"]["triangulation_error_median_m"],
                "grid_points_per_second": results["grid"]["figures"]["points_per_second"],
                "dem": dem_errors(work / "job", truth),
-               "matchers": compare_matchers(work / "job", truth)}
+               "matchers": compare_matchers(work / "job", truth),
+               "dask_stereo": dask_scaling(work / "job")}
     return figures
 
 
@@ -213,3 +214,44 @@ def _score(disparity: np.ndarray, truth: dict, pixels: int, seconds: float) -> d
             "nmad_px": float(1.4826 * np.median(np.abs(difference - median)))
             if difference.size else None,
             "bias_px": float(median) if difference.size else None}
+
+
+def _warm_up(levels: int) -> None:
+    noise = np.random.default_rng(0).random((64, 64 + levels + 2 * NCC_RADIUS), np.float32)
+    match(noise[:, :64], noise, levels, NCC_RADIUS, MIN_NCC)
+
+
+def dask_scaling(job: Path, workers: tuple[int, ...] = (1, 2)) -> dict:
+    """Throughput of the stereo stage's tile matching over local Dask clusters of one and
+    two single-threaded worker processes (numba limited to one thread each), on the job's
+    rectified pair; the disparities must equal the serial result."""
+    import os
+
+    from distributed import Client, LocalCluster
+
+    from pipeline.stage import StageContext
+    from pipeline.stereo import match_tiles
+
+    levels = read_done(job / "40-stereo")["figures"]["levels"]
+    left, right, _ = _rectified_pair(job, job.parent / "synthetic" / "truth" / "bench", levels)
+    pixels = left.shape[0] * left.shape[1]
+    out, reference = {}, None
+    os.environ["NUMBA_NUM_THREADS"] = "1"  # read by the worker processes at start
+    for count in workers:
+        with LocalCluster(n_workers=count, threads_per_worker=1, processes=True) as cluster, \
+                Client(cluster) as client:
+            context = StageContext({}, job, job, {}, client=client)
+            client.run(_warm_up, levels)  # load the compiled kernel in every worker
+            started = time.perf_counter()
+            disparity, _ = match_tiles(left, right, levels, NCC_RADIUS, MIN_NCC, context)
+            seconds = time.perf_counter() - started
+        if reference is None:
+            reference = disparity
+        out[f"{count}_workers"] = {"mpx_per_s": pixels / 1e6 / seconds, "seconds": seconds,
+                                   "identical": bool(np.array_equal(disparity, reference,
+                                                                    equal_nan=True))}
+    os.environ.pop("NUMBA_NUM_THREADS")
+    first = out[f"{workers[0]}_workers"]["mpx_per_s"]
+    for entry in out.values():
+        entry["speedup"] = entry["mpx_per_s"] / first
+    return out
