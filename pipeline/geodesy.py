@@ -110,3 +110,36 @@ def lonlat_bbox(lons: Sequence[float], lats: Sequence[float]) -> LonLatBox:
         lat_min=float(lat.min()),
         lat_max=float(lat.max()),
     )
+
+
+def local_crs(lon_deg: float, lat_deg: float) -> str:
+    """PROJ string of the local stereographic projection centred on a site (DESIGN 5)."""
+    return (f"+proj=stere +lat_0={lat_deg:.9f} +lon_0={lon_deg:.9f} +k=1 +x_0=0 +y_0=0 "
+            f"+R={MOON_RADIUS_M:.0f} +units=m +no_defs")
+
+
+@dataclass(frozen=True)
+class LocalFrame:
+    """The local stereographic frame of a site: x east, y north (m), h above the sphere.
+
+    Equal to PROJ's ``+proj=stere +lat_0 +lon_0 +k=1 +R=1737400``: a body-fixed point whose
+    unit vector has components (e, n, u) in the site's east-north-up basis maps to
+    x = 2R e / (1 + u), y = 2R n / (1 + u).
+    """
+
+    basis: np.ndarray  # (3, 3) rows east, north, up at the site centre (body-fixed)
+
+    @classmethod
+    def at(cls, lon_deg: float, lat_deg: float) -> "LocalFrame":
+        return cls(enu_basis(lonlat_to_xyz(lon_deg, lat_deg)))
+
+    def to_local(self, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(x, y, h) metres of body-fixed points (N, 3)."""
+        r = np.linalg.norm(xyz, axis=-1)
+        e, n, u = (self.basis @ (np.asarray(xyz).T / r)).reshape(3, -1)
+        return 2 * MOON_RADIUS_M * e / (1 + u), 2 * MOON_RADIUS_M * n / (1 + u), r - MOON_RADIUS_M
+
+    def direction_enu(self, origin: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """Unit vector from origin to target (body-fixed) in the site's ENU basis."""
+        d = np.asarray(target, dtype=float).reshape(3) - np.asarray(origin).reshape(3)
+        return self.basis @ (d / np.linalg.norm(d))

@@ -16,10 +16,8 @@ import rasterio
 from affine import Affine
 
 from pipeline.fileio import atomic_path
-from pipeline.geodesy import xyz_to_lonlat
+from pipeline.geodesy import LocalFrame, local_crs, xyz_to_lonlat
 from pipeline.stage import StageContext
-from pipeline.synthetic.render import LocalFrame
-from pipeline.synthetic.terrain import local_crs
 
 NODATA = -3.4028226550889045e38
 

@@ -24,13 +24,13 @@ from pipeline.camera.isd_writer import write_isd
 from pipeline.camera.surface import DemSurface, bilinear
 from pipeline.errors import OhrcError
 from pipeline.fileio import write_json
-from pipeline.geodesy import lonlat_to_xyz
+from pipeline.geodesy import LocalFrame, lonlat_to_xyz
 from pipeline.pds4_writer import write_image, write_label
 from pipeline.synthetic.cameras import CameraErrors, Jitter, make_isd
 from pipeline.synthetic.photometry import radiance
 from pipeline.synthetic.products import SensorSpec, form_image, make_label, product_id
 from pipeline.synthetic.reference import write_geotiff, write_nac_dtm
-from pipeline.synthetic.render import LocalFrame, trace
+from pipeline.synthetic.render import trace
 from pipeline.synthetic.scenario import (PlannedImage, SiteSpec, check_coverage, geometry_of,
                                          plan_site)
 from pipeline.synthetic.terrain import Terrain, make_terrain

@@ -3,11 +3,10 @@ shadows, optical blur, photon and read noise, 8-bit quantisation.
 
 Every pixel's ray (from the truth camera, at the pixel centre) is followed to its first
 intersection with the terrain; the pixel takes the terrain's radiance there. Terrain grids
-are in the site's local stereographic projection (``LocalFrame``), heights above the sphere.
+are in the site's local stereographic projection (``pipeline.geodesy.LocalFrame``),
+heights above the sphere.
 """
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numba
 import numpy as np
@@ -15,38 +14,11 @@ from scipy.ndimage import maximum_filter
 
 from pipeline.camera import LinescanCamera
 from pipeline.constants import MOON_RADIUS_M
-from pipeline.geodesy import enu_basis, lonlat_to_xyz
+from pipeline.geodesy import LocalFrame
 from pipeline.synthetic.terrain import Terrain
 
 BLOCK = 8
 """Cells per side of the blocks whose maximum height lets rays skip empty space."""
-
-
-@dataclass(frozen=True)
-class LocalFrame:
-    """The local stereographic frame of a site: x east, y north (m), h above the sphere.
-
-    Equal to PROJ's ``+proj=stere +lat_0 +lon_0 +k=1 +R=1737400``: a body-fixed point whose
-    unit vector has components (e, n, u) in the site's east-north-up basis maps to
-    x = 2R e / (1 + u), y = 2R n / (1 + u).
-    """
-
-    basis: np.ndarray  # (3, 3) rows east, north, up at the site centre (body-fixed)
-
-    @classmethod
-    def at(cls, lon_deg: float, lat_deg: float) -> "LocalFrame":
-        return cls(enu_basis(lonlat_to_xyz(lon_deg, lat_deg)))
-
-    def to_local(self, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(x, y, h) metres of body-fixed points (N, 3)."""
-        r = np.linalg.norm(xyz, axis=-1)
-        e, n, u = (self.basis @ (np.asarray(xyz).T / r)).reshape(3, -1)
-        return 2 * MOON_RADIUS_M * e / (1 + u), 2 * MOON_RADIUS_M * n / (1 + u), r - MOON_RADIUS_M
-
-    def direction_enu(self, origin: np.ndarray, target: np.ndarray) -> np.ndarray:
-        """Unit vector from origin to target (body-fixed) in the site's ENU basis."""
-        d = np.asarray(target, dtype=float).reshape(3) - np.asarray(origin).reshape(3)
-        return self.basis @ (d / np.linalg.norm(d))
 
 
 def trace(camera: LinescanCamera, terrain: Terrain, frame: LocalFrame,

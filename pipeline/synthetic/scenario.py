@@ -17,7 +17,7 @@ from scipy.optimize import brentq
 from pipeline.camera import LinescanCamera
 from pipeline.constants import MOON_RADIUS_M
 from pipeline.errors import OhrcError
-from pipeline.geodesy import azimuth_elevation, enu_basis, lonlat_to_xyz
+from pipeline.geodesy import LocalFrame, azimuth_elevation, lonlat_to_xyz
 from pipeline.stereo_geometry import PairGeometry, pair_geometry
 from pipeline.synthetic.cameras import ImageGeometry, make_isd
 from pipeline.synthetic.moon import DAY_S, ROTATION_RATE_DEG_DAY, body_rotation, sun_position
@@ -151,9 +151,8 @@ def check_coverage(images: list[PlannedImage]) -> None:
     for image in images:
         site = image.site
         corners = LinescanCamera(make_isd(image.geometry)).footprint()
-        frame_basis = enu_basis(lonlat_to_xyz(site.lon_deg, site.lat_deg))
-        local = (frame_basis @ (corners / np.linalg.norm(corners, axis=1)[:, None]).T)
-        reach = float(np.max(np.abs(2 * MOON_RADIUS_M * local[:2] / (1 + local[2]))))
+        x, y, _ = LocalFrame.at(site.lon_deg, site.lat_deg).to_local(corners)
+        reach = float(np.max(np.abs(np.concatenate([x, y]))))
         needed = 2 * (reach + COVERAGE_MARGIN_M)
         if needed > site.terrain.size_m:
             raise OhrcError(f"{site.name}: the terrain ({site.terrain.size_m:.0f} m) does not "

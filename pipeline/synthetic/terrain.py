@@ -1,7 +1,7 @@
 """Truth terrain of a synthetic site: fractal relief, a crater population, boulders, albedo.
 
 The terrain is a grid in the site's local stereographic projection (x east, y north,
-metres; ``local_crs``), heights in metres above the 1737.4 km sphere, posted at
+metres; ``pipeline.geodesy.local_crs``), heights in metres above the 1737.4 km sphere, posted at
 ``posting_m`` (at most GSD/2). Pixel-centre convention of GDAL (transform at the corner).
 """
 from __future__ import annotations
@@ -13,17 +13,11 @@ import numpy as np
 from affine import Affine
 from scipy import fft
 
-from pipeline.constants import MOON_RADIUS_M
 from pipeline.errors import OhrcError
+from pipeline.geodesy import local_crs
 
 EQUILIBRIUM_SFD = 10 ** -1.1
 """Coefficient c of the equilibrium crater population N(>D) = c D^-2 per m^2 (D in m)."""
-
-
-def local_crs(lon_deg: float, lat_deg: float) -> str:
-    """PROJ string of the local stereographic projection centred on a site (DESIGN 5)."""
-    return (f"+proj=stere +lat_0={lat_deg:.9f} +lon_0={lon_deg:.9f} +k=1 +x_0=0 +y_0=0 "
-            f"+R={MOON_RADIUS_M:.0f} +units=m +no_defs")
 
 
 @dataclass(frozen=True)

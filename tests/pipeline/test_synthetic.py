@@ -15,7 +15,7 @@ from affine import Affine
 from pipeline.camera import LinescanCamera, check_isd_matches_label, load_isd
 from pipeline.camera.surface import DemSurface
 from pipeline.errors import OhrcError
-from pipeline.geodesy import lonlat_to_xyz
+from pipeline.geodesy import LocalFrame, local_crs, lonlat_to_xyz
 from pipeline.image import OhrcImage
 from pipeline.pds4 import read_label
 from pipeline.stereo_geometry import pair_geometry
@@ -24,9 +24,9 @@ from pipeline.synthetic.cameras import ImageGeometry, make_isd
 from pipeline.synthetic.orbit import aim, polar_orbit_over
 from pipeline.synthetic.photometry import cast_shadows, radiance
 from pipeline.synthetic.presets import paper, preset, tiny
-from pipeline.synthetic.render import LocalFrame, trace
+from pipeline.synthetic.render import trace
 from pipeline.synthetic.scenario import ImageSpec, geometry_of, plan_site
-from pipeline.synthetic.terrain import Terrain, TerrainSpec, crater_rim, local_crs
+from pipeline.synthetic.terrain import Terrain, TerrainSpec, crater_rim
 
 
 @pytest.fixture(scope="module")
