@@ -23,7 +23,8 @@ STAGES = [
     Stage("match", "20-match", ("max_tie_points",), match.run, needs=("crop",)),
     Stage("bundle", "30-bundle", ("left", "right", "bundle_drift", "bundle_max_points"), bundle.run,
           needs=("match",)),
-    Stage("stereo", "40-stereo", ("ncc_radius", "min_ncc", "disparity_margin_px", "speckle_px"),
+    Stage("stereo", "40-stereo", ("matcher", "ncc_radius", "min_ncc", "disparity_margin_px",
+                                  "speckle_px"),
           stereo.run, needs=("crop", "bundle")),
     Stage("triangulate", "50-triangulate", ("left", "right"), triangulate.run,
           needs=("crop", "bundle", "stereo")),
@@ -35,11 +36,13 @@ PARAMETERS: dict[str, type | tuple[type, ...]] = {
     "ground_height_m": (int, float), "geolocation_tolerance_m": (int, float),
     "reference_dtm": str,
     "max_tie_points": int, "bundle_drift": bool, "bundle_max_points": int, "stages": str,
-    "ncc_radius": int, "min_ncc": (int, float), "disparity_margin_px": int, "speckle_px": int,
+    "matcher": str, "ncc_radius": int, "min_ncc": (int, float), "disparity_margin_px": int,
+    "speckle_px": int,
     "posting_m": (int, float), "search_radius_m": (int, float),
 }
 """Optional spec entries and their types."""
 REQUIRED = ("left", "right", "left_window")
+MATCHERS = ("ncc", "sgbm")
 
 
 def validate_spec(spec: dict[str, Any]) -> dict[str, Any]:
@@ -64,6 +67,8 @@ def validate_spec(spec: dict[str, Any]) -> dict[str, Any]:
         if value is not None and (not isinstance(value, kind) or isinstance(value, bool)
                                   and kind is not bool):
             raise OhrcError(f"{name} must be {_type_name(kind)}, got {value!r}")
+    if out.get("matcher") not in (None, *MATCHERS):
+        raise OhrcError(f"matcher must be one of {', '.join(MATCHERS)}, got {out['matcher']!r}")
     crop.Window.of(out["left_window"], "left_window")
     if out.get("right_window") is not None:
         crop.Window.of(out["right_window"], "right_window")

@@ -42,7 +42,14 @@ def run(context: StageContext) -> dict:
     right_matrix[0, 2] -= low  # right rectified column u - low: levels start at 0
     left_r = warp(left, rect.left, rect.width, rect.height)
     right_r = warp(right, right_matrix, rect.width + levels + 2 * radius, rect.height)
-    disparity, score = match_tiles(left_r, right_r, levels, radius, min_score, context)
+    matcher = spec.get("matcher") or "ncc"
+    if matcher == "sgbm":
+        disparity = sgbm_disparity(left_r, right_r, levels)
+        score = np.where(np.isfinite(disparity), 1.0, np.nan).astype(np.float32)
+    elif matcher == "ncc":
+        disparity, score = match_tiles(left_r, right_r, levels, radius, min_score, context)
+    else:
+        raise OhrcError(f"matcher must be ncc or sgbm, got {matcher!r}")
     disparity = remove_speckles(disparity, int(spec.get("speckle_px", 100)))
     write_chip(np.where(np.isfinite(disparity), disparity + low, np.nan).astype(np.float32),
                context.out / "disparity.tif")
@@ -51,7 +58,8 @@ def run(context: StageContext) -> dict:
         json.dump(rect.as_dict(), stream)
     inside = np.isfinite(left_r)
     valid = np.isfinite(disparity)
-    return {"levels": levels, "disparity_min": low, "ncc_radius": radius, "min_ncc": min_score,
+    return {"matcher": matcher, "levels": levels, "disparity_min": low, "ncc_radius": radius,
+            "min_ncc": min_score,
             "row_residual_px": rect.row_residual_px,
             "valid_fraction": float(valid.sum() / max(inside.sum(), 1)),
             "rectified_size": [rect.width, rect.height]}
@@ -121,6 +129,36 @@ def match_tiles(left: np.ndarray, right: np.ndarray, levels: int, radius: int,
 def _tile(left: np.ndarray, right: np.ndarray, levels: int, radius: int, min_score: float):
     result = match(left, right, levels, radius, min_score)
     return result.disparity, result.score
+
+
+def sgbm_disparity(left: np.ndarray, right: np.ndarray, levels: int) -> np.ndarray:
+    """OpenCV's semi-global matcher (5 x 5 blocks, left-right check) in our convention."""
+    levels16 = -(-levels // 16) * 16
+    matcher = cv2.StereoSGBM_create(minDisparity=0, numDisparities=levels16, blockSize=5,
+                                    P1=8 * 25, P2=32 * 25, uniquenessRatio=5,
+                                    disp12MaxDiff=1, mode=cv2.STEREO_SGBM_MODE_SGBM)
+    return opencv_disparity(matcher, left, right, levels16)
+
+
+def opencv_disparity(matcher, left: np.ndarray, right: np.ndarray, levels16: int) -> np.ndarray:
+    """An OpenCV stereo matcher on a rectified pair, in our convention (left x matches right
+    x + d, d in [0, levels16)); NaN where it found no match. OpenCV matches its left image
+    at x with its right image at x - d, so it is given our right image as its left one,
+    and each disparity is moved from its right pixel to its left pixel."""
+    width = max(right.shape[1], left.shape[1] + levels16)
+    ours_right = np.zeros((right.shape[0], width), np.uint8)
+    ours_right[:, :right.shape[1]] = np.nan_to_num(right * 255).clip(0, 255)
+    ours_left = np.zeros_like(ours_right)
+    ours_left[:, :left.shape[1]] = np.nan_to_num(left * 255).clip(0, 255)
+    raw = matcher.compute(ours_right, ours_left)
+    by_right = np.where(raw >= 0, raw / 16.0, np.nan)
+    out = np.full(left.shape, np.nan, np.float32)
+    rows, cols = np.nonzero(np.isfinite(by_right))
+    d = by_right[rows, cols]
+    target = np.rint(cols - d).astype(int)
+    keep = (target >= 0) & (target < left.shape[1])
+    out[rows[keep], target[keep]] = d[keep]
+    return np.where(np.isfinite(left), out, np.nan).astype(np.float32)
 
 
 def remove_speckles(disparity: np.ndarray, max_size: int, max_step: float = 1.0) -> np.ndarray:

@@ -21,7 +21,7 @@ from pipeline.pds4 import read_label
 from pipeline.rectify import Rectification, apply, warp
 from pipeline.run import run_pipeline
 from pipeline.stage import read_done
-from pipeline.stereo import MIN_NCC, NCC_RADIUS
+from pipeline.stereo import MIN_NCC, NCC_RADIUS, opencv_disparity, sgbm_disparity
 from pipeline.synthetic.archive import Scenario, build_archive
 from pipeline.synthetic.evaluate import dem_errors
 from pipeline.synthetic.scenario import ImageSpec, PeriodSpec, SiteSpec
@@ -83,17 +83,12 @@ def compare_matchers(job: Path, truth: Path) -> dict:
     started = time.perf_counter()
     ours = match(left, right, levels, NCC_RADIUS, MIN_NCC).disparity
     out["ohrc_ncc"] = _score(ours, reference, pixels, time.perf_counter() - started)
-    # OpenCV matches its left image at x against its right image at x - d: give it our
-    # right image as its left one, so that its d is ours, indexed by our right pixel.
-    r8 = np.nan_to_num(right * 255).clip(0, 255).astype(np.uint8)
-    l8 = np.zeros_like(r8)
-    l8[:, :left.shape[1]] = np.nan_to_num(left * 255).clip(0, 255).astype(np.uint8)
-    for name, matcher in _opencv_matchers(levels).items():
+    bm = cv2.StereoBM_create(numDisparities=levels, blockSize=2 * NCC_RADIUS + 1)
+    for name, run_matcher in (("opencv_stereobm", lambda: opencv_disparity(bm, left, right, levels)),
+                              ("opencv_stereosgbm", lambda: sgbm_disparity(left, right, levels))):
         started = time.perf_counter()
-        raw = matcher.compute(r8, l8)
-        seconds = time.perf_counter() - started
-        disparity = np.where(raw >= 0, raw / 16.0, np.nan)
-        out[name] = _score(_to_left_frame(disparity, left.shape), reference, pixels, seconds)
+        disparity = run_matcher()
+        out[name] = _score(disparity, reference, pixels, time.perf_counter() - started)
     out.update(_pandora(left, right, reference, pixels, levels))
     base = out["ohrc_ncc"]["mpx_per_s"]
     for entry in out.values():
@@ -182,25 +177,6 @@ def _pandora(left: np.ndarray, right: np.ndarray, truth: dict, pixels: int, leve
             continue
         disparity = result[0]["disparity_map"].values[:, :left.shape[1]]
         out[name] = _score(disparity.astype(np.float32), truth, pixels, seconds)
-    return out
-
-
-def _opencv_matchers(levels: int) -> dict:
-    bm = cv2.StereoBM_create(numDisparities=levels, blockSize=2 * NCC_RADIUS + 1)
-    sgbm = cv2.StereoSGBM_create(minDisparity=0, numDisparities=levels, blockSize=5,
-                                 P1=8 * 25, P2=32 * 25, uniquenessRatio=5,
-                                 mode=cv2.STEREO_SGBM_MODE_SGBM)
-    return {"opencv_stereobm": bm, "opencv_stereosgbm": sgbm}
-
-
-def _to_left_frame(disparity_right: np.ndarray, shape) -> np.ndarray:
-    """OpenCV's disparity is indexed by our right pixel; move each value to its left pixel."""
-    out = np.full(shape, np.nan, np.float32)
-    rows, cols = np.nonzero(np.isfinite(disparity_right))
-    d = disparity_right[rows, cols]
-    target = np.rint(cols - d).astype(int)
-    ok = (target >= 0) & (target < shape[1])
-    out[rows[ok], target[ok]] = d[ok]
     return out
 
 

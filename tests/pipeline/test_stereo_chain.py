@@ -133,12 +133,26 @@ def test_unmatched_images_fail_in_the_match_stage_with_the_count(labels, tmp_pat
     assert "stage match failed" in (tmp_path / "job" / "log.txt").read_text()
 
 
+def test_sgbm_matcher_option(job, archive, labels, tmp_path):
+    job_dir, _ = job
+    spec = {"left": str(labels[0]), "right": str(labels[1]), "left_window": FULL,
+            "matcher": "sgbm"}
+    for folder in ("10-crop", "20-match", "30-bundle"):
+        shutil.copytree(job_dir / folder, tmp_path / folder)
+    results = run_pipeline(spec, tmp_path)
+    assert results["stereo"]["figures"]["matcher"] == "sgbm"
+    errors = dem_errors(tmp_path, archive / "truth" / "tiny")
+    assert errors["nmad_m"] < 0.3 and results["grid"]["figures"]["valid_fraction"] > 0.8
+
+
 def test_spec_validation_names_the_field(labels):
     base = {"left": str(labels[0]), "right": str(labels[1]), "left_window": FULL}
     with pytest.raises(OhrcError, match="unknown job parameter"):
         validate_spec({**base, "colour": "red"})
     with pytest.raises(OhrcError, match="posting_m must be a number"):
         validate_spec({**base, "posting_m": "fine"})
+    with pytest.raises(OhrcError, match="matcher must be one of ncc, sgbm"):
+        validate_spec({**base, "matcher": "census"})
     with pytest.raises(OhrcError, match="right: no file"):
         validate_spec({**base, "right": "/nowhere.xml"})
 
