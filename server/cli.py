@@ -14,6 +14,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import uvicorn
+from sqlalchemy import func, select
 
 from pipeline.errors import OhrcError
 from pipeline.synthetic.archive import build_archive
@@ -24,6 +25,8 @@ from server.cli_bench import add_bench_command
 from server.cli_run import add_run_command
 from server.db import make_engine, make_sessionmaker, upgrade_to_head
 from server.ingest import IngestPathError, IngestReport, ingest_paths
+from server.models import Product
+from server.pairs import count_pairs, rebuild_pairs
 from server.jobs.cli import add_worker_command
 from server.schemas import IngestReportOut
 from server.settings import Settings, SettingsError
@@ -97,13 +100,18 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
 
 def run_ingest(settings: Settings, paths: Sequence[str | Path],
                roots: Sequence[Path]) -> IngestReport:
-    """Migrate the catalog database and ingest ``paths`` into it."""
+    """Migrate the catalog database and ingest ``paths`` into it; a catalog with products
+    but no pair table yet (made before pairs were ranked) gets its pairs built."""
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     upgrade_to_head(settings.database_url)
     engine = make_engine(settings.database_url)
     try:
         with make_sessionmaker(engine)() as session:
-            return ingest_paths(session, paths, roots)
+            report = ingest_paths(session, paths, roots)
+            if count_pairs(session).pairs == 0 and session.scalar(
+                    select(func.count()).select_from(Product)) > 1:
+                rebuild_pairs(session)
+            return report
     finally:
         engine.dispose()
 

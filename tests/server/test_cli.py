@@ -94,3 +94,20 @@ def test_synth_tiny_archive_is_ingested_whole(tmp_path: Path):
 def test_synth_refuses_an_unknown_preset(tmp_path: Path):
     result = ohrc("synth", str(tmp_path / "x"), "--preset", "huge")
     assert result.returncode == 2 and "invalid choice" in result.stderr
+
+
+def test_ingest_builds_the_pairs_of_a_catalog_made_before_pairs(tmp_path: Path):
+    from pipeline.synthetic.archive import build_archive
+    from pipeline.synthetic.presets import tiny
+
+    build_archive(tiny(), tmp_path / "synthetic")
+    data_dir = tmp_path / "data"
+    archive = str(tmp_path / "synthetic" / "archive")
+    assert ohrc("ingest", archive, "--data-dir", str(data_dir)).returncode == 0
+    assert table_rows(data_dir)["pairs"] == 3
+    engine = make_engine(sqlite_url(data_dir / "catalog.sqlite"))
+    with engine.begin() as connection:  # as an older catalog: products, no pairs
+        connection.execute(Base.metadata.tables["pairs"].delete())
+    engine.dispose()
+    assert ohrc("ingest", archive, "--data-dir", str(data_dir)).returncode == 0
+    assert table_rows(data_dir)["pairs"] == 3
