@@ -20,7 +20,7 @@ from pipeline.errors import OhrcError
 from pipeline.fileio import atomic_path
 from pipeline.geodesy import enu_basis, xyz_to_lonlat
 from pipeline.product import Product, Window
-from pipeline.stage import StageContext
+from pipeline.stage import StageContext, read_done
 
 log = logging.getLogger("ohrc.pipeline")
 
@@ -81,6 +81,12 @@ def ground_height(spec: dict) -> float:
         if heights.count():
             return float(np.ma.median(heights))
     return 0.0
+
+
+def crop_windows(crop_dir: Path) -> dict[str, Window]:
+    """The windows a finished crop stage used, by image ("left", "right")."""
+    figures = read_done(crop_dir)["figures"]
+    return {name: Window.of(figures[f"{name}_window"]) for name in ("left", "right")}
 
 
 def normalise(chip: np.ndarray) -> tuple[np.ndarray, float, float]:

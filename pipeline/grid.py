@@ -17,6 +17,7 @@ from affine import Affine
 
 from pipeline.fileio import atomic_path
 from pipeline.geodesy import LocalFrame, local_crs, xyz_to_lonlat
+from pipeline.pds4 import read_label
 from pipeline.stage import StageContext
 
 NODATA = -3.4028226550889045e38
@@ -56,8 +57,6 @@ def run(context: StageContext) -> dict:
 
 def default_posting(spec: dict) -> float:
     """The coarser of the two images' GSDs (label pixel resolution), 0.25 m if unknown."""
-    from pipeline.pds4 import read_label
-
     resolutions = [read_label(spec[name]).pixel_resolution_m for name in ("left", "right")]
     return max((r for r in resolutions if r), default=0.25)
 

@@ -4,14 +4,12 @@ Tie points are saved in full-image CSM coordinates (line, sample; pixel centres 
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 import cv2
 import numpy as np
 
-from pipeline.crop import read_chip
+from pipeline.crop import crop_windows, read_chip
 from pipeline.errors import OhrcError
-from pipeline.stage import StageContext, read_done
+from pipeline.stage import StageContext
 
 RATIO = 0.8
 RANSAC_PX = 1.5
@@ -26,22 +24,14 @@ GRID = 8
 def run(context: StageContext) -> dict:
     crop = context.inputs["crop"]
     left, right = read_chip(crop / "left.tif"), read_chip(crop / "right.tif")
-    windows = _windows(crop)
+    windows = crop_windows(crop)
     per_cell = int(context.spec.get("max_tie_points", 1000)) // (GRID * GRID) or 1
     xy_left, xy_right, found = tie_points(left, right, per_cell)
-    offsets = [np.array(windows[name][:2], float) for name in ("left", "right")]
-    # OpenCV's pixel (0, 0) is the centre of the first pixel; CSM's is (0.5, 0.5).
-    left_ls = np.column_stack([xy_left[:, 1], xy_left[:, 0]]) + offsets[0][::-1] + 0.5
-    right_ls = np.column_stack([xy_right[:, 1], xy_right[:, 0]]) + offsets[1][::-1] + 0.5
+    left_ls = np.column_stack(windows["left"].to_image(xy_left[:, 0], xy_left[:, 1]))
+    right_ls = np.column_stack(windows["right"].to_image(xy_right[:, 0], xy_right[:, 1]))
     np.savez(context.out / "tiepoints.npz", left=left_ls, right=right_ls)
     return {"keypoint_matches": found["ratio"], "after_ransac": found["ransac"],
             "tie_points": len(left_ls)}
-
-
-def _windows(crop_dir: Path) -> dict[str, list[int]]:
-    """The crop windows the crop stage used (its done.json figures)."""
-    figures = read_done(crop_dir)["figures"]
-    return {"left": figures["left_window"], "right": figures["right_window"]}
 
 
 def tie_points(left: np.ndarray, right: np.ndarray, per_cell: int

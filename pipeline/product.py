@@ -47,6 +47,15 @@ class Window:
     def as_list(self) -> list[int]:
         return [self.x, self.y, self.width, self.height]
 
+    def to_image(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """CSM image (line, sample) of chip points (x, y) in OpenCV's convention (the first
+        chip pixel's centre at 0, 0)."""
+        return np.asarray(y) + self.y + 0.5, np.asarray(x) + self.x + 0.5
+
+    def to_chip(self, line: np.ndarray, sample: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Chip (x, y), OpenCV convention, of CSM image points (inverse of ``to_image``)."""
+        return np.asarray(sample) - self.x - 0.5, np.asarray(line) - self.y - 0.5
+
     def corners(self) -> tuple[np.ndarray, np.ndarray]:
         """CSM (line, sample) of the window's four outer corners: UL, UR, LR, LL."""
         lines = np.array([self.y, self.y, self.y + self.height, self.y + self.height], float)

@@ -11,15 +11,16 @@ Dask client when the job has one); the result does not depend on the tiling.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import cv2
 import numpy as np
 
-from pipeline.crop import read_chip, write_chip
+from pipeline.crop import crop_windows, read_chip, write_chip
 from pipeline.errors import OhrcError
 from pipeline.ncc import match
 from pipeline.rectify import Rectification, apply, rectify, warp
-from pipeline.stage import StageContext, read_done
+from pipeline.stage import StageContext
 
 NCC_RADIUS = 4
 """Default matching window 9 x 9 (2.25 m at 0.25 m GSD): on the synthetic benchmark it keeps
@@ -38,8 +39,7 @@ def run(context: StageContext) -> dict:
     left_xy, right_xy = chip_tie_points(context.inputs["bundle"], crop)
     rect = rectify(left_xy, right_xy, left.shape)
     low, levels = search_range(rect, left_xy, right_xy, int(spec.get("disparity_margin_px", 6)))
-    right_matrix = rect.right.copy()
-    right_matrix[0, 2] -= low  # right rectified column u - low: levels start at 0
+    right_matrix = right_for_levels(rect, low)
     left_r = warp(left, rect.left, rect.width, rect.height)
     right_r = warp(right, right_matrix, rect.width + levels + 2 * radius, rect.height)
     matcher = spec.get("matcher") or "ncc"
@@ -65,16 +65,19 @@ def run(context: StageContext) -> dict:
             "rectified_size": [rect.width, rect.height]}
 
 
-def chip_tie_points(bundle_dir, crop_dir) -> tuple[np.ndarray, np.ndarray]:
+def chip_tie_points(bundle_dir: Path, crop_dir: Path) -> tuple[np.ndarray, np.ndarray]:
     """The bundle's inlier tie points in chip (x, y), OpenCV convention."""
     ties = np.load(bundle_dir / "tiepoints.npz")
-    windows = read_done(crop_dir)["figures"]
-    out = []
-    for name in ("left", "right"):
-        x0, y0 = windows[f"{name}_window"][:2]
-        line_sample = ties[name]
-        out.append(np.column_stack([line_sample[:, 1] - 0.5 - x0, line_sample[:, 0] - 0.5 - y0]))
-    return out[0], out[1]
+    windows = crop_windows(crop_dir)
+    return tuple(np.column_stack(windows[name].to_chip(ties[name][:, 0], ties[name][:, 1]))
+                 for name in ("left", "right"))
+
+
+def right_for_levels(rect: Rectification, low: int) -> np.ndarray:
+    """The right chip's rectifying map shifted so that disparity ``low`` becomes level 0."""
+    matrix = rect.right.copy()
+    matrix[0, 2] -= low
+    return matrix
 
 
 def search_range(rect: Rectification, left_xy: np.ndarray, right_xy: np.ndarray,

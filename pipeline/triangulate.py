@@ -7,9 +7,9 @@ import json
 import numpy as np
 
 from pipeline.bundle import adjusted_cameras
-from pipeline.crop import read_chip
+from pipeline.crop import crop_windows, read_chip
 from pipeline.rectify import Rectification
-from pipeline.stage import StageContext, read_done
+from pipeline.stage import StageContext
 from pipeline.triangulation import midpoint
 
 CHUNK = 1_000_000
@@ -19,7 +19,7 @@ def run(context: StageContext) -> dict:
     stereo, crop = context.inputs["stereo"], context.inputs["crop"]
     disparity = read_chip(stereo / "disparity.tif")
     rect = Rectification.from_dict(json.loads((stereo / "rectification.json").read_text()))
-    windows = read_done(crop)["figures"]
+    windows = crop_windows(crop)
     left_chip = read_chip(crop / "left.tif")
     cameras = adjusted_cameras(context.inputs["bundle"], context.spec)
     v, u = np.nonzero(np.isfinite(disparity))
@@ -37,8 +37,7 @@ def run(context: StageContext) -> dict:
         rays = []
         for camera, (x, y), name in zip(cameras, ((xl[part], yl[part]), (xr[part], yr[part])),
                                         ("left", "right")):
-            x0, y0 = windows[f"{name}_window"][:2]
-            rays.append(camera.look_vectors(y + 0.5 + y0, x + 0.5 + x0))
+            rays.append(camera.look_vectors(*windows[name].to_image(x, y)))
         points[part], errors[part] = midpoint(rays[0][0], rays[0][1], rays[1][0], rays[1][1])
         context.report(min(1.0, (start + CHUNK) / max(len(xl), 1)))
     intensity = left_chip[np.clip(np.rint(yl).astype(int), 0, left_chip.shape[0] - 1),

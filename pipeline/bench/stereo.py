@@ -5,6 +5,7 @@ rectified pair, each timed and scored against the truth disparity."""
 from __future__ import annotations
 
 import json
+import os
 import resource
 import tempfile
 import time
@@ -12,16 +13,18 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from distributed import Client, LocalCluster
 
 from pipeline.camera import LinescanCamera, load_isd
 from pipeline.camera.surface import DemSurface
-from pipeline.crop import read_chip, write_chip
+from pipeline.crop import crop_windows, read_chip, write_chip
 from pipeline.ncc import match
 from pipeline.pds4 import read_label
 from pipeline.rectify import Rectification, apply, warp
 from pipeline.run import run_pipeline
-from pipeline.stage import read_done
-from pipeline.stereo import MIN_NCC, NCC_RADIUS, opencv_disparity, sgbm_disparity
+from pipeline.stage import StageContext, read_done
+from pipeline.stereo import (MIN_NCC, NCC_RADIUS, match_tiles, opencv_disparity,
+                             right_for_levels, sgbm_disparity)
 from pipeline.synthetic.archive import Scenario, build_archive
 from pipeline.synthetic.evaluate import dem_errors
 from pipeline.synthetic.scenario import ImageSpec, PeriodSpec, SiteSpec
@@ -102,8 +105,7 @@ def _rectified_pair(job: Path, truth: Path, levels: int) -> tuple[np.ndarray, np
     sampled left pixels: ((rows, cols), disparity)."""
     rect = Rectification.from_dict(json.loads((job / "40-stereo" / "rectification.json").read_text()))
     low = read_done(job / "40-stereo")["figures"]["disparity_min"]
-    right_matrix = rect.right.copy()
-    right_matrix[0, 2] -= low
+    right_matrix = right_for_levels(rect, low)
     left = warp(read_chip(job / "10-crop" / "left.tif"), rect.left, rect.width, rect.height)
     right = warp(read_chip(job / "10-crop" / "right.tif"), right_matrix,
                  rect.width + levels + 2 * RADIUS, rect.height)
@@ -112,17 +114,15 @@ def _rectified_pair(job: Path, truth: Path, levels: int) -> tuple[np.ndarray, np
     pick = rng.choice(len(rows), size=min(20000, len(rows)), replace=False)
     rows, cols = rows[pick], cols[pick]
     spec = json.loads((job / "job.json").read_text())
-    windows = read_done(job / "10-crop")["figures"]
+    windows = crop_windows(job / "10-crop")
     cameras = [LinescanCamera(load_isd(truth / f"{read_label(spec[n]).product_id}_truth_isd.json"))
                for n in ("left", "right")]
     dem = DemSurface.from_raster(truth / "truth_dem.tif")
     x, y = rect.to_chip(rect.left, cols.astype(float), rows.astype(float))
-    x0, y0 = windows["left_window"][:2]
-    ground = cameras[0].image_to_ground_dem(y + 0.5 + y0, x + 0.5 + x0, dem)
+    ground = cameras[0].image_to_ground_dem(*windows["left"].to_image(x, y), dem)
     ok = np.isfinite(ground[:, 0])
     line, sample = cameras[1].ground_to_image(ground[ok])
-    rx0, ry0 = windows["right_window"][:2]
-    u_right = apply(right_matrix, np.column_stack([sample - 0.5 - rx0, line - 0.5 - ry0]))[:, 0]
+    u_right = apply(right_matrix, np.column_stack(windows["right"].to_chip(line, sample)))[:, 0]
     return left, right, {"rows": rows[ok], "cols": cols[ok], "disparity": u_right - cols[ok]}
 
 
@@ -201,13 +201,6 @@ def dask_scaling(job: Path, workers: tuple[int, ...] = (1, 2)) -> dict:
     """Throughput of the stereo stage's tile matching over local Dask clusters of one and
     two single-threaded worker processes (numba limited to one thread each), on the job's
     rectified pair; the disparities must equal the serial result."""
-    import os
-
-    from distributed import Client, LocalCluster
-
-    from pipeline.stage import StageContext
-    from pipeline.stereo import match_tiles
-
     levels = read_done(job / "40-stereo")["figures"]["levels"]
     left, right, _ = _rectified_pair(job, job.parent / "synthetic" / "truth" / "bench", levels)
     pixels = left.shape[0] * left.shape[1]
