@@ -8,20 +8,15 @@ count, and an ortho image of the left chip.
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import numba
 import numpy as np
-import rasterio
 from affine import Affine
 
-from pipeline.fileio import atomic_path
 from pipeline.geodesy import LocalFrame, local_crs, xyz_to_lonlat
 from pipeline.pds4 import read_label
+from pipeline.raster import NODATA, write_cog
 from pipeline.stage import StageContext
-
-NODATA = -3.4028226550889045e38
-
 
 def run(context: StageContext) -> dict:
     cloud = np.load(context.inputs["triangulate"] / "points.npz")
@@ -99,14 +94,3 @@ def _splat(x, y, values, x0, y0, posting, rows, cols, radius):
                     for c in range(k):
                         sums[i, j, c] += w * values[p, c]
     return sums, weights, counts
-
-
-def write_cog(array: np.ndarray, transform: Affine, crs: str, path: Path,
-              nodata: float | None) -> None:
-    """A one-band Cloud Optimised GeoTIFF (GDAL's COG driver), written atomically."""
-    profile = dict(driver="COG", width=array.shape[1], height=array.shape[0], count=1,
-                   dtype=array.dtype.name, crs=crs, transform=transform, nodata=nodata,
-                   compress="zstd", level=1, blocksize=256)
-    with atomic_path(path) as temporary:
-        with rasterio.open(temporary, "w", **profile) as dst:
-            dst.write(array, 1)
