@@ -4,7 +4,7 @@ DTM onto a DEM's grid, writing Cloud Optimised GeoTIFFs, and hillshades.
 Conventions: heights are metres above the 1737.4 km sphere; in memory, no-data is NaN
 (float64); on disk, DEMs are float32 with ``NODATA`` (the value LRO NAC DTMs use). A grid's
 affine transform maps (column, row) of a cell's upper-left corner to map metres, so the
-centre of cell (row, col) is ``transform * (col + 0.5, row + 0.5)``.
+centre of cell (row, col) is ``transform @ (col + 0.5, row + 0.5)``.
 """
 from __future__ import annotations
 
@@ -45,7 +45,7 @@ class Grid:
     def centres(self) -> tuple[np.ndarray, np.ndarray]:
         """Map coordinates (x, y) of every cell centre, each of ``shape``."""
         rows, cols = np.mgrid[0:self.shape[0], 0:self.shape[1]]
-        x, y = self.transform * (cols + 0.5, rows + 0.5)
+        x, y = self.transform @ (cols + 0.5, rows + 0.5)
         return np.asarray(x), np.asarray(y)
 
     def same_crs(self, other: "Grid") -> bool:
