@@ -144,3 +144,91 @@ def compare_along(dem: Path | str, reference: Path | str, vertices: np.ndarray,
         raise ProfileError("the profile line does not cross the DEM's valid cells")
     reference_values = sample_raster(reference, samples.x, samples.y, crs)
     return Profile(samples, dem_values, reference_values)
+
+
+def transect_vertices(transects: object, crs: str) -> list[tuple[str, np.ndarray]]:
+    """(name, vertices N x 2 map metres of ``crs``) of GeoJSON lines in lon/lat degrees
+    (0..360 east): a LineString, a Feature, a FeatureCollection, or a list of these. A
+    feature's ``properties.name`` names its line; others are numbered ``transect<k>``."""
+    items = transects if isinstance(transects, list) else [transects]
+    lines: list[tuple[str | None, object]] = []
+    for item in items:
+        if not isinstance(item, dict):
+            raise ProfileError(f"a transect must be a GeoJSON object, got {item!r}")
+        if item.get("type") == "FeatureCollection":
+            lines.extend(_feature_line(feature) for feature in item.get("features") or [])
+        elif item.get("type") == "Feature":
+            lines.append(_feature_line(item))
+        else:
+            lines.append((None, item))
+    out = []
+    for index, (name, geometry) in enumerate(lines, start=1):
+        if not isinstance(geometry, dict) or geometry.get("type") != "LineString":
+            raise ProfileError(f"transect {index} is not a GeoJSON LineString: {geometry!r}")
+        try:
+            lonlat = np.asarray(geometry["coordinates"], dtype=np.float64)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ProfileError(f"transect {index}: coordinates must be [[lon, lat], ...] "
+                               f"degrees ({exc})") from exc
+        if lonlat.ndim != 2 or lonlat.shape[0] < 2 or lonlat.shape[1] < 2:
+            raise ProfileError(f"transect {index}: a line needs at least two [lon, lat] points")
+        if np.abs(lonlat[:, 1]).max() > 90:
+            raise ProfileError(f"transect {index}: latitude outside -90..90 (give [lon, lat])")
+        out.append((name or f"transect{index}", lonlat_to_map(lonlat[:, 0], lonlat[:, 1], crs)))
+    return out
+
+
+def _feature_line(feature: object) -> tuple[str | None, object]:
+    if not isinstance(feature, dict):
+        raise ProfileError(f"a transect feature must be a GeoJSON Feature, got {feature!r}")
+    name = (feature.get("properties") or {}).get("name")
+    return (str(name) if name is not None else None), feature.get("geometry")
+
+
+RELIEF_ANGLES_DEG = np.arange(0.0, 180.0, 15.0)
+"""Directions (deg anticlockwise from east) tried by ``relief_transects``."""
+
+
+def relief_transects(heights: np.ndarray, transform, count: int = 2,
+                     min_separation_deg: float = 45.0) -> list[np.ndarray]:
+    """Straight lines (2 x 2 map metres: start, end) through the centroid of the valid
+    cells of a north-up DEM along the directions whose sampled heights vary most, each
+    trimmed to the first and last valid sample; directions are at least
+    ``min_separation_deg`` apart. ``transform`` is the grid's affine (cell corners)."""
+    valid = np.isfinite(heights)
+    if valid.sum() < 4:
+        raise ProfileError("the DEM has too few valid cells to choose transects across it")
+    rows, cols = np.nonzero(valid)
+    row0, col0 = rows.mean(), cols.mean()  # centre-based indices of the centroid
+    reach = float(np.hypot(*heights.shape))
+    t = np.arange(-reach, reach + 0.5, 1.0)
+    candidates = []
+    for angle in RELIEF_ANGLES_DEG:
+        a = np.radians(angle)
+        col, row = col0 + t * np.cos(a), row0 - t * np.sin(a)
+        inside = (col >= 0) & (row >= 0) & (col <= heights.shape[1] - 1) & \
+            (row <= heights.shape[0] - 1)
+        values = np.full(t.shape, np.nan)
+        values[inside] = bilinear(heights, col[inside], row[inside])
+        finite = np.flatnonzero(np.isfinite(values))
+        if finite.size < 8:
+            continue
+        ends = finite[[0, -1]]
+        corners = np.column_stack(transform @ (col[ends] + 0.5, row[ends] + 0.5))
+        candidates.append((float(np.var(values[finite])), float(angle), corners))
+    chosen: list[tuple[float, float, np.ndarray]] = []
+    for candidate in sorted(candidates, key=lambda c: -c[0]):
+        if all(_angle_apart(candidate[1], c[1]) >= min_separation_deg for c in chosen):
+            chosen.append(candidate)
+        if len(chosen) == count:
+            break
+    if not chosen:
+        raise ProfileError("no straight line through the DEM's centre crosses enough valid "
+                           "cells for a profile")
+    return [c[2] for c in chosen]
+
+
+def _angle_apart(a: float, b: float) -> float:
+    """Angle (deg, 0..90) between two undirected line directions."""
+    d = abs(a - b) % 180.0
+    return min(d, 180.0 - d)

@@ -80,10 +80,11 @@ def resample_onto(path: Path | str, grid: Grid,
 
 def write_cog(array: np.ndarray, transform: Affine, crs: str, path: Path,
               nodata: float | None) -> None:
-    """A one-band Cloud Optimised GeoTIFF (GDAL's COG driver, ZSTD), written atomically."""
+    """A one-band Cloud Optimised GeoTIFF (GDAL's COG driver, ZSTD, overviews by averaging,
+    which keeps no-data out of them), written atomically."""
     profile = dict(driver="COG", width=array.shape[1], height=array.shape[0], count=1,
                    dtype=array.dtype.name, crs=crs, transform=transform, nodata=nodata,
-                   compress="zstd", level=1, blocksize=256)
+                   compress="zstd", level=1, blocksize=256, overview_resampling="average")
     with atomic_path(path) as temporary:
         with rasterio.open(temporary, "w", **profile) as dst:
             dst.write(array, 1)

@@ -11,7 +11,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from pipeline import bundle, crop, grid, match, stereo, triangulate
+from pipeline import (align, bundle, crop, fill, grid, match, mosaic, offset, stereo,
+                      triangulate, validate)
 from pipeline.errors import OhrcError
 from pipeline.stage import Progress, Stage, run_stages
 
@@ -30,6 +31,13 @@ STAGES = [
           needs=("crop", "bundle", "stereo")),
     Stage("grid", "60-grid", ("posting_m", "search_radius_m"), grid.run,
           needs=("triangulate",)),
+    Stage("align", "70-align", ("reference_dtm", "align_search_m"), align.run,
+          needs=("grid", "triangulate")),
+    Stage("offset", "75-offset", ("reference_dtm", "transects"), offset.run, needs=("align",)),
+    Stage("fill", "80-fill", ("reference_dtm",), fill.run, needs=("offset",)),
+    Stage("mosaic", "90-mosaic", ("reference_dtm", "blend_px"), mosaic.run, needs=("offset",)),
+    Stage("validate", "95-validate", ("reference_dtm", "transects"), validate.run,
+          needs=("offset", "grid", "fill")),
 ]
 
 PARAMETERS: dict[str, type | tuple[type, ...]] = {
@@ -39,6 +47,7 @@ PARAMETERS: dict[str, type | tuple[type, ...]] = {
     "matcher": str, "ncc_radius": int, "min_ncc": (int, float), "disparity_margin_px": int,
     "speckle_px": int,
     "posting_m": (int, float), "search_radius_m": (int, float),
+    "align_search_m": (int, float), "transects": (dict, list), "blend_px": int,
 }
 """Optional spec entries and their types."""
 REQUIRED = ("left", "right", "left_window")
@@ -79,7 +88,8 @@ def _type_name(kind) -> str:
     kinds = kind if isinstance(kind, tuple) else (kind,)
     if float in kinds:
         return "a number"
-    return {int: "a whole number", bool: "true or false", str: "text"}[kinds[0]]
+    return {int: "a whole number", bool: "true or false", str: "text",
+            dict: "a GeoJSON object or a list of them"}[kinds[0]]
 
 
 def run_pipeline(spec: dict[str, Any], job_dir: Path, *, selection: str | None = None,

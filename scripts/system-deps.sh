@@ -1,8 +1,9 @@
 #!/bin/sh
 # Installs the Debian packages the app and its tests need, only where missing.
 # chromium: the real browser the web tests drive through Playwright.
+# libusb-1.0-0: a shared library open3d (the align stage's ICP) loads at import.
 set -eu
-PACKAGES="chromium"
+PACKAGES="chromium libusb-1.0-0"
 missing=""
 for pkg in $PACKAGES; do
     dpkg -s "$pkg" >/dev/null 2>&1 || missing="$missing $pkg"

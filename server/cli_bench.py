@@ -6,7 +6,8 @@ import importlib
 import json
 from pathlib import Path
 
-BENCHMARKS = {"stereo": "pipeline.bench.stereo"}
+BENCHMARKS = {"stereo": "pipeline.bench.stereo", "paper": "pipeline.bench.paper",
+              "align": "pipeline.bench.align"}
 
 
 def add_bench_command(commands: argparse._SubParsersAction) -> None:
@@ -21,5 +22,8 @@ def add_bench_command(commands: argparse._SubParsersAction) -> None:
 def cmd_bench(args: argparse.Namespace) -> int:
     module = importlib.import_module(BENCHMARKS[args.benchmark])
     figures = module.run(Path(args.work) if args.work else None)
-    print(json.dumps(figures) if args.json else json.dumps(figures, indent=2))
+    if not args.json and hasattr(module, "table"):  # a benchmark with its own table
+        print(module.table(figures))
+    else:
+        print(json.dumps(figures) if args.json else json.dumps(figures, indent=2))
     return 0

@@ -53,22 +53,22 @@ def paper(seed: int = 0) -> Scenario:
 
     The first image of each pair is taken at nadir, so its GSD is the nominal one of its
     altitude (altitude x 5.2 um / 2080 mm)."""
-    regions = [  # name, lon, lat, altitude (m), B/H, NAC
-        ("region1", 32.0, -69.0, 102.0e3, 0.396, True),
-        ("region2", 234.0, 5.0, 124.0e3, 0.414, True),
-        ("region3", 342.0, -69.0, 99.5e3, 0.559, False),
-        ("region4", 25.0, -13.0, 104.0e3, 0.877, True),
-        ("region5", 230.0, 4.0, 76.5e3, 1.161, True),
+    regions = [  # name, lon, lat, altitude (m), B/H, NAC, terrain size (m) covering the pair
+        ("region1", 32.0, -69.0, 102.0e3, 0.396, True, 900.0),
+        ("region2", 234.0, 5.0, 124.0e3, 0.414, True, 950.0),
+        ("region3", 342.0, -69.0, 99.5e3, 0.559, False, 900.0),
+        ("region4", 25.0, -13.0, 104.0e3, 0.877, True, 1270.0),
+        ("region5", 230.0, 4.0, 76.5e3, 1.161, True, 1340.0),
     ]
     sites = []
-    for index, (name, lon, lat, altitude, b_over_h, has_nac) in enumerate(regions):
+    for index, (name, lon, lat, altitude, b_over_h, has_nac, size) in enumerate(regions):
         gap = _pass_gap(lat, altitude, b_over_h)
         period = PeriodSpec(sun_elevation_deg=12.0 if abs(lat) > 60 else 25.0, morning=True,
                             altitude_m=altitude, ascending=index % 2 == 0,
                             images=(ImageSpec(0), ImageSpec(gap, pitch_deg=5.0)),
                             pair_b_over_h=(0, 1, b_over_h), overhead_pass=0.0)
         sites.append(SiteSpec(name, lon, lat,
-                              TerrainSpec(size_m=900.0, posting_m=0.125, seed=seed + index),
+                              TerrainSpec(size_m=size, posting_m=0.125, seed=seed + index),
                               (period,), lines=2400, samples=2000,
                               nac=NacSpec() if has_nac else None))
     return Scenario("paper", tuple(sites), seed=seed)

@@ -43,15 +43,17 @@ def job(archive, labels, tmp_path_factory) -> tuple[Path, dict]:
 
 def test_every_stage_writes_its_outputs_and_done_json(job):
     job_dir, results = job
-    assert list(results) == ["crop", "match", "bundle", "stereo", "triangulate", "grid"]
-    for folder in ("10-crop", "20-match", "30-bundle", "40-stereo", "50-triangulate", "60-grid"):
+    assert list(results) == ["crop", "match", "bundle", "stereo", "triangulate", "grid",
+                             "align", "offset", "fill", "mosaic", "validate"]
+    for folder in ("10-crop", "20-match", "30-bundle", "40-stereo", "50-triangulate", "60-grid",
+                   "70-align", "75-offset", "80-fill", "90-mosaic", "95-validate"):
         done = read_done(job_dir / folder)
         assert done is not None and done["seconds"] >= 0 and "figures" in done
     for name in ("dem.tif", "error.tif", "count.tif", "ortho.tif"):
         with rasterio.open(job_dir / "60-grid" / name) as src:
             assert src.crs is not None and src.driver == "GTiff"
             assert src.overviews(1) is not None  # COG layout
-    assert (job_dir / "job.json").is_file() and "stage grid: done" in (job_dir / "log.txt").read_text()
+    assert (job_dir / "job.json").is_file() and "stage validate: done" in (job_dir / "log.txt").read_text()
 
 
 def test_bundle_adjustment_removes_the_relative_camera_error(job):
@@ -139,7 +141,7 @@ def test_sgbm_matcher_option(job, archive, labels, tmp_path):
             "matcher": "sgbm"}
     for folder in ("10-crop", "20-match", "30-bundle"):
         shutil.copytree(job_dir / folder, tmp_path / folder)
-    results = run_pipeline(spec, tmp_path)
+    results = run_pipeline(spec, tmp_path, selection="crop..grid")
     assert results["stereo"]["figures"]["matcher"] == "sgbm"
     errors = dem_errors(tmp_path, archive / "truth" / "tiny")
     assert errors["nmad_m"] < 0.3 and results["grid"]["figures"]["valid_fraction"] > 0.8

@@ -1,0 +1,97 @@
+"""``ohrc bench paper``: the source study's five regions end to end on the synthetic ``paper``
+preset (its terrains grown where they do not cover the images): each region's designed
+pair through the whole chain (a 2048 x 2048 left window, or the whole image where it is
+smaller; ``reference_dtm`` the region's NAC DTM where it has one), then the report of the
+five jobs. The figures say whether the report shows what the study found: region 3
+without NAC validation, region 5 flagged for its void fraction, and the void fraction
+rising with B/H (Spearman's rank correlation, and whether it is monotonic); the table is
+also printed to standard error."""
+from __future__ import annotations
+
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from scipy.stats import spearmanr
+
+from pipeline.report import build_report
+from pipeline.run import run_pipeline
+from pipeline.synthetic.archive import build_archive
+from pipeline.synthetic.presets import paper
+
+ROI = 2048
+def region_spec(manifest: dict, site: dict, root: Path) -> dict:
+    """The job spec of a site's designed pair: a centred left window of at most ROI x ROI."""
+    pair = next(p for p in manifest["pairs"]
+                if p["site"] == site["name"] and p["target_b_over_h"] is not None)
+    images = {image["product_id"]: image for image in manifest["images"]}
+    left = images[pair["left"]]
+    width, height = min(ROI, left["samples"]), min(ROI, left["lines"])
+    spec = {"left": str(root / left["label"]), "right": str(root / images[pair["right"]]["label"]),
+            "left_window": [(left["samples"] - width) // 2, (left["lines"] - height) // 2,
+                            width, height]}
+    if site["nac_dtm"]:
+        spec["reference_dtm"] = str(root / site["nac_dtm"])
+    return spec
+
+
+def run(work: Path | None = None) -> dict:
+    """Build the preset (reused in a given work folder), run the five jobs (finished stages
+    are reused), write ``report.html``; return the figures."""
+    work = Path(work or tempfile.mkdtemp(prefix="ohrc-bench-paper-"))
+    synthetic = work / "synthetic"
+    started = time.perf_counter()
+    if not (synthetic / "manifest.json").is_file():
+        build_archive(paper(), synthetic, progress=lambda m: print(m, file=sys.stderr))
+    build_seconds = time.perf_counter() - started
+    manifest = json.loads((synthetic / "manifest.json").read_text())
+    jobs = []
+    for site in manifest["sites"]:
+        job = work / "jobs" / site["name"]
+        print(f"{site['name']}: running the chain", file=sys.stderr, flush=True)
+        run_pipeline(region_spec(manifest, site, synthetic), job)
+        jobs.append(job)
+    report = build_report(jobs, work / "report.html")
+    return {"report": report["html"], "build_seconds": build_seconds, **summary(report)}
+
+
+def summary(report: dict) -> dict:
+    """The regions' table and what the study found: the void fraction against B/H, region 3
+    without NAC validation, region 5 flagged; the table is printed to standard error."""
+    table = []
+    for r in report["regions"]:
+        native = r["native"] or {}
+        table.append({"region": r["name"], "b_over_h": r["geometry"].get("b_over_h"),
+                      "void_fraction": r["void_fraction"], "void_flag": r["void_fraction_high"],
+                      "nac_validation": r["has_nac_validation"],
+                      "nac_dtm": r["reference_dtm"] is not None, "rmse_m": native.get("rmse"),
+                      "std_after_bias_removal_m": native.get("std_after_bias_removal"),
+                      "nmad_m": native.get("nmad"), "seconds": r["total_seconds"]})
+    print_table(table)
+    by_b_over_h = sorted(table, key=lambda row: row["b_over_h"])
+    voids = [row["void_fraction"] for row in by_b_over_h]
+    rows = {row["region"]: row for row in table}
+    return {"chain_seconds": sum(row["seconds"] for row in table), "regions": table,
+            "void_fraction_spearman": float(spearmanr([r["b_over_h"] for r in by_b_over_h],
+                                                      voids).statistic),
+            "void_fraction_monotonic": all(a <= b for a, b in zip(voids, voids[1:])),
+            "region3_without_nac_validation": not rows["region3"]["nac_validation"],
+            "validated_regions": [row["region"] for row in table if row["nac_validation"]],
+            "region5_flagged": rows["region5"]["void_flag"],
+            "all_five_regions": len(table) == 5}
+
+
+def print_table(table: list[dict]) -> None:
+    """The regions as a readable table on standard error."""
+    print(f"{'REGION':8} {'B/H':>6} {'VOID%':>6} {'RMSE':>6} {'STD':>6} {'NMAD':>6}  NOTES",
+          file=sys.stderr)
+    for row in table:
+        notes = ([] if row["nac_validation"] else
+                 ["no NAC validation" + ("" if row["nac_dtm"] else " (no NAC DTM)")]) + \
+            (["void fraction flagged"] if row["void_flag"] else [])
+        numbers = [row[k] for k in ("rmse_m", "std_after_bias_removal_m", "nmad_m")]
+        print(f"{row['region']:8} {row['b_over_h']:6.3f} {100 * row['void_fraction']:6.1f} "
+              + " ".join("     -" if v is None else f"{v:6.3f}" for v in numbers)
+              + f"  {', '.join(notes)}", file=sys.stderr)
