@@ -14,7 +14,10 @@ What is read:
 - Other files are ignored, unless named on their own.
 
 A product added or updated gets its stereo pairs with its spatial neighbours recomputed
-(``server.pairs.update_pairs_for``) in its own transaction.
+(``server.pairs.update_pairs_for``) in its own transaction. Given a browse folder, a
+catalogued product with an 8-bit image also gets its browse pyramid (``server.browse``),
+built when missing or stale (so re-ingesting builds those of products catalogued before);
+a pyramid that cannot be built is an error line, the product stays catalogued.
 
 Each product or DTM is one transaction, together with its report lines stored as ingestion
 events; a bad file changes nothing else. Re-ingesting reports "unchanged" when the label and
@@ -41,14 +44,17 @@ from pipeline.errors import CameraError, ImageError, OhrcError
 from pipeline.image import OhrcImage
 from pipeline.label import Corner, ProductLabel
 from pipeline.pds4 import read_label
+from server.browse import ensure_pyramid
 from server.models import Camera, IngestionEvent, Product, ReferenceDtm, utc_now
 from server.pairs import update_pairs_for
+from server.paths import PathRefused, is_inside, resolve_inside
 
 log = logging.getLogger(__name__)
 
 ISIS_SKIPPED = "ISIS cube label; ingest the PDS4 product"
 NOT_INGESTIBLE = "not a PDS4/ISIS label (.xml, .lbl) or a GeoTIFF DTM (.tif, .tiff)"
 OUTSIDE_ROOTS = "resolves outside the archive roots (symbolic link?): not read"
+_CATALOGUED = frozenset({"added", "updated", "unchanged"})
 _LABEL_COLUMNS = tuple(
     f.name for f in fields(ProductLabel)
     if f.name not in {"product_id", "label_path", "corners", "missing"}
@@ -85,8 +91,8 @@ class IngestReport:
         return [line for line in self.lines if line.status == "error"]
 
 
-class IngestPathError(ValueError):
-    """A path given to ingest does not exist or lies outside the allowed roots."""
+IngestPathError = PathRefused
+"""A path given to ingest is malformed, does not exist or lies outside the allowed roots."""
 
 
 @dataclass(frozen=True)
@@ -144,40 +150,22 @@ def stored_fingerprint(row: Product) -> tuple:
 
 
 def ingest_paths(
-    session: Session, paths: Iterable[str | Path], roots: Sequence[str | Path]
+    session: Session, paths: Iterable[str | Path], roots: Sequence[str | Path], *,
+    browse_dir: Path | None = None,
 ) -> IngestReport:
     """Ingest files and folders (recursively) into the catalog; one line per file read.
+    With ``browse_dir`` (``server.browse.browse_folder(data_dir)``), every catalogued
+    product with an 8-bit image gets its browse pyramid there, unless it is current.
 
     Raises IngestPathError, before any change, when a path does not exist or is not inside
     one of ``roots``.
     """
     resolved_roots = [Path(root).resolve() for root in roots]
-    targets = resolve_inside(paths, resolved_roots)
+    targets = [resolve_inside(given, resolved_roots) for given in paths]
     report = IngestReport()
     for path, named in _scan(targets):
-        report.lines.extend(_ingest_file(session, path, named, resolved_roots))
+        report.lines.extend(_ingest_file(session, path, named, resolved_roots, browse_dir))
     return report
-
-
-def resolve_inside(paths: Iterable[str | Path], roots: Sequence[Path]) -> list[Path]:
-    """Absolute paths, checked to exist and to lie inside one of the (resolved) roots."""
-    resolved = []
-    for given in paths:
-        path = Path(given).expanduser().resolve()
-        if not path.exists():
-            raise IngestPathError(f"{given}: no such file or folder")
-        if not _inside(path, roots):
-            allowed = ", ".join(map(str, roots)) or "none configured"
-            raise IngestPathError(
-                f"{given} is outside the archive roots ({allowed}): add its folder to "
-                "OHRC_ARCHIVE_ROOTS or ingest it with the ohrc command"
-            )
-        resolved.append(path)
-    return resolved
-
-
-def _inside(path: Path, roots: Sequence[Path]) -> bool:
-    return any(path.is_relative_to(root) for root in roots)
 
 
 def _scan(targets: Sequence[Path]) -> Iterator[tuple[Path, bool]]:
@@ -191,17 +179,19 @@ def _scan(targets: Sequence[Path]) -> Iterator[tuple[Path, bool]]:
                 yield path, path == target
 
 
-def _ingest_file(session: Session, path: Path, named: bool, roots: Sequence[Path]
-                 ) -> list[ReportLine]:
+def _ingest_file(session: Session, path: Path, named: bool, roots: Sequence[Path],
+                 browse_dir: Path | None = None) -> list[ReportLine]:
     """Ingest one file in its own transaction and record its report lines as events."""
     kind, handler = _handler(path)
     if handler is None:
         return [ReportLine(str(path), "file", "skipped", message=NOT_INGESTIBLE)] if named else []
-    if not _inside(path.resolve(), roots):
+    if not is_inside(path.resolve(), roots):
         lines = [ReportLine(str(path), kind, "skipped", message=OUTSIDE_ROOTS)]
     else:
         try:
             lines = handler(session, path.resolve())
+            if browse_dir is not None and kind == "label":
+                lines += _pyramid_lines(session, lines[0], browse_dir)
         except (OhrcError, OSError) as exc:
             session.rollback()
             lines = [ReportLine(str(path), kind, "error", message=str(exc))]
@@ -212,6 +202,20 @@ def _ingest_file(session: Session, path: Path, named: bool, roots: Sequence[Path
         log.log(logging.WARNING if line.status == "error" else logging.INFO,
                 "%s %s %s %s", line.status, line.kind, line.path, line.message)
     return lines
+
+
+def _pyramid_lines(session: Session, line: ReportLine, browse_dir: Path) -> list[ReportLine]:
+    """Build the browse pyramid of the product a label line catalogued, unless it is
+    current; an error line when it cannot be built (the product stays catalogued)."""
+    row = session.get(Product, line.product_id) if line.status in _CATALOGUED else None
+    if row is None or row.image_status != "ok" or row.data_type != "UnsignedByte":
+        return []
+    try:
+        ensure_pyramid(row, browse_dir, Path(row.label_path))
+    except (OhrcError, OSError) as exc:
+        return [ReportLine(row.image_path, "image", "error", row.id,
+                           f"browse pyramid not built: {exc}")]
+    return []
 
 
 def _handler(path: Path) -> tuple[str, Callable[[Session, Path], list[ReportLine]] | None]:

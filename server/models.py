@@ -318,3 +318,24 @@ class Job(Base):
     created_at: Mapped[datetime] = mapped_column(UtcDateTime)
     started_at: Mapped[datetime | None] = mapped_column(UtcDateTime)
     finished_at: Mapped[datetime | None] = mapped_column(UtcDateTime)
+
+
+class Roi(Base):
+    """A saved region of interest of a pair: its crop windows <x, y, width, height> in
+    full-image pixels (the right one None: proposed when a job runs).
+
+    ``pair_id`` is indexed but not a foreign key: the pair table deletes and re-inserts a
+    product's pairs under their ids at every update and rebuild (``server.pairs``), which
+    a foreign key would cascade into (losing the ROIs) or refuse. Pair ids are never given
+    to another pair, so an ROI cannot move to another pair; the API lists the ROIs of
+    pairs that exist.
+    """
+
+    __tablename__ = "rois"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    pair_id: Mapped[int] = mapped_column(Integer, index=True)
+    name: Mapped[str] = mapped_column(String(200))
+    left_window: Mapped[list[int]] = mapped_column(JSON)
+    right_window: Mapped[list[int] | None] = mapped_column(JSON)
+    created_at: Mapped[datetime] = mapped_column(UtcDateTime)

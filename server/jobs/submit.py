@@ -17,8 +17,8 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from pipeline.errors import OhrcError
-from pipeline.product import Window
 from pipeline.stage import stage_range
+from server.checks import checked_window, processing_problem
 from server.jobs.runner import JobPipeline
 from server.jobs.schemas import JobRequest
 from server.models import Pair, Product, ReferenceDtm
@@ -102,19 +102,15 @@ def _product(session: Session, side: str, product_id: str) -> Product:
     if product is None:
         raise JobRequestError((side,), f"no product {product_id!r} in the catalog: list ids "
                                        "with GET /api/products or ingest its folder")
-    if product.image_status != "ok":
-        raise JobRequestError((side,), f"product {product_id}: {product.image_status} "
-                                       f"(expected beside {product.label_path})")
-    camera = product.camera
-    if camera is None or camera.status != "ok":
-        reason = camera.status if camera else "no camera file beside the label"
-        raise JobRequestError((side,), f"product {product_id} has no usable camera: {reason}")
+    problem = processing_problem(product)
+    if problem is not None:
+        raise JobRequestError((side,), problem)
     return product
 
 
 def _check_window(values: list[int], product: Product, name: str) -> None:
     try:
-        Window.of(values, name).check_inside(product.lines, product.samples, name)
+        checked_window(values, product, name)
     except OhrcError as exc:
         raise JobRequestError((name,), str(exc)) from exc
 

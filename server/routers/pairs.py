@@ -1,5 +1,6 @@
 """Stereo pair candidates: filtered, sorted, paginated listing; one pair with the
-explanation of its score; the criteria in force; a full rebuild."""
+explanation of its score; the criteria in force; a full rebuild; the pair page's image
+geometry (the right window proposed for a left one, the common footprint on both images)."""
 from __future__ import annotations
 
 from dataclasses import asdict
@@ -13,14 +14,18 @@ from sqlalchemy.orm import Session
 from pipeline.errors import OhrcError
 from pipeline.pairs import PairCriteria, explain
 from pipeline.pairs.scoring import risk_flags
+from server.checks import checked_window
 from server.db import SessionDep
 from server.models import Pair, Product
+from server.pair_geometry import open_product, overlap_outline, propose
 from server.pair_listing import NUMERIC_COLUMNS, SORT_COLUMNS, page_of_pairs
 from server.pairs import (common_footprint_geojson, count_pairs, load_criteria, rebuild_pairs,
                           save_criteria)
+from server.routers.jobs import SettingsDep
 from server.routers.products import parse_bbox
-from server.schemas import (PairCountsOut, PairCriteriaIn, PairCriteriaOut, PairDetailOut,
-                            PairOut, PairPage)
+from server.schemas import (OverlapOut, PairCountsOut, PairCriteriaIn, PairCriteriaOut,
+                            PairDetailOut, PairOut, PairPage, ProposeWindowIn,
+                            ProposeWindowOut)
 
 router = APIRouter(prefix="/api/pairs", tags=["pairs"])
 
@@ -103,10 +108,56 @@ def get_pair(pair_id: int, session: SessionDep) -> PairDetailOut:
     table = Pair.__table__
     row = session.execute(select(table).where(table.c.id == pair_id)).first()
     if row is None:
-        raise HTTPException(404, f"no pair {pair_id} in the catalog: list pairs with "
-                                 "GET /api/pairs")
+        raise _unknown_pair(pair_id)
     verdict = explain(row, load_criteria(session))
     return PairDetailOut.model_validate(
         row._asdict() | {"flags": verdict.flags, "rejections": verdict.rejections,
                          "terms": [asdict(term) for term in verdict.terms],
                          "common_footprint": common_footprint_geojson(session, row)})
+
+
+def _unknown_pair(pair_id: int) -> HTTPException:
+    return HTTPException(404, f"no pair {pair_id} in the catalog: list pairs with "
+                              "GET /api/pairs")
+
+
+def pair_or_404(session: Session, pair_id: int) -> Pair:
+    """The catalogued pair; HTTP 404 naming the id otherwise."""
+    pair = session.get(Pair, pair_id)
+    if pair is None:
+        raise _unknown_pair(pair_id)
+    return pair
+
+
+@router.post("/{pair_id}/propose-window", response_model=ProposeWindowOut)
+def propose_window(pair_id: int, body: ProposeWindowIn, session: SessionDep,
+                   settings: SettingsDep) -> ProposeWindowOut:
+    """The right window seeing a window drawn on the left image: projected through the
+    cameras, then moved by a coarse match. 422 for a window outside the left image, 409
+    when an image or camera is missing."""
+    pair = pair_or_404(session, pair_id)
+    left, right = session.get(Product, pair.left_id), session.get(Product, pair.right_id)
+    try:
+        window = checked_window(body.left_window, left, "left_window")
+    except OhrcError as exc:
+        raise HTTPException(422, str(exc)) from None
+    try:
+        proposal = propose(left, right, window, settings.allowed_roots)
+    except OhrcError as exc:
+        raise HTTPException(409, str(exc)) from None
+    return ProposeWindowOut(**asdict(proposal))
+
+
+@router.get("/{pair_id}/overlap", response_model=OverlapOut)
+def overlap(pair_id: int, session: SessionDep, settings: SettingsDep) -> OverlapOut:
+    """The common footprint as closed rings [[x, y], ...] (sample, line) on each image,
+    through the cameras (empty when their footprints do not meet); 409 when an image or
+    camera is missing."""
+    pair = pair_or_404(session, pair_id)
+    try:
+        left, right = (open_product(session.get(Product, product_id), settings.allowed_roots)
+                       for product_id in (pair.left_id, pair.right_id))
+        left_ring, right_ring = overlap_outline(left, right)
+    except OhrcError as exc:
+        raise HTTPException(409, str(exc)) from None
+    return OverlapOut(left=left_ring, right=right_ring)

@@ -1,0 +1,69 @@
+"""Processing time and output size of a job, before it is queued.
+
+Time: the crop-to-grid chain took ``CHAIN_SECONDS`` for a 2048 x 2048 left window on the
+development machine (README, Performance: ``ohrc bench stereo``, idle, 2026-12-14); every
+stage but bundle adjustment (``BUNDLE_SECONDS``, counted once) scales with the pixels it
+reads, so the estimate is the rest of that time times the windows' mean area over 2048**2,
+with the stereo stage (``STEREO_SHARE`` of the chain, same benchmark)
+scaled by the matcher's measured throughput (``MATCHER_MPX_S``).
+
+Size: one point per left-window pixel (every valid disparity becomes one: an upper bound)
+at ``POINT_BYTES`` in ``points.npz``; the DEM grid spans the left window's ground (window
+pixels times the left GSD) at the posting, plus the one edge cell the grid stage adds, and
+holds four COGs: float32 DEM, float32 error, int32 count, uint8 ortho (13 bytes a cell).
+Compression assumption: none (ZSTD only makes them smaller), plus a third for the COG
+overviews (1/4 + 1/16 + ...): the size is an upper bound.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from pipeline.product import Window
+
+CHAIN_SECONDS = 34.0
+CHAIN_PIXELS = 2048 * 2048
+STEREO_SHARE = 10.4 / 62.7
+"""The stereo stage's part of the chain's time (the loaded run's breakdown)."""
+BUNDLE_SECONDS = CHAIN_SECONDS * 20.6 / 62.7
+"""Bundle adjustment's part of the chain (same breakdown). Its cost follows the number of
+tie points (capped by ``bundle_max_points``), not the window's area, so it is counted once
+whatever the window: a 256 px job takes about this long, not a 64th of the chain."""
+MATCHER_MPX_S = {"ncc": 0.89, "sgbm": 0.77}
+"""Dense matching throughput on the benchmark's rectified pair (README, matchers table),
+for each of the pipeline's matchers (``pipeline.run.MATCHERS``)."""
+NOMINAL_GSD_M = 0.25
+POINT_BYTES = 3 * 8 + 4 + 4
+"""xyz float64, triangulation error float32, intensity float32 (pipeline.triangulate)."""
+CELL_BYTES = 4 + 4 + 4 + 1
+OVERVIEW_FACTOR = 4 / 3
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """Seconds on this machine, output bytes, DEM size (columns, rows), point count."""
+
+    seconds: float
+    output_bytes: int
+    dem_size: tuple[int, int]
+    points: int
+
+
+def estimate(left: Window, right: Window | None, posting_m: float | None = None,
+             matcher: str = "ncc", gsd_m: tuple[float | None, float | None] = (None, None)
+             ) -> Estimate:
+    """The estimate for windows (pixels) of images of GSD ``gsd_m`` (left, right; metres,
+    nominal when unknown) at ``posting_m`` (default, as the grid stage: the coarser GSD)."""
+    left_gsd, right_gsd = (g or NOMINAL_GSD_M for g in gsd_m)
+    posting = posting_m or max(left_gsd, right_gsd)
+    left_pixels = left.width * left.height
+    right_pixels = right.width * right.height if right is not None else left_pixels
+    matching = MATCHER_MPX_S["ncc"] / MATCHER_MPX_S[matcher]
+    scaled = CHAIN_SECONDS - BUNDLE_SECONDS
+    seconds = BUNDLE_SECONDS + (scaled * 0.5 * (left_pixels + right_pixels) / CHAIN_PIXELS
+                                * (1.0 + CHAIN_SECONDS / scaled * STEREO_SHARE * (matching - 1.0)))
+    columns = math.ceil(left.width * left_gsd / posting) + 1
+    rows = math.ceil(left.height * left_gsd / posting) + 1
+    raster_bytes = columns * rows * CELL_BYTES * OVERVIEW_FACTOR
+    return Estimate(seconds, int(raster_bytes + left_pixels * POINT_BYTES), (columns, rows),
+                    left_pixels)
