@@ -5,8 +5,11 @@
 #   docker compose up --build      then open http://localhost:8000 (Dask: :8787)
 # Put the archive in the data volume (or mount a host folder at /data/archive) and ingest it:
 #   docker compose exec api ohrc ingest /data/archive
+# The API listens beyond loopback, so it needs an access token: put OHRC_API_TOKEN=<a long
+# random secret> in the environment or in .env beside this file (browsers sign in at /login).
 
 x-ohrc-environment: &ohrc-environment
+  OHRC_API_TOKEN: ${OHRC_API_TOKEN:?set OHRC_API_TOKEN to a long random secret (see README)}
   OHRC_DATA_DIR: /data
   OHRC_ARCHIVE_ROOTS: /data/archive
   DATABASE_URL: postgresql+psycopg://ohrc:ohrc@postgres:5432/ohrc

@@ -40,6 +40,8 @@ MAX_LABEL_BYTES = 4 * 1024 * 1024
 """Labels are kilobytes; a larger XML file is not a label. An attached ISIS cube label is read
 from this many leading bytes at most."""
 MS_AS_MICROSECONDS_ABOVE = 10.0
+INTEGER_LIMIT = 2 ** 63
+"""Integers of a label (sizes, offsets, orbits) are below this: 64-bit signed columns."""
 """A line time above this many "ms" is microseconds in value (see the module docstring)."""
 OHRC_INSTRUMENT_NAMES = ("ohrc", "orbiter high resolution camera")
 
@@ -384,7 +386,10 @@ def _to_si(path: Path, field: Field, value: float, unit: str | None, place: str)
                          f"(accepted: {', '.join(factors)})")
     if field.attr == "line_time_s" and key == "ms" and value > MS_AS_MICROSECONDS_ABOVE:
         key = "us"
-    return value * factors[key]
+    converted = value * factors[key]
+    if not math.isfinite(converted):
+        raise LabelError(f"{path}: {place}: {value:g} {unit} is out of range")
+    return converted
 
 
 def _display(xpath: str | None) -> str:
@@ -402,16 +407,16 @@ def _parse_utc(text: str) -> datetime:
 
 
 def _parse_int(text: str) -> int:
-    """A non-negative decimal integer."""
-    if not _INTEGER.fullmatch(text) or int(text) < 0:
-        raise ValueError("is not a non-negative integer")
+    """A non-negative decimal integer below 2**63 (what a catalog stores)."""
+    if not _INTEGER.fullmatch(text) or not 0 <= int(text) < INTEGER_LIMIT:
+        raise ValueError("is not a non-negative integer below 2**63")
     return int(text)
 
 
 def _parse_count(text: str) -> int:
-    """A positive decimal integer (array sizes)."""
-    if not _INTEGER.fullmatch(text) or int(text) < 1:
-        raise ValueError("is not a positive integer")
+    """A positive decimal integer below 2**63 (array sizes)."""
+    if not _INTEGER.fullmatch(text) or not 1 <= int(text) < INTEGER_LIMIT:
+        raise ValueError("is not a positive integer below 2**63")
     return int(text)
 
 

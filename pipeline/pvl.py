@@ -19,6 +19,7 @@ from pipeline.errors import LabelError
 _KEYWORD = re.compile(r"\^?[A-Za-z][\w\-:.]*")
 _UNIT = re.compile(r"(?P<body>.*?)\s*<(?P<unit>[^<>]*)>", re.S)
 _BLOCK_ENDS = {"end_object": "object", "end_group": "group"}
+_DELIMITERS = re.compile(r'["()]')
 
 
 @dataclass(frozen=True)
@@ -113,25 +114,51 @@ def _statements(text: str, source: str) -> Iterator[tuple[int, str, str | None]]
         if not equals:
             yield line_no, line, None
             continue
-        value = value.strip()
-        while _is_open(value) and index < len(lines):
-            following = lines[index].strip()
-            index += 1
-            value = value[:-1] + following if value.endswith("-") else f"{value} {following}"
-        if _is_open(value):
+        value, index, still_open = _continued(value.strip(), lines, index)
+        if still_open:
             raise LabelError(f"{source}: line {line_no}: value of {keyword.strip()} never ends")
         yield line_no, keyword.strip(), value
 
 
-def _is_open(value: str) -> bool:
-    """True while a value continues on the next line: empty, open quote or bracket, or ``-``."""
-    depth, quoted = 0, False
-    for char in value:
-        if char == '"':
-            quoted = not quoted
-        elif not quoted:
-            depth += {"(": 1, ")": -1}.get(char, 0)
-    return not value or quoted or depth > 0 or value.endswith("-")
+@dataclass
+class _Scan:
+    """Quote and bracket state of a value read so far, updated piece by piece (so joining
+    a value over many lines takes time linear in its length, even when it never ends)."""
+
+    depth: int = 0
+    quoted: bool = False
+
+    def feed(self, piece: str) -> None:
+        for char in _DELIMITERS.findall(piece):
+            if char == '"':
+                self.quoted = not self.quoted
+            elif not self.quoted:
+                self.depth += 1 if char == "(" else -1
+
+    def is_open(self, parts: list[str]) -> bool:
+        """True while the value continues on the next line: empty, open quote or bracket,
+        or a trailing ``-``."""
+        return not parts or self.quoted or self.depth > 0 or parts[-1].endswith("-")
+
+
+def _continued(value: str, lines: list[str], index: int) -> tuple[str, int, bool]:
+    """The value joined with the lines it continues on, the index of the next line, and
+    whether the value is still open at the end of the text."""
+    parts, scan = [value] if value else [], _Scan()
+    scan.feed(value)
+    while scan.is_open(parts) and index < len(lines):
+        following = lines[index].strip()
+        index += 1
+        if parts and parts[-1].endswith("-"):
+            parts[-1] = parts[-1][:-1]
+            if not parts[-1]:
+                parts.pop()
+            if following:
+                parts.append(following)
+        else:
+            parts.append(f" {following}")
+        scan.feed(following)
+    return "".join(parts), index, scan.is_open(parts)
 
 
 def _value(text: str, where: str) -> PvlValue:

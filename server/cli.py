@@ -20,10 +20,15 @@ from pipeline.errors import OhrcError
 from pipeline.synthetic.archive import build_archive
 from pipeline.synthetic.presets import PRESETS, preset
 from server.app import create_app
+from server.auth import AccessConfigError, check_listen_host
 from server.cli_pairs import add_pairs_command
+from server.cli_prune import add_prune_command
 from server.cli_bench import add_bench_command
+from server.cli_mosaic import add_mosaic_command
+from server.cli_report import add_report_command
 from server.cli_run import add_run_command
 from server.db import make_engine, make_sessionmaker, upgrade_to_head
+from server.browse import browse_folder
 from server.ingest import IngestPathError, IngestReport, ingest_paths
 from server.models import Product
 from server.pairs import count_pairs, rebuild_pairs
@@ -43,7 +48,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         handler.setLevel(logging.INFO if args.verbose else logging.WARNING)
     try:
         return args.command(args)
-    except (IngestPathError, SettingsError, OhrcError, OSError) as exc:
+    except (IngestPathError, SettingsError, AccessConfigError, OhrcError, OSError) as exc:
         print(f"ohrc {args.name}: {exc}", file=sys.stderr)
         return 2
 
@@ -79,7 +84,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_pairs_command(commands, settings_from_args)
     add_run_command(commands, settings_from_args)
     add_bench_command(commands)
+    add_mosaic_command(commands)
+    add_report_command(commands)
     add_worker_command(commands, settings_from_args)
+    add_prune_command(commands, settings_from_args)
     return parser
 
 
@@ -107,7 +115,8 @@ def run_ingest(settings: Settings, paths: Sequence[str | Path],
     engine = make_engine(settings.database_url)
     try:
         with make_sessionmaker(engine)() as session:
-            report = ingest_paths(session, paths, roots)
+            report = ingest_paths(session, paths, roots,
+                                  browse_dir=browse_folder(settings.data_dir))
             if count_pairs(session).pairs == 0 and session.scalar(
                     select(func.count()).select_from(Product)) > 1:
                 rebuild_pairs(session)
@@ -154,6 +163,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     """``ohrc demo``: build the demo archive in the data directory unless it is there,
     ingest ``<data-dir>/archive`` (unchanged files are skipped), then serve."""
     settings = settings_from_args(args)
+    check_listen_host(settings.host, settings.api_tokens)  # before minutes of building
     if not (settings.data_dir / "manifest.json").is_file():
         print(f"building the demo archive in {settings.data_dir} ...", file=sys.stderr)
         build_archive(preset("demo"), settings.data_dir, progress=_progress)
@@ -185,7 +195,8 @@ def _progress(message: str) -> None:
 
 def serve(settings: Settings, worker: bool = True) -> None:
     """Serve the application on the settings' host and port, with an embedded job worker
-    unless ``worker`` is false."""
+    unless ``worker`` is false; a host beyond loopback needs an access token."""
+    check_listen_host(settings.host, settings.api_tokens)
     uvicorn.run(create_app(settings, worker=worker), host=settings.host, port=settings.port)
 
 

@@ -7,11 +7,13 @@ from __future__ import annotations
 import json
 from dataclasses import fields
 from datetime import datetime
-from typing import Any, get_type_hints
+from typing import Any, Literal, get_type_hints
 
 from pydantic import BaseModel, ConfigDict, Field, create_model, field_validator
 
 from pipeline.pairs import PairCriteria, PairFigures
+from server.estimate import MATCHER_MPX_S
+from server.jobs.schemas import Window
 
 
 class CameraOut(BaseModel):
@@ -219,3 +221,289 @@ PairCriteriaIn = create_model(
     "PairCriteriaIn", __config__=ConfigDict(extra="forbid"),
     __doc__="Criteria to change (the others keep their values): fractions, degrees, days.",
     **{f.name: (float | None, Field(None, ge=0)) for f in fields(PairCriteria)})
+
+
+class StretchOut(BaseModel):
+    """A linear contrast stretch of 8-bit DN: ``low`` shows black, ``high`` white."""
+
+    low: float
+    high: float
+
+
+class TileInfoOut(BaseModel):
+    """How to address a product's image tiles (``server.tiling``): zoom z shows
+    ``resolutions[z]`` = 2**(max_zoom - z) image pixels per tile pixel; tile (x, y) covers
+    image columns [x * tile_size * r, (x + 1) * tile_size * r) and as many rows from the top."""
+
+    width: int = Field(description="image samples (columns)")
+    height: int = Field(description="image lines (rows)")
+    tile_size: int = Field(description="tile side, pixels")
+    max_zoom: int = Field(description="the zoom showing image pixels one to one")
+    resolutions: list[int] = Field(description="image pixels per tile pixel, zoom 0 first")
+    url: str = Field(description="PNG tile address, with {z}, {x}, {y} to fill in")
+    stretch: StretchOut = Field(description="default stretch: 2nd and 98th percentile DN")
+
+
+class ProposeWindowIn(BaseModel):
+    """A crop window drawn on the pair's left image."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    left_window: Window
+
+
+class ProposeWindowOut(BaseModel):
+    """The right window seeing the left window's ground (full-image pixels of the right
+    image), the cameras' projection it started from and the coarse matching score."""
+
+    right_window: list[int]
+    projected_window: list[int]
+    score: float | None = Field(description="normalised correlation of the coarse match")
+    method: Literal["cameras+coarse-match", "cameras"] = Field(
+        description="moved by the coarse match, or the camera projection kept")
+
+
+class OverlapOut(BaseModel):
+    """The pair's common ground footprint as polygons [[x, y], ...] in each image's pixel
+    coordinates (x = sample, y = line, CSM: the first pixel's centre at (0.5, 0.5))."""
+
+    left: list[list[float]]
+    right: list[list[float]]
+
+
+class RoiIn(BaseModel):
+    """A crop window pair to save under a name."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    name: str = Field(min_length=1, max_length=200)
+    left_window: Window
+    right_window: Window | None = None
+
+
+class RoiOut(BaseModel):
+    """A saved region of interest of a pair: windows <x, y, width, height>, pixels."""
+
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    pair_id: int
+    name: str
+    left_window: list[int]
+    right_window: list[int] | None
+    created_at: datetime
+
+
+class EstimateIn(BaseModel):
+    """A job to estimate: its windows and the parameters that change its cost; ``pair_id``
+    (optional) checks the windows against the pair's images and takes its GSD."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    left_window: Window
+    right_window: Window | None = None
+    posting_m: float | None = Field(None, ge=0.01, le=1000, description="DEM posting, metres")
+    matcher: Literal[tuple(MATCHER_MPX_S)] = "ncc"  # type: ignore[valid-type]
+    pair_id: int | None = None
+
+
+class EstimateOut(BaseModel):
+    """Expected processing time on this machine and output size (``server.estimate``)."""
+
+    seconds: float
+    output_bytes: int
+    dem_size: list[int] = Field(description="DEM columns, rows")
+    points: int = Field(description="point cloud size")
+
+
+# --- DEM review (server.review, server.routers.dems) -----------------------------------
+
+Vertex = tuple[float, float]
+"""A polyline vertex: [x, y] map metres, or [lon, lat] degrees (longitude 0..360 east)."""
+
+
+class DemOut(BaseModel):
+    """A DEM the application knows (never a file path): ``id`` is ``job:<job id>:<stage>``,
+    ``mosaic:<name>`` or ``dtm:<id>``; size in cells, posting in metres; ``reference`` is
+    the id of the reference DTM it is compared with by default."""
+
+    id: str
+    kind: Literal["job", "mosaic", "dtm"]
+    label: str
+    job_id: str | None
+    stage: str | None
+    width: int
+    height: int
+    posting_m: float
+    reference: str | None
+    modified: datetime
+
+
+class BoundsOut(BaseModel):
+    """A DEM's edges in its map CRS, metres."""
+
+    left: float
+    bottom: float
+    right: float
+    top: float
+
+
+class LonLatBoxOut(BaseModel):
+    """A lon/lat box in degrees (0..360 east; ``lon_min > lon_max`` across 0/360)."""
+
+    lon_min: float
+    lon_max: float
+    lat_min: float
+    lat_max: float
+
+
+class DemDetailOut(DemOut):
+    """A DEM's map CRS (WKT and PROJ string), bounds, lon/lat box, height range (metres
+    above the 1737.4 km sphere), no-data share, its reference, the job's validation
+    figures (``95-validate/figures.json``) when the job has them, whether an ortho image
+    can texture its 3D view, and how many profiles are saved with it."""
+
+    crs_wkt: str
+    crs_proj: str
+    bounds: BoundsOut
+    lonlat: LonLatBoxOut
+    height_min_m: float | None
+    height_max_m: float | None
+    nodata_fraction: float
+    reference_label: str | None
+    validation: dict[str, Any] | None
+    has_ortho: bool
+    profiles: int
+
+
+class DemTilesOut(BaseModel):
+    """How to address a DEM's map tiles, in the DEM's own map CRS: zoom z shows
+    ``resolutions[z]`` metres per pixel (posting * 2**(max_zoom - z)); tile (x, y) of zoom
+    z spans 256 pixels from ``origin`` (the top-left corner) rightwards and downwards."""
+
+    crs: str = Field(description="PROJ string of the DEM's map CRS")
+    crs_wkt: str
+    extent: list[float] = Field(description="min x, min y, max x, max y (m)")
+    origin: list[float] = Field(description="x, y of the top-left corner (m)")
+    tile_size: int
+    max_zoom: int
+    resolutions: list[float] = Field(description="metres per pixel at zoom 0 .. max_zoom")
+    url: str = Field(description="template with {z}, {x}, {y}; add ?style=...&layer=...")
+    styles: list[str]
+    layers: list[str]
+
+
+class LegendStopOut(BaseModel):
+    """A colour stop of a scale: value (in the legend's units) and colour (#rrggbb)."""
+
+    value: float
+    color: str
+
+
+class LegendOut(BaseModel):
+    """A style's colour scale: limits and stops in ``units`` (m, deg, none for shades)."""
+
+    style: str
+    units: str
+    min: float
+    max: float
+    stops: list[LegendStopOut]
+
+
+class ProfileIn(BaseModel):
+    """A profile to sample: exactly one of ``line`` (the DEM's map metres) or ``lonlat``
+    (degrees, 0..360 east); ``spacing_m`` defaults to the DEM posting; ``reference`` is a
+    DEM id or reference DTM id (default: the DEM's reference)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    line: list[Vertex] | None = Field(None, max_length=10_000)
+    lonlat: list[Vertex] | None = Field(None, max_length=10_000)
+    spacing_m: float | None = Field(None, gt=0)
+    reference: str | int | None = None
+
+
+class ProfileSampleOut(BaseModel):
+    """One sample: distance along the line and map position (m), DEM, reference and
+    DEM - reference heights (m; null at a gap)."""
+
+    distance_m: float
+    x: float
+    y: float
+    dem_m: float | None
+    reference_m: float | None
+    difference_m: float | None
+
+
+class ProfileFiguresOut(BaseModel):
+    """The difference along the profile (``pipeline.stats``; null without a value) and
+    the line's length (m)."""
+
+    length_m: float
+    count: int
+    rmse: float | None
+    bias: float | None
+    nmad: float | None
+    std: float | None
+    median: float | None
+    le90: float | None
+    min: float | None
+    max: float | None
+
+
+class ProfileOut(BaseModel):
+    """A sampled profile, the spacing used and the reference it was compared with."""
+
+    samples: list[ProfileSampleOut]
+    figures: ProfileFiguresOut
+    spacing_m: float
+    reference: str | None
+
+
+class SavedProfileIn(BaseModel):
+    """A profile to save with the DEM: a name and exactly one of ``line`` (map metres) or
+    ``lonlat`` (degrees, 0..360 east)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    name: str = Field(min_length=1, max_length=200)
+    line: list[Vertex] | None = Field(None, max_length=10_000)
+    lonlat: list[Vertex] | None = Field(None, max_length=10_000)
+
+
+class SavedProfileOut(BaseModel):
+    """A saved profile: its vertices in lon/lat (as stored) and in this DEM's map metres."""
+
+    id: str
+    name: str
+    dem: str
+    created: str
+    lonlat: list[list[float]]
+    line: list[list[float]]
+
+
+class View3dIn(BaseModel):
+    """What the 3D view should show: at most ``triangle_budget`` triangles, heights
+    multiplied by ``exaggeration``, the terrain textured with its hillshade or the job's
+    ortho image; ``reference`` as for profiles."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    triangle_budget: int = Field(500_000, ge=2, le=4_000_000)
+    exaggeration: float = Field(1.0, ge=0.1, le=20.0)
+    texture: Literal["hillshade", "ortho"] = "hillshade"
+    reference: str | int | None = None
+
+
+class View3dOut(BaseModel):
+    """The loaded 3D scene: the viser client's address, the terrain mesh's vertex and
+    face counts, the texture's width and height (pixels), and what else it holds."""
+
+    url: str
+    vertices: int
+    faces: int
+    texture_size: list[int]
+    reference: bool
+    profiles: int
+    cameras: int
+    notes: list[str]

@@ -5,6 +5,12 @@
 - ``OHRC_ARCHIVE_ROOTS``: folders the server may read products from, separated by
   ``os.pathsep``; the data directory is always allowed too.
 - ``OHRC_HOST`` / ``OHRC_PORT``: where ``ohrc serve`` listens (default 127.0.0.1:8000).
+- ``OHRC_VISER_PORT`` (default 8081) / ``OHRC_VISER_HOST`` (default: the app's host): where
+  the viser 3D view listens (``server.review.view3d``); viser has no access control.
+- ``OHRC_API_TOKEN`` / ``OHRC_API_TOKEN_FILE``: access tokens; ``OHRC_CORS_ORIGINS``:
+  origins allowed to call the API from a browser (``server.auth``).
+- ``OHRC_MIN_FREE_BYTES``: disk that must stay free in the data directory beyond a new
+  job's estimated need (default 1 GB; ``server.jobs.files.check_free_space``).
 - Job queue, worker and Dask settings: ``server.jobs.config``.
 """
 from __future__ import annotations
@@ -16,6 +22,7 @@ from pathlib import Path
 
 from fastapi import Request
 
+from server.auth import AccessConfigError, access_tokens, cors_origins
 from server.jobs.config import JobSettings
 
 
@@ -33,6 +40,11 @@ class Settings:
     host: str = "127.0.0.1"
     port: int = 8000
     jobs: JobSettings = field(default_factory=JobSettings)
+    viser_port: int = 8081
+    viser_host: str | None = None
+    api_tokens: tuple[str, ...] = field(default=(), repr=False)
+    cors_origins: tuple[str, ...] = ()
+    min_free_bytes: int = 1_000_000_000
 
     @classmethod
     def from_env(
@@ -45,6 +57,16 @@ class Settings:
         port = env.get("OHRC_PORT", "8000")
         if not port.isdigit():
             raise SettingsError(f"OHRC_PORT must be a port number, got {port!r}")
+        viser_port = env.get("OHRC_VISER_PORT", "8081")
+        if not viser_port.isdigit():
+            raise SettingsError(f"OHRC_VISER_PORT must be a port number, got {viser_port!r}")
+        reserve = env.get("OHRC_MIN_FREE_BYTES", str(cls.min_free_bytes))
+        if not reserve.isdigit():
+            raise SettingsError(f"OHRC_MIN_FREE_BYTES must be a number of bytes, got {reserve!r}")
+        try:
+            tokens, origins = access_tokens(env), cors_origins(env)
+        except AccessConfigError as exc:
+            raise SettingsError(str(exc)) from None
         return cls(
             data_dir=resolved_dir,
             database_url=env.get("DATABASE_URL") or sqlite_url(resolved_dir / "catalog.sqlite"),
@@ -52,6 +74,11 @@ class Settings:
             host=env.get("OHRC_HOST", "127.0.0.1"),
             port=int(port),
             jobs=JobSettings.from_env(env),
+            viser_port=int(viser_port),
+            viser_host=env.get("OHRC_VISER_HOST") or None,
+            api_tokens=tokens,
+            cors_origins=origins,
+            min_free_bytes=int(reserve),
         )
 
     @property

@@ -100,8 +100,9 @@ def parse_isd(raw: dict[str, Any], path: Path | None = None) -> Isd:
         raise CameraError(f"radii must be a sphere in km or m, found {radii}")
     detector_center = _get(raw, "detector_center")
     distortion = _get(raw, "optical_distortion")
-    if set(distortion) != {"radial"}:
-        raise CameraError(f"optical_distortion {sorted(distortion)} is not supported (radial only)")
+    if not isinstance(distortion, dict) or set(distortion) != {"radial"}:
+        models = sorted(distortion) if isinstance(distortion, dict) else distortion
+        raise CameraError(f"optical_distortion {models!r} is not supported (radial only)")
     isd = Isd(
         path=path,
         model_name=model,
@@ -169,9 +170,18 @@ def _get(obj: dict[str, Any], key: str) -> Any:
 
 def _number(obj: dict[str, Any], key: str) -> float:
     value = _get(obj, key)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise CameraError(f"{key} must be a finite number, found {value!r}")
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(
+            _as_float(value)):
+        raise CameraError(f"{key} must be a finite number, found {value!r:.40}")
     return float(value)
+
+
+def _as_float(value: int | float) -> float:
+    """The number as a float; infinite when it is past the float range (a huge integer)."""
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf
 
 
 def _count(obj: dict[str, Any], key: str) -> int:
@@ -184,7 +194,7 @@ def _count(obj: dict[str, Any], key: str) -> int:
 def _array(obj: dict[str, Any], key: str, shape: tuple[int, ...]) -> np.ndarray:
     try:
         values = np.asarray(_get(obj, key), dtype=float).reshape(shape)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise CameraError(f"{key} must be numbers of shape {shape}") from None
     if not np.all(np.isfinite(values)):
         raise CameraError(f"{key} holds NaN or infinite values")

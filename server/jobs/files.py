@@ -3,23 +3,37 @@ stages' ``done.json`` records, and the artifacts the API lists and serves.
 
 Artifacts are the files of the job folder except work in progress (``*.partial`` folders,
 hidden temporary files). A requested artifact path is resolved (following symbolic links)
-and served only when it lies inside both the job folder and the data directory.
+and served only when it lies inside both the job folder and the data directory
+(``server.paths``).
 """
 from __future__ import annotations
 
 import re
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from pipeline.stage import read_done
+from server.paths import PathRefused, resolve_relative
 
 JOB_ID = re.compile(r"^[0-9a-f]{32}$")
+BYTES_PER_WINDOW_PIXEL = 64
+"""Disk a job folder takes per pixel of its left window (bytes). Measured: 45.5 for the
+stages crop to grid (a 2048 x 2048 window: 190 MB; 256 x 320 on the tiny archive: 41),
+rounded up for the stages that follow the grid."""
+JOB_BASE_BYTES = 1_000_000
+"""Disk a job folder takes whatever its window: job.json, log.txt, done.json records."""
+TRASH_PREFIX = ".deleting-"
 
 
 class ArtifactError(LookupError):
     """The requested file is not an artifact of the job (absent, or outside its folder)."""
+
+
+class DiskSpaceError(OSError):
+    """The data directory has less free disk than a job needs."""
 
 
 @dataclass(frozen=True)
@@ -36,6 +50,45 @@ def job_folder(data_dir: Path, job_id: str) -> Path:
     if not JOB_ID.match(job_id):
         raise ArtifactError(f"{job_id!r} is not a job id (32 hexadecimal digits)")
     return data_dir / "jobs" / job_id
+
+
+def estimated_job_bytes(spec: dict[str, Any]) -> int:
+    """Disk the job folder of ``spec`` will need (bytes), from its left window's pixels."""
+    _x, _y, width, height = spec["left_window"]
+    return JOB_BASE_BYTES + BYTES_PER_WINDOW_PIXEL * int(width) * int(height)
+
+
+def check_free_space(data_dir: Path, need: int, reserve: int) -> None:
+    """Raise DiskSpaceError, with both figures, unless the file system of ``data_dir`` has
+    ``need`` bytes free beyond the ``reserve`` kept for the catalog and other jobs."""
+    free = shutil.disk_usage(data_dir).free
+    if free < need + reserve:
+        raise DiskSpaceError(
+            f"not enough free disk for the job in {data_dir}: {_size(free)} free, the job "
+            f"needs about {_size(need)} (from its window) and {_size(reserve)} must stay free "
+            "(OHRC_MIN_FREE_BYTES): free some space (ohrc prune) or choose a smaller window")
+
+
+def _size(count: int) -> str:
+    return f"{count:,} bytes ({count / 1e9:.2f} GB)"
+
+
+def folder_bytes(folder: Path) -> int:
+    """Total size of the files under ``folder`` (0 when it does not exist), bytes."""
+    if not folder.is_dir():
+        return 0
+    return sum(path.lstat().st_size for path in folder.rglob("*") if not path.is_dir())
+
+
+def set_aside(job_dir: Path) -> Path | None:
+    """Rename the job folder to a hidden name beside it (one atomic rename), so that it
+    disappears at once; the new path, or None when the folder does not exist."""
+    if not job_dir.exists():
+        return None
+    trash = job_dir.with_name(TRASH_PREFIX + job_dir.name)
+    shutil.rmtree(trash, ignore_errors=True)  # left by a removal that was interrupted
+    job_dir.rename(trash)
+    return trash
 
 
 def append_log(job_dir: Path, message: str, level: str = "INFO") -> None:
@@ -76,11 +129,13 @@ def list_artifacts(job_dir: Path) -> list[Artifact]:
 
 def resolve_artifact(data_dir: Path, job_dir: Path, relative: str) -> Path:
     """The file ``relative`` names in the job folder; ArtifactError unless it is a finished
-    file inside the job folder and the data directory once links are resolved."""
-    path = (job_dir / relative).resolve()
-    inside = all(path.is_relative_to(root.resolve()) for root in (data_dir, job_dir))
-    if not inside or not path.is_file() or _is_work_in_progress(
-            path.relative_to(job_dir.resolve())):
-        raise ArtifactError(f"no artifact {relative!r} in job {job_dir.name}: list them with "
-                            f"GET /api/jobs/{job_dir.name}/artifacts")
+    file inside the job folder and the data directory once links are resolved (the checks
+    of ``server.paths.resolve_relative``)."""
+    try:
+        path = resolve_relative(relative, job_dir, (data_dir,), "artifact path")
+    except PathRefused as exc:
+        raise ArtifactError(f"{exc}: no such artifact of job {job_dir.name}, list them with "
+                            f"GET /api/jobs/{job_dir.name}/artifacts") from None
+    if _is_work_in_progress(path.relative_to(job_dir.resolve())):
+        raise ArtifactError(f"{relative!r} in job {job_dir.name} is still being written")
     return path

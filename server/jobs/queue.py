@@ -9,26 +9,45 @@ and running, so a worker that was presumed dead cannot overwrite its successor's
 """
 from __future__ import annotations
 
+import shutil
 import uuid
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
-from datetime import timedelta
+from datetime import datetime, timedelta
+from pathlib import Path
 from typing import Any
 
-from sqlalchemy import and_, or_, select, update
+from sqlalchemy import and_, delete, func, or_, select, update
 from sqlalchemy.orm import Session
 
 from server.jobs.config import JobSettings
+from server.jobs.files import folder_bytes, job_folder, set_aside
 from server.jobs.wakeup import notify
 from server.models import JOB_STATES, Job, utc_now
 
 QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELLED = JOB_STATES
 FINISHED = (SUCCEEDED, FAILED, CANCELLED)
+REMOVABLE = (QUEUED, *FINISHED)
+"""States in which a job may be deleted: any but running."""
 
 
 class JobStateError(Exception):
     """The job is in a state that does not allow the requested action."""
+
+
+class JobNotFound(LookupError):
+    """No job has that id."""
+
+
+@dataclass(frozen=True)
+class Removed:
+    """A job deleted with its folder: its id, last state, end time and the bytes freed."""
+
+    id: str
+    state: str
+    finished_at: datetime | None
+    bytes: int
 
 
 @dataclass(frozen=True)
@@ -186,3 +205,54 @@ def _fresh(session: Session, job_id: str) -> Job:
     job = session.get(Job, job_id, populate_existing=True)
     assert job is not None
     return job
+
+
+def remove(session: Session, job_id: str, data_dir: Path,
+           states: Sequence[str] = REMOVABLE) -> Removed:
+    """Delete a job in one of ``states`` (never a running one) with its folder, together.
+
+    The row is deleted (which locks it against a claim), the folder renamed aside, then
+    the deletion committed and the folder's files removed: should the commit fail, the
+    folder is put back. Raises JobNotFound, or JobStateError naming the job's state.
+    """
+    job = session.get(Job, job_id, populate_existing=True)
+    if job is None:
+        raise JobNotFound(f"no job {job_id!r}: list jobs with GET /api/jobs")
+    folder = job_folder(data_dir, job_id)
+    record = Removed(job.id, job.state, job.finished_at, folder_bytes(folder))
+    result = session.execute(delete(Job).where(Job.id == job_id, Job.state.in_(states))
+                             .execution_options(synchronize_session=False))
+    if result.rowcount != 1:
+        session.rollback()
+        state = _state(session, job_id)
+        hint = " (cancel it first)" if state == f"state {RUNNING}" else ""
+        raise JobStateError(f"job {job_id} has {state}{hint}: only {', '.join(states)} jobs "
+                            "can be deleted")
+    try:
+        trash = set_aside(folder)
+    except BaseException:
+        session.rollback()
+        raise
+    try:
+        session.commit()
+    except BaseException:
+        session.rollback()
+        if trash is not None:
+            trash.rename(folder)
+        raise
+    session.expunge(job)
+    if trash is not None:
+        shutil.rmtree(trash)
+    return record
+
+
+def finished_before(session: Session, cutoff: datetime,
+                    states: Sequence[str] = FINISHED) -> list[Job]:
+    """Jobs in one of the finished ``states`` that ended before ``cutoff`` (oldest first;
+    a job without an end time counts from its creation)."""
+    ended = func.coalesce(Job.finished_at, Job.created_at)
+    wanted = [state for state in states if state in FINISHED]
+    rows = session.scalars(select(Job).where(Job.state.in_(wanted), ended < cutoff)
+                           .order_by(ended, Job.id)).all()
+    session.commit()
+    return list(rows)

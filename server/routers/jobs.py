@@ -1,6 +1,6 @@
-"""Jobs: submit (validated against the catalog before queueing), list, detail, live
-progress as server-sent events, cancel, retry, the log, and the artifacts (with HTTP range
-requests, for large rasters)."""
+"""Jobs: submit (validated against the catalog and the free disk before queueing), list,
+detail, live progress as server-sent events, cancel, retry, delete, the log, and the
+artifacts (with HTTP range requests, for large rasters)."""
 from __future__ import annotations
 
 from datetime import datetime, timezone
@@ -11,19 +11,24 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, PlainTextResponse, Response, StreamingResponse
 from sqlalchemy import func, or_, select
 
+from server.api_errors import ErrorOut
 from server.db import SessionDep
 from server.jobs import queue
 from server.jobs.detail import job_detail
 from server.jobs.events import job_events
-from server.jobs.files import ArtifactError, job_folder, list_artifacts, resolve_artifact
+from server.jobs.files import (ArtifactError, DiskSpaceError, check_free_space,
+                               estimated_job_bytes, job_folder, list_artifacts,
+                               resolve_artifact)
 from server.jobs.runner import JobPipeline, default_pipeline
 from server.jobs.schemas import ArtifactOut, JobDetail, JobOut, JobPage, JobRequest, JobState
 from server.jobs.submit import JobRequestError, prepare
 from server.models import Job
+from server.paths import PathRefused, check_path_text, resolve_inside
 from server.settings import Settings, get_settings
 
 router = APIRouter(prefix="/api/jobs", tags=["jobs"])
 SettingsDep = Annotated[Settings, Depends(get_settings)]
+NO_DISK = {507: {"model": ErrorOut, "description": "too little free disk for the job"}}
 
 
 def get_pipeline(request: Request) -> JobPipeline:
@@ -56,16 +61,36 @@ def _folder(settings: Settings, job_id: str):
         raise HTTPException(404, str(exc)) from exc
 
 
-@router.post("", status_code=201, response_model=JobDetail)
+def _check_reference_path(body: JobRequest, spec: dict, settings: Settings) -> None:
+    """A reference DTM named by path (user text, unlike the catalogued files a job reads)
+    must lie inside the archive roots and the data directory (PathRefused)."""
+    if isinstance(body.reference_dtm, str):
+        resolve_inside(spec["reference_dtm"], settings.allowed_roots, "reference_dtm")
+
+
+def _check_disk(settings: Settings, spec: dict) -> None:
+    """507 when the data directory lacks the disk the job needs (both figures said)."""
+    try:
+        check_free_space(settings.data_dir, estimated_job_bytes(spec), settings.min_free_bytes)
+    except DiskSpaceError as exc:
+        raise HTTPException(507, str(exc)) from None
+
+
+@router.post("", status_code=201, response_model=JobDetail, responses=NO_DISK)
 def submit_job(body: JobRequest, request: Request, session: SessionDep,
                settings: SettingsDep, pipeline: PipelineDep) -> JobDetail:
     """Queue a job; 422 naming the field when the pair, a window, the reference DTM, the
     stages or a parameter is wrong (then nothing is queued)."""
     try:
+        if isinstance(body.reference_dtm, str):
+            check_path_text(body.reference_dtm, "reference_dtm")
         prepared = prepare(session, body, pipeline)
-    except JobRequestError as exc:
-        raise RequestValidationError([{"type": "value_error", "loc": ("body", *exc.loc),
+        _check_reference_path(body, prepared.spec, settings)
+    except (JobRequestError, PathRefused) as exc:  # PathRefused: about the reference DTM
+        loc = getattr(exc, "loc", ("reference_dtm",))
+        raise RequestValidationError([{"type": "value_error", "loc": ("body", *loc),
                                        "msg": str(exc), "input": None}]) from exc
+    _check_disk(settings, prepared.spec)
     job = queue.submit(session, prepared.spec, prepared.left_id, prepared.right_id,
                        prepared.pair_id, prepared.selection)
     _wake_worker(request)
@@ -131,10 +156,11 @@ def cancel_job(job_id: str, session: SessionDep) -> JobOut:
         raise HTTPException(409, str(exc)) from exc
 
 
-@router.post("/{job_id}/retry", response_model=JobOut)
-def retry_job(job_id: str, request: Request, session: SessionDep) -> JobOut:
+@router.post("/{job_id}/retry", response_model=JobOut, responses=NO_DISK)
+def retry_job(job_id: str, request: Request, session: SessionDep,
+              settings: SettingsDep) -> JobOut:
     """Queue a failed or cancelled job again; it resumes after its finished stages."""
-    _job(session, job_id)
+    _check_disk(settings, _job(session, job_id).spec)
     try:
         job = queue.retry(session, job_id)
     except queue.JobStateError as exc:
@@ -143,13 +169,31 @@ def retry_job(job_id: str, request: Request, session: SessionDep) -> JobOut:
     return JobOut.model_validate(job)
 
 
+@router.delete("/{job_id}", status_code=204, response_class=Response)
+def delete_job(job_id: str, session: SessionDep, settings: SettingsDep) -> Response:
+    """Delete a job that is not running, with its folder; 409 while it runs (cancel it
+    first), 404 for an unknown job."""
+    _folder(settings, job_id)
+    try:
+        queue.remove(session, job_id, settings.data_dir)
+    except queue.JobNotFound as exc:
+        raise HTTPException(404, str(exc)) from exc
+    except queue.JobStateError as exc:
+        raise HTTPException(409, str(exc)) from exc
+    return Response(status_code=204)
+
+
 @router.get("/{job_id}/log", response_class=PlainTextResponse)
 def job_log(job_id: str, session: SessionDep, settings: SettingsDep) -> Response:
     """The job's log.txt (empty before the job starts); accepts Range to read the tail."""
     _job(session, job_id)
-    path = _folder(settings, job_id) / "log.txt"
-    if not path.is_file():
+    folder = _folder(settings, job_id)
+    if not (folder / "log.txt").exists():
         return PlainTextResponse("")
+    try:
+        path = resolve_artifact(settings.data_dir, folder, "log.txt")
+    except ArtifactError as exc:
+        raise HTTPException(404, str(exc)) from exc
     return FileResponse(path, media_type="text/plain; charset=utf-8")
 
 

@@ -1,0 +1,100 @@
+"""Every Alembic migration upgrades a populated database: from base to head, one revision
+at a time (read from the scripts, so a new migration is covered without editing this
+file), each table holding rows written at every earlier step; at head the application's
+models read every row and the tiny archive ingests on top."""
+from __future__ import annotations
+
+import itertools
+from datetime import datetime
+from pathlib import Path
+
+import sqlalchemy as sa
+from alembic import command
+from alembic.script import ScriptDirectory
+from sqlalchemy.orm import Session
+
+from server.db import alembic_config, make_engine, make_sessionmaker
+from server.ingest import ingest_paths
+from server.models import Base
+
+WHEN = datetime(2026, 1, 2, 3, 4, 5)
+
+
+def revisions_base_to_head(url: str) -> list[str]:
+    """The revision ids in upgrade order."""
+    script = ScriptDirectory.from_config(alembic_config(url))
+    return [revision.revision for revision in reversed(list(script.walk_revisions()))]
+
+
+def _value(column: sa.Column, serial: int, parents: dict[str, dict]):
+    """A representative value of ``column`` for row ``serial`` (unique per row), the
+    key of a row already written for a foreign key."""
+    for key in column.foreign_keys:
+        return parents[key.column.table.name][key.column.name]
+    kind = column.type
+    if isinstance(kind, sa.Boolean):
+        return serial % 2 == 0
+    if isinstance(kind, sa.Integer):
+        return serial
+    if isinstance(kind, (sa.Float, sa.Numeric)):
+        return serial + 0.25
+    if isinstance(kind, sa.DateTime):
+        return WHEN
+    if isinstance(kind, sa.JSON):  # null where allowed: it means "defaults" (criteria)
+        return None if column.nullable else {}
+    if isinstance(kind, sa.String):
+        return f"r{serial}"[: kind.length or None]
+    raise AssertionError(f"no representative value for {column.table.name}.{column.name} "
+                         f"({kind!r}): extend _value")
+
+
+def populate(engine: sa.Engine, serials: itertools.count) -> dict[str, int]:
+    """Write one row into every table (parents first) and return the row counts."""
+    metadata = sa.MetaData()
+    metadata.reflect(engine)
+    written: dict[str, dict] = {}
+    with engine.begin() as connection:
+        for table in metadata.sorted_tables:
+            if table.name == "alembic_version":
+                continue
+            serial = next(serials)
+            row = {column.name: _value(column, serial, written) for column in table.columns
+                   if not (column.primary_key and column.autoincrement is True
+                           and isinstance(column.type, sa.Integer))}
+            key = connection.execute(table.insert().values(row)).inserted_primary_key
+            written[table.name] = {**row, **dict(zip((c.name for c in table.primary_key), key))}
+        return {table.name: connection.execute(sa.select(sa.func.count()).select_from(table))
+                .scalar_one() for table in metadata.sorted_tables
+                if table.name != "alembic_version"}
+
+
+def test_each_migration_upgrades_a_populated_database(database_url: str, tiny_archive: Path):
+    config = alembic_config(database_url)
+    engine = make_engine(database_url)
+    serials = itertools.count(1)
+    counts: dict[str, int] = {}
+    revisions = revisions_base_to_head(database_url)
+    assert revisions[:3] == ["0001_catalog", "0002_pairs", "0003_jobs"]
+    for revision in revisions:
+        command.upgrade(config, revision)
+        after = populate(engine, serials)
+        for table, before in counts.items():  # nothing written earlier was lost
+            assert after.get(table, 0) >= before + 1, (revision, table)
+        counts = after
+    assert set(counts) == set(Base.metadata.tables)
+
+    with make_sessionmaker(engine)() as session:
+        for mapper in Base.registry.mappers:  # the models read the migrated rows
+            rows = session.scalars(sa.select(mapper.class_)).all()
+            assert len(rows) == counts[mapper.local_table.name], mapper.class_.__name__
+        report = ingest_paths(session, [tiny_archive], [tiny_archive])
+        assert not report.errors, report.errors
+        _check_the_tiny_archive(session)
+    engine.dispose()
+
+
+def _check_the_tiny_archive(session: Session) -> None:
+    products = session.execute(sa.text(
+        "SELECT count(*) FROM products WHERE image_status = 'ok' AND id LIKE 'ch2_ohr_%'"))
+    assert products.scalar_one() == 3
+    assert session.execute(sa.text("SELECT count(*) FROM pairs")).scalar_one() >= 1

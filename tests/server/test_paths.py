@@ -1,0 +1,197 @@
+"""Safe file serving: user-supplied paths resolve inside the archive roots and the data
+directory only. Traversal with ``../``, absolute paths, URL-encoded and double-encoded
+traversal, NUL bytes, symbolic links pointing outside and overlong names are refused with
+a 4xx by the artifact, log, ingest, reference-DTM and tile endpoints, through a real
+uvicorn server (real percent-decoding) and the test client, and nothing outside is read."""
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import replace
+from pathlib import Path
+
+import httpx
+import pytest
+import uvicorn
+from fastapi import FastAPI
+from fastapi.testclient import TestClient
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from jobs_support import WINDOW, product_ids
+from server.app import create_app
+from server.jobs import queue
+from server.jobs.files import job_folder
+from server.models import ReferenceDtm
+from server.paths import (MAX_COMPONENT_BYTES, MAX_PATH_BYTES, PathRefused, check_path_text,
+                          resolve_inside, resolve_relative)
+from server.settings import Settings
+
+SECRET = "TOP-SECRET-0f3c9a"
+
+
+@contextmanager
+def live_server(app: FastAPI) -> Iterator[str]:
+    """The app served by uvicorn on a free loopback port (in a thread); its base URL."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="error"))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 20
+    while not server.started:
+        assert time.monotonic() < deadline and thread.is_alive(), "uvicorn did not start"
+        time.sleep(0.02)
+    try:
+        yield f"http://127.0.0.1:{port}"
+    finally:
+        server.should_exit = True
+        thread.join(10)
+
+
+@pytest.fixture
+def outside(tmp_path: Path) -> Path:
+    """A folder outside every root, holding a secret file."""
+    folder = tmp_path / "outside"
+    folder.mkdir()
+    (folder / "secret.txt").write_text(SECRET)
+    return folder
+
+
+@pytest.fixture
+def job_dir(session: Session, settings: Settings, outside: Path) -> Path:
+    """A queued job whose folder holds a finished file, a link to the secret, a link to the
+    outside folder and a log that is a link to the secret."""
+    job = queue.submit(session, {"left_window": WINDOW}, "left", "right")
+    folder = job_folder(settings.data_dir, job.id)
+    (folder / "10-crop").mkdir(parents=True)
+    (folder / "10-crop" / "chip.txt").write_text("chip")
+    (folder / "link.txt").symlink_to(outside / "secret.txt")
+    (folder / "linkdir").symlink_to(outside)
+    (folder / "log.txt").symlink_to(outside / "secret.txt")
+    return folder
+
+
+TRAVERSALS = [
+    "../../../outside/secret.txt",
+    "%2e%2e/%2e%2e/%2e%2e/outside/secret.txt",
+    "%2e%2e%2f%2e%2e%2f%2e%2e%2foutside%2fsecret.txt",
+    "..%2f..%2f..%2foutside%2fsecret.txt",
+    "%252e%252e%252f%252e%252e%252f%252e%252e%252foutside%252fsecret.txt",
+    "{outside}/secret.txt",
+    "%2F{outside_encoded}%2Fsecret.txt",
+    "link.txt",
+    "linkdir/secret.txt",
+    "10-crop/..%2f..%2f..%2f..%2foutside/secret.txt",
+    "chip.txt%00.tif",
+    "a" * (MAX_COMPONENT_BYTES + 1),
+    "a/" * (MAX_PATH_BYTES // 2 + 1),
+]
+
+
+def _urls(base: str, outside: Path) -> list[str]:
+    encoded = str(outside).replace("/", "%2F")
+    return [f"{base}/{t.format(outside=outside, outside_encoded=encoded)}" for t in TRAVERSALS]
+
+
+def test_artifact_traversal_is_refused_through_uvicorn(job_dir: Path, settings: Settings,
+                                                       outside: Path):
+    with TestClient(create_app(settings)) as in_process, live_server(in_process.app) as url:
+        base = f"/api/jobs/{job_dir.name}/artifacts"
+        with httpx.Client(base_url=url) as client:
+            assert client.get(f"{base}/10-crop/chip.txt").text == "chip"
+            for request_path in _urls(base, outside):
+                for answer in (client.get(request_path), in_process.get(request_path)):
+                    assert 400 <= answer.status_code < 500, (request_path, answer.status_code)
+                    assert SECRET not in answer.text, request_path
+            log = client.get(f"/api/jobs/{job_dir.name}/log")
+            assert log.status_code == 404 and SECRET not in log.text
+            listed = {a["path"] for a in client.get(base).json()}
+            assert listed == {"10-crop/chip.txt"}
+
+
+def test_ingest_paths_outside_the_roots_are_refused(client: TestClient, archive: Path,
+                                                    outside: Path):
+    (archive / "elsewhere").symlink_to(outside)
+    for given in (f"{archive}/../outside", str(outside / "secret.txt"), f"{archive}/elsewhere",
+                  f"{archive}/x\0y", f"{archive}/{'a' * 300}", "/" + "a/" * 2100,
+                  "../outside"):
+        answer = client.post("/api/ingest", json={"paths": [given]})
+        assert answer.status_code == 400, (given, answer.text)
+        assert SECRET not in answer.text
+    assert client.get("/api/products").json()["total"] == 0
+
+
+def test_a_reference_dtm_named_by_path_must_lie_inside_the_roots(
+        job_settings: Settings, catalog: Session, tmp_path: Path):
+    """The tiny archive is catalogued but is no archive root of ``job_settings``: its DTM
+    named by path is refused, by id (what the catalog holds) accepted."""
+    dtm = catalog.scalars(select(ReferenceDtm)).first()
+    left, right = product_ids(catalog)[:2]
+    request = {"left": left, "right": right, "left_window": WINDOW}
+    with TestClient(create_app(job_settings)) as api:
+        for given in (dtm.path, f"{tmp_path}/x\0y.tif", "a" * 5000):
+            answer = api.post("/api/jobs", json={**request, "reference_dtm": given})
+            assert answer.status_code == 422, answer.text
+            assert answer.json()["detail"][0]["loc"] == ["body", "reference_dtm"]
+        assert "outside the archive roots" in api.post(
+            "/api/jobs", json={**request, "reference_dtm": dtm.path}).text
+        assert api.post("/api/jobs", json={**request, "reference_dtm": dtm.id}
+                        ).status_code == 201
+    roots = replace(job_settings, archive_roots=(Path(dtm.path).parent,))
+    with TestClient(create_app(roots)) as api:
+        assert api.post("/api/jobs", json={**request, "reference_dtm": dtm.path}
+                        ).status_code == 201
+
+
+def test_tiles_of_a_product_outside_the_roots_or_a_traversing_id_are_refused(
+        job_settings: Settings, catalog: Session, outside: Path):
+    product = product_ids(catalog)[0]
+    with TestClient(create_app(job_settings)) as api:
+        assert api.get(f"/api/products/{product}/tiles").status_code == 409
+        for given in ("..%2f..%2foutside%2fsecret", "%2e%2e%2fcatalog.sqlite"):
+            answer = api.get(f"/api/products/{given}/tiles/0/0/0.png")
+            assert answer.status_code == 404 and SECRET not in answer.text
+
+
+def test_check_path_text_refuses_nul_and_overlong_text():
+    check_path_text("a" * MAX_COMPONENT_BYTES + "/" + "b" * MAX_COMPONENT_BYTES)
+    for text, message in (("a\0b", "NUL"), ("a" * (MAX_COMPONENT_BYTES + 1), "name longer"),
+                          ("é" * 128, "name longer"),  # 256 bytes in UTF-8
+                          ("ab/" * 1366, "longer than 4096")):
+        with pytest.raises(PathRefused, match=message):
+            check_path_text(text)
+
+
+def test_resolve_relative_stays_inside_its_folder(tmp_path: Path, outside: Path):
+    base = tmp_path / "jobs" / "one"
+    (base / "sub").mkdir(parents=True)
+    (base / "sub" / "file.txt").write_text("x")
+    (base / "inner").symlink_to(base / "sub")
+    (base / "out").symlink_to(outside / "secret.txt")
+    assert resolve_relative("sub/file.txt", base, (tmp_path,)) == base / "sub" / "file.txt"
+    assert resolve_relative("inner/file.txt", base, (tmp_path,)) == base / "sub" / "file.txt"
+    for given, message in (("../one/sub/file.txt", "'..'"), ("/etc/passwd", "relative"),
+                           ("sub\\file.txt", "relative"), ("C:file.txt", "relative"),
+                           ("out", "leads outside"), ("sub/absent", "no such file"),
+                           ("sub", "no such file")):
+        with pytest.raises(PathRefused, match=message):
+            resolve_relative(given, base, (tmp_path,))
+    with pytest.raises(PathRefused, match="leads outside"):  # inside base, outside the roots
+        resolve_relative("sub/file.txt", base, (outside,))
+
+
+def test_resolve_inside_follows_links_and_checks_the_roots(tmp_path: Path, outside: Path):
+    root = tmp_path / "root"
+    root.mkdir()
+    (root / "away").symlink_to(outside)
+    assert resolve_inside(root, (root,)) == root.resolve()
+    for given, message in ((root / "away", "outside the archive roots"),
+                           (f"{root}/../outside", "outside the archive roots"),
+                           (root / "absent", "no such file")):
+        with pytest.raises(PathRefused, match=message):
+            resolve_inside(given, (root,))
