@@ -7,14 +7,38 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+# CNES demcompare, whose figures the validation tests compare with ours, lives in its own
+# environment: it installs top-level `tests` and `report` packages that would shadow ours.
+PEERS_VENV := .venv-peers
+PEERS_STAMP := $(PEERS_VENV)/.installed
 
 .PHONY: demo test bench install system-deps clean
 
-demo: install
+# The web front end (web/dist, served by the app): npm ci when the lock file changes, a
+# build when a source does (stamp files, so an unchanged front end costs nothing).
+WEB_STAMP := web/dist/.built
+WEB_SOURCES := $(shell find web/src -type f) $(wildcard web/*.html web/*.json web/*.ts)
+
+demo: install $(WEB_STAMP)
 	$(VENV)/bin/ohrc demo
 
-test: install
-	sh scripts/postgres-test.sh $(PY) -m pytest -q
+test: install $(WEB_STAMP) $(PEERS_STAMP)
+	cd web && npm test
+	OHRC_DEMCOMPARE_PYTHON=$(PEERS_VENV)/bin/python sh scripts/postgres-test.sh $(PY) -m pytest -q
+
+$(PEERS_STAMP):
+	$(PYTHON) -m venv $(PEERS_VENV)
+	$(PEERS_VENV)/bin/python -m pip install -q --upgrade pip
+	$(PEERS_VENV)/bin/python -m pip install -q demcompare==0.6.1
+	touch $@
+
+web/node_modules/.installed: web/package-lock.json
+	cd web && npm ci --no-audit --no-fund
+	touch $@
+
+$(WEB_STAMP): web/node_modules/.installed $(WEB_SOURCES)
+	cd web && npm run build
+	touch $@
 
 # The stereo benchmark's peer, Pandora, gets an environment of its own: it and its
 # dependencies install a top-level `tests` package that would shadow this project's tests.
@@ -26,6 +50,7 @@ bench: install
 	$(BENCH_VENV)/bin/python -m pip install -q --upgrade pip
 	$(BENCH_VENV)/bin/python -m pip install -q -e '.[bench]'
 	$(BENCH_VENV)/bin/ohrc bench stereo
+	$(BENCH_VENV)/bin/ohrc bench align
 
 install: system-deps $(STAMP)
 

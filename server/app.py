@@ -7,15 +7,40 @@ from importlib.metadata import version
 from pathlib import Path
 
 from fastapi import FastAPI
+from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
+from starlette.types import Scope
 
+from server.api_errors import install_error_answers
+from server.auth import install_access
 from server.db import make_engine, make_sessionmaker, upgrade_to_head
 from server.jobs.worker import app_worker
 from server.routers import dtms, health, ingest, pairs, products
-from server.routers import jobs
+from server.routers import estimate, footprints, jobs, rois, tiles
+from server.routers import dems
 from server.settings import Settings
 
-WEB_DIR = Path(__file__).resolve().parents[1] / "web"
+WEB_DIR = Path(__file__).resolve().parents[1] / "web" / "dist"
+"""The built front end (``npm run build`` in web/)."""
+NOT_BUILT_PAGE = """<!doctype html><html lang="en"><meta charset="utf-8">
+<title>OHRC DEM Studio</title><h1>OHRC DEM Studio: the web front end is not built</h1>
+<p>Build it with <code>make demo</code>, or
+<code>cd web &amp;&amp; npm ci &amp;&amp; npm run build</code>, then reload this page.
+The API works meanwhile: <a href="/docs">/docs</a>.</p></html>"""
+
+
+class WebFiles(StaticFiles):
+    """The built front end; while web/dist has no index.html, every page is a 503 that says
+    how to build it (the API and /docs keep working)."""
+
+    async def check_config(self) -> None:
+        if Path(str(self.directory)).is_dir():
+            await super().check_config()
+
+    async def get_response(self, path: str, scope: Scope):
+        if not (Path(str(self.directory)) / "index.html").is_file():
+            return HTMLResponse(NOT_BUILT_PAGE, status_code=503)
+        return await super().get_response(path, scope)
 
 
 def create_app(settings: Settings | None = None, *, worker: bool = False) -> FastAPI:
@@ -39,6 +64,11 @@ def create_app(settings: Settings | None = None, *, worker: bool = False) -> Fas
     app.state.sessionmaker = make_sessionmaker(engine)
     for module in (health, products, ingest, dtms, pairs):
         app.include_router(module.router)
+    for module in (tiles, footprints, rois, estimate):  # estimate before jobs' /{job_id}
+        app.include_router(module.router)
     app.include_router(jobs.router)
-    app.mount("/", StaticFiles(directory=WEB_DIR, html=True), name="web")
+    app.include_router(dems.router)
+    install_access(app, settings.api_tokens, settings.cors_origins)  # before the "/" mount
+    install_error_answers(app)
+    app.mount("/", WebFiles(directory=WEB_DIR, html=True, check_dir=False), name="web")
     return app

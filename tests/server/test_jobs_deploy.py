@@ -96,8 +96,9 @@ def test_the_dockerfile_installs_the_project_for_every_service():
 
 def test_make_test_runs_the_suite_beside_postgresql():
     makefile = (REPO / "Makefile").read_text()
-    recipe = re.search(r"^test:.*\n\t(.*)$", makefile, re.M).group(1)
-    assert recipe.startswith("sh scripts/postgres-test.sh ") and "pytest" in recipe
+    recipe = re.search(r"^test:.*\n((?:\t.*\n)+)", makefile, re.M).group(1)
+    assert any("sh scripts/postgres-test.sh " in line and "pytest" in line
+               for line in recipe.splitlines())
     assert "make test" in (REPO / ".ci/run").read_text()
     script = (REPO / "scripts/postgres-test.sh").read_text()
     assert "OHRC_TEST_POSTGRES_URL" in script and "listen_addresses=127.0.0.1" in script

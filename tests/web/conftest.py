@@ -1,67 +1,41 @@
-"""Browser tests: the real app served by uvicorn, driven in Debian's Chromium by Playwright."""
+"""Browser tests: the real app served by uvicorn over a synthetic archive, driven in Debian's
+Chromium by Playwright (no browser download). The front end must be built first
+(``make test`` does it; by hand: ``cd web && npm ci && npm run build``)."""
 from __future__ import annotations
 
-import socket
-import subprocess
-import sys
-import time
-import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--use-gl=swiftshader",
-                 "--enable-unsafe-swiftshader", "--disable-background-networking"]
-REPO_ROOT = Path(__file__).resolve().parents[2]
+from live import (CHROMIUM, CHROMIUM_ARGS, WEB_DIST, LiveServer, ingest, start_server,
+                  stop_server, web_scenario)
+from pipeline.synthetic.archive import build_archive
 
 
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
+@pytest.fixture(scope="session")
+def web_dist() -> Path:
+    """The built front end; a clear failure when it is missing."""
+    if not (WEB_DIST / "index.html").is_file():
+        pytest.fail(f"{WEB_DIST} holds no build: run `make test`, or "
+                    "`cd web && npm ci && npm run build`")
+    return WEB_DIST
 
 
-def _wait_until_up(url: str, process: subprocess.Popen, timeout_s: float = 60.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if process.poll() is not None:
-            raise RuntimeError(f"server exited with status {process.returncode}")
-        try:
-            with urllib.request.urlopen(url, timeout=2):
-                return
-        except OSError:
-            time.sleep(0.2)
-    raise TimeoutError(f"server at {url} did not answer within {timeout_s} s")
-
-
-@pytest.fixture
-def serve(tmp_path: Path) -> Iterator:
-    """Start ``ohrc serve`` on a free loopback port over a data dir; yields a function that
-    runs ``ohrc ingest`` into the same data dir and returns the base URL."""
-    data_dir = tmp_path / "data"
-    port = _free_port()
-    log = (tmp_path / "server.log").open("w")
-    process = subprocess.Popen(
-        [sys.executable, "-m", "server.cli", "serve", "--data-dir", str(data_dir),
-         "--host", "127.0.0.1", "--port", str(port)],
-        cwd=REPO_ROOT, stdout=log, stderr=subprocess.STDOUT)
-    base = f"http://127.0.0.1:{port}"
+@pytest.fixture(scope="session")
+def live_server(tmp_path_factory, web_dist, fixtures_dir: Path) -> Iterator[LiveServer]:
+    """The app with its embedded worker over the web scenario's archive (inside the data
+    directory, where the server may read it) and the two real PDS4 labels (without their
+    images): one server for every browser test, since starting one takes seconds."""
+    root = tmp_path_factory.mktemp("web")
+    data_dir = root / "data"
+    build_archive(web_scenario(), data_dir)
+    ingest(data_dir, data_dir / "archive", fixtures_dir)
+    process, base = start_server(data_dir, root / "server.log")
     try:
-        _wait_until_up(f"{base}/api/health", process)
-
-        def ingest(*paths: Path) -> str:
-            subprocess.run([sys.executable, "-m", "server.cli", "ingest", *map(str, paths),
-                            "--data-dir", str(data_dir), "--json"],
-                           cwd=REPO_ROOT, check=True, capture_output=True)
-            return base
-
-        yield ingest
+        yield LiveServer(base, data_dir)
     finally:
-        process.terminate()
-        process.wait(timeout=20)
-        log.close()
+        stop_server(process)
 
 
 @pytest.fixture(scope="session")
@@ -75,3 +49,15 @@ def browser():
         browser = playwright.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
         yield browser
         browser.close()
+
+
+@pytest.fixture
+def page(browser):
+    """A fresh page (1400 x 1000) whose uncaught script errors fail the test."""
+    context = browser.new_context(viewport={"width": 1400, "height": 1000}, accept_downloads=True)
+    page = context.new_page()
+    errors: list[str] = []
+    page.on("pageerror", lambda error: errors.append(str(error)))
+    yield page
+    context.close()
+    assert not errors, f"script errors on the page: {errors}"

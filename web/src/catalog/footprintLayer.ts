@@ -1,0 +1,154 @@
+// The footprints of the whole catalog as one OpenLayers layer drawn straight onto a canvas:
+// 10 000 footprints as OpenLayers features cost a second to build and index, and these are
+// only drawn, coloured and picked. Rings are kept as one flat array of map coordinates;
+// a footprint narrower than DOT_BELOW_PX screen pixels is drawn as a dot at its centre.
+import type { FrameState } from "ol/Map";
+import Layer from "ol/layer/Layer";
+
+/** Footprints narrower than this many screen pixels are drawn as dots. */
+export const DOT_BELOW_PX = 6;
+const DOT_RADIUS_PX = 3.5;
+const FILL_ALPHA = 0.35;
+
+export interface FootprintGeometry {
+  /** Every ring's map coordinates, x0, y0, x1, y1, ..., one ring after another. */
+  coordinates: Float64Array;
+  /** Where ring i starts in ``coordinates`` (in numbers, not points); n + 1 entries. */
+  starts: Int32Array;
+  /** Ring i's extent at 4 i .. 4 i + 3: minX, minY, maxX, maxY. */
+  boxes: Float64Array;
+}
+
+/** The flat geometry of ``rings`` (each flat map coordinates). */
+export function footprintGeometry(rings: number[][]): FootprintGeometry {
+  const starts = new Int32Array(rings.length + 1);
+  rings.forEach((ring, i) => (starts[i + 1] = starts[i] + ring.length));
+  const coordinates = new Float64Array(starts[rings.length]);
+  const boxes = new Float64Array(4 * rings.length);
+  rings.forEach((ring, i) => {
+    coordinates.set(ring, starts[i]);
+    let [minX, minY, maxX, maxY] = [Infinity, Infinity, -Infinity, -Infinity];
+    for (let k = 0; k < ring.length; k += 2) {
+      minX = Math.min(minX, ring[k]);
+      maxX = Math.max(maxX, ring[k]);
+      minY = Math.min(minY, ring[k + 1]);
+      maxY = Math.max(maxY, ring[k + 1]);
+    }
+    boxes.set([minX, minY, maxX, maxY], 4 * i);
+  });
+  return { coordinates, starts, boxes };
+}
+
+/** Whether map point (x, y) lies inside ring i (even-odd rule). */
+export function ringContains(geometry: FootprintGeometry, i: number, x: number, y: number): boolean {
+  const { coordinates: c, starts } = geometry;
+  let inside = false;
+  for (let k = starts[i], j = starts[i + 1] - 2; k < starts[i + 1]; j = k, k += 2) {
+    if (c[k + 1] > y !== c[j + 1] > y && x < ((c[j] - c[k]) * (y - c[k + 1])) / (c[j + 1] - c[k + 1]) + c[k]) inside = !inside;
+  }
+  return inside;
+}
+
+const boxWidth = (b: Float64Array, i: number) => Math.max(b[4 * i + 2] - b[4 * i], b[4 * i + 3] - b[4 * i + 1]);
+
+export class FootprintLayer extends Layer {
+  private geometry: FootprintGeometry = footprintGeometry([]);
+  /** Footprint indices grouped by colour, and each group's colour. */
+  private groups: { color: string; members: number[] }[] = [];
+  private readonly canvas = document.createElement("canvas");
+
+  constructor() {
+    super({});
+    this.canvas.style.cssText = "position: absolute; left: 0; top: 0; width: 100%; height: 100%;";
+  }
+
+  /** Draw these footprints in these colours (one per footprint). */
+  setFootprints(geometry: FootprintGeometry, colors: string[]): void {
+    this.geometry = geometry;
+    this.setColors(colors);
+  }
+
+  setColors(colors: string[]): void {
+    const byColor = new Map<string, number[]>();
+    colors.forEach((color, i) => {
+      const members = byColor.get(color);
+      if (members) members.push(i);
+      else byColor.set(color, [i]);
+    });
+    this.groups = [...byColor].map(([color, members]) => ({ color, members }));
+    this.changed();
+  }
+
+  override render(frameState: FrameState | null): HTMLElement {
+    if (!frameState) return this.canvas;
+    const [width, height] = frameState.size;
+    const ratio = frameState.pixelRatio;
+    if (this.canvas.width !== Math.round(width * ratio) || this.canvas.height !== Math.round(height * ratio)) {
+      this.canvas.width = Math.round(width * ratio);
+      this.canvas.height = Math.round(height * ratio);
+    }
+    const context = this.canvas.getContext("2d")!;
+    context.setTransform(1, 0, 0, 1, 0, 0);
+    context.clearRect(0, 0, this.canvas.width, this.canvas.height);
+    context.setTransform(ratio, 0, 0, ratio, 0, 0);
+    const [a, b, c, d, e, f] = frameState.coordinateToPixelTransform;
+    const resolution = frameState.viewState.resolution;
+    const [viewMinX, viewMinY, viewMaxX, viewMaxY] = frameState.extent!;
+    const { coordinates, starts, boxes } = this.geometry;
+    for (const { color, members } of this.groups) {
+      const dots = new Path2D();
+      const rings = new Path2D();
+      for (const i of members) {
+        if (boxes[4 * i] > viewMaxX || boxes[4 * i + 2] < viewMinX || boxes[4 * i + 1] > viewMaxY || boxes[4 * i + 3] < viewMinY) continue;
+        if (boxWidth(boxes, i) / resolution < DOT_BELOW_PX) {
+          const x = (boxes[4 * i] + boxes[4 * i + 2]) / 2;
+          const y = (boxes[4 * i + 1] + boxes[4 * i + 3]) / 2;
+          const px = a * x + c * y + e;
+          const py = b * x + d * y + f;
+          dots.moveTo(px + DOT_RADIUS_PX, py);
+          dots.arc(px, py, DOT_RADIUS_PX, 0, 2 * Math.PI);
+          continue;
+        }
+        for (let k = starts[i]; k < starts[i + 1]; k += 2) {
+          const px = a * coordinates[k] + c * coordinates[k + 1] + e;
+          const py = b * coordinates[k] + d * coordinates[k + 1] + f;
+          if (k === starts[i]) rings.moveTo(px, py);
+          else rings.lineTo(px, py);
+        }
+        rings.closePath();
+      }
+      context.fillStyle = color;
+      context.strokeStyle = color;
+      context.globalAlpha = FILL_ALPHA;
+      context.fill(rings);
+      context.globalAlpha = 1;
+      context.lineWidth = 1.4;
+      context.stroke(rings);
+      context.fill(dots);
+      context.lineWidth = 0.8;
+      context.strokeStyle = "rgba(17, 17, 17, 0.55)";
+      context.stroke(dots);
+    }
+    return this.canvas;
+  }
+
+  /** The footprint drawn at map coordinate (x, y), the last drawn first; within
+   * ``tolerancePx`` screen pixels of a dot. */
+  hit(x: number, y: number, resolution: number, tolerancePx: number): number | null {
+    const { boxes } = this.geometry;
+    for (let g = this.groups.length - 1; g >= 0; g -= 1) {
+      const members = this.groups[g].members;
+      for (let m = members.length - 1; m >= 0; m -= 1) {
+        const i = members[m];
+        if (boxWidth(boxes, i) / resolution < DOT_BELOW_PX) {
+          const dx = (boxes[4 * i] + boxes[4 * i + 2]) / 2 - x;
+          const dy = (boxes[4 * i + 1] + boxes[4 * i + 3]) / 2 - y;
+          if (Math.hypot(dx, dy) / resolution <= DOT_RADIUS_PX + tolerancePx) return i;
+        } else if (ringContains(this.geometry, i, x, y)) {
+          return i;
+        }
+      }
+    }
+    return null;
+  }
+}

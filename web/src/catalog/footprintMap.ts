@@ -1,0 +1,253 @@
+// The catalog map: every product footprint in a lunar projection with a graticule,
+// coloured by an attribute (footprints smaller than a few screen pixels drawn as dots),
+// the selected product and pair highlighted, and a region drawn as a box.
+import Feature from "ol/Feature";
+import OlMap from "ol/Map";
+import View from "ol/View";
+import { defaults as defaultControls, ScaleLine } from "ol/control";
+import type { Geometry } from "ol/geom";
+import Polygon from "ol/geom/Polygon";
+import Draw, { createBox } from "ol/interaction/Draw";
+import Graticule from "ol/layer/Graticule";
+import VectorLayer from "ol/layer/Vector";
+import VectorSource from "ol/source/Vector";
+import { Fill, Stroke, Style } from "ol/style";
+import type { FootprintCollection, FootprintProperties, GeoJsonPolygon } from "../api/types";
+import { boxOfMapExtent, boxOutline, type LonLatBox } from "../geo/region";
+import {
+  formatLatitude,
+  formatLongitude,
+  fromMap,
+  olProjection,
+  ringToMap,
+  toMap,
+  type MapProjectionName,
+} from "../geo/projections";
+import { FootprintLayer, footprintGeometry, type FootprintGeometry } from "./footprintLayer";
+
+/** Screen pixels around the pointer within which a click picks a footprint's dot. */
+const PICK_TOLERANCE_PX = 4;
+
+export interface ViewState {
+  lon: number;
+  lat: number;
+  /** Metres per screen pixel. */
+  resolution: number;
+}
+
+interface Footprint {
+  props: FootprintProperties;
+  ring: number[][];
+}
+
+/** A one-ring polygon from flat map coordinates. */
+const flatPolygon = (flat: number[]) => new Polygon(flat, "XY", [flat.length]);
+
+/** Mean latitude of a footprint ring's corners, degrees. */
+export function meanLatitude(ring: number[][]): number {
+  return ring.length ? ring.reduce((sum, [, lat]) => sum + lat, 0) / ring.length : 0;
+}
+
+const HIGHLIGHT = {
+  product: new Style({ stroke: new Stroke({ color: "#ff2d95", width: 3 }), fill: new Fill({ color: "rgba(255, 45, 149, 0.15)" }) }),
+  pair: new Style({ stroke: new Stroke({ color: "#ffd400", width: 2.5, lineDash: [6, 4] }) }),
+  common: new Style({ stroke: new Stroke({ color: "#ffffff", width: 2 }), fill: new Fill({ color: "rgba(255, 255, 255, 0.25)" }) }),
+  region: new Style({ stroke: new Stroke({ color: "#00e5ff", width: 2, lineDash: [8, 6] }), fill: new Fill({ color: "rgba(0, 229, 255, 0.08)" }) }),
+};
+
+export class FootprintMap {
+  readonly map: OlMap;
+  private projectionName: MapProjectionName;
+  private footprints: Footprint[] = [];
+  private colors: string[] = [];
+  private geometry: FootprintGeometry = footprintGeometry([]);
+  private readonly highlight = new VectorSource<Feature<Geometry>>({ wrapX: false });
+  private readonly regionSource = new VectorSource<Feature<Geometry>>({ wrapX: false });
+  private readonly layer = new FootprintLayer();
+  private graticule: Graticule;
+  private draw: Draw | null = null;
+  private selectedId: string | null = null;
+  private pairRings: { left?: GeoJsonPolygon | null; right?: GeoJsonPolygon | null; common?: GeoJsonPolygon | null } = {};
+  private region: LonLatBox | null = null;
+
+  constructor(target: HTMLElement, projection: MapProjectionName, onSelect: (id: string | null) => void) {
+    this.projectionName = projection;
+    this.graticule = this.makeGraticule();
+    this.map = new OlMap({
+      target,
+      layers: [
+        this.graticule,
+        this.layer,
+        new VectorLayer({ source: this.regionSource, style: HIGHLIGHT.region }),
+        new VectorLayer({ source: this.highlight, style: (f) => HIGHLIGHT[f.get("kind") as keyof typeof HIGHLIGHT] }),
+      ],
+      controls: defaultControls().extend([new ScaleLine({ units: "metric" })]),
+      view: this.makeView(),
+    });
+    this.fit();
+    this.map.on("singleclick", (event) => {
+      if (this.draw) return;
+      const [x, y] = event.coordinate;
+      const hit = this.layer.hit(x, y, this.map.getView().getResolution() ?? 1, PICK_TOLERANCE_PX);
+      onSelect(hit === null ? null : this.footprints[hit].props.id);
+    });
+  }
+
+  get projection(): MapProjectionName {
+    return this.projectionName;
+  }
+
+  get footprintCount(): number {
+    return this.footprints.length;
+  }
+
+  private makeView(): View {
+    const projection = olProjection(this.projectionName);
+    return new View({ projection, extent: projection.getExtent(), showFullExtent: true, constrainOnlyCenter: true });
+  }
+
+  private makeGraticule(): Graticule {
+    return new Graticule({
+      strokeStyle: new Stroke({ color: "rgba(200, 210, 230, 0.45)", width: 1, lineDash: [2, 4] }),
+      showLabels: true,
+      wrapX: false,
+      lonLabelFormatter: formatLongitude,
+      latLabelFormatter: formatLatitude,
+    });
+  }
+
+  /** Show every footprint of the collection (features without geometry are skipped). */
+  setFootprints(collection: FootprintCollection): void {
+    this.footprints = collection.features
+      .filter((feature) => feature.geometry && feature.geometry.coordinates[0]?.length)
+      .map((feature) => ({ props: feature.properties, ring: feature.geometry!.coordinates[0] }));
+    this.rebuildFeatures();
+  }
+
+  get properties(): FootprintProperties[] {
+    return this.footprints.map((f) => f.props);
+  }
+
+  setColors(colors: string[]): void {
+    this.colors = colors;
+    this.layer.setColors(colors);
+  }
+
+  /** Project every footprint; those outside the projection's world extent (the far
+   * hemisphere of a polar projection, where stereographic rings blow up) get no ring. */
+  private rebuildFeatures(): void {
+    const [, latMin, , latMax] = olProjection(this.projectionName).getWorldExtent()!;
+    this.geometry = footprintGeometry(this.footprints.map((f) => {
+      const lat = meanLatitude(f.ring);
+      return lat >= latMin && lat <= latMax ? ringToMap(this.projectionName, f.ring) : [];
+    }));
+    this.layer.setFootprints(this.geometry, this.colors);
+    this.refreshHighlight();
+    this.showRegion(this.region);
+  }
+
+  /** Switch projection, keeping the view's centre and scale. */
+  setProjection(name: MapProjectionName): void {
+    if (name === this.projectionName) return;
+    const state = this.viewState();
+    this.projectionName = name;
+    this.map.setView(this.makeView());
+    this.map.removeLayer(this.graticule);
+    this.graticule = this.makeGraticule();
+    this.map.getLayers().insertAt(0, this.graticule);
+    this.rebuildFeatures();
+    const [, latMin, , latMax] = olProjection(name).getWorldExtent()!;
+    const shown = (lat: number) => lat >= latMin && lat <= latMax;
+    if (state && shown(state.lat)) this.setViewState(state);
+    else this.fit(this.footprints.filter((f) => shown(meanLatitude(f.ring))).map((f) => f.props.id));
+  }
+
+  viewState(): ViewState | null {
+    const view = this.map.getView();
+    const centre = view.getCenter();
+    const resolution = view.getResolution();
+    if (!centre || !resolution) return null;
+    const [lon, lat] = fromMap(this.projectionName, centre[0], centre[1]);
+    return { lon, lat, resolution };
+  }
+
+  setViewState(state: ViewState): void {
+    const view = this.map.getView();
+    view.setCenter(toMap(this.projectionName, state.lon, state.lat));
+    view.setResolution(state.resolution);
+  }
+
+  /** Fit the view to every footprint (or to the footprints of ``ids``). */
+  fit(ids?: string[]): void {
+    const wanted = ids ? new Set(ids) : null;
+    const boxes = this.geometry.boxes;
+    const extent = [Infinity, Infinity, -Infinity, -Infinity];
+    this.footprints.forEach((footprint, i) => {
+      if (wanted && !wanted.has(footprint.props.id)) return;
+      for (let k = 0; k < 2; k += 1) {
+        extent[k] = Math.min(extent[k], boxes[4 * i + k]);
+        extent[k + 2] = Math.max(extent[k + 2], boxes[4 * i + k + 2]);
+      }
+    });
+    const view = this.map.getView();
+    if (extent[0] > extent[2]) view.fit(olProjection(this.projectionName).getExtent()!);
+    else view.fit(extent, { padding: [40, 40, 40, 40], maxZoom: 22 });
+  }
+
+  select(id: string | null): void {
+    this.selectedId = id;
+    this.refreshHighlight();
+  }
+
+  /** Outline the two footprints of a pair and their common footprint (null clears). */
+  showPair(left: string | null, right: string | null, common: GeoJsonPolygon | null): void {
+    const ring = (id: string | null) => {
+      const footprint = this.footprints.find((f) => f.props.id === id);
+      return footprint ? ({ type: "Polygon", coordinates: [footprint.ring] } as GeoJsonPolygon) : null;
+    };
+    this.pairRings = { left: ring(left), right: ring(right), common };
+    this.refreshHighlight();
+  }
+
+  private refreshHighlight(): void {
+    this.highlight.clear(true);
+    const add = (polygon: GeoJsonPolygon | null | undefined, kind: keyof typeof HIGHLIGHT) => {
+      if (!polygon?.coordinates[0]?.length) return;
+      this.highlight.addFeature(new Feature({ geometry: flatPolygon(ringToMap(this.projectionName, polygon.coordinates[0])), kind }));
+    };
+    add(this.pairRings.left, "pair");
+    add(this.pairRings.right, "pair");
+    add(this.pairRings.common, "common");
+    const selected = this.footprints.find((f) => f.props.id === this.selectedId);
+    if (selected) add({ type: "Polygon", coordinates: [selected.ring] }, "product");
+  }
+
+  /** Show a region box (null hides it). */
+  showRegion(box: LonLatBox | null): void {
+    this.region = box;
+    this.regionSource.clear(true);
+    if (box) this.regionSource.addFeature(new Feature(flatPolygon(boxOutline(this.projectionName, box))));
+  }
+
+  /** Let the user drag a box on the map; ``done`` receives its lon/lat box. */
+  drawRegion(done: (box: LonLatBox) => void): void {
+    this.stopDrawing();
+    const draw = new Draw({ type: "Circle", geometryFunction: createBox(), freehand: true, source: undefined });
+    draw.on("drawend", (event) => {
+      const extent = event.feature.getGeometry()!.getExtent();
+      this.stopDrawing();
+      done(boxOfMapExtent(this.projectionName, extent));
+    });
+    this.draw = draw;
+    this.map.addInteraction(draw);
+  }
+
+  stopDrawing(): void {
+    if (this.draw) this.map.removeInteraction(this.draw);
+    this.draw = null;
+  }
+
+  get drawing(): boolean {
+    return this.draw !== null;
+  }
+}

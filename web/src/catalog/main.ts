@@ -1,0 +1,231 @@
+// The catalog page: footprint map, product details, candidate filters, ranked pair table and
+// the selected pair's score explanation. Every piece of state lives in the URL:
+// proj, color, sel (product), pair, view (lon,lat,metres per pixel), offset and the filters
+// (the API's own parameter names).
+import "ol/ol.css";
+import "../styles.css";
+import "../ui/header";
+import { api } from "../api/endpoints";
+import type { FootprintCollection, Page, Pair } from "../api/types";
+import { chooseProjection, LUNAR_PROJECTIONS, type MapProjectionName } from "../geo/projections";
+import { formatBox, parseBox } from "../geo/region";
+import { numberParam, updateUrl, urlParams } from "../state/url";
+import { byId, fill, h, reporting, showAlert } from "../ui/dom";
+import { COLOR_ATTRIBUTES, colorFootprints, type ColorAttribute } from "./coloring";
+import { filterFields, pairQuery } from "./filters";
+import { FootprintMap, meanLatitude } from "./footprintMap";
+import { pairPanel, productPanel } from "./panels";
+import { renderPairTable } from "./pairTable";
+
+const PAGE_SIZE = 50;
+
+function isProjection(value: string | null): value is MapProjectionName {
+  return value !== null && value in LUNAR_PROJECTIONS;
+}
+
+function isColor(value: string | null): value is ColorAttribute {
+  return value !== null && value in COLOR_ATTRIBUTES;
+}
+
+class CatalogPage {
+  private readonly map: FootprintMap;
+  private pairsRequest = 0;
+
+  constructor() {
+    const params = urlParams();
+    const projection = params.get("proj");
+    this.map = new FootprintMap(byId("map"), isProjection(projection) ? projection : "equirectangular", (id) => this.selectProduct(id));
+    this.buildToolbar();
+    fill(byId("filters"), ...filterFields(params, (key, value) => {
+      updateUrl({ [key]: value, offset: null });
+      void this.loadPairs();
+    }));
+  }
+
+  /** Keep the view in the URL (from when the URL's own view has been applied). */
+  private trackView(): void {
+    this.map.map.on("moveend", () => {
+      const state = this.map.viewState();
+      if (state) updateUrl({ view: `${state.lon.toFixed(5)},${state.lat.toFixed(5)},${state.resolution.toPrecision(4)}` });
+    });
+  }
+
+  private buildToolbar(): void {
+    const params = urlParams();
+    const projection = byId<HTMLSelectElement>("projection");
+    fill(projection, h("option", { value: "" }, "Automatic"),
+      ...Object.entries(LUNAR_PROJECTIONS).map(([name, p]) => h("option", { value: name, selected: params.get("proj") === name }, p.label)));
+    projection.addEventListener("change", () => {
+      updateUrl({ proj: projection.value });
+      this.map.setProjection(isProjection(projection.value) ? projection.value : this.automaticProjection());
+      if (!isProjection(projection.value)) this.map.fit();
+    });
+    const color = byId<HTMLSelectElement>("color-by");
+    fill(color, ...Object.entries(COLOR_ATTRIBUTES).map(([name, a]) => h("option", { value: name, selected: params.get("color") === name }, a.label)));
+    color.addEventListener("change", () => {
+      updateUrl({ color: color.value });
+      this.applyColors();
+    });
+    const draw = byId<HTMLButtonElement>("draw-region");
+    draw.addEventListener("click", () => {
+      if (this.map.drawing) {
+        this.map.stopDrawing();
+        draw.setAttribute("aria-pressed", "false");
+        return;
+      }
+      draw.setAttribute("aria-pressed", "true");
+      this.map.drawRegion((box) => {
+        draw.setAttribute("aria-pressed", "false");
+        updateUrl({ bbox: formatBox(box), offset: null });
+        this.showRegion();
+        void this.loadPairs();
+      });
+    });
+    byId("clear-region").addEventListener("click", () => {
+      updateUrl({ bbox: null, offset: null });
+      this.showRegion();
+      void this.loadPairs();
+    });
+    const ids = byId<HTMLInputElement>("product-id");
+    ids.addEventListener("focus", () => {
+      const list = byId<HTMLDataListElement>("product-ids");
+      if (!list.childElementCount) list.replaceChildren(...this.map.properties.map((p) => h("option", { value: p.id })));
+    });
+    const find = byId<HTMLFormElement>("find-product");
+    find.addEventListener("submit", (event) => {
+      event.preventDefault();
+      const id = byId<HTMLInputElement>("product-id").value.trim();
+      if (!this.map.properties.some((p) => p.id === id)) {
+        showAlert(`no footprint of product ${id || "(empty)"} on the map`, "Find product");
+        return;
+      }
+      this.selectProduct(id);
+      this.map.fit([id]);
+    });
+  }
+
+  private automaticProjection(): MapProjectionName {
+    return chooseProjection(this.centres);
+  }
+
+  /** Mean latitude of each footprint's corners, degrees. */
+  private centres: number[] = [];
+
+  /** Show the footprints (requested before the page was built), choose the projection and
+   * view, colour them. */
+  async loadFootprints(request: Promise<FootprintCollection>): Promise<void> {
+    const collection = await request;
+    this.centres = collection.features.map((f) => meanLatitude(f.geometry?.coordinates[0] ?? []));
+    const params = urlParams();
+    if (!isProjection(params.get("proj"))) this.map.setProjection(chooseProjection(this.centres));
+    this.map.setFootprints(collection);
+    this.applyColors();
+    const view = (params.get("view") ?? "").split(",").map(Number);
+    if (view.length === 3 && view.every(Number.isFinite)) this.map.setViewState({ lon: view[0], lat: view[1], resolution: view[2] });
+    else this.map.fit();
+    this.showRegion();
+    byId("footprint-count").textContent = `${this.map.footprintCount} footprint(s)`;
+    const selected = params.get("sel");
+    if (selected) this.selectProduct(selected);
+  }
+
+  private applyColors(): void {
+    const value = byId<HTMLSelectElement>("color-by").value;
+    const coloring = colorFootprints(this.map.properties, isColor(value) ? value : "sun_elevation");
+    this.map.setColors(coloring.colors);
+    fill(byId("legend"), h("span", { class: "legend-title" }, coloring.title),
+      ...coloring.legend.map((entry) => h("span", { class: "legend-entry" }, h("span", { class: "swatch", style: `background: ${entry.color}` }), entry.text)));
+  }
+
+  private showRegion(): void {
+    const box = parseBox(urlParams().get("bbox"));
+    this.map.showRegion(box);
+    byId("region-text").textContent = box ? `Region ${formatBox(box)}` : "No region: all of the Moon";
+    byId<HTMLButtonElement>("clear-region").disabled = box === null;
+  }
+
+  private selectProduct(id: string | null): void {
+    updateUrl({ sel: id });
+    this.map.select(id);
+    const panel = byId("product-panel");
+    if (!id) {
+      fill(panel, h("p", { class: "note" }, "Select a footprint on the map (or find a product by id) to see its details."));
+      return;
+    }
+    void reporting(`Product ${id}`, async () => {
+      fill(panel, productPanel(await api.product(id)));
+    });
+  }
+
+  /** The page of pairs the URL's filters, sort and offset select (or the answer to that
+   * query requested already). */
+  async loadPairs(requested?: Promise<Page<Pair>>): Promise<void> {
+    const params = urlParams();
+    const request = ++this.pairsRequest;
+    const query = pairQuery(params);
+    const table = byId<HTMLTableElement>("pair-table");
+    table.setAttribute("aria-busy", "true");
+    try {
+      const page = await (requested ?? requestPairs(params));
+      if (request !== this.pairsRequest) return;
+      showAlert("");
+      renderPairTable(table, page, query.sort, numberParam(params, "pair"), {
+        sort: (sort) => {
+          updateUrl({ sort: sort === "-score" ? null : sort, offset: null });
+          void this.loadPairs();
+        },
+        explain: (pair) => void this.explainPair(pair),
+        page: (next) => {
+          updateUrl({ offset: next || null });
+          void this.loadPairs();
+        },
+      });
+    } catch (error) {
+      if (request !== this.pairsRequest) return;
+      showAlert(error instanceof Error ? error.message : String(error), "Pairs");
+      table.dataset.loaded = "0";
+    } finally {
+      table.removeAttribute("aria-busy");
+    }
+  }
+
+  private async explainPair(pair: Pick<Pair, "id">): Promise<void> {
+    updateUrl({ pair: pair.id });
+    for (const row of document.querySelectorAll("#pair-table tr[data-pair]")) {
+      row.classList.toggle("selected", row.getAttribute("data-pair") === String(pair.id));
+    }
+    await reporting(`Pair ${pair.id}`, async () => {
+      const detail = await api.pair(pair.id);
+      fill(byId("pair-panel"), pairPanel(detail));
+      this.map.showPair(detail.left_id, detail.right_id, detail.common_footprint);
+    });
+  }
+
+  async start(footprints: Promise<FootprintCollection>, pairs: Promise<Page<Pair>>): Promise<void> {
+    const pairId = numberParam(urlParams(), "pair");
+    await Promise.all([
+      reporting("Footprints", () => this.loadFootprints(footprints)),
+      this.loadPairs(pairs),
+    ]);
+    this.trackView();
+    if (pairId !== null) await this.explainPair({ id: pairId });
+    await new Promise((resolve) => {
+      this.map.map.once("rendercomplete", resolve);
+      this.map.map.render();
+    });
+    byId("map").dataset.footprints = String(this.map.footprintCount);
+    document.body.dataset.readyMs = String(Math.round(performance.now()));
+  }
+}
+
+/** The page of pairs of the URL's filters, sort and offset. */
+function requestPairs(params: URLSearchParams): Promise<Page<Pair>> {
+  return api.pairs({ ...pairQuery(params), limit: PAGE_SIZE, offset: numberParam(params, "offset") ?? 0 });
+}
+
+// Both requests leave before the map is built, which takes a while.
+const footprints = api.footprints();
+const pairs = requestPairs(urlParams());
+footprints.catch(() => undefined);
+pairs.catch(() => undefined);
+void new CatalogPage().start(footprints, pairs);

@@ -1,0 +1,190 @@
+// A tiled, zoomable viewer of one OHRC image: OpenLayers in a pixel projection (image pixel
+// (x, y) at map (x, -y)) over the server's PNG pyramid, with the common footprint outlined,
+// the crop window drawn as a rectangle that is dragged to move and by its edges or corners
+// to resize, and a box drawing mode for a new window.
+import Feature from "ol/Feature";
+import OlMap from "ol/Map";
+import View from "ol/View";
+import type { Geometry } from "ol/geom";
+import Polygon, { fromExtent } from "ol/geom/Polygon";
+import Draw, { createBox } from "ol/interaction/Draw";
+import PointerInteraction from "ol/interaction/Pointer";
+import TileLayer from "ol/layer/Tile";
+import VectorLayer from "ol/layer/Vector";
+import XYZ from "ol/source/XYZ";
+import VectorSource from "ol/source/Vector";
+import { Fill, Stroke, Style } from "ol/style";
+import type { MapBrowserEvent } from "ol";
+import type { TileInfo } from "../api/types";
+import { imageProjection, imageTileGrid, tileUrl } from "./tiles";
+import {
+  dragWindow,
+  extentToWindow,
+  handleAt,
+  imageExtent,
+  imageToMap,
+  mapToImage,
+  windowToExtent,
+  type Handle,
+  type Window,
+} from "./window";
+import type { WindowModel } from "./windowModel";
+
+/** Pixels of screen within which a pointer grabs a window edge. */
+const GRAB_PX = 7;
+
+const CURSORS: Record<Handle, string> = {
+  move: "move", n: "ns-resize", s: "ns-resize", e: "ew-resize", w: "ew-resize",
+  ne: "nesw-resize", sw: "nesw-resize", nw: "nwse-resize", se: "nwse-resize",
+};
+
+const STYLES = {
+  window: new Style({ stroke: new Stroke({ color: "#ffd400", width: 2 }), fill: new Fill({ color: "rgba(255, 212, 0, 0.05)" }) }),
+  projected: new Style({ stroke: new Stroke({ color: "#ff2d95", width: 1.5, lineDash: [6, 5] }) }),
+  overlap: new Style({ stroke: new Stroke({ color: "#4fb3ff", width: 2, lineDash: [10, 6] }), fill: new Fill({ color: "rgba(79, 179, 255, 0.06)" }) }),
+};
+
+type Stretch = { low: number; high: number };
+
+export class ImageViewer {
+  readonly map: OlMap;
+  private readonly tiles: XYZ;
+  private readonly shapes = new VectorSource<Feature<Geometry>>({ wrapX: false });
+  private readonly windowFeature = new Feature<Polygon>({ kind: "window" });
+  private readonly projectedFeature = new Feature<Polygon>({ kind: "projected" });
+  private draw: Draw | null = null;
+  private readonly edit: PointerInteraction;
+  private model: WindowModel | null = null;
+  private drag: { handle: Handle; start: Window; from: [number, number] } | null = null;
+  private onDrawingChange: (drawing: boolean) => void = () => {};
+
+  constructor(
+    readonly target: HTMLElement,
+    readonly info: TileInfo,
+    code: string,
+  ) {
+    const projection = imageProjection(code, info);
+    this.tiles = new XYZ({
+      projection,
+      tileGrid: imageTileGrid(info),
+      tileUrlFunction: ([z, x, y]) => tileUrl(info, z, x, y),
+      interpolate: false,
+      wrapX: false,
+    });
+    this.map = new OlMap({
+      target,
+      layers: [
+        new TileLayer({ source: this.tiles }),
+        new VectorLayer({ source: this.shapes, style: (f) => STYLES[f.get("kind") as keyof typeof STYLES] }),
+      ],
+      view: new View({
+        projection,
+        extent: imageExtent(info),
+        constrainOnlyCenter: true,
+        showFullExtent: true,
+        maxResolution: info.resolutions[0] * 4,
+        minResolution: 1 / 16,
+      }),
+    });
+    this.map.getView().fit(imageExtent(info), { padding: [10, 10, 10, 10] });
+    this.edit = new PointerInteraction({
+      handleDownEvent: (event) => this.startDrag(event),
+      handleDragEvent: (event) => this.continueDrag(event),
+      handleUpEvent: () => {
+        this.drag = null;
+        return false;
+      },
+    });
+    this.map.addInteraction(this.edit);
+    this.map.on("pointermove", (event) => {
+      if (event.dragging || this.draw) return;
+      const handle = this.handleUnder(event.coordinate);
+      this.target.style.cursor = handle ? CURSORS[handle] : "";
+    });
+  }
+
+  /** Contrast stretch of the tiles (DN low..high to 0..255); null: the server's default. */
+  setStretch(stretch: Stretch | null): void {
+    this.tiles.setTileUrlFunction(([z, x, y]) => tileUrl(this.info, z, x, y, stretch ?? undefined));
+  }
+
+  /** Outline a polygon given in image pixel coordinates (x right, y down). */
+  showOverlap(points: [number, number][]): void {
+    if (points.length < 3) return;
+    const [first, last] = [points[0], points[points.length - 1]];
+    const closed = first[0] === last[0] && first[1] === last[1];
+    const ring = (closed ? points : [...points, first]).map(imageToMap);
+    this.shapes.addFeature(new Feature({ geometry: new Polygon([ring]), kind: "overlap" }));
+  }
+
+  /** Draw ``model``'s window and let the user edit it on the image. */
+  attach(model: WindowModel): void {
+    this.model = model;
+    this.shapes.addFeature(this.windowFeature);
+    this.shapes.addFeature(this.projectedFeature);
+    const render = (window: Window | null) => this.windowFeature.setGeometry(window ? fromExtent(windowToExtent(window)) : undefined);
+    model.onChange((window) => render(window));
+    render(model.window);
+  }
+
+  /** Outline a second window (the left window projected through the cameras); null hides. */
+  showProjected(window: Window | null): void {
+    this.projectedFeature.setGeometry(window ? fromExtent(windowToExtent(window)) : undefined);
+  }
+
+  onDrawing(listener: (drawing: boolean) => void): void {
+    this.onDrawingChange = listener;
+  }
+
+  /** Box drawing mode: the next drag on the image draws a new window. */
+  setDrawing(on: boolean): void {
+    if (on === (this.draw !== null)) return;
+    if (on) {
+      this.draw = new Draw({ type: "Circle", geometryFunction: createBox(), freehand: true });
+      this.draw.on("drawend", (event) => {
+        const window = extentToWindow(event.feature.getGeometry()!.getExtent(), this.info);
+        if (window && this.model) this.model.set(window, "map");
+        this.setDrawing(false);
+      });
+      this.map.addInteraction(this.draw);
+    } else if (this.draw) {
+      this.map.removeInteraction(this.draw);
+      this.draw = null;
+    }
+    this.edit.setActive(!on);
+    this.target.classList.toggle("drawing", on);
+    this.onDrawingChange(on);
+  }
+
+  get drawing(): boolean {
+    return this.draw !== null;
+  }
+
+  /** Zoom to the window (or the whole image). */
+  fitWindow(): void {
+    const window = this.model?.window;
+    this.map.getView().fit(window ? windowToExtent(window) : imageExtent(this.info), { padding: [30, 30, 30, 30], duration: 200 });
+  }
+
+  private handleUnder(coordinate: number[]): Handle | null {
+    const window = this.model?.window;
+    if (!window) return null;
+    const [px, py] = mapToImage(coordinate);
+    const resolution = this.map.getView().getResolution() ?? 1;
+    return handleAt(window, px, py, GRAB_PX * resolution);
+  }
+
+  private startDrag(event: MapBrowserEvent): boolean {
+    const handle = this.handleUnder(event.coordinate);
+    if (!handle || !this.model?.window) return false;
+    this.drag = { handle, start: this.model.window, from: mapToImage(event.coordinate) };
+    return true;
+  }
+
+  private continueDrag(event: MapBrowserEvent): void {
+    if (!this.drag || !this.model) return;
+    const [px, py] = mapToImage(event.coordinate);
+    const { handle, start, from } = this.drag;
+    this.model.set(dragWindow(start, handle, px - from[0], py - from[1], this.info), "map");
+  }
+}
