@@ -24,7 +24,7 @@ demo: install $(WEB_STAMP)
 
 test: install $(WEB_STAMP) $(PEERS_STAMP)
 	cd web && npm test
-	OHRC_DEMCOMPARE_PYTHON=$(PEERS_VENV)/bin/python sh scripts/postgres-test.sh $(PY) -m pytest -q
+	OHRC_DEMCOMPARE_PYTHON=$(CURDIR)/$(PEERS_VENV)/bin/python sh scripts/postgres-test.sh $(PY) -m pytest -q
 
 $(PEERS_STAMP):
 	$(PYTHON) -m venv $(PEERS_VENV)

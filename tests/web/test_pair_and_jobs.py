@@ -8,6 +8,7 @@ from urllib.parse import parse_qs, urlparse
 import httpx
 import numpy as np
 import rasterio
+from playwright.sync_api import expect
 
 from live import screenshot
 from pipeline.run import STAGES
@@ -120,7 +121,8 @@ def test_draw_propose_submit_watch_download(live_server, page, tmp_path):
     page.locator("#job-table tr[data-job='%s'] [data-state='succeeded']" % job_id).wait_for()
     page.locator("ol.timeline li.stage-done[data-stage='grid']").wait_for()
     page.locator("table.figures[data-stage='grid']").wait_for()
-    assert "stage grid: done" in page.inner_text("#job-log")
+    # The log tail is fetched after the detail that shows the new state: wait for it.
+    expect(page.locator("#job-log")).to_contain_text("stage grid: done", timeout=10_000)
     link = page.locator("a[data-path='60-grid/dem.tif']")
     link.wait_for()
     screenshot(page, "jobs")
