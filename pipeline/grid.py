@@ -8,21 +8,25 @@ count, and an ortho image of the left chip.
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
 from affine import Affine
 
+from pipeline.errors import OhrcError
 from pipeline.geodesy import LocalFrame, local_crs, xyz_to_lonlat
 from pipeline.pds4 import read_label
 from pipeline.raster import NODATA, write_cog
 from pipeline.stage import StageContext
 
+
 def run(context: StageContext) -> dict:
     cloud = np.load(context.inputs["triangulate"] / "points.npz")
     xyz, error, intensity = cloud["xyz"], cloud["error"], cloud["intensity"]
     if len(xyz) == 0:
-        raise ValueError("no points to grid: the stereo stage found no valid disparity")
+        raise OhrcError("no points to grid: the stereo stage found no valid disparity "
+                        "(check its valid_fraction; try a larger ncc_radius or a lower min_ncc)")
     lon, lat, _ = xyz_to_lonlat(np.median(xyz, axis=0))
     frame = LocalFrame.at(float(lon), float(lat))
     x, y, h = frame.to_local(xyz)
@@ -38,12 +42,15 @@ def run(context: StageContext) -> dict:
     empty = counts == 0
     crs = local_crs(float(lon), float(lat))
     dem = np.where(empty, NODATA, means[..., 0]).astype(np.float32)
-    write_cog(dem, transform, crs, context.out / "dem.tif", NODATA)
-    write_cog(np.where(empty, NODATA, means[..., 1]).astype(np.float32), transform, crs,
-              context.out / "error.tif", NODATA)
-    write_cog(counts.astype(np.int32), transform, crs, context.out / "count.tif", None)
-    ortho = np.where(empty, 0, np.clip(means[..., 2] * 254 + 1, 1, 255)).astype(np.uint8)
-    write_cog(ortho, transform, crs, context.out / "ortho.tif", 0)
+    rasters = {"dem.tif": (dem, NODATA),
+               "error.tif": (np.where(empty, NODATA, means[..., 1]).astype(np.float32), NODATA),
+               "count.tif": (counts, None),
+               "ortho.tif": (np.where(empty, 0, np.clip(means[..., 2] * 254 + 1, 1, 255)
+                                      ).astype(np.uint8), 0)}
+    with ThreadPoolExecutor(2) as pool:  # GDAL compresses outside the GIL
+        for future in [pool.submit(write_cog, array, transform, crs, context.out / name, nodata)
+                       for name, (array, nodata) in rasters.items()]:
+            future.result()
     return {"posting_m": posting, "search_radius_m": radius, "crs": crs,
             "points_per_second": len(xyz) / splat_seconds,
             "size": [shape[1], shape[0]], "valid_fraction": float((~empty).mean()),
@@ -67,30 +74,53 @@ def grid_for(x: np.ndarray, y: np.ndarray, posting: float) -> tuple[Affine, tupl
 def splat(x: np.ndarray, y: np.ndarray, values: np.ndarray, transform: Affine,
           shape: tuple[int, int], radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Inverse-distance-weighted sums of ``values`` (N, k) per cell within ``radius`` of
-    its centre: (sums (H, W, k), weights (H, W), counts (H, W))."""
-    return _splat(x, y, values, transform.c, transform.f, transform.a, shape[0], shape[1],
-                  radius)
-
-
-@numba.njit(cache=True)
-def _splat(x, y, values, x0, y0, posting, rows, cols, radius):
+    its centre: (sums (H, W, k), weights (H, W), counts (H, W)). A point at distance
+    s <= radius (m) from a cell centre adds weight 1 / max(s, 0.05 posting) there.
+    The points are split into SPLAT_CHUNKS runs splatted in parallel into their own
+    accumulators, which are then added in order: the result does not depend on the
+    number of threads."""
+    posting = transform.a
+    row = (transform.f - np.asarray(y, np.float64)) / posting - 0.5  # fractional cell row
+    col = (np.asarray(x, np.float64) - transform.c) / posting - 0.5
+    values = np.ascontiguousarray(values, np.float64)
     k = values.shape[1]
-    sums = np.zeros((rows, cols, k))
-    weights = np.zeros((rows, cols))
-    counts = np.zeros((rows, cols), np.int32)
-    reach = int(np.ceil(radius / posting))
-    floor_distance = 0.05 * posting
-    for p in range(x.size):
-        col = (x[p] - x0) / posting - 0.5
-        row = (y0 - y[p]) / posting - 0.5
-        c0, r0 = int(np.floor(col)), int(np.floor(row))
-        for i in range(max(0, r0 - reach + 1), min(rows, r0 + reach + 1)):
-            for j in range(max(0, c0 - reach + 1), min(cols, c0 + reach + 1)):
-                distance = posting * np.sqrt((i - row) ** 2 + (j - col) ** 2)
-                if distance <= radius:
-                    w = 1.0 / max(distance, floor_distance)
-                    weights[i, j] += w
-                    counts[i, j] += 1
-                    for c in range(k):
-                        sums[i, j, c] += w * values[p, c]
-    return sums, weights, counts
+    acc = np.zeros((SPLAT_CHUNKS, *shape, k + 2))  # per cell: weighted sums, weight, count
+    _splat(row, col, values, radius / posting, posting, acc)
+    total = acc[0]
+    for part in acc[1:]:
+        total += part
+    return total[..., :k], total[..., k], total[..., k + 1].astype(np.int32)
+
+
+SPLAT_CHUNKS = 2
+"""Runs of points splatted in parallel (each into its own accumulator grid)."""
+
+
+@numba.njit(cache=True, parallel=True)
+def _splat(row, col, values, reach, posting, acc):
+    """Add each point (fractional cell row, column) with its values into acc[chunk] of
+    its run: to every cell centre within ``reach`` cells, weight w = 1 / max(s, 0.05
+    posting) with s the distance in metres; per cell w x values, w and 1 are summed."""
+    chunks, rows, cols, m = acc.shape
+    k = m - 2
+    n = row.size
+    reach2 = reach * reach
+    for chunk in numba.prange(chunks):
+        out = acc[chunk]
+        for p in range(chunk * n // chunks, (chunk + 1) * n // chunks):
+            r, c = row[p], col[p]
+            for i in range(max(0, int(np.ceil(r - reach))),
+                           min(rows, int(np.floor(r + reach)) + 1)):
+                di2 = (i - r) ** 2
+                if di2 > reach2:
+                    continue
+                half = np.sqrt(reach2 - di2)  # the cells of row i within reach
+                for j in range(max(0, int(np.ceil(c - half))),
+                               min(cols, int(np.floor(c + half)) + 1)):
+                    d2 = di2 + (j - c) ** 2  # squared distance in cells
+                    w = 1.0 / (posting * np.sqrt(max(d2, 0.0025)))
+                    cell = out[i, j]
+                    for q in range(k):
+                        cell[q] += w * values[p, q]
+                    cell[k] += w
+                    cell[k + 1] += 1.0

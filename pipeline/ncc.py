@@ -2,61 +2,49 @@
 
 For rectified images L and R and every left pixel (row y, column x), the disparity d in
 [0, levels) maximising the NCC of the (2r+1)^2 windows around L[y, x] and R[y, x + d] is
-found in one sweep over d: per level, a product image is box-filtered with running sums,
-the NCC formed from precomputed window means and deviations, and the winners updated for
-both images at once (left-to-right and right-to-left), with the scores on either side of
-each left winner kept for the sub-pixel parabola. Windows touching the image border or a
-no-data (NaN) pixel give no match.
+found by an exhaustive sweep over d. The NCC is formed from running box sums: per row, the
+column sums of L[x] R[x + d] over the window's rows are updated by one row in and one row
+out, and slid along the row by one column in and one out, each step a few float32
+operations per level; with the windows' means and inverse deviations precomputed, the
+score follows as cov(L, R) / (sigma_L sigma_R). One cost volume serves both directions: the
+left-to-right winners are the maxima over d at each left pixel, the right-to-left winners
+the maxima over the left pixels x = j - d of each right pixel j, kept for one row at a time.
+Sub-pixel disparity comes from a parabola through the three scores around the peak.
+Windows touching the image border or a no-data (NaN) pixel give no match, and left windows
+without statistics (no-data, textureless) take no part in either direction: their levels
+are not scored (the sums only slide past them), so the no-data frame around a turned chip
+costs little.
+
+The inner loops run over the levels of one pixel and compile to SIMD code: offsets into
+flat arrays are unsigned (no negative-index checks), the maximum over the levels is taken
+over integer keys (vectorised, exact), and bands of rows run in parallel threads. The
+images are centred on their mean before the products are summed (the NCC does not change),
+which keeps the float32 running sums far from cancellation.
 """
 from __future__ import annotations
 
+from collections import namedtuple
 from dataclasses import dataclass
 
 import numba
 import numpy as np
 
+from pipeline.errors import OhrcError
+
 MIN_DEVIATION = 1e-4
 """Windows whose standard deviation is below this (normalised units) are textureless."""
+BLOCK_ROWS = 64
+"""Rows swept by one thread from one set of running sums (its start costs 2r rows)."""
 
 
 @dataclass(frozen=True)
 class MatchResult:
-    """Sub-pixel disparity (NaN where invalid), its NCC score, and the validity reasons."""
+    """Sub-pixel disparity (NaN where invalid), its NCC score (NaN where no window fits or
+    the left window has no statistics), and whether the left-right check passed."""
 
     disparity: np.ndarray  # float32 (H, W), in [0, levels)
     score: np.ndarray  # float32 (H, W)
     lr_consistent: np.ndarray  # bool (H, W)
-
-
-def window_stats(image: np.ndarray, radius: int) -> tuple[np.ndarray, np.ndarray]:
-    """Mean and standard deviation of every (2r+1)^2 window (NaN where it leaves the image
-    or touches a NaN pixel), from integral images in float64."""
-    valid = np.isfinite(image)
-    filled = np.where(valid, image, 0.0).astype(np.float64)
-    n = (2 * radius + 1) ** 2
-    s1, s2, count = (_box_sum(a, radius) for a in (filled, filled * filled, valid.astype(float)))
-    mean = s1 / n
-    deviation = np.sqrt(np.maximum(s2 / n - mean * mean, 0.0))
-    bad = count < n - 0.5
-    return (np.where(bad, np.nan, mean).astype(np.float32),
-            np.where(bad, np.nan, deviation).astype(np.float32))
-
-
-def _box_sum(a: np.ndarray, r: int) -> np.ndarray:
-    """Sum over the (2r+1)^2 window centred on each pixel; NaN where it leaves the image."""
-    h, w = a.shape
-    integral = np.zeros((h + 1, w + 1))
-    integral[1:, 1:] = a.cumsum(0).cumsum(1)
-    out = np.full((h, w), np.nan)
-    k = 2 * r + 1
-    if h >= k and w >= k:
-        out[r:h - r, r:w - r] = (integral[k:, k:] - integral[:-k, k:] - integral[k:, :-k]
-                                 + integral[:-k, :-k])
-    return out
-
-
-BLOCK_ROWS = 64
-"""Rows swept by one thread from one set of running sums (its start costs 2r + 1 rows)."""
 
 
 def match(left: np.ndarray, right: np.ndarray, levels: int, radius: int,
@@ -64,94 +52,280 @@ def match(left: np.ndarray, right: np.ndarray, levels: int, radius: int,
     """Best disparity per left pixel over [0, levels): the right image is compared at
     columns x .. x + levels - 1 (columns beyond its width count as no data). Sub-pixel by a
     parabola through the three scores around the peak; invalid where the score is below
-    ``min_score`` or the right-to-left winner differs by more than one level."""
+    ``min_score``, the left window is textureless, or the right-to-left winner differs by
+    more than one level."""
     h, w = left.shape
-    padded = np.full((h, w + levels + 2 * radius), np.nan, np.float32)
-    padded[:, :min(right.shape[1], padded.shape[1])] = right[:, :padded.shape[1]]
-    mean_l, dev_l = window_stats(left, radius)
-    mean_r, dev_r = window_stats(padded, radius)
-    inv_l, inv_r = (np.divide(1.0, dev, out=np.zeros_like(dev), where=dev > MIN_DEVIATION)
-                    for dev in (dev_l, dev_r))
-    mean_l, mean_r = (np.nan_to_num(m).astype(np.float32) for m in (mean_l, mean_r))
-    disparity, score, consistent = _sweep(
-        np.nan_to_num(left).astype(np.float32), np.nan_to_num(padded).astype(np.float32),
-        mean_l, inv_l, mean_r, inv_r, levels, radius)
-    valid = consistent & (score >= min_score) & (inv_l > 0)
-    return MatchResult(np.where(valid, disparity, np.nan).astype(np.float32),
-                       score.astype(np.float32), consistent)
-
-
-@numba.njit(cache=True, parallel=True, fastmath=True)
-def _sweep(left, right, mean_l, inv_l, mean_r, inv_r, levels, r):
-    """Running sums laid out [column, level] so every inner loop runs over the levels."""
-    h, w = left.shape
-    k = 2 * r + 1
-    scale = np.float32(1.0 / (k * k))
+    if right.shape[0] != h or levels < 1 or radius < 1:
+        raise OhrcError(f"matching needs images of equal heights, levels >= 1 and a window "
+                        f"radius >= 1: got {h} and {right.shape[0]} rows, {levels} levels, "
+                        f"radius {radius}")
+    left_c, mean_l, inv_l = _prepare(left, w, radius)
+    right_c, b_r, a_r = _prepare(right, w + levels - 1, radius)  # every column searched
+    b_r *= a_r
+    a_r *= np.float32(1.0 / (2 * radius + 1) ** 2)
     disparity = np.full((h, w), np.nan, np.float32)
-    best_score = np.full((h, w), -2.0, np.float32)
-    best_level = np.zeros((h, w), np.int32)
-    n_blocks = (h - 2 * r + BLOCK_ROWS - 1) // BLOCK_ROWS
+    score = np.full((h, w), np.nan, np.float32)
+    consistent = np.zeros((h, w), np.bool_)
+    with numba.parallel_chunksize(1):  # bands of rows go to whichever thread is free
+        _sweep(left_c, right_c, mean_l, inv_l, a_r, b_r, levels, radius,
+               np.float32(min_score), disparity, score, consistent)
+    return MatchResult(disparity, score, consistent)
+
+
+def _prepare(image: np.ndarray, width: int, radius: int
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The image's first ``width`` columns (columns beyond it count as no data), centred on
+    its mean with no-data set to 0, with the window means of the centred image and the
+    inverse deviations (both 0 where a window leaves the image or touches no-data, the
+    inverse also where the deviation is below ``MIN_DEVIATION``), all float32 (h, width)."""
+    image = np.ascontiguousarray(image, np.float32)
+    sample = image[::8, ::8]
+    sample = sample[np.isfinite(sample)]
+    centre = float(sample.mean()) if sample.size else 0.0
+    centred, mean, inverse = (np.zeros((image.shape[0], width), np.float32) for _ in range(3))
+    with numba.parallel_chunksize(1):
+        _window_stats(image, radius, centre, centred, mean, inverse)
+    return centred, mean, inverse
+
+
+@numba.njit(cache=True, parallel=True)
+def _window_stats(image, r, centre, centred, mean, inverse):
+    """Fill ``centred`` with image - centre (0 on no-data) and ``mean``, ``inverse`` with
+    the windows' means and inverse deviations (left 0 where undefined); the columns of the
+    outputs beyond the image stay 0. Running sums in float64, BLOCK_ROWS rows per task."""
+    h, w = image.shape
+    width = min(w, centred.shape[1])
+    k = 2 * r + 1
+    n = k * k
+    for y in numba.prange(h):
+        for x in range(width):
+            v = image[y, x]
+            centred[y, x] = v - centre if np.isfinite(v) else 0.0
+    n_blocks = max(0, (h - 2 * r + BLOCK_ROWS - 1) // BLOCK_ROWS) if w >= k else 0
     for block in numba.prange(n_blocks):
         y0 = r + block * BLOCK_ROWS
         y1 = min(y0 + BLOCK_ROWS, h - r)
-        column = np.zeros((w, levels), np.float32)
-        box = np.zeros(levels, np.float32)
-        ncc = np.zeros(levels, np.float32)
-        rl_score = np.zeros(w + levels, np.float32)
-        rl_level = np.zeros(w + levels, np.int32)
-        zeros = np.zeros(levels, np.float32)
-        for y in range(y0 - r, y0 + r):
-            _add_row(column, left[y], right[y], np.float32(1.0))
+        lo, hi = w, 0  # the columns holding data in the band's windows: none beyond
+        for y in range(y0 - r, y1 + r):
+            for x in range(w):
+                if np.isfinite(image[y, x]):
+                    lo, hi = min(lo, x), max(hi, x + 1)
+        hi = min(hi, width + r)  # no window centred beyond the outputs
+        if hi - lo < k:
+            continue
+        count, s1, s2 = np.zeros(hi - lo), np.zeros(hi - lo), np.zeros(hi - lo)
+        boxes = np.zeros((3, hi - lo))  # over the whole window, per centre column
+        for y in range(y0 - r, y0 + r + 1):
+            _stats_row(image[y, lo:hi], centre, 1.0, count, s1, s2)
         for y in range(y0, y1):
-            _add_row(column, left[y + r], right[y + r], np.float32(1.0))
             if y > y0:
-                _add_row(column, left[y - r - 1], right[y - r - 1], np.float32(-1.0))
-            rl_score[:] = -2.0
-            box[:] = 0.0
-            for x in range(k - 1):
-                row = column[x]
-                for d in range(levels):
-                    box[d] += row[d]
+                _stats_row(image[y + r, lo:hi], centre, 1.0, count, s1, s2)
+                _stats_row(image[y - r - 1, lo:hi], centre, -1.0, count, s1, s2)
+            _slide(count, s1, s2, r, boxes[0], boxes[1], boxes[2])
+            stop = min(width, hi - r)  # the windows centred on columns lo + r .. stop - 1
+            _stats_out(boxes[0], boxes[1], boxes[2], n, mean[y, lo + r:stop],
+                       inverse[y, lo + r:stop])
+
+
+@numba.njit(cache=True)
+def _stats_row(row, centre, sign, count, s1, s2):
+    """Add (sign 1) or remove (-1) one image row from the column sums of valid, v, v^2."""
+    for x in range(row.size):
+        v = row[x]
+        ok = np.isfinite(v)
+        v = v - centre if ok else 0.0
+        count[x] += sign if ok else 0.0
+        s1[x] += sign * v
+        s2[x] += sign * v * v
+
+
+@numba.njit(cache=True)
+def _slide(count, s1, s2, r, box_c, box_1, box_2):
+    """Window sums along one row of column sums (valid, v, v^2): box_*[i] for the window
+    centred on column r + i. The three running sums advance side by side."""
+    c, a1, a2 = 0.0, 0.0, 0.0
+    for x in range(2 * r + 1):
+        c, a1, a2 = c + count[x], a1 + s1[x], a2 + s2[x]
+    box_c[0], box_1[0], box_2[0] = c, a1, a2
+    for i in range(1, count.size - 2 * r):
+        x = i + 2 * r
+        c += count[x] - count[i - 1]
+        a1 += s1[x] - s1[i - 1]
+        a2 += s2[x] - s2[i - 1]
+        box_c[i], box_1[i], box_2[i] = c, a1, a2
+
+
+@numba.njit(cache=True, fastmath={"arcp", "contract", "nsz"})
+def _stats_out(count, s1, s2, n, mean, inverse):
+    """Means and inverse deviations from window sums (valid, v, v^2) of n pixels, as many
+    as ``mean`` holds; 0 where a window is not full, the inverse 0 where textureless."""
+    for i in range(mean.size):
+        m = s1[i] / n
+        deviation = np.sqrt(max(s2[i] / n - m * m, 0.0))
+        full = count[i] > n - 0.5
+        mean[i] = m if full else 0.0
+        inverse[i] = 1.0 / deviation if full and deviation > MIN_DEVIATION else 0.0
+
+
+@numba.njit(cache=True, parallel=True, fastmath=True)
+def _sweep(left, right, mean_l, inv_l, a_r, b_r, levels, r, min_score, disparity, score,
+           consistent):
+    """The matching sweep, bands of BLOCK_ROWS rows in parallel, into ``disparity``
+    (NaN-filled), ``score`` (NaN-filled) and ``consistent``. ``left``, ``right`` are
+    centred with no-data set to 0; per right pixel a_r = inv_r / (2r+1)^2 and b_r = mean_r
+    inv_r, so that NCC(x, d) = (box(x, d) a_r[x + d] - mean_l[x] b_r[x + d]) inv_l[x], box
+    being the window sum of L[x'] R[x' + d]; it is 0 where either window has no statistics."""
+    h, w = left.shape
+    n_blocks = max(0, (h - 2 * r + BLOCK_ROWS - 1) // BLOCK_ROWS) if w > 2 * r else 0
+    for block in numba.prange(n_blocks):
+        y0 = r + block * BLOCK_ROWS
+        y1 = min(y0 + BLOCK_ROWS, h - r)
+        lo, hi = w, 0  # the columns of the band's left windows with statistics
+        for y in range(y0, y1):
             for x in range(r, w - r):
-                plus = column[x + r]
-                minus = column[x - r - 1] if x > r else zeros
-                ml, il = mean_l[y, x], inv_l[y, x]
-                mr, ir = mean_r[y, x:x + levels], inv_r[y, x:x + levels]
-                for d in range(levels):
-                    box[d] += plus[d] - minus[d]
-                    ncc[d] = (box[d] * scale - ml * mr[d]) * il * ir[d]
-                top = 0
-                value = ncc[0]
-                for d in range(1, levels):
-                    if ncc[d] > value:
-                        value = ncc[d]
-                        top = d
-                best_score[y, x] = value
-                best_level[y, x] = top
-                offset = 0.0
-                if 0 < top < levels - 1:
-                    curvature = ncc[top - 1] - 2.0 * value + ncc[top + 1]
-                    if curvature < 0:
-                        offset = min(max(0.5 * (ncc[top - 1] - ncc[top + 1]) / curvature,
-                                         -0.5), 0.5)
-                disparity[y, x] = top + offset
-                rs, rv = rl_score[x:x + levels], rl_level[x:x + levels]
-                for d in range(levels):
-                    better = ncc[d] > rs[d]
-                    rs[d] = ncc[d] if better else rs[d]
-                    rv[d] = d if better else rv[d]
-            for x in range(r, w - r):  # left-right check against the right image's winners
-                back = rl_level[x + best_level[y, x]]
-                best_level[y, x] = abs(back - best_level[y, x])
-    consistent = best_level <= 1
-    return disparity, best_score, consistent
+                if inv_l[y, x] > 0:
+                    lo, hi = min(lo, x), max(hi, x + 1)
+        if lo < hi:
+            band = Band(y0, y1, lo, hi, levels, r, right.shape[1])
+            _match_band(band, left, right.ravel(), mean_l, inv_l, a_r.ravel(), b_r.ravel(),
+                        min_score, disparity, score, consistent)
 
 
-@numba.njit(cache=True, fastmath=True)
-def _add_row(column, left_row, right_row, sign):
-    """column[x, d] += sign * left[x] * right[x + d] for every column and level."""
-    w, levels = column.shape
-    for x in range(w):
-        value = sign * left_row[x]
+Band = namedtuple("Band", "y0 y1 lo hi levels r width")
+"""Output rows y0 .. y1 - 1 and columns lo .. hi - 1 matched from one set of running sums,
+over ``levels`` with windows of radius ``r``; ``width`` is the right image's."""
+
+
+@numba.njit(cache=True, fastmath=True, inline="always")
+def _match_band(band, left, right, mean_l, inv_l, a_r, b_r, min_score, disparity, score,
+                consistent):
+    """One band: the column sums over its first window's rows, then row by row."""
+    levels, r, wr = band.levels, band.r, band.width
+    w = left.shape[1]
+    column = np.zeros(w * levels, np.float32)  # [x, d]: window-row sums of L[x] R[x + d]
+    for y in range(band.y0 - r, band.y0 + r):
+        for x in range(band.lo - r, band.hi + r):
+            _column_update(column, U(x * levels), right, U(y * wr + x), U(y * wr + x),
+                           left[y, x], np.float32(0.0), U(levels))
+    work = (np.zeros(levels, np.float32), np.zeros(levels, np.float32),
+            np.zeros(w + levels, np.float32), np.zeros(w + levels, np.int32),
+            np.zeros(w, np.int32), np.zeros((2, w), np.float32))
+    for y in range(band.y0, band.y1):
+        _match_row(band, y, column, work, left, right, mean_l, inv_l, a_r, b_r, score)
+        _check_row(band, y, work, min_score, disparity, score, consistent)
+
+
+@numba.njit(cache=True, fastmath=True, inline="always")
+def _match_row(band, y, column, work, left, right, mean_l, inv_l, a_r, b_r, score):
+    """Advance the column sums to row y and score its pixels: the best level into
+    ``work`` (-1 where the left window has no statistics) with the scores beside it, the
+    best score into ``score``, and the right pixels' winners into ``work``."""
+    lo, hi, levels, r, wr = band.lo, band.hi, band.levels, band.r, band.width
+    box, ncc, rl_score, rl_level, best, sides = work
+    n = U(levels)
+    y_new, y_old = y + r, max(y - r - 1, 0)  # the rows entering and leaving the window
+    on = np.float32(1.0) if y > band.y0 else np.float32(0.0)  # none leaves at the start
+    for x in range(lo - r, lo + r):
+        _column_update(column, U(x * levels), right, U(y_new * wr + x), U(y_old * wr + x),
+                       left[y_new, x], on * left[y_old, x], n)
+    box[:] = 0.0
+    for x in range(lo - r, lo + r):
         for d in range(levels):
-            column[x, d] += value * right_row[x + d]
+            box[d] += column[x * levels + d]
+    rl_score[lo:hi + levels] = -2.0
+    for x in range(lo, hi):
+        c = x + r
+        _column_update(column, U(c * levels), right, U(y_new * wr + c), U(y_old * wr + c),
+                       left[y_new, c], on * left[y_old, c], n)
+        at_out, out_on = U((x - r - 1 if x > lo else c) * levels), np.float32(x > lo)
+        if inv_l[y, x] == 0:  # no statistics: slide the sums, take no part
+            _slide_box(box, column, U(c * levels), at_out, out_on, n)
+            best[x] = -1
+            continue
+        top = _score_levels(box, column, U(c * levels), at_out, out_on, a_r, b_r,
+                            U(y * wr + x), mean_l[y, x], inv_l[y, x], ncc, n)
+        _right_winners(ncc, rl_score, rl_level, U(x), n)
+        best[x] = top
+        score[y, x] = ncc[top]
+        sides[0, x], sides[1, x] = ncc[max(top - 1, 0)], ncc[min(top + 1, levels - 1)]
+
+
+@numba.njit(cache=True, inline="always")
+def _check_row(band, y, work, min_score, disparity, score, consistent):
+    """The left-right check of row y against the right pixels' winners, the score
+    threshold, and the sub-pixel disparity of the pixels that pass."""
+    _, _, _, rl_level, best, sides = work
+    for x in range(band.lo, band.hi):
+        top = best[x]
+        if top < 0:
+            continue
+        ok = abs(rl_level[x + top] - top) <= 1
+        consistent[y, x] = ok
+        if ok and score[y, x] >= min_score:
+            disparity[y, x] = top + _parabola(sides[0, x], score[y, x], sides[1, x], top,
+                                              band.levels)
+
+
+U = numba.uint64
+"""Offsets into flat arrays are unsigned in the kernels: indexing then needs no check for
+negative indices, and the loops over the levels compile to SIMD code."""
+
+
+@numba.njit(cache=True, fastmath=True, inline="always")
+def _column_update(column, at, right, at_in, at_out, value_in, value_out, n):
+    """column[at + d] += value_in right[at_in + d] - value_out right[at_out + d], d < n."""
+    for d in range(n):
+        column[at + d] += value_in * right[at_in + d] - value_out * right[at_out + d]
+
+
+@numba.njit(cache=True, fastmath=True, inline="always")
+def _score_levels(box, column, at_in, at_out, out_on, a_r, b_r, at_r, mean, inv, ncc, n):
+    """Slide the box sums by one column (column sums at ``at_in`` in, ``out_on`` times
+    those at ``at_out`` out), write every level's NCC into ``ncc`` and return the first
+    level of the highest. The maximum is taken over 64-bit keys (the score's
+    order-preserving integer image above, the level reversed below): an exact argmax that
+    the compiler vectorises."""
+    bits = ncc.view(np.int32)
+    last = np.int64(n) - 1
+    high = np.int64(-(2 ** 62))
+    for d in range(n):
+        value = box[d] + column[at_in + d] - out_on * column[at_out + d]
+        box[d] = value
+        ncc[d] = (value * a_r[at_r + d] - mean * b_r[at_r + d]) * inv
+        high = max(high, (np.int64(_ordered(bits[d])) << 32) | (last - np.int64(d)))
+    return last - (high & 0xFFFFFFFF)
+
+
+@numba.njit(cache=True, fastmath=True, inline="always")
+def _slide_box(box, column, at_in, at_out, out_on, n):
+    """Slide the box sums by one column only (see ``_score_levels``)."""
+    for d in range(n):
+        box[d] += column[at_in + d] - out_on * column[at_out + d]
+
+
+@numba.njit(cache=True, inline="always")
+def _ordered(bits):
+    """The int32 bit pattern of a float32 mapped so that integer order is float order."""
+    return bits ^ ((bits >> np.int32(31)) & np.int32(0x7FFFFFFF))
+
+
+@numba.njit(cache=True, fastmath=True, inline="always")
+def _right_winners(ncc, rl_score, rl_level, at, n):
+    """Keep, per right pixel at + d, the level of its best left pixel so far (the first on
+    ties: left pixels come in increasing x)."""
+    for d in range(n):
+        value = ncc[d]  # read once: a second read after the stores defeats vectorisation
+        better = value > rl_score[at + d]
+        rl_level[at + d] = np.int32(d) if better else rl_level[at + d]
+        rl_score[at + d] = value if better else rl_score[at + d]
+
+
+@numba.njit(cache=True, fastmath=True, inline="always")
+def _parabola(below, peak, above, top, levels):
+    """Sub-pixel offset in [-0.5, 0.5] of the parabola through the scores at top - 1, top
+    and top + 1 (0 at the ends of the range or where the scores do not curve down)."""
+    if 0 < top < levels - 1:
+        curvature = below - 2.0 * peak + above
+        if curvature < 0:
+            return min(max(0.5 * (below - above) / curvature, -0.5), 0.5)
+    return 0.0

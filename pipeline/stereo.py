@@ -6,11 +6,14 @@ the images, kilometres away), keeps the chips at their native sampling, and over
 a few thousand pixels leaves a row misalignment far below a pixel (reported), so the search
 is one-dimensional and as small as the relief's parallax.
 Tiles of rows, overlapping by the window's half-size, are matched independently (over a
-Dask client when the job has one); the result does not depend on the tiling.
+Dask client when the job has one, otherwise one after the other with the matcher's own
+threads): the disparities do not depend on the tiling beyond float32 rounding, and the
+serial and Dask runs are equal bit for bit.
 """
 from __future__ import annotations
 
 import json
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import cv2
@@ -26,7 +29,9 @@ NCC_RADIUS = 4
 """Default matching window 9 x 9 (2.25 m at 0.25 m GSD): on the synthetic benchmark it keeps
 crater rims sharper than 15 x 15 (NMAD 0.14 m against 0.17 m, RMSE 0.27 against 0.71 m)."""
 MIN_NCC = 0.7
-TILE_ROWS = 128
+TILE_ROWS = 256
+"""Rows per matching tile: 11 tiles for a 2048 x 2048 chip turned by 45 degrees, enough
+to keep two Dask workers busy, few enough that the tiles' overlaps cost little."""
 MAX_LEVELS = 512
 
 
@@ -51,9 +56,10 @@ def run(context: StageContext) -> dict:
     else:
         raise OhrcError(f"matcher must be ncc or sgbm, got {matcher!r}")
     disparity = remove_speckles(disparity, int(spec.get("speckle_px", 100)))
-    write_chip(np.where(np.isfinite(disparity), disparity + low, np.nan).astype(np.float32),
-               context.out / "disparity.tif")
-    write_chip(score, context.out / "score.tif")
+    shifted = np.where(np.isfinite(disparity), disparity + low, np.nan).astype(np.float32)
+    with ThreadPoolExecutor(2) as pool:  # compression runs outside the GIL
+        list(pool.map(write_chip, (shifted, score),
+                      (context.out / "disparity.tif", context.out / "score.tif")))
     with open(context.out / "rectification.json", "w") as stream:
         json.dump(rect.as_dict(), stream)
     inside = np.isfinite(left_r)

@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import cv2
+import numba
 import numpy as np
 from distributed import Client, LocalCluster
 
@@ -54,7 +55,7 @@ def run(work: Path | None = None) -> dict:
             "left_window": [76, 126, ROI, ROI]}
     truth = work / "synthetic" / "truth" / "bench"
     started = time.perf_counter()
-    results = run_pipeline(spec, work / "job")
+    results = run_pipeline(spec, work / "job", selection="crop..grid")
     chain_seconds = time.perf_counter() - started
     figures = {"chain_seconds": sum(v["seconds"] for v in results.values()),
                "wall_seconds": chain_seconds,
@@ -75,14 +76,13 @@ def compare_matchers(job: Path, truth: Path) -> dict:
     """The matchers on the job's rectified pair over its disparity range (rounded up to a
     multiple of 16 for OpenCV): Mpx/s, valid fraction, NMAD and bias (px) against the truth
     disparity at sampled pixels, and the speed ratio to ours; plus our throughput at the
-    reference setting of 64 levels and a 15 x 15 window."""
+    reference setting of 64 levels and a 15 x 15 window (``reference_throughput``).
+    Mpx/s count the left pixels inside the chip (the rectified frame around it, turned,
+    holds as many again without data, which our matcher skips and the others do not)."""
     levels = -(-read_done(job / "40-stereo")["figures"]["levels"] // 16) * 16
     left, right, reference = _rectified_pair(job, truth, levels)
-    pixels = left.shape[0] * left.shape[1]
-    out = {}
-    started = time.perf_counter()
-    match(left, right[:, :left.shape[1] + LEVELS + 2 * RADIUS], LEVELS, RADIUS)
-    out["ohrc_ncc_64_levels_15x15"] = {"mpx_per_s": pixels / 1e6 / (time.perf_counter() - started)}
+    pixels = int(np.isfinite(left).sum())
+    out = {"ohrc_ncc_64_levels_15x15": reference_throughput(left, right)}
     started = time.perf_counter()
     ours = match(left, right, levels, NCC_RADIUS, MIN_NCC).disparity
     out["ohrc_ncc"] = _score(ours, reference, pixels, time.perf_counter() - started)
@@ -98,6 +98,26 @@ def compare_matchers(job: Path, truth: Path) -> dict:
         if "mpx_per_s" in entry:
             entry["speed_ratio_to_ohrc"] = entry["mpx_per_s"] / base
     return out
+
+
+def reference_throughput(left: np.ndarray, right: np.ndarray, runs: int = 3) -> dict:
+    """Our matcher at 64 levels and 15 x 15 windows, one full match (window statistics,
+    both directions' winners, left-right check, sub-pixel), best of ``runs`` warm runs:
+    left pixels inside the chip per second of wall time and per second of CPU time (all
+    threads), and rectified-frame pixels per second."""
+    right = right[:, :left.shape[1] + LEVELS - 1]
+    match(left[:64], right[:64], LEVELS, RADIUS)  # compiled and warm
+    wall, cpu = [], []
+    for _ in range(runs):
+        started, cpu_started = time.perf_counter(), time.process_time()
+        match(left, right, LEVELS, RADIUS)
+        wall.append(time.perf_counter() - started)
+        cpu.append(time.process_time() - cpu_started)
+    inside, frame = int(np.isfinite(left).sum()), left.size
+    return {"mpx_per_s": inside / 1e6 / min(wall), "cpu_mpx_per_s": inside / 1e6 / min(cpu),
+            "frame_mpx_per_s": frame / 1e6 / min(wall), "seconds": min(wall),
+            "cpu_seconds": min(cpu), "inside_mpx": inside / 1e6, "frame_mpx": frame / 1e6,
+            "threads": numba.get_num_threads()}
 
 
 def _rectified_pair(job: Path, truth: Path, levels: int) -> tuple[np.ndarray, np.ndarray, dict]:
@@ -203,7 +223,7 @@ def dask_scaling(job: Path, workers: tuple[int, ...] = (1, 2)) -> dict:
     rectified pair; the disparities must equal the serial result."""
     levels = read_done(job / "40-stereo")["figures"]["levels"]
     left, right, _ = _rectified_pair(job, job.parent / "synthetic" / "truth" / "bench", levels)
-    pixels = left.shape[0] * left.shape[1]
+    pixels = int(np.isfinite(left).sum())  # inside the chip, as compare_matchers counts
     out, reference = {}, None
     os.environ["NUMBA_NUM_THREADS"] = "1"  # read by the worker processes at start
     for count in workers:
