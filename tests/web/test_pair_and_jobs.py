@@ -144,7 +144,9 @@ def test_cancel_and_retry_from_the_jobs_page(live_server, page):
     pair_id = httpx.get(f"{base}/api/pairs").json()["items"][0]["id"]
     submit = lambda stages: httpx.post(f"{base}/api/jobs", json={  # noqa: E731
         "pair_id": pair_id, "left_window": [0, 0, 64, 64], "stages": stages}).json()["id"]
-    blocker, job = submit("crop..bundle"), submit("crop")
+    # Several blocking jobs ahead, so the worker is still busy when the page cancels.
+    blockers = [submit("crop..validate") for _ in range(4)]
+    job = submit("crop")
     state = "document.querySelector('#job-detail').dataset.state"
     try:
         page.goto(f"{base}/jobs.html?id={job}")
@@ -162,5 +164,5 @@ def test_cancel_and_retry_from_the_jobs_page(live_server, page):
         page.locator("#alert").wait_for()
         assert f"Cancel job {job}:" in page.inner_text("#alert")
     finally:
-        for stale in (job, blocker):
+        for stale in (job, *blockers):
             httpx.post(f"{base}/api/jobs/{stale}/cancel")
