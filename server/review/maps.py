@@ -13,14 +13,13 @@ from dataclasses import dataclass, replace
 from functools import lru_cache
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from server.review.rasters import FileVersion, ReviewError, dem_info, grid_of
 from server.review.styles import Style, draw, legend
 from server.review.tiles import TileMatrix, read_tile_heights
 from server.review.warp import difference_limit, warp_onto
-from server.tiling import PNG_COMPRESSION
+from server.tiling import encode_png as tiling_png
 
 MARGIN = 1
 """Tile pixels read around a tile so that gradients at its edges match its neighbours'."""
@@ -97,12 +96,8 @@ def _render(request: TileRequest) -> bytes:
 
 
 def encode_png(rgba: np.ndarray) -> bytes:
-    """PNG bytes of an RGBA uint8 image (OpenCV's encoder, at server.tiling's level)."""
-    ok, encoded = cv2.imencode(".png", rgba[..., [2, 1, 0, 3]],
-                               [cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION])
-    if not ok:
-        raise RuntimeError("OpenCV could not encode a PNG tile")
-    return encoded.tobytes()
+    """PNG bytes of an RGBA uint8 image (server.tiling's encoder, which takes BGRA)."""
+    return tiling_png(rgba[..., [2, 1, 0, 3]])
 
 
 def style_legend(dem: Path, reference: Path | None, style: Style) -> dict:
