@@ -8,6 +8,9 @@
 - ``OHRC_WORKER_CONCURRENCY``: jobs one worker runs at once (1).
 - ``OHRC_WORKER_POLL_S``: how often an idle worker looks for queued jobs (0.05 s; a
   read without locks. On PostgreSQL workers are also woken by NOTIFY).
+- ``OHRC_JOB_NICE``: the scheduling niceness of job processes and of the local Dask
+  workers, 0 to 19 (10: the API, which shares the machine, keeps answering quickly while a
+  job takes every core).
 - ``OHRC_DASK_SCHEDULER``: address of a Dask scheduler (``tcp://host:8786``); without it
   each worker starts a local cluster.
 - ``OHRC_DASK_WORKERS``: Dask worker processes of that local cluster (default: one per
@@ -30,6 +33,7 @@ class JobSettings:
     max_attempts: int = 3
     concurrency: int = 1
     poll_s: float = 0.05
+    job_nice: int = 10
     dask_scheduler: str | None = None
     dask_workers: int | None = None
 
@@ -43,10 +47,13 @@ class JobSettings:
             max_attempts=int(_number(env, "OHRC_JOB_MAX_ATTEMPTS", cls.max_attempts, whole=True)),
             concurrency=int(_number(env, "OHRC_WORKER_CONCURRENCY", cls.concurrency, whole=True)),
             poll_s=_number(env, "OHRC_WORKER_POLL_S", cls.poll_s),
+            job_nice=int(_number(env, "OHRC_JOB_NICE", cls.job_nice, whole=True, zero=True)),
             dask_scheduler=env.get("OHRC_DASK_SCHEDULER") or None,
             dask_workers=(None if not env.get("OHRC_DASK_WORKERS") else
                           int(_number(env, "OHRC_DASK_WORKERS", 0, whole=True, zero=True))),
         )
+        if settings.job_nice > 19:
+            raise _error(f"OHRC_JOB_NICE must be 0 to 19 (Unix niceness), got {settings.job_nice}")
         if settings.stale_s <= 2 * settings.heartbeat_s:
             raise _error(f"OHRC_JOB_STALE_S ({settings.stale_s:g}) must be more than twice "
                          f"OHRC_JOB_HEARTBEAT_S ({settings.heartbeat_s:g}), or live jobs "

@@ -13,9 +13,10 @@ from __future__ import annotations
 
 import logging
 
-from distributed import Client, LocalCluster
+from distributed import Client, LocalCluster, WorkerPlugin
 
 from server.jobs.config import JobSettings
+from server.jobs.runner import lower_priority
 
 log = logging.getLogger(__name__)
 
@@ -34,7 +35,22 @@ def get_client(settings: JobSettings) -> Client | None:
                            memory_limit="auto")
     log.info("started a local Dask cluster of %d workers, dashboard %s", workers,
              cluster.dashboard_link)
-    return Client(cluster, set_as_default=False)
+    client = Client(cluster, set_as_default=False)
+    client.register_plugin(LowerPriority(settings.job_nice))
+    return client
+
+
+class LowerPriority(WorkerPlugin):
+    """Runs a local cluster's workers (and those restarted later) at the jobs' niceness:
+    they share the machine with the API."""
+
+    name = "ohrc-lower-priority"
+
+    def __init__(self, nice: int) -> None:
+        self.nice = nice
+
+    def setup(self, worker) -> None:  # noqa: ANN001 (distributed.Worker)
+        lower_priority(self.nice)
 
 
 def connect(address: str) -> Client:

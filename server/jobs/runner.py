@@ -96,9 +96,11 @@ def _nothing() -> None:
 
 
 def child_main(run: Runner, spec: dict[str, Any], job_dir: str, selection: str | None,
-               pipe: Connection, cancel: Any, dask_address: str | None) -> None:
-    """Entry point of a job process: run the job, send progress and then the outcome."""
+               pipe: Connection, cancel: Any, dask_address: str | None, nice: int) -> None:
+    """Entry point of a job process: run the job at niceness ``nice``, send progress and
+    then the outcome."""
     _die_with_parent()
+    lower_priority(nice)
     logging.getLogger("ohrc.pipeline").setLevel(logging.INFO)
     client = None
 
@@ -127,6 +129,22 @@ def child_main(run: Runner, spec: dict[str, Any], job_dir: str, selection: str |
             client.close()
     pipe.send(("outcome", *outcome))
     pipe.close()
+
+
+def lower_priority(nice: int) -> None:
+    """Set the niceness of this process's threads to ``nice`` (Linux keeps one per thread;
+    threads started later inherit it). Absolute, so calling it twice changes nothing; a
+    priority already lower is kept (raising it would need privileges)."""
+    if not hasattr(os, "setpriority"):
+        return
+    tasks = Path("/proc/self/task")
+    threads = [int(name) for name in os.listdir(tasks)] if tasks.is_dir() else [0]
+    for thread in threads:
+        try:
+            current = os.getpriority(os.PRIO_PROCESS, thread)
+            os.setpriority(os.PRIO_PROCESS, thread, max(nice, current))
+        except ProcessLookupError:  # the thread ended meanwhile
+            continue
 
 
 def _die_with_parent() -> None:

@@ -56,14 +56,14 @@ class JobProcess:
     """A job's child process and the pipe it reports through."""
 
     def __init__(self, pipeline: JobPipeline, job: Job, job_dir: Path,
-                 dask_address: str | None) -> None:
+                 dask_address: str | None, nice: int) -> None:
         context = process_context(pipeline.module)
         self.messages, sender = context.Pipe(duplex=False)
         self.cancel = context.Event()
         self.process = context.Process(
             target=child_main, name=f"ohrc-job-{job.id}",
             args=(pipeline.run, job.spec, str(job_dir), job.selection, sender, self.cancel,
-                  dask_address))
+                  dask_address, nice))
         self.process.start()
         sender.close()
         self.outcome: tuple[str, str | None, str | None] | None = None
@@ -120,7 +120,8 @@ class Supervision:
         """Run the job to its end; return what became of it (a state, or "lost")."""
         attempt = f" (attempt {self.job.attempts})" if self.job.attempts > 1 else ""
         append_log(self.job_dir, f"worker {self.worker_id} started the job{attempt}")
-        child = JobProcess(pipeline, self.job, self.job_dir, dask_address)
+        child = JobProcess(pipeline, self.job, self.job_dir, dask_address,
+                           self.settings.job_nice)
         progress = Progress()
         try:
             self._watch(child, progress)

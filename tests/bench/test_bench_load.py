@@ -3,9 +3,11 @@ own process, on loopback, an access token configured) while its embedded worker 
 stereo jobs on the tiny archive. Each client (a thread, one HTTP connection of its own)
 picks one of the product, pair, job and tile endpoints at random, waits for the answer,
 then pauses a random think time (exponential, mean ``THINK_S``: a scientist's browser
-panning a viewer and reading a table). Target: no error, p99 latency at most 200 ms. A
-second run without pauses (a closed loop, the most 50 clients can ask) gives the
-saturation throughput. Run with `make bench` (or `pytest -s
+panning a viewer and reading a table). The clients arrive over the first ``RAMP_S``; the
+requests started in the first ``WARMUP_S`` (new connections, the server's thread pool
+growing) are reported apart and left out of the figures, as load tools do. Target: no
+error, p99 latency at most 200 ms. A second run without pauses (a closed loop, the most 50
+clients can ask) gives the saturation throughput. Run with `make bench` (or `pytest -s
 tests/bench/test_bench_load.py`); the figures are printed.
 """
 from __future__ import annotations
@@ -32,6 +34,8 @@ CLIENTS = 50
 SECONDS = 30.0
 P99_LIMIT_MS = 200.0
 THINK_S = 0.5
+RAMP_S = 1.0
+WARMUP_S = 3.0
 JOBS = 4
 TOKEN = "load-benchmark-token-0123456789"
 WINDOW = [0, 0, 256, 320]
@@ -106,14 +110,18 @@ def _targets(api: httpx.Client) -> dict[str, list[str]]:
 
 def _client(url: str, targets: dict[str, list[str]], stop: float, seed: int, think_s: float,
             latencies: dict[str, list[float]], errors: list[str]) -> None:
-    """One client: its own connection, a request, a pause of mean ``think_s`` (0: none),
-    until ``stop``."""
+    """One client: arrives within ``RAMP_S``, then on its own connection a request and a
+    pause of mean ``think_s`` (0: none), until ``stop``. Latencies of requests started
+    before the warm-up ends go under the name "warm-up"."""
     rng = random.Random(seed)
     names = sorted(targets)
+    warm = stop - SECONDS + WARMUP_S
+    time.sleep(rng.uniform(0, RAMP_S))
     with httpx.Client(base_url=url, headers={"Authorization": f"Bearer {TOKEN}"},
                       timeout=30) as client:
         while time.monotonic() < stop:
             name = rng.choice(names)
+            key = name if time.monotonic() >= warm else "warm-up"
             started = time.perf_counter()
             try:
                 answer = client.get(rng.choice(targets[name]))
@@ -121,7 +129,7 @@ def _client(url: str, targets: dict[str, list[str]], stop: float, seed: int, thi
                     errors.append(f"{name}: HTTP {answer.status_code}")
             except httpx.HTTPError as exc:
                 errors.append(f"{name}: {type(exc).__name__}")
-            latencies[name].append((time.perf_counter() - started) * 1000)
+            latencies[key].append((time.perf_counter() - started) * 1000)
             if think_s:
                 time.sleep(rng.expovariate(1 / think_s))
 
@@ -159,10 +167,13 @@ def _percentile(values: list[float], fraction: float) -> float:
 
 def _report(title: str, latencies: dict[str, list[float]], errors: list[str],
             states: set[str]) -> float:
-    """Print the figures of one run; its p99 over every request (ms)."""
+    """Print the figures of one run; its p99 over every request after the warm-up (ms)."""
+    warm_up = latencies.pop("warm-up", [])
     every = [ms for values in latencies.values() for ms in values]
-    print(f"\n{title}: {CLIENTS} clients, {SECONDS:.0f} s, {len(every)} requests "
-          f"({len(every) / SECONDS:.0f}/s), {len(errors)} errors, job states seen: "
+    print(f"\n{title}: {CLIENTS} clients, {SECONDS:.0f} s ({WARMUP_S:.0f} s warm-up: "
+          f"{len(warm_up)} requests, p99 {_percentile(warm_up or [0.0], 0.99):.0f} ms), "
+          f"{len(every)} requests after it ({len(every) / (SECONDS - WARMUP_S):.0f}/s), "
+          f"{len(errors)} errors, job states seen: "
           f"{', '.join(sorted(states))}; load average {os.getloadavg()[0]:.1f}")
     print(f"{'endpoint':34} {'requests':>8} {'p50 ms':>7} {'p95 ms':>7} {'p99 ms':>7}")
     rows = sorted(latencies.items()) + [("all", every)]

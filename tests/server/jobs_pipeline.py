@@ -2,8 +2,8 @@
 
 ``read`` reads the left window of a catalogued image, ``smooth`` filters it in bands of
 rows (the tiles, mapped over a Dask client when there is one), ``total`` sums the result.
-Each stage appends its name to ``runs.txt`` in the job folder, so a test can count how
-often each stage ran. Parameters: ``delay_s`` (sleep per tile, checking cancellation),
+Each stage appends its name, process id and niceness to ``runs.txt`` in the job folder,
+so a test can count how often each stage ran, and where. Parameters: ``delay_s`` (sleep per tile, checking cancellation),
 ``fail_if_exists`` (the ``smooth`` stage raises while that file exists), ``band_rows``,
 ``stubborn`` (tiles ignore cancellation).
 
@@ -30,7 +30,7 @@ from server.jobs.runner import JobPipeline
 
 def _record_run(context: StageContext, name: str) -> None:
     with (context.job_dir / "runs.txt").open("a") as runs:
-        runs.write(f"{name} {os.getpid()}\n")
+        runs.write(f"{name} {os.getpid()} {os.getpriority(os.PRIO_PROCESS, 0)}\n")
 
 
 def read_stage(context: StageContext) -> dict[str, Any]:

@@ -57,6 +57,8 @@ def test_a_job_runs_and_shows_stages_figures_log_and_artifacts(api: TestClient,
         ("read", "done", 1.0), ("smooth", "done", 1.0), ("total", "done", 1.0)]
     assert job["stages"][1]["figures"] == {"bands": 5, "dask": False}
     assert job["stages"][0]["seconds"] >= 0 and job["spec"]["band_rows"] == 64
+    runs_file = (job_folder(api.app.state.settings.data_dir, job_id) / "runs.txt").read_text()
+    assert {int(line.split()[2]) for line in runs_file.splitlines()} == {10}  # OHRC_JOB_NICE
 
     log = api.get(f"/api/jobs/{job_id}/log").text
     assert "stage smooth: done" in log and "job succeeded" in log

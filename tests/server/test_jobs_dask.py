@@ -34,6 +34,8 @@ def test_tiles_over_a_local_cluster_equal_the_serial_result(tiny_archive: Path,
     try:
         assert len(client.scheduler_info()["workers"]) == 2
         assert dashboard_link(client).startswith("http://")
+        niceness = client.run(os.getpriority, os.PRIO_PROCESS, 0)  # the worker's event loop
+        assert set(niceness.values()) == {JobSettings.job_nice}
         over_dask = run_stages(list(TEST_STAGES), _spec(tiny_archive), tmp_path / "dask",
                                client=client)
     finally:
@@ -76,9 +78,11 @@ def test_dask_settings_from_the_environment():
     assert JobSettings.from_env({"OHRC_DASK_WORKERS": "3"}).local_dask_workers == 3
     scheduler = JobSettings.from_env({"OHRC_DASK_SCHEDULER": "tcp://sched:8786"})
     assert scheduler.dask_scheduler == "tcp://sched:8786"
+    assert JobSettings.from_env({"OHRC_JOB_NICE": "0"}).job_nice == 0
     for env, message in (({"OHRC_DASK_WORKERS": "-1"}, "OHRC_DASK_WORKERS must be a "
                                                          "non-negative whole number"),
                          ({"OHRC_JOB_STALE_S": "1"}, "more than twice OHRC_JOB_HEARTBEAT_S"),
-                         ({"OHRC_WORKER_CONCURRENCY": "0"}, "must be a positive")):
+                         ({"OHRC_WORKER_CONCURRENCY": "0"}, "must be a positive"),
+                         ({"OHRC_JOB_NICE": "20"}, "OHRC_JOB_NICE must be 0 to 19")):
         with pytest.raises(SettingsError, match=message):
             JobSettings.from_env(env)
