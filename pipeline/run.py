@@ -26,7 +26,7 @@ STAGES = [
                                   "bundle_dtm_constraint", "bundle_dtm_sigma_m",
                                   "reference_dtm"), bundle.run, needs=("match",)),
     Stage("stereo", "40-stereo", ("matcher", "ncc_radius", "min_ncc", "disparity_margin_px",
-                                  "speckle_px"),
+                                  "speckle_px", "shadow_fraction"),
           stereo.run, needs=("crop", "bundle")),
     Stage("triangulate", "50-triangulate", ("left", "right"), triangulate.run,
           needs=("crop", "bundle", "stereo")),
@@ -47,7 +47,7 @@ PARAMETERS: dict[str, type | tuple[type, ...]] = {
     "max_tie_points": int, "bundle_drift": bool, "bundle_max_points": int, "stages": str,
     "bundle_dtm_constraint": bool, "bundle_dtm_sigma_m": (int, float),
     "matcher": str, "ncc_radius": int, "min_ncc": (int, float), "disparity_margin_px": int,
-    "speckle_px": int,
+    "speckle_px": int, "shadow_fraction": (int, float),
     "posting_m": (int, float), "search_radius_m": (int, float),
     "align_search_m": (int, float), "transects": (dict, list), "blend_px": int,
 }

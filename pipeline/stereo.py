@@ -23,7 +23,8 @@ from pipeline.crop import crop_windows, read_chip, write_chip
 from pipeline.errors import OhrcError
 from pipeline.ncc import match
 from pipeline.rectify import Rectification, apply, rectify, warp
-from pipeline.stage import StageContext
+from pipeline.shadow_edges import SHADOW_FRACTION, filter_shadow_edges, normalised_threshold
+from pipeline.stage import StageContext, read_done
 
 NCC_RADIUS = 4
 """Default matching window 9 x 9 (2.25 m at 0.25 m GSD): on the synthetic benchmark it keeps
@@ -55,6 +56,13 @@ def run(context: StageContext) -> dict:
         disparity, score = match_tiles(left_r, right_r, levels, radius, min_score, context)
     else:
         raise OhrcError(f"matcher must be ncc or sgbm, got {matcher!r}")
+    fraction = float(spec.get("shadow_fraction", SHADOW_FRACTION))
+    shadow_figures = {}
+    if fraction > 0:
+        chips = read_done(crop)["figures"]["chips"]
+        disparity, shadow_figures = filter_shadow_edges(
+            disparity, left_r, right_r, normalised_threshold(chips["left"], fraction),
+            normalised_threshold(chips["right"], fraction), radius)
     disparity = remove_speckles(disparity, int(spec.get("speckle_px", 100)))
     shifted = np.where(np.isfinite(disparity), disparity + low, np.nan).astype(np.float32)
     with ThreadPoolExecutor(2) as pool:  # compression runs outside the GIL
@@ -68,7 +76,7 @@ def run(context: StageContext) -> dict:
             "min_ncc": min_score,
             "row_residual_px": rect.row_residual_px,
             "valid_fraction": float(valid.sum() / max(inside.sum(), 1)),
-            "rectified_size": [rect.width, rect.height]}
+            "rectified_size": [rect.width, rect.height], **shadow_figures}
 
 
 def chip_tie_points(bundle_dir: Path, crop_dir: Path) -> tuple[np.ndarray, np.ndarray]:

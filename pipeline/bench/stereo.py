@@ -173,6 +173,7 @@ def _pandora(left: np.ndarray, right: np.ndarray, truth: dict, pixels: int, leve
         from pandora.state_machine import PandoraMachine
     except ImportError as exc:
         return {"pandora": {"skipped": f"pandora is not installed ({exc})"}}
+    pandora.import_plugin()  # registers the installed plugins' steps (libSGM's "sgm")
     folder = Path(tempfile.mkdtemp(prefix="ohrc-pandora-"))
     padded = np.full(right.shape, np.nan, np.float32)
     padded[:, :left.shape[1]] = left
