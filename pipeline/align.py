@@ -7,6 +7,15 @@ transform, is gridded again by the grid stage (``regrid``). The transform goes t
 transform.json as a 4 x 4 matrix on column vectors (x, y, z, 1) in the DEM's local map frame
 (pipeline.coreg). When a step rejects its fit (``AlignmentRejected``), the stage keeps the
 unaligned DEM and says why in its figures.
+
+With ``align_repass`` (the source study's ICP-informed re-pass) the transform corrects the
+cameras instead: its best rigid fit in the body-fixed frame (``pipeline.rigid.kabsch`` of a
+sample of the cloud before and after the move; its misfit is reported) carries both
+adjusted cameras (cameras.json), the stereo disparities are triangulated again through
+them and gridded with a wider search radius (``repass_search_radius_m``, default twice the
+grid stage's): ``repass`` reports the completeness (valid share of the DEM's footprint)
+before (the grid stage's DEM) and after, and how far the re-triangulated cloud lies from
+the moved one.
 """
 from __future__ import annotations
 
@@ -23,6 +32,7 @@ from rasterio.warp import transform_bounds
 from rasterio.windows import from_bounds
 
 from pipeline import grid as gridding
+from pipeline.bundle import adjusted_cameras
 from pipeline.camera.surface import MOON_LONLAT
 from pipeline.coarse_search import SEARCH_M, CoarseShift
 from pipeline.coreg import (ICP, AlignmentRejected, CoregPipeline, Elevation, VerticalShift,
@@ -31,9 +41,11 @@ from pipeline.dtm import read_dtm_info
 from pipeline.errors import OhrcError
 from pipeline.fileio import atomic_path, write_json
 from pipeline.geodesy import lonlat_to_xyz, xyz_to_lonlat
-from pipeline.raster import Grid, read_dem, resample_onto
+from pipeline.raster import Grid, read_dem, resample_onto, valid_footprint
+from pipeline.rigid import MovedCamera, kabsch
 from pipeline.stage import StageContext, read_done
 from pipeline.stats import difference_stats
+from pipeline.triangulate import triangulate_disparities
 
 log = logging.getLogger("ohrc.pipeline")
 
@@ -141,6 +153,53 @@ def regrid(context: StageContext, matrix: np.ndarray, crs: str) -> dict[str, Any
                                          {"triangulate": Path(folder)}))
 
 
+REPASS_SAMPLES = 20_000
+"""Cloud points the body-fixed fit of the transform is taken from."""
+
+
+def repass(context: StageContext, matrix: np.ndarray, crs: str) -> dict[str, Any]:
+    """The re-pass of the module docstring into ``context.out``; its figures (``grid``: the
+    grid stage's figures of the new cloud)."""
+    inputs, spec = context.inputs, context.spec
+    missing = sorted({"stereo", "crop", "bundle"} - set(inputs))
+    if missing:
+        raise OhrcError(f"align_repass re-triangulates the stereo disparities: the chain has "
+                        f"no finished {', '.join(missing)} stage; run it, or drop align_repass")
+    cloud = np.load(inputs["triangulate"] / "points.npz")
+    sample = cloud["xyz"][::max(1, len(cloud["xyz"]) // REPASS_SAMPLES)]
+    moved = from_map(transform_points(to_map(sample, crs), matrix), crs)
+    rotation, translation = kabsch(sample, moved)
+    misfit = np.linalg.norm(sample @ rotation.T + translation - moved, axis=1)
+    cameras = [MovedCamera(camera, rotation, translation)
+               for camera in adjusted_cameras(inputs["bundle"], spec)]
+    write_json({"rotation": rotation.tolist(), "translation_m": translation.tolist(),
+                "frame": "body-fixed (IAU Moon), x' = R x + t, metres",
+                "fit_misfit_max_m": float(misfit.max())}, context.out / "cameras.json")
+    xyz, error, intensity = triangulate_disparities(inputs["stereo"], inputs["crop"], cameras,
+                                                    context)
+    grid_figures = read_done(inputs["grid"])["figures"]
+    radius = float(spec.get("repass_search_radius_m") or 2 * grid_figures["search_radius_m"])
+    with tempfile.TemporaryDirectory(dir=context.out) as folder:
+        np.savez(Path(folder) / "points.npz", xyz=xyz, error=error, intensity=intensity)
+        figures = gridding.run(StageContext(
+            {"posting_m": grid_figures["posting_m"], "search_radius_m": radius},
+            context.job_dir, context.out, {"triangulate": Path(folder)}))
+    step = max(1, len(xyz) // REPASS_SAMPLES)
+    expected = from_map(transform_points(to_map(cloud["xyz"][::step], crs), matrix), crs)
+    return {"grid": figures, "search_radius_m": radius,
+            "completeness_before": completeness(inputs["grid"] / "dem.tif"),
+            "completeness_after": completeness(context.out / "dem.tif"),
+            "camera_fit_misfit_max_m": float(misfit.max()),
+            "cloud_difference_max_m": float(np.linalg.norm(xyz[::step] - expected, axis=1).max())}
+
+
+def completeness(dem_path: Path) -> float:
+    """The share of a DEM's footprint (convex hull of its valid cells) holding a height."""
+    heights, _ = read_dem(dem_path)
+    valid = np.isfinite(heights)
+    return float(valid.sum() / max(int(valid_footprint(valid).sum()), 1))
+
+
 def run(context: StageContext) -> dict[str, Any]:
     """Stage align: fit the default pipeline of the grid DEM onto ``reference_dtm`` and
     regrid the moved point cloud; without a reference, or when the fit is rejected, the
@@ -167,12 +226,18 @@ def run(context: StageContext) -> dict[str, Any]:
         return {"aligned": False, "reason": str(exc), "steps": pipeline.figures,
                 "residual_before": before}
     context.report(0.5)
-    grid_figures = regrid(context, pipeline.matrix, dem.grid.crs)
+    extra: dict[str, Any] = {}
+    if context.spec.get("align_repass"):
+        extra["repass"] = repass(context, pipeline.matrix, dem.grid.crs)
+        grid_figures = extra["repass"]["grid"]
+    else:
+        grid_figures = regrid(context, pipeline.matrix, dem.grid.crs)
     write_json({"aligned": True, "matrix": pipeline.matrix.tolist(), **record,
                 "steps": pipeline.figures}, context.out / "transform.json")
     return {**summary(pipeline), "residual_before": before,
             "residual_after": residuals(context.out / "dem.tif", reference_path),
-            "valid_fraction": grid_figures["valid_fraction"], "steps": pipeline.figures}
+            "valid_fraction": grid_figures["valid_fraction"], "steps": pipeline.figures,
+            **extra}
 
 
 def summary(pipeline: CoregPipeline) -> dict[str, Any]:

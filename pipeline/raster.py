@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 import rasterio
 from affine import Affine
@@ -109,3 +110,13 @@ def hillshade(heights: np.ndarray, posting_m: float, azimuth_deg: float = 315.0,
     norm = np.sqrt(dz_dx ** 2 + dz_dy ** 2 + 1.0)
     shade = (-dz_dx * sun[0] - dz_dy * sun[1] + sun[2]) / norm
     return np.clip(shade, 0.0, 1.0)
+
+
+def valid_footprint(valid: np.ndarray) -> np.ndarray:
+    """A DEM's footprint: the convex hull of its valid cells (cell centres) as a mask."""
+    hull = np.zeros(valid.shape, np.uint8)
+    rows, cols = np.nonzero(valid)
+    if rows.size:
+        points = np.column_stack([cols, rows]).astype(np.int32)
+        cv2.fillConvexPoly(hull, cv2.convexHull(points), 1)
+    return hull.astype(bool) | valid

@@ -83,6 +83,7 @@ def region(job_dir: Path) -> dict[str, Any]:
             "horizontal_offset": validation.get("horizontal_offset"),
             "void_fraction": validation["void_fraction"],
             "void_fraction_high": validation["void_fraction"] > VOID_FRACTION_HIGH,
+            "void_causes": validation.get("void_causes") or {},
             "triangulation_error": validation.get("triangulation_error"),
             "profiles": validation.get("profiles", []), "warnings": validation["warnings"],
             "stage_seconds": seconds, "total_seconds": sum(seconds.values()),
@@ -217,15 +218,24 @@ def accuracy_table(regions: list[dict[str, Any]]) -> str:
         flag = (f"<b>void fraction above {VOID_FRACTION_HIGH:.0%}</b>"
                 if r["void_fraction_high"] else "")
         nac = validation_note(r)
+        causes = r["void_causes"]
         rows.append([_cell(r["name"]), _cell(n.get("rmse")), _cell(n.get("std_after_bias_removal")),
                      _cell(n.get("bias")), _cell(n.get("nmad")), _cell(n.get("le90")),
                      _cell(c.get("rmse")), _cell(c.get("std_after_bias_removal")),
                      _cell(offset.get("magnitude_m"), 2), _cell(r["void_fraction"] * 100, 1),
+                     _percent(causes.get("void_fraction_shadow")),
+                     _percent(causes.get("void_fraction_stereo")),
                      "; ".join(x for x in (flag, nac) if x)])
     return _table("Vertical accuracy per region against the NAC DTM (m)",
                   ["region", "RMSE", "std after bias removal (the study's RMSE)", "bias",
                    "NMAD", "LE90", "RMSE at NAC posting", "std after bias at NAC posting",
-                   "horizontal offset (m)", "void fraction (%)", "flags"], rows)
+                   "horizontal offset (m)", "void fraction (%)", "of which in shadow (%)",
+                   "stereo voids (%)", "flags"], rows)
+
+
+def _percent(fraction: float | None) -> str:
+    """A fraction as a percentage cell (blank when unknown)."""
+    return _cell(None if fraction is None else 100 * fraction, 1)
 
 
 def timing_table(regions: list[dict[str, Any]]) -> str:

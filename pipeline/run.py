@@ -32,13 +32,14 @@ STAGES = [
           needs=("crop", "bundle", "stereo")),
     Stage("grid", "60-grid", ("posting_m", "search_radius_m"), grid.run,
           needs=("triangulate",)),
-    Stage("align", "70-align", ("reference_dtm", "align_search_m"), align.run,
-          needs=("grid", "triangulate")),
+    Stage("align", "70-align", ("reference_dtm", "align_search_m", "align_repass",
+                                "repass_search_radius_m"), align.run,
+          needs=("grid", "triangulate"), uses=("stereo", "crop", "bundle")),
     Stage("offset", "75-offset", ("reference_dtm", "transects"), offset.run, needs=("align",)),
     Stage("fill", "80-fill", ("reference_dtm",), fill.run, needs=("offset",)),
     Stage("mosaic", "90-mosaic", ("reference_dtm", "blend_px"), mosaic.run, needs=("offset",)),
     Stage("validate", "95-validate", ("reference_dtm", "transects"), validate.run,
-          needs=("offset", "grid", "fill")),
+          needs=("offset", "grid", "fill"), uses=("crop", "bundle")),
 ]
 
 PARAMETERS: dict[str, type | tuple[type, ...]] = {
@@ -49,7 +50,8 @@ PARAMETERS: dict[str, type | tuple[type, ...]] = {
     "matcher": str, "ncc_radius": int, "min_ncc": (int, float), "disparity_margin_px": int,
     "speckle_px": int, "shadow_fraction": (int, float),
     "posting_m": (int, float), "search_radius_m": (int, float),
-    "align_search_m": (int, float), "transects": (dict, list), "blend_px": int,
+    "align_search_m": (int, float), "align_repass": bool,
+    "repass_search_radius_m": (int, float), "transects": (dict, list), "blend_px": int,
 }
 """Optional spec entries and their types."""
 REQUIRED = ("left", "right", "left_window")

@@ -64,13 +64,16 @@ class StageContext:
 @dataclass(frozen=True)
 class Stage:
     """A pipeline stage: its name, folder, the spec keys it depends on, and its function
-    (which writes into ``context.out`` and returns its figures as a JSON-able dict)."""
+    (which writes into ``context.out`` and returns its figures as a JSON-able dict).
+    ``needs``: stages whose outputs it reads; ``uses``: stages whose outputs it reads when
+    the chain has them (finished), e.g. for an optional figure."""
 
     name: str
     folder: str
     parameters: tuple[str, ...]
     function: Callable[[StageContext], dict[str, Any]]
     needs: tuple[str, ...] = field(default=())
+    uses: tuple[str, ...] = field(default=())
 
 
 def stage_range(stages: list[Stage], text: str | None) -> list[Stage]:
@@ -135,7 +138,7 @@ def _run(stages, spec, job_dir, selected, progress, cancelled, client):
     keys: dict[str, str] = {}
     for stage in stages:
         folder = job_dir / stage.folder
-        input_keys = {name: keys[name] for name in stage.needs if name in keys}
+        input_keys = {name: keys[name] for name in (*stage.needs, *stage.uses) if name in keys}
         if stage not in selected:
             done = read_done(folder)
             if done is not None:
@@ -157,7 +160,7 @@ def _run(stages, spec, job_dir, selected, progress, cancelled, client):
             log.info("stage %s: finished before with the same inputs, skipped", stage.name)
             report(1.0)
         else:
-            inputs = {s.name: job_dir / s.folder for s in stages if s.name in stage.needs}
+            inputs = {s.name: job_dir / s.folder for s in stages if s.name in input_keys}
             done = _run_one(stage, spec, job_dir, folder, inputs, key, input_keys, report,
                             cancelled, client)
         keys[stage.name], results[stage.name] = key, done

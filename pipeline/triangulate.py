@@ -3,6 +3,7 @@ adjusted cameras' rays, with the triangulation error (the rays' closest distance
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 
@@ -16,12 +17,25 @@ CHUNK = 1_000_000
 
 
 def run(context: StageContext) -> dict:
-    stereo, crop = context.inputs["stereo"], context.inputs["crop"]
+    cameras = adjusted_cameras(context.inputs["bundle"], context.spec)
+    points, errors, intensity = triangulate_disparities(context.inputs["stereo"],
+                                                        context.inputs["crop"], cameras, context)
+    np.savez(context.out / "points.npz", xyz=points, error=errors, intensity=intensity)
+    return {"points": int(len(points)),
+            "triangulation_error_mean_m": float(np.mean(errors)) if len(errors) else None,
+            "triangulation_error_median_m": float(np.median(errors)) if len(errors) else None,
+            "triangulation_error_std_m": float(np.std(errors)) if len(errors) else None}
+
+
+def triangulate_disparities(stereo: Path, crop: Path, cameras: list, context: StageContext
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ground points (N, 3) body-fixed m of the stereo stage's valid disparities inside the
+    left chip, seen through ``cameras`` (left, right: anything with ``look_vectors``), their
+    triangulation errors (m, float32) and the left chip's brightness there (float32)."""
     disparity = read_chip(stereo / "disparity.tif")
     rect = Rectification.from_dict(json.loads((stereo / "rectification.json").read_text()))
     windows = crop_windows(crop)
     left_chip = read_chip(crop / "left.tif")
-    cameras = adjusted_cameras(context.inputs["bundle"], context.spec)
     v, u = np.nonzero(np.isfinite(disparity))
     d = disparity[v, u].astype(np.float64)
     xl, yl = rect.to_chip(rect.left, u.astype(float), v.astype(float))
@@ -42,9 +56,4 @@ def run(context: StageContext) -> dict:
         context.report(min(1.0, (start + CHUNK) / max(len(xl), 1)))
     intensity = left_chip[np.clip(np.rint(yl).astype(int), 0, left_chip.shape[0] - 1),
                           np.clip(np.rint(xl).astype(int), 0, left_chip.shape[1] - 1)]
-    np.savez(context.out / "points.npz", xyz=points, error=errors.astype(np.float32),
-             intensity=intensity.astype(np.float32))
-    return {"points": int(len(points)),
-            "triangulation_error_mean_m": float(np.mean(errors)) if len(errors) else None,
-            "triangulation_error_median_m": float(np.median(errors)) if len(errors) else None,
-            "triangulation_error_std_m": float(np.std(errors)) if len(errors) else None}
+    return points, errors.astype(np.float32), intensity.astype(np.float32)

@@ -20,6 +20,9 @@ Figures (metres; ``d`` = OHRC minus NAC over the cells both hold):
   without an OHRC height; ``void_fraction_grid`` over the whole grid. At the NAC posting a
   NAC cell is void when none of the OHRC cells it holds has a height. ``void_fraction_high``
   flags more than ``VOID_FRACTION_HIGH``.
+- ``void_causes`` (in a job): ``void_fraction`` split into ``void_fraction_shadow`` and
+  ``void_fraction_stereo`` (occlusion, matching failures) by the share of the grid stage's
+  voids that lie in the left image's cast shadows (``grid``: pipeline.voids).
 - ``triangulation_error``: mean and population std (m) of the per-cell mean triangulation
   error (closest approach of the two rays).
 - ``horizontal_offset``: the shift (east, north metres of the DEM's map frame) that moves
@@ -80,9 +83,10 @@ from pipeline.coreg import lattice_grid
 from pipeline.fileio import atomic_output, write_json
 from pipeline.fill import reference_of
 from pipeline.profile import ProfileError, compare_along, relief_transects, transect_vertices
-from pipeline.raster import Grid, read_dem, resample_onto, write_dem
+from pipeline.raster import Grid, read_dem, resample_onto, valid_footprint, write_dem
 from pipeline.stage import StageContext, read_done
 from pipeline.stats import difference_stats
+from pipeline.voids import split, void_causes
 
 log = logging.getLogger("ohrc.pipeline")
 
@@ -129,16 +133,6 @@ def accuracy(differences: np.ndarray) -> dict[str, Any]:
     stats["le90_after_bias_removal"] = (float(np.percentile(np.abs(d - d.mean()), 90))
                                         if d.size else math.nan)
     return stats
-
-
-def footprint(valid: np.ndarray) -> np.ndarray:
-    """The convex hull of the valid cells (cell centres), as a boolean mask."""
-    hull = np.zeros(valid.shape, np.uint8)
-    rows, cols = np.nonzero(valid)
-    if rows.size:
-        points = np.column_stack([cols, rows]).astype(np.int32)
-        cv2.fillConvexPoly(hull, cv2.convexHull(points), 1)
-    return hull.astype(bool) | valid
 
 
 def void_figures(heights: np.ndarray, inside: np.ndarray) -> dict[str, Any]:
@@ -357,15 +351,18 @@ def compare(dem: Path, reference: Path, out: Path, inside: np.ndarray,
 
 
 def validate(dem: Path, reference: Path | None, out: Path, error: Path | None = None,
-             transects: object | None = None, filled: dict[str, Any] | None = None
-             ) -> dict[str, Any]:
-    """All the figures of the module docstring for one DEM; writes ``out/figures.json``."""
+             transects: object | None = None, filled: dict[str, Any] | None = None,
+             voids: dict[str, Any] | None = None) -> dict[str, Any]:
+    """All the figures of the module docstring for one DEM (``voids``: the void causes of
+    pipeline.voids, reported as given); writes ``out/figures.json``."""
     heights, grid = read_dem(dem)
-    inside = footprint(np.isfinite(heights))
+    inside = valid_footprint(np.isfinite(heights))
     figures: dict[str, Any] = {"dem": str(dem), "posting_m": grid.posting_m,
                                **void_figures(heights, inside),
                                "triangulation_error": triangulation_error(error),
                                "definitions": DEFINITIONS}
+    if voids is not None:
+        figures["void_causes"] = {"grid": voids, **split(figures["void_fraction"], voids)}
     if filled is not None:
         figures["filled"] = {k: filled[k] for k in ("ohrc_fraction", "nac_fraction",
                                                     "empty_fraction") if k in filled}
@@ -390,6 +387,10 @@ def validate(dem: Path, reference: Path | None, out: Path, error: Path | None = 
 def run(context: StageContext) -> dict[str, Any]:
     """The validate stage (module docstring)."""
     done = read_done(context.inputs["fill"]) or {}
-    return validate(context.inputs["offset"] / "dem.tif", reference_of(context.spec),
-                    context.out, error=context.inputs["grid"] / "error.tif",
-                    transects=context.spec.get("transects"), filled=done.get("figures"))
+    inputs = context.inputs
+    causes = (void_causes(inputs["grid"], inputs["crop"], inputs["bundle"], context.spec)
+              if {"crop", "bundle"} <= set(inputs) else None)
+    return validate(inputs["offset"] / "dem.tif", reference_of(context.spec),
+                    context.out, error=inputs["grid"] / "error.tif",
+                    transects=context.spec.get("transects"), filled=done.get("figures"),
+                    voids=causes)

@@ -4,8 +4,10 @@ pair through the whole chain (a 2048 x 2048 left window, or the whole image wher
 smaller; ``reference_dtm`` the region's NAC DTM where it has one), then the report of the
 five jobs. The figures say whether the report shows what the study found: region 3
 without NAC validation, region 5 flagged for its void fraction, and the void fraction
-rising with B/H (Spearman's rank correlation, and whether it is monotonic); the table is
-also printed to standard error."""
+rising with B/H (Spearman's rank correlation, and whether it is monotonic), both for all
+voids and for the stereo voids (those outside the left image's cast shadows, which the
+two polar regions' 12 deg sun adds whatever the B/H: pipeline.voids); the table is also
+printed to standard error."""
 from __future__ import annotations
 
 import json
@@ -65,33 +67,45 @@ def summary(report: dict) -> dict:
         native = r["native"] or {}
         table.append({"region": r["name"], "b_over_h": r["geometry"].get("b_over_h"),
                       "void_fraction": r["void_fraction"], "void_flag": r["void_fraction_high"],
+                      "stereo_void_fraction": r["void_causes"].get("void_fraction_stereo"),
+                      "shadow_void_fraction": r["void_causes"].get("void_fraction_shadow"),
                       "nac_validation": r["has_nac_validation"],
                       "nac_dtm": r["reference_dtm"] is not None, "rmse_m": native.get("rmse"),
                       "std_after_bias_removal_m": native.get("std_after_bias_removal"),
                       "nmad_m": native.get("nmad"), "seconds": r["total_seconds"]})
     print_table(table)
-    by_b_over_h = sorted(table, key=lambda row: row["b_over_h"])
-    voids = [row["void_fraction"] for row in by_b_over_h]
     rows = {row["region"]: row for row in table}
     return {"chain_seconds": sum(row["seconds"] for row in table), "regions": table,
-            "void_fraction_spearman": float(spearmanr([r["b_over_h"] for r in by_b_over_h],
-                                                      voids).statistic),
-            "void_fraction_monotonic": all(a <= b for a, b in zip(voids, voids[1:])),
+            "void_fraction_trend": trend(table, "void_fraction"),
+            "stereo_void_fraction_trend": trend(table, "stereo_void_fraction"),
             "region3_without_nac_validation": not rows["region3"]["nac_validation"],
             "validated_regions": [row["region"] for row in table if row["nac_validation"]],
             "region5_flagged": rows["region5"]["void_flag"],
             "all_five_regions": len(table) == 5}
 
 
+def trend(table: list[dict], key: str) -> dict:
+    """How ``key`` follows B/H over the regions: Spearman's rank correlation and whether it
+    never falls as B/H grows (None without the figure for every region)."""
+    ordered = sorted(table, key=lambda row: row["b_over_h"])
+    values = [row[key] for row in ordered]
+    if any(value is None for value in values):
+        return {"spearman": None, "monotonic": None}
+    return {"spearman": float(spearmanr([row["b_over_h"] for row in ordered], values).statistic),
+            "monotonic": all(a <= b for a, b in zip(values, values[1:]))}
+
+
 def print_table(table: list[dict]) -> None:
     """The regions as a readable table on standard error."""
-    print(f"{'REGION':8} {'B/H':>6} {'VOID%':>6} {'RMSE':>6} {'STD':>6} {'NMAD':>6}  NOTES",
-          file=sys.stderr)
+    print(f"{'REGION':8} {'B/H':>6} {'VOID%':>6} {'SHADOW':>6} {'STEREO':>6} {'RMSE':>6} "
+          f"{'STD':>6} {'NMAD':>6}  NOTES", file=sys.stderr)
     for row in table:
         notes = ([] if row["nac_validation"] else
                  ["no NAC validation" + ("" if row["nac_dtm"] else " (no NAC DTM)")]) + \
             (["void fraction flagged"] if row["void_flag"] else [])
         numbers = [row[k] for k in ("rmse_m", "std_after_bias_removal_m", "nmad_m")]
-        print(f"{row['region']:8} {row['b_over_h']:6.3f} {100 * row['void_fraction']:6.1f} "
+        voids = [row[k] for k in ("void_fraction", "shadow_void_fraction", "stereo_void_fraction")]
+        print(f"{row['region']:8} {row['b_over_h']:6.3f} "
+              + " ".join("     -" if v is None else f"{100 * v:6.1f}" for v in voids) + " "
               + " ".join("     -" if v is None else f"{v:6.3f}" for v in numbers)
               + f"  {', '.join(notes)}", file=sys.stderr)

@@ -21,15 +21,7 @@ from pipeline.camera.surface import MOON_LONLAT, DemSurface
 from pipeline.constants import MOON_RADIUS_M
 from pipeline.geodesy import lonlat_to_xyz, xyz_to_lonlat
 from pipeline.pds4 import read_label
-
-
-def kabsch(source: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rotation R and translation t minimising |R source + t - target| (N, 3 each)."""
-    cs, ct = source.mean(axis=0), target.mean(axis=0)
-    u, _, vt = np.linalg.svd((source - cs).T @ (target - ct))
-    sign = np.sign(np.linalg.det(vt.T @ u.T))
-    rotation = vt.T @ np.diag([1.0, 1.0, sign]) @ u.T
-    return rotation, ct - rotation @ cs
+from pipeline.rigid import kabsch
 
 
 def dem_errors(job_dir: Path, truth_dir: Path) -> dict[str, float]:

@@ -5,6 +5,7 @@ on the tiny archive."""
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -17,9 +18,9 @@ from pipeline import offset
 from pipeline.align import default_pipeline, from_map, reference_around, residuals, to_map
 from pipeline.bench.align import (displaced_dem, injection, residual, site_terrain,
                                   write_reference)
-from pipeline.bundle import initial_points
+from pipeline.bundle import adjusted_cameras, initial_points
 from pipeline.camera import LinescanCamera, load_isd
-from pipeline.camera.surface import MOON_LONLAT
+from pipeline.camera.surface import MOON_LONLAT, DemSurface
 from pipeline.coarse_search import CoarseShift, masked_ncc, subcell_peak
 from pipeline.coreg import (ICP, AlignmentRejected, CoregPipeline, VerticalShift, rotation_deg,
                             transform_points, translation)
@@ -28,11 +29,12 @@ from pipeline.geodesy import local_crs, xyz_to_lonlat
 from pipeline.pds4 import read_label
 from pipeline.profile import bilinear
 from pipeline.raster import NODATA, Grid, read_dem, resample_onto, write_dem
+from pipeline.rigid import MovedCamera, kabsch
 from pipeline.run import STAGES, run_pipeline, validate_spec
-from pipeline.stage import Stage, StageContext, run_stages
+from pipeline.stage import Stage, StageContext, read_done, run_stages
 from pipeline.stats import difference_stats
 from pipeline.synthetic.archive import build_archive
-from pipeline.synthetic.evaluate import dem_points, kabsch
+from pipeline.synthetic.evaluate import dem_points
 from pipeline.synthetic.presets import tiny
 
 SEARCH_M = 3000.0
@@ -369,3 +371,33 @@ def test_tiny_chain_aligns_the_dem_onto_the_truth(tiny_job):
     assert abs(np.median(after[:, 2])) < 0.3
     assert results["offset"]["figures"]["samples"] > 1000
     assert abs(residuals(job / "75-offset" / "dem.tif", spec["reference_dtm"])["median"]) < 0.05
+
+
+def test_the_repass_corrects_the_cameras_and_regrids_wider(tiny_job, tmp_path):
+    archive, job, _ = tiny_job
+    spec = json.loads((job / "job.json").read_text())
+    repassed = tmp_path / "repass"
+    shutil.copytree(job, repassed)
+    results = run_pipeline({**spec, "align_repass": True}, repassed, selection="align..align")
+    figures = results["align"]["figures"]["repass"]
+    assert figures["camera_fit_misfit_max_m"] < 0.01  # the map transform is rigid to 1 cm
+    assert figures["cloud_difference_max_m"] < 0.02  # new rays meet where the cloud moved
+    assert figures["search_radius_m"] == pytest.approx(
+        2 * read_done(job / "60-grid")["figures"]["search_radius_m"])
+    assert figures["completeness_after"] >= figures["completeness_before"] > 0.5
+    moved = json.loads((repassed / "70-align" / "cameras.json").read_text())
+    rotation, translation = np.array(moved["rotation"]), np.array(moved["translation_m"])
+    adjusted = adjusted_cameras(job / "30-bundle", spec)[0]
+    corrected = MovedCamera(adjusted, rotation, translation)
+    # the truth ground under the window's centre: where the truth camera sees it
+    truth = archive / "truth" / "tiny"
+    camera = LinescanCamera(load_isd(truth / f"{read_label(spec['left']).product_id}_truth_isd.json"))
+    line, sample = np.array([160.5]), np.array([128.5])
+    ground = camera.image_to_ground_dem(line, sample, DemSurface.from_raster(truth / "truth_dem.tif"))
+    before = np.hypot(*(np.concatenate(adjusted.ground_to_image(ground)) - [line[0], sample[0]]))
+    after = np.hypot(*(np.concatenate(corrected.ground_to_image(ground)) - [line[0], sample[0]]))
+    assert before > 50 and after < 4  # pixels: the corrected camera geolocates
+    # a moved camera sees the moved point where the camera saw the point (round trip)
+    point = adjusted.image_to_ground(line, sample)
+    back = corrected.ground_to_image(point @ rotation.T + translation)
+    assert np.allclose(np.concatenate(back), [line[0], sample[0]], atol=0.01)

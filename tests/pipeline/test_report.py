@@ -9,13 +9,17 @@ import re
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from pipeline.crop import read_chip
+from pipeline.raster import read_dem
 from pipeline.report import accuracy_table, build_report, region
 from pipeline.run import run_pipeline
 from pipeline.synthetic.archive import build_archive
 from pipeline.synthetic.presets import tiny
 from pipeline.validate import VOID_FRACTION_HIGH
+from pipeline.voids import left_chip_pixels
 from server.cli import main
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -104,3 +108,24 @@ def test_ohrc_report_command(jobs, tmp_path, capsys):
     assert "no NAC validation" in capsys.readouterr().out and out.is_file()
     assert main(["report", str(tmp_path), "--out", str(out)]) == 2
     assert "not a job folder" in capsys.readouterr().err
+
+
+def test_void_cells_are_traced_to_the_left_image_and_split_by_cause(jobs):
+    job = jobs["with_nac"]
+    spec = json.loads((job / "job.json").read_text())
+    heights, grid = read_dem(job / "60-grid" / "dem.tif")
+    ortho, _ = read_dem(job / "60-grid" / "ortho.tif")
+    chip = read_chip(job / "10-crop" / "left.tif")
+    rows, cols = np.nonzero(np.isfinite(heights))
+    rows, cols = rows[::50], cols[::50]
+    col, row, seen = left_chip_pixels(rows, cols, heights[rows, cols], grid, job / "10-crop",
+                                      job / "30-bundle", spec, chip.shape)
+    assert seen.mean() > 0.99  # valid cells came from the chip
+    # the grid's ortho is the chip's brightness at the cells' points, averaged by the splat
+    brightness = (ortho[rows, cols][seen] - 1) / 254
+    assert np.corrcoef(brightness, chip[row[seen], col[seen]])[0, 1] > 0.9
+    causes = json.loads((job / "95-validate" / "figures.json").read_text())["void_causes"]
+    figures = json.loads((job / "95-validate" / "figures.json").read_text())
+    assert causes["void_fraction_shadow"] + causes["void_fraction_stereo"] == pytest.approx(
+        figures["void_fraction"])
+    assert causes["grid"]["void_samples"] > 0 and 0 <= causes["grid"]["shadow_share"] <= 1
