@@ -3,8 +3,11 @@ at a large B/H, matching failures, rejected shadow-edge matches).
 
 A void cell of the grid stage's DEM (which is still in the adjusted cameras' frame) is
 given the height of its nearest valid cell, projected into the left image through the
-adjusted left camera, and counted as shadow when the left chip there is at or below the
-shadow threshold of pipeline.shadow_edges. At most ``MAX_SAMPLES`` void cells are
+adjusted left camera, and counted as a shadow void when the stereo stage's matching window
+there holds a shadow pixel (at or below the shadow threshold of pipeline.shadow_edges):
+such windows cannot be matched reliably, and the shadow-edge filter rejects those that
+disagree with their lit neighbours. Counting only the shadow pixels themselves would call
+the rejected band around each shadow a stereo failure. At most ``MAX_SAMPLES`` void cells are
 projected (every k-th in row-major order); the shares are those of the sample. Fractions
 are of the DEM's footprint (the convex hull of its valid cells, as pipeline.validate).
 """
@@ -23,8 +26,9 @@ from pipeline.camera.surface import MOON_LONLAT
 from pipeline.crop import crop_windows, read_chip
 from pipeline.geodesy import lonlat_to_xyz
 from pipeline.raster import Grid, read_dem, valid_footprint
-from pipeline.shadow_edges import normalised_threshold
+from pipeline.shadow_edges import normalised_threshold, touches
 from pipeline.stage import read_done
+from pipeline.stereo import NCC_RADIUS
 
 MAX_SAMPLES = 20_000
 """Most void cells projected into the left image."""
@@ -60,16 +64,19 @@ def split(void_fraction: float, causes: dict[str, Any]) -> dict[str, float]:
 
 def in_left_shadow(rows: np.ndarray, cols: np.ndarray, heights: np.ndarray, grid: Grid,
                    crop_dir: Path, bundle_dir: Path, spec: dict[str, Any]) -> np.ndarray:
-    """Whether each DEM cell (rows, cols), at its nearest valid cell's height, falls on a
-    shadow pixel of the left chip (False outside the chip)."""
+    """Whether each DEM cell (rows, cols), at its nearest valid cell's height, falls where
+    the left chip's matching window (``ncc_radius``) holds a shadow pixel (False outside
+    the chip)."""
     _, nearest = ndimage.distance_transform_edt(~np.isfinite(heights), return_indices=True)
     h = heights[nearest[0][rows, cols], nearest[1][rows, cols]]
     chip = read_chip(Path(crop_dir) / "left.tif")
     col, row, seen = left_chip_pixels(rows, cols, h, grid, crop_dir, bundle_dir, spec,
                                       chip.shape)
     dark = normalised_threshold(read_done(Path(crop_dir))["figures"]["chips"]["left"])
+    near_shadow = touches(np.nan_to_num(chip, nan=1.0) <= dark,
+                          int(spec.get("ncc_radius") or NCC_RADIUS))
     shadow = np.zeros(rows.size, bool)
-    shadow[seen] = chip[row[seen], col[seen]] <= dark
+    shadow[seen] = near_shadow[row[seen], col[seen]]
     return shadow
 
 

@@ -5,9 +5,9 @@ smaller; ``reference_dtm`` the region's NAC DTM where it has one), then the repo
 five jobs. The figures say whether the report shows what the study found: region 3
 without NAC validation, region 5 flagged for its void fraction, and the void fraction
 rising with B/H (Spearman's rank correlation, and whether it is monotonic), both for all
-voids and for the stereo voids (those outside the left image's cast shadows, which the
-two polar regions' 12 deg sun adds whatever the B/H: pipeline.voids); the table is also
-printed to standard error."""
+voids and for the stereo voids (those whose matching window holds no cast shadow of the
+left image: the two polar regions' 12 deg sun adds shadow voids whatever the B/H,
+pipeline.voids); the table is also printed to standard error."""
 from __future__ import annotations
 
 import json
