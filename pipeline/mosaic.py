@@ -21,10 +21,10 @@ step of a pair is the change of the departure of the new composite from the one 
 seam shows its full jump. The criterion of a good seam: the mean step across the zone is
 at most twice the NMAD of (input - beneath) over their overlap.
 
-Grid: a given grid, or that of the highest-priority DEM (its CRS, posting and cell
-lattice) extended over the union of all DEMs' bounds. Every input must be in a lunar map
-projection (pipeline.dtm refuses another body's CRS with the reason). The mosaic is built
-in memory.
+Grid: a given grid, or that of the highest-priority DEM (its CRS, its posting or a given
+one, its cell lattice) extended over the union of all DEMs' bounds. Every input must be in
+a lunar map projection (pipeline.dtm refuses another body's CRS with the reason). The
+mosaic is built in memory.
 """
 from __future__ import annotations
 
@@ -141,9 +141,10 @@ def seam_figures(layer: Layer, weight: np.ndarray, below: np.ndarray, new: np.nd
     return out
 
 
-def mosaic_grid(paths: list[Path]) -> Grid:
+def mosaic_grid(paths: list[Path], posting_m: float | None = None) -> Grid:
     """The grid of the first DEM extended over the union of all the DEMs' bounds (each
-    transformed into the first one's CRS), on the first DEM's cell lattice."""
+    transformed into the first one's CRS), on the first DEM's cell lattice, at its posting
+    or at ``posting_m`` (metres)."""
     first = Grid.of(paths[0])
     west, south, east, north = np.inf, np.inf, -np.inf, -np.inf
     for path in paths:
@@ -152,7 +153,7 @@ def mosaic_grid(paths: list[Path]) -> Grid:
                                   densify_pts=21)
         west, south = min(west, bounds[0]), min(south, bounds[1])
         east, north = max(east, bounds[2]), max(north, bounds[3])
-    return lattice_grid(first, (west, south, east, north), first.posting_m)
+    return lattice_grid(first, (west, south, east, north), posting_m or first.posting_m)
 
 
 def load_layers(inputs: list[tuple[Path, float]], grid: Grid, nac: Path | None) -> list[Layer]:
@@ -175,10 +176,11 @@ def _check_lunar(path: Path) -> None:
 
 
 def mosaic(inputs: list[tuple[Path | str, float]], out_path: Path | str,
-           blend_px: float = BLEND_PX, grid: Grid | None = None, nac: Path | str | None = None
-           ) -> dict[str, Any]:
+           blend_px: float = BLEND_PX, grid: Grid | None = None, nac: Path | str | None = None,
+           posting_m: float | None = None) -> dict[str, Any]:
     """Mosaic DEMs given as (path, priority) (higher priority on top) over an optional NAC
-    DTM into ``out_path`` (float32 COG), with ``<stem>_source.tif`` (uint8: the 1-based
+    DTM into ``out_path`` (float32 COG) on ``grid``, by default ``mosaic_grid`` of the DEMs
+    at ``posting_m`` (None: the first DEM's), with ``<stem>_source.tif`` (uint8: the 1-based
     index, in priority order with the NAC last, of the input giving most of each cell's
     height; 0 empty) and ``<stem>_weight.tif`` (float32: the top input's share of each
     cell's height) beside it. Returns the figures."""
@@ -187,7 +189,7 @@ def mosaic(inputs: list[tuple[Path | str, float]], out_path: Path | str,
     inputs = [(Path(path), priority) for path, priority in inputs]
     for path in [path for path, _ in inputs] + ([Path(nac)] if nac else []):
         _check_lunar(path)
-    grid = grid or mosaic_grid([path for path, _ in inputs])
+    grid = grid or mosaic_grid([path for path, _ in inputs], posting_m)
     layers = load_layers(inputs, grid, Path(nac) if nac else None)
     if len(layers) > 254:
         raise MosaicError(f"{len(layers)} inputs: a mosaic takes at most 254")

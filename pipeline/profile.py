@@ -5,15 +5,23 @@ Frames: polylines are given in the map coordinates (metres) of a CRS, or as lon/
 (0..360 east) and projected with pyproj. Raster values sit at cell centres: the centre of
 cell (row, col) is ``transform @ (col + 0.5, row + 0.5)``. A sample whose four surrounding
 centres are not all valid is a gap (NaN), never an extrapolation.
+
+Reads are bounded: the points are grouped by the square of ``WINDOW_CELLS`` cells their
+cell lies in, and each group is read as the window it spans (at most WINDOW_CELLS + 1 cells
+a side), so a profile across a huge DEM reads the windows along its line, never the whole
+raster nor the bounding box of a long diagonal.
 """
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import rasterio
 from pyproj import Transformer
+from rasterio.io import DatasetReader
 from rasterio.windows import Window
 
 from pipeline.errors import OhrcError
@@ -62,32 +70,59 @@ def lonlat_to_map(lon_deg: np.ndarray, lat_deg: np.ndarray, crs: str) -> np.ndar
     return np.column_stack([x, y])
 
 
-def sample_raster(path: Path | str, x: np.ndarray, y: np.ndarray,
-                  crs: str | None = None) -> np.ndarray:
+WINDOW_CELLS = 512
+"""Side (cells) of the squares that group the points of one read (1 MB of float32)."""
+
+
+def sample_raster(raster: Path | str | DatasetReader, x: np.ndarray, y: np.ndarray,
+                  crs: str | None = None, window_cells: int = WINDOW_CELLS) -> np.ndarray:
     """Bilinear values of band 1 at map points (x, y); NaN where any of the four
-    surrounding cell centres is no-data or outside. Reads only the window the points span.
-    When ``crs`` is given and differs from the raster's, the points are reprojected."""
+    surrounding cell centres is no-data or outside. ``raster`` is a path or a dataset the
+    caller keeps open. Reads only the windows of ``sample_windows``. When ``crs`` is given
+    and differs from the raster's, the points are reprojected."""
     x = np.asarray(x, dtype=np.float64)
     y = np.asarray(y, dtype=np.float64)
-    with rasterio.open(path) as src:
+    opened = nullcontext(raster) if isinstance(raster, DatasetReader) else rasterio.open(raster)
+    with opened as src:
         if crs is not None and rasterio.crs.CRS.from_user_input(crs) != src.crs:
             x, y = Transformer.from_crs(crs, src.crs, always_xy=True).transform(x, y)
             x, y = np.asarray(x), np.asarray(y)
         col, row = ~src.transform @ (x, y)
         col, row = np.asarray(col) - 0.5, np.asarray(row) - 0.5  # centre-based indices
         out = np.full(x.shape, np.nan)
-        inside = (col >= 0) & (row >= 0) & (col <= src.width - 1) & (row <= src.height - 1)
-        if not inside.any():
-            return out
-        c0 = int(np.floor(col[inside].min()))
-        r0 = int(np.floor(row[inside].min()))
-        c1 = min(int(np.floor(col[inside].max())) + 2, src.width)
-        r1 = min(int(np.floor(row[inside].max())) + 2, src.height)
-        data = src.read(1, window=Window(c0, r0, c1 - c0, r1 - r0), masked=True)
-    values = data.astype(np.float64).filled(np.nan)
-    values[~np.isfinite(values)] = np.nan
-    out[inside] = bilinear(values, col[inside] - c0, row[inside] - r0)
+        inside = np.flatnonzero((col >= 0) & (row >= 0) & (col <= src.width - 1)
+                                & (row <= src.height - 1))
+        for group, window in sample_windows(col[inside], row[inside], src.width, src.height,
+                                            window_cells):
+            points = inside[group]
+            data = src.read(1, window=window, masked=True)
+            values = data.astype(np.float64).filled(np.nan)
+            values[~np.isfinite(values)] = np.nan
+            out[points] = bilinear(values, col[points] - window.col_off,
+                                   row[points] - window.row_off)
     return out
+
+
+def sample_windows(col: np.ndarray, row: np.ndarray, width: int, height: int,
+                   window_cells: int = WINDOW_CELLS) -> Iterator[tuple[np.ndarray, Window]]:
+    """Groups of points, as indices into ``col`` and ``row`` (centre-based fractional cell
+    indices inside a raster of width x height cells), with the window holding the four cell
+    centres around each of them: one group per square of ``window_cells`` cells that holds
+    a point's upper-left neighbour, its window at most window_cells + 1 cells a side."""
+    if window_cells < 1:
+        raise ValueError(f"window_cells must be at least 1, got {window_cells}")
+    left = np.floor(col).astype(np.int64)
+    top = np.floor(row).astype(np.int64)
+    squares_across = -(-width // window_cells)
+    square = (top // window_cells) * squares_across + left // window_cells
+    order = np.argsort(square, kind="stable")
+    for group in np.split(order, np.flatnonzero(np.diff(square[order])) + 1):
+        if group.size == 0:
+            continue
+        c0, r0 = int(left[group].min()), int(top[group].min())
+        c1 = min(int(left[group].max()) + 2, width)
+        r1 = min(int(top[group].max()) + 2, height)
+        yield group, Window(c0, r0, c1 - c0, r1 - r0)
 
 
 def bilinear(values: np.ndarray, col: np.ndarray, row: np.ndarray) -> np.ndarray:

@@ -17,7 +17,8 @@ from server.db import make_engine, make_sessionmaker, upgrade_to_head
 from server.jobs.worker import app_worker
 from server.routers import dtms, health, ingest, pairs, products
 from server.routers import estimate, footprints, jobs, rois, tiles
-from server.routers import dems
+from server.routers import dems, mosaics
+from server.routers import stages
 from server.settings import Settings
 
 WEB_DIR = Path(__file__).resolve().parents[1] / "web" / "dist"
@@ -67,6 +68,8 @@ def create_app(settings: Settings | None = None, *, worker: bool = False) -> Fas
     for module in (tiles, footprints, rois, estimate):  # estimate before jobs' /{job_id}
         app.include_router(module.router)
     app.include_router(jobs.router)
+    app.include_router(stages.router)
+    app.include_router(mosaics.router)
     app.include_router(dems.router)
     install_access(app, settings.api_tokens, settings.cors_origins)  # before the "/" mount
     install_error_answers(app)

@@ -13,6 +13,11 @@ most ``STRETCH_SAMPLE_ROWS``, evenly spaced).
 
 A pyramid is rebuilt only when the image's catalog stamp or ``VERSION`` changes. Builds of
 one product are serialised within a process; the files are replaced atomically.
+
+Paths (``server.paths``): the image is the file the label names inside the label's folder
+(``resolve_relative``: no ``..``, absolute path or link leading out of it), and the pyramid
+files lie directly in the browse folder, named by the product id, and stay inside it once
+links are resolved; anything else is an ImageError saying why.
 """
 from __future__ import annotations
 
@@ -36,6 +41,7 @@ from pipeline.image import OhrcImage
 from pipeline.label import ProductLabel
 from pipeline.pds4 import read_label
 from server.models import Product
+from server.paths import PathRefused, check_path_text, is_inside, resolve_relative
 
 VERSION = 1
 TILE_SIZE = 256
@@ -84,12 +90,31 @@ def browse_folder(data_dir: Path) -> Path:
 
 
 def pyramid_paths(browse_dir: Path, product_id: str) -> tuple[Path, Path]:
-    """The pyramid GeoTIFF and its JSON sidecar; the product id must name a file inside
-    ``browse_dir`` (ImageError otherwise)."""
-    tif = browse_dir / f"{product_id}.tif"
-    if tif.resolve().parent != browse_dir.resolve():
-        raise ImageError(f"product id {product_id!r} cannot name a browse file")
-    return tif, tif.with_suffix(".json")
+    """The pyramid GeoTIFF and its JSON sidecar, directly in ``browse_dir``; ImageError
+    unless the product id is a plain file name (``server.paths.check_path_text``, no
+    separator) and neither file is a link leading out of ``browse_dir``."""
+    files = browse_dir / f"{product_id}.tif", browse_dir / f"{product_id}.json"
+    root = browse_dir.resolve()
+    for path in files:
+        try:
+            check_path_text(path.name, "product id")
+        except PathRefused as exc:
+            raise ImageError(f"{exc}: it cannot name a browse file") from None
+        if path.parent != browse_dir or not is_inside(path.resolve(), [root]):
+            raise ImageError(f"product id {product_id!r} cannot name a browse file in "
+                             f"{browse_dir} (a path, or a link leading out of it)")
+    return files
+
+
+def check_image_file(label: ProductLabel) -> None:
+    """ImageError unless the image file the label names lies inside the label's folder
+    once links are resolved (``server.paths.resolve_relative``) and exists."""
+    folder = label.label_path.parent
+    try:
+        resolve_relative(label.file_name or "", folder, (folder,), "image file")
+    except PathRefused as exc:
+        raise ImageError(f"product {label.product_id}: {exc}: browse tiles read only the "
+                         "image beside its label") from None
 
 
 def ensure_pyramid(row: Product, browse_dir: Path, label_path: Path) -> Pyramid:
@@ -148,7 +173,9 @@ def _lock(product_id: str) -> threading.Lock:
 def build_pyramid(label: ProductLabel, path: Path) -> tuple[float, float]:
     """Write the pyramid of the label's 8-bit image to ``path`` (atomically), reading the
     image BAND_ROWS rows at a time; return the stretch (DN): the 2nd and 98th percentile of
-    the sampled rows, the second raised to the first + 1 if need be."""
+    the sampled rows, the second raised to the first + 1 if need be. ImageError for an
+    image outside the label's folder (``check_image_file``)."""
+    check_image_file(label)
     samples, lines = label.samples, label.lines
     width, height = padded_size(samples, lines)
     step = max(1, -(-lines // STRETCH_SAMPLE_ROWS))

@@ -12,14 +12,11 @@ import sys
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import uvicorn
 from sqlalchemy import func, select
 
 from pipeline.errors import OhrcError
-from pipeline.synthetic.archive import build_archive
-from pipeline.synthetic.presets import PRESETS, preset
-from server.app import create_app
 from server.auth import AccessConfigError, check_listen_host
 from server.cli_pairs import add_pairs_command
 from server.cli_prune import add_prune_command
@@ -28,13 +25,13 @@ from server.cli_mosaic import add_mosaic_command
 from server.cli_report import add_report_command
 from server.cli_run import add_run_command
 from server.db import make_engine, make_sessionmaker, upgrade_to_head
-from server.browse import browse_folder
-from server.ingest import IngestPathError, IngestReport, ingest_paths
 from server.models import Product
-from server.pairs import count_pairs, rebuild_pairs
+from server.paths import PathRefused
 from server.jobs.cli import add_worker_command
-from server.schemas import IngestReportOut
 from server.settings import Settings, SettingsError
+
+if TYPE_CHECKING:  # the ingestion imports the camera models (numba: a second)
+    from server.ingest import IngestReport
 
 log = logging.getLogger("ohrc")
 
@@ -48,7 +45,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         handler.setLevel(logging.INFO if args.verbose else logging.WARNING)
     try:
         return args.command(args)
-    except (IngestPathError, SettingsError, AccessConfigError, OhrcError, OSError) as exc:
+    except (PathRefused, SettingsError, AccessConfigError, OhrcError, OSError) as exc:
         print(f"ohrc {args.name}: {exc}", file=sys.stderr)
         return 2
 
@@ -75,7 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     synth = commands.add_parser("synth", help="build a synthetic OHRC archive with known truth")
     synth.add_argument("out", metavar="OUT", help="output folder (archive/, truth/, manifest.json)")
-    synth.add_argument("--preset", required=True, choices=sorted(PRESETS),
+    synth.add_argument("--preset", required=True, metavar="NAME",
                        help="tiny (tests, seconds), demo (the app's default), paper (benchmarks)")
     synth.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     synth.add_argument("--json", action="store_true", help="print the manifest as JSON")
@@ -109,7 +106,12 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
 def run_ingest(settings: Settings, paths: Sequence[str | Path],
                roots: Sequence[Path]) -> IngestReport:
     """Migrate the catalog database and ingest ``paths`` into it; a catalog with products
-    but no pair table yet (made before pairs were ranked) gets its pairs built."""
+    but no pair table yet (made before pairs were ranked) gets its pairs built; a path
+    outside ``roots`` raises PathRefused."""
+    from server.browse import browse_folder
+    from server.ingest import ingest_paths
+    from server.pairs import count_pairs, rebuild_pairs
+
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     upgrade_to_head(settings.database_url)
     engine = make_engine(settings.database_url)
@@ -143,6 +145,8 @@ def cmd_ingest(args: argparse.Namespace) -> int:
     roots = (*settings.allowed_roots, *(Path(p).resolve() for p in args.paths))
     report = run_ingest(settings, args.paths, roots)
     if args.json:
+        from server.schemas import IngestReportOut  # imports the pipeline's stages
+
         print(IngestReportOut.model_validate(report).model_dump_json(indent=2))
     else:
         print(format_report(report))
@@ -165,6 +169,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
     settings = settings_from_args(args)
     check_listen_host(settings.host, settings.api_tokens)  # before minutes of building
     if not (settings.data_dir / "manifest.json").is_file():
+        from pipeline.synthetic.archive import build_archive  # seconds to import
+        from pipeline.synthetic.presets import preset
+
         print(f"building the demo archive in {settings.data_dir} ...", file=sys.stderr)
         build_archive(preset("demo"), settings.data_dir, progress=_progress)
     report = run_ingest(settings, [settings.data_dir / "archive"], settings.allowed_roots)
@@ -175,6 +182,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def cmd_synth(args: argparse.Namespace) -> int:
     """``ohrc synth OUT --preset NAME``: progress on stderr, a summary (or JSON) on stdout."""
+    from pipeline.synthetic.archive import build_archive  # seconds to import
+    from pipeline.synthetic.presets import preset
+
     manifest = build_archive(preset(args.preset, args.seed), Path(args.out), progress=_progress)
     if args.json:
         print(json.dumps(manifest, indent=2))
@@ -197,6 +207,10 @@ def serve(settings: Settings, worker: bool = True) -> None:
     """Serve the application on the settings' host and port, with an embedded job worker
     unless ``worker`` is false; a host beyond loopback needs an access token."""
     check_listen_host(settings.host, settings.api_tokens)
+    import uvicorn
+
+    from server.app import create_app  # the routers import the whole pipeline
+
     uvicorn.run(create_app(settings, worker=worker), host=settings.host, port=settings.port)
 
 

@@ -6,8 +6,6 @@ import argparse
 import json
 from pathlib import Path
 
-from pipeline.mosaic import BLEND_PX, mosaic
-
 
 def add_mosaic_command(commands: argparse._SubParsersAction) -> None:
     """Add ``ohrc mosaic`` to the subcommands."""
@@ -17,8 +15,9 @@ def add_mosaic_command(commands: argparse._SubParsersAction) -> None:
                          help="DEM GeoTIFFs or job folders (their 75-offset/dem.tif), "
                               "highest priority first")
     command.add_argument("--nac", metavar="TIF", help="NAC DTM beneath every DEM")
-    command.add_argument("--blend-px", type=int, default=BLEND_PX, metavar="N",
-                         help=f"blending length in cells (default {BLEND_PX})")
+    command.add_argument("--blend-px", type=int, metavar="N",
+                         help="blending length in cells (default: the mosaic stage's, "
+                              "pipeline.mosaic.BLEND_PX)")
     command.add_argument("--json", action="store_true", help="print the figures as JSON")
     command.set_defaults(command=cmd_mosaic)
 
@@ -30,9 +29,12 @@ def dem_path(text: str) -> Path:
 
 
 def cmd_mosaic(args: argparse.Namespace) -> int:
+    from pipeline.mosaic import BLEND_PX, mosaic  # open3d: imported by this command only
+
     count = len(args.dems)
     inputs = [(dem_path(text), float(count - index)) for index, text in enumerate(args.dems)]
-    figures = mosaic(inputs, Path(args.out), blend_px=args.blend_px, nac=args.nac)
+    blend_px = BLEND_PX if args.blend_px is None else args.blend_px
+    figures = mosaic(inputs, Path(args.out), blend_px=blend_px, nac=args.nac)
     if args.json:
         print(json.dumps(figures, indent=2))
         return 0

@@ -7,14 +7,15 @@ import argparse
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
+from typing import TYPE_CHECKING
 
 from sqlalchemy.orm import Session
 
 from server.db import make_engine, make_sessionmaker, upgrade_to_head
-from server.pairs import rebuild_pairs
-from server.routers.pairs import PairQuery, list_pairs
-from server.schemas import PairPage
 from server.settings import Settings
+
+if TYPE_CHECKING:  # the schemas import the pipeline's stages (open3d: seconds)
+    from server.schemas import PairPage
 
 
 def add_pairs_command(commands: argparse._SubParsersAction, settings_from_args) -> None:
@@ -57,6 +58,9 @@ def catalog_session(settings: Settings) -> Iterator[Session]:
 
 def cmd_pairs(args: argparse.Namespace, settings: Settings) -> int:
     """Print the top pairs (candidates unless --all) by score."""
+    from server.pairs import rebuild_pairs  # the camera models (numba: a second)
+    from server.routers.pairs import PairQuery, list_pairs  # the pipeline's stages
+
     if args.top < 1:
         print("ohrc pairs: --top must be at least 1", file=sys.stderr)
         return 2

@@ -6,10 +6,13 @@ import json
 import sys
 from pathlib import Path
 
-from pipeline.run import run_pipeline
 from server.db import make_engine, make_sessionmaker, upgrade_to_head
+from server.jobs.files import DiskSpaceError, append_log, check_free_space, estimated_job_bytes
 from server.models import Product
 from server.settings import Settings
+
+OUT_ADVICE = "or give --out a folder on a larger disk"
+"""The end of the disk message of ``ohrc run``, whose job folder is --out."""
 
 
 def add_run_command(commands: argparse._SubParsersAction, settings_from_args) -> None:
@@ -31,12 +34,17 @@ def add_run_command(commands: argparse._SubParsersAction, settings_from_args) ->
 
 
 def cmd_run(args: argparse.Namespace, settings: Settings) -> int:
+    """Run the selected stages into the --out job folder, once its disk is checked."""
+    from pipeline.run import run_pipeline  # every stage: open3d, OpenCV... (seconds)
+
     spec = {"left": resolve_product(args.left, settings),
             "right": resolve_product(args.right, settings),
             "left_window": args.left_window, "right_window": args.right_window,
             "reference_dtm": args.reference_dtm, "posting_m": args.posting}
     spec = {key: value for key, value in spec.items() if value is not None}
-    results = run_pipeline(spec, Path(args.out), selection=args.stages, progress=_progress)
+    out = Path(args.out)
+    check_disk(spec, out, settings.min_free_bytes)
+    results = run_pipeline(spec, out, selection=args.stages, progress=_progress)
     print(file=sys.stderr)
     if args.json:
         print(json.dumps(results, indent=2))
@@ -47,6 +55,16 @@ def cmd_run(args: argparse.Namespace, settings: Settings) -> int:
                                 if not isinstance(v, (dict, list)))
             print(f"{name:12} {done['seconds']:8.1f}  {figures}")
     return 0
+
+
+def check_disk(spec: dict, out: Path, reserve: int) -> None:
+    """Refuse (DiskSpaceError, also kept in the job folder's log) a run whose job folder's
+    file system lacks the disk the job needs beyond ``reserve`` bytes."""
+    try:
+        check_free_space(out, estimated_job_bytes(spec), reserve, OUT_ADVICE)
+    except DiskSpaceError as exc:
+        append_log(out, f"job failed: {exc}", "ERROR")
+        raise
 
 
 def resolve_product(text: str, settings: Settings) -> str:

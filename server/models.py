@@ -286,11 +286,20 @@ def bbox_overlaps(model: type[BBoxColumns], box: LonLatBox) -> ColumnElement[boo
 JOB_STATES = ("queued", "running", "succeeded", "failed", "cancelled")
 """Job states; a job moves queued -> running -> one of the last three (retry: back to
 queued; a running job whose worker vanished: back to queued)."""
+JOB_KINDS = ("stereo", "mosaic")
+"""What a job runs, as its spec's ``kind`` says (absent: stereo): the stereo chain over a
+pair and its crop windows, or a mosaic of finished DEMs (``server.jobs.mosaic``)."""
+
+
+def job_kind(spec: dict) -> str:
+    """The kind of job ``spec`` describes: its ``kind``, stereo when it has none."""
+    return spec.get("kind", JOB_KINDS[0])
 
 
 class Job(Base):
-    """One pipeline run over a pair and its crop windows (DESIGN section 7); its folder is
-    ``<data dir>/jobs/<id>/``. ``spec`` is what the pipeline reads (``job.json``),
+    """One pipeline run (DESIGN section 7): the stereo chain over a pair and its crop
+    windows, or a mosaic of DEMs (no products: ``left_id``, ``right_id`` None); its folder
+    is ``<data dir>/jobs/<id>/``. ``spec`` is what the pipeline reads (``job.json``),
     ``selection`` the stages to run (``FIRST..LAST``, None for all). ``progress`` is the
     fraction of the job done, ``stage_progress`` the fraction of each stage."""
 
@@ -299,8 +308,8 @@ class Job(Base):
 
     id: Mapped[str] = mapped_column(String(32), primary_key=True)
     state: Mapped[str] = mapped_column(String(16))
-    left_id: Mapped[str] = mapped_column(String(128), index=True)  # no FK: jobs outlive rows
-    right_id: Mapped[str] = mapped_column(String(128), index=True)
+    left_id: Mapped[str | None] = mapped_column(String(128), index=True)  # no FK: jobs
+    right_id: Mapped[str | None] = mapped_column(String(128), index=True)  # outlive rows
     pair_id: Mapped[int | None] = mapped_column(Integer, index=True)
     spec: Mapped[dict] = mapped_column(JSON)
     selection: Mapped[str | None] = mapped_column(String(64))
@@ -318,6 +327,16 @@ class Job(Base):
     created_at: Mapped[datetime] = mapped_column(UtcDateTime)
     started_at: Mapped[datetime | None] = mapped_column(UtcDateTime)
     finished_at: Mapped[datetime | None] = mapped_column(UtcDateTime)
+
+    @property
+    def kind(self) -> str:
+        """One of JOB_KINDS, from the spec."""
+        return job_kind(self.spec)
+
+    @property
+    def name(self) -> str | None:
+        """The name the user gave a mosaic job (None for a stereo job)."""
+        return self.spec.get("name")
 
 
 class Roi(Base):

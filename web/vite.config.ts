@@ -1,4 +1,4 @@
-// Vite build of the three pages (catalog, pair, jobs) into dist/, served by the app at /.
+// Vite build of the pages (catalog, pair, jobs, review, mosaic) into dist/, served by the app at /.
 // `npm run dev` proxies /api to a server started with `ohrc serve` on port 8000.
 import { resolve } from "node:path";
 import { defineConfig } from "vitest/config";
@@ -16,6 +16,7 @@ export default defineConfig({
         pair: resolve(here, "pair.html"),
         jobs: resolve(here, "jobs.html"),
         review: resolve(here, "review.html"),
+        mosaic: resolve(here, "mosaic.html"),
       },
     },
   },

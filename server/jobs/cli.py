@@ -13,7 +13,6 @@ from dataclasses import replace
 
 from server.db import upgrade_to_head
 from server.jobs.runner import JobPipeline
-from server.jobs.worker import Worker
 from server.settings import Settings
 
 
@@ -47,6 +46,8 @@ def cmd_worker(args: argparse.Namespace, settings: Settings,
                pipeline: JobPipeline | None = None) -> int:
     """Migrate the database, then claim and run jobs (of ``pipeline``, by default the
     stereo pipeline) until a signal stops the worker."""
+    from server.jobs.worker import Worker  # Dask: imported by this command only
+
     if args.concurrency:
         settings = replace(settings, jobs=replace(settings.jobs, concurrency=args.concurrency))
     settings.data_dir.mkdir(parents=True, exist_ok=True)

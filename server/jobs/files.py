@@ -58,15 +58,30 @@ def estimated_job_bytes(spec: dict[str, Any]) -> int:
     return JOB_BASE_BYTES + BYTES_PER_WINDOW_PIXEL * int(width) * int(height)
 
 
-def check_free_space(data_dir: Path, need: int, reserve: int) -> None:
-    """Raise DiskSpaceError, with both figures, unless the file system of ``data_dir`` has
-    ``need`` bytes free beyond the ``reserve`` kept for the catalog and other jobs."""
-    free = shutil.disk_usage(data_dir).free
+DATA_DIR_ADVICE = "or set OHRC_DATA_DIR to a folder on a larger disk"
+"""The end of the disk message where the data directory holds the job folders."""
+
+
+def check_free_space(folder: Path, need: int, reserve: int,
+                     advice: str = DATA_DIR_ADVICE) -> None:
+    """Raise DiskSpaceError, with both figures and what to do (``advice`` ends it), unless
+    the file system of ``folder`` (or of its nearest existing parent) has ``need`` bytes
+    free beyond the ``reserve`` kept for the catalog and other jobs."""
+    free = shutil.disk_usage(_existing(folder)).free
     if free < need + reserve:
         raise DiskSpaceError(
-            f"not enough free disk for the job in {data_dir}: {_size(free)} free, the job "
-            f"needs about {_size(need)} (from its window) and {_size(reserve)} must stay free "
-            "(OHRC_MIN_FREE_BYTES): free some space (ohrc prune) or choose a smaller window")
+            f"not enough free disk for the job in {folder}: {_size(free)} free, the job "
+            f"needs about {_size(need)} (its estimate) and {_size(reserve)} must stay free "
+            f"(OHRC_MIN_FREE_BYTES): free some space (ohrc prune), choose a smaller window "
+            f"{advice}")
+
+
+def _existing(path: Path) -> Path:
+    """``path``, or its nearest parent that exists (a folder not created yet)."""
+    path = Path(path).absolute()
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    return path
 
 
 def _size(count: int) -> str:

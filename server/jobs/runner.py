@@ -26,7 +26,8 @@ from typing import Any
 
 from pipeline.errors import OhrcError
 from pipeline.stage import Cancelled, Stage, StageError
-from server.jobs.files import append_log
+from server.jobs.files import append_log, estimated_job_bytes
+from server.models import job_kind
 
 Runner = Callable[..., dict[str, dict[str, Any]]]
 """``run(spec, job_dir, *, selection, progress, cancelled, client)``, as
@@ -39,13 +40,15 @@ PR_SET_PDEATHSIG = 1
 @dataclass(frozen=True)
 class JobPipeline:
     """The stages jobs run (names and folders, for validation and the job detail), the
-    spec validation, the function that runs them in the job process, and the module that
-    defines them (which the job processes' fork server imports once)."""
+    spec validation, the function that runs them in the job process, the module that
+    defines them (which the job processes' fork server imports once), and the disk a
+    job's folder will need (bytes, from its spec)."""
 
     stages: tuple[Stage, ...]
     validate: Callable[[dict[str, Any]], dict[str, Any]]
     run: Runner
     module: str = "pipeline.run"
+    disk_bytes: Callable[[dict[str, Any]], int] = estimated_job_bytes
 
     @property
     def folders(self) -> dict[str, str]:
@@ -58,6 +61,22 @@ def default_pipeline() -> JobPipeline:
     from pipeline.run import STAGES, run_pipeline, validate_spec
 
     return JobPipeline(tuple(STAGES), validate_spec, run_pipeline)
+
+
+def kind_pipeline(spec: dict[str, Any]) -> JobPipeline | None:
+    """The pipeline of a job of another kind than stereo, None for a stereo job: a mosaic
+    job runs ``server.jobs.mosaic``'s whichever stereo pipeline the worker or the app
+    was given (imported when first needed: job processes of stereo jobs never load it)."""
+    if job_kind(spec) != "mosaic":
+        return None
+    from server.jobs.mosaic import MOSAIC_PIPELINE
+
+    return MOSAIC_PIPELINE
+
+
+def pipeline_of(spec: dict[str, Any], stereo: JobPipeline) -> JobPipeline:
+    """The pipeline that runs (and describes) a job of ``spec``; ``stereo`` for a stereo job."""
+    return kind_pipeline(spec) or stereo
 
 
 def process_context(module: str) -> multiprocessing.context.BaseContext:
@@ -97,8 +116,8 @@ def _nothing() -> None:
 
 def child_main(run: Runner, spec: dict[str, Any], job_dir: str, selection: str | None,
                pipe: Connection, cancel: Any, dask_address: str | None, nice: int) -> None:
-    """Entry point of a job process: run the job at niceness ``nice``, send progress and
-    then the outcome."""
+    """Entry point of a job process: run the job (``run``, or its kind's pipeline) at
+    niceness ``nice``, send progress and then the outcome."""
     _die_with_parent()
     lower_priority(nice)
     logging.getLogger("ohrc.pipeline").setLevel(logging.INFO)
@@ -112,8 +131,9 @@ def child_main(run: Runner, spec: dict[str, Any], job_dir: str, selection: str |
             from server.jobs.dask_client import connect
 
             client = connect(dask_address)
-        run(spec, Path(job_dir), selection=selection, progress=progress,
-            cancelled=cancel.is_set, client=client)
+        own = kind_pipeline(spec)
+        (own.run if own else run)(spec, Path(job_dir), selection=selection,
+                                  progress=progress, cancelled=cancel.is_set, client=client)
         outcome = ("succeeded", None, None)
     except Cancelled as exc:
         outcome = ("cancelled", None, str(exc))

@@ -8,13 +8,15 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, StrictInt
+from pydantic import BaseModel, ConfigDict, Field, StrictInt, field_validator
 
-from server.models import JOB_STATES
+from server.models import JOB_KINDS, JOB_STATES
+from server.review.dems import MOSAIC_STEM
 
 Window = Annotated[list[StrictInt], Field(min_length=4, max_length=4,
                                          description="x, y, width, height (pixels)")]
 JobState = Literal[JOB_STATES]
+JobKind = Literal[JOB_KINDS]
 StageState = Literal["done", "running", "failed", "pending", "not selected"]
 
 
@@ -36,15 +38,42 @@ class JobRequest(BaseModel):
     stages: str | None = Field(None, description="FIRST..LAST, one stage, or all if absent")
 
 
+class MosaicRequest(BaseModel):
+    """A mosaic job: DEMs the app lists (GET /api/dems), highest priority first, blended
+    over an optional NAC DTM beneath them all (``server.jobs.mosaic``)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    name: str = Field(min_length=1, max_length=100,
+                      description="the mosaic's name: letters, digits, _ . - (a file stem)")
+    dems: list[str] = Field(min_length=1, description="DEM ids, highest priority first")
+    reference_dtm: int | str | None = Field(
+        None, description="a reference DTM id (dtm:<id>, or the bare number) beneath the DEMs")
+    blend_px: StrictInt | None = Field(
+        None, gt=0, description="blending length (cells); pipeline.mosaic.BLEND_PX, 14, if absent")
+    posting_m: float | None = Field(None, gt=0,
+                                    description="mosaic posting (m); the first DEM's if absent")
+
+    @field_validator("name")
+    @classmethod
+    def _file_stem(cls, name: str) -> str:
+        if not MOSAIC_STEM.match(name):
+            raise ValueError(f"{name!r} is not a file stem: use letters, digits, _ . and - "
+                             "(not first: . or -), without spaces or slashes")
+        return name
+
+
 class JobOut(BaseModel):
-    """A job's state and progress."""
+    """A job's state and progress; a mosaic job has a name and no products."""
 
     model_config = ConfigDict(from_attributes=True)
 
     id: str
+    kind: JobKind
+    name: str | None
     state: JobState
-    left_id: str
-    right_id: str
+    left_id: str | None
+    right_id: str | None
     pair_id: int | None
     selection: str | None
     stage: str | None = Field(description="the stage running, or the last one that ran")

@@ -5,10 +5,16 @@ files. Every check fails with ``JobRequestError`` naming the request field at fa
 unknown pair or product, a product without its image or a valid camera, a window outside
 its image, an unknown reference DTM, stage or parameter (the pipeline's own validation
 decides which parameters exist and what values they take).
+
+A mosaic request names DEMs by the ids the app lists (``server.review.dems``), never by
+path; the spec names their files. Its checks name the field too: an unknown DEM, one given
+twice, a DEM or DTM of another body, a reference that is not a reference DTM, a grid too
+large to build.
 """
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,8 +26,10 @@ from pipeline.errors import OhrcError
 from pipeline.stage import stage_range
 from server.checks import checked_window, processing_problem
 from server.jobs.runner import JobPipeline
-from server.jobs.schemas import JobRequest
+from server.jobs.schemas import JobRequest, MosaicRequest
 from server.models import Pair, Product, ReferenceDtm
+from server.review.dems import DemNotFound, DemRef, resolve_dem, resolve_reference
+from server.review.rasters import dem_info
 
 REQUEST_FIELDS = ("left", "right", "left_window", "right_window", "reference_dtm", "stages")
 """Request fields that are also spec entries: not accepted among the parameters."""
@@ -30,7 +38,7 @@ REQUEST_FIELDS = ("left", "right", "left_window", "right_window", "reference_dtm
 class JobRequestError(ValueError):
     """A request field is wrong: ``loc`` names it (as in FastAPI's 422 answers)."""
 
-    def __init__(self, loc: tuple[str, ...], message: str) -> None:
+    def __init__(self, loc: tuple[str | int, ...], message: str) -> None:
         super().__init__(message)
         self.loc = loc
 
@@ -40,8 +48,8 @@ class PreparedJob:
     """What the queue stores for a valid request."""
 
     spec: dict[str, Any]
-    left_id: str
-    right_id: str
+    left_id: str | None
+    right_id: str | None
     pair_id: int | None
     selection: str | None
 
@@ -139,3 +147,70 @@ def _field_named(message: str, spec: dict[str, Any]) -> tuple[str, ...]:
     if not names:
         return ()
     return (names[0],) if names[0] in REQUEST_FIELDS else ("parameters", names[0])
+
+
+def prepare_mosaic(session: Session, request: MosaicRequest, data_dir: Path,
+                   folders: Mapping[str, str]) -> PreparedJob:
+    """The spec of a mosaic job (``server.jobs.mosaic``) from the DEMs the app lists
+    (``folders``: the job pipeline's stage folders); raise JobRequestError naming the field."""
+    from server.jobs import mosaic  # pipeline.mosaic (open3d): imported when first needed
+
+    dems: list[DemRef] = []
+    for index, dem_id in enumerate(request.dems):
+        dem = _listed_dem(session, data_dir, folders, dem_id, ("dems", index))
+        twice = next((i for i, other in enumerate(dems) if _same_file(other, dem)), None)
+        if twice is not None:
+            raise JobRequestError(("dems", index), f"{dem_id!r} is the DEM of dems[{twice}] "
+                                                   "again: give each DEM once")
+        dems.append(dem)
+    reference = None
+    if request.reference_dtm is not None:
+        reference = _mosaic_reference(session, data_dir, folders, request.reference_dtm, dems)
+    spec = {"kind": mosaic.KIND, "name": request.name,
+            "dems": [str(dem.path) for dem in dems], "dem_ids": [dem.id for dem in dems],
+            "reference_dtm": str(reference.path) if reference else None,
+            "reference_id": reference.id if reference else None,
+            "blend_px": request.blend_px, "posting_m": request.posting_m}
+    try:
+        spec = mosaic.MOSAIC_PIPELINE.validate(spec)
+    except OhrcError as exc:
+        field = re.match(r"\w+", str(exc))
+        loc = (field.group(),) if field and field.group() in MosaicRequest.model_fields else ()
+        raise JobRequestError(loc, str(exc)) from exc
+    try:
+        mosaic.check_memory(spec, mosaic.grid_of(spec))
+    except OhrcError as exc:
+        raise JobRequestError(("posting_m",), str(exc)) from exc
+    return PreparedJob(spec, None, None, None, None)
+
+
+def _listed_dem(session: Session, data_dir: Path, folders: Mapping[str, str], dem_id: str,
+                loc: tuple[str | int, ...]) -> DemRef:
+    """The DEM ``dem_id`` names, which must be in a lunar map projection."""
+    try:
+        dem = resolve_dem(session, data_dir, folders, dem_id)
+        dem_info(dem.path)  # refuses another body's CRS, or none, with the reason
+    except (DemNotFound, OhrcError) as exc:
+        raise JobRequestError(loc, str(exc)) from exc
+    return dem
+
+
+def _mosaic_reference(session: Session, data_dir: Path, folders: Mapping[str, str],
+                      reference: int | str, dems: list[DemRef]) -> DemRef:
+    """The reference DTM (``dtm:<id>`` or its number) beneath the mosaic's DEMs."""
+    loc = ("reference_dtm",)
+    try:
+        dtm = resolve_reference(session, data_dir, folders, reference)
+    except DemNotFound as exc:
+        raise JobRequestError(loc, str(exc)) from exc
+    if dtm.kind != "dtm":
+        raise JobRequestError(loc, f"{dtm.id!r} is not a reference DTM: give a dtm:<id> of "
+                                   "GET /api/dems, or put this DEM among dems")
+    if any(_same_file(dem, dtm) for dem in dems):
+        raise JobRequestError(loc, f"{dtm.id!r} is also among dems: give it once, as dems "
+                                   "or as reference_dtm")
+    return _listed_dem(session, data_dir, folders, dtm.id, loc)
+
+
+def _same_file(first: DemRef, second: DemRef) -> bool:
+    return first.path.resolve() == second.path.resolve()

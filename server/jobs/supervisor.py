@@ -20,8 +20,8 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from server.jobs import queue
 from server.jobs.config import JobSettings
-from server.jobs.files import append_log
-from server.jobs.runner import JobPipeline, child_main, process_context
+from server.jobs.files import DiskSpaceError, append_log, check_free_space
+from server.jobs.runner import JobPipeline, child_main, pipeline_of, process_context
 from server.models import Job, utc_now
 
 PROGRESS_INTERVAL_S = 0.2
@@ -113,13 +113,20 @@ class Supervision:
     job: Job
     job_dir: Path
     stopping: threading.Event  # the worker is shutting down
+    min_free_bytes: int = 0  # disk that must stay free beyond the job's need (bytes)
     stop_reason: str | None = None  # "cancelled", "shutdown" or "lost"
     stop_time: float = 0.0
 
     def run(self, pipeline: JobPipeline, dask_address: str | None) -> str:
-        """Run the job to its end; return what became of it (a state, or "lost")."""
+        """Run the job to its end; return what became of it (a state, or "lost"). A job
+        whose file system lacks the disk it needs fails before its first stage."""
         attempt = f" (attempt {self.job.attempts})" if self.job.attempts > 1 else ""
         append_log(self.job_dir, f"worker {self.worker_id} started the job{attempt}")
+        need = pipeline_of(self.job.spec, pipeline).disk_bytes(self.job.spec)
+        try:
+            check_free_space(self.job_dir, need, self.min_free_bytes)
+        except DiskSpaceError as exc:
+            return self._record(queue.FAILED, None, str(exc))
         child = JobProcess(pipeline, self.job, self.job_dir, dask_address,
                            self.settings.job_nice)
         progress = Progress()
@@ -183,6 +190,10 @@ class Supervision:
             state, stage, message = queue.CANCELLED, None, "cancelled at the user's request"
         elif state is None:
             state, message = queue.FAILED, _died(child.process.exitcode)
+        return self._record(state, stage, message)
+
+    def _record(self, state: str, stage: str | None, message: str | None) -> str:
+        """Write the job's final state to its row and its log; return the state."""
         with self.sessions() as session:
             queue.finish(session, self.job.id, self.worker_id, state, stage, message)
         append_log(self.job_dir, f"job {state}" + (f": {message}" if message else ""),

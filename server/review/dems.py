@@ -4,8 +4,9 @@ Ids (the only way the API names a DEM; no path ever comes from a client):
 
 - ``job:<job id>:<stage>``: ``<data dir>/jobs/<job id>/<stage folder>/dem.tif`` of a finished
   stage (its ``done.json`` written) of a catalogued job; the stage folders are those of the
-  job pipeline (``60-grid``, ``70-align``, ``75-offset``, ``80-fill``, ``90-mosaic``...);
-  compared by default with the job spec's ``reference_dtm``;
+  job pipeline (``60-grid``, ``70-align``, ``75-offset``, ``80-fill``, ``90-mosaic``...), or
+  of the job's own kind (a mosaic job's ``90-mosaic``, ``server.jobs.mosaic``); compared by
+  default with the job spec's ``reference_dtm``;
 - ``mosaic:<file stem>``: ``<data dir>/mosaics/<stem>.tif``;
 - ``dtm:<id>``: a catalogued reference DTM (``server.models.ReferenceDtm``).
 
@@ -24,6 +25,7 @@ from sqlalchemy.orm import Session
 
 from pipeline.stage import read_done
 from server.jobs.files import JOB_ID
+from server.jobs.runner import kind_pipeline
 from server.models import Job, ReferenceDtm
 from server.paths import is_inside
 
@@ -63,7 +65,7 @@ def list_dems(session: Session, data_dir: Path, folders: Mapping[str, str]) -> l
     dems = []
     for job in session.scalars(select(Job).order_by(Job.created_at.desc(), Job.id)):
         dems += [_job_dem(session, data_dir, job, stage, folder)
-                 for stage, folder in folders.items()
+                 for stage, folder in _stage_folders(job, folders).items()
                  if _finished_dem(data_dir / "jobs" / job.id / folder)]
     mosaics = data_dir / "mosaics"
     if mosaics.is_dir():
@@ -83,7 +85,7 @@ def resolve_dem(session: Session, data_dir: Path, folders: Mapping[str, str],
     if kind == "job":
         job_id, _, stage = rest.partition(":")
         job = session.get(Job, job_id) if JOB_ID.match(job_id) else None
-        folder = folders.get(stage)
+        folder = _stage_folders(job, folders).get(stage) if job is not None else None
         if job is not None and folder and _finished_dem(data_dir / "jobs" / job_id / folder):
             dem = _job_dem(session, data_dir, job, stage, folder)
     elif kind == "mosaic" and MOSAIC_STEM.match(rest):
@@ -115,6 +117,12 @@ def validation_figures(dem: DemRef) -> dict | None:
     return json.loads(path.read_text(encoding="utf-8"))
 
 
+def _stage_folders(job: Job, folders: Mapping[str, str]) -> Mapping[str, str]:
+    """The stage folders of the job: its own kind's, else the job pipeline's."""
+    own = kind_pipeline(job.spec)
+    return own.folders if own else folders
+
+
 def _finished_dem(stage_dir: Path) -> bool:
     return (stage_dir / DEM_FILE).is_file() and read_done(stage_dir) is not None
 
@@ -124,8 +132,10 @@ def _job_dem(session: Session, data_dir: Path, job: Job, stage: str, folder: str
     row = None
     if reference:
         row = session.scalars(select(ReferenceDtm).where(ReferenceDtm.path == reference)).first()
+    subject = (f"mosaic {job.name}" if job.kind == "mosaic"
+               else f"{job.left_id} / {job.right_id}")
     return DemRef(id=f"job:{job.id}:{stage}", kind="job",
-                  label=f"{job.left_id} / {job.right_id} ({stage}, job {job.id[:8]})",
+                  label=f"{subject} ({stage}, job {job.id[:8]})",
                   path=data_dir / "jobs" / job.id / folder / DEM_FILE, job_id=job.id,
                   stage=stage, reference_path=Path(row.path) if row else None,
                   reference_id=f"dtm:{row.id}" if row else None)

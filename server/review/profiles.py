@@ -1,12 +1,11 @@
 """Elevation profiles of a DEM and its reference along a polyline, for the API: the line
 from map metres or lon/lat, the sample budget, and the CSV export.
 
-Sampling follows ``pipeline.profile``: points every ``spacing_m`` metres of arc length in
+Sampling is ``pipeline.profile``'s: points every ``spacing_m`` metres of arc length in
 the DEM's map CRS (``sample_polyline``), bilinear between cell centres, a gap (None)
-wherever any of the four surrounding cells is no-data or outside. The points are read
-CHUNK_SAMPLES at a time from rasters kept open (``server.review.warp.sample_points``), so
-that a long diagonal line reads the windows along it rather than its whole bounding box,
-and are projected into the reference's CRS once.
+wherever any of the four surrounding cells is no-data or outside, read by bounded windows
+along the line (``sample_raster``) from rasters kept open (``server.review.rasters``). The
+points are projected into the reference's CRS once, with a cached transformer.
 """
 from __future__ import annotations
 
@@ -16,15 +15,15 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.profile import Profile, ProfileError, Samples, lonlat_to_map, sample_polyline
+from pipeline.profile import (Profile, ProfileError, Samples, lonlat_to_map, sample_polyline,
+                              sample_raster)
 from server.review.rasters import grid_of, open_raster
-from server.review.warp import sample_points, transformer
+from server.review.warp import transformer
 
 MAX_PROFILE_SAMPLES = 50_000
 """Most samples one profile may have; a finer spacing is refused with the smallest allowed."""
 CHECK_SAMPLES = 2000
 """Samples at most used to check that a line to save crosses the DEM."""
-CHUNK_SAMPLES = 1024
 CSV_COLUMNS = ("distance_m", "x", "y", "dem_m", "reference_m", "difference_m")
 
 
@@ -69,21 +68,13 @@ def sample_profile(dem: Path, reference: Path | None, vertices: np.ndarray,
     ProfileError for one vertex, zero length, too many samples or a line off the DEM."""
     check_sample_count(vertices, spacing_m)
     samples = sample_polyline(vertices, spacing_m)
-    heights = sample_in_chunks(dem, samples.x, samples.y)
+    heights = sample_raster(open_raster(dem), samples.x, samples.y)
     if not np.isfinite(heights).any():
         raise ProfileError("the profile line does not cross the DEM's valid cells")
     if reference is None:
         return Profile(samples, heights, np.full_like(heights, np.nan))
     x, y = transformer(crs, grid_of(reference).crs).transform(samples.x, samples.y)
-    return Profile(samples, heights, sample_in_chunks(reference, np.asarray(x), np.asarray(y)))
-
-
-def sample_in_chunks(raster: Path, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Bilinear values (NaN = gap) at points in the raster's own CRS, CHUNK_SAMPLES at a
-    time, each chunk from the window it spans (``server.review.warp.sample_points``)."""
-    src = open_raster(raster)
-    return np.concatenate([sample_points(src, x[i:i + CHUNK_SAMPLES], y[i:i + CHUNK_SAMPLES])
-                           for i in range(0, len(x), CHUNK_SAMPLES)])
+    return Profile(samples, heights, sample_raster(open_raster(reference), x, y))
 
 
 def sample_columns(profile: Profile) -> list[list[float | None]]:

@@ -10,18 +10,18 @@ from fastapi import APIRouter, Depends, HTTPException, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, PlainTextResponse, Response, StreamingResponse
 from sqlalchemy import func, or_, select
+from sqlalchemy.orm import Session
 
 from server.api_errors import ErrorOut
 from server.db import SessionDep
 from server.jobs import queue
 from server.jobs.detail import job_detail
 from server.jobs.events import job_events
-from server.jobs.files import (ArtifactError, DiskSpaceError, check_free_space,
-                               estimated_job_bytes, job_folder, list_artifacts,
-                               resolve_artifact)
-from server.jobs.runner import JobPipeline, default_pipeline
+from server.jobs.files import (ArtifactError, DiskSpaceError, check_free_space, job_folder,
+                               list_artifacts, resolve_artifact)
+from server.jobs.runner import JobPipeline, default_pipeline, pipeline_of
 from server.jobs.schemas import ArtifactOut, JobDetail, JobOut, JobPage, JobRequest, JobState
-from server.jobs.submit import JobRequestError, prepare
+from server.jobs.submit import JobRequestError, PreparedJob, prepare
 from server.models import Job
 from server.paths import PathRefused, check_path_text, resolve_inside
 from server.settings import Settings, get_settings
@@ -68,33 +68,48 @@ def _check_reference_path(body: JobRequest, spec: dict, settings: Settings) -> N
         resolve_inside(spec["reference_dtm"], settings.allowed_roots, "reference_dtm")
 
 
-def _check_disk(settings: Settings, spec: dict) -> None:
+def _check_disk(settings: Settings, spec: dict, pipeline: JobPipeline) -> None:
     """507 when the data directory lacks the disk the job needs (both figures said)."""
+    need = pipeline_of(spec, pipeline).disk_bytes(spec)
     try:
-        check_free_space(settings.data_dir, estimated_job_bytes(spec), settings.min_free_bytes)
+        check_free_space(settings.data_dir, need, settings.min_free_bytes)
     except DiskSpaceError as exc:
         raise HTTPException(507, str(exc)) from None
+
+
+def refused(exc: JobRequestError | PathRefused) -> RequestValidationError:
+    """The 422 answer naming the request field at fault (a PathRefused is about the
+    reference DTM)."""
+    loc = getattr(exc, "loc", ("reference_dtm",))
+    return RequestValidationError([{"type": "value_error", "loc": ("body", *loc),
+                                    "msg": str(exc), "input": None}])
+
+
+def queue_job(prepared: PreparedJob, request: Request, session: Session, settings: Settings,
+              pipeline: JobPipeline) -> JobDetail:
+    """Queue a prepared job (507 when the disk it needs is not free), wake the embedded
+    worker, and return the job's detail."""
+    _check_disk(settings, prepared.spec, pipeline)
+    job = queue.submit(session, prepared.spec, prepared.left_id, prepared.right_id,
+                       prepared.pair_id, prepared.selection)
+    _wake_worker(request)
+    return job_detail(job, _folder(settings, job.id), pipeline_of(job.spec, pipeline))
 
 
 @router.post("", status_code=201, response_model=JobDetail, responses=NO_DISK)
 def submit_job(body: JobRequest, request: Request, session: SessionDep,
                settings: SettingsDep, pipeline: PipelineDep) -> JobDetail:
     """Queue a job; 422 naming the field when the pair, a window, the reference DTM, the
-    stages or a parameter is wrong (then nothing is queued)."""
+    stages or a parameter is wrong (then nothing is queued). Mosaic jobs are queued with
+    POST /api/mosaics."""
     try:
         if isinstance(body.reference_dtm, str):
             check_path_text(body.reference_dtm, "reference_dtm")
         prepared = prepare(session, body, pipeline)
         _check_reference_path(body, prepared.spec, settings)
-    except (JobRequestError, PathRefused) as exc:  # PathRefused: about the reference DTM
-        loc = getattr(exc, "loc", ("reference_dtm",))
-        raise RequestValidationError([{"type": "value_error", "loc": ("body", *loc),
-                                       "msg": str(exc), "input": None}]) from exc
-    _check_disk(settings, prepared.spec)
-    job = queue.submit(session, prepared.spec, prepared.left_id, prepared.right_id,
-                       prepared.pair_id, prepared.selection)
-    _wake_worker(request)
-    return job_detail(job, _folder(settings, job.id), pipeline)
+    except (JobRequestError, PathRefused) as exc:
+        raise refused(exc) from exc
+    return queue_job(prepared, request, session, settings, pipeline)
 
 
 @router.get("", response_model=JobPage)
@@ -127,7 +142,8 @@ def get_job(job_id: str, session: SessionDep, settings: SettingsDep,
             pipeline: PipelineDep) -> JobDetail:
     """State, current stage, progress overall and per stage, timings, each stage's figures
     and the Dask dashboard address."""
-    return job_detail(_job(session, job_id), _folder(settings, job_id), pipeline)
+    job = _job(session, job_id)
+    return job_detail(job, _folder(settings, job_id), pipeline_of(job.spec, pipeline))
 
 
 @router.get("/{job_id}/events")
@@ -158,9 +174,9 @@ def cancel_job(job_id: str, session: SessionDep) -> JobOut:
 
 @router.post("/{job_id}/retry", response_model=JobOut, responses=NO_DISK)
 def retry_job(job_id: str, request: Request, session: SessionDep,
-              settings: SettingsDep) -> JobOut:
+              settings: SettingsDep, pipeline: PipelineDep) -> JobOut:
     """Queue a failed or cancelled job again; it resumes after its finished stages."""
-    _check_disk(settings, _job(session, job_id).spec)
+    _check_disk(settings, _job(session, job_id).spec, pipeline)
     try:
         job = queue.retry(session, job_id)
     except queue.JobStateError as exc:

@@ -1,15 +1,16 @@
 """Profiles and difference statistics against closed forms: a bilinear surface is sampled
-exactly, gaps stay gaps, reprojection of the line is honoured, the statistics match their
-textbook definitions."""
+exactly, gaps stay gaps, reads stay within bounded windows along the line, reprojection of
+the line is honoured, the statistics match their textbook definitions."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
+import rasterio
 from affine import Affine
 from pyproj import Transformer
 
-from pipeline.profile import ProfileError, compare_along, lonlat_to_map, sample_polyline, \
-    sample_raster
+from pipeline.profile import (WINDOW_CELLS, ProfileError, compare_along, lonlat_to_map,
+                              sample_polyline, sample_raster, sample_windows)
 from pipeline.raster import Grid, hillshade, write_dem
 from pipeline.stats import difference_stats, nmad
 
@@ -50,6 +51,43 @@ def test_bilinear_samples_equal_the_analytic_surface_and_gaps_stay_gaps(dem):
     hole_x, hole_y = -32 + 65 * 0.5, 32 - 65 * 0.5
     assert np.isnan(sample_raster(dem, np.array([hole_x]), np.array([hole_y])))[0]
     assert np.isnan(sample_raster(dem, np.array([500.0]), np.array([0.0])))[0]
+
+
+def test_small_windows_give_the_same_values_from_a_path_or_an_open_raster(dem):
+    """Windows of 8 cells split the 128 x 128 DEM into 256 squares: the values are those of
+    the default reads (bit for bit), and gaps stay gaps."""
+    samples = sample_polyline(np.array([[-31.7, 31.7], [31.7, -31.7], [-31.7, -20.0]]), 0.3)
+    whole = sample_raster(dem, samples.x, samples.y)
+    with rasterio.open(dem) as src:
+        windowed = sample_raster(src, samples.x, samples.y, window_cells=8)
+        assert not src.closed  # the caller's dataset stays open
+    assert np.array_equal(whole, windowed, equal_nan=True)
+    valid = np.isfinite(whole)
+    assert 0 < (~valid).sum() < 0.1 * valid.sum()  # the line crosses the hole
+    assert np.allclose(whole[valid], surface(samples.x, samples.y)[valid], atol=1e-3)
+
+
+def test_windows_along_a_diagonal_of_a_huge_raster_stay_small():
+    """A line across 200 000 x 200 000 cells, a sample every 0.7 cells: every window is at
+    most WINDOW_CELLS + 1 cells a side and holds its points' four neighbours; together they
+    cover every point once and 0.2 % of the raster (the line's bounding box is half of it)."""
+    side = 200_000
+    t = np.arange(0.0, side - 1.0, 0.7)
+    col, row = t, (side - 1.0) - 0.5 * t
+    covered = np.zeros(t.size, int)
+    area = 0
+    for group, window in sample_windows(col, row, side, side):
+        assert window.width <= WINDOW_CELLS + 1 and window.height <= WINDOW_CELLS + 1
+        assert (np.floor(col[group]) >= window.col_off).all()
+        assert (np.minimum(np.floor(col[group]) + 1, side - 1)
+                < window.col_off + window.width).all()
+        assert (np.floor(row[group]) >= window.row_off).all()
+        assert (np.minimum(np.floor(row[group]) + 1, side - 1)
+                < window.row_off + window.height).all()
+        covered[group] += 1
+        area += window.width * window.height
+    assert (covered == 1).all()
+    assert area < 2e-3 * side * side
 
 
 def test_a_line_given_in_lonlat_samples_the_same_places(dem):

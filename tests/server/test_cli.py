@@ -93,7 +93,9 @@ def test_synth_tiny_archive_is_ingested_whole(tmp_path: Path):
 
 def test_synth_refuses_an_unknown_preset(tmp_path: Path):
     result = ohrc("synth", str(tmp_path / "x"), "--preset", "huge")
-    assert result.returncode == 2 and "invalid choice" in result.stderr
+    assert result.returncode == 2
+    assert result.stderr == "ohrc synth: unknown preset 'huge': choose one of tiny, demo, paper\n"
+    assert not (tmp_path / "x").exists()
 
 
 def test_ingest_builds_the_pairs_of_a_catalog_made_before_pairs(tmp_path: Path):

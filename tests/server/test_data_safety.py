@@ -1,6 +1,7 @@
 """Data safety: an ingest killed mid-run leaves a consistent catalog that a re-ingest
 completes; SQLite writers wait for each other; a job needing more disk than is free is
-refused with both figures; ``DELETE /api/jobs/{id}`` and ``ohrc prune`` remove a job's
+refused with both figures, at submission and again when a worker or ``ohrc run`` starts it;
+``DELETE /api/jobs/{id}`` and ``ohrc prune`` remove a job's
 folder and row together and never a running job."""
 from __future__ import annotations
 
@@ -26,13 +27,15 @@ from sqlalchemy.orm import Session
 
 from tests.server.conftest import row_counts
 from jobs_pipeline import TEST_PIPELINE
-from jobs_support import REPO_ROOT, WINDOW, api_state, product_ids, wait_for
+from jobs_support import (REPO_ROOT, WINDOW, api_state, job_row, product_ids, submit_jobs,
+                          wait_for)
 from server.app import create_app
 from server.cli import main
 from server.db import make_engine
 from server.ingest import ingest_paths
 from server.jobs import queue
 from server.jobs.files import estimated_job_bytes, job_folder
+from server.jobs.worker import embedded_worker
 from server.models import Job, utc_now
 from server.settings import Settings
 
@@ -162,6 +165,57 @@ def test_a_job_needing_more_disk_than_is_free_is_refused_with_both_figures(
         assert api.get("/api/jobs").json()["total"] == 0
     with TestClient(create_app(job_settings)) as api:  # the default reserve: accepted
         assert api.post("/api/jobs", json=_request(catalog)).status_code == 201
+
+
+FREE_FIGURE = re.compile(r"([\d,]+) bytes \([\d.]+ GB\) free")
+
+
+def _said_free(message: str) -> int:
+    """The free disk (bytes) a disk message states."""
+    return int(FREE_FIGURE.search(message)[1].replace(",", ""))
+
+
+def test_a_worker_fails_a_job_whose_disk_ran_short_before_its_first_stage(
+        job_settings: Settings, catalog: Session):
+    """Queued while the disk sufficed; by the time a worker claims it, the reserve leaves
+    too little room (the real free space of the data directory's file system)."""
+    job_id = submit_jobs(catalog, 1)[0]
+    free = shutil.disk_usage(job_settings.data_dir).free
+    short = replace(job_settings, min_free_bytes=free)
+    with embedded_worker(short, TEST_PIPELINE):
+        row = wait_for(lambda: (job := job_row(short, job_id)).state == "failed" and job, 60,
+                       "the job to fail")
+    message = row.error_message
+    assert message.startswith(f"not enough free disk for the job in "
+                              f"{job_folder(short.data_dir, job_id)}")
+    assert abs(_said_free(message) - free) < 0.01 * free
+    assert f"needs about {estimated_job_bytes({'left_window': WINDOW}):,} bytes" in message
+    assert "OHRC_DATA_DIR" in message and row.error_stage is None
+    folder = job_folder(short.data_dir, job_id)
+    assert sorted(path.name for path in folder.iterdir()) == ["log.txt"]  # no stage ran
+    log = (folder / "log.txt").read_text()
+    assert f"ERROR job failed: {message}" in log
+
+
+def test_ohrc_run_refuses_a_job_folder_short_of_disk_and_runs_one_with_room(
+        tiny_archive: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture):
+    left, right = map(str, sorted(tiny_archive.rglob("*.xml"))[:2])  # the first pair
+    out = tmp_path / "runs" / "first"
+    command = ["run", left, right, "--left-window", *map(str, WINDOW), "--out", str(out),
+               "--stages", "crop"]
+    free = shutil.disk_usage(tmp_path).free
+    monkeypatch.setenv("OHRC_MIN_FREE_BYTES", str(free))
+    assert main(command) == 2
+    message = capsys.readouterr().err.strip()
+    assert message.startswith(f"ohrc run: not enough free disk for the job in {out}")
+    assert abs(_said_free(message) - free) < 0.01 * free
+    assert "give --out a folder on a larger disk" in message
+    assert sorted(path.name for path in out.iterdir()) == ["log.txt"]
+    assert message.removeprefix("ohrc run: ") in (out / "log.txt").read_text()
+    monkeypatch.delenv("OHRC_MIN_FREE_BYTES")  # the default reserve: room enough
+    assert main(command) == 0
+    assert json.loads((out / "10-crop" / "done.json").read_text())["stage"] == "crop"
 
 
 # Deleting and pruning jobs --------------------------------------------------------------

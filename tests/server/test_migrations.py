@@ -98,3 +98,31 @@ def _check_the_tiny_archive(session: Session) -> None:
         "SELECT count(*) FROM products WHERE image_status = 'ok' AND id LIKE 'ch2_ohr_%'"))
     assert products.scalar_one() == 3
     assert session.execute(sa.text("SELECT count(*) FROM pairs")).scalar_one() >= 1
+
+
+
+def _job_products(engine: sa.Engine) -> list[tuple]:
+    """(id, left_id, right_id) of every job, by id."""
+    with engine.connect() as connection:
+        return connection.execute(sa.text(
+            "SELECT id, left_id, right_id FROM jobs ORDER BY id")).all()
+
+
+def test_0005_keeps_the_jobs_and_lets_a_mosaic_job_have_no_products(database_url: str):
+    config = alembic_config(database_url)
+    engine = make_engine(database_url)
+    command.upgrade(config, "0004_rois")
+    populate(engine, itertools.count(1))
+    before = _job_products(engine)
+    command.upgrade(config, "0005_mosaic_jobs")
+    jobs = sa.Table("jobs", sa.MetaData(), autoload_with=engine)
+    assert jobs.c.left_id.nullable and jobs.c.right_id.nullable
+    indexes = {index["name"] for index in sa.inspect(engine).get_indexes("jobs")}
+    assert {"ix_jobs_left_id", "ix_jobs_right_id", "ix_jobs_state_created_at"} <= indexes
+    row = {column.name: _value(column, 99, {}) for column in jobs.columns}
+    with engine.begin() as connection:
+        connection.execute(jobs.insert().values({**row, "left_id": None, "right_id": None}))
+    assert _job_products(engine) == sorted([*before, ("r99", None, None)])
+    command.downgrade(config, "0004_rois")  # the mosaic job goes, the stereo jobs stay
+    assert _job_products(engine) == before
+    engine.dispose()

@@ -2,7 +2,9 @@
 directory only. Traversal with ``../``, absolute paths, URL-encoded and double-encoded
 traversal, NUL bytes, symbolic links pointing outside and overlong names are refused with
 a 4xx by the artifact, log, ingest, reference-DTM and tile endpoints, through a real
-uvicorn server (real percent-decoding) and the test client, and nothing outside is read."""
+uvicorn server (real percent-decoding) and the test client, and nothing outside is read:
+image tiles come only from the image beside its label, never through a link or a label's
+``../`` file name, and browse pyramid files that are links leading out are refused."""
 from __future__ import annotations
 
 import socket
@@ -23,6 +25,7 @@ from sqlalchemy.orm import Session
 
 from jobs_support import WINDOW, product_ids
 from server.app import create_app
+from server.browse import browse_folder
 from server.jobs import queue
 from server.jobs.files import job_folder
 from server.models import ReferenceDtm
@@ -156,6 +159,65 @@ def test_tiles_of_a_product_outside_the_roots_or_a_traversing_id_are_refused(
         for given in ("..%2f..%2foutside%2fsecret", "%2e%2e%2fcatalog.sqlite"):
             answer = api.get(f"/api/products/{given}/tiles/0/0/0.png")
             assert answer.status_code == 404 and SECRET not in answer.text
+
+
+def _secret_image(outside: Path, size: int) -> Path:
+    """A file outside the roots of ``size`` bytes that spell the secret over and over."""
+    path = outside / "secret.img"
+    path.write_bytes((SECRET.encode() * (size // len(SECRET) + 1))[:size])
+    return path
+
+
+def test_tiles_read_only_the_image_beside_its_label(
+        client: TestClient, settings: Settings, archive: Path, outside: Path, make_product):
+    """The IMG beside a label is a link to a file outside: no pyramid is built from it and
+    the tiles say why; a link to a file in the label's own folder tree is followed."""
+    label, kept = make_product(archive, 64, 48), make_product(archive / "kept", 64, 48)
+    image = label.with_suffix(".img")
+    secret = _secret_image(outside, image.stat().st_size)
+    image.unlink()
+    image.symlink_to(secret)
+    moved = kept.parent / "store" / "moved.img"
+    moved.parent.mkdir()
+    kept.with_suffix(".img").rename(moved)
+    kept.with_suffix(".img").symlink_to(moved)
+    report = client.post("/api/ingest", json={"paths": [str(archive)]}).json()
+    pyramid_errors = [line["message"] for line in report["lines"]
+                      if line["message"].startswith("browse pyramid not built")]
+    assert len(pyramid_errors) == 1 and "leads outside" in pyramid_errors[0], report
+    for url in (f"/api/products/{label.stem}/tiles", f"/api/products/{label.stem}/tiles/0/0/0.png"):
+        answer = client.get(url)
+        assert answer.status_code == 409, (url, answer.text)
+        assert "image file" in answer.json()["detail"] and SECRET not in answer.text
+    assert not list(browse_folder(settings.data_dir).glob(f"{label.stem}.*"))
+    assert client.get(f"/api/products/{kept.stem}/tiles/0/0/0.png").status_code == 200
+
+
+def test_a_label_naming_its_image_by_a_path_is_refused_at_ingest(
+        client: TestClient, archive: Path, outside: Path, make_product):
+    label = make_product(archive, 64, 48)
+    image = label.with_suffix(".img")
+    _secret_image(outside, image.stat().st_size)
+    label.write_text(label.read_text().replace(f">{image.name}<", ">../outside/secret.img<"))
+    lines = client.post("/api/ingest", json={"paths": [str(archive)]}).json()["lines"]
+    assert [line["status"] for line in lines if line["kind"] == "label"] == ["error"]
+    assert "is not a bare file name" in lines[0]["message"]
+    assert client.get(f"/api/products/{label.stem}/tiles/0/0/0.png").status_code == 404
+
+
+@pytest.mark.parametrize("suffix", [".tif", ".json"])
+def test_browse_pyramid_files_that_link_outside_are_refused(
+        client: TestClient, settings: Settings, archive: Path, outside: Path, make_product,
+        suffix: str):
+    label = make_product(archive, 64, 48)
+    assert client.post("/api/ingest", json={"paths": [str(archive)]}).status_code == 200
+    planted = browse_folder(settings.data_dir) / f"{label.stem}{suffix}"
+    planted.unlink()
+    planted.symlink_to(outside / "secret.txt")
+    answer = client.get(f"/api/products/{label.stem}/tiles/0/0/0.png")
+    assert answer.status_code == 409 and "link leading out" in answer.json()["detail"]
+    assert SECRET not in answer.text
+    assert planted.is_symlink() and (outside / "secret.txt").read_text() == SECRET
 
 
 def test_check_path_text_refuses_nul_and_overlong_text():

@@ -158,9 +158,10 @@ def test_cancel_and_retry_from_the_jobs_page(live_server, page):
         httpx.post(f"{base}/api/jobs/{job}/cancel")
         page.wait_for_selector("#job-detail[data-state='cancelled']", timeout=30_000)
         assert page.is_disabled("#cancel-job")
-        # The button is disabled for a finished job; forced, the server's 409 is shown.
-        page.evaluate("document.querySelector('#cancel-job').disabled = false")
-        page.click("#cancel-job")
+        # The button is disabled for a finished job; forced, the server's 409 is shown. Enable
+        # and click in one step: the page redraws the detail on every event of the queue.
+        page.evaluate("() => { const b = document.querySelector('#cancel-job');"
+                      " b.disabled = false; b.click(); }")
         page.locator("#alert").wait_for()
         assert f"Cancel job {job}:" in page.inner_text("#alert")
     finally:

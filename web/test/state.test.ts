@@ -4,7 +4,7 @@ import { detailMessage, queryString } from "../src/api/client";
 import { colorFootprints, rampColor } from "../src/catalog/coloring";
 import { pairQuery } from "../src/catalog/filters";
 import { shortId } from "../src/catalog/pairTable";
-import { extraParameters, stageRange, STAGES } from "../src/pair/jobForm";
+import { extraParameters, stageRange } from "../src/pair/jobForm";
 import { mergeQuery } from "../src/state/url";
 import { bytes, duration } from "../src/ui/format";
 import type { FootprintProperties } from "../src/api/types";
@@ -57,11 +57,13 @@ describe("footprint colouring", () => {
 });
 
 describe("job form checks and formatting", () => {
-  it("writes stage ranges as the API reads them", () => {
-    expect(stageRange("crop", STAGES[STAGES.length - 1])).toBeUndefined();
-    expect(stageRange("crop", "grid")).toBe("crop..grid");
-    expect(stageRange("stereo", "stereo")).toBe("stereo");
-    expect(() => stageRange("grid", "crop")).toThrow(/comes after/);
+  it("writes stage ranges of the server's stage list as the API reads them", () => {
+    const stages = ["crop", "match", "stereo", "grid", "validate"];
+    expect(stageRange(stages, "crop", "validate")).toBeUndefined();
+    expect(stageRange(stages, "crop", "grid")).toBe("crop..grid");
+    expect(stageRange(stages, "stereo", "stereo")).toBe("stereo");
+    expect(() => stageRange(stages, "grid", "crop")).toThrow(/comes after/);
+    expect(() => stageRange(stages, "crop", "fill")).toThrow(/unknown stage fill: choose one of crop, match/);
   });
 
   it("accepts other parameters as a JSON object only", () => {

@@ -8,6 +8,7 @@ import type {
   Job,
   JobDetail,
   JobRequest,
+  MosaicRequest,
   Overlap,
   Page,
   Pair,
@@ -40,6 +41,7 @@ export const api = {
   estimate: (body: EstimateRequest) => send<Estimate>("/api/jobs/estimate", body),
   referenceDtms: () => request<ReferenceDtm[]>("/api/reference-dtms"),
   submitJob: (body: JobRequest) => send<JobDetail>("/api/jobs", body),
+  submitMosaic: (body: MosaicRequest) => send<JobDetail>("/api/mosaics", body),
   jobs: (query: Query) => request<Page<Job>>(`/api/jobs${queryString(query)}`),
   job: (id: string) => request<JobDetail>(`/api/jobs/${enc(id)}`),
   cancelJob: (id: string) => send<Job>(`/api/jobs/${enc(id)}/cancel`, {}),
@@ -59,4 +61,16 @@ export async function jobLogTail(id: string, bytes = 16384): Promise<string> {
   const fromStart = /^bytes 0-/.test(response.headers.get("Content-Range") ?? "");
   const firstBreak = text.indexOf("\n");
   return fromStart || firstBreak < 0 ? text : text.slice(firstBreak + 1);
+}
+
+/** One stage of the job pipeline, as GET /api/stages lists it. */
+export interface PipelineStage {
+  name: string;
+  folder: string;
+  description: string;
+}
+
+/** The stages jobs run, in the order they run (GET /api/stages). */
+export function pipelineStages(): Promise<PipelineStage[]> {
+  return request<PipelineStage[]>("/api/stages");
 }

@@ -165,11 +165,18 @@ export interface ReferenceDtm {
 
 export type JobState = "queued" | "running" | "succeeded" | "failed" | "cancelled";
 
+/** What a job runs: the stereo chain over a pair, or a mosaic of DEMs (POST /api/mosaics). */
+export type JobKind = "stereo" | "mosaic";
+
 export interface Job {
   id: string;
+  kind: JobKind;
+  /** The name given to a mosaic job; null for a stereo job. */
+  name: string | null;
   state: JobState;
-  left_id: string;
-  right_id: string;
+  /** The pair's products; null for a mosaic job. */
+  left_id: string | null;
+  right_id: string | null;
   pair_id: number | null;
   selection: string | null;
   stage: string | null;
@@ -226,4 +233,14 @@ export interface EstimateRequest {
   right_window?: WindowTuple;
   posting_m?: number;
   matcher?: string;
+}
+
+/** POST /api/mosaics body: DEM ids of GET /api/dems, highest priority first, over an optional
+ * reference DTM (dtm:<id>); the blending length in cells, the posting in metres. */
+export interface MosaicRequest {
+  name: string;
+  dems: string[];
+  reference_dtm?: string;
+  blend_px: number;
+  posting_m?: number;
 }

@@ -21,10 +21,11 @@ export function jobRow(job: Job, selected: boolean): HTMLTableRowElement {
     h("td", {}, stateBadge(job.state)),
     h("td", {}, job.stage ?? "–"),
     h("td", {}, progressBar(job.progress, `Progress of job ${shortJobId(job.id)}`), " ", percent(job.progress)),
-    h("td", {}, job.pair_id === null ? "–" : h("a", { href: `pair.html?id=${job.pair_id}` }, `pair ${job.pair_id}`)),
+    h("td", {}, job.kind === "mosaic" ? `mosaic ${job.name ?? ""}`.trim()
+      : job.pair_id === null ? "–" : h("a", { href: `pair.html?id=${job.pair_id}` }, `pair ${job.pair_id}`)),
     h("td", {}, utc(job.created_at)));
 }
 
 export function jobTableHead(): HTMLTableSectionElement {
-  return h("thead", {}, h("tr", {}, ...["Job", "State", "Stage", "Progress", "Pair", "Created"].map((t) => h("th", { scope: "col" }, t))));
+  return h("thead", {}, h("tr", {}, ...["Job", "State", "Stage", "Progress", "Pair or mosaic", "Created"].map((t) => h("th", { scope: "col" }, t))));
 }

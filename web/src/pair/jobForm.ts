@@ -1,14 +1,12 @@
 // The job parameter form of the pair page: DEM posting, matcher, reference DTM, the stages to
-// run and any other pipeline parameter as JSON. Its values live in the URL (posting, matcher,
-// dtm, first, last, params) and become the body of POST /api/jobs.
+// run (listed by the server, GET /api/stages) and any other pipeline parameter as JSON. Its
+// values live in the URL (posting, matcher, dtm, first, last, params) and become the body of
+// POST /api/jobs.
+import { pipelineStages, type PipelineStage } from "../api/endpoints";
 import type { ReferenceDtm } from "../api/types";
 import { updateUrl, urlParams } from "../state/url";
-import { h } from "../ui/dom";
+import { h, reporting } from "../ui/dom";
 
-/** The stages of the stereo pipeline (pipeline.run.STAGES), in order. */
-export const STAGES = [
-  "crop", "match", "bundle", "stereo", "triangulate", "grid", "align", "offset", "fill", "mosaic", "validate",
-] as const;
 export const MATCHERS = [
   { value: "ncc", label: "NCC block matching" },
   { value: "sgbm", label: "Semi-global (OpenCV SGBM)" },
@@ -22,13 +20,14 @@ export interface JobChoices {
   matcher: string;
 }
 
-/** "FIRST..LAST" for a stage range (undefined for all of them); an error for a reversed one. */
-export function stageRange(first: string, last: string): string | undefined {
-  const i = STAGES.indexOf(first as (typeof STAGES)[number]);
-  const j = STAGES.indexOf(last as (typeof STAGES)[number]);
-  if (i < 0 || j < 0) throw new Error(`unknown stage ${i < 0 ? first : last}: choose one of ${STAGES.join(", ")}`);
+/** "FIRST..LAST" for a range of ``stages`` (the pipeline's names, in order; undefined for
+ * all of them); an error for an unknown stage or a reversed range. */
+export function stageRange(stages: readonly string[], first: string, last: string): string | undefined {
+  const i = stages.indexOf(first);
+  const j = stages.indexOf(last);
+  if (i < 0 || j < 0) throw new Error(`unknown stage ${i < 0 ? first : last}: choose one of ${stages.join(", ")}`);
   if (i > j) throw new Error(`the first stage (${first}) comes after the last one (${last})`);
-  if (i === 0 && j === STAGES.length - 1) return undefined;
+  if (i === 0 && j === stages.length - 1) return undefined;
   return i === j ? first : `${first}..${last}`;
 }
 
@@ -54,6 +53,10 @@ export class JobForm {
   private readonly first: HTMLSelectElement;
   private readonly last: HTMLSelectElement;
   private readonly extra: HTMLTextAreaElement;
+  private stages: string[] = [];
+
+  /** Settles once the stage list has been shown (or its error reported). */
+  readonly loaded: Promise<unknown>;
 
   constructor(container: HTMLElement, dtms: ReferenceDtm[], defaultPosting: number, changed: () => void) {
     const params = urlParams();
@@ -63,10 +66,8 @@ export class JobForm {
     this.dtm = h("select", { id: "reference-dtm" }, h("option", { value: "" }, "none"),
       ...dtms.map((d) => h("option", { value: d.id, selected: params.get("dtm") === String(d.id), title: d.path },
         `${d.path.split("/").pop()} (${d.resolution_x.toFixed(1)} m, ${(d.nodata_fraction * 100).toFixed(0)} % void)`)));
-    const stageSelect = (id: string, key: string, fallback: string) => h("select", { id },
-      ...STAGES.map((s) => h("option", { value: s, selected: (params.get(key) ?? fallback) === s }, s)));
-    this.first = stageSelect("first-stage", "first", STAGES[0]);
-    this.last = stageSelect("last-stage", "last", STAGES[STAGES.length - 1]);
+    this.first = h("select", { id: "first-stage" });
+    this.last = h("select", { id: "last-stage" });
     this.extra = h("textarea", { id: "extra-parameters", spellcheck: "false", placeholder: '{"min_ncc": 0.6}' }, params.get("params") ?? "");
     const field = (label: string, control: HTMLElement) => h("div", { class: "field" }, h("label", { for: control.id }, label), control);
     container.append(
@@ -81,11 +82,31 @@ export class JobForm {
     );
     const save = () => {
       updateUrl({ posting: this.posting.value, matcher: this.matcher.value === "ncc" ? null : this.matcher.value,
-        dtm: this.dtm.value, first: this.first.value === STAGES[0] ? null : this.first.value,
-        last: this.last.value === STAGES[STAGES.length - 1] ? null : this.last.value, params: this.extra.value.trim() });
+        dtm: this.dtm.value, first: this.first.value === this.stages[0] ? null : this.first.value,
+        last: this.last.value === this.stages[this.stages.length - 1] ? null : this.last.value, params: this.extra.value.trim() });
       changed();
     };
     for (const control of [this.posting, this.matcher, this.dtm, this.first, this.last, this.extra]) control.addEventListener("change", save);
+    this.loaded = reporting("Pipeline stages", async () => this.showStages(await pipelineStages()));
+  }
+
+  /** Fill the first and last stage choices (the URL's, else the whole pipeline). */
+  private showStages(stages: PipelineStage[]): void {
+    const params = urlParams();
+    this.stages = stages.map((stage) => stage.name);
+    const options = (chosen: string | undefined) => stages.map((stage) =>
+      h("option", { value: stage.name, selected: chosen === stage.name, title: stage.description }, stage.name));
+    this.first.replaceChildren(...options(params.get("first") ?? this.stages[0]));
+    this.last.replaceChildren(...options(params.get("last") ?? this.stages[this.stages.length - 1]));
+  }
+
+  /** The chosen stage range: undefined for the whole pipeline, also before the list has come
+   * when the URL names no stage; an Error while a named range cannot be checked yet. */
+  private stageChoice(): string | undefined {
+    if (this.stages.length > 0) return stageRange(this.stages, this.first.value, this.last.value);
+    const params = urlParams();
+    if (!params.get("first") && !params.get("last")) return undefined;
+    throw new Error("the pipeline's stages have not arrived yet (GET /api/stages): wait a moment, or reload the page");
   }
 
   /** The form's choices; throws an Error naming the field to fix. */
@@ -101,7 +122,7 @@ export class JobForm {
       posting_m: posting,
       matcher: this.matcher.value,
       reference_dtm: this.dtm.value ? Number(this.dtm.value) : undefined,
-      stages: stageRange(this.first.value, this.last.value),
+      stages: this.stageChoice(),
     };
   }
 }

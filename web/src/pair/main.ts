@@ -233,6 +233,11 @@ class PairPage {
     this.viewers.right.showOverlap(right);
   }
 
+  /** Settles once the job form has its stage list. */
+  formLoaded(): Promise<unknown> {
+    return this.form.loaded;
+  }
+
   async loadRois(): Promise<void> {
     await reporting("Saved ROIs", () => this.rois.refresh());
   }
@@ -260,7 +265,7 @@ async function start(): Promise<void> {
   describe(pair);
   const [left, right, dtms] = await Promise.all([api.tiles(pair.left_id), api.tiles(pair.right_id), api.referenceDtms()]);
   const page = new PairPage(pair, { left, right }, dtms);
-  await Promise.all([page.loadRois(), reporting("Common footprint", async () => {
+  await Promise.all([page.loadRois(), page.formLoaded(), reporting("Common footprint", async () => {
     const overlap = await api.overlap(id);
     page.showOverlap(overlap.left, overlap.right);
   })]);

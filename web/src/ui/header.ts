@@ -1,4 +1,4 @@
-// The page header shared by the three pages (title, navigation with the current page marked)
+// The page header shared by the pages (title, navigation with the current page marked)
 // and the alert banner where failures and the server's messages are shown.
 import { h } from "./dom";
 
@@ -6,6 +6,7 @@ const PAGES = [
   { page: "catalog", href: "index.html", label: "Catalog" },
   { page: "jobs", href: "jobs.html", label: "Jobs" },
   { page: "review", href: "review.html", label: "Review" },
+  { page: "mosaic", href: "mosaic.html", label: "Mosaic" },
   { page: "api", href: "/docs", label: "API" },
 ];
 

@@ -1,0 +1,52 @@
+"""The stages jobs run, in order, for the job form: each one's name, its folder in the job
+folder and a one-line description taken from the pipeline's own docstrings."""
+from __future__ import annotations
+
+import inspect
+import re
+import sys
+
+from fastapi import APIRouter
+from pydantic import BaseModel, Field
+
+from pipeline.stage import Stage
+from server.routers.jobs import PipelineDep
+
+router = APIRouter(prefix="/api/stages", tags=["jobs"])
+_DESIGN_REFERENCE = re.compile(r"\s*\(DESIGN[^)]*\)")
+_SENTENCE_END = re.compile(r"\.(\s|$)")
+
+
+class StageOut(BaseModel):
+    """One stage of the job pipeline."""
+
+    name: str = Field(description="what the job's stages field names it by")
+    folder: str = Field(description="its folder in the job folder, e.g. 10-crop")
+    description: str = Field(description="what it does, in one sentence")
+
+
+def stage_description(stage: Stage) -> str:
+    """The first sentence of the stage's own account of itself: the paragraph of its
+    module's or its function's docstring that opens with ``Stage <name>:`` or ``The <name>
+    stage:`` (else the function's, else the module's, first paragraph), without the
+    opening, the DESIGN references and the reST literal marks; "" when there is none."""
+    opening = re.compile(rf"^(Stage {re.escape(stage.name)}|The {re.escape(stage.name)} "
+                         r"stage)\s*:\s*")
+    module = sys.modules.get(stage.function.__module__)
+    paragraphs = [doc.split("\n\n")[0] for doc in
+                  (inspect.getdoc(module), inspect.getdoc(stage.function)) if doc]
+    fallback = paragraphs[-1] if paragraphs else ""
+    text = next((p for p in paragraphs if opening.match(p)), fallback)
+    text = _DESIGN_REFERENCE.sub("", opening.sub("", " ".join(text.split())))
+    text = text.replace("``", "")
+    end = _SENTENCE_END.search(text)
+    sentence = text[:end.start() + 1] if end else text
+    return sentence[:1].upper() + sentence[1:]
+
+
+@router.get("", response_model=list[StageOut])
+def list_stages(pipeline: PipelineDep) -> list[StageOut]:
+    """The stages of the pipeline that jobs run, in the order they run; a job's ``stages``
+    names a range of them (``FIRST..LAST``)."""
+    return [StageOut(name=stage.name, folder=stage.folder,
+                     description=stage_description(stage)) for stage in pipeline.stages]
