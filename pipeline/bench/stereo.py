@@ -162,10 +162,18 @@ PANDORA_PIPELINES = {
 }
 
 
+PANDORA_ROWS = 512
+"""Rows of the rectified pair (a band through its middle) Pandora matches: its cost volumes
+are float64 and census + SGM over the whole 8 Mpx frame at 80 levels took more than the
+machine's 24 GB."""
+
+
 def _pandora(left: np.ndarray, right: np.ndarray, truth: dict, pixels: int, levels: int
              ) -> dict:
-    """CNES Pandora's ZNCC and census-SGM pipelines on the same pair (same disparity
-    convention as ours), timed without file input; skipped with the reason when absent."""
+    """CNES Pandora's ZNCC and census-SGM pipelines on a band of ``PANDORA_ROWS`` rows of
+    the same pair (same disparity convention as ours), timed without file input, scored on
+    the band's truth pixels, Mpx/s over its pixels inside the chip; skipped with the reason
+    when Pandora is absent."""
     try:
         import pandora
         from pandora.check_configuration import check_conf
@@ -174,6 +182,12 @@ def _pandora(left: np.ndarray, right: np.ndarray, truth: dict, pixels: int, leve
     except ImportError as exc:
         return {"pandora": {"skipped": f"pandora is not installed ({exc})"}}
     pandora.import_plugin()  # registers the installed plugins' steps (libSGM's "sgm")
+    top = max(0, (left.shape[0] - PANDORA_ROWS) // 2)
+    left, right = left[top:top + PANDORA_ROWS], right[top:top + PANDORA_ROWS]
+    band = (truth["rows"] >= top) & (truth["rows"] < top + PANDORA_ROWS)
+    truth = {"rows": truth["rows"][band] - top, "cols": truth["cols"][band],
+             "disparity": truth["disparity"][band]}
+    pixels = int(np.isfinite(left).sum())
     folder = Path(tempfile.mkdtemp(prefix="ohrc-pandora-"))
     padded = np.full(right.shape, np.nan, np.float32)
     padded[:, :left.shape[1]] = left
