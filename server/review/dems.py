@@ -124,7 +124,12 @@ def _stage_folders(job: Job, folders: Mapping[str, str]) -> Mapping[str, str]:
 
 
 def _finished_dem(stage_dir: Path) -> bool:
-    return (stage_dir / DEM_FILE).is_file() and read_done(stage_dir) is not None
+    """Whether a job stage folder holds a finished DEM that resolves inside the job folders
+    (a link leading out is not a job's DEM)."""
+    dem = stage_dir / DEM_FILE
+    jobs = stage_dir.parent.parent.resolve()
+    return (dem.is_file() and is_inside(dem.resolve(), [jobs])
+            and read_done(stage_dir) is not None)
 
 
 def _job_dem(session: Session, data_dir: Path, job: Job, stage: str, folder: str) -> DemRef:

@@ -95,6 +95,16 @@ def test_unknown_ids_are_404(client: TestClient, dem_id: str):
             assert "GET /api/dems" in answer.json()["detail"]
 
 
+def test_a_job_dem_linked_outside_the_job_folders_is_not_served(client: TestClient, job,
+                                                                  tmp_path: Path):
+    outside = tmp_path / "elsewhere.tif"
+    job.dem.rename(outside)
+    job.dem.symlink_to(outside)
+    assert job.dem_id not in {item["id"] for item in client.get("/api/dems").json()}
+    for path in ("", "/tiles/0/0/0.png"):
+        assert client.get(f"/api/dems/{job.dem_id}{path}").status_code == 404
+
+
 def test_unknown_stage_of_a_known_job_is_404(client: TestClient, job):
     assert client.get(f"/api/dems/job:{job.job_id}:align").status_code == 404
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import os
 import socket
 import subprocess
 import sys
@@ -72,10 +73,11 @@ def start_server(data_dir: Path, log_path: Path, *options: str) -> tuple[subproc
     ``--no-worker``), up and answering."""
     port = _free_port()
     log = log_path.open("w")
+    env = {**os.environ, "OHRC_VISER_PORT": str(_free_port())}  # its 3D view, if opened
     process = subprocess.Popen(
         [sys.executable, "-m", "server.cli", "serve", "--data-dir", str(data_dir),
          "--host", "127.0.0.1", "--port", str(port), *options],
-        cwd=REPO_ROOT, stdout=log, stderr=subprocess.STDOUT)
+        cwd=REPO_ROOT, stdout=log, stderr=subprocess.STDOUT, env=env)
     log.close()
     base = f"http://127.0.0.1:{port}"
     try:

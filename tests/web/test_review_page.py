@@ -170,3 +170,21 @@ def test_review_a_finished_job(live_server, finished_job, page, tmp_path):
     page.press("#line-text", "Enter")
     page.locator("#alert").wait_for()
     assert "does not cross the DEM" in page.inner_text("#alert")
+
+
+def test_the_3d_action_opens_the_viser_view_of_the_dem(live_server, finished_job, page):
+    page.goto(f"{live_server.base}/jobs.html?id={finished_job}")
+    page.wait_for_selector("#job-detail[data-state='succeeded']")
+    page.click("#review-job")
+    page.wait_for_selector("body[data-ready]", timeout=30_000)
+    with page.context.expect_page(timeout=60_000) as opened:
+        page.click("#view3d")
+    viewer = opened.value
+    viewer.get_by_text("Vertical exaggeration").wait_for(timeout=60_000)
+    viewer.wait_for_timeout(3000)  # the mesh decoded and drawn
+    path = screenshot(viewer, "review-3d")
+    pixels = np.asarray(Image.open(path).convert("L"), dtype=np.float64)
+    scene = pixels[300:900, 300:1000]  # the middle of the view, left of viser's panel
+    assert (scene < 250).mean() > 0.2  # the terrain, not the white background, fills it
+    assert scene.std() > 20 and len(np.unique(scene.astype(int))) > 50
+    assert page.locator("#alert").is_hidden(), page.inner_text("#alert")
