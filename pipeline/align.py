@@ -41,7 +41,7 @@ from pipeline.dtm import read_dtm_info
 from pipeline.errors import OhrcError
 from pipeline.fileio import atomic_path, write_json
 from pipeline.geodesy import lonlat_to_xyz, xyz_to_lonlat
-from pipeline.raster import Grid, read_dem, resample_onto, valid_footprint
+from pipeline.raster import Grid, footprint_void_fraction, read_dem, resample_onto
 from pipeline.rigid import MovedCamera, kabsch
 from pipeline.stage import StageContext, read_done
 from pipeline.stats import difference_stats
@@ -166,7 +166,8 @@ def repass(context: StageContext, matrix: np.ndarray, crs: str) -> dict[str, Any
         raise OhrcError(f"align_repass re-triangulates the stereo disparities: the chain has "
                         f"no finished {', '.join(missing)} stage; run it, or drop align_repass")
     cloud = np.load(inputs["triangulate"] / "points.npz")
-    sample = cloud["xyz"][::max(1, len(cloud["xyz"]) // REPASS_SAMPLES)]
+    step = max(1, len(cloud["xyz"]) // REPASS_SAMPLES)
+    sample = cloud["xyz"][::step]
     moved = from_map(transform_points(to_map(sample, crs), matrix), crs)
     rotation, translation = kabsch(sample, moved)
     misfit = np.linalg.norm(sample @ rotation.T + translation - moved, axis=1)
@@ -184,20 +185,18 @@ def repass(context: StageContext, matrix: np.ndarray, crs: str) -> dict[str, Any
         figures = gridding.run(StageContext(
             {"posting_m": grid_figures["posting_m"], "search_radius_m": radius},
             context.job_dir, context.out, {"triangulate": Path(folder)}))
-    step = max(1, len(xyz) // REPASS_SAMPLES)
-    expected = from_map(transform_points(to_map(cloud["xyz"][::step], crs), matrix), crs)
     return {"grid": figures, "search_radius_m": radius,
             "completeness_before": completeness(inputs["grid"] / "dem.tif"),
             "completeness_after": completeness(context.out / "dem.tif"),
             "camera_fit_misfit_max_m": float(misfit.max()),
-            "cloud_difference_max_m": float(np.linalg.norm(xyz[::step] - expected, axis=1).max())}
+            # the same disparities in the same order: point i is the cloud's point i
+            "cloud_difference_max_m": float(np.linalg.norm(xyz[::step] - moved, axis=1).max())}
 
 
 def completeness(dem_path: Path) -> float:
     """The share of a DEM's footprint (convex hull of its valid cells) holding a height."""
     heights, _ = read_dem(dem_path)
-    valid = np.isfinite(heights)
-    return float(valid.sum() / max(int(valid_footprint(valid).sum()), 1))
+    return 1.0 - footprint_void_fraction(np.isfinite(heights))
 
 
 def run(context: StageContext) -> dict[str, Any]:

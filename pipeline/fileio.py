@@ -9,6 +9,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import BinaryIO
 
+from pipeline.errors import OhrcError
+
 
 @contextmanager
 def atomic_output(path: Path) -> Iterator[BinaryIO]:
@@ -50,3 +52,14 @@ def write_json(data: object, path: Path) -> None:
     """Write JSON (indented, UTF-8) atomically."""
     with atomic_output(Path(path)) as stream:
         stream.write(json.dumps(data, indent=2).encode("utf-8"))
+
+
+def existing_file(path: str | Path, field: str) -> str:
+    """The absolute path of an existing file named by a job spec's ``field``; OhrcError
+    naming the field otherwise."""
+    if not isinstance(path, (str, Path)):
+        raise OhrcError(f"{field} must name a file, got {path!r}")
+    resolved = Path(path).expanduser().resolve()
+    if not resolved.is_file():
+        raise OhrcError(f"{field}: no file at {resolved}")
+    return str(resolved)

@@ -112,6 +112,13 @@ def hillshade(heights: np.ndarray, posting_m: float, azimuth_deg: float = 315.0,
     return np.clip(shade, 0.0, 1.0)
 
 
+def footprint_void_fraction(valid: np.ndarray, inside: np.ndarray | None = None) -> float:
+    """The share of a DEM's footprint ``inside`` (default ``valid_footprint``) without a
+    valid cell; 1 for an empty footprint."""
+    inside = valid_footprint(valid) if inside is None else inside
+    return float(1.0 - (valid & inside).sum() / inside.sum()) if inside.any() else 1.0
+
+
 def valid_footprint(valid: np.ndarray) -> np.ndarray:
     """A DEM's footprint: the convex hull of its valid cells (cell centres) as a mask."""
     hull = np.zeros(valid.shape, np.uint8)

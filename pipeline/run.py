@@ -14,6 +14,7 @@ from typing import Any
 from pipeline import (align, bundle, crop, fill, grid, match, mosaic, offset, stereo,
                       triangulate, validate)
 from pipeline.errors import OhrcError
+from pipeline.fileio import existing_file
 from pipeline.stage import Progress, Stage, run_stages
 
 WINDOWS = ("left", "right", "left_window", "right_window", "ground_height_m",
@@ -71,10 +72,7 @@ def validate_spec(spec: dict[str, Any]) -> dict[str, Any]:
     for name in ("left", "right", "reference_dtm"):
         if out.get(name) is None:
             continue
-        path = Path(out[name]).expanduser().resolve()
-        if not path.is_file():
-            raise OhrcError(f"{name}: no file at {path}")
-        out[name] = str(path)
+        out[name] = existing_file(out[name], name)
     for name, kind in PARAMETERS.items():
         value = out.get(name)
         if value is not None and (not isinstance(value, kind) or isinstance(value, bool)

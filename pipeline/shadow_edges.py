@@ -115,8 +115,11 @@ def _agrees(disparity: np.ndarray, affected: np.ndarray, y: int, x: int, reach: 
             svd += v * d
     if n < min_support:
         return False
-    matrix = np.array([[n, su, sv], [su, suu, suv], [sv, suv, svv]])
-    if abs(np.linalg.det(matrix)) < 1e-9 * n ** 3:  # samples on a line: use their mean
+    # a of the normal equations [[n su sv] [su suu suv] [sv suv svv]] (a b c) = (sd sud svd),
+    # by Cramer's rule (no arrays in this per-pixel call)
+    minor_uv = suu * svv - suv * suv
+    det = n * minor_uv - su * (su * svv - suv * sv) + sv * (su * suv - suu * sv)
+    if abs(det) < 1e-9 * n ** 3:  # samples on a line: use their mean
         return abs(disparity[y, x] - sd / n) <= tolerance
-    a = np.linalg.solve(matrix, np.array([sd, sud, svd]))[0]
-    return abs(disparity[y, x] - a) <= tolerance
+    det_a = sd * minor_uv - su * (sud * svv - suv * svd) + sv * (sud * suv - suu * svd)
+    return abs(disparity[y, x] - det_a / det) <= tolerance

@@ -83,7 +83,8 @@ from pipeline.coreg import lattice_grid
 from pipeline.fileio import atomic_output, write_json
 from pipeline.fill import reference_of
 from pipeline.profile import ProfileError, compare_along, relief_transects, transect_vertices
-from pipeline.raster import Grid, read_dem, resample_onto, valid_footprint, write_dem
+from pipeline.raster import (Grid, footprint_void_fraction, read_dem, resample_onto,
+                             valid_footprint, write_dem)
 from pipeline.stage import StageContext, read_done
 from pipeline.stats import difference_stats
 from pipeline.voids import split, void_causes
@@ -138,7 +139,7 @@ def accuracy(differences: np.ndarray) -> dict[str, Any]:
 def void_figures(heights: np.ndarray, inside: np.ndarray) -> dict[str, Any]:
     """Void fractions of a DEM over its footprint ``inside`` and over its whole grid."""
     valid = np.isfinite(heights)
-    fraction = float(1.0 - valid.sum() / inside.sum()) if inside.any() else 1.0
+    fraction = footprint_void_fraction(valid, inside)
     return {"void_fraction": fraction, "void_fraction_grid": float(1.0 - valid.mean()),
             "footprint_cells": int(inside.sum()),
             "void_fraction_high": bool(fraction > VOID_FRACTION_HIGH)}

@@ -25,7 +25,7 @@ from pipeline.bundle import adjusted_cameras
 from pipeline.camera.surface import MOON_LONLAT
 from pipeline.crop import crop_windows, read_chip
 from pipeline.geodesy import lonlat_to_xyz
-from pipeline.raster import Grid, read_dem, valid_footprint
+from pipeline.raster import Grid, footprint_void_fraction, read_dem, valid_footprint
 from pipeline.shadow_edges import normalised_threshold, touches
 from pipeline.stage import read_done
 from pipeline.stereo import NCC_RADIUS
@@ -34,17 +34,17 @@ MAX_SAMPLES = 20_000
 """Most void cells projected into the left image."""
 
 
-def void_causes(grid_dir: Path, crop_dir: Path, bundle_dir: Path, spec: dict[str, Any],
-                inside: np.ndarray | None = None) -> dict[str, Any]:
-    """``void_fraction`` of the grid DEM over its footprint (``inside``, default the convex
-    hull of its valid cells), the share of its voids in the left image's cast shadows
+def void_causes(grid_dir: Path, crop_dir: Path, bundle_dir: Path, spec: dict[str, Any]
+                ) -> dict[str, Any]:
+    """``void_fraction`` of the grid DEM over its footprint (the convex hull of its valid
+    cells), the share of its voids in the left image's cast shadows
     (``shadow_share``; the rest, voids seen outside the left chip included, are stereo
     voids) and the number of void cells projected (``void_samples``)."""
     heights, grid = read_dem(Path(grid_dir) / "dem.tif")
     valid = np.isfinite(heights)
-    inside = valid_footprint(valid) if inside is None else inside
+    inside = valid_footprint(valid)
     rows, cols = np.nonzero(inside & ~valid)
-    fraction = rows.size / max(int(inside.sum()), 1)
+    fraction = footprint_void_fraction(valid, inside)
     if rows.size == 0:
         return {"void_fraction": 0.0, "shadow_share": 0.0, "void_samples": 0}
     step = max(1, int(np.ceil(rows.size / MAX_SAMPLES)))

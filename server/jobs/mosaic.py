@@ -25,6 +25,7 @@ from typing import Any
 from rasterio.errors import RasterioError
 
 from pipeline.errors import OhrcError
+from pipeline.fileio import existing_file
 from pipeline.mosaic import BLEND_PX, mosaic, mosaic_grid
 from pipeline.raster import Grid
 from pipeline.stage import Progress, Stage, StageContext, run_stages
@@ -71,11 +72,11 @@ def validate_mosaic_spec(spec: dict[str, Any]) -> dict[str, Any]:
     dems = spec.get("dems")
     if not isinstance(dems, list) or not dems or not all(isinstance(d, str) for d in dems):
         raise OhrcError("dems must list one DEM file or more, highest priority first")
-    out = dict(spec, dems=[_existing_file(path, "dems") for path in dems])
+    out = dict(spec, dems=[existing_file(path, "dems") for path in dems])
     if len(set(out["dems"])) < len(dems):
         raise OhrcError("dems names a DEM file twice: give each DEM once")
     if out.get("reference_dtm") is not None:
-        out["reference_dtm"] = _existing_file(out["reference_dtm"], "reference_dtm")
+        out["reference_dtm"] = existing_file(out["reference_dtm"], "reference_dtm")
         if out["reference_dtm"] in out["dems"]:
             raise OhrcError("reference_dtm is also among dems: it lies beneath them already")
     out["blend_px"] = BLEND_PX if out.get("blend_px") is None else out["blend_px"]
@@ -86,15 +87,6 @@ def validate_mosaic_spec(spec: dict[str, Any]) -> dict[str, Any]:
     if posting is not None and not (_number(posting, (int, float)) and posting > 0):
         raise OhrcError(f"posting_m must be a number of metres above 0, got {posting!r}")
     return out
-
-
-def _existing_file(path: Any, field: str) -> str:
-    if not isinstance(path, str):
-        raise OhrcError(f"{field} must name files, got {path!r}")
-    resolved = Path(path).expanduser().resolve()
-    if not resolved.is_file():
-        raise OhrcError(f"{field}: no file at {resolved}")
-    return str(resolved)
 
 
 def _number(value: Any, kind: type | tuple[type, ...]) -> bool:

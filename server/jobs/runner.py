@@ -116,8 +116,8 @@ def _nothing() -> None:
 
 def child_main(run: Runner, spec: dict[str, Any], job_dir: str, selection: str | None,
                pipe: Connection, cancel: Any, dask_address: str | None, nice: int) -> None:
-    """Entry point of a job process: run the job (``run``, or its kind's pipeline) at
-    niceness ``nice``, send progress and then the outcome."""
+    """Entry point of a job process: run the job at niceness ``nice``, send progress and
+    then the outcome."""
     _die_with_parent()
     lower_priority(nice)
     logging.getLogger("ohrc.pipeline").setLevel(logging.INFO)
@@ -131,9 +131,8 @@ def child_main(run: Runner, spec: dict[str, Any], job_dir: str, selection: str |
             from server.jobs.dask_client import connect
 
             client = connect(dask_address)
-        own = kind_pipeline(spec)
-        (own.run if own else run)(spec, Path(job_dir), selection=selection,
-                                  progress=progress, cancelled=cancel.is_set, client=client)
+        run(spec, Path(job_dir), selection=selection, progress=progress,
+            cancelled=cancel.is_set, client=client)
         outcome = ("succeeded", None, None)
     except Cancelled as exc:
         outcome = ("cancelled", None, str(exc))

@@ -21,7 +21,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from server.jobs import queue
 from server.jobs.config import JobSettings
 from server.jobs.files import DiskSpaceError, append_log, check_free_space
-from server.jobs.runner import JobPipeline, child_main, pipeline_of, process_context
+from server.jobs.runner import JobPipeline, Runner, child_main, pipeline_of, process_context
 from server.models import Job, utc_now
 
 PROGRESS_INTERVAL_S = 0.2
@@ -55,14 +55,15 @@ class Progress:
 class JobProcess:
     """A job's child process and the pipe it reports through."""
 
-    def __init__(self, pipeline: JobPipeline, job: Job, job_dir: Path,
+    def __init__(self, module: str, run: Runner, job: Job, job_dir: Path,
                  dask_address: str | None, nice: int) -> None:
-        context = process_context(pipeline.module)
+        """Start ``run`` on the job in a process of the fork server preloading ``module``."""
+        context = process_context(module)
         self.messages, sender = context.Pipe(duplex=False)
         self.cancel = context.Event()
         self.process = context.Process(
             target=child_main, name=f"ohrc-job-{job.id}",
-            args=(pipeline.run, job.spec, str(job_dir), job.selection, sender, self.cancel,
+            args=(run, job.spec, str(job_dir), job.selection, sender, self.cancel,
                   dask_address, nice))
         self.process.start()
         sender.close()
@@ -122,12 +123,12 @@ class Supervision:
         whose file system lacks the disk it needs fails before its first stage."""
         attempt = f" (attempt {self.job.attempts})" if self.job.attempts > 1 else ""
         append_log(self.job_dir, f"worker {self.worker_id} started the job{attempt}")
-        need = pipeline_of(self.job.spec, pipeline).disk_bytes(self.job.spec)
+        own = pipeline_of(self.job.spec, pipeline)  # the job kind's (a mosaic's) or the worker's
         try:
-            check_free_space(self.job_dir, need, self.min_free_bytes)
+            check_free_space(self.job_dir, own.disk_bytes(self.job.spec), self.min_free_bytes)
         except DiskSpaceError as exc:
             return self._record(queue.FAILED, None, str(exc))
-        child = JobProcess(pipeline, self.job, self.job_dir, dask_address,
+        child = JobProcess(pipeline.module, own.run, self.job, self.job_dir, dask_address,
                            self.settings.job_nice)
         progress = Progress()
         try:
