@@ -21,6 +21,7 @@ from server.auth import AccessConfigError, check_listen_host
 from server.cli_pairs import add_pairs_command
 from server.cli_prune import add_prune_command
 from server.cli_bench import add_bench_command
+from server.cli_camera import add_camera_command
 from server.cli_mosaic import add_mosaic_command
 from server.cli_report import add_report_command
 from server.cli_run import add_run_command
@@ -78,6 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
     synth.add_argument("--json", action="store_true", help="print the manifest as JSON")
     synth.set_defaults(command=cmd_synth)
 
+    add_camera_command(commands, settings_from_args)
     add_pairs_command(commands, settings_from_args)
     add_run_command(commands, settings_from_args)
     add_bench_command(commands)

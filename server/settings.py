@@ -9,6 +9,8 @@
   the viser 3D view listens (``server.review.view3d``); viser has no access control.
 - ``OHRC_API_TOKEN`` / ``OHRC_API_TOKEN_FILE``: access tokens; ``OHRC_CORS_ORIGINS``:
   origins allowed to call the API from a browser (``server.auth``).
+- ``OHRC_KERNELS``: Chandrayaan-2 SPICE kernels (a folder in any layout or a meta-kernel)
+  from which ingest builds the camera of every product that has none (docs/cameras.md).
 - ``OHRC_MIN_FREE_BYTES``: disk that must stay free in the data directory beyond a new
   job's estimated need (default 1 GB; ``server.jobs.files.check_free_space``).
 - Job queue, worker and Dask settings: ``server.jobs.config``.
@@ -45,6 +47,7 @@ class Settings:
     api_tokens: tuple[str, ...] = field(default=(), repr=False)
     cors_origins: tuple[str, ...] = ()
     min_free_bytes: int = 1_000_000_000
+    kernels: Path | None = None
 
     @classmethod
     def from_env(
@@ -79,6 +82,7 @@ class Settings:
             api_tokens=tokens,
             cors_origins=origins,
             min_free_bytes=int(reserve),
+            kernels=Path(env["OHRC_KERNELS"]).resolve() if env.get("OHRC_KERNELS") else None,
         )
 
     @property

@@ -14,7 +14,8 @@ from lxml import etree
 from pipeline.pds4 import PDS4_NAMESPACES
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-FIXTURES = REPO_ROOT.parent / "shared/fixtures/ohrc"
+FIXTURES = REPO_ROOT / "tests/fixtures/ohrc"
+"""The repository's copy of the real OHRC fixtures (see its README.md)."""
 PDS4_FIXTURE = FIXTURES / "ch2_ohr_ncp_20240316T2008014680_d_img_d18.xml"
 ISD_FIXTURE = FIXTURES / "ch2_ohr_nrp_20251109T1108358871_d_img_d18_isd.json"
 ISD_START = datetime(2025, 11, 9, 11, 8, 35, 887100, tzinfo=timezone.utc)
@@ -49,8 +50,6 @@ def _set(root: etree._Element, xpath: str, text: str) -> None:
 @pytest.fixture(scope="session")
 def fixtures_dir() -> Path:
     """The folder of real Chandrayaan-2 OHRC fixtures (read in place, never modified)."""
-    if not FIXTURES.is_dir():
-        pytest.skip(f"real OHRC fixtures not found at {FIXTURES}")
     return FIXTURES
 
 
@@ -74,8 +73,6 @@ def make_product() -> MakeProduct:
         product_id = product_id_at(start, level)
         pixels = np.random.default_rng(lines * samples).integers(
             0, 256, lines * samples, dtype=np.uint8).tobytes()
-        if not PDS4_FIXTURE.is_file():
-            pytest.skip(f"real OHRC fixtures not found at {FIXTURES}")
         root = etree.parse(str(PDS4_FIXTURE)).getroot()
         _set(root, "//pds:logical_identifier",
              f"urn:isro:isda:ch2_cho.ohr:data_{level}:{product_id.lower()}")

@@ -39,6 +39,7 @@ class RotationTable:
 
     times: np.ndarray  # (n,)
     quaternions: np.ndarray  # (n, 4), unit norm
+    angular_velocities: np.ndarray | None = None  # (n, 3) rad/s, J2000 axes, when given
 
 
 @dataclass(frozen=True)
@@ -69,6 +70,7 @@ class Isd:
     constant_rotation: np.ndarray  # (3, 3) spacecraft -> sensor
     body_rotation: RotationTable
     sun: StateTable
+    naif_keywords: dict[str, Any] | None = None  # the kernel pool keywords ALE copies, as read
 
 
 def load_isd(path: str | Path) -> Isd:
@@ -128,6 +130,7 @@ def parse_isd(raw: dict[str, Any], path: Path | None = None) -> Isd:
         constant_rotation=_array(raw["instrument_pointing"], "constant_rotation", (3, 3)),
         body_rotation=_rotation_table(_get(raw, "body_rotation"), "body_rotation"),
         sun=_state_table(_get(raw, "sun_position"), "sun_position"),
+        naif_keywords=_keywords(raw),
     )
     _check_geometry(isd)
     return isd
@@ -225,7 +228,21 @@ def _rotation_table(table: dict[str, Any], name: str) -> RotationTable:
     norms = np.linalg.norm(quaternions, axis=1)
     if np.any(np.abs(norms - 1.0) > 1e-6):
         raise CameraError(f"{name}: quaternions are not of unit norm")
-    return RotationTable(_times(table, name, len(quaternions)), quaternions / norms[:, None])
+    rates = table.get("angular_velocities")
+    if rates is not None:
+        rates = _array(table, "angular_velocities", (-1, 3))
+        if len(rates) != len(quaternions):
+            raise CameraError(f"{name}: angular_velocities and quaternions differ in count")
+    return RotationTable(_times(table, name, len(quaternions)), quaternions / norms[:, None],
+                         rates)
+
+
+def _keywords(raw: dict[str, Any]) -> dict[str, Any] | None:
+    """The ISD's ``naif_keywords`` object (kept as read), None when absent."""
+    keywords = raw.get("naif_keywords")
+    if keywords is not None and not isinstance(keywords, dict):
+        raise CameraError(f"naif_keywords must be an object, found {type(keywords).__name__}")
+    return keywords
 
 
 def _check_geometry(isd: Isd) -> None:

@@ -3,8 +3,10 @@
 Keys, nesting and units follow the ISDs ALE writes for OHRC: positions and velocities in km
 and km/s, radii in km, quaternions [w, x, y, z], ``constant_rotation`` as 9 numbers row by
 row. What ``Isd`` does not hold gets the fixed OHRC values below (platform name, NAIF frame
-and body codes, reference heights). ``body_rotation`` carries angular velocities computed
-from its quaternions; ``instrument_pointing`` has none (null), as in ALE's OHRC ISDs.
+and body codes, reference heights); ``naif_keywords`` are the ISD's own when it has them
+(read from a file or the kernel pool), else derived from the camera. ``body_rotation``
+carries its own angular velocities when it has them, else rates derived from its
+quaternions; ``instrument_pointing`` has none (null), as in ALE's OHRC ISDs.
 """
 from __future__ import annotations
 
@@ -65,13 +67,13 @@ def isd_to_json(isd: Isd) -> dict[str, Any]:
         "center_ephemeris_time": isd.center_ephemeris_time,
         "radii": {"semimajor": radius_km, "semiminor": radius_km, "unit": "km"},
         "body_rotation": _rotation_json(isd.body_rotation, BODY_FRAMES,
-                                        _angular_velocities(isd.body_rotation)),
+                                        _body_rates(isd.body_rotation)),
         "instrument_pointing": {
             **_rotation_json(isd.pointing, POINTING_FRAMES, None),
             "constant_frames": list(CONSTANT_FRAMES),
             "constant_rotation": isd.constant_rotation.ravel().tolist(),
         },
-        "naif_keywords": _naif_keywords(isd),
+        "naif_keywords": isd.naif_keywords or _naif_keywords(isd),
         "detector_sample_summing": _whole(isd.detector_sample_summing),
         "detector_line_summing": _whole(isd.detector_line_summing),
         "focal_length_model": {"focal_length": isd.focal_length_mm},
@@ -118,6 +120,14 @@ def _table_span(kind: str, times: np.ndarray) -> dict[str, Any]:
     return {f"{kind}_table_start_time": float(times[0]),
             f"{kind}_table_end_time": float(times[-1]),
             f"{kind}_table_original_size": len(times)}
+
+
+def _body_rates(table: RotationTable) -> np.ndarray | None:
+    """The body rotation's angular velocities: the table's own (SPICE's, when built from
+    kernels), else derived from its quaternions."""
+    if table.angular_velocities is not None:
+        return table.angular_velocities
+    return _angular_velocities(table)
 
 
 def _angular_velocities(table: RotationTable) -> np.ndarray | None:

@@ -6,14 +6,13 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from pathlib import Path
 
 import numpy as np
 
 from pipeline.camera import LinescanCamera, load_isd
+from tests.conftest import ISD_FIXTURE
 
-ISD = (Path(__file__).resolve().parents[3] / "shared/fixtures/ohrc"
-       / "ch2_ohr_nrp_20251109T1108358871_d_img_d18_isd.json")
+ISD = ISD_FIXTURE
 
 
 def _rate(function, count: int) -> float:

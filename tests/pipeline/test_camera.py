@@ -1,6 +1,6 @@
 """The linescan camera against the real Chandrayaan-2 OHRC ISD and closed-form cases.
 
-The physical checks are those of ../shared/fixtures/ohrc/README.md, compared with the ISIS
+The physical checks are those of tests/fixtures/ohrc/README.md, compared with the ISIS
 label of the same image. The fixture ISD describes a 100 x 100 crop whose tables span the
 whole strip, so the full-size geometry (12000 samples, 101051 lines) is evaluated.
 """
@@ -25,9 +25,9 @@ from pipeline.constants import MOON_RADIUS_M
 from pipeline.errors import CameraError, GeometryError
 from pipeline.geodesy import azimuth_elevation, xyz_to_lonlat
 from pipeline.pds4 import read_label
+from tests.conftest import FIXTURES, ISD_FIXTURE
 
-FIXTURES = Path(__file__).resolve().parents[3] / "shared" / "fixtures" / "ohrc"
-ISD_PATH = FIXTURES / "ch2_ohr_nrp_20251109T1108358871_d_img_d18_isd.json"
+ISD_PATH = ISD_FIXTURE
 FULL_LINES, FULL_SAMPLES, BORESIGHT_SAMPLE = 101051, 12000, 6000.0
 
 

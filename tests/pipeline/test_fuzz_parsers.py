@@ -1,5 +1,5 @@
-"""Fuzzing the product readers with mutated real files (read in place from the shared
-fixtures): PDS4 labels with elements deleted, duplicated, renamed or given other text or
+"""Fuzzing the product readers with mutated real files (read in place from the
+repository's fixtures): PDS4 labels with elements deleted, duplicated, renamed or given other text or
 units, ISIS labels with lines dropped, repeated or rewritten, ISDs with keys deleted and
 values of other types, and all of them truncated or sprinkled with garbage bytes. Every
 single edit of a kind is tried in turn (a sweep), then Hypothesis combines several with
