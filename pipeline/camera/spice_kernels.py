@@ -98,9 +98,10 @@ def _furnsh(path: Path) -> None:
 
 
 def spice_message(exc: SpiceyError) -> str:
-    """SPICE's short and long message in one line."""
-    text = " ".join(str(getattr(exc, "message", "") or exc).split())
-    return text[:400]
+    """SPICE's short and long message in one line (at most 400 characters)."""
+    short, long = getattr(exc, "short", ""), getattr(exc, "long", "")
+    text = f"{short} {long}" if short or long else str(exc)
+    return " ".join(text.split())[:400]
 
 
 class KernelSet:

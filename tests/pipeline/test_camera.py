@@ -20,6 +20,9 @@ from scipy.spatial.transform import Rotation
 from pipeline.camera import Adjustment, LinescanCamera, check_isd_matches_label, load_isd
 from pipeline.camera import quaternion as quat
 from pipeline.camera.interp import lagrange
+from pipeline.camera.isd import parse_isd
+from pipeline.camera.isd_build import isd_from_kernels
+from pipeline.camera.spice_kernels import KernelSet
 from pipeline.camera.surface import DemSurface
 from pipeline.constants import MOON_RADIUS_M
 from pipeline.errors import CameraError, GeometryError
@@ -31,9 +34,14 @@ ISD_PATH = ISD_FIXTURE
 FULL_LINES, FULL_SAMPLES, BORESIGHT_SAMPLE = 101051, 12000, 6000.0
 
 
-@pytest.fixture(scope="module")
-def isd():
-    return load_isd(ISD_PATH)
+@pytest.fixture(scope="module", params=["ale", "spice"])
+def isd(request):
+    """The real ISD as ALE wrote it, and the same camera built here from the fixture's
+    SPICE kernels (pipeline.camera.isd_build): every physical check holds for both."""
+    if request.param == "ale":
+        return load_isd(ISD_PATH)
+    label = read_label(FIXTURES / "ch2_ohr_nrp_20251109T1108358871_d_img_d18_isis.lbl")
+    return parse_isd(isd_from_kernels(label, KernelSet.open(FIXTURES / "kernels")).isd)
 
 
 @pytest.fixture(scope="module")
