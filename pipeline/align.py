@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import logging
 import shutil
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +30,6 @@ from pyproj import Transformer
 from rasterio.warp import transform_bounds
 from rasterio.windows import from_bounds
 
-from pipeline import grid as gridding
 from pipeline.bundle import adjusted_cameras
 from pipeline.camera.surface import MOON_LONLAT
 from pipeline.coarse_search import SEARCH_M, CoarseShift
@@ -41,6 +39,8 @@ from pipeline.dtm import read_dtm_info
 from pipeline.errors import OhrcError
 from pipeline.fileio import atomic_path, write_json
 from pipeline.geodesy import lonlat_to_xyz, xyz_to_lonlat
+from pipeline.grid import grid_points
+from pipeline.parameters import Parameter
 from pipeline.raster import Grid, footprint_void_fraction, read_dem, resample_onto
 from pipeline.rigid import MovedCamera, kabsch
 from pipeline.stage import StageContext, read_done
@@ -52,6 +52,16 @@ log = logging.getLogger("ohrc.pipeline")
 MIN_REFERENCE_VALID = 0.2
 """Least share of the reference cells within the search area that must hold a height."""
 AUX_RASTERS = ("error.tif", "count.tif", "ortho.tif")
+PARAMETERS = (
+    Parameter("align_search_m", "number", SEARCH_M, "radius of the coarse horizontal search "
+              "for the DEM's offset from the reference DTM", unit="m", above=0,
+              maximum=50000),
+    Parameter("align_repass", "boolean", False, "after alignment, move both cameras, "
+              "triangulate again and grid with a wider search radius"),
+    Parameter("repass_search_radius_m", "number", None, "search radius of the re-pass "
+              "gridding", unit="m", above=0, maximum=1000,
+              derived="2 x the grid stage's search radius"),
+)
 """Rasters beside dem.tif that stages from align on pass through or regrid likewise."""
 
 
@@ -139,18 +149,13 @@ def pass_through(source: Path, out: Path,
 
 def regrid(context: StageContext, matrix: np.ndarray, crs: str) -> dict[str, Any]:
     """Move the triangulated point cloud by ``matrix`` (map frame of ``crs``) and grid it
-    with the grid stage itself, at the grid stage's posting and search radius, into
+    with the grid stage's gridding (``grid_points``) at its posting and search radius, into
     ``context.out``; return the grid stage's figures of the moved cloud."""
     cloud = np.load(context.inputs["triangulate"] / "points.npz")
     moved = from_map(transform_points(to_map(cloud["xyz"], crs), matrix), crs)
     grid_figures = read_done(context.inputs["grid"])["figures"]
-    with tempfile.TemporaryDirectory(dir=context.out) as folder:
-        np.savez(Path(folder) / "points.npz", xyz=moved, error=cloud["error"],
-                 intensity=cloud["intensity"])
-        spec = {"posting_m": grid_figures["posting_m"],
-                "search_radius_m": grid_figures["search_radius_m"]}
-        return gridding.run(StageContext(spec, context.job_dir, context.out,
-                                         {"triangulate": Path(folder)}))
+    return grid_points(moved, cloud["error"], cloud["intensity"], grid_figures["posting_m"],
+                       grid_figures["search_radius_m"], context.out)
 
 
 REPASS_SAMPLES = 20_000
@@ -179,12 +184,9 @@ def repass(context: StageContext, matrix: np.ndarray, crs: str) -> dict[str, Any
     xyz, error, intensity = triangulate_disparities(inputs["stereo"], inputs["crop"], cameras,
                                                     context)
     grid_figures = read_done(inputs["grid"])["figures"]
-    radius = float(spec.get("repass_search_radius_m") or 2 * grid_figures["search_radius_m"])
-    with tempfile.TemporaryDirectory(dir=context.out) as folder:
-        np.savez(Path(folder) / "points.npz", xyz=xyz, error=error, intensity=intensity)
-        figures = gridding.run(StageContext(
-            {"posting_m": grid_figures["posting_m"], "search_radius_m": radius},
-            context.job_dir, context.out, {"triangulate": Path(folder)}))
+    radius = spec["repass_search_radius_m"] or 2 * grid_figures["search_radius_m"]
+    figures = grid_points(xyz, error, intensity, grid_figures["posting_m"], radius,
+                          context.out)
     return {"grid": figures, "search_radius_m": radius,
             "completeness_before": completeness(inputs["grid"] / "dem.tif"),
             "completeness_after": completeness(context.out / "dem.tif"),
@@ -208,7 +210,7 @@ def run(context: StageContext) -> dict[str, Any]:
     if not reference_path:
         pass_through(source, context.out)
         return {"aligned": False, "skipped": "no reference_dtm in the job spec"}
-    search_m = float(context.spec.get("align_search_m") or SEARCH_M)
+    search_m = context.spec["align_search_m"]
     dem = Elevation.read(source / "dem.tif")
     reference = reference_around(reference_path, dem.grid, search_m)
     before = residuals(source / "dem.tif", reference_path)
@@ -226,7 +228,7 @@ def run(context: StageContext) -> dict[str, Any]:
                 "residual_before": before}
     context.report(0.5)
     extra: dict[str, Any] = {}
-    if context.spec.get("align_repass"):
+    if context.spec["align_repass"]:
         extra["repass"] = repass(context, pipeline.matrix, dem.grid.crs)
         grid_figures = extra["repass"]["grid"]
     else:

@@ -8,6 +8,7 @@ count, and an ortho image of the left chip.
 from __future__ import annotations
 
 import time
+from pathlib import Path
 from concurrent.futures import ThreadPoolExecutor
 
 import numba
@@ -16,22 +17,41 @@ from affine import Affine
 
 from pipeline.errors import OhrcError
 from pipeline.geodesy import LocalFrame, local_crs, xyz_to_lonlat
+from pipeline.parameters import Parameter
 from pipeline.pds4 import read_label
 from pipeline.raster import NODATA, write_cog
 from pipeline.stage import StageContext
 
+PARAMETERS = (
+    Parameter("posting_m", "number", None, "DEM posting (cell size)", unit="m", minimum=0.01,
+              maximum=100, advanced=False, derived="the coarser GSD of the two images"),
+    Parameter("search_radius_m", "number", None, "points within this distance of a cell's "
+              "centre make its height", unit="m", above=0, maximum=1000,
+              derived="1.5 x the posting"),
+)
+
 
 def run(context: StageContext) -> dict:
+    """The grid stage: the triangulated cloud onto the DEM grid (``grid_points``)."""
     cloud = np.load(context.inputs["triangulate"] / "points.npz")
-    xyz, error, intensity = cloud["xyz"], cloud["error"], cloud["intensity"]
+    posting = context.spec["posting_m"] or default_posting(context.spec)
+    radius = context.spec["search_radius_m"] or 1.5 * posting
+    return grid_points(cloud["xyz"], cloud["error"], cloud["intensity"], posting, radius,
+                       context.out)
+
+
+def grid_points(xyz: np.ndarray, error: np.ndarray, intensity: np.ndarray, posting: float,
+                radius: float, out: Path) -> dict:
+    """Grid body-fixed points ``xyz`` (N, 3, m) with their triangulation errors (m) and
+    chip intensities (0..1) at ``posting`` m within ``radius`` m into ``out`` (dem.tif,
+    error.tif, count.tif, ortho.tif, in the local stereographic frame of the cloud's
+    median); return the figures."""
     if len(xyz) == 0:
         raise OhrcError("no points to grid: the stereo stage found no valid disparity "
                         "(check its valid_fraction; try a larger ncc_radius or a lower min_ncc)")
     lon, lat, _ = xyz_to_lonlat(np.median(xyz, axis=0))
     frame = LocalFrame.at(float(lon), float(lat))
     x, y, h = frame.to_local(xyz)
-    posting = float(context.spec.get("posting_m") or default_posting(context.spec))
-    radius = float(context.spec.get("search_radius_m") or 1.5 * posting)
     transform, shape = grid_for(x, y, posting)
     values = np.column_stack([h, error, intensity]).astype(np.float64)
     started = time.perf_counter()
@@ -48,7 +68,7 @@ def run(context: StageContext) -> dict:
                "ortho.tif": (np.where(empty, 0, np.clip(means[..., 2] * 254 + 1, 1, 255)
                                       ).astype(np.uint8), 0)}
     with ThreadPoolExecutor(2) as pool:  # GDAL compresses outside the GIL
-        for future in [pool.submit(write_cog, array, transform, crs, context.out / name, nodata)
+        for future in [pool.submit(write_cog, array, transform, crs, out / name, nodata)
                        for name, (array, nodata) in rasters.items()]:
             future.result()
     return {"posting_m": posting, "search_radius_m": radius, "crs": crs,

@@ -9,6 +9,7 @@ import numpy as np
 
 from pipeline.crop import crop_windows, read_chip
 from pipeline.errors import OhrcError
+from pipeline.parameters import Parameter
 from pipeline.stage import StageContext
 
 RATIO = 0.8
@@ -19,13 +20,17 @@ MAX_KEYPOINTS = 20000
 RANDOM_SEED = 20240816
 GRID = 8
 """Tie points are balanced over GRID x GRID cells of the left chip."""
+PARAMETERS = (
+    Parameter("max_tie_points", "integer", 1000, "tie points kept, balanced over an 8 x 8 "
+              "grid of the left chip", minimum=GRID * GRID, maximum=100000),
+)
 
 
 def run(context: StageContext) -> dict:
     crop = context.inputs["crop"]
     left, right = read_chip(crop / "left.tif"), read_chip(crop / "right.tif")
     windows = crop_windows(crop)
-    per_cell = int(context.spec.get("max_tie_points", 1000)) // (GRID * GRID) or 1
+    per_cell = context.spec["max_tie_points"] // (GRID * GRID)
     xy_left, xy_right, found = tie_points(left, right, per_cell)
     left_ls = np.column_stack(windows["left"].to_image(xy_left[:, 0], xy_left[:, 1]))
     right_ls = np.column_stack(windows["right"].to_image(xy_right[:, 0], xy_right[:, 1]))

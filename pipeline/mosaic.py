@@ -41,12 +41,18 @@ from pipeline.coreg import lattice_grid
 from pipeline.dtm import read_dtm_info
 from pipeline.errors import OhrcError
 from pipeline.fill import reference_of
+from pipeline.parameters import Parameter
 from pipeline.raster import Grid, read_dem, resample_onto, write_cog, write_dem
 from pipeline.stage import StageContext
 from pipeline.stats import nmad
 
 BLEND_PX = 14
 """Default blending length (cells), as ASP's dem_mosaic priority blending."""
+PARAMETERS = (
+    Parameter("blend_px", "integer", BLEND_PX, "blending length: each DEM's weight falls "
+              "from 1 to 0 over this many cells from its valid edge", unit="cells", minimum=1,
+              maximum=1000),
+)
 SEAM_NMAD_FACTOR = 2.0
 """A seam is good when its mean step is at most this many NMADs of the difference."""
 
@@ -228,11 +234,10 @@ def _figures(layers: list[Layer], result: Blend, grid: Grid, blend_px: float,
 def run(context: StageContext) -> dict[str, Any]:
     """The mosaic stage: this job's OHRC DEM (``offset``'s dem.tif, voids kept: the fill
     stage's output has none left to blend over) over the reference DTM on the DEM's own
-    grid, blended over spec ``blend_px`` cells (default 14)."""
+    grid, blended over spec ``blend_px`` cells."""
     dem = context.inputs["offset"] / "dem.tif"
     reference = reference_of(context.spec)
-    blend_px = context.spec.get("blend_px")
-    blend_px = BLEND_PX if blend_px is None else blend_px
+    blend_px = context.spec["blend_px"]
     if reference is None:
         heights, grid = read_dem(dem)
         write_dem(heights, grid, context.out / "dem.tif")

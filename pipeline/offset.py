@@ -18,15 +18,19 @@ import numpy as np
 
 from pipeline.align import AUX_RASTERS, pass_through
 from pipeline.errors import OhrcError
+from pipeline.parameters import Parameter
 from pipeline.profile import (ProfileError, compare_along, relief_transects,
                               transect_vertices)
-from pipeline.raster import Grid, read_dem, resample_onto, write_dem
+from pipeline.raster import Grid, read_dem, resample_onto, slope_deg, write_dem
 from pipeline.stage import StageContext
 from pipeline.stats import nmad
 
 MAX_SLOPE_DEG = 20.0
 """Cells where the reference is steeper than this are left out of the bias estimate."""
 MIN_SAMPLES = 16
+TRANSECTS = Parameter("transects", "geojson", None, "GeoJSON lines (lon/lat) along which "
+                      "the offset and the profiles are measured; none: chosen across the relief")
+PARAMETERS = (TRANSECTS,)
 """Fewest stable overlapping cells from which a bias is estimated."""
 
 
@@ -34,8 +38,7 @@ def stable_differences(heights: np.ndarray, reference: np.ndarray, posting_m: fl
                        ) -> np.ndarray:
     """DEM minus reference at the cells where both hold a height and the reference's slope
     is below MAX_SLOPE_DEG (1-D, metres)."""
-    dz_drow, dz_dx = np.gradient(reference, posting_m)
-    slope = np.degrees(np.arctan(np.hypot(dz_dx, dz_drow)))
+    slope = slope_deg(reference, posting_m)
     difference = heights - reference
     return difference[np.isfinite(difference) & (slope < MAX_SLOPE_DEG)]
 
@@ -74,7 +77,7 @@ def run(context: StageContext) -> dict[str, Any]:
         return {"offset_m": 0.0, "skipped": f"the DEM and the reference DTM share only "
                                             f"{differences.size} cells of stable terrain"}
     offset = float(np.median(differences))
-    transects = context.spec.get("transects")
+    transects = context.spec["transects"]
     lines = (transect_vertices(transects, grid.crs) if transects is not None else
              [(f"relief{k}", line) for k, line in
               enumerate(relief_transects(heights, grid.transform), start=1)])

@@ -97,12 +97,24 @@ def write_dem(heights: np.ndarray, grid: Grid, path: Path) -> None:
     write_cog(data, grid.transform, grid.crs, Path(path), NODATA)
 
 
+def gradients(heights: np.ndarray, posting_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Height gradients (dz/d east, dz/d north), dimensionless, by central differences on a
+    north-up grid whose rows run south (NaN beside no-data)."""
+    dz_drow, dz_dx = np.gradient(heights, posting_m)
+    return dz_dx, -dz_drow
+
+
+def slope_deg(heights: np.ndarray, posting_m: float) -> np.ndarray:
+    """Slope angle (degrees) from the central-difference gradients; NaN where undefined."""
+    east, north = gradients(heights, posting_m)
+    return np.degrees(np.arctan(np.hypot(east, north)))
+
+
 def hillshade(heights: np.ndarray, posting_m: float, azimuth_deg: float = 315.0,
               altitude_deg: float = 45.0) -> np.ndarray:
     """Lambertian hillshade in 0..1 (NaN where the slope is undefined), GDAL's convention:
     azimuth clockwise from north (map up), sun altitude above the horizon; rows run south."""
-    dz_dy, dz_dx = np.gradient(heights, posting_m)
-    dz_dy = -dz_dy  # row index grows southward
+    dz_dx, dz_dy = gradients(heights, posting_m)
     azimuth = np.radians(azimuth_deg)
     altitude = np.radians(altitude_deg)
     sun = np.array([np.sin(azimuth) * np.cos(altitude), np.cos(azimuth) * np.cos(altitude),

@@ -23,6 +23,7 @@ from typing import Any
 
 from pipeline.errors import OhrcError
 from pipeline.fileio import write_json
+from pipeline.parameters import Parameter, resolve
 
 log = logging.getLogger("ohrc.pipeline")
 
@@ -63,17 +64,37 @@ class StageContext:
 
 @dataclass(frozen=True)
 class Stage:
-    """A pipeline stage: its name, folder, the spec keys it depends on, and its function
-    (which writes into ``context.out`` and returns its figures as a JSON-able dict).
-    ``needs``: stages whose outputs it reads; ``uses``: stages whose outputs it reads when
-    the chain has them (finished), e.g. for an optional figure."""
+    """A pipeline stage: its name, folder, the spec entries it reads (``inputs``: products,
+    windows, reference DTM), and its function (which writes into ``context.out`` and returns
+    its figures as a JSON-able dict). ``settings``: its declared parameters
+    (``pipeline.parameters``), filled with their defaults before it runs; ``needs``: stages
+    whose outputs it reads; ``uses``: stages whose outputs it reads when the chain has them
+    (finished), e.g. for an optional figure."""
 
     name: str
     folder: str
-    parameters: tuple[str, ...]
+    inputs: tuple[str, ...]
     function: Callable[[StageContext], dict[str, Any]]
+    settings: tuple[Parameter, ...] = field(default=())
     needs: tuple[str, ...] = field(default=())
     uses: tuple[str, ...] = field(default=())
+
+    @property
+    def parameters(self) -> tuple[str, ...]:
+        """Every spec entry its output depends on: its inputs and its settings that change
+        the output."""
+        return (*self.inputs, *(p.name for p in self.settings if p.affects_output))
+
+
+def declared(stages: list[Stage]) -> list[Parameter]:
+    """The parameters the stages declare, each once (a parameter two stages read is one
+    declaration); ValueError when two declarations share a name."""
+    found: dict[str, Parameter] = {}
+    for stage in stages:
+        for parameter in stage.settings:
+            if found.setdefault(parameter.name, parameter) is not parameter:
+                raise ValueError(f"parameter {parameter.name} is declared twice")
+    return list(found.values())
 
 
 def stage_range(stages: list[Stage], text: str | None) -> list[Stage]:
@@ -93,7 +114,8 @@ def stage_range(stages: list[Stage], text: str | None) -> list[Stage]:
 
 
 def stage_key(stage: Stage, spec: dict[str, Any], input_keys: dict[str, str]) -> str:
-    """The digest of what a stage's output depends on: its parameters and its inputs."""
+    """The digest of what a stage's output depends on: its parameters (resolved values: a
+    changed default changes the key) and its inputs."""
     payload = {"stage": stage.name, "parameters": {k: spec.get(k) for k in stage.parameters},
                "inputs": input_keys}
     return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()
@@ -114,7 +136,9 @@ def run_stages(stages: list[Stage], spec: dict[str, Any], job_dir: Path, *,
     """Run the selected stages of ``stages`` over ``job_dir``; return each stage's done.json.
 
     Stages before the selection must have finished already (their folders are inputs).
+    The spec's parameters are resolved first (defaults filled, values checked).
     """
+    spec = resolve(declared(stages), spec)
     job_dir = Path(job_dir)
     job_dir.mkdir(parents=True, exist_ok=True)
     _save_spec(spec, job_dir)

@@ -24,6 +24,7 @@ from pipeline.errors import OhrcError
 from pipeline.ncc import match
 from pipeline.rectify import Rectification, apply, rectify, warp
 from pipeline.shadow_edges import SHADOW_FRACTION, filter_shadow_edges, normalised_threshold
+from pipeline.parameters import Parameter
 from pipeline.stage import StageContext, read_done
 
 NCC_RADIUS = 4
@@ -34,36 +35,48 @@ TILE_ROWS = 256
 """Rows per matching tile: 11 tiles for a 2048 x 2048 chip turned by 45 degrees, enough
 to keep two Dask workers busy, few enough that the tiles' overlaps cost little."""
 MAX_LEVELS = 512
+MATCHERS = ("ncc", "sgbm")
+PARAMETERS = (
+    Parameter("matcher", "string", "ncc", "dense matcher: NCC block matching, or OpenCV's "
+              "semi-global matcher", choices=MATCHERS, advanced=False),
+    Parameter("ncc_radius", "integer", NCC_RADIUS, "half-width of the NCC window (4 gives "
+              "9 x 9 pixels)", unit="px", minimum=1, maximum=15),
+    Parameter("min_ncc", "number", MIN_NCC, "lowest NCC score a match keeps", minimum=0,
+              maximum=1),
+    Parameter("disparity_margin_px", "integer", 6, "search beyond the tie points' disparity "
+              "range on either side", unit="px", minimum=0, maximum=200),
+    Parameter("speckle_px", "integer", 100, "connected disparity regions smaller than this "
+              "are removed", unit="px", minimum=0, maximum=100000),
+    Parameter("shadow_fraction", "number", SHADOW_FRACTION, "cast-shadow threshold as a "
+              "fraction of the chip's mean brightness (0 turns the shadow-edge filter off)",
+              minimum=0, maximum=1),
+)
 
 
 def run(context: StageContext) -> dict:
     spec = context.spec
-    radius = int(spec.get("ncc_radius") or NCC_RADIUS)
-    min_score = float(spec.get("min_ncc") or MIN_NCC)
+    radius, min_score = spec["ncc_radius"], spec["min_ncc"]
     crop = context.inputs["crop"]
     left, right = read_chip(crop / "left.tif"), read_chip(crop / "right.tif")
     left_xy, right_xy = chip_tie_points(context.inputs["bundle"], crop)
     rect = rectify(left_xy, right_xy, left.shape)
-    low, levels = search_range(rect, left_xy, right_xy, int(spec.get("disparity_margin_px", 6)))
+    low, levels = search_range(rect, left_xy, right_xy, spec["disparity_margin_px"])
     right_matrix = right_for_levels(rect, low)
     left_r = warp(left, rect.left, rect.width, rect.height)
     right_r = warp(right, right_matrix, rect.width + levels + 2 * radius, rect.height)
-    matcher = spec.get("matcher") or "ncc"
-    if matcher == "sgbm":
+    if spec["matcher"] == "sgbm":
         disparity = sgbm_disparity(left_r, right_r, levels)
         score = np.where(np.isfinite(disparity), 1.0, np.nan).astype(np.float32)
-    elif matcher == "ncc":
-        disparity, score = match_tiles(left_r, right_r, levels, radius, min_score, context)
     else:
-        raise OhrcError(f"matcher must be ncc or sgbm, got {matcher!r}")
-    fraction = float(spec.get("shadow_fraction", SHADOW_FRACTION))
+        disparity, score = match_tiles(left_r, right_r, levels, radius, min_score, context)
+    fraction = spec["shadow_fraction"]
     shadow_figures = {}
     if fraction > 0:
         chips = read_done(crop)["figures"]["chips"]
         disparity, shadow_figures = filter_shadow_edges(
             disparity, left_r, right_r, normalised_threshold(chips["left"], fraction),
             normalised_threshold(chips["right"], fraction), radius)
-    disparity = remove_speckles(disparity, int(spec.get("speckle_px", 100)))
+    disparity = remove_speckles(disparity, spec["speckle_px"])
     shifted = np.where(np.isfinite(disparity), disparity + low, np.nan).astype(np.float32)
     with ThreadPoolExecutor(2) as pool:  # compression runs outside the GIL
         list(pool.map(write_chip, (shifted, score),
@@ -72,7 +85,7 @@ def run(context: StageContext) -> dict:
         json.dump(rect.as_dict(), stream)
     inside = np.isfinite(left_r)
     valid = np.isfinite(disparity)
-    return {"matcher": matcher, "levels": levels, "disparity_min": low, "ncc_radius": radius,
+    return {"matcher": spec["matcher"], "levels": levels, "disparity_min": low, "ncc_radius": radius,
             "min_ncc": min_score,
             "row_residual_px": rect.row_residual_px,
             "valid_fraction": float(valid.sum() / max(inside.sum(), 1)),

@@ -393,5 +393,5 @@ def run(context: StageContext) -> dict[str, Any]:
               if {"crop", "bundle"} <= set(inputs) else None)
     return validate(inputs["offset"] / "dem.tif", reference_of(context.spec),
                     context.out, error=inputs["grid"] / "error.tif",
-                    transects=context.spec.get("transects"), filled=done.get("figures"),
+                    transects=context.spec["transects"], filled=done.get("figures"),
                     voids=causes)

@@ -28,7 +28,6 @@ from pipeline.geodesy import lonlat_to_xyz
 from pipeline.raster import Grid, footprint_void_fraction, read_dem, valid_footprint
 from pipeline.shadow_edges import normalised_threshold, touches
 from pipeline.stage import read_done
-from pipeline.stereo import NCC_RADIUS
 
 MAX_SAMPLES = 20_000
 """Most void cells projected into the left image."""
@@ -74,7 +73,7 @@ def in_left_shadow(rows: np.ndarray, cols: np.ndarray, heights: np.ndarray, grid
                                       chip.shape)
     dark = normalised_threshold(read_done(Path(crop_dir))["figures"]["chips"]["left"])
     near_shadow = touches(np.nan_to_num(chip, nan=1.0) <= dark,
-                          int(spec.get("ncc_radius") or NCC_RADIUS))
+                          spec["ncc_radius"])
     shadow = np.zeros(rows.size, bool)
     shadow[seen] = near_shadow[row[seen], col[seen]]
     return shadow

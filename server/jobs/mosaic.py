@@ -26,7 +26,9 @@ from rasterio.errors import RasterioError
 
 from pipeline.errors import OhrcError
 from pipeline.fileio import existing_file
-from pipeline.mosaic import BLEND_PX, mosaic, mosaic_grid
+from pipeline.mosaic import PARAMETERS as BLEND_PARAMETERS
+from pipeline.mosaic import mosaic, mosaic_grid
+from pipeline.parameters import Parameter, ParameterError, resolve
 from pipeline.raster import Grid
 from pipeline.stage import Progress, Stage, StageContext, run_stages
 from server.jobs.files import JOB_BASE_BYTES
@@ -57,40 +59,42 @@ def blend_stage(context: StageContext) -> dict[str, Any]:
                   nac=spec.get("reference_dtm"), posting_m=spec.get("posting_m"))
 
 
-STAGES = (Stage("mosaic", "90-mosaic", ("dems", "reference_dtm", "blend_px", "posting_m"),
-                blend_stage),)
+PARAMETERS = (
+    *BLEND_PARAMETERS,
+    Parameter("posting_m", "number", None, "the mosaic's posting", unit="m", above=0,
+              maximum=1000, advanced=False, derived="the first DEM's"),
+)
+STAGES = (Stage("mosaic", "90-mosaic", ("dems", "reference_dtm"), blend_stage, PARAMETERS),)
 
 
 def validate_mosaic_spec(spec: dict[str, Any]) -> dict[str, Any]:
-    """A copy of the spec with the files made absolute and ``blend_px`` defaulted; raise
-    OhrcError naming the bad field."""
+    """A copy of the spec with the files made absolute and the parameters resolved; raise
+    ParameterError naming the bad field."""
     unknown = sorted(set(spec) - set(SPEC_FIELDS))
     if unknown:
-        raise OhrcError(f"unknown mosaic parameter(s): {', '.join(unknown)}")
+        raise ParameterError(unknown[0], f"unknown mosaic parameter(s): {', '.join(unknown)}")
     if job_kind(spec) != KIND:
-        raise OhrcError(f"kind must be {KIND!r} for a mosaic job, got {spec.get('kind')!r}")
+        raise ParameterError("kind", f"kind must be {KIND!r} for a mosaic job, got "
+                                     f"{spec.get('kind')!r}")
     dems = spec.get("dems")
     if not isinstance(dems, list) or not dems or not all(isinstance(d, str) for d in dems):
-        raise OhrcError("dems must list one DEM file or more, highest priority first")
-    out = dict(spec, dems=[existing_file(path, "dems") for path in dems])
+        raise ParameterError("dems", "dems must list one DEM file or more, highest priority "
+                                     "first")
+    try:
+        out = dict(spec, dems=[existing_file(path, "dems") for path in dems])
+    except OhrcError as exc:
+        raise ParameterError("dems", str(exc)) from None
     if len(set(out["dems"])) < len(dems):
-        raise OhrcError("dems names a DEM file twice: give each DEM once")
+        raise ParameterError("dems", "dems names a DEM file twice: give each DEM once")
     if out.get("reference_dtm") is not None:
-        out["reference_dtm"] = existing_file(out["reference_dtm"], "reference_dtm")
+        try:
+            out["reference_dtm"] = existing_file(out["reference_dtm"], "reference_dtm")
+        except OhrcError as exc:
+            raise ParameterError("reference_dtm", str(exc)) from None
         if out["reference_dtm"] in out["dems"]:
-            raise OhrcError("reference_dtm is also among dems: it lies beneath them already")
-    out["blend_px"] = BLEND_PX if out.get("blend_px") is None else out["blend_px"]
-    if not _number(out["blend_px"], int) or out["blend_px"] <= 0:
-        raise OhrcError(f"blend_px must be a whole number of cells above 0, got "
-                        f"{out['blend_px']!r}")
-    posting = out.get("posting_m")
-    if posting is not None and not (_number(posting, (int, float)) and posting > 0):
-        raise OhrcError(f"posting_m must be a number of metres above 0, got {posting!r}")
-    return out
-
-
-def _number(value: Any, kind: type | tuple[type, ...]) -> bool:
-    return isinstance(value, kind) and not isinstance(value, bool)
+            raise ParameterError("reference_dtm", "reference_dtm is also among dems: it lies "
+                                                  "beneath them already")
+    return resolve(PARAMETERS, out)
 
 
 def grid_of(spec: dict[str, Any]) -> Grid:

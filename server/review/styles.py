@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.raster import hillshade
+from pipeline.raster import gradients, hillshade, slope_deg
 
 STYLES = ("hillshade", "multidirectional", "color-relief", "slope", "difference")
 MULTIDIRECTIONAL_AZIMUTHS = (225.0, 270.0, 315.0, 360.0)
@@ -66,18 +66,6 @@ SLOPE = Ramp(((0.0, (255, 255, 255)), (0.33, (254, 224, 139)), (0.66, (244, 109,
 DIFFERENCE = Ramp(((0.0, (5, 48, 97)), (0.25, (67, 147, 195)), (0.5, (247, 247, 247)),
                    (0.75, (214, 96, 77)), (1.0, (103, 0, 31))))
 """Blue: the DEM lies below the reference; red: above it."""
-
-
-def gradients(heights: np.ndarray, posting_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """Height gradients (dz/d east, dz/d north), dimensionless, by central differences."""
-    dz_drow, dz_dx = np.gradient(heights, posting_m)
-    return dz_dx, -dz_drow  # rows run south
-
-
-def slope_deg(heights: np.ndarray, posting_m: float) -> np.ndarray:
-    """Slope angle (degrees, NaN where undefined)."""
-    east, north = gradients(heights, posting_m)
-    return np.degrees(np.arctan(np.hypot(east, north)))
 
 
 def multidirectional(heights: np.ndarray, posting_m: float, elevation_deg: float

@@ -1,14 +1,17 @@
 """The stages jobs run, in order, for the job form: each one's name, its folder in the job
-folder and a one-line description taken from the pipeline's own docstrings."""
+folder, a one-line description taken from the pipeline's own docstrings, and its
+parameters as JSON Schema (``pipeline.parameters``), from which the form is generated."""
 from __future__ import annotations
 
 import inspect
 import re
 import sys
+from typing import Any
 
 from fastapi import APIRouter
 from pydantic import BaseModel, Field
 
+from pipeline.parameters import json_schema
 from pipeline.stage import Stage
 from server.routers.jobs import PipelineDep
 
@@ -17,12 +20,16 @@ _DESIGN_REFERENCE = re.compile(r"\s*\(DESIGN[^)]*\)")
 _SENTENCE_END = re.compile(r"\.(\s|$)")
 
 
-class StageOut(BaseModel):
+class PipelineStageOut(BaseModel):
     """One stage of the job pipeline."""
 
     name: str = Field(description="what the job's stages field names it by")
     folder: str = Field(description="its folder in the job folder, e.g. 10-crop")
     description: str = Field(description="what it does, in one sentence")
+    parameters: dict[str, Any] = Field(
+        description="its parameters as a JSON Schema object: type, default, range or "
+                    "choices, x-unit, x-advanced (folded away in the form), x-affects-output, "
+                    "x-derived (how a null default is derived)")
 
 
 def stage_description(stage: Stage) -> str:
@@ -44,9 +51,11 @@ def stage_description(stage: Stage) -> str:
     return sentence[:1].upper() + sentence[1:]
 
 
-@router.get("", response_model=list[StageOut])
-def list_stages(pipeline: PipelineDep) -> list[StageOut]:
-    """The stages of the pipeline that jobs run, in the order they run; a job's ``stages``
-    names a range of them (``FIRST..LAST``)."""
-    return [StageOut(name=stage.name, folder=stage.folder,
-                     description=stage_description(stage)) for stage in pipeline.stages]
+@router.get("", response_model=list[PipelineStageOut])
+def list_stages(pipeline: PipelineDep) -> list[PipelineStageOut]:
+    """The stages of the pipeline that jobs run, in the order they run, with their
+    parameters; a job's ``stages`` names a range of them (``FIRST..LAST``)."""
+    return [PipelineStageOut(name=stage.name, folder=stage.folder,
+                             description=stage_description(stage),
+                             parameters=json_schema(stage.settings))
+            for stage in pipeline.stages]

@@ -26,6 +26,7 @@ from pipeline.coreg import (ICP, AlignmentRejected, CoregPipeline, VerticalShift
                             transform_points, translation)
 from pipeline.errors import DtmError, OhrcError
 from pipeline.geodesy import local_crs, xyz_to_lonlat
+from pipeline.parameters import resolve
 from pipeline.pds4 import read_label
 from pipeline.profile import bilinear
 from pipeline.raster import NODATA, Grid, read_dem, resample_onto, write_dem
@@ -289,7 +290,7 @@ def _offset_run(site, tmp_path, bias, transects=None) -> dict:
     write_dem(dem.heights, dem.grid, source / "dem.tif")
     out = tmp_path / "offset"
     out.mkdir()
-    spec = {"reference_dtm": str(nac), **({"transects": transects} if transects else {})}
+    spec = resolve(offset.PARAMETERS, {"reference_dtm": str(nac), "transects": transects})
     figures = offset.run(StageContext(spec, tmp_path, out, {"align": source}))
     return figures, out, dem
 

@@ -14,11 +14,13 @@ import rasterio
 from affine import Affine
 from pyproj import Transformer
 
+from pipeline.bundle import PARAMETERS as BUNDLE_PARAMETERS
 from pipeline.bundle import DtmHeights, dtm_heights, initial_points
 from pipeline.camera import LinescanCamera, load_isd
 from pipeline.camera.surface import MOON_LONLAT, DemSurface
 from pipeline.errors import DtmError, OhrcError
 from pipeline.geodesy import local_crs, lonlat_to_xyz
+from pipeline.parameters import resolve
 from pipeline.pds4 import read_label
 from pipeline.run import run_pipeline, validate_spec
 from pipeline.stage import StageError
@@ -111,8 +113,8 @@ def test_height_residuals_on_a_flat_dtm(tmp_path):
     height = np.array([103.0, 97.0, 100.5, 100.0, 100.0])
     points = body(east, north, height)
     path = flat_dtm(tmp_path / "flat.tif", 100.0)
-    heights = dtm_heights({"bundle_dtm_constraint": True, "reference_dtm": str(path),
-                           "bundle_dtm_sigma_m": 0.5}, points[:3])
+    heights = dtm_heights(_resolved({"bundle_dtm_constraint": True, "reference_dtm": str(path),
+                                     "bundle_dtm_sigma_m": 0.5}), points[:3])
     assert heights.used.all() and heights.sigma_m == 0.5
     np.testing.assert_allclose(heights.differences(points[:3]), [3.0, -3.0, 0.5], atol=1e-6)
     np.testing.assert_allclose(heights.residuals(points[:3]), [6.0, -6.0, 1.0], atol=1e-5)
@@ -124,20 +126,25 @@ def test_height_residuals_on_a_flat_dtm(tmp_path):
     assert figures["dtm_tie_points"] == 3
     assert figures["dtm_height_difference_median_m"] == pytest.approx(0.5, abs=1e-6)
     assert figures["dtm_height_difference_rms_m"] == pytest.approx(np.sqrt(18.25 / 3), abs=1e-6)
-    assert dtm_heights({"reference_dtm": str(path)}, points) is None  # off by default
+    assert dtm_heights(_resolved({"reference_dtm": str(path)}), points) is None  # off by default
+
+
+def _resolved(spec: dict) -> dict:
+    """The spec as the stage sees it: the bundle's parameters resolved."""
+    return resolve(BUNDLE_PARAMETERS, spec)
 
 
 def test_a_dtm_away_from_the_tie_points_fails_with_the_reason(tmp_path):
     points = body(np.zeros(4), np.zeros(4), np.zeros(4))
     far = flat_dtm(tmp_path / "far.tif", 0.0, centre_m=(50_000.0, 0.0))
     with pytest.raises(DtmError, match="does not cover the tie points"):
-        dtm_heights({"bundle_dtm_constraint": True, "reference_dtm": str(far)}, points)
+        dtm_heights(_resolved({"bundle_dtm_constraint": True, "reference_dtm": str(far)}), points)
     near = flat_dtm(tmp_path / "near.tif", 0.0, centre_m=(2_500.0, 0.0), size_m=100.0)
     with pytest.raises(DtmError, match="heights under only 0 of 4 tie points"):
-        dtm_heights({"bundle_dtm_constraint": True, "reference_dtm": str(near)}, points)
-    with pytest.raises(OhrcError, match="bundle_dtm_sigma_m must be positive"):
-        dtm_heights({"bundle_dtm_constraint": True, "reference_dtm": str(near),
-                     "bundle_dtm_sigma_m": -1.0}, points)
+        dtm_heights(_resolved({"bundle_dtm_constraint": True, "reference_dtm": str(near)}), points)
+    with pytest.raises(OhrcError, match="bundle_dtm_sigma_m must be above 0 m, got -1"):
+        _resolved({"bundle_dtm_constraint": True, "reference_dtm": str(near),
+                   "bundle_dtm_sigma_m": -1.0})
 
 
 def test_the_constraint_needs_a_reference_dtm(spec, matched, tmp_path):

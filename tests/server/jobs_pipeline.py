@@ -24,6 +24,7 @@ import numpy as np
 
 from pipeline.errors import OhrcError
 from pipeline.image import OhrcImage
+from pipeline.parameters import Parameter, ParameterError, resolve
 from pipeline.pds4 import read_label
 from pipeline.stage import Stage, StageContext, run_stages
 from server.jobs.runner import JobPipeline
@@ -61,10 +62,10 @@ def smooth_stage(context: StageContext) -> dict[str, Any]:
     _record_run(context, "smooth")
     spec = context.spec
     chip = np.load(context.inputs["read"] / "chip.npy")
-    step = int(spec.get("band_rows") or 32)
+    step = spec["band_rows"]
     starts = list(range(0, chip.shape[0], step))
     stops = [min(start + step, chip.shape[0]) for start in starts]
-    delays = [float(spec.get("delay_s") or 0.0)] * len(starts)
+    delays = [spec["delay_s"]] * len(starts)
     if context.client is not None:
         tasks = context.client.map(_slow_band, [chip] * len(starts), starts, stops, delays,
                                    pure=False)
@@ -72,9 +73,9 @@ def smooth_stage(context: StageContext) -> dict[str, Any]:
         tasks = [functools.partial(_slow_band, chip, *args) for args in zip(starts, stops, delays)]
     results = []
     for index, task in enumerate(tasks):
-        if not spec.get("stubborn"):
+        if not spec["stubborn"]:
             context.check_cancelled()
-        if spec.get("fail_if_exists") and Path(spec["fail_if_exists"]).exists():
+        if spec["fail_if_exists"] and Path(spec["fail_if_exists"]).exists():
             raise OhrcError(f"band {index}: {spec['fail_if_exists']} exists (remove it)")
         results.append(task() if context.client is None else task.result())
         context.report((index + 1) / len(tasks))
@@ -89,28 +90,30 @@ def total_stage(context: StageContext) -> dict[str, Any]:
     return {"total": float(smoothed.sum())}
 
 
+SMOOTH_PARAMETERS = (
+    Parameter("band_rows", "integer", 32, "rows per band", minimum=1, maximum=4096),
+    Parameter("delay_s", "number", 0.0, "sleep per band", unit="s", minimum=0, maximum=600),
+    Parameter("fail_if_exists", "string", "", "fail while this file exists",
+              affects_output=False),
+    Parameter("stubborn", "boolean", False, "ignore cancellation", affects_output=False),
+)
 TEST_STAGES = (
     Stage("read", "10-read", ("left", "left_window"), read_stage),
-    Stage("smooth", "20-smooth", ("band_rows", "delay_s"), smooth_stage, needs=("read",)),
+    Stage("smooth", "20-smooth", (), smooth_stage, SMOOTH_PARAMETERS, needs=("read",)),
     Stage("total", "30-total", (), total_stage, needs=("smooth",)),
 )
-PARAMETERS = {"delay_s": (int, float), "fail_if_exists": str, "band_rows": int,
-              "stubborn": bool}
 
 
 def validate_test_spec(spec: dict[str, Any]) -> dict[str, Any]:
     """The spec, checked: the labels exist, the parameters are known and well typed."""
     unknown = sorted(set(spec) - {"left", "right", "left_window", "right_window",
-                                  "reference_dtm", *PARAMETERS})
+                                  "reference_dtm", *(p.name for p in SMOOTH_PARAMETERS)})
     if unknown:
-        raise OhrcError(f"unknown job parameter(s): {', '.join(unknown)}")
+        raise ParameterError(unknown[0], f"unknown job parameter(s): {', '.join(unknown)}")
     for name in ("left", "right"):
         if not Path(spec[name]).is_file():
-            raise OhrcError(f"{name}: no label at {spec[name]}")
-    for name, kind in PARAMETERS.items():
-        if name in spec and not isinstance(spec[name], kind):
-            raise OhrcError(f"{name} must be of type {kind}, got {spec[name]!r}")
-    return dict(spec)
+            raise ParameterError(name, f"{name}: no label at {spec[name]}")
+    return resolve(SMOOTH_PARAMETERS, spec)
 
 
 TEST_PIPELINE = JobPipeline(TEST_STAGES, validate_test_spec,

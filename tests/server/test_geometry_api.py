@@ -19,7 +19,7 @@ from browse_support import (_tiny_api, _tiny_catalog, _tiny_data_dir,  # noqa: F
 from browse_support import first_pair, products_by_time
 from pipeline.crop import propose_right_window
 from pipeline.product import Product, Window
-from pipeline.run import MATCHERS
+from pipeline.stereo import MATCHERS
 from server.app import create_app
 from server.estimate import BUNDLE_SECONDS, CHAIN_SECONDS, MATCHER_MPX_S, POINT_BYTES
 from server.ingest import ingest_paths

@@ -14,7 +14,6 @@ from live import screenshot
 from pipeline.run import STAGES
 
 JOB_TIMEOUT_MS = 150_000
-FAST_BUNDLE = '{"bundle_max_points": 100}'
 """Fewer bundle points: the job's bundle adjustment is its slowest stage."""
 
 
@@ -108,8 +107,9 @@ def test_draw_propose_submit_watch_download(live_server, page, tmp_path):
     assert _fields(page, "left") == window
 
     page.select_option("#last-stage", "grid")
-    page.fill("#extra-parameters", FAST_BUNDLE)
-    page.dispatch_event("#extra-parameters", "change")
+    page.click("#advanced-parameters summary")
+    page.fill("#param-bundle_max_points", "100")
+    page.dispatch_event("#param-bundle_max_points", "change")
     screenshot(page, "pair")
     page.click("#submit-job")
     page.wait_for_url("**/jobs.html?id=*", timeout=30_000)

@@ -4,7 +4,8 @@ import { detailMessage, queryString } from "../src/api/client";
 import { colorFootprints, rampColor } from "../src/catalog/coloring";
 import { pairQuery } from "../src/catalog/filters";
 import { shortId } from "../src/catalog/pairTable";
-import { extraParameters, stageRange } from "../src/pair/jobForm";
+import { stageRange } from "../src/pair/jobForm";
+import { defaultText, parameterValue, type ParameterSchema } from "../src/pair/parameterFields";
 import { mergeQuery } from "../src/state/url";
 import { bytes, duration } from "../src/ui/format";
 import type { FootprintProperties } from "../src/api/types";
@@ -66,11 +67,30 @@ describe("job form checks and formatting", () => {
     expect(() => stageRange(stages, "crop", "fill")).toThrow(/unknown stage fill: choose one of crop, match/);
   });
 
-  it("accepts other parameters as a JSON object only", () => {
-    expect(extraParameters(' {"min_ncc": 0.6} ')).toEqual({ min_ncc: 0.6 });
-    expect(extraParameters("")).toEqual({});
-    expect(() => extraParameters("[1]")).toThrow(/JSON object/);
-    expect(() => extraParameters("{min_ncc")).toThrow(/not JSON/);
+  it("reads parameter fields by their declarations", () => {
+    const radius: ParameterSchema = { type: "integer", title: "ncc_radius", description: "", default: 4,
+      minimum: 1, maximum: 15, "x-unit": "px", "x-advanced": true, "x-affects-output": true };
+    expect(parameterValue("ncc_radius", radius, " 7 ")).toBe(7);
+    expect(parameterValue("ncc_radius", radius, "")).toBeUndefined();
+    expect(() => parameterValue("ncc_radius", radius, "2.5")).toThrow(/whole number/);
+    expect(() => parameterValue("ncc_radius", radius, "0")).toThrow(/at least 1 px/);
+    expect(() => parameterValue("ncc_radius", radius, "99")).toThrow(/at most 15 px/);
+    const posting: ParameterSchema = { type: "number", title: "posting_m", description: "", default: null,
+      minimum: 0.01, "x-unit": "m", "x-advanced": false, "x-affects-output": true, "x-derived": "the coarser GSD" };
+    expect(parameterValue("posting_m", posting, "0.5")).toBe(0.5);
+    expect(() => parameterValue("posting_m", posting, "NaN")).toThrow(/must be a number/);
+    expect(defaultText(posting)).toBe("the coarser GSD");
+    const repass: ParameterSchema = { type: "boolean", title: "align_repass", description: "", default: false,
+      "x-advanced": true, "x-affects-output": true };
+    expect(parameterValue("align_repass", repass, "false")).toBe(false);
+    expect(parameterValue("align_repass", repass, "true")).toBe(true);
+    const matcher: ParameterSchema = { type: "string", title: "matcher", description: "", default: "ncc",
+      enum: ["ncc", "sgbm"], "x-advanced": false, "x-affects-output": true };
+    expect(() => parameterValue("matcher", matcher, "census")).toThrow(/one of ncc, sgbm/);
+    const transects: ParameterSchema = { type: ["object", "array"], title: "transects", description: "", default: null,
+      "x-advanced": true, "x-affects-output": true };
+    expect(parameterValue("transects", transects, '{"type": "LineString"}')).toEqual({ type: "LineString" });
+    expect(() => parameterValue("transects", transects, "{")).toThrow(/not JSON/);
   });
 
   it("formats sizes, durations and product ids", () => {

@@ -1,16 +1,13 @@
-// The job parameter form of the pair page: DEM posting, matcher, reference DTM, the stages to
-// run (listed by the server, GET /api/stages) and any other pipeline parameter as JSON. Its
-// values live in the URL (posting, matcher, dtm, first, last, params) and become the body of
-// POST /api/jobs.
+// The job form of the pair page: the reference DTM, the stages to run and every pipeline
+// parameter, each field generated from the parameter's declaration (GET /api/stages gives
+// each stage's parameters as JSON Schema; see parameterFields.ts). The main parameters are
+// shown, the advanced ones folded away by stage. Values live in the URL (dtm, first, last,
+// and each parameter under its own name) and become the body of POST /api/jobs.
 import { pipelineStages, type PipelineStage } from "../api/endpoints";
 import type { ReferenceDtm } from "../api/types";
 import { updateUrl, urlParams } from "../state/url";
 import { h, reporting } from "../ui/dom";
-
-export const MATCHERS = [
-  { value: "ncc", label: "NCC block matching" },
-  { value: "sgbm", label: "Semi-global (OpenCV SGBM)" },
-];
+import { defaultText, labelText, parameterValue, type ParameterSchema } from "./parameterFields";
 
 export interface JobChoices {
   parameters: Record<string, unknown>;
@@ -31,66 +28,60 @@ export function stageRange(stages: readonly string[], first: string, last: strin
   return i === j ? first : `${first}..${last}`;
 }
 
-/** Other parameters from their JSON text: an object, or an error naming what to fix. */
-export function extraParameters(text: string): Record<string, unknown> {
-  if (!text.trim()) return {};
-  let value: unknown;
-  try {
-    value = JSON.parse(text);
-  } catch (error) {
-    throw new Error(`other parameters are not JSON: ${(error as Error).message}`);
+type Control = HTMLInputElement | HTMLSelectElement | HTMLTextAreaElement;
+
+/** The control of one parameter: a choice list for enumerations and booleans (the first
+ * option, empty, keeps the default), a number field, a text field, or a JSON text area. */
+export function parameterControl(name: string, schema: ParameterSchema, value: string): Control {
+  const id = `param-${name}`;
+  const choices = schema.enum ?? (schema.type === "boolean" ? ["true", "false"] : null);
+  const common = { id, name, title: schema.description, "data-parameter": name };
+  if (choices) {
+    return h("select", common, h("option", { value: "" }, `default (${defaultText(schema)})`),
+      ...choices.map((choice) => h("option", { value: choice, selected: value === choice }, choice)));
   }
-  if (value === null || typeof value !== "object" || Array.isArray(value)) {
-    throw new Error('other parameters must be a JSON object, e.g. {"min_ncc": 0.6}');
+  if (Array.isArray(schema.type)) {
+    return h("textarea", { ...common, spellcheck: "false", placeholder: "GeoJSON" }, value);
   }
-  return value as Record<string, unknown>;
+  const numeric = schema.type === "number" || schema.type === "integer";
+  return h("input", {
+    ...common, type: numeric ? "number" : "text", value, placeholder: defaultText(schema),
+    min: schema.minimum ?? schema.exclusiveMinimum, max: schema.maximum,
+    step: schema.type === "integer" ? "1" : numeric ? "any" : undefined,
+  });
 }
 
 export class JobForm {
-  private readonly posting: HTMLInputElement;
-  private readonly matcher: HTMLSelectElement;
   private readonly dtm: HTMLSelectElement;
   private readonly first: HTMLSelectElement;
   private readonly last: HTMLSelectElement;
-  private readonly extra: HTMLTextAreaElement;
+  private readonly main: HTMLElement;
+  private readonly advanced: HTMLElement;
+  private readonly fields = new Map<string, { control: Control; schema: ParameterSchema }>();
   private stages: string[] = [];
 
-  /** Settles once the stage list has been shown (or its error reported). */
+  /** Settles once the stages and their parameters have been shown (or the error reported). */
   readonly loaded: Promise<unknown>;
 
-  constructor(container: HTMLElement, dtms: ReferenceDtm[], defaultPosting: number, changed: () => void) {
+  constructor(container: HTMLElement, dtms: ReferenceDtm[], private readonly defaultPosting: number,
+    private readonly changed: () => void) {
     const params = urlParams();
-    this.posting = h("input", { type: "number", id: "posting", min: "0.05", step: "0.05", value: params.get("posting") ?? "",
-      placeholder: defaultPosting.toFixed(2), "aria-describedby": "posting-hint" });
-    this.matcher = h("select", { id: "matcher" }, ...MATCHERS.map((m) => h("option", { value: m.value, selected: params.get("matcher") === m.value }, m.label)));
     this.dtm = h("select", { id: "reference-dtm" }, h("option", { value: "" }, "none"),
       ...dtms.map((d) => h("option", { value: d.id, selected: params.get("dtm") === String(d.id), title: d.path },
         `${d.path.split("/").pop()} (${d.resolution_x.toFixed(1)} m, ${(d.nodata_fraction * 100).toFixed(0)} % void)`)));
     this.first = h("select", { id: "first-stage" });
     this.last = h("select", { id: "last-stage" });
-    this.extra = h("textarea", { id: "extra-parameters", spellcheck: "false", placeholder: '{"min_ncc": 0.6}' }, params.get("params") ?? "");
-    const field = (label: string, control: HTMLElement) => h("div", { class: "field" }, h("label", { for: control.id }, label), control);
-    container.append(
-      h("div", { class: "form-grid" },
-        field("DEM posting (m)", this.posting),
-        field("Matcher", this.matcher),
-        field("Reference DTM", this.dtm),
-        field("First stage", this.first),
-        field("Last stage", this.last)),
-      h("p", { class: "note", id: "posting-hint" }, `Empty posting: the pair's expected posting, ${defaultPosting.toFixed(2)} m.`),
-      field("Other pipeline parameters (JSON object)", this.extra),
-    );
-    const save = () => {
-      updateUrl({ posting: this.posting.value, matcher: this.matcher.value === "ncc" ? null : this.matcher.value,
-        dtm: this.dtm.value, first: this.first.value === this.stages[0] ? null : this.first.value,
-        last: this.last.value === this.stages[this.stages.length - 1] ? null : this.last.value, params: this.extra.value.trim() });
-      changed();
-    };
-    for (const control of [this.posting, this.matcher, this.dtm, this.first, this.last, this.extra]) control.addEventListener("change", save);
+    this.main = h("div", { class: "form-grid", id: "main-parameters" },
+      field("Reference DTM", this.dtm), field("First stage", this.first), field("Last stage", this.last));
+    this.advanced = h("details", { id: "advanced-parameters" }, h("summary", {}, "Advanced parameters"));
+    container.append(this.main,
+      h("p", { class: "note", id: "posting-hint" }, `Empty fields keep their defaults; an empty posting is the pair's expected posting, ${defaultPosting.toFixed(2)} m.`),
+      this.advanced);
+    for (const control of [this.dtm, this.first, this.last]) control.addEventListener("change", () => this.save());
     this.loaded = reporting("Pipeline stages", async () => this.showStages(await pipelineStages()));
   }
 
-  /** Fill the first and last stage choices (the URL's, else the whole pipeline). */
+  /** Fill the stage choices (the URL's, else the whole pipeline) and one field per parameter. */
   private showStages(stages: PipelineStage[]): void {
     const params = urlParams();
     this.stages = stages.map((stage) => stage.name);
@@ -98,6 +89,30 @@ export class JobForm {
       h("option", { value: stage.name, selected: chosen === stage.name, title: stage.description }, stage.name));
     this.first.replaceChildren(...options(params.get("first") ?? this.stages[0]));
     this.last.replaceChildren(...options(params.get("last") ?? this.stages[this.stages.length - 1]));
+    for (const stage of stages) {
+      const advanced: HTMLElement[] = [];
+      for (const [name, schema] of Object.entries(stage.parameters.properties)) {
+        if (this.fields.has(name)) continue;  // one field per parameter, at its first stage
+        const control = parameterControl(name, schema, params.get(name) ?? "");
+        if (name === "posting_m") control.setAttribute("placeholder", this.defaultPosting.toFixed(2));
+        control.addEventListener("change", () => this.save());
+        this.fields.set(name, { control, schema });
+        const row = field(labelText(name, schema), control, schema.description);
+        if (schema["x-advanced"]) advanced.push(row);
+        else this.main.append(row);
+      }
+      if (advanced.length) {
+        this.advanced.append(h("fieldset", { "data-stage": stage.name }, h("legend", {}, stage.name), ...advanced));
+      }
+    }
+  }
+
+  private save(): void {
+    const parameters = Object.fromEntries([...this.fields].map(([name, { control }]) => [name, control.value.trim()]));
+    updateUrl({ ...parameters, dtm: this.dtm.value,
+      first: this.first.value === this.stages[0] ? null : this.first.value,
+      last: this.last.value === this.stages[this.stages.length - 1] ? null : this.last.value });
+    this.changed();
   }
 
   /** The chosen stage range: undefined for the whole pipeline, also before the list has come
@@ -109,20 +124,24 @@ export class JobForm {
     throw new Error("the pipeline's stages have not arrived yet (GET /api/stages): wait a moment, or reload the page");
   }
 
-  /** The form's choices; throws an Error naming the field to fix. */
+  /** The form's choices: every parameter given a value; throws an Error naming the field. */
   choices(): JobChoices {
-    const parameters = extraParameters(this.extra.value);
-    const text = this.posting.value.trim();
-    const posting = text === "" ? undefined : Number(text);
-    if (posting !== undefined && !(posting > 0)) throw new Error("the DEM posting must be a positive number of metres");
-    if (posting !== undefined) parameters.posting_m = posting;
-    if (this.matcher.value !== "ncc") parameters.matcher = this.matcher.value;
+    const parameters: Record<string, unknown> = {};
+    for (const [name, { control, schema }] of this.fields) {
+      const value = parameterValue(name, schema, control.value);
+      if (value !== undefined) parameters[name] = value;
+    }
+    const matcherSchema = this.fields.get("matcher")?.schema;
     return {
       parameters,
-      posting_m: posting,
-      matcher: this.matcher.value,
+      posting_m: parameters.posting_m as number | undefined,
+      matcher: (parameters.matcher ?? matcherSchema?.default ?? "ncc") as string,
       reference_dtm: this.dtm.value ? Number(this.dtm.value) : undefined,
       stages: this.stageChoice(),
     };
   }
+}
+
+function field(label: string, control: HTMLElement, hint?: string): HTMLElement {
+  return h("div", { class: "field" }, h("label", { for: control.id, title: hint }, label), control);
 }

@@ -1,0 +1,51 @@
+"""SIFT tie points on a pair related by a known shift, their balance over the grid, and the
+refusal of textureless chips."""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from scipy.ndimage import gaussian_filter
+
+from pipeline.errors import OhrcError
+from pipeline.match import GRID, tie_points
+
+SHIFT = (7.3, -3.1)  # right = left moved by (x, y) pixels
+
+
+@pytest.fixture(scope="module")
+def pair() -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(11)
+    texture = gaussian_filter(rng.normal(size=(512, 512)), 2.0)
+    left = ((texture - texture.min()) / np.ptp(texture)).astype(np.float32)
+    move = np.float32([[1, 0, SHIFT[0]], [0, 1, SHIFT[1]]])
+    right = cv2.warpAffine(left, move, (512, 512), flags=cv2.INTER_CUBIC,
+                           borderMode=cv2.BORDER_REFLECT)
+    return left, right
+
+
+def test_tie_points_follow_the_shift(pair):
+    left_xy, right_xy, counts = tie_points(*pair, per_cell=8)
+    offsets = right_xy - left_xy
+    assert len(left_xy) >= 200 and counts["ransac"] >= len(left_xy)
+    assert np.median(offsets, axis=0) == pytest.approx(SHIFT, abs=0.05)
+    assert np.percentile(np.linalg.norm(offsets - SHIFT, axis=1), 95) < 0.5
+
+
+def test_tie_points_are_balanced_over_the_grid(pair):
+    left_xy, _, _ = tie_points(*pair, per_cell=3)
+    cells = (np.minimum((left_xy[:, 1] * GRID / 512).astype(int), GRID - 1) * GRID
+             + np.minimum((left_xy[:, 0] * GRID / 512).astype(int), GRID - 1))
+    per_cell = np.bincount(cells, minlength=GRID * GRID)
+    assert per_cell.max() <= 3 and (per_cell > 0).sum() >= GRID * GRID - 2
+
+
+def test_the_same_tie_points_every_run(pair):
+    first, second = tie_points(*pair, per_cell=4), tie_points(*pair, per_cell=4)
+    assert np.array_equal(first[0], second[0]) and np.array_equal(first[1], second[1])
+
+
+def test_textureless_chips_are_refused_with_advice():
+    flat = np.full((256, 256), 0.5, np.float32)
+    with pytest.raises(OhrcError, match="tie points after the ratio test .* textureless"):
+        tie_points(flat, flat, per_cell=4)
