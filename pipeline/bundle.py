@@ -35,7 +35,8 @@ from pipeline.constants import MOON_RADIUS_M
 from pipeline.errors import DtmError, GeometryError, OhrcError
 from pipeline.fileio import write_json
 from pipeline.geodesy import xyz_to_lonlat
-from pipeline.product import Product
+from pipeline.parameters import Parameter
+from pipeline.product import open_side
 from pipeline.stage import StageContext
 from pipeline.triangulation import midpoint
 
@@ -57,15 +58,25 @@ DTM_SIGMA_M = 2.0
 """Default standard deviation of the tie points' heights about the reference DTM (m)."""
 DTM_MARGIN_M = 3000.0
 """How far beyond the tie points (m, for geolocation errors) the DTM window reaches."""
+PARAMETERS = (
+    Parameter("bundle_drift", "boolean", False, "solve a linear drift in time of each "
+              "image's position and rotation corrections"),
+    Parameter("bundle_max_points", "integer", MAX_POINTS, "tie points used by the bundle "
+              "adjustment, evenly spread", minimum=8, maximum=100000),
+    Parameter("bundle_dtm_constraint", "boolean", False, "hold the tie points' heights to "
+              "the reference DTM (needs reference_dtm)"),
+    Parameter("bundle_dtm_sigma_m", "number", DTM_SIGMA_M, "standard deviation of the tie "
+              "points' heights about the reference DTM", unit="m", above=0, maximum=1000),
+)
 
 
 def run(context: StageContext) -> dict:
     spec = context.spec
-    cameras = [Product.open(spec[name]).camera for name in ("left", "right")]
+    cameras = [open_side(spec, name).camera for name in ("left", "right")]
     ties = np.load(context.inputs["match"] / "tiepoints.npz")
-    subset = _even_subset(ties["left"], int(spec.get("bundle_max_points", MAX_POINTS)))
+    subset = _even_subset(ties["left"], spec["bundle_max_points"])
     observations = [ties["left"][subset], ties["right"][subset]]
-    drift = bool(spec.get("bundle_drift", False))
+    drift = spec["bundle_drift"]
     points = initial_points(cameras, observations)
     before = reprojection_errors(cameras, points, observations)
     heights = dtm_heights(spec, points)
@@ -98,7 +109,7 @@ def run(context: StageContext) -> dict:
 def adjusted_cameras(bundle_dir: Path, spec: dict) -> list[LinescanCamera]:
     """The two cameras with the bundle stage's adjustments applied."""
     vectors = json.loads((bundle_dir / "adjustments.json").read_text())
-    return [Product.open(spec[name]).camera.with_adjustment(Adjustment.from_vector(vectors[name]))
+    return [open_side(spec, name).camera.with_adjustment(Adjustment.from_vector(vectors[name]))
             for name in ("left", "right")]
 
 
@@ -222,9 +233,7 @@ def dtm_heights(spec: dict, points: np.ndarray) -> DtmHeights | None:
         return None
     if not spec.get("reference_dtm"):
         raise OhrcError("bundle_dtm_constraint needs a reference_dtm in the job spec")
-    sigma = float(spec.get("bundle_dtm_sigma_m") or DTM_SIGMA_M)
-    if not sigma > 0:
-        raise OhrcError(f"bundle_dtm_sigma_m must be positive, got {sigma}")
+    sigma = spec["bundle_dtm_sigma_m"]
     surface = dtm_window(spec["reference_dtm"], points, DTM_MARGIN_M)
     used = np.isfinite(surface.height_at_xyz(points))
     if used.sum() < 3:

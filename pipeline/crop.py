@@ -18,8 +18,9 @@ from shapely.geometry import Polygon
 
 from pipeline.errors import OhrcError
 from pipeline.fileio import atomic_path
+from pipeline.parameters import Parameter
 from pipeline.geodesy import enu_basis, xyz_to_lonlat
-from pipeline.product import Product, Window
+from pipeline.product import Product, Window, open_side
 from pipeline.stage import StageContext, read_done
 
 log = logging.getLogger("ohrc.pipeline")
@@ -27,6 +28,14 @@ log = logging.getLogger("ohrc.pipeline")
 COARSE_SIZE_PX = 256
 """Side of the downsampled left chip matched in the right image to refine a proposal."""
 MIN_REFINE_SCORE = 0.3
+PARAMETERS = (
+    Parameter("ground_height_m", "number", None, "height at which the crop windows are "
+              "projected to the ground", unit="m", minimum=-20000, maximum=20000,
+              derived="the reference DTM's median height, else 0"),
+    Parameter("geolocation_tolerance_m", "number", 3000.0, "how far the supplied cameras may "
+              "misplace the images: the right window's search and the overlap check reach "
+              "this far", unit="m", minimum=0, maximum=100000),
+)
 
 
 @dataclass(frozen=True)
@@ -40,20 +49,20 @@ class Proposal:
 
 def run(context: StageContext) -> dict:
     spec = context.spec
-    left, right = Product.open(spec["left"]), Product.open(spec["right"])
+    left, right = open_side(spec, "left"), open_side(spec, "right")
     left_window = Window.of(spec["left_window"], "left_window")
     left_window.check_inside(left.label.lines, left.label.samples, "left_window")
     height = ground_height(spec)
     proposal = None
     if spec.get("right_window") is None:
         proposal = propose_right_window(left, right, left_window, height,
-                                        float(spec.get("geolocation_tolerance_m", 3000.0)))
+                                        spec["geolocation_tolerance_m"])
         right_window = proposal.window
     else:
         right_window = Window.of(spec["right_window"], "right_window")
         right_window.check_inside(right.label.lines, right.label.samples, "right_window")
     check_ground_overlap(left, left_window, right, right_window, height,
-                         float(spec.get("geolocation_tolerance_m", 3000.0)))
+                         spec["geolocation_tolerance_m"])
     context.report(0.5)
     stats = {}
     for name, product, window in (("left", left, left_window), ("right", right, right_window)):

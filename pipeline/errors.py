@@ -26,3 +26,7 @@ class DtmError(OhrcError):
 
 class GeometryError(OhrcError):
     """A geometric computation has no answer: a ray misses the Moon, a point is not seen."""
+
+
+class AncillaryError(OhrcError):
+    """An ancillary file of a download (the geometry lattice, ...) is malformed."""

@@ -65,15 +65,16 @@ class Window:
 
 @dataclass(frozen=True)
 class Product:
-    """A product ready for processing: the label and the camera from the ISD beside it."""
+    """A product ready for processing: the label and the camera of its ISD (the one beside
+    the label unless another is named)."""
 
     label: ProductLabel
     camera: LinescanCamera
 
     @classmethod
-    def open(cls, label_path: str | Path) -> "Product":
+    def open(cls, label_path: str | Path, isd_path: str | Path | None = None) -> "Product":
         label = read_label(label_path)
-        isd_path = find_isd(label)
+        isd_path = isd_path or find_isd(label)
         if isd_path is None:
             raise CameraError(f"{label.label_path}: no camera file beside the label "
                               f"({label.product_id}.json or {label.product_id}_isd.json)")
@@ -85,3 +86,10 @@ class Product:
         """The window's pixels (height, width), in the label's data type."""
         with OhrcImage.open(self.label) as image:
             return image.read_window(window.x, window.y, window.width, window.height)
+
+
+def open_side(spec: dict, side: str) -> Product:
+    """The product of a job spec's ``side`` ("left" or "right"): the label ``spec[side]``
+    names, with the ISD ``spec["<side>_camera"]`` names (a camera built at ingest) or else
+    the one beside the label."""
+    return Product.open(spec[side], spec.get(f"{side}_camera"))

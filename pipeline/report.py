@@ -31,7 +31,7 @@ from rasterio.transform import array_bounds
 from pipeline.errors import OhrcError
 from pipeline.fileio import atomic_output
 from pipeline.pairs import View, find_pairs
-from pipeline.product import Product
+from pipeline.product import open_side
 from pipeline.raster import read_dem, resample_onto, hillshade
 from pipeline.run import STAGES
 from pipeline.stage import read_done
@@ -52,7 +52,7 @@ def pair_geometry(spec: dict[str, Any]) -> dict[str, Any]:
     labels and the cameras beside them; a ``note`` instead when they cannot be read."""
     try:
         views = [View.from_label(p.label, p.camera)
-                 for p in (Product.open(spec["left"]), Product.open(spec["right"]))]
+                 for p in (open_side(spec, "left"), open_side(spec, "right"))]
         records = find_pairs(views).records()
     except (OhrcError, OSError, KeyError) as exc:
         return {"note": f"pair geometry unavailable: {exc}"}

@@ -1,8 +1,9 @@
 """The stereo pipeline: its stages in order, and the job spec they read (DESIGN 6, 10).
 
 The spec is a plain dictionary, saved as ``job.json`` in the job folder:
-``left``, ``right`` (PDS4 label paths, each with its ISD beside it), ``left_window`` and
-optionally ``right_window`` (<x, y, width, height> full-image pixels; proposed when
+``left``, ``right`` (PDS4 label paths, each with its ISD beside it unless ``left_camera``,
+``right_camera`` name another: a camera built at ingest), ``left_window`` and optionally
+``right_window`` (<x, y, width, height> full-image pixels; proposed when
 absent), and optional parameters (see ``PARAMETERS``).
 """
 from __future__ import annotations
@@ -15,83 +16,67 @@ from pipeline import (align, bundle, crop, fill, grid, match, mosaic, offset, st
                       triangulate, validate)
 from pipeline.errors import OhrcError
 from pipeline.fileio import existing_file
-from pipeline.stage import Progress, Stage, run_stages
+from pipeline.parameters import Parameter, ParameterError, resolve
+from pipeline.stage import Progress, Stage, declared, run_stages, stage_range
 
-WINDOWS = ("left", "right", "left_window", "right_window", "ground_height_m",
-           "geolocation_tolerance_m", "reference_dtm")
+CAMERAS = ("left_camera", "right_camera")
+"""Spec entries naming ISDs that are not beside the labels (``pipeline.product.open_side``)."""
+PRODUCTS = ("left", "right", *CAMERAS, "left_window", "right_window", "reference_dtm")
+"""Spec entries that name the inputs: products (label paths, ISDs), crop windows, the DTM."""
 
 STAGES = [
-    Stage("crop", "10-crop", WINDOWS, crop.run),
-    Stage("match", "20-match", ("max_tie_points",), match.run, needs=("crop",)),
-    Stage("bundle", "30-bundle", ("left", "right", "bundle_drift", "bundle_max_points",
-                                  "bundle_dtm_constraint", "bundle_dtm_sigma_m",
-                                  "reference_dtm"), bundle.run, needs=("match",)),
-    Stage("stereo", "40-stereo", ("matcher", "ncc_radius", "min_ncc", "disparity_margin_px",
-                                  "speckle_px", "shadow_fraction"),
-          stereo.run, needs=("crop", "bundle")),
-    Stage("triangulate", "50-triangulate", ("left", "right"), triangulate.run,
+    Stage("crop", "10-crop", PRODUCTS, crop.run, crop.PARAMETERS),
+    Stage("match", "20-match", (), match.run, match.PARAMETERS, needs=("crop",)),
+    Stage("bundle", "30-bundle", ("left", "right", *CAMERAS, "reference_dtm"), bundle.run,
+          bundle.PARAMETERS, needs=("match",)),
+    Stage("stereo", "40-stereo", (), stereo.run, stereo.PARAMETERS, needs=("crop", "bundle")),
+    Stage("triangulate", "50-triangulate", ("left", "right", *CAMERAS), triangulate.run,
           needs=("crop", "bundle", "stereo")),
-    Stage("grid", "60-grid", ("posting_m", "search_radius_m"), grid.run,
-          needs=("triangulate",)),
-    Stage("align", "70-align", ("reference_dtm", "align_search_m", "align_repass",
-                                "repass_search_radius_m"), align.run,
+    Stage("grid", "60-grid", (), grid.run, grid.PARAMETERS, needs=("triangulate",)),
+    Stage("align", "70-align", ("reference_dtm",), align.run, align.PARAMETERS,
           needs=("grid", "triangulate"), uses=("stereo", "crop", "bundle")),
-    Stage("offset", "75-offset", ("reference_dtm", "transects"), offset.run, needs=("align",)),
+    Stage("offset", "75-offset", ("reference_dtm",), offset.run, offset.PARAMETERS,
+          needs=("align",)),
     Stage("fill", "80-fill", ("reference_dtm",), fill.run, needs=("offset",)),
-    Stage("mosaic", "90-mosaic", ("reference_dtm", "blend_px"), mosaic.run, needs=("offset",)),
-    Stage("validate", "95-validate", ("reference_dtm", "transects"), validate.run,
+    Stage("mosaic", "90-mosaic", ("reference_dtm",), mosaic.run, mosaic.PARAMETERS,
+          needs=("offset",)),
+    Stage("validate", "95-validate", ("reference_dtm",), validate.run, (offset.TRANSECTS,),
           needs=("offset", "grid", "fill"), uses=("crop", "bundle")),
 ]
 
-PARAMETERS: dict[str, type | tuple[type, ...]] = {
-    "ground_height_m": (int, float), "geolocation_tolerance_m": (int, float),
-    "reference_dtm": str,
-    "max_tie_points": int, "bundle_drift": bool, "bundle_max_points": int, "stages": str,
-    "bundle_dtm_constraint": bool, "bundle_dtm_sigma_m": (int, float),
-    "matcher": str, "ncc_radius": int, "min_ncc": (int, float), "disparity_margin_px": int,
-    "speckle_px": int, "shadow_fraction": (int, float),
-    "posting_m": (int, float), "search_radius_m": (int, float),
-    "align_search_m": (int, float), "align_repass": bool,
-    "repass_search_radius_m": (int, float), "transects": (dict, list), "blend_px": int,
-}
-"""Optional spec entries and their types."""
+STAGE_RANGE = Parameter("stages", "string", None, "the stages to run, FIRST..LAST or one name",
+                        affects_output=False, advanced=False, derived="every stage")
+PARAMETERS = [*declared(STAGES), STAGE_RANGE]
+"""Every job parameter of the stereo pipeline, in stage order."""
 REQUIRED = ("left", "right", "left_window")
-MATCHERS = ("ncc", "sgbm")
 
 
 def validate_spec(spec: dict[str, Any]) -> dict[str, Any]:
-    """A copy of the spec with paths made absolute; raise OhrcError naming a bad field."""
-    known = set(REQUIRED) | {"right_window"} | set(PARAMETERS)
+    """The spec resolved: paths made absolute, every parameter checked or set to its
+    default; ParameterError naming the field at fault."""
+    known = {*PRODUCTS, *(p.name for p in PARAMETERS)}
     unknown = sorted(set(spec) - known)
     if unknown:
-        raise OhrcError(f"unknown job parameter(s): {', '.join(unknown)}")
+        raise ParameterError(unknown[0], f"unknown job parameter(s): {', '.join(unknown)}")
     for name in REQUIRED:
         if spec.get(name) is None:
-            raise OhrcError(f"{name} is required")
+            raise ParameterError(name, f"{name} is required")
     out = dict(spec)
-    for name in ("left", "right", "reference_dtm"):
-        if out.get(name) is None:
-            continue
-        out[name] = existing_file(out[name], name)
-    for name, kind in PARAMETERS.items():
-        value = out.get(name)
-        if value is not None and (not isinstance(value, kind) or isinstance(value, bool)
-                                  and kind is not bool):
-            raise OhrcError(f"{name} must be {_type_name(kind)}, got {value!r}")
-    if out.get("matcher") not in (None, *MATCHERS):
-        raise OhrcError(f"matcher must be one of {', '.join(MATCHERS)}, got {out['matcher']!r}")
-    crop.Window.of(out["left_window"], "left_window")
-    if out.get("right_window") is not None:
-        crop.Window.of(out["right_window"], "right_window")
+    try:
+        for name in ("left", "right", *CAMERAS, "reference_dtm"):
+            if out.get(name) is not None:
+                out[name] = existing_file(out[name], name)
+        for name in ("left_window", "right_window"):
+            if out.get(name) is not None:
+                crop.Window.of(out[name], name)
+    except OhrcError as exc:
+        raise ParameterError(name, str(exc)) from None
+    out = resolve(PARAMETERS, out)
+    try:
+        stage_range(STAGES, out["stages"])
+    except OhrcError as exc:
+        raise ParameterError("stages", str(exc)) from None
     return out
-
-
-def _type_name(kind) -> str:
-    kinds = kind if isinstance(kind, tuple) else (kind,)
-    if float in kinds:
-        return "a number"
-    return {int: "a whole number", bool: "true or false", str: "text",
-            dict: "a GeoJSON object or a list of them"}[kinds[0]]
 
 
 def run_pipeline(spec: dict[str, Any], job_dir: Path, *, selection: str | None = None,

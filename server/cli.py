@@ -62,8 +62,14 @@ def build_parser() -> argparse.ArgumentParser:
     serve.set_defaults(command=cmd_serve)
 
     ingest = commands.add_parser("ingest", help="add archive files and folders to the catalog")
-    ingest.add_argument("paths", nargs="+", metavar="PATH", help="file or folder (recursive)")
+    ingest.add_argument("paths", nargs="+", metavar="PATH",
+                        help="file, folder (recursive) or a download's zip (unpacked into the "
+                             "first archive root, else <data dir>/archive)")
     ingest.add_argument("--data-dir", help="data directory (default $OHRC_DATA_DIR or ./data)")
+    ingest.add_argument("--kernels", metavar="DIR",
+                        help="SPICE kernels (a folder in any layout or a .tm meta-kernel) to "
+                             "build the cameras of products without an ISD (default "
+                             "$OHRC_KERNELS; without them, from each product's .oat file)")
     ingest.add_argument("--json", action="store_true", help="print the report as JSON")
     ingest.set_defaults(command=cmd_ingest)
 
@@ -105,22 +111,28 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
     return replace(settings, **{k: v for k, v in overrides.items() if v is not None})
 
 
-def run_ingest(settings: Settings, paths: Sequence[str | Path],
-               roots: Sequence[Path]) -> IngestReport:
-    """Migrate the catalog database and ingest ``paths`` into it; a catalog with products
-    but no pair table yet (made before pairs were ranked) gets its pairs built; a path
-    outside ``roots`` raises PathRefused."""
+def run_ingest(settings: Settings, paths: Sequence[str | Path], roots: Sequence[Path],
+               kernels: str | Path | None = None) -> IngestReport:
+    """Migrate the catalog database and ingest ``paths`` into it, building missing cameras
+    from ``kernels`` (default: the settings' kernels) or the products' ``.oat`` files and
+    unpacking zips into the settings' unpack root (progress on stderr); a catalog with
+    products but no pair table yet (made before pairs were ranked) gets its pairs built; a
+    path outside ``roots`` raises PathRefused, a folder without kernels CameraError."""
     from server.browse import browse_folder
     from server.ingest import ingest_paths
     from server.pairs import count_pairs, rebuild_pairs
+    from server.product_camera import CameraBuilder
 
     settings.data_dir.mkdir(parents=True, exist_ok=True)
+    cameras = CameraBuilder.open(settings.data_dir, kernels or settings.kernels)
     upgrade_to_head(settings.database_url)
     engine = make_engine(settings.database_url)
     try:
         with make_sessionmaker(engine)() as session:
             report = ingest_paths(session, paths, roots,
-                                  browse_dir=browse_folder(settings.data_dir))
+                                  browse_dir=browse_folder(settings.data_dir),
+                                  cameras=cameras, unpack_root=settings.unpack_root,
+                                  progress=_progress)
             if count_pairs(session).pairs == 0 and session.scalar(
                     select(func.count()).select_from(Product)) > 1:
                 rebuild_pairs(session)
@@ -145,7 +157,7 @@ def cmd_ingest(args: argparse.Namespace) -> int:
     """``ohrc ingest PATH...``: the given paths become archive roots for this call."""
     settings = settings_from_args(args)
     roots = (*settings.allowed_roots, *(Path(p).resolve() for p in args.paths))
-    report = run_ingest(settings, args.paths, roots)
+    report = run_ingest(settings, args.paths, roots, args.kernels)
     if args.json:
         from server.schemas import IngestReportOut  # imports the pipeline's stages
 

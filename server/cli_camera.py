@@ -13,6 +13,10 @@ from typing import Any
 from server.settings import Settings
 
 
+ADVICE = ("Give the mission's SPICE kernels (--kernels DIR or OHRC_KERNELS) or the product's "
+          ".oat orbit and attitude file (--oat FILE)")
+
+
 def add_camera_command(commands: argparse._SubParsersAction,
                        settings_from_args: Callable[[argparse.Namespace], Settings]) -> None:
     """Add ``ohrc camera`` to the subcommands (docs/cameras.md)."""
@@ -60,7 +64,7 @@ def cmd_camera(args: argparse.Namespace, settings: Settings) -> int:
             rows.append({"label": name, "product_id": label.product_id, "status": "ok",
                          "source": camera.source, "isd": str(path), "report": camera.report})
         except OhrcError as exc:
-            rows.append({"label": name, "status": "error", "message": str(exc)})
+            rows.append({"label": name, "status": "error", "message": f"{exc}. {ADVICE}"})
     print(json.dumps(rows, indent=2) if args.json else _table(rows))
     failed = sum(row["status"] != "ok" for row in rows)
     if failed:

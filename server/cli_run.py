@@ -37,8 +37,8 @@ def cmd_run(args: argparse.Namespace, settings: Settings) -> int:
     """Run the selected stages into the --out job folder, once its disk is checked."""
     from pipeline.run import run_pipeline  # every stage: open3d, OpenCV... (seconds)
 
-    spec = {"left": resolve_product(args.left, settings),
-            "right": resolve_product(args.right, settings),
+    spec = {**product_entries(args.left, "left", settings),
+            **product_entries(args.right, "right", settings),
             "left_window": args.left_window, "right_window": args.right_window,
             "reference_dtm": args.reference_dtm, "posting_m": args.posting}
     spec = {key: value for key, value in spec.items() if value is not None}
@@ -67,20 +67,26 @@ def check_disk(spec: dict, out: Path, reserve: int) -> None:
         raise
 
 
-def resolve_product(text: str, settings: Settings) -> str:
-    """A label path as given, or the catalogued label of a product id."""
+def product_entries(text: str, side: str, settings: Settings) -> dict[str, str]:
+    """The spec entries of one side ("left" or "right"): a label path as given, or the
+    catalogued label of a product id with the ISD of a camera built at ingest
+    (``<side>_camera``)."""
     if Path(text).is_file():
-        return text
+        return {side: text}
     upgrade_to_head(settings.database_url)
     engine = make_engine(settings.database_url)
     try:
         with make_sessionmaker(engine)() as session:
             product = session.get(Product, text)
+            if product is None:
+                raise FileNotFoundError(f"{text}: neither a label file nor a catalogued "
+                                        "product id")
+            entries = {side: product.label_path}
+            if product.camera is not None and product.camera.built_isd:
+                entries[f"{side}_camera"] = product.camera.built_isd
+            return entries
     finally:
         engine.dispose()
-    if product is None:
-        raise FileNotFoundError(f"{text}: neither a label file nor a catalogued product id")
-    return product.label_path
 
 
 def _progress(stage: str, fraction: float, overall: float) -> None:

@@ -3,14 +3,25 @@
 What is read:
 
 - ``*.xml`` and ``*.lbl`` are labels (``pipeline.pds4.read_label``). Only PDS4 products are
-  catalogued; an ISIS cube label is reported as skipped.
+  catalogued; an ISIS cube label is reported as skipped. The labels of a download's
+  geometry and browse products (``pipeline.download.is_ancillary_label``) are not read.
+- A product's ancillary files in a download (``pipeline.download.find_ancillary``: its
+  ``.oat`` and ``.oath``, its longitude/latitude lattice, its browse image) are recorded
+  with it.
 - A product's camera is ``<id>.json`` or ``<id>_isd.json`` next to its label. A camera that
   fails to load or belongs to another image is an error line for the camera file, while the
-  product is still catalogued, with camera status ``invalid: <reason>``.
+  product is still catalogued, with camera status ``invalid: <reason>``. A product without
+  one gets a camera built from SPICE kernels or its ``.oat`` file when ingest is given a
+  ``server.product_camera.CameraBuilder``; one that gets none is catalogued with camera
+  source ``label``, its label's report line saying why and how to give it one. A valid
+  camera is checked against the download's lattice (``server.product_camera``).
 - A product's image (the IMG its label names) may be missing: the product is catalogued with
   image status "image missing". An image that disagrees with its label is an error and the
   product is not catalogued (nor changed, if it already was).
 - ``*.tif`` / ``*.tiff`` are reference DTMs (``pipeline.dtm.read_dtm_info``).
+- A ``*.zip`` named on its own is a download: it is unpacked into the archive root given
+  (``server.unpack``, MD5s checked, unsafe entries refused) and the folder is ingested; a
+  refused zip is an error line of kind "archive". Zips inside folders are not unpacked.
 - Other files are ignored, unless named on their own.
 
 A product added or updated gets its stereo pairs with its spatial neighbours recomputed
@@ -21,33 +32,41 @@ a pyramid that cannot be built is an error line, the product stays catalogued.
 
 Each product or DTM is one transaction, together with its report lines stored as ingestion
 events; a bad file changes nothing else. Re-ingesting reports "unchanged" when the label and
-camera have the same path and SHA-256 and the image the same path, size and mtime (DTMs: size
-and mtime; images and DTMs are too large to hash at every scan).
+the ISD beside it have the same path and SHA-256, the image the same path, size and mtime,
+the ancillary files the same paths, and a built camera (or its absence) is current
+(``server.product_camera.camera_is_current``) (DTMs: size and mtime; images and DTMs are too
+large to hash at every scan).
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field, fields
+from functools import partial
 from pathlib import Path
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from pipeline.camera import check_isd_matches_label, find_isd, load_isd
+from pipeline.camera import find_isd
+from pipeline.download import find_ancillary, is_ancillary_label
 from pipeline.dtm import read_dtm_info
 from pipeline.geodesy import lonlat_bbox
-from pipeline.errors import CameraError, ImageError, OhrcError
+from pipeline.errors import ImageError, OhrcError
 from pipeline.image import OhrcImage
 from pipeline.label import Corner, ProductLabel
 from pipeline.pds4 import read_label
 from server.browse import ensure_pyramid
+from server.checks import NO_CAMERA_FILE, camera_advice
 from server.models import Camera, IngestionEvent, Product, ReferenceDtm, utc_now
 from server.pairs import update_pairs_for
 from server.paths import PathRefused, is_inside, resolve_inside
+from server.product_camera import (
+    CameraBuilder, camera_is_current, camera_summary, catalogue_camera)
+from server.stamps import FileStamp
+from server.unpack import Progress, ZipRefused, is_zip, unpack_download
 
 log = logging.getLogger(__name__)
 
@@ -64,8 +83,8 @@ _LABEL_COLUMNS = tuple(
 
 @dataclass(frozen=True)
 class ReportLine:
-    """The outcome for one file: kind "label", "image", "camera", "dtm" or "file"; status
-    "added", "updated", "unchanged", "skipped" or "error"."""
+    """The outcome for one file: kind "label", "image", "camera", "dtm", "archive" (a zip)
+    or "file"; status "added", "updated", "unchanged", "skipped" or "error"."""
 
     path: str
     kind: str
@@ -96,23 +115,10 @@ IngestPathError = PathRefused
 
 
 @dataclass(frozen=True)
-class FileStamp:
-    """Size (bytes), modification time (ns) and, for small files, SHA-256 of a file."""
-
-    size: int
-    mtime_ns: int
-    sha256: str | None = None
-
-    @classmethod
-    def of(cls, path: Path, hash_content: bool) -> FileStamp:
-        stat = path.stat()
-        digest = hashlib.sha256(path.read_bytes()).hexdigest() if hash_content else None
-        return cls(stat.st_size, stat.st_mtime_ns, digest)
-
-
-@dataclass(frozen=True)
 class ProductFiles:
-    """The files of one product as found on disk; ``image`` is None when it is missing."""
+    """The files of one product as found on disk; ``image`` is None when it is missing, the
+    ISD is the one beside the label, ``ancillary`` its download's files by kind
+    (``pipeline.download.ANCILLARY_KINDS``)."""
 
     label_path: Path
     label: FileStamp
@@ -120,6 +126,7 @@ class ProductFiles:
     image: FileStamp | None
     isd_path: Path | None
     isd: FileStamp | None
+    ancillary: dict[str, str] = field(default_factory=dict)
 
     @classmethod
     def find(cls, label: ProductLabel) -> ProductFiles:
@@ -133,29 +140,37 @@ class ProductFiles:
                    if image_path and image_path.is_file() else None),
             isd_path=isd_path,
             isd=FileStamp.of(isd_path, hash_content=True) if isd_path else None,
+            ancillary=find_ancillary(label),
         )
 
     def fingerprint(self) -> tuple:
-        """What decides "unchanged": compare with ``stored_fingerprint``."""
+        """What decides "unchanged", with a built camera's currency: compare with
+        ``stored_fingerprint``."""
         image = (self.image.size, self.image.mtime_ns) if self.image else None
         isd = (str(self.isd_path), self.isd.sha256) if self.isd else None
-        return (str(self.label_path), self.label.sha256, _str(self.image_path), image, isd)
+        return (str(self.label_path), self.label.sha256, _str(self.image_path), image, isd,
+                self.ancillary)
 
 
 def stored_fingerprint(row: Product) -> tuple:
     """The fingerprint of a catalogued product, as ``ProductFiles.fingerprint`` builds it."""
     image = (row.image_size, row.image_mtime_ns) if row.image_size is not None else None
-    isd = (row.camera.isd_path, row.camera.sha256) if row.camera else None
-    return (row.label_path, row.label_sha256, row.image_path, image, isd)
+    camera = row.camera
+    isd = (camera.isd_path, camera.sha256) if camera and camera.source == "isd" else None
+    return (row.label_path, row.label_sha256, row.image_path, image, isd, row.ancillary or {})
 
 
 def ingest_paths(
     session: Session, paths: Iterable[str | Path], roots: Sequence[str | Path], *,
-    browse_dir: Path | None = None,
+    browse_dir: Path | None = None, cameras: CameraBuilder | None = None,
+    unpack_root: Path | None = None, progress: Progress | None = None,
 ) -> IngestReport:
     """Ingest files and folders (recursively) into the catalog; one line per file read.
     With ``browse_dir`` (``server.browse.browse_folder(data_dir)``), every catalogued
-    product with an 8-bit image gets its browse pyramid there, unless it is current.
+    product with an 8-bit image gets its browse pyramid there, unless it is current. With
+    ``cameras``, products without an ISD beside their label get one built. A zip is
+    unpacked into ``unpack_root`` (which must lie inside ``roots``) first, ``progress``
+    (default: the log) getting a line per file.
 
     Raises IngestPathError, before any change, when a path does not exist or is not inside
     one of ``roots``.
@@ -163,8 +178,21 @@ def ingest_paths(
     resolved_roots = [Path(root).resolve() for root in roots]
     targets = [resolve_inside(given, resolved_roots) for given in paths]
     report = IngestReport()
-    for path, named in _scan(targets):
-        report.lines.extend(_ingest_file(session, path, named, resolved_roots, browse_dir))
+    folders = []
+    for target in targets:
+        if not is_zip(target):
+            folders.append(target)
+            continue
+        try:
+            if unpack_root is None:
+                raise ZipRefused(f"{target}: no archive root to unpack the download into")
+            folders.append(unpack_download(target, Path(unpack_root), progress or log.info))
+        except (ZipRefused, OSError) as exc:
+            report.lines.extend(_record(session, [
+                ReportLine(str(target), "archive", "error", message=str(exc))]))
+    for path, named in _scan(folders):
+        report.lines.extend(_ingest_file(session, path, named, resolved_roots, browse_dir,
+                                         cameras))
     return report
 
 
@@ -180,11 +208,14 @@ def _scan(targets: Sequence[Path]) -> Iterator[tuple[Path, bool]]:
 
 
 def _ingest_file(session: Session, path: Path, named: bool, roots: Sequence[Path],
-                 browse_dir: Path | None = None) -> list[ReportLine]:
+                 browse_dir: Path | None = None, cameras: CameraBuilder | None = None
+                 ) -> list[ReportLine]:
     """Ingest one file in its own transaction and record its report lines as events."""
     kind, handler = _handler(path)
     if handler is None:
         return [ReportLine(str(path), "file", "skipped", message=NOT_INGESTIBLE)] if named else []
+    if kind == "label":
+        handler = partial(ingest_label, cameras=cameras)
     if not is_inside(path.resolve(), roots):
         lines = [ReportLine(str(path), kind, "skipped", message=OUTSIDE_ROOTS)]
     else:
@@ -195,6 +226,11 @@ def _ingest_file(session: Session, path: Path, named: bool, roots: Sequence[Path
         except (OhrcError, OSError) as exc:
             session.rollback()
             lines = [ReportLine(str(path), kind, "error", message=str(exc))]
+    return _record(session, lines)
+
+
+def _record(session: Session, lines: list[ReportLine]) -> list[ReportLine]:
+    """Store report lines as ingestion events, commit the transaction, log them."""
     now = utc_now()
     session.add_all(IngestionEvent(time=now, **asdict(line)) for line in lines)
     session.commit()
@@ -221,6 +257,8 @@ def _pyramid_lines(session: Session, line: ReportLine, browse_dir: Path) -> list
 def _handler(path: Path) -> tuple[str, Callable[[Session, Path], list[ReportLine]] | None]:
     """The kind of file and the function that ingests it (None: not ingested)."""
     name = path.name.lower()
+    if name.endswith(".xml") and is_ancillary_label(path):  # geometry, browse products
+        return "file", None
     if name.endswith((".xml", ".lbl")) and not name.endswith(".aux.xml"):  # GDAL sidecars
         return "label", ingest_label
     if name.endswith((".tif", ".tiff")):
@@ -228,8 +266,10 @@ def _handler(path: Path) -> tuple[str, Callable[[Session, Path], list[ReportLine
     return "file", None
 
 
-def ingest_label(session: Session, path: Path) -> list[ReportLine]:
-    """Catalogue the product of a PDS4 label; ISIS cube labels are skipped."""
+def ingest_label(session: Session, path: Path, cameras: CameraBuilder | None = None
+                 ) -> list[ReportLine]:
+    """Catalogue the product of a PDS4 label, with its camera (built by ``cameras`` when
+    it has no ISD beside its label); ISIS cube labels are skipped."""
     label = read_label(path)
     if label.label_format != "pds4":
         return [ReportLine(str(path), "label", "skipped", label.product_id, ISIS_SKIPPED)]
@@ -238,7 +278,9 @@ def ingest_label(session: Session, path: Path) -> list[ReportLine]:
         message = f"product {row.id} is already catalogued from {row.label_path}"
         return [ReportLine(str(path), "label", "skipped", row.id, message)]
     files = ProductFiles.find(label)
-    if row is not None and files.fingerprint() == stored_fingerprint(row):
+    camera_current = row is not None and camera_is_current(row.camera, files.ancillary, cameras)
+    if row is not None and files.fingerprint() == stored_fingerprint(row) and (
+            files.isd is not None or camera_current):
         return product_lines(row, "unchanged")
     if files.image is not None:
         try:
@@ -251,15 +293,21 @@ def ingest_label(session: Session, path: Path) -> list[ReportLine]:
                            "not catalogued: its image disagrees with the label"),
             ]
     status = "added" if row is None else "updated"
+    keep_camera = camera_current and row.label_sha256 == files.label.sha256
     row = row or Product(id=label.product_id, ingested_at=utc_now())
     fill_product(row, label, files)
+    camera = row.camera or Camera()  # updated in place: product_id is unique
+    catalogue_camera(camera, label, files.isd_path, files.isd, files.ancillary, cameras,
+                     keep=keep_camera)
+    row.camera = camera
     session.add(row)
     update_pairs_for(session, row)  # same transaction: neighbours only
     return product_lines(row, status)
 
 
 def fill_product(row: Product, label: ProductLabel, files: ProductFiles) -> None:
-    """Copy the label, footprint, file stamps and camera into a products row."""
+    """Copy the label, footprint, file stamps and ancillary files into a products row (the
+    camera is ``server.product_camera.catalogue_camera``'s)."""
     for name in _LABEL_COLUMNS:
         setattr(row, name, getattr(label, name))
     row.label_path = str(label.label_path)
@@ -275,45 +323,31 @@ def fill_product(row: Product, label: ProductLabel, files: ProductFiles) -> None
     row.image_mtime_ns = files.image.mtime_ns if files.image else None
     row.label_size, row.label_mtime_ns = files.label.size, files.label.mtime_ns
     row.label_sha256 = files.label.sha256
+    row.ancillary = files.ancillary or None
     row.updated_at = utc_now()
-    if files.isd is None:
-        row.camera = None
-        return
-    camera = row.camera or Camera()  # updated in place: product_id is unique
-    fill_camera(camera, files.isd_path, files.isd, label)
-    row.camera = camera
-
-
-def fill_camera(camera: Camera, isd_path: Path, stamp: FileStamp, label: ProductLabel) -> None:
-    """Validate the ISD against the label and record it, valid or not."""
-    camera.isd_path = str(isd_path)
-    camera.sha256, camera.size, camera.mtime_ns = stamp.sha256, stamp.size, stamp.mtime_ns
-    try:
-        isd = load_isd(isd_path)
-        check_isd_matches_label(isd, label)
-    except CameraError as exc:
-        camera.model_name = camera.sensor_name = None
-        camera.status = f"invalid: {exc}"
-        return
-    camera.model_name, camera.sensor_name = isd.model_name, isd.sensor_name
-    camera.status = "ok"
 
 
 def product_lines(row: Product, status: str) -> list[ReportLine]:
     """Report lines of a catalogued product: its label, image and camera files.
 
-    An invalid camera is an "error" line when just recorded, "unchanged" on later scans.
+    A product without a camera says on its label's line why and how to give it one. The
+    camera's line gives its source and geolocation check; an invalid camera is an "error"
+    line when just recorded, "unchanged" on later scans.
     """
-    missing = f"image missing: {row.image_path or 'the label names no file'}"
-    lines = [ReportLine(row.label_path, "label", status, row.id,
-                        "" if row.image_status == "ok" else missing)]
+    notes = [] if row.image_status == "ok" else [
+        f"image missing: {row.image_path or 'the label names no file'}"]
+    camera = row.camera
+    if camera is None or camera.isd_path is None:
+        reason = camera.status if camera else NO_CAMERA_FILE
+        notes.append(f"{reason}; {camera_advice(row.label_path)}")
+    lines = [ReportLine(row.label_path, "label", status, row.id, "; ".join(notes))]
     if row.image_status == "ok":
         lines.append(ReportLine(row.image_path, "image", status, row.id))
-    if row.camera is not None:
-        ok = row.camera.status == "ok"
+    if camera is not None and camera.isd_path is not None:
+        ok = camera.status == "ok"
         camera_status = status if ok or status == "unchanged" else "error"
-        lines.append(ReportLine(row.camera.isd_path, "camera", camera_status, row.id,
-                                "" if ok else row.camera.status))
+        lines.append(ReportLine(camera.isd_path, "camera", camera_status, row.id,
+                                camera_summary(camera)))
     return lines
 
 

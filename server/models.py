@@ -129,6 +129,7 @@ class Product(BBoxColumns, Base):
     label_sha256: Mapped[str] = mapped_column(String(64))
     image_size: Mapped[int | None] = mapped_column(BigInteger)
     image_mtime_ns: Mapped[int | None] = mapped_column(BigInteger)
+    ancillary: Mapped[dict[str, str] | None] = mapped_column(JSON)  # pipeline.download kinds
     ingested_at: Mapped[datetime] = mapped_column(UtcDateTime)
     updated_at: Mapped[datetime] = mapped_column(UtcDateTime)
 
@@ -137,8 +138,23 @@ class Product(BBoxColumns, Base):
     )
 
 
+CAMERA_SOURCES = ("isd", "spice", "oat", "label")
+"""Where a product's camera comes from: an ISD file beside its label, one built from SPICE
+kernels or from its ``.oat`` orbit and attitude file (written into the data directory), or
+none (``label``: only the label's geometry is known)."""
+
+
 class Camera(Base):
-    """The CSM ISD found next to a product's label; ``status`` is "ok" or "invalid: <reason>"."""
+    """A product's CSM ISD and where it came from (``source``, one of ``CAMERA_SOURCES``).
+
+    ``status`` is "ok", "invalid: <reason>" (an ISD that fails to load or belongs to another
+    image), or, for a ``label`` row (no ISD file: no path or stamp), why there is none.
+    ``report`` holds how a built camera was made (line time chosen and both values, kernels
+    or OAT convention and misfit) or what was tried, and the inputs tried (``inputs``).
+    The geolocation columns compare the camera with the download's longitude/latitude
+    lattice (``pipeline.geolocation``): median and largest ground offset (metres, on the
+    ISD's sphere) over ``geolocation_points`` lattice points; None without a lattice.
+    """
 
     __tablename__ = "cameras"
 
@@ -146,13 +162,24 @@ class Camera(Base):
     product_id: Mapped[str] = mapped_column(
         String(128), ForeignKey("products.id", ondelete="CASCADE"), unique=True
     )
-    isd_path: Mapped[str] = mapped_column(Text)
+    isd_path: Mapped[str | None] = mapped_column(Text)
     model_name: Mapped[str | None] = mapped_column(Text)
     sensor_name: Mapped[str | None] = mapped_column(Text)
-    sha256: Mapped[str] = mapped_column(String(64))
-    size: Mapped[int] = mapped_column(BigInteger)
-    mtime_ns: Mapped[int] = mapped_column(BigInteger)
+    sha256: Mapped[str | None] = mapped_column(String(64))
+    size: Mapped[int | None] = mapped_column(BigInteger)
+    mtime_ns: Mapped[int | None] = mapped_column(BigInteger)
     status: Mapped[str] = mapped_column(Text)
+    source: Mapped[str] = mapped_column(String(8), server_default="isd")
+    report: Mapped[dict | None] = mapped_column(JSON)
+    geolocation_median_m: Mapped[float | None] = mapped_column(Float)
+    geolocation_max_m: Mapped[float | None] = mapped_column(Float)
+    geolocation_points: Mapped[int | None] = mapped_column(Integer)
+
+    @property
+    def built_isd(self) -> str | None:
+        """The ISD of a camera built at ingest (in the data directory, not beside the label,
+        so a job spec names it: ``pipeline.product.open_side``); None for other sources."""
+        return self.isd_path if self.source in ("spice", "oat") else None
 
     product: Mapped[Product] = relationship(back_populates="camera")
 

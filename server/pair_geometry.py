@@ -57,7 +57,9 @@ def open_product(row: Product, roots: Sequence[Path]) -> ImageProduct:
     if problem is not None:
         raise PairGeometryError(problem)
     try:
-        return ImageProduct.open(resolve_inside(row.label_path, roots, "label"))
+        label = resolve_inside(row.label_path, roots, "label")
+        built = row.camera.built_isd  # None: the ISD beside the label
+        return ImageProduct.open(label, resolve_inside(built, roots, "camera") if built else None)
     except (PathRefused, OhrcError, OSError) as exc:
         raise PairGeometryError(f"product {row.id}: {exc}") from exc
 

@@ -5,7 +5,8 @@ same checks hold everywhere:
 
 - text with a NUL byte, a component longer than ``MAX_COMPONENT_BYTES`` or a whole path
   longer than ``MAX_PATH_BYTES`` (UTF-8) is refused before the file system is touched;
-- ``resolve_relative`` takes a path relative to a base folder: an absolute path, a drive or
+- ``resolve_relative`` takes a path relative to a base folder (``check_relative_text`` checks
+  such a path's text alone, e.g. a zip entry's name): an absolute path, a drive or
   backslash path, or a ``..`` component is refused;
 - the path is resolved with symbolic links followed, and the result must lie inside the
   base folder (when there is one) and inside one of the allowed roots, so a link that
@@ -67,6 +68,19 @@ def resolve_inside(given: str | Path, roots: Sequence[Path], what: str = "path")
     return path
 
 
+def check_relative_text(relative: str, what: str = "path") -> PurePosixPath:
+    """``relative`` as a relative POSIX path that stays below its base folder: malformed
+    text (``check_path_text``), an absolute path, a drive or backslash path, or a ``..``
+    component raise PathRefused. Symbolic links are the caller's to check on disk."""
+    check_path_text(relative, what)
+    posix, windows = PurePosixPath(relative), PureWindowsPath(relative)
+    if posix.is_absolute() or windows.is_absolute() or windows.drive or "\\" in relative:
+        raise PathRefused(f"{what} {relative!r} must be relative (no leading / or drive)")
+    if ".." in posix.parts:
+        raise PathRefused(f"{what} {relative!r} may not contain '..'")
+    return posix
+
+
 def resolve_relative(relative: str, base: Path, roots: Sequence[Path],
                      what: str = "path") -> Path:
     """The existing file ``relative`` names under the folder ``base``, which must
@@ -75,12 +89,7 @@ def resolve_relative(relative: str, base: Path, roots: Sequence[Path],
     Raises PathRefused for an absolute path, a ``..`` component, malformed text, a missing
     file and a file outside.
     """
-    check_path_text(relative, what)
-    posix, windows = PurePosixPath(relative), PureWindowsPath(relative)
-    if posix.is_absolute() or windows.is_absolute() or windows.drive or "\\" in relative:
-        raise PathRefused(f"{what} {relative!r} must be relative (no leading / or drive)")
-    if ".." in posix.parts:
-        raise PathRefused(f"{what} {relative!r} may not contain '..'")
+    posix = check_relative_text(relative, what)
     base = base.resolve()
     path = (base / posix).resolve()
     if not (path.is_relative_to(base) and is_inside(path, [r.resolve() for r in roots])):

@@ -9,23 +9,38 @@ from dataclasses import fields
 from datetime import datetime
 from typing import Any, Literal, get_type_hints
 
-from pydantic import BaseModel, ConfigDict, Field, create_model, field_validator
+from pydantic import (BaseModel, ConfigDict, Field, computed_field, create_model,
+                      field_validator)
 
 from pipeline.pairs import PairCriteria, PairFigures
+from server.checks import camera_advice
 from server.estimate import MATCHER_MPX_S
 from server.jobs.schemas import Window
+from server.models import CAMERA_SOURCES
 
 
 class CameraOut(BaseModel):
-    """The CSM ISD of a product; ``status`` is "ok" or "invalid: <reason>"."""
+    """A product's camera (``server.models.Camera``): where it came from, its CSM ISD (none
+    for source ``label``), its status ("ok", "invalid: <reason>", or why there is none),
+    how it was built, and its geolocation check against the download's lattice."""
 
     model_config = ConfigDict(from_attributes=True)
 
-    isd_path: str
+    source: Literal[CAMERA_SOURCES] = Field(  # type: ignore[valid-type]
+        description="isd (beside the label), spice or oat (built at ingest), label (none: "
+                    "label geometry only)")
+    isd_path: str | None
     model_name: str | None
     sensor_name: str | None
-    sha256: str
+    sha256: str | None
     status: str
+    report: dict[str, Any] | None = Field(
+        description="built cameras: line time chosen and both values (s), kernels or OAT "
+                    "convention and misfit (m); what was tried (inputs)")
+    geolocation_median_m: float | None = Field(
+        description="median ground offset from the download's lattice, metres")
+    geolocation_max_m: float | None = Field(description="largest ground offset, metres")
+    geolocation_points: int | None = Field(description="lattice points compared")
 
 
 class ProductOut(BaseModel):
@@ -74,7 +89,18 @@ class ProductOut(BaseModel):
     missing: list[str]
     image_status: str
     image_path: str | None
+    ancillary: dict[str, str] | None = Field(
+        description="the download's files of the product by kind: oat, oath, grid (the "
+                    "longitude/latitude lattice), browse")
     camera: CameraOut | None
+
+    @computed_field  # type: ignore[prop-decorator]
+    @property
+    def camera_advice(self) -> str | None:
+        """How to give the product a usable camera; None when it has one."""
+        if self.camera is not None and self.camera.status == "ok":
+            return None
+        return camera_advice(self.label_path)
 
     @field_validator("footprint", mode="before")
     @classmethod

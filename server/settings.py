@@ -90,6 +90,12 @@ class Settings:
         """Folders whose files the server may read: the archive roots and the data directory."""
         return (*self.archive_roots, self.data_dir)
 
+    @property
+    def unpack_root(self) -> Path:
+        """Where ingest unpacks a download's zip (``server.unpack``): the first archive root,
+        else ``<data dir>/archive``."""
+        return self.archive_roots[0] if self.archive_roots else self.data_dir / "archive"
+
 
 def sqlite_url(path: Path) -> str:
     """SQLAlchemy URL of an SQLite database file."""

@@ -20,6 +20,10 @@ PDS4_FIXTURE = FIXTURES / "ch2_ohr_ncp_20240316T2008014680_d_img_d18.xml"
 ISD_FIXTURE = FIXTURES / "ch2_ohr_nrp_20251109T1108358871_d_img_d18_isd.json"
 ISD_START = datetime(2025, 11, 9, 11, 8, 35, 887100, tzinfo=timezone.utc)
 """First-line time of the image the real ISD describes (100 x 100 crop, raw product)."""
+ISD_STOP = datetime(2025, 11, 9, 11, 8, 51, 468900, tzinfo=timezone.utc)
+"""Last-line time of that image (its ISIS label's StopTime: the whole 15.58 s strip)."""
+KERNELS = FIXTURES / "kernels"
+"""SPICE kernels covering that image (SPK, CK, SCLK, LSK, PCK excerpts)."""
 
 LINE_TIME_S = 162.1e-6
 """Line time of the fixture label (its line_exposure_duration, 162.100 "ms" meaning us)."""
@@ -47,6 +51,27 @@ def _set(root: etree._Element, xpath: str, text: str) -> None:
         element.text = text
 
 
+def write_lattice(path: Path, camera, step: int = 10, north_m: float = 0.0) -> Path:
+    """Write a download's longitude/latitude lattice (``pipeline.geolocation``: header
+    ``Longitude,Latitude,Pixel,Scan``, 0-based indices every ``step`` pixels plus the last)
+    of what ``camera`` (a ``LinescanCamera``) sees on its sphere, moved ``north_m`` metres
+    north."""
+    from pipeline.geodesy import xyz_to_lonlat
+
+    def indices(count: int) -> list[int]:
+        return sorted({*range(0, count, step), count - 1})
+
+    scan, pixel = np.meshgrid(indices(camera.lines), indices(camera.samples), indexing="ij")
+    ground = camera.image_to_ground(scan.ravel() + 0.5, pixel.ravel() + 0.5)
+    lon, lat, _ = xyz_to_lonlat(ground, camera.isd.radius_m)
+    lat = lat + np.degrees(north_m / camera.isd.radius_m)
+    rows = [f"{a:.10f},{b:.10f},{p},{q}" for a, b, p, q in zip(lon, lat, pixel.ravel(),
+                                                                 scan.ravel())]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(["Longitude,Latitude,Pixel,Scan", *rows]) + "\n")
+    return path
+
+
 @pytest.fixture(scope="session")
 def fixtures_dir() -> Path:
     """The folder of real Chandrayaan-2 OHRC fixtures (read in place, never modified)."""
@@ -57,15 +82,17 @@ def fixtures_dir() -> Path:
 def make_product() -> MakeProduct:
     """Write a PDS4 product (label edited from the real fixture, plus a matching IMG).
 
-    ``make(folder, lines, samples, with_image=True, *, start=None, level="calibrated",
-    sun_elevation=None, corners=None)`` returns the label path; ``corners`` are four
-    (lat, lon) pairs in image order UL, UR, LR, LL. Each call without ``start`` gets a new
-    start time, hence a new product id.
+    ``make(folder, lines, samples, with_image=True, *, start=None, stop=None,
+    level="calibrated", sun_elevation=None, corners=None)`` returns the label path;
+    ``stop`` defaults to ``lines`` line times after ``start``; ``corners`` are four (lat,
+    lon) pairs in image order UL, UR, LR, LL. Each call without ``start`` gets a new start
+    time, hence a new product id.
     """
     minutes = itertools.count()
 
     def make(folder: Path, lines: int, samples: int, with_image: bool = True, *,
-             start: datetime | None = None, level: str = "calibrated",
+             start: datetime | None = None, stop: datetime | None = None,
+             level: str = "calibrated",
              sun_elevation: float | None = None,
              corners: Sequence[tuple[float, float]] | None = None) -> Path:
         start = start or datetime(2024, 3, 16, 20, 8, 1, tzinfo=timezone.utc) + timedelta(
@@ -78,7 +105,7 @@ def make_product() -> MakeProduct:
              f"urn:isro:isda:ch2_cho.ohr:data_{level}:{product_id.lower()}")
         _set(root, "//pds:start_date_time", pds4_time(start))
         _set(root, "//pds:stop_date_time",
-             pds4_time(start + timedelta(seconds=lines * LINE_TIME_S)))
+             pds4_time(stop or start + timedelta(seconds=lines * LINE_TIME_S)))
         _set(root, "//pds:processing_level", level.capitalize())
         _set(root, "//pds:Axis_Array[pds:axis_name='Line']/pds:elements", str(lines))
         _set(root, "//pds:Axis_Array[pds:axis_name='Sample']/pds:elements", str(samples))

@@ -1,10 +1,11 @@
 """Turning a job request into a pipeline spec, checked against the catalog before queueing.
 
 The request names catalogued products (or a catalogued pair); the spec names their label
-files. Every check fails with ``JobRequestError`` naming the request field at fault: an
-unknown pair or product, a product without its image or a valid camera, a window outside
-its image, an unknown reference DTM, stage or parameter (the pipeline's own validation
-decides which parameters exist and what values they take).
+files, and the ISDs of cameras built at ingest (``<side>_camera``). Every check fails with
+``JobRequestError`` naming the request field at fault: an unknown pair or product, a
+product without its image or a valid camera (the message says how to give it one), a
+window outside its image, an unknown reference DTM, stage or parameter (the pipeline's own
+validation decides which parameters exist and what values they take).
 
 A mosaic request names DEMs by the ids the app lists (``server.review.dems``), never by
 path; the spec names their files. Its checks name the field too: an unknown DEM, one given
@@ -13,7 +14,6 @@ large to build.
 """
 from __future__ import annotations
 
-import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +23,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from pipeline.errors import OhrcError
+from pipeline.parameters import ParameterError
 from pipeline.stage import stage_range
 from server.checks import checked_window, processing_problem
 from server.jobs.runner import JobPipeline
@@ -31,8 +32,9 @@ from server.models import Pair, Product, ReferenceDtm
 from server.review.dems import DemNotFound, DemRef, resolve_dem, resolve_reference
 from server.review.rasters import dem_info
 
-REQUEST_FIELDS = ("left", "right", "left_window", "right_window", "reference_dtm", "stages")
-"""Request fields that are also spec entries: not accepted among the parameters."""
+REQUEST_FIELDS = ("left", "right", "left_window", "right_window", "reference_dtm", "stages",
+                  "left_camera", "right_camera")
+"""Request fields and catalog-made spec entries: not accepted among the parameters."""
 
 
 class JobRequestError(ValueError):
@@ -61,6 +63,8 @@ def prepare(session: Session, request: JobRequest, pipeline: JobPipeline) -> Pre
     for side, product_id in (("left", left_id), ("right", right_id)):
         product = _product(session, side, product_id)
         spec[side] = product.label_path
+        if product.camera.built_isd:
+            spec[f"{side}_camera"] = product.camera.built_isd
         window = getattr(request, f"{side}_window")
         if window is not None:
             _check_window(window, product, f"{side}_window")
@@ -78,8 +82,9 @@ def prepare(session: Session, request: JobRequest, pipeline: JobPipeline) -> Pre
         raise JobRequestError(("stages",), str(exc)) from exc
     try:
         spec = pipeline.validate(spec)
-    except OhrcError as exc:
-        raise JobRequestError(_field_named(str(exc), spec), str(exc)) from exc
+    except ParameterError as exc:
+        loc = (exc.field,) if exc.field in REQUEST_FIELDS else ("parameters", exc.field)
+        raise JobRequestError(loc, str(exc)) from exc
     selection = None if request.stages is None else f"{selected[0].name}..{selected[-1].name}"
     return PreparedJob(spec, left_id, right_id, request.pair_id, selection)
 
@@ -137,18 +142,6 @@ def _reference_dtm(session: Session, reference: int | str) -> str:
     return dtm.path
 
 
-def _field_named(message: str, spec: dict[str, Any]) -> tuple[str, ...]:
-    """The request field a pipeline validation message is about: the spec entry it starts
-    with, else the first one it mentions; () when it names none."""
-    first = re.match(r"\w+", message)
-    names = [first.group()] if first and first.group() in spec else []
-    names += sorted((n for n in spec if re.search(rf"\b{re.escape(n)}\b", message)),
-                    key=message.find)
-    if not names:
-        return ()
-    return (names[0],) if names[0] in REQUEST_FIELDS else ("parameters", names[0])
-
-
 def prepare_mosaic(session: Session, request: MosaicRequest, data_dir: Path,
                    folders: Mapping[str, str]) -> PreparedJob:
     """The spec of a mosaic job (``server.jobs.mosaic``) from the DEMs the app lists
@@ -173,9 +166,8 @@ def prepare_mosaic(session: Session, request: MosaicRequest, data_dir: Path,
             "blend_px": request.blend_px, "posting_m": request.posting_m}
     try:
         spec = mosaic.MOSAIC_PIPELINE.validate(spec)
-    except OhrcError as exc:
-        field = re.match(r"\w+", str(exc))
-        loc = (field.group(),) if field and field.group() in MosaicRequest.model_fields else ()
+    except ParameterError as exc:
+        loc = (exc.field,) if exc.field in MosaicRequest.model_fields else ()
         raise JobRequestError(loc, str(exc)) from exc
     try:
         mosaic.check_memory(spec, mosaic.grid_of(spec))

@@ -29,7 +29,7 @@ from pipeline.bundle import adjusted_cameras
 from pipeline.camera import LinescanCamera
 from pipeline.errors import OhrcError
 from pipeline.geodesy import xyz_to_lonlat
-from pipeline.product import Product
+from pipeline.product import open_side
 from pipeline.profile import Profile, lonlat_to_map
 from pipeline.raster import Grid, hillshade
 from pipeline.stage import read_done
@@ -216,7 +216,7 @@ def job_cameras(job_dir: Path, spec: dict) -> list[LinescanCamera]:
     bundle_dir = job_dir / "30-bundle"
     if (bundle_dir / "adjustments.json").is_file():
         return adjusted_cameras(bundle_dir, spec)
-    return [Product.open(spec[name]).camera for name in ("left", "right")]
+    return [open_side(spec, name).camera for name in ("left", "right")]
 
 
 def camera_tracks(job_dir: Path, spec: dict, frame: SceneFrame) -> list[CameraTrack]:

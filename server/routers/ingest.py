@@ -5,9 +5,11 @@ from typing import Annotated
 
 from fastapi import APIRouter, Depends, HTTPException
 
+from pipeline.errors import OhrcError
 from server.browse import browse_folder
 from server.db import SessionDep
 from server.ingest import IngestPathError, ingest_paths
+from server.product_camera import CameraBuilder
 from server.schemas import IngestReportOut, IngestRequest
 from server.settings import Settings, get_settings
 
@@ -20,11 +22,19 @@ def ingest(
     session: SessionDep,
     settings: Annotated[Settings, Depends(get_settings)],
 ) -> IngestReportOut:
-    """Ingest files or folders (recursively); 400 when a path is missing or outside the
-    archive roots and the data directory. Bad files are reported, not raised."""
+    """Ingest files, folders (recursively) or a download's zip (unpacked into the first
+    archive root, else ``<data dir>/archive``), building the cameras of products without an
+    ISD from OHRC_KERNELS or their ``.oat`` files; 400 when a path is missing or outside the
+    archive roots and the data directory, 503 when OHRC_KERNELS holds no kernel. Bad files
+    are reported, not raised."""
+    try:
+        cameras = CameraBuilder.open(settings.data_dir, settings.kernels)
+    except OhrcError as exc:
+        raise HTTPException(503, f"OHRC_KERNELS: {exc}") from exc
     try:
         report = ingest_paths(session, body.paths, settings.allowed_roots,
-                              browse_dir=browse_folder(settings.data_dir))
+                              browse_dir=browse_folder(settings.data_dir), cameras=cameras,
+                              unpack_root=settings.unpack_root)
     except IngestPathError as exc:
         raise HTTPException(400, str(exc)) from exc
     return IngestReportOut.model_validate(report)

@@ -79,7 +79,8 @@ def test_pagination_reports_the_total(client: TestClient, catalog):
 
 def test_product_detail_and_unknown_id(client: TestClient, catalog):
     product = client.get(f"/api/products/{catalog['polar']}").json()
-    assert product["image_status"] == "ok" and product["camera"] is None
+    assert product["image_status"] == "ok" and product["camera"]["source"] == "label"
+    assert "ohrc ingest PATH --kernels DIR" in product["camera_advice"]
     assert product["processing_level"] == "calibrated" and product["lines"] == 4
     assert product["start_utc"].startswith("2024-03-01T00:00:00")
     missing = client.get("/api/products/ch2_ohr_ncp_20990101T0000000000_d_img_d18")

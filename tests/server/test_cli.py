@@ -8,10 +8,12 @@ from pathlib import Path
 
 from sqlalchemy import func, select
 
+from server.cli import main
 from server.db import make_engine
 from server.models import Base
 from server.settings import sqlite_url
-from tests.conftest import REPO_ROOT
+from tests.conftest import ISD_START, ISD_STOP, KERNELS, REPO_ROOT, MakeProduct
+from tests.server.test_download_ingest import make_download, zip_tree
 
 
 def ohrc(*args: str) -> subprocess.CompletedProcess[str]:
@@ -43,8 +45,11 @@ def test_ingest_real_fixtures_as_json_twice(fixtures_dir: Path, tmp_path: Path):
     assert {(line["status"], line["message"]) for line in isis} == {
         ("skipped", "ISIS cube label; ingest the PDS4 product")}
     assert len(lines) == 4  # kernels and the ISD of the ISIS label are not reported
+    for line in pds4.values():  # 2024 products: no kernels given, no .oat file
+        assert "no camera file beside the label" in line["message"]
+        assert "ohrc ingest PATH --kernels DIR" in line["message"]
     rows = table_rows(data_dir)
-    assert rows["products"] == 2 and rows["cameras"] == 0
+    assert rows["products"] == 2 and rows["cameras"] == 2  # both "label": none built
 
     second = ohrc("ingest", str(fixtures_dir), "--data-dir", str(data_dir), "--json")
     assert second.returncode == 0, second.stderr
@@ -113,3 +118,38 @@ def test_ingest_builds_the_pairs_of_a_catalog_made_before_pairs(tmp_path: Path):
     engine.dispose()
     assert ohrc("ingest", archive, "--data-dir", str(data_dir)).returncode == 0
     assert table_rows(data_dir)["pairs"] == 3
+
+
+def test_ingest_with_kernels_builds_the_cameras(tmp_path: Path, make_product: MakeProduct,
+                                                capsys):
+    archive, data_dir = tmp_path / "archive", tmp_path / "data"
+    label = make_product(archive, 100, 100, start=ISD_START, stop=ISD_STOP, level="raw")
+    status = main(["ingest", str(archive), "--data-dir", str(data_dir), "--kernels",
+                   str(KERNELS), "--json"])
+    printed = capsys.readouterr()
+    assert status == 0, printed.err
+    cameras = [line for line in json.loads(printed.out)["lines"] if line["kind"] == "camera"]
+    assert [line["path"] for line in cameras] == [
+        str(data_dir / "cameras" / f"{label.stem}_isd.json")]
+    assert cameras[0]["message"].startswith("built from SPICE kernels; line time 162.1 us")
+    assert list((data_dir / "kernel-index").glob("*.json"))  # the coverage, kept
+
+    status = main(["ingest", str(archive), "--data-dir", str(data_dir), "--kernels",
+                   str(tmp_path / "absent")])
+    assert status == 2
+    assert capsys.readouterr().err.startswith(f"ohrc ingest: {tmp_path / 'absent'}: kernels "
+                                              "folder not found")
+
+
+def test_ingest_of_a_download_zip_unpacks_it_into_the_data_directory(
+        tmp_path: Path, make_product: MakeProduct, capsys):
+    make_download(tmp_path / "tree", make_product)
+    zip_path = zip_tree(tmp_path / "tree", tmp_path / "download.zip")
+    data_dir = tmp_path / "data"
+    status = main(["ingest", str(zip_path), "--data-dir", str(data_dir), "--kernels",
+                   str(KERNELS)])
+    printed = capsys.readouterr()
+    assert status == 0, printed.err
+    assert "download.zip: 1/8 browse/raw/20251109/" in printed.err  # progress, per file
+    assert "added   camera" in printed.out and "geolocation against the lattice" in printed.out
+    assert (data_dir / "archive" / "download" / "data").is_dir()

@@ -49,10 +49,12 @@ def test_folder_is_catalogued_and_reingest_changes_nothing(session: Session, goo
     assert first.counts == {"added": 7}  # 3 labels, 2 images, 1 camera, 1 DTM
     assert first.errors == []
     counts = row_counts(session)
-    assert counts["products"] == 3 and counts["cameras"] == 1 and counts["reference_dtms"] == 1
-    camera = session.scalars(select(Camera)).one()
+    assert counts["products"] == 3 and counts["reference_dtms"] == 1
+    camera = session.scalars(select(Camera).where(Camera.source == "isd")).one()
     assert camera.status == "ok"
     assert camera.model_name == "USGS_ASTRO_LINE_SCANNER_SENSOR_MODEL"
+    without = session.scalars(select(Camera).where(Camera.source == "label")).all()
+    assert len(without) == 2 and {c.isd_path for c in without} == {None}
     missing = [p for p in session.scalars(select(Product)) if p.image_status == "image missing"]
     assert len(missing) == 1
 
@@ -85,7 +87,7 @@ def test_added_camera_updates_the_product(session: Session, archive: Path,
     isd = write_isd(label)
     report = ingest_paths(session, [archive], [archive])
     assert by_name(report)[isd.name].status == "updated"
-    assert session.scalars(select(Camera)).one().status == "ok"
+    assert session.scalars(select(Camera)).one().status == "ok"  # the label-only row, updated
 
 
 def _nan_position(isd: dict) -> None:

@@ -126,3 +126,40 @@ def test_0005_keeps_the_jobs_and_lets_a_mosaic_job_have_no_products(database_url
     command.downgrade(config, "0004_rois")  # the mosaic job goes, the stereo jobs stay
     assert _job_products(engine) == before
     engine.dispose()
+
+
+def _cameras(engine: sa.Engine) -> list[tuple]:
+    """(product_id, isd_path, source) of every camera, by product."""
+    with engine.connect() as connection:
+        return connection.execute(sa.text(
+            "SELECT product_id, isd_path, source FROM cameras ORDER BY product_id")).all()
+
+
+def test_0006_marks_the_cameras_as_isd_files_and_admits_label_rows(database_url: str):
+    config = alembic_config(database_url)
+    engine = make_engine(database_url)
+    command.upgrade(config, "0005_mosaic_jobs")
+    populate(engine, itertools.count(1))
+    with engine.connect() as connection:
+        before = connection.execute(sa.text("SELECT product_id, isd_path FROM cameras")).all()
+    command.upgrade(config, "0006_camera_sources")
+    assert _cameras(engine) == [(*row, "isd") for row in before]
+    cameras = sa.Table("cameras", sa.MetaData(), autoload_with=engine)
+    products = sa.Table("products", sa.MetaData(), autoload_with=engine)
+    assert all(cameras.c[name].nullable for name in ("isd_path", "sha256", "size", "mtime_ns"))
+    product = {column.name: _value(column, 99, {}) for column in products.columns}
+    row = {column.name: _value(column, 99, {"products": product}) for column in cameras.columns
+           if column.name != "id"}
+    label_row = {**row, **dict.fromkeys(("isd_path", "sha256", "size", "mtime_ns")),
+                 "source": "label"}
+    with engine.begin() as connection:
+        connection.execute(products.insert().values(product))
+        connection.execute(cameras.insert().values(label_row))
+    assert ("r99", None, "label") in _cameras(engine)
+    counts = populate(engine, itertools.count(200))  # rows the products' copy would lose
+    command.downgrade(config, "0005_mosaic_jobs")  # the label row goes, the rest stays
+    with engine.connect() as connection:
+        after = {table: connection.execute(sa.text(f"SELECT count(*) FROM {table}"))
+                 .scalar_one() for table in counts}
+    assert after == {**counts, "cameras": counts["cameras"] - 1}
+    engine.dispose()

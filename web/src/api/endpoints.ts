@@ -1,4 +1,5 @@
 // One typed function per server endpoint the pages use.
+import type { ParametersSchema } from "../pair/parameterFields";
 import { queryString, request, send } from "./client";
 import type {
   Artifact,
@@ -63,11 +64,12 @@ export async function jobLogTail(id: string, bytes = 16384): Promise<string> {
   return fromStart || firstBreak < 0 ? text : text.slice(firstBreak + 1);
 }
 
-/** One stage of the job pipeline, as GET /api/stages lists it. */
+/** One stage of the job pipeline, as GET /api/stages lists it, with its parameters. */
 export interface PipelineStage {
   name: string;
   folder: string;
   description: string;
+  parameters: ParametersSchema;
 }
 
 /** The stages jobs run, in the order they run (GET /api/stages). */

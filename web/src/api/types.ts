@@ -38,11 +38,24 @@ export interface FootprintCollection {
   features: FootprintFeature[];
 }
 
+/** Where a camera comes from: an ISD beside the label, built at ingest from SPICE kernels
+ * or the product's .oat file, or none ("label": only the label's geometry). */
+export type CameraSource = "isd" | "spice" | "oat" | "label";
+
 export interface Camera {
-  isd_path: string;
+  source: CameraSource;
+  /** The ISD file; null for a "label" camera. */
+  isd_path: string | null;
   model_name: string | null;
   sensor_name: string | null;
+  /** "ok", "invalid: <reason>", or why there is none. */
   status: string;
+  /** How a built camera was made (line times in s, kernels or OAT convention, misfit in m). */
+  report: Record<string, unknown> | null;
+  /** Ground offsets (m) from the download's longitude/latitude lattice; null without one. */
+  geolocation_median_m: number | null;
+  geolocation_max_m: number | null;
+  geolocation_points: number | null;
 }
 
 export interface Product {
@@ -67,7 +80,11 @@ export interface Product {
   corners_source: string | null;
   missing: string[];
   image_status: string;
+  /** The download's files of the product by kind: oat, oath, grid, browse. */
+  ancillary: Record<string, string> | null;
   camera: Camera | null;
+  /** How to give the product a usable camera; null when it has one. */
+  camera_advice: string | null;
 }
 
 /** The pair figures of pipeline.pairs.PairFigures and the verdict under the criteria. */

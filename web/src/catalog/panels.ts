@@ -2,6 +2,7 @@
 // explained term by term (value x weight = contribution, with the reason).
 import type { PairDetail, Product } from "../api/types";
 import { h } from "../ui/dom";
+import { cameraFacts } from "./camera";
 import { num, percent, utc } from "../ui/format";
 
 function definitions(entries: [string, string | number][]): HTMLDListElement {
@@ -9,7 +10,6 @@ function definitions(entries: [string, string | number][]): HTMLDListElement {
 }
 
 export function productPanel(product: Product): HTMLElement {
-  const camera = product.camera ? product.camera.status : "no camera file";
   return h("section", { "aria-label": "Selected product" },
     h("h3", {}, product.id),
     definitions([
@@ -24,7 +24,7 @@ export function productPanel(product: Product): HTMLElement {
       ["Sun elevation / azimuth (°)", `${num(product.sun_elevation_deg)} / ${num(product.sun_azimuth_deg)}`],
       ["Orbit direction", product.orbit_direction ?? "–"],
       ["Image", product.image_status],
-      ["Camera", camera],
+      ...cameraFacts(product),
       ["Missing label fields", product.missing.length ? product.missing.join(", ") : "none"],
     ]),
     h("p", {}, h("a", { href: `index.html?product=${encodeURIComponent(product.id)}&sel=${encodeURIComponent(product.id)}&status=all`, "aria-label": `Pairs with ${product.id}` }, "Pairs with this product")));
