@@ -1,4 +1,5 @@
-"""Running pipeline stages over a job folder, resumably (DESIGN sections 3 and 6).
+"""Running pipeline stages over a job folder, resumably (docs/architecture.md, Data on disk
+and Stages).
 
 A job is a plain dictionary (saved as ``job.json``): the two products (label paths, each
 with its ISD beside it), the crop windows <x, y, width, height> in full-image pixels, and

@@ -37,9 +37,9 @@ from rasterio.errors import NotGeoreferencedWarning
 
 from pipeline.errors import ImageError
 from pipeline.fileio import atomic_path, write_json
-from pipeline.image import OhrcImage
-from pipeline.label import ProductLabel
-from pipeline.pds4 import read_label
+from pipeline.formats.image import OhrcImage
+from pipeline.formats.label import ProductLabel
+from pipeline.formats.pds4 import read_label
 from server.models import Product
 from server.paths import PathRefused, check_path_text, is_inside, resolve_relative
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from pipeline.product import Window
+from pipeline.formats.product import Window
 from server.models import Product
 
 

@@ -39,10 +39,10 @@ def add_camera_command(commands: argparse._SubParsersAction,
 def cmd_camera(args: argparse.Namespace, settings: Settings) -> int:
     """Build and write every label's camera; exit 1 when some product got none."""
     from pipeline.camera.isd_build import camera_path
-    from pipeline.camera.spice_kernels import KernelSet, index_file
     from pipeline.camera.sources import build_camera
+    from pipeline.camera.spice_kernels import KernelSet, index_file
     from pipeline.errors import OhrcError
-    from pipeline.pds4 import read_label
+    from pipeline.formats.pds4 import read_label
 
     if args.oat and len(args.labels) > 1:
         print("ohrc camera: --oat names one product's file: give one LABEL", file=sys.stderr)

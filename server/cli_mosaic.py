@@ -1,5 +1,5 @@
 """``ohrc mosaic OUT DEM...``: several job DEMs (first given on top) blended over an optional
-NAC DTM into one GeoTIFF (pipeline.mosaic), with its figures on standard output."""
+NAC DTM into one GeoTIFF (pipeline.stages.mosaic), with its figures on standard output."""
 from __future__ import annotations
 
 import argparse
@@ -17,7 +17,7 @@ def add_mosaic_command(commands: argparse._SubParsersAction) -> None:
     command.add_argument("--nac", metavar="TIF", help="NAC DTM beneath every DEM")
     command.add_argument("--blend-px", type=int, metavar="N",
                          help="blending length in cells (default: the mosaic stage's, "
-                              "pipeline.mosaic.BLEND_PX)")
+                              "pipeline.stages.mosaic.BLEND_PX)")
     command.add_argument("--json", action="store_true", help="print the figures as JSON")
     command.set_defaults(command=cmd_mosaic)
 
@@ -29,7 +29,7 @@ def dem_path(text: str) -> Path:
 
 
 def cmd_mosaic(args: argparse.Namespace) -> int:
-    from pipeline.mosaic import BLEND_PX, mosaic  # open3d: imported by this command only
+    from pipeline.stages.mosaic import BLEND_PX, mosaic  # open3d: imported by this command only
 
     count = len(args.dems)
     inputs = [(dem_path(text), float(count - index)) for index, text in enumerate(args.dems)]

@@ -17,7 +17,7 @@ def add_report_command(commands: argparse._SubParsersAction) -> None:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from pipeline.report import build_report  # matplotlib: imported by this command only
+    from pipeline.pipelines.report import build_report  # matplotlib: imported by this command only
 
     figures = build_report(args.dirs, args.out)
     if args.json:
@@ -30,7 +30,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def format_regions(figures: dict) -> str:
     """One line per region: B/H, RMSE, std after bias removal, NMAD, void fraction, flags."""
-    from pipeline.report import validation_note
+    from pipeline.pipelines.report import validation_note
 
     lines = [f"{'REGION':16} {'B/H':>6} {'RMSE':>7} {'STD':>7} {'NMAD':>7} {'VOID%':>6}  FLAGS"]
     for r in figures["regions"]:

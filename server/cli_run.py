@@ -35,7 +35,7 @@ def add_run_command(commands: argparse._SubParsersAction, settings_from_args) ->
 
 def cmd_run(args: argparse.Namespace, settings: Settings) -> int:
     """Run the selected stages into the --out job folder, once its disk is checked."""
-    from pipeline.run import run_pipeline  # every stage: open3d, OpenCV... (seconds)
+    from pipeline.pipelines.stereo import run_pipeline  # every stage: open3d, OpenCV... (seconds)
 
     spec = {**product_entries(args.left, "left", settings),
             **product_entries(args.right, "right", settings),

@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from pipeline.product import Window
+from pipeline.formats.product import Window
 
 CHAIN_SECONDS = 34.0
 CHAIN_PIXELS = 2048 * 2048
@@ -31,10 +31,10 @@ tie points (capped by ``bundle_max_points``), not the window's area, so it is co
 whatever the window: a 256 px job takes about this long, not a 64th of the chain."""
 MATCHER_MPX_S = {"ncc": 0.89, "sgbm": 0.77}
 """Dense matching throughput on the benchmark's rectified pair (README, matchers table),
-for each of the pipeline's matchers (``pipeline.stereo.MATCHERS``)."""
+for each of the pipeline's matchers (``pipeline.stages.stereo.MATCHERS``)."""
 NOMINAL_GSD_M = 0.25
 POINT_BYTES = 3 * 8 + 4 + 4
-"""xyz float64, triangulation error float32, intensity float32 (pipeline.triangulate)."""
+"""xyz float64, triangulation error float32, intensity float32 (pipeline.stages.triangulate)."""
 CELL_BYTES = 4 + 4 + 4 + 1
 OVERVIEW_FACTOR = 4 / 3
 

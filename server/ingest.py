@@ -2,10 +2,10 @@
 
 What is read:
 
-- ``*.xml`` and ``*.lbl`` are labels (``pipeline.pds4.read_label``). Only PDS4 products are
+- ``*.xml`` and ``*.lbl`` are labels (``pipeline.formats.pds4.read_label``). Only PDS4 products are
   catalogued; an ISIS cube label is reported as skipped. The labels of a download's
-  geometry and browse products (``pipeline.download.is_ancillary_label``) are not read.
-- A product's ancillary files in a download (``pipeline.download.find_ancillary``: its
+  geometry and browse products (``pipeline.formats.download.is_ancillary_label``) are not read.
+- A product's ancillary files in a download (``pipeline.formats.download.find_ancillary``: its
   ``.oat`` and ``.oath``, its longitude/latitude lattice, its browse image) are recorded
   with it.
 - A product's camera is ``<id>.json`` or ``<id>_isd.json`` next to its label. A camera that
@@ -18,7 +18,7 @@ What is read:
 - A product's image (the IMG its label names) may be missing: the product is catalogued with
   image status "image missing". An image that disagrees with its label is an error and the
   product is not catalogued (nor changed, if it already was).
-- ``*.tif`` / ``*.tiff`` are reference DTMs (``pipeline.dtm.read_dtm_info``).
+- ``*.tif`` / ``*.tiff`` are reference DTMs (``pipeline.formats.dtm.read_dtm_info``).
 - A ``*.zip`` named on its own is a download: it is unpacked into the archive root given
   (``server.unpack``, MD5s checked, unsafe entries refused) and the folder is ingested; a
   refused zip is an error line of kind "archive". Zips inside folders are not unpacked.
@@ -51,13 +51,13 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from pipeline.camera import find_isd
-from pipeline.download import find_ancillary, is_ancillary_label
-from pipeline.dtm import read_dtm_info
-from pipeline.geodesy import lonlat_bbox
 from pipeline.errors import ImageError, OhrcError
-from pipeline.image import OhrcImage
-from pipeline.label import Corner, ProductLabel
-from pipeline.pds4 import read_label
+from pipeline.formats.download import find_ancillary, is_ancillary_label
+from pipeline.formats.dtm import read_dtm_info
+from pipeline.formats.image import OhrcImage
+from pipeline.formats.label import Corner, ProductLabel
+from pipeline.formats.pds4 import read_label
+from pipeline.geometry.geodesy import lonlat_bbox
 from server.browse import ensure_pyramid
 from server.checks import NO_CAMERA_FILE, camera_advice
 from server.models import Camera, IngestionEvent, Product, ReferenceDtm, utc_now
@@ -118,7 +118,7 @@ IngestPathError = PathRefused
 class ProductFiles:
     """The files of one product as found on disk; ``image`` is None when it is missing, the
     ISD is the one beside the label, ``ancillary`` its download's files by kind
-    (``pipeline.download.ANCILLARY_KINDS``)."""
+    (``pipeline.formats.download.ANCILLARY_KINDS``)."""
 
     label_path: Path
     label: FileStamp

@@ -1,7 +1,7 @@
 """Catalog tables (SQLAlchemy 2 typed models).
 
 Longitudes are 0..360 east, latitudes -90..90, degrees. Bounding-box seam rule (shared by
-products and reference DTMs, see ``pipeline.dtm.LonLatBox``): a box that crosses the 0/360
+products and reference DTMs, see ``pipeline.formats.dtm.LonLatBox``): a box that crosses the 0/360
 meridian is stored with ``lon_min > lon_max`` (it covers lon_min..360 and 0..lon_max); a
 footprint around a pole is stored as lon 0..360 reaching the pole. ``bbox_overlaps`` honours
 the rule for both stored boxes and query boxes. Footprint GeoJSON keeps continuous
@@ -31,7 +31,7 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 from sqlalchemy.sql.elements import ColumnElement
 from sqlalchemy.types import TypeDecorator
 
-from pipeline.geodesy import LonLatBox
+from pipeline.geometry.geodesy import LonLatBox
 
 NAMING_CONVENTION = {
     "ix": "ix_%(table_name)s_%(column_0_name)s",
@@ -129,7 +129,7 @@ class Product(BBoxColumns, Base):
     label_sha256: Mapped[str] = mapped_column(String(64))
     image_size: Mapped[int | None] = mapped_column(BigInteger)
     image_mtime_ns: Mapped[int | None] = mapped_column(BigInteger)
-    ancillary: Mapped[dict[str, str] | None] = mapped_column(JSON)  # pipeline.download kinds
+    ancillary: Mapped[dict[str, str] | None] = mapped_column(JSON)  # formats.download kinds
     ingested_at: Mapped[datetime] = mapped_column(UtcDateTime)
     updated_at: Mapped[datetime] = mapped_column(UtcDateTime)
 
@@ -152,7 +152,7 @@ class Camera(Base):
     ``report`` holds how a built camera was made (line time chosen and both values, kernels
     or OAT convention and misfit) or what was tried, and the inputs tried (``inputs``).
     The geolocation columns compare the camera with the download's longitude/latitude
-    lattice (``pipeline.geolocation``): median and largest ground offset (metres, on the
+    lattice (``pipeline.camera.geolocation``): median and largest ground offset (metres, on the
     ISD's sphere) over ``geolocation_points`` lattice points; None without a lattice.
     """
 
@@ -178,7 +178,7 @@ class Camera(Base):
     @property
     def built_isd(self) -> str | None:
         """The ISD of a camera built at ingest (in the data directory, not beside the label,
-        so a job spec names it: ``pipeline.product.open_side``); None for other sources."""
+        so a job spec names it: ``pipeline.formats.product.open_side``); None for other sources."""
         return self.isd_path if self.source in ("spice", "oat") else None
 
     product: Mapped[Product] = relationship(back_populates="camera")
@@ -315,7 +315,7 @@ JOB_STATES = ("queued", "running", "succeeded", "failed", "cancelled")
 queued; a running job whose worker vanished: back to queued)."""
 JOB_KINDS = ("stereo", "mosaic")
 """What a job runs, as its spec's ``kind`` says (absent: stereo): the stereo chain over a
-pair and its crop windows, or a mosaic of finished DEMs (``server.jobs.mosaic``)."""
+pair and its crop windows, or a mosaic of finished DEMs (``pipeline.pipelines.mosaic``)."""
 
 
 def job_kind(spec: dict) -> str:

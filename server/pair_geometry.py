@@ -1,7 +1,7 @@
 """Image geometry of a catalogued pair for the pair page: the right window proposed for a
 window drawn on the left image, and the common footprint outlined on both images.
 
-Both go through the supplied cameras (``pipeline.product.Product``) on the 1737.4 km
+Both go through the supplied cameras (``pipeline.formats.product.Product``) on the 1737.4 km
 sphere (height 0). Image coordinates are CSM (line, sample), returned as [x, y] = [sample,
 line]: pixel edges at whole numbers, the first pixel's centre at (0.5, 0.5).
 
@@ -23,10 +23,10 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon, box
 
-from pipeline.crop import MIN_REFINE_SCORE, propose_right_window
 from pipeline.errors import OhrcError
-from pipeline.product import Product as ImageProduct
-from pipeline.product import Window
+from pipeline.formats.product import Product as ImageProduct
+from pipeline.formats.product import Window
+from pipeline.stages.crop import MIN_REFINE_SCORE, propose_right_window
 from server.checks import processing_problem
 from server.models import Product
 from server.paths import PathRefused, resolve_inside

@@ -17,7 +17,7 @@ import numpy as np
 from sqlalchemy import Boolean, Float, Integer, Row, String, select
 from sqlalchemy.orm import Session
 
-from pipeline.geodesy import LonLatBox
+from pipeline.geometry.geodesy import LonLatBox
 from server.models import Pair
 from server.pairs import table_version
 

@@ -24,7 +24,7 @@ from sqlalchemy.sql.elements import ColumnElement
 
 from pipeline.camera import LinescanCamera, load_isd
 from pipeline.errors import CameraError
-from pipeline.geodesy import LonLatBox
+from pipeline.geometry.geodesy import LonLatBox
 from pipeline.pairs import (PairCriteria, PairTable, View, common_footprint, find_pairs,
                             pairs_of, score_columns)
 from pipeline.pairs.footprints import corners_from_geojson

@@ -13,7 +13,7 @@ the ``.oat`` file found differs (path, size, mtime) from the one tried. The inpu
 are kept in the report under ``inputs``.
 
 A valid camera of a product whose download has a longitude/latitude lattice is checked
-against it (``pipeline.geolocation``): the median and largest ground offset (metres) are
+against it (``pipeline.camera.geolocation``): the median and largest ground offset (metres) are
 stored with the camera row; a lattice that cannot be read or used leaves them None and
 says why in the report (``geolocation_error``).
 """
@@ -25,13 +25,13 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.camera import LinescanCamera, check_isd_matches_label, load_isd
+from pipeline.camera.geolocation import check_geolocation, read_lattice
 from pipeline.camera.isd_build import camera_path
 from pipeline.camera.sources import build_camera
 from pipeline.camera.spice_kernels import KernelSet, index_file
 from pipeline.errors import CameraError, OhrcError
 from pipeline.fileio import write_json
-from pipeline.geolocation import check_geolocation, read_lattice
-from pipeline.label import ProductLabel
+from pipeline.formats.label import ProductLabel
 from server.checks import NO_CAMERA_FILE
 from server.models import Camera
 from server.stamps import FileStamp

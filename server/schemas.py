@@ -462,7 +462,7 @@ class ProfileSampleOut(BaseModel):
 
 
 class ProfileFiguresOut(BaseModel):
-    """The difference along the profile (``pipeline.stats``; null without a value) and
+    """The difference along the profile (``pipeline.geometry.stats``; null without a value) and
     the line's length (m)."""
 
     length_m: float

@@ -29,10 +29,10 @@ from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
 
-from pipeline.download import is_ancillary_label
 from pipeline.errors import LabelError, OhrcError
-from pipeline.image import OhrcImage
-from pipeline.pds4 import read_label
+from pipeline.formats.download import is_ancillary_label
+from pipeline.formats.image import OhrcImage
+from pipeline.formats.pds4 import read_label
 from server.paths import PathRefused, check_relative_text, is_inside
 
 log = logging.getLogger(__name__)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from lxml import etree
 
-from pipeline.pds4 import PDS4_NAMESPACES
+from pipeline.formats.pds4 import PDS4_NAMESPACES
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 FIXTURES = REPO_ROOT / "tests/fixtures/ohrc"
@@ -52,11 +52,11 @@ def _set(root: etree._Element, xpath: str, text: str) -> None:
 
 
 def write_lattice(path: Path, camera, step: int = 10, north_m: float = 0.0) -> Path:
-    """Write a download's longitude/latitude lattice (``pipeline.geolocation``: header
+    """Write a download's longitude/latitude lattice (``pipeline.camera.geolocation``: header
     ``Longitude,Latitude,Pixel,Scan``, 0-based indices every ``step`` pixels plus the last)
     of what ``camera`` (a ``LinescanCamera``) sees on its sphere, moved ``north_m`` metres
     north."""
-    from pipeline.geodesy import xyz_to_lonlat
+    from pipeline.geometry.geodesy import xyz_to_lonlat
 
     def indices(count: int) -> list[int]:
         return sorted({*range(0, count, step), count - 1})

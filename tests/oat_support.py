@@ -10,7 +10,7 @@ import spiceypy
 from pipeline.camera.oat import Convention
 from pipeline.camera.oat_format import OatRecords, oat_records
 from pipeline.camera.spice_kernels import loaded
-from pipeline.geodesy import ray_sphere, xyz_to_lonlat
+from pipeline.geometry.geodesy import ray_sphere, xyz_to_lonlat
 from pipeline.timeutil import utc_to_et
 from tests.conftest import KERNELS
 

@@ -20,11 +20,11 @@ import numpy as np
 from scipy.ndimage import gaussian_filter
 from scipy.spatial.transform import Rotation
 
-from pipeline.align import default_pipeline, reference_around
-from pipeline.coarse_search import CoarseShift
-from pipeline.coreg import (AlignmentRejected, Elevation, grid_points, transform_elevation,
-                            transform_points, translation)
-from pipeline.profile import bilinear
+from pipeline.coreg.coarse_search import CoarseShift
+from pipeline.coreg.steps import (AlignmentRejected, Elevation, grid_points, transform_elevation,
+                                  transform_points, translation)
+from pipeline.geometry.profile import bilinear
+from pipeline.stages.align import default_pipeline, reference_around
 from pipeline.synthetic.reference import write_nac_dtm
 from pipeline.synthetic.scenario import NacSpec
 from pipeline.synthetic.terrain import Terrain, TerrainSpec, fractal_surface, make_terrain

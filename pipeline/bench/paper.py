@@ -7,7 +7,7 @@ without NAC validation, region 5 flagged for its void fraction, and the void fra
 rising with B/H (Spearman's rank correlation, and whether it is monotonic), both for all
 voids and for the stereo voids (those whose matching window holds no cast shadow of the
 left image: the two polar regions' 12 deg sun adds shadow voids whatever the B/H,
-pipeline.voids); the table is also printed to standard error."""
+pipeline.stages.voids); the table is also printed to standard error."""
 from __future__ import annotations
 
 import json
@@ -18,8 +18,8 @@ from pathlib import Path
 
 from scipy.stats import spearmanr
 
-from pipeline.report import build_report
-from pipeline.run import run_pipeline
+from pipeline.pipelines.report import build_report
+from pipeline.pipelines.stereo import run_pipeline
 from pipeline.synthetic.archive import build_archive
 from pipeline.synthetic.presets import paper
 

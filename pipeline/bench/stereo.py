@@ -18,14 +18,14 @@ from distributed import Client, LocalCluster
 
 from pipeline.camera import LinescanCamera, load_isd
 from pipeline.camera.surface import DemSurface
-from pipeline.crop import crop_windows, read_chip, write_chip
-from pipeline.ncc import match
-from pipeline.pds4 import read_label
-from pipeline.rectify import Rectification, apply, warp
-from pipeline.run import run_pipeline
+from pipeline.formats.pds4 import read_label
+from pipeline.geometry.rectify import Rectification, apply, warp
+from pipeline.matching.ncc import match
+from pipeline.pipelines.stereo import run_pipeline
 from pipeline.stage import StageContext, read_done
-from pipeline.stereo import (MIN_NCC, NCC_RADIUS, match_tiles, opencv_disparity,
-                             right_for_levels, sgbm_disparity)
+from pipeline.stages.chips import crop_windows, read_chip, write_chip
+from pipeline.stages.stereo import (MIN_NCC, NCC_RADIUS, match_tiles, opencv_disparity,
+                                    right_for_levels, sgbm_disparity)
 from pipeline.synthetic.archive import Scenario, build_archive
 from pipeline.synthetic.evaluate import dem_errors
 from pipeline.synthetic.scenario import ImageSpec, PeriodSpec, SiteSpec

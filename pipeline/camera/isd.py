@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import CameraError
-from pipeline.label import ProductLabel
+from pipeline.formats.label import ProductLabel
 from pipeline.timeutil import utc_to_et
 
 LINESCAN_MODEL = "USGS_ASTRO_LINE_SCANNER_SENSOR_MODEL"

@@ -23,13 +23,13 @@ import numpy as np
 import spiceypy
 from spiceypy.utils.exceptions import SpiceyError
 
-from pipeline import pvl
 from pipeline.camera.isd import KM, Isd, RotationTable, StateTable, parse_isd
 from pipeline.camera.isd_writer import isd_to_json
 from pipeline.camera.spice_kernels import (
     ORBITER_FRAME, SPACECRAFT, KernelSet, loaded, spice_message)
 from pipeline.errors import CameraError
-from pipeline.label import ProductLabel
+from pipeline.formats import pvl
+from pipeline.formats.label import ProductLabel
 
 TABLE_RECORDS = 101
 """Position and pointing records over the image, as ALE writes for OHRC."""

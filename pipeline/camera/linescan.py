@@ -22,7 +22,7 @@ from pipeline.camera.interp import lagrange
 from pipeline.camera.isd import Isd
 from pipeline.camera.surface import DemSurface
 from pipeline.errors import GeometryError
-from pipeline.geodesy import ray_sphere
+from pipeline.geometry.geodesy import ray_sphere
 
 _VELOCITY_STEP_S = 0.5  # central-difference step for the body rotation's rate
 _LINE_TOLERANCE = 1e-7  # ground_to_image convergence, pixels

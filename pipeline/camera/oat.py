@@ -29,8 +29,8 @@ from pipeline.camera.spice_kernels import loaded
 from pipeline.camera.sun import sun_states
 from pipeline.constants import MOON_RADIUS_M
 from pipeline.errors import CameraError
-from pipeline.geodesy import lonlat_to_xyz
-from pipeline.label import ProductLabel
+from pipeline.formats.label import ProductLabel
+from pipeline.geometry.geodesy import lonlat_to_xyz
 
 MISFIT_TOLERANCE_M = 1000.0
 """A quaternion reading is accepted when it puts the image within this distance (metres)."""

@@ -1,15 +1,15 @@
 """Where a product's camera comes from when no ISD sits beside its label (docs/cameras.md):
 SPICE kernels first, then the product's own orbit and attitude file (``.oat``, found in the
-download's layout by ``pipeline.download.find_oat``)."""
+download's layout by ``pipeline.formats.download.find_oat``)."""
 from __future__ import annotations
 
 from pathlib import Path
 
 from pipeline.camera.isd_build import Camera, isd_from_kernels
 from pipeline.camera.spice_kernels import KernelSet
-from pipeline.download import download_folders, find_oat
 from pipeline.errors import CameraError
-from pipeline.label import ProductLabel
+from pipeline.formats.download import download_folders, find_oat
+from pipeline.formats.label import ProductLabel
 
 
 def build_camera(label: ProductLabel, kernels: KernelSet | None = None,

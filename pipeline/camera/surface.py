@@ -15,7 +15,7 @@ from rasterio.windows import Window
 
 from pipeline.constants import MOON_RADIUS_M
 from pipeline.errors import DtmError
-from pipeline.geodesy import ray_sphere, xyz_to_lonlat
+from pipeline.geometry.geodesy import ray_sphere, xyz_to_lonlat
 
 MOON_LONLAT = CRS.from_proj4(f"+proj=longlat +R={MOON_RADIUS_M:.0f} +no_defs +type=crs")
 

@@ -1,4 +1,4 @@
-"""Stereo pair identification and ranking (DESIGN section 5).
+"""Stereo pair identification and ranking (docs/architecture.md, Layers).
 
 ``find_pairs`` compares every product with its spatial neighbours only (a KD-tree over
 footprint caps) and returns the figures of each overlapping pair as a ``PairTable``;

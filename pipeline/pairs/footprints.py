@@ -15,7 +15,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from pipeline.constants import MOON_RADIUS_M
-from pipeline.geodesy import lonlat_to_xyz, xyz_to_lonlat
+from pipeline.geometry.geodesy import lonlat_to_xyz, xyz_to_lonlat
 from pipeline.pairs.clipping import (area_and_centroid, clip, contains, convex_quads,
                                      separated)
 

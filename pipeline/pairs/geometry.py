@@ -2,7 +2,7 @@
 
 For each two products whose footprints overlap, over the centroid G of their common
 footprint: overlap, B, H, B/H, convergence (direct and approximate), expected precision
-and emissions (``pipeline.stereo_geometry``), sun incidence, azimuth and phase per image,
+and emissions (``pipeline.geometry.viewing``), sun incidence, azimuth and phase per image,
 time gap, GSDs and the expected DEM posting. The left product is the earlier one.
 """
 from __future__ import annotations
@@ -13,12 +13,12 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from pipeline.constants import orbital_period_s
-from pipeline.geodesy import xyz_to_lonlat
+from pipeline.geometry.geodesy import xyz_to_lonlat
+from pipeline.geometry.viewing import illumination, pair_geometry_arrays
 from pipeline.pairs.footprints import common_footprints, corner_vectors
 from pipeline.pairs.label_model import NOMINAL_ALTITUDE_M, label_poses
 from pipeline.pairs.states import view_states
 from pipeline.pairs.view import View, ViewStates
-from pipeline.stereo_geometry import illumination, pair_geometry_arrays
 
 DEM_POSTING_FACTOR = 1.0
 """Expected DEM posting as a multiple of the coarser image's GSD at G (the source study

@@ -1,4 +1,4 @@
-"""Filters, score and risk flags of stereo pair candidates (DESIGN section 5).
+"""Filters, score and risk flags of stereo pair candidates (docs/architecture.md, Layers).
 
 ``PairCriteria`` holds the thresholds (defaults from the source study: overlap at least
 30 %, B/H within 0.2..1.2 as hard limits and 0.3..0.9 recommended; similar sun incidence

@@ -9,7 +9,7 @@ import numpy as np
 
 from pipeline.camera import LinescanCamera
 from pipeline.errors import OhrcError
-from pipeline.label import ProductLabel
+from pipeline.formats.label import ProductLabel
 
 
 @dataclass(frozen=True)

@@ -24,8 +24,8 @@ from pipeline.camera.isd_writer import write_isd
 from pipeline.camera.surface import DemSurface, bilinear
 from pipeline.errors import OhrcError
 from pipeline.fileio import write_json
-from pipeline.geodesy import LocalFrame, lonlat_to_xyz
-from pipeline.pds4_writer import write_image, write_label
+from pipeline.formats.pds4_writer import write_image, write_label
+from pipeline.geometry.geodesy import LocalFrame, lonlat_to_xyz
 from pipeline.synthetic.cameras import CameraErrors, Jitter, make_isd
 from pipeline.synthetic.photometry import radiance
 from pipeline.synthetic.products import SensorSpec, form_image, make_label, product_id

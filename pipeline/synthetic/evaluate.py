@@ -15,13 +15,13 @@ import numpy as np
 import rasterio
 from pyproj import CRS, Transformer
 
-from pipeline.bundle import initial_points
 from pipeline.camera import LinescanCamera, load_isd
 from pipeline.camera.surface import MOON_LONLAT, DemSurface
 from pipeline.constants import MOON_RADIUS_M
-from pipeline.geodesy import lonlat_to_xyz, xyz_to_lonlat
-from pipeline.pds4 import read_label
-from pipeline.rigid import kabsch
+from pipeline.formats.pds4 import read_label
+from pipeline.geometry.geodesy import lonlat_to_xyz, xyz_to_lonlat
+from pipeline.geometry.rigid import kabsch
+from pipeline.stages.bundle import initial_points
 
 
 def dem_errors(job_dir: Path, truth_dir: Path) -> dict[str, float]:

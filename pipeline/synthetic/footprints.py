@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.geodesy import lonlat_to_xyz, xyz_to_lonlat
-from pipeline.label import Corner, ProductLabel
-from pipeline.pairs.footprints import local_basis
 from pipeline.constants import orbital_period_s
+from pipeline.formats.label import Corner, ProductLabel
+from pipeline.geometry.geodesy import lonlat_to_xyz, xyz_to_lonlat
+from pipeline.pairs.footprints import local_basis
 from pipeline.pairs.view import View
 
 ALTITUDE_M = 100e3

@@ -16,7 +16,7 @@ from scipy.spatial.transform import Rotation
 
 from pipeline.constants import GM_MOON_M3_S2, MOON_RADIUS_M
 from pipeline.errors import OhrcError
-from pipeline.geodesy import lonlat_to_xyz
+from pipeline.geometry.geodesy import lonlat_to_xyz
 from pipeline.synthetic.moon import body_rotation
 
 

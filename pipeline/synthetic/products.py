@@ -11,8 +11,8 @@ from scipy.ndimage import gaussian_filter
 from pipeline.camera import LinescanCamera
 from pipeline.camera.surface import DemSurface
 from pipeline.constants import MOON_RADIUS_M
-from pipeline.geodesy import azimuth_elevation, xyz_to_lonlat
-from pipeline.label import Corner, ProductLabel
+from pipeline.formats.label import Corner, ProductLabel
+from pipeline.geometry.geodesy import azimuth_elevation, xyz_to_lonlat
 from pipeline.synthetic.cameras import FOCAL_LENGTH_MM, PIXEL_PITCH_MM, ImageGeometry
 from pipeline.timeutil import et_to_utc
 

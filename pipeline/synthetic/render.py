@@ -3,7 +3,7 @@ shadows, optical blur, photon and read noise, 8-bit quantisation.
 
 Every pixel's ray (from the truth camera, at the pixel centre) is followed to its first
 intersection with the terrain; the pixel takes the terrain's radiance there. Terrain grids
-are in the site's local stereographic projection (``pipeline.geodesy.LocalFrame``),
+are in the site's local stereographic projection (``pipeline.geometry.geodesy.LocalFrame``),
 heights above the sphere.
 """
 from __future__ import annotations
@@ -14,7 +14,7 @@ from scipy.ndimage import maximum_filter
 
 from pipeline.camera import LinescanCamera
 from pipeline.constants import MOON_RADIUS_M
-from pipeline.geodesy import LocalFrame
+from pipeline.geometry.geodesy import LocalFrame
 from pipeline.synthetic.terrain import Terrain
 
 BLOCK = 8

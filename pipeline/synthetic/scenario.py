@@ -17,8 +17,8 @@ from scipy.optimize import brentq
 from pipeline.camera import LinescanCamera
 from pipeline.constants import MOON_RADIUS_M
 from pipeline.errors import OhrcError
-from pipeline.geodesy import LocalFrame, azimuth_elevation, lonlat_to_xyz
-from pipeline.stereo_geometry import PairGeometry, pair_geometry
+from pipeline.geometry.geodesy import LocalFrame, azimuth_elevation, lonlat_to_xyz
+from pipeline.geometry.viewing import PairGeometry, pair_geometry
 from pipeline.synthetic.cameras import ImageGeometry, make_isd
 from pipeline.synthetic.moon import DAY_S, ROTATION_RATE_DEG_DAY, body_rotation, sun_position
 from pipeline.synthetic.orbit import CircularOrbit, aim, polar_orbit_over

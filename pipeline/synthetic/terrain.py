@@ -1,8 +1,9 @@
 """Truth terrain of a synthetic site: fractal relief, a crater population, boulders, albedo.
 
 The terrain is a grid in the site's local stereographic projection (x east, y north,
-metres; ``pipeline.geodesy.local_crs``), heights in metres above the 1737.4 km sphere, posted at
-``posting_m`` (at most GSD/2). Pixel-centre convention of GDAL (transform at the corner).
+metres; ``pipeline.geometry.geodesy.local_crs``), heights in metres above the 1737.4 km
+sphere, posted at ``posting_m`` (at most GSD/2). Pixel-centre convention of GDAL (transform
+at the corner).
 """
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from affine import Affine
 from scipy import fft
 
 from pipeline.errors import OhrcError
-from pipeline.geodesy import local_crs
+from pipeline.geometry.geodesy import local_crs
 
 EQUILIBRIUM_SFD = 10 ** -1.1
 """Coefficient c of the equilibrium crater population N(>D) = c D^-2 per m^2 (D in m)."""

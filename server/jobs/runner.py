@@ -12,6 +12,7 @@ overall)`` messages, then one ``("outcome", state, stage, message)``.
 from __future__ import annotations
 
 import ctypes
+import functools
 import logging
 import multiprocessing
 import os
@@ -26,12 +27,12 @@ from typing import Any
 
 from pipeline.errors import OhrcError
 from pipeline.stage import Cancelled, Stage, StageError
-from server.jobs.files import append_log, estimated_job_bytes
+from server.jobs.files import JOB_BASE_BYTES, append_log, estimated_job_bytes
 from server.models import job_kind
 
 Runner = Callable[..., dict[str, dict[str, Any]]]
 """``run(spec, job_dir, *, selection, progress, cancelled, client)``, as
-``pipeline.run.run_pipeline``; it must be picklable (a module-level function or a
+``pipeline.pipelines.stereo.run_pipeline``; it must be picklable (a module-level function or a
 ``functools.partial`` of one)."""
 
 PR_SET_PDEATHSIG = 1
@@ -47,7 +48,7 @@ class JobPipeline:
     stages: tuple[Stage, ...]
     validate: Callable[[dict[str, Any]], dict[str, Any]]
     run: Runner
-    module: str = "pipeline.run"
+    module: str = "pipeline.pipelines.stereo"
     disk_bytes: Callable[[dict[str, Any]], int] = estimated_job_bytes
 
     @property
@@ -57,21 +58,35 @@ class JobPipeline:
 
 
 def default_pipeline() -> JobPipeline:
-    """The stereo pipeline of ``pipeline.run``."""
-    from pipeline.run import STAGES, run_pipeline, validate_spec
+    """The stereo pipeline of ``pipeline.pipelines.stereo``."""
+    from pipeline.pipelines.stereo import STAGES, run_pipeline, validate_spec
 
     return JobPipeline(tuple(STAGES), validate_spec, run_pipeline)
 
 
+def mosaic_job_bytes(spec: dict[str, Any]) -> int:
+    """Disk the folder of a mosaic job will need (bytes): its rasters' and the base figure."""
+    from pipeline.pipelines.mosaic import estimated_bytes
+
+    return JOB_BASE_BYTES + estimated_bytes(spec)
+
+
+@functools.cache
+def mosaic_pipeline() -> JobPipeline:
+    """The mosaic pipeline of ``pipeline.pipelines.mosaic`` (imported when first needed: job
+    processes of stereo jobs never load it)."""
+    from pipeline.pipelines import mosaic
+
+    return JobPipeline(mosaic.STAGES, mosaic.validate_mosaic_spec, mosaic.run_mosaic,
+                       mosaic.__name__, mosaic_job_bytes)
+
+
 def kind_pipeline(spec: dict[str, Any]) -> JobPipeline | None:
     """The pipeline of a job of another kind than stereo, None for a stereo job: a mosaic
-    job runs ``server.jobs.mosaic``'s whichever stereo pipeline the worker or the app
-    was given (imported when first needed: job processes of stereo jobs never load it)."""
+    job runs ``mosaic_pipeline`` whichever stereo pipeline the worker or the app was given."""
     if job_kind(spec) != "mosaic":
         return None
-    from server.jobs.mosaic import MOSAIC_PIPELINE
-
-    return MOSAIC_PIPELINE
+    return mosaic_pipeline()
 
 
 def pipeline_of(spec: dict[str, Any], stereo: JobPipeline) -> JobPipeline:

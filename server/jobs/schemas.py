@@ -40,7 +40,7 @@ class JobRequest(BaseModel):
 
 class MosaicRequest(BaseModel):
     """A mosaic job: DEMs the app lists (GET /api/dems), highest priority first, blended
-    over an optional NAC DTM beneath them all (``server.jobs.mosaic``)."""
+    over an optional NAC DTM beneath them all (``pipeline.pipelines.mosaic``)."""
 
     model_config = ConfigDict(extra="forbid")
 
@@ -50,7 +50,8 @@ class MosaicRequest(BaseModel):
     reference_dtm: int | str | None = Field(
         None, description="a reference DTM id (dtm:<id>, or the bare number) beneath the DEMs")
     blend_px: StrictInt | None = Field(
-        None, gt=0, description="blending length (cells); pipeline.mosaic.BLEND_PX, 14, if absent")
+        None, gt=0,
+        description="blending length (cells); pipeline.stages.mosaic.BLEND_PX, 14, if absent")
     posting_m: float | None = Field(None, gt=0,
                                     description="mosaic posting (m); the first DEM's if absent")
 

@@ -144,9 +144,9 @@ def _reference_dtm(session: Session, reference: int | str) -> str:
 
 def prepare_mosaic(session: Session, request: MosaicRequest, data_dir: Path,
                    folders: Mapping[str, str]) -> PreparedJob:
-    """The spec of a mosaic job (``server.jobs.mosaic``) from the DEMs the app lists
+    """The spec of a mosaic job (``pipeline.pipelines.mosaic``) from the DEMs the app lists
     (``folders``: the job pipeline's stage folders); raise JobRequestError naming the field."""
-    from server.jobs import mosaic  # pipeline.mosaic (open3d): imported when first needed
+    from pipeline.pipelines import mosaic  # open3d: imported when first needed
 
     dems: list[DemRef] = []
     for index, dem_id in enumerate(request.dems):
@@ -165,7 +165,7 @@ def prepare_mosaic(session: Session, request: MosaicRequest, data_dir: Path,
             "reference_id": reference.id if reference else None,
             "blend_px": request.blend_px, "posting_m": request.posting_m}
     try:
-        spec = mosaic.MOSAIC_PIPELINE.validate(spec)
+        spec = mosaic.validate_mosaic_spec(spec)
     except ParameterError as exc:
         loc = (exc.field,) if exc.field in MosaicRequest.model_fields else ()
         raise JobRequestError(loc, str(exc)) from exc

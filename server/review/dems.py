@@ -5,7 +5,7 @@ Ids (the only way the API names a DEM; no path ever comes from a client):
 - ``job:<job id>:<stage>``: ``<data dir>/jobs/<job id>/<stage folder>/dem.tif`` of a finished
   stage (its ``done.json`` written) of a catalogued job; the stage folders are those of the
   job pipeline (``60-grid``, ``70-align``, ``75-offset``, ``80-fill``, ``90-mosaic``...), or
-  of the job's own kind (a mosaic job's ``90-mosaic``, ``server.jobs.mosaic``); compared by
+  of the job's own kind (a mosaic job's ``90-mosaic``, ``pipeline.pipelines.mosaic``); compared by
   default with the job spec's ``reference_dtm``;
 - ``mosaic:<file stem>``: ``<data dir>/mosaics/<stem>.tif``;
 - ``dtm:<id>``: a catalogued reference DTM (``server.models.ReferenceDtm``).

@@ -1,7 +1,7 @@
 """Elevation profiles of a DEM and its reference along a polyline, for the API: the line
 from map metres or lon/lat, the sample budget, and the CSV export.
 
-Sampling is ``pipeline.profile``'s: points every ``spacing_m`` metres of arc length in
+Sampling is ``pipeline.geometry.profile``'s: points every ``spacing_m`` metres of arc length in
 the DEM's map CRS (``sample_polyline``), bilinear between cell centres, a gap (None)
 wherever any of the four surrounding cells is no-data or outside, read by bounded windows
 along the line (``sample_raster``) from rasters kept open (``server.review.rasters``). The
@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.profile import (Profile, ProfileError, Samples, lonlat_to_map, sample_polyline,
-                              sample_raster)
+from pipeline.geometry.profile import (Profile, ProfileError, Samples, lonlat_to_map,
+                                       sample_polyline, sample_raster)
 from server.review.rasters import grid_of, open_raster
 from server.review.warp import transformer
 

@@ -21,9 +21,9 @@ from affine import Affine
 from pyproj import CRS
 from rasterio.enums import Resampling
 
-from pipeline.dtm import read_dtm_info, row_windows
-from pipeline.geodesy import LonLatBox
-from pipeline.raster import Grid
+from pipeline.formats.dtm import read_dtm_info, row_windows
+from pipeline.formats.raster import Grid
+from pipeline.geometry.geodesy import LonLatBox
 
 OPEN_PER_THREAD = 8
 """Rasters each server thread keeps open (with GDAL's cache of their decoded blocks)."""
@@ -80,7 +80,7 @@ def _grid(version: FileVersion) -> Grid:
 
 def dem_info(path: Path | str) -> DemInfo:
     """The DEM's facts (cached per file version); DtmError when the raster has no lunar
-    metric CRS (``pipeline.dtm.read_dtm_info``'s checks)."""
+    metric CRS (``pipeline.formats.dtm.read_dtm_info``'s checks)."""
     return _dem_info(FileVersion.of(path))
 
 

@@ -25,14 +25,14 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.bundle import adjusted_cameras
 from pipeline.camera import LinescanCamera
 from pipeline.errors import OhrcError
-from pipeline.geodesy import xyz_to_lonlat
-from pipeline.product import open_side
-from pipeline.profile import Profile, lonlat_to_map
-from pipeline.raster import Grid, hillshade
+from pipeline.formats.product import open_side
+from pipeline.formats.raster import Grid, hillshade
+from pipeline.geometry.geodesy import xyz_to_lonlat
+from pipeline.geometry.profile import Profile, lonlat_to_map
 from pipeline.stage import read_done
+from pipeline.stages.cameras import adjusted_cameras
 from server.review.dems import DemRef
 from server.review.rasters import (ReviewError, grid_of, read_reduced, reduced_grid,
                                    reduced_shape)

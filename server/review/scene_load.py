@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.errors import OhrcError
-from pipeline.profile import ProfileError, lonlat_to_map
-from pipeline.raster import Grid
+from pipeline.formats.raster import Grid
+from pipeline.geometry.profile import ProfileError, lonlat_to_map
 from server.review.dems import DemRef
 from server.review.profiles import bounded_spacing, sample_profile
 from server.review.rasters import ReviewError, dem_info, grid_of, read_reduced

@@ -2,9 +2,9 @@
 arrays (transparent where there is no value), and the legends of the colour scales.
 
 Frames: heights in metres on north-up grids whose rows run south; slopes and angles in
-degrees; azimuths clockwise from north (map up), as ``pipeline.raster.hillshade``.
+degrees; azimuths clockwise from north (map up), as ``pipeline.formats.raster.hillshade``.
 
-- ``hillshade``: ``pipeline.raster.hillshade`` at the request's sun azimuth and elevation.
+- ``hillshade``: ``pipeline.formats.raster.hillshade`` at the request's sun azimuth and elevation.
 - ``multidirectional``: four suns at azimuths 225, 270, 315 and 360 deg, each weighted by
   cos^2(aspect - azimuth) (the weights add up to 2 for any aspect), so every slope is lit
   mostly along its own fall line and no slope orientation is flattened as under one sun;
@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.raster import gradients, hillshade, slope_deg
+from pipeline.formats.raster import gradients, hillshade, slope_deg
 
 STYLES = ("hillshade", "multidirectional", "color-relief", "slope", "difference")
 MULTIDIRECTIONAL_AZIMUTHS = (225.0, 270.0, 315.0, 360.0)

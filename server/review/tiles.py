@@ -20,7 +20,7 @@ from affine import Affine
 from rasterio.enums import Resampling
 from rasterio.windows import Window
 
-from pipeline.raster import Grid
+from pipeline.formats.raster import Grid
 from server.browse import TILE_SIZE, max_zoom
 from server.review.rasters import open_raster, with_nan
 from server.tiling import TileRangeError, resolutions

@@ -1,7 +1,7 @@
 """One raster sampled on another's grid: a reference DTM on a DEM's tile or mesh grid, and
 the difference scale that depends on it.
 
-``warp_onto`` follows the profiles' convention (``pipeline.profile``): values are bilinear
+``warp_onto`` follows the profiles' convention (``pipeline.geometry.profile``): values are bilinear
 between the raster's cell centres and a cell of the target grid is a gap (NaN) when any of
 the four surrounding centres is no-data or outside. Only the window the grid covers is read,
 averaged down to about the grid's cell size when that is coarser (GDAL uses the overviews),
@@ -21,8 +21,8 @@ from rasterio.io import DatasetReader
 from rasterio.enums import Resampling
 from rasterio.windows import Window
 
-from pipeline.profile import bilinear
-from pipeline.raster import Grid
+from pipeline.formats.raster import Grid
+from pipeline.geometry.profile import bilinear
 from server.review.rasters import (FileVersion, ReviewError, grid_of, open_raster,
                                    read_reduced, reduced_shape, with_nan)
 

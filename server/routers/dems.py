@@ -19,7 +19,7 @@ import numpy as np
 from fastapi import APIRouter, Depends, FastAPI, HTTPException, Query, Request, Response
 
 from pipeline.errors import OhrcError
-from pipeline.profile import Profile, lonlat_to_map
+from pipeline.geometry.profile import Profile, lonlat_to_map
 from server.browse import TILE_SIZE
 from server.db import SessionDep
 from server.http_cache import cached

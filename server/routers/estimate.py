@@ -4,7 +4,7 @@ from __future__ import annotations
 from fastapi import APIRouter, HTTPException
 
 from pipeline.errors import OhrcError
-from pipeline.product import Window
+from pipeline.formats.product import Window
 from server.checks import checked_window
 from server.db import SessionDep
 from server.estimate import estimate

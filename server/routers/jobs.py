@@ -32,7 +32,8 @@ NO_DISK = {507: {"model": ErrorOut, "description": "too little free disk for the
 
 
 def get_pipeline(request: Request) -> JobPipeline:
-    """The pipeline jobs run: ``app.state.job_pipeline``, by default ``pipeline.run``'s."""
+    """The pipeline jobs run: ``app.state.job_pipeline``, by default the stereo pipeline
+    (``pipeline.pipelines.stereo``)."""
     if getattr(request.app.state, "job_pipeline", None) is None:
         request.app.state.job_pipeline = default_pipeline()
     return request.app.state.job_pipeline

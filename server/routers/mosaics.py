@@ -1,5 +1,5 @@
 """Mosaics: queue a mosaic job blending finished DEMs (named by the ids of GET /api/dems,
-highest priority first) over an optional NAC DTM (``server.jobs.mosaic``).
+highest priority first) over an optional NAC DTM (``pipeline.pipelines.mosaic``).
 
 The job is then a job like any other (GET /api/jobs/{id}, its events, log, cancel, retry,
 artifacts); once it has succeeded, its DEM is ``job:<job id>:mosaic`` in GET /api/dems.

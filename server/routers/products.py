@@ -8,7 +8,7 @@ from fastapi import APIRouter, HTTPException, Query
 from sqlalchemy import Select, func, select
 from sqlalchemy.orm import selectinload
 
-from pipeline.geodesy import LonLatBox
+from pipeline.geometry.geodesy import LonLatBox
 from server.db import SessionDep
 from server.models import Product, bbox_overlaps
 from server.schemas import ProductOut, ProductPage

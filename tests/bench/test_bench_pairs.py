@@ -26,8 +26,8 @@ from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
 
 from pipeline.camera import LinescanCamera, load_isd
+from pipeline.formats.pds4 import read_label
 from pipeline.pairs import View, find_pairs
-from pipeline.pds4 import read_label
 from pipeline.synthetic.archive import build_archive
 from pipeline.synthetic.footprints import label_of, polar_track_views
 from pipeline.synthetic.presets import preset

@@ -34,7 +34,7 @@ import msgspec
 import numpy as np
 import pytest
 
-from pipeline.raster import Grid
+from pipeline.formats.raster import Grid
 from server.db import make_engine, make_sessionmaker
 from server.jobs import queue
 from server.review.dems import DemRef

@@ -28,7 +28,7 @@ import pytest
 from sqlalchemy import update
 from sqlalchemy.orm import Session
 
-from pipeline.pds4 import read_label
+from pipeline.formats.pds4 import read_label
 from pipeline.synthetic.archive import build_archive
 from pipeline.synthetic.footprints import polar_track_views
 from pipeline.synthetic.presets import preset

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 from lxml import etree
 
-from pipeline.pds4 import PDS4_NAMESPACES
+from pipeline.formats.pds4 import PDS4_NAMESPACES
 
 LabelEditor = Callable[[Path, Path, Mapping[str, str | None]], Path]
 

@@ -14,26 +14,27 @@ import rasterio
 from affine import Affine
 from pyproj import CRS, Transformer
 
-from pipeline import offset
-from pipeline.align import default_pipeline, from_map, reference_around, residuals, to_map
 from pipeline.bench.align import (displaced_dem, injection, residual, site_terrain,
                                   write_reference)
-from pipeline.bundle import adjusted_cameras, initial_points
 from pipeline.camera import LinescanCamera, load_isd
 from pipeline.camera.surface import MOON_LONLAT, DemSurface
-from pipeline.coarse_search import CoarseShift, masked_ncc, subcell_peak
-from pipeline.coreg import (ICP, AlignmentRejected, CoregPipeline, VerticalShift, rotation_deg,
-                            transform_points, translation)
+from pipeline.coreg.coarse_search import CoarseShift, masked_ncc, subcell_peak
+from pipeline.coreg.steps import (ICP, AlignmentRejected, CoregPipeline, VerticalShift,
+                                  rotation_deg, transform_points, translation)
 from pipeline.errors import DtmError, OhrcError
-from pipeline.geodesy import local_crs, xyz_to_lonlat
+from pipeline.formats.pds4 import read_label
+from pipeline.formats.raster import NODATA, Grid, read_dem, resample_onto, write_dem
+from pipeline.geometry.geodesy import local_crs, xyz_to_lonlat
+from pipeline.geometry.profile import bilinear
+from pipeline.geometry.rigid import MovedCamera, kabsch
+from pipeline.geometry.stats import difference_stats
 from pipeline.parameters import resolve
-from pipeline.pds4 import read_label
-from pipeline.profile import bilinear
-from pipeline.raster import NODATA, Grid, read_dem, resample_onto, write_dem
-from pipeline.rigid import MovedCamera, kabsch
-from pipeline.run import STAGES, run_pipeline, validate_spec
+from pipeline.pipelines.stereo import STAGES, run_pipeline, validate_spec
 from pipeline.stage import Stage, StageContext, read_done, run_stages
-from pipeline.stats import difference_stats
+from pipeline.stages import offset
+from pipeline.stages.align import default_pipeline, from_map, reference_around, residuals, to_map
+from pipeline.stages.bundle import initial_points
+from pipeline.stages.cameras import adjusted_cameras
 from pipeline.synthetic.archive import build_archive
 from pipeline.synthetic.evaluate import dem_points
 from pipeline.synthetic.presets import tiny

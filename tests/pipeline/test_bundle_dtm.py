@@ -14,16 +14,16 @@ import rasterio
 from affine import Affine
 from pyproj import Transformer
 
-from pipeline.bundle import PARAMETERS as BUNDLE_PARAMETERS
-from pipeline.bundle import DtmHeights, dtm_heights, initial_points
 from pipeline.camera import LinescanCamera, load_isd
 from pipeline.camera.surface import MOON_LONLAT, DemSurface
 from pipeline.errors import DtmError, OhrcError
-from pipeline.geodesy import local_crs, lonlat_to_xyz
+from pipeline.formats.pds4 import read_label
+from pipeline.geometry.geodesy import local_crs, lonlat_to_xyz
 from pipeline.parameters import resolve
-from pipeline.pds4 import read_label
-from pipeline.run import run_pipeline, validate_spec
+from pipeline.pipelines.stereo import run_pipeline, validate_spec
 from pipeline.stage import StageError
+from pipeline.stages.bundle import PARAMETERS as BUNDLE_PARAMETERS
+from pipeline.stages.bundle import DtmHeights, dtm_heights, initial_points
 from pipeline.synthetic.archive import ErrorSpec, build_archive
 from pipeline.synthetic.presets import tiny
 

@@ -26,8 +26,8 @@ from pipeline.camera.spice_kernels import KernelSet
 from pipeline.camera.surface import DemSurface
 from pipeline.constants import MOON_RADIUS_M
 from pipeline.errors import CameraError, GeometryError
-from pipeline.geodesy import azimuth_elevation, xyz_to_lonlat
-from pipeline.pds4 import read_label
+from pipeline.formats.pds4 import read_label
+from pipeline.geometry.geodesy import azimuth_elevation, xyz_to_lonlat
 from tests.conftest import FIXTURES, ISD_FIXTURE
 
 ISD_PATH = ISD_FIXTURE

@@ -12,10 +12,10 @@ import rasterio
 from affine import Affine
 from pyproj import Transformer
 
-from pipeline.dtm import DtmError
-from pipeline.fill import SOURCE_EMPTY, SOURCE_NAC, SOURCE_OHRC, fill
-from pipeline.mosaic import Layer, MosaicError, blend, edge_weights, mosaic
-from pipeline.raster import Grid, read_dem, resample_onto, write_dem
+from pipeline.formats.dtm import DtmError
+from pipeline.formats.raster import Grid, read_dem, resample_onto, write_dem
+from pipeline.stages.fill import SOURCE_EMPTY, SOURCE_NAC, SOURCE_OHRC, fill
+from pipeline.stages.mosaic import Layer, MosaicError, blend, edge_weights, mosaic
 from pipeline.synthetic.archive import build_archive
 from pipeline.synthetic.presets import tiny
 from server.cli import main

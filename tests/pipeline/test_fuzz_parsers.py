@@ -24,8 +24,8 @@ from lxml import etree
 
 from pipeline.camera.isd import load_isd, parse_isd
 from pipeline.errors import CameraError, LabelError
-from pipeline.label import ProductLabel
-from pipeline.pds4 import read_label
+from pipeline.formats.label import ProductLabel
+from pipeline.formats.pds4 import read_label
 
 FUZZ = settings(max_examples=100, deadline=None, derandomize=True, database=None,
                 suppress_health_check=[HealthCheck.too_slow])
@@ -81,7 +81,7 @@ def damaged(draw: st.DrawFn, data: bytes) -> bytes:
 
 
 def check_label(label: ProductLabel) -> None:
-    """The conventions every record read from a label keeps (``pipeline.label``)."""
+    """The conventions every record read from a label keeps (``pipeline.formats.label``)."""
     assert label.lines >= 1 and label.samples >= 1 and label.offset_bytes >= 0
     assert label.stop_utc >= label.start_utc
     assert label.processing_level in ("raw", "calibrated")

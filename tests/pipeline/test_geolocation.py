@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from pipeline.camera import LinescanCamera, load_isd
+from pipeline.camera.geolocation import check_geolocation, read_lattice
 from pipeline.errors import AncillaryError, GeometryError
-from pipeline.geolocation import check_geolocation, read_lattice
 from tests.conftest import ISD_FIXTURE, write_lattice
 
 

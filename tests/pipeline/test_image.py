@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from pipeline.errors import ImageError
-from pipeline.image import OhrcImage
-from pipeline.label import ProductLabel
-from pipeline.pds4 import read_label
+from pipeline.formats.image import OhrcImage
+from pipeline.formats.label import ProductLabel
+from pipeline.formats.pds4 import read_label
 
 PRODUCT = "ch2_ohr_ncp_20240316T2008014680_d_img_d18"
 FILE = "pds:File_Area_Observational/pds:File/pds:"

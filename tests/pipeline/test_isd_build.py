@@ -19,7 +19,7 @@ from pipeline.camera.isd import parse_isd
 from pipeline.camera.isd_build import camera_path, isd_from_kernels
 from pipeline.camera.spice_kernels import KernelSet, index_file
 from pipeline.errors import CameraError
-from pipeline.pds4 import PDS4_NAMESPACES, read_label
+from pipeline.formats.pds4 import PDS4_NAMESPACES, read_label
 from server.cli import main
 from tests.conftest import FIXTURES, ISD_FIXTURE, PDS4_FIXTURE
 

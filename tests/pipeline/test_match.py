@@ -8,7 +8,7 @@ import pytest
 from scipy.ndimage import gaussian_filter
 
 from pipeline.errors import OhrcError
-from pipeline.match import GRID, tie_points
+from pipeline.stages.match import GRID, tie_points
 
 SHIFT = (7.3, -3.1)  # right = left moved by (x, y) pixels
 

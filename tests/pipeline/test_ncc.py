@@ -10,7 +10,7 @@ import pytest
 from numpy.lib.stride_tricks import sliding_window_view
 from scipy.ndimage import gaussian_filter
 
-from pipeline.ncc import MIN_DEVIATION, match
+from pipeline.matching.ncc import MIN_DEVIATION, match
 
 TIE = 1e-4
 """Decisions closer than this in score are left out of the exact comparison: float32

@@ -23,12 +23,12 @@ from pipeline.camera.isd import parse_isd
 from pipeline.camera.oat import CONVENTIONS, Convention, isd_from_oat
 from pipeline.camera.oat_format import (
     OatRecords, check_coverage, read_oat, read_oath, write_oat)
-from pipeline.camera.sun import sun_states
 from pipeline.camera.spice_kernels import loaded
+from pipeline.camera.sun import sun_states
 from pipeline.errors import CameraError
-from pipeline.geodesy import xyz_to_lonlat
-from pipeline.label import Corner, ProductLabel
-from pipeline.pds4 import read_label
+from pipeline.formats.label import Corner, ProductLabel
+from pipeline.formats.pds4 import read_label
+from pipeline.geometry.geodesy import xyz_to_lonlat
 from pipeline.timeutil import utc_to_et
 from tests.conftest import FIXTURES, ISD_FIXTURE, ISD_START
 from tests.oat_support import ORBIT, SCALAR_FIRST_INTO, records_of, truth_records

@@ -16,7 +16,9 @@ import shapely
 from pipeline.camera import LinescanCamera, load_isd
 from pipeline.constants import MOON_RADIUS_M
 from pipeline.errors import OhrcError
-from pipeline.geodesy import lonlat_to_xyz, xyz_to_lonlat
+from pipeline.formats.pds4 import read_label
+from pipeline.geometry.geodesy import lonlat_to_xyz, xyz_to_lonlat
+from pipeline.geometry.viewing import emission_angles, pair_geometry
 from pipeline.pairs import (PairCriteria, View, explain, find_pairs, pairs_of,
                             score_columns)
 from pipeline.pairs import footprints as fp
@@ -25,8 +27,6 @@ from pipeline.pairs.geometry import pair_table
 from pipeline.pairs.label_model import (LABEL_POINTING_ERROR_DEG, UNKNOWN_POINTING_ERROR_DEG,
                                         label_poses)
 from pipeline.pairs.states import camera_states
-from pipeline.pds4 import read_label
-from pipeline.stereo_geometry import emission_angles, pair_geometry
 from pipeline.synthetic.archive import build_archive
 from pipeline.synthetic.footprints import polar_track_views
 from pipeline.synthetic.presets import tiny

@@ -7,10 +7,10 @@ import math
 
 import pytest
 
-from pipeline import grid, stereo
 from pipeline.parameters import Parameter, ParameterError, json_schema, markdown_table, resolve
-from pipeline.run import PARAMETERS, STAGES, validate_spec
+from pipeline.pipelines.stereo import PARAMETERS, STAGES, validate_spec
 from pipeline.stage import declared, stage_key
+from pipeline.stages import grid, stereo
 from tests.conftest import PDS4_FIXTURE
 
 BASE = {"left": str(PDS4_FIXTURE), "right": str(PDS4_FIXTURE), "left_window": [0, 0, 64, 64]}

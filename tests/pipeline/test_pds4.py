@@ -9,10 +9,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from lxml import etree
 
-from pipeline import pvl
 from pipeline.errors import LabelError
-from pipeline.label import Corner
-from pipeline.pds4 import read_label
+from pipeline.formats import pvl
+from pipeline.formats.label import Corner
+from pipeline.formats.pds4 import read_label
 
 MARCH = "ch2_ohr_ncp_20240316T2008014680_d_img_d18"
 FEBRUARY = "ch2_ohr_ncp_20240229T0921593215_d_img_d18"

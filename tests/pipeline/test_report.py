@@ -12,14 +12,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.crop import read_chip
-from pipeline.raster import read_dem
-from pipeline.report import accuracy_table, build_report, region
-from pipeline.run import run_pipeline
+from pipeline.formats.raster import read_dem
+from pipeline.pipelines.report import accuracy_table, build_report, region
+from pipeline.pipelines.stereo import run_pipeline
+from pipeline.stages.chips import read_chip
+from pipeline.stages.validate import VOID_FRACTION_HIGH
+from pipeline.stages.voids import left_chip_pixels
 from pipeline.synthetic.archive import build_archive
 from pipeline.synthetic.presets import tiny
-from pipeline.validate import VOID_FRACTION_HIGH
-from pipeline.voids import left_chip_pixels
 from server.cli import main
 
 PNG = b"\x89PNG\r\n\x1a\n"

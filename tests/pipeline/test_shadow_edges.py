@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.crop import normalise
-from pipeline.shadow_edges import filter_shadow_edges, normalised_threshold, touches
+from pipeline.matching.shadow_edges import filter_shadow_edges, normalised_threshold, touches
+from pipeline.stages.crop import normalise
 
 RADIUS = 4
 SIZE = 200

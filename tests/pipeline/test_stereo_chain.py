@@ -10,11 +10,11 @@ import pytest
 import rasterio
 
 from pipeline.camera import LinescanCamera, load_isd
-from pipeline.crop import project_window, propose_right_window
 from pipeline.errors import OhrcError
-from pipeline.product import Product, Window
-from pipeline.run import run_pipeline, validate_spec
+from pipeline.formats.product import Product, Window
+from pipeline.pipelines.stereo import run_pipeline, validate_spec
 from pipeline.stage import StageError, read_done
+from pipeline.stages.crop import project_window, propose_right_window
 from pipeline.synthetic.archive import build_archive
 from pipeline.synthetic.evaluate import dem_errors
 from pipeline.synthetic.presets import tiny
@@ -163,10 +163,10 @@ def test_dask_tiles_equal_the_serial_result(job):
     """The stereo stage's tiles mapped over a real Dask cluster give the serial disparity."""
     from distributed import Client, LocalCluster
 
-    from pipeline.crop import read_chip
-    from pipeline.rectify import warp
+    from pipeline.geometry.rectify import warp
     from pipeline.stage import StageContext
-    from pipeline.stereo import TILE_ROWS, match_tiles
+    from pipeline.stages.chips import read_chip
+    from pipeline.stages.stereo import TILE_ROWS, match_tiles
 
     job_dir, _ = job
     rng = np.random.default_rng(1)

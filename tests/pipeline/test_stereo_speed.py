@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from affine import Affine
 
-from pipeline.grid import grid_for, splat
+from pipeline.geometry.gridding import grid_for, splat
 
 
 def brute_force(x, y, values, transform, shape, radius):

@@ -15,10 +15,10 @@ from affine import Affine
 from pipeline.camera import LinescanCamera, check_isd_matches_label, load_isd
 from pipeline.camera.surface import DemSurface
 from pipeline.errors import OhrcError
-from pipeline.geodesy import LocalFrame, local_crs, lonlat_to_xyz
-from pipeline.image import OhrcImage
-from pipeline.pds4 import read_label
-from pipeline.stereo_geometry import pair_geometry
+from pipeline.formats.image import OhrcImage
+from pipeline.formats.pds4 import read_label
+from pipeline.geometry.geodesy import LocalFrame, local_crs, lonlat_to_xyz
+from pipeline.geometry.viewing import pair_geometry
 from pipeline.synthetic.archive import build_archive
 from pipeline.synthetic.cameras import ImageGeometry, make_isd
 from pipeline.synthetic.orbit import aim, polar_orbit_over

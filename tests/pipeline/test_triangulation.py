@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from pipeline.camera import LinescanCamera, load_isd
-from pipeline.triangulation import midpoint
+from pipeline.geometry.rays import midpoint
 from tests.conftest import ISD_FIXTURE
 
 

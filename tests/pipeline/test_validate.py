@@ -17,10 +17,10 @@ import pytest
 from affine import Affine
 from pyproj import Transformer
 
-from pipeline.dtm import DtmError
-from pipeline.fill import reference_of
-from pipeline.raster import Grid, read_dem, resample_onto, write_dem
-from pipeline.validate import validate
+from pipeline.formats.dtm import DtmError
+from pipeline.formats.raster import Grid, read_dem, resample_onto, write_dem
+from pipeline.stages.dems import reference_of
+from pipeline.stages.validate import validate
 
 LOCAL = "+proj=stere +lat_0=-13 +lon_0=25 +k=1 +x_0=0 +y_0=0 +R=1737400 +units=m +no_defs"
 EQC = "+proj=eqc +lat_ts=-13 +lat_0=0 +lon_0=0 +x_0=0 +y_0=0 +R=1737400 +units=m +no_defs"
@@ -233,7 +233,7 @@ def agreement(pair, tmp_path_factory) -> dict[str, tuple[dict, dict]]:
 
 
 def check_agreement(ours: dict, theirs: dict, rel: float) -> None:
-    """Matching definitions (module docstring of pipeline.validate): demcompare's
+    """Matching definitions (module docstring of pipeline.stages.validate): demcompare's
     difference is reference minus DEM, its percentil_90 is our le90_after_bias_removal."""
     full = theirs["full"]
     assert theirs["count"] == ours["count"]

@@ -17,10 +17,10 @@ from lxml import etree
 from pipeline.camera.isd import load_isd
 from pipeline.camera.isd_writer import isd_to_json, write_isd
 from pipeline.errors import ImageError
-from pipeline.image import OhrcImage
-from pipeline.label import Corner, ProductLabel
-from pipeline.pds4 import PDS4_NAMESPACES, read_label
-from pipeline.pds4_writer import utc_text, write_image, write_label
+from pipeline.formats.image import OhrcImage
+from pipeline.formats.label import Corner, ProductLabel
+from pipeline.formats.pds4 import PDS4_NAMESPACES, read_label
+from pipeline.formats.pds4_writer import utc_text, write_image, write_label
 
 MARCH = "ch2_ohr_ncp_20240316T2008014680_d_img_d18"
 FEBRUARY = "ch2_ohr_ncp_20240229T0921593215_d_img_d18"

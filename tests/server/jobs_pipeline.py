@@ -23,9 +23,9 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import OhrcError
-from pipeline.image import OhrcImage
+from pipeline.formats.image import OhrcImage
+from pipeline.formats.pds4 import read_label
 from pipeline.parameters import Parameter, ParameterError, resolve
-from pipeline.pds4 import read_label
 from pipeline.stage import Stage, StageContext, run_stages
 from server.jobs.runner import JobPipeline
 

@@ -19,8 +19,8 @@ from rasterio.warp import transform_bounds
 from sqlalchemy.orm import Session
 
 from pipeline.fileio import write_json
-from pipeline.geodesy import local_crs
-from pipeline.raster import Grid, write_dem
+from pipeline.formats.raster import Grid, write_dem
+from pipeline.geometry.geodesy import local_crs
 from server.jobs import queue
 
 SITE = (25.0, -13.0)

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from fastapi.testclient import TestClient
 
-from pipeline.product import open_side
+from pipeline.formats.product import open_side
 from server.app import create_app
 from server.settings import Settings
 from tests.conftest import ISD_START, ISD_STOP, KERNELS, MakeProduct

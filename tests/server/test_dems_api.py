@@ -1,5 +1,5 @@
 """DEM review API: listing, metadata, 404s, the tile matrix, and tile pixels against
-independent computations (pipeline.raster.hillshade of the same window, closed forms on a
+independent computations (pipeline.formats.raster.hillshade of the same window, closed forms on a
 plane, the difference colours of a known difference field, two layers in two CRSs)."""
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from fastapi.testclient import TestClient
 from sqlalchemy.orm import Session
 
 from pipeline.fileio import write_json
-from pipeline.raster import hillshade, read_dem
+from pipeline.formats.raster import hillshade, read_dem
 from server.review.styles import DIFFERENCE, SLOPE, SLOPE_MAX_DEG
 from server.review.tiles import TileMatrix
 from server.review.warp import source_points, transformer

@@ -1,4 +1,4 @@
-"""A download as it comes (server.unpack, pipeline.download): a zip laid out as PRADAN's
+"""A download as it comes (server.unpack, pipeline.formats.download): a zip laid out as PRADAN's
 (``data/``, ``geometry/``, ``miscellaneous/``, ``browse/``) is unpacked into the archive
 root and ingested with its ancillary files and the geolocation check of its camera; a zip
 with a bad MD5 or an entry that escapes is refused with nothing left behind."""
@@ -15,7 +15,7 @@ from sqlalchemy.orm import Session
 
 from pipeline.camera import LinescanCamera, load_isd
 from pipeline.camera.oat_format import write_oat
-from pipeline.geodesy import xyz_to_lonlat
+from pipeline.geometry.geodesy import xyz_to_lonlat
 from server.ingest import ingest_paths
 from server.models import Product
 from server.product_camera import CameraBuilder

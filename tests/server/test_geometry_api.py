@@ -17,9 +17,9 @@ from sqlalchemy.orm import Session
 from browse_support import (_tiny_api, _tiny_catalog, _tiny_data_dir,  # noqa: F401
                             _tiny_settings)  # (fixtures)
 from browse_support import first_pair, products_by_time
-from pipeline.crop import propose_right_window
-from pipeline.product import Product, Window
-from pipeline.stereo import MATCHERS
+from pipeline.formats.product import Product, Window
+from pipeline.stages.crop import propose_right_window
+from pipeline.stages.stereo import MATCHERS
 from server.app import create_app
 from server.estimate import BUNDLE_SECONDS, CHAIN_SECONDS, MATCHER_MPX_S, POINT_BYTES
 from server.ingest import ingest_paths

@@ -8,7 +8,7 @@ from fastapi.testclient import TestClient
 from sqlalchemy.orm import Session
 
 from jobs_support import WINDOW, api_state, product_ids, wait_for
-from pipeline.run import STAGES
+from pipeline.pipelines.stereo import STAGES
 from server.app import create_app
 from server.jobs.files import job_folder
 from server.settings import Settings

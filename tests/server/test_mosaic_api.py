@@ -1,6 +1,6 @@
 """Mosaic jobs through the API and the embedded worker: two real DEMs in two map
 projections over a catalogued NAC DTM, blended by the job queue into the same GeoTIFF as
-pipeline.mosaic run directly, each DEM in its place, listed and rendered by the review;
+pipeline.stages.mosaic run directly, each DEM in its place, listed and rendered by the review;
 the requests refused before anything is queued (each naming its field), a DEM of another
 body among them."""
 from __future__ import annotations
@@ -17,8 +17,8 @@ from fastapi.testclient import TestClient
 from pyproj import Transformer
 
 from jobs_support import QUICK_ENV, api_state
-from pipeline.mosaic import mosaic
-from pipeline.raster import Grid, hillshade, read_dem
+from pipeline.formats.raster import Grid, hillshade, read_dem
+from pipeline.stages.mosaic import mosaic
 from review_support import DEM_CRS, dem_grid, ingest, waves, write_reference, write_surface
 from server.app import create_app
 from server.settings import Settings

@@ -12,7 +12,7 @@ from fastapi.testclient import TestClient
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from pipeline.geodesy import LonLatBox
+from pipeline.geometry.geodesy import LonLatBox
 from pipeline.synthetic.archive import build_archive
 from pipeline.synthetic.footprints import label_of, polar_track_views
 from pipeline.synthetic.presets import tiny

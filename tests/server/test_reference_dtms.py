@@ -6,17 +6,17 @@ from pathlib import Path
 import pytest
 from fastapi.testclient import TestClient
 
-import pipeline.dtm
-from pipeline.dtm import read_dtm_info
-from pipeline.geodesy import lonlat_bbox
+import pipeline.formats.dtm
 from pipeline.errors import DtmError
+from pipeline.formats.dtm import read_dtm_info
+from pipeline.geometry.geodesy import lonlat_bbox
 from tests.server.conftest import LUNAR_SOUTH_POLE, WriteDtm
 
 MOON_METRES_PER_DEGREE = 1737400.0 * 3.141592653589793 / 180.0
 
 
 def test_info_of_an_equirectangular_dtm(tmp_path: Path, write_dtm: WriteDtm, monkeypatch):
-    monkeypatch.setattr(pipeline.dtm, "WINDOW_PIXELS", 64 * 16)  # one block row per window
+    monkeypatch.setattr(pipeline.formats.dtm, "WINDOW_PIXELS", 64 * 16)  # one block row per window
     west = 10.0 * MOON_METRES_PER_DEGREE
     north = -20.0 * MOON_METRES_PER_DEGREE
     path = write_dtm(tmp_path / "eqc.tif", origin=(west, north), size=(64, 48), pixel=5.0,

@@ -8,7 +8,7 @@ import sys
 from fastapi.testclient import TestClient
 
 from jobs_pipeline import TEST_PIPELINE, TEST_STAGES
-from pipeline.run import STAGES
+from pipeline.pipelines.stereo import STAGES
 from server.app import create_app
 from server.settings import Settings
 

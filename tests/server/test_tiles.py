@@ -17,9 +17,9 @@ from sqlalchemy.orm import Session
 from browse_support import (_tiny_api, _tiny_catalog, _tiny_data_dir,  # noqa: F401
                             _tiny_settings)  # (fixtures)
 from browse_support import decode_png, products_by_time
-from pipeline.image import OhrcImage
-from pipeline.label import ProductLabel
-from pipeline.pds4 import read_label
+from pipeline.formats.image import OhrcImage
+from pipeline.formats.label import ProductLabel
+from pipeline.formats.pds4 import read_label
 from server import browse
 from server.app import create_app
 from server.browse import STRETCH_SAMPLE_ROWS, browse_folder, max_zoom, percentile_dn

@@ -17,8 +17,8 @@ from fastapi.testclient import TestClient
 from PIL import Image
 from sqlalchemy.orm import Session
 
-from pipeline.geodesy import local_crs, xyz_to_lonlat
-from pipeline.product import Product
+from pipeline.formats.product import Product
+from pipeline.geometry.geodesy import local_crs, xyz_to_lonlat
 from server.app import create_app
 from server.review.scene import NO_DIFFERENCE_GREY, mesh_shape
 from server.review.view3d import listen_host

@@ -11,7 +11,7 @@ import rasterio
 from playwright.sync_api import expect
 
 from live import screenshot
-from pipeline.run import STAGES
+from pipeline.pipelines.stereo import STAGES
 
 JOB_TIMEOUT_MS = 150_000
 """Fewer bundle points: the job's bundle adjustment is its slowest stage."""
