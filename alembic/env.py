@@ -1,11 +1,11 @@
-"""Alembic environment without an ini file: ``server.db.alembic_config`` supplies the URL.
+"""Alembic environment without an ini file: ``server.core.db.alembic_config`` supplies the URL.
 
-Run migrations with ``server.db.upgrade_to_head(url)`` (the application does it at start).
+Run migrations with ``server.core.db.upgrade_to_head(url)`` (the application does it at start).
 """
 from alembic import context
 
-from server.db import make_engine
-from server.models import Base
+from server.core.db import make_engine
+from server.core.models import Base
 
 url = context.config.get_main_option("sqlalchemy.url")
 

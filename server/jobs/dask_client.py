@@ -1,4 +1,4 @@
-"""The Dask client the heavy stages map their tiles over (DESIGN section 6).
+"""The Dask client the heavy stages map their tiles over (docs/architecture.md, Layers).
 
 By default each worker starts a ``distributed.LocalCluster`` of its own: one single-threaded
 worker process per CPU core, each with an equal share of the machine's memory. With
@@ -15,8 +15,8 @@ import logging
 
 from distributed import Client, LocalCluster, WorkerPlugin
 
-from server.jobs.config import JobSettings
-from server.jobs.runner import lower_priority
+from server.core.settings import JobSettings
+from server.jobs.niceness import lower_priority
 
 log = logging.getLogger(__name__)
 

@@ -4,11 +4,11 @@ from __future__ import annotations
 from pathlib import Path
 
 from pipeline.stage import stage_range
+from server.core.models import Job, utc_now
 from server.jobs.files import finished_stages
+from server.jobs.pipelines import JobPipeline
 from server.jobs.queue import FAILED, RUNNING
-from server.jobs.runner import JobPipeline
 from server.jobs.schemas import JobDetail, JobOut, StageOut
-from server.models import Job, utc_now
 
 
 def job_detail(job: Job, job_dir: Path, pipeline: JobPipeline) -> JobDetail:

@@ -1,10 +1,10 @@
-"""Job folders (``<data dir>/jobs/<job-id>/``, DESIGN section 3): the log, the finished
-stages' ``done.json`` records, and the artifacts the API lists and serves.
+"""Job folders (``<data dir>/jobs/<job-id>/``, docs/architecture.md, Data on disk): the
+log, the finished stages' ``done.json`` records, and the artifacts the API lists and serves.
 
 Artifacts are the files of the job folder except work in progress (``*.partial`` folders,
 hidden temporary files). A requested artifact path is resolved (following symbolic links)
 and served only when it lies inside both the job folder and the data directory
-(``server.paths``).
+(``server.core.paths``).
 """
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.stage import read_done
-from server.paths import PathRefused, resolve_relative
+from server.core.paths import PathRefused, resolve_relative
 
 JOB_ID = re.compile(r"^[0-9a-f]{32}$")
 BYTES_PER_WINDOW_PIXEL = 64
@@ -145,7 +145,7 @@ def list_artifacts(job_dir: Path) -> list[Artifact]:
 def resolve_artifact(data_dir: Path, job_dir: Path, relative: str) -> Path:
     """The file ``relative`` names in the job folder; ArtifactError unless it is a finished
     file inside the job folder and the data directory once links are resolved (the checks
-    of ``server.paths.resolve_relative``)."""
+    of ``server.core.paths.resolve_relative``)."""
     try:
         path = resolve_relative(relative, job_dir, (data_dir,), "artifact path")
     except PathRefused as exc:

@@ -21,10 +21,10 @@ from typing import Any
 from sqlalchemy import and_, delete, func, or_, select, update
 from sqlalchemy.orm import Session
 
-from server.jobs.config import JobSettings
+from server.core.models import JOB_STATES, Job, utc_now
+from server.core.settings import JobSettings
 from server.jobs.files import folder_bytes, job_folder, set_aside
 from server.jobs.wakeup import notify
-from server.models import JOB_STATES, Job, utc_now
 
 QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELLED = JOB_STATES
 FINISHED = (SUCCEEDED, FAILED, CANCELLED)

@@ -1,4 +1,4 @@
-"""What a job runs, and the child process it runs in.
+"""The child process a job runs in (what it runs: ``server.jobs.pipelines``).
 
 Each job runs in its own process, forked from a multiprocessing fork server that has
 imported the pipeline once, so a job starts in milliseconds. A process per job keeps each
@@ -12,86 +12,23 @@ overall)`` messages, then one ``("outcome", state, stage, message)``.
 from __future__ import annotations
 
 import ctypes
-import functools
 import logging
 import multiprocessing
 import os
 import signal
 import sys
 import traceback
-from collections.abc import Callable
-from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
 from pipeline.errors import OhrcError
-from pipeline.stage import Cancelled, Stage, StageError
-from server.jobs.files import JOB_BASE_BYTES, append_log, estimated_job_bytes
-from server.models import job_kind
-
-Runner = Callable[..., dict[str, dict[str, Any]]]
-"""``run(spec, job_dir, *, selection, progress, cancelled, client)``, as
-``pipeline.pipelines.stereo.run_pipeline``; it must be picklable (a module-level function or a
-``functools.partial`` of one)."""
+from pipeline.stage import Cancelled, StageError
+from server.jobs.files import append_log
+from server.jobs.niceness import lower_priority
+from server.jobs.pipelines import JobPipeline, Runner
 
 PR_SET_PDEATHSIG = 1
-
-
-@dataclass(frozen=True)
-class JobPipeline:
-    """The stages jobs run (names and folders, for validation and the job detail), the
-    spec validation, the function that runs them in the job process, the module that
-    defines them (which the job processes' fork server imports once), and the disk a
-    job's folder will need (bytes, from its spec)."""
-
-    stages: tuple[Stage, ...]
-    validate: Callable[[dict[str, Any]], dict[str, Any]]
-    run: Runner
-    module: str = "pipeline.pipelines.stereo"
-    disk_bytes: Callable[[dict[str, Any]], int] = estimated_job_bytes
-
-    @property
-    def folders(self) -> dict[str, str]:
-        """Stage name -> folder in the job directory."""
-        return {stage.name: stage.folder for stage in self.stages}
-
-
-def default_pipeline() -> JobPipeline:
-    """The stereo pipeline of ``pipeline.pipelines.stereo``."""
-    from pipeline.pipelines.stereo import STAGES, run_pipeline, validate_spec
-
-    return JobPipeline(tuple(STAGES), validate_spec, run_pipeline)
-
-
-def mosaic_job_bytes(spec: dict[str, Any]) -> int:
-    """Disk the folder of a mosaic job will need (bytes): its rasters' and the base figure."""
-    from pipeline.pipelines.mosaic import estimated_bytes
-
-    return JOB_BASE_BYTES + estimated_bytes(spec)
-
-
-@functools.cache
-def mosaic_pipeline() -> JobPipeline:
-    """The mosaic pipeline of ``pipeline.pipelines.mosaic`` (imported when first needed: job
-    processes of stereo jobs never load it)."""
-    from pipeline.pipelines import mosaic
-
-    return JobPipeline(mosaic.STAGES, mosaic.validate_mosaic_spec, mosaic.run_mosaic,
-                       mosaic.__name__, mosaic_job_bytes)
-
-
-def kind_pipeline(spec: dict[str, Any]) -> JobPipeline | None:
-    """The pipeline of a job of another kind than stereo, None for a stereo job: a mosaic
-    job runs ``mosaic_pipeline`` whichever stereo pipeline the worker or the app was given."""
-    if job_kind(spec) != "mosaic":
-        return None
-    return mosaic_pipeline()
-
-
-def pipeline_of(spec: dict[str, Any], stereo: JobPipeline) -> JobPipeline:
-    """The pipeline that runs (and describes) a job of ``spec``; ``stereo`` for a stereo job."""
-    return kind_pipeline(spec) or stereo
 
 
 def process_context(module: str) -> multiprocessing.context.BaseContext:
@@ -163,22 +100,6 @@ def child_main(run: Runner, spec: dict[str, Any], job_dir: str, selection: str |
             client.close()
     pipe.send(("outcome", *outcome))
     pipe.close()
-
-
-def lower_priority(nice: int) -> None:
-    """Set the niceness of this process's threads to ``nice`` (Linux keeps one per thread;
-    threads started later inherit it). Absolute, so calling it twice changes nothing; a
-    priority already lower is kept (raising it would need privileges)."""
-    if not hasattr(os, "setpriority"):
-        return
-    tasks = Path("/proc/self/task")
-    threads = [int(name) for name in os.listdir(tasks)] if tasks.is_dir() else [0]
-    for thread in threads:
-        try:
-            current = os.getpriority(os.PRIO_PROCESS, thread)
-            os.setpriority(os.PRIO_PROCESS, thread, max(nice, current))
-        except ProcessLookupError:  # the thread ended meanwhile
-            continue
 
 
 def _die_with_parent() -> None:

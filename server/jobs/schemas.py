@@ -10,7 +10,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, StrictInt, field_validator
 
-from server.models import JOB_KINDS, JOB_STATES
+from server.core.models import JOB_KINDS, JOB_STATES
 from server.review.dems import MOSAIC_STEM
 
 Window = Annotated[list[StrictInt], Field(min_length=4, max_length=4,

@@ -25,10 +25,10 @@ from sqlalchemy.orm import Session
 from pipeline.errors import OhrcError
 from pipeline.parameters import ParameterError
 from pipeline.stage import stage_range
-from server.checks import checked_window, processing_problem
-from server.jobs.runner import JobPipeline
+from server.catalog.checks import checked_window, processing_problem
+from server.core.models import Pair, Product, ReferenceDtm
+from server.jobs.pipelines import JobPipeline
 from server.jobs.schemas import JobRequest, MosaicRequest
-from server.models import Pair, Product, ReferenceDtm
 from server.review.dems import DemNotFound, DemRef, resolve_dem, resolve_reference
 from server.review.rasters import dem_info
 

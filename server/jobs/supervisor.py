@@ -18,11 +18,12 @@ from typing import Any
 
 from sqlalchemy.orm import Session, sessionmaker
 
+from server.core.models import Job, utc_now
+from server.core.settings import JobSettings
 from server.jobs import queue
-from server.jobs.config import JobSettings
 from server.jobs.files import DiskSpaceError, append_log, check_free_space
-from server.jobs.runner import JobPipeline, Runner, child_main, pipeline_of, process_context
-from server.models import Job, utc_now
+from server.jobs.pipelines import JobPipeline, Runner, pipeline_of
+from server.jobs.runner import child_main, process_context
 
 PROGRESS_INTERVAL_S = 0.2
 TICK_S = 0.25

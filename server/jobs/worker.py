@@ -19,14 +19,15 @@ from contextlib import contextmanager
 
 from sqlalchemy.exc import SQLAlchemyError
 
-from server.db import make_engine, make_sessionmaker
+from server.core.db import make_engine, make_sessionmaker
+from server.core.settings import Settings
 from server.jobs import queue
 from server.jobs.dask_client import close_client, dashboard_link, get_client, scheduler_address
 from server.jobs.files import job_folder
-from server.jobs.runner import JobPipeline, default_pipeline, start_job_server
+from server.jobs.pipelines import JobPipeline, default_pipeline
+from server.jobs.runner import start_job_server
 from server.jobs.supervisor import Supervision
 from server.jobs.wakeup import listen
-from server.settings import Settings
 
 log = logging.getLogger(__name__)
 

@@ -8,7 +8,7 @@ Ids (the only way the API names a DEM; no path ever comes from a client):
   of the job's own kind (a mosaic job's ``90-mosaic``, ``pipeline.pipelines.mosaic``); compared by
   default with the job spec's ``reference_dtm``;
 - ``mosaic:<file stem>``: ``<data dir>/mosaics/<stem>.tif``;
-- ``dtm:<id>``: a catalogued reference DTM (``server.models.ReferenceDtm``).
+- ``dtm:<id>``: a catalogued reference DTM (``server.core.models.ReferenceDtm``).
 
 Every id resolves to a file inside the data directory, or to a catalogued DTM path.
 """
@@ -24,10 +24,10 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from pipeline.stage import read_done
+from server.core.models import Job, ReferenceDtm
+from server.core.paths import is_inside
 from server.jobs.files import JOB_ID
-from server.jobs.runner import kind_pipeline
-from server.models import Job, ReferenceDtm
-from server.paths import is_inside
+from server.jobs.pipelines import kind_pipeline
 
 DEM_FILE = "dem.tif"
 MOSAIC_STEM = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")

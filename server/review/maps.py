@@ -15,11 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
+from server.catalog.tiling import encode_png as tiling_png
 from server.review.rasters import FileVersion, ReviewError, dem_info, grid_of
 from server.review.styles import Style, draw, legend
 from server.review.tiles import TileMatrix, read_tile_heights
 from server.review.warp import difference_limit, warp_onto
-from server.tiling import encode_png as tiling_png
 
 MARGIN = 1
 """Tile pixels read around a tile so that gradients at its edges match its neighbours'."""
@@ -96,7 +96,7 @@ def _render(request: TileRequest) -> bytes:
 
 
 def encode_png(rgba: np.ndarray) -> bytes:
-    """PNG bytes of an RGBA uint8 image (server.tiling's encoder, which takes BGRA)."""
+    """PNG bytes of an RGBA uint8 image (server.catalog.tiling's encoder, which takes BGRA)."""
     return tiling_png(rgba[..., [2, 1, 0, 3]])
 
 

@@ -1,7 +1,7 @@
 """DEM map tiles in the DEM's own map CRS: the tile matrix and the heights of one tile.
 
 Zoom z of Z = ``max_zoom`` (zoom Z shows DEM cells one to one, zoom 0 fits the DEM in one
-tile, as ``server.tiling`` does for images) has r = 2**(Z - z) DEM cells per tile pixel, a
+tile, as ``server.catalog.tiling`` does for images) has r = 2**(Z - z) DEM cells per tile pixel, a
 resolution of posting * r metres per pixel. The matrix's origin is the DEM's top-left
 corner (left, top); tile (x, y) of zoom z covers map x in [left + 256 x r p, left + 256
 (x + 1) r p) and map y in (top - 256 (y + 1) r p, top - 256 y r p], p the posting, y counted
@@ -21,9 +21,9 @@ from rasterio.enums import Resampling
 from rasterio.windows import Window
 
 from pipeline.formats.raster import Grid
-from server.browse import TILE_SIZE, max_zoom
+from server.catalog.browse import TILE_SIZE, max_zoom
+from server.catalog.tiling import TileRangeError, resolutions
 from server.review.rasters import open_raster, with_nan
-from server.tiling import TileRangeError, resolutions
 
 
 @dataclass(frozen=True)

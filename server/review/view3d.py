@@ -25,9 +25,9 @@ import numpy as np
 import trimesh
 from PIL import Image
 
-from server.auth import is_loopback
+from server.core.access import is_loopback
+from server.core.settings import Settings
 from server.review.scene import CameraTrack, DrapedProfile, Scene, Surface
-from server.settings import Settings
 
 LOOPBACK = "127.0.0.1"
 WILDCARDS = ("0.0.0.0", "::", "")

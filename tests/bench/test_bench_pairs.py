@@ -31,11 +31,11 @@ from pipeline.pairs import View, find_pairs
 from pipeline.synthetic.archive import build_archive
 from pipeline.synthetic.footprints import label_of, polar_track_views
 from pipeline.synthetic.presets import preset
-from server.db import make_engine, make_sessionmaker, upgrade_to_head
-from server.ingest import FileStamp, ProductFiles, fill_product
-from server.models import Pair, Product, utc_now
-from server.pairs import rebuild_pairs, update_pairs_for
-from server.settings import sqlite_url
+from server.catalog.ingest import FileStamp, ProductFiles, fill_product
+from server.catalog.pairs import rebuild_pairs, update_pairs_for
+from server.core.db import make_engine, make_sessionmaker, upgrade_to_head
+from server.core.models import Pair, Product, utc_now
+from server.core.settings import sqlite_url
 
 CATALOG_SIZE = 10_000
 API_PAIRS = 100_000
@@ -127,7 +127,7 @@ def _serve_and_time(data_dir: Path) -> dict[str, float]:
     port = _free_port()
     env = dict(os.environ, OHRC_DATA_DIR=str(data_dir))
     server = subprocess.Popen(
-        [sys.executable, "-m", "uvicorn", "server.app:create_app", "--factory",
+        [sys.executable, "-m", "uvicorn", "server.api.app:create_app", "--factory",
          "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"], env=env)
     try:
         base = f"http://127.0.0.1:{port}"

@@ -31,8 +31,8 @@ from jobs_support import (  # noqa: E402, F401 (fixtures)
     tiny_archive,
     wait_for,
 )
-from server.app import create_app  # noqa: E402
-from server.settings import Settings  # noqa: E402
+from server.api.app import create_app  # noqa: E402
+from server.core.settings import Settings  # noqa: E402
 
 JOBS = 20
 LIMIT_MS = 50.0

@@ -35,7 +35,7 @@ import numpy as np
 import pytest
 
 from pipeline.formats.raster import Grid
-from server.db import make_engine, make_sessionmaker
+from server.core.db import make_engine, make_sessionmaker
 from server.jobs import queue
 from server.review.dems import DemRef
 from server.review.maps import render_tile, tile_request

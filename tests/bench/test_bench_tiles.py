@@ -32,11 +32,11 @@ from pipeline.formats.pds4 import read_label
 from pipeline.synthetic.archive import build_archive
 from pipeline.synthetic.footprints import polar_track_views
 from pipeline.synthetic.presets import preset
-from server.browse import browse_folder, build_pyramid
-from server.db import make_engine, make_sessionmaker, upgrade_to_head
-from server.ingest import ingest_paths
-from server.models import Product, utc_now
-from server.settings import sqlite_url
+from server.catalog.browse import browse_folder, build_pyramid
+from server.catalog.ingest import ingest_paths
+from server.core.db import make_engine, make_sessionmaker, upgrade_to_head
+from server.core.models import Product, utc_now
+from server.core.settings import sqlite_url
 from test_bench_pairs import _free_port, _wait_until_up, product_row
 
 CATALOG_SIZE = 10_000
@@ -65,7 +65,7 @@ def _serve(data_dir: Path, archive: Path | None = None) -> Iterator[httpx.Client
     env = dict(os.environ, OHRC_DATA_DIR=str(data_dir),
                OHRC_ARCHIVE_ROOTS=str(archive or data_dir))
     server = subprocess.Popen(
-        [sys.executable, "-m", "uvicorn", "server.app:create_app", "--factory",
+        [sys.executable, "-m", "uvicorn", "server.api.app:create_app", "--factory",
          "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"], env=env)
     try:
         base = f"http://127.0.0.1:{port}"

@@ -17,12 +17,12 @@ from fastapi.testclient import TestClient
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from server.app import create_app
-from server.browse import browse_folder
-from server.db import make_engine, make_sessionmaker, upgrade_to_head
-from server.ingest import ingest_paths
-from server.models import Pair, Product
-from server.settings import Settings, sqlite_url
+from server.api.app import create_app
+from server.catalog.browse import browse_folder
+from server.catalog.ingest import ingest_paths
+from server.core.db import make_engine, make_sessionmaker, upgrade_to_head
+from server.core.models import Pair, Product
+from server.core.settings import Settings, sqlite_url
 
 
 @pytest.fixture(scope="module", name="tiny_data_dir")

@@ -12,10 +12,10 @@ from fastapi.testclient import TestClient
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from server.app import create_app
-from server.db import make_engine, make_sessionmaker, upgrade_to_head
-from server.models import Base
-from server.settings import Settings, sqlite_url
+from server.api.app import create_app
+from server.core.db import make_engine, make_sessionmaker, upgrade_to_head
+from server.core.models import Base
+from server.core.settings import Settings, sqlite_url
 
 # The job tests' fixtures (both databases, the tiny archive catalogued):
 from jobs_support import catalog, database_url, job_settings, tiny_archive  # noqa: F401

@@ -27,7 +27,7 @@ from pipeline.formats.image import OhrcImage
 from pipeline.formats.pds4 import read_label
 from pipeline.parameters import Parameter, ParameterError, resolve
 from pipeline.stage import Stage, StageContext, run_stages
-from server.jobs.runner import JobPipeline
+from server.jobs.pipelines import JobPipeline
 
 def _record_run(context: StageContext, name: str) -> None:
     with (context.job_dir / "runs.txt").open("a") as runs:
@@ -129,8 +129,8 @@ def runs(job_dir: Path) -> list[str]:
 
 def main() -> int:
     """``ohrc worker`` with the test pipeline."""
-    from server.jobs.cli import cmd_worker, worker_parser
-    from server.settings import Settings
+    from server.cli.worker import cmd_worker, worker_parser
+    from server.core.settings import Settings
 
     args = worker_parser().parse_args()
     return cmd_worker(args, Settings.from_env(data_dir=args.data_dir), TEST_PIPELINE)

@@ -18,11 +18,11 @@ from sqlalchemy.orm import Session
 
 from pipeline.synthetic import presets
 from pipeline.synthetic.archive import build_archive
-from server.db import make_engine, make_sessionmaker, upgrade_to_head
-from server.ingest import ingest_paths
+from server.catalog.ingest import ingest_paths
+from server.core.db import make_engine, make_sessionmaker, upgrade_to_head
+from server.core.models import Job, Product
+from server.core.settings import Settings, sqlite_url
 from server.jobs import queue
-from server.models import Job, Product
-from server.settings import Settings, sqlite_url
 
 POSTGRES_ENV = "OHRC_TEST_POSTGRES_URL"
 QUICK_ENV = {"OHRC_JOB_HEARTBEAT_S": "0.3", "OHRC_JOB_STALE_S": "3",

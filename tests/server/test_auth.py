@@ -15,11 +15,12 @@ import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
-from server import auth
-from server.app import create_app
-from server.auth import COOKIE, check_listen_host, needs_key, session_value
+from server.api import auth
+from server.api.app import create_app
+from server.api.auth import COOKIE, needs_key, session_value
 from server.cli import build_parser, main, settings_from_args
-from server.settings import Settings, SettingsError
+from server.core.access import AccessConfigError, check_listen_host
+from server.core.settings import Settings, SettingsError
 
 TOKEN = "correct-horse-battery-staple-42"
 OTHER = "second-token-for-the-lab-server"
@@ -205,7 +206,7 @@ def test_which_hosts_need_a_token():
     for host in ("127.0.0.1", "127.8.9.10", "::1", "[::1]", "localhost"):
         check_listen_host(host, ())
     for host in ("0.0.0.0", "::", "192.168.1.20", "lab.example.org"):
-        with pytest.raises(auth.AccessConfigError, match="OHRC_API_TOKEN"):
+        with pytest.raises(AccessConfigError, match="OHRC_API_TOKEN"):
             check_listen_host(host, ())
         check_listen_host(host, (TOKEN,))
 

@@ -13,8 +13,8 @@ import pytest
 from fastapi.testclient import TestClient
 
 from pipeline.formats.product import open_side
-from server.app import create_app
-from server.settings import Settings
+from server.api.app import create_app
+from server.core.settings import Settings
 from tests.conftest import ISD_START, ISD_STOP, KERNELS, MakeProduct
 from tests.server.test_download_ingest import make_download
 

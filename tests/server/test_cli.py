@@ -9,9 +9,9 @@ from pathlib import Path
 from sqlalchemy import func, select
 
 from server.cli import main
-from server.db import make_engine
-from server.models import Base
-from server.settings import sqlite_url
+from server.core.db import make_engine
+from server.core.models import Base
+from server.core.settings import sqlite_url
 from tests.conftest import ISD_START, ISD_STOP, KERNELS, REPO_ROOT, MakeProduct
 from tests.server.test_download_ingest import make_download, zip_tree
 

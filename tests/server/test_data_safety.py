@@ -29,15 +29,15 @@ from tests.server.conftest import row_counts
 from jobs_pipeline import TEST_PIPELINE
 from jobs_support import (REPO_ROOT, WINDOW, api_state, job_row, product_ids, submit_jobs,
                           wait_for)
-from server.app import create_app
+from server.api.app import create_app
+from server.catalog.ingest import ingest_paths
 from server.cli import main
-from server.db import make_engine
-from server.ingest import ingest_paths
+from server.core.db import make_engine
+from server.core.models import Job, utc_now
+from server.core.settings import Settings
 from server.jobs import queue
 from server.jobs.files import estimated_job_bytes, job_folder
 from server.jobs.worker import embedded_worker
-from server.models import Job, utc_now
-from server.settings import Settings
 
 PRODUCTS = 40
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 
-from server.db import BUSY_TIMEOUT_MS, make_engine, upgrade_to_head
-from server.models import Base
-from server.settings import Settings
+from server.core.db import BUSY_TIMEOUT_MS, make_engine, upgrade_to_head
+from server.core.models import Base
+from server.core.settings import Settings
 
 
 def test_sqlite_runs_in_wal_mode_with_busy_timeout_and_foreign_keys(settings: Settings):

@@ -13,10 +13,10 @@ from sqlalchemy.orm import Session
 
 from pipeline.fileio import write_json
 from pipeline.formats.raster import hillshade, read_dem
+from server.core.settings import Settings
 from server.review.styles import DIFFERENCE, SLOPE, SLOPE_MAX_DEG
 from server.review.tiles import TileMatrix
 from server.review.warp import source_points, transformer
-from server.settings import Settings
 
 from review_support import REFERENCE_CRS, dem_grid, make_job_dem, waves, write_surface
 

@@ -1,6 +1,6 @@
-"""A download as it comes (server.unpack, pipeline.formats.download): a zip laid out as PRADAN's
-(``data/``, ``geometry/``, ``miscellaneous/``, ``browse/``) is unpacked into the archive
-root and ingested with its ancillary files and the geolocation check of its camera; a zip
+"""A download as it comes (server.catalog.unpack, pipeline.formats.download): a zip laid out
+as PRADAN's (``data/``, ``geometry/``, ``miscellaneous/``, ``browse/``) is unpacked into the
+archive root and ingested with its ancillary files and the geolocation check of its camera; a zip
 with a bad MD5 or an entry that escapes is refused with nothing left behind."""
 from __future__ import annotations
 
@@ -16,11 +16,11 @@ from sqlalchemy.orm import Session
 from pipeline.camera import LinescanCamera, load_isd
 from pipeline.camera.oat_format import write_oat
 from pipeline.geometry.geodesy import xyz_to_lonlat
-from server.ingest import ingest_paths
-from server.models import Product
-from server.product_camera import CameraBuilder
-from server.settings import Settings
-from server.unpack import MARKER
+from server.catalog.ingest import ingest_paths
+from server.catalog.product_camera import CameraBuilder
+from server.catalog.unpack import MARKER
+from server.core.models import Product
+from server.core.settings import Settings
 from tests.conftest import (ISD_FIXTURE, ISD_START, ISD_STOP, KERNELS, MakeProduct,
                             write_lattice)
 from tests.oat_support import records_of, truth_records

@@ -21,10 +21,10 @@ from schemathesis.specs.openapi.checks import (content_type_conformance,
                                                response_schema_conformance,
                                                status_code_conformance)
 
-from server.app import create_app
-from server.db import make_engine, make_sessionmaker, upgrade_to_head
-from server.ingest import ingest_paths
-from server.settings import Settings, sqlite_url
+from server.api.app import create_app
+from server.catalog.ingest import ingest_paths
+from server.core.db import make_engine, make_sessionmaker, upgrade_to_head
+from server.core.settings import Settings, sqlite_url
 
 EXAMPLES = 15
 NEGATIVE_EXAMPLES = 5

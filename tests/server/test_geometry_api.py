@@ -20,12 +20,12 @@ from browse_support import first_pair, products_by_time
 from pipeline.formats.product import Product, Window
 from pipeline.stages.crop import propose_right_window
 from pipeline.stages.stereo import MATCHERS
-from server.app import create_app
-from server.estimate import BUNDLE_SECONDS, CHAIN_SECONDS, MATCHER_MPX_S, POINT_BYTES
-from server.ingest import ingest_paths
-from server.models import Product as ProductRow
-from server.routers.footprints import feature_collection
-from server.settings import Settings, sqlite_url
+from server.api.app import create_app
+from server.api.routers.footprints import feature_collection
+from server.catalog.ingest import ingest_paths
+from server.core.models import Product as ProductRow
+from server.core.settings import Settings, sqlite_url
+from server.jobs.estimate import BUNDLE_SECONDS, CHAIN_SECONDS, MATCHER_MPX_S, POINT_BYTES
 
 
 def pair_products(session: Session) -> tuple[int, Product, Product]:

@@ -9,8 +9,8 @@ import pytest
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from server.ingest import IngestPathError, ingest_paths
-from server.models import Camera, IngestionEvent, Product
+from server.catalog.ingest import IngestPathError, ingest_paths
+from server.core.models import Camera, IngestionEvent, Product
 from tests.conftest import ISD_FIXTURE, ISD_START, PDS4_FIXTURE, MakeProduct
 from tests.server.conftest import WriteDtm, row_counts
 

@@ -1,4 +1,4 @@
-"""Cameras built at ingest (server.product_camera), on a real SQLite catalog and the real
+"""Cameras built at ingest (server.catalog.product_camera), on a real SQLite catalog and the real
 SPICE kernels of ch2_ohr_nrp_20251109T1108358871: a PDS4 label of that product gets a
 ``spice`` camera written into the data directory, a product no kernel covers is catalogued
 with ``label`` geometry and the advice, re-ingesting changes nothing, and a product that
@@ -13,10 +13,10 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from pipeline.camera import LinescanCamera, load_isd
-from server.ingest import ingest_paths
-from server.models import Camera, Product
-from server.product_camera import CameraBuilder
-from server.settings import Settings
+from server.catalog.ingest import ingest_paths
+from server.catalog.product_camera import CameraBuilder
+from server.core.models import Camera, Product
+from server.core.settings import Settings
 from tests.conftest import ISD_FIXTURE, ISD_START, ISD_STOP, KERNELS, LINE_TIME_S, MakeProduct
 from tests.server.test_ingest import by_name
 

@@ -15,10 +15,10 @@ from sqlalchemy.orm import Session
 
 from jobs_pipeline import TEST_PIPELINE, runs
 from jobs_support import WINDOW, api_state, product_ids, wait_for
-from server.app import create_app
+from server.api.app import create_app
+from server.core.models import Pair, ReferenceDtm
+from server.core.settings import Settings
 from server.jobs.files import job_folder
-from server.models import Pair, ReferenceDtm
-from server.settings import Settings
 
 
 def _app(settings: Settings, worker: bool) -> TestClient:

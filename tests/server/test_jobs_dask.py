@@ -14,11 +14,11 @@ from sqlalchemy.orm import Session
 from jobs_pipeline import TEST_PIPELINE, TEST_STAGES
 from jobs_support import WINDOW, api_state, product_ids
 from pipeline.stage import run_stages
-from server.app import create_app
-from server.jobs.config import JobSettings
+from server.api.app import create_app
+from server.core.settings import JobSettings
+from server.core.settings import Settings, SettingsError
 from server.jobs.dask_client import close_client, dashboard_link, get_client
 from server.jobs.files import job_folder
-from server.settings import Settings, SettingsError
 
 SMOOTH = "20-smooth/smooth.npy"
 

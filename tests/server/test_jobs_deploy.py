@@ -15,7 +15,7 @@ from distributed.cli.dask_worker import main as dask_worker
 from sqlalchemy import make_url
 
 from server.cli import build_parser
-from server.settings import Settings
+from server.core.settings import Settings
 
 REPO = Path(__file__).resolve().parents[2]
 OHRC_SERVICES = ("api", "worker", "dask-scheduler", "dask-worker")

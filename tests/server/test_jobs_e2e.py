@@ -9,9 +9,9 @@ from sqlalchemy.orm import Session
 
 from jobs_support import WINDOW, api_state, product_ids, wait_for
 from pipeline.pipelines.stereo import STAGES
-from server.app import create_app
+from server.api.app import create_app
+from server.core.settings import Settings
 from server.jobs.files import job_folder
-from server.settings import Settings
 
 
 @pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)

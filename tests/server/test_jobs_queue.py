@@ -16,10 +16,10 @@ from sqlalchemy.orm import Session
 from jobs_pipeline import TEST_STAGES, runs
 from jobs_support import job_row, job_states, start_worker, stop_worker, submit_jobs, wait_for
 from pipeline.stage import run_stages
+from server.core.models import Job, utc_now
+from server.core.settings import Settings
 from server.jobs import queue
 from server.jobs.files import job_folder
-from server.models import Job, utc_now
-from server.settings import Settings
 
 
 def _worker_pid(job: Job) -> int:

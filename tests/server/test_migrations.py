@@ -13,9 +13,9 @@ from alembic import command
 from alembic.script import ScriptDirectory
 from sqlalchemy.orm import Session
 
-from server.db import alembic_config, make_engine, make_sessionmaker
-from server.ingest import ingest_paths
-from server.models import Base
+from server.catalog.ingest import ingest_paths
+from server.core.db import alembic_config, make_engine, make_sessionmaker
+from server.core.models import Base
 
 WHEN = datetime(2026, 1, 2, 3, 4, 5)
 

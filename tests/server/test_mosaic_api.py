@@ -20,8 +20,8 @@ from jobs_support import QUICK_ENV, api_state
 from pipeline.formats.raster import Grid, hillshade, read_dem
 from pipeline.stages.mosaic import mosaic
 from review_support import DEM_CRS, dem_grid, ingest, waves, write_reference, write_surface
-from server.app import create_app
-from server.settings import Settings
+from server.api.app import create_app
+from server.core.settings import Settings
 
 B_BIAS_M = 3.0
 """Heights of DEM b are the test surface plus this (m): the mosaic shows which DEM it took."""

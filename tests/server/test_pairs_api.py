@@ -16,13 +16,13 @@ from pipeline.geometry.geodesy import LonLatBox
 from pipeline.synthetic.archive import build_archive
 from pipeline.synthetic.footprints import label_of, polar_track_views
 from pipeline.synthetic.presets import tiny
+from server.api.routers.pairs import PairQuery
+from server.catalog.ingest import FileStamp, ProductFiles, fill_product, ingest_paths
+from server.catalog.pair_listing import page_of_pairs
+from server.catalog.pairs import rebuild_pairs, update_pairs_for
 from server.cli import main
-from server.ingest import FileStamp, ProductFiles, fill_product, ingest_paths
-from server.models import Pair, Product, bbox_overlaps, utc_now
-from server.pair_listing import page_of_pairs
-from server.pairs import rebuild_pairs, update_pairs_for
-from server.routers.pairs import PairQuery
-from server.settings import Settings, sqlite_url
+from server.core.models import Pair, Product, bbox_overlaps, utc_now
+from server.core.settings import Settings, sqlite_url
 
 @pytest.fixture(scope="module")
 def synthetic(tmp_path_factory) -> tuple[Path, dict]:

@@ -24,14 +24,14 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from jobs_support import WINDOW, product_ids
-from server.app import create_app
-from server.browse import browse_folder
+from server.api.app import create_app
+from server.catalog.browse import browse_folder
+from server.core.models import ReferenceDtm
+from server.core.paths import (MAX_COMPONENT_BYTES, MAX_PATH_BYTES, PathRefused, check_path_text,
+                               resolve_inside, resolve_relative)
+from server.core.settings import Settings
 from server.jobs import queue
 from server.jobs.files import job_folder
-from server.models import ReferenceDtm
-from server.paths import (MAX_COMPONENT_BYTES, MAX_PATH_BYTES, PathRefused, check_path_text,
-                          resolve_inside, resolve_relative)
-from server.settings import Settings
 
 SECRET = "TOP-SECRET-0f3c9a"
 

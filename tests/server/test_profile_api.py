@@ -15,8 +15,8 @@ from fastapi.testclient import TestClient
 from pyproj import Transformer
 from sqlalchemy.orm import Session
 
+from server.core.settings import Settings
 from server.review.profiles import MAX_PROFILE_SAMPLES
-from server.settings import Settings
 
 from review_support import dem_grid, make_job_dem, write_surface
 

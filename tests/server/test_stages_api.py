@@ -9,8 +9,8 @@ from fastapi.testclient import TestClient
 
 from jobs_pipeline import TEST_PIPELINE, TEST_STAGES
 from pipeline.pipelines.stereo import STAGES
-from server.app import create_app
-from server.settings import Settings
+from server.api.app import create_app
+from server.core.settings import Settings
 
 
 def _docstrings(stage) -> str:
@@ -29,7 +29,8 @@ def test_the_stages_are_the_pipelines_in_order_with_a_sentence_each(client: Test
     for listed, stage in zip(stages, STAGES):
         sentence = listed["description"]
         assert sentence[0].isupper() and sentence.endswith(".") and "\n" not in sentence
-        assert "DESIGN" not in sentence and "``" not in sentence
+        assert "DESIGN" not in sentence and "architecture.md" not in sentence
+        assert "``" not in sentence
         assert sentence[1:-1].lower() in _docstrings(stage).lower(), (stage.name, sentence)
     assert stages[0]["description"].startswith("Check the crop windows")
 

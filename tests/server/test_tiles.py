@@ -20,14 +20,14 @@ from browse_support import decode_png, products_by_time
 from pipeline.formats.image import OhrcImage
 from pipeline.formats.label import ProductLabel
 from pipeline.formats.pds4 import read_label
-from server import browse
-from server.app import create_app
-from server.browse import STRETCH_SAMPLE_ROWS, browse_folder, max_zoom, percentile_dn
-from server.db import make_engine, make_sessionmaker, upgrade_to_head
-from server.ingest import ingest_paths
-from server.models import Product
-from server.settings import Settings
-from server.tiling import stretch_table
+from server.api.app import create_app
+from server.catalog import browse
+from server.catalog.browse import STRETCH_SAMPLE_ROWS, browse_folder, max_zoom, percentile_dn
+from server.catalog.ingest import ingest_paths
+from server.catalog.tiling import stretch_table
+from server.core.db import make_engine, make_sessionmaker, upgrade_to_head
+from server.core.models import Product
+from server.core.settings import Settings
 
 
 def image_of(row: Product | ProductLabel) -> np.ndarray:

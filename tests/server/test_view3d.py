@@ -19,10 +19,10 @@ from sqlalchemy.orm import Session
 
 from pipeline.formats.product import Product
 from pipeline.geometry.geodesy import local_crs, xyz_to_lonlat
-from server.app import create_app
+from server.api.app import create_app
+from server.core.settings import Settings
 from server.review.scene import NO_DIFFERENCE_GREY, mesh_shape
 from server.review.view3d import listen_host
-from server.settings import Settings
 
 from review_support import JobDem, dem_grid, make_job_dem, waves
 

@@ -6,9 +6,9 @@ from pathlib import Path
 
 from fastapi.testclient import TestClient
 
-import server.app
-from server.app import create_app
-from server.settings import Settings, sqlite_url
+import server.api.app
+from server.api.app import create_app
+from server.core.settings import Settings, sqlite_url
 
 
 def _client(tmp_path: Path) -> TestClient:
@@ -19,7 +19,7 @@ def _client(tmp_path: Path) -> TestClient:
 
 def test_missing_build_is_explained_then_served_once_built(tmp_path, monkeypatch):
     dist = tmp_path / "dist"
-    monkeypatch.setattr(server.app, "WEB_DIR", dist)
+    monkeypatch.setattr(server.api.app, "WEB_DIR", dist)
     with _client(tmp_path) as client:
         page = client.get("/")
         assert page.status_code == 503

@@ -1,4 +1,4 @@
-// Types of the server's JSON answers (server/schemas.py, server/jobs/schemas.py and the tile,
+// Types of the server's JSON answers (server/api/schemas.py, server/jobs/schemas.py and the tile,
 // footprint, ROI and estimate endpoints). Angles in degrees, longitudes 0..360 east, lengths
 // in metres, times UTC (ISO 8601 strings), windows <x, y, width, height> in full-image pixels.
 

@@ -1,4 +1,4 @@
-// Types and calls of the DEM review endpoints (server/routers/dems.py, server/schemas.py):
+// Types and calls of the DEM review endpoints (server/api/routers/dems.py, server/api/schemas.py):
 // lengths and heights in metres, map coordinates in the DEM's own CRS (metres).
 import { ApiError, detailMessage, queryString, request, send } from "../api/client";
 

@@ -1,0 +1,78 @@
+"""The FastAPI application: catalog REST API under /api, OpenAPI docs at /docs, web UI at /."""
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from importlib.metadata import version
+from pathlib import Path
+
+from fastapi import APIRouter, FastAPI
+from fastapi.responses import HTMLResponse
+from fastapi.staticfiles import StaticFiles
+from starlette.types import Scope
+
+from server.api.auth import install_access
+from server.api.errors import install_error_answers
+from server.api.routers import (dems, dtms, estimate, footprints, health, ingest, jobs, mosaics,
+                                pairs, products, rois, stages, tiles)
+from server.core.db import make_engine, make_sessionmaker, upgrade_to_head
+from server.core.settings import Settings
+from server.jobs.worker import app_worker
+
+WEB_DIR = Path(__file__).resolve().parents[2] / "web" / "dist"
+"""The built front end (``npm run build`` in web/)."""
+NOT_BUILT_PAGE = """<!doctype html><html lang="en"><meta charset="utf-8">
+<title>OHRC DEM Studio</title><h1>OHRC DEM Studio: the web front end is not built</h1>
+<p>Build it with <code>make demo</code>, or
+<code>cd web &amp;&amp; npm ci &amp;&amp; npm run build</code>, then reload this page.
+The API works meanwhile: <a href="/docs">/docs</a>.</p></html>"""
+
+
+class WebFiles(StaticFiles):
+    """The built front end; while web/dist has no index.html, every page is a 503 that says
+    how to build it (the API and /docs keep working)."""
+
+    async def check_config(self) -> None:
+        if Path(str(self.directory)).is_dir():
+            await super().check_config()
+
+    async def get_response(self, path: str, scope: Scope):
+        if not (Path(str(self.directory)) / "index.html").is_file():
+            return HTMLResponse(NOT_BUILT_PAGE, status_code=503)
+        return await super().get_response(path, scope)
+
+
+def api_router() -> APIRouter:
+    """Every router of the API under one ``/api`` router, in the order their paths are
+    matched (estimate's ``/jobs/estimate`` before jobs' ``/jobs/{job_id}``)."""
+    api = APIRouter(prefix="/api")
+    for module in (health, products, ingest, dtms, pairs, tiles, footprints, rois, estimate,
+                   jobs, stages, mosaics, dems):
+        api.include_router(module.router)
+    return api
+
+
+def create_app(settings: Settings | None = None, *, worker: bool = False) -> FastAPI:
+    """Build the application: create the data directory, migrate the database to head,
+    mount the routers and the static web files; with ``worker``, run an embedded job
+    worker while the application runs."""
+    settings = settings or Settings.from_env()
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    upgrade_to_head(settings.database_url)
+    engine = make_engine(settings.database_url)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        with app_worker(app, worker):
+            yield
+        engine.dispose()
+
+    app = FastAPI(title="OHRC DEM Studio", version=version("ohrc-dem-studio"),
+                  docs_url="/docs", lifespan=lifespan)
+    app.state.settings = settings
+    app.state.sessionmaker = make_sessionmaker(engine)
+    app.include_router(api_router())
+    install_access(app, settings.api_tokens, settings.cors_origins)  # before the "/" mount
+    install_error_answers(app)
+    app.mount("/", WebFiles(directory=WEB_DIR, html=True, check_dir=False), name="web")
+    return app

@@ -1,0 +1,178 @@
+"""Jobs: submit (validated against the catalog and the free disk before queueing), list,
+detail, live progress as server-sent events, cancel, retry, delete, the log, and the
+artifacts (with HTTP range requests, for large rasters)."""
+from __future__ import annotations
+
+from datetime import datetime, timezone
+from typing import Annotated
+
+from fastapi import APIRouter, HTTPException, Query, Request
+from fastapi.responses import FileResponse, PlainTextResponse, Response, StreamingResponse
+from sqlalchemy import func, or_, select
+
+from server.api.deps import (NO_DISK, PipelineDep, SessionDep, SettingsDep, check_disk,
+                             job_folder_or_404, queue_job, refused, wake_worker)
+from server.core.models import Job
+from server.core.paths import PathRefused, check_path_text, resolve_inside
+from server.core.settings import Settings
+from server.jobs import queue
+from server.jobs.detail import job_detail
+from server.jobs.events import job_events
+from server.jobs.files import (ArtifactError, list_artifacts, resolve_artifact)
+from server.jobs.pipelines import pipeline_of
+from server.jobs.schemas import ArtifactOut, JobDetail, JobOut, JobPage, JobRequest, JobState
+from server.jobs.submit import JobRequestError, prepare
+
+router = APIRouter(prefix="/jobs", tags=["jobs"])
+
+
+def _job(session, job_id: str) -> Job:
+    job = session.get(Job, job_id, populate_existing=True)
+    if job is None:
+        raise HTTPException(404, f"no job {job_id!r}: list jobs with GET /api/jobs")
+    return job
+
+
+def _check_reference_path(body: JobRequest, spec: dict, settings: Settings) -> None:
+    """A reference DTM named by path (user text, unlike the catalogued files a job reads)
+    must lie inside the archive roots and the data directory (PathRefused)."""
+    if isinstance(body.reference_dtm, str):
+        resolve_inside(spec["reference_dtm"], settings.allowed_roots, "reference_dtm")
+
+
+@router.post("", status_code=201, response_model=JobDetail, responses=NO_DISK)
+def submit_job(body: JobRequest, request: Request, session: SessionDep,
+               settings: SettingsDep, pipeline: PipelineDep) -> JobDetail:
+    """Queue a job; 422 naming the field when the pair, a window, the reference DTM, the
+    stages or a parameter is wrong (then nothing is queued). Mosaic jobs are queued with
+    POST /api/mosaics."""
+    try:
+        if isinstance(body.reference_dtm, str):
+            check_path_text(body.reference_dtm, "reference_dtm")
+        prepared = prepare(session, body, pipeline)
+        _check_reference_path(body, prepared.spec, settings)
+    except (JobRequestError, PathRefused) as exc:
+        raise refused(exc) from exc
+    return queue_job(prepared, request, session, settings, pipeline)
+
+
+@router.get("", response_model=JobPage)
+def list_jobs(
+    session: SessionDep,
+    state: Annotated[list[JobState] | None, Query(description="one or more states")] = None,
+    pair_id: int | None = None,
+    product: Annotated[str | None, Query(description="jobs of this product, either side")
+                       ] = None,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+    offset: Annotated[int, Query(ge=0)] = 0,
+) -> JobPage:
+    """Jobs matching the filters, newest first, with the total number of matches."""
+    query = select(Job)
+    if state:
+        query = query.where(Job.state.in_(state))
+    if pair_id is not None:
+        query = query.where(Job.pair_id == pair_id)
+    if product is not None:
+        query = query.where(or_(Job.left_id == product, Job.right_id == product))
+    total = session.scalar(select(func.count()).select_from(query.subquery())) or 0
+    rows = session.scalars(query.order_by(Job.created_at.desc(), Job.id).limit(limit)
+                           .offset(offset))
+    return JobPage(total=total, limit=limit, offset=offset,
+                   items=[JobOut.model_validate(row) for row in rows])
+
+
+@router.get("/{job_id}", response_model=JobDetail)
+def get_job(job_id: str, session: SessionDep, settings: SettingsDep,
+            pipeline: PipelineDep) -> JobDetail:
+    """State, current stage, progress overall and per stage, timings, each stage's figures
+    and the Dask dashboard address."""
+    job = _job(session, job_id)
+    return job_detail(job, job_folder_or_404(settings, job_id), pipeline_of(job.spec, pipeline))
+
+
+@router.get("/{job_id}/events")
+def job_event_stream(job_id: str, request: Request, session: SessionDep) -> Response:
+    """Live progress as server-sent events, until the job finishes."""
+    _job(session, job_id)
+    sessions = request.app.state.sessionmaker
+
+    def load() -> dict | None:
+        with sessions() as events_session:
+            job = events_session.get(Job, job_id)
+            return None if job is None else JobOut.model_validate(job).model_dump(mode="json")
+
+    return StreamingResponse(job_events(request, load), media_type="text/event-stream",
+                             headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
+
+
+@router.post("/{job_id}/cancel", response_model=JobOut)
+def cancel_job(job_id: str, session: SessionDep) -> JobOut:
+    """Cancel a queued job now, or stop a running one at its next tile (within seconds);
+    409 for a finished job."""
+    _job(session, job_id)
+    try:
+        return JobOut.model_validate(queue.cancel(session, job_id))
+    except queue.JobStateError as exc:
+        raise HTTPException(409, str(exc)) from exc
+
+
+@router.post("/{job_id}/retry", response_model=JobOut, responses=NO_DISK)
+def retry_job(job_id: str, request: Request, session: SessionDep,
+              settings: SettingsDep, pipeline: PipelineDep) -> JobOut:
+    """Queue a failed or cancelled job again; it resumes after its finished stages."""
+    check_disk(settings, _job(session, job_id).spec, pipeline)
+    try:
+        job = queue.retry(session, job_id)
+    except queue.JobStateError as exc:
+        raise HTTPException(409, str(exc)) from exc
+    wake_worker(request)
+    return JobOut.model_validate(job)
+
+
+@router.delete("/{job_id}", status_code=204, response_class=Response)
+def delete_job(job_id: str, session: SessionDep, settings: SettingsDep) -> Response:
+    """Delete a job that is not running, with its folder; 409 while it runs (cancel it
+    first), 404 for an unknown job."""
+    job_folder_or_404(settings, job_id)
+    try:
+        queue.remove(session, job_id, settings.data_dir)
+    except queue.JobNotFound as exc:
+        raise HTTPException(404, str(exc)) from exc
+    except queue.JobStateError as exc:
+        raise HTTPException(409, str(exc)) from exc
+    return Response(status_code=204)
+
+
+@router.get("/{job_id}/log", response_class=PlainTextResponse)
+def job_log(job_id: str, session: SessionDep, settings: SettingsDep) -> Response:
+    """The job's log.txt (empty before the job starts); accepts Range to read the tail."""
+    _job(session, job_id)
+    folder = job_folder_or_404(settings, job_id)
+    if not (folder / "log.txt").exists():
+        return PlainTextResponse("")
+    try:
+        path = resolve_artifact(settings.data_dir, folder, "log.txt")
+    except ArtifactError as exc:
+        raise HTTPException(404, str(exc)) from exc
+    return FileResponse(path, media_type="text/plain; charset=utf-8")
+
+
+@router.get("/{job_id}/artifacts", response_model=list[ArtifactOut])
+def job_artifacts(job_id: str, session: SessionDep, settings: SettingsDep) -> list[ArtifactOut]:
+    """The finished files of the job folder, by path."""
+    _job(session, job_id)
+    return [ArtifactOut(path=a.path, size=a.size, url=f"/api/jobs/{job_id}/artifacts/{a.path}",
+                        modified=datetime.fromtimestamp(a.modified, timezone.utc))
+            for a in list_artifacts(job_folder_or_404(settings, job_id))]
+
+
+@router.get("/{job_id}/artifacts/{path:path}")
+def job_artifact(job_id: str, path: str, session: SessionDep,
+                 settings: SettingsDep) -> FileResponse:
+    """Download one artifact; HTTP range requests return 206 with the bytes asked for."""
+    _job(session, job_id)
+    try:
+        file = resolve_artifact(settings.data_dir, job_folder_or_404(settings, job_id), path)
+    except ArtifactError as exc:
+        raise HTTPException(404, str(exc)) from exc
+    return FileResponse(file, filename=file.name)

@@ -1,0 +1,106 @@
+"""Image geometry of a catalogued pair for the pair page: the right window proposed for a
+window drawn on the left image, and the common footprint outlined on both images.
+
+Both go through the supplied cameras (``pipeline.formats.product.Product``) on the 1737.4 km
+sphere (height 0). Image coordinates are CSM (line, sample), returned as [x, y] = [sample,
+line]: pixel edges at whole numbers, the first pixel's centre at (0.5, 0.5).
+
+The outline is the part of the left image that sees the right image's ground: the right
+image's border, densified, is projected to the ground and into the left image, clipped to
+the left image; that polygon is projected into the right image through the ground. It
+follows the cameras rather than the labels' corners, which can be kilometres off the
+cameras (and then outline nothing on the images). Cameras whose footprints do not meet
+(geolocation errors larger than the overlap) give empty polygons; the coarse match of the
+proposal still finds the right window.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import shapely
+from shapely.geometry import Polygon, box
+
+from pipeline.errors import OhrcError
+from pipeline.formats.product import Product as ImageProduct
+from pipeline.formats.product import Window
+from pipeline.stages.crop import MIN_REFINE_SCORE, propose_right_window
+from server.catalog.checks import processing_problem
+from server.core.models import Product
+from server.core.paths import PathRefused, resolve_inside
+
+EDGE_POINTS = 32
+"""Points per image edge of the outline (the projected edges bend slightly)."""
+
+
+class PairGeometryError(OhrcError):
+    """A product of the pair lacks its image or camera, or its files cannot be read."""
+
+
+@dataclass(frozen=True)
+class Proposal:
+    """A proposed right window, the cameras' projection, the coarse match score, and
+    whether the match moved the window ("cameras+coarse-match") or not ("cameras")."""
+
+    right_window: list[int]
+    projected_window: list[int]
+    score: float | None
+    method: str
+
+
+def open_product(row: Product, roots: Sequence[Path]) -> ImageProduct:
+    """The catalogued product's label and camera for processing; PairGeometryError when
+    its image or camera is missing or its files are unreadable or outside ``roots``."""
+    problem = processing_problem(row)
+    if problem is not None:
+        raise PairGeometryError(problem)
+    try:
+        label = resolve_inside(row.label_path, roots, "label")
+        built = row.camera.built_isd  # None: the ISD beside the label
+        return ImageProduct.open(label, resolve_inside(built, roots, "camera") if built else None)
+    except (PathRefused, OhrcError, OSError) as exc:
+        raise PairGeometryError(f"product {row.id}: {exc}") from exc
+
+
+def propose(left_row: Product, right_row: Product, window: Window, roots: Sequence[Path]
+            ) -> Proposal:
+    """The right window for a left window inside the left image, as the crop stage
+    proposes it with its defaults (height 0, 3 km tolerance)."""
+    left, right = open_product(left_row, roots), open_product(right_row, roots)
+    found = propose_right_window(left, right, window)
+    matched = found.score is not None and found.score >= MIN_REFINE_SCORE
+    return Proposal(found.window.as_list(), found.from_cameras.as_list(), found.score,
+                    "cameras+coarse-match" if matched else "cameras")
+
+
+def image_border(lines: int, samples: int, points: int = EDGE_POINTS
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """CSM (line, sample) of ``points`` points per edge along the image's outer border,
+    clockwise on screen from the upper-left corner."""
+    steps = np.arange(points) / points
+    line = np.concatenate([np.zeros(points), steps * lines, np.full(points, lines),
+                           (1 - steps) * lines])
+    sample = np.concatenate([steps * samples, np.full(points, samples), (1 - steps) * samples,
+                             np.zeros(points)])
+    return line, sample
+
+
+def overlap_outline(left: ImageProduct, right: ImageProduct
+                    ) -> tuple[list[list[float]], list[list[float]]]:
+    """The common footprint as closed rings [[x, y], ...] (sample, line) in the left and
+    the right image; two empty lists when the cameras' footprints do not meet."""
+    ground = right.camera.image_to_ground(*image_border(right.label.lines,
+                                                        right.label.samples), 0.0)
+    line, sample = left.camera.ground_to_image(ground)
+    width, height = left.label.samples, left.label.lines
+    seen = Polygon(zip(sample, line)).buffer(0).intersection(box(0, 0, width, height))
+    if seen.is_empty or seen.area == 0:
+        return [], []
+    if seen.geom_type != "Polygon":  # a bent border can clip into pieces: keep the largest
+        seen = max(getattr(seen, "geoms", [seen]), key=lambda part: part.area)
+    ring = np.array(shapely.segmentize(seen, max(width, height) / EDGE_POINTS).exterior.coords)
+    ground = left.camera.image_to_ground(ring[:, 1], ring[:, 0], 0.0)
+    right_line, right_sample = right.camera.ground_to_image(ground)
+    return ring.tolist(), np.column_stack([right_sample, right_line]).tolist()

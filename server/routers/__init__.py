@@ -1,1 +1,0 @@
-"""REST routers, one module per resource."""
