@@ -18,7 +18,7 @@ depends_on: str | Sequence[str] | None = None
 
 
 BBOX = ("lon_min", "lon_max", "lat_min", "lat_max")
-"""Bounding-box columns in degrees, under the seam rule of server.models."""
+"""Bounding-box columns in degrees, under the seam rule of server.core.models."""
 
 
 def _bbox_columns() -> list[sa.Column]:

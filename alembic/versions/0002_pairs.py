@@ -18,7 +18,7 @@ branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 
 BBOX = ("lon_min", "lon_max", "lat_min", "lat_max")
-"""The common footprint's bounding box (degrees, seam rule of server.models)."""
+"""The common footprint's bounding box (degrees, seam rule of server.core.models)."""
 
 FLOATS = (
     "centroid_lon", "centroid_lat", "overlap_fraction", "overlap_area_m2",
