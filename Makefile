@@ -12,7 +12,7 @@ STAMP := $(VENV)/.installed
 PEERS_VENV := .venv-peers
 PEERS_STAMP := $(PEERS_VENV)/.installed
 
-.PHONY: demo test bench install system-deps clean
+.PHONY: demo test bench install system-deps clean FORCE
 
 # The web front end (web/dist, served by the app): npm ci when the lock file changes, a
 # build when a source does (stamp files, so an unchanged front end costs nothing).
@@ -36,9 +36,19 @@ web/node_modules/.installed: web/package-lock.json
 	cd web && npm ci --no-audit --no-fund
 	touch $@
 
-$(WEB_STAMP): web/node_modules/.installed $(WEB_SOURCES)
+# The front end's API types come from the server's OpenAPI document, made at every build
+# (scripts/openapi.py rewrites it only when it changed, so an unchanged API costs nothing).
+web/openapi.json: $(STAMP) FORCE
+	$(PY) scripts/openapi.py $@
+
+web/src/api/schema.d.ts: web/openapi.json web/node_modules/.installed
+	cd web && npm run generate
+
+$(WEB_STAMP): web/node_modules/.installed web/src/api/schema.d.ts $(WEB_SOURCES)
 	cd web && npm run build
 	touch $@
+
+FORCE:
 
 # The stereo benchmark's peer, Pandora, gets an environment of its own: it and its
 # dependencies install a top-level `tests` package that would shadow this project's tests.

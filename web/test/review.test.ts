@@ -92,7 +92,7 @@ describe("validation rows", () => {
 
 describe("the DEM's projection", () => {
   const tiles: DemTiles = {
-    crs: `+proj=stere +lat_0=-13 +lon_0=25 +k=1 +x_0=0 +y_0=0 +R=${MOON_RADIUS_M} +units=m +no_defs +type=crs`,
+    crs: `+proj=stere +lat_0=-13 +lon_0=25 +k=1 +x_0=0 +y_0=0 +R=${MOON_RADIUS_M} +units=m +no_defs +type=crs`, crs_wkt: "",
     extent: [-32, -31, 33, 31], origin: [-32, 31], tile_size: 256, max_zoom: 0, resolutions: [0.29],
     url: "/api/dems/job:x:grid/tiles/{z}/{x}/{y}.png", styles: [], layers: [],
   };

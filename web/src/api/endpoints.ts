@@ -2,6 +2,7 @@
 import type { ParametersSchema } from "../pair/parameterFields";
 import { queryString, request, send } from "./client";
 import type {
+  Schemas,
   Artifact,
   Estimate,
   EstimateRequest,
@@ -36,7 +37,7 @@ export const api = {
     send<WindowProposal>(`/api/pairs/${pairId}/propose-window`, { left_window: leftWindow }),
   overlap: (pairId: number) => request<Overlap>(`/api/pairs/${pairId}/overlap`),
   rois: (pairId: number) => request<Roi[]>(`/api/pairs/${pairId}/rois`),
-  saveRoi: (pairId: number, roi: Omit<Roi, "id">) => send<Roi>(`/api/pairs/${pairId}/rois`, roi),
+  saveRoi: (pairId: number, roi: Schemas["RoiIn"]) => send<Roi>(`/api/pairs/${pairId}/rois`, roi),
   deleteRoi: (pairId: number, roiId: number) =>
     request<null>(`/api/pairs/${pairId}/rois/${roiId}`, { method: "DELETE" }),
   estimate: (body: EstimateRequest) => send<Estimate>("/api/jobs/estimate", body),
@@ -65,12 +66,7 @@ export async function jobLogTail(id: string, bytes = 16384): Promise<string> {
 }
 
 /** One stage of the job pipeline, as GET /api/stages lists it, with its parameters. */
-export interface PipelineStage {
-  name: string;
-  folder: string;
-  description: string;
-  parameters: ParametersSchema;
-}
+export type PipelineStage = Omit<Schemas["PipelineStageOut"], "parameters"> & { parameters: ParametersSchema };
 
 /** The stages jobs run, in the order they run (GET /api/stages). */
 export function pipelineStages(): Promise<PipelineStage[]> {

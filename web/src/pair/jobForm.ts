@@ -4,7 +4,7 @@
 // shown, the advanced ones folded away by stage. Values live in the URL (dtm, first, last,
 // and each parameter under its own name) and become the body of POST /api/jobs.
 import { pipelineStages, type PipelineStage } from "../api/endpoints";
-import type { ReferenceDtm } from "../api/types";
+import type { EstimateRequest, ReferenceDtm } from "../api/types";
 import { updateUrl, urlParams } from "../state/url";
 import { h, reporting } from "../ui/dom";
 import { defaultText, labelText, parameterValue, type ParameterSchema } from "./parameterFields";
@@ -14,7 +14,7 @@ export interface JobChoices {
   reference_dtm?: number;
   stages?: string;
   posting_m?: number;
-  matcher: string;
+  matcher: NonNullable<EstimateRequest["matcher"]>;
 }
 
 /** "FIRST..LAST" for a range of ``stages`` (the pipeline's names, in order; undefined for
@@ -135,7 +135,7 @@ export class JobForm {
     return {
       parameters,
       posting_m: parameters.posting_m as number | undefined,
-      matcher: (parameters.matcher ?? matcherSchema?.default ?? "ncc") as string,
+      matcher: (parameters.matcher ?? matcherSchema?.default ?? "ncc") as JobChoices["matcher"],
       reference_dtm: this.dtm.value ? Number(this.dtm.value) : undefined,
       stages: this.stageChoice(),
     };

@@ -267,7 +267,7 @@ async function start(): Promise<void> {
   const page = new PairPage(pair, { left, right }, dtms);
   await Promise.all([page.loadRois(), page.formLoaded(), reporting("Common footprint", async () => {
     const overlap = await api.overlap(id);
-    page.showOverlap(overlap.left, overlap.right);
+    page.showOverlap(overlap.left as [number, number][], overlap.right as [number, number][]);
   })]);
   document.body.dataset.ready = "true";
 }

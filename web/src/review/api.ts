@@ -1,100 +1,20 @@
-// Types and calls of the DEM review endpoints (server/routers/dems.py, server/schemas.py):
-// lengths and heights in metres, map coordinates in the DEM's own CRS (metres).
+// Calls of the DEM review endpoints, typed by the server's OpenAPI document (generated
+// into src/api/schema.d.ts at build time): lengths and heights in metres, map coordinates in
+// the DEM's own CRS (metres).
 import { ApiError, detailMessage, queryString, request, send } from "../api/client";
+import type { Schemas } from "../api/types";
 
 export type MapPoint = [number, number];
 
-export interface Dem {
-  id: string;
-  kind: "job" | "mosaic" | "dtm";
-  label: string;
-  job_id: string | null;
-  stage: string | null;
-  width: number;
-  height: number;
-  posting_m: number;
-  reference: string | null;
-  modified: string;
-}
-
-export interface DemDetail extends Dem {
-  crs_proj: string;
-  bounds: { left: number; bottom: number; right: number; top: number };
-  lonlat: { lon_min: number; lon_max: number; lat_min: number; lat_max: number };
-  height_min_m: number | null;
-  height_max_m: number | null;
-  nodata_fraction: number;
-  reference_label: string | null;
-  /** The job's 95-validate/figures.json, when the job ran validation. */
-  validation: Record<string, unknown> | null;
-  has_ortho: boolean;
-  profiles: number;
-}
-
-export interface DemTiles {
-  crs: string;
-  extent: [number, number, number, number];
-  origin: [number, number];
-  tile_size: number;
-  max_zoom: number;
-  /** Metres per tile pixel, zoom 0 first. */
-  resolutions: number[];
-  url: string;
-  styles: string[];
-  layers: string[];
-}
-
-export interface Legend {
-  style: string;
-  units: string;
-  min: number;
-  max: number;
-  stops: { value: number; color: string }[];
-}
-
-export interface ProfileSample {
-  distance_m: number;
-  x: number;
-  y: number;
-  dem_m: number | null;
-  reference_m: number | null;
-  difference_m: number | null;
-}
-
-export interface ProfileFigures {
-  length_m: number;
-  count: number;
-  rmse: number | null;
-  bias: number | null;
-  nmad: number | null;
-  std: number | null;
-  median: number | null;
-  min: number | null;
-  max: number | null;
-}
-
-export interface ProfileResult {
-  samples: ProfileSample[];
-  figures: ProfileFigures;
-  spacing_m: number;
-  reference: string | null;
-}
-
-export interface SavedProfile {
-  id: string;
-  name: string;
-  dem: string;
-  created: string;
-  lonlat: MapPoint[];
-  line: MapPoint[];
-}
-
-export interface View3d {
-  url: string;
-  vertices: number;
-  faces: number;
-  notes: string[];
-}
+export type Dem = Schemas["DemOut"];
+export type DemDetail = Schemas["DemDetailOut"];
+export type DemTiles = Schemas["DemTilesOut"];
+export type Legend = Schemas["LegendOut"];
+export type ProfileSample = Schemas["ProfileSampleOut"];
+export type ProfileFigures = Schemas["ProfileFiguresOut"];
+export type ProfileResult = Schemas["ProfileOut"];
+export type SavedProfile = Schemas["SavedProfileOut"];
+export type View3d = Schemas["View3dOut"];
 
 const base = (id: string) => `/api/dems/${encodeURIComponent(id)}`;
 

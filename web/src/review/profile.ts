@@ -114,7 +114,7 @@ export class ProfileTool {
     const profiles = await demApi.profiles(this.demId);
     const list = byId("saved-profiles");
     fill(list, ...savedList(profiles, {
-      show: (profile) => void reporting(`Profile ${profile.name}`, () => this.sample(profile.line)),
+      show: (profile) => void reporting(`Profile ${profile.name}`, () => this.sample(profile.line as MapPoint[])),
       remove: (profile) => void reporting(`Delete profile ${profile.name}`, () => this.remove(profile)),
     }));
     list.dataset.count = String(profiles.length);
