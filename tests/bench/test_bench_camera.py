@@ -1,6 +1,7 @@
-"""Benchmark: camera model throughput on the real ISD (full-size OHRC geometry).
+"""Benchmark: camera model throughput on the real ISD (full-size OHRC geometry), and the
+cost of building cameras from SPICE kernels without ISIS (per product, index kept).
 
-Run with `make bench`; prints points per second for each direction.
+Run with `make bench`; prints points per second for each direction and seconds per camera.
 """
 from __future__ import annotations
 
@@ -10,7 +11,10 @@ import time
 import numpy as np
 
 from pipeline.camera import LinescanCamera, load_isd
-from tests.conftest import ISD_FIXTURE
+from pipeline.camera.isd_build import isd_from_kernels
+from pipeline.camera.spice_kernels import KernelSet, index_file
+from pipeline.pds4 import read_label
+from tests.conftest import FIXTURES, ISD_FIXTURE, KERNELS
 
 ISD = ISD_FIXTURE
 
@@ -33,3 +37,24 @@ def test_camera_throughput():
     print(f"\nimage_to_ground (sphere): {forward / 1e6:.2f} Mpoints/s")
     print(f"ground_to_image:          {backward / 1e6:.2f} Mpoints/s")
     assert forward > 0 and backward > 0
+
+
+def test_cameras_from_kernels(tmp_path):
+    """Coverage indexed once, then kept: each product loads the text kernels and the few
+    binary kernels its time needs."""
+    index = index_file(tmp_path, KERNELS)
+    started = time.perf_counter()
+    KernelSet.open(KERNELS, index)
+    first = time.perf_counter() - started
+    started = time.perf_counter()
+    kernels = KernelSet.open(KERNELS, index)
+    kept = time.perf_counter() - started
+    label = read_label(FIXTURES / "ch2_ohr_nrp_20251109T1108358871_d_img_d18_isis.lbl")
+    count = 20
+    started = time.perf_counter()
+    for _ in range(count):
+        isd_from_kernels(label, kernels)
+    each = (time.perf_counter() - started) / count
+    print(f"\nkernel coverage index: {first * 1000:.0f} ms to build, {kept * 1000:.1f} ms kept")
+    print(f"camera from kernels:   {each * 1000:.0f} ms per product")
+    assert each > 0

@@ -134,7 +134,8 @@ export function ringToMap(name: MapProjectionName, ring: number[][]): number[] {
   const flat = new Array<number>(2 * ring.length);
   const width = 2 * Math.PI * MOON_RADIUS_M;
   for (let i = 0; i < ring.length; i += 1) {
-    let [x, y] = toMap(name, ring[i][0], ring[i][1]);
+    const [mapX, y] = toMap(name, ring[i][0], ring[i][1]);
+    let x = mapX;
     if (name === "equirectangular" && i > 0) {
       const jump = x - flat[2 * i - 2];
       if (Math.abs(jump) > width / 2) x -= Math.sign(jump) * width;
