@@ -18,6 +18,10 @@ What is read:
 - A product's image (the IMG its label names) may be missing: the product is catalogued with
   image status "image missing". An image that disagrees with its label is an error and the
   product is not catalogued (nor changed, if it already was).
+- Every file of a product (label, image, ISD, ancillary files) must resolve inside the
+  roots given (``server.file_access``): one that leads outside, through a symbolic link,
+  is an error line naming it and the product is not catalogued (nor changed); nothing
+  outside is read or hashed.
 - ``*.tif`` / ``*.tiff`` are reference DTMs (``pipeline.dtm.read_dtm_info``).
 - A ``*.zip`` named on its own is a download: it is unpacked into the archive root given
   (``server.unpack``, MD5s checked, unsafe entries refused) and the folder is ingested; a
@@ -60,6 +64,7 @@ from pipeline.label import Corner, ProductLabel
 from pipeline.pds4 import read_label
 from server.browse import ensure_pyramid
 from server.checks import NO_CAMERA_FILE, camera_advice
+from server.file_access import FileRefused, check_product
 from server.models import Camera, IngestionEvent, Product, ReferenceDtm, utc_now
 from server.pairs import update_pairs_for
 from server.paths import PathRefused, is_inside, resolve_inside
@@ -215,7 +220,7 @@ def _ingest_file(session: Session, path: Path, named: bool, roots: Sequence[Path
     if handler is None:
         return [ReportLine(str(path), "file", "skipped", message=NOT_INGESTIBLE)] if named else []
     if kind == "label":
-        handler = partial(ingest_label, cameras=cameras)
+        handler = partial(ingest_label, cameras=cameras, roots=roots)
     if not is_inside(path.resolve(), roots):
         lines = [ReportLine(str(path), kind, "skipped", message=OUTSIDE_ROOTS)]
     else:
@@ -266,10 +271,12 @@ def _handler(path: Path) -> tuple[str, Callable[[Session, Path], list[ReportLine
     return "file", None
 
 
-def ingest_label(session: Session, path: Path, cameras: CameraBuilder | None = None
-                 ) -> list[ReportLine]:
+def ingest_label(session: Session, path: Path, cameras: CameraBuilder | None = None, *,
+                 roots: Sequence[Path]) -> list[ReportLine]:
     """Catalogue the product of a PDS4 label, with its camera (built by ``cameras`` when
-    it has no ISD beside its label); ISIS cube labels are skipped."""
+    it has no ISD beside its label); ISIS cube labels are skipped. A product whose image,
+    ISD or ancillary files lead outside ``roots`` is not catalogued (nor changed), before
+    any of them is read (``server.file_access``)."""
     label = read_label(path)
     if label.label_format != "pds4":
         return [ReportLine(str(path), "label", "skipped", label.product_id, ISIS_SKIPPED)]
@@ -277,6 +284,10 @@ def ingest_label(session: Session, path: Path, cameras: CameraBuilder | None = N
     if row is not None and row.label_path != str(path) and Path(row.label_path).exists():
         message = f"product {row.id} is already catalogued from {row.label_path}"
         return [ReportLine(str(path), "label", "skipped", row.id, message)]
+    try:
+        check_product(label, roots)
+    except FileRefused as exc:
+        return refused_product(label, path, exc)
     files = ProductFiles.find(label)
     camera_current = row is not None and camera_is_current(row.camera, files.ancillary, cameras)
     if row is not None and files.fingerprint() == stored_fingerprint(row) and (
@@ -303,6 +314,15 @@ def ingest_label(session: Session, path: Path, cameras: CameraBuilder | None = N
     session.add(row)
     update_pairs_for(session, row)  # same transaction: neighbours only
     return product_lines(row, status)
+
+
+def refused_product(label: ProductLabel, path: Path, exc: FileRefused) -> list[ReportLine]:
+    """The report lines of a product refused because one of its files leads outside."""
+    kind = exc.kind if exc.kind in ("image", "camera") else "file"
+    return [ReportLine(exc.path, kind, "error", label.product_id, str(exc)),
+            ReportLine(str(path), "label", "error", label.product_id,
+                       f"not catalogued: its {exc.kind} file leads outside the archive roots "
+                       "and the data directory, or is missing")]
 
 
 def fill_product(row: Product, label: ProductLabel, files: ProductFiles) -> None:

@@ -28,8 +28,9 @@ from pipeline.errors import OhrcError
 from pipeline.product import Product as ImageProduct
 from pipeline.product import Window
 from server.checks import processing_problem
+from server.file_access import check_product_files
 from server.models import Product
-from server.paths import PathRefused, resolve_inside
+from server.paths import PathRefused
 
 EDGE_POINTS = 32
 """Points per image edge of the outline (the projected edges bend slightly)."""
@@ -52,14 +53,14 @@ class Proposal:
 
 def open_product(row: Product, roots: Sequence[Path]) -> ImageProduct:
     """The catalogued product's label and camera for processing; PairGeometryError when
-    its image or camera is missing or its files are unreadable or outside ``roots``."""
+    its image or camera is missing or its files are unreadable or lead outside ``roots``
+    (checked now: a file may have been replaced by a link since ingest)."""
     problem = processing_problem(row)
     if problem is not None:
         raise PairGeometryError(problem)
     try:
-        label = resolve_inside(row.label_path, roots, "label")
-        built = row.camera.built_isd  # None: the ISD beside the label
-        return ImageProduct.open(label, resolve_inside(built, roots, "camera") if built else None)
+        files = check_product_files(row.label_path, roots, row.camera.built_isd)
+        return ImageProduct.open(files.label, files.isd)
     except (PathRefused, OhrcError, OSError) as exc:
         raise PairGeometryError(f"product {row.id}: {exc}") from exc
 

@@ -53,18 +53,23 @@ def resolve_inside(given: str | Path, roots: Sequence[Path], what: str = "path")
     """An existing file or folder named by an absolute path (or one relative to the working
     directory, for the command line), resolved, and inside one of ``roots`` (resolved).
 
-    Raises PathRefused naming the path and the allowed roots.
+    Raises PathRefused naming the path and the allowed roots, with the same message for a
+    path that does not exist and one outside the roots (a client learns nothing about the
+    files outside). ``~`` is not expanded.
     """
     check_path_text(str(given), what)
     roots = [Path(root).resolve() for root in roots]
-    path = Path(given).expanduser().resolve()
-    if not path.exists():
-        raise PathRefused(f"{given}: no such file or folder")
-    if not is_inside(path, roots):
+    try:
+        path = Path(given).resolve()
+        found = path.exists() and is_inside(path, roots)
+    except (OSError, RuntimeError):  # a link loop, a name the system refuses
+        found = False
+    if not found:  # one answer whether it is missing or outside: no existence oracle
         allowed = ", ".join(map(str, roots)) or "none configured"
-        raise PathRefused(f"{given} is outside the archive roots and the data directory "
-                          f"({allowed}): add its folder to OHRC_ARCHIVE_ROOTS, or ingest it "
-                          "with the ohrc command")
+        raise PathRefused(f"{given}: no such file or folder, or it is outside the archive "
+                          f"roots and the data directory ({allowed}): check the path, add "
+                          "its folder to OHRC_ARCHIVE_ROOTS, or ingest it with the ohrc "
+                          "command")
     return path
 
 

@@ -19,7 +19,7 @@ says why in the report (``geolocation_error``).
 """
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,6 +33,8 @@ from pipeline.fileio import write_json
 from pipeline.geolocation import check_geolocation, read_lattice
 from pipeline.label import ProductLabel
 from server.checks import NO_CAMERA_FILE
+from server.file_access import (FileRefused, check_json_depth, check_kernel_files,
+                                check_kernel_folder)
 from server.models import Camera
 from server.stamps import FileStamp
 
@@ -53,10 +55,20 @@ class CameraBuilder:
     line_time: str = "label"
 
     @classmethod
-    def open(cls, data_dir: Path, kernels: str | Path | None = None) -> CameraBuilder:
+    def open(cls, data_dir: Path, kernels: str | Path | None = None,
+             roots: Sequence[Path] = ()) -> CameraBuilder:
         """The builder of a data directory (ISDs in ``<data dir>/cameras``, the kernels'
-        coverage index kept there); CameraError when ``kernels`` holds no kernel."""
-        kernel_set = KernelSet.open(kernels, index_file(data_dir, kernels)) if kernels else None
+        coverage index kept there); CameraError when ``kernels`` holds no kernel, or a
+        kernel file leads outside the kernels' folder and ``roots``
+        (``server.file_access``), checked before any kernel is read."""
+        if not kernels:
+            return cls(Path(data_dir) / "cameras", None)
+        try:
+            allowed = check_kernel_folder(kernels, roots)
+            kernel_set = KernelSet.open(kernels, index_file(data_dir, kernels))
+            check_kernel_files((kernel.path for kernel in kernel_set.kernels), allowed)
+        except FileRefused as exc:
+            raise CameraError(str(exc)) from None
         return cls(Path(data_dir) / "cameras", kernel_set)
 
     def inputs(self, ancillary: Mapping[str, str]) -> dict[str, Any]:
@@ -109,7 +121,7 @@ def fill_camera(camera: Camera, isd_path: Path, stamp: FileStamp, label: Product
     camera.isd_path = str(isd_path)
     camera.sha256, camera.size, camera.mtime_ns = stamp.sha256, stamp.size, stamp.mtime_ns
     try:
-        isd = load_isd(isd_path)
+        isd = load_checked_isd(isd_path)
         check_isd_matches_label(isd, label)
     except CameraError as exc:
         camera.model_name = camera.sensor_name = None
@@ -117,6 +129,16 @@ def fill_camera(camera: Camera, isd_path: Path, stamp: FileStamp, label: Product
         return
     camera.model_name, camera.sensor_name = isd.model_name, isd.sensor_name
     camera.status = "ok"
+
+
+def load_checked_isd(path: Path):
+    """``load_isd`` of an ISD whose JSON nesting was checked first (``server.file_access``):
+    one nested too deep is a CameraError for that file, not a RecursionError."""
+    check_json_depth(path)
+    try:
+        return load_isd(path)
+    except RecursionError:
+        raise CameraError(f"{path}: JSON nested too deep: not an ISD") from None
 
 
 def _build(camera: Camera, label: ProductLabel, ancillary: Mapping[str, str],
@@ -156,7 +178,7 @@ def _check_geolocation(camera: Camera, ancillary: Mapping[str, str]) -> None:
     if lattice is None or camera.status != "ok":
         return
     try:
-        found = check_geolocation(LinescanCamera(load_isd(camera.isd_path)),
+        found = check_geolocation(LinescanCamera(load_checked_isd(Path(camera.isd_path))),
                                   read_lattice(lattice))
     except OhrcError as exc:
         camera.report = {**(camera.report or {}), "geolocation_error": str(exc)}

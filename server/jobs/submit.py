@@ -14,7 +14,7 @@ large to build.
 """
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,6 +26,7 @@ from pipeline.errors import OhrcError
 from pipeline.parameters import ParameterError
 from pipeline.stage import stage_range
 from server.checks import checked_window, processing_problem
+from server.file_access import FileRefused, real_file
 from server.jobs.runner import JobPipeline
 from server.jobs.schemas import JobRequest, MosaicRequest
 from server.models import Pair, Product, ReferenceDtm
@@ -143,14 +144,15 @@ def _reference_dtm(session: Session, reference: int | str) -> str:
 
 
 def prepare_mosaic(session: Session, request: MosaicRequest, data_dir: Path,
-                   folders: Mapping[str, str]) -> PreparedJob:
+                   folders: Mapping[str, str], roots: Sequence[Path]) -> PreparedJob:
     """The spec of a mosaic job (``server.jobs.mosaic``) from the DEMs the app lists
-    (``folders``: the job pipeline's stage folders); raise JobRequestError naming the field."""
+    (``folders``: the job pipeline's stage folders), each file inside ``roots``
+    (``server.file_access``) before it is read; raise JobRequestError naming the field."""
     from server.jobs import mosaic  # pipeline.mosaic (open3d): imported when first needed
 
     dems: list[DemRef] = []
     for index, dem_id in enumerate(request.dems):
-        dem = _listed_dem(session, data_dir, folders, dem_id, ("dems", index))
+        dem = _listed_dem(session, data_dir, folders, roots, dem_id, ("dems", index))
         twice = next((i for i, other in enumerate(dems) if _same_file(other, dem)), None)
         if twice is not None:
             raise JobRequestError(("dems", index), f"{dem_id!r} is the DEM of dems[{twice}] "
@@ -158,7 +160,8 @@ def prepare_mosaic(session: Session, request: MosaicRequest, data_dir: Path,
         dems.append(dem)
     reference = None
     if request.reference_dtm is not None:
-        reference = _mosaic_reference(session, data_dir, folders, request.reference_dtm, dems)
+        reference = _mosaic_reference(session, data_dir, folders, roots, request.reference_dtm,
+                                      dems)
     spec = {"kind": mosaic.KIND, "name": request.name,
             "dems": [str(dem.path) for dem in dems], "dem_ids": [dem.id for dem in dems],
             "reference_dtm": str(reference.path) if reference else None,
@@ -176,19 +179,21 @@ def prepare_mosaic(session: Session, request: MosaicRequest, data_dir: Path,
     return PreparedJob(spec, None, None, None, None)
 
 
-def _listed_dem(session: Session, data_dir: Path, folders: Mapping[str, str], dem_id: str,
-                loc: tuple[str | int, ...]) -> DemRef:
-    """The DEM ``dem_id`` names, which must be in a lunar map projection."""
+def _listed_dem(session: Session, data_dir: Path, folders: Mapping[str, str],
+                roots: Sequence[Path], dem_id: str, loc: tuple[str | int, ...]) -> DemRef:
+    """The DEM ``dem_id`` names, inside ``roots`` and in a lunar map projection."""
     try:
         dem = resolve_dem(session, data_dir, folders, dem_id)
+        real_file(dem.path, roots, "DEM")
         dem_info(dem.path)  # refuses another body's CRS, or none, with the reason
-    except (DemNotFound, OhrcError) as exc:
+    except (DemNotFound, OhrcError, FileRefused) as exc:
         raise JobRequestError(loc, str(exc)) from exc
     return dem
 
 
 def _mosaic_reference(session: Session, data_dir: Path, folders: Mapping[str, str],
-                      reference: int | str, dems: list[DemRef]) -> DemRef:
+                      roots: Sequence[Path], reference: int | str, dems: list[DemRef]
+                      ) -> DemRef:
     """The reference DTM (``dtm:<id>`` or its number) beneath the mosaic's DEMs."""
     loc = ("reference_dtm",)
     try:
@@ -201,7 +206,7 @@ def _mosaic_reference(session: Session, data_dir: Path, folders: Mapping[str, st
     if any(_same_file(dem, dtm) for dem in dems):
         raise JobRequestError(loc, f"{dtm.id!r} is also among dems: give it once, as dems "
                                    "or as reference_dtm")
-    return _listed_dem(session, data_dir, folders, dtm.id, loc)
+    return _listed_dem(session, data_dir, folders, roots, dtm.id, loc)
 
 
 def _same_file(first: DemRef, second: DemRef) -> bool:

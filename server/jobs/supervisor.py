@@ -18,6 +18,7 @@ from typing import Any
 
 from sqlalchemy.orm import Session, sessionmaker
 
+from server.file_access import FileRefused, check_job_files
 from server.jobs import queue
 from server.jobs.config import JobSettings
 from server.jobs.files import DiskSpaceError, append_log, check_free_space
@@ -115,12 +116,15 @@ class Supervision:
     job_dir: Path
     stopping: threading.Event  # the worker is shutting down
     min_free_bytes: int = 0  # disk that must stay free beyond the job's need (bytes)
+    roots: tuple[Path, ...] | None = None  # where its input files must lie (None: unchecked)
     stop_reason: str | None = None  # "cancelled", "shutdown" or "lost"
     stop_time: float = 0.0
 
     def run(self, pipeline: JobPipeline, dask_address: str | None) -> str:
         """Run the job to its end; return what became of it (a state, or "lost"). A job
-        whose file system lacks the disk it needs fails before its first stage."""
+        whose file system lacks the disk it needs, or one of whose input files now leads
+        outside the roots (``server.file_access``: a link swapped in since submission),
+        fails before its first stage."""
         attempt = f" (attempt {self.job.attempts})" if self.job.attempts > 1 else ""
         append_log(self.job_dir, f"worker {self.worker_id} started the job{attempt}")
         own = pipeline_of(self.job.spec, pipeline)  # the job kind's (a mosaic's) or the worker's
@@ -128,6 +132,11 @@ class Supervision:
             check_free_space(self.job_dir, own.disk_bytes(self.job.spec), self.min_free_bytes)
         except DiskSpaceError as exc:
             return self._record(queue.FAILED, None, str(exc))
+        if self.roots is not None:
+            try:
+                check_job_files(self.job.spec, self.roots)
+            except FileRefused as exc:
+                return self._record(queue.FAILED, None, f"input refused: {exc}")
         child = JobProcess(pipeline.module, own.run, self.job, self.job_dir, dask_address,
                            self.settings.job_nice)
         progress = Progress()

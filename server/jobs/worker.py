@@ -111,7 +111,7 @@ class Worker:
         log.info("worker %s: claimed job %s", self.id, job.id)
         supervision = Supervision(self._sessions, self.settings.jobs, self.id, job,
                                   job_folder(self.settings.data_dir, job.id), self.stopping,
-                                  self.settings.min_free_bytes)
+                                  self.settings.min_free_bytes, self.settings.allowed_roots)
         thread = threading.Thread(target=self._supervise, args=(supervision,),
                                   name=f"ohrc-job-{job.id}", daemon=True)
         self._threads[job.id] = thread

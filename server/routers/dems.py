@@ -22,7 +22,9 @@ from pipeline.errors import OhrcError
 from pipeline.profile import Profile, lonlat_to_map
 from server.browse import TILE_SIZE
 from server.db import SessionDep
+from server.file_access import FileRefused, check_job_files, real_file
 from server.http_cache import cached
+from server.models import Job
 from server.review import saved
 from server.review.dems import (DemNotFound, DemRef, list_dems, resolve_dem, resolve_reference,
                                 validation_figures)
@@ -39,6 +41,7 @@ from server.routers.jobs import PipelineDep, SettingsDep
 from server.routers.tiles import TILE_CACHE
 from server.schemas import (DemDetailOut, DemOut, DemTilesOut, LegendOut, ProfileIn,
                             ProfileOut, SavedProfileIn, SavedProfileOut, View3dIn, View3dOut)
+from server.settings import Settings
 from server.tiling import TileRangeError
 
 StyleName = Literal[STYLES]  # type: ignore[valid-type]
@@ -67,15 +70,20 @@ def answers() -> Iterator[None]:
         yield
     except (DemNotFound, TileRangeError) as exc:
         raise HTTPException(404, str(exc)) from None
+    except FileRefused as exc:
+        raise HTTPException(409, str(exc)) from None
     except (ReviewError, OhrcError) as exc:
         raise HTTPException(422, str(exc)) from None
 
 
 def get_dem(dem_id: str, session: SessionDep, settings: SettingsDep,
             pipeline: PipelineDep) -> DemRef:
-    """The DEM named in the path (404 unless the app knows it)."""
+    """The DEM named in the path (404 unless the app knows it; 409 when its file now
+    leads outside the archive roots and the data directory)."""
     with answers():
-        return resolve_dem(session, settings.data_dir, pipeline.folders, dem_id)
+        dem = resolve_dem(session, settings.data_dir, pipeline.folders, dem_id)
+        real_file(dem.path, settings.allowed_roots, "DEM")
+        return dem
 
 
 DemDep = Annotated[DemRef, Depends(get_dem)]
@@ -86,9 +94,13 @@ def reference_path(dem: DemRef, reference: str | int | None, session: SessionDep
                    ) -> tuple[Path | None, str | None]:
     """(path, id) of the raster to compare with: the one asked for, else the DEM's."""
     if reference is None:
-        return dem.reference_path, dem.reference_id
-    other = resolve_reference(session, settings.data_dir, pipeline.folders, reference)
-    return other.path, other.id
+        path, ref_id = dem.reference_path, dem.reference_id
+    else:
+        other = resolve_reference(session, settings.data_dir, pipeline.folders, reference)
+        path, ref_id = other.path, other.id
+    if path is not None:
+        real_file(path, settings.allowed_roots, "reference DTM")
+    return path, ref_id
 
 
 def dem_out(dem: DemRef) -> dict:
@@ -105,7 +117,8 @@ def list_all(session: SessionDep, settings: SettingsDep, pipeline: PipelineDep
              ) -> list[DemOut]:
     """Each job's finished stage DEMs (newest job first), the mosaics, the reference DTMs."""
     return [DemOut(**dem_out(dem))
-            for dem in list_dems(session, settings.data_dir, pipeline.folders)]
+            for dem in list_dems(session, settings.data_dir, pipeline.folders)
+            if _readable(dem, settings)]
 
 
 @router.get("/{dem_id}", response_model=DemDetailOut, summary="One DEM's metadata")
@@ -244,6 +257,8 @@ def view3d(dem: DemDep, body: View3dIn, request: Request, session: SessionDep,
     uses access tokens (``server.review.view3d``)."""
     with answers():
         ref, _ = reference_path(dem, body.reference, session, settings, pipeline)
+        if dem.job_id is not None:  # its cameras are read from the job's products
+            check_job_files(session.get(Job, dem.job_id).spec, settings.allowed_roots)
         scene = build_scene(dem, ref, settings.data_dir, body.triangle_budget, body.texture)
     viewer = get_viewer(request)
     shown = viewer.show(scene, body.exaggeration)
@@ -251,6 +266,15 @@ def view3d(dem: DemDep, body: View3dIn, request: Request, session: SessionDep,
                      faces=shown.faces, texture_size=list(shown.texture_size),
                      reference=scene.reference is not None, profiles=len(scene.profiles),
                      cameras=len(scene.cameras), notes=scene.notes)
+
+
+def _readable(dem: DemRef, settings: Settings) -> bool:
+    """Whether the DEM's file lies inside the archive roots and the data directory."""
+    try:
+        real_file(dem.path, settings.allowed_roots, "DEM")
+    except FileRefused:
+        return False
+    return True
 
 
 def _finite(value: float) -> float | None:

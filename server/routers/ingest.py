@@ -28,7 +28,7 @@ def ingest(
     archive roots and the data directory, 503 when OHRC_KERNELS holds no kernel. Bad files
     are reported, not raised."""
     try:
-        cameras = CameraBuilder.open(settings.data_dir, settings.kernels)
+        cameras = CameraBuilder.open(settings.data_dir, settings.kernels, settings.allowed_roots)
     except OhrcError as exc:
         raise HTTPException(503, f"OHRC_KERNELS: {exc}") from exc
     try:

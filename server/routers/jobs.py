@@ -14,6 +14,7 @@ from sqlalchemy.orm import Session
 
 from server.api_errors import ErrorOut
 from server.db import SessionDep
+from server.file_access import check_job_files
 from server.jobs import queue
 from server.jobs.detail import job_detail
 from server.jobs.events import job_events
@@ -78,9 +79,11 @@ def _check_disk(settings: Settings, spec: dict, pipeline: JobPipeline) -> None:
 
 
 def refused(exc: JobRequestError | PathRefused) -> RequestValidationError:
-    """The 422 answer naming the request field at fault (a PathRefused is about the
-    reference DTM)."""
-    loc = getattr(exc, "loc", ("reference_dtm",))
+    """The 422 answer naming the request field at fault (a FileRefused names its field; any
+    other PathRefused is about the reference DTM)."""
+    field = getattr(exc, "field", None)
+    parts = tuple(int(p) if p.isdigit() else p for p in field.split(".")) if field else ()
+    loc = getattr(exc, "loc", parts or ("reference_dtm",))
     return RequestValidationError([{"type": "value_error", "loc": ("body", *loc),
                                     "msg": str(exc), "input": None}])
 
@@ -107,6 +110,7 @@ def submit_job(body: JobRequest, request: Request, session: SessionDep,
             check_path_text(body.reference_dtm, "reference_dtm")
         prepared = prepare(session, body, pipeline)
         _check_reference_path(body, prepared.spec, settings)
+        check_job_files(prepared.spec, settings.allowed_roots)
     except (JobRequestError, PathRefused) as exc:
         raise refused(exc) from exc
     return queue_job(prepared, request, session, settings, pipeline)

@@ -27,7 +27,8 @@ def submit_mosaic(body: MosaicRequest, request: Request, session: SessionDep,
     reference that is not a reference DTM, a raster of another body, a name that is not a
     file stem, ``blend_px`` or ``posting_m`` not above 0, or a grid too large to build."""
     try:
-        prepared = prepare_mosaic(session, body, settings.data_dir, pipeline.folders)
+        prepared = prepare_mosaic(session, body, settings.data_dir, pipeline.folders,
+                                  settings.allowed_roots)
     except JobRequestError as exc:
         raise refused(exc) from exc
     return queue_job(prepared, request, session, settings, pipeline)

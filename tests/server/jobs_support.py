@@ -67,11 +67,12 @@ def database_url(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[str
 
 @pytest.fixture
 def job_settings(tmp_path: Path, database_url: str, tiny_archive: Path) -> Settings:
-    """Settings on the database, with quick heartbeats and no Dask."""
+    """Settings on the database, with quick heartbeats and no Dask; the tiny archive is
+    their archive root (jobs read files only inside the roots: ``server.file_access``)."""
     data_dir = tmp_path / "data"
     data_dir.mkdir()
-    return Settings.from_env({**QUICK_ENV, "DATABASE_URL": database_url},
-                             data_dir=data_dir)
+    return Settings.from_env({**QUICK_ENV, "DATABASE_URL": database_url,
+                              "OHRC_ARCHIVE_ROOTS": str(tiny_archive)}, data_dir=data_dir)
 
 
 @pytest.fixture
@@ -152,6 +153,7 @@ def start_worker(settings: Settings, concurrency: int = 1,
     path = os.pathsep.join(filter(None, [str(HERE), str(REPO_ROOT),
                                          os.environ.get("PYTHONPATH")]))
     env = {**os.environ, **QUICK_ENV, "DATABASE_URL": settings.database_url,
+           "OHRC_ARCHIVE_ROOTS": os.pathsep.join(map(str, settings.archive_roots)),
            "PYTHONPATH": path, **(extra_env or {})}
     log = (settings.data_dir / f"worker-{uuid.uuid4().hex[:8]}.log").open("w")
     with log:

@@ -110,6 +110,21 @@ def test_bad_camera_is_an_error_but_the_product_is_catalogued(
     assert camera.status.startswith("invalid: ") and reason in camera.status
 
 
+def test_an_isd_nested_200000_deep_is_a_camera_error_for_that_file_only(
+        session: Session, archive: Path, make_product: MakeProduct):
+    """Python's JSON parser overflows its stack on it (RecursionError): it is an invalid
+    camera of its product, and the folder's other products are catalogued after it."""
+    deep = make_product(archive, 100, 100, start=ISD_START, level="raw")
+    isd = deep.with_name(f"{deep.stem}_isd.json")
+    isd.write_text("[" * 200_000 + "]" * 200_000)
+    later = make_product(archive / "z-later", 20, 30)
+    report = by_name(ingest_paths(session, [archive], [archive]))
+    assert report[deep.name].status == "added" and report[later.name].status == "added"
+    assert report[isd.name].status == "error" and "nested" in report[isd.name].message
+    camera = session.get(Product, deep.stem).camera
+    assert camera.status.startswith("invalid: ") and "200000 levels deep" in camera.status
+
+
 def test_camera_of_another_image_is_invalid(session: Session, archive: Path,
                                             make_product: MakeProduct):
     label = make_product(archive, 100, 100, level="raw")  # another start time
@@ -180,10 +195,13 @@ def test_paths_outside_the_roots_or_missing_are_refused(session: Session, tmp_pa
                                                         archive: Path):
     outside = tmp_path / "elsewhere"
     outside.mkdir()
-    with pytest.raises(IngestPathError, match="outside the archive roots"):
-        ingest_paths(session, [outside], [archive])
-    with pytest.raises(IngestPathError, match="no such file"):
-        ingest_paths(session, [archive / "absent"], [archive])
+    messages = []
+    for given in (outside, archive / "absent", outside / "absent"):
+        with pytest.raises(IngestPathError, match="no such file or folder, or it is outside "
+                                                  "the archive roots") as refused:
+            ingest_paths(session, [given], [archive])
+        messages.append(str(refused.value).replace(str(given), "<path>"))
+    assert len(set(messages)) == 1  # no existence oracle
 
 
 def test_symlink_out_of_the_roots_is_not_followed(session: Session, tmp_path: Path,

@@ -7,6 +7,8 @@ image tiles come only from the image beside its label, never through a link or a
 ``../`` file name, and browse pyramid files that are links leading out are refused."""
 from __future__ import annotations
 
+import hashlib
+import shutil
 import socket
 import threading
 import time
@@ -23,11 +25,14 @@ from fastapi.testclient import TestClient
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from jobs_support import WINDOW, product_ids
+from jobs_support import QUICK_ENV, WINDOW, api_state, product_ids
 from server.app import create_app
 from server.browse import browse_folder
+from server.ingest import ingest_paths
 from server.jobs import queue
+from server.jobs.config import JobSettings
 from server.jobs.files import job_folder
+from server.jobs.worker import embedded_worker
 from server.models import ReferenceDtm
 from server.paths import (MAX_COMPONENT_BYTES, MAX_PATH_BYTES, PathRefused, check_path_text,
                           resolve_inside, resolve_relative)
@@ -131,9 +136,16 @@ def test_ingest_paths_outside_the_roots_are_refused(client: TestClient, archive:
 
 def test_a_reference_dtm_named_by_path_must_lie_inside_the_roots(
         job_settings: Settings, catalog: Session, tmp_path: Path):
-    """The tiny archive is catalogued but is no archive root of ``job_settings``: its DTM
-    named by path is refused, by id (what the catalog holds) accepted."""
-    dtm = catalog.scalars(select(ReferenceDtm)).first()
+    """A DTM catalogued from a folder that is no archive root of ``job_settings``: named by
+    path it is refused, and by id too (the job would read it outside the roots); once its
+    folder is a root, both are accepted."""
+    tiny_dtm = catalog.scalars(select(ReferenceDtm)).first()
+    elsewhere = tmp_path / "dtms"
+    elsewhere.mkdir()
+    shutil.copy(tiny_dtm.path, elsewhere / "nac_elsewhere.tif")
+    assert not ingest_paths(catalog, [elsewhere], [elsewhere]).errors
+    dtm = catalog.scalars(select(ReferenceDtm).where(
+        ReferenceDtm.path == str((elsewhere / "nac_elsewhere.tif").resolve()))).one()
     left, right = product_ids(catalog)[:2]
     request = {"left": left, "right": right, "left_window": WINDOW}
     with TestClient(create_app(job_settings)) as api:
@@ -143,18 +155,22 @@ def test_a_reference_dtm_named_by_path_must_lie_inside_the_roots(
             assert answer.json()["detail"][0]["loc"] == ["body", "reference_dtm"]
         assert "outside the archive roots" in api.post(
             "/api/jobs", json={**request, "reference_dtm": dtm.path}).text
-        assert api.post("/api/jobs", json={**request, "reference_dtm": dtm.id}
+        by_id = api.post("/api/jobs", json={**request, "reference_dtm": dtm.id})
+        assert by_id.status_code == 422 and "outside the archive roots" in by_id.text
+        assert by_id.json()["detail"][0]["loc"] == ["body", "reference_dtm"]
+        assert api.post("/api/jobs", json={**request, "reference_dtm": tiny_dtm.id}
                         ).status_code == 201
-    roots = replace(job_settings, archive_roots=(Path(dtm.path).parent,))
+    roots = replace(job_settings, archive_roots=(*job_settings.archive_roots, elsewhere))
     with TestClient(create_app(roots)) as api:
-        assert api.post("/api/jobs", json={**request, "reference_dtm": dtm.path}
-                        ).status_code == 201
+        for given in (dtm.path, dtm.id):
+            assert api.post("/api/jobs", json={**request, "reference_dtm": given}
+                            ).status_code == 201
 
 
 def test_tiles_of_a_product_outside_the_roots_or_a_traversing_id_are_refused(
         job_settings: Settings, catalog: Session, outside: Path):
     product = product_ids(catalog)[0]
-    with TestClient(create_app(job_settings)) as api:
+    with TestClient(create_app(replace(job_settings, archive_roots=()))) as api:
         assert api.get(f"/api/products/{product}/tiles").status_code == 409
         for given in ("..%2f..%2foutside%2fsecret", "%2e%2e%2fcatalog.sqlite"):
             answer = api.get(f"/api/products/{given}/tiles/0/0/0.png")
@@ -170,8 +186,9 @@ def _secret_image(outside: Path, size: int) -> Path:
 
 def test_tiles_read_only_the_image_beside_its_label(
         client: TestClient, settings: Settings, archive: Path, outside: Path, make_product):
-    """The IMG beside a label is a link to a file outside: no pyramid is built from it and
-    the tiles say why; a link to a file in the label's own folder tree is followed."""
+    """The IMG beside a label is a link to a file outside: the product is refused at ingest
+    and nothing is built from it; a link to a file in the label's own folder tree is
+    followed."""
     label, kept = make_product(archive, 64, 48), make_product(archive / "kept", 64, 48)
     image = label.with_suffix(".img")
     secret = _secret_image(outside, image.stat().st_size)
@@ -182,13 +199,15 @@ def test_tiles_read_only_the_image_beside_its_label(
     kept.with_suffix(".img").rename(moved)
     kept.with_suffix(".img").symlink_to(moved)
     report = client.post("/api/ingest", json={"paths": [str(archive)]}).json()
-    pyramid_errors = [line["message"] for line in report["lines"]
-                      if line["message"].startswith("browse pyramid not built")]
-    assert len(pyramid_errors) == 1 and "leads outside" in pyramid_errors[0], report
+    refused = [line for line in report["lines"] if line["status"] == "error"]
+    assert [(line["kind"], line["path"]) for line in refused] == [
+        ("image", str(image)), ("label", str(label))], report
+    assert "leads outside the archive roots" in refused[0]["message"]
+    assert SECRET not in str(report)
     for url in (f"/api/products/{label.stem}/tiles", f"/api/products/{label.stem}/tiles/0/0/0.png"):
         answer = client.get(url)
-        assert answer.status_code == 409, (url, answer.text)
-        assert "image file" in answer.json()["detail"] and SECRET not in answer.text
+        assert answer.status_code == 404, (url, answer.text)
+        assert SECRET not in answer.text
     assert not list(browse_folder(settings.data_dir).glob(f"{label.stem}.*"))
     assert client.get(f"/api/products/{kept.stem}/tiles/0/0/0.png").status_code == 200
 
@@ -252,8 +271,140 @@ def test_resolve_inside_follows_links_and_checks_the_roots(tmp_path: Path, outsi
     root.mkdir()
     (root / "away").symlink_to(outside)
     assert resolve_inside(root, (root,)) == root.resolve()
-    for given, message in ((root / "away", "outside the archive roots"),
-                           (f"{root}/../outside", "outside the archive roots"),
-                           (root / "absent", "no such file")):
-        with pytest.raises(PathRefused, match=message):
+    messages = []
+    for given in (root / "away", f"{root}/../outside", root / "absent", outside / "absent",
+                  outside / "secret.txt", "~nobody-at-all/x", root / "loop"):
+        if given == root / "loop":
+            (root / "loop").symlink_to(root / "loop")
+        with pytest.raises(PathRefused) as refused:
             resolve_inside(given, (root,))
+        messages.append(str(refused.value).replace(str(given), "<path>"))
+    assert len(set(messages)) == 1, messages  # missing or outside: the same answer
+    assert "no such file or folder, or it is outside the archive roots" in messages[0]
+
+
+# --- one rule for every file the server or a job opens (server.file_access) ------------
+
+
+def test_ingest_answers_the_same_for_missing_and_outside_paths(client: TestClient,
+                                                                archive: Path, outside: Path):
+    """No existence oracle: a path outside the roots that exists, one that does not, and
+    a missing one inside the roots get the same answer (but for the path itself)."""
+    answers = []
+    for given in ("/etc/doesnotexist", "/etc/passwd", str(outside / "secret.txt"),
+                  str(outside / "absent.txt"), str(archive / "absent"), "~nobody/x"):
+        answer = client.post("/api/ingest", json={"paths": [given]})
+        assert answer.status_code == 400, (given, answer.text)
+        answers.append(answer.json()["detail"].replace(given, "<path>"))
+    assert len(set(answers)) == 1, answers
+
+
+@pytest.fixture
+def tiny_copy(archive: Path, tiny_archive: Path) -> Path:
+    """A copy of the tiny archive (labels, images, ISDs, NAC DTM) inside the archive root."""
+    return Path(shutil.copytree(tiny_archive / "tiny", archive / "tiny"))
+
+
+def _labels(folder: Path) -> list[Path]:
+    return sorted(folder.glob("*.xml"))
+
+
+def _swap_for_a_link(target: Path, outside: Path, content: bytes | None = None) -> Path:
+    """Replace ``target`` by a link to a file outside the roots holding ``content`` (by
+    default a copy of the target: a valid image or ISD, just outside)."""
+    planted = outside / f"planted{target.suffix}"
+    planted.write_bytes(target.read_bytes() if content is None else content)
+    target.unlink()
+    target.symlink_to(planted)
+    return planted
+
+
+def _secret_bytes(size: int) -> bytes:
+    return (SECRET.encode() * (size // len(SECRET) + 1))[:size]
+
+
+@pytest.mark.parametrize("kind", ["image", "camera"])
+def test_a_product_whose_image_or_isd_links_outside_is_refused_at_ingest(
+        client: TestClient, tiny_copy: Path, outside: Path, kind: str):
+    """An IMG (a file of the right size holding a secret) or an ISD (like /etc/passwd)
+    beside a label is a link to a file outside: nothing of it is read or hashed, the
+    product is not catalogued and the report says which file leads outside."""
+    label = _labels(tiny_copy)[0]
+    target = label.with_suffix(".img" if kind == "image" else ".json")
+    _swap_for_a_link(target, outside, _secret_bytes(target.stat().st_size))
+    report = client.post("/api/ingest", json={"paths": [str(tiny_copy)]}).json()
+    errors = [(line["kind"], line["path"]) for line in report["lines"]
+              if line["status"] == "error"]
+    assert errors == [(kind, str(target)), ("label", str(label))], report
+    message = next(line["message"] for line in report["lines"] if line["path"] == str(target))
+    assert "leads outside the archive roots" in message
+    assert client.get(f"/api/products/{label.stem}").status_code == 404
+    assert report["counts"]["added"] >= 2  # the other products are catalogued
+    secret_hash = hashlib.sha256(_secret_bytes(target.stat().st_size)).hexdigest()
+    assert secret_hash not in str(report) and SECRET not in str(report)
+    for product in client.get("/api/products").json()["items"]:
+        assert product["camera"]["sha256"] != secret_hash
+
+
+def _pair_of(client: TestClient, label: Path) -> int:
+    pairs = client.get("/api/pairs", params={"status": "all"}).json()["items"]
+    return next(pair["id"] for pair in pairs if pair["left_id"] == label.stem)
+
+
+@pytest.mark.parametrize("kind", ["image", "camera"])
+def test_a_link_swapped_in_after_ingest_is_refused_at_open(
+        client: TestClient, tiny_copy: Path, outside: Path, kind: str):
+    """Catalogued while its files were inside; then the IMG or the ISD becomes a link to a
+    file outside (a readable one, just elsewhere): the geometry endpoints and job
+    submission refuse the product, saying why, and read nothing of it."""
+    assert not client.post("/api/ingest", json={"paths": [str(tiny_copy)]}).json()[
+        "counts"].get("error")
+    label = next(path for path in _labels(tiny_copy) if _has_pair(client, path))
+    pair = _pair_of(client, label)
+    before = client.post(f"/api/pairs/{pair}/propose-window", json={"left_window": WINDOW})
+    assert before.status_code == 200, before.text
+    target = label.with_suffix(".img" if kind == "image" else ".json")
+    _swap_for_a_link(target, outside)
+    for path in (f"/api/pairs/{pair}/propose-window", f"/api/pairs/{pair}/overlap"):
+        answer = (client.post(path, json={"left_window": WINDOW}) if "propose" in path
+                  else client.get(path))
+        assert answer.status_code == 409, (path, answer.text)
+        assert "leads outside the archive roots" in answer.json()["detail"]
+        assert str(target) in answer.json()["detail"]
+    job = client.post("/api/jobs", json={"pair_id": pair, "left_window": WINDOW})
+    assert job.status_code == 422, job.text
+    [error] = job.json()["detail"]
+    assert error["loc"] == ["body", "left"] and "leads outside" in error["msg"]
+    assert client.get("/api/jobs").json()["total"] == 0
+
+
+def _has_pair(client: TestClient, label: Path) -> bool:
+    pairs = client.get("/api/pairs", params={"status": "all"}).json()["items"]
+    return any(pair["left_id"] == label.stem for pair in pairs)
+
+
+@pytest.mark.parametrize("kind", ["image", "camera"])
+def test_a_job_queued_before_the_swap_fails_before_its_crop_reads_anything(
+        settings: Settings, tiny_copy: Path, outside: Path, kind: str):
+    """A crop job queued while the files were inside; the IMG (now a secret of the same
+    size) or the ISD becomes a link outside before a worker starts it: the job fails,
+    naming the file, and its crop stage never ran (no 10-crop/left.tif to download)."""
+    quick = replace(settings, jobs=JobSettings.from_env(QUICK_ENV))
+    with TestClient(create_app(quick)) as api:
+        assert api.post("/api/ingest", json={"paths": [str(tiny_copy)]}).status_code == 200
+        label = next(path for path in _labels(tiny_copy) if _has_pair(api, path))
+        answer = api.post("/api/jobs", json={"pair_id": _pair_of(api, label),
+                                             "left_window": WINDOW, "stages": "crop"})
+        assert answer.status_code == 201, answer.text
+        job_id = answer.json()["id"]
+        target = label.with_suffix(".img" if kind == "image" else ".json")
+        _swap_for_a_link(target, outside, _secret_bytes(target.stat().st_size)
+                         if kind == "image" else None)
+        with embedded_worker(quick):
+            job = api_state(api, job_id, ("succeeded", "failed"), timeout=120)
+        assert job["state"] == "failed", job
+        assert "input refused" in job["error_message"]
+        assert str(target) in job["error_message"]
+        crop = api.get(f"/api/jobs/{job_id}/artifacts/10-crop/left.tif")
+        assert crop.status_code == 404 and SECRET.encode() not in crop.content
+        assert not (job_folder(quick.data_dir, job_id) / "10-crop").exists()
