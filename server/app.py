@@ -1,6 +1,7 @@
 """The FastAPI application: catalog REST API under /api, OpenAPI docs at /docs, web UI at /."""
 from __future__ import annotations
 
+import os
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from importlib.metadata import version
@@ -12,7 +13,7 @@ from fastapi.staticfiles import StaticFiles
 from starlette.types import Scope
 
 from server.api_errors import install_error_answers
-from server.auth import install_access
+from server.auth import install_access, reload_tokens_on_hangup
 from server.db import make_engine, make_sessionmaker, upgrade_to_head
 from server.jobs.worker import app_worker
 from server.routers import dtms, health, ingest, pairs, products
@@ -44,10 +45,12 @@ class WebFiles(StaticFiles):
         return await super().get_response(path, scope)
 
 
-def create_app(settings: Settings | None = None, *, worker: bool = False) -> FastAPI:
+def create_app(settings: Settings | None = None, *, worker: bool = False,
+               reload_tokens: bool = False) -> FastAPI:
     """Build the application: create the data directory, migrate the database to head,
     mount the routers and the static web files; with ``worker``, run an embedded job
-    worker while the application runs."""
+    worker while the application runs; with ``reload_tokens`` (``ohrc serve``), SIGHUP
+    re-reads the access tokens from the environment and the token file."""
     settings = settings or Settings.from_env()
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     upgrade_to_head(settings.database_url)
@@ -55,6 +58,8 @@ def create_app(settings: Settings | None = None, *, worker: bool = False) -> Fas
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        if reload_tokens and app.state.access.enabled:
+            reload_tokens_on_hangup(app.state.access, os.environ)
         with app_worker(app, worker):
             yield
         engine.dispose()
@@ -71,7 +76,8 @@ def create_app(settings: Settings | None = None, *, worker: bool = False) -> Fas
     app.include_router(stages.router)
     app.include_router(mosaics.router)
     app.include_router(dems.router)
-    install_access(app, settings.api_tokens, settings.cors_origins)  # before the "/" mount
+    install_access(app, settings.api_tokens, settings.cors_origins,  # before the "/" mount
+                   settings.session_max_age_s)
     install_error_answers(app)
     app.mount("/", WebFiles(directory=WEB_DIR, html=True, check_dir=False), name="web")
     return app

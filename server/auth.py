@@ -7,12 +7,15 @@
   characters) every request under ``/api`` needs one, except ``OPEN_PATHS`` (the health
   check, for load balancers and container health checks). A client sends
   ``Authorization: Bearer <token>``; a browser signs in once at ``GET /login`` and then
-  carries the session cookie ``COOKIE`` (HttpOnly, SameSite=Strict, Secure over HTTPS),
-  whose value is an HMAC of the token, never the token itself; ``GET /logout`` drops it.
-  The check is one ASGI middleware in front of every route, so routers added later are
-  covered without a line of their own. Tokens and cookies are compared in constant time
-  with every configured value (``hmac.compare_digest`` over SHA-256 digests, so neither
-  the position nor the length of a match shows in the timing).
+  carries the session cookie ``COOKIE`` (HttpOnly, SameSite=Strict, Secure over HTTPS): a
+  signed session id with its issue time, checked against the sessions this process keeps
+  (``server.sessions``: they last ``OHRC_SESSION_DAYS``, end at ``GET /logout``, when their
+  token is removed, and at a restart). The check is one ASGI middleware in front of every
+  route, so routers added later are covered without a line of their own. Tokens are
+  compared in constant time with every configured token (``hmac.compare_digest`` over
+  SHA-256 digests, so neither the position nor the length of a match shows in the timing).
+- Refused tokens and forged cookies are throttled per client address (``server.throttle``:
+  exponential back-off, 429 with ``Retry-After``, logged).
 - Static web files, ``/docs`` and ``/openapi.json`` stay readable: the front end loads,
   and its API calls answer 401 until the browser has signed in.
 - CORS is off unless ``OHRC_CORS_ORIGINS`` lists origins (comma-separated,
@@ -25,10 +28,12 @@ import hashlib
 import hmac
 import html
 import ipaddress
+import logging
 import posixpath
 import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from enum import Enum
 from pathlib import Path
 from typing import Annotated, Any
 from urllib.parse import parse_qs
@@ -40,13 +45,16 @@ from starlette.datastructures import Headers
 from starlette.requests import cookie_parser
 from starlette.types import ASGIApp, Receive, Scope, Send
 
+from server.sessions import SESSION_DAYS, Sessions, Verdict
+from server.throttle import Throttle, client_address, retry_after
+
+log = logging.getLogger(__name__)
+
 COOKIE = "ohrc_session"
-COOKIE_MAX_AGE_S = 7 * 24 * 3600
 MIN_TOKEN_LENGTH = 16
 OPEN_PATHS = frozenset({"/api/health"})
 """API paths answered without a token."""
 MAX_LOGIN_BODY = 8192
-_SESSION_CONTEXT = b"ohrc-dem-studio session v1"
 _ORIGIN = re.compile(r"https?://[^/\s,*]+")
 
 
@@ -128,46 +136,94 @@ def _digest(text: str) -> bytes:
     return hashlib.sha256(text.encode("utf-8", "surrogateescape")).digest()
 
 
-def session_value(token: str) -> str:
-    """The session cookie's value for ``token`` (hex HMAC-SHA256; reveals no token)."""
-    return hmac.new(token.encode(), _SESSION_CONTEXT, hashlib.sha256).hexdigest()
-
-
 @dataclass(frozen=True)
 class AccessKeys:
-    """Digests of the accepted tokens and session cookie values."""
+    """Digests of the accepted tokens."""
 
     tokens: tuple[bytes, ...]
-    cookies: tuple[bytes, ...]
 
     @classmethod
     def of(cls, tokens: Iterable[str]) -> AccessKeys:
-        tokens = tuple(tokens)
-        return cls(tuple(map(_digest, tokens)),
-                   tuple(_digest(session_value(token)) for token in tokens))
+        return cls(tuple(map(_digest, tokens)))
+
+    def match(self, presented: str) -> bytes | None:
+        """The digest of the token ``presented`` is, compared with every one (None: none)."""
+        given, found = _digest(presented), None
+        for value in self.tokens:  # no early exit: the time does not depend on which matched
+            if hmac.compare_digest(given, value):
+                found = value
+        return found
 
     def accepts_token(self, presented: str) -> bool:
         """Whether ``presented`` is one of the tokens, compared with every one."""
-        return _any_equal(_digest(presented), self.tokens)
+        return self.match(presented) is not None
 
-    def accepts_cookie(self, presented: str) -> bool:
-        """Whether ``presented`` is the session value of one of the tokens."""
-        return _any_equal(_digest(presented), self.cookies)
 
-    def allows(self, headers: Headers) -> bool:
-        """Whether a request with these headers carries an accepted token or cookie."""
-        scheme, _, credential = headers.get("authorization", "").partition(" ")
-        if scheme.lower() == "bearer" and self.accepts_token(credential.strip()):
-            return True
+class Outcome(Enum):
+    """What the gate makes of a request's credentials."""
+
+    ALLOWED = "allowed"
+    MISSING = "missing"  # none presented
+    REFUSED = "refused"  # a wrong token or a forged cookie (counted by the throttle)
+    ENDED = "ended"  # a session cookie whose session has ended
+    THROTTLED = "throttled"  # the address is locked out: not checked
+
+
+class Access:
+    """The access state of one application: the tokens in force, the browser sessions
+    (``server.sessions``) and the sign-in throttle (``server.throttle``)."""
+
+    def __init__(self, tokens: Sequence[str], session_max_age_s: float = SESSION_DAYS * 86400,
+                 throttle: Throttle | None = None) -> None:
+        self.keys = AccessKeys.of(tokens)
+        self.sessions = Sessions(session_max_age_s)
+        self.throttle = throttle or Throttle()
+
+    @property
+    def enabled(self) -> bool:
+        """Whether tokens are configured (else access is open)."""
+        return bool(self.keys.tokens)
+
+    def set_tokens(self, tokens: Sequence[str]) -> None:
+        """Put these tokens in force; the sessions of removed tokens end at once."""
+        self.keys = AccessKeys.of(tokens)
+        ended = self.sessions.keep_tokens(self.keys.tokens)
+        log.info("access tokens reloaded: %d in force, %d sessions ended", len(tokens), ended)
+
+    def check(self, headers: Headers, address: str) -> tuple[Outcome, float]:
+        """The outcome for a request with these headers from ``address`` and, when
+        throttled, the seconds to wait."""
         cookie = cookie_parser(headers.get("cookie", "")).get(COOKIE)
-        return bool(cookie) and self.accepts_cookie(cookie)
+        verdict = self.sessions.check(cookie, self.keys.tokens) if cookie else None
+        if verdict is Verdict.LIVE:
+            return Outcome.ALLOWED, 0.0
+        scheme, _, credential = headers.get("authorization", "").partition(" ")
+        bearer = scheme.lower() == "bearer"
+        if not bearer and verdict is not Verdict.FORGED:
+            presented = "authorization" in headers or verdict is Verdict.ENDED
+            return (Outcome.ENDED if verdict is Verdict.ENDED else
+                    Outcome.REFUSED if presented else Outcome.MISSING), 0.0
+        wait = self.throttle.wait(address)
+        if wait > 0:
+            return Outcome.THROTTLED, wait
+        if bearer and self.keys.match(credential.strip()) is not None:
+            self.throttle.succeeded(address)
+            return Outcome.ALLOWED, 0.0
+        self.throttle.failed(address, "access token" if bearer else "session cookie")
+        return Outcome.REFUSED, 0.0
 
-
-def _any_equal(given: bytes, accepted: Sequence[bytes]) -> bool:
-    found = False
-    for value in accepted:  # no early exit: the time does not depend on which one matched
-        found |= hmac.compare_digest(given, value)
-    return found
+    def sign_in(self, token: str, address: str) -> tuple[str | None, float]:
+        """A new session's cookie value for an accepted ``token`` (None when refused), and
+        the seconds to wait when ``address`` is locked out (then the token is not checked)."""
+        wait = self.throttle.wait(address)
+        if wait > 0:
+            return None, wait
+        digest = self.keys.match(token)
+        if digest is None:
+            self.throttle.failed(address, "sign-in token")
+            return None, 0.0
+        self.throttle.succeeded(address)
+        return self.sessions.start(digest), 0.0
 
 
 def needs_key(path: str) -> bool:
@@ -178,56 +234,105 @@ def needs_key(path: str) -> bool:
                for p in spellings)
 
 
-class AccessGate:
-    """ASGI middleware answering 401 to API requests without an accepted token or cookie."""
+_DETAILS = {
+    Outcome.MISSING: "this server needs an access token",
+    Outcome.REFUSED: "the access token is not accepted",
+    Outcome.ENDED: "the session has ended (expired or signed out)",
+}
 
-    def __init__(self, app: ASGIApp, keys: AccessKeys) -> None:
-        self.app, self.keys = app, keys
+
+class AccessGate:
+    """ASGI middleware answering 401 to API requests without an accepted token or live
+    session, and 429 to those from an address locked out by the throttle."""
+
+    def __init__(self, app: ASGIApp, access: Access) -> None:
+        self.app, self.access = app, access
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if (scope["type"] not in ("http", "websocket") or not needs_key(scope["path"])
-                or self.keys.allows(Headers(scope=scope))):
+        if scope["type"] not in ("http", "websocket") or not needs_key(scope["path"]):
+            await self.app(scope, receive, send)
+            return
+        outcome, wait = self.access.check(Headers(scope=scope), client_address(scope))
+        if outcome is Outcome.ALLOWED:
             await self.app(scope, receive, send)
             return
         if scope["type"] == "websocket":
             await send({"type": "websocket.close", "code": 1008})
             return
-        headers = Headers(scope=scope)
-        given = "authorization" in headers or COOKIE in headers.get("cookie", "")
-        detail = ("the access token is not accepted" if given else
-                  "this server needs an access token") + (
-            ": send 'Authorization: Bearer <token>', or sign in at /login")
-        await JSONResponse({"detail": detail}, status_code=401,
-                           headers={"WWW-Authenticate": "Bearer"})(scope, receive, send)
+        if outcome is Outcome.THROTTLED:
+            response = JSONResponse(
+                {"detail": "too many refused access tokens from this address: try again "
+                           f"in {retry_after(wait)} s"},
+                status_code=429, headers={"Retry-After": retry_after(wait)})
+        else:
+            response = JSONResponse(
+                {"detail": f"{_DETAILS[outcome]}: send 'Authorization: Bearer <token>', or "
+                           "sign in at /login"},
+                status_code=401, headers={"WWW-Authenticate": "Bearer"})
+        await response(scope, receive, send)
 
 
 # --- the application ------------------------------------------------------------------
 
 
-def install_access(app: FastAPI, tokens: Sequence[str], origins: Sequence[str]) -> None:
+def install_access(app: FastAPI, tokens: Sequence[str], origins: Sequence[str],
+                   session_max_age_s: float = SESSION_DAYS * 86400) -> Access:
     """Add the login routes, the token gate (with tokens) and CORS (with origins) to
-    ``app``; call before mounting the static files at ``/``."""
-    keys = AccessKeys.of(tokens) if tokens else None
-    app.include_router(login_router(keys))
-    if keys is not None:
-        app.add_middleware(AccessGate, keys=keys)
+    ``app``; call before mounting the static files at ``/``. The access state is also
+    ``app.state.access``."""
+    access = Access(tokens, session_max_age_s)
+    app.state.access = access
+    app.include_router(login_router(access))
+    if access.enabled:
+        app.add_middleware(AccessGate, access=access)
         _document_security(app)
     if origins:  # outermost: answers preflight requests, and adds its headers to 401s
         app.add_middleware(CORSMiddleware, allow_origins=list(origins), allow_credentials=True,
                            allow_methods=["GET", "POST", "PUT", "DELETE"],
                            allow_headers=["Authorization", "Content-Type", "Range"],
-                           expose_headers=["Content-Range", "Accept-Ranges", "Content-Length"])
+                           expose_headers=["Content-Range", "Accept-Ranges", "Content-Length",
+                                           "Retry-After"])
+    return access
 
 
-def login_router(keys: AccessKeys | None) -> APIRouter:
-    """``GET /login`` (the form), ``POST /login`` (check, set the cookie, go on to the
-    page asked for) and ``GET /logout``; with no keys, access is open and said so."""
+def reload_tokens_on_hangup(access: Access, environ: Mapping[str, str]) -> bool:
+    """Re-read ``OHRC_API_TOKEN`` and ``OHRC_API_TOKEN_FILE`` from ``environ`` at each
+    SIGHUP (``kill -HUP <pid>``): removed tokens, and their sessions, stop working at once.
+    A file that cannot be used, or holds no token, is logged and the tokens in force are
+    kept. Call from the running event loop of the main thread; False where signals
+    cannot be handled there."""
+    import asyncio
+    import signal
+
+    def reload() -> None:
+        try:
+            tokens = access_tokens(environ)
+        except AccessConfigError as exc:
+            log.error("SIGHUP: the access tokens are kept: %s", exc)
+            return
+        if not tokens:
+            log.error("SIGHUP: no access token configured any more: the tokens are kept "
+                      "(restart to open access)")
+            return
+        access.set_tokens(tokens)
+
+    try:
+        asyncio.get_running_loop().add_signal_handler(signal.SIGHUP, reload)
+    except (AttributeError, NotImplementedError, RuntimeError, ValueError):
+        return False
+    return True
+
+
+def login_router(access: Access) -> APIRouter:
+    """``GET /login`` (the form), ``POST /login`` (check, start a session, go on to the
+    page asked for) and ``GET /logout`` (end it); with no tokens, access is open and said
+    so."""
     router = APIRouter(include_in_schema=False)
 
     @router.get("/login", response_class=HTMLResponse)
     def login_form(next_page: Annotated[str, Query(alias="next")] = "/") -> HTMLResponse:
         return _login_page(_local(next_page),
-                           "" if keys else "This server needs no access token.")
+                           "" if access.enabled else "This server needs no access token.")
 
     @router.post("/login")
     async def login(request: Request) -> Response:
@@ -236,18 +341,27 @@ def login_router(keys: AccessKeys | None) -> APIRouter:
             return _login_page("/", "The form is too large.", 413)
         form = parse_qs(body.decode("utf-8", "replace"))
         token, target = form.get("token", [""])[0].strip(), _local(form.get("next", ["/"])[0])
-        if keys is None:
+        if not access.enabled:
             return RedirectResponse(target, status_code=303)
-        if not keys.accepts_token(token):
+        cookie, wait = access.sign_in(token, client_address(request.scope))
+        if wait > 0:
+            page = _login_page(target, "Too many refused tokens from this address: try again "
+                                       f"in {retry_after(wait)} s.", 429)
+            page.headers["Retry-After"] = retry_after(wait)
+            return page
+        if cookie is None:
             return _login_page(target, "This token is not accepted.", 401)
         response = RedirectResponse(target, status_code=303)
-        response.set_cookie(COOKIE, session_value(token), max_age=COOKIE_MAX_AGE_S, path="/",
+        response.set_cookie(COOKIE, cookie, max_age=int(access.sessions.max_age_s), path="/",
                             httponly=True, samesite="strict",
                             secure=request.url.scheme == "https")
         return response
 
     @router.get("/logout")
-    def logout() -> Response:
+    def logout(request: Request) -> Response:
+        cookie = request.cookies.get(COOKIE)
+        if cookie:
+            access.sessions.end(cookie)
         response = RedirectResponse("/login", status_code=303)
         response.delete_cookie(COOKIE, path="/", httponly=True, samesite="strict")
         return response

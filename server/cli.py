@@ -225,7 +225,8 @@ def serve(settings: Settings, worker: bool = True) -> None:
 
     from server.app import create_app  # the routers import the whole pipeline
 
-    uvicorn.run(create_app(settings, worker=worker), host=settings.host, port=settings.port)
+    uvicorn.run(create_app(settings, worker=worker, reload_tokens=True), host=settings.host,
+                port=settings.port)
 
 
 if __name__ == "__main__":

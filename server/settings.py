@@ -8,7 +8,8 @@
 - ``OHRC_VISER_PORT`` (default 8081) / ``OHRC_VISER_HOST`` (default: the app's host): where
   the viser 3D view listens (``server.review.view3d``); viser has no access control.
 - ``OHRC_API_TOKEN`` / ``OHRC_API_TOKEN_FILE``: access tokens; ``OHRC_CORS_ORIGINS``:
-  origins allowed to call the API from a browser (``server.auth``).
+  origins allowed to call the API from a browser (``server.auth``); ``OHRC_SESSION_DAYS``:
+  how long a browser's sign-in lasts (default 7 days, ``server.sessions``).
 - ``OHRC_KERNELS``: Chandrayaan-2 SPICE kernels (a folder in any layout or a meta-kernel)
   from which ingest builds the camera of every product that has none (docs/cameras.md).
 - ``OHRC_MIN_FREE_BYTES``: disk that must stay free in the data directory beyond a new
@@ -17,6 +18,7 @@
 """
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -26,6 +28,7 @@ from fastapi import Request
 
 from server.auth import AccessConfigError, access_tokens, cors_origins
 from server.jobs.config import JobSettings
+from server.sessions import SESSION_DAYS
 
 
 class SettingsError(ValueError):
@@ -48,6 +51,7 @@ class Settings:
     cors_origins: tuple[str, ...] = ()
     min_free_bytes: int = 1_000_000_000
     kernels: Path | None = None
+    session_max_age_s: float = SESSION_DAYS * 86400
 
     @classmethod
     def from_env(
@@ -70,6 +74,7 @@ class Settings:
             tokens, origins = access_tokens(env), cors_origins(env)
         except AccessConfigError as exc:
             raise SettingsError(str(exc)) from None
+        session_days = _positive(env, "OHRC_SESSION_DAYS", SESSION_DAYS)
         return cls(
             data_dir=resolved_dir,
             database_url=env.get("DATABASE_URL") or sqlite_url(resolved_dir / "catalog.sqlite"),
@@ -83,6 +88,7 @@ class Settings:
             cors_origins=origins,
             min_free_bytes=int(reserve),
             kernels=Path(env["OHRC_KERNELS"]).resolve() if env.get("OHRC_KERNELS") else None,
+            session_max_age_s=session_days * 86400,
         )
 
     @property
@@ -95,6 +101,20 @@ class Settings:
         """Where ingest unpacks a download's zip (``server.unpack``): the first archive root,
         else ``<data dir>/archive``."""
         return self.archive_roots[0] if self.archive_roots else self.data_dir / "archive"
+
+
+def _positive(env: Mapping[str, str], name: str, default: float) -> float:
+    """A positive finite number from the environment (``default`` when unset)."""
+    text = env.get(name, "").strip()
+    if not text:
+        return default
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (math.isfinite(value) and value > 0):
+        raise SettingsError(f"{name} must be a positive number, got {text!r}")
+    return value
 
 
 def sqlite_url(path: Path) -> str:
