@@ -16,6 +16,7 @@ from server.api_errors import install_error_answers
 from server.auth import install_access, reload_tokens_on_hangup
 from server.db import make_engine, make_sessionmaker, upgrade_to_head
 from server.jobs.worker import app_worker
+from server.limits import install_limits
 from server.routers import dtms, health, ingest, pairs, products
 from server.routers import estimate, footprints, jobs, rois, tiles
 from server.routers import dems, mosaics
@@ -76,6 +77,7 @@ def create_app(settings: Settings | None = None, *, worker: bool = False,
     app.include_router(stages.router)
     app.include_router(mosaics.router)
     app.include_router(dems.router)
+    install_limits(app)  # before the access check: its middleware runs inside the check's
     install_access(app, settings.api_tokens, settings.cors_origins,  # before the "/" mount
                    settings.session_max_age_s)
     install_error_answers(app)

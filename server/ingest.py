@@ -169,13 +169,15 @@ def ingest_paths(
     session: Session, paths: Iterable[str | Path], roots: Sequence[str | Path], *,
     browse_dir: Path | None = None, cameras: CameraBuilder | None = None,
     unpack_root: Path | None = None, progress: Progress | None = None,
+    max_files: int | None = None,
 ) -> IngestReport:
     """Ingest files and folders (recursively) into the catalog; one line per file read.
     With ``browse_dir`` (``server.browse.browse_folder(data_dir)``), every catalogued
     product with an 8-bit image gets its browse pyramid there, unless it is current. With
     ``cameras``, products without an ISD beside their label get one built. A zip is
     unpacked into ``unpack_root`` (which must lie inside ``roots``) first, ``progress``
-    (default: the log) getting a line per file.
+    (default: the log) getting a line per file. With ``max_files``, at most that many
+    labels and DTMs are read: a "skipped" line names the first one left, and says so.
 
     Raises IngestPathError, before any change, when a path does not exist or is not inside
     one of ``roots``.
@@ -195,7 +197,17 @@ def ingest_paths(
         except (ZipRefused, OSError) as exc:
             report.lines.extend(_record(session, [
                 ReportLine(str(target), "archive", "error", message=str(exc))]))
+    read = 0
     for path, named in _scan(folders):
+        if max_files is not None and _handler(path)[1] is not None:
+            if read == max_files:
+                report.lines.extend(_record(session, [ReportLine(
+                    str(path), "file", "skipped", message=(
+                        f"not read, nor the files after it: one request ingests at most "
+                        f"{max_files:,} files; ingest again (catalogued files are skipped "
+                        "quickly), name narrower folders, or use `ohrc ingest`"))]))
+                break
+            read += 1
         report.lines.extend(_ingest_file(session, path, named, resolved_roots, browse_dir,
                                          cameras))
     return report

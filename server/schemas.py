@@ -7,15 +7,16 @@ from __future__ import annotations
 import json
 from dataclasses import fields
 from datetime import datetime
-from typing import Any, Literal, get_type_hints
+from typing import Annotated, Any, Literal, get_type_hints
 
-from pydantic import (BaseModel, ConfigDict, Field, computed_field, create_model,
-                      field_validator)
+from pydantic import (BaseModel, ConfigDict, Field, StrictInt, StrictStr, computed_field,
+                      create_model, field_validator)
 
 from pipeline.pairs import PairCriteria, PairFigures
 from server.checks import camera_advice
 from server.estimate import MATCHER_MPX_S
 from server.jobs.schemas import Window
+from server.limits import MAX_INGEST_PATHS
 from server.models import CAMERA_SOURCES
 
 
@@ -141,9 +142,11 @@ class ReferenceDtmOut(BaseModel):
 
 
 class IngestRequest(BaseModel):
-    """Files or folders to ingest, each inside an archive root or the data directory."""
+    """Files or folders to ingest, each inside an archive root or the data directory: at
+    most MAX_INGEST_PATHS of them (``ohrc ingest`` takes any number)."""
 
-    paths: list[str] = Field(min_length=1)
+    paths: list[Annotated[StrictStr, Field(max_length=4096)]] = Field(
+        min_length=1, max_length=MAX_INGEST_PATHS)
 
 
 class IngestLineOut(BaseModel):
@@ -246,7 +249,8 @@ class PairCriteriaOut(BaseModel):
 PairCriteriaIn = create_model(
     "PairCriteriaIn", __config__=ConfigDict(extra="forbid"),
     __doc__="Criteria to change (the others keep their values): fractions, degrees, days.",
-    **{f.name: (float | None, Field(None, ge=0)) for f in fields(PairCriteria)})
+    **{f.name: (float | None, Field(None, ge=0, allow_inf_nan=False))
+       for f in fields(PairCriteria)})
 
 
 class StretchOut(BaseModel):
@@ -328,9 +332,10 @@ class EstimateIn(BaseModel):
 
     left_window: Window
     right_window: Window | None = None
-    posting_m: float | None = Field(None, ge=0.01, le=1000, description="DEM posting, metres")
+    posting_m: float | None = Field(None, ge=0.01, le=1000, allow_inf_nan=False,
+                                    description="DEM posting, metres")
     matcher: Literal[tuple(MATCHER_MPX_S)] = "ncc"  # type: ignore[valid-type]
-    pair_id: int | None = None
+    pair_id: StrictInt | None = None
 
 
 class EstimateOut(BaseModel):
@@ -344,8 +349,18 @@ class EstimateOut(BaseModel):
 
 # --- DEM review (server.review, server.routers.dems) -----------------------------------
 
-Vertex = tuple[float, float]
-"""A polyline vertex: [x, y] map metres, or [lon, lat] degrees (longitude 0..360 east)."""
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Vertex = tuple[Finite, Finite]
+"""A polyline vertex in map metres: [x, y]."""
+LonLat = tuple[Annotated[float, Field(ge=-360, le=720, allow_inf_nan=False)],
+               Annotated[float, Field(ge=-90, le=90, allow_inf_nan=False)]]
+"""A polyline vertex in degrees: [lon, lat], longitude east (0..360; -360..720 accepted,
+for lines drawn across the seam), latitude -90..90."""
+Reference = StrictInt | Annotated[StrictStr, Field(min_length=1, max_length=300)]
+"""A DEM id or a reference DTM id (its number)."""
+
+
+MAX_PROFILE_VERTICES = 10_000
 
 
 class DemOut(BaseModel):
@@ -443,10 +458,10 @@ class ProfileIn(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    line: list[Vertex] | None = Field(None, max_length=10_000)
-    lonlat: list[Vertex] | None = Field(None, max_length=10_000)
-    spacing_m: float | None = Field(None, gt=0)
-    reference: str | int | None = None
+    line: list[Vertex] | None = Field(None, max_length=MAX_PROFILE_VERTICES)
+    lonlat: list[LonLat] | None = Field(None, max_length=MAX_PROFILE_VERTICES)
+    spacing_m: float | None = Field(None, gt=0, allow_inf_nan=False)
+    reference: Reference | None = None
 
 
 class ProfileSampleOut(BaseModel):
@@ -493,8 +508,8 @@ class SavedProfileIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     name: str = Field(min_length=1, max_length=200)
-    line: list[Vertex] | None = Field(None, max_length=10_000)
-    lonlat: list[Vertex] | None = Field(None, max_length=10_000)
+    line: list[Vertex] | None = Field(None, max_length=MAX_PROFILE_VERTICES)
+    lonlat: list[LonLat] | None = Field(None, max_length=MAX_PROFILE_VERTICES)
 
 
 class SavedProfileOut(BaseModel):
@@ -518,7 +533,7 @@ class View3dIn(BaseModel):
     triangle_budget: int = Field(500_000, ge=2, le=4_000_000)
     exaggeration: float = Field(1.0, ge=0.1, le=20.0)
     texture: Literal["hillshade", "ortho"] = "hillshade"
-    reference: str | int | None = None
+    reference: Reference | None = None
 
 
 class View3dOut(BaseModel):

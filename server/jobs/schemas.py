@@ -8,13 +8,20 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, StrictInt, field_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictInt, StrictStr, field_validator
 
+from server.limits import MAX_MOSAIC_DEMS, MAX_PARAMETERS
 from server.models import JOB_KINDS, JOB_STATES
-from server.review.dems import MOSAIC_STEM
+from server.review.dems import MAX_DEM_ID, MOSAIC_STEM
 
 Window = Annotated[list[StrictInt], Field(min_length=4, max_length=4,
                                          description="x, y, width, height (pixels)")]
+ProductId = Annotated[StrictStr, Field(min_length=1, max_length=255)]
+"""A product id (a PDS4 file stem), as given: no number stands for it."""
+PathText = Annotated[StrictStr, Field(min_length=1, max_length=4096)]
+DemId = Annotated[StrictStr, Field(min_length=1, max_length=MAX_DEM_ID)]
+StageRange = Annotated[StrictStr, Field(max_length=200)]
+"""FIRST..LAST or one stage name (an empty or blank text is not "every stage")."""
 JobState = Literal[JOB_STATES]
 JobKind = Literal[JOB_KINDS]
 StageState = Literal["done", "running", "failed", "pending", "not selected"]
@@ -26,16 +33,26 @@ class JobRequest(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    left: str | None = Field(None, description="product id of the left image")
-    right: str | None = Field(None, description="product id of the right image")
-    pair_id: int | None = Field(None, description="a catalogued pair (instead of left, right)")
+    left: ProductId | None = Field(None, description="product id of the left image")
+    right: ProductId | None = Field(None, description="product id of the right image")
+    pair_id: StrictInt | None = Field(None,
+                                      description="a catalogued pair (instead of left, right)")
     left_window: Window
     right_window: Window | None = Field(None, description="proposed by the pipeline if absent")
-    parameters: dict[str, Any] = Field(default_factory=dict,
+    parameters: dict[str, Any] = Field(default_factory=dict, max_length=MAX_PARAMETERS,
                                        description="pipeline parameters (see the pipeline)")
-    reference_dtm: int | str | None = Field(
+    reference_dtm: StrictInt | PathText | None = Field(
         None, description="id or path of a catalogued reference DTM")
-    stages: str | None = Field(None, description="FIRST..LAST, one stage, or all if absent")
+    stages: StageRange | None = Field(None,
+                                      description="FIRST..LAST, one stage, or all if absent")
+
+    @field_validator("stages")
+    @classmethod
+    def _some_stages(cls, stages: str | None) -> str | None:
+        if stages is not None and not stages.strip():
+            raise ValueError("stages is empty: give FIRST..LAST or one stage name, or leave "
+                             "it out to run every stage")
+        return stages
 
 
 class MosaicRequest(BaseModel):
@@ -46,12 +63,13 @@ class MosaicRequest(BaseModel):
 
     name: str = Field(min_length=1, max_length=100,
                       description="the mosaic's name: letters, digits, _ . - (a file stem)")
-    dems: list[str] = Field(min_length=1, description="DEM ids, highest priority first")
-    reference_dtm: int | str | None = Field(
+    dems: list[DemId] = Field(min_length=1, max_length=MAX_MOSAIC_DEMS,
+                              description="DEM ids, highest priority first")
+    reference_dtm: StrictInt | DemId | None = Field(
         None, description="a reference DTM id (dtm:<id>, or the bare number) beneath the DEMs")
     blend_px: StrictInt | None = Field(
         None, gt=0, description="blending length (cells); pipeline.mosaic.BLEND_PX, 14, if absent")
-    posting_m: float | None = Field(None, gt=0,
+    posting_m: float | None = Field(None, gt=0, allow_inf_nan=False,
                                     description="mosaic posting (m); the first DEM's if absent")
 
     @field_validator("name")

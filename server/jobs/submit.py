@@ -27,6 +27,7 @@ from pipeline.parameters import ParameterError
 from pipeline.stage import stage_range
 from server.checks import checked_window, processing_problem
 from server.file_access import FileRefused, real_file
+from server.limits import MAX_TRANSECT_NUMBERS, count_numbers
 from server.jobs.runner import JobPipeline
 from server.jobs.schemas import JobRequest, MosaicRequest
 from server.models import Pair, Product, ReferenceDtm
@@ -60,6 +61,9 @@ class PreparedJob:
 def prepare(session: Session, request: JobRequest, pipeline: JobPipeline) -> PreparedJob:
     """Check ``request`` against the catalog and the pipeline; raise JobRequestError."""
     left_id, right_id = _pair(session, request)
+    if left_id == right_id:
+        raise JobRequestError(("right",), f"right is {right_id!r} again: a stereo pair needs "
+                                          "two different images")
     spec: dict[str, Any] = {}
     for side, product_id in (("left", left_id), ("right", right_id)):
         product = _product(session, side, product_id)
@@ -77,6 +81,12 @@ def prepare(session: Session, request: JobRequest, pipeline: JobPipeline) -> Pre
             raise JobRequestError(("parameters", name),
                                   f"give {name} as a field of the request, not a parameter")
         spec[name] = value
+    transects = request.parameters.get("transects")
+    if transects is not None and count_numbers(transects) > MAX_TRANSECT_NUMBERS:
+        raise JobRequestError(("parameters", "transects"),
+                              f"the transects hold {count_numbers(transects):,} numbers: at "
+                              f"most {MAX_TRANSECT_NUMBERS:,} ({MAX_TRANSECT_NUMBERS // 2:,} "
+                              "vertices)")
     try:
         selected = stage_range(list(pipeline.stages), request.stages)
     except OhrcError as exc:

@@ -30,6 +30,8 @@ from server.models import Job, ReferenceDtm
 from server.paths import is_inside
 
 DEM_FILE = "dem.tif"
+MAX_DEM_ID = 300
+"""Longest DEM id (a job id and stage name, a file stem, a number): longer ones name none."""
 MOSAIC_STEM = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
 KINDS = ("job", "mosaic", "dtm")
 
@@ -79,8 +81,9 @@ def list_dems(session: Session, data_dir: Path, folders: Mapping[str, str]) -> l
 
 def resolve_dem(session: Session, data_dir: Path, folders: Mapping[str, str],
                 dem_id: str) -> DemRef:
-    """The DEM of ``dem_id``; DemNotFound saying what ids look like otherwise."""
-    kind, _, rest = dem_id.partition(":")
+    """The DEM of ``dem_id``; DemNotFound saying what ids look like otherwise (an id too
+    long to name one included: it is not looked up on disk)."""
+    kind, _, rest = dem_id.partition(":") if len(dem_id) <= MAX_DEM_ID else ("", "", "")
     dem = None
     if kind == "job":
         job_id, _, stage = rest.partition(":")
@@ -88,7 +91,7 @@ def resolve_dem(session: Session, data_dir: Path, folders: Mapping[str, str],
         folder = _stage_folders(job, folders).get(stage) if job is not None else None
         if job is not None and folder and _finished_dem(data_dir / "jobs" / job_id / folder):
             dem = _job_dem(session, data_dir, job, stage, folder)
-    elif kind == "mosaic" and MOSAIC_STEM.match(rest):
+    elif kind == "mosaic" and MOSAIC_STEM.match(rest) and len(rest) <= 200:
         path = data_dir / "mosaics" / f"{rest}.tif"
         if path.is_file() and is_inside(path.resolve(), [data_dir.resolve()]):
             dem = _mosaic_dem(path)
@@ -97,7 +100,8 @@ def resolve_dem(session: Session, data_dir: Path, folders: Mapping[str, str],
         if row is not None and Path(row.path).is_file():
             dem = _dtm_dem(row)
     if dem is None:
-        raise DemNotFound(f"no DEM {dem_id!r}: ids are job:<job id>:<stage>, "
+        shown = dem_id if len(dem_id) <= 80 else f"{dem_id[:60]}... ({len(dem_id)} characters)"
+        raise DemNotFound(f"no DEM {shown!r}: ids are job:<job id>:<stage>, "
                           "mosaic:<name> or dtm:<id>; list them with GET /api/dems")
     return dem
 

@@ -9,6 +9,7 @@ from pipeline.errors import OhrcError
 from server.browse import browse_folder
 from server.db import SessionDep
 from server.ingest import IngestPathError, ingest_paths
+from server.limits import MAX_INGEST_FILES
 from server.product_camera import CameraBuilder
 from server.schemas import IngestReportOut, IngestRequest
 from server.settings import Settings, get_settings
@@ -25,8 +26,9 @@ def ingest(
     """Ingest files, folders (recursively) or a download's zip (unpacked into the first
     archive root, else ``<data dir>/archive``), building the cameras of products without an
     ISD from OHRC_KERNELS or their ``.oat`` files; 400 when a path is missing or outside the
-    archive roots and the data directory, 503 when OHRC_KERNELS holds no kernel. Bad files
-    are reported, not raised."""
+    archive roots and the data directory (the same answer for both), 503 when OHRC_KERNELS
+    holds no kernel. Bad files are reported, not raised. At most 64 paths, and 20 000
+    labels and DTMs read per request (a "skipped" line says where it stopped)."""
     try:
         cameras = CameraBuilder.open(settings.data_dir, settings.kernels, settings.allowed_roots)
     except OhrcError as exc:
@@ -34,7 +36,7 @@ def ingest(
     try:
         report = ingest_paths(session, body.paths, settings.allowed_roots,
                               browse_dir=browse_folder(settings.data_dir), cameras=cameras,
-                              unpack_root=settings.unpack_root)
+                              unpack_root=settings.unpack_root, max_files=MAX_INGEST_FILES)
     except IngestPathError as exc:
         raise HTTPException(400, str(exc)) from exc
     return IngestReportOut.model_validate(report)

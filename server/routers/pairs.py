@@ -52,7 +52,8 @@ class _PairQueryBase(BaseModel):
 
 PairQuery = create_model(
     "PairQuery", __base__=_PairQueryBase,
-    **{f"{name}_{end}": (float | None, Field(None, description=f"{name} {word}"))
+    **{f"{name}_{end}": (float | None, Field(None, description=f"{name} {word}",
+                                             allow_inf_nan=False))
        for name in NUMERIC_COLUMNS for end, word in (("min", "at least"), ("max", "at most"))})
 
 

@@ -194,6 +194,15 @@ BAD_REQUESTS = [
     ({"reference_dtm": "/nowhere/nac.tif"}, ["body", "reference_dtm"], "no reference DTM"),
     ({"stages": "read..bake"}, ["body", "stages"], "unknown stage 'bake'"),
     ({"colour": "red"}, ["body", "colour"], "Extra inputs"),
+    ({"stages": ""}, ["body", "stages"], "stages is empty"),
+    ({"stages": "   "}, ["body", "stages"], "stages is empty"),
+    ({"stages": 3}, ["body", "stages"], "valid string"),
+    ({"left": 1}, ["body", "left"], "valid string"),
+    ({"left": "x" * 256}, ["body", "left"], "at most 255"),
+    ({"left": None, "right": None, "pair_id": "1"}, ["body", "pair_id"], "valid integer"),
+    ({"left": None, "right": None, "pair_id": True}, ["body", "pair_id"], "valid integer"),
+    ({"left": None, "right": None, "pair_id": 1.0}, ["body", "pair_id"], "valid integer"),
+    ({"parameters": {f"p{n}": n for n in range(65)}}, ["body", "parameters"], "at most 64"),
 ]
 
 
@@ -218,3 +227,46 @@ def test_a_catalogued_reference_dtm_and_a_stage_range_are_accepted(
     job = answer.json()
     assert job["spec"]["reference_dtm"] == dtm.path and job["selection"] == "read..smooth"
     assert [s["state"] for s in job["stages"]] == ["pending", "pending", "not selected"]
+
+
+def test_a_pair_of_one_image_twice_is_refused(idle_api: TestClient, catalog: Session):
+    left = product_ids(catalog)[0]
+    answer = idle_api.post("/api/jobs", json=_request(catalog, right=left))
+    assert answer.status_code == 422, answer.text
+    [error] = answer.json()["detail"]
+    assert error["loc"] == ["body", "right"] and "two different images" in error["msg"]
+    assert idle_api.get("/api/jobs").json()["total"] == 0
+
+
+@pytest.mark.parametrize("value", [1.0, True, "1"])
+def test_a_reference_dtm_id_is_a_whole_number_or_a_path(idle_api: TestClient,
+                                                         catalog: Session, value):
+    answer = idle_api.post("/api/jobs", json=_request(catalog, reference_dtm=value))
+    assert answer.status_code == 422, answer.text
+    assert all(error["loc"][:2] == ["body", "reference_dtm"]
+               for error in answer.json()["detail"])
+    assert idle_api.get("/api/jobs").json()["total"] == 0
+
+
+STEREO_PARAMETERS = [("posting_m", -1), ("posting_m", "NaN"), ("posting_m", 1e-6),
+                     ("ncc_radius", -3), ("ground_height_m", "Infinity"),
+                     ("ncc_radius", 2.5), ("posting_m", "1")]
+
+
+@pytest.mark.parametrize("name, value", STEREO_PARAMETERS,
+                         ids=[f"{n}={v}" for n, v in STEREO_PARAMETERS])
+def test_the_pipelines_parameters_are_checked_at_submission(
+        job_settings: Settings, catalog: Session, name: str, value):
+    """The stereo pipeline's own parameters (pipeline.parameters), through the API: 422
+    naming the parameter, nothing queued (NaN and Infinity written as JSON allows them
+    to be read, by Python's parser)."""
+    with TestClient(create_app(job_settings)) as api:  # the real pipeline
+        number = value if not isinstance(value, str) or value == "1" else f"__{value}__"
+        body = json.dumps(_request(catalog, parameters={name: number}))
+        body = body.replace(f'"__{value}__"', str(value))
+        answer = api.post("/api/jobs", content=body,
+                          headers={"Content-Type": "application/json"})
+        assert answer.status_code == 422, answer.text
+        [error] = answer.json()["detail"]
+        assert error["loc"] == ["body", "parameters", name], error
+        assert api.get("/api/jobs").json()["total"] == 0
