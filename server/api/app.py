@@ -1,6 +1,7 @@
 """The FastAPI application: catalog REST API under /api, OpenAPI docs at /docs, web UI at /."""
 from __future__ import annotations
 
+import os
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from importlib.metadata import version
@@ -11,13 +12,14 @@ from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.types import Scope
 
-from server.api.auth import install_access
+from server.api.auth import install_access, reload_tokens_on_hangup
 from server.api.errors import install_error_answers
 from server.api.routers import (dems, dtms, estimate, footprints, health, ingest, jobs, mosaics,
                                 pairs, products, rois, stages, tiles)
 from server.core.db import make_engine, make_sessionmaker, upgrade_to_head
 from server.core.settings import Settings
 from server.jobs.worker import app_worker
+from server.core.limits import install_limits
 
 WEB_DIR = Path(__file__).resolve().parents[2] / "web" / "dist"
 """The built front end (``npm run build`` in web/)."""
@@ -52,10 +54,12 @@ def api_router() -> APIRouter:
     return api
 
 
-def create_app(settings: Settings | None = None, *, worker: bool = False) -> FastAPI:
+def create_app(settings: Settings | None = None, *, worker: bool = False,
+               reload_tokens: bool = False) -> FastAPI:
     """Build the application: create the data directory, migrate the database to head,
     mount the routers and the static web files; with ``worker``, run an embedded job
-    worker while the application runs."""
+    worker while the application runs; with ``reload_tokens`` (``ohrc serve``), SIGHUP
+    re-reads the access tokens from the environment and the token file."""
     settings = settings or Settings.from_env()
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     upgrade_to_head(settings.database_url)
@@ -63,6 +67,8 @@ def create_app(settings: Settings | None = None, *, worker: bool = False) -> Fas
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        if reload_tokens and app.state.access.enabled:
+            reload_tokens_on_hangup(app.state.access, os.environ)
         with app_worker(app, worker):
             yield
         engine.dispose()
@@ -72,7 +78,9 @@ def create_app(settings: Settings | None = None, *, worker: bool = False) -> Fas
     app.state.settings = settings
     app.state.sessionmaker = make_sessionmaker(engine)
     app.include_router(api_router())
-    install_access(app, settings.api_tokens, settings.cors_origins)  # before the "/" mount
+    install_limits(app)  # before the access check: its middleware runs inside the check's
+    install_access(app, settings.api_tokens, settings.cors_origins,  # before the "/" mount
+                   settings.session_max_age_s)
     install_error_answers(app)
     app.mount("/", WebFiles(directory=WEB_DIR, html=True, check_dir=False), name="web")
     return app

@@ -117,9 +117,11 @@ def check_disk(settings: Settings, spec: dict, pipeline: JobPipeline) -> None:
 
 
 def refused(exc: JobRequestError | PathRefused) -> RequestValidationError:
-    """The 422 answer naming the request field at fault (a PathRefused is about the
-    reference DTM)."""
-    loc = getattr(exc, "loc", ("reference_dtm",))
+    """The 422 answer naming the request field at fault (a FileRefused names its field; any
+    other PathRefused is about the reference DTM)."""
+    field = getattr(exc, "field", None)
+    parts = tuple(int(p) if p.isdigit() else p for p in field.split(".")) if field else ()
+    loc = getattr(exc, "loc", parts or ("reference_dtm",))
     return RequestValidationError([{"type": "value_error", "loc": ("body", *loc),
                                     "msg": str(exc), "input": None}])
 

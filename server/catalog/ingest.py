@@ -18,6 +18,10 @@ What is read:
 - A product's image (the IMG its label names) may be missing: the product is catalogued with
   image status "image missing". An image that disagrees with its label is an error and the
   product is not catalogued (nor changed, if it already was).
+- Every file of a product (label, image, ISD, ancillary files) must resolve inside the
+  roots given (``server.core.file_access``): one that leads outside, through a symbolic link,
+  is an error line naming it and the product is not catalogued (nor changed); nothing
+  outside is read or hashed.
 - ``*.tif`` / ``*.tiff`` are reference DTMs (``pipeline.formats.dtm.read_dtm_info``).
 - A ``*.zip`` named on its own is a download: it is unpacked into the archive root given
   (``server.catalog.unpack``, MD5s checked, unsafe entries refused) and the folder is ingested; a
@@ -61,6 +65,7 @@ from pipeline.geometry.geodesy import lonlat_bbox
 from server.catalog.browse import ensure_pyramid
 from server.catalog.checks import NO_CAMERA_FILE, camera_advice
 from server.catalog.pairs import update_pairs_for
+from server.core.file_access import FileRefused, check_product
 from server.catalog.product_camera import (
     CameraBuilder, camera_is_current, camera_summary, catalogue_camera)
 from server.catalog.stamps import FileStamp
@@ -164,13 +169,15 @@ def ingest_paths(
     session: Session, paths: Iterable[str | Path], roots: Sequence[str | Path], *,
     browse_dir: Path | None = None, cameras: CameraBuilder | None = None,
     unpack_root: Path | None = None, progress: Progress | None = None,
+    max_files: int | None = None,
 ) -> IngestReport:
     """Ingest files and folders (recursively) into the catalog; one line per file read.
     With ``browse_dir`` (``server.catalog.browse.browse_folder(data_dir)``), every catalogued
     product with an 8-bit image gets its browse pyramid there, unless it is current. With
     ``cameras``, products without an ISD beside their label get one built. A zip is
     unpacked into ``unpack_root`` (which must lie inside ``roots``) first, ``progress``
-    (default: the log) getting a line per file.
+    (default: the log) getting a line per file. With ``max_files``, at most that many
+    labels and DTMs are read: a "skipped" line names the first one left, and says so.
 
     Raises IngestPathError, before any change, when a path does not exist or is not inside
     one of ``roots``.
@@ -190,7 +197,17 @@ def ingest_paths(
         except (ZipRefused, OSError) as exc:
             report.lines.extend(_record(session, [
                 ReportLine(str(target), "archive", "error", message=str(exc))]))
+    read = 0
     for path, named in _scan(folders):
+        if max_files is not None and _handler(path)[1] is not None:
+            if read == max_files:
+                report.lines.extend(_record(session, [ReportLine(
+                    str(path), "file", "skipped", message=(
+                        f"not read, nor the files after it: one request ingests at most "
+                        f"{max_files:,} files; ingest again (catalogued files are skipped "
+                        "quickly), name narrower folders, or use `ohrc ingest`"))]))
+                break
+            read += 1
         report.lines.extend(_ingest_file(session, path, named, resolved_roots, browse_dir,
                                          cameras))
     return report
@@ -215,7 +232,7 @@ def _ingest_file(session: Session, path: Path, named: bool, roots: Sequence[Path
     if handler is None:
         return [ReportLine(str(path), "file", "skipped", message=NOT_INGESTIBLE)] if named else []
     if kind == "label":
-        handler = partial(ingest_label, cameras=cameras)
+        handler = partial(ingest_label, cameras=cameras, roots=roots)
     if not is_inside(path.resolve(), roots):
         lines = [ReportLine(str(path), kind, "skipped", message=OUTSIDE_ROOTS)]
     else:
@@ -266,10 +283,12 @@ def _handler(path: Path) -> tuple[str, Callable[[Session, Path], list[ReportLine
     return "file", None
 
 
-def ingest_label(session: Session, path: Path, cameras: CameraBuilder | None = None
-                 ) -> list[ReportLine]:
+def ingest_label(session: Session, path: Path, cameras: CameraBuilder | None = None, *,
+                 roots: Sequence[Path]) -> list[ReportLine]:
     """Catalogue the product of a PDS4 label, with its camera (built by ``cameras`` when
-    it has no ISD beside its label); ISIS cube labels are skipped."""
+    it has no ISD beside its label); ISIS cube labels are skipped. A product whose image,
+    ISD or ancillary files lead outside ``roots`` is not catalogued (nor changed), before
+    any of them is read (``server.core.file_access``)."""
     label = read_label(path)
     if label.label_format != "pds4":
         return [ReportLine(str(path), "label", "skipped", label.product_id, ISIS_SKIPPED)]
@@ -277,6 +296,10 @@ def ingest_label(session: Session, path: Path, cameras: CameraBuilder | None = N
     if row is not None and row.label_path != str(path) and Path(row.label_path).exists():
         message = f"product {row.id} is already catalogued from {row.label_path}"
         return [ReportLine(str(path), "label", "skipped", row.id, message)]
+    try:
+        check_product(label, roots)
+    except FileRefused as exc:
+        return refused_product(label, path, exc)
     files = ProductFiles.find(label)
     camera_current = row is not None and camera_is_current(row.camera, files.ancillary, cameras)
     if row is not None and files.fingerprint() == stored_fingerprint(row) and (
@@ -303,6 +326,15 @@ def ingest_label(session: Session, path: Path, cameras: CameraBuilder | None = N
     session.add(row)
     update_pairs_for(session, row)  # same transaction: neighbours only
     return product_lines(row, status)
+
+
+def refused_product(label: ProductLabel, path: Path, exc: FileRefused) -> list[ReportLine]:
+    """The report lines of a product refused because one of its files leads outside."""
+    kind = exc.kind if exc.kind in ("image", "camera") else "file"
+    return [ReportLine(exc.path, kind, "error", label.product_id, str(exc)),
+            ReportLine(str(path), "label", "error", label.product_id,
+                       f"not catalogued: its {exc.kind} file leads outside the archive roots "
+                       "and the data directory, or is missing")]
 
 
 def fill_product(row: Product, label: ProductLabel, files: ProductFiles) -> None:

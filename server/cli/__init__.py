@@ -227,4 +227,5 @@ def serve(settings: Settings, worker: bool = True) -> None:
 
     from server.api.app import create_app  # the routers import the whole pipeline
 
-    uvicorn.run(create_app(settings, worker=worker), host=settings.host, port=settings.port)
+    uvicorn.run(create_app(settings, worker=worker, reload_tokens=True), host=settings.host,
+                port=settings.port)

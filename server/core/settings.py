@@ -8,7 +8,9 @@
 - ``OHRC_VISER_PORT`` (default 8081) / ``OHRC_VISER_HOST`` (default: the app's host): where
   the viser 3D view listens (``server.review.view3d``); viser has no access control.
 - ``OHRC_API_TOKEN`` / ``OHRC_API_TOKEN_FILE``: access tokens; ``OHRC_CORS_ORIGINS``:
-  origins allowed to call the API from a browser (``server.core.access``).
+  origins allowed to call the API from a browser (``server.core.access``);
+  ``OHRC_SESSION_DAYS``: how long a browser's sign-in lasts (default 7 days,
+  ``server.api.sessions``).
 - ``OHRC_KERNELS``: Chandrayaan-2 SPICE kernels (a folder in any layout or a meta-kernel)
   from which ingest builds the camera of every product that has none (docs/cameras.md).
 - ``OHRC_MIN_FREE_BYTES``: disk that must stay free in the data directory beyond a new
@@ -33,12 +35,17 @@
 """
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from server.core.access import AccessConfigError, access_tokens, cors_origins
+
+
+SESSION_DAYS = 7.0
+"""Default lifetime of a browser's sign-in (``OHRC_SESSION_DAYS``, days)."""
 
 
 class SettingsError(ValueError):
@@ -128,6 +135,7 @@ class Settings:
     cors_origins: tuple[str, ...] = ()
     min_free_bytes: int = 1_000_000_000
     kernels: Path | None = None
+    session_max_age_s: float = SESSION_DAYS * 86400
 
     @classmethod
     def from_env(
@@ -163,6 +171,7 @@ class Settings:
             cors_origins=origins,
             min_free_bytes=int(reserve),
             kernels=Path(env["OHRC_KERNELS"]).resolve() if env.get("OHRC_KERNELS") else None,
+            session_max_age_s=_positive(env, "OHRC_SESSION_DAYS", SESSION_DAYS) * 86400,
         )
 
     @property
@@ -175,6 +184,20 @@ class Settings:
         """Where ingest unpacks a download's zip (``server.catalog.unpack``): the first
         archive root, else ``<data dir>/archive``."""
         return self.archive_roots[0] if self.archive_roots else self.data_dir / "archive"
+
+
+def _positive(env: Mapping[str, str], name: str, default: float) -> float:
+    """A positive finite number from the environment (``default`` when unset)."""
+    text = env.get(name, "").strip()
+    if not text:
+        return default
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (math.isfinite(value) and value > 0):
+        raise SettingsError(f"{name} must be a positive number, got {text!r}")
+    return value
 
 
 def sqlite_url(path: Path) -> str:

@@ -26,6 +26,9 @@ from server.api.schemas import (DemDetailOut, DemOut, DemTilesOut, LegendOut, Pr
                                 SavedProfileIn, SavedProfileOut, View3dIn, View3dOut)
 from server.catalog.browse import TILE_SIZE
 from server.catalog.tiling import TileRangeError
+from server.core.models import Job
+from server.core.settings import Settings
+from server.core.file_access import FileRefused, check_job_files, real_file
 from server.review import saved
 from server.review.dems import (DemNotFound, DemRef, list_dems, resolve_dem, resolve_reference,
                                 validation_figures)
@@ -65,15 +68,20 @@ def answers() -> Iterator[None]:
         yield
     except (DemNotFound, TileRangeError) as exc:
         raise HTTPException(404, str(exc)) from None
+    except FileRefused as exc:
+        raise HTTPException(409, str(exc)) from None
     except (ReviewError, OhrcError) as exc:
         raise HTTPException(422, str(exc)) from None
 
 
 def get_dem(dem_id: str, session: SessionDep, settings: SettingsDep,
             pipeline: PipelineDep) -> DemRef:
-    """The DEM named in the path (404 unless the app knows it)."""
+    """The DEM named in the path (404 unless the app knows it; 409 when its file now
+    leads outside the archive roots and the data directory)."""
     with answers():
-        return resolve_dem(session, settings.data_dir, pipeline.folders, dem_id)
+        dem = resolve_dem(session, settings.data_dir, pipeline.folders, dem_id)
+        real_file(dem.path, settings.allowed_roots, "DEM")
+        return dem
 
 
 DemDep = Annotated[DemRef, Depends(get_dem)]
@@ -84,9 +92,13 @@ def reference_path(dem: DemRef, reference: str | int | None, session: SessionDep
                    ) -> tuple[Path | None, str | None]:
     """(path, id) of the raster to compare with: the one asked for, else the DEM's."""
     if reference is None:
-        return dem.reference_path, dem.reference_id
-    other = resolve_reference(session, settings.data_dir, pipeline.folders, reference)
-    return other.path, other.id
+        path, ref_id = dem.reference_path, dem.reference_id
+    else:
+        other = resolve_reference(session, settings.data_dir, pipeline.folders, reference)
+        path, ref_id = other.path, other.id
+    if path is not None:
+        real_file(path, settings.allowed_roots, "reference DTM")
+    return path, ref_id
 
 
 def dem_out(dem: DemRef) -> dict:
@@ -103,7 +115,8 @@ def list_all(session: SessionDep, settings: SettingsDep, pipeline: PipelineDep
              ) -> list[DemOut]:
     """Each job's finished stage DEMs (newest job first), the mosaics, the reference DTMs."""
     return [DemOut(**dem_out(dem))
-            for dem in list_dems(session, settings.data_dir, pipeline.folders)]
+            for dem in list_dems(session, settings.data_dir, pipeline.folders)
+            if _readable(dem, settings)]
 
 
 @router.get("/{dem_id}", response_model=DemDetailOut, summary="One DEM's metadata")
@@ -242,6 +255,8 @@ def view3d(dem: DemDep, body: View3dIn, request: Request, session: SessionDep,
     uses access tokens (``server.review.view3d``)."""
     with answers():
         ref, _ = reference_path(dem, body.reference, session, settings, pipeline)
+        if dem.job_id is not None:  # its cameras are read from the job's products
+            check_job_files(session.get(Job, dem.job_id).spec, settings.allowed_roots)
         scene = build_scene(dem, ref, settings.data_dir, body.triangle_budget, body.texture)
     viewer = get_viewer(request)
     shown = viewer.show(scene, body.exaggeration)
@@ -249,6 +264,15 @@ def view3d(dem: DemDep, body: View3dIn, request: Request, session: SessionDep,
                      faces=shown.faces, texture_size=list(shown.texture_size),
                      reference=scene.reference is not None, profiles=len(scene.profiles),
                      cameras=len(scene.cameras), notes=scene.notes)
+
+
+def _readable(dem: DemRef, settings: Settings) -> bool:
+    """Whether the DEM's file lies inside the archive roots and the data directory."""
+    try:
+        real_file(dem.path, settings.allowed_roots, "DEM")
+    except FileRefused:
+        return False
+    return True
 
 
 def _finite(value: float) -> float | None:

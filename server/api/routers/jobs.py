@@ -15,6 +15,7 @@ from server.api.deps import (NO_DISK, PipelineDep, SessionDep, SettingsDep, chec
 from server.core.models import Job
 from server.core.paths import PathRefused, check_path_text, resolve_inside
 from server.core.settings import Settings
+from server.core.file_access import check_job_files
 from server.jobs import queue
 from server.jobs.detail import job_detail
 from server.jobs.events import job_events
@@ -51,6 +52,7 @@ def submit_job(body: JobRequest, request: Request, session: SessionDep,
             check_path_text(body.reference_dtm, "reference_dtm")
         prepared = prepare(session, body, pipeline)
         _check_reference_path(body, prepared.spec, settings)
+        check_job_files(prepared.spec, settings.allowed_roots)
     except (JobRequestError, PathRefused) as exc:
         raise refused(exc) from exc
     return queue_job(prepared, request, session, settings, pipeline)
