@@ -32,9 +32,8 @@ from server.catalog.ingest import ingest_paths
 from server.core.models import ReferenceDtm
 from server.core.paths import (MAX_COMPONENT_BYTES, MAX_PATH_BYTES, PathRefused, check_path_text,
                                resolve_inside, resolve_relative)
-from server.core.settings import Settings
+from server.core.settings import JobSettings, Settings
 from server.jobs import queue
-from server.jobs.config import JobSettings
 from server.jobs.files import job_folder
 from server.jobs.worker import embedded_worker
 
