@@ -213,7 +213,7 @@ def test_lists_are_bounded(fuzzed_app: FastAPI, tiny_archive: Path,
         assert job.status_code == 422, job.text
         assert job.json()["detail"][0]["loc"] == ["body", "parameters", "transects"]
         assert "at most 20,000" in job.text
-        monkeypatch.setattr("server.routers.ingest.MAX_INGEST_FILES", 2)
+        monkeypatch.setattr("server.api.routers.ingest.MAX_INGEST_FILES", 2)
         report = client.post("/api/ingest", json={"paths": [str(tiny_archive)]},
                              headers=headers).json()
         assert [line["status"] for line in report["lines"]][-1] == "skipped"
