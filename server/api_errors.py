@@ -4,7 +4,8 @@ Routes refuse a request with an HTTP 4xx whose JSON body is ``{"detail": "<what 
 and what to do>"}`` (``ErrorOut``); FastAPI's own validation answers 422 with a list of
 field errors (``HTTPValidationError``), and routes that check a value themselves answer 422
 with a message. ``install_error_answers`` declares both in the schema of every ``/api``
-operation (a ``4XX`` response, and a 422 that is either form), so that clients and the
+operation (a ``4XX`` response, a 503 when the server is busy, and a 422 that is either
+form), so that clients and the
 schema-driven tests know every answer they can get, and answers 422 when a number of the
 request is out of the range the database stores (an id past 64 bits: SQLite raises
 OverflowError, PostgreSQL a DataError), whichever route met it.
@@ -60,6 +61,11 @@ def _declare(responses: dict[str, Any]) -> None:
     """Add the 4XX message answer and let a 422 be either a field list or a message."""
     responses.setdefault("4XX", {
         "description": "the request cannot be served: `detail` says why and what to fix",
+        "content": {"application/json": {"schema": _ERROR_REF}}})
+    responses.setdefault("503", {
+        "description": "the server is busy (every rendering slot or database connection "
+                       "taken, or the stream limit reached): retry after `Retry-After` "
+                       "seconds (``server.admission``)",
         "content": {"application/json": {"schema": _ERROR_REF}}})
     unprocessable = responses.get("422", {}).get("content", {}).get("application/json")
     if unprocessable is not None and "anyOf" not in unprocessable["schema"]:

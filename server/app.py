@@ -1,6 +1,8 @@
 """The FastAPI application: catalog REST API under /api, OpenAPI docs at /docs, web UI at /."""
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import os
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -12,11 +14,14 @@ from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.types import Scope
 
+from server.admission import install_admission, set_request_threads
 from server.api_errors import install_error_answers
 from server.auth import install_access, reload_tokens_on_hangup
 from server.db import make_engine, make_sessionmaker, upgrade_to_head
+from server.jobs.broadcast import JobChanges
 from server.jobs.worker import app_worker
 from server.limits import install_limits
+from server.monitor import CatalogHealth
 from server.routers import dtms, health, ingest, pairs, products
 from server.routers import estimate, footprints, jobs, rois, tiles
 from server.routers import dems, mosaics
@@ -55,19 +60,32 @@ def create_app(settings: Settings | None = None, *, worker: bool = False,
     settings = settings or Settings.from_env()
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     upgrade_to_head(settings.database_url)
-    engine = make_engine(settings.database_url)
+    service = settings.service
+    engine = make_engine(settings.database_url, pool_size=service.pool_size,
+                         pool_timeout_s=service.db_pool_timeout_s)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        set_request_threads(service)
         if reload_tokens and app.state.access.enabled:
             reload_tokens_on_hangup(app.state.access, os.environ)
-        with app_worker(app, worker):
-            yield
-        engine.dispose()
+        reader = asyncio.create_task(app.state.job_changes.run(), name="ohrc-job-changes")
+        try:
+            with app_worker(app, worker):
+                yield
+        finally:
+            reader.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await reader
+            app.state.job_changes.close()
+            app.state.health.close()
+            engine.dispose()
 
     app = FastAPI(title="OHRC DEM Studio", version=version("ohrc-dem-studio"),
                   docs_url="/docs", lifespan=lifespan)
     app.state.settings = settings
+    app.state.job_changes = JobChanges(settings.database_url)  # read by a lifespan task
+    app.state.health = CatalogHealth(settings.database_url)
     app.state.sessionmaker = make_sessionmaker(engine)
     for module in (health, products, ingest, dtms, pairs):
         app.include_router(module.router)
@@ -77,6 +95,7 @@ def create_app(settings: Settings | None = None, *, worker: bool = False,
     app.include_router(stages.router)
     app.include_router(mosaics.router)
     app.include_router(dems.router)
+    install_admission(app, service)  # before the access check: inside it
     install_limits(app)  # before the access check: its middleware runs inside the check's
     install_access(app, settings.api_tokens, settings.cors_origins,  # before the "/" mount
                    settings.session_max_age_s)

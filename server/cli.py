@@ -225,8 +225,10 @@ def serve(settings: Settings, worker: bool = True) -> None:
 
     from server.app import create_app  # the routers import the whole pipeline
 
+    from server.admission import UVICORN_OPTIONS
+
     uvicorn.run(create_app(settings, worker=worker, reload_tokens=True), host=settings.host,
-                port=settings.port)
+                port=settings.port, **UVICORN_OPTIONS)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,9 @@
 """Database engine, sessions and migrations.
 
 SQLite connections run in WAL mode (readers do not block the writer), wait up to
-``BUSY_TIMEOUT_MS`` for a lock instead of failing, and enforce foreign keys.
+``BUSY_TIMEOUT_MS`` for a lock instead of failing, and enforce foreign keys. The
+application's pool is sized for its request threads (``server.admission``); a request
+holds its connection only while its route runs (``SessionDep``).
 """
 from __future__ import annotations
 
@@ -12,7 +14,7 @@ from typing import Annotated
 from alembic import command
 from alembic.config import Config
 from fastapi import Depends, Request
-from sqlalchemy import Engine, create_engine, event
+from sqlalchemy import Engine, create_engine, event, make_url
 from sqlalchemy.orm import Session, sessionmaker
 
 ALEMBIC_DIR = Path(__file__).resolve().parents[1] / "alembic"
@@ -21,9 +23,16 @@ ALEMBIC_DIR = Path(__file__).resolve().parents[1] / "alembic"
 BUSY_TIMEOUT_MS = 10_000
 
 
-def make_engine(url: str) -> Engine:
-    """An engine for ``url``; SQLite connections get the WAL, busy-timeout and FK pragmas."""
-    engine = create_engine(url)
+def make_engine(url: str, *, pool_size: int | None = None,
+                pool_timeout_s: float | None = None) -> Engine:
+    """An engine for ``url``; SQLite connections get the WAL, busy-timeout and FK pragmas.
+    With ``pool_size``, the pool holds that many connections and no more, and a checkout
+    waits at most ``pool_timeout_s`` (then sqlalchemy.exc.TimeoutError)."""
+    options: dict = {}
+    if pool_size is not None and make_url(url).database not in (None, "", ":memory:"):
+        options = {"pool_size": pool_size, "max_overflow": 0,
+                   "pool_timeout": pool_timeout_s if pool_timeout_s is not None else 30.0}
+    engine = create_engine(url, pool_pre_ping=url.startswith("postgresql"), **options)
     if engine.dialect.name == "sqlite":
         event.listen(engine, "connect", _sqlite_pragmas)
     return engine
@@ -62,5 +71,7 @@ def get_session(request: Request) -> Iterator[Session]:
         yield session
 
 
-SessionDep = Annotated[Session, Depends(get_session)]
-"""Route parameter annotation for the request's database session."""
+SessionDep = Annotated[Session, Depends(get_session, scope="function")]
+"""Route parameter annotation for the request's database session: closed (its connection
+back in the pool) as soon as the route function has returned and its answer is encoded,
+before the answer is sent, so a download or a stream holds no connection."""

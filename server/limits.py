@@ -1,5 +1,7 @@
 """Request limits and short error answers.
 
+- Heads: the path, query and headers of a request may take ``MAX_HEAD_BYTES`` together
+  (431 beyond).
 - Bodies: at most ``DEFAULT_BODY_BYTES`` per request, or the route's figure in
   ``BODY_LIMITS`` (a job, whose transects may be long GeoJSON lines, and profiles, up to
   10 000 vertices). A request whose ``Content-Length`` says more is answered 413 before its
@@ -44,10 +46,12 @@ BODY_LIMITS: tuple[tuple[str, re.Pattern[str], int], ...] = (
     ("POST", re.compile(r"/api/dems/[^/]+/profiles?/?"), 1024 * KIB),
 )
 """(method, path, bytes) of the routes that take more than the default."""
+MAX_HEAD_BYTES = 16 * KIB
+"""Largest request path, query and headers together (431 beyond)."""
 MAX_JSON_DEPTH = 32
 """Deepest nesting of arrays and objects in a JSON body (GeoJSON needs 5)."""
 MAX_ERRORS = 20
-MAX_MESSAGE_CHARS = 300
+MAX_MESSAGE_CHARS = 1000
 MAX_DETAIL_CHARS = 1000
 MAX_INGEST_PATHS = 64
 MAX_INGEST_FILES = 20_000
@@ -78,6 +82,13 @@ class RequestLimits:
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
+            return
+        head = len(scope.get("raw_path") or b"") + len(scope.get("query_string") or b"") + sum(
+            len(name) + len(value) + 4 for name, value in scope["headers"])
+        if head > MAX_HEAD_BYTES:
+            await JSONResponse({"detail": f"the request's path and headers are larger than "
+                                          f"{MAX_HEAD_BYTES:,} bytes"}, status_code=431,
+                               headers={"Connection": "close"})(scope, receive, send)
             return
         headers = Headers(scope=scope)
         declared = headers.get("content-length")

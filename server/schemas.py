@@ -145,7 +145,7 @@ class IngestRequest(BaseModel):
     """Files or folders to ingest, each inside an archive root or the data directory: at
     most MAX_INGEST_PATHS of them (``ohrc ingest`` takes any number)."""
 
-    paths: list[Annotated[StrictStr, Field(max_length=4096)]] = Field(
+    paths: list[Annotated[StrictStr, Field(max_length=8192)]] = Field(
         min_length=1, max_length=MAX_INGEST_PATHS)
 
 
@@ -176,6 +176,9 @@ class HealthOut(BaseModel):
     status: str
     version: str
     products: int
+    database: Literal["ok", "slow", "unavailable", "unknown"] = Field(
+        description="the catalog database answered (ok), answered late (slow: products is "
+                    "the last count), or failed (unavailable)")
 
 
 class ScoreTermOut(BaseModel):

@@ -15,6 +15,8 @@
 - ``OHRC_MIN_FREE_BYTES``: disk that must stay free in the data directory beyond a new
   job's estimated need (default 1 GB; ``server.jobs.files.check_free_space``).
 - Job queue, worker and Dask settings: ``server.jobs.config``.
+- How much the API serves at once (request threads, database pool, rendering slots, event
+  streams): ``server.admission``.
 """
 from __future__ import annotations
 
@@ -26,6 +28,7 @@ from pathlib import Path
 
 from fastapi import Request
 
+from server.admission import AdmissionError, ServiceLimits
 from server.auth import AccessConfigError, access_tokens, cors_origins
 from server.jobs.config import JobSettings
 from server.sessions import SESSION_DAYS
@@ -52,6 +55,7 @@ class Settings:
     min_free_bytes: int = 1_000_000_000
     kernels: Path | None = None
     session_max_age_s: float = SESSION_DAYS * 86400
+    service: ServiceLimits = field(default_factory=ServiceLimits)
 
     @classmethod
     def from_env(
@@ -75,6 +79,10 @@ class Settings:
         except AccessConfigError as exc:
             raise SettingsError(str(exc)) from None
         session_days = _positive(env, "OHRC_SESSION_DAYS", SESSION_DAYS)
+        try:
+            service = ServiceLimits.from_env(env)
+        except AdmissionError as exc:
+            raise SettingsError(str(exc)) from None
         return cls(
             data_dir=resolved_dir,
             database_url=env.get("DATABASE_URL") or sqlite_url(resolved_dir / "catalog.sqlite"),
@@ -89,6 +97,7 @@ class Settings:
             min_free_bytes=int(reserve),
             kernels=Path(env["OHRC_KERNELS"]).resolve() if env.get("OHRC_KERNELS") else None,
             session_max_age_s=session_days * 86400,
+            service=service,
         )
 
     @property

@@ -15,6 +15,9 @@
   each worker starts a local cluster.
 - ``OHRC_DASK_WORKERS``: Dask worker processes of that local cluster (default: one per
   CPU core; 0 runs tiles serially in the job's process, without Dask).
+- ``OHRC_DASK_DASHBOARD``: where the local cluster's dashboard listens (``host:port``;
+  default ``127.0.0.1:8787``, loopback only: the dashboard has no access control; a port
+  taken makes Dask pick another).
 """
 from __future__ import annotations
 
@@ -36,6 +39,7 @@ class JobSettings:
     job_nice: int = 10
     dask_scheduler: str | None = None
     dask_workers: int | None = None
+    dask_dashboard: str = "127.0.0.1:8787"
 
     @classmethod
     def from_env(cls, env: Mapping[str, str]) -> JobSettings:
@@ -51,7 +55,11 @@ class JobSettings:
             dask_scheduler=env.get("OHRC_DASK_SCHEDULER") or None,
             dask_workers=(None if not env.get("OHRC_DASK_WORKERS") else
                           int(_number(env, "OHRC_DASK_WORKERS", 0, whole=True, zero=True))),
+            dask_dashboard=env.get("OHRC_DASK_DASHBOARD") or cls.dask_dashboard,
         )
+        if ":" not in settings.dask_dashboard:
+            raise _error(f"OHRC_DASK_DASHBOARD must be host:port, got "
+                         f"{settings.dask_dashboard!r}")
         if settings.job_nice > 19:
             raise _error(f"OHRC_JOB_NICE must be 0 to 19 (Unix niceness), got {settings.job_nice}")
         if settings.stale_s <= 2 * settings.heartbeat_s:

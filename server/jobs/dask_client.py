@@ -1,7 +1,9 @@
 """The Dask client the heavy stages map their tiles over (DESIGN section 6).
 
 By default each worker starts a ``distributed.LocalCluster`` of its own: one single-threaded
-worker process per CPU core, each with an equal share of the machine's memory. With
+worker process per CPU core, each with an equal share of the machine's memory; its
+scheduler listens on loopback and so does its dashboard, which has no access control,
+unless ``OHRC_DASK_DASHBOARD`` says otherwise. With
 ``OHRC_DASK_SCHEDULER=tcp://host:port`` it connects to that scheduler instead (a cluster
 started with ``dask scheduler`` / ``dask worker``, or with dask-jobqueue on SLURM or PBS).
 ``OHRC_DASK_WORKERS=0`` disables Dask: stages then map their tiles serially.
@@ -32,7 +34,8 @@ def get_client(settings: JobSettings) -> Client | None:
     if workers == 0:
         return None
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           memory_limit="auto")
+                           memory_limit="auto", host="127.0.0.1",
+                           dashboard_address=settings.dask_dashboard)
     log.info("started a local Dask cluster of %d workers, dashboard %s", workers,
              cluster.dashboard_link)
     client = Client(cluster, set_as_default=False)

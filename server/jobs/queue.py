@@ -6,6 +6,7 @@ writer at a time, so two workers never see the same queued row), on PostgreSQL w
 same transaction first returns to the queue the running jobs whose heartbeat is older than
 the stale timeout. Every update by a worker is conditional on the job still being its own
 and running, so a worker that was presumed dead cannot overwrite its successor's state.
+On PostgreSQL every change NOTIFYs the API's event streams (``wakeup.notify_change``).
 """
 from __future__ import annotations
 
@@ -23,7 +24,7 @@ from sqlalchemy.orm import Session
 
 from server.jobs.config import JobSettings
 from server.jobs.files import folder_bytes, job_folder, set_aside
-from server.jobs.wakeup import notify
+from server.jobs.wakeup import notify, notify_change
 from server.models import JOB_STATES, Job, utc_now
 
 QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELLED = JOB_STATES
@@ -107,6 +108,7 @@ def claim(session: Session, worker_id: str, settings: JobSettings,
             job.state, job.worker_id, job.attempts = RUNNING, worker_id, job.attempts + 1
             job.started_at = job.heartbeat_at = now
             job.dask_dashboard = dashboard
+        notify_change(session)
     return job
 
 
@@ -142,6 +144,7 @@ def beat_all(session: Session, worker_id: str) -> None:
     """Write the heartbeat of every job ``worker_id`` runs."""
     session.execute(update(Job).where(Job.worker_id == worker_id, Job.state == RUNNING)
                     .values(heartbeat_at=utc_now()))
+    notify_change(session)
     session.commit()
 
 
@@ -163,6 +166,7 @@ def release(session: Session, job_id: str, worker_id: str) -> bool:
 def _update_own(session: Session, job_id: str, owner: str, **values: Any) -> bool:
     result = session.execute(update(Job).where(
         Job.id == job_id, Job.worker_id == owner, Job.state == RUNNING).values(**values))
+    notify_change(session)
     session.commit()
     return result.rowcount == 1
 
@@ -192,6 +196,7 @@ def retry(session: Session, job_id: str) -> Job:
 def _update_if(session: Session, job_id: str, states: tuple[str, ...], **values: Any) -> bool:
     result = session.execute(update(Job).where(Job.id == job_id, Job.state.in_(states))
                              .values(**values))
+    notify_change(session)
     session.commit()
     return result.rowcount == 1
 
@@ -234,6 +239,7 @@ def remove(session: Session, job_id: str, data_dir: Path,
         session.rollback()
         raise
     try:
+        notify_change(session)
         session.commit()
     except BaseException:
         session.rollback()

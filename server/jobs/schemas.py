@@ -18,7 +18,8 @@ Window = Annotated[list[StrictInt], Field(min_length=4, max_length=4,
                                          description="x, y, width, height (pixels)")]
 ProductId = Annotated[StrictStr, Field(min_length=1, max_length=255)]
 """A product id (a PDS4 file stem), as given: no number stands for it."""
-PathText = Annotated[StrictStr, Field(min_length=1, max_length=4096)]
+PathText = Annotated[StrictStr, Field(min_length=1, max_length=8192)]
+"""A path as given (``server.paths`` refuses one past 4096 bytes, saying so)."""
 DemId = Annotated[StrictStr, Field(min_length=1, max_length=MAX_DEM_ID)]
 StageRange = Annotated[StrictStr, Field(max_length=200)]
 """FIRST..LAST or one stage name (an empty or blank text is not "every stage")."""

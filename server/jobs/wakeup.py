@@ -17,6 +17,9 @@ from sqlalchemy.orm import Session
 log = logging.getLogger(__name__)
 
 CHANNEL = "ohrc_jobs"
+CHANGES_CHANNEL = "ohrc_job_changes"
+"""Notified at every change of a job's row (``notify_change``): the API's event streams
+listen (``server.jobs.broadcast``)."""
 LISTEN_TIMEOUT_S = 1.0
 RECONNECT_S = 5.0
 
@@ -27,9 +30,17 @@ def notify(session: Session) -> None:
         session.execute(text(f"NOTIFY {CHANNEL}"))
 
 
-def listen(database_url: str, wake: Callable[[], None], stop: threading.Event) -> None:
-    """Call ``wake`` at each notification until ``stop`` is set (PostgreSQL only; returns
-    at once elsewhere); after a lost connection, reconnect every RECONNECT_S."""
+def notify_change(session: Session) -> None:
+    """Tell the listening event streams that a job changed (PostgreSQL only; at commit)."""
+    if session.get_bind().dialect.name == "postgresql":
+        session.execute(text(f"NOTIFY {CHANGES_CHANNEL}"))
+
+
+def listen(database_url: str, wake: Callable[[], None], stop: threading.Event,
+           channel: str = CHANNEL) -> None:
+    """Call ``wake`` at each notification on ``channel`` until ``stop`` is set (PostgreSQL
+    only; returns at once elsewhere); after a lost connection, reconnect every
+    RECONNECT_S."""
     url = make_url(database_url)
     if url.get_backend_name() != "postgresql":
         return
@@ -39,7 +50,7 @@ def listen(database_url: str, wake: Callable[[], None], stop: threading.Event) -
     while not stop.is_set():
         try:
             with psycopg.connect(conninfo, autocommit=True) as connection:
-                connection.execute(f"LISTEN {CHANNEL}")
+                connection.execute(f"LISTEN {channel}")
                 wake()  # jobs queued while no one listened
                 while not stop.is_set():
                     for _ in connection.notifies(timeout=LISTEN_TIMEOUT_S, stop_after=1):

@@ -4,6 +4,7 @@ for a job DEM, the cameras. Parts that cannot be shown are left out with a note.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +12,7 @@ import numpy as np
 from pipeline.errors import OhrcError
 from pipeline.profile import ProfileError, lonlat_to_map
 from pipeline.raster import Grid
+from server.file_access import check_job_files
 from server.review.dems import DemRef
 from server.review.profiles import bounded_spacing, sample_profile
 from server.review.rasters import ReviewError, dem_info, grid_of, read_reduced
@@ -24,9 +26,11 @@ TEXTURES = ("hillshade", "ortho")
 
 
 def build_scene(dem: DemRef, reference: Path | None, data_dir: Path, budget: int,
-                texture: str) -> Scene:
+                texture: str, roots: Sequence[Path] | None = None) -> Scene:
     """The scene of ``dem`` within ``budget`` triangles, textured with ``texture``
-    (hillshade or ortho), with the reference surface when there is a reference."""
+    (hillshade or ortho), with the reference surface when there is a reference; a job
+    DEM's camera tracks are read from its products' files when they lie inside ``roots``
+    (``server.file_access``; None: unchecked)."""
     if texture not in TEXTURES:
         raise ReviewError(f"texture must be one of {', '.join(TEXTURES)}, got {texture!r}")
     grid = grid_of(dem.path)
@@ -44,7 +48,7 @@ def build_scene(dem: DemRef, reference: Path | None, data_dir: Path, budget: int
         add_reference(scene, dem.path, reference, heights, mesh_grid)
     add_profiles(scene, dem, reference, data_dir)
     if dem.job_dir is not None:
-        add_cameras(scene, dem)
+        add_cameras(scene, dem, roots)
     return scene
 
 
@@ -79,10 +83,13 @@ def add_profiles(scene: Scene, dem: DemRef, reference: Path | None, data_dir: Pa
         scene.profiles.append(DrapedProfile(name, drape(profile, scene.frame), profile))
 
 
-def add_cameras(scene: Scene, dem: DemRef) -> None:
-    """The job's camera tracks, or a note saying why there are none."""
+def add_cameras(scene: Scene, dem: DemRef, roots: Sequence[Path] | None = None) -> None:
+    """The job's camera tracks, or a note saying why there are none (a product file that
+    leads outside ``roots`` among the reasons)."""
     try:
         spec = json.loads((dem.job_dir / "job.json").read_text())
+        if roots is not None:
+            check_job_files(spec, roots)
         scene.cameras = camera_tracks(dem.job_dir, spec, scene.frame)
     except (OhrcError, ReviewError, OSError, KeyError, ValueError) as exc:
         scene.notes.append(f"cameras not shown: {exc}")

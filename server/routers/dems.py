@@ -22,9 +22,8 @@ from pipeline.errors import OhrcError
 from pipeline.profile import Profile, lonlat_to_map
 from server.browse import TILE_SIZE
 from server.db import SessionDep
-from server.file_access import FileRefused, check_job_files, real_file
+from server.file_access import FileRefused, real_file
 from server.http_cache import cached
-from server.models import Job
 from server.review import saved
 from server.review.dems import (DemNotFound, DemRef, list_dems, resolve_dem, resolve_reference,
                                 validation_figures)
@@ -257,9 +256,8 @@ def view3d(dem: DemDep, body: View3dIn, request: Request, session: SessionDep,
     uses access tokens (``server.review.view3d``)."""
     with answers():
         ref, _ = reference_path(dem, body.reference, session, settings, pipeline)
-        if dem.job_id is not None:  # its cameras are read from the job's products
-            check_job_files(session.get(Job, dem.job_id).spec, settings.allowed_roots)
-        scene = build_scene(dem, ref, settings.data_dir, body.triangle_budget, body.texture)
+        scene = build_scene(dem, ref, settings.data_dir, body.triangle_budget, body.texture,
+                            settings.allowed_roots)
     viewer = get_viewer(request)
     shown = viewer.show(scene, body.exaggeration)
     return View3dOut(url=viewer.url(request.url.hostname), vertices=shown.vertices,

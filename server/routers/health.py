@@ -1,20 +1,22 @@
-"""Liveness check: the application answers and its database is readable."""
+"""Liveness check: the application answers; the catalog's size and reachability, read
+without the request pool (``server.monitor``)."""
 from __future__ import annotations
 
 from importlib.metadata import version
 
-from fastapi import APIRouter
-from sqlalchemy import func, select
+from fastapi import APIRouter, Request
 
-from server.db import SessionDep
-from server.models import Product
 from server.schemas import HealthOut
 
 router = APIRouter(prefix="/api/health", tags=["health"])
+VERSION = version("ohrc-dem-studio")
 
 
 @router.get("", response_model=HealthOut)
-def health(session: SessionDep) -> HealthOut:
-    """"ok", the application version and the number of catalogued products."""
-    products = session.scalar(select(func.count()).select_from(Product)) or 0
-    return HealthOut(status="ok", version=version("ohrc-dem-studio"), products=products)
+async def health(request: Request) -> HealthOut:
+    """"ok", the application version, the number of catalogued products (read at most every
+    2 s, on a connection of its own) and whether the database answered ("ok"), answered
+    late ("slow": the last count is given) or failed ("unavailable"). Served from the
+    event loop: no request thread, no connection of the request pool."""
+    products, database = await request.app.state.health.check()
+    return HealthOut(status="ok", version=VERSION, products=products, database=database)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, HTTPException
+from fastapi import APIRouter, Depends, HTTPException, Request
 
 from pipeline.errors import OhrcError
 from server.browse import browse_folder
@@ -20,6 +20,7 @@ router = APIRouter(prefix="/api/ingest", tags=["ingest"])
 @router.post("", response_model=IngestReportOut)
 def ingest(
     body: IngestRequest,
+    request: Request,
     session: SessionDep,
     settings: Annotated[Settings, Depends(get_settings)],
 ) -> IngestReportOut:
@@ -28,7 +29,8 @@ def ingest(
     ISD from OHRC_KERNELS or their ``.oat`` files; 400 when a path is missing or outside the
     archive roots and the data directory (the same answer for both), 503 when OHRC_KERNELS
     holds no kernel. Bad files are reported, not raised. At most 64 paths, and 20 000
-    labels and DTMs read per request (a "skipped" line says where it stopped)."""
+    labels and DTMs read per request (a "skipped" line says where it stopped); one ingest
+    at a time (503 with Retry-After while another runs)."""
     try:
         cameras = CameraBuilder.open(settings.data_dir, settings.kernels, settings.allowed_roots)
     except OhrcError as exc:
@@ -39,4 +41,6 @@ def ingest(
                               unpack_root=settings.unpack_root, max_files=MAX_INGEST_FILES)
     except IngestPathError as exc:
         raise HTTPException(400, str(exc)) from exc
+    finally:
+        request.app.state.health.stale()
     return IngestReportOut.model_validate(report)

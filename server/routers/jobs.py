@@ -17,9 +17,10 @@ from server.db import SessionDep
 from server.file_access import check_job_files
 from server.jobs import queue
 from server.jobs.detail import job_detail
+from server.jobs.broadcast import GONE, TIMEOUT
 from server.jobs.events import job_events
-from server.jobs.files import (ArtifactError, DiskSpaceError, check_free_space, job_folder,
-                               list_artifacts, resolve_artifact)
+from server.jobs.files import (JOB_ID, ArtifactError, DiskSpaceError, check_free_space,
+                               job_folder, list_artifacts, resolve_artifact)
 from server.jobs.runner import JobPipeline, default_pipeline, pipeline_of
 from server.jobs.schemas import ArtifactOut, JobDetail, JobOut, JobPage, JobRequest, JobState
 from server.jobs.submit import JobRequestError, PreparedJob, prepare
@@ -30,6 +31,8 @@ from server.settings import Settings, get_settings
 router = APIRouter(prefix="/api/jobs", tags=["jobs"])
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 NO_DISK = {507: {"model": ErrorOut, "description": "too little free disk for the job"}}
+FIRST_READ_S = 10.0
+"""Longest an event stream waits for its job's first read before answering 503."""
 
 
 def get_pipeline(request: Request) -> JobPipeline:
@@ -150,18 +153,29 @@ def get_job(job_id: str, session: SessionDep, settings: SettingsDep,
     return job_detail(job, _folder(settings, job_id), pipeline_of(job.spec, pipeline))
 
 
-@router.get("/{job_id}/events")
-def job_event_stream(job_id: str, request: Request, session: SessionDep) -> Response:
-    """Live progress as server-sent events, until the job finishes."""
-    _job(session, job_id)
-    sessions = request.app.state.sessionmaker
+STREAM_REFUSED = {
+    429: {"model": ErrorOut, "description": "this client has the most event streams it may "
+                                            "hold open (Retry-After)"},
+    503: {"model": ErrorOut, "description": "the server has the most event streams it serves "
+                                            "open, or cannot read the job now (Retry-After)"}}
 
-    def load() -> dict | None:
-        with sessions() as events_session:
-            job = events_session.get(Job, job_id)
-            return None if job is None else JobOut.model_validate(job).model_dump(mode="json")
 
-    return StreamingResponse(job_events(request, load), media_type="text/event-stream",
+@router.get("/{job_id}/events", responses=STREAM_REFUSED)
+async def job_event_stream(job_id: str, request: Request) -> Response:
+    """Live progress as server-sent events, until the job finishes. The stream holds no
+    database connection: the process's one reader of job changes wakes it
+    (``server.jobs.broadcast``). 429 or 503 with Retry-After beyond the stream limits."""
+    if not JOB_ID.match(job_id):
+        raise HTTPException(404, f"no job {job_id[:80]!r}: list jobs with GET /api/jobs")
+    watch = request.app.state.job_changes.watch(job_id)
+    first = await watch.next(FIRST_READ_S)
+    if first is TIMEOUT or first is GONE:
+        watch.close()
+        if first is TIMEOUT:
+            raise HTTPException(503, "the job cannot be read now: retry in 2 s",
+                                headers={"Retry-After": "2"})
+        raise HTTPException(404, f"no job {job_id!r}: list jobs with GET /api/jobs")
+    return StreamingResponse(job_events(request, watch, first), media_type="text/event-stream",
                              headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
 
 

@@ -79,7 +79,9 @@ def test_missing_path_is_a_one_line_failure(tmp_path: Path):
     result = ohrc("ingest", str(tmp_path / "absent"), "--data-dir", str(tmp_path / "data"))
     assert result.returncode == 2
     assert result.stdout == ""
-    assert result.stderr.strip() == f"ohrc ingest: {tmp_path / 'absent'}: no such file or folder"
+    message = result.stderr.strip()
+    assert message.startswith(f"ohrc ingest: {tmp_path / 'absent'}: no such file or folder")
+    assert "\n" not in message
 
 
 def test_synth_tiny_archive_is_ingested_whole(tmp_path: Path):

@@ -187,7 +187,7 @@ def test_a_422_answer_is_small_and_never_echoes_the_input(fuzzed_app: FastAPI):
                 ("POST", "/api/dems/dtm:1/profile", {"line": [[marker, 0]] * 5000}),
                 ("PUT", "/api/pairs/criteria", {"b_over_h_min": marker[:60000]})):
             answer = client.request(method, path, json=body, headers=headers)
-            assert answer.status_code in (413, 422), (path, answer.status_code)
+            assert answer.status_code in (400, 413, 422), (path, answer.status_code)
             assert len(answer.content) < 8000, (path, len(answer.content))
             assert "ECHO-ECHO" not in answer.text
             if answer.status_code == 422:

@@ -8,6 +8,7 @@ import io
 import json
 import socket
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -131,6 +132,10 @@ def test_cameras_of_a_job_over_the_tiny_archive(viewer_client: TestClient, sessi
     spec = {"left": str(labels[0]), "right": str(labels[1]), "left_window": [0, 0, 256, 320],
             "right_window": [0, 0, 256, 320]}
     spec_path.write_text(json.dumps(spec))
+    answer = viewer_client.post(f"/api/dems/{job.dem_id}/view3d", json={})
+    assert answer.status_code == 200 and answer.json()["cameras"] == 0  # outside the roots
+    assert any("leads outside the archive roots" in note for note in answer.json()["notes"])
+    viewer_client.app.state.settings = replace(settings, archive_roots=(archive, tiny_archive))
     answer = viewer_client.post(f"/api/dems/{job.dem_id}/view3d", json={})
     assert answer.status_code == 200, answer.text
     assert answer.json()["cameras"] == 2

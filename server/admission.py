@@ -1,0 +1,261 @@
+"""Admission control: what the API serves at once, and the threads and connections behind it.
+
+- Request threads: the synchronous routes run in a pool of ``api_threads`` threads
+  (``OHRC_API_THREADS``, default 32); each holds at most one database connection, and only
+  while its route runs (``server.db.SessionDep`` closes the session before the answer is
+  sent, so a long download holds none). The request pool has ``api_threads + 4``
+  connections (``OHRC_DB_POOL_SIZE``) and a request that waits ``db_pool_timeout_s``
+  (``OHRC_DB_POOL_TIMEOUT_S``, 10 s) for one is answered 503 with ``Retry-After``.
+- Rendering: image and DEM tiles (and a product's pyramid, built at its first tile) run at
+  most ``tile_concurrency`` at once (``OHRC_TILE_CONCURRENCY``, default the number of
+  cores), with ``tile_queue`` more waiting up to ``WAIT_S``; the rest are answered 503 with
+  ``Retry-After`` at once, without a thread. The other heavy routes (propose-window, the
+  overlap, profiles, legends, the 3D view, a pair rebuild) share a second limit of the
+  same size; ingest runs one request at a time.
+- Event streams (``GET /api/jobs/{id}/events``): at most ``max_streams_per_client`` per
+  client address (``OHRC_MAX_STREAMS_PER_CLIENT``, 32: answered 429) and ``max_streams`` in
+  all (``OHRC_MAX_STREAMS``, 256: answered 503), with ``Retry-After``. A stream holds no
+  thread and no connection (``server.jobs.broadcast``).
+- ``GET /api/health`` reads nothing from the request pool (``server.monitor``).
+"""
+from __future__ import annotations
+
+import os
+import re
+from collections import Counter
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import anyio
+from fastapi import FastAPI, Request
+from fastapi.responses import JSONResponse
+from sqlalchemy.exc import TimeoutError as PoolTimeoutError
+from starlette.types import ASGIApp, Receive, Scope, Send
+
+from server.throttle import client_address
+
+WAIT_S = 5.0
+"""Longest a request waits for a rendering slot."""
+STREAM_RETRY_S = 10
+BUSY_RETRY_S = 1
+
+
+class AdmissionError(ValueError):
+    """An admission setting holds a value the application cannot use."""
+
+
+def _cores() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
+        os.cpu_count() or 2)
+
+
+@dataclass(frozen=True)
+class ServiceLimits:
+    """How much the API serves at once (see the module doc)."""
+
+    api_threads: int = 32
+    db_pool_size: int | None = None
+    db_pool_timeout_s: float = 10.0
+    tile_concurrency: int = field(default_factory=_cores)
+    tile_queue: int = 64
+    max_streams: int = 256
+    max_streams_per_client: int = 32
+
+    @classmethod
+    def from_env(cls, env: Mapping[str, str]) -> ServiceLimits:
+        """The limits of ``OHRC_API_THREADS``, ``OHRC_DB_POOL_SIZE``,
+        ``OHRC_DB_POOL_TIMEOUT_S``, ``OHRC_TILE_CONCURRENCY``, ``OHRC_TILE_QUEUE``,
+        ``OHRC_MAX_STREAMS`` and ``OHRC_MAX_STREAMS_PER_CLIENT``."""
+        default = cls()
+
+        def whole(name: str, value: int | None, low: int = 1) -> int | None:
+            text = env.get(name, "").strip()
+            if not text:
+                return value
+            if not text.isdigit() or int(text) < low:
+                raise AdmissionError(f"{name} must be a whole number of at least {low}, "
+                                     f"got {text!r}")
+            return int(text)
+
+        timeout = env.get("OHRC_DB_POOL_TIMEOUT_S", "").strip()
+        try:
+            timeout_s = float(timeout) if timeout else default.db_pool_timeout_s
+        except ValueError:
+            timeout_s = -1.0
+        if not 0 < timeout_s < 3600:
+            raise AdmissionError(f"OHRC_DB_POOL_TIMEOUT_S must be seconds (0 to 3600), got "
+                                 f"{timeout!r}")
+        return cls(
+            api_threads=whole("OHRC_API_THREADS", default.api_threads),
+            db_pool_size=whole("OHRC_DB_POOL_SIZE", None),
+            db_pool_timeout_s=timeout_s,
+            tile_concurrency=whole("OHRC_TILE_CONCURRENCY", default.tile_concurrency),
+            tile_queue=whole("OHRC_TILE_QUEUE", default.tile_queue, 0),
+            max_streams=whole("OHRC_MAX_STREAMS", default.max_streams),
+            max_streams_per_client=whole("OHRC_MAX_STREAMS_PER_CLIENT",
+                                         default.max_streams_per_client))
+
+    @property
+    def pool_size(self) -> int:
+        """Connections of the request pool: one per request thread, and a few spare."""
+        return self.db_pool_size or self.api_threads + 4
+
+
+class Slots:
+    """At most ``size`` holders at once and ``queue`` more waiting up to ``wait_s``
+    seconds (the event loop's own: no lock)."""
+
+    def __init__(self, name: str, size: int, queue: int, wait_s: float = WAIT_S) -> None:
+        self.name, self.size, self.queue, self.wait_s = name, size, queue, wait_s
+        self.busy = self.waiting = self.refused = 0
+        self._free: anyio.Semaphore | None = None
+
+    async def enter(self) -> bool:
+        """Take a slot, waiting if allowed; False when none came."""
+        if self._free is None:
+            self._free = anyio.Semaphore(self.size)
+        if self._free.value > 0:
+            self._free.acquire_nowait()
+            self.busy += 1
+            return True
+        if self.waiting >= self.queue or self.wait_s <= 0:
+            self.refused += 1
+            return False
+        self.waiting += 1
+        try:
+            with anyio.move_on_after(self.wait_s):
+                await self._free.acquire()
+                self.busy += 1
+                return True
+        finally:
+            self.waiting -= 1
+        self.refused += 1
+        return False
+
+    def leave(self) -> None:
+        assert self._free is not None
+        self.busy -= 1
+        self._free.release()
+
+
+class Streams:
+    """Open event streams, per client address and in all."""
+
+    def __init__(self, per_client: int, total: int) -> None:
+        self.per_client, self.total = per_client, total
+        self.open: Counter[str] = Counter()
+
+    def enter(self, address: str) -> int | None:
+        """Count a new stream; None when allowed, else the status refusing it (429: this
+        client has too many, 503: the server has)."""
+        if self.open[address] >= self.per_client:
+            return 429
+        if sum(self.open.values()) >= self.total:
+            return 503
+        self.open[address] += 1
+        return None
+
+    def leave(self, address: str) -> None:
+        self.open[address] -= 1
+        if self.open[address] <= 0:
+            del self.open[address]
+
+
+_TILES = re.compile(r"/api/(products/[^/]+/tiles(/\d+/\d+/\d+\.png)?|"
+                    r"dems/[^/]+/tiles/[^/]+/[^/]+/[^/]+\.png)/?")
+_HEAVY = re.compile(r"/api/(pairs/[^/]+/(propose-window|overlap)|pairs/rebuild|"
+                    r"dems/[^/]+/(profile|legend|view3d))/?")
+_INGEST = re.compile(r"/api/ingest/?")
+_EVENTS = re.compile(r"/api/jobs/[^/]+/events/?")
+
+
+class Admission:
+    """ASGI middleware: the rendering slots and the stream caps of the module doc."""
+
+    def __init__(self, app: ASGIApp, limits: ServiceLimits) -> None:
+        self.app = app
+        self.tiles = Slots("tile", limits.tile_concurrency, limits.tile_queue)
+        self.heavy = Slots("computation", limits.tile_concurrency, limits.tile_queue)
+        self.ingest = Slots("ingest", 1, 0, 0.0)
+        self.streams = Streams(limits.max_streams_per_client, limits.max_streams)
+
+    def _slots(self, method: str, path: str) -> Slots | None:
+        if method == "GET" and _TILES.fullmatch(path):
+            return self.tiles
+        if _HEAVY.fullmatch(path) and method in ("GET", "POST"):
+            return self.heavy
+        if method == "POST" and _INGEST.fullmatch(path):
+            return self.ingest
+        return None
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        method, path = scope["method"], scope["path"]
+        if method == "GET" and _EVENTS.fullmatch(path):
+            await self._stream(scope, receive, send)
+            return
+        slots = self._slots(method, path)
+        if slots is None:
+            await self.app(scope, receive, send)
+            return
+        if not await slots.enter():
+            await busy(f"the server is busy: every {slots.name} slot is taken; retry in "
+                       f"{BUSY_RETRY_S} s", BUSY_RETRY_S)(scope, receive, send)
+            return
+        try:
+            await self.app(scope, receive, send)
+        finally:
+            slots.leave()
+
+    async def _stream(self, scope: Scope, receive: Receive, send: Send) -> None:
+        address = client_address(scope)
+        refused = self.streams.enter(address)
+        if refused is not None:
+            detail = (f"this client has {self.streams.per_client} event streams open, the "
+                      "most it may" if refused == 429 else
+                      f"the server has {self.streams.total} event streams open, the most it "
+                      "serves")
+            await busy(f"{detail}: close one, or poll GET /api/jobs/{{id}}; retry in "
+                       f"{STREAM_RETRY_S} s", STREAM_RETRY_S, refused)(scope, receive, send)
+            return
+        try:
+            await self.app(scope, receive, send)
+        finally:
+            self.streams.leave(address)
+
+
+def busy(detail: str, retry_s: int, status: int = 503) -> JSONResponse:
+    """A 503 (or 429) answer saying when to retry."""
+    return JSONResponse({"detail": detail}, status_code=status,
+                        headers={"Retry-After": str(retry_s)})
+
+
+async def _pool_timeout(_request: Request, exc: Exception) -> JSONResponse:
+    return busy("the server is busy: no database connection came free in time; retry in "
+                f"{BUSY_RETRY_S} s", BUSY_RETRY_S)
+
+
+def install_admission(app: FastAPI, limits: ServiceLimits) -> None:
+    """Add the admission middleware and the 503 answer to a request that waited too long
+    for a database connection."""
+    app.add_exception_handler(PoolTimeoutError, _pool_timeout)
+    app.add_middleware(Admission, limits=limits)
+
+
+UVICORN_OPTIONS = {
+    "timeout_keep_alive": 5,  # an idle keep-alive connection is closed after 5 s
+    "timeout_graceful_shutdown": 5,  # open streams and slow clients are cut 5 s after SIGTERM
+    "limit_concurrency": 1024,  # connections and tasks at once; beyond, 503
+    "h11_max_incomplete_event_size": 16 * 1024,  # h11's buffer for a head in pieces
+}
+"""How ``ohrc serve`` runs uvicorn (its HTTP parser: httptools when installed, else h11).
+Heads past 16 kB are refused by ``server.limits`` whichever parser read them. A client
+that sends its headers slowly is not timed out by uvicorn (a reverse proxy's
+``client_header_timeout`` does that)."""
+
+
+def set_request_threads(limits: ServiceLimits) -> None:
+    """Size the thread pool of the synchronous routes (call in the running event loop)."""
+    anyio.to_thread.current_default_thread_limiter().total_tokens = limits.api_threads
