@@ -45,7 +45,8 @@ from starlette.types import ASGIApp, Receive, Scope, Send
 
 from server.core.access import AccessConfigError, access_tokens
 from server.api.sessions import SESSION_DAYS, Sessions, Verdict
-from server.api.throttle import Throttle, client_address, retry_after
+from server.api.throttle import Throttle, retry_after
+from server.core.admission import client_address
 
 log = logging.getLogger(__name__)
 

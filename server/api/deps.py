@@ -32,8 +32,10 @@ def get_session(request: Request) -> Iterator[Session]:
         yield session
 
 
-SessionDep = Annotated[Session, Depends(get_session)]
-"""Route parameter annotation for the request's database session."""
+SessionDep = Annotated[Session, Depends(get_session, scope="function")]
+"""Route parameter annotation for the request's database session: closed (its connection
+back in the pool) as soon as the route function has returned and its answer is encoded,
+before the answer is sent, so a download or a stream holds no connection."""
 
 
 def get_settings(request: Request) -> Settings:

@@ -103,7 +103,3 @@ def retry_after(seconds: float) -> str:
     return str(max(1, math.ceil(seconds)))
 
 
-def client_address(scope) -> str:  # noqa: ANN001 (an ASGI scope)
-    """The client's address of an ASGI connection (``unknown`` when the server has none)."""
-    client = scope.get("client")
-    return str(client[0]) if client else "unknown"

@@ -227,5 +227,7 @@ def serve(settings: Settings, worker: bool = True) -> None:
 
     from server.api.app import create_app  # the routers import the whole pipeline
 
+    from server.core.admission import UVICORN_OPTIONS
+
     uvicorn.run(create_app(settings, worker=worker, reload_tokens=True), host=settings.host,
-                port=settings.port)
+                port=settings.port, **UVICORN_OPTIONS)

@@ -1,7 +1,9 @@
 """Database engine, sessions and migrations.
 
 SQLite connections run in WAL mode (readers do not block the writer), wait up to
-``BUSY_TIMEOUT_MS`` for a lock instead of failing, and enforce foreign keys.
+``BUSY_TIMEOUT_MS`` for a lock instead of failing, and enforce foreign keys. The
+application's pool is sized for its request threads (``server.core.admission``); a request
+holds its connection only while its route runs (``SessionDep``).
 """
 from __future__ import annotations
 
@@ -9,7 +11,7 @@ from pathlib import Path
 
 from alembic import command
 from alembic.config import Config
-from sqlalchemy import Engine, create_engine, event
+from sqlalchemy import Engine, create_engine, event, make_url
 from sqlalchemy.orm import Session, sessionmaker
 
 ALEMBIC_DIR = Path(__file__).resolve().parents[2] / "alembic"
@@ -18,9 +20,16 @@ ALEMBIC_DIR = Path(__file__).resolve().parents[2] / "alembic"
 BUSY_TIMEOUT_MS = 10_000
 
 
-def make_engine(url: str) -> Engine:
-    """An engine for ``url``; SQLite connections get the WAL, busy-timeout and FK pragmas."""
-    engine = create_engine(url)
+def make_engine(url: str, *, pool_size: int | None = None,
+                pool_timeout_s: float | None = None) -> Engine:
+    """An engine for ``url``; SQLite connections get the WAL, busy-timeout and FK pragmas.
+    With ``pool_size``, the pool holds that many connections and no more, and a checkout
+    waits at most ``pool_timeout_s`` (then sqlalchemy.exc.TimeoutError)."""
+    options: dict = {}
+    if pool_size is not None and make_url(url).database not in (None, "", ":memory:"):
+        options = {"pool_size": pool_size, "max_overflow": 0,
+                   "pool_timeout": pool_timeout_s if pool_timeout_s is not None else 30.0}
+    engine = create_engine(url, pool_pre_ping=url.startswith("postgresql"), **options)
     if engine.dialect.name == "sqlite":
         event.listen(engine, "connect", _sqlite_pragmas)
     return engine

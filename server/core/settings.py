@@ -32,6 +32,11 @@
     each worker starts a local cluster.
   - ``OHRC_DASK_WORKERS``: Dask worker processes of that local cluster (default: one per
     CPU core; 0 runs tiles serially in the job's process, without Dask).
+  - ``OHRC_DASK_DASHBOARD``: where the local cluster's dashboard listens (``host:port``;
+    default ``127.0.0.1:8787``, loopback only: the dashboard has no access control; a port
+    taken makes Dask pick another).
+- How much the API serves at once (request threads, database pool, rendering slots, event
+  streams): ``server.core.admission``.
 """
 from __future__ import annotations
 
@@ -43,6 +48,7 @@ from pathlib import Path
 
 from server.core.access import AccessConfigError, access_tokens, cors_origins
 
+from server.core.admission import AdmissionError, ServiceLimits
 
 SESSION_DAYS = 7.0
 """Default lifetime of a browser's sign-in (``OHRC_SESSION_DAYS``, days)."""
@@ -65,6 +71,7 @@ class JobSettings:
     job_nice: int = 10
     dask_scheduler: str | None = None
     dask_workers: int | None = None
+    dask_dashboard: str = "127.0.0.1:8787"
 
     @classmethod
     def from_env(cls, env: Mapping[str, str]) -> JobSettings:
@@ -80,7 +87,11 @@ class JobSettings:
             dask_scheduler=env.get("OHRC_DASK_SCHEDULER") or None,
             dask_workers=(None if not env.get("OHRC_DASK_WORKERS") else
                           int(_number(env, "OHRC_DASK_WORKERS", 0, whole=True, zero=True))),
+            dask_dashboard=env.get("OHRC_DASK_DASHBOARD") or cls.dask_dashboard,
         )
+        if ":" not in settings.dask_dashboard:
+            raise _error(f"OHRC_DASK_DASHBOARD must be host:port, got "
+                         f"{settings.dask_dashboard!r}")
         if settings.job_nice > 19:
             raise _error(f"OHRC_JOB_NICE must be 0 to 19 (Unix niceness), got {settings.job_nice}")
         if settings.stale_s <= 2 * settings.heartbeat_s:
@@ -136,6 +147,7 @@ class Settings:
     min_free_bytes: int = 1_000_000_000
     kernels: Path | None = None
     session_max_age_s: float = SESSION_DAYS * 86400
+    service: ServiceLimits = field(default_factory=ServiceLimits)
 
     @classmethod
     def from_env(
@@ -158,6 +170,10 @@ class Settings:
             tokens, origins = access_tokens(env), cors_origins(env)
         except AccessConfigError as exc:
             raise SettingsError(str(exc)) from None
+        try:
+            service = ServiceLimits.from_env(env)
+        except AdmissionError as exc:
+            raise SettingsError(str(exc)) from None
         return cls(
             data_dir=resolved_dir,
             database_url=env.get("DATABASE_URL") or sqlite_url(resolved_dir / "catalog.sqlite"),
@@ -172,6 +188,7 @@ class Settings:
             min_free_bytes=int(reserve),
             kernels=Path(env["OHRC_KERNELS"]).resolve() if env.get("OHRC_KERNELS") else None,
             session_max_age_s=_positive(env, "OHRC_SESSION_DAYS", SESSION_DAYS) * 86400,
+            service=service,
         )
 
     @property

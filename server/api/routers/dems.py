@@ -26,9 +26,8 @@ from server.api.schemas import (DemDetailOut, DemOut, DemTilesOut, LegendOut, Pr
                                 SavedProfileIn, SavedProfileOut, View3dIn, View3dOut)
 from server.catalog.browse import TILE_SIZE
 from server.catalog.tiling import TileRangeError
-from server.core.models import Job
+from server.core.file_access import FileRefused, real_file
 from server.core.settings import Settings
-from server.core.file_access import FileRefused, check_job_files, real_file
 from server.review import saved
 from server.review.dems import (DemNotFound, DemRef, list_dems, resolve_dem, resolve_reference,
                                 validation_figures)
@@ -255,9 +254,8 @@ def view3d(dem: DemDep, body: View3dIn, request: Request, session: SessionDep,
     uses access tokens (``server.review.view3d``)."""
     with answers():
         ref, _ = reference_path(dem, body.reference, session, settings, pipeline)
-        if dem.job_id is not None:  # its cameras are read from the job's products
-            check_job_files(session.get(Job, dem.job_id).spec, settings.allowed_roots)
-        scene = build_scene(dem, ref, settings.data_dir, body.triangle_budget, body.texture)
+        scene = build_scene(dem, ref, settings.data_dir, body.triangle_budget, body.texture,
+                            settings.allowed_roots)
     viewer = get_viewer(request)
     shown = viewer.show(scene, body.exaggeration)
     return View3dOut(url=viewer.url(request.url.hostname), vertices=shown.vertices,

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 
-from fastapi import APIRouter, HTTPException
+from fastapi import APIRouter, HTTPException, Request
 
 from pipeline.errors import OhrcError
 from server.api.deps import SessionDep, SettingsDep
@@ -18,6 +18,7 @@ router = APIRouter(prefix="/ingest", tags=["ingest"])
 @router.post("", response_model=IngestReportOut)
 def ingest(
     body: IngestRequest,
+    request: Request,
     session: SessionDep,
     settings: SettingsDep,
 ) -> IngestReportOut:
@@ -26,7 +27,8 @@ def ingest(
     ISD from OHRC_KERNELS or their ``.oat`` files; 400 when a path is missing or outside the
     archive roots and the data directory (the same answer for both), 503 when OHRC_KERNELS
     holds no kernel. Bad files are reported, not raised. At most 64 paths, and 20 000
-    labels and DTMs read per request (a "skipped" line says where it stopped)."""
+    labels and DTMs read per request (a "skipped" line says where it stopped); one ingest
+    at a time (503 with Retry-After while another runs)."""
     try:
         cameras = CameraBuilder.open(settings.data_dir, settings.kernels, settings.allowed_roots)
     except OhrcError as exc:
@@ -37,4 +39,6 @@ def ingest(
                               unpack_root=settings.unpack_root, max_files=MAX_INGEST_FILES)
     except IngestPathError as exc:
         raise HTTPException(400, str(exc)) from exc
+    finally:
+        request.app.state.health.stale()
     return IngestReportOut.model_validate(report)
