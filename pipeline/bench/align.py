@@ -21,8 +21,14 @@ from scipy.ndimage import gaussian_filter
 from scipy.spatial.transform import Rotation
 
 from pipeline.coreg.coarse_search import CoarseShift
-from pipeline.coreg.steps import (AlignmentRejected, Elevation, grid_points, transform_elevation,
-                                  transform_points, translation)
+from pipeline.coreg.steps import (
+    AlignmentRejected,
+    Elevation,
+    grid_points,
+    transform_elevation,
+    transform_points,
+    translation,
+)
 from pipeline.geometry.profile import bilinear
 from pipeline.stages.align import default_pipeline, reference_around
 from pipeline.synthetic.reference import write_nac_dtm

@@ -24,8 +24,14 @@ from pipeline.matching.ncc import match
 from pipeline.pipelines.stereo import run_pipeline
 from pipeline.stage import StageContext, read_done
 from pipeline.stages.chips import crop_windows, read_chip, write_chip
-from pipeline.stages.stereo import (MIN_NCC, NCC_RADIUS, match_tiles, opencv_disparity,
-                                    right_for_levels, sgbm_disparity)
+from pipeline.stages.stereo import (
+    MIN_NCC,
+    NCC_RADIUS,
+    match_tiles,
+    opencv_disparity,
+    right_for_levels,
+    sgbm_disparity,
+)
 from pipeline.synthetic.archive import Scenario, build_archive
 from pipeline.synthetic.evaluate import dem_errors
 from pipeline.synthetic.scenario import ImageSpec, PeriodSpec, SiteSpec

@@ -26,7 +26,12 @@ from spiceypy.utils.exceptions import SpiceyError
 from pipeline.camera.isd import KM, Isd, RotationTable, StateTable, parse_isd
 from pipeline.camera.isd_writer import isd_to_json
 from pipeline.camera.spice_kernels import (
-    ORBITER_FRAME, SPACECRAFT, KernelSet, loaded, spice_message)
+    ORBITER_FRAME,
+    SPACECRAFT,
+    KernelSet,
+    loaded,
+    spice_message,
+)
 from pipeline.errors import CameraError
 from pipeline.formats import pvl
 from pipeline.formats.label import ProductLabel

@@ -22,7 +22,12 @@ from scipy.interpolate import CubicHermiteSpline
 from pipeline.camera import quaternion as quat
 from pipeline.camera.isd import KM, RotationTable, StateTable, parse_isd
 from pipeline.camera.isd_build import (
-    ImageTiming, assemble_isd, body_rotation, table_times, timing_from_label)
+    ImageTiming,
+    assemble_isd,
+    body_rotation,
+    table_times,
+    timing_from_label,
+)
 from pipeline.camera.linescan import LinescanCamera
 from pipeline.camera.oat_format import OatRecords, check_coverage, read_oat
 from pipeline.camera.spice_kernels import loaded

@@ -20,8 +20,14 @@ import rasterio
 from rasterio.warp import Resampling
 from scipy import fft, ndimage
 
-from pipeline.coreg.steps import (AlignmentRejected, Coreg, Elevation, common_grid, lattice_grid,
-                                  translation)
+from pipeline.coreg.steps import (
+    AlignmentRejected,
+    Coreg,
+    Elevation,
+    common_grid,
+    lattice_grid,
+    translation,
+)
 from pipeline.formats.raster import Grid, hillshade
 from pipeline.geometry.stats import nmad
 

@@ -35,8 +35,12 @@ from lxml import etree
 from pipeline.errors import ImageError
 from pipeline.fileio import atomic_output
 from pipeline.formats.label import Corner, ProductLabel
-from pipeline.formats.pds4 import (CORNER_NAMES, MS_AS_MICROSECONDS_ABOVE, PDS4_NAMESPACES,
-                                   UNIT_FACTORS)
+from pipeline.formats.pds4 import (
+    CORNER_NAMES,
+    MS_AS_MICROSECONDS_ABOVE,
+    PDS4_NAMESPACES,
+    UNIT_FACTORS,
+)
 
 PDS = PDS4_NAMESPACES["pds"]
 ISDA = PDS4_NAMESPACES["isda"]

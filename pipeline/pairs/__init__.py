@@ -14,8 +14,7 @@ import numpy as np
 
 from pipeline.pairs.footprints import corner_vectors, neighbour_pairs
 from pipeline.pairs.geometry import PairFigures, PairTable, common_footprint, pair_table
-from pipeline.pairs.scoring import (PairCriteria, PairScore, ScoreTerm, explain,
-                                    score_columns)
+from pipeline.pairs.scoring import PairCriteria, PairScore, ScoreTerm, explain, score_columns
 from pipeline.pairs.view import View
 
 __all__ = ["PairCriteria", "PairFigures", "PairScore", "PairTable", "ScoreTerm", "View",

@@ -16,8 +16,7 @@ from scipy.spatial import cKDTree
 
 from pipeline.constants import MOON_RADIUS_M
 from pipeline.geometry.geodesy import lonlat_to_xyz, xyz_to_lonlat
-from pipeline.pairs.clipping import (area_and_centroid, clip, contains, convex_quads,
-                                     separated)
+from pipeline.pairs.clipping import area_and_centroid, clip, contains, convex_quads, separated
 
 _POLE_TOLERANCE = 1e-12
 

@@ -31,7 +31,7 @@ from rasterio.transform import array_bounds
 from pipeline.errors import OhrcError
 from pipeline.fileio import atomic_output
 from pipeline.formats.product import open_side
-from pipeline.formats.raster import read_dem, resample_onto, hillshade
+from pipeline.formats.raster import hillshade, read_dem, resample_onto
 from pipeline.pairs import View, find_pairs
 from pipeline.pipelines.stereo import STAGES
 from pipeline.stage import read_done

@@ -18,8 +18,19 @@ from pipeline.fileio import existing_file
 from pipeline.formats.product import Window
 from pipeline.parameters import Parameter, ParameterError, resolve
 from pipeline.stage import Progress, Stage, declared, run_stages, stage_range
-from pipeline.stages import (align, bundle, crop, fill, grid, match, mosaic, offset, stereo,
-                             triangulate, validate)
+from pipeline.stages import (
+    align,
+    bundle,
+    crop,
+    fill,
+    grid,
+    match,
+    mosaic,
+    offset,
+    stereo,
+    triangulate,
+    validate,
+)
 
 CAMERAS = ("left_camera", "right_camera")
 """Spec entries naming ISDs that are not beside the labels

@@ -32,8 +32,16 @@ from rasterio.windows import from_bounds
 
 from pipeline.camera.surface import MOON_LONLAT
 from pipeline.coreg.coarse_search import SEARCH_M, CoarseShift
-from pipeline.coreg.steps import (ICP, AlignmentRejected, CoregPipeline, Elevation, VerticalShift,
-                                  lattice_grid, rotation_deg, transform_points)
+from pipeline.coreg.steps import (
+    ICP,
+    AlignmentRejected,
+    CoregPipeline,
+    Elevation,
+    VerticalShift,
+    lattice_grid,
+    rotation_deg,
+    transform_points,
+)
 from pipeline.errors import OhrcError
 from pipeline.fileio import write_json
 from pipeline.formats.dtm import read_dtm_info

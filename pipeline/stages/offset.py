@@ -19,8 +19,12 @@ import numpy as np
 
 from pipeline.errors import OhrcError
 from pipeline.formats.raster import Grid, read_dem, resample_onto, slope_deg, write_dem
-from pipeline.geometry.profile import (ProfileError, compare_along, relief_transects,
-                                       transect_vertices)
+from pipeline.geometry.profile import (
+    ProfileError,
+    compare_along,
+    relief_transects,
+    transect_vertices,
+)
 from pipeline.geometry.stats import nmad
 from pipeline.parameters import Parameter
 from pipeline.stage import StageContext

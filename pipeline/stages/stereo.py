@@ -22,8 +22,11 @@ import numpy as np
 from pipeline.errors import OhrcError
 from pipeline.geometry.rectify import Rectification, apply, rectify, warp
 from pipeline.matching.ncc import match
-from pipeline.matching.shadow_edges import (SHADOW_FRACTION, filter_shadow_edges,
-                                            normalised_threshold)
+from pipeline.matching.shadow_edges import (
+    SHADOW_FRACTION,
+    filter_shadow_edges,
+    normalised_threshold,
+)
 from pipeline.parameters import Parameter
 from pipeline.stage import StageContext, read_done
 from pipeline.stages.chips import crop_windows, read_chip, write_chip

@@ -81,10 +81,20 @@ from scipy.ndimage import gaussian_filter
 from pipeline.coreg.coarse_search import shade
 from pipeline.coreg.steps import lattice_grid
 from pipeline.fileio import atomic_output, write_json
-from pipeline.formats.raster import (Grid, footprint_void_fraction, read_dem, resample_onto,
-                                     valid_footprint, write_dem)
-from pipeline.geometry.profile import (ProfileError, compare_along, relief_transects,
-                                       transect_vertices)
+from pipeline.formats.raster import (
+    Grid,
+    footprint_void_fraction,
+    read_dem,
+    resample_onto,
+    valid_footprint,
+    write_dem,
+)
+from pipeline.geometry.profile import (
+    ProfileError,
+    compare_along,
+    relief_transects,
+    transect_vertices,
+)
 from pipeline.geometry.stats import difference_stats
 from pipeline.stage import StageContext, read_done
 from pipeline.stages.dems import reference_of

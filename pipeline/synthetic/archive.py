@@ -31,8 +31,13 @@ from pipeline.synthetic.photometry import radiance
 from pipeline.synthetic.products import SensorSpec, form_image, make_label, product_id
 from pipeline.synthetic.reference import write_geotiff, write_nac_dtm
 from pipeline.synthetic.render import trace
-from pipeline.synthetic.scenario import (PlannedImage, SiteSpec, check_coverage, geometry_of,
-                                         plan_site)
+from pipeline.synthetic.scenario import (
+    PlannedImage,
+    SiteSpec,
+    check_coverage,
+    geometry_of,
+    plan_site,
+)
 from pipeline.synthetic.terrain import Terrain, make_terrain
 
 Progress = Callable[[str], None]

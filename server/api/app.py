@@ -14,12 +14,25 @@ from starlette.types import Scope
 
 from server.api.auth import install_access, reload_tokens_on_hangup
 from server.api.errors import install_error_answers
-from server.api.routers import (dems, dtms, estimate, footprints, health, ingest, jobs, mosaics,
-                                pairs, products, rois, stages, tiles)
+from server.api.routers import (
+    dems,
+    dtms,
+    estimate,
+    footprints,
+    health,
+    ingest,
+    jobs,
+    mosaics,
+    pairs,
+    products,
+    rois,
+    stages,
+    tiles,
+)
 from server.core.db import make_engine, make_sessionmaker, upgrade_to_head
+from server.core.limits import install_limits
 from server.core.settings import Settings
 from server.jobs.worker import app_worker
-from server.core.limits import install_limits
 
 WEB_DIR = Path(__file__).resolve().parents[2] / "web" / "dist"
 """The built front end (``npm run build`` in web/)."""

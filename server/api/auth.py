@@ -43,9 +43,9 @@ from starlette.datastructures import Headers
 from starlette.requests import cookie_parser
 from starlette.types import ASGIApp, Receive, Scope, Send
 
-from server.core.access import AccessConfigError, access_tokens
 from server.api.sessions import SESSION_DAYS, Sessions, Verdict
 from server.api.throttle import Throttle, client_address, retry_after
+from server.core.access import AccessConfigError, access_tokens
 
 log = logging.getLogger(__name__)
 

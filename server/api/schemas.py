@@ -9,15 +9,23 @@ from dataclasses import fields
 from datetime import datetime
 from typing import Annotated, Any, Literal, get_type_hints
 
-from pydantic import (BaseModel, ConfigDict, Field, StrictInt, StrictStr, computed_field,
-                      create_model, field_validator)
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    StrictInt,
+    StrictStr,
+    computed_field,
+    create_model,
+    field_validator,
+)
 
 from pipeline.pairs import PairCriteria, PairFigures
 from server.catalog.checks import camera_advice
+from server.core.limits import MAX_INGEST_PATHS
 from server.core.models import CAMERA_SOURCES
 from server.jobs.estimate import MATCHER_MPX_S
 from server.jobs.schemas import Window
-from server.core.limits import MAX_INGEST_PATHS
 
 
 class CameraOut(BaseModel):

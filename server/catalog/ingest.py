@@ -65,11 +65,15 @@ from pipeline.geometry.geodesy import lonlat_bbox
 from server.catalog.browse import ensure_pyramid
 from server.catalog.checks import NO_CAMERA_FILE, camera_advice
 from server.catalog.pairs import update_pairs_for
-from server.core.file_access import FileRefused, check_product
 from server.catalog.product_camera import (
-    CameraBuilder, camera_is_current, camera_summary, catalogue_camera)
+    CameraBuilder,
+    camera_is_current,
+    camera_summary,
+    catalogue_camera,
+)
 from server.catalog.stamps import FileStamp
 from server.catalog.unpack import Progress, ZipRefused, is_zip, unpack_download
+from server.core.file_access import FileRefused, check_product
 from server.core.models import Camera, IngestionEvent, Product, ReferenceDtm, utc_now
 from server.core.paths import PathRefused, is_inside, resolve_inside
 

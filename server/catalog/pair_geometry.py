@@ -28,9 +28,9 @@ from pipeline.formats.product import Product as ImageProduct
 from pipeline.formats.product import Window
 from pipeline.stages.crop import MIN_REFINE_SCORE, propose_right_window
 from server.catalog.checks import processing_problem
+from server.core.file_access import check_product_files
 from server.core.models import Product
 from server.core.paths import PathRefused
-from server.core.file_access import check_product_files
 
 EDGE_POINTS = 32
 """Points per image edge of the outline (the projected edges bend slightly)."""

@@ -16,8 +16,7 @@ import logging
 from dataclasses import dataclass, fields
 
 import numpy as np
-from sqlalchemy import (Float, and_, bindparam, case, delete, func, insert, or_, select,
-                        true, update)
+from sqlalchemy import Float, and_, bindparam, case, delete, func, insert, or_, select, true, update
 from sqlalchemy.engine import Connection, Dialect, Row
 from sqlalchemy.orm import Session
 from sqlalchemy.sql.elements import ColumnElement
@@ -25,8 +24,15 @@ from sqlalchemy.sql.elements import ColumnElement
 from pipeline.camera import LinescanCamera, load_isd
 from pipeline.errors import CameraError
 from pipeline.geometry.geodesy import LonLatBox
-from pipeline.pairs import (PairCriteria, PairTable, View, common_footprint, find_pairs,
-                            pairs_of, score_columns)
+from pipeline.pairs import (
+    PairCriteria,
+    PairTable,
+    View,
+    common_footprint,
+    find_pairs,
+    pairs_of,
+    score_columns,
+)
 from pipeline.pairs.footprints import corners_from_geojson
 from pipeline.pairs.geometry import nullable_list
 from pipeline.pairs.scoring import SCORED_FIELDS

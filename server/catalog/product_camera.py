@@ -34,9 +34,13 @@ from pipeline.fileio import write_json
 from pipeline.formats.label import ProductLabel
 from server.catalog.checks import NO_CAMERA_FILE
 from server.catalog.stamps import FileStamp
+from server.core.file_access import (
+    FileRefused,
+    check_json_depth,
+    check_kernel_files,
+    check_kernel_folder,
+)
 from server.core.models import Camera
-from server.core.file_access import (FileRefused, check_json_depth, check_kernel_files,
-                                check_kernel_folder)
 
 SOURCE_NAMES = {"isd": "ISD beside the label", "spice": "built from SPICE kernels",
                 "oat": "built from the .oat orbit and attitude file",

@@ -12,7 +12,6 @@ from typing import Any
 
 from server.core.settings import Settings
 
-
 ADVICE = ("Give the mission's SPICE kernels (--kernels DIR or OHRC_KERNELS) or the product's "
           ".oat orbit and attitude file (--oat FILE)")
 

@@ -43,7 +43,6 @@ from pathlib import Path
 
 from server.core.access import AccessConfigError, access_tokens, cors_origins
 
-
 SESSION_DAYS = 7.0
 """Default lifetime of a browser's sign-in (``OHRC_SESSION_DAYS``, days)."""
 

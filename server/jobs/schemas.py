@@ -10,8 +10,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, StrictInt, StrictStr, field_validator
 
-from server.core.models import JOB_KINDS, JOB_STATES
 from server.core.limits import MAX_MOSAIC_DEMS, MAX_PARAMETERS
+from server.core.models import JOB_KINDS, JOB_STATES
 from server.review.dems import MAX_DEM_ID, MOSAIC_STEM
 
 Window = Annotated[list[StrictInt], Field(min_length=4, max_length=4,

@@ -26,10 +26,10 @@ from pipeline.errors import OhrcError
 from pipeline.parameters import ParameterError
 from pipeline.stage import stage_range
 from server.catalog.checks import checked_window, processing_problem
-from server.core.models import Pair, Product, ReferenceDtm
 from server.core.file_access import FileRefused, real_file
-from server.jobs.pipelines import JobPipeline
 from server.core.limits import MAX_TRANSECT_NUMBERS, count_numbers
+from server.core.models import Pair, Product, ReferenceDtm
+from server.jobs.pipelines import JobPipeline
 from server.jobs.schemas import JobRequest, MosaicRequest
 from server.review.dems import DemNotFound, DemRef, resolve_dem, resolve_reference
 from server.review.rasters import dem_info

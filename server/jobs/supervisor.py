@@ -18,9 +18,9 @@ from typing import Any
 
 from sqlalchemy.orm import Session, sessionmaker
 
+from server.core.file_access import FileRefused, check_job_files
 from server.core.models import Job, utc_now
 from server.core.settings import JobSettings
-from server.core.file_access import FileRefused, check_job_files
 from server.jobs import queue
 from server.jobs.files import DiskSpaceError, append_log, check_free_space
 from server.jobs.pipelines import JobPipeline, Runner, pipeline_of

@@ -15,8 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.geometry.profile import (Profile, ProfileError, Samples, lonlat_to_map,
-                                       sample_polyline, sample_raster)
+from pipeline.geometry.profile import (
+    Profile,
+    ProfileError,
+    Samples,
+    lonlat_to_map,
+    sample_polyline,
+    sample_raster,
+)
 from server.review.rasters import grid_of, open_raster
 from server.review.warp import transformer
 

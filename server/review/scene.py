@@ -34,8 +34,7 @@ from pipeline.geometry.profile import Profile, lonlat_to_map
 from pipeline.stage import read_done
 from pipeline.stages.cameras import adjusted_cameras
 from server.review.dems import DemRef
-from server.review.rasters import (ReviewError, grid_of, read_reduced, reduced_grid,
-                                   reduced_shape)
+from server.review.rasters import ReviewError, grid_of, read_reduced, reduced_grid, reduced_shape
 from server.review.styles import DIFFERENCE
 from server.review.warp import warp_onto
 

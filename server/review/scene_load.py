@@ -15,9 +15,19 @@ from server.review.dems import DemRef
 from server.review.profiles import bounded_spacing, sample_profile
 from server.review.rasters import ReviewError, dem_info, grid_of, read_reduced
 from server.review.saved import load_profiles, profiles_file
-from server.review.scene import (DrapedProfile, Scene, SceneFrame, camera_tracks,
-                                 PROFILE_POINTS, difference_colours, drape, grid_surface,
-                                 hillshade_texture, mesh_shape, ortho_texture)
+from server.review.scene import (
+    PROFILE_POINTS,
+    DrapedProfile,
+    Scene,
+    SceneFrame,
+    camera_tracks,
+    difference_colours,
+    drape,
+    grid_surface,
+    hillshade_texture,
+    mesh_shape,
+    ortho_texture,
+)
 from server.review.warp import difference_limit, warp_onto
 
 TEXTURES = ("hillshade", "ortho")

@@ -17,14 +17,21 @@ from pathlib import Path
 import numpy as np
 from affine import Affine
 from pyproj import Transformer
-from rasterio.io import DatasetReader
 from rasterio.enums import Resampling
+from rasterio.io import DatasetReader
 from rasterio.windows import Window
 
 from pipeline.formats.raster import Grid
 from pipeline.geometry.profile import bilinear
-from server.review.rasters import (FileVersion, ReviewError, grid_of, open_raster,
-                                   read_reduced, reduced_shape, with_nan)
+from server.review.rasters import (
+    FileVersion,
+    ReviewError,
+    grid_of,
+    open_raster,
+    read_reduced,
+    reduced_shape,
+    with_nan,
+)
 
 LATTICE_STEP = 16
 STATISTICS_SIDE = 1024

@@ -31,6 +31,7 @@ from jobs_support import (  # noqa: E402, F401 (fixtures)
     tiny_archive,
     wait_for,
 )
+
 from server.api.app import create_app  # noqa: E402
 from server.core.settings import Settings  # noqa: E402
 

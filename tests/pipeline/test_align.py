@@ -14,13 +14,19 @@ import rasterio
 from affine import Affine
 from pyproj import CRS, Transformer
 
-from pipeline.bench.align import (displaced_dem, injection, residual, site_terrain,
-                                  write_reference)
+from pipeline.bench.align import displaced_dem, injection, residual, site_terrain, write_reference
 from pipeline.camera import LinescanCamera, load_isd
 from pipeline.camera.surface import MOON_LONLAT, DemSurface
 from pipeline.coreg.coarse_search import CoarseShift, masked_ncc, subcell_peak
-from pipeline.coreg.steps import (ICP, AlignmentRejected, CoregPipeline, VerticalShift,
-                                  rotation_deg, transform_points, translation)
+from pipeline.coreg.steps import (
+    ICP,
+    AlignmentRejected,
+    CoregPipeline,
+    VerticalShift,
+    rotation_deg,
+    transform_points,
+    translation,
+)
 from pipeline.errors import DtmError, OhrcError
 from pipeline.formats.pds4 import read_label
 from pipeline.formats.raster import NODATA, Grid, read_dem, resample_onto, write_dem

@@ -21,8 +21,7 @@ from hypothesis import strategies as st
 from pipeline.camera import LinescanCamera, load_isd
 from pipeline.camera.isd import parse_isd
 from pipeline.camera.oat import CONVENTIONS, Convention, isd_from_oat
-from pipeline.camera.oat_format import (
-    OatRecords, check_coverage, read_oat, read_oath, write_oat)
+from pipeline.camera.oat_format import OatRecords, check_coverage, read_oat, read_oath, write_oat
 from pipeline.camera.spice_kernels import loaded
 from pipeline.camera.sun import sun_states
 from pipeline.errors import CameraError

@@ -19,13 +19,15 @@ from pipeline.errors import OhrcError
 from pipeline.formats.pds4 import read_label
 from pipeline.geometry.geodesy import lonlat_to_xyz, xyz_to_lonlat
 from pipeline.geometry.viewing import emission_angles, pair_geometry
-from pipeline.pairs import (PairCriteria, View, explain, find_pairs, pairs_of,
-                            score_columns)
+from pipeline.pairs import PairCriteria, View, explain, find_pairs, pairs_of, score_columns
 from pipeline.pairs import footprints as fp
 from pipeline.pairs.clipping import area_and_centroid, clip, convex_quads
 from pipeline.pairs.geometry import pair_table
-from pipeline.pairs.label_model import (LABEL_POINTING_ERROR_DEG, UNKNOWN_POINTING_ERROR_DEG,
-                                        label_poses)
+from pipeline.pairs.label_model import (
+    LABEL_POINTING_ERROR_DEG,
+    UNKNOWN_POINTING_ERROR_DEG,
+    label_poses,
+)
 from pipeline.pairs.states import camera_states
 from pipeline.synthetic.archive import build_archive
 from pipeline.synthetic.footprints import polar_track_views

@@ -10,8 +10,15 @@ from affine import Affine
 from pyproj import Transformer
 
 from pipeline.formats.raster import Grid, hillshade, write_dem
-from pipeline.geometry.profile import (WINDOW_CELLS, ProfileError, compare_along, lonlat_to_map,
-                                       sample_polyline, sample_raster, sample_windows)
+from pipeline.geometry.profile import (
+    WINDOW_CELLS,
+    ProfileError,
+    compare_along,
+    lonlat_to_map,
+    sample_polyline,
+    sample_raster,
+    sample_windows,
+)
 from pipeline.geometry.stats import difference_stats, nmad
 
 CRS = "+proj=stere +lat_0=-13 +lon_0=25 +k=1 +x_0=0 +y_0=0 +R=1737400 +units=m +no_defs"

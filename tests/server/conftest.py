@@ -9,6 +9,9 @@ import pytest
 import rasterio
 from affine import Affine
 from fastapi.testclient import TestClient
+
+# The job tests' fixtures (both databases, the tiny archive catalogued):
+from jobs_support import catalog, database_url, job_settings, tiny_archive  # noqa: F401
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
@@ -16,9 +19,6 @@ from server.api.app import create_app
 from server.core.db import make_engine, make_sessionmaker, upgrade_to_head
 from server.core.models import Base
 from server.core.settings import Settings, sqlite_url
-
-# The job tests' fixtures (both databases, the tiny archive catalogued):
-from jobs_support import catalog, database_url, job_settings, tiny_archive  # noqa: F401
 
 LUNAR_EQC = "+proj=eqc +R=1737400 +units=m +no_defs"
 LUNAR_SOUTH_POLE = "+proj=stere +lat_0=-90 +lon_0=0 +k=1 +x_0=0 +y_0=0 +R=1737400 +units=m +no_defs"

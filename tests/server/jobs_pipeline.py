@@ -29,6 +29,7 @@ from pipeline.parameters import Parameter, ParameterError, resolve
 from pipeline.stage import Stage, StageContext, run_stages
 from server.jobs.pipelines import JobPipeline
 
+
 def _record_run(context: StageContext, name: str) -> None:
     with (context.job_dir / "runs.txt").open("a") as runs:
         runs.write(f"{name} {os.getpid()} {os.getpriority(os.PRIO_PROCESS, 0)}\n")

@@ -21,7 +21,6 @@ from fastapi.testclient import TestClient
 from server.api import auth
 from server.api.app import create_app
 from server.api.auth import COOKIE, needs_key
-from server.core.access import check_listen_host
 from server.cli import build_parser, main, settings_from_args
 from server.core.access import AccessConfigError, check_listen_host
 from server.core.settings import Settings, SettingsError

@@ -22,13 +22,11 @@ from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
+from jobs_pipeline import TEST_PIPELINE
+from jobs_support import REPO_ROOT, WINDOW, api_state, job_row, product_ids, submit_jobs, wait_for
 from sqlalchemy import text, update
 from sqlalchemy.orm import Session
 
-from tests.server.conftest import row_counts
-from jobs_pipeline import TEST_PIPELINE
-from jobs_support import (REPO_ROOT, WINDOW, api_state, job_row, product_ids, submit_jobs,
-                          wait_for)
 from server.api.app import create_app
 from server.catalog.ingest import ingest_paths
 from server.cli import main
@@ -38,6 +36,7 @@ from server.core.settings import Settings
 from server.jobs import queue
 from server.jobs.files import estimated_job_bytes, job_folder
 from server.jobs.worker import embedded_worker
+from tests.server.conftest import row_counts
 
 PRODUCTS = 40
 

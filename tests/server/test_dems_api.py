@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from review_support import REFERENCE_CRS, dem_grid, make_job_dem, waves, write_surface
 from sqlalchemy.orm import Session
 
 from pipeline.fileio import write_json
@@ -17,8 +18,6 @@ from server.core.settings import Settings
 from server.review.styles import DIFFERENCE, SLOPE, SLOPE_MAX_DEG
 from server.review.tiles import TileMatrix
 from server.review.warp import source_points, transformer
-
-from review_support import REFERENCE_CRS, dem_grid, make_job_dem, waves, write_surface
 
 GRADIENT = np.array([0.3, -0.4])
 """dz/dx (east) and dz/dy (north) of the test plane."""

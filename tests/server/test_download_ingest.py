@@ -21,8 +21,7 @@ from server.catalog.product_camera import CameraBuilder
 from server.catalog.unpack import MARKER
 from server.core.models import Product
 from server.core.settings import Settings
-from tests.conftest import (ISD_FIXTURE, ISD_START, ISD_STOP, KERNELS, MakeProduct,
-                            write_lattice)
+from tests.conftest import ISD_FIXTURE, ISD_START, ISD_STOP, KERNELS, MakeProduct, write_lattice
 from tests.oat_support import records_of, truth_records
 from tests.server.conftest import row_counts
 from tests.server.test_ingest import by_name

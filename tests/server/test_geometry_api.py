@@ -10,13 +10,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from browse_support import (  # noqa: F401
+    _tiny_api,
+    _tiny_catalog,
+    _tiny_data_dir,
+    _tiny_settings,  # (fixtures)
+    first_pair,
+    products_by_time,
+)
 from fastapi.testclient import TestClient
 from shapely.geometry import Point, Polygon
 from sqlalchemy.orm import Session
 
-from browse_support import (_tiny_api, _tiny_catalog, _tiny_data_dir,  # noqa: F401
-                            _tiny_settings)  # (fixtures)
-from browse_support import first_pair, products_by_time
 from pipeline.formats.product import Product, Window
 from pipeline.stages.crop import propose_right_window
 from pipeline.stages.stereo import MATCHERS

@@ -9,14 +9,13 @@ from pathlib import Path
 import pytest
 from distributed import LocalCluster
 from fastapi.testclient import TestClient
-from sqlalchemy.orm import Session
-
 from jobs_pipeline import TEST_PIPELINE, TEST_STAGES
 from jobs_support import WINDOW, api_state, product_ids
+from sqlalchemy.orm import Session
+
 from pipeline.stage import run_stages
 from server.api.app import create_app
-from server.core.settings import JobSettings
-from server.core.settings import Settings, SettingsError
+from server.core.settings import JobSettings, Settings, SettingsError
 from server.jobs.dask_client import close_client, dashboard_link, get_client
 from server.jobs.files import job_folder
 

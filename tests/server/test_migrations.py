@@ -9,10 +9,10 @@ from datetime import datetime
 from pathlib import Path
 
 import sqlalchemy as sa
-from alembic import command
 from alembic.script import ScriptDirectory
 from sqlalchemy.orm import Session
 
+from alembic import command
 from server.catalog.ingest import ingest_paths
 from server.core.db import alembic_config, make_engine, make_sessionmaker
 from server.core.models import Base

@@ -24,6 +24,7 @@ from server.cli import main
 from server.core.models import Pair, Product, bbox_overlaps, utc_now
 from server.core.settings import Settings, sqlite_url
 
+
 @pytest.fixture(scope="module")
 def synthetic(tmp_path_factory) -> tuple[Path, dict]:
     """The tiny synthetic archive (three images, three pairs over one site) and its manifest."""

@@ -22,19 +22,25 @@ import pytest
 import uvicorn
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
+from jobs_support import QUICK_ENV, WINDOW, api_state, product_ids
+from server.jobs.config import JobSettings
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from jobs_support import QUICK_ENV, WINDOW, api_state, product_ids
 from server.api.app import create_app
 from server.catalog.browse import browse_folder
 from server.catalog.ingest import ingest_paths
 from server.core.models import ReferenceDtm
-from server.core.paths import (MAX_COMPONENT_BYTES, MAX_PATH_BYTES, PathRefused, check_path_text,
-                               resolve_inside, resolve_relative)
+from server.core.paths import (
+    MAX_COMPONENT_BYTES,
+    MAX_PATH_BYTES,
+    PathRefused,
+    check_path_text,
+    resolve_inside,
+    resolve_relative,
+)
 from server.core.settings import Settings
 from server.jobs import queue
-from server.jobs.config import JobSettings
 from server.jobs.files import job_folder
 from server.jobs.worker import embedded_worker
 

@@ -13,12 +13,11 @@ import pytest
 import rasterio
 from fastapi.testclient import TestClient
 from pyproj import Transformer
+from review_support import dem_grid, make_job_dem, write_surface
 from sqlalchemy.orm import Session
 
 from server.core.settings import Settings
 from server.review.profiles import MAX_PROFILE_SAMPLES
-
-from review_support import dem_grid, make_job_dem, write_surface
 
 VOID = (slice(100, 120), slice(140, 160))
 """Rows and columns of the DEM's no-data patch."""

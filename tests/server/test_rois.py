@@ -5,12 +5,15 @@ from __future__ import annotations
 from datetime import datetime, timedelta, timezone
 
 import pytest
+from browse_support import (  # noqa: F401
+    _tiny_api,
+    _tiny_catalog,
+    _tiny_data_dir,
+    _tiny_settings,  # (fixtures)
+    first_pair,
+)
 from fastapi.testclient import TestClient
 from sqlalchemy.orm import Session
-
-from browse_support import (_tiny_api, _tiny_catalog, _tiny_data_dir,  # noqa: F401
-                            _tiny_settings)  # (fixtures)
-from browse_support import first_pair
 
 
 def rois_url(pair_id: int) -> str:

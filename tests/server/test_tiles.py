@@ -11,12 +11,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rasterio
+from browse_support import (  # noqa: F401
+    _tiny_api,
+    _tiny_catalog,
+    _tiny_data_dir,
+    _tiny_settings,  # (fixtures)
+    decode_png,
+    products_by_time,
+)
 from fastapi.testclient import TestClient
 from sqlalchemy.orm import Session
 
-from browse_support import (_tiny_api, _tiny_catalog, _tiny_data_dir,  # noqa: F401
-                            _tiny_settings)  # (fixtures)
-from browse_support import decode_png, products_by_time
 from pipeline.formats.image import OhrcImage
 from pipeline.formats.label import ProductLabel
 from pipeline.formats.pds4 import read_label

@@ -15,6 +15,7 @@ import pytest
 import trimesh
 from fastapi.testclient import TestClient
 from PIL import Image
+from review_support import JobDem, dem_grid, make_job_dem, waves
 from sqlalchemy.orm import Session
 
 from pipeline.formats.product import Product
@@ -23,8 +24,6 @@ from server.api.app import create_app
 from server.core.settings import Settings
 from server.review.scene import NO_DIFFERENCE_GREY, mesh_shape
 from server.review.view3d import listen_host
-
-from review_support import JobDem, dem_grid, make_job_dem, waves
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--use-gl=swiftshader",

@@ -22,19 +22,40 @@ from pipeline.errors import OhrcError
 from pipeline.geometry.profile import Profile, lonlat_to_map
 from server.api.deps import PipelineDep, SessionDep, SettingsDep
 from server.api.http_cache import TILE_CACHE, cached
-from server.api.schemas import (DemDetailOut, DemOut, DemTilesOut, LegendOut, ProfileIn, ProfileOut,
-                                SavedProfileIn, SavedProfileOut, View3dIn, View3dOut)
+from server.api.schemas import (
+    DemDetailOut,
+    DemOut,
+    DemTilesOut,
+    LegendOut,
+    ProfileIn,
+    ProfileOut,
+    SavedProfileIn,
+    SavedProfileOut,
+    View3dIn,
+    View3dOut,
+)
 from server.catalog.browse import TILE_SIZE
 from server.catalog.tiling import TileRangeError
+from server.core.file_access import FileRefused, check_job_files, real_file
 from server.core.models import Job
 from server.core.settings import Settings
-from server.core.file_access import FileRefused, check_job_files, real_file
 from server.review import saved
-from server.review.dems import (DemNotFound, DemRef, list_dems, resolve_dem, resolve_reference,
-                                validation_figures)
+from server.review.dems import (
+    DemNotFound,
+    DemRef,
+    list_dems,
+    resolve_dem,
+    resolve_reference,
+    validation_figures,
+)
 from server.review.maps import LAYERS, render_tile, style_legend, tile_request
-from server.review.profiles import (check_line, line_vertices, profile_csv, sample_profile,
-                                    sample_records)
+from server.review.profiles import (
+    check_line,
+    line_vertices,
+    profile_csv,
+    sample_profile,
+    sample_records,
+)
 from server.review.rasters import ReviewError, dem_info, grid_of, proj_string
 from server.review.scene import ortho_path
 from server.review.scene_load import build_scene

@@ -1,7 +1,6 @@
 """Ingestion of archive files and folders into the catalog."""
 from __future__ import annotations
 
-
 from fastapi import APIRouter, HTTPException
 
 from pipeline.errors import OhrcError

@@ -10,16 +10,25 @@ from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.responses import FileResponse, PlainTextResponse, Response, StreamingResponse
 from sqlalchemy import func, or_, select
 
-from server.api.deps import (NO_DISK, PipelineDep, SessionDep, SettingsDep, check_disk,
-                             job_folder_or_404, queue_job, refused, wake_worker)
+from server.api.deps import (
+    NO_DISK,
+    PipelineDep,
+    SessionDep,
+    SettingsDep,
+    check_disk,
+    job_folder_or_404,
+    queue_job,
+    refused,
+    wake_worker,
+)
+from server.core.file_access import check_job_files
 from server.core.models import Job
 from server.core.paths import PathRefused, check_path_text, resolve_inside
 from server.core.settings import Settings
-from server.core.file_access import check_job_files
 from server.jobs import queue
 from server.jobs.detail import job_detail
 from server.jobs.events import job_events
-from server.jobs.files import (ArtifactError, list_artifacts, resolve_artifact)
+from server.jobs.files import ArtifactError, list_artifacts, resolve_artifact
 from server.jobs.pipelines import pipeline_of
 from server.jobs.schemas import ArtifactOut, JobDetail, JobOut, JobPage, JobRequest, JobState
 from server.jobs.submit import JobRequestError, prepare

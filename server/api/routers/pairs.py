@@ -15,13 +15,27 @@ from pipeline.errors import OhrcError
 from pipeline.pairs import PairCriteria, explain
 from pipeline.pairs.scoring import risk_flags
 from server.api.deps import SessionDep, SettingsDep, pair_or_404, parse_bbox, unknown_pair
-from server.api.schemas import (OverlapOut, PairCountsOut, PairCriteriaIn, PairCriteriaOut,
-                                PairDetailOut, PairOut, PairPage, ProposeWindowIn, ProposeWindowOut)
+from server.api.schemas import (
+    OverlapOut,
+    PairCountsOut,
+    PairCriteriaIn,
+    PairCriteriaOut,
+    PairDetailOut,
+    PairOut,
+    PairPage,
+    ProposeWindowIn,
+    ProposeWindowOut,
+)
 from server.catalog.checks import checked_window
 from server.catalog.pair_geometry import open_product, overlap_outline, propose
 from server.catalog.pair_listing import NUMERIC_COLUMNS, SORT_COLUMNS, page_of_pairs
-from server.catalog.pairs import (common_footprint_geojson, count_pairs, load_criteria,
-                                  rebuild_pairs, save_criteria)
+from server.catalog.pairs import (
+    common_footprint_geojson,
+    count_pairs,
+    load_criteria,
+    rebuild_pairs,
+    save_criteria,
+)
 from server.core.models import Pair, Product
 
 router = APIRouter(prefix="/pairs", tags=["pairs"])
