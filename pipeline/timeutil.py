@@ -7,14 +7,14 @@ from __future__ import annotations
 
 import math
 from bisect import bisect_right
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 
-J2000_UTC_NOON = datetime(2000, 1, 1, 12, 0, 0, tzinfo=timezone.utc)
+J2000_UTC_NOON = datetime(2000, 1, 1, 12, 0, 0, tzinfo=UTC)
 """12:00 UTC on 2000-01-01; J2000 itself is 12:00 TT, which the offsets below account for."""
 
 # (first UTC day it applies, TAI - UTC in seconds), from naif0012.tls.
 _LEAP_SECONDS: tuple[tuple[datetime, int], ...] = tuple(
-    (datetime(y, m, 1, tzinfo=timezone.utc), s)
+    (datetime(y, m, 1, tzinfo=UTC), s)
     for y, m, s in (
         (1972, 1, 10), (1972, 7, 11), (1973, 1, 12), (1974, 1, 13), (1975, 1, 14),
         (1976, 1, 15), (1977, 1, 16), (1978, 1, 17), (1979, 1, 18), (1980, 1, 19),
@@ -46,7 +46,7 @@ def utc_to_et(utc: datetime) -> float:
     """Ephemeris time (TDB seconds past J2000) of a timezone-aware UTC datetime."""
     if utc.tzinfo is None:
         raise ValueError("utc_to_et needs a timezone-aware datetime (UTC)")
-    utc = utc.astimezone(timezone.utc)
+    utc = utc.astimezone(UTC)
     tt = (utc - J2000_UTC_NOON).total_seconds() + tai_minus_utc(utc) + _TT_MINUS_TAI
     # J2000 is 12:00 TT, i.e. 11:58:55.816 UTC: the offsets above measure from 12:00 UTC.
     return tt + _tdb_minus_tt(tt)

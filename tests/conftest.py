@@ -4,7 +4,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 from collections.abc import Callable, Sequence
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import numpy as np
@@ -18,9 +18,9 @@ FIXTURES = REPO_ROOT / "tests/fixtures/ohrc"
 """The repository's copy of the real OHRC fixtures (see its README.md)."""
 PDS4_FIXTURE = FIXTURES / "ch2_ohr_ncp_20240316T2008014680_d_img_d18.xml"
 ISD_FIXTURE = FIXTURES / "ch2_ohr_nrp_20251109T1108358871_d_img_d18_isd.json"
-ISD_START = datetime(2025, 11, 9, 11, 8, 35, 887100, tzinfo=timezone.utc)
+ISD_START = datetime(2025, 11, 9, 11, 8, 35, 887100, tzinfo=UTC)
 """First-line time of the image the real ISD describes (100 x 100 crop, raw product)."""
-ISD_STOP = datetime(2025, 11, 9, 11, 8, 51, 468900, tzinfo=timezone.utc)
+ISD_STOP = datetime(2025, 11, 9, 11, 8, 51, 468900, tzinfo=UTC)
 """Last-line time of that image (its ISIS label's StopTime: the whole 15.58 s strip)."""
 KERNELS = FIXTURES / "kernels"
 """SPICE kernels covering that image (SPK, CK, SCLK, LSK, PCK excerpts)."""
@@ -95,7 +95,7 @@ def make_product() -> MakeProduct:
              level: str = "calibrated",
              sun_elevation: float | None = None,
              corners: Sequence[tuple[float, float]] | None = None) -> Path:
-        start = start or datetime(2024, 3, 16, 20, 8, 1, tzinfo=timezone.utc) + timedelta(
+        start = start or datetime(2024, 3, 16, 20, 8, 1, tzinfo=UTC) + timedelta(
             minutes=next(minutes))
         product_id = product_id_at(start, level)
         pixels = np.random.default_rng(lines * samples).integers(

@@ -35,7 +35,7 @@ from __future__ import annotations
 import re
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -317,7 +317,7 @@ def _utc(parts: Sequence[int], where: str) -> datetime:
         if not 0 <= millisecond < 1000:
             raise ValueError("millisecond must be in 0..999")
         utc = datetime(year, month, day, hour, minute, second, millisecond * 1000,
-                       tzinfo=timezone.utc)
+                       tzinfo=UTC)
         utc_to_et(utc)
         return utc
     except (ValueError, OverflowError) as exc:
@@ -422,7 +422,7 @@ def _record_values(records: OatRecords, i: int) -> dict[str, Any]:
 
 def _utc_parts(utc: datetime) -> list[int]:
     """Year, month, day, hour, minute, second and millisecond of a whole-millisecond UTC."""
-    utc = utc.astimezone(timezone.utc)
+    utc = utc.astimezone(UTC)
     if utc.microsecond % 1000:
         raise CameraError(f"OAT times are whole milliseconds, {utc.isoformat()} is not")
     return [utc.year, utc.month, utc.day, utc.hour, utc.minute, utc.second,

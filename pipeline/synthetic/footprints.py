@@ -8,7 +8,7 @@ OHRC images most and where all tracks meet.
 """
 from __future__ import annotations
 
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +22,7 @@ from pipeline.pairs.view import View
 ALTITUDE_M = 100e3
 SWATH_M = 3000.0
 STRIP_M = 25000.0
-EPOCH = datetime(2024, 1, 1, tzinfo=timezone.utc)
+EPOCH = datetime(2024, 1, 1, tzinfo=UTC)
 TRACK_SHIFT_DEG = 1.1
 STRIP_SECONDS = 16.0
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 import json
 import threading
 import uuid
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -58,7 +58,7 @@ def load_profiles(path: Path) -> dict[str, Any]:
 def add_profile(path: Path, name: str, lonlat: np.ndarray, dem_id: str) -> dict[str, Any]:
     """Append a profile (lon/lat vertices, degrees) and rewrite the file; the new feature."""
     profile_id = uuid.uuid4().hex[:12]
-    created = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    created = datetime.now(UTC).isoformat(timespec="seconds")
     feature = {"type": "Feature", "id": profile_id,
                "properties": {"id": profile_id, "name": name, "dem": dem_id,
                               "created": created},

@@ -1,7 +1,7 @@
 """REST API on a real SQLite catalog: product filters and pagination, ingest, health, web."""
 from __future__ import annotations
 
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 import pytest
@@ -11,7 +11,7 @@ from tests.conftest import MakeProduct
 
 SEAM = [(11.0, 359.8), (11.0, 0.2), (10.0, 0.2), (10.0, 359.8)]
 EQUATORIAL = [(11.0, 100.0), (11.0, 101.0), (10.0, 101.0), (10.0, 100.0)]
-T0 = datetime(2024, 1, 1, tzinfo=timezone.utc)
+T0 = datetime(2024, 1, 1, tzinfo=UTC)
 
 
 @pytest.fixture

@@ -2,7 +2,7 @@
 pairs and ROIs; ROIs kept through a rebuild of the pair table (which re-inserts pairs)."""
 from __future__ import annotations
 
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 
 import pytest
 from browse_support import (  # noqa: F401
@@ -33,7 +33,7 @@ def test_save_list_and_delete_rois(tiny_api: TestClient, tiny_catalog: Session):
     assert saved["pair_id"] == pair_id and saved["name"] == "crater rim"
     assert saved["left_window"] == [10, 20, 100, 120] and saved["right_window"] is None
     created = datetime.fromisoformat(saved["created_at"])
-    assert abs(created - datetime.now(timezone.utc)) < timedelta(minutes=1)
+    assert abs(created - datetime.now(UTC)) < timedelta(minutes=1)
     listed = tiny_api.get(rois_url(pair_id)).json()
     assert [roi["name"] for roi in listed] == ["crater rim", "both"]
     assert listed[1]["right_window"] == [5, 6, 70, 80]

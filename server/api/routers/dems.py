@@ -10,7 +10,7 @@ from __future__ import annotations
 import threading
 from collections.abc import AsyncIterator, Iterator
 from contextlib import asynccontextmanager, contextmanager
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -125,7 +125,7 @@ def reference_path(dem: DemRef, reference: str | int | None, session: SessionDep
 def dem_out(dem: DemRef) -> dict:
     """The fields of DemOut."""
     grid = grid_of(dem.path)
-    modified = datetime.fromtimestamp(dem.path.stat().st_mtime, timezone.utc)
+    modified = datetime.fromtimestamp(dem.path.stat().st_mtime, UTC)
     return dict(id=dem.id, kind=dem.kind, label=dem.label, job_id=dem.job_id,
                 stage=dem.stage, width=grid.shape[1], height=grid.shape[0],
                 posting_m=grid.posting_m, reference=dem.reference_id, modified=modified)

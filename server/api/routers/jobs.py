@@ -3,7 +3,7 @@ detail, live progress as server-sent events, cancel, retry, delete, the log, and
 artifacts (with HTTP range requests, for large rasters)."""
 from __future__ import annotations
 
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Query, Request
@@ -173,7 +173,7 @@ def job_artifacts(job_id: str, session: SessionDep, settings: SettingsDep) -> li
     """The finished files of the job folder, by path."""
     _job(session, job_id)
     return [ArtifactOut(path=a.path, size=a.size, url=f"/api/jobs/{job_id}/artifacts/{a.path}",
-                        modified=datetime.fromtimestamp(a.modified, timezone.utc))
+                        modified=datetime.fromtimestamp(a.modified, UTC))
             for a in list_artifacts(job_folder_or_404(settings, job_id))]
 
 

@@ -1,7 +1,7 @@
 """Catalogued OHRC products: filtered, paginated listing and single products."""
 from __future__ import annotations
 
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, HTTPException, Query
@@ -17,7 +17,7 @@ router = APIRouter(prefix="/products", tags=["products"])
 
 def _utc(value: datetime) -> datetime:
     """A query time as aware UTC (a time without zone is read as UTC)."""
-    return value.replace(tzinfo=timezone.utc) if value.tzinfo is None else value
+    return value.replace(tzinfo=UTC) if value.tzinfo is None else value
 
 
 def _filtered(
