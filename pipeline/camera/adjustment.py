@@ -33,7 +33,7 @@ class Adjustment:
             object.__setattr__(self, name, array)
 
     @classmethod
-    def from_vector(cls, vector: np.ndarray) -> "Adjustment":
+    def from_vector(cls, vector: np.ndarray) -> Adjustment:
         """Build from the 12-vector [position(3), velocity(3), rotation(3), rate(3)]."""
         v = np.asarray(vector, dtype=float).reshape(cls.SIZE)
         return cls(v[0:3], v[3:6], v[6:9], v[9:12])

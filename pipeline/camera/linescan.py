@@ -54,7 +54,7 @@ class LinescanCamera:
     def samples(self) -> int:
         return self.isd.image_samples
 
-    def with_adjustment(self, adjustment: Adjustment) -> "LinescanCamera":
+    def with_adjustment(self, adjustment: Adjustment) -> LinescanCamera:
         """The same camera with other bundle-adjustment corrections."""
         return LinescanCamera(self.isd, adjustment)
 

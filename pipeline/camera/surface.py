@@ -34,7 +34,7 @@ class DemSurface:
         self._to_map = Transformer.from_crs(MOON_LONLAT, self.crs, always_xy=True)
 
     @classmethod
-    def from_raster(cls, path: str | Path, window: Window | None = None) -> "DemSurface":
+    def from_raster(cls, path: str | Path, window: Window | None = None) -> DemSurface:
         """Read band 1 of a DEM file (optionally a window of it)."""
         try:
             with rasterio.open(path) as src:

@@ -53,7 +53,7 @@ class Elevation:
     grid: Grid
 
     @classmethod
-    def read(cls, path: Path | str) -> "Elevation":
+    def read(cls, path: Path | str) -> Elevation:
         return cls(*read_dem(path))
 
     def bounds(self) -> tuple[float, float, float, float]:
@@ -160,7 +160,7 @@ class Coreg:
         self.matrix: np.ndarray | None = None
         self.figures: dict[str, Any] = {}
 
-    def fit(self, reference: Elevation, dem: Elevation) -> "Coreg":
+    def fit(self, reference: Elevation, dem: Elevation) -> Coreg:
         """Estimate the transform that moves ``dem`` onto ``reference`` (same CRS)."""
         self.figures, self.matrix = {}, None
         self.matrix = self._fit(reference, dem)
@@ -180,7 +180,7 @@ class Coreg:
     def apply_points(self, points: np.ndarray) -> np.ndarray:
         return transform_points(np.asarray(points, dtype=np.float64), self._fitted())
 
-    def __add__(self, other: "Coreg") -> "CoregPipeline":
+    def __add__(self, other: Coreg) -> CoregPipeline:
         return CoregPipeline([*_steps(self), *_steps(other)])
 
 
@@ -198,7 +198,7 @@ class CoregPipeline(Coreg):
         super().__init__()
         self.steps = steps
 
-    def fit(self, reference: Elevation, dem: Elevation) -> "CoregPipeline":
+    def fit(self, reference: Elevation, dem: Elevation) -> CoregPipeline:
         self.figures, self.matrix, total, current = {}, None, np.eye(4), dem
         try:
             for index, step in enumerate(self.steps):

@@ -25,7 +25,7 @@ class Window:
     height: int
 
     @classmethod
-    def of(cls, values, name: str = "window") -> "Window":
+    def of(cls, values, name: str = "window") -> Window:
         """From a sequence of four whole numbers; raise OhrcError naming ``name`` otherwise."""
         try:
             x, y, w, h = (int(v) for v in values)
@@ -72,7 +72,7 @@ class Product:
     camera: LinescanCamera
 
     @classmethod
-    def open(cls, label_path: str | Path, isd_path: str | Path | None = None) -> "Product":
+    def open(cls, label_path: str | Path, isd_path: str | Path | None = None) -> Product:
         label = read_label(label_path)
         isd_path = isd_path or find_isd(label)
         if isd_path is None:

@@ -33,7 +33,7 @@ class Grid:
     crs: str
 
     @classmethod
-    def of(cls, path: Path | str) -> "Grid":
+    def of(cls, path: Path | str) -> Grid:
         """The grid of a GeoTIFF on disk."""
         with rasterio.open(path) as src:
             return cls(src.transform, (src.height, src.width), src.crs.to_wkt())
@@ -49,7 +49,7 @@ class Grid:
         x, y = self.transform @ (cols + 0.5, rows + 0.5)
         return np.asarray(x), np.asarray(y)
 
-    def same_crs(self, other: "Grid") -> bool:
+    def same_crs(self, other: Grid) -> bool:
         """True when both grids are in the same projection."""
         return CRS.from_user_input(self.crs) == CRS.from_user_input(other.crs)
 

@@ -131,7 +131,7 @@ class LocalFrame:
     basis: np.ndarray  # (3, 3) rows east, north, up at the site centre (body-fixed)
 
     @classmethod
-    def at(cls, lon_deg: float, lat_deg: float) -> "LocalFrame":
+    def at(cls, lon_deg: float, lat_deg: float) -> LocalFrame:
         return cls(enu_basis(lonlat_to_xyz(lon_deg, lat_deg)))
 
     def to_local(self, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

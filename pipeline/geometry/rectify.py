@@ -41,7 +41,7 @@ class Rectification:
                 "height": self.height, "row_residual_px": self.row_residual_px}
 
     @classmethod
-    def from_dict(cls, data: dict) -> "Rectification":
+    def from_dict(cls, data: dict) -> Rectification:
         return cls(np.array(data["left"]), np.array(data["right"]), data["width"],
                    data["height"], data["row_residual_px"])
 

@@ -193,7 +193,7 @@ class DtmHeights:
     sigma_m: float
     used: np.ndarray  # bool per tie point
 
-    def subset(self, keep: np.ndarray) -> "DtmHeights":
+    def subset(self, keep: np.ndarray) -> DtmHeights:
         """The constraint on the tie points ``keep`` selects."""
         return DtmHeights(self.surface, self.sigma_m, self.used[keep])
 
