@@ -93,8 +93,9 @@ def compare_matchers(job: Path, truth: Path) -> dict:
     ours = match(left, right, levels, NCC_RADIUS, MIN_NCC).disparity
     out["ohrc_ncc"] = _score(ours, reference, pixels, time.perf_counter() - started)
     bm = cv2.StereoBM_create(numDisparities=levels, blockSize=2 * NCC_RADIUS + 1)
-    for name, run_matcher in (("opencv_stereobm", lambda: opencv_disparity(bm, left, right, levels)),
-                              ("opencv_stereosgbm", lambda: sgbm_disparity(left, right, levels))):
+    for name, run_matcher in (
+            ("opencv_stereobm", lambda: opencv_disparity(bm, left, right, levels)),
+            ("opencv_stereosgbm", lambda: sgbm_disparity(left, right, levels))):
         started = time.perf_counter()
         disparity = run_matcher()
         out[name] = _score(disparity, reference, pixels, time.perf_counter() - started)
@@ -129,7 +130,8 @@ def reference_throughput(left: np.ndarray, right: np.ndarray, runs: int = 3) -> 
 def _rectified_pair(job: Path, truth: Path, levels: int) -> tuple[np.ndarray, np.ndarray, dict]:
     """The stereo stage's rectified chips (levels starting at 0) and the truth disparity at
     sampled left pixels: ((rows, cols), disparity)."""
-    rect = Rectification.from_dict(json.loads((job / "40-stereo" / "rectification.json").read_text()))
+    rect = Rectification.from_dict(
+        json.loads((job / "40-stereo" / "rectification.json").read_text()))
     low = read_done(job / "40-stereo")["figures"]["disparity_min"]
     right_matrix = right_for_levels(rect, low)
     left = warp(read_chip(job / "10-crop" / "left.tif"), rect.left, rect.width, rect.height)

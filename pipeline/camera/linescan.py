@@ -109,7 +109,8 @@ class LinescanCamera:
         vectors to body-fixed ones, at ``t`` (s from centre); adjustment included."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
         body = self.body_rotation(t)
-        position = quat.rotate(body, lagrange(self._position_times, self.isd.positions.positions, t))
+        position = quat.rotate(
+            body, lagrange(self._position_times, self.isd.positions.positions, t))
         j2000_to_sensor = quat.multiply(self._craft_to_sensor, self._pointing(t))
         sensor_to_body = quat.multiply(body, quat.conjugate(j2000_to_sensor))
         if self.adjustment.is_identity:

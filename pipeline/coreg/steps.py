@@ -269,7 +269,8 @@ class ICP(Coreg):
                  max_iterations: int = 40, min_fitness: float = 0.5,
                  max_rotation_deg: float = 1.0, min_rotation_cells: int = 100) -> None:
         super().__init__()
-        self.max_distance_m, self.stages, self.max_iterations = max_distance_m, stages, max_iterations
+        self.max_distance_m, self.stages = max_distance_m, stages
+        self.max_iterations = max_iterations
         self.min_fitness, self.max_rotation_deg = min_fitness, max_rotation_deg
         self.min_rotation_cells = min_rotation_cells
 

@@ -40,7 +40,8 @@ class Window:
         """Raise OhrcError unless the window has pixels and lies inside the image."""
         if self.width <= 0 or self.height <= 0:
             raise OhrcError(f"{name} {self.as_list()} has zero size")
-        if self.x < 0 or self.y < 0 or self.x + self.width > samples or self.y + self.height > lines:
+        if (self.x < 0 or self.y < 0 or self.x + self.width > samples
+                or self.y + self.height > lines):
             raise OhrcError(f"{name} {self.as_list()} is outside the image "
                             f"({samples} samples x {lines} lines)")
 

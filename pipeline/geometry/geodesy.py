@@ -24,7 +24,8 @@ def lonlat_to_xyz(lon_deg: np.ndarray, lat_deg: np.ndarray, height_m: np.ndarray
 
 def xyz_to_lonlat(xyz: np.ndarray, radius_m: float = MOON_RADIUS_M
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Longitude (0..360 east, deg), planetocentric latitude (deg), height (m) of body-fixed points."""
+    """Longitude (0..360 east, deg), planetocentric latitude (deg), height (m) of body-fixed
+    points."""
     xyz = np.asarray(xyz, dtype=float)
     r = np.linalg.norm(xyz, axis=-1)
     lat = np.degrees(np.arcsin(xyz[..., 2] / r))
@@ -42,7 +43,8 @@ def enu_basis(xyz: np.ndarray) -> np.ndarray:
     return np.stack([east, north, up], axis=-2)
 
 
-def azimuth_elevation(origin_xyz: np.ndarray, target_xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def azimuth_elevation(origin_xyz: np.ndarray, target_xyz: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
     """Azimuth (deg clockwise from north, 0..360) and elevation (deg above the local
     horizontal of the sphere) of targets seen from origins, both body-fixed metres."""
     basis = enu_basis(origin_xyz)

@@ -89,8 +89,8 @@ def run(context: StageContext) -> dict:
         json.dump(rect.as_dict(), stream)
     inside = np.isfinite(left_r)
     valid = np.isfinite(disparity)
-    return {"matcher": spec["matcher"], "levels": levels, "disparity_min": low, "ncc_radius": radius,
-            "min_ncc": min_score,
+    return {"matcher": spec["matcher"], "levels": levels, "disparity_min": low,
+            "ncc_radius": radius, "min_ncc": min_score,
             "row_residual_px": rect.row_residual_px,
             "valid_fraction": float(valid.sum() / max(inside.sum(), 1)),
             "rectified_size": [rect.width, rect.height], **shadow_figures}

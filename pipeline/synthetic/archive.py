@@ -149,7 +149,8 @@ def _render_image(scenario: Scenario, image: PlannedImage, terrain: Terrain, sha
     centre = np.array([geometry.lines / 2]), np.array([geometry.samples / 2])
     sun_body = camera.sun_position(0.0)[0]
     ground = camera.image_to_ground(*centre)[0]
-    sun, view = frame.direction_enu(ground, sun_body), frame.direction_enu(ground, camera.pose(0.0)[0][0])
+    sun = frame.direction_enu(ground, sun_body)
+    view = frame.direction_enu(ground, camera.pose(0.0)[0][0])
     if sun[2] <= 0:
         raise OhrcError(f"{site.name}: the sun is below the horizon for pass "
                         f"{image.spec.pass_index}: no illuminated image can be rendered")
@@ -173,7 +174,8 @@ def _render_image(scenario: Scenario, image: PlannedImage, terrain: Terrain, sha
     record = {
         "product_id": pid, "site": site.name, "period": image.period_index,
         "pass_index": image.spec.pass_index, "orbit_number": image.orbit_number,
-        "label": f"archive/{site.name}/{pid}.xml", "truth_isd": f"truth/{site.name}/{pid}_truth_isd.json",
+        "label": f"archive/{site.name}/{pid}.xml",
+        "truth_isd": f"truth/{site.name}/{pid}_truth_isd.json",
         "lines": geometry.lines, "samples": geometry.samples, "line_time_s": geometry.line_time_s,
         "roll_deg": geometry.roll_deg, "pitch_deg": geometry.pitch_deg,
         "center_time_et": geometry.center_time, "altitude_m": label.altitude_m,

@@ -31,7 +31,8 @@ def dem_errors(job_dir: Path, truth_dir: Path) -> dict[str, float]:
     job_dir, truth_dir = Path(job_dir), Path(truth_dir)
     job = json.loads((job_dir / "job.json").read_text())
     ties = np.load(job_dir / "30-bundle" / "tiepoints.npz")
-    cameras = [LinescanCamera(load_isd(truth_dir / f"{read_label(job[n]).product_id}_truth_isd.json"))
+    cameras = [LinescanCamera(
+                   load_isd(truth_dir / f"{read_label(job[n]).product_id}_truth_isd.json"))
                for n in ("left", "right")]
     rotation, translation = kabsch(ties["ground"], initial_points(cameras, [ties["left"],
                                                                              ties["right"]]))

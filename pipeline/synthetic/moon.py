@@ -1,8 +1,9 @@
 """Moon orientation and the Sun's direction for synthetic scenarios.
 
 The orientation is the IAU model of the Moon's pole and prime meridian with its
-nutation-precession terms (as in NAIF's pck00010); the Sun is the low-precision geocentric solar position of the
-Astronomical Almanac (about 0.01 deg), used as seen from the Moon (the Moon's 0.0026 AU
+nutation-precession terms (as in NAIF's pck00010); the Sun is the low-precision geocentric
+solar position of the Astronomical Almanac (about 0.01 deg), used as seen from the Moon
+(the Moon's 0.0026 AU
 offset from the Earth is ignored). Both are written into the ISDs, so the synthetic truth
 is self-consistent whatever their small departures from the real ephemerides.
 Times are ephemeris seconds past J2000 (TDB); positions metres, frame J2000.

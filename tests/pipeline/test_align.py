@@ -242,7 +242,8 @@ def test_align_and_offset_stages_recover_the_truth(site, tmp_path):
     heights, grid = read_dem(tmp_path / "75-offset" / "dem.tif")
     x, y = grid.centres()
     valid = np.isfinite(heights)
-    sx, sy = Transformer.from_crs(grid.crs, terrain.crs, always_xy=True).transform(x[valid], y[valid])
+    to_terrain = Transformer.from_crs(grid.crs, terrain.crs, always_xy=True)
+    sx, sy = to_terrain.transform(x[valid], y[valid])
     col, row = ~terrain.transform @ (np.asarray(sx), np.asarray(sy))
     truth = bilinear(terrain.heights.astype(float), col - 0.5, row - 0.5)
     assert abs(np.median(heights[valid] - truth)) < 0.15
@@ -399,9 +400,11 @@ def test_the_repass_corrects_the_cameras_and_regrids_wider(tiny_job, tmp_path):
     corrected = MovedCamera(adjusted, rotation, translation)
     # the truth ground under the window's centre: where the truth camera sees it
     truth = archive / "truth" / "tiny"
-    camera = LinescanCamera(load_isd(truth / f"{read_label(spec['left']).product_id}_truth_isd.json"))
+    left_id = read_label(spec["left"]).product_id
+    camera = LinescanCamera(load_isd(truth / f"{left_id}_truth_isd.json"))
     line, sample = np.array([160.5]), np.array([128.5])
-    ground = camera.image_to_ground_dem(line, sample, DemSurface.from_raster(truth / "truth_dem.tif"))
+    truth_dem = DemSurface.from_raster(truth / "truth_dem.tif")
+    ground = camera.image_to_ground_dem(line, sample, truth_dem)
     before = np.hypot(*(np.concatenate(adjusted.ground_to_image(ground)) - [line[0], sample[0]]))
     after = np.hypot(*(np.concatenate(corrected.ground_to_image(ground)) - [line[0], sample[0]]))
     assert before > 50 and after < 4  # pixels: the corrected camera geolocates

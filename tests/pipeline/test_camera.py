@@ -207,7 +207,8 @@ def test_adjustment_rotation_turns_the_look_vectors(camera, mid_line):
     assert np.max(np.abs(turned_look - expected)) < 1e-14
     ground = turned.image_to_ground(lines, samples)
     back_lines, back_samples = turned.ground_to_image(ground)
-    assert np.max(np.abs(back_lines - lines)) < 0.01 and np.max(np.abs(back_samples - samples)) < 0.01
+    assert np.max(np.abs(back_lines - lines)) < 0.01
+    assert np.max(np.abs(back_samples - samples)) < 0.01
     vector = turned.adjustment.to_vector()
     assert np.array_equal(Adjustment.from_vector(vector).to_vector(), vector)
 
@@ -260,12 +261,14 @@ def _write_isd(tmp_path: Path, change) -> Path:
 
 
 @pytest.mark.parametrize("change, message", [
-    (lambda raw: raw.__setitem__("name_model", "USGS_ASTRO_FRAME_SENSOR_MODEL"), "only USGS_ASTRO_LINE"),
+    (lambda raw: raw.__setitem__("name_model", "USGS_ASTRO_FRAME_SENSOR_MODEL"),
+     "only USGS_ASTRO_LINE"),
     (lambda raw: raw["instrument_position"]["positions"][3].__setitem__(1, float("nan")), "NaN"),
     (lambda raw: raw.pop("instrument_pointing"), "instrument_pointing"),
     (lambda raw: raw["instrument_pointing"]["ephemeris_times"].reverse(), "increase"),
     (lambda raw: raw.__setitem__("image_lines", -4), "positive whole number"),
-    (lambda raw: raw["instrument_pointing"].__setitem__("constant_rotation", [1] * 9), "rotation matrix"),
+    (lambda raw: raw["instrument_pointing"].__setitem__("constant_rotation", [1] * 9),
+     "rotation matrix"),
 ])
 def test_bad_isds_are_refused_with_a_reason(tmp_path, change, message):
     with pytest.raises(CameraError, match=message):

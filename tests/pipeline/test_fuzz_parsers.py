@@ -1,7 +1,7 @@
 """Fuzzing the product readers with mutated real files (read in place from the
-repository's fixtures): PDS4 labels with elements deleted, duplicated, renamed or given other text or
-units, ISIS labels with lines dropped, repeated or rewritten, ISDs with keys deleted and
-values of other types, and all of them truncated or sprinkled with garbage bytes. Every
+repository's fixtures): PDS4 labels with elements deleted, duplicated, renamed or given
+other text or units, ISIS labels with lines dropped, repeated or rewritten, ISDs with keys
+deleted and values of other types, and all of them truncated or sprinkled with garbage bytes. Every
 single edit of a kind is tried in turn (a sweep), then Hypothesis combines several with
 byte damage. The readers either return a record that keeps their documented conventions
 or raise their documented error (LabelError, CameraError); nothing else may escape, and a

@@ -53,7 +53,8 @@ def test_every_stage_writes_its_outputs_and_done_json(job):
         with rasterio.open(job_dir / "60-grid" / name) as src:
             assert src.crs is not None and src.driver == "GTiff"
             assert src.overviews(1) is not None  # COG layout
-    assert (job_dir / "job.json").is_file() and "stage validate: done" in (job_dir / "log.txt").read_text()
+    assert (job_dir / "job.json").is_file()
+    assert "stage validate: done" in (job_dir / "log.txt").read_text()
 
 
 def test_bundle_adjustment_removes_the_relative_camera_error(job):

@@ -164,7 +164,8 @@ def test_planar_albedo_pattern_renders_where_the_camera_projects_it():
     # The rendered image against the analytic pattern at the projected points:
     t = terrain.transform
     from pipeline.camera.surface import bilinear
-    rendered = bilinear(terrain.albedo.astype(float), (t.f - ys) / t.a - 0.5, (xs - t.c) / t.a - 0.5)
+    rendered = bilinear(terrain.albedo.astype(float), (t.f - ys) / t.a - 0.5,
+                        (xs - t.c) / t.a - 0.5)
     analytic = pattern(gx, gy).reshape(160, 160)
     d_line, d_sample = np.gradient(analytic)
     shift, *_ = np.linalg.lstsq(np.column_stack([d_line.ravel(), d_sample.ravel()]),
@@ -181,7 +182,8 @@ def test_crater_shadow_length_matches_the_geometry():
     x, y = np.meshgrid(centres, -centres)
     r = np.hypot(x, y) / radius
     rim = crater_rim(diameter, 1.0)
-    heights = np.where(r <= 1, rim - depth * (1 - r ** 2), np.where(r < 2, rim * (r ** -3.0 - 0.125) / 0.875, 0.0))
+    heights = np.where(r <= 1, rim - depth * (1 - r ** 2),
+                       np.where(r < 2, rim * (r ** -3.0 - 0.125) / 0.875, 0.0))
     elevation = np.radians(15.0)
     sun = np.array([np.cos(elevation), 0.0, np.sin(elevation)])  # from the east
     shadow = cast_shadows(heights, posting, sun)

@@ -3,9 +3,9 @@
 ``read`` reads the left window of a catalogued image, ``smooth`` filters it in bands of
 rows (the tiles, mapped over a Dask client when there is one), ``total`` sums the result.
 Each stage appends its name, process id and niceness to ``runs.txt`` in the job folder,
-so a test can count how often each stage ran, and where. Parameters: ``delay_s`` (sleep per tile, checking cancellation),
-``fail_if_exists`` (the ``smooth`` stage raises while that file exists), ``band_rows``,
-``stubborn`` (tiles ignore cancellation).
+so a test can count how often each stage ran, and where. Parameters: ``delay_s`` (sleep
+per tile, checking cancellation), ``fail_if_exists`` (the ``smooth`` stage raises while
+that file exists), ``band_rows``, ``stubborn`` (tiles ignore cancellation).
 
 Run as ``python -m jobs_pipeline [--data-dir D] [--concurrency N]`` (with this folder on
 ``PYTHONPATH``), this module is ``ohrc worker`` with that pipeline, in a real process. It

@@ -2,8 +2,8 @@
 process on a real SQLite catalog holding the tiny synthetic archive, an access token
 configured and sent, ``EXAMPLES`` valid and ``NEGATIVE_EXAMPLES`` invalid generated
 requests per operation. No answer may be a server error, and every answer must match the
-schema: its documented status codes, content type and body. The server-sent event stream is left out (it streams
-until its job ends; ``test_jobs_api`` covers it)."""
+schema: its documented status codes, content type and body. The server-sent event stream
+is left out (it streams until its job ends; ``test_jobs_api`` covers it)."""
 from __future__ import annotations
 
 import json
