@@ -239,7 +239,7 @@ def horizontal_offset(dem: Path, reference: Path, grid: Grid, posting_m: float
     ohrc = shade(resample_onto(dem, coarse, Resampling.average), posting_m)
     hanning = cv2.createHanningWindow((coarse.shape[1], coarse.shape[0]), cv2.CV_64F)
     east = north = 0.0
-    for iteration in range(1, MAX_ITERATIONS + 1):
+    for iteration in range(1, MAX_ITERATIONS + 1):  # noqa: B007 (reported after the loop)
         moved = Grid(Affine.translation(-east, -north) @ coarse.transform, coarse.shape,
                      coarse.crs)
         nac = shade(resample_onto(reference, moved), posting_m)
@@ -353,8 +353,8 @@ def compare(dem: Path, reference: Path, out: Path, inside: np.ndarray,
     offset = horizontal_offset(dem, reference, grid,
                                max(nac_posting, OFFSET_DEM_POSTINGS * grid.posting_m))
     if not offset.get("confident"):
-        warnings.append("the horizontal offset is not confident "
-                        f"({offset.get('note') or 'correlation %.2f' % offset['confidence']})")
+        detail = offset.get("note") or f"correlation {offset['confidence']:.2f}"
+        warnings.append(f"the horizontal offset is not confident ({detail})")
     figures["horizontal_offset"] = offset
     lines, line_warnings = profiles(dem, reference, heights, grid, transects)
     write_profiles(lines, out)

@@ -42,7 +42,7 @@ class TileRequest:
     @property
     def etag(self) -> str:
         """An HTTP entity tag that changes with any input of the tile."""
-        return '"%s"' % hashlib.sha1(repr(self).encode()).hexdigest()[:20]
+        return f'"{hashlib.sha1(repr(self).encode()).hexdigest()[:20]}"'
 
 
 def tile_request(dem: Path, reference: Path | None, z: int, x: int, y: int, style: Style,

@@ -43,19 +43,24 @@ class Ramp:
         index = np.rint(np.clip(fraction, 0.0, 1.0) * (RAMP_LEVELS - 1)).astype(np.intp)
         return self.table()[index]
 
-    @functools.cache
     def table(self) -> np.ndarray:
         """The ramp's RAMP_LEVELS colours, RGB uint8 (RAMP_LEVELS, 3)."""
-        where = [stop for stop, _ in self.stops]
-        fraction = np.linspace(0.0, 1.0, RAMP_LEVELS)
-        channels = [np.interp(fraction, where, [colour[k] for _, colour in self.stops])
-                    for k in range(3)]
-        return np.rint(np.stack(channels, axis=-1)).astype(np.uint8)
+        return _ramp_table(self.stops)
 
     def legend(self, low: float, high: float) -> list[dict]:
         """The stops as values between low and high with their colours (hex)."""
-        return [{"value": low + stop * (high - low), "color": "#%02x%02x%02x" % colour}
+        return [{"value": low + stop * (high - low), "color": "#{:02x}{:02x}{:02x}".format(*colour)}
                 for stop, colour in self.stops]
+
+
+@functools.cache
+def _ramp_table(stops: tuple[tuple[float, tuple[int, int, int]], ...]) -> np.ndarray:
+    """A ramp's RAMP_LEVELS colours, RGB uint8 (RAMP_LEVELS, 3), made once per ramp."""
+    where = [stop for stop, _ in stops]
+    fraction = np.linspace(0.0, 1.0, RAMP_LEVELS)
+    channels = [np.interp(fraction, where, [colour[k] for _, colour in stops])
+                for k in range(3)]
+    return np.rint(np.stack(channels, axis=-1)).astype(np.uint8)
 
 
 GREY = Ramp(((0.0, (0, 0, 0)), (1.0, (255, 255, 255))))

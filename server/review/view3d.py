@@ -222,8 +222,10 @@ def add_chart(server: Any, draped: DrapedProfile) -> None:
     server.gui.add_uplot(
         data=(profile.samples.distance_m, profile.dem_m, profile.reference_m),
         series=({"label": "distance (m)"},
-                {"label": "OHRC (m)", "stroke": "#%02x%02x%02x" % DEM_RED, "width": 2},
-                {"label": "NAC (m)", "stroke": "#%02x%02x%02x" % REFERENCE_GREEN, "width": 2}),
+                {"label": "OHRC (m)", "stroke": "#{:02x}{:02x}{:02x}".format(*DEM_RED),
+                 "width": 2},
+                {"label": "NAC (m)", "stroke": "#{:02x}{:02x}{:02x}".format(*REFERENCE_GREEN),
+                 "width": 2}),
         title=title, scales={"x": {"time": False}, "y": {"auto": False,
                                                           "range": (low - pad, high + pad)}},
         axes=({"label": "distance (m)"}, {"label": "height (m)", "size": 64}), aspect=1.4)

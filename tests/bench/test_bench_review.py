@@ -20,6 +20,7 @@ Run with `make bench` or `.venv/bin/python -m pytest -q -s tests/bench/test_benc
 """
 from __future__ import annotations
 
+import functools
 import os
 import socket
 import statistics
@@ -86,7 +87,7 @@ def _cpu_ms(work: Callable[[], object]) -> float:
 
 
 def _load() -> str:
-    return "load average %.1f" % os.getloadavg()[0]
+    return f"load average {os.getloadavg()[0]:.1f}"
 
 
 @pytest.fixture(scope="module")
@@ -141,8 +142,12 @@ def _tiles(review: Review, style: str) -> tuple[list[float], list[float]]:
                             params={"style": style, "azimuth": azimuth})
         assert answer.status_code == 200, answer.text
         wall.append(ms)
-    cpu = [_cpu_ms(lambda: render_tile(tile_request(review.dem, review.reference, z, x, y,
-                                                    Style(style, azimuth), "dem")))
+
+    def render(z: int, x: int, y: int, azimuth: float) -> None:
+        render_tile(tile_request(review.dem, review.reference, z, x, y, Style(style, azimuth),
+                                 "dem"))
+
+    cpu = [_cpu_ms(functools.partial(render, z, x, y, azimuth))
            for z, x, y, azimuth in _random_tiles(max_zoom, seed=4)]
     return wall, cpu
 
