@@ -80,7 +80,7 @@ class DemSurface:
         levels = np.arange(high, low - step, -step)
         above = np.full(len(origin), high)
         below = np.full(len(origin), np.nan)
-        for h_prev, h in zip(levels[:-1], levels[1:]):
+        for h in levels[1:]:
             todo = np.isnan(below)
             if not todo.any():
                 break

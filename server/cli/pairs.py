@@ -36,8 +36,9 @@ def add_pairs_command(commands: argparse._SubParsersAction, settings_from_args) 
 def _site(text: str) -> tuple[float, float]:
     try:
         lon, lat = (float(part) for part in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: give LON,LAT in degrees, e.g. 32,-69")
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: give LON,LAT in degrees, e.g. 32,-69") from exc
     if not -90 <= lat <= 90:
         raise argparse.ArgumentTypeError(f"latitude {lat} outside -90..90")
     return lon % 360.0, lat

@@ -198,7 +198,10 @@ def test_neighbour_search_finds_every_overlap_without_comparing_all_pairs(monkey
     found = find_pairs(views)
     i, j = np.triu_indices(len(views), k=1)
     everything = pair_table(views, i, j)
-    key = lambda t: set(zip(t.columns["left_id"].tolist(), t.columns["right_id"].tolist()))
+
+    def key(t):
+        return set(zip(t.columns["left_id"].tolist(), t.columns["right_id"].tolist()))
+
     assert len(found) > 100 and key(found) == key(everything)
     assert compared[0] < 0.1 * len(i)
 

@@ -171,9 +171,9 @@ def stop_worker(process: subprocess.Popen, timeout: float = 20) -> str:
         process.terminate()
     try:
         process.wait(timeout)
-    except subprocess.TimeoutExpired:
+    except subprocess.TimeoutExpired as exc:
         process.kill()
         process.wait()
         raise AssertionError(f"worker did not stop within {timeout} s after SIGTERM: "
-                             f"{process.log_path.read_text()}")
+                             f"{process.log_path.read_text()}") from exc
     return process.log_path.read_text()
