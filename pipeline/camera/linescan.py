@@ -15,6 +15,7 @@ agree exactly.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from pipeline.camera import quaternion as quat
 from pipeline.camera.adjustment import Adjustment
@@ -59,7 +60,7 @@ class LinescanCamera:
         return LinescanCamera(self.isd, adjustment)
 
     # --- time -----------------------------------------------------------------------
-    def time(self, line: np.ndarray) -> np.ndarray:
+    def time(self, line: ArrayLike) -> np.ndarray:
         """Time (s from the centre ephemeris time) at which image line ``line`` (CSM,
         continuous) is exposed."""
         line = np.asarray(line, dtype=float)
@@ -67,7 +68,7 @@ class LinescanCamera:
         i = np.clip(np.searchsorted(starts, line, side="right") - 1, 0, len(starts) - 1)
         return self._rate[i, 1] + self._rate[i, 2] * (line - starts[i] + 0.5)
 
-    def line_at_time(self, t: np.ndarray) -> np.ndarray:
+    def line_at_time(self, t: ArrayLike) -> np.ndarray:
         """Inverse of ``time``: the continuous image line exposed at time ``t`` (s from centre)."""
         rel = np.asarray(t, dtype=float)
         first = self._rate[:, 1] + self._rate[:, 2] * 0.5  # time of each segment's start line
@@ -75,12 +76,12 @@ class LinescanCamera:
         return self._rate[i, 0] + (rel - first[i]) / self._rate[i, 2]
 
     # --- spacecraft state -------------------------------------------------------------
-    def body_rotation(self, t: np.ndarray) -> np.ndarray:
+    def body_rotation(self, t: ArrayLike) -> np.ndarray:
         """Quaternions (N, 4) of the rotation from J2000 into the Moon body-fixed frame at
         ``t`` (s from centre)."""
         return self._body(np.atleast_1d(t))
 
-    def position_velocity(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def position_velocity(self, t: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Spacecraft position (N, 3) m and velocity (N, 3) m/s, body-fixed, adjusted,
         at ``t`` (s from centre)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
@@ -98,13 +99,13 @@ class LinescanCamera:
         body_vel = quat.rotate(rot, vel) + rot_rate + self.adjustment.velocity_m_s
         return body_pos, body_vel
 
-    def sun_position(self, t: np.ndarray) -> np.ndarray:
+    def sun_position(self, t: ArrayLike) -> np.ndarray:
         """Sun position (N, 3) m, body-fixed, Moon-centred, at ``t`` (s from centre)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
         sun = lagrange(self._sun_times, self.isd.sun.positions, t)
         return quat.rotate(self.body_rotation(t), sun)
 
-    def pose(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def pose(self, t: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Spacecraft position (N, 3) m, body-fixed, and quaternions (N, 4) taking sensor
         vectors to body-fixed ones, at ``t`` (s from centre); adjustment included."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
@@ -149,7 +150,7 @@ class LinescanCamera:
         return x, y
 
     # --- image to ground ---------------------------------------------------------------
-    def look_vectors(self, line: np.ndarray, sample: np.ndarray
+    def look_vectors(self, line: ArrayLike, sample: ArrayLike
                      ) -> tuple[np.ndarray, np.ndarray]:
         """Spacecraft positions (N, 3) m and unit look vectors (N, 3), body-fixed."""
         line, sample = np.broadcast_arrays(np.atleast_1d(np.asarray(line, dtype=float)),
@@ -174,20 +175,20 @@ class LinescanCamera:
         return (positions[index] * (1 - f) + positions[index + 1] * f,
                 q / np.linalg.norm(q, axis=1, keepdims=True))
 
-    def sensor_looks(self, sample: np.ndarray) -> np.ndarray:
+    def sensor_looks(self, sample: ArrayLike) -> np.ndarray:
         """Unit look vectors (N, 3) of detector samples in the sensor frame (+Z boresight)."""
         x, y = self._focal_plane(np.asarray(sample, dtype=float))
         look = np.stack([x, y, np.full_like(x, self.isd.focal_length_mm)], axis=-1)
         return look / np.linalg.norm(look, axis=-1, keepdims=True)
 
-    def image_to_ground(self, line: np.ndarray, sample: np.ndarray,
-                        height_m: np.ndarray | float = 0.0) -> np.ndarray:
+    def image_to_ground(self, line: ArrayLike, sample: ArrayLike,
+                        height_m: ArrayLike = 0.0) -> np.ndarray:
         """Ground points (N, 3) body-fixed m where pixels' rays meet the sphere of radius
         R + height; NaN where a ray misses it."""
         position, look = self.look_vectors(line, sample)
         return ray_sphere(position, look, self.isd.radius_m + np.ravel(height_m))
 
-    def image_to_ground_dem(self, line: np.ndarray, sample: np.ndarray, dem: DemSurface
+    def image_to_ground_dem(self, line: ArrayLike, sample: ArrayLike, dem: DemSurface
                             ) -> np.ndarray:
         """Ground points (N, 3) body-fixed m where pixels' rays first meet the DEM; NaN
         where a ray meets no valid DEM cell."""
@@ -215,7 +216,7 @@ class LinescanCamera:
         residual = np.where(look[:, 2] > 0, det_line - self._detector_line, np.nan)
         return residual, sample
 
-    def ground_to_image(self, ground: np.ndarray, initial_line: np.ndarray | None = None
+    def ground_to_image(self, ground: ArrayLike, initial_line: ArrayLike | None = None
                         ) -> tuple[np.ndarray, np.ndarray]:
         """Image (line, sample) of body-fixed ground points (N, 3) m, to 1e-7 px.
 

@@ -9,11 +9,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from pipeline.constants import MOON_RADIUS_M
 
 
-def lonlat_to_xyz(lon_deg: np.ndarray, lat_deg: np.ndarray, height_m: np.ndarray | float = 0.0,
+def lonlat_to_xyz(lon_deg: ArrayLike, lat_deg: ArrayLike, height_m: ArrayLike = 0.0,
                   radius_m: float = MOON_RADIUS_M) -> np.ndarray:
     """Body-fixed (..., 3) metres of points at longitude, latitude (deg) and height (m)."""
     lon, lat = np.radians(lon_deg), np.radians(lat_deg)

@@ -11,6 +11,7 @@ Times are ephemeris seconds past J2000 (TDB); positions metres, frame J2000.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
 AU_M = 1.495978707e11
@@ -35,7 +36,7 @@ _NUT_PM = np.array([3.5610, 0.1208, -0.0642, 0.0158, 0.0252, -0.0066, -0.0047, -
                     0.0028, 0.0052, 0.0040, 0.0019, -0.0044])
 
 
-def body_rotation(et: np.ndarray) -> Rotation:
+def body_rotation(et: ArrayLike) -> Rotation:
     """Rotation from J2000 into the Moon body-fixed frame at ephemeris times ``et``."""
     et = np.atleast_1d(np.asarray(et, dtype=float))
     d = et / DAY_S
@@ -49,7 +50,7 @@ def body_rotation(et: np.ndarray) -> Rotation:
     return Rotation.from_euler("ZXZ", angles, degrees=True).inv()
 
 
-def sun_position(et: np.ndarray) -> np.ndarray:
+def sun_position(et: ArrayLike) -> np.ndarray:
     """Sun position (N, 3) metres in J2000, as seen from the Moon's centre."""
     n = np.atleast_1d(np.asarray(et, dtype=float)) / DAY_S
     mean_longitude = np.radians(280.460 + 0.9856474 * n)

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.optimize import brentq
 from scipy.spatial.transform import Rotation
 
@@ -38,7 +39,7 @@ class CircularOrbit:
     def period_s(self) -> float:
         return 2 * np.pi / self.mean_motion
 
-    def state(self, et: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def state(self, et: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Position (N, 3) m and velocity (N, 3) m/s in J2000."""
         u = self.mean_motion * (np.atleast_1d(np.asarray(et, dtype=float)) - self.epoch)
         c, s = np.cos(u)[:, None], np.sin(u)[:, None]
