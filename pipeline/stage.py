@@ -130,6 +130,15 @@ def read_done(folder: Path) -> dict[str, Any] | None:
         return None
 
 
+def read_finished(folder: Path) -> dict[str, Any]:
+    """The ``done.json`` of an input stage's folder, which the runner finished before the
+    stages reading it; OhrcError when it has not finished."""
+    done = read_done(folder)
+    if done is None:
+        raise OhrcError(f"{folder} holds no finished stage (no readable done.json)")
+    return done
+
+
 def run_stages(stages: list[Stage], spec: dict[str, Any], job_dir: Path, *,
                selection: str | None = None, progress: Progress | None = None,
                cancelled: Callable[[], bool] | None = None, client: Any = None
@@ -158,7 +167,9 @@ def run_stages(stages: list[Stage], spec: dict[str, Any], job_dir: Path, *,
         handler.close()
 
 
-def _run(stages, spec, job_dir, selected, progress, cancelled, client):
+def _run(stages: list[Stage], spec: dict[str, Any], job_dir: Path, selected: list[Stage],
+         progress: Progress | None, cancelled: Callable[[], bool], client: Any
+         ) -> dict[str, dict[str, Any]]:
     results: dict[str, dict[str, Any]] = {}
     keys: dict[str, str] = {}
     for stage in stages:
@@ -192,7 +203,10 @@ def _run(stages, spec, job_dir, selected, progress, cancelled, client):
     return results
 
 
-def _run_one(stage, spec, job_dir, folder, inputs, key, input_keys, report, cancelled, client):
+def _run_one(stage: Stage, spec: dict[str, Any], job_dir: Path, folder: Path,
+             inputs: dict[str, Path], key: str, input_keys: dict[str, str],
+             report: Callable[[float], None], cancelled: Callable[[], bool], client: Any
+             ) -> dict[str, Any]:
     partial = folder.with_name(folder.name + ".partial")
     shutil.rmtree(partial, ignore_errors=True)
     partial.mkdir()

@@ -156,7 +156,7 @@ def _compare(case: Case, dem: Elevation, nac: Path, seeded: bool) -> dict:
     ours = default_pipeline(SEARCH)
     try:
         ours.fit(reference, dem)
-        out["ours"] = {**residual(ours.matrix, case), **clock.lap(),
+        out["ours"] = {**residual(ours.fitted(), case), **clock.lap(),
                        "coarse_confidence": ours.figures["coarse"]["confidence"]}
     except AlignmentRejected as exc:
         out["ours"] = {"failed": str(exc), **clock.lap()}
@@ -165,7 +165,8 @@ def _compare(case: Case, dem: Elevation, nac: Path, seeded: bool) -> dict:
         clock = _Clock()
         coarse = CoarseShift(SEARCH).fit(reference, dem)
         spent = clock.lap()
-        entry = _xdem(reference, transform_elevation(dem, coarse.matrix), case, coarse.matrix)
+        matrix = coarse.fitted()
+        entry = _xdem(reference, transform_elevation(dem, matrix), case, matrix)
         for key in spent:
             entry[key] = entry.get(key, 0.0) + spent[key]
         out["xdem_seeded_by_our_coarse_step"] = entry
@@ -230,7 +231,7 @@ def table(figures: dict) -> str:
             if not isinstance(entry, dict):
                 continue
             if "horizontal_m" not in entry:
-                reason = entry.get("failed") or entry.get("skipped")
+                reason = entry.get("failed") or entry["skipped"]
                 lines.append(f"{name:<5} {method:<31} not aligned: {reason[:100]}")
                 continue
             ratios = entry.get("ours_over_xdem") or {}

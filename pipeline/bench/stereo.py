@@ -22,7 +22,7 @@ from pipeline.formats.pds4 import read_label
 from pipeline.geometry.rectify import Rectification, apply, warp
 from pipeline.matching.ncc import match
 from pipeline.pipelines.stereo import run_pipeline
-from pipeline.stage import StageContext, read_done
+from pipeline.stage import StageContext, read_finished
 from pipeline.stages.chips import crop_windows, read_chip, write_chip
 from pipeline.stages.stereo import (
     MIN_NCC,
@@ -85,14 +85,14 @@ def compare_matchers(job: Path, truth: Path) -> dict:
     reference setting of 64 levels and a 15 x 15 window (``reference_throughput``).
     Mpx/s count the left pixels inside the chip (the rectified frame around it, turned,
     holds as many again without data, which our matcher skips and the others do not)."""
-    levels = -(-read_done(job / "40-stereo")["figures"]["levels"] // 16) * 16
+    levels = -(-read_finished(job / "40-stereo")["figures"]["levels"] // 16) * 16
     left, right, reference = _rectified_pair(job, truth, levels)
     pixels = int(np.isfinite(left).sum())
     out = {"ohrc_ncc_64_levels_15x15": reference_throughput(left, right)}
     started = time.perf_counter()
     ours = match(left, right, levels, NCC_RADIUS, MIN_NCC).disparity
     out["ohrc_ncc"] = _score(ours, reference, pixels, time.perf_counter() - started)
-    bm = cv2.StereoBM_create(numDisparities=levels, blockSize=2 * NCC_RADIUS + 1)
+    bm = cv2.StereoBM.create(numDisparities=levels, blockSize=2 * NCC_RADIUS + 1)
     for name, run_matcher in (
             ("opencv_stereobm", lambda: opencv_disparity(bm, left, right, levels)),
             ("opencv_stereosgbm", lambda: sgbm_disparity(left, right, levels))):
@@ -132,7 +132,7 @@ def _rectified_pair(job: Path, truth: Path, levels: int) -> tuple[np.ndarray, np
     sampled left pixels: ((rows, cols), disparity)."""
     rect = Rectification.from_dict(
         json.loads((job / "40-stereo" / "rectification.json").read_text()))
-    low = read_done(job / "40-stereo")["figures"]["disparity_min"]
+    low = read_finished(job / "40-stereo")["figures"]["disparity_min"]
     right_matrix = right_for_levels(rect, low)
     left = warp(read_chip(job / "10-crop" / "left.tif"), rect.left, rect.width, rect.height)
     right = warp(read_chip(job / "10-crop" / "right.tif"), right_matrix,
@@ -244,7 +244,7 @@ def dask_scaling(job: Path, workers: tuple[int, ...] = (1, 2)) -> dict:
     """Throughput of the stereo stage's tile matching over local Dask clusters of one and
     two single-threaded worker processes (numba limited to one thread each), on the job's
     rectified pair; the disparities must equal the serial result."""
-    levels = read_done(job / "40-stereo")["figures"]["levels"]
+    levels = read_finished(job / "40-stereo")["figures"]["levels"]
     left, right, _ = _rectified_pair(job, job.parent / "synthetic" / "truth" / "bench", levels)
     pixels = int(np.isfinite(left).sum())  # inside the chip, as compare_matchers counts
     out, reference = {}, None

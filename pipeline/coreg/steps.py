@@ -169,16 +169,17 @@ class Coreg:
     def _fit(self, reference: Elevation, dem: Elevation) -> np.ndarray:
         raise NotImplementedError
 
-    def _fitted(self) -> np.ndarray:
+    def fitted(self) -> np.ndarray:
+        """The fitted 4 x 4 matrix; OhrcError before ``fit``."""
         if self.matrix is None:
             raise OhrcError(f"{self.name}: call fit(reference, dem) before applying it")
         return self.matrix
 
     def apply(self, dem: Elevation) -> Elevation:
-        return transform_elevation(dem, self._fitted())
+        return transform_elevation(dem, self.fitted())
 
     def apply_points(self, points: np.ndarray) -> np.ndarray:
-        return transform_points(np.asarray(points, dtype=np.float64), self._fitted())
+        return transform_points(np.asarray(points, dtype=np.float64), self.fitted())
 
     def __add__(self, other: Coreg) -> CoregPipeline:
         return CoregPipeline([*_steps(self), *_steps(other)])
@@ -204,7 +205,7 @@ class CoregPipeline(Coreg):
             for index, step in enumerate(self.steps):
                 step.fit(reference, current)
                 self.figures[self._key(step)] = step.figures
-                total = step.matrix @ total
+                total = step.fitted() @ total
                 if index < len(self.steps) - 1:
                     current = step.apply(current)
         except AlignmentRejected:

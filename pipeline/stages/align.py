@@ -51,7 +51,7 @@ from pipeline.geometry.gridding import grid_points
 from pipeline.geometry.rigid import MovedCamera, kabsch
 from pipeline.geometry.stats import difference_stats
 from pipeline.parameters import Parameter
-from pipeline.stage import StageContext, read_done
+from pipeline.stage import StageContext, read_finished
 from pipeline.stages.cameras import adjusted_cameras, triangulate_disparities
 from pipeline.stages.dems import pass_through
 
@@ -134,7 +134,7 @@ def from_map(points: np.ndarray, crs: str) -> np.ndarray:
     return lonlat_to_xyz(np.asarray(lon), np.asarray(lat), points[:, 2])
 
 
-def residuals(dem_path: Path, reference_path: Path | str) -> dict[str, float]:
+def residuals(dem_path: Path, reference_path: Path | str) -> dict[str, float | None]:
     """DEM minus reference over the DEM's cells (reference resampled bilinearly onto the
     DEM's grid): count, median, NMAD and RMSE (m)."""
     heights, grid = read_dem(dem_path)
@@ -149,7 +149,7 @@ def regrid(context: StageContext, matrix: np.ndarray, crs: str) -> dict[str, Any
     ``context.out``; return the grid stage's figures of the moved cloud."""
     cloud = np.load(context.inputs["triangulate"] / "points.npz")
     moved = from_map(transform_points(to_map(cloud["xyz"], crs), matrix), crs)
-    grid_figures = read_done(context.inputs["grid"])["figures"]
+    grid_figures = read_finished(context.inputs["grid"])["figures"]
     return grid_points(moved, cloud["error"], cloud["intensity"], grid_figures["posting_m"],
                        grid_figures["search_radius_m"], context.out)
 
@@ -179,7 +179,7 @@ def repass(context: StageContext, matrix: np.ndarray, crs: str) -> dict[str, Any
                 "fit_misfit_max_m": float(misfit.max())}, context.out / "cameras.json")
     xyz, error, intensity = triangulate_disparities(inputs["stereo"], inputs["crop"], cameras,
                                                     context)
-    grid_figures = read_done(inputs["grid"])["figures"]
+    grid_figures = read_finished(inputs["grid"])["figures"]
     radius = spec["repass_search_radius_m"] or 2 * grid_figures["search_radius_m"]
     figures = grid_points(xyz, error, intensity, grid_figures["posting_m"], radius,
                           context.out)
@@ -223,13 +223,14 @@ def run(context: StageContext) -> dict[str, Any]:
         return {"aligned": False, "reason": str(exc), "steps": pipeline.figures,
                 "residual_before": before}
     context.report(0.5)
+    matrix = pipeline.fitted()
     extra: dict[str, Any] = {}
     if context.spec["align_repass"]:
-        extra["repass"] = repass(context, pipeline.matrix, dem.grid.crs)
+        extra["repass"] = repass(context, matrix, dem.grid.crs)
         grid_figures = extra["repass"]["grid"]
     else:
-        grid_figures = regrid(context, pipeline.matrix, dem.grid.crs)
-    write_json({"aligned": True, "matrix": pipeline.matrix.tolist(), **record,
+        grid_figures = regrid(context, matrix, dem.grid.crs)
+    write_json({"aligned": True, "matrix": matrix.tolist(), **record,
                 "steps": pipeline.figures}, context.out / "transform.json")
     return {**summary(pipeline), "residual_before": before,
             "residual_after": residuals(context.out / "dem.tif", reference_path),
@@ -241,7 +242,7 @@ def summary(pipeline: CoregPipeline) -> dict[str, Any]:
     """The headline figures of a fitted default pipeline: the coarse shift (m) and its
     confidence, the vertical shift, ICP fitness and RMSE, the total transform's
     translation (m) and rotation (deg)."""
-    steps, matrix = pipeline.figures, pipeline.matrix
+    steps, matrix = pipeline.figures, pipeline.fitted()
     return {"aligned": True,
             "coarse_shift_m": [steps["coarse"]["shift_x_m"], steps["coarse"]["shift_y_m"]],
             "coarse_confidence": steps["coarse"]["confidence"],

@@ -15,7 +15,7 @@ from rasterio.errors import NotGeoreferencedWarning
 
 from pipeline.fileio import atomic_path
 from pipeline.formats.product import Window
-from pipeline.stage import read_done
+from pipeline.stage import read_finished
 
 
 def write_chip(chip: np.ndarray, path: Path) -> None:
@@ -37,5 +37,5 @@ def read_chip(path: Path) -> np.ndarray:
 
 def crop_windows(crop_dir: Path) -> dict[str, Window]:
     """The windows a finished crop stage used, by image ("left", "right")."""
-    figures = read_done(crop_dir)["figures"]
+    figures = read_finished(crop_dir)["figures"]
     return {name: Window.of(figures[f"{name}_window"]) for name in ("left", "right")}

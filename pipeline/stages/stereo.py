@@ -28,7 +28,7 @@ from pipeline.matching.shadow_edges import (
     normalised_threshold,
 )
 from pipeline.parameters import Parameter
-from pipeline.stage import StageContext, read_done
+from pipeline.stage import StageContext, read_finished
 from pipeline.stages.chips import crop_windows, read_chip, write_chip
 
 NCC_RADIUS = 4
@@ -74,9 +74,9 @@ def run(context: StageContext) -> dict:
     else:
         disparity, score = match_tiles(left_r, right_r, levels, radius, min_score, context)
     fraction = spec["shadow_fraction"]
-    shadow_figures = {}
+    shadow_figures: dict = {}
     if fraction > 0:
-        chips = read_done(crop)["figures"]["chips"]
+        chips = read_finished(crop)["figures"]["chips"]
         disparity, shadow_figures = filter_shadow_edges(
             disparity, left_r, right_r, normalised_threshold(chips["left"], fraction),
             normalised_threshold(chips["right"], fraction), radius)
@@ -100,8 +100,9 @@ def chip_tie_points(bundle_dir: Path, crop_dir: Path) -> tuple[np.ndarray, np.nd
     """The bundle's inlier tie points in chip (x, y), OpenCV convention."""
     ties = np.load(bundle_dir / "tiepoints.npz")
     windows = crop_windows(crop_dir)
-    return tuple(np.column_stack(windows[name].to_chip(ties[name][:, 0], ties[name][:, 1]))
-                 for name in ("left", "right"))
+    left, right = (np.column_stack(windows[name].to_chip(ties[name][:, 0], ties[name][:, 1]))
+                   for name in ("left", "right"))
+    return left, right
 
 
 def right_for_levels(rect: Rectification, low: int) -> np.ndarray:
@@ -168,7 +169,7 @@ def _tile(left: np.ndarray, right: np.ndarray, levels: int, radius: int, min_sco
 def sgbm_disparity(left: np.ndarray, right: np.ndarray, levels: int) -> np.ndarray:
     """OpenCV's semi-global matcher (5 x 5 blocks, left-right check) in our convention."""
     levels16 = -(-levels // 16) * 16
-    matcher = cv2.StereoSGBM_create(minDisparity=0, numDisparities=levels16, blockSize=5,
+    matcher = cv2.StereoSGBM.create(minDisparity=0, numDisparities=levels16, blockSize=5,
                                     P1=8 * 25, P2=32 * 25, uniquenessRatio=5,
                                     disp12MaxDiff=1, mode=cv2.STEREO_SGBM_MODE_SGBM)
     return opencv_disparity(matcher, left, right, levels16)

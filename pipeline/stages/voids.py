@@ -25,7 +25,7 @@ from pipeline.camera.surface import MOON_LONLAT
 from pipeline.formats.raster import Grid, footprint_void_fraction, read_dem, valid_footprint
 from pipeline.geometry.geodesy import lonlat_to_xyz
 from pipeline.matching.shadow_edges import normalised_threshold, touches
-from pipeline.stage import read_done
+from pipeline.stage import read_finished
 from pipeline.stages.cameras import adjusted_cameras
 from pipeline.stages.chips import crop_windows, read_chip
 
@@ -71,7 +71,7 @@ def in_left_shadow(rows: np.ndarray, cols: np.ndarray, heights: np.ndarray, grid
     chip = read_chip(Path(crop_dir) / "left.tif")
     col, row, seen = left_chip_pixels(rows, cols, h, grid, crop_dir, bundle_dir, spec,
                                       chip.shape)
-    dark = normalised_threshold(read_done(Path(crop_dir))["figures"]["chips"]["left"])
+    dark = normalised_threshold(read_finished(Path(crop_dir))["figures"]["chips"]["left"])
     near_shadow = touches(np.nan_to_num(chip, nan=1.0) <= dark,
                           spec["ncc_radius"])
     shadow = np.zeros(rows.size, bool)
