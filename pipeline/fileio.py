@@ -7,13 +7,13 @@ import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import BinaryIO
+from typing import IO
 
 from pipeline.errors import OhrcError
 
 
 @contextmanager
-def atomic_output(path: Path) -> Iterator[BinaryIO]:
+def atomic_output(path: Path) -> Iterator[IO[bytes]]:
     """A binary stream that becomes ``path`` only when the block ends without error.
 
     Data go to a hidden temporary file in the same folder, flushed to disk, then renamed

@@ -12,7 +12,7 @@ which the web job form and the README's parameter table are generated.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -75,9 +75,11 @@ class Parameter:
 
     def schema(self) -> dict[str, Any]:
         """This parameter as a JSON Schema property (extensions prefixed ``x-``)."""
-        kind = {"number": {"type": "number"}, "integer": {"type": "integer"},
-                "boolean": {"type": "boolean"}, "string": {"type": "string"},
-                "geojson": {"type": ["object", "array"]}}[self.type]
+        kinds: dict[str, dict[str, Any]] = {
+            "number": {"type": "number"}, "integer": {"type": "integer"},
+            "boolean": {"type": "boolean"}, "string": {"type": "string"},
+            "geojson": {"type": ["object", "array"]}}
+        kind = kinds[self.type]
         schema: dict[str, Any] = {**kind, "title": self.name, "description": self.description,
                                   "default": self.default, "x-advanced": self.advanced,
                                   "x-affects-output": self.affects_output}
@@ -128,8 +130,9 @@ def _geojson(parameter: Parameter, value: Any) -> dict | list:
     return value
 
 
-_CHECKS = {"number": _number, "integer": _integer, "boolean": _boolean, "string": _string,
-           "geojson": _geojson}
+_CHECKS: dict[str, Callable[[Parameter, Any], Any]] = {
+    "number": _number, "integer": _integer, "boolean": _boolean, "string": _string,
+    "geojson": _geojson}
 
 
 def _short(value: Any) -> str:

@@ -7,7 +7,7 @@ every look vector turns about the spacecraft by the small rotation vector
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -18,10 +18,10 @@ from pipeline.camera import quaternion as quat
 class Adjustment:
     """Position offset and drift (m, m/s), rotation and its rate (rad, rad/s), body-fixed."""
 
-    position_m: np.ndarray = (0.0, 0.0, 0.0)
-    velocity_m_s: np.ndarray = (0.0, 0.0, 0.0)
-    rotation_rad: np.ndarray = (0.0, 0.0, 0.0)
-    rotation_rate_rad_s: np.ndarray = (0.0, 0.0, 0.0)
+    position_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    velocity_m_s: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    rotation_rad: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    rotation_rate_rad_s: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     SIZE = 12
     """Length of the parameter vector: position, velocity, rotation, rotation rate."""

@@ -110,7 +110,7 @@ def _full_lines(label: ProductLabel) -> int:
     if label.label_format == "isis":
         alpha = pvl.parse(label.label_path.read_text(errors="replace"),
                           str(label.label_path)).get("IsisCube/AlphaCube/AlphaLines")
-        if alpha is not None and alpha.value.strip().isdigit():
+        if alpha is not None and isinstance(alpha.value, str) and alpha.value.strip().isdigit():
             return int(alpha.value)
     return label.lines
 

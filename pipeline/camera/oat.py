@@ -127,7 +127,8 @@ def isd_from_oat(label: ProductLabel, oat_path: str | Path, line_time: str = "la
     report = {
         **timing.report(),
         "oat": str(records.path),
-        "oath": str(records.path.with_suffix(".oath")) if records.header else None,
+        "oath": (str(records.path.with_suffix(".oath"))
+                 if records.header and records.path else None),
         "records": len(records),
         "records_in_image": int(in_image.sum()),
         "record_interval_s": round(interval, 6),

@@ -189,9 +189,9 @@ class CoarseShift(Coreg):
                                     f"{MIN_OVERLAP:.0%} of the DEM on the reference")
         fine = common_grid(reference, dem)
         template = dem.onto(fine, Resampling.average)
-        matches = [self._refine(reference, fine, template, dx[peak], dy[peak], 2 * posting)
+        refined = [self._refine(reference, fine, template, dx[peak], dy[peak], 2 * posting)
                    for peak in ncc_peaks(ncc, CANDIDATES)]
-        matches = _distinct(sorted((m for m in matches if m), key=lambda m: m.nmad_m),
+        matches = _distinct(sorted((m for m in refined if m), key=lambda m: m.nmad_m),
                             EXCLUSION_CELLS * posting)
         best = matches[0]
         confidence = matches[1].nmad_m / max(best.nmad_m, 1e-6) if len(matches) > 1 else 1e3
@@ -221,7 +221,8 @@ class CoarseShift(Coreg):
         ncc[np.hypot(dx - cx, dy - cy) > reach] = np.nan
         if not np.isfinite(ncc).any():
             return None
-        peak = np.unravel_index(np.nanargmax(ncc), ncc.shape)
+        row, col = np.unravel_index(np.nanargmax(ncc), ncc.shape)
+        peak = (int(row), int(col))
         di, dj = subcell_peak(ncc, *peak)
         spread = height_spread(heights, template, peak, int(overlap[peak]))
         return Match(float(dx[peak] + dj * fine.posting_m), float(dy[peak] - di * fine.posting_m),

@@ -93,7 +93,7 @@ def area_and_centroid(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def contains(vertices: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Whether counter-clockwise convex polygons (padded vertices) hold points (N, 2)."""
     edges = np.roll(vertices, -1, axis=1) - vertices
-    return (_cross(edges, points[:, None] - vertices) >= 0).all(axis=1)
+    return np.all(_cross(edges, points[:, None] - vertices) >= 0, axis=1)
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -43,7 +43,7 @@ def tie_points(left: np.ndarray, right: np.ndarray, per_cell: int
                ) -> tuple[np.ndarray, np.ndarray, dict[str, int]]:
     """Matched (x, y) chip coordinates in each chip (OpenCV convention), and counts."""
     cv2.setRNGSeed(RANDOM_SEED)  # RANSAC and FLANN's trees: the same tie points every run
-    sift = cv2.SIFT_create(nfeatures=max(8 * per_cell * GRID * GRID, MAX_KEYPOINTS),
+    sift = cv2.SIFT.create(nfeatures=max(8 * per_cell * GRID * GRID, MAX_KEYPOINTS),
                            contrastThreshold=0.01)
     images = [np.clip(chip * 255.0, 0, 255).astype(np.uint8) for chip in (left, right)]
     (kp1, d1), (kp2, d2) = (sift.detectAndCompute(image, None) for image in images)
@@ -55,8 +55,8 @@ def tie_points(left: np.ndarray, right: np.ndarray, per_cell: int
             if m.distance < RATIO * n.distance]
     if len(good) < MIN_MATCHES:
         raise _too_few(len(good))
-    p1 = np.float64([kp1[m.queryIdx].pt for m, _ in good])
-    p2 = np.float64([kp2[m.trainIdx].pt for m, _ in good])
+    p1 = np.array([kp1[m.queryIdx].pt for m, _ in good], dtype=np.float64)
+    p2 = np.array([kp2[m.trainIdx].pt for m, _ in good], dtype=np.float64)
     ratios = np.array([r for _, r in good])
     _, inliers = cv2.findFundamentalMat(p1, p2, cv2.FM_RANSAC, RANSAC_PX, 0.999, 5000)
     inliers = inliers.ravel().astype(bool) if inliers is not None else np.zeros(len(p1), bool)

@@ -28,6 +28,7 @@ mosaic is built in memory.
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -128,11 +129,11 @@ def seam_figures(layer: Layer, weight: np.ndarray, below: np.ndarray, new: np.nd
     cells, NMAD of the difference, pairs across the zone, mean and max step (m)."""
     overlap = np.isfinite(layer.heights) & np.isfinite(below)
     departure = new - below
-    steps = []
+    zones = []
     for a, b in ((np.s_[:-1, :], np.s_[1:, :]), (np.s_[:, :-1], np.s_[:, 1:])):
         across = (weight[a] != weight[b]) & np.isfinite(below[a]) & np.isfinite(below[b])
-        steps.append(np.abs(departure[a] - departure[b])[across])
-    steps = np.concatenate(steps)
+        zones.append(np.abs(departure[a] - departure[b])[across])
+    steps = np.concatenate(zones)
     out: dict[str, Any] = {"input": layer.name, "priority": layer.priority,
                            "overlap_cells": int(overlap.sum()), "zone_pairs": int(steps.size)}
     if steps.size == 0 or not overlap.any():
@@ -181,7 +182,7 @@ def _check_lunar(path: Path) -> None:
     read_dtm_info(path)
 
 
-def mosaic(inputs: list[tuple[Path | str, float]], out_path: Path | str,
+def mosaic(inputs: Sequence[tuple[Path | str, float]], out_path: Path | str,
            blend_px: float = BLEND_PX, grid: Grid | None = None, nac: Path | str | None = None,
            posting_m: float | None = None) -> dict[str, Any]:
     """Mosaic DEMs given as (path, priority) (higher priority on top) over an optional NAC
@@ -192,11 +193,11 @@ def mosaic(inputs: list[tuple[Path | str, float]], out_path: Path | str,
     cell's height) beside it. Returns the figures."""
     if not inputs:
         raise MosaicError("a mosaic needs at least one DEM")
-    inputs = [(Path(path), priority) for path, priority in inputs]
-    for path in [path for path, _ in inputs] + ([Path(nac)] if nac else []):
+    dems = [(Path(path), priority) for path, priority in inputs]
+    for path in [path for path, _ in dems] + ([Path(nac)] if nac else []):
         _check_lunar(path)
-    grid = grid or mosaic_grid([path for path, _ in inputs], posting_m)
-    layers = load_layers(inputs, grid, Path(nac) if nac else None)
+    grid = grid or mosaic_grid([path for path, _ in dems], posting_m)
+    layers = load_layers(dems, grid, Path(nac) if nac else None)
     if len(layers) > 254:
         raise MosaicError(f"{len(layers)} inputs: a mosaic takes at most 254")
     result = blend(layers, blend_px)

@@ -15,6 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from shapely.geometry import Polygon
@@ -71,9 +72,9 @@ def build_archive(scenario: Scenario, out: Path, progress: Progress | None = Non
     say = progress or (lambda message: None)
     out = Path(out)
     rng = np.random.default_rng(scenario.seed)
-    manifest = {"scenario": scenario.name, "seed": scenario.seed,
-                "created": datetime.now(UTC).isoformat(), "sites": [], "images": [],
-                "pairs": []}
+    manifest: dict[str, Any] = {"scenario": scenario.name, "seed": scenario.seed,
+                                "created": datetime.now(UTC).isoformat(), "sites": [],
+                                "images": [], "pairs": []}
     started = time.perf_counter()
     plans = [plan_site(site, scenario.epoch_et) for site in scenario.sites]
     check_coverage([image for plan in plans for image in plan])
@@ -83,7 +84,7 @@ def build_archive(scenario: Scenario, out: Path, progress: Progress | None = Non
             f"{site.terrain.posting_m} m, {len(planned)} images")
         terrain = make_terrain(site.terrain, site.lon_deg, site.lat_deg)
         manifest["sites"].append(_write_site(site, terrain, out, rng))
-        images = []
+        images: list[tuple[PlannedImage, dict]] = []
         shared = [_shared_error(scenario.errors, rng) for _ in site.periods]
         for image in planned:
             render_start = time.perf_counter()
@@ -165,6 +166,7 @@ def _render_image(scenario: Scenario, image: PlannedImage, terrain: Terrain, sha
     label = make_label(geometry, camera, dem, image.spec.level, image.orbit_number, size_md5,
                        folder / f"{pid}.xml")
     write_label(label, folder / f"{pid}.xml", created=datetime(2025, 1, 1, tzinfo=UTC))
+    assert label.corners is not None  # make_label always sets the footprint
     independent = rng.normal(0.0, errors.independent_m / 2.0, 3) * np.array([1.0, 1.0, 0.05])
     drift = rng.normal(0.0, errors.pointing_drift_rad_s, 3)
     camera_errors = CameraErrors(position_m=shared + independent, pointing_drift_rad_s=drift)

@@ -44,7 +44,7 @@ def polar_track_views(count: int, seed: int = 0, polar_fraction: float = 0.7,
     pitch = rng.choice([-20.0, 0.0, 20.0], count)
     ascending = rng.random(count) < 0.5
     corners = _strip_corners(lon, lat, ascending)
-    period = timedelta(seconds=orbital_period_s(ALTITUDE_M))
+    period = timedelta(seconds=float(orbital_period_s(ALTITUDE_M)))
     views = []
     for k in range(count):
         start = EPOCH + orbit[k] * period + timedelta(seconds=float(rng.uniform(0, 6000)))
@@ -75,6 +75,8 @@ def _strip_corners(lon: np.ndarray, lat: np.ndarray, ascending: np.ndarray) -> n
 
 def label_of(view: View) -> ProductLabel:
     """The label record of a synthetic footprint (no files behind it), for a catalog."""
+    ul, ur, lr, ll = (Corner(lat, lon) for lon, lat in view.corners)
+    elevation = view.sun_elevation_deg
     return ProductLabel(
         product_id=view.product_id, label_path=Path(f"/synthetic/{view.product_id}.xml"),
         label_format="pds4", processing_level="calibrated", start_utc=view.start_utc,
@@ -85,6 +87,6 @@ def label_of(view: View) -> ProductLabel:
         pixel_resolution_m=view.pixel_resolution_m, roll_deg=view.roll_deg,
         pitch_deg=view.pitch_deg, yaw_deg=0.0, sun_azimuth_deg=view.sun_azimuth_deg,
         sun_elevation_deg=view.sun_elevation_deg,
-        solar_incidence_deg=90.0 - view.sun_elevation_deg, orbit_direction=None,
-        corners=tuple(Corner(lat, lon) for lon, lat in view.corners), corners_source="refined",
+        solar_incidence_deg=None if elevation is None else 90.0 - elevation,
+        orbit_direction=None, corners=(ul, ur, lr, ll), corners_source="refined",
         projection=None, area=None, job_id=None)

@@ -73,6 +73,7 @@ def make_label(geometry: ImageGeometry, camera: LinescanCamera, dem: DemSurface,
     lon, lat, _ = xyz_to_lonlat(corners)
     projection, area = area_name(float(np.mean(lat)))
     size, md5 = size_md5
+    ul, ur, lr, ll = (Corner(float(a), float(o)) for a, o in zip(lat, lon))
     return ProductLabel(
         product_id=pid, label_path=path, label_format="pds4", processing_level=level,
         start_utc=start,
@@ -89,7 +90,7 @@ def make_label(geometry: ImageGeometry, camera: LinescanCamera, dem: DemSurface,
         sun_azimuth_deg=round(float(sun_azimuth), 6), sun_elevation_deg=round(float(sun_elev), 6),
         solar_incidence_deg=round(90.0 - float(sun_elev), 6),
         orbit_direction="ascending" if velocity[0][2] > 0 else "descending",  # moving north
-        corners=tuple(Corner(float(a), float(o)) for a, o in zip(lat, lon)),
+        corners=(ul, ur, lr, ll),
         corners_source="refined", projection=projection, area=area,
         job_id=f"OHRSYN{orbit_number:05d}{pid[-22:-12]}",
     )

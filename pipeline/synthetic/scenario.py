@@ -100,8 +100,7 @@ def period_epoch(site_body: np.ndarray, elevation_deg: float, morning: bool, aft
     times = after + np.arange(0.0, SEARCH_DAYS * DAY_S, SEARCH_STEP_S)
     _, elevation = sun_elevation(times, site_body)
     above = elevation >= elevation_deg
-    crossings = np.flatnonzero(above[1:] != above[:-1])
-    crossings = [i for i in crossings if above[i + 1] == morning]
+    crossings = [i for i in np.flatnonzero(above[1:] != above[:-1]) if above[i + 1] == morning]
     if not crossings:
         raise OhrcError(f"the sun never reaches {elevation_deg} deg over this site "
                         f"(maximum {elevation.max():.1f} deg)")
@@ -130,7 +129,7 @@ def plan_site(site: SiteSpec, epoch: float, first_orbit: int = 1000) -> list[Pla
                                  period.ascending)
         pitches = [image.pitch_deg for image in period.images]
         if period.pair_b_over_h is not None:
-            pitches = _solve_pair_pitch(site, period, orbit, t0, pitches)
+            pitches = _solve_pair_pitch(site, period, period.pair_b_over_h, orbit, t0, pitches)
         for image, pitch in zip(period.images, pitches):
             target = _aim_point(site, image)
             pass_time = t0 + image.pass_index * orbit.period_s
@@ -174,8 +173,8 @@ def _with_square_pixels(geometry: ImageGeometry) -> ImageGeometry:
     centre_line, centre_sample = 0.5 * geometry.lines, 0.5 * geometry.samples
     ground = camera.image_to_ground([centre_line, centre_line, centre_line + 100],
                                     [centre_sample, centre_sample + 1, centre_sample])
-    cross = np.linalg.norm(ground[1] - ground[0])
-    along_per_line = np.linalg.norm(ground[2] - ground[0]) / 100
+    cross = float(np.linalg.norm(ground[1] - ground[0]))
+    along_per_line = float(np.linalg.norm(ground[2] - ground[0])) / 100
     line_time = geometry.line_time_s * cross / along_per_line
     return ImageGeometry(geometry.orbit, geometry.center_time, geometry.lines, geometry.samples,
                          line_time, geometry.roll_deg, geometry.pitch_deg, geometry.yaw_deg)
@@ -199,10 +198,11 @@ def _gsd(geometry: ImageGeometry) -> float:
     return float(np.linalg.norm(ground[1] - ground[0]))
 
 
-def _solve_pair_pitch(site: SiteSpec, period: PeriodSpec, orbit: CircularOrbit, t0: float,
-                      pitches: list[float]) -> list[float]:
-    """Pitches with image j's pitch changed so that images i and j have the target B/H."""
-    i, j, target = period.pair_b_over_h
+def _solve_pair_pitch(site: SiteSpec, period: PeriodSpec, pair: tuple[int, int, float],
+                      orbit: CircularOrbit, t0: float, pitches: list[float]) -> list[float]:
+    """Pitches with image j's pitch changed so that images i and j (``pair``: i, j and the
+    period's ``pair_b_over_h``) have the target B/H."""
+    i, j, target = pair
     site_body = lonlat_to_xyz(site.lon_deg, site.lat_deg)
 
     def geometry(pitch: float) -> ImageGeometry:
