@@ -16,9 +16,9 @@ from pathlib import Path
 
 import pytest
 from sqlalchemy.orm import Session
-from test_bench_pairs import CATALOG_SIZE, catalog  # noqa: F401 (fixture)
 
 from server.catalog.pairs import rebuild_pairs
+from test_bench_pairs import CATALOG_SIZE, catalog  # noqa: F401 (fixture)
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "web"))
 

@@ -31,7 +31,6 @@ from jobs_support import (  # noqa: E402, F401 (fixtures)
     tiny_archive,
     wait_for,
 )
-
 from server.api.app import create_app  # noqa: E402
 from server.core.settings import Settings  # noqa: E402
 

@@ -34,7 +34,6 @@ import httpx
 import msgspec
 import numpy as np
 import pytest
-from test_bench_tiles import _catalog, _serve, _timed
 
 from pipeline.formats.raster import Grid
 from server.core.db import make_engine, make_sessionmaker
@@ -46,6 +45,7 @@ from server.review.scene_load import build_scene
 from server.review.styles import Style
 from server.review.tiles import TileMatrix
 from server.review.view3d import Viewer
+from test_bench_tiles import _catalog, _serve, _timed
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "server"))
 from review_support import dem_grid, waves, write_reference, write_surface  # noqa: E402

@@ -27,7 +27,6 @@ import numpy as np
 import pytest
 from sqlalchemy import update
 from sqlalchemy.orm import Session
-from test_bench_pairs import _free_port, _wait_until_up, product_row
 
 from pipeline.formats.pds4 import read_label
 from pipeline.synthetic.archive import build_archive
@@ -38,6 +37,7 @@ from server.catalog.ingest import ingest_paths
 from server.core.db import make_engine, make_sessionmaker, upgrade_to_head
 from server.core.models import Product, utc_now
 from server.core.settings import sqlite_url
+from test_bench_pairs import _free_port, _wait_until_up, product_row
 
 CATALOG_SIZE = 10_000
 TILE_REQUESTS = 500

@@ -9,12 +9,11 @@ import pytest
 import rasterio
 from affine import Affine
 from fastapi.testclient import TestClient
-
-# The job tests' fixtures (both databases, the tiny archive catalogued):
-from jobs_support import catalog, database_url, job_settings, tiny_archive  # noqa: F401
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
+# The job tests' fixtures (both databases, the tiny archive catalogued):
+from jobs_support import catalog, database_url, job_settings, tiny_archive  # noqa: F401
 from server.api.app import create_app
 from server.core.db import make_engine, make_sessionmaker, upgrade_to_head
 from server.core.models import Base

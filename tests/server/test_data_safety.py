@@ -22,11 +22,11 @@ from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
-from jobs_pipeline import TEST_PIPELINE
-from jobs_support import REPO_ROOT, WINDOW, api_state, job_row, product_ids, submit_jobs, wait_for
 from sqlalchemy import text, update
 from sqlalchemy.orm import Session
 
+from jobs_pipeline import TEST_PIPELINE
+from jobs_support import REPO_ROOT, WINDOW, api_state, job_row, product_ids, submit_jobs, wait_for
 from server.api.app import create_app
 from server.catalog.ingest import ingest_paths
 from server.cli import main

@@ -9,11 +9,11 @@ import cv2
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from review_support import REFERENCE_CRS, dem_grid, make_job_dem, waves, write_surface
 from sqlalchemy.orm import Session
 
 from pipeline.fileio import write_json
 from pipeline.formats.raster import hillshade, read_dem
+from review_support import REFERENCE_CRS, dem_grid, make_job_dem, waves, write_surface
 from server.core.settings import Settings
 from server.review.styles import DIFFERENCE, SLOPE, SLOPE_MAX_DEG
 from server.review.tiles import TileMatrix

@@ -10,6 +10,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from fastapi.testclient import TestClient
+from shapely.geometry import Point, Polygon
+from sqlalchemy.orm import Session
+
 from browse_support import (  # noqa: F401
     _tiny_api,
     _tiny_catalog,
@@ -18,10 +22,6 @@ from browse_support import (  # noqa: F401
     first_pair,
     products_by_time,
 )
-from fastapi.testclient import TestClient
-from shapely.geometry import Point, Polygon
-from sqlalchemy.orm import Session
-
 from pipeline.formats.product import Product, Window
 from pipeline.stages.crop import propose_right_window
 from pipeline.stages.stereo import MATCHERS

@@ -10,11 +10,11 @@ from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
-from jobs_pipeline import TEST_PIPELINE, runs
-from jobs_support import WINDOW, api_state, product_ids, wait_for
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from jobs_pipeline import TEST_PIPELINE, runs
+from jobs_support import WINDOW, api_state, product_ids, wait_for
 from server.api.app import create_app
 from server.core.models import Pair, ReferenceDtm
 from server.core.settings import Settings

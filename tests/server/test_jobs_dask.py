@@ -9,10 +9,10 @@ from pathlib import Path
 import pytest
 from distributed import LocalCluster
 from fastapi.testclient import TestClient
-from jobs_pipeline import TEST_PIPELINE, TEST_STAGES
-from jobs_support import WINDOW, api_state, product_ids
 from sqlalchemy.orm import Session
 
+from jobs_pipeline import TEST_PIPELINE, TEST_STAGES
+from jobs_support import WINDOW, api_state, product_ids
 from pipeline.stage import run_stages
 from server.api.app import create_app
 from server.core.settings import JobSettings, Settings, SettingsError

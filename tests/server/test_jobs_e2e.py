@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import pytest
 from fastapi.testclient import TestClient
-from jobs_support import WINDOW, api_state, product_ids, wait_for
 from sqlalchemy.orm import Session
 
+from jobs_support import WINDOW, api_state, product_ids, wait_for
 from pipeline.pipelines.stereo import STAGES
 from server.api.app import create_app
 from server.core.settings import Settings

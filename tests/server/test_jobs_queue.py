@@ -10,11 +10,11 @@ from datetime import timedelta
 from pathlib import Path
 
 import numpy as np
-from jobs_pipeline import TEST_STAGES, runs
-from jobs_support import job_row, job_states, start_worker, stop_worker, submit_jobs, wait_for
 from sqlalchemy import update
 from sqlalchemy.orm import Session
 
+from jobs_pipeline import TEST_STAGES, runs
+from jobs_support import job_row, job_states, start_worker, stop_worker, submit_jobs, wait_for
 from pipeline.stage import run_stages
 from server.core.models import Job, utc_now
 from server.core.settings import Settings

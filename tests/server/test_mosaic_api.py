@@ -14,12 +14,12 @@ import pytest
 import rasterio
 from affine import Affine
 from fastapi.testclient import TestClient
-from jobs_support import QUICK_ENV, api_state
 from pyproj import Transformer
-from review_support import DEM_CRS, dem_grid, ingest, waves, write_reference, write_surface
 
+from jobs_support import QUICK_ENV, api_state
 from pipeline.formats.raster import Grid, hillshade, read_dem
 from pipeline.stages.mosaic import mosaic
+from review_support import DEM_CRS, dem_grid, ingest, waves, write_reference, write_surface
 from server.api.app import create_app
 from server.core.settings import Settings
 

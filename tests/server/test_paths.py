@@ -22,11 +22,11 @@ import pytest
 import uvicorn
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
-from jobs_support import QUICK_ENV, WINDOW, api_state, product_ids
 from server.jobs.config import JobSettings
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from jobs_support import QUICK_ENV, WINDOW, api_state, product_ids
 from server.api.app import create_app
 from server.catalog.browse import browse_folder
 from server.catalog.ingest import ingest_paths

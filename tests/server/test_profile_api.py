@@ -13,9 +13,9 @@ import pytest
 import rasterio
 from fastapi.testclient import TestClient
 from pyproj import Transformer
-from review_support import dem_grid, make_job_dem, write_surface
 from sqlalchemy.orm import Session
 
+from review_support import dem_grid, make_job_dem, write_surface
 from server.core.settings import Settings
 from server.review.profiles import MAX_PROFILE_SAMPLES
 

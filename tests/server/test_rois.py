@@ -5,6 +5,9 @@ from __future__ import annotations
 from datetime import UTC, datetime, timedelta
 
 import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy.orm import Session
+
 from browse_support import (  # noqa: F401
     _tiny_api,
     _tiny_catalog,
@@ -12,8 +15,6 @@ from browse_support import (  # noqa: F401
     _tiny_settings,  # (fixtures)
     first_pair,
 )
-from fastapi.testclient import TestClient
-from sqlalchemy.orm import Session
 
 
 def rois_url(pair_id: int) -> str:

@@ -6,8 +6,8 @@ import inspect
 import sys
 
 from fastapi.testclient import TestClient
-from jobs_pipeline import TEST_PIPELINE, TEST_STAGES
 
+from jobs_pipeline import TEST_PIPELINE, TEST_STAGES
 from pipeline.pipelines.stereo import STAGES
 from server.api.app import create_app
 from server.core.settings import Settings

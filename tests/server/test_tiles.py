@@ -11,6 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rasterio
+from fastapi.testclient import TestClient
+from sqlalchemy.orm import Session
+
 from browse_support import (  # noqa: F401
     _tiny_api,
     _tiny_catalog,
@@ -19,9 +22,6 @@ from browse_support import (  # noqa: F401
     decode_png,
     products_by_time,
 )
-from fastapi.testclient import TestClient
-from sqlalchemy.orm import Session
-
 from pipeline.formats.image import OhrcImage
 from pipeline.formats.label import ProductLabel
 from pipeline.formats.pds4 import read_label

@@ -15,11 +15,11 @@ import pytest
 import trimesh
 from fastapi.testclient import TestClient
 from PIL import Image
-from review_support import JobDem, dem_grid, make_job_dem, waves
 from sqlalchemy.orm import Session
 
 from pipeline.formats.product import Product
 from pipeline.geometry.geodesy import local_crs, xyz_to_lonlat
+from review_support import JobDem, dem_grid, make_job_dem, waves
 from server.api.app import create_app
 from server.core.settings import Settings
 from server.review.scene import NO_DIFFERENCE_GREY, mesh_shape
