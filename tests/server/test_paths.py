@@ -22,7 +22,6 @@ import pytest
 import uvicorn
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
-from server.jobs.config import JobSettings
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
@@ -39,7 +38,7 @@ from server.core.paths import (
     resolve_inside,
     resolve_relative,
 )
-from server.core.settings import Settings
+from server.core.settings import JobSettings, Settings
 from server.jobs import queue
 from server.jobs.files import job_folder
 from server.jobs.worker import embedded_worker
