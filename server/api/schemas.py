@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 from dataclasses import fields
 from datetime import datetime
-from typing import Annotated, Any, Literal, get_type_hints
+from typing import TYPE_CHECKING, Annotated, Any, Literal, get_type_hints
 
 from pydantic import (
     BaseModel,
@@ -213,13 +213,17 @@ def _pair_figure_fields() -> dict[str, Any]:
     return {name: (hint, ...) for name, hint in get_type_hints(PairFigures).items()}
 
 
-PairOut = create_model(
-    "PairOut", __base__=PairBase, __doc__="One stereo pair: every figure of "
-    "pipeline.pairs.PairFigures (degrees, metres, hours) and its verdict.",
-    **_pair_figure_fields())
+if TYPE_CHECKING:  # what the model made below holds, as type checkers can follow it
+    class PairOut(PairBase, PairFigures):
+        """One stereo pair."""
+else:
+    PairOut = create_model(
+        "PairOut", __base__=PairBase, __doc__="One stereo pair: every figure of "
+        "pipeline.pairs.PairFigures (degrees, metres, hours) and its verdict.",
+        **_pair_figure_fields())
 
 
-class PairDetailOut(PairOut):  # type: ignore[misc, valid-type]
+class PairDetailOut(PairOut):
     """One pair with the explanation of its score and its common footprint."""
 
     terms: list[ScoreTermOut]
@@ -234,7 +238,7 @@ class PairPage(BaseModel):
     total: int
     limit: int
     offset: int
-    items: list[PairOut]  # type: ignore[valid-type]
+    items: list[PairOut]
 
 
 class PairCountsOut(BaseModel):
@@ -254,11 +258,14 @@ class PairCriteriaOut(BaseModel):
     counts: PairCountsOut
 
 
-PairCriteriaIn = create_model(
-    "PairCriteriaIn", __config__=ConfigDict(extra="forbid"),
-    __doc__="Criteria to change (the others keep their values): fractions, degrees, days.",
-    **{f.name: (float | None, Field(None, ge=0, allow_inf_nan=False))
-       for f in fields(PairCriteria)})
+if TYPE_CHECKING:  # a model of optional floats, one per PairCriteria field
+    PairCriteriaIn = BaseModel
+else:
+    PairCriteriaIn = create_model(
+        "PairCriteriaIn", __config__=ConfigDict(extra="forbid"),
+        __doc__="Criteria to change (the others keep their values): fractions, degrees, days.",
+        **{f.name: (float | None, Field(None, ge=0, allow_inf_nan=False))
+           for f in fields(PairCriteria)})
 
 
 class StretchOut(BaseModel):

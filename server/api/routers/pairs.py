@@ -4,7 +4,7 @@ geometry (the right window proposed for a left one, the common footprint on both
 from __future__ import annotations
 
 from dataclasses import asdict
-from typing import Annotated, Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
 from fastapi import APIRouter, HTTPException, Query
 from pydantic import BaseModel, ConfigDict, Field, create_model
@@ -14,7 +14,14 @@ from sqlalchemy.orm import Session
 from pipeline.errors import OhrcError
 from pipeline.pairs import PairCriteria, explain
 from pipeline.pairs.scoring import risk_flags
-from server.api.deps import SessionDep, SettingsDep, pair_or_404, parse_bbox, unknown_pair
+from server.api.deps import (
+    SessionDep,
+    SettingsDep,
+    pair_or_404,
+    pair_product,
+    parse_bbox,
+    unknown_pair,
+)
 from server.api.schemas import (
     OverlapOut,
     PairCountsOut,
@@ -40,7 +47,10 @@ from server.core.models import Pair, Product
 
 router = APIRouter(prefix="/pairs", tags=["pairs"])
 
-SortKey = Literal[tuple(k for name in SORT_COLUMNS for k in (name, f"-{name}"))]  # type: ignore
+if TYPE_CHECKING:  # one of the sort columns, '-' first for descending
+    SortKey = str
+else:
+    SortKey = Literal[tuple(k for name in SORT_COLUMNS for k in (name, f"-{name}"))]
 
 
 class _PairQueryBase(BaseModel):
@@ -61,11 +71,15 @@ class _PairQueryBase(BaseModel):
     offset: int = Field(0, ge=0)
 
 
-PairQuery = create_model(
-    "PairQuery", __base__=_PairQueryBase,
-    **{f"{name}_{end}": (float | None, Field(None, description=f"{name} {word}",
-                                             allow_inf_nan=False))
-       for name in NUMERIC_COLUMNS for end, word in (("min", "at least"), ("max", "at most"))})
+if TYPE_CHECKING:  # with the range filters below (read by name)
+    PairQuery = _PairQueryBase
+else:
+    PairQuery = create_model(
+        "PairQuery", __base__=_PairQueryBase,
+        **{f"{name}_{end}": (float | None, Field(None, description=f"{name} {word}",
+                                                 allow_inf_nan=False))
+           for name in NUMERIC_COLUMNS for end, word in (("min", "at least"),
+                                                         ("max", "at most"))})
 
 
 @router.get("", response_model=PairPage)
@@ -135,7 +149,7 @@ def propose_window(pair_id: int, body: ProposeWindowIn, session: SessionDep,
     cameras, then moved by a coarse match. 422 for a window outside the left image, 409
     when an image or camera is missing."""
     pair = pair_or_404(session, pair_id)
-    left, right = session.get(Product, pair.left_id), session.get(Product, pair.right_id)
+    left, right = pair_product(session, pair.left_id), pair_product(session, pair.right_id)
     try:
         window = checked_window(body.left_window, left, "left_window")
     except OhrcError as exc:
@@ -154,7 +168,7 @@ def overlap(pair_id: int, session: SessionDep, settings: SettingsDep) -> Overlap
     camera is missing."""
     pair = pair_or_404(session, pair_id)
     try:
-        left, right = (open_product(session.get(Product, product_id), settings.allowed_roots)
+        left, right = (open_product(pair_product(session, product_id), settings.allowed_roots)
                        for product_id in (pair.left_id, pair.right_id))
         left_ring, right_ring = overlap_outline(left, right)
     except OhrcError as exc:
