@@ -10,6 +10,7 @@ longitudes (a footprint across the seam may hold values past 360) so its polygon
 from __future__ import annotations
 
 from datetime import UTC, datetime
+from typing import Literal, get_args
 
 from sqlalchemy import (
     JSON,
@@ -83,6 +84,13 @@ class BBoxColumns:
         self.lon_max = box.lon_max if box else None
         self.lat_min = box.lat_min if box else None
         self.lat_max = box.lat_max if box else None
+
+    def bbox(self) -> LonLatBox | None:
+        """The stored box, or None when the row has none (``set_bbox`` sets all four)."""
+        if (self.lon_min is None or self.lon_max is None or self.lat_min is None
+                or self.lat_max is None):
+            return None
+        return LonLatBox(self.lon_min, self.lon_max, self.lat_min, self.lat_max)
 
 
 class Product(BBoxColumns, Base):
@@ -310,10 +318,12 @@ def bbox_overlaps(model: type[BBoxColumns], box: LonLatBox) -> ColumnElement[boo
     return and_(model.lon_min.is_not(None), lon_ok, lat_ok)
 
 
-JOB_STATES = ("queued", "running", "succeeded", "failed", "cancelled")
+JobState = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+JOB_STATES: tuple[str, ...] = get_args(JobState)
 """Job states; a job moves queued -> running -> one of the last three (retry: back to
 queued; a running job whose worker vanished: back to queued)."""
-JOB_KINDS = ("stereo", "mosaic")
+JobKind = Literal["stereo", "mosaic"]
+JOB_KINDS: tuple[str, ...] = get_args(JobKind)
 """What a job runs, as its spec's ``kind`` says (absent: stereo): the stereo chain over a
 pair and its crop windows, or a mosaic of finished DEMs (``pipeline.pipelines.mosaic``)."""
 

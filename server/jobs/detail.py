@@ -8,7 +8,7 @@ from server.core.models import Job, utc_now
 from server.jobs.files import finished_stages
 from server.jobs.pipelines import JobPipeline
 from server.jobs.queue import FAILED, RUNNING
-from server.jobs.schemas import JobDetail, JobOut, StageOut
+from server.jobs.schemas import JobDetail, JobOut, StageOut, StageState
 
 
 def job_detail(job: Job, job_dir: Path, pipeline: JobPipeline) -> JobDetail:
@@ -32,7 +32,7 @@ def job_detail(job: Job, job_dir: Path, pipeline: JobPipeline) -> JobDetail:
     return JobDetail(**base, spec=job.spec, stages=stages)
 
 
-def _stage_state(job: Job, name: str, finished: bool, selected: bool) -> str:
+def _stage_state(job: Job, name: str, finished: bool, selected: bool) -> StageState:
     if job.state == RUNNING and job.stage == name and not finished:
         return "running"
     if job.state == FAILED and job.error_stage == name:

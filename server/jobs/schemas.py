@@ -11,7 +11,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, StrictInt, StrictStr, field_validator
 
 from server.core.limits import MAX_MOSAIC_DEMS, MAX_PARAMETERS
-from server.core.models import JOB_KINDS, JOB_STATES
+from server.core.models import JobKind, JobState
 from server.review.dems import MAX_DEM_ID, MOSAIC_STEM
 
 Window = Annotated[list[StrictInt], Field(min_length=4, max_length=4,
@@ -22,8 +22,6 @@ PathText = Annotated[StrictStr, Field(min_length=1, max_length=4096)]
 DemId = Annotated[StrictStr, Field(min_length=1, max_length=MAX_DEM_ID)]
 StageRange = Annotated[StrictStr, Field(max_length=200)]
 """FIRST..LAST or one stage name (an empty or blank text is not "every stage")."""
-JobState = Literal[JOB_STATES]
-JobKind = Literal[JOB_KINDS]
 StageState = Literal["done", "running", "failed", "pending", "not selected"]
 
 
