@@ -16,9 +16,9 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
-from sqlalchemy import and_, delete, func, or_, select, update
+from sqlalchemy import CursorResult, Executable, and_, delete, func, or_, select, update
 from sqlalchemy.orm import Session
 
 from server.core.models import JOB_STATES, Job, utc_now
@@ -59,9 +59,9 @@ class Ownership:
     cancel_requested: bool
 
 
-def submit(session: Session, spec: dict[str, Any], left_id: str, right_id: str,
+def submit(session: Session, spec: dict[str, Any], left_id: str | None, right_id: str | None,
            pair_id: int | None = None, selection: str | None = None) -> Job:
-    """Insert a queued job for a validated spec and commit."""
+    """Insert a queued job for a validated spec and commit (no products for a mosaic)."""
     job = Job(id=uuid.uuid4().hex, state=QUEUED, left_id=left_id, right_id=right_id,
               pair_id=pair_id, spec=spec, selection=selection, progress=0.0,
               stage_progress={}, attempts=0, cancel_requested=False, created_at=utc_now())
@@ -160,8 +160,14 @@ def release(session: Session, job_id: str, worker_id: str) -> bool:
     return _update_own(session, job_id, worker_id, state=QUEUED, worker_id=None)
 
 
+def _dml(session: Session, statement: Executable) -> CursorResult[Any]:
+    """``session.execute`` of an UPDATE or DELETE, whose result is a CursorResult (with its
+    ``rowcount``; SQLAlchemy types every result as a plain Result)."""
+    return cast(CursorResult[Any], session.execute(statement))
+
+
 def _update_own(session: Session, job_id: str, owner: str, **values: Any) -> bool:
-    result = session.execute(update(Job).where(
+    result = _dml(session, update(Job).where(
         Job.id == job_id, Job.worker_id == owner, Job.state == RUNNING).values(**values))
     session.commit()
     return result.rowcount == 1
@@ -190,8 +196,8 @@ def retry(session: Session, job_id: str) -> Job:
 
 
 def _update_if(session: Session, job_id: str, states: tuple[str, ...], **values: Any) -> bool:
-    result = session.execute(update(Job).where(Job.id == job_id, Job.state.in_(states))
-                             .values(**values))
+    result = _dml(session, update(Job).where(Job.id == job_id, Job.state.in_(states))
+                  .values(**values))
     session.commit()
     return result.rowcount == 1
 
@@ -220,8 +226,8 @@ def remove(session: Session, job_id: str, data_dir: Path,
         raise JobNotFound(f"no job {job_id!r}: list jobs with GET /api/jobs")
     folder = job_folder(data_dir, job_id)
     record = Removed(job.id, job.state, job.finished_at, folder_bytes(folder))
-    result = session.execute(delete(Job).where(Job.id == job_id, Job.state.in_(states))
-                             .execution_options(synchronize_session=False))
+    result = _dml(session, delete(Job).where(Job.id == job_id, Job.state.in_(states))
+                  .execution_options(synchronize_session=False))
     if result.rowcount != 1:
         session.rollback()
         state = _state(session, job_id)

@@ -19,6 +19,7 @@ import signal
 import sys
 import traceback
 from multiprocessing.connection import Connection
+from multiprocessing.context import ForkServerContext, SpawnContext
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +32,7 @@ from server.jobs.pipelines import JobPipeline, Runner
 PR_SET_PDEATHSIG = 1
 
 
-def process_context(module: str) -> multiprocessing.context.BaseContext:
+def process_context(module: str) -> SpawnContext | ForkServerContext:
     """The multiprocessing context of job processes: a fork server preloading ``module``
     and what the main script needs (the first call decides), else spawn."""
     if "forkserver" not in multiprocessing.get_all_start_methods():
@@ -74,6 +75,7 @@ def child_main(run: Runner, spec: dict[str, Any], job_dir: str, selection: str |
     lower_priority(nice)
     logging.getLogger("ohrc.pipeline").setLevel(logging.INFO)
     client = None
+    outcome: tuple[str, str | None, str | None]
 
     def progress(stage: str, fraction: float, overall: float) -> None:
         pipe.send(("progress", stage, fraction, overall))

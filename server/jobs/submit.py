@@ -67,6 +67,7 @@ def prepare(session: Session, request: JobRequest, pipeline: JobPipeline) -> Pre
     spec: dict[str, Any] = {}
     for side, product_id in (("left", left_id), ("right", right_id)):
         product = _product(session, side, product_id)
+        assert product.camera is not None  # _product refuses a product without one
         spec[side] = product.label_path
         if product.camera.built_isd:
             spec[f"{side}_camera"] = product.camera.built_isd
@@ -113,11 +114,13 @@ def _pair(session: Session, request: JobRequest) -> tuple[str, str]:
                 raise JobRequestError((side,), f"pair {pair.id} has {side} {stored!r}, not "
                                                f"{given!r}: give the pair or the products")
         return pair.left_id, pair.right_id
-    for side in ("left", "right"):
-        if getattr(request, side) is None:
-            raise JobRequestError((side,), f"{side} is required: a product id, or give "
-                                           "pair_id")
-    return request.left, request.right
+    return _required("left", request.left), _required("right", request.right)
+
+
+def _required(side: str, product_id: str | None) -> str:
+    if product_id is None:
+        raise JobRequestError((side,), f"{side} is required: a product id, or give pair_id")
+    return product_id
 
 
 def _product(session: Session, side: str, product_id: str) -> Product:

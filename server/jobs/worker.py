@@ -16,6 +16,7 @@ import threading
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
+from typing import TYPE_CHECKING
 
 from sqlalchemy.exc import SQLAlchemyError
 
@@ -28,6 +29,9 @@ from server.jobs.pipelines import JobPipeline, default_pipeline
 from server.jobs.runner import start_job_server
 from server.jobs.supervisor import Supervision
 from server.jobs.wakeup import listen
+
+if TYPE_CHECKING:
+    from distributed import Client
 
 log = logging.getLogger(__name__)
 
@@ -45,7 +49,7 @@ class Worker:
         self._engine = make_engine(settings.database_url)
         self._sessions = make_sessionmaker(self._engine)
         self._threads: dict[str, threading.Thread] = {}
-        self._client = None
+        self._client: Client | None = None
 
     def wake(self) -> None:
         """Look for queued jobs now rather than at the next poll."""
