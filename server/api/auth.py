@@ -343,4 +343,4 @@ def _document_security(app: FastAPI) -> None:
                     "description": "no accepted access token or session cookie"}
         return schema
 
-    app.openapi = openapi
+    app.openapi = openapi  # type: ignore[method-assign]  # FastAPI's way to amend the schema

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import Depends, HTTPException, Request
 from fastapi.exceptions import RequestValidationError
@@ -15,7 +15,7 @@ from sqlalchemy.orm import Session
 
 from pipeline.geometry.geodesy import LonLatBox
 from server.api.errors import ErrorOut
-from server.core.models import Pair
+from server.core.models import Pair, Product
 from server.core.paths import PathRefused
 from server.core.settings import Settings
 from server.jobs import queue
@@ -103,7 +103,17 @@ def pair_or_404(session: Session, pair_id: int) -> Pair:
     return pair
 
 
-NO_DISK = {507: {"model": ErrorOut, "description": "too little free disk for the job"}}
+def pair_product(session: Session, product_id: str) -> Product:
+    """A product a catalogued pair names (its foreign key keeps the product catalogued);
+    HTTP 404 should it be missing all the same."""
+    product = session.get(Product, product_id)
+    if product is None:
+        raise HTTPException(404, f"no product {product_id!r} in the catalog")
+    return product
+
+
+NO_DISK: dict[int | str, dict[str, Any]] = {
+    507: {"model": ErrorOut, "description": "too little free disk for the job"}}
 """The answer of a route that queues a job when the disk it needs is not free."""
 
 

@@ -46,7 +46,7 @@ def install_error_answers(app: FastAPI) -> None:
                 _declare(operation.setdefault("responses", {}))
         return schema
 
-    app.openapi = openapi
+    app.openapi = openapi  # type: ignore[method-assign]  # FastAPI's way to amend the schema
 
 
 async def _out_of_range(_request: Request, exc: Exception) -> JSONResponse:

@@ -277,7 +277,10 @@ def view3d(dem: DemDep, body: View3dIn, request: Request, session: SessionDep,
     with answers():
         ref, _ = reference_path(dem, body.reference, session, settings, pipeline)
         if dem.job_id is not None:  # its cameras are read from the job's products
-            check_job_files(session.get(Job, dem.job_id).spec, settings.allowed_roots)
+            job = session.get(Job, dem.job_id)
+            if job is None:
+                raise HTTPException(404, f"no job {dem.job_id!r}: list DEMs with GET /api/dems")
+            check_job_files(job.spec, settings.allowed_roots)
         scene = build_scene(dem, ref, settings.data_dir, body.triangle_budget, body.texture)
     viewer = get_viewer(request)
     shown = viewer.show(scene, body.exaggeration)

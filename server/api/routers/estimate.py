@@ -5,10 +5,9 @@ from fastapi import APIRouter, HTTPException
 
 from pipeline.errors import OhrcError
 from pipeline.formats.product import Window
-from server.api.deps import SessionDep, pair_or_404
+from server.api.deps import SessionDep, pair_or_404, pair_product
 from server.api.schemas import EstimateIn, EstimateOut
 from server.catalog.checks import checked_window
-from server.core.models import Product
 from server.jobs.estimate import estimate
 
 router = APIRouter(prefix="/jobs/estimate", tags=["jobs"])
@@ -19,23 +18,21 @@ def estimate_job(body: EstimateIn, session: SessionDep) -> EstimateOut:
     """Seconds on this machine, bytes written, DEM size and point count for the windows;
     with ``pair_id`` the windows are checked inside the pair's images (422) and the
     images' GSDs are used, else the nominal 0.25 m. 422 for a window of zero size."""
-    windows: dict[str, Window | None] = {}
     pair = pair_or_404(session, body.pair_id) if body.pair_id is not None else None
+
+    def checked(values: list[int], name: str, side: str) -> Window:
+        if pair is not None:
+            return checked_window(values, pair_product(session, getattr(pair, side)), name)
+        return _sized(Window.of(values, name), name)
+
     try:
-        for name, side in (("left_window", "left_id"), ("right_window", "right_id")):
-            values = getattr(body, name)
-            if values is None:
-                windows[name] = None
-            elif pair is not None:
-                windows[name] = checked_window(values, session.get(Product, getattr(pair, side)),
-                                               name)
-            else:
-                windows[name] = _sized(Window.of(values, name), name)
+        left = checked(body.left_window, "left_window", "left_id")
+        right = (None if body.right_window is None
+                 else checked(body.right_window, "right_window", "right_id"))
     except OhrcError as exc:
         raise HTTPException(422, str(exc)) from None
     gsd = (pair.gsd1_m, pair.gsd2_m) if pair is not None else (None, None)
-    result = estimate(windows["left_window"], windows["right_window"], body.posting_m,
-                      body.matcher, gsd)
+    result = estimate(left, right, body.posting_m, body.matcher, gsd)
     return EstimateOut(seconds=round(result.seconds, 1), output_bytes=result.output_bytes,
                        dem_size=list(result.dem_size), points=result.points)
 

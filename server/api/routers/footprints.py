@@ -15,9 +15,10 @@ from __future__ import annotations
 
 import json
 from collections.abc import Iterable
+from typing import Any
 
 from fastapi import APIRouter, Request, Response
-from sqlalchemy import Row, Text, func, literal, select, type_coerce
+from sqlalchemy import Row, SQLColumnExpression, Text, func, literal, select, type_coerce
 from sqlalchemy.orm import Session
 from sqlalchemy.sql.elements import ColumnElement
 
@@ -80,7 +81,7 @@ def _sqlite_feature() -> ColumnElement[str]:
     """SQLite's expression of ``_feature``: times from their stored text, which SQLAlchemy
     writes as YYYY-MM-DD HH:MM:SS.ffffff (UTC here), as ISO 8601 with Z and no zero
     fraction, the form of the API's other times."""
-    values: dict[str, ColumnElement] = {column.key: column for column in PROPERTIES}
+    values: dict[str, SQLColumnExpression[Any]] = {column.key: column for column in PROPERTIES}
     stored = type_coerce(Product.start_utc, Text)
     values["start_utc"] = func.replace(func.replace(stored, " ", "T"), ".000000", "") + "Z"
     properties = func.json_object(*(part for name, value in values.items()

@@ -27,7 +27,7 @@ def _filtered(
     processing_level: str | None,
     sun_elevation_min: float | None,
     sun_elevation_max: float | None,
-) -> Select[tuple[Product]]:
+) -> Select[Product]:
     """Products matching every given filter (times: the acquisition overlaps start..end)."""
     query = select(Product)
     if bbox is not None:

@@ -5,10 +5,10 @@ from fastapi import APIRouter, HTTPException, Response
 from sqlalchemy import select
 
 from pipeline.errors import OhrcError
-from server.api.deps import SessionDep, pair_or_404
+from server.api.deps import SessionDep, pair_or_404, pair_product
 from server.api.schemas import RoiIn, RoiOut
 from server.catalog.checks import checked_window
-from server.core.models import Product, Roi, utc_now
+from server.core.models import Roi, utc_now
 
 router = APIRouter(prefix="/pairs/{pair_id}/rois", tags=["rois"])
 
@@ -30,7 +30,7 @@ def save_roi(pair_id: int, body: RoiIn, session: SessionDep) -> RoiOut:
         values = getattr(body, name)
         if values is not None:
             try:
-                checked_window(values, session.get(Product, product_id), name)
+                checked_window(values, pair_product(session, product_id), name)
             except OhrcError as exc:
                 raise HTTPException(422, str(exc)) from None
     roi = Roi(pair_id=pair_id, name=body.name, left_window=body.left_window,
