@@ -142,6 +142,9 @@ def ensure_pyramid(row: Product, browse_dir: Path, label_path: Path) -> Pyramid:
                         "max_zoom": max_zoom(label.samples, label.lines),
                         "stretch": {"low": low, "high": high}}, sidecar)
             pyramid = _load(tif, sidecar, stamp)
+    if pyramid is None:
+        raise ImageError(f"product {row.id}: the browse pyramid just built in {tif.parent} "
+                         "cannot be read back")
     return pyramid
 
 

@@ -265,7 +265,8 @@ def _pyramid_lines(session: Session, line: ReportLine, browse_dir: Path) -> list
     """Build the browse pyramid of the product a label line catalogued, unless it is
     current; an error line when it cannot be built (the product stays catalogued)."""
     row = session.get(Product, line.product_id) if line.status in _CATALOGUED else None
-    if row is None or row.image_status != "ok" or row.data_type != "UnsignedByte":
+    if (row is None or row.image_status != "ok" or row.image_path is None
+            or row.data_type != "UnsignedByte"):
         return []
     try:
         ensure_pyramid(row, browse_dir, Path(row.label_path))
@@ -275,8 +276,9 @@ def _pyramid_lines(session: Session, line: ReportLine, browse_dir: Path) -> list
     return []
 
 
-def _handler(path: Path) -> tuple[str, Callable[[Session, Path], list[ReportLine]] | None]:
-    """The kind of file and the function that ingests it (None: not ingested)."""
+def _handler(path: Path) -> tuple[str, Callable[..., list[ReportLine]] | None]:
+    """The kind of file and the function that ingests it (None: not ingested), called with
+    the session and the path (``ingest_label`` also takes the roots and cameras)."""
     name = path.name.lower()
     if name.endswith(".xml") and is_ancillary_label(path):  # geometry, browse products
         return "file", None
@@ -320,7 +322,7 @@ def ingest_label(session: Session, path: Path, cameras: CameraBuilder | None = N
                            "not catalogued: its image disagrees with the label"),
             ]
     status = "added" if row is None else "updated"
-    keep_camera = camera_current and row.label_sha256 == files.label.sha256
+    keep_camera = row is not None and camera_current and row.label_sha256 == files.label.sha256
     row = row or Product(id=label.product_id, ingested_at=utc_now())
     fill_product(row, label, files)
     camera = row.camera or Camera()  # updated in place: product_id is unique
@@ -358,6 +360,7 @@ def fill_product(row: Product, label: ProductLabel, files: ProductFiles) -> None
     row.image_size = files.image.size if files.image else None
     row.image_mtime_ns = files.image.mtime_ns if files.image else None
     row.label_size, row.label_mtime_ns = files.label.size, files.label.mtime_ns
+    assert files.label.sha256 is not None  # ProductFiles.find hashes the label
     row.label_sha256 = files.label.sha256
     row.ancillary = files.ancillary or None
     row.updated_at = utc_now()
@@ -377,7 +380,7 @@ def product_lines(row: Product, status: str) -> list[ReportLine]:
         reason = camera.status if camera else NO_CAMERA_FILE
         notes.append(f"{reason}; {camera_advice(row.label_path)}")
     lines = [ReportLine(row.label_path, "label", status, row.id, "; ".join(notes))]
-    if row.image_status == "ok":
+    if row.image_status == "ok" and row.image_path is not None:
         lines.append(ReportLine(row.image_path, "image", status, row.id))
     if camera is not None and camera.isd_path is not None:
         ok = camera.status == "ok"

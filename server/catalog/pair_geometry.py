@@ -58,6 +58,7 @@ def open_product(row: Product, roots: Sequence[Path]) -> ImageProduct:
     problem = processing_problem(row)
     if problem is not None:
         raise PairGeometryError(problem)
+    assert row.camera is not None  # processing_problem refuses a product without one
     try:
         files = check_product_files(row.label_path, roots, row.camera.built_isd)
         return ImageProduct.open(files.label, files.isd)

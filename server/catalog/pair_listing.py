@@ -89,7 +89,7 @@ class PairColumns:
             keep &= ((v["left_id"] == codes["left_id"].get(query.product, -1))
                      | (v["right_id"] == codes["right_id"].get(query.product, -1)))
         if box is not None:
-            keep &= boxes_overlap(*(v[name] for name in _BOX), box)
+            keep &= boxes_overlap(v["lon_min"], v["lon_max"], v["lat_min"], v["lat_max"], box)
         with np.errstate(invalid="ignore"):  # NaN (NULL) never passes a bound
             for name, low, high in _bounds(query):
                 if low is not None:
@@ -139,7 +139,7 @@ def pair_columns(session: Session, names: set[str]) -> PairColumns:
     """Columns ``names`` of the session's pair table at its current version. A column is
     read once per version; the version is read again after loading, and the load redone
     if the table changed meanwhile (the reads need not share one transaction)."""
-    key = str(session.get_bind().url)
+    key = str(session.get_bind().engine.url)
     with _lock:
         for _ in range(_LOAD_ATTEMPTS):
             version = table_version(session)

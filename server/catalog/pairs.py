@@ -14,9 +14,23 @@ from __future__ import annotations
 import functools
 import logging
 from dataclasses import dataclass, fields
+from typing import cast
 
 import numpy as np
-from sqlalchemy import Float, and_, bindparam, case, delete, func, insert, or_, select, true, update
+from sqlalchemy import (
+    Float,
+    Table,
+    and_,
+    bindparam,
+    case,
+    delete,
+    func,
+    insert,
+    or_,
+    select,
+    true,
+    update,
+)
 from sqlalchemy.engine import Connection, Dialect, Row
 from sqlalchemy.orm import Session
 from sqlalchemy.sql.elements import ColumnElement
@@ -91,7 +105,7 @@ def views_where(session: Session, condition: ColumnElement[bool], with_camera: b
 
 
 def _camera(product_id: str, status: str | None, isd_path: str | None) -> LinescanCamera | None:
-    if status != "ok":
+    if status != "ok" or isd_path is None:
         return None
     try:
         return LinescanCamera(load_isd(isd_path))
@@ -147,7 +161,7 @@ def _insert_statement(dialect: Dialect, names: tuple[str, ...]
 @functools.lru_cache(maxsize=8)
 def _rescore_statement(dialect: Dialect) -> tuple[str, tuple[str, ...], bool]:
     """SQL of an update of one pair's verdict by id (parameter ``pair_id``), as above."""
-    table = Pair.__table__
+    table = cast(Table, Pair.__table__)  # declared as a FromClause; a Table for a model
     compiled = (update(table).where(table.c.id == bindparam("pair_id"))
                 .values({name: bindparam(name) for name in _VERDICT})).compile(dialect=dialect)
     return str(compiled), tuple(compiled.positiontup or ("pair_id", *_VERDICT)), compiled.positional
@@ -172,9 +186,9 @@ def update_pairs_for(session: Session, product: Product) -> int:
     session.execute(delete(Pair).where(involved))
     _changed(session)
     view = views_where(session, Product.id == product.id).get(product.id)
-    if view is None or product.lon_min is None:
+    box = product.bbox()
+    if view is None or box is None:
         return 0
-    box = LonLatBox(product.lon_min, product.lon_max, product.lat_min, product.lat_max)
     neighbours = views_where(session, and_(_selective_latitude(box), bbox_overlaps(Product, box),
                                            Product.id != product.id))
     return _insert(session, pairs_of(view, list(neighbours.values())), load_criteria(session),

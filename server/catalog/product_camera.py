@@ -179,7 +179,7 @@ def _check_geolocation(camera: Camera, ancillary: Mapping[str, str]) -> None:
     if camera.report and "geolocation_error" in camera.report:
         camera.report = {k: v for k, v in camera.report.items() if k != "geolocation_error"}
     lattice = ancillary.get("grid")
-    if lattice is None or camera.status != "ok":
+    if lattice is None or camera.status != "ok" or camera.isd_path is None:
         return
     try:
         found = check_geolocation(LinescanCamera(load_checked_isd(Path(camera.isd_path))),

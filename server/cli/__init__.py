@@ -135,8 +135,8 @@ def run_ingest(settings: Settings, paths: Sequence[str | Path], roots: Sequence[
                                   browse_dir=browse_folder(settings.data_dir),
                                   cameras=cameras, unpack_root=settings.unpack_root,
                                   progress=_progress)
-            if count_pairs(session).pairs == 0 and session.scalar(
-                    select(func.count()).select_from(Product)) > 1:
+            if count_pairs(session).pairs == 0 and session.execute(
+                    select(func.count()).select_from(Product)).scalar_one() > 1:
                 rebuild_pairs(session)
             return report
     finally:

@@ -44,6 +44,14 @@ class TileRequest:
         """An HTTP entity tag that changes with any input of the tile."""
         return f'"{hashlib.sha1(repr(self).encode()).hexdigest()[:20]}"'
 
+    @property
+    def reference_path(self) -> str:
+        """The reference's file (``tile_request`` refuses a layer or style needing a missing
+        reference; ReviewError for a request built without that check)."""
+        if self.reference is None:
+            raise ReviewError("this tile has no reference DTM")
+        return self.reference.path
+
 
 def tile_request(dem: Path, reference: Path | None, z: int, x: int, y: int, style: Style,
                  layer: str) -> TileRequest:
@@ -64,7 +72,7 @@ def scale_limits(dem: Path, reference: Path | None, style: Style, layer: str = "
     if needs_reference and reference is None:
         raise ReviewError("this DEM has no reference DTM: pass reference=dtm:<id> (list them "
                           "with GET /api/reference-dtms)")
-    if style.name == "difference":
+    if style.name == "difference" and reference is not None:
         if layer == "reference":
             raise ReviewError("the difference style is drawn on layer=dem only")
         dem_info(reference)  # refuses a reference without a lunar metric CRS
@@ -86,11 +94,11 @@ def _render(request: TileRequest) -> bytes:
     matrix = TileMatrix(grid_of(request.dem.path))
     z, x, y = request.z, request.x, request.y
     if request.layer == "reference":
-        heights = warp_onto(request.reference.path, matrix.tile_grid(z, x, y, MARGIN))
+        heights = warp_onto(request.reference_path, matrix.tile_grid(z, x, y, MARGIN))
     else:
         heights = read_tile_heights(request.dem.path, matrix, z, x, y, MARGIN)
     if request.style.name == "difference":
-        heights = heights - warp_onto(request.reference.path, matrix.tile_grid(z, x, y, MARGIN))
+        heights = heights - warp_onto(request.reference_path, matrix.tile_grid(z, x, y, MARGIN))
     posting = matrix.grid.posting_m * matrix.factor(z)
     return encode_png(draw(request.style, heights, posting, MARGIN))
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import io
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -33,8 +34,8 @@ CHECK_SAMPLES = 2000
 CSV_COLUMNS = ("distance_m", "x", "y", "dem_m", "reference_m", "difference_m")
 
 
-def line_vertices(crs: str, line: list[list[float]] | None = None,
-                  lonlat: list[list[float]] | None = None) -> np.ndarray:
+def line_vertices(crs: str, line: Sequence[Sequence[float]] | None = None,
+                  lonlat: Sequence[Sequence[float]] | None = None) -> np.ndarray:
     """The polyline (N, 2) in the DEM's map metres, from map metres or lon/lat degrees
     (0..360 east); ProfileError unless exactly one is given, as pairs of numbers."""
     if (line is None) == (lonlat is None):

@@ -34,8 +34,9 @@ _lock = threading.Lock()
 
 def profiles_file(data_dir: Path, dem: DemRef) -> Path:
     """Where the saved profiles of ``dem`` are kept (the module docstring)."""
-    if dem.kind == "job":
-        return dem.job_dir / "profiles.geojson"
+    job_dir = dem.job_dir  # a job DEM's (None for other kinds)
+    if job_dir is not None:
+        return job_dir / "profiles.geojson"
     if dem.kind == "mosaic":
         return dem.path.with_name(f"{dem.path.stem}.profiles.geojson")
     return data_dir / "profiles" / f"{dem.id.replace(':', '-')}.geojson"

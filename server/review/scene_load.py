@@ -54,7 +54,7 @@ def build_scene(dem: DemRef, reference: Path | None, data_dir: Path, budget: int
         add_reference(scene, dem.path, reference, heights, mesh_grid)
     add_profiles(scene, dem, reference, data_dir)
     if dem.job_dir is not None:
-        add_cameras(scene, dem)
+        add_cameras(scene, dem.job_dir)
     return scene
 
 
@@ -89,10 +89,10 @@ def add_profiles(scene: Scene, dem: DemRef, reference: Path | None, data_dir: Pa
         scene.profiles.append(DrapedProfile(name, drape(profile, scene.frame), profile))
 
 
-def add_cameras(scene: Scene, dem: DemRef) -> None:
+def add_cameras(scene: Scene, job_dir: Path) -> None:
     """The job's camera tracks, or a note saying why there are none."""
     try:
-        spec = json.loads((dem.job_dir / "job.json").read_text())
-        scene.cameras = camera_tracks(dem.job_dir, spec, scene.frame)
+        spec = json.loads((job_dir / "job.json").read_text())
+        scene.cameras = camera_tracks(job_dir, spec, scene.frame)
     except (OhrcError, ReviewError, OSError, KeyError, ValueError) as exc:
         scene.notes.append(f"cameras not shown: {exc}")

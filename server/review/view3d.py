@@ -97,7 +97,7 @@ class Viewer:
             handles = {"dem": server.scene.add_mesh_trimesh(
                 "/terrain/dem", textured_mesh(scene.terrain, scene.texture),
                 scale=(1.0, 1.0, exaggeration))}
-            if scene.reference is not None:
+            if scene.reference is not None and scene.reference_texture is not None:
                 handles["reference"] = server.scene.add_mesh_trimesh(
                     "/terrain/reference", textured_mesh(scene.reference, scene.reference_texture),
                     scale=(1.0, 1.0, exaggeration), visible=False)
