@@ -1,4 +1,5 @@
-# OHRC DEM Studio: `make demo` runs the app on its embedded default, `make test` runs the tests.
+# OHRC DEM Studio: `make demo` runs the app on its embedded default, `make test` runs the tests
+# (after `make lint`: ruff and mypy over the Python code, eslint and tsc over the front end).
 # Both install what they need first: Debian packages where missing, then a virtual
 # environment in .venv with the project and its development extras.
 # `make test` also starts a throwaway PostgreSQL on loopback for the job queue tests.
@@ -12,7 +13,7 @@ STAMP := $(VENV)/.installed
 PEERS_VENV := .venv-peers
 PEERS_STAMP := $(PEERS_VENV)/.installed
 
-.PHONY: demo test bench install system-deps clean FORCE
+.PHONY: demo test lint bench install system-deps clean FORCE
 
 # The web front end (web/dist, served by the app): npm ci when the lock file changes, a
 # build when a source does (stamp files, so an unchanged front end costs nothing).
@@ -22,9 +23,15 @@ WEB_SOURCES := $(shell find web/src -type f) $(wildcard web/*.html web/*.json we
 demo: install $(WEB_STAMP)
 	$(VENV)/bin/ohrc demo
 
-test: install $(WEB_STAMP) $(PEERS_STAMP)
+test: install lint $(WEB_STAMP) $(PEERS_STAMP)
 	cd web && npm test
 	OHRC_DEMCOMPARE_PYTHON=$(CURDIR)/$(PEERS_VENV)/bin/python sh scripts/postgres-test.sh $(PY) -m pytest -q
+
+# tsc checks the front end against the API types generated from the server's OpenAPI document.
+lint: install web/node_modules/.installed web/src/api/schema.d.ts
+	$(VENV)/bin/ruff check pipeline server tests scripts
+	$(VENV)/bin/mypy
+	cd web && npm run lint
 
 $(PEERS_STAMP):
 	$(PYTHON) -m venv $(PEERS_VENV)
