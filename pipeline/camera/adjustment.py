@@ -7,7 +7,7 @@ every look vector turns about the spacecraft by the small rotation vector
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -18,10 +18,10 @@ from pipeline.camera import quaternion as quat
 class Adjustment:
     """Position offset and drift (m, m/s), rotation and its rate (rad, rad/s), body-fixed."""
 
-    position_m: np.ndarray = (0.0, 0.0, 0.0)
-    velocity_m_s: np.ndarray = (0.0, 0.0, 0.0)
-    rotation_rad: np.ndarray = (0.0, 0.0, 0.0)
-    rotation_rate_rad_s: np.ndarray = (0.0, 0.0, 0.0)
+    position_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    velocity_m_s: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    rotation_rad: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    rotation_rate_rad_s: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     SIZE = 12
     """Length of the parameter vector: position, velocity, rotation, rotation rate."""
@@ -33,7 +33,7 @@ class Adjustment:
             object.__setattr__(self, name, array)
 
     @classmethod
-    def from_vector(cls, vector: np.ndarray) -> "Adjustment":
+    def from_vector(cls, vector: np.ndarray) -> Adjustment:
         """Build from the 12-vector [position(3), velocity(3), rotation(3), rate(3)]."""
         v = np.asarray(vector, dtype=float).reshape(cls.SIZE)
         return cls(v[0:3], v[3:6], v[6:9], v[9:12])

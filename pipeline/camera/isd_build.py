@@ -26,7 +26,12 @@ from spiceypy.utils.exceptions import SpiceyError
 from pipeline.camera.isd import KM, Isd, RotationTable, StateTable, parse_isd
 from pipeline.camera.isd_writer import isd_to_json
 from pipeline.camera.spice_kernels import (
-    ORBITER_FRAME, SPACECRAFT, KernelSet, loaded, spice_message)
+    ORBITER_FRAME,
+    SPACECRAFT,
+    KernelSet,
+    loaded,
+    spice_message,
+)
 from pipeline.errors import CameraError
 from pipeline.formats import pvl
 from pipeline.formats.label import ProductLabel
@@ -105,7 +110,7 @@ def _full_lines(label: ProductLabel) -> int:
     if label.label_format == "isis":
         alpha = pvl.parse(label.label_path.read_text(errors="replace"),
                           str(label.label_path)).get("IsisCube/AlphaCube/AlphaLines")
-        if alpha is not None and alpha.value.strip().isdigit():
+        if alpha is not None and isinstance(alpha.value, str) and alpha.value.strip().isdigit():
             return int(alpha.value)
     return label.lines
 

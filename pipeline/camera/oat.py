@@ -22,7 +22,12 @@ from scipy.interpolate import CubicHermiteSpline
 from pipeline.camera import quaternion as quat
 from pipeline.camera.isd import KM, RotationTable, StateTable, parse_isd
 from pipeline.camera.isd_build import (
-    ImageTiming, assemble_isd, body_rotation, table_times, timing_from_label)
+    ImageTiming,
+    assemble_isd,
+    body_rotation,
+    table_times,
+    timing_from_label,
+)
 from pipeline.camera.linescan import LinescanCamera
 from pipeline.camera.oat_format import OatRecords, check_coverage, read_oat
 from pipeline.camera.spice_kernels import loaded
@@ -122,7 +127,8 @@ def isd_from_oat(label: ProductLabel, oat_path: str | Path, line_time: str = "la
     report = {
         **timing.report(),
         "oat": str(records.path),
-        "oath": str(records.path.with_suffix(".oath")) if records.header else None,
+        "oath": (str(records.path.with_suffix(".oath"))
+                 if records.header and records.path else None),
         "records": len(records),
         "records_in_image": int(in_image.sum()),
         "record_interval_s": round(interval, 6),

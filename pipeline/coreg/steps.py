@@ -53,7 +53,7 @@ class Elevation:
     grid: Grid
 
     @classmethod
-    def read(cls, path: Path | str) -> "Elevation":
+    def read(cls, path: Path | str) -> Elevation:
         return cls(*read_dem(path))
 
     def bounds(self) -> tuple[float, float, float, float]:
@@ -160,7 +160,7 @@ class Coreg:
         self.matrix: np.ndarray | None = None
         self.figures: dict[str, Any] = {}
 
-    def fit(self, reference: Elevation, dem: Elevation) -> "Coreg":
+    def fit(self, reference: Elevation, dem: Elevation) -> Coreg:
         """Estimate the transform that moves ``dem`` onto ``reference`` (same CRS)."""
         self.figures, self.matrix = {}, None
         self.matrix = self._fit(reference, dem)
@@ -169,18 +169,19 @@ class Coreg:
     def _fit(self, reference: Elevation, dem: Elevation) -> np.ndarray:
         raise NotImplementedError
 
-    def _fitted(self) -> np.ndarray:
+    def fitted(self) -> np.ndarray:
+        """The fitted 4 x 4 matrix; OhrcError before ``fit``."""
         if self.matrix is None:
             raise OhrcError(f"{self.name}: call fit(reference, dem) before applying it")
         return self.matrix
 
     def apply(self, dem: Elevation) -> Elevation:
-        return transform_elevation(dem, self._fitted())
+        return transform_elevation(dem, self.fitted())
 
     def apply_points(self, points: np.ndarray) -> np.ndarray:
-        return transform_points(np.asarray(points, dtype=np.float64), self._fitted())
+        return transform_points(np.asarray(points, dtype=np.float64), self.fitted())
 
-    def __add__(self, other: "Coreg") -> "CoregPipeline":
+    def __add__(self, other: Coreg) -> CoregPipeline:
         return CoregPipeline([*_steps(self), *_steps(other)])
 
 
@@ -198,13 +199,13 @@ class CoregPipeline(Coreg):
         super().__init__()
         self.steps = steps
 
-    def fit(self, reference: Elevation, dem: Elevation) -> "CoregPipeline":
+    def fit(self, reference: Elevation, dem: Elevation) -> CoregPipeline:
         self.figures, self.matrix, total, current = {}, None, np.eye(4), dem
         try:
             for index, step in enumerate(self.steps):
                 step.fit(reference, current)
                 self.figures[self._key(step)] = step.figures
-                total = step.matrix @ total
+                total = step.fitted() @ total
                 if index < len(self.steps) - 1:
                     current = step.apply(current)
         except AlignmentRejected:
@@ -269,7 +270,8 @@ class ICP(Coreg):
                  max_iterations: int = 40, min_fitness: float = 0.5,
                  max_rotation_deg: float = 1.0, min_rotation_cells: int = 100) -> None:
         super().__init__()
-        self.max_distance_m, self.stages, self.max_iterations = max_distance_m, stages, max_iterations
+        self.max_distance_m, self.stages = max_distance_m, stages
+        self.max_iterations = max_iterations
         self.min_fitness, self.max_rotation_deg = min_fitness, max_rotation_deg
         self.min_rotation_cells = min_rotation_cells
 

@@ -25,7 +25,7 @@ class Window:
     height: int
 
     @classmethod
-    def of(cls, values, name: str = "window") -> "Window":
+    def of(cls, values, name: str = "window") -> Window:
         """From a sequence of four whole numbers; raise OhrcError naming ``name`` otherwise."""
         try:
             x, y, w, h = (int(v) for v in values)
@@ -40,7 +40,8 @@ class Window:
         """Raise OhrcError unless the window has pixels and lies inside the image."""
         if self.width <= 0 or self.height <= 0:
             raise OhrcError(f"{name} {self.as_list()} has zero size")
-        if self.x < 0 or self.y < 0 or self.x + self.width > samples or self.y + self.height > lines:
+        if (self.x < 0 or self.y < 0 or self.x + self.width > samples
+                or self.y + self.height > lines):
             raise OhrcError(f"{name} {self.as_list()} is outside the image "
                             f"({samples} samples x {lines} lines)")
 
@@ -72,7 +73,7 @@ class Product:
     camera: LinescanCamera
 
     @classmethod
-    def open(cls, label_path: str | Path, isd_path: str | Path | None = None) -> "Product":
+    def open(cls, label_path: str | Path, isd_path: str | Path | None = None) -> Product:
         label = read_label(label_path)
         isd_path = isd_path or find_isd(label)
         if isd_path is None:

@@ -9,11 +9,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from pipeline.constants import MOON_RADIUS_M
 
 
-def lonlat_to_xyz(lon_deg: np.ndarray, lat_deg: np.ndarray, height_m: np.ndarray | float = 0.0,
+def lonlat_to_xyz(lon_deg: ArrayLike, lat_deg: ArrayLike, height_m: ArrayLike = 0.0,
                   radius_m: float = MOON_RADIUS_M) -> np.ndarray:
     """Body-fixed (..., 3) metres of points at longitude, latitude (deg) and height (m)."""
     lon, lat = np.radians(lon_deg), np.radians(lat_deg)
@@ -24,7 +25,8 @@ def lonlat_to_xyz(lon_deg: np.ndarray, lat_deg: np.ndarray, height_m: np.ndarray
 
 def xyz_to_lonlat(xyz: np.ndarray, radius_m: float = MOON_RADIUS_M
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Longitude (0..360 east, deg), planetocentric latitude (deg), height (m) of body-fixed points."""
+    """Longitude (0..360 east, deg), planetocentric latitude (deg), height (m) of body-fixed
+    points."""
     xyz = np.asarray(xyz, dtype=float)
     r = np.linalg.norm(xyz, axis=-1)
     lat = np.degrees(np.arcsin(xyz[..., 2] / r))
@@ -42,7 +44,8 @@ def enu_basis(xyz: np.ndarray) -> np.ndarray:
     return np.stack([east, north, up], axis=-2)
 
 
-def azimuth_elevation(origin_xyz: np.ndarray, target_xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def azimuth_elevation(origin_xyz: np.ndarray, target_xyz: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
     """Azimuth (deg clockwise from north, 0..360) and elevation (deg above the local
     horizontal of the sphere) of targets seen from origins, both body-fixed metres."""
     basis = enu_basis(origin_xyz)
@@ -131,7 +134,7 @@ class LocalFrame:
     basis: np.ndarray  # (3, 3) rows east, north, up at the site centre (body-fixed)
 
     @classmethod
-    def at(cls, lon_deg: float, lat_deg: float) -> "LocalFrame":
+    def at(cls, lon_deg: float, lat_deg: float) -> LocalFrame:
         return cls(enu_basis(lonlat_to_xyz(lon_deg, lat_deg)))
 
     def to_local(self, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -15,6 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from shapely.geometry import Polygon
@@ -31,8 +32,13 @@ from pipeline.synthetic.photometry import radiance
 from pipeline.synthetic.products import SensorSpec, form_image, make_label, product_id
 from pipeline.synthetic.reference import write_geotiff, write_nac_dtm
 from pipeline.synthetic.render import trace
-from pipeline.synthetic.scenario import (PlannedImage, SiteSpec, check_coverage, geometry_of,
-                                         plan_site)
+from pipeline.synthetic.scenario import (
+    PlannedImage,
+    SiteSpec,
+    check_coverage,
+    geometry_of,
+    plan_site,
+)
 from pipeline.synthetic.terrain import Terrain, make_terrain
 
 Progress = Callable[[str], None]
@@ -66,9 +72,9 @@ def build_archive(scenario: Scenario, out: Path, progress: Progress | None = Non
     say = progress or (lambda message: None)
     out = Path(out)
     rng = np.random.default_rng(scenario.seed)
-    manifest = {"scenario": scenario.name, "seed": scenario.seed,
-                "created": datetime.now(UTC).isoformat(), "sites": [], "images": [],
-                "pairs": []}
+    manifest: dict[str, Any] = {"scenario": scenario.name, "seed": scenario.seed,
+                                "created": datetime.now(UTC).isoformat(), "sites": [],
+                                "images": [], "pairs": []}
     started = time.perf_counter()
     plans = [plan_site(site, scenario.epoch_et) for site in scenario.sites]
     check_coverage([image for plan in plans for image in plan])
@@ -78,7 +84,7 @@ def build_archive(scenario: Scenario, out: Path, progress: Progress | None = Non
             f"{site.terrain.posting_m} m, {len(planned)} images")
         terrain = make_terrain(site.terrain, site.lon_deg, site.lat_deg)
         manifest["sites"].append(_write_site(site, terrain, out, rng))
-        images = []
+        images: list[tuple[PlannedImage, dict]] = []
         shared = [_shared_error(scenario.errors, rng) for _ in site.periods]
         for image in planned:
             render_start = time.perf_counter()
@@ -144,7 +150,8 @@ def _render_image(scenario: Scenario, image: PlannedImage, terrain: Terrain, sha
     centre = np.array([geometry.lines / 2]), np.array([geometry.samples / 2])
     sun_body = camera.sun_position(0.0)[0]
     ground = camera.image_to_ground(*centre)[0]
-    sun, view = frame.direction_enu(ground, sun_body), frame.direction_enu(ground, camera.pose(0.0)[0][0])
+    sun = frame.direction_enu(ground, sun_body)
+    view = frame.direction_enu(ground, camera.pose(0.0)[0][0])
     if sun[2] <= 0:
         raise OhrcError(f"{site.name}: the sun is below the horizon for pass "
                         f"{image.spec.pass_index}: no illuminated image can be rendered")
@@ -159,6 +166,7 @@ def _render_image(scenario: Scenario, image: PlannedImage, terrain: Terrain, sha
     label = make_label(geometry, camera, dem, image.spec.level, image.orbit_number, size_md5,
                        folder / f"{pid}.xml")
     write_label(label, folder / f"{pid}.xml", created=datetime(2025, 1, 1, tzinfo=UTC))
+    assert label.corners is not None  # make_label always sets the footprint
     independent = rng.normal(0.0, errors.independent_m / 2.0, 3) * np.array([1.0, 1.0, 0.05])
     drift = rng.normal(0.0, errors.pointing_drift_rad_s, 3)
     camera_errors = CameraErrors(position_m=shared + independent, pointing_drift_rad_s=drift)
@@ -168,7 +176,8 @@ def _render_image(scenario: Scenario, image: PlannedImage, terrain: Terrain, sha
     record = {
         "product_id": pid, "site": site.name, "period": image.period_index,
         "pass_index": image.spec.pass_index, "orbit_number": image.orbit_number,
-        "label": f"archive/{site.name}/{pid}.xml", "truth_isd": f"truth/{site.name}/{pid}_truth_isd.json",
+        "label": f"archive/{site.name}/{pid}.xml",
+        "truth_isd": f"truth/{site.name}/{pid}_truth_isd.json",
         "lines": geometry.lines, "samples": geometry.samples, "line_time_s": geometry.line_time_s,
         "roll_deg": geometry.roll_deg, "pitch_deg": geometry.pitch_deg,
         "center_time_et": geometry.center_time, "altitude_m": label.altitude_m,

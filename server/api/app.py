@@ -17,8 +17,21 @@ from starlette.types import Scope
 from server.api.auth import install_access, reload_tokens_on_hangup
 from server.api.errors import install_error_answers
 from server.api.monitor import CatalogHealth
-from server.api.routers import (dems, dtms, estimate, footprints, health, ingest, jobs, mosaics,
-                                pairs, products, rois, stages, tiles)
+from server.api.routers import (
+    dems,
+    dtms,
+    estimate,
+    footprints,
+    health,
+    ingest,
+    jobs,
+    mosaics,
+    pairs,
+    products,
+    rois,
+    stages,
+    tiles,
+)
 from server.core.admission import install_admission, set_request_threads
 from server.core.db import make_engine, make_sessionmaker, upgrade_to_head
 from server.core.limits import install_limits

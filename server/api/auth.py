@@ -43,9 +43,9 @@ from starlette.datastructures import Headers
 from starlette.requests import cookie_parser
 from starlette.types import ASGIApp, Receive, Scope, Send
 
-from server.core.access import AccessConfigError, access_tokens
 from server.api.sessions import SESSION_DAYS, Sessions, Verdict
 from server.api.throttle import Throttle, retry_after
+from server.core.access import AccessConfigError, access_tokens
 from server.core.admission import client_address
 
 log = logging.getLogger(__name__)
@@ -344,4 +344,4 @@ def _document_security(app: FastAPI) -> None:
                     "description": "no accepted access token or session cookie"}
         return schema
 
-    app.openapi = openapi
+    app.openapi = openapi  # type: ignore[method-assign]  # FastAPI's way to amend the schema

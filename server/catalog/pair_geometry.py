@@ -28,9 +28,9 @@ from pipeline.formats.product import Product as ImageProduct
 from pipeline.formats.product import Window
 from pipeline.stages.crop import MIN_REFINE_SCORE, propose_right_window
 from server.catalog.checks import processing_problem
+from server.core.file_access import check_product_files
 from server.core.models import Product
 from server.core.paths import PathRefused
-from server.core.file_access import check_product_files
 
 EDGE_POINTS = 32
 """Points per image edge of the outline (the projected edges bend slightly)."""
@@ -58,6 +58,7 @@ def open_product(row: Product, roots: Sequence[Path]) -> ImageProduct:
     problem = processing_problem(row)
     if problem is not None:
         raise PairGeometryError(problem)
+    assert row.camera is not None  # processing_problem refuses a product without one
     try:
         files = check_product_files(row.label_path, roots, row.camera.built_isd)
         return ImageProduct.open(files.label, files.isd)

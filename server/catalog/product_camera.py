@@ -34,9 +34,13 @@ from pipeline.fileio import write_json
 from pipeline.formats.label import ProductLabel
 from server.catalog.checks import NO_CAMERA_FILE
 from server.catalog.stamps import FileStamp
+from server.core.file_access import (
+    FileRefused,
+    check_json_depth,
+    check_kernel_files,
+    check_kernel_folder,
+)
 from server.core.models import Camera
-from server.core.file_access import (FileRefused, check_json_depth, check_kernel_files,
-                                check_kernel_folder)
 
 SOURCE_NAMES = {"isd": "ISD beside the label", "spice": "built from SPICE kernels",
                 "oat": "built from the .oat orbit and attitude file",
@@ -175,7 +179,7 @@ def _check_geolocation(camera: Camera, ancillary: Mapping[str, str]) -> None:
     if camera.report and "geolocation_error" in camera.report:
         camera.report = {k: v for k, v in camera.report.items() if k != "geolocation_error"}
     lattice = ancillary.get("grid")
-    if lattice is None or camera.status != "ok":
+    if lattice is None or camera.status != "ok" or camera.isd_path is None:
         return
     try:
         found = check_geolocation(LinescanCamera(load_checked_isd(Path(camera.isd_path))),

@@ -25,13 +25,13 @@ import re
 from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import anyio
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
 from sqlalchemy.exc import TimeoutError as PoolTimeoutError
 from starlette.types import ASGIApp, Receive, Scope, Send
-
 
 WAIT_S = 5.0
 """Longest a request waits for a rendering slot."""
@@ -67,7 +67,7 @@ class ServiceLimits:
         ``OHRC_MAX_STREAMS`` and ``OHRC_MAX_STREAMS_PER_CLIENT``."""
         default = cls()
 
-        def whole(name: str, value: int | None, low: int = 1) -> int | None:
+        def whole(name: str, value: int, low: int = 1) -> int:
             text = env.get(name, "").strip()
             if not text:
                 return value
@@ -86,7 +86,7 @@ class ServiceLimits:
                                  f"{timeout!r}")
         return cls(
             api_threads=whole("OHRC_API_THREADS", default.api_threads),
-            db_pool_size=whole("OHRC_DB_POOL_SIZE", None),
+            db_pool_size=whole("OHRC_DB_POOL_SIZE", 0) or None,
             db_pool_timeout_s=timeout_s,
             tile_concurrency=whole("OHRC_TILE_CONCURRENCY", default.tile_concurrency),
             tile_queue=whole("OHRC_TILE_QUEUE", default.tile_queue, 0),
@@ -243,7 +243,7 @@ def install_admission(app: FastAPI, limits: ServiceLimits) -> None:
     app.add_middleware(Admission, limits=limits)
 
 
-UVICORN_OPTIONS = {
+UVICORN_OPTIONS: dict[str, Any] = {
     "timeout_keep_alive": 5,  # an idle keep-alive connection is closed after 5 s
     "timeout_graceful_shutdown": 5,  # open streams and slow clients are cut 5 s after SIGTERM
     "limit_concurrency": 1024,  # connections and tasks at once; beyond, 503

@@ -47,7 +47,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from server.core.access import AccessConfigError, access_tokens, cors_origins
-
 from server.core.admission import AdmissionError, ServiceLimits
 
 SESSION_DAYS = 7.0

@@ -26,9 +26,9 @@ from sqlalchemy import select
 from sqlalchemy.exc import SQLAlchemyError
 
 from server.core.db import make_engine, make_sessionmaker
+from server.core.models import Job
 from server.jobs.schemas import JobOut
 from server.jobs.wakeup import CHANGES_CHANNEL, listen
-from server.core.models import Job
 
 log = logging.getLogger(__name__)
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 import json
 import threading
 import uuid
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -34,8 +34,9 @@ _lock = threading.Lock()
 
 def profiles_file(data_dir: Path, dem: DemRef) -> Path:
     """Where the saved profiles of ``dem`` are kept (the module docstring)."""
-    if dem.kind == "job":
-        return dem.job_dir / "profiles.geojson"
+    job_dir = dem.job_dir  # a job DEM's (None for other kinds)
+    if job_dir is not None:
+        return job_dir / "profiles.geojson"
     if dem.kind == "mosaic":
         return dem.path.with_name(f"{dem.path.stem}.profiles.geojson")
     return data_dir / "profiles" / f"{dem.id.replace(':', '-')}.geojson"
@@ -58,7 +59,7 @@ def load_profiles(path: Path) -> dict[str, Any]:
 def add_profile(path: Path, name: str, lonlat: np.ndarray, dem_id: str) -> dict[str, Any]:
     """Append a profile (lon/lat vertices, degrees) and rewrite the file; the new feature."""
     profile_id = uuid.uuid4().hex[:12]
-    created = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    created = datetime.now(UTC).isoformat(timespec="seconds")
     feature = {"type": "Feature", "id": profile_id,
                "properties": {"id": profile_id, "name": name, "dem": dem_id,
                               "created": created},

@@ -17,9 +17,19 @@ from server.review.dems import DemRef
 from server.review.profiles import bounded_spacing, sample_profile
 from server.review.rasters import ReviewError, dem_info, grid_of, read_reduced
 from server.review.saved import load_profiles, profiles_file
-from server.review.scene import (DrapedProfile, Scene, SceneFrame, camera_tracks,
-                                 PROFILE_POINTS, difference_colours, drape, grid_surface,
-                                 hillshade_texture, mesh_shape, ortho_texture)
+from server.review.scene import (
+    PROFILE_POINTS,
+    DrapedProfile,
+    Scene,
+    SceneFrame,
+    camera_tracks,
+    difference_colours,
+    drape,
+    grid_surface,
+    hillshade_texture,
+    mesh_shape,
+    ortho_texture,
+)
 from server.review.warp import difference_limit, warp_onto
 
 TEXTURES = ("hillshade", "ortho")
@@ -86,10 +96,14 @@ def add_profiles(scene: Scene, dem: DemRef, reference: Path | None, data_dir: Pa
 def add_cameras(scene: Scene, dem: DemRef, roots: Sequence[Path] | None = None) -> None:
     """The job's camera tracks, or a note saying why there are none (a product file that
     leads outside ``roots`` among the reasons)."""
+    job_dir = dem.job_dir
+    if job_dir is None:
+        scene.notes.append("cameras not shown: the DEM is not a job's")
+        return
     try:
-        spec = json.loads((dem.job_dir / "job.json").read_text())
+        spec = json.loads((job_dir / "job.json").read_text())
         if roots is not None:
             check_job_files(spec, roots)
-        scene.cameras = camera_tracks(dem.job_dir, spec, scene.frame)
+        scene.cameras = camera_tracks(job_dir, spec, scene.frame)
     except (OhrcError, ReviewError, OSError, KeyError, ValueError) as exc:
         scene.notes.append(f"cameras not shown: {exc}")

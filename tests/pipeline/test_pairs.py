@@ -19,13 +19,15 @@ from pipeline.errors import OhrcError
 from pipeline.formats.pds4 import read_label
 from pipeline.geometry.geodesy import lonlat_to_xyz, xyz_to_lonlat
 from pipeline.geometry.viewing import emission_angles, pair_geometry
-from pipeline.pairs import (PairCriteria, View, explain, find_pairs, pairs_of,
-                            score_columns)
+from pipeline.pairs import PairCriteria, View, explain, find_pairs, pairs_of, score_columns
 from pipeline.pairs import footprints as fp
 from pipeline.pairs.clipping import area_and_centroid, clip, convex_quads
 from pipeline.pairs.geometry import pair_table
-from pipeline.pairs.label_model import (LABEL_POINTING_ERROR_DEG, UNKNOWN_POINTING_ERROR_DEG,
-                                        label_poses)
+from pipeline.pairs.label_model import (
+    LABEL_POINTING_ERROR_DEG,
+    UNKNOWN_POINTING_ERROR_DEG,
+    label_poses,
+)
 from pipeline.pairs.states import camera_states
 from pipeline.synthetic.archive import build_archive
 from pipeline.synthetic.footprints import polar_track_views
@@ -196,7 +198,10 @@ def test_neighbour_search_finds_every_overlap_without_comparing_all_pairs(monkey
     found = find_pairs(views)
     i, j = np.triu_indices(len(views), k=1)
     everything = pair_table(views, i, j)
-    key = lambda t: set(zip(t.columns["left_id"].tolist(), t.columns["right_id"].tolist()))
+
+    def key(t):
+        return set(zip(t.columns["left_id"].tolist(), t.columns["right_id"].tolist()))
+
     assert len(found) > 100 and key(found) == key(everything)
     assert compared[0] < 0.1 * len(i)
 

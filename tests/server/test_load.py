@@ -28,11 +28,11 @@ from fastapi.testclient import TestClient
 from sqlalchemy import select
 
 from jobs_support import REPO_ROOT, WINDOW
-from server.core.admission import ServiceLimits
 from server.api.app import create_app
 from server.catalog.browse import browse_folder
-from server.core.db import make_engine, make_sessionmaker, upgrade_to_head
 from server.catalog.ingest import ingest_paths
+from server.core.admission import ServiceLimits
+from server.core.db import make_engine, make_sessionmaker, upgrade_to_head
 from server.core.models import Product
 from server.core.settings import Settings, sqlite_url
 

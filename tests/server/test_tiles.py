@@ -14,9 +14,14 @@ import rasterio
 from fastapi.testclient import TestClient
 from sqlalchemy.orm import Session
 
-from browse_support import (_tiny_api, _tiny_catalog, _tiny_data_dir,  # noqa: F401
-                            _tiny_settings)  # (fixtures)
-from browse_support import decode_png, products_by_time
+from browse_support import (  # noqa: F401
+    _tiny_api,
+    _tiny_catalog,
+    _tiny_data_dir,
+    _tiny_settings,  # (fixtures)
+    decode_png,
+    products_by_time,
+)
 from pipeline.formats.image import OhrcImage
 from pipeline.formats.label import ProductLabel
 from pipeline.formats.pds4 import read_label

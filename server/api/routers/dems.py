@@ -10,7 +10,7 @@ from __future__ import annotations
 import threading
 from collections.abc import AsyncIterator, Iterator
 from contextlib import asynccontextmanager, contextmanager
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -22,18 +22,39 @@ from pipeline.errors import OhrcError
 from pipeline.geometry.profile import Profile, lonlat_to_map
 from server.api.deps import PipelineDep, SessionDep, SettingsDep
 from server.api.http_cache import TILE_CACHE, cached
-from server.api.schemas import (DemDetailOut, DemOut, DemTilesOut, LegendOut, ProfileIn, ProfileOut,
-                                SavedProfileIn, SavedProfileOut, View3dIn, View3dOut)
+from server.api.schemas import (
+    DemDetailOut,
+    DemOut,
+    DemTilesOut,
+    LegendOut,
+    ProfileIn,
+    ProfileOut,
+    SavedProfileIn,
+    SavedProfileOut,
+    View3dIn,
+    View3dOut,
+)
 from server.catalog.browse import TILE_SIZE
 from server.catalog.tiling import TileRangeError
 from server.core.file_access import FileRefused, real_file
 from server.core.settings import Settings
 from server.review import saved
-from server.review.dems import (DemNotFound, DemRef, list_dems, resolve_dem, resolve_reference,
-                                validation_figures)
+from server.review.dems import (
+    DemNotFound,
+    DemRef,
+    list_dems,
+    resolve_dem,
+    resolve_reference,
+    validation_figures,
+)
 from server.review.maps import LAYERS, render_tile, style_legend, tile_request
-from server.review.profiles import (check_line, line_vertices, profile_csv, sample_profile,
-                                    sample_records)
+from server.review.profiles import (
+    check_line,
+    line_vertices,
+    profile_csv,
+    sample_profile,
+    sample_records,
+)
 from server.review.rasters import ReviewError, dem_info, grid_of, proj_string
 from server.review.scene import ortho_path
 from server.review.scene_load import build_scene
@@ -103,7 +124,7 @@ def reference_path(dem: DemRef, reference: str | int | None, session: SessionDep
 def dem_out(dem: DemRef) -> dict:
     """The fields of DemOut."""
     grid = grid_of(dem.path)
-    modified = datetime.fromtimestamp(dem.path.stat().st_mtime, timezone.utc)
+    modified = datetime.fromtimestamp(dem.path.stat().st_mtime, UTC)
     return dict(id=dem.id, kind=dem.kind, label=dem.label, job_id=dem.job_id,
                 stage=dem.stage, width=grid.shape[1], height=grid.shape[0],
                 posting_m=grid.posting_m, reference=dem.reference_id, modified=modified)

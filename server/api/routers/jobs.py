@@ -3,25 +3,34 @@ detail, live progress as server-sent events, cancel, retry, delete, the log, and
 artifacts (with HTTP range requests, for large rasters)."""
 from __future__ import annotations
 
-from datetime import datetime, timezone
-from typing import Annotated
+from datetime import UTC, datetime
+from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.responses import FileResponse, PlainTextResponse, Response, StreamingResponse
 from sqlalchemy import func, or_, select
 
+from server.api.deps import (
+    NO_DISK,
+    PipelineDep,
+    SessionDep,
+    SettingsDep,
+    check_disk,
+    job_folder_or_404,
+    queue_job,
+    refused,
+    wake_worker,
+)
 from server.api.errors import ErrorOut
-from server.api.deps import (NO_DISK, PipelineDep, SessionDep, SettingsDep, check_disk,
-                             job_folder_or_404, queue_job, refused, wake_worker)
+from server.core.file_access import check_job_files
 from server.core.models import Job
 from server.core.paths import PathRefused, check_path_text, resolve_inside
 from server.core.settings import Settings
-from server.core.file_access import check_job_files
 from server.jobs import queue
-from server.jobs.detail import job_detail
 from server.jobs.broadcast import GONE, TIMEOUT
+from server.jobs.detail import job_detail
 from server.jobs.events import job_events
-from server.jobs.files import (JOB_ID, ArtifactError, list_artifacts, resolve_artifact)
+from server.jobs.files import JOB_ID, ArtifactError, list_artifacts, resolve_artifact
 from server.jobs.pipelines import pipeline_of
 from server.jobs.schemas import ArtifactOut, JobDetail, JobOut, JobPage, JobRequest, JobState
 from server.jobs.submit import JobRequestError, prepare
@@ -96,7 +105,7 @@ def get_job(job_id: str, session: SessionDep, settings: SettingsDep,
     return job_detail(job, job_folder_or_404(settings, job_id), pipeline_of(job.spec, pipeline))
 
 
-STREAM_REFUSED = {
+STREAM_REFUSED: dict[int | str, dict[str, Any]] = {
     429: {"model": ErrorOut, "description": "this client has the most event streams it may "
                                             "hold open (Retry-After)"},
     503: {"model": ErrorOut, "description": "the server has the most event streams it serves "
@@ -179,7 +188,7 @@ def job_artifacts(job_id: str, session: SessionDep, settings: SettingsDep) -> li
     """The finished files of the job folder, by path."""
     _job(session, job_id)
     return [ArtifactOut(path=a.path, size=a.size, url=f"/api/jobs/{job_id}/artifacts/{a.path}",
-                        modified=datetime.fromtimestamp(a.modified, timezone.utc))
+                        modified=datetime.fromtimestamp(a.modified, UTC))
             for a in list_artifacts(job_folder_or_404(settings, job_id))]
 
 
