@@ -7,11 +7,13 @@
   connections (``OHRC_DB_POOL_SIZE``) and a request that waits ``db_pool_timeout_s``
   (``OHRC_DB_POOL_TIMEOUT_S``, 10 s) for one is answered 503 with ``Retry-After``.
 - Rendering: image and DEM tiles (and a product's pyramid, built at its first tile) run at
-  most ``tile_concurrency`` at once (``OHRC_TILE_CONCURRENCY``, default the number of
-  cores), with ``tile_queue`` more waiting up to ``WAIT_S``; the rest are answered 503 with
+  most ``tile_concurrency`` at once (``OHRC_TILE_CONCURRENCY``, default half the cores, at
+  least one: the rest of the API keeps its share of the machine), with ``tile_queue`` more
+  (``OHRC_TILE_QUEUE``, 64) waiting up to ``WAIT_S``; the rest are answered 503 with
   ``Retry-After`` at once, without a thread. The other heavy routes (propose-window, the
-  overlap, profiles, legends, the 3D view, a pair rebuild) share a second limit of the
-  same size; ingest runs one request at a time.
+  overlap, profiles, legends, the 3D view, a pair rebuild, a product's tile matrix, which
+  builds a missing pyramid) share a second limit of the same size; ingest runs one request
+  at a time.
 - Event streams (``GET /api/jobs/{id}/events``): at most ``max_streams_per_client`` per
   client address (``OHRC_MAX_STREAMS_PER_CLIENT``, 32: answered 429) and ``max_streams`` in
   all (``OHRC_MAX_STREAMS``, 256: answered 503), with ``Retry-After``. A stream holds no
@@ -34,7 +36,7 @@ from starlette.types import ASGIApp, Receive, Scope, Send
 
 from server.throttle import client_address
 
-WAIT_S = 5.0
+WAIT_S = 2.0
 """Longest a request waits for a rendering slot."""
 STREAM_RETRY_S = 10
 BUSY_RETRY_S = 1
@@ -44,9 +46,10 @@ class AdmissionError(ValueError):
     """An admission setting holds a value the application cannot use."""
 
 
-def _cores() -> int:
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
+def _half_the_cores() -> int:
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
         os.cpu_count() or 2)
+    return max(1, cores // 2)
 
 
 @dataclass(frozen=True)
@@ -56,7 +59,7 @@ class ServiceLimits:
     api_threads: int = 32
     db_pool_size: int | None = None
     db_pool_timeout_s: float = 10.0
-    tile_concurrency: int = field(default_factory=_cores)
+    tile_concurrency: int = field(default_factory=_half_the_cores)
     tile_queue: int = 64
     max_streams: int = 256
     max_streams_per_client: int = 32
@@ -161,10 +164,10 @@ class Streams:
             del self.open[address]
 
 
-_TILES = re.compile(r"/api/(products/[^/]+/tiles(/\d+/\d+/\d+\.png)?|"
+_TILES = re.compile(r"/api/(products/[^/]+/tiles/[^/]+/[^/]+/[^/]+\.png|"
                     r"dems/[^/]+/tiles/[^/]+/[^/]+/[^/]+\.png)/?")
 _HEAVY = re.compile(r"/api/(pairs/[^/]+/(propose-window|overlap)|pairs/rebuild|"
-                    r"dems/[^/]+/(profile|legend|view3d))/?")
+                    r"products/[^/]+/tiles|dems/[^/]+/(profile|legend|view3d))/?")
 _INGEST = re.compile(r"/api/ingest/?")
 _EVENTS = re.compile(r"/api/jobs/[^/]+/events/?")
 

@@ -168,7 +168,8 @@ def tile(dem: DemDep, z: int, x: int, y: int, request: Request, session: Session
     with answers():
         ref, _ = reference_path(dem, reference, session, settings, pipeline)
         wanted = tile_request(dem.path, ref, z, x, y, Style(style, azimuth, elevation), layer)
-    return cached(request, wanted.etag, TILE_CACHE, "image/png", lambda: render_tile(wanted))
+    return cached(request, wanted.etag, TILE_CACHE, "image/png", lambda: render_tile(wanted),
+                  keep=True)
 
 
 @router.get("/{dem_id}/legend", response_model=LegendOut, summary="A style's colour scale")

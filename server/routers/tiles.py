@@ -66,6 +66,6 @@ def tile(product_id: str, z: int, x: int, y: int, request: Request, session: Ses
         area = tile_area(pyramid, z, x, y)
     except TileRangeError as exc:
         raise HTTPException(404, f"product {product_id}: {exc}") from None
-    etag = f'"{pyramid.key}-{z}-{x}-{y}-{low:g}-{high:g}"'
+    etag = f'"{pyramid.key}-{z}-{x}-{y}-{low!r}-{high!r}"'
     return cached(request, etag, TILE_CACHE, "image/png",
-                  lambda: tile_png(read_tile(pyramid, area), low, high))
+                  lambda: tile_png(read_tile(pyramid, area), low, high), keep=True)

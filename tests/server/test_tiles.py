@@ -241,6 +241,25 @@ def test_tiles_carry_an_etag_and_answer_304(tiny_api: TestClient, tiny_catalog: 
     assert other.status_code == 200 and other.headers["etag"] != etag
 
 
+def test_a_tile_rendered_once_is_kept_for_the_next_viewer(tiny_api: TestClient,
+                                                          tiny_catalog: Session,
+                                                          monkeypatch: pytest.MonkeyPatch):
+    import server.routers.tiles as tile_routes
+    from server.http_cache import KEPT
+
+    KEPT.clear()
+    renders = []
+    render = tile_routes.tile_png
+    monkeypatch.setattr(tile_routes, "tile_png", lambda *a: renders.append(a) or render(*a))
+    row = products_by_time(tiny_catalog)[0]
+    url = f"/api/products/{row.id}/tiles/0/0/0.png"
+    first, second = tiny_api.get(url), tiny_api.get(url)
+    assert first.content == second.content and len(renders) == 1
+    for low in (1.0000001, 1.0000002):  # stretches that differ anywhere are rendered apart
+        assert tiny_api.get(url, params={"low": low, "high": 200}).status_code == 200
+    assert len(renders) == 3
+
+
 @pytest.mark.parametrize(("path", "status", "words"), [
     ("/api/products/nope/tiles", 404, "no product 'nope'"),
     ("/api/products/nope/tiles/0/0/0.png", 404, "no product 'nope'"),
