@@ -71,14 +71,18 @@ class ServiceLimits:
         ``OHRC_MAX_STREAMS`` and ``OHRC_MAX_STREAMS_PER_CLIENT``."""
         default = cls()
 
-        def whole(name: str, value: int | None, low: int = 1) -> int | None:
+        def given(name: str, low: int = 1) -> int | None:
             text = env.get(name, "").strip()
             if not text:
-                return value
+                return None
             if not text.isdigit() or int(text) < low:
                 raise AdmissionError(f"{name} must be a whole number of at least {low}, "
                                      f"got {text!r}")
             return int(text)
+
+        def whole(name: str, value: int, low: int = 1) -> int:
+            found = given(name, low)
+            return value if found is None else found
 
         timeout = env.get("OHRC_DB_POOL_TIMEOUT_S", "").strip()
         try:
@@ -90,7 +94,7 @@ class ServiceLimits:
                                  f"{timeout!r}")
         return cls(
             api_threads=whole("OHRC_API_THREADS", default.api_threads),
-            db_pool_size=whole("OHRC_DB_POOL_SIZE", None),
+            db_pool_size=given("OHRC_DB_POOL_SIZE"),
             db_pool_timeout_s=timeout_s,
             tile_concurrency=whole("OHRC_TILE_CONCURRENCY", default.tile_concurrency),
             tile_queue=whole("OHRC_TILE_QUEUE", default.tile_queue, 0),

@@ -284,7 +284,7 @@ def _handler(path: Path) -> tuple[str, Callable[[Session, Path], list[ReportLine
 
 
 def ingest_label(session: Session, path: Path, cameras: CameraBuilder | None = None, *,
-                 roots: Sequence[Path]) -> list[ReportLine]:
+                 roots: Sequence[Path] = ()) -> list[ReportLine]:
     """Catalogue the product of a PDS4 label, with its camera (built by ``cameras`` when
     it has no ISD beside its label); ISIS cube labels are skipped. A product whose image,
     ISD or ancillary files lead outside ``roots`` is not catalogued (nor changed), before

@@ -32,7 +32,7 @@ import anyio
 from fastapi import FastAPI, Request
 from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 from starlette.datastructures import Headers
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
@@ -226,7 +226,7 @@ async def validation_answer(_request: Request, exc: Exception) -> JSONResponse:
     return JSONResponse({"detail": errors}, status_code=422)
 
 
-async def short_http_answer(request: Request, exc: Exception) -> JSONResponse:
+async def short_http_answer(request: Request, exc: Exception) -> Response:
     """Starlette's answer to an HTTPException, its message cut to MAX_DETAIL_CHARS."""
     assert isinstance(exc, StarletteHTTPException)
     if isinstance(exc.detail, str) and len(exc.detail) > MAX_DETAIL_CHARS:

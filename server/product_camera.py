@@ -178,7 +178,7 @@ def _check_geolocation(camera: Camera, ancillary: Mapping[str, str]) -> None:
     if lattice is None or camera.status != "ok":
         return
     try:
-        found = check_geolocation(LinescanCamera(load_checked_isd(Path(camera.isd_path))),
+        found = check_geolocation(LinescanCamera(load_checked_isd(Path(camera.isd_path or ""))),
                                   read_lattice(lattice))
     except OhrcError as exc:
         camera.report = {**(camera.report or {}), "geolocation_error": str(exc)}

@@ -16,7 +16,7 @@ from typing import Any
 
 from starlette.requests import Request
 
-from server.jobs.broadcast import GONE, TIMEOUT, Watch
+from server.jobs.broadcast import GONE, Timeout, Watch
 from server.jobs.queue import FINISHED
 
 KEEPALIVE_S = 15.0
@@ -55,7 +55,7 @@ async def job_events(request: Request, watch: Watch, job: dict[str, Any] | None
             got = await watch.next(DISCONNECT_CHECK_S)
             if await request.is_disconnected():
                 return
-            if got is not TIMEOUT:
+            if not isinstance(got, Timeout):
                 job = got
     finally:
         watch.close()
