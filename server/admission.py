@@ -11,9 +11,10 @@
   least one: the rest of the API keeps its share of the machine), with ``tile_queue`` more
   (``OHRC_TILE_QUEUE``, 64) waiting up to ``WAIT_S``; the rest are answered 503 with
   ``Retry-After`` at once, without a thread. The other heavy routes (propose-window, the
-  overlap, profiles, legends, the 3D view, a pair rebuild, a product's tile matrix, which
-  builds a missing pyramid) share a second limit of the same size; ingest runs one request
-  at a time.
+  overlap, profiles, legends, the 3D view, a pair rebuild) share a second limit of the
+  same size; ingest runs one request at a time. A product's tile matrix is not limited (it
+  is read from the pyramid's sidecar; a missing pyramid is built once, under a lock per
+  product).
 - Event streams (``GET /api/jobs/{id}/events``): at most ``max_streams_per_client`` per
   client address (``OHRC_MAX_STREAMS_PER_CLIENT``, 32: answered 429) and ``max_streams`` in
   all (``OHRC_MAX_STREAMS``, 256: answered 503), with ``Retry-After``. A stream holds no
@@ -171,7 +172,7 @@ class Streams:
 _TILES = re.compile(r"/api/(products/[^/]+/tiles/[^/]+/[^/]+/[^/]+\.png|"
                     r"dems/[^/]+/tiles/[^/]+/[^/]+/[^/]+\.png)/?")
 _HEAVY = re.compile(r"/api/(pairs/[^/]+/(propose-window|overlap)|pairs/rebuild|"
-                    r"products/[^/]+/tiles|dems/[^/]+/(profile|legend|view3d))/?")
+                    r"dems/[^/]+/(profile|legend|view3d))/?")
 _INGEST = re.compile(r"/api/ingest/?")
 _EVENTS = re.compile(r"/api/jobs/[^/]+/events/?")
 

@@ -5,13 +5,22 @@ picks one of the product, pair, job and tile endpoints at random, waits for the 
 then pauses a random think time (exponential, mean ``THINK_S``: a scientist's browser
 panning a viewer and reading a table). The clients arrive over the first ``RAMP_S``; the
 requests started in the first ``WARMUP_S`` (new connections, the server's thread pool
-growing) are reported apart and left out of the figures, as load tools do. Target: no
-error, p99 latency at most 200 ms. A second run without pauses (a closed loop, the most 50
-clients can ask) gives the saturation throughput. Run with `make bench` (or `pytest -s
-tests/bench/test_bench_load.py`); the figures are printed.
+growing) are reported apart and left out of the figures, as load tools do. Beside them,
+throughout that run: ``STREAMS`` clients holding job event streams (reopened when their
+job ends), ``TILE_CLIENTS`` image viewers fetching bursts of ``TILE_BURST`` tiles, half of
+them with a random stretch of their own (rendered for them), and pausing ``TILE_THINK_S``
+on average, and a health probe every 0.1 s; the viewers and streams, and the probe, run
+in processes of their own. Targets: no error from any of them (a tile a viewer is
+answered 503 with Retry-After, the server shedding load, is counted apart and waited
+out), API p99 at most 200 ms, every health probe within 1 s. A second run without pauses and without the
+others (a closed loop, the most 50 clients can ask) gives the saturation throughput. Run
+with `make bench` (or `pytest -s tests/bench/test_bench_load.py`); the figures are
+printed.
 """
 from __future__ import annotations
 
+import asyncio
+import multiprocessing
 import os
 import random
 import signal
@@ -37,6 +46,15 @@ THINK_S = 0.5
 RAMP_S = 1.0
 WARMUP_S = 3.0
 JOBS = 4
+STREAMS = 30
+STREAM_JOBS = 6
+TILE_CLIENTS = 100
+TILE_BURST = 4
+TILE_THINK_S = 10.0
+RESTRETCH = 0.5
+"""Share of a viewer's tiles asked with a stretch of its own (rendered for it); the others
+have the default stretch (rendered once, then served from the server's kept tiles)."""
+HEALTH_LIMIT_S = 1.0
 TOKEN = "load-benchmark-token-0123456789"
 WINDOW = [0, 0, 256, 320]
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -143,13 +161,17 @@ def _watch_jobs(url: str, stop: float, seen: set[str]) -> None:
             time.sleep(1.0)
 
 
-def _load(url: str, targets: dict[str, list[str]], think_s: float) -> tuple[dict, list, set]:
+def _load(url: str, targets: dict[str, list[str]], think_s: float,
+          others: Others | None = None) -> tuple[dict, list, set]:
     """Run the clients (threads: the async client of httpx could not keep 50 connections
-    busy) and the job watcher for SECONDS; latencies per endpoint, errors, job states."""
+    busy) and the job watcher for SECONDS, and ``others`` (streams, viewers, the health
+    probe) beside them; latencies per endpoint, errors, job states."""
     latencies: dict[str, list[float]] = defaultdict(list)
     errors: list[str] = []
     states: set[str] = set()
-    stop = time.monotonic() + SECONDS
+    stop = time.monotonic() + SECONDS  # CLOCK_MONOTONIC: the same in every process
+    processes = [] if others is None else [others.start(url, stop, part)
+                                           for part in ("health", "viewers")]
     threads = [threading.Thread(target=_watch_jobs, args=(url, stop, states))] + [
         threading.Thread(target=_client, args=(url, targets, stop, seed, think_s, latencies,
                                                errors)) for seed in range(CLIENTS)]
@@ -157,7 +179,140 @@ def _load(url: str, targets: dict[str, list[str]], think_s: float) -> tuple[dict
         thread.start()
     for thread in threads:
         thread.join()
+    if others is not None:
+        for process, pipe in processes:
+            others.collect(pipe.recv())
+            process.join()
     return latencies, errors, states
+
+
+class Others:
+    """The event streams, the image viewers and the health probe run beside the clients,
+    and what they saw."""
+
+    def __init__(self, jobs: list[str], tiles: list[str]) -> None:
+        self.jobs, self.tiles = jobs, tiles
+        self.errors: list[str] = []
+        self.health_ms: list[float] = []
+        self.streams_opened = self.events = self.tiles_served = self.tiles_shed = 0
+        self.tile_ms: list[float] = []
+        self.most_streams = self._open = 0
+
+    def start(self, url: str, stop: float, part: str):  # noqa: ANN201
+        """Run ``part`` ("health": the probe; "viewers": the streams and the viewers) in a
+        process of its own, so that no client waits for another's Python lock; (process,
+        the pipe its figures come back through)."""
+        context = multiprocessing.get_context("fork")
+        receiver, sender = context.Pipe(duplex=False)
+        process = context.Process(target=self._part, args=(url, stop, part, sender),
+                                  daemon=True)
+        process.start()
+        sender.close()
+        return process, receiver
+
+    def _part(self, url: str, stop: float, part: str, pipe) -> None:  # noqa: ANN001
+        if part == "health":
+            self.health(url, stop)
+        else:
+            asyncio.run(self.run(url, stop))
+        pipe.send(vars(self))
+        pipe.close()
+
+    def collect(self, seen: dict) -> None:
+        """Add what a part's process saw."""
+        for name, value in seen.items():
+            if name in ("jobs", "tiles", "_open"):
+                continue
+            if isinstance(value, list):
+                getattr(self, name).extend(value)
+            else:
+                setattr(self, name, getattr(self, name) + value if name != "most_streams"
+                        else max(getattr(self, name), value))
+
+    def health(self, url: str, stop: float) -> None:
+        """Probe /api/health every 0.1 s on a connection of its own (no token: it needs
+        none)."""
+        with httpx.Client(base_url=url, timeout=5) as client:
+            while time.monotonic() < stop:
+                started = time.perf_counter()
+                try:
+                    answer = client.get("/api/health")
+                    if answer.status_code != 200:
+                        self.errors.append(f"health: HTTP {answer.status_code}")
+                except httpx.HTTPError as exc:
+                    self.errors.append(f"health: {type(exc).__name__}")
+                self.health_ms.append((time.perf_counter() - started) * 1000)
+                time.sleep(0.1)
+
+    async def run(self, url: str, stop: float) -> None:
+        headers = {"Authorization": f"Bearer {TOKEN}"}
+        async with httpx.AsyncClient(base_url=url, headers=headers, timeout=30,
+                                     limits=httpx.Limits(max_connections=None)) as client:
+            await asyncio.gather(*(self._stream(client, stop, n) for n in range(STREAMS)),
+                                 *(self._viewer(client, stop, n) for n in range(TILE_CLIENTS)))
+
+    async def _stream(self, client: httpx.AsyncClient, stop: float, seed: int) -> None:
+        """A job's event stream, read until its end; then (after 1 s) another one's."""
+        rng = random.Random(1000 + seed)
+        await asyncio.sleep(rng.uniform(0, RAMP_S))
+        while time.monotonic() < stop:
+            job = rng.choice(self.jobs)
+            try:
+                async with client.stream("GET", f"/api/jobs/{job}/events",
+                                         timeout=httpx.Timeout(30, read=20)) as stream:
+                    if stream.status_code != 200:
+                        self.errors.append(f"events: HTTP {stream.status_code}")
+                        await asyncio.sleep(1.0)
+                        continue
+                    self.streams_opened += 1
+                    self._open += 1
+                    self.most_streams = max(self.most_streams, self._open)
+                    try:
+                        async for line in stream.aiter_lines():
+                            if line.startswith("event: job"):
+                                self.events += 1
+                            if line.startswith("event: end") or time.monotonic() >= stop:
+                                break
+                    finally:
+                        self._open -= 1
+            except httpx.HTTPError as exc:
+                self.errors.append(f"events: {type(exc).__name__}")
+            await asyncio.sleep(1.0)
+
+    async def _viewer(self, client: httpx.AsyncClient, stop: float, seed: int) -> None:
+        """Bursts of TILE_BURST tiles with a random stretch, TILE_THINK_S apart on average;
+        a 503 with Retry-After is waited out."""
+        rng = random.Random(2000 + seed)
+        await asyncio.sleep(rng.uniform(0, RAMP_S))
+        while time.monotonic() < stop:
+            for _ in range(TILE_BURST):
+                low = rng.randint(0, 60)
+                stretch = {"low": low, "high": rng.randint(low + 100, 255)}
+                started = time.perf_counter()
+                try:
+                    answer = await client.get(rng.choice(self.tiles), params=(
+                        stretch if rng.random() < RESTRETCH else None))
+                except httpx.HTTPError as exc:
+                    self.errors.append(f"tile: {type(exc).__name__}")
+                    continue
+                if answer.status_code == 200:
+                    self.tiles_served += 1
+                    self.tile_ms.append((time.perf_counter() - started) * 1000)
+                elif answer.status_code == 503 and answer.headers.get("retry-after"):
+                    self.tiles_shed += 1
+                    await asyncio.sleep(float(answer.headers["retry-after"]))
+                else:
+                    self.errors.append(f"tile: HTTP {answer.status_code}")
+            await asyncio.sleep(rng.expovariate(1 / TILE_THINK_S))
+
+    def report(self) -> None:
+        print(f"beside them: {STREAMS} event streams ({self.streams_opened} opened, at most "
+              f"{self.most_streams} at once, {self.events} job events), {TILE_CLIENTS} "
+              f"viewers ({self.tiles_served} tiles served, p99 "
+              f"{_percentile(self.tile_ms or [0.0], 0.99):.0f} ms, {self.tiles_shed} shed "
+              f"with 503 + Retry-After), health: {len(self.health_ms)} probes, p99 "
+              f"{_percentile(self.health_ms or [0.0], 0.99):.0f} ms, max "
+              f"{max(self.health_ms or [0.0]):.0f} ms; {len(self.errors)} errors")
 
 
 def _percentile(values: list[float], fraction: float) -> float:
@@ -188,14 +343,26 @@ def test_fifty_clients_for_thirty_seconds_while_a_job_runs(server):
     with httpx.Client(base_url=url, headers={"Authorization": f"Bearer {TOKEN}"},
                       timeout=60) as api:
         targets = _targets(api)
+        products = [p["id"] for p in api.get("/api/products").json()["items"]]
+        streamed = [api.post("/api/jobs", json={"left": products[0], "right": products[1],
+                                                "left_window": WINDOW}).json()["id"]
+                    for _ in range(STREAM_JOBS)]  # queued behind the others: streams stay open
         deadline = time.monotonic() + 120
         while "running" not in {j["state"] for j in api.get("/api/jobs").json()["items"]}:
             assert time.monotonic() < deadline, f"no job started: {log.read_text()[-2000:]}"
             time.sleep(0.2)
-    latencies, errors, states = _load(url, targets, THINK_S)
+    tiles = [f"{path.rsplit('/', 3)[0]}/{z}/0/{y}.png"
+             for path in targets["GET .../tiles/{z}/{x}/{y}.png"]
+             for z, y in ((0, 0), (1, 0), (1, 1))]
+    others = Others(streamed, tiles)
+    latencies, errors, states = _load(url, targets, THINK_S, others)
     p99 = _report(f"users (think time {THINK_S} s)", latencies, errors, states)
+    others.report()
     saturation = _load(url, targets, 0.0)
     _report("closed loop (no think time)", *saturation)
     assert "running" in states
     assert errors == [] and saturation[1] == [], (errors + saturation[1])[:10]
+    assert others.errors == [], others.errors[:10]
+    assert others.most_streams >= STREAMS - 3
     assert p99 <= P99_LIMIT_MS
+    assert len(others.health_ms) > 100 and max(others.health_ms) <= HEALTH_LIMIT_S * 1000
