@@ -249,8 +249,8 @@ def test_tiles_carry_an_etag_and_answer_304(tiny_api: TestClient, tiny_catalog: 
 def test_a_tile_rendered_once_is_kept_for_the_next_viewer(tiny_api: TestClient,
                                                           tiny_catalog: Session,
                                                           monkeypatch: pytest.MonkeyPatch):
-    import server.routers.tiles as tile_routes
-    from server.http_cache import KEPT
+    import server.api.routers.tiles as tile_routes
+    from server.api.http_cache import KEPT
 
     KEPT.clear()
     renders = []
