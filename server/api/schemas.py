@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import fields
+from dataclasses import fields as dataclass_fields
 from datetime import datetime
 from typing import TYPE_CHECKING, Annotated, Any, Literal, get_type_hints
 
@@ -20,6 +21,7 @@ from pydantic import (
     field_validator,
 )
 
+from pipeline.formats.label import ProductLabel
 from pipeline.pairs import PairCriteria, PairFigures
 from server.catalog.checks import camera_advice
 from server.core.limits import MAX_INGEST_PATHS
@@ -52,37 +54,35 @@ class CameraOut(BaseModel):
     geolocation_points: int | None = Field(description="lattice points compared")
 
 
-class ProductOut(BaseModel):
+_NOT_LABEL_FIELDS = frozenset({"product_id", "label_path", "corners", "missing"})
+"""ProductLabel fields the product answer gives otherwise (id, a path string, the footprint
+polygon, a list) or not at all."""
+
+
+def _label_fields() -> dict[str, Any]:
+    """The ``ProductLabel`` fields a products row stores as they are (one declaration of the
+    label's fields: ``pipeline.formats.label``)."""
+    hints = get_type_hints(ProductLabel)
+    return {f.name: (hints[f.name], ...) for f in dataclass_fields(ProductLabel)
+            if f.name not in _NOT_LABEL_FIELDS}
+
+
+if TYPE_CHECKING:  # the model made below, as type checkers can follow it
+    class ProductLabelFields(BaseModel):
+        """The label's fields."""
+else:
+    ProductLabelFields = create_model(
+        "ProductLabelFields", __doc__="The fields of pipeline.formats.label.ProductLabel a "
+        "product row stores (SI units, angles in degrees).", **_label_fields())
+
+
+class ProductOut(ProductLabelFields):
     """One catalogued OHRC product (every label field, footprint, file and camera state)."""
 
     model_config = ConfigDict(from_attributes=True)
 
     id: str
     label_path: str
-    label_format: str
-    processing_level: str
-    start_utc: datetime
-    stop_utc: datetime
-    lines: int
-    samples: int
-    data_type: str
-    offset_bytes: int
-    file_name: str | None
-    file_size: int | None
-    md5: str | None
-    orbit_number: int | None
-    line_time_s: float | None
-    detector_pixel_width_m: float | None
-    focal_length_m: float | None
-    altitude_m: float | None
-    pixel_resolution_m: float | None
-    roll_deg: float | None
-    pitch_deg: float | None
-    yaw_deg: float | None
-    sun_azimuth_deg: float | None
-    sun_elevation_deg: float | None
-    solar_incidence_deg: float | None
-    orbit_direction: str | None
     footprint: dict[str, Any] | None = Field(
         validation_alias="footprint_geojson",
         description="GeoJSON Polygon (lon, lat); longitudes continuous across 0/360",
