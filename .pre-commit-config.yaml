@@ -7,6 +7,11 @@ repos:
         entry: .venv/bin/ruff check
         language: system
         types: [python]
+      - id: ruff-format
+        name: ruff format
+        entry: .venv/bin/ruff format
+        language: system
+        types: [python]
       - id: mypy
         name: mypy
         entry: .venv/bin/mypy

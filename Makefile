@@ -30,6 +30,7 @@ test: install lint $(WEB_STAMP) $(PEERS_STAMP)
 # tsc checks the front end against the API types generated from the server's OpenAPI document.
 lint: install web/node_modules/.installed web/src/api/schema.d.ts
 	$(VENV)/bin/ruff check pipeline server tests scripts
+	$(VENV)/bin/ruff format --check pipeline server tests scripts
 	$(VENV)/bin/mypy
 	cd web && npm run lint
 

@@ -1,4 +1,5 @@
 """Physical constants shared by the pipeline (SI units)."""
+
 from __future__ import annotations
 
 import numpy as np

@@ -1,4 +1,5 @@
 """Atomic file writing: a file appears under its name only once it is complete."""
+
 from __future__ import annotations
 
 import json
@@ -19,8 +20,9 @@ def atomic_output(path: Path) -> Iterator[IO[bytes]]:
     Data go to a hidden temporary file in the same folder, flushed to disk, then renamed
     over ``path``; on error the temporary file is removed and ``path`` is left untouched.
     """
-    handle = tempfile.NamedTemporaryFile(dir=path.parent, prefix=f".{path.name}.",
-                                         suffix=".tmp", delete=False)
+    handle = tempfile.NamedTemporaryFile(
+        dir=path.parent, prefix=f".{path.name}.", suffix=".tmp", delete=False
+    )
     temporary = Path(handle.name)
     try:
         with handle:

@@ -9,6 +9,7 @@ the default. A default of None means the stage derives the value from its inputs
 the stage on resume. ``json_schema`` publishes the declarations (``GET /api/stages``), from
 which the web job form and the README's parameter table are generated.
 """
+
 from __future__ import annotations
 
 import math
@@ -76,16 +77,28 @@ class Parameter:
     def schema(self) -> dict[str, Any]:
         """This parameter as a JSON Schema property (extensions prefixed ``x-``)."""
         kinds: dict[str, dict[str, Any]] = {
-            "number": {"type": "number"}, "integer": {"type": "integer"},
-            "boolean": {"type": "boolean"}, "string": {"type": "string"},
-            "geojson": {"type": ["object", "array"]}}
+            "number": {"type": "number"},
+            "integer": {"type": "integer"},
+            "boolean": {"type": "boolean"},
+            "string": {"type": "string"},
+            "geojson": {"type": ["object", "array"]},
+        }
         kind = kinds[self.type]
-        schema: dict[str, Any] = {**kind, "title": self.name, "description": self.description,
-                                  "default": self.default, "x-advanced": self.advanced,
-                                  "x-affects-output": self.affects_output}
-        for key, value in (("minimum", self.minimum), ("exclusiveMinimum", self.above),
-                           ("maximum", self.maximum), ("x-unit", self.unit),
-                           ("x-derived", self.derived)):
+        schema: dict[str, Any] = {
+            **kind,
+            "title": self.name,
+            "description": self.description,
+            "default": self.default,
+            "x-advanced": self.advanced,
+            "x-affects-output": self.affects_output,
+        }
+        for key, value in (
+            ("minimum", self.minimum),
+            ("exclusiveMinimum", self.above),
+            ("maximum", self.maximum),
+            ("x-unit", self.unit),
+            ("x-derived", self.derived),
+        ):
             if value is not None:
                 schema[key] = value
         if self.choices is not None:
@@ -131,8 +144,12 @@ def _geojson(parameter: Parameter, value: Any) -> dict | list:
 
 
 _CHECKS: dict[str, Callable[[Parameter, Any], Any]] = {
-    "number": _number, "integer": _integer, "boolean": _boolean, "string": _string,
-    "geojson": _geojson}
+    "number": _number,
+    "integer": _integer,
+    "boolean": _boolean,
+    "string": _string,
+    "geojson": _geojson,
+}
 
 
 def _short(value: Any) -> str:
@@ -153,18 +170,25 @@ def resolve(parameters: Iterable[Parameter], spec: Mapping[str, Any]) -> dict[st
 
 def json_schema(parameters: Iterable[Parameter]) -> dict[str, Any]:
     """The parameters as one JSON Schema object (every property optional)."""
-    return {"type": "object", "additionalProperties": False,
-            "properties": {p.name: p.schema() for p in parameters}}
+    return {
+        "type": "object",
+        "additionalProperties": False,
+        "properties": {p.name: p.schema() for p in parameters},
+    }
 
 
 def markdown_table(parameters: Iterable[Parameter]) -> str:
     """The README's parameter table: name, type, default, unit, range, description."""
-    rows = ["| parameter | type | default | unit | range | description |",
-            "|---|---|---|---|---|---|"]
+    rows = [
+        "| parameter | type | default | unit | range | description |",
+        "|---|---|---|---|---|---|",
+    ]
     for p in parameters:
         default = p.derived if p.default is None and p.derived else _cell(p.default)
-        rows.append(f"| `{p.name}` | {p.type} | {default} | {p.unit or ''} | {_range(p)} | "
-                    f"{p.description} |")
+        rows.append(
+            f"| `{p.name}` | {p.type} | {default} | {p.unit or ''} | {_range(p)} | "
+            f"{p.description} |"
+        )
     return "\n".join(rows)
 
 
@@ -179,7 +203,12 @@ def _cell(value: Any) -> str:
 def _range(p: Parameter) -> str:
     if p.choices:
         return ", ".join(p.choices)
-    low = (f">= {p.minimum:g}" if p.minimum is not None
-           else f"> {p.above:g}" if p.above is not None else "")
+    low = (
+        f">= {p.minimum:g}"
+        if p.minimum is not None
+        else f"> {p.above:g}"
+        if p.above is not None
+        else ""
+    )
     high = f"<= {p.maximum:g}" if p.maximum is not None else ""
     return ", ".join(part for part in (low, high) if part)

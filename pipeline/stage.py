@@ -10,6 +10,7 @@ records the same key (its parameters and its inputs' keys) is skipped on resume.
 that fails leaves ``<folder>.failed`` beside the good ones, and the log says which stage
 failed, with which parameters.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -111,14 +112,17 @@ def stage_range(stages: list[Stage], text: str | None) -> list[Stage]:
     i, j = names.index(first), names.index(last)
     if i > j:
         raise OhrcError(f"stage range {text!r} runs backwards: {first} comes after {last}")
-    return list(stages[i:j + 1])
+    return list(stages[i : j + 1])
 
 
 def stage_key(stage: Stage, spec: dict[str, Any], input_keys: dict[str, str]) -> str:
     """The digest of what a stage's output depends on: its parameters (resolved values: a
     changed default changes the key) and its inputs."""
-    payload = {"stage": stage.name, "parameters": {k: spec.get(k) for k in stage.parameters},
-               "inputs": input_keys}
+    payload = {
+        "stage": stage.name,
+        "parameters": {k: spec.get(k) for k in stage.parameters},
+        "inputs": input_keys,
+    }
     return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()
 
 
@@ -139,10 +143,16 @@ def read_finished(folder: Path) -> dict[str, Any]:
     return done
 
 
-def run_stages(stages: list[Stage], spec: dict[str, Any], job_dir: Path, *,
-               selection: str | None = None, progress: Progress | None = None,
-               cancelled: Callable[[], bool] | None = None, client: Any = None
-               ) -> dict[str, dict[str, Any]]:
+def run_stages(
+    stages: list[Stage],
+    spec: dict[str, Any],
+    job_dir: Path,
+    *,
+    selection: str | None = None,
+    progress: Progress | None = None,
+    cancelled: Callable[[], bool] | None = None,
+    client: Any = None,
+) -> dict[str, dict[str, Any]]:
     """Run the selected stages of ``stages`` over ``job_dir``; return each stage's done.json.
 
     Stages before the selection must have finished already (their folders are inputs).
@@ -159,17 +169,30 @@ def run_stages(stages: list[Stage], spec: dict[str, Any], job_dir: Path, *,
     log.setLevel(logging.INFO)
     log.addHandler(handler)
     try:
-        return _run(stages, spec, job_dir, stage_range(stages, selection), progress,
-                    cancelled or (lambda: False), client)
+        return _run(
+            stages,
+            spec,
+            job_dir,
+            stage_range(stages, selection),
+            progress,
+            cancelled or (lambda: False),
+            client,
+        )
     finally:
         log.removeHandler(handler)
         log.setLevel(level)
         handler.close()
 
 
-def _run(stages: list[Stage], spec: dict[str, Any], job_dir: Path, selected: list[Stage],
-         progress: Progress | None, cancelled: Callable[[], bool], client: Any
-         ) -> dict[str, dict[str, Any]]:
+def _run(
+    stages: list[Stage],
+    spec: dict[str, Any],
+    job_dir: Path,
+    selected: list[Stage],
+    progress: Progress | None,
+    cancelled: Callable[[], bool],
+    client: Any,
+) -> dict[str, dict[str, Any]]:
     results: dict[str, dict[str, Any]] = {}
     keys: dict[str, str] = {}
     for stage in stages:
@@ -182,8 +205,9 @@ def _run(stages: list[Stage], spec: dict[str, Any], job_dir: Path, selected: lis
             continue
         missing = [name for name in stage.needs if name not in keys]
         if missing:
-            raise StageError(stage.name, f"needs the output of {', '.join(missing)}: run "
-                                         f"those stages first")
+            raise StageError(
+                stage.name, f"needs the output of {', '.join(missing)}: run those stages first"
+            )
         index = selected.index(stage)
 
         def report(fraction: float, name=stage.name, index=index) -> None:
@@ -197,16 +221,25 @@ def _run(stages: list[Stage], spec: dict[str, Any], job_dir: Path, selected: lis
             report(1.0)
         else:
             inputs = {s.name: job_dir / s.folder for s in stages if s.name in input_keys}
-            done = _run_one(stage, spec, job_dir, folder, inputs, key, input_keys, report,
-                            cancelled, client)
+            done = _run_one(
+                stage, spec, job_dir, folder, inputs, key, input_keys, report, cancelled, client
+            )
         keys[stage.name], results[stage.name] = key, done
     return results
 
 
-def _run_one(stage: Stage, spec: dict[str, Any], job_dir: Path, folder: Path,
-             inputs: dict[str, Path], key: str, input_keys: dict[str, str],
-             report: Callable[[float], None], cancelled: Callable[[], bool], client: Any
-             ) -> dict[str, Any]:
+def _run_one(
+    stage: Stage,
+    spec: dict[str, Any],
+    job_dir: Path,
+    folder: Path,
+    inputs: dict[str, Path],
+    key: str,
+    input_keys: dict[str, str],
+    report: Callable[[float], None],
+    cancelled: Callable[[], bool],
+    client: Any,
+) -> dict[str, Any]:
     partial = folder.with_name(folder.name + ".partial")
     shutil.rmtree(partial, ignore_errors=True)
     partial.mkdir()
@@ -226,19 +259,33 @@ def _run_one(stage: Stage, spec: dict[str, Any], job_dir: Path, folder: Path,
         shutil.rmtree(failed, ignore_errors=True)
         partial.rename(failed)
         message = str(exc) if isinstance(exc, OhrcError) else f"{type(exc).__name__}: {exc}"
-        log.error("stage %s failed with parameters %s: %s", stage.name,
-                  json.dumps(parameters, default=str), message)
+        log.error(
+            "stage %s failed with parameters %s: %s",
+            stage.name,
+            json.dumps(parameters, default=str),
+            message,
+        )
         raise StageError(stage.name, message) from exc
-    done = {"stage": stage.name, "key": key, "inputs": input_keys, "parameters": parameters,
-            "figures": figures, "seconds": time.perf_counter() - started,
-            "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    done = {
+        "stage": stage.name,
+        "key": key,
+        "inputs": input_keys,
+        "parameters": parameters,
+        "figures": figures,
+        "seconds": time.perf_counter() - started,
+        "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
     write_json(done, partial / "done.json")
     if folder.exists():
         shutil.rmtree(folder)
     partial.rename(folder)
     shutil.rmtree(folder.with_name(folder.name + ".failed"), ignore_errors=True)
-    log.info("stage %s: done in %.1f s: %s", stage.name, done["seconds"],
-             json.dumps(figures, default=str))
+    log.info(
+        "stage %s: done in %.1f s: %s",
+        stage.name,
+        done["seconds"],
+        json.dumps(figures, default=str),
+    )
     report(1.0)
     return done
 

@@ -3,6 +3,7 @@ generated at build time (``make`` runs this, then ``npm run generate`` in web/).
 
 Usage: python scripts/openapi.py OUT.json
 """
+
 from __future__ import annotations
 
 import json

@@ -2,6 +2,7 @@
 
 Usage: python scripts/parameter_table.py  (rewrites the table between its two markers)
 """
+
 from __future__ import annotations
 
 import sys

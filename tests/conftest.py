@@ -1,4 +1,5 @@
 """Fixtures shared by every test package: the real OHRC fixtures and synthetic products."""
+
 from __future__ import annotations
 
 import hashlib
@@ -65,8 +66,9 @@ def write_lattice(path: Path, camera, step: int = 10, north_m: float = 0.0) -> P
     ground = camera.image_to_ground(scan.ravel() + 0.5, pixel.ravel() + 0.5)
     lon, lat, _ = xyz_to_lonlat(ground, camera.isd.radius_m)
     lat = lat + np.degrees(north_m / camera.isd.radius_m)
-    rows = [f"{a:.10f},{b:.10f},{p},{q}" for a, b, p, q in zip(lon, lat, pixel.ravel(),
-                                                                 scan.ravel())]
+    rows = [
+        f"{a:.10f},{b:.10f},{p},{q}" for a, b, p, q in zip(lon, lat, pixel.ravel(), scan.ravel())
+    ]
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(["Longitude,Latitude,Pixel,Scan", *rows]) + "\n")
     return path
@@ -90,22 +92,39 @@ def make_product() -> MakeProduct:
     """
     minutes = itertools.count()
 
-    def make(folder: Path, lines: int, samples: int, with_image: bool = True, *,
-             start: datetime | None = None, stop: datetime | None = None,
-             level: str = "calibrated",
-             sun_elevation: float | None = None,
-             corners: Sequence[tuple[float, float]] | None = None) -> Path:
+    def make(
+        folder: Path,
+        lines: int,
+        samples: int,
+        with_image: bool = True,
+        *,
+        start: datetime | None = None,
+        stop: datetime | None = None,
+        level: str = "calibrated",
+        sun_elevation: float | None = None,
+        corners: Sequence[tuple[float, float]] | None = None,
+    ) -> Path:
         start = start or datetime(2024, 3, 16, 20, 8, 1, tzinfo=UTC) + timedelta(
-            minutes=next(minutes))
+            minutes=next(minutes)
+        )
         product_id = product_id_at(start, level)
-        pixels = np.random.default_rng(lines * samples).integers(
-            0, 256, lines * samples, dtype=np.uint8).tobytes()
+        pixels = (
+            np.random.default_rng(lines * samples)
+            .integers(0, 256, lines * samples, dtype=np.uint8)
+            .tobytes()
+        )
         root = etree.parse(str(PDS4_FIXTURE)).getroot()
-        _set(root, "//pds:logical_identifier",
-             f"urn:isro:isda:ch2_cho.ohr:data_{level}:{product_id.lower()}")
+        _set(
+            root,
+            "//pds:logical_identifier",
+            f"urn:isro:isda:ch2_cho.ohr:data_{level}:{product_id.lower()}",
+        )
         _set(root, "//pds:start_date_time", pds4_time(start))
-        _set(root, "//pds:stop_date_time",
-             pds4_time(stop or start + timedelta(seconds=lines * LINE_TIME_S)))
+        _set(
+            root,
+            "//pds:stop_date_time",
+            pds4_time(stop or start + timedelta(seconds=lines * LINE_TIME_S)),
+        )
         _set(root, "//pds:processing_level", level.capitalize())
         _set(root, "//pds:Axis_Array[pds:axis_name='Line']/pds:elements", str(lines))
         _set(root, "//pds:Axis_Array[pds:axis_name='Sample']/pds:elements", str(samples))

@@ -1,5 +1,6 @@
 """Orbit and attitude records of the fixture product, computed from the fixture's SPICE
 kernels as ISRO's files hold them (shared by the OAT and download tests)."""
+
 from __future__ import annotations
 
 from datetime import datetime, timedelta
@@ -42,17 +43,23 @@ def _geometry(et: float) -> dict[str, np.ndarray]:
     look = to_moon @ to_orbiter.T @ to_sensor.T @ np.array([0.0, 0.0, 1.0])
     ground = ray_sphere(position[None], look[None], 1737400.0)[0]
     lon, lat, height = xyz_to_lonlat(np.array([ground, position]))
-    return {"positions_m": state[:3], "velocities_m_s": state[3:],
-            "attitude": spiceypy.m2q(to_orbiter), "lunar_fixed": spiceypy.m2q(to_moon),
-            "earth_fixed": spiceypy.m2q(spiceypy.pxform("J2000", "IAU_EARTH", et)),
-            "boresight_lon_deg": lon[0], "boresight_lat_deg": lat[0],
-            "subsatellite_lon_deg": lon[1], "subsatellite_lat_deg": lat[1],
-            "altitude_m": height[1], "slant_range_m": np.linalg.norm(ground - position),
-            "emission_deg": np.degrees(np.arccos(-look @ ground / 1737400.0))}
+    return {
+        "positions_m": state[:3],
+        "velocities_m_s": state[3:],
+        "attitude": spiceypy.m2q(to_orbiter),
+        "lunar_fixed": spiceypy.m2q(to_moon),
+        "earth_fixed": spiceypy.m2q(spiceypy.pxform("J2000", "IAU_EARTH", et)),
+        "boresight_lon_deg": lon[0],
+        "boresight_lat_deg": lat[0],
+        "subsatellite_lon_deg": lon[1],
+        "subsatellite_lat_deg": lat[1],
+        "altitude_m": height[1],
+        "slant_range_m": np.linalg.norm(ground - position),
+        "emission_deg": np.degrees(np.arccos(-look @ ground / 1737400.0)),
+    }
 
 
-def records_of(truth: dict, convention: Convention = SCALAR_FIRST_INTO,
-               **changes) -> OatRecords:
+def records_of(truth: dict, convention: Convention = SCALAR_FIRST_INTO, **changes) -> OatRecords:
     """OAT records of the truth, quaternions stored in ``convention``."""
     columns = {k: v for k, v in truth.items() if k != "utc"}
     for name in ("attitude", "lunar_fixed", "earth_fixed"):

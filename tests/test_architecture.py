@@ -10,6 +10,7 @@ imported, so only they can form an import cycle that fails. Importing ``a.b.c`` 
 the packages ``a`` and ``a.b`` first; the graph leaves those implicit edges out (package
 ``__init__`` modules import little).
 """
+
 from __future__ import annotations
 
 import ast
@@ -22,8 +23,14 @@ PACKAGES = ("pipeline", "server")
 MAX_LINES = 600
 """Longest module file (lines). The longest today is server/api/schemas.py (535)."""
 STAGE_PACKAGE = "pipeline.stages"
-SERVER_LAYERS = ("server.core", "server.catalog", "server.jobs", "server.review", "server.api",
-                 "server.cli")
+SERVER_LAYERS = (
+    "server.core",
+    "server.catalog",
+    "server.jobs",
+    "server.review",
+    "server.api",
+    "server.cli",
+)
 
 
 @dataclass(frozen=True)
@@ -61,7 +68,8 @@ def module_path(name: str) -> str:
 def _is_type_checking(node: ast.If) -> bool:
     test = node.test
     return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
-        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
+    )
 
 
 def imports_of(name: str) -> list[Import]:
@@ -73,7 +81,8 @@ def imports_of(name: str) -> list[Import]:
     def visit(node: ast.AST, module_level: bool) -> None:
         for child in ast.iter_child_nodes(node):
             runs = module_level and not isinstance(
-                child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda))
+                child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)
+            )
             if isinstance(child, ast.If) and _is_type_checking(child):
                 runs = False
             targets: list[str] = []
@@ -82,14 +91,19 @@ def imports_of(name: str) -> list[Import]:
             elif isinstance(child, ast.ImportFrom):
                 if child.level:
                     parts = package.split(".")
-                    base = parts[:len(parts) - child.level + 1]
+                    base = parts[: len(parts) - child.level + 1]
                     origin = ".".join(base + ([child.module] if child.module else []))
                 else:
                     origin = child.module or ""
-                targets = [f"{origin}.{alias.name}" if f"{origin}.{alias.name}" in known
-                           else origin for alias in child.names]
-            found.extend(Import(name, target, child.lineno, module_level)
-                         for target in dict.fromkeys(targets) if target in known)
+                targets = [
+                    f"{origin}.{alias.name}" if f"{origin}.{alias.name}" in known else origin
+                    for alias in child.names
+                ]
+            found.extend(
+                Import(name, target, child.lineno, module_level)
+                for target in dict.fromkeys(targets)
+                if target in known
+            )
             visit(child, runs)
 
     visit(ast.parse(path.read_text(), str(path)), True)
@@ -156,8 +170,9 @@ def _cycle_report(found: list[list[str]], edges: list[Import]) -> str:
     for component in found:
         members = set(component)
         lines.append("cycle: " + ", ".join(component))
-        lines += [f"  {edge}" for edge in edges
-                  if edge.source in members and edge.target in members]
+        lines += [
+            f"  {edge}" for edge in edges if edge.source in members and edge.target in members
+        ]
     return "\n".join(lines)
 
 
@@ -172,8 +187,11 @@ def test_the_graph_covers_every_module():
 
 
 def test_pipeline_never_imports_server():
-    wrong = [str(i) for i in all_imports()
-             if in_package(i.source, "pipeline") and in_package(i.target, "server")]
+    wrong = [
+        str(i)
+        for i in all_imports()
+        if in_package(i.source, "pipeline") and in_package(i.target, "server")
+    ]
     assert not wrong, "pipeline/ must not import server/:\n" + "\n".join(wrong)
 
 
@@ -197,8 +215,7 @@ def stage_modules() -> set[str]:
     for name, path in modules().items():
         if in_package(name, STAGE_PACKAGE) and name != STAGE_PACKAGE:
             tree = ast.parse(path.read_text())
-            if any(isinstance(node, ast.FunctionDef) and node.name == "run"
-                   for node in tree.body):
+            if any(isinstance(node, ast.FunctionDef) and node.name == "run" for node in tree.body):
                 names.add(name)
     return names
 
@@ -207,11 +224,15 @@ def test_stages_share_modules_instead_of_borrowing_from_one_another():
     stages = stage_modules()
     assert {"pipeline.stages.crop", "pipeline.stages.validate"} <= stages
     wrong = [str(i) for i in all_imports() if i.source in stages and i.target in stages]
-    assert not wrong, ("a stage imports another stage; move what they share to a shared "
-                       "module (pipeline/stages/chips.py, cameras.py, dems.py...):\n"
-                       + "\n".join(wrong))
-    upward = [str(i) for i in all_imports() if in_package(i.source, STAGE_PACKAGE)
-              and in_package(i.target, "pipeline.pipelines")]
+    assert not wrong, (
+        "a stage imports another stage; move what they share to a shared "
+        "module (pipeline/stages/chips.py, cameras.py, dems.py...):\n" + "\n".join(wrong)
+    )
+    upward = [
+        str(i)
+        for i in all_imports()
+        if in_package(i.source, STAGE_PACKAGE) and in_package(i.target, "pipeline.pipelines")
+    ]
     assert not upward, "stages must not import the pipelines made of them:\n" + "\n".join(upward)
 
 
@@ -219,18 +240,24 @@ def test_server_layers():
     """``server.core`` imports no other part of the server; only ``server.cli`` imports
     ``server.api``, whose routers import no other router (they share ``server.api.deps``);
     nothing imports ``server.cli``."""
-    layer_of = {name: next((layer for layer in SERVER_LAYERS if in_package(name, layer)), None)
-                for name in modules()}
+    layer_of = {
+        name: next((layer for layer in SERVER_LAYERS if in_package(name, layer)), None)
+        for name in modules()
+    }
     wrong = []
     for i in all_imports():
         source, target = layer_of[i.source], layer_of[i.target]
-        if in_package(i.source, "server.api.routers") and in_package(i.target,
-                                                                     "server.api.routers"):
+        if in_package(i.source, "server.api.routers") and in_package(
+            i.target, "server.api.routers"
+        ):
             wrong.append(str(i))
         if source == target or target is None:
             continue
-        if (source == "server.core" or target == "server.cli"
-                or (target == "server.api" and source != "server.cli")):
+        if (
+            source == "server.core"
+            or target == "server.cli"
+            or (target == "server.api" and source != "server.cli")
+        ):
             wrong.append(str(i))
     assert not wrong, "\n".join(wrong)
 
@@ -238,7 +265,10 @@ def test_server_layers():
 def test_every_module_is_short_enough():
     lengths = {name: len(path.read_text().splitlines()) for name, path in modules().items()}
     longest = max(lengths, key=lengths.get)
-    long = [f"{module_path(name)}: {count} lines" for name, count in lengths.items()
-            if count > MAX_LINES]
+    long = [
+        f"{module_path(name)}: {count} lines"
+        for name, count in lengths.items()
+        if count > MAX_LINES
+    ]
     assert not long, f"modules longer than {MAX_LINES} lines (split them):\n" + "\n".join(long)
     assert lengths[longest] > MAX_LINES // 2, (longest, lengths[longest])  # all files counted

@@ -9,6 +9,7 @@ A method's residual is what remains of the injection after its estimate: the dis
 ``estimate @ injection`` leaves at the corners of the DEM's true footprint, split into its
 horizontal and vertical parts (m; the largest over the corners).
 """
+
 from __future__ import annotations
 
 import tempfile
@@ -44,21 +45,32 @@ ROTATION_AXIS = np.array([0.3, -0.5, 0.81]) / np.linalg.norm([0.3, -0.5, 0.81])
 def site_terrain(size_m: float, seed: int = 3) -> Terrain:
     """A truth terrain of ``size_m`` square at 2 m posting: fractal relief and craters of
     10 m and more (no boulders, which a 2 m DTM does not resolve)."""
-    return make_terrain(TerrainSpec(size_m=size_m, posting_m=2.0, seed=seed,
-                                    crater_min_diameter_m=10.0, boulder_coefficient=0.0),
-                        LON, LAT)
+    return make_terrain(
+        TerrainSpec(
+            size_m=size_m,
+            posting_m=2.0,
+            seed=seed,
+            crater_min_diameter_m=10.0,
+            boulder_coefficient=0.0,
+        ),
+        LON,
+        LAT,
+    )
 
 
-def write_reference(terrain: Terrain, path: Path, seed: int = 1, noise_m: float = 0.4,
-                    void_fraction: float = 0.04) -> Path:
+def write_reference(
+    terrain: Terrain, path: Path, seed: int = 1, noise_m: float = 0.4, void_fraction: float = 0.04
+) -> Path:
     """A NAC-like DTM of the terrain at 2 m (noise, voids, equirectangular CRS, NAC no-data)."""
-    write_nac_dtm(terrain, NacSpec(2.0, noise_m, void_fraction), LAT, path,
-                  np.random.default_rng(seed))
+    write_nac_dtm(
+        terrain, NacSpec(2.0, noise_m, void_fraction), LAT, path, np.random.default_rng(seed)
+    )
     return path
 
 
-def injection(dx: float, dy: float, dz: float, rotation_deg: float,
-              pivot: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+def injection(
+    dx: float, dy: float, dz: float, rotation_deg: float, pivot: tuple[float, float] = (0.0, 0.0)
+) -> np.ndarray:
     """The 4 x 4 transform of a rotation of ``rotation_deg`` about ``ROTATION_AXIS``
     through ``pivot`` (map x, y at height 0), then a translation (dx, dy, dz) m."""
     rotation = np.eye(4)
@@ -82,9 +94,17 @@ class Case:
         return grid_points(self.points, self.posting_m, crs)
 
 
-def displaced_dem(terrain: Terrain, centre: tuple[float, float], size_m: float,
-                  posting_m: float, injected: np.ndarray, noise_m: float = 0.05,
-                  detail_m: float = 0.0, void_fraction: float = 0.0, seed: int = 2) -> Case:
+def displaced_dem(
+    terrain: Terrain,
+    centre: tuple[float, float],
+    size_m: float,
+    posting_m: float,
+    injected: np.ndarray,
+    noise_m: float = 0.05,
+    detail_m: float = 0.0,
+    void_fraction: float = 0.0,
+    seed: int = 2,
+) -> Case:
     """The DEM of a ``size_m`` square centred on ``centre`` (map m) at ``posting_m``: truth
     heights (bilinear) plus fractal detail of ``detail_m`` RMS at wavelengths below about
     20 m (what the NAC hardly sees, and no tilt or bow of the whole DEM),
@@ -115,8 +135,10 @@ def residual(estimate: np.ndarray, case: Case) -> dict[str, float]:
     """Largest horizontal and vertical displacement (m) that ``estimate @ injected``
     leaves at the true corners of the DEM."""
     left = transform_points(case.corners, estimate @ case.injected) - case.corners
-    return {"horizontal_m": float(np.hypot(left[:, 0], left[:, 1]).max()),
-            "vertical_m": float(np.abs(left[:, 2]).max())}
+    return {
+        "horizontal_m": float(np.hypot(left[:, 0], left[:, 1]).max()),
+        "vertical_m": float(np.abs(left[:, 2]).max()),
+    }
 
 
 DEM_CELLS, DEM_POSTING_M = 2048, 0.25
@@ -136,13 +158,23 @@ def run(work: Path | None = None) -> dict:
     work.mkdir(parents=True, exist_ok=True)
     terrain = site_terrain(5200.0)
     nac = write_reference(terrain, work / "nac.tif")
-    figures: dict = {"dem": f"{DEM_CELLS} x {DEM_CELLS} at {DEM_POSTING_M} m, detail 0.15 m, "
-                            "noise 0.1 m, 5 % voids",
-                     "reference": "2 m, noise 0.4 m, 4 % voids", "cases": {}}
+    figures: dict = {
+        "dem": f"{DEM_CELLS} x {DEM_CELLS} at {DEM_POSTING_M} m, detail 0.15 m, "
+        "noise 0.1 m, 5 % voids",
+        "reference": "2 m, noise 0.4 m, 4 % voids",
+        "cases": {},
+    }
     for name, (centre, shift) in CASES.items():
-        case = displaced_dem(terrain, centre, DEM_CELLS * DEM_POSTING_M, DEM_POSTING_M,
-                             injection(*shift, rotation_deg=0.05, pivot=centre), noise_m=0.1,
-                             detail_m=0.15, void_fraction=0.05)
+        case = displaced_dem(
+            terrain,
+            centre,
+            DEM_CELLS * DEM_POSTING_M,
+            DEM_POSTING_M,
+            injection(*shift, rotation_deg=0.05, pivot=centre),
+            noise_m=0.1,
+            detail_m=0.15,
+            void_fraction=0.05,
+        )
         dem = case.elevation(terrain.crs)
         figures["cases"][name] = _compare(case, dem, nac, seeded=name == "2km")
     return figures
@@ -156,8 +188,11 @@ def _compare(case: Case, dem: Elevation, nac: Path, seeded: bool) -> dict:
     ours = default_pipeline(SEARCH)
     try:
         ours.fit(reference, dem)
-        out["ours"] = {**residual(ours.fitted(), case), **clock.lap(),
-                       "coarse_confidence": ours.figures["coarse"]["confidence"]}
+        out["ours"] = {
+            **residual(ours.fitted(), case),
+            **clock.lap(),
+            "coarse_confidence": ours.figures["coarse"]["confidence"],
+        }
     except AlignmentRejected as exc:
         out["ours"] = {"failed": str(exc), **clock.lap()}
     out["xdem"] = _xdem(reference, dem, case, np.eye(4))
@@ -173,9 +208,10 @@ def _compare(case: Case, dem: Elevation, nac: Path, seeded: bool) -> dict:
     base = out["ours"]
     for key in [k for k in out if k.startswith("xdem")]:
         if "failed" not in base and "horizontal_m" in out[key]:
-            out[key]["ours_over_xdem"] = {q: base[q] / out[key][q] if out[key][q] else None
-                                         for q in ("horizontal_m", "vertical_m", "seconds",
-                                                   "cpu_seconds")}
+            out[key]["ours_over_xdem"] = {
+                q: base[q] / out[key][q] if out[key][q] else None
+                for q in ("horizontal_m", "vertical_m", "seconds", "cpu_seconds")
+            }
     return out
 
 
@@ -189,9 +225,12 @@ def _xdem(reference: Elevation, dem: Elevation, case: Case, prior: np.ndarray) -
     nodata = -9999.0
 
     def as_dem(elevation: Elevation):
-        return xdem.DEM.from_array(np.where(np.isfinite(elevation.heights), elevation.heights,
-                                            nodata).astype(np.float32),
-                                   elevation.grid.transform, elevation.grid.crs, nodata=nodata)
+        return xdem.DEM.from_array(
+            np.where(np.isfinite(elevation.heights), elevation.heights, nodata).astype(np.float32),
+            elevation.grid.transform,
+            elevation.grid.crs,
+            nodata=nodata,
+        )
 
     clock = _Clock()
     pipeline = xdem.coreg.NuthKaab() + xdem.coreg.ICP()
@@ -223,9 +262,11 @@ class _Clock:
 
 def table(figures: dict) -> str:
     """The figures as a readable table: one row per case and method."""
-    lines = [f"DEM {figures['dem']}; reference {figures['reference']}",
-             f"{'case':<5} {'method':<31} {'horiz. m':>9} {'vert. m':>8} {'wall s':>7} "
-             f"{'cpu s':>6}  ours/xDEM (horiz., vert., wall, cpu)"]
+    lines = [
+        f"DEM {figures['dem']}; reference {figures['reference']}",
+        f"{'case':<5} {'method':<31} {'horiz. m':>9} {'vert. m':>8} {'wall s':>7} "
+        f"{'cpu s':>6}  ours/xDEM (horiz., vert., wall, cpu)",
+    ]
     for name, methods in figures["cases"].items():
         for method, entry in methods.items():
             if not isinstance(entry, dict):
@@ -236,9 +277,13 @@ def table(figures: dict) -> str:
                 continue
             ratios = entry.get("ours_over_xdem") or {}
             ratio = ", ".join(f"{v:.3g}" if v is not None else "-" for v in ratios.values())
-            lines.append(f"{name:<5} {method:<31} {entry['horizontal_m']:>9.3f} "
-                         f"{entry['vertical_m']:>8.3f} {entry['seconds']:>7.1f} "
-                         f"{entry['cpu_seconds']:>6.1f}  {ratio}")
-        lines.append(f"{name:<5} {'(building the reference: ours and xDEM)':<31} "
-                     f"{'':>18} {methods['reference_seconds']:>7.1f}")
+            lines.append(
+                f"{name:<5} {method:<31} {entry['horizontal_m']:>9.3f} "
+                f"{entry['vertical_m']:>8.3f} {entry['seconds']:>7.1f} "
+                f"{entry['cpu_seconds']:>6.1f}  {ratio}"
+            )
+        lines.append(
+            f"{name:<5} {'(building the reference: ours and xDEM)':<31} "
+            f"{'':>18} {methods['reference_seconds']:>7.1f}"
+        )
     return "\n".join(lines)

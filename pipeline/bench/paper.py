@@ -8,6 +8,7 @@ rising with B/H (Spearman's rank correlation, and whether it is monotonic), both
 voids and for the stereo voids (those whose matching window holds no cast shadow of the
 left image: the two polar regions' 12 deg sun adds shadow voids whatever the B/H,
 pipeline.stages.voids); the table is also printed to standard error."""
+
 from __future__ import annotations
 
 import json
@@ -24,16 +25,28 @@ from pipeline.synthetic.archive import build_archive
 from pipeline.synthetic.presets import paper
 
 ROI = 2048
+
+
 def region_spec(manifest: dict, site: dict, root: Path) -> dict:
     """The job spec of a site's designed pair: a centred left window of at most ROI x ROI."""
-    pair = next(p for p in manifest["pairs"]
-                if p["site"] == site["name"] and p["target_b_over_h"] is not None)
+    pair = next(
+        p
+        for p in manifest["pairs"]
+        if p["site"] == site["name"] and p["target_b_over_h"] is not None
+    )
     images = {image["product_id"]: image for image in manifest["images"]}
     left = images[pair["left"]]
     width, height = min(ROI, left["samples"]), min(ROI, left["lines"])
-    spec = {"left": str(root / left["label"]), "right": str(root / images[pair["right"]]["label"]),
-            "left_window": [(left["samples"] - width) // 2, (left["lines"] - height) // 2,
-                            width, height]}
+    spec = {
+        "left": str(root / left["label"]),
+        "right": str(root / images[pair["right"]]["label"]),
+        "left_window": [
+            (left["samples"] - width) // 2,
+            (left["lines"] - height) // 2,
+            width,
+            height,
+        ],
+    }
     if site["nac_dtm"]:
         spec["reference_dtm"] = str(root / site["nac_dtm"])
     return spec
@@ -65,23 +78,34 @@ def summary(report: dict) -> dict:
     table = []
     for r in report["regions"]:
         native = r["native"] or {}
-        table.append({"region": r["name"], "b_over_h": r["geometry"].get("b_over_h"),
-                      "void_fraction": r["void_fraction"], "void_flag": r["void_fraction_high"],
-                      "stereo_void_fraction": r["void_causes"].get("void_fraction_stereo"),
-                      "shadow_void_fraction": r["void_causes"].get("void_fraction_shadow"),
-                      "nac_validation": r["has_nac_validation"],
-                      "nac_dtm": r["reference_dtm"] is not None, "rmse_m": native.get("rmse"),
-                      "std_after_bias_removal_m": native.get("std_after_bias_removal"),
-                      "nmad_m": native.get("nmad"), "seconds": r["total_seconds"]})
+        table.append(
+            {
+                "region": r["name"],
+                "b_over_h": r["geometry"].get("b_over_h"),
+                "void_fraction": r["void_fraction"],
+                "void_flag": r["void_fraction_high"],
+                "stereo_void_fraction": r["void_causes"].get("void_fraction_stereo"),
+                "shadow_void_fraction": r["void_causes"].get("void_fraction_shadow"),
+                "nac_validation": r["has_nac_validation"],
+                "nac_dtm": r["reference_dtm"] is not None,
+                "rmse_m": native.get("rmse"),
+                "std_after_bias_removal_m": native.get("std_after_bias_removal"),
+                "nmad_m": native.get("nmad"),
+                "seconds": r["total_seconds"],
+            }
+        )
     print_table(table)
     rows = {row["region"]: row for row in table}
-    return {"chain_seconds": sum(row["seconds"] for row in table), "regions": table,
-            "void_fraction_trend": trend(table, "void_fraction"),
-            "stereo_void_fraction_trend": trend(table, "stereo_void_fraction"),
-            "region3_without_nac_validation": not rows["region3"]["nac_validation"],
-            "validated_regions": [row["region"] for row in table if row["nac_validation"]],
-            "region5_flagged": rows["region5"]["void_flag"],
-            "all_five_regions": len(table) == 5}
+    return {
+        "chain_seconds": sum(row["seconds"] for row in table),
+        "regions": table,
+        "void_fraction_trend": trend(table, "void_fraction"),
+        "stereo_void_fraction_trend": trend(table, "stereo_void_fraction"),
+        "region3_without_nac_validation": not rows["region3"]["nac_validation"],
+        "validated_regions": [row["region"] for row in table if row["nac_validation"]],
+        "region5_flagged": rows["region5"]["void_flag"],
+        "all_five_regions": len(table) == 5,
+    }
 
 
 def trend(table: list[dict], key: str) -> dict:
@@ -91,21 +115,32 @@ def trend(table: list[dict], key: str) -> dict:
     values = [row[key] for row in ordered]
     if any(value is None for value in values):
         return {"spearman": None, "monotonic": None}
-    return {"spearman": float(spearmanr([row["b_over_h"] for row in ordered], values).statistic),
-            "monotonic": all(a <= b for a, b in zip(values, values[1:]))}
+    return {
+        "spearman": float(spearmanr([row["b_over_h"] for row in ordered], values).statistic),
+        "monotonic": all(a <= b for a, b in zip(values, values[1:])),
+    }
 
 
 def print_table(table: list[dict]) -> None:
     """The regions as a readable table on standard error."""
-    print(f"{'REGION':8} {'B/H':>6} {'VOID%':>6} {'SHADOW':>6} {'STEREO':>6} {'RMSE':>6} "
-          f"{'STD':>6} {'NMAD':>6}  NOTES", file=sys.stderr)
+    print(
+        f"{'REGION':8} {'B/H':>6} {'VOID%':>6} {'SHADOW':>6} {'STEREO':>6} {'RMSE':>6} "
+        f"{'STD':>6} {'NMAD':>6}  NOTES",
+        file=sys.stderr,
+    )
     for row in table:
-        notes = ([] if row["nac_validation"] else
-                 ["no NAC validation" + ("" if row["nac_dtm"] else " (no NAC DTM)")]) + \
-            (["void fraction flagged"] if row["void_flag"] else [])
+        notes = (
+            []
+            if row["nac_validation"]
+            else ["no NAC validation" + ("" if row["nac_dtm"] else " (no NAC DTM)")]
+        ) + (["void fraction flagged"] if row["void_flag"] else [])
         numbers = [row[k] for k in ("rmse_m", "std_after_bias_removal_m", "nmad_m")]
         voids = [row[k] for k in ("void_fraction", "shadow_void_fraction", "stereo_void_fraction")]
-        print(f"{row['region']:8} {row['b_over_h']:6.3f} "
-              + " ".join("     -" if v is None else f"{100 * v:6.1f}" for v in voids) + " "
-              + " ".join("     -" if v is None else f"{v:6.3f}" for v in numbers)
-              + f"  {', '.join(notes)}", file=sys.stderr)
+        print(
+            f"{row['region']:8} {row['b_over_h']:6.3f} "
+            + " ".join("     -" if v is None else f"{100 * v:6.1f}" for v in voids)
+            + " "
+            + " ".join("     -" if v is None else f"{v:6.3f}" for v in numbers)
+            + f"  {', '.join(notes)}",
+            file=sys.stderr,
+        )

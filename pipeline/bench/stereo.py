@@ -2,6 +2,7 @@
 (sun 20 deg, B/H 0.6, GSD ~0.25 m), its accuracy against the truth, and the dense matcher
 beside OpenCV's StereoBM and StereoSGBM (and CNES Pandora when installed) on the same
 rectified pair, each timed and scored against the truth disparity."""
+
 from __future__ import annotations
 
 import json
@@ -42,11 +43,24 @@ LEVELS, RADIUS = 64, 7
 
 
 def scenario() -> Scenario:
-    period = PeriodSpec(sun_elevation_deg=20.0, morning=True, altitude_m=100e3, ascending=True,
-                        images=(ImageSpec(0), ImageSpec(1, pitch_deg=8.0)),
-                        pair_b_over_h=(0, 1, 0.6))
-    site = SiteSpec("bench", 25.0, -13.0, TerrainSpec(size_m=760.0, posting_m=0.125, seed=5),
-                    (period,), lines=2300, samples=2200, nac=None)
+    period = PeriodSpec(
+        sun_elevation_deg=20.0,
+        morning=True,
+        altitude_m=100e3,
+        ascending=True,
+        images=(ImageSpec(0), ImageSpec(1, pitch_deg=8.0)),
+        pair_b_over_h=(0, 1, 0.6),
+    )
+    site = SiteSpec(
+        "bench",
+        25.0,
+        -13.0,
+        TerrainSpec(size_m=760.0, posting_m=0.125, seed=5),
+        (period,),
+        lines=2300,
+        samples=2200,
+        nac=None,
+    )
     return Scenario("stereo-bench", (site,), seed=5)
 
 
@@ -57,24 +71,26 @@ def run(work: Path | None = None) -> dict:
     if not (work / "synthetic" / "manifest.json").is_file():  # a given work folder is reused
         build_archive(scenario(), work / "synthetic")
     labels = sorted((work / "synthetic" / "archive" / "bench").glob("*.xml"))
-    spec = {"left": str(labels[0]), "right": str(labels[1]),
-            "left_window": [76, 126, ROI, ROI]}
+    spec = {"left": str(labels[0]), "right": str(labels[1]), "left_window": [76, 126, ROI, ROI]}
     truth = work / "synthetic" / "truth" / "bench"
     started = time.perf_counter()
     results = run_pipeline(spec, work / "job", selection="crop..grid")
     chain_seconds = time.perf_counter() - started
-    figures = {"chain_seconds": sum(v["seconds"] for v in results.values()),
-               "wall_seconds": chain_seconds,
-               "peak_memory_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20,
-               "stage_seconds": {k: v["seconds"] for k, v in results.items()},
-               "bundle_rmse_before_px": results["bundle"]["figures"]["reprojection_rmse_before_px"],
-               "bundle_rmse_after_px": results["bundle"]["figures"]["reprojection_rmse_after_px"],
-               "triangulation_error_median_m":
-                   results["triangulate"]["figures"]["triangulation_error_median_m"],
-               "grid_points_per_second": results["grid"]["figures"]["points_per_second"],
-               "dem": dem_errors(work / "job", truth),
-               "matchers": compare_matchers(work / "job", truth),
-               "dask_stereo": dask_scaling(work / "job")}
+    figures = {
+        "chain_seconds": sum(v["seconds"] for v in results.values()),
+        "wall_seconds": chain_seconds,
+        "peak_memory_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
+        "stage_seconds": {k: v["seconds"] for k, v in results.items()},
+        "bundle_rmse_before_px": results["bundle"]["figures"]["reprojection_rmse_before_px"],
+        "bundle_rmse_after_px": results["bundle"]["figures"]["reprojection_rmse_after_px"],
+        "triangulation_error_median_m": results["triangulate"]["figures"][
+            "triangulation_error_median_m"
+        ],
+        "grid_points_per_second": results["grid"]["figures"]["points_per_second"],
+        "dem": dem_errors(work / "job", truth),
+        "matchers": compare_matchers(work / "job", truth),
+        "dask_stereo": dask_scaling(work / "job"),
+    }
     return figures
 
 
@@ -94,8 +110,9 @@ def compare_matchers(job: Path, truth: Path) -> dict:
     out["ohrc_ncc"] = _score(ours, reference, pixels, time.perf_counter() - started)
     bm = cv2.StereoBM.create(numDisparities=levels, blockSize=2 * NCC_RADIUS + 1)
     for name, run_matcher in (
-            ("opencv_stereobm", lambda: opencv_disparity(bm, left, right, levels)),
-            ("opencv_stereosgbm", lambda: sgbm_disparity(left, right, levels))):
+        ("opencv_stereobm", lambda: opencv_disparity(bm, left, right, levels)),
+        ("opencv_stereosgbm", lambda: sgbm_disparity(left, right, levels)),
+    ):
         started = time.perf_counter()
         disparity = run_matcher()
         out[name] = _score(disparity, reference, pixels, time.perf_counter() - started)
@@ -112,7 +129,7 @@ def reference_throughput(left: np.ndarray, right: np.ndarray, runs: int = 3) -> 
     both directions' winners, left-right check, sub-pixel), best of ``runs`` warm runs:
     left pixels inside the chip per second of wall time and per second of CPU time (all
     threads), and rectified-frame pixels per second."""
-    right = right[:, :left.shape[1] + LEVELS - 1]
+    right = right[:, : left.shape[1] + LEVELS - 1]
     match(left[:64], right[:64], LEVELS, RADIUS)  # compiled and warm
     wall, cpu = [], []
     for _ in range(runs):
@@ -121,30 +138,43 @@ def reference_throughput(left: np.ndarray, right: np.ndarray, runs: int = 3) -> 
         wall.append(time.perf_counter() - started)
         cpu.append(time.process_time() - cpu_started)
     inside, frame = int(np.isfinite(left).sum()), left.size
-    return {"mpx_per_s": inside / 1e6 / min(wall), "cpu_mpx_per_s": inside / 1e6 / min(cpu),
-            "frame_mpx_per_s": frame / 1e6 / min(wall), "seconds": min(wall),
-            "cpu_seconds": min(cpu), "inside_mpx": inside / 1e6, "frame_mpx": frame / 1e6,
-            "threads": numba.get_num_threads()}
+    return {
+        "mpx_per_s": inside / 1e6 / min(wall),
+        "cpu_mpx_per_s": inside / 1e6 / min(cpu),
+        "frame_mpx_per_s": frame / 1e6 / min(wall),
+        "seconds": min(wall),
+        "cpu_seconds": min(cpu),
+        "inside_mpx": inside / 1e6,
+        "frame_mpx": frame / 1e6,
+        "threads": numba.get_num_threads(),
+    }
 
 
 def _rectified_pair(job: Path, truth: Path, levels: int) -> tuple[np.ndarray, np.ndarray, dict]:
     """The stereo stage's rectified chips (levels starting at 0) and the truth disparity at
     sampled left pixels: ((rows, cols), disparity)."""
     rect = Rectification.from_dict(
-        json.loads((job / "40-stereo" / "rectification.json").read_text()))
+        json.loads((job / "40-stereo" / "rectification.json").read_text())
+    )
     low = read_finished(job / "40-stereo")["figures"]["disparity_min"]
     right_matrix = right_for_levels(rect, low)
     left = warp(read_chip(job / "10-crop" / "left.tif"), rect.left, rect.width, rect.height)
-    right = warp(read_chip(job / "10-crop" / "right.tif"), right_matrix,
-                 rect.width + levels + 2 * RADIUS, rect.height)
+    right = warp(
+        read_chip(job / "10-crop" / "right.tif"),
+        right_matrix,
+        rect.width + levels + 2 * RADIUS,
+        rect.height,
+    )
     rng = np.random.default_rng(0)
     rows, cols = np.nonzero(np.isfinite(left))
     pick = rng.choice(len(rows), size=min(20000, len(rows)), replace=False)
     rows, cols = rows[pick], cols[pick]
     spec = json.loads((job / "job.json").read_text())
     windows = crop_windows(job / "10-crop")
-    cameras = [LinescanCamera(load_isd(truth / f"{read_label(spec[n]).product_id}_truth_isd.json"))
-               for n in ("left", "right")]
+    cameras = [
+        LinescanCamera(load_isd(truth / f"{read_label(spec[n]).product_id}_truth_isd.json"))
+        for n in ("left", "right")
+    ]
     dem = DemSurface.from_raster(truth / "truth_dem.tif")
     x, y = rect.to_chip(rect.left, cols.astype(float), rows.astype(float))
     ground = cameras[0].image_to_ground_dem(*windows["left"].to_image(x, y), dem)
@@ -155,18 +185,22 @@ def _rectified_pair(job: Path, truth: Path, levels: int) -> tuple[np.ndarray, np
 
 
 PANDORA_PIPELINES = {
-    "pandora_zncc": {"matching_cost": {"matching_cost_method": "zncc", "window_size": 9,
-                                       "subpix": 1},
-                     "disparity": {"disparity_method": "wta", "invalid_disparity": "NaN"},
-                     "refinement": {"refinement_method": "vfit"},
-                     "validation": {"validation_method": "cross_checking_accurate"}},
-    "pandora_census_sgm": {"matching_cost": {"matching_cost_method": "census", "window_size": 5,
-                                             "subpix": 1},
-                           "optimization": {"optimization_method": "sgm",
-                                            "penalty": {"penalty_method": "sgm_penalty"}},
-                           "disparity": {"disparity_method": "wta", "invalid_disparity": "NaN"},
-                           "refinement": {"refinement_method": "vfit"},
-                           "validation": {"validation_method": "cross_checking_accurate"}},
+    "pandora_zncc": {
+        "matching_cost": {"matching_cost_method": "zncc", "window_size": 9, "subpix": 1},
+        "disparity": {"disparity_method": "wta", "invalid_disparity": "NaN"},
+        "refinement": {"refinement_method": "vfit"},
+        "validation": {"validation_method": "cross_checking_accurate"},
+    },
+    "pandora_census_sgm": {
+        "matching_cost": {"matching_cost_method": "census", "window_size": 5, "subpix": 1},
+        "optimization": {
+            "optimization_method": "sgm",
+            "penalty": {"penalty_method": "sgm_penalty"},
+        },
+        "disparity": {"disparity_method": "wta", "invalid_disparity": "NaN"},
+        "refinement": {"refinement_method": "vfit"},
+        "validation": {"validation_method": "cross_checking_accurate"},
+    },
 }
 
 
@@ -176,8 +210,7 @@ are float64 and census + SGM over the whole 8 Mpx frame at 80 levels took more t
 machine's 24 GB."""
 
 
-def _pandora(left: np.ndarray, right: np.ndarray, truth: dict, pixels: int, levels: int
-             ) -> dict:
+def _pandora(left: np.ndarray, right: np.ndarray, truth: dict, pixels: int, levels: int) -> dict:
     """CNES Pandora's ZNCC and census-SGM pipelines on a band of ``PANDORA_ROWS`` rows of
     the same pair (same disparity convention as ours), timed without file input, scored on
     the band's truth pixels, Mpx/s over its pixels inside the chip; skipped with the reason
@@ -191,34 +224,42 @@ def _pandora(left: np.ndarray, right: np.ndarray, truth: dict, pixels: int, leve
         return {"pandora": {"skipped": f"pandora is not installed ({exc})"}}
     pandora.import_plugin()  # registers the installed plugins' steps (libSGM's "sgm")
     top = max(0, (left.shape[0] - PANDORA_ROWS) // 2)
-    left, right = left[top:top + PANDORA_ROWS], right[top:top + PANDORA_ROWS]
+    left, right = left[top : top + PANDORA_ROWS], right[top : top + PANDORA_ROWS]
     band = (truth["rows"] >= top) & (truth["rows"] < top + PANDORA_ROWS)
-    truth = {"rows": truth["rows"][band] - top, "cols": truth["cols"][band],
-             "disparity": truth["disparity"][band]}
+    truth = {
+        "rows": truth["rows"][band] - top,
+        "cols": truth["cols"][band],
+        "disparity": truth["disparity"][band],
+    }
     pixels = int(np.isfinite(left).sum())
     folder = Path(tempfile.mkdtemp(prefix="ohrc-pandora-"))
     padded = np.full(right.shape, np.nan, np.float32)
-    padded[:, :left.shape[1]] = left
+    padded[:, : left.shape[1]] = left
     write_chip(padded, folder / "left.tif")
     write_chip(right, folder / "right.tif")
     out = {}
     for name, pipeline in PANDORA_PIPELINES.items():
-        user = {"input": {"left": {"img": str(folder / "left.tif"), "disp": [0, levels - 1],
-                                   "nodata": "NaN"},
-                          "right": {"img": str(folder / "right.tif"), "nodata": "NaN"}},
-                "pipeline": pipeline}
+        user = {
+            "input": {
+                "left": {"img": str(folder / "left.tif"), "disp": [0, levels - 1], "nodata": "NaN"},
+                "right": {"img": str(folder / "right.tif"), "nodata": "NaN"},
+            },
+            "pipeline": pipeline,
+        }
         try:
             machine = PandoraMachine()
             config = check_conf(user, machine)
-            images = [create_dataset_from_inputs(input_config=config["input"][side])
-                      for side in ("left", "right")]
+            images = [
+                create_dataset_from_inputs(input_config=config["input"][side])
+                for side in ("left", "right")
+            ]
             started = time.perf_counter()
             result = pandora.run(machine, images[0], images[1], config)
             seconds = time.perf_counter() - started
         except Exception as exc:  # a missing plugin or an API change: say so, keep going
             out[name] = {"skipped": f"{type(exc).__name__}: {exc}"}
             continue
-        disparity = result[0]["disparity_map"].values[:, :left.shape[1]]
+        disparity = result[0]["disparity_map"].values[:, : left.shape[1]]
         out[name] = _score(disparity.astype(np.float32), truth, pixels, seconds)
     return out
 
@@ -228,11 +269,15 @@ def _score(disparity: np.ndarray, truth: dict, pixels: int, seconds: float) -> d
     ok = np.isfinite(values)
     difference = values[ok] - truth["disparity"][ok]
     median = np.median(difference) if difference.size else np.nan
-    return {"mpx_per_s": pixels / 1e6 / seconds, "seconds": seconds,
-            "valid_fraction": float(np.isfinite(disparity).mean()),
-            "nmad_px": float(1.4826 * np.median(np.abs(difference - median)))
-            if difference.size else None,
-            "bias_px": float(median) if difference.size else None}
+    return {
+        "mpx_per_s": pixels / 1e6 / seconds,
+        "seconds": seconds,
+        "valid_fraction": float(np.isfinite(disparity).mean()),
+        "nmad_px": float(1.4826 * np.median(np.abs(difference - median)))
+        if difference.size
+        else None,
+        "bias_px": float(median) if difference.size else None,
+    }
 
 
 def _warm_up(levels: int) -> None:
@@ -250,8 +295,10 @@ def dask_scaling(job: Path, workers: tuple[int, ...] = (1, 2)) -> dict:
     out, reference = {}, None
     os.environ["NUMBA_NUM_THREADS"] = "1"  # read by the worker processes at start
     for count in workers:
-        with LocalCluster(n_workers=count, threads_per_worker=1, processes=True) as cluster, \
-                Client(cluster) as client:
+        with (
+            LocalCluster(n_workers=count, threads_per_worker=1, processes=True) as cluster,
+            Client(cluster) as client,
+        ):
             context = StageContext({}, job, job, {}, client=client)
             client.run(_warm_up, levels)  # load the compiled kernel in every worker
             started = time.perf_counter()
@@ -259,9 +306,11 @@ def dask_scaling(job: Path, workers: tuple[int, ...] = (1, 2)) -> dict:
             seconds = time.perf_counter() - started
         if reference is None:
             reference = disparity
-        out[f"{count}_workers"] = {"mpx_per_s": pixels / 1e6 / seconds, "seconds": seconds,
-                                   "identical": bool(np.array_equal(disparity, reference,
-                                                                    equal_nan=True))}
+        out[f"{count}_workers"] = {
+            "mpx_per_s": pixels / 1e6 / seconds,
+            "seconds": seconds,
+            "identical": bool(np.array_equal(disparity, reference, equal_nan=True)),
+        }
     os.environ.pop("NUMBA_NUM_THREADS")
     first = out[f"{workers[0]}_workers"]["mpx_per_s"]
     for entry in out.values():

@@ -5,6 +5,7 @@ ephemeris time: the spacecraft position moves by ``position_m + velocity_m_s * d
 every look vector turns about the spacecraft by the small rotation vector
 ``rotation_rad + rotation_rate_rad_s * dt``.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -40,8 +41,9 @@ class Adjustment:
 
     def to_vector(self) -> np.ndarray:
         """The 12-vector of ``from_vector``."""
-        return np.concatenate([self.position_m, self.velocity_m_s, self.rotation_rad,
-                               self.rotation_rate_rad_s])
+        return np.concatenate(
+            [self.position_m, self.velocity_m_s, self.rotation_rad, self.rotation_rate_rad_s]
+        )
 
     def position_offset(self, dt: np.ndarray) -> np.ndarray:
         """Position correction (N, 3) metres at times dt (s) from the centre time."""
@@ -49,8 +51,9 @@ class Adjustment:
 
     def rotation(self, dt: np.ndarray) -> np.ndarray:
         """Look-vector correction (quaternions (N, 4)) at times dt (s) from the centre time."""
-        return quat.from_rotvec(self.rotation_rad + np.asarray(dt)[:, None]
-                                * self.rotation_rate_rad_s)
+        return quat.from_rotvec(
+            self.rotation_rad + np.asarray(dt)[:, None] * self.rotation_rate_rad_s
+        )
 
     @property
     def is_identity(self) -> bool:

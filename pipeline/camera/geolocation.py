@@ -18,6 +18,7 @@ The check projects each lattice pixel's centre through the camera onto the camer
 lattice's longitude and latitude on the same sphere. Points outside the image, and rays
 that miss the sphere, are left out.
 """
+
 from __future__ import annotations
 
 import csv
@@ -69,14 +70,16 @@ def read_lattice(path: str | Path) -> Lattice:
         columns = _column_indices(path, next(csv.reader([head]), None))
         if not body.strip():
             raise AncillaryError(f"{path}: the lattice holds no point")
-        values = np.loadtxt(io.StringIO(body), delimiter=",", usecols=list(columns.values()),
-                            ndmin=2)
+        values = np.loadtxt(
+            io.StringIO(body), delimiter=",", usecols=list(columns.values()), ndmin=2
+        )
     except (OSError, ValueError) as exc:
         raise AncillaryError(f"{path}: not a longitude/latitude lattice ({exc})") from None
     named = dict(zip(columns, values.T))
     if not np.all(np.isfinite(values)) or np.any(np.abs(named["lat"]) > 90):
-        raise AncillaryError(f"{path}: the lattice holds non-finite values or latitudes "
-                             "beyond 90 degrees")
+        raise AncillaryError(
+            f"{path}: the lattice holds non-finite values or latitudes beyond 90 degrees"
+        )
     return Lattice(path, named["line"], named["sample"], named["lon"], named["lat"])
 
 
@@ -87,9 +90,11 @@ def _column_indices(path: Path, header: list[str] | None) -> dict[str, int]:
     for column, aliases in COLUMNS.items():
         matches = [i for i, name in enumerate(names) if name in aliases]
         if not matches:
-            raise AncillaryError(f"{path}: the header row {header!r} names no "
-                                 f"{'/'.join(aliases)} column (expected Longitude, "
-                                 "Latitude, Pixel, Scan)")
+            raise AncillaryError(
+                f"{path}: the header row {header!r} names no "
+                f"{'/'.join(aliases)} column (expected Longitude, "
+                "Latitude, Pixel, Scan)"
+            )
         found[column] = matches[0]
     return found
 
@@ -98,19 +103,22 @@ def check_geolocation(camera: LinescanCamera, lattice: Lattice) -> GeolocationCh
     """Median and largest distance (metres) between the camera's ground points of the
     lattice pixels and the lattice's positions (module doc); GeometryError when no lattice
     point lies in the image and is seen on the sphere."""
-    inside = ((lattice.lines >= 0) & (lattice.lines < camera.lines)
-              & (lattice.samples >= 0) & (lattice.samples < camera.samples))
+    inside = (
+        (lattice.lines >= 0)
+        & (lattice.lines < camera.lines)
+        & (lattice.samples >= 0)
+        & (lattice.samples < camera.samples)
+    )
     offsets = np.empty(0)
     if inside.any():
-        ground = camera.image_to_ground(lattice.lines[inside] + 0.5,
-                                        lattice.samples[inside] + 0.5)
-        given = lonlat_to_xyz(lattice.lon[inside], lattice.lat[inside], 0.0,
-                              camera.isd.radius_m)
+        ground = camera.image_to_ground(lattice.lines[inside] + 0.5, lattice.samples[inside] + 0.5)
+        given = lonlat_to_xyz(lattice.lon[inside], lattice.lat[inside], 0.0, camera.isd.radius_m)
         offsets = np.linalg.norm(ground - given, axis=-1)
         offsets = offsets[np.isfinite(offsets)]
     if offsets.size == 0:
-        raise GeometryError(f"{lattice.path}: no lattice point lies in the "
-                            f"{camera.lines} x {camera.samples} image and is seen on the "
-                            "sphere through the camera")
-    return GeolocationCheck(int(offsets.size), float(np.median(offsets)),
-                            float(np.max(offsets)))
+        raise GeometryError(
+            f"{lattice.path}: no lattice point lies in the "
+            f"{camera.lines} x {camera.samples} image and is seen on the "
+            "sphere through the camera"
+        )
+    return GeolocationCheck(int(offsets.size), float(np.median(offsets)), float(np.max(offsets)))

@@ -1,4 +1,5 @@
 """Lagrange interpolation of ephemeris tables (compiled with numba)."""
+
 from __future__ import annotations
 
 import numba
@@ -7,8 +8,9 @@ import numpy as np
 MAX_LAGRANGE_ORDER = 8
 
 
-def lagrange(times: np.ndarray, values: np.ndarray, t: np.ndarray,
-             max_order: int = MAX_LAGRANGE_ORDER) -> np.ndarray:
+def lagrange(
+    times: np.ndarray, values: np.ndarray, t: np.ndarray, max_order: int = MAX_LAGRANGE_ORDER
+) -> np.ndarray:
     """Lagrange interpolation of ``values`` (n, d) sampled at ``times`` (n,), at ``t`` (m,).
 
     As in USGSCSM's linescan model: the interval holding t is found, and the order is the
@@ -18,8 +20,9 @@ def lagrange(times: np.ndarray, values: np.ndarray, t: np.ndarray,
     """
     t = np.atleast_1d(np.asarray(t, dtype=float))
     out = np.zeros((t.size, values.shape[1]))
-    _lagrange(np.asarray(times, dtype=float), np.asarray(values, dtype=float), t.ravel(),
-              max_order, out)
+    _lagrange(
+        np.asarray(times, dtype=float), np.asarray(values, dtype=float), t.ravel(), max_order, out
+    )
     return out
 
 

@@ -6,6 +6,7 @@ J2000 vectors into the spacecraft frame, and ``constant_rotation`` (row-major 3x
 spacecraft vectors into the sensor frame; ``body_rotation`` quaternions rotate J2000 vectors
 into the Moon body-fixed frame. Everything is converted here to metres and seconds.
 """
+
 from __future__ import annotations
 
 import json
@@ -173,8 +174,11 @@ def _get(obj: dict[str, Any], key: str) -> Any:
 
 def _number(obj: dict[str, Any], key: str) -> float:
     value = _get(obj, key)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(
-            _as_float(value)):
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not math.isfinite(_as_float(value))
+    ):
         raise CameraError(f"{key} must be a finite number, found {value!r:.40}")
     return float(value)
 
@@ -233,8 +237,7 @@ def _rotation_table(table: dict[str, Any], name: str) -> RotationTable:
         rates = _array(table, "angular_velocities", (-1, 3))
         if len(rates) != len(quaternions):
             raise CameraError(f"{name}: angular_velocities and quaternions differ in count")
-    return RotationTable(_times(table, name, len(quaternions)), quaternions / norms[:, None],
-                         rates)
+    return RotationTable(_times(table, name, len(quaternions)), quaternions / norms[:, None], rates)
 
 
 def _keywords(raw: dict[str, Any]) -> dict[str, Any] | None:

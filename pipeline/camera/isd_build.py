@@ -12,6 +12,7 @@ kernels and the NAIF keywords are copied from the kernel pool, as ALE does.
 Sources of the states: SPICE kernels (``isd_from_kernels``) or any other ephemeris and
 attitude tables on the same times (``assemble_isd``, used by the ``.oat`` reader).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -44,8 +45,12 @@ OHRC_IK = -152270
 MOON = 301
 SENSOR_NAME = "CH2_OHRC"
 LINE_TIMES = ("label", "span")
-_KEYWORD_PATTERNS = (f"FRAME_{OHRC_IK}_*", f"INS{OHRC_IK}_*", f"TKFRAME_{OHRC_IK}_*",
-                     f"BODY{MOON}_*")
+_KEYWORD_PATTERNS = (
+    f"FRAME_{OHRC_IK}_*",
+    f"INS{OHRC_IK}_*",
+    f"TKFRAME_{OHRC_IK}_*",
+    f"BODY{MOON}_*",
+)
 
 
 @dataclass(frozen=True)
@@ -68,9 +73,12 @@ class ImageTiming:
 
     def report(self) -> dict[str, Any]:
         """Both line times (seconds) and the one used, for the camera's report."""
-        return {"line_time_s": self.line_time_s, "line_time_source": self.line_time_source,
-                "label_line_time_s": self.label_line_time_s,
-                "span_line_time_s": self.span_line_time_s}
+        return {
+            "line_time_s": self.line_time_s,
+            "line_time_source": self.line_time_source,
+            "label_line_time_s": self.label_line_time_s,
+            "span_line_time_s": self.span_line_time_s,
+        }
 
 
 @dataclass(frozen=True)
@@ -101,15 +109,17 @@ def timing_from_label(label: ProductLabel, line_time: str = "label") -> ImageTim
     span = (stop - start) / _full_lines(label)
     chosen = label.line_time_s if line_time == "label" and label.line_time_s else span
     source = "label" if chosen == label.line_time_s else "span"
-    return ImageTiming(start, stop, label.lines, label.samples, float(chosen), source,
-                       label.line_time_s, span)
+    return ImageTiming(
+        start, stop, label.lines, label.samples, float(chosen), source, label.line_time_s, span
+    )
 
 
 def _full_lines(label: ProductLabel) -> int:
     """Lines of the whole image: the label's, or an ISIS crop's AlphaCube AlphaLines."""
     if label.label_format == "isis":
-        alpha = pvl.parse(label.label_path.read_text(errors="replace"),
-                          str(label.label_path)).get("IsisCube/AlphaCube/AlphaLines")
+        alpha = pvl.parse(label.label_path.read_text(errors="replace"), str(label.label_path)).get(
+            "IsisCube/AlphaCube/AlphaLines"
+        )
         if alpha is not None and isinstance(alpha.value, str) and alpha.value.strip().isdigit():
             return int(alpha.value)
     return label.lines
@@ -135,33 +145,51 @@ def constant_rotation(et: float) -> np.ndarray:
     return np.array(spiceypy.pxform(ORBITER_FRAME, SENSOR_FRAME, et))
 
 
-def assemble_isd(timing: ImageTiming, positions: StateTable, pointing: RotationTable,
-                 sun: StateTable) -> dict[str, Any]:
+def assemble_isd(
+    timing: ImageTiming, positions: StateTable, pointing: RotationTable, sun: StateTable
+) -> dict[str, Any]:
     """The ALE-format ISD of an OHRC image from its states (J2000, metres, seconds) and the
     instrument and body constants of the loaded kernel pool; checked by ``parse_isd``."""
-    pool = {name: _pool_value(name) for name in ("INS-152270_FOCAL_LENGTH",
-                                                 "INS-152270_CENTER", "INS-152270_TRANSX",
-                                                 "INS-152270_TRANSY", "INS-152270_OD_K")}
+    pool = {
+        name: _pool_value(name)
+        for name in (
+            "INS-152270_FOCAL_LENGTH",
+            "INS-152270_CENTER",
+            "INS-152270_TRANSX",
+            "INS-152270_TRANSY",
+            "INS-152270_OD_K",
+        )
+    }
     radius_km = float(spiceypy.bodvrd("MOON", "RADII", 3)[1][0])
-    to_focal = np.array([[1.0, 0.0, 0.0], pool["INS-152270_TRANSX"],
-                         pool["INS-152270_TRANSY"]])
+    to_focal = np.array([[1.0, 0.0, 0.0], pool["INS-152270_TRANSX"], pool["INS-152270_TRANSY"]])
     to_pixels = np.linalg.inv(to_focal)  # rows 1, sample, line; columns 1, x mm, y mm
     isd = Isd(
-        path=None, model_name="USGS_ASTRO_LINE_SCANNER_SENSOR_MODEL", sensor_name=SENSOR_NAME,
-        image_lines=timing.lines, image_samples=timing.samples,
+        path=None,
+        model_name="USGS_ASTRO_LINE_SCANNER_SENSOR_MODEL",
+        sensor_name=SENSOR_NAME,
+        image_lines=timing.lines,
+        image_samples=timing.samples,
         line_scan_rate=np.array([[0.5, timing.start_et - timing.center_et, timing.line_time_s]]),
-        starting_ephemeris_time=timing.start_et, center_ephemeris_time=timing.center_et,
-        radius_m=radius_km * KM, focal_length_mm=float(pool["INS-152270_FOCAL_LENGTH"][0]),
+        starting_ephemeris_time=timing.start_et,
+        center_ephemeris_time=timing.center_et,
+        radius_m=radius_km * KM,
+        focal_length_mm=float(pool["INS-152270_FOCAL_LENGTH"][0]),
         detector_center_line=float(pool["INS-152270_CENTER"][1]),
         detector_center_sample=float(pool["INS-152270_CENTER"][0]),
-        focal2pixel_lines=to_pixels[2], focal2pixel_samples=to_pixels[1],
-        starting_detector_line=0.0, starting_detector_sample=0.0,
-        detector_line_summing=1.0, detector_sample_summing=1.0,
+        focal2pixel_lines=to_pixels[2],
+        focal2pixel_samples=to_pixels[1],
+        starting_detector_line=0.0,
+        starting_detector_sample=0.0,
+        detector_line_summing=1.0,
+        detector_sample_summing=1.0,
         radial_distortion=np.asarray(pool["INS-152270_OD_K"], float),
-        positions=positions, pointing=pointing,
+        positions=positions,
+        pointing=pointing,
         constant_rotation=constant_rotation(timing.start_et),
         body_rotation=body_rotation(np.array([timing.start_et, timing.stop_et])),
-        sun=sun, naif_keywords=naif_keywords())
+        sun=sun,
+        naif_keywords=naif_keywords(),
+    )
     data = isd_to_json(isd)
     parse_isd(data)
     return data
@@ -172,8 +200,10 @@ def _pool_value(name: str) -> list[Any]:
     try:
         return list(spiceypy.gdpool(name, 0, 100))
     except SpiceyError:
-        raise CameraError(f"kernel pool variable {name} not found: load the OHRC instrument "
-                          "kernel (ch2_ohr_v01.ti) and its addendum (ohrcAddendum001.ti)") from None
+        raise CameraError(
+            f"kernel pool variable {name} not found: load the OHRC instrument "
+            "kernel (ch2_ohr_v01.ti) and its addendum (ohrcAddendum001.ti)"
+        ) from None
 
 
 def naif_keywords() -> dict[str, Any]:
@@ -192,8 +222,11 @@ def naif_keywords() -> dict[str, Any]:
 
 def _keyword(name: str) -> Any:
     count, kind = spiceypy.dtpool(name)
-    values = (list(spiceypy.gcpool(name, 0, count)) if kind == "C"
-              else [float(v) for v in spiceypy.gdpool(name, 0, count)])
+    values = (
+        list(spiceypy.gcpool(name, 0, count))
+        if kind == "C"
+        else [float(v) for v in spiceypy.gdpool(name, 0, count)]
+    )
     return values[0] if count == 1 else values
 
 
@@ -205,12 +238,13 @@ def spice_states(target: str, times: np.ndarray) -> StateTable:
 
 def spice_pointing(times: np.ndarray) -> RotationTable:
     """J2000 -> CH2_ORBITER quaternions [w, x, y, z] from the loaded CK."""
-    return RotationTable(np.asarray(times, float), np.array(
-        [spiceypy.m2q(spiceypy.pxform("J2000", ORBITER_FRAME, t)) for t in times]))
+    return RotationTable(
+        np.asarray(times, float),
+        np.array([spiceypy.m2q(spiceypy.pxform("J2000", ORBITER_FRAME, t)) for t in times]),
+    )
 
 
-def isd_from_kernels(label: ProductLabel, kernels: KernelSet,
-                     line_time: str = "label") -> Camera:
+def isd_from_kernels(label: ProductLabel, kernels: KernelSet, line_time: str = "label") -> Camera:
     """The camera of one product from SPICE kernels, loading only the kernels its time
     needs; CameraError naming what no kernel covers."""
     with loaded(()):
@@ -220,11 +254,16 @@ def isd_from_kernels(label: ProductLabel, kernels: KernelSet,
         try:
             times = table_times(timing)
             ends = np.array([timing.start_et, timing.stop_et])
-            isd = assemble_isd(timing, spice_states(SPACECRAFT, times), spice_pointing(times),
-                               spice_states("SUN", ends))
+            isd = assemble_isd(
+                timing,
+                spice_states(SPACECRAFT, times),
+                spice_pointing(times),
+                spice_states("SUN", ends),
+            )
         except SpiceyError as exc:
-            raise CameraError(f"{label.product_id}: SPICE could not evaluate the camera "
-                              f"({spice_message(exc)})") from None
+            raise CameraError(
+                f"{label.product_id}: SPICE could not evaluate the camera ({spice_message(exc)})"
+            ) from None
     binary = [str(f) for f in files if f.suffix.lower() in (".bsp", ".bc")]
     return Camera(isd, "spice", {**timing.report(), "kernels": binary})
 

@@ -8,6 +8,7 @@ and body codes, reference heights); ``naif_keywords`` are the ISD's own when it 
 carries its own angular velocities when it has them, else rates derived from its
 quaternions; ``instrument_pointing`` has none (null), as in ALE's OHRC ISDs.
 """
+
 from __future__ import annotations
 
 import json
@@ -66,8 +67,9 @@ def isd_to_json(isd: Isd) -> dict[str, Any]:
         "starting_ephemeris_time": isd.starting_ephemeris_time,
         "center_ephemeris_time": isd.center_ephemeris_time,
         "radii": {"semimajor": radius_km, "semiminor": radius_km, "unit": "km"},
-        "body_rotation": _rotation_json(isd.body_rotation, BODY_FRAMES,
-                                        _body_rates(isd.body_rotation)),
+        "body_rotation": _rotation_json(
+            isd.body_rotation, BODY_FRAMES, _body_rates(isd.body_rotation)
+        ),
         "instrument_pointing": {
             **_rotation_json(isd.pointing, POINTING_FRAMES, None),
             "constant_frames": list(CONSTANT_FRAMES),
@@ -77,8 +79,7 @@ def isd_to_json(isd: Isd) -> dict[str, Any]:
         "detector_sample_summing": _whole(isd.detector_sample_summing),
         "detector_line_summing": _whole(isd.detector_line_summing),
         "focal_length_model": {"focal_length": isd.focal_length_mm},
-        "detector_center": {"line": isd.detector_center_line,
-                            "sample": isd.detector_center_sample},
+        "detector_center": {"line": isd.detector_center_line, "sample": isd.detector_center_sample},
         "focal2pixel_lines": isd.focal2pixel_lines.tolist(),
         "focal2pixel_samples": isd.focal2pixel_samples.tolist(),
         "optical_distortion": {"radial": {"coefficients": isd.radial_distortion.tolist()}},
@@ -89,8 +90,9 @@ def isd_to_json(isd: Isd) -> dict[str, Any]:
     }
 
 
-def _rotation_json(table: RotationTable, frames: list[int],
-                   angular_velocities: np.ndarray | None) -> dict[str, Any]:
+def _rotation_json(
+    table: RotationTable, frames: list[int], angular_velocities: np.ndarray | None
+) -> dict[str, Any]:
     """A rotation table (``ck_`` keys): quaternions [w, x, y, z] from J2000 into the first of
     ``frames``, angular velocities rad/s or null."""
     return {
@@ -117,9 +119,11 @@ def _state_json(table: StateTable) -> dict[str, Any]:
 def _table_span(kind: str, times: np.ndarray) -> dict[str, Any]:
     """The ``<kind>_table_start_time``, ``_end_time`` (ephemeris seconds) and
     ``_original_size`` (record count) of a table."""
-    return {f"{kind}_table_start_time": float(times[0]),
-            f"{kind}_table_end_time": float(times[-1]),
-            f"{kind}_table_original_size": len(times)}
+    return {
+        f"{kind}_table_start_time": float(times[0]),
+        f"{kind}_table_end_time": float(times[-1]),
+        f"{kind}_table_original_size": len(times),
+    }
 
 
 def _body_rates(table: RotationTable) -> np.ndarray | None:

@@ -12,6 +12,7 @@ runs continuously with the line. USGSCSM also moves the focal-plane line coordin
 fractional line, which makes the model jump at every integer line; at pixel centres the two
 agree exactly.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -90,10 +91,13 @@ class LinescanCamera:
         if table.velocities is not None:
             vel = lagrange(times, table.velocities, t)
         else:
-            vel = (lagrange(times, table.positions, t + h)
-                   - lagrange(times, table.positions, t - h)) / (2 * h)
-        rot_rate = (quat.rotate(self.body_rotation(t + h), pos)
-                    - quat.rotate(self.body_rotation(t - h), pos)) / (2 * h)
+            vel = (
+                lagrange(times, table.positions, t + h) - lagrange(times, table.positions, t - h)
+            ) / (2 * h)
+        rot_rate = (
+            quat.rotate(self.body_rotation(t + h), pos)
+            - quat.rotate(self.body_rotation(t - h), pos)
+        ) / (2 * h)
         rot = self.body_rotation(t)
         body_pos = quat.rotate(rot, pos) + self.adjustment.position_offset(t)
         body_vel = quat.rotate(rot, vel) + rot_rate + self.adjustment.velocity_m_s
@@ -111,21 +115,25 @@ class LinescanCamera:
         t = np.atleast_1d(np.asarray(t, dtype=float))
         body = self.body_rotation(t)
         position = quat.rotate(
-            body, lagrange(self._position_times, self.isd.positions.positions, t))
+            body, lagrange(self._position_times, self.isd.positions.positions, t)
+        )
         j2000_to_sensor = quat.multiply(self._craft_to_sensor, self._pointing(t))
         sensor_to_body = quat.multiply(body, quat.conjugate(j2000_to_sensor))
         if self.adjustment.is_identity:
             return position, sensor_to_body
-        return (position + self.adjustment.position_offset(t),
-                quat.multiply(self.adjustment.rotation(t), sensor_to_body))
+        return (
+            position + self.adjustment.position_offset(t),
+            quat.multiply(self.adjustment.rotation(t), sensor_to_body),
+        )
 
     # --- focal plane --------------------------------------------------------------------
     def _focal_plane(self, sample: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Undistorted focal-plane (x, y) mm of detector samples on the detector line."""
         isd = self.isd
         det_sample = sample * isd.detector_sample_summing + isd.starting_detector_sample
-        t1 = np.full_like(det_sample, self._detector_line - isd.detector_center_line
-                          - isd.focal2pixel_lines[0])
+        t1 = np.full_like(
+            det_sample, self._detector_line - isd.detector_center_line - isd.focal2pixel_lines[0]
+        )
         t2 = det_sample - isd.detector_center_sample - isd.focal2pixel_samples[0]
         x, y = np.einsum("ij,j...->i...", self._pixel_matrix, np.stack([t1, t2]))
         return self._undistort(x, y)
@@ -150,11 +158,12 @@ class LinescanCamera:
         return x, y
 
     # --- image to ground ---------------------------------------------------------------
-    def look_vectors(self, line: ArrayLike, sample: ArrayLike
-                     ) -> tuple[np.ndarray, np.ndarray]:
+    def look_vectors(self, line: ArrayLike, sample: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Spacecraft positions (N, 3) m and unit look vectors (N, 3), body-fixed."""
-        line, sample = np.broadcast_arrays(np.atleast_1d(np.asarray(line, dtype=float)),
-                                           np.atleast_1d(np.asarray(sample, dtype=float)))
+        line, sample = np.broadcast_arrays(
+            np.atleast_1d(np.asarray(line, dtype=float)),
+            np.atleast_1d(np.asarray(sample, dtype=float)),
+        )
         position, sensor_to_body = self._poses_at_lines(line.ravel())
         return position, quat.rotate(sensor_to_body, self.sensor_looks(sample.ravel()))
 
@@ -172,8 +181,10 @@ class LinescanCamera:
         q0, q1 = rotations[index], rotations[index + 1]
         q1 = np.where(np.sum(q0 * q1, axis=1, keepdims=True) < 0, -q1, q1)
         q = q0 * (1 - f) + q1 * f
-        return (positions[index] * (1 - f) + positions[index + 1] * f,
-                q / np.linalg.norm(q, axis=1, keepdims=True))
+        return (
+            positions[index] * (1 - f) + positions[index + 1] * f,
+            q / np.linalg.norm(q, axis=1, keepdims=True),
+        )
 
     def sensor_looks(self, sample: ArrayLike) -> np.ndarray:
         """Unit look vectors (N, 3) of detector samples in the sensor frame (+Z boresight)."""
@@ -181,23 +192,26 @@ class LinescanCamera:
         look = np.stack([x, y, np.full_like(x, self.isd.focal_length_mm)], axis=-1)
         return look / np.linalg.norm(look, axis=-1, keepdims=True)
 
-    def image_to_ground(self, line: ArrayLike, sample: ArrayLike,
-                        height_m: ArrayLike = 0.0) -> np.ndarray:
+    def image_to_ground(
+        self, line: ArrayLike, sample: ArrayLike, height_m: ArrayLike = 0.0
+    ) -> np.ndarray:
         """Ground points (N, 3) body-fixed m where pixels' rays meet the sphere of radius
         R + height; NaN where a ray misses it."""
         position, look = self.look_vectors(line, sample)
         return ray_sphere(position, look, self.isd.radius_m + np.ravel(height_m))
 
-    def image_to_ground_dem(self, line: ArrayLike, sample: ArrayLike, dem: DemSurface
-                            ) -> np.ndarray:
+    def image_to_ground_dem(
+        self, line: ArrayLike, sample: ArrayLike, dem: DemSurface
+    ) -> np.ndarray:
         """Ground points (N, 3) body-fixed m where pixels' rays first meet the DEM; NaN
         where a ray meets no valid DEM cell."""
         position, look = self.look_vectors(line, sample)
         return dem.intersect(position, look)
 
     # --- ground to image ---------------------------------------------------------------
-    def _detector_residual(self, line: np.ndarray, ground: np.ndarray
-                           ) -> tuple[np.ndarray, np.ndarray]:
+    def _detector_residual(
+        self, line: np.ndarray, ground: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Along-track offset (detector lines) of ground points from the detector at
         image line ``line``, and the sample at which they would be seen then."""
         position, sensor_to_body = self.pose(self.time(line))
@@ -206,9 +220,10 @@ class LinescanCamera:
             xp = self.isd.focal_length_mm * look[:, 0] / look[:, 2]
             yp = self.isd.focal_length_mm * look[:, 1] / look[:, 2]
         x, y = self._distort(xp, yp)
-        centred_line, centred_sample = (self._focal_matrix @ np.stack([x, y])
-                                        + np.array([self.isd.focal2pixel_lines[0],
-                                                    self.isd.focal2pixel_samples[0]])[:, None])
+        centred_line, centred_sample = (
+            self._focal_matrix @ np.stack([x, y])
+            + np.array([self.isd.focal2pixel_lines[0], self.isd.focal2pixel_samples[0]])[:, None]
+        )
         isd = self.isd
         det_line = centred_line + isd.detector_center_line
         det_sample = centred_sample + isd.detector_center_sample
@@ -216,8 +231,9 @@ class LinescanCamera:
         residual = np.where(look[:, 2] > 0, det_line - self._detector_line, np.nan)
         return residual, sample
 
-    def ground_to_image(self, ground: ArrayLike, initial_line: ArrayLike | None = None
-                        ) -> tuple[np.ndarray, np.ndarray]:
+    def ground_to_image(
+        self, ground: ArrayLike, initial_line: ArrayLike | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Image (line, sample) of body-fixed ground points (N, 3) m, to 1e-7 px.
 
         Solves for the line whose exposure sees the point on the detector (chord
@@ -226,8 +242,11 @@ class LinescanCamera:
         the camera never sees in front of it.
         """
         ground = np.atleast_2d(np.asarray(ground, dtype=float))
-        line = (np.full(len(ground), 0.5 * self.lines) if initial_line is None
-                else np.array(initial_line, dtype=float))
+        line = (
+            np.full(len(ground), 0.5 * self.lines)
+            if initial_line is None
+            else np.array(initial_line, dtype=float)
+        )
         # Chord iterations: the along-track residual's slope (detector lines per image
         # line) is measured once per point, then reused; it barely changes along a strip.
         r0, _ = self._detector_residual(line, ground)
@@ -248,8 +267,10 @@ class LinescanCamera:
         residual, sample = self._detector_residual(line, ground)
         bad = ~(np.abs(residual) < 1e-3)
         if np.any(bad):
-            raise GeometryError(f"{int(bad.sum())} of {len(ground)} ground points are not "
-                                f"seen by the camera (first: {ground[bad][0].round(1)} m)")
+            raise GeometryError(
+                f"{int(bad.sum())} of {len(ground)} ground points are not "
+                f"seen by the camera (first: {ground[bad][0].round(1)} m)"
+            )
         return line, sample
 
     # --- derived geometry ---------------------------------------------------------------
@@ -259,4 +280,3 @@ class LinescanCamera:
         lines = np.array([0.0, 0.0, self.lines, self.lines])
         samples = np.array([0.0, self.samples, self.samples, 0.0])
         return self.image_to_ground(lines, samples, height_m)
-

@@ -10,6 +10,7 @@ The lunar-fixed check tells the readings apart by thousands of kilometres; the a
 may not, since a rotation near a half-turn is almost its own inverse (the fixture image's
 attitude turns by 176 degrees: its inverse reading is only 2.6 km off).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -93,15 +94,22 @@ class _Fit:
         return max(self.lunar_fixed_m, *figures) if figures else np.inf
 
     def figures(self) -> dict[str, float | None]:
-        return {"lunar_fixed": self.lunar_fixed_m, "boresight": self.boresight_m,
-                "corners": self.corners_m}
+        return {
+            "lunar_fixed": self.lunar_fixed_m,
+            "boresight": self.boresight_m,
+            "corners": self.corners_m,
+        }
 
 
 # --- the camera -------------------------------------------------------------------------------
 
-def isd_from_oat(label: ProductLabel, oat_path: str | Path, line_time: str = "label",
-                 tolerance_m: float = MISFIT_TOLERANCE_M
-                 ) -> tuple[dict[str, Any], dict[str, Any]]:
+
+def isd_from_oat(
+    label: ProductLabel,
+    oat_path: str | Path,
+    line_time: str = "label",
+    tolerance_m: float = MISFIT_TOLERANCE_M,
+) -> tuple[dict[str, Any], dict[str, Any]]:
     """The camera of one product from its orbit and attitude file: its ALE-format ISD (a
     JSON object) and a report.
 
@@ -127,8 +135,9 @@ def isd_from_oat(label: ProductLabel, oat_path: str | Path, line_time: str = "la
     report = {
         **timing.report(),
         "oat": str(records.path),
-        "oath": (str(records.path.with_suffix(".oath"))
-                 if records.header and records.path else None),
+        "oath": (
+            str(records.path.with_suffix(".oath")) if records.header and records.path else None
+        ),
         "records": len(records),
         "records_in_image": int(in_image.sum()),
         "record_interval_s": round(interval, 6),
@@ -145,14 +154,16 @@ def interpolate_states(records: OatRecords, times: np.ndarray) -> StateTable:
     """Positions (m) and velocities (m/s) at ``times`` (ephemeris s), J2000, Moon-centred:
     cubic Hermite through the records' positions with their velocities as slopes."""
     origin = records.et[0]
-    spline = CubicHermiteSpline(records.et - origin, records.positions_m,
-                                records.velocities_m_s, axis=0)
+    spline = CubicHermiteSpline(
+        records.et - origin, records.positions_m, records.velocities_m_s, axis=0
+    )
     t = np.asarray(times, float) - origin
     return StateTable(np.asarray(times, float), spline(t), spline(t, 1))
 
 
-def interpolate_pointing(records: OatRecords, convention: Convention,
-                         times: np.ndarray) -> RotationTable:
+def interpolate_pointing(
+    records: OatRecords, convention: Convention, times: np.ndarray
+) -> RotationTable:
     """J2000 -> CH2_ORBITER quaternions [w, x, y, z] at ``times`` (ephemeris s): slerp of the
     records' attitude read with ``convention``, signs continuous from a first one with w >= 0
     (USGSCSM interpolates the components)."""
@@ -169,13 +180,20 @@ def lunar_misfit_m(records: OatRecords, convention: Convention) -> float:
     """Largest angle between the records' lunar-fixed rotation read with ``convention`` and
     J2000 -> IAU_MOON of the loaded planetary constants, as metres on the Moon's surface."""
     pck = body_rotation(records.et).quaternions
-    turn = quat.to_rotvec(quat.multiply(quat.conjugate(pck),
-                                        convention.to_wxyz(records.lunar_fixed)))
+    turn = quat.to_rotvec(
+        quat.multiply(quat.conjugate(pck), convention.to_wxyz(records.lunar_fixed))
+    )
     return float(np.max(np.linalg.norm(turn, axis=1)) * MOON_RADIUS_M)
 
 
-def _fit(records: OatRecords, timing: ImageTiming, label: ProductLabel,
-         convention: Convention, positions: StateTable, sun: StateTable) -> _Fit:
+def _fit(
+    records: OatRecords,
+    timing: ImageTiming,
+    label: ProductLabel,
+    convention: Convention,
+    positions: StateTable,
+    sun: StateTable,
+) -> _Fit:
     """Build the camera with one quaternion reading and measure it: its lunar-fixed rotation
     against IAU_MOON, its rays against the boresight points of the records within the image
     and against the label's footprint corners."""
@@ -187,22 +205,30 @@ def _fit(records: OatRecords, timing: ImageTiming, label: ProductLabel,
     if np.any(inside):
         origin, sensor_to_body = camera.pose(records.et[inside] - timing.center_et)
         look = quat.rotate(sensor_to_body, _SENSOR_BORESIGHT)
-        ground = lonlat_to_xyz(records.boresight_lon_deg[inside],
-                               records.boresight_lat_deg[inside], radius_m=1.0)
+        ground = lonlat_to_xyz(
+            records.boresight_lon_deg[inside], records.boresight_lat_deg[inside], radius_m=1.0
+        )
         boresight = float(np.max(ray_to_radial_line_m(origin, look, ground)))
     corners = None
     if label.corners is not None:
         lines = np.array([0.0, 0.0, timing.lines, timing.lines])
         samples = np.array([0.0, timing.samples, timing.samples, 0.0])
         origin, look = camera.look_vectors(lines, samples)
-        ground = lonlat_to_xyz(np.array([c.lon for c in label.corners]),
-                               np.array([c.lat for c in label.corners]), radius_m=1.0)
+        ground = lonlat_to_xyz(
+            np.array([c.lon for c in label.corners]),
+            np.array([c.lat for c in label.corners]),
+            radius_m=1.0,
+        )
         corners = float(np.max(ray_to_radial_line_m(origin, look, ground)))
     return _Fit(isd, lunar_misfit_m(records, convention), boresight, corners)
 
 
-def ray_to_radial_line_m(origins: np.ndarray, looks: np.ndarray, directions: np.ndarray,
-                         heights_m: tuple[float, float] = GROUND_HEIGHTS_M) -> np.ndarray:
+def ray_to_radial_line_m(
+    origins: np.ndarray,
+    looks: np.ndarray,
+    directions: np.ndarray,
+    heights_m: tuple[float, float] = GROUND_HEIGHTS_M,
+) -> np.ndarray:
     """Distance (m) between rays (origins m, unit looks, forward only) and the stretches of
     the lines through the Moon's centre along unit ``directions`` between two heights above
     the sphere.
@@ -220,16 +246,23 @@ def ray_to_radial_line_m(origins: np.ndarray, looks: np.ndarray, directions: np.
     s_free = (b * along_line - along_look) / parallel
     r_free = along_line + s_free * b
     inside = (s_free >= 0) & (r_free >= low) & (r_free <= high)
-    candidates = [np.where(inside, _gap(origins, looks, directions, s_free, r_free), np.inf),
-                  _gap(origins, looks, directions, 0.0, np.clip(along_line, low, high))]
+    candidates = [
+        np.where(inside, _gap(origins, looks, directions, s_free, r_free), np.inf),
+        _gap(origins, looks, directions, 0.0, np.clip(along_line, low, high)),
+    ]
     for radius in (low, high):  # the ray's closest approach to each end of the stretch
         s = np.maximum(radius * b - along_look, 0.0)
         candidates.append(_gap(origins, looks, directions, s, radius))
     return np.min(candidates, axis=0)
 
 
-def _gap(origins: np.ndarray, looks: np.ndarray, directions: np.ndarray,
-         s: np.ndarray | float, radius: np.ndarray | float) -> np.ndarray:
+def _gap(
+    origins: np.ndarray,
+    looks: np.ndarray,
+    directions: np.ndarray,
+    s: np.ndarray | float,
+    radius: np.ndarray | float,
+) -> np.ndarray:
     """|origin + s look - radius direction| (m), row by row."""
     s, radius = np.broadcast_to(s, len(origins)), np.broadcast_to(radius, len(origins))
     return np.linalg.norm(origins + s[:, None] * looks - radius[:, None] * directions, axis=1)
@@ -239,9 +272,13 @@ def _refusal(records: OatRecords, fits: dict[Convention, _Fit], tolerance_m: flo
     def km(value: float | None) -> str:
         return "-" if value is None else f"{value / KM:.3f} km"
 
-    figures = "; ".join(f"{c.name}: lunar-fixed {km(f.lunar_fixed_m)}, boresight "
-                        f"{km(f.boresight_m)}, corners {km(f.corners_m)}"
-                        for c, f in fits.items())
-    return (f"{records.path}: no reading of the quaternions fits within {km(tolerance_m)} "
-            f"(lunar-fixed against IAU_MOON, the camera against the records' boresight "
-            f"points and the label's corners): {figures}")
+    figures = "; ".join(
+        f"{c.name}: lunar-fixed {km(f.lunar_fixed_m)}, boresight "
+        f"{km(f.boresight_m)}, corners {km(f.corners_m)}"
+        for c, f in fits.items()
+    )
+    return (
+        f"{records.path}: no reading of the quaternions fits within {km(tolerance_m)} "
+        f"(lunar-fixed against IAU_MOON, the camera against the records' boresight "
+        f"points and the label's corners): {figures}"
+    )

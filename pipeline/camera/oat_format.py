@@ -30,6 +30,7 @@ mission phase (I1: 1 Earth-centred, 3 Moon-centred), 88 spare bytes.
 Times: UTC as written, ephemeris seconds (TDB) through ``pipeline.timeutil`` (str2et's
 formula). Everything kept is SI: metres, m/s, seconds; angles stay in degrees.
 """
+
 from __future__ import annotations
 
 import re
@@ -122,12 +123,12 @@ RECORD_LENGTH = sum(f.count * f.width for f in _RECORD_FIELDS)  # 628
 HEADER_LENGTH = sum(f.count * f.width for f in _HEADER_FIELDS)  # 201
 _RECORD_NEEDED = RECORD_LENGTH - _RECORD_FIELDS[-1].width  # up to the pitch angle
 _HEADER_NEEDED = HEADER_LENGTH - _HEADER_FIELDS[-1].width
-_NUMBER = {"I": re.compile(r"\s*[-+]?\d+\s*"),
-           "F": re.compile(r"\s*[-+]?(\d+\.?\d*|\.\d+)\s*")}
+_NUMBER = {"I": re.compile(r"\s*[-+]?\d+\s*"), "F": re.compile(r"\s*[-+]?(\d+\.?\d*|\.\d+)\s*")}
 _VALUE_COLUMNS = tuple(f.name for f in _RECORD_FIELDS if f.kind != "A" and f.name != "utc")
 
 
 # --- records ----------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class OatHeader:
@@ -194,9 +195,14 @@ class OatRecords:
         return f"{self.path or 'OAT records'}, line {int(self.file_lines[i])}"
 
 
-def oat_records(utc: Sequence[datetime], *, path: Path | None = None,
-                header: OatHeader | None = None, file_lines: Sequence[int] | None = None,
-                **columns: Any) -> OatRecords:
+def oat_records(
+    utc: Sequence[datetime],
+    *,
+    path: Path | None = None,
+    header: OatHeader | None = None,
+    file_lines: Sequence[int] | None = None,
+    **columns: Any,
+) -> OatRecords:
     """Records from columns named as ``OatRecords``' fields (SI units); columns not given are
     zero, except record numbers (1, 2, ...) and block lengths (the record length)."""
     n = len(utc)
@@ -212,11 +218,18 @@ def oat_records(utc: Sequence[datetime], *, path: Path | None = None,
             value = columns.get(field.name, defaults.get(field.name, np.zeros(shape)))
             arrays[field.name] = np.asarray(value, dtype=kind).reshape(shape)
     lines = np.arange(1, n + 1) if file_lines is None else np.asarray(file_lines, int)
-    return OatRecords(path=path, header=header, file_lines=lines, utc=tuple(utc),
-                      et=np.array([utc_to_et(u) for u in utc]), **arrays)
+    return OatRecords(
+        path=path,
+        header=header,
+        file_lines=lines,
+        utc=tuple(utc),
+        et=np.array([utc_to_et(u) for u in utc]),
+        **arrays,
+    )
 
 
 # --- reading ------------------------------------------------------------------------------
+
 
 def read_oat(path: str | Path) -> OatRecords:
     """Read an ``.oat`` file (and the ``.oath`` beside it, when there is one).
@@ -229,8 +242,10 @@ def read_oat(path: str | Path) -> OatRecords:
     oath = path.with_suffix(".oath")
     header = read_oath(oath) if oath.is_file() else None
     if header is not None and header.mission_phase != MOON_CENTRED:
-        raise CameraError(f"{oath}: mission phase {header.mission_phase} (1 is Earth-centred): "
-                          f"only Moon-centred files (phase {MOON_CENTRED}) make a lunar camera")
+        raise CameraError(
+            f"{oath}: mission phase {header.mission_phase} (1 is Earth-centred): "
+            f"only Moon-centred files (phase {MOON_CENTRED}) make a lunar camera"
+        )
     rows, lines = [], []
     for number, line in enumerate(_read_text(path).splitlines(), start=1):
         if not line.strip():
@@ -239,8 +254,10 @@ def read_oat(path: str | Path) -> OatRecords:
         if not line.startswith(RECORD_TYPE):
             raise CameraError(f"{where}: not an {RECORD_TYPE} record (starts {line[:16]!r})")
         if len(line) < _RECORD_NEEDED:
-            raise CameraError(f"{where}: short record, {len(line)} characters where an OAT "
-                              f"record has {RECORD_LENGTH} ({_RECORD_NEEDED} up to the pitch)")
+            raise CameraError(
+                f"{where}: short record, {len(line)} characters where an OAT "
+                f"record has {RECORD_LENGTH} ({_RECORD_NEEDED} up to the pitch)"
+            )
         rows.append(_read_fields(line, _RECORD_FIELDS, where))
         lines.append(number)
     if not rows:
@@ -260,15 +277,22 @@ def read_oath(path: str | Path) -> OatHeader:
     if not line.startswith(HEADER_TYPE):
         raise CameraError(f"{where}: not an {HEADER_TYPE} header (starts {line[:16]!r})")
     if len(line) < _HEADER_NEEDED:
-        raise CameraError(f"{where}: short header, {len(line)} characters where it has "
-                          f"{HEADER_LENGTH} ({_HEADER_NEEDED} before the spare bytes)")
+        raise CameraError(
+            f"{where}: short header, {len(line)} characters where it has "
+            f"{HEADER_LENGTH} ({_HEADER_NEEDED} before the spare bytes)"
+        )
     row = _read_fields(line, _HEADER_FIELDS, where)
-    return OatHeader(project=row["project"], block_length=row["block_length"],
-                     station=row["station"], start_utc=_utc(row["start_utc"], where),
-                     end_utc=_utc(row["end_utc"], where), records=row["records"],
-                     record_length=row["record_length"],
-                     attitude_source=row["attitude_source"],
-                     mission_phase=row["mission_phase"])
+    return OatHeader(
+        project=row["project"],
+        block_length=row["block_length"],
+        station=row["station"],
+        start_utc=_utc(row["start_utc"], where),
+        end_utc=_utc(row["end_utc"], where),
+        records=row["records"],
+        record_length=row["record_length"],
+        attitude_source=row["attitude_source"],
+        mission_phase=row["mission_phase"],
+    )
 
 
 def _read_text(path: Path) -> str:
@@ -289,7 +313,7 @@ def _read_fields(line: str, fields: Sequence[_Field], where: str) -> dict[str, A
     for field in fields:
         items = []
         for k in range(field.count):
-            text = line[start:start + field.width]
+            text = line[start : start + field.width]
             start += field.width
             name = field.label if field.count == 1 else f"{field.label} [{k + 1}]"
             items.append(_value(text, field, name, where))
@@ -316,13 +340,13 @@ def _utc(parts: Sequence[int], where: str) -> datetime:
     try:
         if not 0 <= millisecond < 1000:
             raise ValueError("millisecond must be in 0..999")
-        utc = datetime(year, month, day, hour, minute, second, millisecond * 1000,
-                       tzinfo=UTC)
+        utc = datetime(year, month, day, hour, minute, second, millisecond * 1000, tzinfo=UTC)
         utc_to_et(utc)
         return utc
     except (ValueError, OverflowError) as exc:
-        raise CameraError(f"{where}: UTC {' '.join(map(str, parts))} is not a valid time "
-                          f"({exc})") from None
+        raise CameraError(
+            f"{where}: UTC {' '.join(map(str, parts))} is not a valid time ({exc})"
+        ) from None
 
 
 def _check_records(records: OatRecords) -> None:
@@ -330,26 +354,36 @@ def _check_records(records: OatRecords) -> None:
     steps = np.diff(records.et)
     if np.any(steps <= 0):
         i = int(np.argmax(steps <= 0)) + 1
-        raise CameraError(f"{records.where(i)}: time {records.utc[i].isoformat()} is not after "
-                          f"the previous record's ({records.utc[i - 1].isoformat()}, line "
-                          f"{int(records.file_lines[i - 1])})")
+        raise CameraError(
+            f"{records.where(i)}: time {records.utc[i].isoformat()} is not after "
+            f"the previous record's ({records.utc[i - 1].isoformat()}, line "
+            f"{int(records.file_lines[i - 1])})"
+        )
     for name in ("attitude", "lunar_fixed"):
         norms = np.linalg.norm(getattr(records, name), axis=1)
         bad = np.abs(norms - 1.0) > QUATERNION_NORM_TOLERANCE
         if np.any(bad):
             i = int(np.argmax(bad))
-            raise CameraError(f"{records.where(i)}: {name.replace('_', '-')} quaternion has "
-                              f"norm {norms[i]:.6f}, not 1")
+            raise CameraError(
+                f"{records.where(i)}: {name.replace('_', '-')} quaternion has "
+                f"norm {norms[i]:.6f}, not 1"
+            )
     radii = np.linalg.norm(records.positions_m, axis=1)
     bad = (radii < MOON_RADIUS_M) | (radii > MAX_RADIUS_M)
     if np.any(bad):
         i = int(np.argmax(bad))
-        raise CameraError(f"{records.where(i)}: spacecraft {radii[i] / KM:.1f} km from the "
-                          "centre: positions are not Moon-centred")
+        raise CameraError(
+            f"{records.where(i)}: spacecraft {radii[i] / KM:.1f} km from the "
+            "centre: positions are not Moon-centred"
+        )
 
 
-def check_coverage(records: OatRecords, start_et: float, stop_et: float,
-                   max_gap_intervals: float = MAX_GAP_INTERVALS) -> float:
+def check_coverage(
+    records: OatRecords,
+    start_et: float,
+    stop_et: float,
+    max_gap_intervals: float = MAX_GAP_INTERVALS,
+) -> float:
     """The record interval (s, the median step) after checking that the records cover the
     image from ``start_et`` to ``stop_et`` (ephemeris seconds): one record at or before the
     start, one at or after the stop, and no two consecutive records over the image farther
@@ -360,20 +394,26 @@ def check_coverage(records: OatRecords, start_et: float, stop_et: float,
     interval = float(np.median(np.diff(et)))
     image = f"the image ({_utc_text(start_et)} to {_utc_text(stop_et)})"
     if et[0] > start_et:
-        raise CameraError(f"{records.where(0)}: the first record ({records.utc[0].isoformat()}) "
-                          f"is {et[0] - start_et:.3f} s after the start of {image}")
+        raise CameraError(
+            f"{records.where(0)}: the first record ({records.utc[0].isoformat()}) "
+            f"is {et[0] - start_et:.3f} s after the start of {image}"
+        )
     if et[-1] < stop_et:
-        raise CameraError(f"{records.where(-1)}: the last record ({records.utc[-1].isoformat()}) "
-                          f"is {stop_et - et[-1]:.3f} s before the end of {image}")
+        raise CameraError(
+            f"{records.where(-1)}: the last record ({records.utc[-1].isoformat()}) "
+            f"is {stop_et - et[-1]:.3f} s before the end of {image}"
+        )
     steps = np.diff(et)
     gaps = (steps > max_gap_intervals * interval) & (et[1:] > start_et) & (et[:-1] < stop_et)
     if np.any(gaps):
         i = int(np.argmax(gaps))
-        raise CameraError(f"{records.path}: a gap of {steps[i]:.3f} s over {image}: no record "
-                          f"between line {int(records.file_lines[i])} "
-                          f"({records.utc[i].isoformat()}) and line "
-                          f"{int(records.file_lines[i + 1])} ({records.utc[i + 1].isoformat()}); "
-                          f"records come every {interval:.3f} s")
+        raise CameraError(
+            f"{records.path}: a gap of {steps[i]:.3f} s over {image}: no record "
+            f"between line {int(records.file_lines[i])} "
+            f"({records.utc[i].isoformat()}) and line "
+            f"{int(records.file_lines[i + 1])} ({records.utc[i + 1].isoformat()}); "
+            f"records come every {interval:.3f} s"
+        )
     return interval
 
 
@@ -384,6 +424,7 @@ def _utc_text(et: float) -> str:
 
 # --- writing ------------------------------------------------------------------------------
 
+
 def write_oat(path: str | Path, records: OatRecords) -> None:
     """Write ``records`` as an ``.oat`` file in ISRO's columns and its ``.oath`` header beside
     it (the records' own header, else one describing them: Moon-centred, attitude from
@@ -391,29 +432,45 @@ def write_oat(path: str | Path, records: OatRecords) -> None:
     touch as in real files. CameraError for a value too wide for its field or a time that is
     not a whole millisecond."""
     path = Path(path)
-    lines = [_write_fields(_record_values(records, i), _RECORD_FIELDS)
-             for i in range(len(records))]
+    lines = [_write_fields(_record_values(records, i), _RECORD_FIELDS) for i in range(len(records))]
     header = records.header or _header_of(records)
-    head = _write_fields({**asdict(header), "record_type": HEADER_TYPE, "spare": "",
-                          "start_utc": _utc_parts(header.start_utc),
-                          "end_utc": _utc_parts(header.end_utc)}, _HEADER_FIELDS)
-    for target, text in ((path, "\n".join(lines) + "\n"),
-                         (path.with_suffix(".oath"), head + "\n")):
+    head = _write_fields(
+        {
+            **asdict(header),
+            "record_type": HEADER_TYPE,
+            "spare": "",
+            "start_utc": _utc_parts(header.start_utc),
+            "end_utc": _utc_parts(header.end_utc),
+        },
+        _HEADER_FIELDS,
+    )
+    for target, text in ((path, "\n".join(lines) + "\n"), (path.with_suffix(".oath"), head + "\n")):
         with atomic_output(target) as stream:
             stream.write(text.encode("latin-1"))
 
 
 def _header_of(records: OatRecords) -> OatHeader:
     """A header describing ``records``: Moon-centred, attitude from inertial quaternions."""
-    return OatHeader(project=PROJECT, block_length=HEADER_LENGTH, station="BLR$",
-                     start_utc=records.utc[0], end_utc=records.utc[-1], records=len(records),
-                     record_length=RECORD_LENGTH, attitude_source=3, mission_phase=MOON_CENTRED)
+    return OatHeader(
+        project=PROJECT,
+        block_length=HEADER_LENGTH,
+        station="BLR$",
+        start_utc=records.utc[0],
+        end_utc=records.utc[-1],
+        records=len(records),
+        record_length=RECORD_LENGTH,
+        attitude_source=3,
+        mission_phase=MOON_CENTRED,
+    )
 
 
 def _record_values(records: OatRecords, i: int) -> dict[str, Any]:
     """Record ``i``'s values by field name (SI units, times as their seven parts)."""
-    values: dict[str, Any] = {"record_type": RECORD_TYPE, "spare": "",
-                              "utc": _utc_parts(records.utc[i])}
+    values: dict[str, Any] = {
+        "record_type": RECORD_TYPE,
+        "spare": "",
+        "utc": _utc_parts(records.utc[i]),
+    }
     for name in _VALUE_COLUMNS:
         row = getattr(records, name)[i]
         values[name] = row.tolist()
@@ -425,8 +482,7 @@ def _utc_parts(utc: datetime) -> list[int]:
     utc = utc.astimezone(UTC)
     if utc.microsecond % 1000:
         raise CameraError(f"OAT times are whole milliseconds, {utc.isoformat()} is not")
-    return [utc.year, utc.month, utc.day, utc.hour, utc.minute, utc.second,
-            utc.microsecond // 1000]
+    return [utc.year, utc.month, utc.day, utc.hour, utc.minute, utc.second, utc.microsecond // 1000]
 
 
 def _write_fields(values: dict[str, Any], fields: Sequence[_Field]) -> str:
@@ -434,7 +490,7 @@ def _write_fields(values: dict[str, Any], fields: Sequence[_Field]) -> str:
     out = []
     for field in fields:
         items = values[field.name]
-        for item in (items if field.count > 1 else [items]):
+        for item in items if field.count > 1 else [items]:
             out.append(_format(item, field))
     return "".join(out)
 

@@ -1,6 +1,7 @@
 """Where a product's camera comes from when no ISD sits beside its label (docs/cameras.md):
 SPICE kernels first, then the product's own orbit and attitude file (``.oat``, found in the
 download's layout by ``pipeline.formats.download.find_oat``)."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -12,8 +13,12 @@ from pipeline.formats.download import download_folders, find_oat
 from pipeline.formats.label import ProductLabel
 
 
-def build_camera(label: ProductLabel, kernels: KernelSet | None = None,
-                 oat: Path | None = None, line_time: str = "label") -> Camera:
+def build_camera(
+    label: ProductLabel,
+    kernels: KernelSet | None = None,
+    oat: Path | None = None,
+    line_time: str = "label",
+) -> Camera:
     """The product's camera: from ``kernels`` when they cover it, otherwise from its
     ``.oat`` file (``oat``, or found by ``find_oat``). CameraError says what was tried (the
     caller adds how its user gives the product a camera)."""

@@ -9,6 +9,7 @@ each kernel's coverage once and loads only the one or two SPK/CK files a product
 needs. SPICE is global state: every use of the pool goes through ``loaded`` (one lock,
 the pool cleared before and after).
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -31,8 +32,16 @@ from pipeline.timeutil import et_to_utc
 SHIPPED = Path(__file__).with_name("kernels")
 """Text kernels the project ships (docs/cameras.md): leap seconds, IAU planetary constants,
 the Chandrayaan-2 frames kernel, the OHRC instrument kernel and the USGS OHRC addendum."""
-SHIPPED_KERNELS = tuple(SHIPPED / name for name in (
-    "naif0012.tls", "pck00010.tpc", "ch2_v01.tf", "ch2_ohr_v01.ti", "ohrcAddendum001.ti"))
+SHIPPED_KERNELS = tuple(
+    SHIPPED / name
+    for name in (
+        "naif0012.tls",
+        "pck00010.tpc",
+        "ch2_v01.tf",
+        "ch2_ohr_v01.ti",
+        "ohrcAddendum001.ti",
+    )
+)
 
 SPACECRAFT = "CHANDRAYAAN-2"
 SPACECRAFT_ID = -152
@@ -68,8 +77,9 @@ class Kernel:
 
     def covers(self, object_id: int, start: float, stop: float) -> bool:
         """Whether one interval of this kernel holds [start, stop] for ``object_id``."""
-        return any(c.object_id == object_id and c.start <= start and c.stop >= stop
-                   for c in self.coverage)
+        return any(
+            c.object_id == object_id and c.start <= start and c.stop >= stop for c in self.coverage
+        )
 
     def touches(self, start: float, stop: float) -> bool:
         """Whether any of its intervals comes within [start, stop]."""
@@ -119,8 +129,10 @@ class KernelSet:
         root = Path(root).resolve()
         files = _meta_kernel_files(root) if root.is_file() else _folder_files(root)
         if not files:
-            raise CameraError(f"{root}: no SPICE kernel found (expected .bsp, .bc, .tls, "
-                              ".tpc, .tf, .ti, .tsc files or a .tm meta-kernel)")
+            raise CameraError(
+                f"{root}: no SPICE kernel found (expected .bsp, .bc, .tls, "
+                ".tpc, .tf, .ti, .tsc files or a .tm meta-kernel)"
+            )
         known = _read_index(index_path)
         kernels = [_kernel(path, known.get(_stamp(path)), files) for path in files]
         if index_path is not None:
@@ -132,14 +144,18 @@ class KernelSet:
         text kernel and each binary kernel whose coverage comes within ``PAD_S`` of it.
         CameraError naming what is missing when no kernel covers the spacecraft's position
         or the orbiter's attitude over the whole image."""
-        needs = {"position": (SPACECRAFT_ID, "spk", f"{SPACECRAFT} ({SPACECRAFT_ID})"),
-                 "attitude": (ORBITER_CK_ID, "ck", f"{ORBITER_FRAME} ({ORBITER_CK_ID})")}
+        needs = {
+            "position": (SPACECRAFT_ID, "spk", f"{SPACECRAFT} ({SPACECRAFT_ID})"),
+            "attitude": (ORBITER_CK_ID, "ck", f"{ORBITER_FRAME} ({ORBITER_CK_ID})"),
+        }
         for what, (object_id, kind, name) in needs.items():
             if not any(k.kind == kind and k.covers(object_id, start, stop) for k in self.kernels):
-                raise CameraError(f"no {what} kernel in {self.root} covers "
-                                  f"{_utc_span(start, stop)} for {name}")
-        binary = [k.path for k in self.kernels
-                  if k.coverage and k.touches(start - PAD_S, stop + PAD_S)]
+                raise CameraError(
+                    f"no {what} kernel in {self.root} covers {_utc_span(start, stop)} for {name}"
+                )
+        binary = [
+            k.path for k in self.kernels if k.coverage and k.touches(start - PAD_S, stop + PAD_S)
+        ]
         text = [k.path for k in self.kernels if k.kind in TEXT_KINDS.values()]
         return text + binary
 
@@ -169,8 +185,9 @@ def _folder_files(root: Path) -> list[Path]:
     found = []
     for folder, dirs, names in os.walk(root):
         dirs[:] = sorted(d for d in dirs if not d.startswith("."))
-        found += [Path(folder) / n for n in sorted(names)
-                  if not n.startswith(".") and _kind(Path(n))]
+        found += [
+            Path(folder) / n for n in sorted(names) if not n.startswith(".") and _kind(Path(n))
+        ]
     return found
 
 
@@ -213,12 +230,16 @@ def _coverage(path: Path, kind: str, files: Sequence[Path]) -> tuple[Coverage, .
                 windows = {o: spiceypy.spkcov(str(path), o) for o in objects}
             else:
                 objects = list(spiceypy.ckobj(str(path)))
-                windows = {o: spiceypy.ckcov(str(path), o, False, "INTERVAL", 0.0, "TDB")
-                           for o in objects}
+                windows = {
+                    o: spiceypy.ckcov(str(path), o, False, "INTERVAL", 0.0, "TDB") for o in objects
+                }
         except SpiceyError as exc:
             raise CameraError(f"{path}: coverage not readable ({spice_message(exc)})") from None
-    return tuple(Coverage(int(o), float(w[2 * i]), float(w[2 * i + 1]))
-                 for o, w in windows.items() for i in range(len(w) // 2))
+    return tuple(
+        Coverage(int(o), float(w[2 * i]), float(w[2 * i + 1]))
+        for o, w in windows.items()
+        for i in range(len(w) // 2)
+    )
 
 
 def _read_index(path: Path | None) -> dict[str, dict[str, Any]]:
@@ -235,9 +256,14 @@ def _read_index(path: Path | None) -> dict[str, dict[str, Any]]:
 
 
 def _write_index(path: Path, kernels: Sequence[Kernel]) -> None:
-    entries = [{"stamp": _stamp(k.path), "kind": k.kind,
-                "coverage": [[c.object_id, c.start, c.stop] for c in k.coverage]}
-               for k in kernels]
+    entries = [
+        {
+            "stamp": _stamp(k.path),
+            "kind": k.kind,
+            "coverage": [[c.object_id, c.start, c.stop] for c in k.coverage],
+        }
+        for k in kernels
+    ]
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_output(path) as stream:
         stream.write(json.dumps({"version": INDEX_VERSION, "kernels": entries}).encode())

@@ -1,5 +1,6 @@
 """The Sun seen from the Moon without SPICE kernels: ERFA's Earth and Moon ephemerides
 (pyerfa), corrected for light time and stellar aberration as ALE's tables are."""
+
 from __future__ import annotations
 
 import erfa
@@ -27,8 +28,7 @@ def sun_states(times: np.ndarray) -> StateTable:
             sun = _barycentric(et - light_time)[0]
         positions.append(_aberrated(sun - moon, moon_velocity))
         velocities.append(sun_velocity - moon_velocity)
-    return StateTable(np.asarray(times, float), np.array(positions) * KM,
-                      np.array(velocities) * KM)
+    return StateTable(np.asarray(times, float), np.array(positions) * KM, np.array(velocities) * KM)
 
 
 def _barycentric(et: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -38,8 +38,12 @@ def _barycentric(et: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndar
     helio, bary = erfa.epv00(J2000_JD, day)
     geo = erfa.moon98(J2000_JD, day)
     per_second = AU_KM / 86400.0
-    return ((bary["p"] - helio["p"]) * AU_KM, (bary["v"] - helio["v"]) * per_second,
-            (bary["p"] + geo["p"]) * AU_KM, (bary["v"] + geo["v"]) * per_second)
+    return (
+        (bary["p"] - helio["p"]) * AU_KM,
+        (bary["v"] - helio["v"]) * per_second,
+        (bary["p"] + geo["p"]) * AU_KM,
+        (bary["v"] + geo["v"]) * per_second,
+    )
 
 
 def _aberrated(vector: np.ndarray, observer_velocity: np.ndarray) -> np.ndarray:

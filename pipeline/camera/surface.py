@@ -3,6 +3,7 @@
 Heights are metres above the 1737.4 km sphere. Raster pixel-centre convention is GDAL's:
 the affine transform maps the corner of pixel (0, 0); its centre is at (0.5, 0.5).
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -23,8 +24,9 @@ MOON_LONLAT = CRS.from_proj4(f"+proj=longlat +R={MOON_RADIUS_M:.0f} +no_defs +ty
 class DemSurface:
     """Bilinear heights from a DEM array with its affine transform and CRS."""
 
-    def __init__(self, heights: np.ndarray, transform: Affine, crs: CRS | str,
-                 nodata: float | None = None) -> None:
+    def __init__(
+        self, heights: np.ndarray, transform: Affine, crs: CRS | str, nodata: float | None = None
+    ) -> None:
         self.heights = np.asarray(heights, dtype=float)
         if nodata is not None:
             self.heights = np.where(self.heights == nodata, np.nan, self.heights)
@@ -75,7 +77,7 @@ class DemSurface:
         low, high = low - 1.0, high + 1.0
         up = origin / np.linalg.norm(origin, axis=-1, keepdims=True)
         cos_incidence = np.clip(-np.einsum("ij,ij->i", direction, up), 1e-3, 1.0)
-        tan_incidence = np.sqrt(1.0 - cos_incidence ** 2) / cos_incidence
+        tan_incidence = np.sqrt(1.0 - cos_incidence**2) / cos_incidence
         step = 0.5 * self.posting_m / max(float(tan_incidence.max()), 1e-3)
         levels = np.arange(high, low - step, -step)
         above = np.full(len(origin), high)
@@ -96,8 +98,9 @@ class DemSurface:
             result[found] = ray_sphere(origin[found], direction[found], MOON_RADIUS_M + h)
         return result
 
-    def _terrain(self, origin: np.ndarray, direction: np.ndarray, h: np.ndarray | float
-                 ) -> np.ndarray:
+    def _terrain(
+        self, origin: np.ndarray, direction: np.ndarray, h: np.ndarray | float
+    ) -> np.ndarray:
         """DEM height under the point where rays cross the sphere of radius R + h."""
         return self.height_at_xyz(ray_sphere(origin, direction, MOON_RADIUS_M + h))
 
@@ -119,7 +122,10 @@ def bilinear(grid: np.ndarray, row: np.ndarray, col: np.ndarray) -> np.ndarray:
     row, col = np.where(inside, row, 0.0), np.where(inside, col, 0.0)
     r0, c0 = np.floor(row).astype(int), np.floor(col).astype(int)
     fr, fc = row - r0, col - c0
-    value = (grid[r0, c0] * (1 - fr) * (1 - fc) + grid[r0, c0 + 1] * (1 - fr) * fc
-             + grid[r0 + 1, c0] * fr * (1 - fc) + grid[r0 + 1, c0 + 1] * fr * fc)
+    value = (
+        grid[r0, c0] * (1 - fr) * (1 - fc)
+        + grid[r0, c0 + 1] * (1 - fr) * fc
+        + grid[r0 + 1, c0] * fr * (1 - fc)
+        + grid[r0 + 1, c0 + 1] * fr * fc
+    )
     return np.where(inside, value, np.nan)
-

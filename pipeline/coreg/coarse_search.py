@@ -11,6 +11,7 @@ equally good matches; a true match against NAC noise gives several.
 Frames as in pipeline.coreg.steps: x east, y north (map metres of the DEM's CRS), heights in
 metres; arrays are north-up grids whose row index grows southward, NaN = no data.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -49,8 +50,9 @@ MIN_OVERLAP = 0.5
 """Least share of the DEM's valid coarse cells a candidate shift must keep on the reference."""
 
 
-def masked_ncc(reference: np.ndarray, template: np.ndarray, min_overlap: int
-               ) -> tuple[np.ndarray, np.ndarray]:
+def masked_ncc(
+    reference: np.ndarray, template: np.ndarray, min_overlap: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Normalised cross-correlation of ``template`` over ``reference`` (NaN = no data in
     either) at every integer placement, each computed over the cells both hold there.
 
@@ -72,7 +74,7 @@ def masked_ncc(reference: np.ndarray, template: np.ndarray, min_overlap: int
         return fft.rfft2(a[::-1, ::-1], fast, workers=-1)
 
     def correlate(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        return fft.irfft2(a * b, fast, workers=-1)[:shape[0], :shape[1]]
+        return fft.irfft2(a * b, fast, workers=-1)[: shape[0], : shape[1]]
 
     fr = [spectrum(a) for a in (mr.astype(float), r, r * r)]
     ft = [spectrum_flipped(a) for a in (mt.astype(float), t, t * t)]
@@ -80,8 +82,8 @@ def masked_ncc(reference: np.ndarray, template: np.ndarray, min_overlap: int
     with np.errstate(invalid="ignore", divide="ignore"):
         n = np.maximum(overlap, 1.0)
         sum_r, sum_t = correlate(fr[1], ft[0]), correlate(fr[0], ft[1])
-        var_r = correlate(fr[2], ft[0]) - sum_r ** 2 / n
-        var_t = correlate(fr[0], ft[2]) - sum_t ** 2 / n
+        var_r = correlate(fr[2], ft[0]) - sum_r**2 / n
+        var_t = correlate(fr[0], ft[2]) - sum_t**2 / n
         cov = correlate(fr[1], ft[1]) - sum_r * sum_t / n
         floor = 1e-9 * n
         ncc = cov / np.sqrt(np.maximum(var_r, floor) * np.maximum(var_t, floor))
@@ -91,6 +93,7 @@ def masked_ncc(reference: np.ndarray, template: np.ndarray, min_overlap: int
 
 def subcell_peak(ncc: np.ndarray, i: int, j: int) -> tuple[float, float]:
     """Sub-cell (row, col) offsets of a peak from 3-point parabolas (0 at an edge)."""
+
     def vertex(a: float, b: float, c: float) -> float:
         curvature = a - 2 * b + c
         if not np.isfinite(curvature) or curvature >= 0:
@@ -118,14 +121,15 @@ def ncc_peaks(ncc: np.ndarray, count: int) -> list[tuple[int, int]]:
     return chosen
 
 
-def height_spread(reference: np.ndarray, template: np.ndarray, placement: tuple[int, int],
-                  min_overlap: int) -> float:
+def height_spread(
+    reference: np.ndarray, template: np.ndarray, placement: tuple[int, int], min_overlap: int
+) -> float:
     """NMAD (m) of reference minus template heights with the template placed at a
     ``masked_ncc`` index (inf with fewer than ``min_overlap`` cells in common)."""
     h, w = template.shape
     padded = np.pad(reference, ((h - 1, h - 1), (w - 1, w - 1)), constant_values=np.nan)
     i, j = placement
-    difference = padded[i:i + h, j:j + w] - template
+    difference = padded[i : i + h, j : j + w] - template
     if np.isfinite(difference).sum() < min_overlap:
         return float("inf")
     return nmad(difference)
@@ -160,8 +164,13 @@ class CoarseShift(Coreg):
 
     name = "coarse"
 
-    def __init__(self, search_m: float = SEARCH_M, posting_m: float | None = None,
-                 min_confidence: float = MIN_CONFIDENCE, min_peak: float = MIN_PEAK_NCC) -> None:
+    def __init__(
+        self,
+        search_m: float = SEARCH_M,
+        posting_m: float | None = None,
+        min_confidence: float = MIN_CONFIDENCE,
+        min_peak: float = MIN_PEAK_NCC,
+    ) -> None:
         super().__init__()
         self.search_m, self.posting_m = search_m, posting_m
         self.min_confidence, self.min_peak = min_confidence, min_peak
@@ -173,32 +182,47 @@ class CoarseShift(Coreg):
         cells = reference.grid.shape[0] * reference.grid.shape[1]
         posting *= max(1.0, np.sqrt(cells / MAX_SEARCH_CELLS))
         west, south, east, north = dem.bounds()
-        return max(min(posting, min(east - west, north - south) / MIN_TEMPLATE_CELLS),
-                   reference.grid.posting_m)
+        return max(
+            min(posting, min(east - west, north - south) / MIN_TEMPLATE_CELLS),
+            reference.grid.posting_m,
+        )
 
     def _fit(self, reference: Elevation, dem: Elevation) -> np.ndarray:
         posting = self._posting(reference, dem)
         search = lattice_grid(reference.grid, reference.bounds(), posting)
         patch = lattice_grid(search, dem.bounds(), posting)
-        ncc, _, dx, dy, _ = _correlate(reference, search, patch,
-                                       dem.onto(patch, Resampling.average))
+        ncc, _, dx, dy, _ = _correlate(
+            reference, search, patch, dem.onto(patch, Resampling.average)
+        )
         ncc[np.hypot(dx, dy) > self.search_m] = np.nan
         self.figures.update(posting_m=posting, search_m=self.search_m)
         if not np.isfinite(ncc).any():
-            raise AlignmentRejected("coarse search: no shift within the search radius keeps "
-                                    f"{MIN_OVERLAP:.0%} of the DEM on the reference")
+            raise AlignmentRejected(
+                "coarse search: no shift within the search radius keeps "
+                f"{MIN_OVERLAP:.0%} of the DEM on the reference"
+            )
         fine = common_grid(reference, dem)
         template = dem.onto(fine, Resampling.average)
-        refined = [self._refine(reference, fine, template, dx[peak], dy[peak], 2 * posting)
-                   for peak in ncc_peaks(ncc, CANDIDATES)]
-        matches = _distinct(sorted((m for m in refined if m), key=lambda m: m.nmad_m),
-                            EXCLUSION_CELLS * posting)
+        refined = [
+            self._refine(reference, fine, template, dx[peak], dy[peak], 2 * posting)
+            for peak in ncc_peaks(ncc, CANDIDATES)
+        ]
+        matches = _distinct(
+            sorted((m for m in refined if m), key=lambda m: m.nmad_m), EXCLUSION_CELLS * posting
+        )
         best = matches[0]
         confidence = matches[1].nmad_m / max(best.nmad_m, 1e-6) if len(matches) > 1 else 1e3
-        self.figures.update(fine_posting_m=fine.posting_m, shift_x_m=best.dx, shift_y_m=best.dy,
-                            peak_ncc=best.ncc, candidates=len(matches), best_nmad_m=best.nmad_m,
-                            next_nmad_m=matches[1].nmad_m if len(matches) > 1 else None,
-                            confidence=float(min(confidence, 1e3)), overlap_cells=best.overlap)
+        self.figures.update(
+            fine_posting_m=fine.posting_m,
+            shift_x_m=best.dx,
+            shift_y_m=best.dy,
+            peak_ncc=best.ncc,
+            candidates=len(matches),
+            best_nmad_m=best.nmad_m,
+            next_nmad_m=matches[1].nmad_m if len(matches) > 1 else None,
+            confidence=float(min(confidence, 1e3)),
+            overlap_cells=best.overlap,
+        )
         if confidence < self.min_confidence or best.ncc < self.min_peak:
             following = matches[1].nmad_m if len(matches) > 1 else float("nan")
             raise AlignmentRejected(
@@ -206,17 +230,22 @@ class CoarseShift(Coreg):
                 f"match against {following:.2f} m at the next, ratio {confidence:.2f}, NCC "
                 f"{best.ncc:.2f}; a ratio of {self.min_confidence} and an NCC of "
                 f"{self.min_peak} are needed): the DEM and the reference DTM do not show the "
-                "same relief within the search radius")
+                "same relief within the search radius"
+            )
         return translation(best.dx, best.dy)
 
     @staticmethod
-    def _refine(reference: Elevation, fine: Grid, template: np.ndarray, cx: float, cy: float,
-                reach: float) -> Match | None:
+    def _refine(
+        reference: Elevation, fine: Grid, template: np.ndarray, cx: float, cy: float, reach: float
+    ) -> Match | None:
         """The best placement within ``reach`` m of the coarse shift (cx, cy) on the fine
         grid, with its sub-cell shift and height NMAD (None if it has no valid placement)."""
         west, south, east, north = rasterio.transform.array_bounds(*fine.shape, fine.transform)
-        window = lattice_grid(fine, (west + cx - reach, south + cy - reach, east + cx + reach,
-                                     north + cy + reach), fine.posting_m)
+        window = lattice_grid(
+            fine,
+            (west + cx - reach, south + cy - reach, east + cx + reach, north + cy + reach),
+            fine.posting_m,
+        )
         ncc, overlap, dx, dy, heights = _correlate(reference, window, fine, template)
         ncc[np.hypot(dx - cx, dy - cy) > reach] = np.nan
         if not np.isfinite(ncc).any():
@@ -225,12 +254,18 @@ class CoarseShift(Coreg):
         peak = (int(row), int(col))
         di, dj = subcell_peak(ncc, *peak)
         spread = height_spread(heights, template, peak, int(overlap[peak]))
-        return Match(float(dx[peak] + dj * fine.posting_m), float(dy[peak] - di * fine.posting_m),
-                     float(ncc[peak]), spread, int(overlap[peak]))
+        return Match(
+            float(dx[peak] + dj * fine.posting_m),
+            float(dy[peak] - di * fine.posting_m),
+            float(ncc[peak]),
+            spread,
+            int(overlap[peak]),
+        )
 
 
-def _correlate(reference: Elevation, search: Grid, patch: Grid, template: np.ndarray
-               ) -> tuple[np.ndarray, ...]:
+def _correlate(
+    reference: Elevation, search: Grid, patch: Grid, template: np.ndarray
+) -> tuple[np.ndarray, ...]:
     """Masked NCC of the hillshades of ``template`` (heights on ``patch``) over the
     reference averaged onto ``search`` (same posting): (ncc, overlap, dx, dy, reference
     heights on ``search``), with the shift (m) of the DEM that each placement means."""
@@ -240,7 +275,7 @@ def _correlate(reference: Elevation, search: Grid, patch: Grid, template: np.nda
     heights = reference.onto(search, Resampling.average)
     ncc, overlap = masked_ncc(shade(heights, posting), shaded, min_overlap)
     h, w = template.shape
-    i, j = np.mgrid[0:ncc.shape[0], 0:ncc.shape[1]]
+    i, j = np.mgrid[0 : ncc.shape[0], 0 : ncc.shape[1]]
     rows = i - (h - 1) - round((search.transform.f - patch.transform.f) / posting)
     cols = j - (w - 1) - round((patch.transform.c - search.transform.c) / posting)
     return ncc, overlap, cols * posting, -rows * posting, heights

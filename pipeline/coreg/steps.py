@@ -20,6 +20,7 @@ transform fitted after another is applied as ``later @ earlier``. Both elevation
 a step are in the same CRS. A step that cannot give a trustworthy answer raises
 ``AlignmentRejected``.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -79,18 +80,25 @@ class Elevation:
             col0 = max(int(np.floor(window.col_off)) - 2, 0)
             row1 = int(np.ceil(window.row_off + window.height)) + 2
             col1 = int(np.ceil(window.col_off + window.width)) + 2
-            heights = heights[row0:max(row1, row0), col0:max(col1, col0)]
+            heights = heights[row0 : max(row1, row0), col0 : max(col1, col0)]
             transform = transform @ Affine.translation(col0, row0)
         out = np.full(grid.shape, np.nan)
         if heights.size:
-            reproject(heights, out, src_transform=transform, src_crs=self.grid.crs,
-                      dst_transform=grid.transform, dst_crs=grid.crs, src_nodata=np.nan,
-                      dst_nodata=np.nan, resampling=resampling)
+            reproject(
+                heights,
+                out,
+                src_transform=transform,
+                src_crs=self.grid.crs,
+                dst_transform=grid.transform,
+                dst_crs=grid.crs,
+                src_nodata=np.nan,
+                dst_nodata=np.nan,
+                resampling=resampling,
+            )
         return out
 
 
-def lattice_grid(like: Grid, bounds: tuple[float, float, float, float], posting: float
-                 ) -> Grid:
+def lattice_grid(like: Grid, bounds: tuple[float, float, float, float], posting: float) -> Grid:
     """A grid of ``posting`` in the CRS of ``like`` whose cell edges fall on the lattice of
     ``like``'s origin, covering ``bounds`` (west, south, east, north)."""
     x0, y0 = like.transform.c, like.transform.f
@@ -98,8 +106,9 @@ def lattice_grid(like: Grid, bounds: tuple[float, float, float, float], posting:
     north = y0 - np.floor((y0 - bounds[3]) / posting) * posting
     cols = int(np.ceil((bounds[2] - west) / posting))
     rows = int(np.ceil((north - bounds[1]) / posting))
-    return Grid(Affine(posting, 0.0, west, 0.0, -posting, north), (max(rows, 1), max(cols, 1)),
-                like.crs)
+    return Grid(
+        Affine(posting, 0.0, west, 0.0, -posting, north), (max(rows, 1), max(cols, 1)), like.crs
+    )
 
 
 def common_grid(reference: Elevation, dem: Elevation) -> Grid:
@@ -133,8 +142,7 @@ def transform_elevation(dem: Elevation, matrix: np.ndarray) -> Elevation:
     inverse-distance splatting within one posting."""
     if np.array_equal(matrix[:3, :3], np.eye(3)):
         dx, dy, dz = matrix[:3, 3]
-        grid = Grid(Affine.translation(dx, dy) @ dem.grid.transform, dem.grid.shape,
-                    dem.grid.crs)
+        grid = Grid(Affine.translation(dx, dy) @ dem.grid.transform, dem.grid.shape, dem.grid.crs)
         return Elevation(dem.heights + dz, grid)
     return grid_points(transform_points(dem.points(), matrix), dem.grid.posting_m, dem.grid.crs)
 
@@ -232,8 +240,9 @@ class VerticalShift(Coreg):
         difference = reference.onto(grid) - dem.onto(grid, Resampling.average)
         difference = difference[np.isfinite(difference)]
         if difference.size < 16:
-            raise AlignmentRejected(f"vertical shift: only {difference.size} DEM cells lie on "
-                                    "the reference DTM")
+            raise AlignmentRejected(
+                f"vertical shift: only {difference.size} DEM cells lie on the reference DTM"
+            )
         shift = float(np.median(difference))
         self.figures.update(shift_m=shift, nmad_m=nmad(difference), samples=int(difference.size))
         return translation(dz=shift)
@@ -266,9 +275,15 @@ class ICP(Coreg):
 
     name = "icp"
 
-    def __init__(self, max_distance_m: float | None = None, stages: int = 3,
-                 max_iterations: int = 40, min_fitness: float = 0.5,
-                 max_rotation_deg: float = 1.0, min_rotation_cells: int = 100) -> None:
+    def __init__(
+        self,
+        max_distance_m: float | None = None,
+        stages: int = 3,
+        max_iterations: int = 40,
+        min_fitness: float = 0.5,
+        max_rotation_deg: float = 1.0,
+        min_rotation_cells: int = 100,
+    ) -> None:
         super().__init__()
         self.max_distance_m, self.stages = max_distance_m, stages
         self.max_iterations = max_iterations
@@ -280,31 +295,45 @@ class ICP(Coreg):
         source, target = self._clouds(reference, dem, margin=2 * first)
         matrix = np.eye(4)
         for stage in range(self.stages):
-            distance = first / 2 ** stage
+            distance = first / 2**stage
             result = REGISTRATION.registration_icp(
-                source, target, distance, matrix,
-                REGISTRATION.TransformationEstimationPointToPlane(REGISTRATION.TukeyLoss(k=distance)),
-                REGISTRATION.ICPConvergenceCriteria(max_iteration=self.max_iterations))
+                source,
+                target,
+                distance,
+                matrix,
+                REGISTRATION.TransformationEstimationPointToPlane(
+                    REGISTRATION.TukeyLoss(k=distance)
+                ),
+                REGISTRATION.ICPConvergenceCriteria(max_iteration=self.max_iterations),
+            )
             matrix = np.asarray(result.transformation)
         centroid = np.asarray(source.points).mean(axis=0, keepdims=True)
         shift = (transform_points(centroid, matrix) - centroid)[0]
         moved, angle = float(np.linalg.norm(shift)), rotation_deg(matrix)
         west, south, east, north = dem.bounds()
         span = min(east - west, north - south) / reference.grid.posting_m
-        self.figures.update(fitness=float(result.fitness), inlier_rmse_m=float(result.inlier_rmse),
-                            points=len(source.points), final_distance_m=distance,
-                            rotation_deg=angle, centroid_shift_m=moved,
-                            rotation_dropped=bool(span < self.min_rotation_cells))
+        self.figures.update(
+            fitness=float(result.fitness),
+            inlier_rmse_m=float(result.inlier_rmse),
+            points=len(source.points),
+            final_distance_m=distance,
+            rotation_deg=angle,
+            centroid_shift_m=moved,
+            rotation_dropped=bool(span < self.min_rotation_cells),
+        )
         if span < self.min_rotation_cells:
             matrix = translation(*shift)
         self.figures["translation_m"] = [float(v) for v in matrix[:3, 3]]
         if result.fitness < self.min_fitness:
-            raise AlignmentRejected(f"ICP diverged: only {result.fitness:.0%} of the DEM's points "
-                                    f"lie within {distance:.2f} m of the reference surface")
+            raise AlignmentRejected(
+                f"ICP diverged: only {result.fitness:.0%} of the DEM's points "
+                f"lie within {distance:.2f} m of the reference surface"
+            )
         if angle > self.max_rotation_deg or moved > first:
             raise AlignmentRejected(
                 f"ICP diverged: it rotated the DEM by {angle:.3f} deg and moved it {moved:.1f} m "
-                f"(limits {self.max_rotation_deg} deg, {first:.1f} m)")
+                f"(limits {self.max_rotation_deg} deg, {first:.1f} m)"
+            )
         return matrix
 
     @staticmethod
@@ -314,13 +343,18 @@ class ICP(Coreg):
         common = common_grid(reference, dem)
         source = _cloud(Elevation(dem.onto(common, Resampling.average), common))
         west, south, east, north = dem.bounds()
-        box = lattice_grid(reference.grid, (west - margin, south - margin, east + margin,
-                                            north + margin), reference.grid.posting_m)
+        box = lattice_grid(
+            reference.grid,
+            (west - margin, south - margin, east + margin, north + margin),
+            reference.grid.posting_m,
+        )
         near = Elevation(reference.onto(box), box)
         target = _cloud(near, surface_normals(near))
         if len(source.points) < 16 or len(target.points) < 16:
-            raise AlignmentRejected(f"ICP: too few points ({len(source.points)} on the DEM, "
-                                    f"{len(target.points)} on the reference around it)")
+            raise AlignmentRejected(
+                f"ICP: too few points ({len(source.points)} on the DEM, "
+                f"{len(target.points)} on the reference around it)"
+            )
         return source, target
 
 

@@ -15,6 +15,7 @@ An ancillary file belongs to the product whose acquisition time its name carries
 the download's folder of its kind. The labels of the geometry and browse products are not
 image labels: ``is_ancillary_label`` tells them apart.
 """
+
 from __future__ import annotations
 
 import re
@@ -51,8 +52,9 @@ def find_oat(label: ProductLabel) -> Path | None:
     named = label.label_path.with_suffix(".oat")
     if named.is_file():
         return named
-    return _first_match(download_folders(label, "miscellaneous"), ("*.oat",),
-                        time_token(label.product_id))
+    return _first_match(
+        download_folders(label, "miscellaneous"), ("*.oat",), time_token(label.product_id)
+    )
 
 
 def download_folders(label: ProductLabel, area: str) -> list[Path]:
@@ -72,15 +74,17 @@ def find_ancillary(label: ProductLabel) -> dict[str, str]:
     token = time_token(label.product_id)
     found: dict[str, str] = {}
     for kind, (area, patterns) in ANCILLARY_KINDS.items():
-        path = find_oat(label) if kind == "oat" else _first_match(
-            download_folders(label, area), patterns, token)
+        path = (
+            find_oat(label)
+            if kind == "oat"
+            else _first_match(download_folders(label, area), patterns, token)
+        )
         if path is not None:
             found[kind] = str(path.resolve())
     return found
 
 
-def _first_match(folders: list[Path], patterns: tuple[str, ...], token: str | None
-                 ) -> Path | None:
+def _first_match(folders: list[Path], patterns: tuple[str, ...], token: str | None) -> Path | None:
     """The first file (sorted by name) in the first folder holding one that matches a
     pattern and carries the acquisition time ``token``."""
     if token is None:
@@ -88,8 +92,12 @@ def _first_match(folders: list[Path], patterns: tuple[str, ...], token: str | No
     for folder in folders:
         if not folder.is_dir():
             continue
-        matches = sorted(path for pattern in patterns for path in folder.glob(pattern)
-                         if path.is_file() and time_token(path.name) == token)
+        matches = sorted(
+            path
+            for pattern in patterns
+            for path in folder.glob(pattern)
+            if path.is_file() and time_token(path.name) == token
+        )
         if matches:
             return matches[0]
     return None

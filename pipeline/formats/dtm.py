@@ -3,6 +3,7 @@
 A reference DTM must be a GeoTIFF in a metric lunar map projection (equirectangular or
 stereographic on the 1737.4 km sphere, IAU_2015:301xx and the like). Longitudes are 0..360 east.
 """
+
 from __future__ import annotations
 
 from collections.abc import Iterator

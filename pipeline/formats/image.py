@@ -6,6 +6,7 @@ full-image pixel indices: ``x`` counts samples (columns), ``y`` counts lines (ro
 0 at the first pixel. The file is memory-mapped, so a read costs memory in proportion to the
 window, never to the image.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -39,15 +40,17 @@ class OhrcImage:
     Build it with ``OhrcImage.open(label)``, which checks the file against the label first.
     """
 
-    def __init__(self, label: ProductLabel, path: Path, dtype: np.dtype, stream: BinaryIO,
-                 mapping: mmap.mmap) -> None:
+    def __init__(
+        self, label: ProductLabel, path: Path, dtype: np.dtype, stream: BinaryIO, mapping: mmap.mmap
+    ) -> None:
         self.label = label
         self.path = path
         self.dtype = dtype
         self._stream = stream
         self._mapping: mmap.mmap | None = mapping
         self._pixels: np.ndarray | None = np.ndarray(
-            (label.lines, label.samples), dtype=dtype, buffer=mapping, offset=label.offset_bytes)
+            (label.lines, label.samples), dtype=dtype, buffer=mapping, offset=label.offset_bytes
+        )
 
     @classmethod
     def open(cls, label: ProductLabel, verify_md5: bool = False) -> OhrcImage:
@@ -59,8 +62,9 @@ class OhrcImage:
         """
         path = label.image_path
         if path is None:
-            raise ImageError(f"{label.label_path}: the label names no image file "
-                             f"({label.label_format} label)")
+            raise ImageError(
+                f"{label.label_path}: the label names no image file ({label.label_format} label)"
+            )
         dtype = _dtype(label)
         if not path.is_file():
             raise ImageError(f"image missing: {path}")
@@ -91,9 +95,11 @@ class OhrcImage:
         x, y, width, height = (operator.index(v) for v in (x, y, width, height))
         lines, samples = self.shape
         if width < 1 or height < 1 or x < 0 or y < 0 or x + width > samples or y + height > lines:
-            raise ImageError(f"{self.path}: window x={x} y={y} width={width} height={height} "
-                             f"is empty or outside the image of {samples} samples x {lines} lines")
-        window = self._pixels[y:y + height, x:x + width]
+            raise ImageError(
+                f"{self.path}: window x={x} y={y} width={width} height={height} "
+                f"is empty or outside the image of {samples} samples x {lines} lines"
+            )
+        window = self._pixels[y : y + height, x : x + width]
         return np.array(window, dtype=self.dtype.newbyteorder("="), copy=True)
 
     def close(self) -> None:
@@ -107,16 +113,22 @@ class OhrcImage:
     def __enter__(self) -> OhrcImage:
         return self
 
-    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None,
-                 trace: TracebackType | None) -> None:
+    def __exit__(
+        self,
+        kind: type[BaseException] | None,
+        error: BaseException | None,
+        trace: TracebackType | None,
+    ) -> None:
         self.close()
 
 
 def _dtype(label: ProductLabel) -> np.dtype:
     """The numpy dtype of the label's data type."""
     if label.data_type not in DTYPES:
-        raise ImageError(f"{label.label_path}: data type {label.data_type!r} is not supported "
-                         f"(supported: {', '.join(DTYPES)})")
+        raise ImageError(
+            f"{label.label_path}: data type {label.data_type!r} is not supported "
+            f"(supported: {', '.join(DTYPES)})"
+        )
     return np.dtype(DTYPES[label.data_type])
 
 
@@ -124,12 +136,15 @@ def _check_size(label: ProductLabel, path: Path, actual: int, itemsize: int) -> 
     """The file must hold the whole array and agree with the label's file_size (bytes)."""
     needed = label.offset_bytes + label.lines * label.samples * itemsize
     if actual < needed:
-        raise ImageError(f"{path}: truncated: the label needs {needed} bytes (offset "
-                         f"{label.offset_bytes} + {label.lines} lines x {label.samples} samples "
-                         f"x {itemsize} bytes), the file has {actual}")
+        raise ImageError(
+            f"{path}: truncated: the label needs {needed} bytes (offset "
+            f"{label.offset_bytes} + {label.lines} lines x {label.samples} samples "
+            f"x {itemsize} bytes), the file has {actual}"
+        )
     if label.file_size is not None and actual != label.file_size:
-        raise ImageError(f"{path}: the file has {actual} bytes but the label's file_size is "
-                         f"{label.file_size}")
+        raise ImageError(
+            f"{path}: the file has {actual} bytes but the label's file_size is {label.file_size}"
+        )
 
 
 def _check_md5(label: ProductLabel, path: Path) -> None:
@@ -139,5 +154,7 @@ def _check_md5(label: ProductLabel, path: Path) -> None:
     with path.open("rb") as stream:
         digest = hashlib.file_digest(stream, "md5").hexdigest()
     if digest != label.md5.lower():
-        raise ImageError(f"{path}: MD5 {digest} differs from the label's {label.md5}: the file "
-                         f"is damaged or is not the one the label describes")
+        raise ImageError(
+            f"{path}: MD5 {digest} differs from the label's {label.md5}: the file "
+            f"is damaged or is not the one the label describes"
+        )

@@ -2,6 +2,7 @@
 
 Units are SI throughout (metres, seconds, degrees for angles); longitudes are 0..360 east.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field

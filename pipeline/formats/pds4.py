@@ -15,6 +15,7 @@ Label quirks handled here:
 - The ISIS importer writes -1 for numeric values the product lacks; -1 is read as missing.
 - ``NA`` (or ``N/A``, or empty text) is read as missing in either format.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -40,7 +41,7 @@ MAX_LABEL_BYTES = 4 * 1024 * 1024
 """Labels are kilobytes; a larger XML file is not a label. An attached ISIS cube label is read
 from this many leading bytes at most."""
 MS_AS_MICROSECONDS_ABOVE = 10.0
-INTEGER_LIMIT = 2 ** 63
+INTEGER_LIMIT = 2**63
 """Integers of a label (sizes, offsets, orbits) are below this: 64-bit signed columns."""
 """A line time above this many "ms" is microseconds in value (see the module docstring)."""
 OHRC_INSTRUMENT_NAMES = ("ohrc", "orbiter high resolution camera")
@@ -48,8 +49,13 @@ OHRC_INSTRUMENT_NAMES = ("ohrc", "orbiter high resolution camera")
 UNIT_FACTORS: dict[str, dict[str, float]] = {
     "time": {"s": 1.0, "ms": 1e-3, "us": 1e-6, "microseconds": 1e-6},
     "length": {
-        "km": 1e3, "m": 1.0, "meters": 1.0, "mm": 1e-3,
-        "micrometer": 1e-6, "micrometers": 1e-6, "um": 1e-6,
+        "km": 1e3,
+        "m": 1.0,
+        "meters": 1.0,
+        "mm": 1e-3,
+        "micrometer": 1e-6,
+        "micrometers": 1e-6,
+        "um": 1e-6,
     },
     "scale": {"m/pixel": 1.0, "meters/pixel": 1.0, "m/pix": 1.0},
     "angle": {"deg": 1.0, "degrees": 1.0, "rad": 180.0 / math.pi, "radians": 180.0 / math.pi},
@@ -107,35 +113,69 @@ _GEOMETRY = "pds:Observation_Area/pds:Mission_Area/isda:Geometry_Parameters/isda
 FIELDS: tuple[Field, ...] = (
     Field("start_utc", _TIME + "start_date_time", "Instrument/StartTime", "utc", required=True),
     Field("stop_utc", _TIME + "stop_date_time", "Instrument/StopTime", "utc", required=True),
-    Field("lines", _AXIS.format("Line") + "elements", "Core/Dimensions/Lines", "count",
-          required=True),
-    Field("samples", _AXIS.format("Sample") + "elements", "Core/Dimensions/Samples", "count",
-          required=True),
+    Field(
+        "lines", _AXIS.format("Line") + "elements", "Core/Dimensions/Lines", "count", required=True
+    ),
+    Field(
+        "samples",
+        _AXIS.format("Sample") + "elements",
+        "Core/Dimensions/Samples",
+        "count",
+        required=True,
+    ),
     Field("data_type", _ARRAY + "Element_Array/pds:data_type", None, "text", required=True),
     Field("offset_bytes", _ARRAY + "offset", None, "int", "bytes", required=True),
     Field("file_name", _FILE + "file_name", None, "file_name"),
     Field("file_size", _FILE + "file_size", None, "int", "bytes"),
     Field("md5", _FILE + "md5_checksum", None, "md5"),
     Field("orbit_number", _PARAMS + "imaging_orbit_number", "Archive/OrbitNumber", "int"),
-    Field("line_time_s", _PARAMS + "line_exposure_duration",
-          "Instrument/LineExposureDuration", "float", "time"),
-    Field("detector_pixel_width_m", _PARAMS + "detector_pixel_width",
-          "Archive/DetectorPixelWidth", "float", "length"),
+    Field(
+        "line_time_s",
+        _PARAMS + "line_exposure_duration",
+        "Instrument/LineExposureDuration",
+        "float",
+        "time",
+    ),
+    Field(
+        "detector_pixel_width_m",
+        _PARAMS + "detector_pixel_width",
+        "Archive/DetectorPixelWidth",
+        "float",
+        "length",
+    ),
     Field("focal_length_m", _PARAMS + "focal_length", "Archive/FocalLength", "float", "length"),
-    Field("altitude_m", _PARAMS + "spacecraft_altitude", "Archive/SpacecraftAltitude", "float",
-          "length"),
-    Field("pixel_resolution_m", _PARAMS + "pixel_resolution", "Archive/PixelResolution",
-          "float", "scale"),
+    Field(
+        "altitude_m",
+        _PARAMS + "spacecraft_altitude",
+        "Archive/SpacecraftAltitude",
+        "float",
+        "length",
+    ),
+    Field(
+        "pixel_resolution_m",
+        _PARAMS + "pixel_resolution",
+        "Archive/PixelResolution",
+        "float",
+        "scale",
+    ),
     Field("roll_deg", _PARAMS + "roll", "Archive/Roll", "float", "angle"),
     Field("pitch_deg", _PARAMS + "pitch", "Archive/Pitch", "float", "angle"),
     Field("yaw_deg", _PARAMS + "yaw", "Archive/Yaw", "float", "angle"),
     Field("sun_azimuth_deg", _PARAMS + "sun_azimuth", "Archive/SunAzimuth", "float", "angle"),
-    Field("sun_elevation_deg", _PARAMS + "sun_elevation", "Archive/SunElevation", "float",
-          "angle"),
-    Field("solar_incidence_deg", _PARAMS + "solar_incidence", "Archive/SolarIncidence",
-          "float", "angle"),
-    Field("orbit_direction", _PARAMS + "orbit_limb_direction", "Archive/OrbitLimbDirection",
-          "direction"),
+    Field("sun_elevation_deg", _PARAMS + "sun_elevation", "Archive/SunElevation", "float", "angle"),
+    Field(
+        "solar_incidence_deg",
+        _PARAMS + "solar_incidence",
+        "Archive/SolarIncidence",
+        "float",
+        "angle",
+    ),
+    Field(
+        "orbit_direction",
+        _PARAMS + "orbit_limb_direction",
+        "Archive/OrbitLimbDirection",
+        "direction",
+    ),
     Field("projection", _PARAMS + "projection", "Archive/Projection", "text"),
     Field("area", _PARAMS + "area", "Archive/Area", "text"),
     Field("job_id", _PARAMS + "job_id", "Archive/JobId", "text"),
@@ -148,10 +188,19 @@ CORNER_SETS = (
 """Footprint sources in order of preference: the first with all eight values is used."""
 CORNER_NAMES = ("upper_left", "upper_right", "lower_right", "lower_left")
 
-_LID = Field("logical_identifier", "pds:Identification_Area/pds:logical_identifier", None,
-             "text", required=True)
-_LEVEL = Field("processing_level",
-               "pds:Observation_Area/pds:Primary_Result_Summary/pds:processing_level", None, "text")
+_LID = Field(
+    "logical_identifier",
+    "pds:Identification_Area/pds:logical_identifier",
+    None,
+    "text",
+    required=True,
+)
+_LEVEL = Field(
+    "processing_level",
+    "pds:Observation_Area/pds:Primary_Result_Summary/pds:processing_level",
+    None,
+    "text",
+)
 _ISIS_START_BYTE = Field("offset_bytes", None, "Core/StartByte", "count", required=True)
 _ISIS_PIXEL_TYPE = Field("pixel_type", None, "Core/Pixels/Type", "text", required=True)
 _ISIS_BYTE_ORDER = Field("byte_order", None, "Core/Pixels/ByteOrder", "text", required=True)
@@ -177,8 +226,7 @@ def read_label(path: str | Path) -> ProductLabel:
     head = data.lstrip(b"\xef\xbb\xbf \t\r\n")
     if head.startswith(b"<"):
         if len(data) > MAX_LABEL_BYTES:
-            raise LabelError(f"{path}: over {MAX_LABEL_BYTES} bytes of XML, too large for a "
-                             f"label")
+            raise LabelError(f"{path}: over {MAX_LABEL_BYTES} bytes of XML, too large for a label")
         return _read_pds4(path, data)
     if re.match(rb"object\s*=\s*isiscube\b", head, re.I):
         return _read_isis(path, data.decode("latin-1"))
@@ -197,24 +245,31 @@ def _read_pds4(path: Path, data: bytes) -> ProductLabel:
     values = {f.attr: _pds4_value(path, root, f) for f in FIELDS}
     product_id = _pds4_product_id(path, lid, values["file_name"])
     corners, source = _pds4_corners(path, root)
-    return _build(path, "pds4", values, product_id=product_id,
-                  processing_level=_processing_level(path, _pds4_value(path, root, _LEVEL),
-                                                     product_id),
-                  corners=corners, corners_source=source)
+    return _build(
+        path,
+        "pds4",
+        values,
+        product_id=product_id,
+        processing_level=_processing_level(path, _pds4_value(path, root, _LEVEL), product_id),
+        corners=corners,
+        corners_source=source,
+    )
 
 
 def _parse_xml(path: Path, data: bytes) -> etree._Element:
     """Parse the XML safely (no entities, no network) and check it is a Product_Observational."""
-    parser = etree.XMLParser(resolve_entities=False, no_network=True, remove_comments=True,
-                             remove_pis=True)
+    parser = etree.XMLParser(
+        resolve_entities=False, no_network=True, remove_comments=True, remove_pis=True
+    )
     try:
         root = etree.fromstring(data, parser)
     except etree.XMLSyntaxError as error:
         raise LabelError(f"{path}: malformed XML: {error}") from error
     expected = f"{{{PDS4_NAMESPACES['pds']}}}Product_Observational"
     if root.tag != expected:
-        raise LabelError(f"{path}: root element is {root.tag!r}, not a PDS4 "
-                         f"Product_Observational ({expected})")
+        raise LabelError(
+            f"{path}: root element is {root.tag!r}, not a PDS4 Product_Observational ({expected})"
+        )
     return root
 
 
@@ -236,16 +291,25 @@ def _pds4_raw(path: Path, root: etree._Element, xpath: str) -> _Raw | None:
 def _check_pds4_instrument(path: Path, root: etree._Element, lid: str) -> None:
     """Reject labels of other instruments: the Instrument component's name decides, or the
     logical identifier when the label names no instrument."""
-    components = root.xpath("pds:Observation_Area/pds:Observing_System/"
-                            "pds:Observing_System_Component", namespaces=PDS4_NAMESPACES)
-    names = [" ".join(c.findtext("pds:name", "", PDS4_NAMESPACES).split()).lower()
-             for c in components
-             if c.findtext("pds:type", "", PDS4_NAMESPACES).strip().lower() == "instrument"]
-    is_ohrc = (any(n in name for name in names for n in OHRC_INSTRUMENT_NAMES) if names
-               else "ohr" in lid.lower())
+    components = root.xpath(
+        "pds:Observation_Area/pds:Observing_System/pds:Observing_System_Component",
+        namespaces=PDS4_NAMESPACES,
+    )
+    names = [
+        " ".join(c.findtext("pds:name", "", PDS4_NAMESPACES).split()).lower()
+        for c in components
+        if c.findtext("pds:type", "", PDS4_NAMESPACES).strip().lower() == "instrument"
+    ]
+    is_ohrc = (
+        any(n in name for name in names for n in OHRC_INSTRUMENT_NAMES)
+        if names
+        else "ohr" in lid.lower()
+    )
     if not is_ohrc:
-        raise LabelError(f"{path}: not an OHRC label (instrument {', '.join(names) or '?'}, "
-                         f"logical_identifier {lid})")
+        raise LabelError(
+            f"{path}: not an OHRC label (instrument {', '.join(names) or '?'}, "
+            f"logical_identifier {lid})"
+        )
 
 
 def _check_axis_order(path: Path, root: etree._Element) -> None:
@@ -253,8 +317,10 @@ def _check_axis_order(path: Path, root: etree._Element) -> None:
     for axis, expected in (("Line", "1"), ("Sample", "2")):
         number = _pds4_raw(path, root, _AXIS.format(axis) + "sequence_number")
         if number is not None and number.text != expected:
-            raise LabelError(f"{path}: Axis_Array {axis} has sequence_number {number.text}; "
-                             f"only Line = 1, Sample = 2 (row-major lines) is supported")
+            raise LabelError(
+                f"{path}: Axis_Array {axis} has sequence_number {number.text}; "
+                f"only Line = 1, Sample = 2 (row-major lines) is supported"
+            )
 
 
 def _pds4_product_id(path: Path, lid: str, file_name: str | None) -> str:
@@ -266,16 +332,20 @@ def _pds4_product_id(path: Path, lid: str, file_name: str | None) -> str:
     return stem if stem and stem.lower() == tail.lower() else tail
 
 
-def _pds4_corners(path: Path, root: etree._Element
-                  ) -> tuple[tuple[Corner, Corner, Corner, Corner] | None, str | None]:
+def _pds4_corners(
+    path: Path, root: etree._Element
+) -> tuple[tuple[Corner, Corner, Corner, Corner] | None, str | None]:
     """Footprint corners (UL, UR, LR, LL; lon 0..360 east) and their source, or (None, None)."""
     for source, parent in CORNER_SETS:
-        angles = [_pds4_value(path, root, Field(name, parent + name, None, "float", "angle"))
-                  for corner in CORNER_NAMES for name in (f"{corner}_latitude",
-                                                          f"{corner}_longitude")]
+        angles = [
+            _pds4_value(path, root, Field(name, parent + name, None, "float", "angle"))
+            for corner in CORNER_NAMES
+            for name in (f"{corner}_latitude", f"{corner}_longitude")
+        ]
         if None not in angles:
             upper_left, upper_right, lower_right, lower_left = (
-                _corner(path, source, lat, lon) for lat, lon in zip(angles[::2], angles[1::2]))
+                _corner(path, source, lat, lon) for lat, lon in zip(angles[::2], angles[1::2])
+            )
             return (upper_left, upper_right, lower_right, lower_left), source
     return None, None
 
@@ -303,9 +373,15 @@ def _read_isis(path: Path, text: str) -> ProductLabel:
     values["offset_bytes"] = _isis_value(path, cube, _ISIS_START_BYTE) - 1  # StartByte is 1-based
     values["data_type"] = _isis_data_type(path, cube)
     product_id = re.sub(r"_isis3?$", "", path.stem, flags=re.I)
-    return _build(path, "isis", values, product_id=product_id,
-                  processing_level=_processing_level(path, None, product_id),
-                  corners=None, corners_source=None)
+    return _build(
+        path,
+        "isis",
+        values,
+        product_id=product_id,
+        processing_level=_processing_level(path, None, product_id),
+        corners=None,
+        corners_source=None,
+    )
 
 
 def _isis_raw(path: Path, cube: pvl.PvlBlock, field: Field) -> _Raw | None:
@@ -315,8 +391,11 @@ def _isis_raw(path: Path, cube: pvl.PvlBlock, field: Field) -> _Raw | None:
         return None
     if isinstance(found.value, tuple):
         raise LabelError(f"{path}: {field.isis} is a list, expected one value")
-    if field.kind in ("int", "float") and not field.required and _ISIS_DEFAULT.fullmatch(
-            found.value.strip()):
+    if (
+        field.kind in ("int", "float")
+        and not field.required
+        and _ISIS_DEFAULT.fullmatch(found.value.strip())
+    ):
         return None
     return _Raw(found.value.strip(), found.unit)
 
@@ -328,8 +407,10 @@ def _isis_value(path: Path, cube: pvl.PvlBlock, field: Field) -> Any:
 
 def _isis_data_type(path: Path, cube: pvl.PvlBlock) -> str:
     """The PDS4 name of the cube's pixel type (ISIS Type and ByteOrder)."""
-    key = (_isis_value(path, cube, _ISIS_PIXEL_TYPE).lower(),
-           _isis_value(path, cube, _ISIS_BYTE_ORDER).lower())
+    key = (
+        _isis_value(path, cube, _ISIS_PIXEL_TYPE).lower(),
+        _isis_value(path, cube, _ISIS_BYTE_ORDER).lower(),
+    )
     if key not in _ISIS_PIXEL_TYPES:
         raise LabelError(f"{path}: Core/Pixels Type {key[0]} ByteOrder {key[1]} is not supported")
     return _ISIS_PIXEL_TYPES[key]
@@ -339,25 +420,31 @@ def _isis_data_type(path: Path, cube: pvl.PvlBlock) -> str:
 
 
 def _processing_level(path: Path, level: str | None, product_id: str) -> str:
-    """"raw" or "calibrated" from the label's processing_level, else from the product name."""
+    """ "raw" or "calibrated" from the label's processing_level, else from the product name."""
     if level is not None and level.lower() in _LEVELS:
         return _LEVELS[level.lower()]
     match = _PRODUCT_NAME_LEVEL.match(product_id)
     if match is None:
-        raise LabelError(f"{path}: processing level unknown: processing_level is "
-                         f"{level or 'absent'!r} and {product_id!r} does not "
-                         f"follow ch2_ohr_<n><r|c>p_...")
+        raise LabelError(
+            f"{path}: processing level unknown: processing_level is "
+            f"{level or 'absent'!r} and {product_id!r} does not "
+            f"follow ch2_ohr_<n><r|c>p_..."
+        )
     return _NAME_LEVELS[match["level"].lower()]
 
 
 def _build(path: Path, label_format: str, values: dict[str, Any], **extra: Any) -> ProductLabel:
     """Assemble the record, listing every optional field that is None in ``missing``."""
     if values["stop_utc"] < values["start_utc"]:
-        raise LabelError(f"{path}: stop time {values['stop_utc']} is before start time "
-                         f"{values['start_utc']}")
+        raise LabelError(
+            f"{path}: stop time {values['stop_utc']} is before start time {values['start_utc']}"
+        )
     fields = {**values, **extra, "label_path": path, "label_format": label_format}
-    missing = tuple(f.name for f in dataclasses.fields(ProductLabel)
-                    if f.name in fields and fields[f.name] is None)
+    missing = tuple(
+        f.name
+        for f in dataclasses.fields(ProductLabel)
+        if f.name in fields and fields[f.name] is None
+    )
     return ProductLabel(**fields, missing=missing)
 
 
@@ -382,8 +469,7 @@ def _to_si(path: Path, field: Field, value: float, unit: str | None, place: str)
     factors = UNIT_FACTORS[field.quantity or ""]
     key = (unit or "").strip().lower()
     if key not in factors:
-        raise LabelError(f"{path}: {place}: unknown unit {unit!r} "
-                         f"(accepted: {', '.join(factors)})")
+        raise LabelError(f"{path}: {place}: unknown unit {unit!r} (accepted: {', '.join(factors)})")
     if field.attr == "line_time_s" and key == "ms" and value > MS_AS_MICROSECONDS_ABOVE:
         key = "us"
     converted = value * factors[key]

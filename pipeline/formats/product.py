@@ -1,4 +1,5 @@
 """An OHRC product opened for processing: its label, camera and image, and crop windows."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -32,18 +33,24 @@ class Window:
             if [x, y, w, h] != [float(v) for v in values]:
                 raise ValueError
         except (TypeError, ValueError):
-            raise OhrcError(f"{name} must be four whole numbers x y width height, got "
-                            f"{values!r}") from None
+            raise OhrcError(
+                f"{name} must be four whole numbers x y width height, got {values!r}"
+            ) from None
         return cls(x, y, w, h)
 
     def check_inside(self, lines: int, samples: int, name: str = "window") -> None:
         """Raise OhrcError unless the window has pixels and lies inside the image."""
         if self.width <= 0 or self.height <= 0:
             raise OhrcError(f"{name} {self.as_list()} has zero size")
-        if (self.x < 0 or self.y < 0 or self.x + self.width > samples
-                or self.y + self.height > lines):
-            raise OhrcError(f"{name} {self.as_list()} is outside the image "
-                            f"({samples} samples x {lines} lines)")
+        if (
+            self.x < 0
+            or self.y < 0
+            or self.x + self.width > samples
+            or self.y + self.height > lines
+        ):
+            raise OhrcError(
+                f"{name} {self.as_list()} is outside the image ({samples} samples x {lines} lines)"
+            )
 
     def as_list(self) -> list[int]:
         return [self.x, self.y, self.width, self.height]
@@ -77,8 +84,10 @@ class Product:
         label = read_label(label_path)
         isd_path = isd_path or find_isd(label)
         if isd_path is None:
-            raise CameraError(f"{label.label_path}: no camera file beside the label "
-                              f"({label.product_id}.json or {label.product_id}_isd.json)")
+            raise CameraError(
+                f"{label.label_path}: no camera file beside the label "
+                f"({label.product_id}.json or {label.product_id}_isd.json)"
+            )
         isd = load_isd(isd_path)
         check_isd_matches_label(isd, label)
         return cls(label, LinescanCamera(isd))

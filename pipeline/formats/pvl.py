@@ -8,6 +8,7 @@ stops at the top-level ``End`` statement, so whatever follows it (the binary par
 attached cube) is ignored. Keyword and block names are matched case-insensitively, as PVL
 prescribes. Values are kept as text; the caller converts them.
 """
+
 from __future__ import annotations
 
 import re

@@ -6,6 +6,7 @@ Conventions: heights are metres above the 1737.4 km sphere; in memory, no-data i
 affine transform maps (column, row) of a cell's upper-left corner to map metres, so the
 centre of cell (row, col) is ``transform @ (col + 0.5, row + 0.5)``.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -45,7 +46,7 @@ class Grid:
 
     def centres(self) -> tuple[np.ndarray, np.ndarray]:
         """Map coordinates (x, y) of every cell centre, each of ``shape``."""
-        rows, cols = np.mgrid[0:self.shape[0], 0:self.shape[1]]
+        rows, cols = np.mgrid[0 : self.shape[0], 0 : self.shape[1]]
         x, y = self.transform @ (cols + 0.5, rows + 0.5)
         return np.asarray(x), np.asarray(y)
 
@@ -64,28 +65,47 @@ def read_dem(path: Path | str) -> tuple[np.ndarray, Grid]:
     return data, grid
 
 
-def resample_onto(path: Path | str, grid: Grid,
-                  resampling: Resampling = Resampling.bilinear) -> np.ndarray:
+def resample_onto(
+    path: Path | str, grid: Grid, resampling: Resampling = Resampling.bilinear
+) -> np.ndarray:
     """The first band of a raster reprojected onto ``grid`` (float64, NaN where the source
     has no data or does not reach). Bilinear by default; use ``Resampling.average`` to
     average a finer raster down to a coarser grid."""
     out = np.full(grid.shape, np.nan, dtype=np.float64)
     with rasterio.open(path) as src:
         source = rasterio.band(src, 1)
-        reproject(source, out, dst_transform=grid.transform, dst_crs=grid.crs,
-                  dst_nodata=np.nan, resampling=resampling,
-                  src_nodata=src.nodata if src.nodata is not None else np.nan)
+        reproject(
+            source,
+            out,
+            dst_transform=grid.transform,
+            dst_crs=grid.crs,
+            dst_nodata=np.nan,
+            resampling=resampling,
+            src_nodata=src.nodata if src.nodata is not None else np.nan,
+        )
     out[~np.isfinite(out)] = np.nan
     return out
 
 
-def write_cog(array: np.ndarray, transform: Affine, crs: str, path: Path,
-              nodata: float | None) -> None:
+def write_cog(
+    array: np.ndarray, transform: Affine, crs: str, path: Path, nodata: float | None
+) -> None:
     """A one-band Cloud Optimised GeoTIFF (GDAL's COG driver, ZSTD, overviews by averaging,
     which keeps no-data out of them), written atomically."""
-    profile = dict(driver="COG", width=array.shape[1], height=array.shape[0], count=1,
-                   dtype=array.dtype.name, crs=crs, transform=transform, nodata=nodata,
-                   compress="zstd", level=1, blocksize=256, overview_resampling="average")
+    profile = dict(
+        driver="COG",
+        width=array.shape[1],
+        height=array.shape[0],
+        count=1,
+        dtype=array.dtype.name,
+        crs=crs,
+        transform=transform,
+        nodata=nodata,
+        compress="zstd",
+        level=1,
+        blocksize=256,
+        overview_resampling="average",
+    )
     with atomic_path(path) as temporary:
         with rasterio.open(temporary, "w", **profile) as dst:
             dst.write(array, 1)
@@ -110,16 +130,18 @@ def slope_deg(heights: np.ndarray, posting_m: float) -> np.ndarray:
     return np.degrees(np.arctan(np.hypot(east, north)))
 
 
-def hillshade(heights: np.ndarray, posting_m: float, azimuth_deg: float = 315.0,
-              altitude_deg: float = 45.0) -> np.ndarray:
+def hillshade(
+    heights: np.ndarray, posting_m: float, azimuth_deg: float = 315.0, altitude_deg: float = 45.0
+) -> np.ndarray:
     """Lambertian hillshade in 0..1 (NaN where the slope is undefined), GDAL's convention:
     azimuth clockwise from north (map up), sun altitude above the horizon; rows run south."""
     dz_dx, dz_dy = gradients(heights, posting_m)
     azimuth = np.radians(azimuth_deg)
     altitude = np.radians(altitude_deg)
-    sun = np.array([np.sin(azimuth) * np.cos(altitude), np.cos(azimuth) * np.cos(altitude),
-                    np.sin(altitude)])
-    norm = np.sqrt(dz_dx ** 2 + dz_dy ** 2 + 1.0)
+    sun = np.array(
+        [np.sin(azimuth) * np.cos(altitude), np.cos(azimuth) * np.cos(altitude), np.sin(altitude)]
+    )
+    norm = np.sqrt(dz_dx**2 + dz_dy**2 + 1.0)
     shade = (-dz_dx * sun[0] - dz_dy * sun[1] + sun[2]) / norm
     return np.clip(shade, 0.0, 1.0)
 

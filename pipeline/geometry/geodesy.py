@@ -3,6 +3,7 @@
 Body-fixed (IAU_MOON) Cartesian coordinates are metres from the Moon's centre. Latitudes
 are planetocentric, longitudes 0..360 east, heights metres above the 1737.4 km sphere.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -14,17 +15,23 @@ from numpy.typing import ArrayLike
 from pipeline.constants import MOON_RADIUS_M
 
 
-def lonlat_to_xyz(lon_deg: ArrayLike, lat_deg: ArrayLike, height_m: ArrayLike = 0.0,
-                  radius_m: float = MOON_RADIUS_M) -> np.ndarray:
+def lonlat_to_xyz(
+    lon_deg: ArrayLike,
+    lat_deg: ArrayLike,
+    height_m: ArrayLike = 0.0,
+    radius_m: float = MOON_RADIUS_M,
+) -> np.ndarray:
     """Body-fixed (..., 3) metres of points at longitude, latitude (deg) and height (m)."""
     lon, lat = np.radians(lon_deg), np.radians(lat_deg)
     r = radius_m + np.asarray(height_m, dtype=float)
-    return np.stack([r * np.cos(lat) * np.cos(lon), r * np.cos(lat) * np.sin(lon),
-                     r * np.sin(lat)], axis=-1)
+    return np.stack(
+        [r * np.cos(lat) * np.cos(lon), r * np.cos(lat) * np.sin(lon), r * np.sin(lat)], axis=-1
+    )
 
 
-def xyz_to_lonlat(xyz: np.ndarray, radius_m: float = MOON_RADIUS_M
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def xyz_to_lonlat(
+    xyz: np.ndarray, radius_m: float = MOON_RADIUS_M
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Longitude (0..360 east, deg), planetocentric latitude (deg), height (m) of body-fixed
     points."""
     xyz = np.asarray(xyz, dtype=float)
@@ -44,8 +51,9 @@ def enu_basis(xyz: np.ndarray) -> np.ndarray:
     return np.stack([east, north, up], axis=-2)
 
 
-def azimuth_elevation(origin_xyz: np.ndarray, target_xyz: np.ndarray
-                      ) -> tuple[np.ndarray, np.ndarray]:
+def azimuth_elevation(
+    origin_xyz: np.ndarray, target_xyz: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Azimuth (deg clockwise from north, 0..360) and elevation (deg above the local
     horizontal of the sphere) of targets seen from origins, both body-fixed metres."""
     basis = enu_basis(origin_xyz)
@@ -56,8 +64,9 @@ def azimuth_elevation(origin_xyz: np.ndarray, target_xyz: np.ndarray
     return azimuth, elevation
 
 
-def ray_sphere(origin: np.ndarray, direction: np.ndarray, radius_m: np.ndarray | float
-               ) -> np.ndarray:
+def ray_sphere(
+    origin: np.ndarray, direction: np.ndarray, radius_m: np.ndarray | float
+) -> np.ndarray:
     """Nearest intersection (N, 3) of rays (unit directions) with a centred sphere.
 
     Rays that miss get NaN coordinates.
@@ -118,8 +127,10 @@ def lonlat_bbox(lons: Sequence[float], lats: Sequence[float]) -> LonLatBox:
 def local_crs(lon_deg: float, lat_deg: float) -> str:
     """PROJ string of the local stereographic projection centred on a site
     (docs/architecture.md, Conventions)."""
-    return (f"+proj=stere +lat_0={lat_deg:.9f} +lon_0={lon_deg:.9f} +k=1 +x_0=0 +y_0=0 "
-            f"+R={MOON_RADIUS_M:.0f} +units=m +no_defs")
+    return (
+        f"+proj=stere +lat_0={lat_deg:.9f} +lon_0={lon_deg:.9f} +k=1 +x_0=0 +y_0=0 "
+        f"+R={MOON_RADIUS_M:.0f} +units=m +no_defs"
+    )
 
 
 @dataclass(frozen=True)

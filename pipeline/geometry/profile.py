@@ -11,6 +11,7 @@ cell lies in, and each group is read as the window it spans (at most WINDOW_CELL
 a side), so a profile across a huge DEM reads the windows along its line, never the whole
 raster nor the bounding box of a long diagonal.
 """
+
 from __future__ import annotations
 
 from collections.abc import Iterator
@@ -74,8 +75,13 @@ WINDOW_CELLS = 512
 """Side (cells) of the squares that group the points of one read (1 MB of float32)."""
 
 
-def sample_raster(raster: Path | str | DatasetReader, x: np.ndarray, y: np.ndarray,
-                  crs: str | None = None, window_cells: int = WINDOW_CELLS) -> np.ndarray:
+def sample_raster(
+    raster: Path | str | DatasetReader,
+    x: np.ndarray,
+    y: np.ndarray,
+    crs: str | None = None,
+    window_cells: int = WINDOW_CELLS,
+) -> np.ndarray:
     """Bilinear values of band 1 at map points (x, y); NaN where any of the four
     surrounding cell centres is no-data or outside. ``raster`` is a path or a dataset the
     caller keeps open. Reads only the windows of ``sample_windows``. When ``crs`` is given
@@ -90,21 +96,25 @@ def sample_raster(raster: Path | str | DatasetReader, x: np.ndarray, y: np.ndarr
         col, row = ~src.transform @ (x, y)
         col, row = np.asarray(col) - 0.5, np.asarray(row) - 0.5  # centre-based indices
         out = np.full(x.shape, np.nan)
-        inside = np.flatnonzero((col >= 0) & (row >= 0) & (col <= src.width - 1)
-                                & (row <= src.height - 1))
-        for group, window in sample_windows(col[inside], row[inside], src.width, src.height,
-                                            window_cells):
+        inside = np.flatnonzero(
+            (col >= 0) & (row >= 0) & (col <= src.width - 1) & (row <= src.height - 1)
+        )
+        for group, window in sample_windows(
+            col[inside], row[inside], src.width, src.height, window_cells
+        ):
             points = inside[group]
             data = src.read(1, window=window, masked=True)
             values = data.astype(np.float64).filled(np.nan)
             values[~np.isfinite(values)] = np.nan
-            out[points] = bilinear(values, col[points] - window.col_off,
-                                   row[points] - window.row_off)
+            out[points] = bilinear(
+                values, col[points] - window.col_off, row[points] - window.row_off
+            )
     return out
 
 
-def sample_windows(col: np.ndarray, row: np.ndarray, width: int, height: int,
-                   window_cells: int = WINDOW_CELLS) -> Iterator[tuple[np.ndarray, Window]]:
+def sample_windows(
+    col: np.ndarray, row: np.ndarray, width: int, height: int, window_cells: int = WINDOW_CELLS
+) -> Iterator[tuple[np.ndarray, Window]]:
     """Groups of points, as indices into ``col`` and ``row`` (centre-based fractional cell
     indices inside a raster of width x height cells), with the window holding the four cell
     centres around each of them: one group per square of ``window_cells`` cells that holds
@@ -160,16 +170,32 @@ class Profile:
 
     def rows(self) -> list[dict[str, float | None]]:
         """One record per sample (distance, x, y, dem, reference, difference), None = gap."""
+
         def value(v: float) -> float | None:
             return float(v) if np.isfinite(v) else None
-        return [{"distance_m": float(d), "x": float(x), "y": float(y), "dem_m": value(a),
-                 "reference_m": value(b), "difference_m": value(a - b)}
-                for d, x, y, a, b in zip(self.samples.distance_m, self.samples.x,
-                                         self.samples.y, self.dem_m, self.reference_m)]
+
+        return [
+            {
+                "distance_m": float(d),
+                "x": float(x),
+                "y": float(y),
+                "dem_m": value(a),
+                "reference_m": value(b),
+                "difference_m": value(a - b),
+            }
+            for d, x, y, a, b in zip(
+                self.samples.distance_m,
+                self.samples.x,
+                self.samples.y,
+                self.dem_m,
+                self.reference_m,
+            )
+        ]
 
 
-def compare_along(dem: Path | str, reference: Path | str, vertices: np.ndarray,
-                  spacing_m: float, crs: str) -> Profile:
+def compare_along(
+    dem: Path | str, reference: Path | str, vertices: np.ndarray, spacing_m: float, crs: str
+) -> Profile:
     """Sample a DEM and a reference raster (any CRS) along a polyline given in ``crs``
     map metres, every ``spacing_m`` metres. Raises ProfileError when the line misses the
     DEM entirely."""
@@ -203,8 +229,9 @@ def transect_vertices(transects: object, crs: str) -> list[tuple[str, np.ndarray
         try:
             lonlat = np.asarray(geometry["coordinates"], dtype=np.float64)
         except (KeyError, TypeError, ValueError) as exc:
-            raise ProfileError(f"transect {index}: coordinates must be [[lon, lat], ...] "
-                               f"degrees ({exc})") from exc
+            raise ProfileError(
+                f"transect {index}: coordinates must be [[lon, lat], ...] degrees ({exc})"
+            ) from exc
         if lonlat.ndim != 2 or lonlat.shape[0] < 2 or lonlat.shape[1] < 2:
             raise ProfileError(f"transect {index}: a line needs at least two [lon, lat] points")
         if np.abs(lonlat[:, 1]).max() > 90:
@@ -224,8 +251,9 @@ RELIEF_ANGLES_DEG = np.arange(0.0, 180.0, 15.0)
 """Directions (deg anticlockwise from east) tried by ``relief_transects``."""
 
 
-def relief_transects(heights: np.ndarray, transform, count: int = 2,
-                     min_separation_deg: float = 45.0) -> list[np.ndarray]:
+def relief_transects(
+    heights: np.ndarray, transform, count: int = 2, min_separation_deg: float = 45.0
+) -> list[np.ndarray]:
     """Straight lines (2 x 2 map metres: start, end) through the centroid of the valid
     cells of a north-up DEM along the directions whose sampled heights vary most, each
     trimmed to the first and last valid sample; directions are at least
@@ -241,8 +269,9 @@ def relief_transects(heights: np.ndarray, transform, count: int = 2,
     for angle in RELIEF_ANGLES_DEG:
         a = np.radians(angle)
         col, row = col0 + t * np.cos(a), row0 - t * np.sin(a)
-        inside = (col >= 0) & (row >= 0) & (col <= heights.shape[1] - 1) & \
-            (row <= heights.shape[0] - 1)
+        inside = (
+            (col >= 0) & (row >= 0) & (col <= heights.shape[1] - 1) & (row <= heights.shape[0] - 1)
+        )
         values = np.full(t.shape, np.nan)
         values[inside] = bilinear(heights, col[inside], row[inside])
         finite = np.flatnonzero(np.isfinite(values))
@@ -258,8 +287,9 @@ def relief_transects(heights: np.ndarray, transform, count: int = 2,
         if len(chosen) == count:
             break
     if not chosen:
-        raise ProfileError("no straight line through the DEM's centre crosses enough valid "
-                           "cells for a profile")
+        raise ProfileError(
+            "no straight line through the DEM's centre crosses enough valid cells for a profile"
+        )
     return [c[2] for c in chosen]
 
 

@@ -1,11 +1,13 @@
 """Ray triangulation: the midpoint of the closest approach of two rays."""
+
 from __future__ import annotations
 
 import numpy as np
 
 
-def midpoint(o1: np.ndarray, d1: np.ndarray, o2: np.ndarray, d2: np.ndarray
-             ) -> tuple[np.ndarray, np.ndarray]:
+def midpoint(
+    o1: np.ndarray, d1: np.ndarray, o2: np.ndarray, d2: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Midpoints (N, 3) of the shortest segments between rays o + s d (unit d), and their
     lengths (N,): the triangulation error. Same units as the origins (metres)."""
     w = o1 - o2

@@ -8,6 +8,7 @@ rows coincide; the right chip's column axis is then fitted so that tie points li
 the remaining disparity along a row is caused by relief alone and the search stays small.
 Coordinates are chip pixels in OpenCV's convention (the first pixel's centre at 0, 0).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -29,21 +30,34 @@ class Rectification:
     height: int
     row_residual_px: float
 
-    def to_chip(self, matrix: np.ndarray, u: np.ndarray, v: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
+    def to_chip(
+        self, matrix: np.ndarray, u: np.ndarray, v: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Chip (x, y) of rectified (u, v) under one of the two maps."""
         inverse = cv2.invertAffineTransform(matrix)
-        return (inverse[0, 0] * u + inverse[0, 1] * v + inverse[0, 2],
-                inverse[1, 0] * u + inverse[1, 1] * v + inverse[1, 2])
+        return (
+            inverse[0, 0] * u + inverse[0, 1] * v + inverse[0, 2],
+            inverse[1, 0] * u + inverse[1, 1] * v + inverse[1, 2],
+        )
 
     def as_dict(self) -> dict:
-        return {"left": self.left.tolist(), "right": self.right.tolist(), "width": self.width,
-                "height": self.height, "row_residual_px": self.row_residual_px}
+        return {
+            "left": self.left.tolist(),
+            "right": self.right.tolist(),
+            "width": self.width,
+            "height": self.height,
+            "row_residual_px": self.row_residual_px,
+        }
 
     @classmethod
     def from_dict(cls, data: dict) -> Rectification:
-        return cls(np.array(data["left"]), np.array(data["right"]), data["width"],
-                   data["height"], data["row_residual_px"])
+        return cls(
+            np.array(data["left"]),
+            np.array(data["right"]),
+            data["width"],
+            data["height"],
+            data["row_residual_px"],
+        )
 
 
 def apply(matrix: np.ndarray, xy: np.ndarray) -> np.ndarray:
@@ -51,8 +65,9 @@ def apply(matrix: np.ndarray, xy: np.ndarray) -> np.ndarray:
     return xy @ matrix[:, :2].T + matrix[:, 2]
 
 
-def rectify(left_xy: np.ndarray, right_xy: np.ndarray, left_shape: tuple[int, int]
-            ) -> Rectification:
+def rectify(
+    left_xy: np.ndarray, right_xy: np.ndarray, left_shape: tuple[int, int]
+) -> Rectification:
     """The rectification of two chips from matched points (N, 2) in each; the rectified
     frame covers the left chip."""
     if len(left_xy) < 8:
@@ -70,8 +85,10 @@ def rectify(left_xy: np.ndarray, right_xy: np.ndarray, left_shape: tuple[int, in
     u_right = np.linalg.lstsq(design, u_left, rcond=None)[0]
     right = np.vstack([u_right, v_right])
     if np.linalg.det(right[:, :2]) <= 0:
-        raise OhrcError("the tie points do not define a consistent rectification (the right "
-                        "chip would be mirrored): check the tie points")
+        raise OhrcError(
+            "the tie points do not define a consistent rectification (the right "
+            "chip would be mirrored): check the tie points"
+        )
     rows = apply(left, left_xy)[:, 1] - apply(right, right_xy)[:, 1]
     h, w = left_shape
     corners = apply(left, np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], float))
@@ -79,12 +96,16 @@ def rectify(left_xy: np.ndarray, right_xy: np.ndarray, left_shape: tuple[int, in
     left[:, 2] += shift
     right[:, 2] += shift
     size = np.ceil(corners.max(axis=0) + shift).astype(int) + 1
-    return Rectification(left, right, int(size[0]), int(size[1]),
-                         float(np.sqrt(np.mean(rows ** 2))))
+    return Rectification(left, right, int(size[0]), int(size[1]), float(np.sqrt(np.mean(rows**2))))
 
 
 def warp(chip: np.ndarray, matrix: np.ndarray, width: int, height: int) -> np.ndarray:
     """The chip resampled (bilinear) into the rectified frame; NaN outside the chip."""
-    return cv2.warpAffine(chip.astype(np.float32), matrix, (width, height),
-                          flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                          borderValue=float("nan"))
+    return cv2.warpAffine(
+        chip.astype(np.float32),
+        matrix,
+        (width, height),
+        flags=cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=float("nan"),
+    )

@@ -1,5 +1,6 @@
 """Rigid motions of the body-fixed frame (x' = R x + t, metres): the best fit between two
 point sets, and a camera carried along by one (the align stage's corrected cameras)."""
+
 from __future__ import annotations
 
 from typing import Protocol
@@ -17,11 +18,13 @@ def kabsch(source: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 class Camera(Protocol):
-    def look_vectors(self, line: np.ndarray, sample: np.ndarray
-                     ) -> tuple[np.ndarray, np.ndarray]: ...
+    def look_vectors(
+        self, line: np.ndarray, sample: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]: ...
 
-    def ground_to_image(self, ground: np.ndarray, initial_line: np.ndarray | None = None
-                        ) -> tuple[np.ndarray, np.ndarray]: ...
+    def ground_to_image(
+        self, ground: np.ndarray, initial_line: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]: ...
 
 
 class MovedCamera:
@@ -33,14 +36,14 @@ class MovedCamera:
         self.rotation = np.asarray(rotation, float)
         self.translation = np.asarray(translation, float)
 
-    def look_vectors(self, line: np.ndarray, sample: np.ndarray
-                     ) -> tuple[np.ndarray, np.ndarray]:
+    def look_vectors(self, line: np.ndarray, sample: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Moved positions (N, 3) m and look vectors (N, 3), body-fixed."""
         position, look = self.camera.look_vectors(line, sample)
         return position @ self.rotation.T + self.translation, look @ self.rotation.T
 
-    def ground_to_image(self, ground: np.ndarray, initial_line: np.ndarray | None = None
-                        ) -> tuple[np.ndarray, np.ndarray]:
+    def ground_to_image(
+        self, ground: np.ndarray, initial_line: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Image (line, sample) of body-fixed ground points (N, 3) m."""
         original = (np.asarray(ground, float) - self.translation) @ self.rotation
         return self.camera.ground_to_image(original, initial_line)

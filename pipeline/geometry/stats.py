@@ -8,6 +8,7 @@ Definitions (``d`` the finite differences, DEM minus reference):
 - nmad: 1.4826 * median(|d - median(d)|), the normalised median absolute deviation;
 - le90: the 90th percentile of |d| (linear error at 90 % confidence).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -32,9 +33,25 @@ def difference_stats(differences: np.ndarray) -> dict[str, float]:
     d = d[np.isfinite(d)]
     if d.size == 0:
         nan = float("nan")
-        return {"count": 0, "bias": nan, "median": nan, "rmse": nan, "std": nan,
-                "nmad": nan, "le90": nan, "min": nan, "max": nan}
-    return {"count": int(d.size), "bias": float(d.mean()), "median": float(np.median(d)),
-            "rmse": float(np.sqrt(np.mean(d ** 2))), "std": float(d.std()),
-            "nmad": nmad(d), "le90": float(np.percentile(np.abs(d), 90)),
-            "min": float(d.min()), "max": float(d.max())}
+        return {
+            "count": 0,
+            "bias": nan,
+            "median": nan,
+            "rmse": nan,
+            "std": nan,
+            "nmad": nan,
+            "le90": nan,
+            "min": nan,
+            "max": nan,
+        }
+    return {
+        "count": int(d.size),
+        "bias": float(d.mean()),
+        "median": float(np.median(d)),
+        "rmse": float(np.sqrt(np.mean(d**2))),
+        "std": float(d.std()),
+        "nmad": nmad(d),
+        "le90": float(np.percentile(np.abs(d), 90)),
+        "min": float(d.min()),
+        "max": float(d.max()),
+    }

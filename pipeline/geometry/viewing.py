@@ -7,6 +7,7 @@ point's sphere (|S| - |G|), averaged over the two views. The array functions tak
 ground points and positions and return one value per row; ``pair_geometry`` is their
 one-pair form.
 """
+
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
@@ -38,8 +39,9 @@ class PairGeometry:
 
 def angle_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Angles (deg) between the rows of two (N, 3) arrays of vectors (any lengths)."""
-    cos = np.einsum("...i,...i->...", a, b) / (np.linalg.norm(a, axis=-1)
-                                              * np.linalg.norm(b, axis=-1))
+    cos = np.einsum("...i,...i->...", a, b) / (
+        np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1)
+    )
     return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
@@ -48,20 +50,26 @@ def emission_angles(ground: np.ndarray, spacecraft: np.ndarray) -> np.ndarray:
     return angle_between(ground, spacecraft - ground)
 
 
-def pair_geometry_arrays(ground: np.ndarray, s1: np.ndarray, s2: np.ndarray,
-                         gsd_m: np.ndarray | float, rho_px: float = MATCHING_PRECISION_PX
-                         ) -> dict[str, np.ndarray]:
+def pair_geometry_arrays(
+    ground: np.ndarray,
+    s1: np.ndarray,
+    s2: np.ndarray,
+    gsd_m: np.ndarray | float,
+    rho_px: float = MATCHING_PRECISION_PX,
+) -> dict[str, np.ndarray]:
     """``PairGeometry`` fields as arrays, for N pairs of positions s1, s2 (N, 3) seeing the
     ground points (N, 3); ``gsd_m`` (metres, scalar or (N,)) scales the expected precision."""
     ground, s1, s2 = (np.atleast_2d(np.asarray(v, dtype=float)) for v in (ground, s1, s2))
     baseline = np.linalg.norm(s1 - s2, axis=-1)
-    height = 0.5 * (np.linalg.norm(s1, axis=-1) + np.linalg.norm(s2, axis=-1)) \
-        - np.linalg.norm(ground, axis=-1)
+    height = 0.5 * (np.linalg.norm(s1, axis=-1) + np.linalg.norm(s2, axis=-1)) - np.linalg.norm(
+        ground, axis=-1
+    )
     theta = angle_between(s1 - ground, s2 - ground)
     b_over_h = baseline / height
     with np.errstate(divide="ignore"):
-        precision = np.where(theta > 0, rho_px * np.asarray(gsd_m) / np.tan(np.radians(theta)),
-                             np.inf)
+        precision = np.where(
+            theta > 0, rho_px * np.asarray(gsd_m) / np.tan(np.radians(theta)), np.inf
+        )
     return {
         "baseline_m": baseline,
         "height_m": height,
@@ -74,15 +82,21 @@ def pair_geometry_arrays(ground: np.ndarray, s1: np.ndarray, s2: np.ndarray,
     }
 
 
-def pair_geometry(ground: np.ndarray, s1: np.ndarray, s2: np.ndarray, gsd_m: float,
-                  rho_px: float = MATCHING_PRECISION_PX) -> PairGeometry:
+def pair_geometry(
+    ground: np.ndarray,
+    s1: np.ndarray,
+    s2: np.ndarray,
+    gsd_m: float,
+    rho_px: float = MATCHING_PRECISION_PX,
+) -> PairGeometry:
     """Geometry of spacecraft positions s1, s2 both seeing the ground point (metres)."""
     arrays = pair_geometry_arrays(ground, s1, s2, gsd_m, rho_px)
     return PairGeometry(**{f.name: float(arrays[f.name][0]) for f in fields(PairGeometry)})
 
 
-def illumination(ground: np.ndarray, spacecraft: np.ndarray, sun: np.ndarray
-                 ) -> dict[str, np.ndarray]:
+def illumination(
+    ground: np.ndarray, spacecraft: np.ndarray, sun: np.ndarray
+) -> dict[str, np.ndarray]:
     """Sun incidence (deg from the local vertical), sun azimuth (deg clockwise from north)
     and phase angle (deg, sun to spacecraft as seen from the ground) of views of ground
     points; all inputs (N, 3) body-fixed metres, ``sun`` the Sun's position."""

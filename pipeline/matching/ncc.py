@@ -21,6 +21,7 @@ over integer keys (vectorised, exact), and bands of rows run in parallel threads
 images are centred on their mean before the products are summed (the NCC does not change),
 which keeps the float32 running sums far from cancellation.
 """
+
 from __future__ import annotations
 
 from collections import namedtuple
@@ -47,8 +48,9 @@ class MatchResult:
     lr_consistent: np.ndarray  # bool (H, W)
 
 
-def match(left: np.ndarray, right: np.ndarray, levels: int, radius: int,
-          min_score: float = 0.5) -> MatchResult:
+def match(
+    left: np.ndarray, right: np.ndarray, levels: int, radius: int, min_score: float = 0.5
+) -> MatchResult:
     """Best disparity per left pixel over [0, levels): the right image is compared at
     columns x .. x + levels - 1 (columns beyond its width count as no data). Sub-pixel by a
     parabola through the three scores around the peak; invalid where the score is below
@@ -56,9 +58,11 @@ def match(left: np.ndarray, right: np.ndarray, levels: int, radius: int,
     more than one level."""
     h, w = left.shape
     if right.shape[0] != h or levels < 1 or radius < 1:
-        raise OhrcError(f"matching needs images of equal heights, levels >= 1 and a window "
-                        f"radius >= 1: got {h} and {right.shape[0]} rows, {levels} levels, "
-                        f"radius {radius}")
+        raise OhrcError(
+            f"matching needs images of equal heights, levels >= 1 and a window "
+            f"radius >= 1: got {h} and {right.shape[0]} rows, {levels} levels, "
+            f"radius {radius}"
+        )
     left_c, mean_l, inv_l = _prepare(left, w, radius)
     right_c, b_r, a_r = _prepare(right, w + levels - 1, radius)  # every column searched
     b_r *= a_r
@@ -67,13 +71,26 @@ def match(left: np.ndarray, right: np.ndarray, levels: int, radius: int,
     score = np.full((h, w), np.nan, np.float32)
     consistent = np.zeros((h, w), np.bool_)
     with numba.parallel_chunksize(1):  # bands of rows go to whichever thread is free
-        _sweep(left_c, right_c, mean_l, inv_l, a_r, b_r, levels, radius,
-               np.float32(min_score), disparity, score, consistent)
+        _sweep(
+            left_c,
+            right_c,
+            mean_l,
+            inv_l,
+            a_r,
+            b_r,
+            levels,
+            radius,
+            np.float32(min_score),
+            disparity,
+            score,
+            consistent,
+        )
     return MatchResult(disparity, score, consistent)
 
 
-def _prepare(image: np.ndarray, width: int, radius: int
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _prepare(
+    image: np.ndarray, width: int, radius: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The image's first ``width`` columns (columns beyond it count as no data), centred on
     its mean with no-data set to 0, with the window means of the centred image and the
     inverse deviations (both 0 where a window leaves the image or touches no-data, the
@@ -123,8 +140,9 @@ def _window_stats(image, r, centre, centred, mean, inverse):
                 _stats_row(image[y - r - 1, lo:hi], centre, -1.0, count, s1, s2)
             _slide(count, s1, s2, r, boxes[0], boxes[1], boxes[2])
             stop = min(width, hi - r)  # the windows centred on columns lo + r .. stop - 1
-            _stats_out(boxes[0], boxes[1], boxes[2], n, mean[y, lo + r:stop],
-                       inverse[y, lo + r:stop])
+            _stats_out(
+                boxes[0], boxes[1], boxes[2], n, mean[y, lo + r : stop], inverse[y, lo + r : stop]
+            )
 
 
 @numba.njit(cache=True)
@@ -168,8 +186,9 @@ def _stats_out(count, s1, s2, n, mean, inverse):
 
 
 @numba.njit(cache=True, parallel=True, fastmath=True)
-def _sweep(left, right, mean_l, inv_l, a_r, b_r, levels, r, min_score, disparity, score,
-           consistent):
+def _sweep(
+    left, right, mean_l, inv_l, a_r, b_r, levels, r, min_score, disparity, score, consistent
+):
     """The matching sweep, bands of BLOCK_ROWS rows in parallel, into ``disparity``
     (NaN-filled), ``score`` (NaN-filled) and ``consistent``. ``left``, ``right`` are
     centred with no-data set to 0; per right pixel a_r = inv_r / (2r+1)^2 and b_r = mean_r
@@ -187,8 +206,19 @@ def _sweep(left, right, mean_l, inv_l, a_r, b_r, levels, r, min_score, disparity
                     lo, hi = min(lo, x), max(hi, x + 1)
         if lo < hi:
             band = Band(y0, y1, lo, hi, levels, r, right.shape[1])
-            _match_band(band, left, right.ravel(), mean_l, inv_l, a_r.ravel(), b_r.ravel(),
-                        min_score, disparity, score, consistent)
+            _match_band(
+                band,
+                left,
+                right.ravel(),
+                mean_l,
+                inv_l,
+                a_r.ravel(),
+                b_r.ravel(),
+                min_score,
+                disparity,
+                score,
+                consistent,
+            )
 
 
 Band = namedtuple("Band", "y0 y1 lo hi levels r width")
@@ -197,19 +227,33 @@ over ``levels`` with windows of radius ``r``; ``width`` is the right image's."""
 
 
 @numba.njit(cache=True, fastmath=True, inline="always")
-def _match_band(band, left, right, mean_l, inv_l, a_r, b_r, min_score, disparity, score,
-                consistent):
+def _match_band(
+    band, left, right, mean_l, inv_l, a_r, b_r, min_score, disparity, score, consistent
+):
     """One band: the column sums over its first window's rows, then row by row."""
     levels, r, wr = band.levels, band.r, band.width
     w = left.shape[1]
     column = np.zeros(w * levels, np.float32)  # [x, d]: window-row sums of L[x] R[x + d]
     for y in range(band.y0 - r, band.y0 + r):
         for x in range(band.lo - r, band.hi + r):
-            _column_update(column, U(x * levels), right, U(y * wr + x), U(y * wr + x),
-                           left[y, x], np.float32(0.0), U(levels))
-    work = (np.zeros(levels, np.float32), np.zeros(levels, np.float32),
-            np.zeros(w + levels, np.float32), np.zeros(w + levels, np.int32),
-            np.zeros(w, np.int32), np.zeros((2, w), np.float32))
+            _column_update(
+                column,
+                U(x * levels),
+                right,
+                U(y * wr + x),
+                U(y * wr + x),
+                left[y, x],
+                np.float32(0.0),
+                U(levels),
+            )
+    work = (
+        np.zeros(levels, np.float32),
+        np.zeros(levels, np.float32),
+        np.zeros(w + levels, np.float32),
+        np.zeros(w + levels, np.int32),
+        np.zeros(w, np.int32),
+        np.zeros((2, w), np.float32),
+    )
     for y in range(band.y0, band.y1):
         _match_row(band, y, column, work, left, right, mean_l, inv_l, a_r, b_r, score)
         _check_row(band, y, work, min_score, disparity, score, consistent)
@@ -226,24 +270,52 @@ def _match_row(band, y, column, work, left, right, mean_l, inv_l, a_r, b_r, scor
     y_new, y_old = y + r, max(y - r - 1, 0)  # the rows entering and leaving the window
     on = np.float32(1.0) if y > band.y0 else np.float32(0.0)  # none leaves at the start
     for x in range(lo - r, lo + r):
-        _column_update(column, U(x * levels), right, U(y_new * wr + x), U(y_old * wr + x),
-                       left[y_new, x], on * left[y_old, x], n)
+        _column_update(
+            column,
+            U(x * levels),
+            right,
+            U(y_new * wr + x),
+            U(y_old * wr + x),
+            left[y_new, x],
+            on * left[y_old, x],
+            n,
+        )
     box[:] = 0.0
     for x in range(lo - r, lo + r):
         for d in range(levels):
             box[d] += column[x * levels + d]
-    rl_score[lo:hi + levels] = -2.0
+    rl_score[lo : hi + levels] = -2.0
     for x in range(lo, hi):
         c = x + r
-        _column_update(column, U(c * levels), right, U(y_new * wr + c), U(y_old * wr + c),
-                       left[y_new, c], on * left[y_old, c], n)
+        _column_update(
+            column,
+            U(c * levels),
+            right,
+            U(y_new * wr + c),
+            U(y_old * wr + c),
+            left[y_new, c],
+            on * left[y_old, c],
+            n,
+        )
         at_out, out_on = U((x - r - 1 if x > lo else c) * levels), np.float32(x > lo)
         if inv_l[y, x] == 0:  # no statistics: slide the sums, take no part
             _slide_box(box, column, U(c * levels), at_out, out_on, n)
             best[x] = -1
             continue
-        top = _score_levels(box, column, U(c * levels), at_out, out_on, a_r, b_r,
-                            U(y * wr + x), mean_l[y, x], inv_l[y, x], ncc, n)
+        top = _score_levels(
+            box,
+            column,
+            U(c * levels),
+            at_out,
+            out_on,
+            a_r,
+            b_r,
+            U(y * wr + x),
+            mean_l[y, x],
+            inv_l[y, x],
+            ncc,
+            n,
+        )
         _right_winners(ncc, rl_score, rl_level, U(x), n)
         best[x] = top
         score[y, x] = ncc[top]
@@ -262,8 +334,9 @@ def _check_row(band, y, work, min_score, disparity, score, consistent):
         ok = abs(rl_level[x + top] - top) <= 1
         consistent[y, x] = ok
         if ok and score[y, x] >= min_score:
-            disparity[y, x] = top + _parabola(sides[0, x], score[y, x], sides[1, x], top,
-                                              band.levels)
+            disparity[y, x] = top + _parabola(
+                sides[0, x], score[y, x], sides[1, x], top, band.levels
+            )
 
 
 U = numba.uint64
@@ -287,7 +360,7 @@ def _score_levels(box, column, at_in, at_out, out_on, a_r, b_r, at_r, mean, inv,
     the compiler vectorises."""
     bits = ncc.view(np.int32)
     last = np.int64(n) - 1
-    high = np.int64(-(2 ** 62))
+    high = np.int64(-(2**62))
     for d in range(n):
         value = box[d] + column[at_in + d] - out_on * column[at_out + d]
         box[d] = value

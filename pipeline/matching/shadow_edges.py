@@ -18,6 +18,7 @@ Shadow is a brightness at or below ``SHADOW_FRACTION`` of the chip's mean DN (ca
 hold scattered light of about 1 % of the sunlit level, plus noise), given in the matcher's
 normalised units through the chip statistics of the crop stage.
 """
+
 from __future__ import annotations
 
 import cv2
@@ -47,10 +48,17 @@ def touches(mask: np.ndarray, radius: int) -> np.ndarray:
     return cv2.dilate(mask.astype(np.uint8), kernel) > 0
 
 
-def filter_shadow_edges(disparity: np.ndarray, left: np.ndarray, right: np.ndarray,
-                        left_dark: float, right_dark: float, radius: int,
-                        reach_px: int = REACH_PX, tolerance_px: float = TOLERANCE_PX,
-                        min_support: int = MIN_SUPPORT) -> tuple[np.ndarray, dict]:
+def filter_shadow_edges(
+    disparity: np.ndarray,
+    left: np.ndarray,
+    right: np.ndarray,
+    left_dark: float,
+    right_dark: float,
+    radius: int,
+    reach_px: int = REACH_PX,
+    tolerance_px: float = TOLERANCE_PX,
+    min_support: int = MIN_SUPPORT,
+) -> tuple[np.ndarray, dict]:
     """The disparity (levels; left column x matched right column x + d, NaN invalid) with
     the affected pixels that disagree with their lit neighbours set to NaN, and figures.
     ``left`` and ``right`` are the rectified normalised chips (NaN outside), ``*_dark``
@@ -60,21 +68,25 @@ def filter_shadow_edges(disparity: np.ndarray, left: np.ndarray, right: np.ndarr
     valid = np.isfinite(disparity)
     affected = left_band & valid
     rows, cols = np.nonzero(valid & ~left_band)
-    matched = np.clip(np.round(cols + disparity[rows, cols]).astype(np.int64), 0,
-                      right.shape[1] - 1)
+    matched = np.clip(
+        np.round(cols + disparity[rows, cols]).astype(np.int64), 0, right.shape[1] - 1
+    )
     affected[rows[right_band[rows, matched]], cols[right_band[rows, matched]]] = True
     kept = _check(disparity, affected, reach_px, np.float32(tolerance_px), min_support)
     rejected = affected & ~kept
     out = np.where(rejected, np.nan, disparity).astype(np.float32)
     count = max(int(valid.sum()), 1)
-    return out, {"shadow_fraction_left": float((left <= left_dark).mean()),
-                 "shadow_edge_checked_fraction": float(affected.sum() / count),
-                 "shadow_edge_rejected_fraction": float(rejected.sum() / count)}
+    return out, {
+        "shadow_fraction_left": float((left <= left_dark).mean()),
+        "shadow_edge_checked_fraction": float(affected.sum() / count),
+        "shadow_edge_rejected_fraction": float(rejected.sum() / count),
+    }
 
 
 @numba.njit(parallel=True, cache=True)
-def _check(disparity: np.ndarray, affected: np.ndarray, reach: int, tolerance: np.float32,
-           min_support: int) -> np.ndarray:
+def _check(
+    disparity: np.ndarray, affected: np.ndarray, reach: int, tolerance: np.float32, min_support: int
+) -> np.ndarray:
     """Whether each affected pixel agrees with the plane of its unaffected valid neighbours
     (True elsewhere)."""
     h, w = disparity.shape
@@ -87,8 +99,15 @@ def _check(disparity: np.ndarray, affected: np.ndarray, reach: int, tolerance: n
 
 
 @numba.njit(cache=True)
-def _agrees(disparity: np.ndarray, affected: np.ndarray, y: int, x: int, reach: int,
-            tolerance: np.float32, min_support: int) -> bool:
+def _agrees(
+    disparity: np.ndarray,
+    affected: np.ndarray,
+    y: int,
+    x: int,
+    reach: int,
+    tolerance: np.float32,
+    min_support: int,
+) -> bool:
     """Least-squares plane d = a + b u + c v over the unaffected valid samples at offsets
     (u, v) from (x, y), every other pixel within ``reach``; |d(x, y) - a| <= tolerance."""
     h, w = disparity.shape
@@ -119,7 +138,7 @@ def _agrees(disparity: np.ndarray, affected: np.ndarray, y: int, x: int, reach: 
     # by Cramer's rule (no arrays in this per-pixel call)
     minor_uv = suu * svv - suv * suv
     det = n * minor_uv - su * (su * svv - suv * sv) + sv * (su * suv - suu * sv)
-    if abs(det) < 1e-9 * n ** 3:  # samples on a line: use their mean
+    if abs(det) < 1e-9 * n**3:  # samples on a line: use their mean
         return abs(disparity[y, x] - sd / n) <= tolerance
     det_a = sd * minor_uv - su * (sud * svv - suv * svd) + sv * (sud * suv - suu * svd)
     return abs(disparity[y, x] - det_a / det) <= tolerance

@@ -6,6 +6,7 @@ footprint caps) and returns the figures of each overlapping pair as a ``PairTabl
 incremental update). ``score_columns`` scores a table under ``PairCriteria``, ``explain``
 tells why one pair scores as it does.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -17,8 +18,19 @@ from pipeline.pairs.geometry import PairFigures, PairTable, common_footprint, pa
 from pipeline.pairs.scoring import PairCriteria, PairScore, ScoreTerm, explain, score_columns
 from pipeline.pairs.view import View
 
-__all__ = ["PairCriteria", "PairFigures", "PairScore", "PairTable", "ScoreTerm", "View",
-           "common_footprint", "explain", "find_pairs", "pairs_of", "score_columns"]
+__all__ = [
+    "PairCriteria",
+    "PairFigures",
+    "PairScore",
+    "PairTable",
+    "ScoreTerm",
+    "View",
+    "common_footprint",
+    "explain",
+    "find_pairs",
+    "pairs_of",
+    "score_columns",
+]
 
 
 def find_pairs(views: Sequence[View]) -> PairTable:

@@ -5,6 +5,7 @@ Sutherland-Hodgman clipping of one convex polygon by the four edges of another; 
 (N, MAX_VERTICES, 2) with a vertex count (N,); the vertices past the count repeat the
 first one, so that sums over every edge (area, centroid) need no mask.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -35,15 +36,17 @@ def clip(subject: np.ndarray, clipper: np.ndarray) -> tuple[np.ndarray, np.ndarr
     for k in range(4):
         if active.size == 0:
             break
-        clipped, remaining = _clip_by_edge(vertices[active], count[active],
-                                           clipper[active, k], clipper[active, (k + 1) % 4])
+        clipped, remaining = _clip_by_edge(
+            vertices[active], count[active], clipper[active, k], clipper[active, (k + 1) % 4]
+        )
         vertices[active], count[active] = clipped, remaining
         active = active[remaining > 0]
     return vertices, count
 
 
-def _clip_by_edge(vertices: np.ndarray, count: np.ndarray, start: np.ndarray, end: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray]:
+def _clip_by_edge(
+    vertices: np.ndarray, count: np.ndarray, start: np.ndarray, end: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """The polygons cut to the left of the directed edges start -> end (N, 2)."""
     rows, slots = len(vertices), np.arange(MAX_VERTICES)
     valid = slots < count[:, None]

@@ -6,6 +6,7 @@ pair (x = 2R e.p / (1 + u.p), y = 2R n.p / (1 + u.p) for unit vectors p and the 
 east, north, up basis e, n, u at the centre), so that neither the 0/360 seam nor a pole
 cuts a polygon; the neighbour search works on body-fixed unit vectors for the same reason.
 """
+
 from __future__ import annotations
 
 import json
@@ -95,7 +96,7 @@ class CommonFootprints:
 
     def geojson(self, k: int) -> dict:
         """GeoJSON Polygon (lon, lat degrees) of common footprint ``k``."""
-        ring = self.vertices[k, :self.count[k]].tolist()
+        ring = self.vertices[k, : self.count[k]].tolist()
         return {"type": "Polygon", "coordinates": [[*ring, ring[0]]]}
 
 
@@ -114,9 +115,14 @@ def common_footprints(a: np.ndarray, b: np.ndarray) -> CommonFootprints:
     smaller = np.minimum(area_and_centroid(plane_a)[0], area_and_centroid(plane_b)[0])
     lonlat = _lonlat(vertices, basis)
     return CommonFootprints(
-        index=index, area_m2=area, overlap_fraction=area / smaller,
+        index=index,
+        area_m2=area,
+        overlap_fraction=area / smaller,
         centroid=from_plane(centroid, basis) * MOON_RADIUS_M,
-        boxes=_boxes(lonlat, vertices, basis), vertices=lonlat, count=count)
+        boxes=_boxes(lonlat, vertices, basis),
+        vertices=lonlat,
+        count=count,
+    )
 
 
 def _lonlat(vertices: np.ndarray, basis: np.ndarray) -> np.ndarray:

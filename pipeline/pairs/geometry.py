@@ -5,6 +5,7 @@ footprint: overlap, B, H, B/H, convergence (direct and approximate), expected pr
 and emissions (``pipeline.geometry.viewing``), sun incidence, azimuth and phase per image,
 time gap, GSDs and the expected DEM posting. The left product is the earlier one.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -110,12 +111,17 @@ def pair_table(views: Sequence[View], left: np.ndarray, right: np.ndarray) -> Pa
     if left.size == 0:
         return PairTable({f.name: np.zeros(0) for f in fields(PairFigures)})
     poses = label_poses(views)
-    columns = _columns(ground, view_states(views, poses, left, ground),
-                       view_states(views, poses, right, ground))
+    columns = _columns(
+        ground, view_states(views, poses, left, ground), view_states(views, poses, right, ground)
+    )
     columns.update(table.timing(left, right))
-    columns.update(left_id=table.ids[left], right_id=table.ids[right],
-                   overlap_fraction=common.overlap_fraction, overlap_area_m2=common.area_m2,
-                   **dict(zip(("lon_min", "lon_max", "lat_min", "lat_max"), common.boxes.T)))
+    columns.update(
+        left_id=table.ids[left],
+        right_id=table.ids[right],
+        overlap_fraction=common.overlap_fraction,
+        overlap_area_m2=common.area_m2,
+        **dict(zip(("lon_min", "lon_max", "lat_min", "lat_max"), common.boxes.T)),
+    )
     return PairTable(columns)
 
 
@@ -147,19 +153,22 @@ class _ViewTable:
         _, code = np.unique(ids.astype(str), return_inverse=True)
         return cls(
             corners=corner_vectors(np.array([v.corners for v in views]).reshape(-1, 4, 2)),
-            ids=ids, code=code,
+            ids=ids,
+            code=code,
             start_s=np.array([v.start_utc.timestamp() for v in views]),
             mid_s=np.array([v.mid_utc.timestamp() for v in views]),
-            orbit=np.array([np.nan if v.orbit_number is None else v.orbit_number
-                            for v in views], dtype=float),
-            altitude_m=np.array([v.altitude_m or NOMINAL_ALTITUDE_M for v in views]))
+            orbit=np.array(
+                [np.nan if v.orbit_number is None else v.orbit_number for v in views], dtype=float
+            ),
+            altitude_m=np.array([v.altitude_m or NOMINAL_ALTITUDE_M for v in views]),
+        )
 
-    def earlier_first(self, left: np.ndarray, right: np.ndarray
-                      ) -> tuple[np.ndarray, np.ndarray]:
+    def earlier_first(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The index pairs ordered so that the left view starts first (then: lower id)."""
         start, code = self.start_s, self.code
-        swap = (start[right] < start[left]) | ((start[right] == start[left])
-                                               & (code[right] < code[left]))
+        swap = (start[right] < start[left]) | (
+            (start[right] == start[left]) & (code[right] < code[left])
+        )
         return np.where(swap, right, left), np.where(swap, left, right)
 
     def timing(self, left: np.ndarray, right: np.ndarray) -> dict[str, np.ndarray]:
@@ -185,8 +194,9 @@ def _columns(ground: np.ndarray, first: ViewStates, second: ViewStates) -> dict[
     columns["incidence_diff_deg"] = np.abs(columns["incidence1_deg"] - columns["incidence2_deg"])
     azimuth_step = columns["sun_azimuth1_deg"] - columns["sun_azimuth2_deg"]
     columns["sun_azimuth_diff_deg"] = np.abs((azimuth_step + 180.0) % 360.0 - 180.0)
-    columns["sun_elevation_min_deg"] = 90.0 - np.maximum(columns["incidence1_deg"],
-                                                         columns["incidence2_deg"])
+    columns["sun_elevation_min_deg"] = 90.0 - np.maximum(
+        columns["incidence1_deg"], columns["incidence2_deg"]
+    )
     columns["gsd_ratio"] = coarser / np.minimum(first.gsd_m, second.gsd_m)
     columns["dem_posting_m"] = DEM_POSTING_FACTOR * coarser
     error = np.hypot(first.error_deg, second.error_deg)

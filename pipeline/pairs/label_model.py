@@ -1,6 +1,7 @@
 """The label-only estimate of where a product's spacecraft was: for products without an
 ISD, from the label's altitude, roll, pitch, footprint and sun angles (model in
 ``LabelPoses``), with its expected error."""
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -53,20 +54,36 @@ def label_poses(views: Sequence[View]) -> LabelPoses:
     centre = corners.sum(axis=1)
     centre = centre / np.linalg.norm(centre, axis=-1, keepdims=True)
     along = _tangent(corners[:, 2] + corners[:, 3] - corners[:, 0] - corners[:, 1], centre)
-    values = np.array([[_or(v.altitude_m, NOMINAL_ALTITUDE_M), _or(v.roll_deg, 0.0),
-                        _or(v.pitch_deg, 0.0), _or(v.pixel_resolution_m, NOMINAL_GSD_M)]
-                       for v in views], dtype=float)
+    values = np.array(
+        [
+            [
+                _or(v.altitude_m, NOMINAL_ALTITUDE_M),
+                _or(v.roll_deg, 0.0),
+                _or(v.pitch_deg, 0.0),
+                _or(v.pixel_resolution_m, NOMINAL_GSD_M),
+            ]
+            for v in views
+        ],
+        dtype=float,
+    )
     altitude, roll, pitch, gsd = values.T
-    position, velocity_dir = _spacecraft(centre * MOON_RADIUS_M, along, altitude,
-                                         np.radians(roll), np.radians(pitch))
-    error = np.array([LABEL_POINTING_ERROR_DEG if v.pointing_known else UNKNOWN_POINTING_ERROR_DEG
-                      for v in views])
-    return LabelPoses(centre * MOON_RADIUS_M, along, position, velocity_dir,
-                      _label_sun(views, centre), gsd, error)
+    position, velocity_dir = _spacecraft(
+        centre * MOON_RADIUS_M, along, altitude, np.radians(roll), np.radians(pitch)
+    )
+    error = np.array(
+        [
+            LABEL_POINTING_ERROR_DEG if v.pointing_known else UNKNOWN_POINTING_ERROR_DEG
+            for v in views
+        ]
+    )
+    return LabelPoses(
+        centre * MOON_RADIUS_M, along, position, velocity_dir, _label_sun(views, centre), gsd, error
+    )
 
 
-def _spacecraft(centre: np.ndarray, along: np.ndarray, altitude: np.ndarray,
-                roll: np.ndarray, pitch: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _spacecraft(
+    centre: np.ndarray, along: np.ndarray, altitude: np.ndarray, roll: np.ndarray, pitch: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Positions (N, 3) at radius R + h whose boresight (roll, pitch in rad) meets the
     centres, and the along-track unit vectors there (fixed-point iterations on the frame)."""
     radius = (MOON_RADIUS_M + altitude)[:, None]
@@ -75,21 +92,32 @@ def _spacecraft(centre: np.ndarray, along: np.ndarray, altitude: np.ndarray,
         up = position / radius
         velocity = _tangent(along, up)
         normal = np.cross(up, velocity)
-        look = (np.sin(pitch)[:, None] * velocity + np.cos(pitch)[:, None]
-                * (np.sin(roll)[:, None] * normal - np.cos(roll)[:, None] * up))
+        look = np.sin(pitch)[:, None] * velocity + np.cos(pitch)[:, None] * (
+            np.sin(roll)[:, None] * normal - np.cos(roll)[:, None] * up
+        )
         c_dot_l = np.einsum("ni,ni->n", centre, look)
-        slant = c_dot_l + np.sqrt(c_dot_l ** 2 - MOON_RADIUS_M ** 2 + radius[:, 0] ** 2)
+        slant = c_dot_l + np.sqrt(c_dot_l**2 - MOON_RADIUS_M**2 + radius[:, 0] ** 2)
         position = centre - slant[:, None] * look
     return position, _tangent(along, position)
 
 
 def _label_sun(views: Sequence[View], centre: np.ndarray) -> np.ndarray:
     """Sun positions (N, 3) from the labels' azimuth and elevation at the centres."""
-    angles = np.radians(np.array([[_or(v.sun_azimuth_deg, np.nan), _or(v.sun_elevation_deg, np.nan)]
-                                  for v in views], dtype=float))
+    angles = np.radians(
+        np.array(
+            [[_or(v.sun_azimuth_deg, np.nan), _or(v.sun_elevation_deg, np.nan)] for v in views],
+            dtype=float,
+        )
+    )
     azimuth, elevation = angles.T
-    local = np.stack([np.sin(azimuth) * np.cos(elevation), np.cos(azimuth) * np.cos(elevation),
-                      np.sin(elevation)], axis=-1)
+    local = np.stack(
+        [
+            np.sin(azimuth) * np.cos(elevation),
+            np.cos(azimuth) * np.cos(elevation),
+            np.sin(elevation),
+        ],
+        axis=-1,
+    )
     direction = np.einsum("nij,ni->nj", local_basis(centre), local)
     return centre * MOON_RADIUS_M + SUN_DISTANCE_M * direction
 
@@ -98,10 +126,17 @@ def label_states(poses: LabelPoses, index: np.ndarray, ground: np.ndarray) -> Vi
     """States of views ``index`` (K,) of ``poses`` seeing ground points (K, 3)."""
     offset = np.einsum("ki,ki->k", ground - poses.centre[index], poses.along[index])
     radius = np.linalg.norm(poses.position[index], axis=-1)
-    position = poses.position[index] + (offset * radius / MOON_RADIUS_M)[:, None] \
-        * poses.velocity_dir[index]
-    return ViewStates(position, poses.sun[index], poses.gsd_m[index], poses.error_deg[index],
-                      np.zeros(len(index), bool))
+    position = (
+        poses.position[index]
+        + (offset * radius / MOON_RADIUS_M)[:, None] * poses.velocity_dir[index]
+    )
+    return ViewStates(
+        position,
+        poses.sun[index],
+        poses.gsd_m[index],
+        poses.error_deg[index],
+        np.zeros(len(index), bool),
+    )
 
 
 def _tangent(vectors: np.ndarray, up: np.ndarray) -> np.ndarray:

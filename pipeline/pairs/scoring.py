@@ -9,6 +9,7 @@ catalog's table); ``explain`` gives one pair's terms with value, contribution an
 one-line reason, its rejections and risk flags, from the same term and limit functions.
 Scoring reads the figures only, so a change of criteria rescores without new geometry.
 """
+
 from __future__ import annotations
 
 import math
@@ -38,12 +39,21 @@ class PairCriteria:
     max_gsd_ratio: float = 1.5  # flag: large scale difference above it
 
     def __post_init__(self) -> None:
-        problems = [f"{f.name} must be a finite number >= 0, got {getattr(self, f.name)!r}"
-                    for f in fields(self) if not _non_negative(getattr(self, f.name))]
-        if not problems and not (self.b_over_h_min <= self.recommended_b_over_h_min
-                                 <= self.recommended_b_over_h_max <= self.b_over_h_max):
-            problems.append("B/H limits must satisfy b_over_h_min <= recommended_b_over_h_min "
-                            "<= recommended_b_over_h_max <= b_over_h_max")
+        problems = [
+            f"{f.name} must be a finite number >= 0, got {getattr(self, f.name)!r}"
+            for f in fields(self)
+            if not _non_negative(getattr(self, f.name))
+        ]
+        if not problems and not (
+            self.b_over_h_min
+            <= self.recommended_b_over_h_min
+            <= self.recommended_b_over_h_max
+            <= self.b_over_h_max
+        ):
+            problems.append(
+                "B/H limits must satisfy b_over_h_min <= recommended_b_over_h_min "
+                "<= recommended_b_over_h_max <= b_over_h_max"
+            )
         if not problems and self.min_overlap > 1:
             problems.append(f"min_overlap is a fraction 0..1, got {self.min_overlap}")
         if problems:
@@ -57,8 +67,10 @@ class PairCriteria:
         """Criteria from a mapping of some fields (the rest default); unknown names raise."""
         unknown = sorted(set(values) - {f.name for f in fields(cls)})
         if unknown:
-            raise OhrcError(f"pair criteria: unknown field(s) {', '.join(unknown)}; known: "
-                            + ", ".join(f.name for f in fields(cls)))
+            raise OhrcError(
+                f"pair criteria: unknown field(s) {', '.join(unknown)}; known: "
+                + ", ".join(f.name for f in fields(cls))
+            )
         return cls(**values)
 
 
@@ -67,10 +79,22 @@ def _non_negative(value: Any) -> bool:
 
 
 DEFAULT_CRITERIA = PairCriteria()
-SCORED_FIELDS = ("geometry_source", "overlap_fraction", "b_over_h", "b_over_h_error",
-                 "convergence_error_deg", "expected_precision_m", "incidence_diff_deg",
-                 "sun_azimuth_diff_deg", "sun_elevation_min_deg", "time_gap_hours",
-                 "orbit_gap", "gsd1_m", "gsd2_m", "gsd_ratio")
+SCORED_FIELDS = (
+    "geometry_source",
+    "overlap_fraction",
+    "b_over_h",
+    "b_over_h_error",
+    "convergence_error_deg",
+    "expected_precision_m",
+    "incidence_diff_deg",
+    "sun_azimuth_diff_deg",
+    "sun_elevation_min_deg",
+    "time_gap_hours",
+    "orbit_gap",
+    "gsd1_m",
+    "gsd2_m",
+    "gsd_ratio",
+)
 """The pair figures scoring reads (unknown sun figures are NaN)."""
 TIME_SCALE_DAYS = 30.0
 """e-folding time of the time-gap term (about a lunation: the same illumination again)."""
@@ -82,9 +106,13 @@ Reason = Callable[[Figures, PairCriteria], str]
 
 def _b_over_h_value(f: Figures, c: PairCriteria) -> Any:
     """1 inside the recommended range, falling linearly to 0 at the hard limits."""
-    return np.interp(f.b_over_h, [c.b_over_h_min, c.recommended_b_over_h_min,
-                                  c.recommended_b_over_h_max, c.b_over_h_max],
-                     [0.0, 1.0, 1.0, 0.0], left=0.0, right=0.0)
+    return np.interp(
+        f.b_over_h,
+        [c.b_over_h_min, c.recommended_b_over_h_min, c.recommended_b_over_h_max, c.b_over_h_max],
+        [0.0, 1.0, 1.0, 0.0],
+        left=0.0,
+        right=0.0,
+    )
 
 
 def _b_over_h_reason(f: Figures, c: PairCriteria) -> str:
@@ -92,8 +120,10 @@ def _b_over_h_reason(f: Figures, c: PairCriteria) -> str:
     if not c.b_over_h_min <= bh <= c.b_over_h_max:
         return f"B/H {bh:.2f} outside the limits {c.b_over_h_min:g}-{c.b_over_h_max:g}"
     if bh < low:
-        return (f"B/H {bh:.2f} below the recommended {low:g}: weak height precision "
-                f"({f.expected_precision_m:.2f} m expected)")
+        return (
+            f"B/H {bh:.2f} below the recommended {low:g}: weak height precision "
+            f"({f.expected_precision_m:.2f} m expected)"
+        )
     if bh > high:
         return f"B/H {bh:.2f} above the recommended {high:g}: occlusions leave voids"
     return f"B/H {bh:.2f} inside the recommended {low:g}-{high:g}"
@@ -106,8 +136,7 @@ def _similarity(difference: Any, limit: float) -> Any:
     return np.where(np.isnan(value), 0.5, value)
 
 
-def _sun_reason(difference: float, limit: float, what: str,
-                outcomes: tuple[str, str, str]) -> str:
+def _sun_reason(difference: float, limit: float, what: str, outcomes: tuple[str, str, str]) -> str:
     """``outcomes`` name the effect within a third of the limit, within it, beyond it."""
     if math.isnan(difference):
         return f"{what} unknown: a label lacks the sun angles"
@@ -116,13 +145,21 @@ def _sun_reason(difference: float, limit: float, what: str,
 
 
 def _incidence_reason(f: Figures, c: PairCriteria) -> str:
-    return _sun_reason(f.incidence_diff_deg, c.max_incidence_diff_deg, "sun incidence",
-                       ("similar shading", "shading differs", "shading will not match"))
+    return _sun_reason(
+        f.incidence_diff_deg,
+        c.max_incidence_diff_deg,
+        "sun incidence",
+        ("similar shading", "shading differs", "shading will not match"),
+    )
 
 
 def _azimuth_reason(f: Figures, c: PairCriteria) -> str:
-    return _sun_reason(f.sun_azimuth_diff_deg, c.max_sun_azimuth_diff_deg, "sun azimuth",
-                       ("shadows match", "shadows partly differ", "shadows will not match"))
+    return _sun_reason(
+        f.sun_azimuth_diff_deg,
+        c.max_sun_azimuth_diff_deg,
+        "sun azimuth",
+        ("shadows match", "shadows partly differ", "shadows will not match"),
+    )
 
 
 def _time_reason(f: Figures, c: PairCriteria) -> str:
@@ -137,60 +174,106 @@ def _time_reason(f: Figures, c: PairCriteria) -> str:
 
 TERMS: dict[str, tuple[float, Value, Reason]] = {
     "b_over_h": (0.35, _b_over_h_value, _b_over_h_reason),
-    "overlap": (0.20, lambda f, c: np.minimum(1.0, f.overlap_fraction),
-                lambda f, c: f"footprints overlap by {100 * f.overlap_fraction:.0f} % of the "
-                             f"smaller one (minimum {100 * c.min_overlap:.0f} %)"),
-    "sun_incidence": (0.15, lambda f, c: _similarity(f.incidence_diff_deg,
-                                                     c.max_incidence_diff_deg),
-                      _incidence_reason),
-    "sun_azimuth": (0.15, lambda f, c: _similarity(f.sun_azimuth_diff_deg,
-                                                   c.max_sun_azimuth_diff_deg),
-                    _azimuth_reason),
-    "time_gap": (0.10, lambda f, c: np.exp(-f.time_gap_hours / 24.0 / TIME_SCALE_DAYS),
-                 _time_reason),
-    "gsd_ratio": (0.05, lambda f, c: 1.0 / f.gsd_ratio,
-                  lambda f, c: f"GSD {f.gsd1_m:.2f} and {f.gsd2_m:.2f} m "
-                               f"(ratio {f.gsd_ratio:.2f})"),
+    "overlap": (
+        0.20,
+        lambda f, c: np.minimum(1.0, f.overlap_fraction),
+        lambda f, c: (
+            f"footprints overlap by {100 * f.overlap_fraction:.0f} % of the "
+            f"smaller one (minimum {100 * c.min_overlap:.0f} %)"
+        ),
+    ),
+    "sun_incidence": (
+        0.15,
+        lambda f, c: _similarity(f.incidence_diff_deg, c.max_incidence_diff_deg),
+        _incidence_reason,
+    ),
+    "sun_azimuth": (
+        0.15,
+        lambda f, c: _similarity(f.sun_azimuth_diff_deg, c.max_sun_azimuth_diff_deg),
+        _azimuth_reason,
+    ),
+    "time_gap": (
+        0.10,
+        lambda f, c: np.exp(-f.time_gap_hours / 24.0 / TIME_SCALE_DAYS),
+        _time_reason,
+    ),
+    "gsd_ratio": (
+        0.05,
+        lambda f, c: 1.0 / f.gsd_ratio,
+        lambda f, c: f"GSD {f.gsd1_m:.2f} and {f.gsd2_m:.2f} m (ratio {f.gsd_ratio:.2f})",
+    ),
 }
 """The score's terms: name -> (weight, value 0..1, reason). The weights add up to 1."""
 
 LIMITS: tuple[tuple[Value, Reason], ...] = (
-    (lambda f, c: f.overlap_fraction < c.min_overlap,
-     lambda f, c: f"overlap {100 * f.overlap_fraction:.0f} % below the minimum "
-                  f"{100 * c.min_overlap:.0f} %"),
-    (lambda f, c: (f.b_over_h < c.b_over_h_min) | (f.b_over_h > c.b_over_h_max),
-     lambda f, c: f"B/H {f.b_over_h:.2f} outside {c.b_over_h_min:g}-{c.b_over_h_max:g}"),
-    (lambda f, c: f.incidence_diff_deg > c.max_incidence_diff_deg,
-     lambda f, c: f"sun incidence differs by {f.incidence_diff_deg:.0f} deg "
-                  f"(at most {c.max_incidence_diff_deg:g})"),
-    (lambda f, c: f.sun_azimuth_diff_deg > c.max_sun_azimuth_diff_deg,
-     lambda f, c: f"sun azimuth differs by {f.sun_azimuth_diff_deg:.0f} deg "
-                  f"(at most {c.max_sun_azimuth_diff_deg:g})"),
-    (lambda f, c: f.time_gap_hours / 24.0 > c.max_time_gap_days,
-     lambda f, c: f"{f.time_gap_hours / 24.0:.0f} days apart (at most {c.max_time_gap_days:g})"),
+    (
+        lambda f, c: f.overlap_fraction < c.min_overlap,
+        lambda f, c: (
+            f"overlap {100 * f.overlap_fraction:.0f} % below the minimum "
+            f"{100 * c.min_overlap:.0f} %"
+        ),
+    ),
+    (
+        lambda f, c: (f.b_over_h < c.b_over_h_min) | (f.b_over_h > c.b_over_h_max),
+        lambda f, c: f"B/H {f.b_over_h:.2f} outside {c.b_over_h_min:g}-{c.b_over_h_max:g}",
+    ),
+    (
+        lambda f, c: f.incidence_diff_deg > c.max_incidence_diff_deg,
+        lambda f, c: (
+            f"sun incidence differs by {f.incidence_diff_deg:.0f} deg "
+            f"(at most {c.max_incidence_diff_deg:g})"
+        ),
+    ),
+    (
+        lambda f, c: f.sun_azimuth_diff_deg > c.max_sun_azimuth_diff_deg,
+        lambda f, c: (
+            f"sun azimuth differs by {f.sun_azimuth_diff_deg:.0f} deg "
+            f"(at most {c.max_sun_azimuth_diff_deg:g})"
+        ),
+    ),
+    (
+        lambda f, c: f.time_gap_hours / 24.0 > c.max_time_gap_days,
+        lambda f, c: f"{f.time_gap_hours / 24.0:.0f} days apart (at most {c.max_time_gap_days:g})",
+    ),
 )
 """Hard criteria: (fails, sentence). Unknown (NaN) sun figures never fail."""
 
 FLAGS: tuple[tuple[Value, Reason], ...] = (
-    (lambda f, c: f.b_over_h > c.recommended_b_over_h_max,
-     lambda f, c: f"B/H {f.b_over_h:.2f} above {c.recommended_b_over_h_max:g}: "
-                  "high void fraction expected"),
-    (lambda f, c: f.b_over_h < c.recommended_b_over_h_min,
-     lambda f, c: f"B/H {f.b_over_h:.2f} below {c.recommended_b_over_h_min:g}: "
-                  "weak height precision"),
-    (lambda f, c: f.sun_elevation_min_deg < c.min_sun_elevation_deg,
-     lambda f, c: f"sun elevation {f.sun_elevation_min_deg:.1f} deg: long shadows"),
-    (lambda f, c: f.gsd_ratio > c.max_gsd_ratio,
-     lambda f, c: f"GSD ratio {f.gsd_ratio:.2f}: large scale difference between the images"),
-    (lambda f, c: f.geometry_source == "label",
-     lambda f, c: f"label-only geometry: B/H within about +/-{f.b_over_h_error:.2f}, "
-                  f"convergence +/-{f.convergence_error_deg:.1f} deg"),
+    (
+        lambda f, c: f.b_over_h > c.recommended_b_over_h_max,
+        lambda f, c: (
+            f"B/H {f.b_over_h:.2f} above {c.recommended_b_over_h_max:g}: "
+            "high void fraction expected"
+        ),
+    ),
+    (
+        lambda f, c: f.b_over_h < c.recommended_b_over_h_min,
+        lambda f, c: (
+            f"B/H {f.b_over_h:.2f} below {c.recommended_b_over_h_min:g}: weak height precision"
+        ),
+    ),
+    (
+        lambda f, c: f.sun_elevation_min_deg < c.min_sun_elevation_deg,
+        lambda f, c: f"sun elevation {f.sun_elevation_min_deg:.1f} deg: long shadows",
+    ),
+    (
+        lambda f, c: f.gsd_ratio > c.max_gsd_ratio,
+        lambda f, c: f"GSD ratio {f.gsd_ratio:.2f}: large scale difference between the images",
+    ),
+    (
+        lambda f, c: f.geometry_source == "label",
+        lambda f, c: (
+            f"label-only geometry: B/H within about +/-{f.b_over_h_error:.2f}, "
+            f"convergence +/-{f.convergence_error_deg:.1f} deg"
+        ),
+    ),
 )
 """Risks worth a warning: (applies, sentence)."""
 
 
-def score_columns(columns: Mapping[str, np.ndarray], criteria: PairCriteria | None = None
-                  ) -> dict[str, np.ndarray]:
+def score_columns(
+    columns: Mapping[str, np.ndarray], criteria: PairCriteria | None = None
+) -> dict[str, np.ndarray]:
     """``score``, ``candidate`` and ``recommended`` arrays of pairs given as columns of the
     ``SCORED_FIELDS`` (unknown sun figures NaN)."""
     c = criteria or DEFAULT_CRITERIA
@@ -199,8 +282,11 @@ def score_columns(columns: Mapping[str, np.ndarray], criteria: PairCriteria | No
     failed = np.zeros(len(f.b_over_h), bool)
     for fails, _ in LIMITS:
         failed |= fails(f, c)
-    recommended = (~failed & (f.b_over_h >= c.recommended_b_over_h_min)
-                   & (f.b_over_h <= c.recommended_b_over_h_max))
+    recommended = (
+        ~failed
+        & (f.b_over_h >= c.recommended_b_over_h_min)
+        & (f.b_over_h <= c.recommended_b_over_h_max)
+    )
     return {"score": np.asarray(score, float), "candidate": ~failed, "recommended": recommended}
 
 
@@ -237,10 +323,17 @@ def explain(figures: Any, criteria: PairCriteria | None = None) -> PairScore:
         v = float(value(f, c))
         terms.append(ScoreTerm(name, v, weight, weight * v, reason(f, c)))
     rejections = [sentence(f, c) for fails, sentence in LIMITS if fails(f, c)]
-    recommended = (not rejections and c.recommended_b_over_h_min <= f.b_over_h
-                   <= c.recommended_b_over_h_max)
-    return PairScore(sum(t.contribution for t in terms), not rejections, recommended,
-                     terms, risk_flags(figures, c), rejections)
+    recommended = (
+        not rejections and c.recommended_b_over_h_min <= f.b_over_h <= c.recommended_b_over_h_max
+    )
+    return PairScore(
+        sum(t.contribution for t in terms),
+        not rejections,
+        recommended,
+        terms,
+        risk_flags(figures, c),
+        rejections,
+    )
 
 
 def risk_flags(figures: Any, criteria: PairCriteria | None = None) -> list[str]:

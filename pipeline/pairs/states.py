@@ -7,6 +7,7 @@ the image sees G:
   the camera's position and ``camera.sun_position`` then (``camera_states``);
 - without one, the label-only estimate (``pipeline.pairs.label_model``).
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -36,17 +37,20 @@ def camera_states(camera: LinescanCamera, ground: np.ndarray) -> ViewStates:
     position, velocity = camera.position_velocity(edge_time)
     position = position + (t - edge_time)[:, None] * velocity
     sample = np.clip(sample, 0.0, camera.samples - 1.0)
-    pixel = camera.image_to_ground(np.concatenate([edge_line, edge_line]),
-                                   np.concatenate([sample, sample + 1.0]))
-    gsd = np.linalg.norm(pixel[len(line):] - pixel[:len(line)], axis=-1)
+    pixel = camera.image_to_ground(
+        np.concatenate([edge_line, edge_line]), np.concatenate([sample, sample + 1.0])
+    )
+    gsd = np.linalg.norm(pixel[len(line) :] - pixel[: len(line)], axis=-1)
     if np.isnan(gsd).any():
         raise GeometryError(f"image {camera.isd.path}: a pixel's ray misses the Moon")
-    return ViewStates(position, camera.sun_position(edge_time), gsd, np.zeros(len(line)),
-                      np.ones(len(line), bool))
+    return ViewStates(
+        position, camera.sun_position(edge_time), gsd, np.zeros(len(line)), np.ones(len(line), bool)
+    )
 
 
-def view_states(views: Sequence[View], poses: LabelPoses, index: np.ndarray,
-                ground: np.ndarray) -> ViewStates:
+def view_states(
+    views: Sequence[View], poses: LabelPoses, index: np.ndarray, ground: np.ndarray
+) -> ViewStates:
     """States of views ``index`` (K,) seeing ground points (K, 3): from the camera where a
     view has one that sees the points, else from the label-only estimate ``poses``."""
     states = label_states(poses, index, ground)

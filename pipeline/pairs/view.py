@@ -1,5 +1,6 @@
 """What pair geometry needs of one product (``View``), and what it learns of it at ground
 points (``ViewStates``)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
@@ -34,12 +35,21 @@ class View:
     def from_label(cls, label: ProductLabel, camera: LinescanCamera | None = None) -> View:
         """The view of a product label (which must have its footprint corners)."""
         if label.corners is None:
-            raise OhrcError(f"{label.label_path}: the label has no footprint corners, so the "
-                            "product cannot be paired")
+            raise OhrcError(
+                f"{label.label_path}: the label has no footprint corners, so the "
+                "product cannot be paired"
+            )
         corners = tuple((corner.lon, corner.lat) for corner in label.corners)
-        return cls(product_id=label.product_id, corners=corners, camera=camera,
-                   **{f.name: getattr(label, f.name) for f in fields(cls)
-                      if f.name not in {"product_id", "corners", "camera"}})
+        return cls(
+            product_id=label.product_id,
+            corners=corners,
+            camera=camera,
+            **{
+                f.name: getattr(label, f.name)
+                for f in fields(cls)
+                if f.name not in {"product_id", "corners", "camera"}
+            },
+        )
 
     @property
     def mid_utc(self) -> datetime:

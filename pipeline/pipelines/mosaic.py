@@ -16,6 +16,7 @@ The job's one stage, ``mosaic``, writes the folder of the stereo chain's mosaic 
 the figures), so its result is the DEM ``job:<job id>:mosaic`` that the review lists and
 opens like any job DEM.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable
@@ -33,8 +34,16 @@ from pipeline.stages.mosaic import PARAMETERS as BLEND_PARAMETERS
 from pipeline.stages.mosaic import mosaic, mosaic_grid
 
 KIND = "mosaic"
-SPEC_FIELDS = ("kind", "name", "dems", "dem_ids", "reference_dtm", "reference_id",
-               "blend_px", "posting_m")
+SPEC_FIELDS = (
+    "kind",
+    "name",
+    "dems",
+    "dem_ids",
+    "reference_dtm",
+    "reference_id",
+    "blend_px",
+    "posting_m",
+)
 BYTES_PER_CELL = 9
 """Disk per mosaic cell: float32 heights, uint8 source index, float32 weight (bytes)."""
 MEMORY_BYTES_PER_CELL_LAYER = 32
@@ -52,14 +61,28 @@ def blend_stage(context: StageContext) -> dict[str, Any]:
     count = len(spec["dems"])
     inputs = [(Path(path), float(count - index)) for index, path in enumerate(spec["dems"])]
     context.check_cancelled()
-    return mosaic(inputs, context.out / "dem.tif", spec["blend_px"],
-                  nac=spec.get("reference_dtm"), posting_m=spec.get("posting_m"))
+    return mosaic(
+        inputs,
+        context.out / "dem.tif",
+        spec["blend_px"],
+        nac=spec.get("reference_dtm"),
+        posting_m=spec.get("posting_m"),
+    )
 
 
 PARAMETERS = (
     *BLEND_PARAMETERS,
-    Parameter("posting_m", "number", None, "the mosaic's posting", unit="m", above=0,
-              maximum=1000, advanced=False, derived="the first DEM's"),
+    Parameter(
+        "posting_m",
+        "number",
+        None,
+        "the mosaic's posting",
+        unit="m",
+        above=0,
+        maximum=1000,
+        advanced=False,
+        derived="the first DEM's",
+    ),
 )
 STAGES = (Stage("mosaic", "90-mosaic", ("dems", "reference_dtm"), blend_stage, PARAMETERS),)
 
@@ -71,12 +94,12 @@ def validate_mosaic_spec(spec: dict[str, Any]) -> dict[str, Any]:
     if unknown:
         raise ParameterError(unknown[0], f"unknown mosaic parameter(s): {', '.join(unknown)}")
     if spec.get("kind") != KIND:
-        raise ParameterError("kind", f"kind must be {KIND!r} for a mosaic job, got "
-                                     f"{spec.get('kind')!r}")
+        raise ParameterError(
+            "kind", f"kind must be {KIND!r} for a mosaic job, got {spec.get('kind')!r}"
+        )
     dems = spec.get("dems")
     if not isinstance(dems, list) or not dems or not all(isinstance(d, str) for d in dems):
-        raise ParameterError("dems", "dems must list one DEM file or more, highest priority "
-                                     "first")
+        raise ParameterError("dems", "dems must list one DEM file or more, highest priority first")
     try:
         out = dict(spec, dems=[existing_file(path, "dems") for path in dems])
     except OhrcError as exc:
@@ -89,8 +112,9 @@ def validate_mosaic_spec(spec: dict[str, Any]) -> dict[str, Any]:
         except OhrcError as exc:
             raise ParameterError("reference_dtm", str(exc)) from None
         if out["reference_dtm"] in out["dems"]:
-            raise ParameterError("reference_dtm", "reference_dtm is also among dems: it lies "
-                                                  "beneath them already")
+            raise ParameterError(
+                "reference_dtm", "reference_dtm is also among dems: it lies beneath them already"
+            )
     return resolve(PARAMETERS, out)
 
 
@@ -110,7 +134,8 @@ def check_memory(spec: dict[str, Any], grid: Grid) -> None:
             f"the mosaic grid would be {grid.shape[1]} x {grid.shape[0]} cells at "
             f"{grid.posting_m:g} m with {layers} inputs, about {need / 1e9:.1f} GB of memory, "
             f"more than the {MEMORY_LIMIT_BYTES / 1e9:.0f} GB a mosaic job may take: give a "
-            "coarser posting_m, or mosaic DEMs that lie closer together")
+            "coarser posting_m, or mosaic DEMs that lie closer together"
+        )
 
 
 def estimated_bytes(spec: dict[str, Any]) -> int:
@@ -123,10 +148,22 @@ def estimated_bytes(spec: dict[str, Any]) -> int:
     return BYTES_PER_CELL * grid.shape[0] * grid.shape[1]
 
 
-def run_mosaic(spec: dict[str, Any], job_dir: Path, *, selection: str | None = None,
-               progress: Progress | None = None, cancelled: Callable[[], bool] | None = None,
-               client: Any = None) -> dict[str, dict[str, Any]]:
+def run_mosaic(
+    spec: dict[str, Any],
+    job_dir: Path,
+    *,
+    selection: str | None = None,
+    progress: Progress | None = None,
+    cancelled: Callable[[], bool] | None = None,
+    client: Any = None,
+) -> dict[str, dict[str, Any]]:
     """Validate the spec and run the mosaic stage over ``job_dir`` (``client`` unused: the
     mosaic is built in this process)."""
-    return run_stages(list(STAGES), validate_mosaic_spec(spec), Path(job_dir),
-                      selection=selection, progress=progress, cancelled=cancelled)
+    return run_stages(
+        list(STAGES),
+        validate_mosaic_spec(spec),
+        Path(job_dir),
+        selection=selection,
+        progress=progress,
+        cancelled=cancelled,
+    )

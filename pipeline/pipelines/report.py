@@ -14,6 +14,7 @@ colour bar, and the profiles (OHRC red, NAC green). A region without a NAC DTM s
 hillshade alone and says that it has no NAC validation (and why: no NAC DTM, or one that
 the validate stage could not use, whose warning the page repeats).
 """
+
 from __future__ import annotations
 
 import base64
@@ -37,10 +38,22 @@ from pipeline.pipelines.stereo import STAGES
 from pipeline.stage import read_done
 from pipeline.stages.validate import VOID_FRACTION_HIGH, json_safe
 
-GEOMETRY_FIELDS = ("centroid_lon", "centroid_lat", "height_m", "baseline_m", "b_over_h",
-                   "convergence_deg", "convergence_approx_deg", "gsd1_m", "gsd2_m",
-                   "sun_elevation_min_deg", "sun_azimuth1_deg", "sun_azimuth2_deg",
-                   "incidence_diff_deg", "geometry_source")
+GEOMETRY_FIELDS = (
+    "centroid_lon",
+    "centroid_lat",
+    "height_m",
+    "baseline_m",
+    "b_over_h",
+    "convergence_deg",
+    "convergence_approx_deg",
+    "gsd1_m",
+    "gsd2_m",
+    "sun_elevation_min_deg",
+    "sun_azimuth1_deg",
+    "sun_azimuth2_deg",
+    "incidence_diff_deg",
+    "geometry_source",
+)
 
 
 class ReportError(OhrcError):
@@ -51,8 +64,10 @@ def pair_geometry(spec: dict[str, Any]) -> dict[str, Any]:
     """The pair's geometry (pipeline.pairs figures named in GEOMETRY_FIELDS) from the job's
     labels and the cameras beside them; a ``note`` instead when they cannot be read."""
     try:
-        views = [View.from_label(p.label, p.camera)
-                 for p in (open_side(spec, "left"), open_side(spec, "right"))]
+        views = [
+            View.from_label(p.label, p.camera)
+            for p in (open_side(spec, "left"), open_side(spec, "right"))
+        ]
         records = find_pairs(views).records()
     except (OhrcError, OSError, KeyError) as exc:
         return {"note": f"pair geometry unavailable: {exc}"}
@@ -67,8 +82,10 @@ def region(job_dir: Path) -> dict[str, Any]:
     job_dir = Path(job_dir)
     figures_path = job_dir / "95-validate" / "figures.json"
     if not (job_dir / "job.json").is_file() or not figures_path.is_file():
-        raise ReportError(f"{job_dir} is not a job folder that ran through the validate stage "
-                          "(no job.json or 95-validate/figures.json): run `ohrc run` first")
+        raise ReportError(
+            f"{job_dir} is not a job folder that ran through the validate stage "
+            "(no job.json or 95-validate/figures.json): run `ohrc run` first"
+        )
     spec = json.loads((job_dir / "job.json").read_text())
     validation = json.loads(figures_path.read_text())
     seconds = {}
@@ -77,17 +94,25 @@ def region(job_dir: Path) -> dict[str, Any]:
         if done is not None:
             seconds[stage.name] = done["seconds"]
     has_nac = "native" in validation
-    return {"name": job_dir.name, "job_dir": str(job_dir), "geometry": pair_geometry(spec),
-            "has_nac_validation": has_nac,
-            "native": validation.get("native"), "nac_posting": validation.get("nac_posting"),
-            "horizontal_offset": validation.get("horizontal_offset"),
-            "void_fraction": validation["void_fraction"],
-            "void_fraction_high": validation["void_fraction"] > VOID_FRACTION_HIGH,
-            "void_causes": validation.get("void_causes") or {},
-            "triangulation_error": validation.get("triangulation_error"),
-            "profiles": validation.get("profiles", []), "warnings": validation["warnings"],
-            "stage_seconds": seconds, "total_seconds": sum(seconds.values()),
-            "dem": validation["dem"], "reference_dtm": validation.get("reference_dtm")}
+    return {
+        "name": job_dir.name,
+        "job_dir": str(job_dir),
+        "geometry": pair_geometry(spec),
+        "has_nac_validation": has_nac,
+        "native": validation.get("native"),
+        "nac_posting": validation.get("nac_posting"),
+        "horizontal_offset": validation.get("horizontal_offset"),
+        "void_fraction": validation["void_fraction"],
+        "void_fraction_high": validation["void_fraction"] > VOID_FRACTION_HIGH,
+        "void_causes": validation.get("void_causes") or {},
+        "triangulation_error": validation.get("triangulation_error"),
+        "profiles": validation.get("profiles", []),
+        "warnings": validation["warnings"],
+        "stage_seconds": seconds,
+        "total_seconds": sum(seconds.values()),
+        "dem": validation["dem"],
+        "reference_dtm": validation.get("reference_dtm"),
+    }
 
 
 def _png(figure: Figure) -> str:
@@ -107,8 +132,9 @@ def hillshade_plot(entry: dict[str, Any]) -> str:
     figure = Figure(figsize=(4.2 * len(panels), 4.2))
     for index, (title, values) in enumerate(panels, start=1):
         axes = figure.add_subplot(1, len(panels), index)
-        axes.imshow(hillshade(values, grid.posting_m), cmap="gray", vmin=0, vmax=1,
-                    extent=_extent(grid))
+        axes.imshow(
+            hillshade(values, grid.posting_m), cmap="gray", vmin=0, vmax=1, extent=_extent(grid)
+        )
         axes.set_title(f"{entry['name']}: {title}")
         axes.set_xlabel("east (m)")
         axes.set_ylabel("north (m)")
@@ -151,11 +177,18 @@ def profile_plots(entry: dict[str, Any]) -> list[str]:
         figure = Figure(figsize=(6.4, 2.8))
         axes = figure.add_subplot(1, 1, 1)
         for key, colour, label in (("dem_m", "red", "OHRC"), ("reference_m", "green", "NAC")):
-            axes.plot(distance, [np.nan if r[key] is None else r[key] for r in rows],
-                      color=colour, label=label, linewidth=1.0)
+            axes.plot(
+                distance,
+                [np.nan if r[key] is None else r[key] for r in rows],
+                color=colour,
+                label=label,
+                linewidth=1.0,
+            )
         rmse = line["figures"]["rmse"]
-        axes.set_title(f"{entry['name']}: profile {line['name']}"
-                       + (f" (RMSE {rmse:.2f} m)" if rmse is not None else ""))
+        axes.set_title(
+            f"{entry['name']}: profile {line['name']}"
+            + (f" (RMSE {rmse:.2f} m)" if rmse is not None else "")
+        )
         axes.set_xlabel("distance (m)")
         axes.set_ylabel("height (m)")
         axes.legend()
@@ -185,19 +218,38 @@ def geometry_table(regions: list[dict[str, Any]]) -> str:
     for r in regions:
         g = r["geometry"]
         gsd = [g.get("gsd1_m"), g.get("gsd2_m")]
-        rows.append([_cell(r["name"]), _cell(g.get("centroid_lat"), 2),
-                     _cell(g.get("centroid_lon"), 2),
-                     _cell(None if g.get("height_m") is None else g["height_m"] / 1e3, 1),
-                     _cell(g.get("b_over_h")), _cell(g.get("convergence_deg"), 1),
-                     _cell(g.get("convergence_approx_deg"), 1),
-                     " / ".join(_cell(v, 3) for v in gsd),
-                     _cell(g.get("sun_elevation_min_deg"), 1), _cell(g.get("sun_azimuth1_deg"), 1),
-                     _cell(g.get("note") or g.get("geometry_source"))])
-    return _table("Pair geometry per region", ["region", "lat (deg)", "lon (deg E)", "H (km)",
-                                               "B/H", "convergence (deg)",
-                                               "2 arctan(B/H / 2) (deg)", "GSD (m)",
-                                               "sun elevation (deg)", "sun azimuth (deg)",
-                                               "geometry"], rows)
+        rows.append(
+            [
+                _cell(r["name"]),
+                _cell(g.get("centroid_lat"), 2),
+                _cell(g.get("centroid_lon"), 2),
+                _cell(None if g.get("height_m") is None else g["height_m"] / 1e3, 1),
+                _cell(g.get("b_over_h")),
+                _cell(g.get("convergence_deg"), 1),
+                _cell(g.get("convergence_approx_deg"), 1),
+                " / ".join(_cell(v, 3) for v in gsd),
+                _cell(g.get("sun_elevation_min_deg"), 1),
+                _cell(g.get("sun_azimuth1_deg"), 1),
+                _cell(g.get("note") or g.get("geometry_source")),
+            ]
+        )
+    return _table(
+        "Pair geometry per region",
+        [
+            "region",
+            "lat (deg)",
+            "lon (deg E)",
+            "H (km)",
+            "B/H",
+            "convergence (deg)",
+            "2 arctan(B/H / 2) (deg)",
+            "GSD (m)",
+            "sun elevation (deg)",
+            "sun azimuth (deg)",
+            "geometry",
+        ],
+        rows,
+    )
 
 
 def validation_note(entry: dict[str, Any]) -> str:
@@ -215,22 +267,49 @@ def accuracy_table(regions: list[dict[str, Any]]) -> str:
     for r in regions:
         n, c = r["native"] or {}, r["nac_posting"] or {}
         offset = r["horizontal_offset"] or {}
-        flag = (f"<b>void fraction above {VOID_FRACTION_HIGH:.0%}</b>"
-                if r["void_fraction_high"] else "")
+        flag = (
+            f"<b>void fraction above {VOID_FRACTION_HIGH:.0%}</b>"
+            if r["void_fraction_high"]
+            else ""
+        )
         nac = validation_note(r)
         causes = r["void_causes"]
-        rows.append([_cell(r["name"]), _cell(n.get("rmse")), _cell(n.get("std_after_bias_removal")),
-                     _cell(n.get("bias")), _cell(n.get("nmad")), _cell(n.get("le90")),
-                     _cell(c.get("rmse")), _cell(c.get("std_after_bias_removal")),
-                     _cell(offset.get("magnitude_m"), 2), _cell(r["void_fraction"] * 100, 1),
-                     _percent(causes.get("void_fraction_shadow")),
-                     _percent(causes.get("void_fraction_stereo")),
-                     "; ".join(x for x in (flag, nac) if x)])
-    return _table("Vertical accuracy per region against the NAC DTM (m)",
-                  ["region", "RMSE", "std after bias removal (the study's RMSE)", "bias",
-                   "NMAD", "LE90", "RMSE at NAC posting", "std after bias at NAC posting",
-                   "horizontal offset (m)", "void fraction (%)", "of which in shadow (%)",
-                   "stereo voids (%)", "flags"], rows)
+        rows.append(
+            [
+                _cell(r["name"]),
+                _cell(n.get("rmse")),
+                _cell(n.get("std_after_bias_removal")),
+                _cell(n.get("bias")),
+                _cell(n.get("nmad")),
+                _cell(n.get("le90")),
+                _cell(c.get("rmse")),
+                _cell(c.get("std_after_bias_removal")),
+                _cell(offset.get("magnitude_m"), 2),
+                _cell(r["void_fraction"] * 100, 1),
+                _percent(causes.get("void_fraction_shadow")),
+                _percent(causes.get("void_fraction_stereo")),
+                "; ".join(x for x in (flag, nac) if x),
+            ]
+        )
+    return _table(
+        "Vertical accuracy per region against the NAC DTM (m)",
+        [
+            "region",
+            "RMSE",
+            "std after bias removal (the study's RMSE)",
+            "bias",
+            "NMAD",
+            "LE90",
+            "RMSE at NAC posting",
+            "std after bias at NAC posting",
+            "horizontal offset (m)",
+            "void fraction (%)",
+            "of which in shadow (%)",
+            "stereo voids (%)",
+            "flags",
+        ],
+        rows,
+    )
 
 
 def _percent(fraction: float | None) -> str:
@@ -241,32 +320,47 @@ def _percent(fraction: float | None) -> str:
 def timing_table(regions: list[dict[str, Any]]) -> str:
     """Seconds per stage per region."""
     names = [s.name for s in STAGES if any(s.name in r["stage_seconds"] for r in regions)]
-    rows = [[_cell(r["name"]), *(_cell(r["stage_seconds"].get(n), 1) for n in names),
-             _cell(r["total_seconds"], 1)] for r in regions]
+    rows = [
+        [
+            _cell(r["name"]),
+            *(_cell(r["stage_seconds"].get(n), 1) for n in names),
+            _cell(r["total_seconds"], 1),
+        ]
+        for r in regions
+    ]
     return _table("Time per stage (s)", ["region", *names, "total"], rows)
 
 
-STYLE = ("body{font-family:sans-serif;margin:2em;max-width:80em}table{border-collapse:collapse;"
-         "margin:1em 0}td,th{border:1px solid #999;padding:.25em .5em;text-align:right}"
-         "caption{font-weight:bold;text-align:left;padding:.3em 0}img{margin:.3em}"
-         ".warn{color:#a40}")
+STYLE = (
+    "body{font-family:sans-serif;margin:2em;max-width:80em}table{border-collapse:collapse;"
+    "margin:1em 0}td,th{border:1px solid #999;padding:.25em .5em;text-align:right}"
+    "caption{font-weight:bold;text-align:left;padding:.3em 0}img{margin:.3em}"
+    ".warn{color:#a40}"
+)
 
 
 def render_html(regions: list[dict[str, Any]]) -> str:
     """The whole page: tables, then each region's plots and warnings."""
-    parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>OHRC DEM report</title>"
-             f"<style>{STYLE}</style></head><body><h1>OHRC DEM report</h1>",
-             geometry_table(regions), accuracy_table(regions), timing_table(regions),
-             f"<p>Void fraction: share of the DEM footprint (convex hull of its valid cells) "
-             f"without height; regions above {VOID_FRACTION_HIGH:.0%} are flagged. RMSE "
-             "includes the bias; the standard deviation after bias removal is the figure the "
-             "source study reports as RMSE.</p>"]
+    parts = [
+        f"<!doctype html><html><head><meta charset='utf-8'><title>OHRC DEM report</title>"
+        f"<style>{STYLE}</style></head><body><h1>OHRC DEM report</h1>",
+        geometry_table(regions),
+        accuracy_table(regions),
+        timing_table(regions),
+        f"<p>Void fraction: share of the DEM footprint (convex hull of its valid cells) "
+        f"without height; regions above {VOID_FRACTION_HIGH:.0%} are flagged. RMSE "
+        "includes the bias; the standard deviation after bias removal is the figure the "
+        "source study reports as RMSE.</p>",
+    ]
     for r in regions:
         parts.append(f"<h2>{html.escape(r['name'])}</h2>")
         parts.extend(f"<p class='warn'>{html.escape(w)}</p>" for w in r["warnings"])
         images = [hillshade_plot(r), difference_plot(r), *profile_plots(r)]
-        parts.extend(f"<img alt='{html.escape(r['name'])} plot' src='data:image/png;base64,{png}'>"
-                     for png in images if png)
+        parts.extend(
+            f"<img alt='{html.escape(r['name'])} plot' src='data:image/png;base64,{png}'>"
+            for png in images
+            if png
+        )
     parts.append("</body></html>")
     return "\n".join(parts)
 
@@ -279,7 +373,14 @@ def build_report(job_dirs: list[Path | str], out_html: Path | str) -> dict[str, 
     out_html = Path(out_html)
     with atomic_output(out_html) as stream:
         stream.write(render_html(regions).encode("utf-8"))
-    return json_safe({"html": str(out_html), "void_fraction_threshold": VOID_FRACTION_HIGH,
-                      "regions": [{k: v for k, v in r.items() if k != "profiles"} | {
-                          "profiles": [{"name": p["name"], **p["figures"]}
-                                       for p in r["profiles"]]} for r in regions]})
+    return json_safe(
+        {
+            "html": str(out_html),
+            "void_fraction_threshold": VOID_FRACTION_HIGH,
+            "regions": [
+                {k: v for k, v in r.items() if k != "profiles"}
+                | {"profiles": [{"name": p["name"], **p["figures"]} for p in r["profiles"]]}
+                for r in regions
+            ],
+        }
+    )

@@ -7,6 +7,7 @@ The spec is a plain dictionary, saved as ``job.json`` in the job folder:
 ``right_window`` (<x, y, width, height> full-image pixels; proposed when
 absent), and optional parameters (see ``PARAMETERS``).
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable
@@ -41,25 +42,59 @@ PRODUCTS = ("left", "right", *CAMERAS, "left_window", "right_window", "reference
 STAGES = [
     Stage("crop", "10-crop", PRODUCTS, crop.run, crop.PARAMETERS),
     Stage("match", "20-match", (), match.run, match.PARAMETERS, needs=("crop",)),
-    Stage("bundle", "30-bundle", ("left", "right", *CAMERAS, "reference_dtm"), bundle.run,
-          bundle.PARAMETERS, needs=("match",)),
+    Stage(
+        "bundle",
+        "30-bundle",
+        ("left", "right", *CAMERAS, "reference_dtm"),
+        bundle.run,
+        bundle.PARAMETERS,
+        needs=("match",),
+    ),
     Stage("stereo", "40-stereo", (), stereo.run, stereo.PARAMETERS, needs=("crop", "bundle")),
-    Stage("triangulate", "50-triangulate", ("left", "right", *CAMERAS), triangulate.run,
-          needs=("crop", "bundle", "stereo")),
+    Stage(
+        "triangulate",
+        "50-triangulate",
+        ("left", "right", *CAMERAS),
+        triangulate.run,
+        needs=("crop", "bundle", "stereo"),
+    ),
     Stage("grid", "60-grid", (), grid.run, grid.PARAMETERS, needs=("triangulate",)),
-    Stage("align", "70-align", ("reference_dtm",), align.run, align.PARAMETERS,
-          needs=("grid", "triangulate"), uses=("stereo", "crop", "bundle")),
-    Stage("offset", "75-offset", ("reference_dtm",), offset.run, offset.PARAMETERS,
-          needs=("align",)),
+    Stage(
+        "align",
+        "70-align",
+        ("reference_dtm",),
+        align.run,
+        align.PARAMETERS,
+        needs=("grid", "triangulate"),
+        uses=("stereo", "crop", "bundle"),
+    ),
+    Stage(
+        "offset", "75-offset", ("reference_dtm",), offset.run, offset.PARAMETERS, needs=("align",)
+    ),
     Stage("fill", "80-fill", ("reference_dtm",), fill.run, needs=("offset",)),
-    Stage("mosaic", "90-mosaic", ("reference_dtm",), mosaic.run, mosaic.PARAMETERS,
-          needs=("offset",)),
-    Stage("validate", "95-validate", ("reference_dtm",), validate.run, (offset.TRANSECTS,),
-          needs=("offset", "grid", "fill"), uses=("crop", "bundle")),
+    Stage(
+        "mosaic", "90-mosaic", ("reference_dtm",), mosaic.run, mosaic.PARAMETERS, needs=("offset",)
+    ),
+    Stage(
+        "validate",
+        "95-validate",
+        ("reference_dtm",),
+        validate.run,
+        (offset.TRANSECTS,),
+        needs=("offset", "grid", "fill"),
+        uses=("crop", "bundle"),
+    ),
 ]
 
-STAGE_RANGE = Parameter("stages", "string", None, "the stages to run, FIRST..LAST or one name",
-                        affects_output=False, advanced=False, derived="every stage")
+STAGE_RANGE = Parameter(
+    "stages",
+    "string",
+    None,
+    "the stages to run, FIRST..LAST or one name",
+    affects_output=False,
+    advanced=False,
+    derived="every stage",
+)
 PARAMETERS = [*declared(STAGES), STAGE_RANGE]
 """Every job parameter of the stereo pipeline, in stage order."""
 REQUIRED = ("left", "right", "left_window")
@@ -93,10 +128,23 @@ def validate_spec(spec: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def run_pipeline(spec: dict[str, Any], job_dir: Path, *, selection: str | None = None,
-                 progress: Progress | None = None, cancelled: Callable[[], bool] | None = None,
-                 client: Any = None) -> dict[str, dict[str, Any]]:
+def run_pipeline(
+    spec: dict[str, Any],
+    job_dir: Path,
+    *,
+    selection: str | None = None,
+    progress: Progress | None = None,
+    cancelled: Callable[[], bool] | None = None,
+    client: Any = None,
+) -> dict[str, dict[str, Any]]:
     """Validate the spec and run the selected stages (``FIRST..LAST``, default all)."""
     spec = validate_spec(spec)
-    return run_stages(STAGES, spec, Path(job_dir), selection=selection or spec.get("stages"),
-                      progress=progress, cancelled=cancelled, client=client)
+    return run_stages(
+        STAGES,
+        spec,
+        Path(job_dir),
+        selection=selection or spec.get("stages"),
+        progress=progress,
+        cancelled=cancelled,
+        client=client,
+    )

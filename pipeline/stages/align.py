@@ -18,6 +18,7 @@ grid stage's): ``repass`` reports the completeness (valid share of the DEM's foo
 before (the grid stage's DEM) and after, and how far the re-triangulated cloud lies from
 the moved one.
 """
+
 from __future__ import annotations
 
 import logging
@@ -60,14 +61,31 @@ log = logging.getLogger("ohrc.pipeline")
 MIN_REFERENCE_VALID = 0.2
 """Least share of the reference cells within the search area that must hold a height."""
 PARAMETERS = (
-    Parameter("align_search_m", "number", SEARCH_M, "radius of the coarse horizontal search "
-              "for the DEM's offset from the reference DTM", unit="m", above=0,
-              maximum=50000),
-    Parameter("align_repass", "boolean", False, "after alignment, move both cameras, "
-              "triangulate again and grid with a wider search radius"),
-    Parameter("repass_search_radius_m", "number", None, "search radius of the re-pass "
-              "gridding", unit="m", above=0, maximum=1000,
-              derived="2 x the grid stage's search radius"),
+    Parameter(
+        "align_search_m",
+        "number",
+        SEARCH_M,
+        "radius of the coarse horizontal search for the DEM's offset from the reference DTM",
+        unit="m",
+        above=0,
+        maximum=50000,
+    ),
+    Parameter(
+        "align_repass",
+        "boolean",
+        False,
+        "after alignment, move both cameras, triangulate again and grid with a wider search radius",
+    ),
+    Parameter(
+        "repass_search_radius_m",
+        "number",
+        None,
+        "search radius of the re-pass gridding",
+        unit="m",
+        above=0,
+        maximum=1000,
+        derived="2 x the grid stage's search radius",
+    ),
 )
 
 
@@ -90,16 +108,23 @@ def reference_around(path: Path | str, like: Grid, search_m: float) -> Elevation
         if col1 <= col0 or row1 <= row0:
             raise OhrcError(_not_reached(path, like, search_m, info))
         data = src.read(1, window=((row0, row1), (col0, col1)), masked=True)
-        extent = transform_bounds(src.crs, like.crs, *rasterio.windows.bounds(
-            ((row0, row1), (col0, col1)), src.transform))
+        extent = transform_bounds(
+            src.crs, like.crs, *rasterio.windows.bounds(((row0, row1), (col0, col1)), src.transform)
+        )
     valid = float((~np.ma.getmaskarray(data) & np.isfinite(data.filled(np.nan))).mean())
     if valid < MIN_REFERENCE_VALID:
-        raise OhrcError(f"the reference DTM {path} holds heights in only {valid:.0%} of its "
-                        f"cells within {search_m:.0f} m of the DEM (at least "
-                        f"{MIN_REFERENCE_VALID:.0%} needed): choose a NAC DTM with fewer voids "
-                        "over this site")
-    clipped = (max(area[0], extent[0]), max(area[1], extent[1]), min(area[2], extent[2]),
-               min(area[3], extent[3]))
+        raise OhrcError(
+            f"the reference DTM {path} holds heights in only {valid:.0%} of its "
+            f"cells within {search_m:.0f} m of the DEM (at least "
+            f"{MIN_REFERENCE_VALID:.0%} needed): choose a NAC DTM with fewer voids "
+            "over this site"
+        )
+    clipped = (
+        max(area[0], extent[0]),
+        max(area[1], extent[1]),
+        min(area[2], extent[2]),
+        min(area[3], extent[3]),
+    )
     grid = lattice_grid(like, clipped, float(min(info.resolution)))
     return Elevation(resample_onto(path, grid), grid)
 
@@ -109,10 +134,12 @@ def _not_reached(path: Path, like: Grid, search_m: float, info) -> str:
     x, y = like.transform @ (cols / 2, rows / 2)
     lon, lat = Transformer.from_crs(like.crs, MOON_LONLAT, always_xy=True).transform(x, y)
     box = info.lonlat
-    return (f"the reference DTM {path} does not reach within {search_m:.0f} m of the DEM "
-            f"(DEM centre lon {lon % 360:.4f}, lat {lat:.4f}; the DTM covers lon "
-            f"{box.lon_min:.4f} to {box.lon_max:.4f}, lat {box.lat_min:.4f} to "
-            f"{box.lat_max:.4f}): give the NAC DTM of this site, or a larger align_search_m")
+    return (
+        f"the reference DTM {path} does not reach within {search_m:.0f} m of the DEM "
+        f"(DEM centre lon {lon % 360:.4f}, lat {lat:.4f}; the DTM covers lon "
+        f"{box.lon_min:.4f} to {box.lon_max:.4f}, lat {box.lat_min:.4f} to "
+        f"{box.lat_max:.4f}): give the NAC DTM of this site, or a larger align_search_m"
+    )
 
 
 def default_pipeline(search_m: float = SEARCH_M) -> CoregPipeline:
@@ -129,8 +156,9 @@ def to_map(xyz: np.ndarray, crs: str) -> np.ndarray:
 
 def from_map(points: np.ndarray, crs: str) -> np.ndarray:
     """(N, 3) body-fixed points (m) of map points (x, y, height) in a DEM's CRS."""
-    lon, lat = Transformer.from_crs(crs, MOON_LONLAT, always_xy=True).transform(points[:, 0],
-                                                                               points[:, 1])
+    lon, lat = Transformer.from_crs(crs, MOON_LONLAT, always_xy=True).transform(
+        points[:, 0], points[:, 1]
+    )
     return lonlat_to_xyz(np.asarray(lon), np.asarray(lat), points[:, 2])
 
 
@@ -139,8 +167,10 @@ def residuals(dem_path: Path, reference_path: Path | str) -> dict[str, float | N
     DEM's grid): count, median, NMAD and RMSE (m)."""
     heights, grid = read_dem(dem_path)
     stats = difference_stats(heights - resample_onto(reference_path, grid))
-    return {key: stats[key] if np.isfinite(stats[key]) else None
-            for key in ("count", "median", "nmad", "rmse")}
+    return {
+        key: stats[key] if np.isfinite(stats[key]) else None
+        for key in ("count", "median", "nmad", "rmse")
+    }
 
 
 def regrid(context: StageContext, matrix: np.ndarray, crs: str) -> dict[str, Any]:
@@ -150,8 +180,14 @@ def regrid(context: StageContext, matrix: np.ndarray, crs: str) -> dict[str, Any
     cloud = np.load(context.inputs["triangulate"] / "points.npz")
     moved = from_map(transform_points(to_map(cloud["xyz"], crs), matrix), crs)
     grid_figures = read_finished(context.inputs["grid"])["figures"]
-    return grid_points(moved, cloud["error"], cloud["intensity"], grid_figures["posting_m"],
-                       grid_figures["search_radius_m"], context.out)
+    return grid_points(
+        moved,
+        cloud["error"],
+        cloud["intensity"],
+        grid_figures["posting_m"],
+        grid_figures["search_radius_m"],
+        context.out,
+    )
 
 
 REPASS_SAMPLES = 20_000
@@ -164,31 +200,44 @@ def repass(context: StageContext, matrix: np.ndarray, crs: str) -> dict[str, Any
     inputs, spec = context.inputs, context.spec
     missing = sorted({"stereo", "crop", "bundle"} - set(inputs))
     if missing:
-        raise OhrcError(f"align_repass re-triangulates the stereo disparities: the chain has "
-                        f"no finished {', '.join(missing)} stage; run it, or drop align_repass")
+        raise OhrcError(
+            f"align_repass re-triangulates the stereo disparities: the chain has "
+            f"no finished {', '.join(missing)} stage; run it, or drop align_repass"
+        )
     cloud = np.load(inputs["triangulate"] / "points.npz")
     step = max(1, len(cloud["xyz"]) // REPASS_SAMPLES)
     sample = cloud["xyz"][::step]
     moved = from_map(transform_points(to_map(sample, crs), matrix), crs)
     rotation, translation = kabsch(sample, moved)
     misfit = np.linalg.norm(sample @ rotation.T + translation - moved, axis=1)
-    cameras = [MovedCamera(camera, rotation, translation)
-               for camera in adjusted_cameras(inputs["bundle"], spec)]
-    write_json({"rotation": rotation.tolist(), "translation_m": translation.tolist(),
-                "frame": "body-fixed (IAU Moon), x' = R x + t, metres",
-                "fit_misfit_max_m": float(misfit.max())}, context.out / "cameras.json")
-    xyz, error, intensity = triangulate_disparities(inputs["stereo"], inputs["crop"], cameras,
-                                                    context)
+    cameras = [
+        MovedCamera(camera, rotation, translation)
+        for camera in adjusted_cameras(inputs["bundle"], spec)
+    ]
+    write_json(
+        {
+            "rotation": rotation.tolist(),
+            "translation_m": translation.tolist(),
+            "frame": "body-fixed (IAU Moon), x' = R x + t, metres",
+            "fit_misfit_max_m": float(misfit.max()),
+        },
+        context.out / "cameras.json",
+    )
+    xyz, error, intensity = triangulate_disparities(
+        inputs["stereo"], inputs["crop"], cameras, context
+    )
     grid_figures = read_finished(inputs["grid"])["figures"]
     radius = spec["repass_search_radius_m"] or 2 * grid_figures["search_radius_m"]
-    figures = grid_points(xyz, error, intensity, grid_figures["posting_m"], radius,
-                          context.out)
-    return {"grid": figures, "search_radius_m": radius,
-            "completeness_before": completeness(inputs["grid"] / "dem.tif"),
-            "completeness_after": completeness(context.out / "dem.tif"),
-            "camera_fit_misfit_max_m": float(misfit.max()),
-            # the same disparities in the same order: point i is the cloud's point i
-            "cloud_difference_max_m": float(np.linalg.norm(xyz[::step] - moved, axis=1).max())}
+    figures = grid_points(xyz, error, intensity, grid_figures["posting_m"], radius, context.out)
+    return {
+        "grid": figures,
+        "search_radius_m": radius,
+        "completeness_before": completeness(inputs["grid"] / "dem.tif"),
+        "completeness_after": completeness(context.out / "dem.tif"),
+        "camera_fit_misfit_max_m": float(misfit.max()),
+        # the same disparities in the same order: point i is the cloud's point i
+        "cloud_difference_max_m": float(np.linalg.norm(xyz[::step] - moved, axis=1).max()),
+    }
 
 
 def completeness(dem_path: Path) -> float:
@@ -211,17 +260,33 @@ def run(context: StageContext) -> dict[str, Any]:
     reference = reference_around(reference_path, dem.grid, search_m)
     before = residuals(source / "dem.tif", reference_path)
     pipeline = default_pipeline(search_m)
-    record = {"frame": {"crs": dem.grid.crs, "axes": "x east, y north (map m), z height "
-                                                     "above the 1737.4 km sphere (m)"}}
+    record = {
+        "frame": {
+            "crs": dem.grid.crs,
+            "axes": "x east, y north (map m), z height above the 1737.4 km sphere (m)",
+        }
+    }
     try:
         pipeline.fit(reference, dem)
     except AlignmentRejected as exc:
         log.warning("stage align: keeping the unaligned DEM: %s", exc)
         pass_through(source, context.out)
-        write_json({"aligned": False, "reason": str(exc), "matrix": np.eye(4).tolist(),
-                    **record, "steps": pipeline.figures}, context.out / "transform.json")
-        return {"aligned": False, "reason": str(exc), "steps": pipeline.figures,
-                "residual_before": before}
+        write_json(
+            {
+                "aligned": False,
+                "reason": str(exc),
+                "matrix": np.eye(4).tolist(),
+                **record,
+                "steps": pipeline.figures,
+            },
+            context.out / "transform.json",
+        )
+        return {
+            "aligned": False,
+            "reason": str(exc),
+            "steps": pipeline.figures,
+            "residual_before": before,
+        }
     context.report(0.5)
     matrix = pipeline.fitted()
     extra: dict[str, Any] = {}
@@ -230,12 +295,18 @@ def run(context: StageContext) -> dict[str, Any]:
         grid_figures = extra["repass"]["grid"]
     else:
         grid_figures = regrid(context, matrix, dem.grid.crs)
-    write_json({"aligned": True, "matrix": matrix.tolist(), **record,
-                "steps": pipeline.figures}, context.out / "transform.json")
-    return {**summary(pipeline), "residual_before": before,
-            "residual_after": residuals(context.out / "dem.tif", reference_path),
-            "valid_fraction": grid_figures["valid_fraction"], "steps": pipeline.figures,
-            **extra}
+    write_json(
+        {"aligned": True, "matrix": matrix.tolist(), **record, "steps": pipeline.figures},
+        context.out / "transform.json",
+    )
+    return {
+        **summary(pipeline),
+        "residual_before": before,
+        "residual_after": residuals(context.out / "dem.tif", reference_path),
+        "valid_fraction": grid_figures["valid_fraction"],
+        "steps": pipeline.figures,
+        **extra,
+    }
 
 
 def summary(pipeline: CoregPipeline) -> dict[str, Any]:
@@ -243,11 +314,14 @@ def summary(pipeline: CoregPipeline) -> dict[str, Any]:
     confidence, the vertical shift, ICP fitness and RMSE, the total transform's
     translation (m) and rotation (deg)."""
     steps, matrix = pipeline.figures, pipeline.fitted()
-    return {"aligned": True,
-            "coarse_shift_m": [steps["coarse"]["shift_x_m"], steps["coarse"]["shift_y_m"]],
-            "coarse_confidence": steps["coarse"]["confidence"],
-            "vertical_shift_m": steps["vertical"]["shift_m"],
-            "icp_fitness": steps["icp"]["fitness"], "icp_rmse_m": steps["icp"]["inlier_rmse_m"],
-            "translation_m": [float(v) for v in matrix[:3, 3]],
-            "horizontal_shift_m": float(np.hypot(*matrix[:2, 3])),
-            "rotation_deg": rotation_deg(matrix)}
+    return {
+        "aligned": True,
+        "coarse_shift_m": [steps["coarse"]["shift_x_m"], steps["coarse"]["shift_y_m"]],
+        "coarse_confidence": steps["coarse"]["confidence"],
+        "vertical_shift_m": steps["vertical"]["shift_m"],
+        "icp_fitness": steps["icp"]["fitness"],
+        "icp_rmse_m": steps["icp"]["inlier_rmse_m"],
+        "translation_m": [float(v) for v in matrix[:3, 3]],
+        "horizontal_shift_m": float(np.hypot(*matrix[:2, 3])),
+        "rotation_deg": rotation_deg(matrix),
+    }

@@ -15,6 +15,7 @@ solution; points outside the DTM or on its voids get no such residual. Relative 
 geometry comes from the images; the DTM fixes the heights, which the supplied cameras can
 have wrong by tens of metres.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -58,14 +59,35 @@ DTM_SIGMA_M = 2.0
 DTM_MARGIN_M = 3000.0
 """How far beyond the tie points (m, for geolocation errors) the DTM window reaches."""
 PARAMETERS = (
-    Parameter("bundle_drift", "boolean", False, "solve a linear drift in time of each "
-              "image's position and rotation corrections"),
-    Parameter("bundle_max_points", "integer", MAX_POINTS, "tie points used by the bundle "
-              "adjustment, evenly spread", minimum=8, maximum=100000),
-    Parameter("bundle_dtm_constraint", "boolean", False, "hold the tie points' heights to "
-              "the reference DTM (needs reference_dtm)"),
-    Parameter("bundle_dtm_sigma_m", "number", DTM_SIGMA_M, "standard deviation of the tie "
-              "points' heights about the reference DTM", unit="m", above=0, maximum=1000),
+    Parameter(
+        "bundle_drift",
+        "boolean",
+        False,
+        "solve a linear drift in time of each image's position and rotation corrections",
+    ),
+    Parameter(
+        "bundle_max_points",
+        "integer",
+        MAX_POINTS,
+        "tie points used by the bundle adjustment, evenly spread",
+        minimum=8,
+        maximum=100000,
+    ),
+    Parameter(
+        "bundle_dtm_constraint",
+        "boolean",
+        False,
+        "hold the tie points' heights to the reference DTM (needs reference_dtm)",
+    ),
+    Parameter(
+        "bundle_dtm_sigma_m",
+        "number",
+        DTM_SIGMA_M,
+        "standard deviation of the tie points' heights about the reference DTM",
+        unit="m",
+        above=0,
+        maximum=1000,
+    ),
 )
 
 
@@ -84,9 +106,15 @@ def run(context: StageContext) -> dict:
     for attempt in range(OUTLIER_PASSES + 1):
         context.check_cancelled()
         losses = ("linear", "cauchy") if attempt == 0 else ("cauchy",)
-        vectors, points[keep] = solve(cameras, [o[keep] for o in observations], points[keep],
-                                      vectors, drift, losses,
-                                      heights.subset(keep) if heights else None)
+        vectors, points[keep] = solve(
+            cameras,
+            [o[keep] for o in observations],
+            points[keep],
+            vectors,
+            drift,
+            losses,
+            heights.subset(keep) if heights else None,
+        )
         adjusted = [c.with_adjustment(Adjustment.from_vector(v)) for c, v in zip(cameras, vectors)]
         errors = reprojection_errors(adjusted, points, observations)
         if attempt < OUTLIER_PASSES:
@@ -94,15 +122,26 @@ def run(context: StageContext) -> dict:
         context.report((attempt + 1) / (OUTLIER_PASSES + 1))
     if keep.sum() < 8:
         raise OhrcError(f"bundle adjustment kept only {int(keep.sum())} tie points")
-    write_json({"left": vectors[0].tolist(), "right": vectors[1].tolist()},
-               context.out / "adjustments.json")
-    np.savez(context.out / "tiepoints.npz", left=observations[0][keep],
-             right=observations[1][keep], ground=points[keep])
-    return {"tie_points": int(keep.sum()), "removed_outliers": int((~keep).sum()),
-            "reprojection_rmse_before_px": _rms(before), "reprojection_rmse_after_px":
-            _rms(errors[keep]), "drift": drift,
-            **(heights.figures(points[keep], keep) if heights else {"dtm_constraint": False}),
-            "left_adjustment": vectors[0].tolist(), "right_adjustment": vectors[1].tolist()}
+    write_json(
+        {"left": vectors[0].tolist(), "right": vectors[1].tolist()},
+        context.out / "adjustments.json",
+    )
+    np.savez(
+        context.out / "tiepoints.npz",
+        left=observations[0][keep],
+        right=observations[1][keep],
+        ground=points[keep],
+    )
+    return {
+        "tie_points": int(keep.sum()),
+        "removed_outliers": int((~keep).sum()),
+        "reprojection_rmse_before_px": _rms(before),
+        "reprojection_rmse_after_px": _rms(errors[keep]),
+        "drift": drift,
+        **(heights.figures(points[keep], keep) if heights else {"dtm_constraint": False}),
+        "left_adjustment": vectors[0].tolist(),
+        "right_adjustment": vectors[1].tolist(),
+    }
 
 
 def initial_points(cameras: list[LinescanCamera], observations: list[np.ndarray]) -> np.ndarray:
@@ -112,8 +151,9 @@ def initial_points(cameras: list[LinescanCamera], observations: list[np.ndarray]
     return points
 
 
-def reprojection_errors(cameras: list[LinescanCamera], points: np.ndarray,
-                        observations: list[np.ndarray]) -> np.ndarray:
+def reprojection_errors(
+    cameras: list[LinescanCamera], points: np.ndarray, observations: list[np.ndarray]
+) -> np.ndarray:
     """Per tie point, the larger of its two reprojection errors (px)."""
     norms = []
     for camera, obs in zip(cameras, observations):
@@ -122,9 +162,15 @@ def reprojection_errors(cameras: list[LinescanCamera], points: np.ndarray,
     return np.maximum(*norms)
 
 
-def solve(cameras: list[LinescanCamera], observations: list[np.ndarray], points: np.ndarray,
-          vectors: list[np.ndarray], drift: bool, losses: tuple[str, ...] = ("linear", "cauchy"),
-          heights: DtmHeights | None = None) -> tuple[list[np.ndarray], np.ndarray]:
+def solve(
+    cameras: list[LinescanCamera],
+    observations: list[np.ndarray],
+    points: np.ndarray,
+    vectors: list[np.ndarray],
+    drift: bool,
+    losses: tuple[str, ...] = ("linear", "cauchy"),
+    heights: DtmHeights | None = None,
+) -> tuple[list[np.ndarray], np.ndarray]:
     """Least-squares solves with each loss in turn, with the DTM height residuals when
     given; returns the 12-vectors and the points."""
     free = np.r_[0:3, 6:9] if not drift else np.arange(12)
@@ -135,9 +181,9 @@ def solve(cameras: list[LinescanCamera], observations: list[np.ndarray], points:
         out = []
         for i in range(2):
             v = np.zeros(12)
-            v[free] = x[i * n_cam:(i + 1) * n_cam] * UNIT[free]
+            v[free] = x[i * n_cam : (i + 1) * n_cam] * UNIT[free]
             out.append(v)
-        return out, origin + x[2 * n_cam:].reshape(n, 3)
+        return out, origin + x[2 * n_cam :].reshape(n, 3)
 
     def residuals(x: np.ndarray) -> np.ndarray:
         vecs, pts = unpack(x)
@@ -152,15 +198,25 @@ def solve(cameras: list[LinescanCamera], observations: list[np.ndarray], points:
         priors = [vec[free] / PRIOR_SIGMAS[free] for vec in vecs]
         return np.concatenate(parts + priors + ([heights.residuals(pts)] if heights else []))
 
-    x0 = np.concatenate([vectors[0][free] / UNIT[free], vectors[1][free] / UNIT[free],
-                         np.zeros(3 * n)])
+    x0 = np.concatenate(
+        [vectors[0][free] / UNIT[free], vectors[1][free] / UNIT[free], np.zeros(3 * n)]
+    )
     # Plain least squares first: with every residual far beyond the Cauchy scale the robust
     # cost is too flat to descend; the robust solve then starts near the optimum.
     sparsity = _sparsity(n, n_cam, heights is not None)
     for loss in losses:
-        x0 = least_squares(residuals, x0, jac_sparsity=sparsity, loss=loss,
-                           f_scale=LOSS_SCALE_PX, diff_step=DIFF_STEP, method="trf",
-                           max_nfev=50, x_scale="jac", ftol=FTOL).x
+        x0 = least_squares(
+            residuals,
+            x0,
+            jac_sparsity=sparsity,
+            loss=loss,
+            f_scale=LOSS_SCALE_PX,
+            diff_step=DIFF_STEP,
+            method="trf",
+            max_nfev=50,
+            x_scale="jac",
+            ftol=FTOL,
+        ).x
     return unpack(x0)
 
 
@@ -175,7 +231,7 @@ def _sparsity(n: int, n_cam: int, with_heights: bool = False) -> lil_matrix:
     for i in range(2):
         for component in range(2):
             block = slice((2 * i + component) * n, (2 * i + component + 1) * n)
-            pattern[block, i * n_cam:(i + 1) * n_cam] = 1
+            pattern[block, i * n_cam : (i + 1) * n_cam] = 1
             for axis in range(3):
                 pattern[np.arange(block.start, block.stop), 2 * n_cam + 3 * np.arange(n) + axis] = 1
         prior_rows = 4 * n + i * n_cam + np.arange(n_cam)
@@ -212,10 +268,13 @@ class DtmHeights:
         """The constraint's figures for the kept tie points at their adjusted positions."""
         difference = self.subset(keep).differences(points)
         difference = difference[np.isfinite(difference)]
-        return {"dtm_constraint": True, "dtm_sigma_m": self.sigma_m,
-                "dtm_tie_points": int(difference.size),
-                "dtm_height_difference_median_m": float(np.median(difference)),
-                "dtm_height_difference_rms_m": _rms(difference)}
+        return {
+            "dtm_constraint": True,
+            "dtm_sigma_m": self.sigma_m,
+            "dtm_tie_points": int(difference.size),
+            "dtm_height_difference_median_m": float(np.median(difference)),
+            "dtm_height_difference_rms_m": _rms(difference),
+        }
 
 
 def dtm_heights(spec: dict, points: np.ndarray) -> DtmHeights | None:
@@ -229,9 +288,11 @@ def dtm_heights(spec: dict, points: np.ndarray) -> DtmHeights | None:
     surface = dtm_window(spec["reference_dtm"], points, DTM_MARGIN_M)
     used = np.isfinite(surface.height_at_xyz(points))
     if used.sum() < 3:
-        raise DtmError(f"{spec['reference_dtm']}: heights under only {int(used.sum())} of "
-                       f"{len(points)} tie points; use a reference DTM that covers the ROI, "
-                       "or set bundle_dtm_constraint to false")
+        raise DtmError(
+            f"{spec['reference_dtm']}: heights under only {int(used.sum())} of "
+            f"{len(points)} tie points; use a reference DTM that covers the ROI, "
+            "or set bundle_dtm_constraint to false"
+        )
     return DtmHeights(surface, sigma, used)
 
 
@@ -243,13 +304,23 @@ def dtm_window(path: str | Path, points: np.ndarray, margin_m: float) -> DemSurf
         lon, lat, _ = xyz_to_lonlat(points)
         to_map = Transformer.from_crs(MOON_LONLAT, src.crs.to_wkt(), always_xy=True)
         x, y = to_map.transform(lon, lat)
-        window = from_bounds(np.min(x) - margin_m, np.min(y) - margin_m, np.max(x) + margin_m,
-                             np.max(y) + margin_m, src.transform).round_offsets().round_lengths()
+        window = (
+            from_bounds(
+                np.min(x) - margin_m,
+                np.min(y) - margin_m,
+                np.max(x) + margin_m,
+                np.max(y) + margin_m,
+                src.transform,
+            )
+            .round_offsets()
+            .round_lengths()
+        )
         try:
             window = window.intersection(Window(0, 0, src.width, src.height))
         except WindowError:
-            raise DtmError(f"{path} does not cover the tie points (within {margin_m:.0f} m)"
-                           ) from None
+            raise DtmError(
+                f"{path} does not cover the tie points (within {margin_m:.0f} m)"
+            ) from None
     return DemSurface.from_raster(path, window)
 
 

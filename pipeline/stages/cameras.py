@@ -4,6 +4,7 @@ through a pair of cameras (``triangulate_disparities``: the triangulate stage, a
 re-pass through the moved cameras). Ground points are body-fixed metres; rays meet at the
 midpoint of their closest approach (``pipeline.geometry.rays.midpoint``).
 """
+
 from __future__ import annotations
 
 import json
@@ -25,12 +26,15 @@ CHUNK = 1_000_000
 def adjusted_cameras(bundle_dir: Path, spec: dict) -> list[LinescanCamera]:
     """The two cameras with the bundle stage's adjustments applied."""
     vectors = json.loads((bundle_dir / "adjustments.json").read_text())
-    return [open_side(spec, name).camera.with_adjustment(Adjustment.from_vector(vectors[name]))
-            for name in ("left", "right")]
+    return [
+        open_side(spec, name).camera.with_adjustment(Adjustment.from_vector(vectors[name]))
+        for name in ("left", "right")
+    ]
 
 
-def triangulate_disparities(stereo: Path, crop: Path, cameras: list, context: StageContext
-                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def triangulate_disparities(
+    stereo: Path, crop: Path, cameras: list, context: StageContext
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Ground points (N, 3) body-fixed m of the stereo stage's valid disparities inside the
     left chip, seen through ``cameras`` (left, right: anything with ``look_vectors``), their
     triangulation errors (m, float32) and the left chip's brightness there (float32)."""
@@ -42,8 +46,12 @@ def triangulate_disparities(stereo: Path, crop: Path, cameras: list, context: St
     d = disparity[v, u].astype(np.float64)
     xl, yl = rect.to_chip(rect.left, u.astype(float), v.astype(float))
     xr, yr = rect.to_chip(rect.right, u + d, v.astype(float))
-    inside = ((xl >= -0.5) & (yl >= -0.5) & (xl < left_chip.shape[1] - 0.5)
-              & (yl < left_chip.shape[0] - 0.5))
+    inside = (
+        (xl >= -0.5)
+        & (yl >= -0.5)
+        & (xl < left_chip.shape[1] - 0.5)
+        & (yl < left_chip.shape[0] - 0.5)
+    )
     xl, yl, xr, yr = xl[inside], yl[inside], xr[inside], yr[inside]
     points = np.empty((len(xl), 3))
     errors = np.empty(len(xl))
@@ -51,11 +59,14 @@ def triangulate_disparities(stereo: Path, crop: Path, cameras: list, context: St
         context.check_cancelled()
         part = slice(start, start + CHUNK)
         rays = []
-        for camera, (x, y), name in zip(cameras, ((xl[part], yl[part]), (xr[part], yr[part])),
-                                        ("left", "right")):
+        for camera, (x, y), name in zip(
+            cameras, ((xl[part], yl[part]), (xr[part], yr[part])), ("left", "right")
+        ):
             rays.append(camera.look_vectors(*windows[name].to_image(x, y)))
         points[part], errors[part] = midpoint(rays[0][0], rays[0][1], rays[1][0], rays[1][1])
         context.report(min(1.0, (start + CHUNK) / max(len(xl), 1)))
-    intensity = left_chip[np.clip(np.rint(yl).astype(int), 0, left_chip.shape[0] - 1),
-                          np.clip(np.rint(xl).astype(int), 0, left_chip.shape[1] - 1)]
+    intensity = left_chip[
+        np.clip(np.rint(yl).astype(int), 0, left_chip.shape[0] - 1),
+        np.clip(np.rint(xl).astype(int), 0, left_chip.shape[1] - 1),
+    ]
     return points, errors.astype(np.float32), intensity.astype(np.float32)

@@ -4,6 +4,7 @@ chip pixels, no georeferencing) and the windows they were cut from.
 Chips keep the full-image camera: chip pixel (col, row) is image pixel (x + col, y + row)
 of the window <x, y, width, height> (``pipeline.formats.product.Window``).
 """
+
 from __future__ import annotations
 
 import warnings
@@ -22,9 +23,17 @@ def write_chip(chip: np.ndarray, path: Path) -> None:
     """A float32 image in chip pixels (no georeferencing), as a tiled GeoTIFF."""
     with atomic_path(path) as temporary, warnings.catch_warnings():
         warnings.simplefilter("ignore", NotGeoreferencedWarning)
-        with rasterio.open(temporary, "w", driver="GTiff", width=chip.shape[1],
-                           height=chip.shape[0], count=1, dtype="float32",
-                           tiled=True, compress="zstd") as dst:
+        with rasterio.open(
+            temporary,
+            "w",
+            driver="GTiff",
+            width=chip.shape[1],
+            height=chip.shape[0],
+            count=1,
+            dtype="float32",
+            tiled=True,
+            compress="zstd",
+        ) as dst:
             dst.write(chip, 1)
 
 

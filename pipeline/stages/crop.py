@@ -3,6 +3,7 @@
 Chips keep the full-image camera: chip pixel (col, row) is image pixel (x + col, y + row).
 They are normalised as ASP does: mean - 2 sigma .. mean + 2 sigma maps to 0 .. 1, clipped.
 """
+
 from __future__ import annotations
 
 import logging
@@ -26,12 +27,27 @@ COARSE_SIZE_PX = 256
 """Side of the downsampled left chip matched in the right image to refine a proposal."""
 MIN_REFINE_SCORE = 0.3
 PARAMETERS = (
-    Parameter("ground_height_m", "number", None, "height at which the crop windows are "
-              "projected to the ground", unit="m", minimum=-20000, maximum=20000,
-              derived="the reference DTM's median height, else 0"),
-    Parameter("geolocation_tolerance_m", "number", 3000.0, "how far the supplied cameras may "
-              "misplace the images: the right window's search and the overlap check reach "
-              "this far", unit="m", minimum=0, maximum=100000),
+    Parameter(
+        "ground_height_m",
+        "number",
+        None,
+        "height at which the crop windows are projected to the ground",
+        unit="m",
+        minimum=-20000,
+        maximum=20000,
+        derived="the reference DTM's median height, else 0",
+    ),
+    Parameter(
+        "geolocation_tolerance_m",
+        "number",
+        3000.0,
+        "how far the supplied cameras may "
+        "misplace the images: the right window's search and the overlap check reach "
+        "this far",
+        unit="m",
+        minimum=0,
+        maximum=100000,
+    ),
 )
 
 
@@ -52,25 +68,32 @@ def run(context: StageContext) -> dict:
     height = ground_height(spec)
     proposal = None
     if spec.get("right_window") is None:
-        proposal = propose_right_window(left, right, left_window, height,
-                                        spec["geolocation_tolerance_m"])
+        proposal = propose_right_window(
+            left, right, left_window, height, spec["geolocation_tolerance_m"]
+        )
         right_window = proposal.window
     else:
         right_window = Window.of(spec["right_window"], "right_window")
         right_window.check_inside(right.label.lines, right.label.samples, "right_window")
-    check_ground_overlap(left, left_window, right, right_window, height,
-                         spec["geolocation_tolerance_m"])
+    check_ground_overlap(
+        left, left_window, right, right_window, height, spec["geolocation_tolerance_m"]
+    )
     context.report(0.5)
     stats = {}
     for name, product, window in (("left", left, left_window), ("right", right, right_window)):
         chip, mean, sigma = normalise(product.read(window).astype(np.float32))
         write_chip(chip, context.out / f"{name}.tif")
         stats[name] = {"window": window.as_list(), "mean_dn": mean, "sigma_dn": sigma}
-    figures = {"left_window": left_window.as_list(), "right_window": right_window.as_list(),
-               "chips": stats}
+    figures = {
+        "left_window": left_window.as_list(),
+        "right_window": right_window.as_list(),
+        "chips": stats,
+    }
     if proposal is not None:
-        figures["proposal"] = {"from_cameras": proposal.from_cameras.as_list(),
-                               "refine_score": proposal.score}
+        figures["proposal"] = {
+            "from_cameras": proposal.from_cameras.as_list(),
+            "refine_score": proposal.score,
+        }
     return figures
 
 
@@ -82,8 +105,11 @@ def ground_height(spec: dict) -> float:
     if spec.get("reference_dtm"):
         with rasterio.open(spec["reference_dtm"]) as src:
             factor = max(1, max(src.width, src.height) // 512)
-            heights = src.read(1, masked=True, out_shape=(max(1, src.height // factor),
-                                                          max(1, src.width // factor)))
+            heights = src.read(
+                1,
+                masked=True,
+                out_shape=(max(1, src.height // factor), max(1, src.width // factor)),
+            )
         if heights.count():
             return float(np.ma.median(heights))
     return 0.0
@@ -93,14 +119,17 @@ def normalise(chip: np.ndarray) -> tuple[np.ndarray, float, float]:
     """Map mean +/- 2 sigma to 0..1 (clipped); return the chip, its mean and sigma (DN)."""
     mean, sigma = float(chip.mean()), float(chip.std())
     if sigma == 0:
-        raise OhrcError(f"the chip is uniform (all pixels {mean:.0f} DN): nothing to match; "
-                        "choose a window with texture")
+        raise OhrcError(
+            f"the chip is uniform (all pixels {mean:.0f} DN): nothing to match; "
+            "choose a window with texture"
+        )
     low = mean - 2 * sigma
     return np.clip((chip - low) / (4 * sigma), 0.0, 1.0).astype(np.float32), mean, sigma
 
 
-def project_window(source: Product, window: Window, target: Product, height_m: float,
-                   grid: int = 5) -> tuple[np.ndarray, np.ndarray]:
+def project_window(
+    source: Product, window: Window, target: Product, height_m: float, grid: int = 5
+) -> tuple[np.ndarray, np.ndarray]:
     """Target-image (line, sample) of a grid of the source window's points on the sphere
     of radius R + height (supplied cameras)."""
     lines = np.linspace(window.y, window.y + window.height, grid)
@@ -110,20 +139,33 @@ def project_window(source: Product, window: Window, target: Product, height_m: f
     return target.camera.ground_to_image(ground)
 
 
-def propose_right_window(left: Product, right: Product, left_window: Window,
-                         height_m: float = 0.0, tolerance_m: float = 3000.0) -> Proposal:
+def propose_right_window(
+    left: Product,
+    right: Product,
+    left_window: Window,
+    height_m: float = 0.0,
+    tolerance_m: float = 3000.0,
+) -> Proposal:
     """The right window seeing the left one's ground: projected through the cameras, then
     moved by matching the left chip at coarse resolution over the right image within
     ``tolerance_m`` (the cameras' expected disagreement) of the projection."""
     lines, samples = project_window(left, left_window, right, height_m)
-    first = _clip(Window(int(np.floor(samples.min())), int(np.floor(lines.min())),
-                         int(np.ceil(samples.max() - samples.min())),
-                         int(np.ceil(lines.max() - lines.min()))), right)
+    first = _clip(
+        Window(
+            int(np.floor(samples.min())),
+            int(np.floor(lines.min())),
+            int(np.ceil(samples.max() - samples.min())),
+            int(np.ceil(lines.max() - lines.min())),
+        ),
+        right,
+    )
     gsd = right.label.pixel_resolution_m or 0.25
     shift, score = _coarse_offset(left, left_window, right, first, int(tolerance_m / gsd))
     if score is None or score < MIN_REFINE_SCORE:
-        log.warning("right window: coarse matching inconclusive (score %s); keeping the "
-                    "camera projection", score)
+        log.warning(
+            "right window: coarse matching inconclusive (score %s); keeping the camera projection",
+            score,
+        )
         return Proposal(first, first, score)
     moved = _clip(Window(first.x + shift[0], first.y + shift[1], first.width, first.height), right)
     return Proposal(moved, first, score)
@@ -138,17 +180,27 @@ def _clip(window: Window, product: Product) -> Window:
     return Window(x, y, width, height)
 
 
-def _coarse_offset(left: Product, left_window: Window, right: Product, proposal: Window,
-                   margin_px: int) -> tuple[tuple[int, int], float | None]:
+def _coarse_offset(
+    left: Product, left_window: Window, right: Product, proposal: Window, margin_px: int
+) -> tuple[tuple[int, int], float | None]:
     """Offset (dx, dy) in full pixels from the proposal to where the left chip matches best
     in the right image within ``margin_px`` of it, at a resolution where the chip is about
     COARSE_SIZE_PX wide."""
     factor = max(1, int(round(max(proposal.width, proposal.height) / COARSE_SIZE_PX)))
-    area = _clip(Window(proposal.x - margin_px, proposal.y - margin_px,
-                        proposal.width + 2 * margin_px, proposal.height + 2 * margin_px), right)
-    template = cv2.resize(left.read(left_window).astype(np.float32),
-                          (max(1, proposal.width // factor), max(1, proposal.height // factor)),
-                          interpolation=cv2.INTER_AREA)
+    area = _clip(
+        Window(
+            proposal.x - margin_px,
+            proposal.y - margin_px,
+            proposal.width + 2 * margin_px,
+            proposal.height + 2 * margin_px,
+        ),
+        right,
+    )
+    template = cv2.resize(
+        left.read(left_window).astype(np.float32),
+        (max(1, proposal.width // factor), max(1, proposal.height // factor)),
+        interpolation=cv2.INTER_AREA,
+    )
     search = _read_downsampled(right, area, factor)
     if template.shape[0] >= search.shape[0] or template.shape[1] >= search.shape[1]:
         return (0, 0), None
@@ -157,8 +209,9 @@ def _coarse_offset(left: Product, left_window: Window, right: Product, proposal:
     return (area.x + bx * factor - proposal.x, area.y + by * factor - proposal.y), float(best)
 
 
-def _read_downsampled(product: Product, window: Window, factor: int,
-                      band_lines: int = 4096) -> np.ndarray:
+def _read_downsampled(
+    product: Product, window: Window, factor: int, band_lines: int = 4096
+) -> np.ndarray:
     """The window area-averaged by ``factor``, read in bands so memory stays bounded."""
     band = max(factor, band_lines // factor * factor)
     columns = window.width // factor
@@ -170,8 +223,14 @@ def _read_downsampled(product: Product, window: Window, factor: int,
     return np.vstack(rows)
 
 
-def check_ground_overlap(left: Product, left_window: Window, right: Product,
-                         right_window: Window, height_m: float, tolerance_m: float) -> None:
+def check_ground_overlap(
+    left: Product,
+    left_window: Window,
+    right: Product,
+    right_window: Window,
+    height_m: float,
+    tolerance_m: float,
+) -> None:
     """Raise OhrcError when the windows' ground footprints (supplied cameras, on the sphere
     at ``height_m``) stay apart by more than ``tolerance_m``, the cameras' expected
     geolocation error."""
@@ -184,6 +243,8 @@ def check_ground_overlap(left: Product, left_window: Window, right: Product,
     gap = polygons[0].distance(polygons[1])
     if gap > tolerance_m:
         lon, lat, _ = xyz_to_lonlat(centre)
-        raise OhrcError(f"the windows do not overlap on the ground: {gap:.0f} m apart near "
-                        f"lon {float(lon):.3f}, lat {float(lat):.3f} (tolerance "
-                        f"{tolerance_m:.0f} m); draw the right window over the same terrain")
+        raise OhrcError(
+            f"the windows do not overlap on the ground: {gap:.0f} m apart near "
+            f"lon {float(lon):.3f}, lat {float(lat):.3f} (tolerance "
+            f"{tolerance_m:.0f} m); draw the right window over the same terrain"
+        )

@@ -2,6 +2,7 @@
 ``dem.tif`` (``AUX_RASTERS``), copied on unchanged by a stage that leaves them as they are
 (``pass_through``), and the job's reference DTM, checked (``reference_of``).
 """
+
 from __future__ import annotations
 
 import shutil
@@ -15,8 +16,9 @@ AUX_RASTERS = ("error.tif", "count.tif", "ortho.tif")
 """Rasters beside dem.tif that stages from align on pass through or regrid likewise."""
 
 
-def pass_through(source: Path, out: Path,
-                 names: tuple[str, ...] = ("dem.tif", *AUX_RASTERS)) -> None:
+def pass_through(
+    source: Path, out: Path, names: tuple[str, ...] = ("dem.tif", *AUX_RASTERS)
+) -> None:
     """Copy the named rasters a stage folder has (by default dem.tif and ``AUX_RASTERS``)
     unchanged into ``out``."""
     for name in names:

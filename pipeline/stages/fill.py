@@ -11,6 +11,7 @@ empty takes that value. Outputs in ``80-fill/``:
 Without a reference DTM the DEM passes through unchanged (source 1 or 0) and the figures
 say the stage was skipped.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -36,9 +37,11 @@ def fill_voids(dem: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, np.n
 
 def source_fractions(source: np.ndarray) -> dict[str, float]:
     """Shares (0..1) of the grid's cells by source."""
-    return {"ohrc_fraction": float((source == SOURCE_OHRC).mean()),
-            "nac_fraction": float((source == SOURCE_NAC).mean()),
-            "empty_fraction": float((source == SOURCE_EMPTY).mean())}
+    return {
+        "ohrc_fraction": float((source == SOURCE_OHRC).mean()),
+        "nac_fraction": float((source == SOURCE_NAC).mean()),
+        "empty_fraction": float((source == SOURCE_EMPTY).mean()),
+    }
 
 
 def fill(dem_path: Path, reference: Path | None, out: Path) -> dict[str, Any]:
@@ -59,11 +62,14 @@ def fill(dem_path: Path, reference: Path | None, out: Path) -> dict[str, Any]:
     else:
         figures["reference_dtm"] = str(reference)
         voids = int((~np.isfinite(heights)).sum())
-        figures["voids_filled_fraction"] = (float((source == SOURCE_NAC).sum() / voids)
-                                            if voids else 1.0)
+        figures["voids_filled_fraction"] = (
+            float((source == SOURCE_NAC).sum() / voids) if voids else 1.0
+        )
         if not np.isfinite(nac).any():
-            warnings.append(f"the reference DTM {reference} has no valid cell over the DEM's "
-                            "grid: no void was filled")
+            warnings.append(
+                f"the reference DTM {reference} has no valid cell over the DEM's "
+                "grid: no void was filled"
+            )
     figures["warnings"] = warnings
     return figures
 

@@ -6,6 +6,7 @@ of its centre; cells with none are no-data (``pipeline.geometry.gridding.grid_po
 Outputs Cloud Optimised GeoTIFFs: the DEM (float32, metres above the 1737.4 km sphere), the
 mean triangulation error, the point count, and an ortho image of the left chip.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -16,11 +17,27 @@ from pipeline.parameters import Parameter
 from pipeline.stage import StageContext
 
 PARAMETERS = (
-    Parameter("posting_m", "number", None, "DEM posting (cell size)", unit="m", minimum=0.01,
-              maximum=100, advanced=False, derived="the coarser GSD of the two images"),
-    Parameter("search_radius_m", "number", None, "points within this distance of a cell's "
-              "centre make its height", unit="m", above=0, maximum=1000,
-              derived="1.5 x the posting"),
+    Parameter(
+        "posting_m",
+        "number",
+        None,
+        "DEM posting (cell size)",
+        unit="m",
+        minimum=0.01,
+        maximum=100,
+        advanced=False,
+        derived="the coarser GSD of the two images",
+    ),
+    Parameter(
+        "search_radius_m",
+        "number",
+        None,
+        "points within this distance of a cell's centre make its height",
+        unit="m",
+        above=0,
+        maximum=1000,
+        derived="1.5 x the posting",
+    ),
 )
 
 
@@ -29,8 +46,9 @@ def run(context: StageContext) -> dict:
     cloud = np.load(context.inputs["triangulate"] / "points.npz")
     posting = context.spec["posting_m"] or default_posting(context.spec)
     radius = context.spec["search_radius_m"] or 1.5 * posting
-    return grid_points(cloud["xyz"], cloud["error"], cloud["intensity"], posting, radius,
-                       context.out)
+    return grid_points(
+        cloud["xyz"], cloud["error"], cloud["intensity"], posting, radius, context.out
+    )
 
 
 def default_posting(spec: dict) -> float:

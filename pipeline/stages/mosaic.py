@@ -26,6 +26,7 @@ one, its cell lattice) extended over the union of all DEMs' bounds. Every input 
 a lunar map projection (pipeline.formats.dtm refuses another body's CRS with the reason). The
 mosaic is built in memory.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -50,9 +51,16 @@ from pipeline.stages.dems import reference_of
 BLEND_PX = 14
 """Default blending length (cells), as ASP's dem_mosaic priority blending."""
 PARAMETERS = (
-    Parameter("blend_px", "integer", BLEND_PX, "blending length: each DEM's weight falls "
-              "from 1 to 0 over this many cells from its valid edge", unit="cells", minimum=1,
-              maximum=1000),
+    Parameter(
+        "blend_px",
+        "integer",
+        BLEND_PX,
+        "blending length: each DEM's weight falls "
+        "from 1 to 0 over this many cells from its valid edge",
+        unit="cells",
+        minimum=1,
+        maximum=1000,
+    ),
 )
 SEAM_NMAD_FACTOR = 2.0
 """A seam is good when its mean step is at most this many NMADs of the difference."""
@@ -123,8 +131,9 @@ def _contributions(weights: list[np.ndarray]) -> list[np.ndarray]:
         return [np.where(total > 0, share / total, 0.0) for share in shares]
 
 
-def seam_figures(layer: Layer, weight: np.ndarray, below: np.ndarray, new: np.ndarray
-                 ) -> dict[str, Any]:
+def seam_figures(
+    layer: Layer, weight: np.ndarray, below: np.ndarray, new: np.ndarray
+) -> dict[str, Any]:
     """The seam of ``layer`` over the composite ``below`` (module docstring): overlap
     cells, NMAD of the difference, pairs across the zone, mean and max step (m)."""
     overlap = np.isfinite(layer.heights) & np.isfinite(below)
@@ -134,17 +143,25 @@ def seam_figures(layer: Layer, weight: np.ndarray, below: np.ndarray, new: np.nd
         across = (weight[a] != weight[b]) & np.isfinite(below[a]) & np.isfinite(below[b])
         zones.append(np.abs(departure[a] - departure[b])[across])
     steps = np.concatenate(zones)
-    out: dict[str, Any] = {"input": layer.name, "priority": layer.priority,
-                           "overlap_cells": int(overlap.sum()), "zone_pairs": int(steps.size)}
+    out: dict[str, Any] = {
+        "input": layer.name,
+        "priority": layer.priority,
+        "overlap_cells": int(overlap.sum()),
+        "zone_pairs": int(steps.size),
+    }
     if steps.size == 0 or not overlap.any():
         out["note"] = "no overlap with the inputs beneath: no seam"
         return out
     spread = nmad(layer.heights[overlap] - below[overlap])
     mean_step = float(steps.mean())
-    out.update(nmad_m=spread, mean_step_m=mean_step, max_step_m=float(steps.max()),
-               bias_m=float(np.mean(layer.heights[overlap] - below[overlap])),
-               step_to_nmad=mean_step / spread if spread > 0 else None,
-               ok=bool(mean_step <= SEAM_NMAD_FACTOR * spread))
+    out.update(
+        nmad_m=spread,
+        mean_step_m=mean_step,
+        max_step_m=float(steps.max()),
+        bias_m=float(np.mean(layer.heights[overlap] - below[overlap])),
+        step_to_nmad=mean_step / spread if spread > 0 else None,
+        ok=bool(mean_step <= SEAM_NMAD_FACTOR * spread),
+    )
     return out
 
 
@@ -156,8 +173,9 @@ def mosaic_grid(paths: list[Path], posting_m: float | None = None) -> Grid:
     west, south, east, north = np.inf, np.inf, -np.inf, -np.inf
     for path in paths:
         grid = Grid.of(path)
-        bounds = transform_bounds(grid.crs, first.crs, *array_bounds(*grid.shape, grid.transform),
-                                  densify_pts=21)
+        bounds = transform_bounds(
+            grid.crs, first.crs, *array_bounds(*grid.shape, grid.transform), densify_pts=21
+        )
         west, south = min(west, bounds[0]), min(south, bounds[1])
         east, north = max(east, bounds[2]), max(north, bounds[3])
     return lattice_grid(first, (west, south, east, north), posting_m or first.posting_m)
@@ -167,8 +185,10 @@ def load_layers(inputs: list[tuple[Path, float]], grid: Grid, nac: Path | None) 
     """The inputs (highest priority first; ties keep their order) and the NAC beneath them,
     each reprojected onto the grid."""
     ordered = sorted(enumerate(inputs), key=lambda item: (-item[1][1], item[0]))
-    layers = [Layer(str(path), float(priority), resample_onto(path, grid))
-              for _, (path, priority) in ordered]
+    layers = [
+        Layer(str(path), float(priority), resample_onto(path, grid))
+        for _, (path, priority) in ordered
+    ]
     if nac is not None:
         lowest = min(float(priority) for _, priority in inputs) - 1.0
         layers.append(Layer(str(nac), lowest, resample_onto(nac, grid)))
@@ -182,9 +202,14 @@ def _check_lunar(path: Path) -> None:
     read_dtm_info(path)
 
 
-def mosaic(inputs: Sequence[tuple[Path | str, float]], out_path: Path | str,
-           blend_px: float = BLEND_PX, grid: Grid | None = None, nac: Path | str | None = None,
-           posting_m: float | None = None) -> dict[str, Any]:
+def mosaic(
+    inputs: Sequence[tuple[Path | str, float]],
+    out_path: Path | str,
+    blend_px: float = BLEND_PX,
+    grid: Grid | None = None,
+    nac: Path | str | None = None,
+    posting_m: float | None = None,
+) -> dict[str, Any]:
     """Mosaic DEMs given as (path, priority) (higher priority on top) over an optional NAC
     DTM into ``out_path`` (float32 COG) on ``grid``, by default ``mosaic_grid`` of the DEMs
     at ``posting_m`` (None: the first DEM's), with ``<stem>_source.tif`` (uint8: the 1-based
@@ -206,30 +231,52 @@ def mosaic(inputs: Sequence[tuple[Path | str, float]], out_path: Path | str,
     shares = np.stack(result.contributions)
     covered = np.isfinite(result.heights)
     source = np.where(covered, shares.argmax(axis=0) + 1, 0).astype(np.uint8)
-    write_cog(source, grid.transform, grid.crs, out_path.with_name(f"{out_path.stem}_source.tif"),
-              0)
-    write_cog(np.where(covered, shares[0], np.nan).astype(np.float32), grid.transform, grid.crs,
-              out_path.with_name(f"{out_path.stem}_weight.tif"), np.nan)
+    write_cog(
+        source, grid.transform, grid.crs, out_path.with_name(f"{out_path.stem}_source.tif"), 0
+    )
+    write_cog(
+        np.where(covered, shares[0], np.nan).astype(np.float32),
+        grid.transform,
+        grid.crs,
+        out_path.with_name(f"{out_path.stem}_weight.tif"),
+        np.nan,
+    )
     return _figures(layers, result, grid, blend_px, nac)
 
 
-def _figures(layers: list[Layer], result: Blend, grid: Grid, blend_px: float,
-             nac: Path | str | None) -> dict[str, Any]:
+def _figures(
+    layers: list[Layer], result: Blend, grid: Grid, blend_px: float, nac: Path | str | None
+) -> dict[str, Any]:
     covered = np.isfinite(result.heights)
     entries = []
     for layer, share in zip(layers, result.contributions):
         valid = np.isfinite(layer.heights)
-        entries.append({"path": layer.name, "priority": layer.priority,
-                        "valid_fraction": float(valid.mean()),
-                        "height_share": float(share[covered].sum() / max(covered.sum(), 1))})
-    warnings = [f"{entry['path']} has no valid cell on the mosaic grid"
-                for entry in entries if entry["valid_fraction"] == 0]
+        entries.append(
+            {
+                "path": layer.name,
+                "priority": layer.priority,
+                "valid_fraction": float(valid.mean()),
+                "height_share": float(share[covered].sum() / max(covered.sum(), 1)),
+            }
+        )
+    warnings = [
+        f"{entry['path']} has no valid cell on the mosaic grid"
+        for entry in entries
+        if entry["valid_fraction"] == 0
+    ]
     judged = [seam for seam in result.seams if "ok" in seam]
-    return {"blend_px": blend_px, "crs": grid.crs, "posting_m": grid.posting_m,
-            "size": [grid.shape[1], grid.shape[0]], "valid_fraction": float(covered.mean()),
-            "nac": str(nac) if nac else None, "inputs": entries, "seams": result.seams,
-            "seams_ok": all(seam["ok"] for seam in judged) if judged else None,
-            "warnings": warnings}
+    return {
+        "blend_px": blend_px,
+        "crs": grid.crs,
+        "posting_m": grid.posting_m,
+        "size": [grid.shape[1], grid.shape[0]],
+        "valid_fraction": float(covered.mean()),
+        "nac": str(nac) if nac else None,
+        "inputs": entries,
+        "seams": result.seams,
+        "seams_ok": all(seam["ok"] for seam in judged) if judged else None,
+        "warnings": warnings,
+    }
 
 
 def run(context: StageContext) -> dict[str, Any]:
@@ -242,6 +289,10 @@ def run(context: StageContext) -> dict[str, Any]:
     if reference is None:
         heights, grid = read_dem(dem)
         write_dem(heights, grid, context.out / "dem.tif")
-        return {"skipped": "no reference_dtm: the DEM passes through", "blend_px": blend_px,
-                "valid_fraction": float(np.isfinite(heights).mean()), "warnings": []}
+        return {
+            "skipped": "no reference_dtm: the DEM passes through",
+            "blend_px": blend_px,
+            "valid_fraction": float(np.isfinite(heights).mean()),
+            "warnings": [],
+        }
     return mosaic([(dem, 1.0)], context.out / "dem.tif", blend_px, Grid.of(dem), reference)

@@ -10,6 +10,7 @@ absent, two lines across the relief through the centre of the DEM's valid cells
 (pipeline.geometry.profile.relief_transects). The corrected DEM is the input minus
 the overlap's median. Heights are metres above the 1737.4 km sphere.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -33,14 +34,18 @@ from pipeline.stages.dems import AUX_RASTERS, pass_through
 MAX_SLOPE_DEG = 20.0
 """Cells where the reference is steeper than this are left out of the bias estimate."""
 MIN_SAMPLES = 16
-TRANSECTS = Parameter("transects", "geojson", None, "GeoJSON lines (lon/lat) along which "
-                      "the offset and the profiles are measured; none: chosen across the relief")
+TRANSECTS = Parameter(
+    "transects",
+    "geojson",
+    None,
+    "GeoJSON lines (lon/lat) along which "
+    "the offset and the profiles are measured; none: chosen across the relief",
+)
 PARAMETERS = (TRANSECTS,)
 """Fewest stable overlapping cells from which a bias is estimated."""
 
 
-def stable_differences(heights: np.ndarray, reference: np.ndarray, posting_m: float
-                       ) -> np.ndarray:
+def stable_differences(heights: np.ndarray, reference: np.ndarray, posting_m: float) -> np.ndarray:
     """DEM minus reference at the cells where both hold a height and the reference's slope
     is below MAX_SLOPE_DEG (1-D, metres)."""
     slope = slope_deg(reference, posting_m)
@@ -48,8 +53,9 @@ def stable_differences(heights: np.ndarray, reference: np.ndarray, posting_m: fl
     return difference[np.isfinite(difference) & (slope < MAX_SLOPE_DEG)]
 
 
-def transect_figures(dem: Path, reference: Path | str, lines: list[tuple[str, np.ndarray]],
-                     grid: Grid) -> list[dict[str, Any]]:
+def transect_figures(
+    dem: Path, reference: Path | str, lines: list[tuple[str, np.ndarray]], grid: Grid
+) -> list[dict[str, Any]]:
     """Median, NMAD, sample count and length of DEM minus reference along each line."""
     out = []
     for name, vertices in lines:
@@ -58,8 +64,15 @@ def transect_figures(dem: Path, reference: Path | str, lines: list[tuple[str, np
         except ProfileError as exc:
             raise OhrcError(f"transect {name}: {exc}") from exc
         figures = profile.figures()
-        out.append({"name": name, "length_m": figures["length_m"], "samples": figures["count"],
-                    "median_m": _finite(figures["median"]), "nmad_m": _finite(figures["nmad"])})
+        out.append(
+            {
+                "name": name,
+                "length_m": figures["length_m"],
+                "samples": figures["count"],
+                "median_m": _finite(figures["median"]),
+                "nmad_m": _finite(figures["nmad"]),
+            }
+        )
     return out
 
 
@@ -79,19 +92,31 @@ def run(context: StageContext) -> dict[str, Any]:
     differences = stable_differences(heights, resample_onto(reference_path, grid), grid.posting_m)
     if differences.size < MIN_SAMPLES:
         pass_through(source, context.out)
-        return {"offset_m": 0.0, "skipped": f"the DEM and the reference DTM share only "
-                                            f"{differences.size} cells of stable terrain"}
+        return {
+            "offset_m": 0.0,
+            "skipped": f"the DEM and the reference DTM share only "
+            f"{differences.size} cells of stable terrain",
+        }
     offset = float(np.median(differences))
     transects = context.spec["transects"]
-    lines = (transect_vertices(transects, grid.crs) if transects is not None else
-             [(f"relief{k}", line) for k, line in
-              enumerate(relief_transects(heights, grid.transform), start=1)])
+    lines = (
+        transect_vertices(transects, grid.crs)
+        if transects is not None
+        else [
+            (f"relief{k}", line)
+            for k, line in enumerate(relief_transects(heights, grid.transform), start=1)
+        ]
+    )
     profiles = transect_figures(source / "dem.tif", reference_path, lines, grid)
     write_dem(heights - offset, grid, context.out / "dem.tif")
     pass_through(source, context.out, AUX_RASTERS)
     medians = [p["median_m"] for p in profiles if p["median_m"] is not None]
-    return {"offset_m": offset, "nmad_m": nmad(differences), "samples": int(differences.size),
-            "max_slope_deg": MAX_SLOPE_DEG,
-            "transect_offset_m": float(np.median(medians)) if medians else None,
-            "transects": profiles, "transects_source": "spec" if transects is not None
-            else "automatic"}
+    return {
+        "offset_m": offset,
+        "nmad_m": nmad(differences),
+        "samples": int(differences.size),
+        "max_slope_deg": MAX_SLOPE_DEG,
+        "transect_offset_m": float(np.median(medians)) if medians else None,
+        "transects": profiles,
+        "transects_source": "spec" if transects is not None else "automatic",
+    }

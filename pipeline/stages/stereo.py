@@ -10,6 +10,7 @@ Dask client when the job has one, otherwise one after the other with the matcher
 threads): the disparities do not depend on the tiling beyond float32 rounding, and the
 serial and Dask runs are equal bit for bit.
 """
+
 from __future__ import annotations
 
 import json
@@ -41,19 +42,51 @@ to keep two Dask workers busy, few enough that the tiles' overlaps cost little."
 MAX_LEVELS = 512
 MATCHERS = ("ncc", "sgbm")
 PARAMETERS = (
-    Parameter("matcher", "string", "ncc", "dense matcher: NCC block matching, or OpenCV's "
-              "semi-global matcher", choices=MATCHERS, advanced=False),
-    Parameter("ncc_radius", "integer", NCC_RADIUS, "half-width of the NCC window (4 gives "
-              "9 x 9 pixels)", unit="px", minimum=1, maximum=15),
-    Parameter("min_ncc", "number", MIN_NCC, "lowest NCC score a match keeps", minimum=0,
-              maximum=1),
-    Parameter("disparity_margin_px", "integer", 6, "search beyond the tie points' disparity "
-              "range on either side", unit="px", minimum=0, maximum=200),
-    Parameter("speckle_px", "integer", 100, "connected disparity regions smaller than this "
-              "are removed", unit="px", minimum=0, maximum=100000),
-    Parameter("shadow_fraction", "number", SHADOW_FRACTION, "cast-shadow threshold as a "
-              "fraction of the chip's mean brightness (0 turns the shadow-edge filter off)",
-              minimum=0, maximum=1),
+    Parameter(
+        "matcher",
+        "string",
+        "ncc",
+        "dense matcher: NCC block matching, or OpenCV's semi-global matcher",
+        choices=MATCHERS,
+        advanced=False,
+    ),
+    Parameter(
+        "ncc_radius",
+        "integer",
+        NCC_RADIUS,
+        "half-width of the NCC window (4 gives 9 x 9 pixels)",
+        unit="px",
+        minimum=1,
+        maximum=15,
+    ),
+    Parameter("min_ncc", "number", MIN_NCC, "lowest NCC score a match keeps", minimum=0, maximum=1),
+    Parameter(
+        "disparity_margin_px",
+        "integer",
+        6,
+        "search beyond the tie points' disparity range on either side",
+        unit="px",
+        minimum=0,
+        maximum=200,
+    ),
+    Parameter(
+        "speckle_px",
+        "integer",
+        100,
+        "connected disparity regions smaller than this are removed",
+        unit="px",
+        minimum=0,
+        maximum=100000,
+    ),
+    Parameter(
+        "shadow_fraction",
+        "number",
+        SHADOW_FRACTION,
+        "cast-shadow threshold as a "
+        "fraction of the chip's mean brightness (0 turns the shadow-edge filter off)",
+        minimum=0,
+        maximum=1,
+    ),
 )
 
 
@@ -78,30 +111,48 @@ def run(context: StageContext) -> dict:
     if fraction > 0:
         chips = read_finished(crop)["figures"]["chips"]
         disparity, shadow_figures = filter_shadow_edges(
-            disparity, left_r, right_r, normalised_threshold(chips["left"], fraction),
-            normalised_threshold(chips["right"], fraction), radius)
+            disparity,
+            left_r,
+            right_r,
+            normalised_threshold(chips["left"], fraction),
+            normalised_threshold(chips["right"], fraction),
+            radius,
+        )
     disparity = remove_speckles(disparity, spec["speckle_px"])
     shifted = np.where(np.isfinite(disparity), disparity + low, np.nan).astype(np.float32)
     with ThreadPoolExecutor(2) as pool:  # compression runs outside the GIL
-        list(pool.map(write_chip, (shifted, score),
-                      (context.out / "disparity.tif", context.out / "score.tif")))
+        list(
+            pool.map(
+                write_chip,
+                (shifted, score),
+                (context.out / "disparity.tif", context.out / "score.tif"),
+            )
+        )
     with open(context.out / "rectification.json", "w") as stream:
         json.dump(rect.as_dict(), stream)
     inside = np.isfinite(left_r)
     valid = np.isfinite(disparity)
-    return {"matcher": spec["matcher"], "levels": levels, "disparity_min": low,
-            "ncc_radius": radius, "min_ncc": min_score,
-            "row_residual_px": rect.row_residual_px,
-            "valid_fraction": float(valid.sum() / max(inside.sum(), 1)),
-            "rectified_size": [rect.width, rect.height], **shadow_figures}
+    return {
+        "matcher": spec["matcher"],
+        "levels": levels,
+        "disparity_min": low,
+        "ncc_radius": radius,
+        "min_ncc": min_score,
+        "row_residual_px": rect.row_residual_px,
+        "valid_fraction": float(valid.sum() / max(inside.sum(), 1)),
+        "rectified_size": [rect.width, rect.height],
+        **shadow_figures,
+    }
 
 
 def chip_tie_points(bundle_dir: Path, crop_dir: Path) -> tuple[np.ndarray, np.ndarray]:
     """The bundle's inlier tie points in chip (x, y), OpenCV convention."""
     ties = np.load(bundle_dir / "tiepoints.npz")
     windows = crop_windows(crop_dir)
-    left, right = (np.column_stack(windows[name].to_chip(ties[name][:, 0], ties[name][:, 1]))
-                   for name in ("left", "right"))
+    left, right = (
+        np.column_stack(windows[name].to_chip(ties[name][:, 0], ties[name][:, 1]))
+        for name in ("left", "right")
+    )
     return left, right
 
 
@@ -112,8 +163,9 @@ def right_for_levels(rect: Rectification, low: int) -> np.ndarray:
     return matrix
 
 
-def search_range(rect: Rectification, left_xy: np.ndarray, right_xy: np.ndarray,
-                 margin_px: int) -> tuple[int, int]:
+def search_range(
+    rect: Rectification, left_xy: np.ndarray, right_xy: np.ndarray, margin_px: int
+) -> tuple[int, int]:
     """First disparity and number of levels covering the tie points' disparities with a
     margin (px) and a tenth of their spread."""
     disparity = apply(rect.right, right_xy)[:, 0] - apply(rect.left, left_xy)[:, 0]
@@ -122,14 +174,22 @@ def search_range(rect: Rectification, left_xy: np.ndarray, right_xy: np.ndarray,
     first, last = int(np.floor(low - pad)), int(np.ceil(high + pad))
     levels = last - first + 1
     if levels > MAX_LEVELS:
-        raise OhrcError(f"the tie points' disparities span {levels} levels (more than "
-                        f"{MAX_LEVELS}): the relief is too strong for this window; use a "
-                        "smaller window or check the tie points")
+        raise OhrcError(
+            f"the tie points' disparities span {levels} levels (more than "
+            f"{MAX_LEVELS}): the relief is too strong for this window; use a "
+            "smaller window or check the tie points"
+        )
     return first, levels
 
 
-def match_tiles(left: np.ndarray, right: np.ndarray, levels: int, radius: int,
-                min_score: float, context: StageContext) -> tuple[np.ndarray, np.ndarray]:
+def match_tiles(
+    left: np.ndarray,
+    right: np.ndarray,
+    levels: int,
+    radius: int,
+    min_score: float,
+    context: StageContext,
+) -> tuple[np.ndarray, np.ndarray]:
     """Disparity and score of the whole rectified pair, matched by row tiles."""
     h = left.shape[0]
     starts = list(range(0, h, TILE_ROWS))
@@ -142,12 +202,22 @@ def match_tiles(left: np.ndarray, right: np.ndarray, levels: int, radius: int,
     def place(start: int, result) -> None:
         lo, hi = bounds(start)
         stop = min(h, start + TILE_ROWS)
-        disparity[start:stop] = result[0][start - lo:stop - lo]
-        score[start:stop] = result[1][start - lo:stop - lo]
+        disparity[start:stop] = result[0][start - lo : stop - lo]
+        score[start:stop] = result[1][start - lo : stop - lo]
 
     if context.client is not None:
-        futures = [context.client.submit(_tile, left[slice(*bounds(s))], right[slice(*bounds(s))],
-                                         levels, radius, min_score, pure=False) for s in starts]
+        futures = [
+            context.client.submit(
+                _tile,
+                left[slice(*bounds(s))],
+                right[slice(*bounds(s))],
+                levels,
+                radius,
+                min_score,
+                pure=False,
+            )
+            for s in starts
+        ]
         for i, (start, future) in enumerate(zip(starts, futures)):
             context.check_cancelled()
             place(start, future.result())
@@ -169,9 +239,16 @@ def _tile(left: np.ndarray, right: np.ndarray, levels: int, radius: int, min_sco
 def sgbm_disparity(left: np.ndarray, right: np.ndarray, levels: int) -> np.ndarray:
     """OpenCV's semi-global matcher (5 x 5 blocks, left-right check) in our convention."""
     levels16 = -(-levels // 16) * 16
-    matcher = cv2.StereoSGBM.create(minDisparity=0, numDisparities=levels16, blockSize=5,
-                                    P1=8 * 25, P2=32 * 25, uniquenessRatio=5,
-                                    disp12MaxDiff=1, mode=cv2.STEREO_SGBM_MODE_SGBM)
+    matcher = cv2.StereoSGBM.create(
+        minDisparity=0,
+        numDisparities=levels16,
+        blockSize=5,
+        P1=8 * 25,
+        P2=32 * 25,
+        uniquenessRatio=5,
+        disp12MaxDiff=1,
+        mode=cv2.STEREO_SGBM_MODE_SGBM,
+    )
     return opencv_disparity(matcher, left, right, levels16)
 
 
@@ -182,9 +259,9 @@ def opencv_disparity(matcher, left: np.ndarray, right: np.ndarray, levels16: int
     and each disparity is moved from its right pixel to its left pixel."""
     width = max(right.shape[1], left.shape[1] + levels16)
     ours_right = np.zeros((right.shape[0], width), np.uint8)
-    ours_right[:, :right.shape[1]] = np.nan_to_num(right * 255).clip(0, 255)
+    ours_right[:, : right.shape[1]] = np.nan_to_num(right * 255).clip(0, 255)
     ours_left = np.zeros_like(ours_right)
-    ours_left[:, :left.shape[1]] = np.nan_to_num(left * 255).clip(0, 255)
+    ours_left[:, : left.shape[1]] = np.nan_to_num(left * 255).clip(0, 255)
     raw = matcher.compute(ours_right, ours_left)
     by_right = np.where(raw >= 0, raw / 16.0, np.nan)
     out = np.full(left.shape, np.nan, np.float32)

@@ -60,6 +60,7 @@ would interpolate it bilinearly. On a pair sharing one grid the figures agree to
 relative; where demcompare resamples a NAC of -1500 m heights itself, its float32 rounding
 (1e-4 m) moves the median by 1e-4 and the NMAD by 4e-4 relative.
 """
+
 from __future__ import annotations
 
 import csv
@@ -126,12 +127,12 @@ DEFINITIONS = {
     "difference": "OHRC DEM minus NAC DTM (m), over the cells both hold",
     "rmse": "sqrt(mean(d^2)), the bias included",
     "std_after_bias_removal": "population standard deviation of d, the RMSE after removing "
-                              "the bias; the source study reports this figure as its RMSE",
+    "the bias; the source study reports this figure as its RMSE",
     "nmad": "1.4826 * median(|d - median(d)|)",
     "le90": "90th percentile of |d|",
     "le90_after_bias_removal": "90th percentile of |d - mean(d)| (demcompare's percentil_90)",
     "void_fraction": "share of the DEM footprint (convex hull of its valid cells) without an "
-                     "OHRC height",
+    "OHRC height",
     "horizontal_offset": "shift (east, north m) moving NAC relief onto OHRC relief",
 }
 
@@ -142,8 +143,9 @@ def accuracy(differences: np.ndarray) -> dict[str, Any]:
     stats["std_after_bias_removal"] = stats.pop("std")
     d = np.asarray(differences, dtype=np.float64)
     d = d[np.isfinite(d)]
-    stats["le90_after_bias_removal"] = (float(np.percentile(np.abs(d - d.mean()), 90))
-                                        if d.size else math.nan)
+    stats["le90_after_bias_removal"] = (
+        float(np.percentile(np.abs(d - d.mean()), 90)) if d.size else math.nan
+    )
     return stats
 
 
@@ -151,9 +153,12 @@ def void_figures(heights: np.ndarray, inside: np.ndarray) -> dict[str, Any]:
     """Void fractions of a DEM over its footprint ``inside`` and over its whole grid."""
     valid = np.isfinite(heights)
     fraction = footprint_void_fraction(valid, inside)
-    return {"void_fraction": fraction, "void_fraction_grid": float(1.0 - valid.mean()),
-            "footprint_cells": int(inside.sum()),
-            "void_fraction_high": bool(fraction > VOID_FRACTION_HIGH)}
+    return {
+        "void_fraction": fraction,
+        "void_fraction_grid": float(1.0 - valid.mean()),
+        "footprint_cells": int(inside.sum()),
+        "void_fraction_high": bool(fraction > VOID_FRACTION_HIGH),
+    }
 
 
 def triangulation_error(path: Path | None) -> dict[str, Any]:
@@ -164,15 +169,20 @@ def triangulation_error(path: Path | None) -> dict[str, Any]:
     values = error[np.isfinite(error)]
     if values.size == 0:
         return {"cells": 0, "mean_m": None, "std_m": None, "median_m": None}
-    return {"cells": int(values.size), "mean_m": float(values.mean()),
-            "std_m": float(values.std()), "median_m": float(np.median(values))}
+    return {
+        "cells": int(values.size),
+        "mean_m": float(values.mean()),
+        "std_m": float(values.std()),
+        "median_m": float(np.median(values)),
+    }
 
 
 def reference_window_grid(reference: Path, grid: Grid) -> Grid | None:
     """The reference DTM's own grid cropped to the bounds of ``grid`` (None if disjoint)."""
     with rasterio.open(reference) as src:
-        bounds = transform_bounds(grid.crs, src.crs, *array_bounds(*grid.shape, grid.transform),
-                                  densify_pts=21)
+        bounds = transform_bounds(
+            grid.crs, src.crs, *array_bounds(*grid.shape, grid.transform), densify_pts=21
+        )
         window = from_bounds(*bounds, transform=src.transform)
         col0, row0 = max(int(np.floor(window.col_off)), 0), max(int(np.floor(window.row_off)), 0)
         col1 = min(int(np.ceil(window.col_off + window.width)), src.width)
@@ -183,8 +193,7 @@ def reference_window_grid(reference: Path, grid: Grid) -> Grid | None:
         return Grid(src.window_transform(window), (row1 - row0, col1 - col0), src.crs.to_wkt())
 
 
-def at_nac_posting(dem: Path, reference: Path, grid: Grid, inside: np.ndarray
-                   ) -> dict[str, Any]:
+def at_nac_posting(dem: Path, reference: Path, grid: Grid, inside: np.ndarray) -> dict[str, Any]:
     """Statistics with the DEM averaged onto the reference's own grid, and the void
     fraction there (NAC cells inside the DEM footprint ``inside`` that no OHRC cell
     reaches)."""
@@ -196,21 +205,30 @@ def at_nac_posting(dem: Path, reference: Path, grid: Grid, inside: np.ndarray
     inside = _footprint_onto(inside, grid, coarse)
     figures = accuracy(averaged - nac)
     figures["posting_m"] = coarse.posting_m
-    figures["void_fraction"] = (float((~np.isfinite(averaged) & inside).sum() / inside.sum())
-                                if inside.any() else None)
+    figures["void_fraction"] = (
+        float((~np.isfinite(averaged) & inside).sum() / inside.sum()) if inside.any() else None
+    )
     return figures
 
 
 def _footprint_onto(mask: np.ndarray, grid: Grid, other: Grid) -> np.ndarray:
     """A footprint mask moved onto another grid: the cells at least half inside it."""
     share = np.zeros(other.shape, np.float32)
-    reproject(mask.astype(np.float32), share, src_transform=grid.transform, src_crs=grid.crs,
-              dst_transform=other.transform, dst_crs=other.crs, resampling=Resampling.average)
+    reproject(
+        mask.astype(np.float32),
+        share,
+        src_transform=grid.transform,
+        src_crs=grid.crs,
+        dst_transform=other.transform,
+        dst_crs=other.crs,
+        resampling=Resampling.average,
+    )
     return share >= 0.5
 
 
-def correlation_shift(a: np.ndarray, b: np.ndarray, factor: int = UPSAMPLE
-                      ) -> tuple[float, float, float]:
+def correlation_shift(
+    a: np.ndarray, b: np.ndarray, factor: int = UPSAMPLE
+) -> tuple[float, float, float]:
     """(rows, cols, ncc): the sub-cell shift of ``b``'s content relative to ``a``'s
     (b(p) ~ a(p - shift)) at the peak of their cross-power spectrum's inverse, refined on a
     lattice of 1/``factor`` cell over +-0.75 cell by a matrix DFT; ``ncc`` the correlation
@@ -230,8 +248,7 @@ def correlation_shift(a: np.ndarray, b: np.ndarray, factor: int = UPSAMPLE
     return float(r[p]), float(c[q]), float(ncc)
 
 
-def horizontal_offset(dem: Path, reference: Path, grid: Grid, posting_m: float
-                      ) -> dict[str, Any]:
+def horizontal_offset(dem: Path, reference: Path, grid: Grid, posting_m: float) -> dict[str, Any]:
     """The shift (m) moving NAC relief onto OHRC relief (module docstring): hillshades on a
     grid of ``posting_m`` in the DEM's CRS, correlated, the NAC resampled at the shift found
     so far and correlated again until the step is below ``CONVERGED_CELLS``."""
@@ -240,13 +257,15 @@ def horizontal_offset(dem: Path, reference: Path, grid: Grid, posting_m: float
     hanning = cv2.createHanningWindow((coarse.shape[1], coarse.shape[0]), cv2.CV_64F)
     east = north = 0.0
     for iteration in range(1, MAX_ITERATIONS + 1):  # noqa: B007 (reported after the loop)
-        moved = Grid(Affine.translation(-east, -north) @ coarse.transform, coarse.shape,
-                     coarse.crs)
+        moved = Grid(Affine.translation(-east, -north) @ coarse.transform, coarse.shape, coarse.crs)
         nac = shade(resample_onto(reference, moved), posting_m)
         both = np.isfinite(ohrc) & np.isfinite(nac)
         if both.sum() < MIN_OFFSET_CELLS or min(coarse.shape) < 8:
-            return {"note": f"only {int(both.sum())} common cells at {posting_m:.2f} m: too "
-                            "few to correlate", "confident": False}
+            return {
+                "note": f"only {int(both.sum())} common cells at {posting_m:.2f} m: too "
+                "few to correlate",
+                "confident": False,
+            }
         window = hanning * gaussian_filter(both.astype(np.float64), 2.0) * both
         a, b = (np.where(both, image - image[both].mean(), 0.0) * window for image in (nac, ohrc))
         d_row, d_col, ncc = correlation_shift(a, b)
@@ -254,22 +273,32 @@ def horizontal_offset(dem: Path, reference: Path, grid: Grid, posting_m: float
         if math.hypot(d_row, d_col) < CONVERGED_CELLS:
             break
     converged = math.hypot(d_row, d_col) < CONVERGED_CELLS
-    return {"east_m": east, "north_m": north, "magnitude_m": math.hypot(east, north),
-            "posting_m": posting_m, "confidence": ncc, "iterations": iteration,
-            "converged": converged, "confident": bool(converged and ncc >= MIN_OFFSET_NCC),
-            "cells": int(both.sum())}
+    return {
+        "east_m": east,
+        "north_m": north,
+        "magnitude_m": math.hypot(east, north),
+        "posting_m": posting_m,
+        "confidence": ncc,
+        "iterations": iteration,
+        "converged": converged,
+        "confident": bool(converged and ncc >= MIN_OFFSET_NCC),
+        "cells": int(both.sum()),
+    }
 
 
-def profiles(dem: Path, reference: Path, heights: np.ndarray, grid: Grid,
-             transects: object | None) -> tuple[list[dict[str, Any]], list[str]]:
+def profiles(
+    dem: Path, reference: Path, heights: np.ndarray, grid: Grid, transects: object | None
+) -> tuple[list[dict[str, Any]], list[str]]:
     """The profiles along the spec's transects (or two across the relief), and warnings."""
     out, warnings = [], []
     if transects:
         lines, source = transect_vertices(transects, grid.crs), "spec"
     else:
         try:
-            lines = [(f"relief{k}", vertices)
-                     for k, vertices in enumerate(relief_transects(heights, grid.transform), 1)]
+            lines = [
+                (f"relief{k}", vertices)
+                for k, vertices in enumerate(relief_transects(heights, grid.transform), 1)
+            ]
         except ProfileError as exc:
             return [], [f"no automatic transect: {exc}"]
         source = "auto"
@@ -281,8 +310,15 @@ def profiles(dem: Path, reference: Path, heights: np.ndarray, grid: Grid,
             continue
         figures = profile.figures()
         figures["std_after_bias_removal"] = figures.pop("std")
-        out.append({"name": name, "source": source, "vertices_m": vertices.tolist(),
-                    "figures": figures, "rows": profile.rows()})
+        out.append(
+            {
+                "name": name,
+                "source": source,
+                "vertices_m": vertices.tolist(),
+                "figures": figures,
+                "rows": profile.rows(),
+            }
+        )
     return out, warnings
 
 
@@ -294,9 +330,15 @@ def write_profiles(entries: list[dict[str, Any]], out: Path) -> None:
     writer.writerow(["transect", "distance_m", "x_m", "y_m", "ohrc_m", "nac_m", "difference_m"])
     for entry in entries:
         for row in entry["rows"]:
-            writer.writerow([entry["name"], *(("" if row[k] is None else f"{row[k]:.4f}")
-                                              for k in ("distance_m", "x", "y", "dem_m",
-                                                        "reference_m", "difference_m"))])
+            writer.writerow(
+                [
+                    entry["name"],
+                    *(
+                        ("" if row[k] is None else f"{row[k]:.4f}")
+                        for k in ("distance_m", "x", "y", "dem_m", "reference_m", "difference_m")
+                    ),
+                ]
+            )
     with atomic_output(out / "profiles.csv") as stream:
         stream.write(text.getvalue().encode("utf-8"))
 
@@ -316,26 +358,33 @@ def json_safe(value: Any) -> Any:
     return value
 
 
-def coverage(heights: np.ndarray, nac: np.ndarray, reference: Path, grid: Grid
-             ) -> tuple[dict[str, Any], list[str]]:
+def coverage(
+    heights: np.ndarray, nac: np.ndarray, reference: Path, grid: Grid
+) -> tuple[dict[str, Any], list[str]]:
     """How much of the DEM the reference covers, and the warnings that calls for."""
     valid = np.isfinite(heights)
     overlap = valid & np.isfinite(nac)
     nac_void = float(1.0 - overlap.sum() / valid.sum()) if valid.any() else 1.0
-    figures = {"reference_dtm": str(reference), "overlap_cells": int(overlap.sum()),
-               "nac_void_over_dem": nac_void}
+    figures = {
+        "reference_dtm": str(reference),
+        "overlap_cells": int(overlap.sum()),
+        "nac_void_over_dem": nac_void,
+    }
     if not overlap.any():
         disjoint = reference_window_grid(reference, grid) is None
         reason = "does not overlap the DEM" if disjoint else "has no height over the DEM"
         return figures, [f"the reference DTM {reference} {reason}: no validation against NAC"]
     if nac_void > MOSTLY_VOID:
-        return figures, [f"the reference DTM is mostly void over the DEM: {nac_void:.0%} of the "
-                         "DEM's cells have no NAC height; the figures rest on the rest"]
+        return figures, [
+            f"the reference DTM is mostly void over the DEM: {nac_void:.0%} of the "
+            "DEM's cells have no NAC height; the figures rest on the rest"
+        ]
     return figures, []
 
 
-def compare(dem: Path, reference: Path, out: Path, inside: np.ndarray,
-            transects: object | None) -> tuple[dict[str, Any], list[str]]:
+def compare(
+    dem: Path, reference: Path, out: Path, inside: np.ndarray, transects: object | None
+) -> tuple[dict[str, Any], list[str]]:
     """The figures against the reference DTM (``native``, ``nac_posting``,
     ``horizontal_offset``, ``profiles``) and the warnings; writes difference.tif and the
     profile files into ``out`` when the reference overlaps the DEM. ``inside`` is the
@@ -350,8 +399,9 @@ def compare(dem: Path, reference: Path, out: Path, inside: np.ndarray,
     figures["nac_posting"] = at_nac_posting(dem, reference, grid, inside)
     with rasterio.open(reference) as src:
         nac_posting = float(abs(src.transform.a))
-    offset = horizontal_offset(dem, reference, grid,
-                               max(nac_posting, OFFSET_DEM_POSTINGS * grid.posting_m))
+    offset = horizontal_offset(
+        dem, reference, grid, max(nac_posting, OFFSET_DEM_POSTINGS * grid.posting_m)
+    )
     if not offset.get("confident"):
         detail = offset.get("note") or f"correlation {offset['confidence']:.2f}"
         warnings.append(f"the horizontal offset is not confident ({detail})")
@@ -362,32 +412,46 @@ def compare(dem: Path, reference: Path, out: Path, inside: np.ndarray,
     return figures, warnings + line_warnings
 
 
-def validate(dem: Path, reference: Path | None, out: Path, error: Path | None = None,
-             transects: object | None = None, filled: dict[str, Any] | None = None,
-             voids: dict[str, Any] | None = None) -> dict[str, Any]:
+def validate(
+    dem: Path,
+    reference: Path | None,
+    out: Path,
+    error: Path | None = None,
+    transects: object | None = None,
+    filled: dict[str, Any] | None = None,
+    voids: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     """All the figures of the module docstring for one DEM (``voids``: the void causes of
     pipeline.stages.voids, reported as given); writes ``out/figures.json``."""
     heights, grid = read_dem(dem)
     inside = valid_footprint(np.isfinite(heights))
-    figures: dict[str, Any] = {"dem": str(dem), "posting_m": grid.posting_m,
-                               **void_figures(heights, inside),
-                               "triangulation_error": triangulation_error(error),
-                               "definitions": DEFINITIONS}
+    figures: dict[str, Any] = {
+        "dem": str(dem),
+        "posting_m": grid.posting_m,
+        **void_figures(heights, inside),
+        "triangulation_error": triangulation_error(error),
+        "definitions": DEFINITIONS,
+    }
     if voids is not None:
         figures["void_causes"] = {"grid": voids, **split(figures["void_fraction"], voids)}
     if filled is not None:
-        figures["filled"] = {k: filled[k] for k in ("ohrc_fraction", "nac_fraction",
-                                                    "empty_fraction") if k in filled}
+        figures["filled"] = {
+            k: filled[k] for k in ("ohrc_fraction", "nac_fraction", "empty_fraction") if k in filled
+        }
     if reference is None:
         figures["reference_dtm"] = None
-        warnings = ["no reference_dtm: the validation against NAC is skipped (void fraction "
-                    "and triangulation error only)"]
+        warnings = [
+            "no reference_dtm: the validation against NAC is skipped (void fraction "
+            "and triangulation error only)"
+        ]
     else:
         compared, warnings = compare(dem, reference, out, inside, transects)
         figures.update(compared)
     if figures["void_fraction_high"]:
-        warnings.append(f"the DEM's footprint is {figures['void_fraction']:.0%} void (more than "
-                        f"{VOID_FRACTION_HIGH:.0%})")
+        warnings.append(
+            f"the DEM's footprint is {figures['void_fraction']:.0%} void (more than "
+            f"{VOID_FRACTION_HIGH:.0%})"
+        )
     for warning in warnings:
         log.warning("validate: %s", warning)
     figures["warnings"] = warnings
@@ -400,9 +464,17 @@ def run(context: StageContext) -> dict[str, Any]:
     """The validate stage (module docstring)."""
     done = read_done(context.inputs["fill"]) or {}
     inputs = context.inputs
-    causes = (void_causes(inputs["grid"], inputs["crop"], inputs["bundle"], context.spec)
-              if {"crop", "bundle"} <= set(inputs) else None)
-    return validate(inputs["offset"] / "dem.tif", reference_of(context.spec),
-                    context.out, error=inputs["grid"] / "error.tif",
-                    transects=context.spec["transects"], filled=done.get("figures"),
-                    voids=causes)
+    causes = (
+        void_causes(inputs["grid"], inputs["crop"], inputs["bundle"], context.spec)
+        if {"crop", "bundle"} <= set(inputs)
+        else None
+    )
+    return validate(
+        inputs["offset"] / "dem.tif",
+        reference_of(context.spec),
+        context.out,
+        error=inputs["grid"] / "error.tif",
+        transects=context.spec["transects"],
+        filled=done.get("figures"),
+        voids=causes,
+    )

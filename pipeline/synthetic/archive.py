@@ -7,6 +7,7 @@ Layout under the output folder:
 - ``truth/<site>/``: the truth DEM and ortho image, and each image's truth ISD;
 - ``manifest.json``: the scenario, every image's geometry and errors, the pair geometry.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -72,39 +73,53 @@ def build_archive(scenario: Scenario, out: Path, progress: Progress | None = Non
     say = progress or (lambda message: None)
     out = Path(out)
     rng = np.random.default_rng(scenario.seed)
-    manifest: dict[str, Any] = {"scenario": scenario.name, "seed": scenario.seed,
-                                "created": datetime.now(UTC).isoformat(), "sites": [],
-                                "images": [], "pairs": []}
+    manifest: dict[str, Any] = {
+        "scenario": scenario.name,
+        "seed": scenario.seed,
+        "created": datetime.now(UTC).isoformat(),
+        "sites": [],
+        "images": [],
+        "pairs": [],
+    }
     started = time.perf_counter()
     plans = [plan_site(site, scenario.epoch_et) for site in scenario.sites]
     check_coverage([image for plan in plans for image in plan])
     pixels, render_seconds = 0, 0.0
     for site, planned in zip(scenario.sites, plans):
-        say(f"site {site.name}: terrain {site.terrain.size_m:.0f} m at "
-            f"{site.terrain.posting_m} m, {len(planned)} images")
+        say(
+            f"site {site.name}: terrain {site.terrain.size_m:.0f} m at "
+            f"{site.terrain.posting_m} m, {len(planned)} images"
+        )
         terrain = make_terrain(site.terrain, site.lon_deg, site.lat_deg)
         manifest["sites"].append(_write_site(site, terrain, out, rng))
         images: list[tuple[PlannedImage, dict]] = []
         shared = [_shared_error(scenario.errors, rng) for _ in site.periods]
         for image in planned:
             render_start = time.perf_counter()
-            record, scene = _render_image(scenario, image, terrain, shared[image.period_index],
-                                          out, rng)
+            record, scene = _render_image(
+                scenario, image, terrain, shared[image.period_index], out, rng
+            )
             render_seconds += time.perf_counter() - render_start
             if not images:  # the ortho image: the truth under the first image's illumination
                 ortho = form_image(scene, scenario.sensor, None)
-                write_geotiff(ortho, terrain.transform, terrain.crs,
-                              out / "truth" / site.name / "ortho.tif")
+                write_geotiff(
+                    ortho, terrain.transform, terrain.crs, out / "truth" / site.name / "ortho.tif"
+                )
             images.append((image, record))
             manifest["images"].append(record)
             pixels += image.geometry.lines * image.geometry.samples
-            say(f"  {record['product_id']}: roll {record['roll_deg']:.2f}, "
-                f"pitch {record['pitch_deg']:.2f}")
+            say(
+                f"  {record['product_id']}: roll {record['roll_deg']:.2f}, "
+                f"pitch {record['pitch_deg']:.2f}"
+            )
         manifest["pairs"].extend(_pairs(site, images))
     elapsed = time.perf_counter() - started
-    manifest["build"] = {"seconds": elapsed, "pixels": pixels,
-                         "megapixels_per_second": pixels / 1e6 / elapsed,
-                         "render_megapixels_per_second": pixels / 1e6 / render_seconds}
+    manifest["build"] = {
+        "seconds": elapsed,
+        "pixels": pixels,
+        "megapixels_per_second": pixels / 1e6 / elapsed,
+        "render_megapixels_per_second": pixels / 1e6 / render_seconds,
+    }
     write_json(manifest, out / "manifest.json")
     return manifest
 
@@ -114,10 +129,16 @@ def _write_site(site: SiteSpec, terrain: Terrain, out: Path, rng: np.random.Gene
     truth.mkdir(parents=True, exist_ok=True)
     (out / "archive" / site.name).mkdir(parents=True, exist_ok=True)
     write_geotiff(terrain.heights, terrain.transform, terrain.crs, truth / "truth_dem.tif")
-    record = {"name": site.name, "lon_deg": site.lon_deg, "lat_deg": site.lat_deg,
-              "crs": terrain.crs, "truth_dem": f"truth/{site.name}/truth_dem.tif",
-              "ortho": f"truth/{site.name}/ortho.tif", "craters": len(terrain.craters),
-              "nac_dtm": None}
+    record = {
+        "name": site.name,
+        "lon_deg": site.lon_deg,
+        "lat_deg": site.lat_deg,
+        "crs": terrain.crs,
+        "truth_dem": f"truth/{site.name}/truth_dem.tif",
+        "ortho": f"truth/{site.name}/ortho.tif",
+        "craters": len(terrain.craters),
+        "nac_dtm": None,
+    }
     if site.nac is not None:
         name = f"archive/{site.name}/nac_{site.name}.tif"
         write_nac_dtm(terrain, site.nac, site.lat_deg, out / name, rng)
@@ -129,12 +150,19 @@ def _shared_error(spec: ErrorSpec, rng: np.random.Generator) -> np.ndarray:
     """(along, cross, radial) metres shared by the images of one period."""
     angle = rng.uniform(0, 2 * np.pi)
     size = rng.uniform(*spec.shared_horizontal_m)
-    return np.array([size * np.cos(angle), size * np.sin(angle),
-                     rng.uniform(-1, 1) * spec.shared_radial_m])
+    return np.array(
+        [size * np.cos(angle), size * np.sin(angle), rng.uniform(-1, 1) * spec.shared_radial_m]
+    )
 
 
-def _render_image(scenario: Scenario, image: PlannedImage, terrain: Terrain, shared: np.ndarray,
-                  out: Path, rng: np.random.Generator) -> tuple[dict, np.ndarray]:
+def _render_image(
+    scenario: Scenario,
+    image: PlannedImage,
+    terrain: Terrain,
+    shared: np.ndarray,
+    out: Path,
+    rng: np.random.Generator,
+) -> tuple[dict, np.ndarray]:
     """Render, write label, IMG and both ISDs; return the manifest record and the scene
     radiance grid."""
     site, geometry = image.site, image.geometry
@@ -145,16 +173,20 @@ def _render_image(scenario: Scenario, image: PlannedImage, terrain: Terrain, sha
     camera = LinescanCamera(truth)
     xs, ys = trace(camera, terrain, frame, np.arange(geometry.lines), np.arange(geometry.samples))
     if np.isnan(xs).any():
-        raise OhrcError(f"{site.name}: {int(np.isnan(xs).sum())} rays of pass "
-                        f"{image.spec.pass_index} missed the terrain grid")
+        raise OhrcError(
+            f"{site.name}: {int(np.isnan(xs).sum())} rays of pass "
+            f"{image.spec.pass_index} missed the terrain grid"
+        )
     centre = np.array([geometry.lines / 2]), np.array([geometry.samples / 2])
     sun_body = camera.sun_position(0.0)[0]
     ground = camera.image_to_ground(*centre)[0]
     sun = frame.direction_enu(ground, sun_body)
     view = frame.direction_enu(ground, camera.pose(0.0)[0][0])
     if sun[2] <= 0:
-        raise OhrcError(f"{site.name}: the sun is below the horizon for pass "
-                        f"{image.spec.pass_index}: no illuminated image can be rendered")
+        raise OhrcError(
+            f"{site.name}: the sun is below the horizon for pass "
+            f"{image.spec.pass_index}: no illuminated image can be rendered"
+        )
     scene = radiance(terrain.heights, terrain.albedo, terrain.posting_m, sun, view)
     t = terrain.transform
     values = bilinear(scene.astype(np.float64), (t.f - ys) / t.a - 0.5, (xs - t.c) / t.a - 0.5)
@@ -163,8 +195,9 @@ def _render_image(scenario: Scenario, image: PlannedImage, terrain: Terrain, sha
     folder = out / "archive" / site.name
     pid = product_id(geometry.start_time, image.spec.level)
     size_md5 = write_image(pixels, folder / f"{pid}.img")
-    label = make_label(geometry, camera, dem, image.spec.level, image.orbit_number, size_md5,
-                       folder / f"{pid}.xml")
+    label = make_label(
+        geometry, camera, dem, image.spec.level, image.orbit_number, size_md5, folder / f"{pid}.xml"
+    )
     write_label(label, folder / f"{pid}.xml", created=datetime(2025, 1, 1, tzinfo=UTC))
     assert label.corners is not None  # make_label always sets the footprint
     independent = rng.normal(0.0, errors.independent_m / 2.0, 3) * np.array([1.0, 1.0, 0.05])
@@ -174,21 +207,37 @@ def _render_image(scenario: Scenario, image: PlannedImage, terrain: Terrain, sha
     truth_dir = out / "truth" / site.name
     write_isd(truth, truth_dir / f"{pid}_truth_isd.json")
     record = {
-        "product_id": pid, "site": site.name, "period": image.period_index,
-        "pass_index": image.spec.pass_index, "orbit_number": image.orbit_number,
+        "product_id": pid,
+        "site": site.name,
+        "period": image.period_index,
+        "pass_index": image.spec.pass_index,
+        "orbit_number": image.orbit_number,
         "label": f"archive/{site.name}/{pid}.xml",
         "truth_isd": f"truth/{site.name}/{pid}_truth_isd.json",
-        "lines": geometry.lines, "samples": geometry.samples, "line_time_s": geometry.line_time_s,
-        "roll_deg": geometry.roll_deg, "pitch_deg": geometry.pitch_deg,
-        "center_time_et": geometry.center_time, "altitude_m": label.altitude_m,
-        "gsd_m": label.pixel_resolution_m, "sun_azimuth_deg": label.sun_azimuth_deg,
+        "lines": geometry.lines,
+        "samples": geometry.samples,
+        "line_time_s": geometry.line_time_s,
+        "roll_deg": geometry.roll_deg,
+        "pitch_deg": geometry.pitch_deg,
+        "center_time_et": geometry.center_time,
+        "altitude_m": label.altitude_m,
+        "gsd_m": label.pixel_resolution_m,
+        "sun_azimuth_deg": label.sun_azimuth_deg,
         "sun_elevation_deg": label.sun_elevation_deg,
-        "camera_errors": {"position_m": list(camera_errors.position_m),
-                          "pointing_drift_rad_s": list(drift),
-                          "jitter_rad": errors.jitter_rad},
+        "camera_errors": {
+            "position_m": list(camera_errors.position_m),
+            "pointing_drift_rad_s": list(drift),
+            "jitter_rad": errors.jitter_rad,
+        },
         "aim_offset_m": list(image.spec.aim_offset_m),
-        "footprint_local_m": [list(xy) for xy in zip(*frame.to_local(
-            lonlat_to_xyz([c.lon for c in label.corners], [c.lat for c in label.corners]))[:2])],
+        "footprint_local_m": [
+            list(xy)
+            for xy in zip(
+                *frame.to_local(
+                    lonlat_to_xyz([c.lon for c in label.corners], [c.lat for c in label.corners])
+                )[:2]
+            )
+        ],
     }
     return record, scene
 
@@ -207,8 +256,15 @@ def _pairs(site: SiteSpec, images: list[tuple[PlannedImage, dict]]) -> list[dict
     for (a, ra), (b, rb) in itertools.combinations(images, 2):
         fa, fb = Polygon(ra["footprint_local_m"]), Polygon(rb["footprint_local_m"])
         overlap = fa.intersection(fb).area / min(fa.area, fb.area)
-        pairs.append({"left": ra["product_id"], "right": rb["product_id"], "site": site.name,
-                      "same_period": a.period_index == b.period_index, "overlap": overlap,
-                      "target_b_over_h": targets.get((ra["product_id"], rb["product_id"])),
-                      **geometry_of([a.geometry, b.geometry], ground).as_dict()})
+        pairs.append(
+            {
+                "left": ra["product_id"],
+                "right": rb["product_id"],
+                "site": site.name,
+                "same_period": a.period_index == b.period_index,
+                "overlap": overlap,
+                "target_b_over_h": targets.get((ra["product_id"], rb["product_id"])),
+                **geometry_of([a.geometry, b.geometry], ground).as_dict(),
+            }
+        )
     return pairs

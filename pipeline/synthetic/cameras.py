@@ -5,6 +5,7 @@ user would receive it, differs from the truth by the ephemeris and pointing erro
 ``CameraErrors`` and lacks the attitude jitter. Frames as in ALE's OHRC ISDs: J2000
 positions, J2000 -> spacecraft quaternions, a constant spacecraft -> sensor rotation.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -70,8 +71,9 @@ class ImageGeometry:
         return self.center_time + 0.5 * self.lines * self.line_time_s
 
 
-def make_isd(geometry: ImageGeometry, jitter: Jitter | None = None,
-             errors: CameraErrors | None = None) -> Isd:
+def make_isd(
+    geometry: ImageGeometry, jitter: Jitter | None = None, errors: CameraErrors | None = None
+) -> Isd:
     """The ISD of an image: truth with ``jitter``, or supplied with ``errors``."""
     g = geometry
     margin = 0.02 * (g.stop_time - g.start_time) + 4 * g.line_time_s
@@ -88,30 +90,40 @@ def make_isd(geometry: ImageGeometry, jitter: Jitter | None = None,
     nominal = np.array([quat.from_matrix(m) for m in axes])
     attitude = quat.from_matrix(pointing_rotation(g.roll_deg, g.pitch_deg, g.yaw_deg).as_matrix())
     sensor_to_j2000 = quat.multiply(quat.multiply(nominal, attitude), quat.from_rotvec(rotvec))
-    j2000_to_craft = quat.multiply(quat.conjugate(quat.from_matrix(CRAFT_TO_SENSOR)),
-                                   quat.conjugate(sensor_to_j2000))
+    j2000_to_craft = quat.multiply(
+        quat.conjugate(quat.from_matrix(CRAFT_TO_SENSOR)), quat.conjugate(sensor_to_j2000)
+    )
     ends = times[[0, -1]]
     body = body_rotation(ends).as_quat()[:, [3, 0, 1, 2]]
     sun = sun_position(ends)
     pixels_per_mm = 1.0 / PIXEL_PITCH_MM
     return Isd(
-        path=None, model_name=LINESCAN_MODEL, sensor_name="CH2_OHRC",
-        image_lines=g.lines, image_samples=g.samples,
+        path=None,
+        model_name=LINESCAN_MODEL,
+        sensor_name="CH2_OHRC",
+        image_lines=g.lines,
+        image_samples=g.samples,
         line_scan_rate=np.array([[0.5, -0.5 * g.lines * g.line_time_s, g.line_time_s]]),
-        starting_ephemeris_time=g.start_time, center_ephemeris_time=g.center_time,
-        radius_m=MOON_RADIUS_M, focal_length_mm=FOCAL_LENGTH_MM,
-        detector_center_line=0.5, detector_center_sample=0.5 * g.samples,
+        starting_ephemeris_time=g.start_time,
+        center_ephemeris_time=g.center_time,
+        radius_m=MOON_RADIUS_M,
+        focal_length_mm=FOCAL_LENGTH_MM,
+        detector_center_line=0.5,
+        detector_center_sample=0.5 * g.samples,
         focal2pixel_lines=np.array([0.0, pixels_per_mm, 0.0]),
         focal2pixel_samples=np.array([0.0, 0.0, pixels_per_mm]),
-        starting_detector_line=0.0, starting_detector_sample=0.0,
-        detector_line_summing=1.0, detector_sample_summing=1.0,
+        starting_detector_line=0.0,
+        starting_detector_sample=0.0,
+        detector_line_summing=1.0,
+        detector_sample_summing=1.0,
         radial_distortion=np.zeros(3),
         positions=StateTable(times, position, velocity),
         pointing=RotationTable(times, _positive_w(j2000_to_craft)),
         constant_rotation=CRAFT_TO_SENSOR.copy(),
         body_rotation=RotationTable(ends, _positive_w(body)),
-        sun=StateTable(ends, sun, np.repeat(((sun[1] - sun[0]) / (ends[1] - ends[0]))[None],
-                                            2, axis=0)),
+        sun=StateTable(
+            ends, sun, np.repeat(((sun[1] - sun[0]) / (ends[1] - ends[0]))[None], 2, axis=0)
+        ),
     )
 
 

@@ -5,6 +5,7 @@ truth: found from the bundle's tie points, whose adjusted ground positions are p
 the same image points triangulated by the truth cameras (Kabsch). What remains is the
 stereo core's own error; the absolute geolocation is the align stage's job.
 """
+
 from __future__ import annotations
 
 import json
@@ -31,22 +32,27 @@ def dem_errors(job_dir: Path, truth_dir: Path) -> dict[str, float]:
     job_dir, truth_dir = Path(job_dir), Path(truth_dir)
     job = json.loads((job_dir / "job.json").read_text())
     ties = np.load(job_dir / "30-bundle" / "tiepoints.npz")
-    cameras = [LinescanCamera(
-                   load_isd(truth_dir / f"{read_label(job[n]).product_id}_truth_isd.json"))
-               for n in ("left", "right")]
-    rotation, translation = kabsch(ties["ground"], initial_points(cameras, [ties["left"],
-                                                                             ties["right"]]))
+    cameras = [
+        LinescanCamera(load_isd(truth_dir / f"{read_label(job[n]).product_id}_truth_isd.json"))
+        for n in ("left", "right")
+    ]
+    rotation, translation = kabsch(
+        ties["ground"], initial_points(cameras, [ties["left"], ties["right"]])
+    )
     moved = dem_points(job_dir / "60-grid" / "dem.tif") @ rotation.T + translation
     truth = DemSurface.from_raster(truth_dir / "truth_dem.tif")
     difference = np.linalg.norm(moved, axis=1) - MOON_RADIUS_M - truth.height_at_xyz(moved)
     difference = difference[np.isfinite(difference)]
     median = np.median(difference)
     centre = ties["ground"].mean(axis=0)
-    return {"lit_coverage": lit_coverage(moved, truth_dir, truth),
-            "nmad_m": float(1.4826 * np.median(np.abs(difference - median))),
-            "rmse_m": float(np.sqrt(np.mean(difference ** 2))),
-            "bias_m": float(np.mean(difference)), "cells": int(difference.size),
-            "alignment_shift_m": float(np.linalg.norm(rotation @ centre + translation - centre))}
+    return {
+        "lit_coverage": lit_coverage(moved, truth_dir, truth),
+        "nmad_m": float(1.4826 * np.median(np.abs(difference - median))),
+        "rmse_m": float(np.sqrt(np.mean(difference**2))),
+        "bias_m": float(np.mean(difference)),
+        "cells": int(difference.size),
+        "alignment_shift_m": float(np.linalg.norm(rotation @ centre + translation - centre)),
+    }
 
 
 SHADOW_DN = 8

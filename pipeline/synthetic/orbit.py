@@ -6,6 +6,7 @@ The nominal sensor frame at a time has +Z to nadir, +Y along the orbit normal (r
 normal, so images are not mirrored). Pointing angles, as in OHRC labels: positive pitch
 looks ahead along the velocity, positive roll towards the orbit normal.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -33,7 +34,7 @@ class CircularOrbit:
     @property
     def mean_motion(self) -> float:
         """Angular rate, rad/s."""
-        return float(np.sqrt(GM_MOON_M3_S2 / self.radius_m ** 3))
+        return float(np.sqrt(GM_MOON_M3_S2 / self.radius_m**3))
 
     @property
     def period_s(self) -> float:
@@ -48,8 +49,9 @@ class CircularOrbit:
         return position, velocity
 
 
-def polar_orbit_over(lon_deg: float, lat_deg: float, altitude_m: float, epoch: float,
-                     ascending: bool) -> CircularOrbit:
+def polar_orbit_over(
+    lon_deg: float, lat_deg: float, altitude_m: float, epoch: float, ascending: bool
+) -> CircularOrbit:
     """The polar orbit (plane through the Moon's pole at ``epoch``) whose spacecraft is
     above body-fixed (lon, lat) at ``epoch``, moving north if ``ascending``."""
     if altitude_m <= 0:
@@ -59,8 +61,7 @@ def polar_orbit_over(lon_deg: float, lat_deg: float, altitude_m: float, epoch: f
     pole = to_body.inv().apply([0.0, 0.0, 1.0])[0]
     north = pole - (pole @ above) * above
     north /= np.linalg.norm(north)
-    return CircularOrbit(MOON_RADIUS_M + altitude_m, epoch, above,
-                         north if ascending else -north)
+    return CircularOrbit(MOON_RADIUS_M + altitude_m, epoch, above, north if ascending else -north)
 
 
 def orbital_axes(position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
@@ -75,13 +76,16 @@ def orbital_axes(position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
 
 def pointing_rotation(roll_deg: float, pitch_deg: float, yaw_deg: float) -> Rotation:
     """Sensor attitude relative to the nominal axes (roll, then pitch, then yaw)."""
-    return (Rotation.from_euler("x", -roll_deg, degrees=True)
-            * Rotation.from_euler("y", -pitch_deg, degrees=True)
-            * Rotation.from_euler("z", yaw_deg, degrees=True))
+    return (
+        Rotation.from_euler("x", -roll_deg, degrees=True)
+        * Rotation.from_euler("y", -pitch_deg, degrees=True)
+        * Rotation.from_euler("z", yaw_deg, degrees=True)
+    )
 
 
-def sensor_to_j2000(orbit: CircularOrbit, et: np.ndarray, roll_deg: float, pitch_deg: float,
-                    yaw_deg: float) -> Rotation:
+def sensor_to_j2000(
+    orbit: CircularOrbit, et: np.ndarray, roll_deg: float, pitch_deg: float, yaw_deg: float
+) -> Rotation:
     """Rotation taking sensor-frame vectors to J2000 at times ``et``."""
     position, velocity = orbit.state(et)
     nominal = Rotation.from_matrix(orbital_axes(position, velocity))
@@ -100,8 +104,9 @@ def look_angles(orbit: CircularOrbit, et: float, site_body: np.ndarray) -> tuple
     return float(roll), float(pitch)
 
 
-def aim(orbit: CircularOrbit, pass_time: float, site_body: np.ndarray, pitch_deg: float
-        ) -> tuple[float, float]:
+def aim(
+    orbit: CircularOrbit, pass_time: float, site_body: np.ndarray, pitch_deg: float
+) -> tuple[float, float]:
     """Time near ``pass_time`` when the site is seen at ``pitch_deg``, and the roll then.
 
     Raises OhrcError when no time within a quarter orbit sees the site at that pitch.

@@ -3,6 +3,7 @@
 Directions are unit vectors in the site's local east-north-up frame; grids are in the
 site's local projection (rows run south, columns east), posted at ``posting_m`` metres.
 """
+
 from __future__ import annotations
 
 import numba
@@ -17,11 +18,12 @@ def lunar_lambert_weight(phase_deg: np.ndarray | float) -> np.ndarray:
     """The limb-darkening parameter L of the Lunar-Lambert function at a phase angle (deg),
     as McEwen's polynomial fit: L = 1 - 0.019 a + 2.42e-4 a^2 - 1.46e-6 a^3."""
     a = np.asarray(phase_deg, dtype=float)
-    return 1.0 - 0.019 * a + 2.42e-4 * a ** 2 - 1.46e-6 * a ** 3
+    return 1.0 - 0.019 * a + 2.42e-4 * a**2 - 1.46e-6 * a**3
 
 
-def radiance(heights: np.ndarray, albedo: np.ndarray, posting_m: float, sun: np.ndarray,
-             view: np.ndarray) -> np.ndarray:
+def radiance(
+    heights: np.ndarray, albedo: np.ndarray, posting_m: float, sun: np.ndarray, view: np.ndarray
+) -> np.ndarray:
     """Reflected radiance (relative units) of each cell: albedo times Lunar-Lambert, zero
     on slopes turned away from the sun or viewer, dimmed to SHADOW_FILL in cast shadows.
 
@@ -31,8 +33,16 @@ def radiance(heights: np.ndarray, albedo: np.ndarray, posting_m: float, sun: np.
     weight = float(lunar_lambert_weight(np.degrees(np.arccos(np.clip(sun @ view, -1, 1)))))
     flat = 2 * weight * sun[2] / (sun[2] + view[2]) + (1 - weight) * sun[2]
     shadow = cast_shadows(heights, posting_m, sun)
-    return _radiance(np.ascontiguousarray(heights, dtype=np.float64), albedo, shadow,
-                     posting_m, sun, view, weight, SHADOW_FILL * flat)
+    return _radiance(
+        np.ascontiguousarray(heights, dtype=np.float64),
+        albedo,
+        shadow,
+        posting_m,
+        sun,
+        view,
+        weight,
+        SHADOW_FILL * flat,
+    )
 
 
 @numba.njit(cache=True, parallel=True)
@@ -54,8 +64,9 @@ def _radiance(heights, albedo, shadow, posting, sun, view, weight, shadow_level)
             if cos_i <= 0 or cos_e <= 0:
                 out[r, c] = 0.0
             else:
-                out[r, c] = albedo[r, c] * (2 * weight * cos_i / (cos_i + cos_e)
-                                            + (1 - weight) * cos_i)
+                out[r, c] = albedo[r, c] * (
+                    2 * weight * cos_i / (cos_i + cos_e) + (1 - weight) * cos_i
+                )
     return out
 
 

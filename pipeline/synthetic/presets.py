@@ -1,5 +1,6 @@
 """Scenario presets: ``tiny`` (unit tests, seconds), ``demo`` (the app's embedded archive),
 ``paper`` (the five regions of the source study, for benchmarks)."""
+
 from __future__ import annotations
 
 import math
@@ -15,12 +16,24 @@ from pipeline.synthetic.terrain import TerrainSpec
 def tiny(seed: int = 0) -> Scenario:
     """One mid-latitude site, three images of 256 x 320 px: a pair at B/H 0.5 and a third
     pass; a coarse NAC DTM with voids."""
-    period = PeriodSpec(sun_elevation_deg=25.0, morning=True, altitude_m=100e3, ascending=True,
-                        images=(ImageSpec(0), ImageSpec(1, pitch_deg=8.0), ImageSpec(2)),
-                        pair_b_over_h=(0, 1, 0.5))
-    site = SiteSpec("tiny", 25.0, -13.0, TerrainSpec(size_m=130.0, posting_m=0.125, seed=seed,
-                                                     crater_min_diameter_m=3.0),
-                    (period,), lines=320, samples=256, nac=NacSpec(posting_m=2.0))
+    period = PeriodSpec(
+        sun_elevation_deg=25.0,
+        morning=True,
+        altitude_m=100e3,
+        ascending=True,
+        images=(ImageSpec(0), ImageSpec(1, pitch_deg=8.0), ImageSpec(2)),
+        pair_b_over_h=(0, 1, 0.5),
+    )
+    site = SiteSpec(
+        "tiny",
+        25.0,
+        -13.0,
+        TerrainSpec(size_m=130.0, posting_m=0.125, seed=seed, crater_min_diameter_m=3.0),
+        (period,),
+        lines=320,
+        samples=256,
+        nac=NacSpec(posting_m=2.0),
+    )
     return Scenario("tiny", (site,), seed=seed)
 
 
@@ -28,23 +41,54 @@ def demo(seed: int = 0) -> Scenario:
     """Two sites, a handful of passes each: pairs of B/H from about 0.2 to 1, two sun
     azimuths at the first site; the two sites' strips do not overlap."""
     equatorial = SiteSpec(
-        "mare", 230.0, 4.0,
+        "mare",
+        230.0,
+        4.0,
         TerrainSpec(size_m=560.0, posting_m=0.125, seed=seed + 1),
-        (PeriodSpec(sun_elevation_deg=20.0, morning=True, altitude_m=100e3, ascending=True,
-                    images=(ImageSpec(0), ImageSpec(1, pitch_deg=4.0),
-                            ImageSpec(2, pitch_deg=-3.0), ImageSpec(3)),
-                    pair_b_over_h=(0, 1, 0.45)),
-         PeriodSpec(sun_elevation_deg=30.0, morning=False, altitude_m=100e3, ascending=False,
-                    images=(ImageSpec(0), ImageSpec(1)),
-                    days_after=3.0)),
-        lines=1600, samples=1200)
+        (
+            PeriodSpec(
+                sun_elevation_deg=20.0,
+                morning=True,
+                altitude_m=100e3,
+                ascending=True,
+                images=(
+                    ImageSpec(0),
+                    ImageSpec(1, pitch_deg=4.0),
+                    ImageSpec(2, pitch_deg=-3.0),
+                    ImageSpec(3),
+                ),
+                pair_b_over_h=(0, 1, 0.45),
+            ),
+            PeriodSpec(
+                sun_elevation_deg=30.0,
+                morning=False,
+                altitude_m=100e3,
+                ascending=False,
+                images=(ImageSpec(0), ImageSpec(1)),
+                days_after=3.0,
+            ),
+        ),
+        lines=1600,
+        samples=1200,
+    )
     polar = SiteSpec(
-        "south", 32.0, -69.0,
+        "south",
+        32.0,
+        -69.0,
         TerrainSpec(size_m=500.0, posting_m=0.125, seed=seed + 2, rms_slope_deg=8.0),
-        (PeriodSpec(sun_elevation_deg=12.0, morning=True, altitude_m=100e3, ascending=False,
-                    images=(ImageSpec(0), ImageSpec(3, pitch_deg=10.0)),
-                    pair_b_over_h=(0, 1, 0.6)),),
-        lines=1400, samples=1200)
+        (
+            PeriodSpec(
+                sun_elevation_deg=12.0,
+                morning=True,
+                altitude_m=100e3,
+                ascending=False,
+                images=(ImageSpec(0), ImageSpec(3, pitch_deg=10.0)),
+                pair_b_over_h=(0, 1, 0.6),
+            ),
+        ),
+        lines=1400,
+        samples=1200,
+    )
     return Scenario("demo", (equatorial, polar), seed=seed)
 
 
@@ -63,14 +107,27 @@ def paper(seed: int = 0) -> Scenario:
     sites = []
     for index, (name, lon, lat, altitude, b_over_h, has_nac, size) in enumerate(regions):
         gap = _pass_gap(lat, altitude, b_over_h)
-        period = PeriodSpec(sun_elevation_deg=12.0 if abs(lat) > 60 else 25.0, morning=True,
-                            altitude_m=altitude, ascending=index % 2 == 0,
-                            images=(ImageSpec(0), ImageSpec(gap, pitch_deg=5.0)),
-                            pair_b_over_h=(0, 1, b_over_h), overhead_pass=0.0)
-        sites.append(SiteSpec(name, lon, lat,
-                              TerrainSpec(size_m=size, posting_m=0.125, seed=seed + index),
-                              (period,), lines=2400, samples=2000,
-                              nac=NacSpec() if has_nac else None))
+        period = PeriodSpec(
+            sun_elevation_deg=12.0 if abs(lat) > 60 else 25.0,
+            morning=True,
+            altitude_m=altitude,
+            ascending=index % 2 == 0,
+            images=(ImageSpec(0), ImageSpec(gap, pitch_deg=5.0)),
+            pair_b_over_h=(0, 1, b_over_h),
+            overhead_pass=0.0,
+        )
+        sites.append(
+            SiteSpec(
+                name,
+                lon,
+                lat,
+                TerrainSpec(size_m=size, posting_m=0.125, seed=seed + index),
+                (period,),
+                lines=2400,
+                samples=2000,
+                nac=NacSpec() if has_nac else None,
+            )
+        )
     return Scenario("paper", tuple(sites), seed=seed)
 
 
@@ -78,8 +135,11 @@ def _pass_gap(lat_deg: float, altitude_m: float, b_over_h: float) -> int:
     """Orbits between the two passes: the largest gap whose cross-track baseline alone stays
     below the target B/H (pitch supplies the rest)."""
     period = float(orbital_period_s(altitude_m))
-    shift = math.radians(ROTATION_RATE_DEG_DAY * period / DAY_S) * MOON_RADIUS_M \
+    shift = (
+        math.radians(ROTATION_RATE_DEG_DAY * period / DAY_S)
+        * MOON_RADIUS_M
         * math.cos(math.radians(lat_deg))
+    )
     return max(1, int(b_over_h * altitude_m / shift))
 
 

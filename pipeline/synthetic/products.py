@@ -1,4 +1,5 @@
 """Image formation and PDS4 label records of synthetic OHRC images."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -29,11 +30,15 @@ class SensorSpec:
     exposure_dn: float = 230.0
 
 
-def form_image(scene: np.ndarray, sensor: SensorSpec, rng: np.random.Generator | None
-               ) -> np.ndarray:
+def form_image(
+    scene: np.ndarray, sensor: SensorSpec, rng: np.random.Generator | None
+) -> np.ndarray:
     """Blur, expose, add photon and read noise (none without ``rng``), quantise to uint8."""
-    blurred = gaussian_filter(scene.astype(np.float64), sensor.blur_sigma_px) \
-        if sensor.blur_sigma_px > 0 else scene.astype(np.float64)
+    blurred = (
+        gaussian_filter(scene.astype(np.float64), sensor.blur_sigma_px)
+        if sensor.blur_sigma_px > 0
+        else scene.astype(np.float64)
+    )
     level = np.percentile(blurred, sensor.exposure_percentile)
     dn = blurred * (sensor.exposure_dn / level) if level > 0 else blurred
     if rng is not None:
@@ -59,8 +64,15 @@ def area_name(lat_deg: float) -> tuple[str, str]:
     return "Equirectangular", "Equatorial"
 
 
-def make_label(geometry: ImageGeometry, camera: LinescanCamera, dem: DemSurface, level: str,
-               orbit_number: int, size_md5: tuple[int, str], path: Path) -> ProductLabel:
+def make_label(
+    geometry: ImageGeometry,
+    camera: LinescanCamera,
+    dem: DemSurface,
+    level: str,
+    orbit_number: int,
+    size_md5: tuple[int, str],
+    path: Path,
+) -> ProductLabel:
     """The label record of a rendered image, its values taken from the truth camera."""
     pid = product_id(geometry.start_time, level)
     start = et_to_utc(geometry.start_time)
@@ -68,29 +80,45 @@ def make_label(geometry: ImageGeometry, camera: LinescanCamera, dem: DemSurface,
     centre = camera.image_to_ground_dem([line, line], [sample, sample + 1], dem)
     position, velocity = camera.position_velocity(0.0)
     sun_azimuth, sun_elev = azimuth_elevation(centre[0], camera.sun_position(0.0)[0])
-    corners = camera.image_to_ground_dem([0.0, 0.0, geometry.lines, geometry.lines],
-                                         [0.0, geometry.samples, geometry.samples, 0.0], dem)
+    corners = camera.image_to_ground_dem(
+        [0.0, 0.0, geometry.lines, geometry.lines],
+        [0.0, geometry.samples, geometry.samples, 0.0],
+        dem,
+    )
     lon, lat, _ = xyz_to_lonlat(corners)
     projection, area = area_name(float(np.mean(lat)))
     size, md5 = size_md5
     ul, ur, lr, ll = (Corner(float(a), float(o)) for a, o in zip(lat, lon))
     return ProductLabel(
-        product_id=pid, label_path=path, label_format="pds4", processing_level=level,
+        product_id=pid,
+        label_path=path,
+        label_format="pds4",
+        processing_level=level,
         start_utc=start,
         stop_utc=start + timedelta(seconds=geometry.lines * geometry.line_time_s),
-        lines=geometry.lines, samples=geometry.samples, data_type="UnsignedByte",
-        offset_bytes=0, file_name=f"{pid}.img", file_size=size, md5=md5,
-        orbit_number=orbit_number, line_time_s=round(geometry.line_time_s, 10),
+        lines=geometry.lines,
+        samples=geometry.samples,
+        data_type="UnsignedByte",
+        offset_bytes=0,
+        file_name=f"{pid}.img",
+        file_size=size,
+        md5=md5,
+        orbit_number=orbit_number,
+        line_time_s=round(geometry.line_time_s, 10),
         detector_pixel_width_m=round(PIXEL_PITCH_MM * 1e-3, 12),
         focal_length_m=round(FOCAL_LENGTH_MM * 1e-3, 12),
         altitude_m=round(float(np.linalg.norm(position[0]) - MOON_RADIUS_M), -1),
         pixel_resolution_m=round(float(np.linalg.norm(centre[1] - centre[0])), 2),
-        roll_deg=round(geometry.roll_deg, 6), pitch_deg=round(geometry.pitch_deg, 6),
+        roll_deg=round(geometry.roll_deg, 6),
+        pitch_deg=round(geometry.pitch_deg, 6),
         yaw_deg=round(geometry.yaw_deg, 6),
-        sun_azimuth_deg=round(float(sun_azimuth), 6), sun_elevation_deg=round(float(sun_elev), 6),
+        sun_azimuth_deg=round(float(sun_azimuth), 6),
+        sun_elevation_deg=round(float(sun_elev), 6),
         solar_incidence_deg=round(90.0 - float(sun_elev), 6),
         orbit_direction="ascending" if velocity[0][2] > 0 else "descending",  # moving north
         corners=(ul, ur, lr, ll),
-        corners_source="refined", projection=projection, area=area,
+        corners_source="refined",
+        projection=projection,
+        area=area,
         job_id=f"OHRSYN{orbit_number:05d}{pid[-22:-12]}",
     )

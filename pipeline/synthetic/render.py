@@ -6,6 +6,7 @@ intersection with the terrain; the pixel takes the terrain's radiance there. Ter
 are in the site's local stereographic projection (``pipeline.geometry.geodesy.LocalFrame``),
 heights above the sphere.
 """
+
 from __future__ import annotations
 
 import numba
@@ -21,8 +22,13 @@ BLOCK = 8
 """Cells per side of the blocks whose maximum height lets rays skip empty space."""
 
 
-def trace(camera: LinescanCamera, terrain: Terrain, frame: LocalFrame,
-          lines: np.ndarray, samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def trace(
+    camera: LinescanCamera,
+    terrain: Terrain,
+    frame: LocalFrame,
+    lines: np.ndarray,
+    samples: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
     """Local (x, y) of the first terrain point seen by each pixel (centres: CSM line l + 0.5
     and sample s + 0.5 for integer indices); NaN where a ray misses the terrain grid."""
     origins, rotations = camera.pose(camera.time(np.asarray(lines, dtype=float) + 0.5))
@@ -30,16 +36,27 @@ def trace(camera: LinescanCamera, terrain: Terrain, frame: LocalFrame,
     heights = terrain.heights.astype(np.float64)
     block_max = _block_max(heights)
     t = terrain.transform
-    return _trace(origins, rotations, looks, frame.basis, heights, block_max,
-                  t.c, t.f, t.a, float(np.nanmin(heights)), float(np.nanmax(heights)),
-                  MOON_RADIUS_M)
+    return _trace(
+        origins,
+        rotations,
+        looks,
+        frame.basis,
+        heights,
+        block_max,
+        t.c,
+        t.f,
+        t.a,
+        float(np.nanmin(heights)),
+        float(np.nanmax(heights)),
+        MOON_RADIUS_M,
+    )
 
 
 def _block_max(heights: np.ndarray) -> np.ndarray:
     """Maximum height of each BLOCK x BLOCK cell block, dilated by one block each way."""
     rows, cols = (-(-heights.shape[0] // BLOCK)) * BLOCK, (-(-heights.shape[1] // BLOCK)) * BLOCK
     padded = np.full((rows, cols), -np.inf)
-    padded[:heights.shape[0], :heights.shape[1]] = heights
+    padded[: heights.shape[0], : heights.shape[1]] = heights
     blocks = padded.reshape(rows // BLOCK, BLOCK, cols // BLOCK, BLOCK).max(axis=(1, 3))
     return maximum_filter(blocks, size=3, mode="constant", cval=-np.inf)
 
@@ -62,8 +79,12 @@ def _height(heights, x, y, x0, y0, post):
         return np.nan
     r0, c0 = int(row), int(col)
     fr, fc = row - r0, col - c0
-    return (heights[r0, c0] * (1 - fr) * (1 - fc) + heights[r0, c0 + 1] * (1 - fr) * fc
-            + heights[r0 + 1, c0] * fr * (1 - fc) + heights[r0 + 1, c0 + 1] * fr * fc)
+    return (
+        heights[r0, c0] * (1 - fr) * (1 - fc)
+        + heights[r0, c0 + 1] * (1 - fr) * fc
+        + heights[r0 + 1, c0] * fr * (1 - fc)
+        + heights[r0 + 1, c0 + 1] * fr * fc
+    )
 
 
 @numba.njit(cache=True)
@@ -108,8 +129,9 @@ def _refine(ox, oy, oz, dx, dy, dz, a, b, gap_b, basis, heights, x0, y0, post, r
 
 
 @numba.njit(cache=True, parallel=True)
-def _trace(origins, rotations, looks, basis, heights, block_max, x0, y0, post, h_min, h_max,
-           radius):
+def _trace(
+    origins, rotations, looks, basis, heights, block_max, x0, y0, post, h_min, h_max, radius
+):
     n_lines, n_samples = origins.shape[0], looks.shape[0]
     xs = np.full((n_lines, n_samples), np.nan)
     ys = np.full((n_lines, n_samples), np.nan)
@@ -136,8 +158,9 @@ def _trace(origins, rotations, looks, basis, heights, block_max, x0, y0, post, h
             while s < s_end:
                 s_next = min(s + coarse, s_end)
                 x, y, _ = _local(ox + s * dx, oy + s * dy, oz + s * dz, basis, radius)
-                _, _, h_next = _local(ox + s_next * dx, oy + s_next * dy, oz + s_next * dz,
-                                      basis, radius)
+                _, _, h_next = _local(
+                    ox + s_next * dx, oy + s_next * dy, oz + s_next * dz, basis, radius
+                )
                 col = int(np.floor((x - x0) / post)) // BLOCK
                 row = int(np.floor((y0 - y) / post)) // BLOCK
                 inside = 0 <= row < block_max.shape[0] and 0 <= col < block_max.shape[1]
@@ -148,8 +171,23 @@ def _trace(origins, rotations, looks, basis, heights, block_max, x0, y0, post, h
                         x, y, h = _local(ox + b * dx, oy + b * dy, oz + b * dz, basis, radius)
                         gap_b = h - _height(heights, x, y, x0, y0, post)
                         if gap_b <= 0:
-                            x, y = _refine(ox, oy, oz, dx, dy, dz, a, b, gap_b, basis,
-                                           heights, x0, y0, post, radius)
+                            x, y = _refine(
+                                ox,
+                                oy,
+                                oz,
+                                dx,
+                                dy,
+                                dz,
+                                a,
+                                b,
+                                gap_b,
+                                basis,
+                                heights,
+                                x0,
+                                y0,
+                                post,
+                                radius,
+                            )
                             xs[li, si], ys[li, si] = x, y
                             s_next = s_end  # done with this ray
                             break

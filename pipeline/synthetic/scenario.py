@@ -7,6 +7,7 @@ later, so the Moon has turned under the orbit and each pass sees the site with a
 roll. A period may ask for one pair of its images to have an exact B/H: the second image's
 pitch is solved for it.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -91,22 +92,29 @@ def sun_elevation(et: np.ndarray, site_body: np.ndarray) -> tuple[np.ndarray, np
     return azimuth_elevation(np.broadcast_to(site_body, sun.shape), sun)
 
 
-def period_epoch(site_body: np.ndarray, elevation_deg: float, morning: bool, after: float
-                 ) -> float:
+def period_epoch(site_body: np.ndarray, elevation_deg: float, morning: bool, after: float) -> float:
     """First time after ``after`` when the sun crosses the elevation, rising if morning."""
     if elevation_deg <= 0:
-        raise OhrcError(f"sun elevation {elevation_deg} deg: an illuminated image needs the "
-                        "sun above the horizon")
+        raise OhrcError(
+            f"sun elevation {elevation_deg} deg: an illuminated image needs the "
+            "sun above the horizon"
+        )
     times = after + np.arange(0.0, SEARCH_DAYS * DAY_S, SEARCH_STEP_S)
     _, elevation = sun_elevation(times, site_body)
     above = elevation >= elevation_deg
     crossings = [i for i in np.flatnonzero(above[1:] != above[:-1]) if above[i + 1] == morning]
     if not crossings:
-        raise OhrcError(f"the sun never reaches {elevation_deg} deg over this site "
-                        f"(maximum {elevation.max():.1f} deg)")
+        raise OhrcError(
+            f"the sun never reaches {elevation_deg} deg over this site "
+            f"(maximum {elevation.max():.1f} deg)"
+        )
     i = crossings[0]
-    return brentq(lambda t: sun_elevation(t, site_body)[1][0] - elevation_deg,
-                  times[i], times[i + 1], xtol=1.0)
+    return brentq(
+        lambda t: sun_elevation(t, site_body)[1][0] - elevation_deg,
+        times[i],
+        times[i + 1],
+        xtol=1.0,
+    )
 
 
 def plan_site(site: SiteSpec, epoch: float, first_orbit: int = 1000) -> list[PlannedImage]:
@@ -116,17 +124,18 @@ def plan_site(site: SiteSpec, epoch: float, first_orbit: int = 1000) -> list[Pla
     for index, period in enumerate(site.periods):
         if period.altitude_m <= 0:
             raise OhrcError(f"{site.name}: orbit altitude must be positive")
-        t0 = period_epoch(site_body, period.sun_elevation_deg, period.morning,
-                          epoch + period.days_after * DAY_S)
-        probe = polar_orbit_over(site.lon_deg, site.lat_deg, period.altitude_m, t0,
-                                 period.ascending)
+        t0 = period_epoch(
+            site_body, period.sun_elevation_deg, period.morning, epoch + period.days_after * DAY_S
+        )
+        probe = polar_orbit_over(
+            site.lon_deg, site.lat_deg, period.altitude_m, t0, period.ascending
+        )
         turn = ROTATION_RATE_DEG_DAY * probe.period_s / DAY_S  # track shift per orbit, deg
         overhead = period.overhead_pass
         if overhead is None:
             overhead = float(np.mean([image.pass_index for image in period.images]))
         track_lon = site.lon_deg + turn * overhead
-        orbit = polar_orbit_over(track_lon, site.lat_deg, period.altitude_m, t0,
-                                 period.ascending)
+        orbit = polar_orbit_over(track_lon, site.lat_deg, period.altitude_m, t0, period.ascending)
         pitches = [image.pitch_deg for image in period.images]
         if period.pair_b_over_h is not None:
             pitches = _solve_pair_pitch(site, period, period.pair_b_over_h, orbit, t0, pitches)
@@ -134,8 +143,9 @@ def plan_site(site: SiteSpec, epoch: float, first_orbit: int = 1000) -> list[Pla
             target = _aim_point(site, image)
             pass_time = t0 + image.pass_index * orbit.period_s
             t_c, roll = aim(orbit, pass_time, target, pitch)
-            geometry = _with_square_pixels(ImageGeometry(orbit, t_c, site.lines, site.samples,
-                                                         1e-4, roll, pitch))
+            geometry = _with_square_pixels(
+                ImageGeometry(orbit, t_c, site.lines, site.samples, 1e-4, roll, pitch)
+            )
             orbit_number = first_orbit + int((t_c - epoch) // orbit.period_s)
             planned.append(PlannedImage(site, index, image, geometry, orbit_number))
     return planned
@@ -154,9 +164,11 @@ def check_coverage(images: list[PlannedImage]) -> None:
         reach = float(np.max(np.abs(np.concatenate([x, y]))))
         needed = 2 * (reach + COVERAGE_MARGIN_M)
         if needed > site.terrain.size_m:
-            raise OhrcError(f"{site.name}: the terrain ({site.terrain.size_m:.0f} m) does not "
-                            f"cover the footprint of pass {image.spec.pass_index}; enlarge the "
-                            f"site terrain to at least {needed:.0f} m")
+            raise OhrcError(
+                f"{site.name}: the terrain ({site.terrain.size_m:.0f} m) does not "
+                f"cover the footprint of pass {image.spec.pass_index}; enlarge the "
+                f"site terrain to at least {needed:.0f} m"
+            )
 
 
 def _aim_point(site: SiteSpec, image: ImageSpec) -> np.ndarray:
@@ -171,13 +183,23 @@ def _with_square_pixels(geometry: ImageGeometry) -> ImageGeometry:
     """The same image with the line time that makes its centre pixel square on the ground."""
     camera = LinescanCamera(make_isd(geometry))
     centre_line, centre_sample = 0.5 * geometry.lines, 0.5 * geometry.samples
-    ground = camera.image_to_ground([centre_line, centre_line, centre_line + 100],
-                                    [centre_sample, centre_sample + 1, centre_sample])
+    ground = camera.image_to_ground(
+        [centre_line, centre_line, centre_line + 100],
+        [centre_sample, centre_sample + 1, centre_sample],
+    )
     cross = float(np.linalg.norm(ground[1] - ground[0]))
     along_per_line = float(np.linalg.norm(ground[2] - ground[0])) / 100
     line_time = geometry.line_time_s * cross / along_per_line
-    return ImageGeometry(geometry.orbit, geometry.center_time, geometry.lines, geometry.samples,
-                         line_time, geometry.roll_deg, geometry.pitch_deg, geometry.yaw_deg)
+    return ImageGeometry(
+        geometry.orbit,
+        geometry.center_time,
+        geometry.lines,
+        geometry.samples,
+        line_time,
+        geometry.roll_deg,
+        geometry.pitch_deg,
+        geometry.yaw_deg,
+    )
 
 
 def geometry_of(images: list[ImageGeometry], ground: np.ndarray) -> PairGeometry:
@@ -198,8 +220,14 @@ def _gsd(geometry: ImageGeometry) -> float:
     return float(np.linalg.norm(ground[1] - ground[0]))
 
 
-def _solve_pair_pitch(site: SiteSpec, period: PeriodSpec, pair: tuple[int, int, float],
-                      orbit: CircularOrbit, t0: float, pitches: list[float]) -> list[float]:
+def _solve_pair_pitch(
+    site: SiteSpec,
+    period: PeriodSpec,
+    pair: tuple[int, int, float],
+    orbit: CircularOrbit,
+    t0: float,
+    pitches: list[float],
+) -> list[float]:
     """Pitches with image j's pitch changed so that images i and j (``pair``: i, j and the
     period's ``pair_b_over_h``) have the target B/H."""
     i, j, target = pair
@@ -220,8 +248,10 @@ def _solve_pair_pitch(site: SiteSpec, period: PeriodSpec, pair: tuple[int, int, 
     sign = 1.0 if pitches[j] >= pitches[i] else -1.0
     lo, hi = pitches[i], pitches[i] + sign * 45.0
     if error(lo) > 0 or error(hi) < 0:
-        raise OhrcError(f"{site.name}: B/H {target} cannot be reached by pitching image {j} "
-                        f"(pass gap too large or too small)")
+        raise OhrcError(
+            f"{site.name}: B/H {target} cannot be reached by pitching image {j} "
+            f"(pass gap too large or too small)"
+        )
     solved = list(pitches)
     solved[j] = brentq(error, min(lo, hi), max(lo, hi), xtol=1e-6)
     return solved

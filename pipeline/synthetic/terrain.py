@@ -5,6 +5,7 @@ metres; ``pipeline.geometry.geodesy.local_crs``), heights in metres above the 17
 sphere, posted at ``posting_m`` (at most GSD/2). Pixel-centre convention of GDAL (transform
 at the corner).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -17,7 +18,7 @@ from scipy import fft
 from pipeline.errors import OhrcError
 from pipeline.geometry.geodesy import local_crs
 
-EQUILIBRIUM_SFD = 10 ** -1.1
+EQUILIBRIUM_SFD = 10**-1.1
 """Coefficient c of the equilibrium crater population N(>D) = c D^-2 per m^2 (D in m)."""
 
 
@@ -73,15 +74,22 @@ def make_terrain(spec: TerrainSpec, lon_deg: float, lat_deg: float) -> Terrain:
     _stamp_craters(heights, craters, -half, half, spec.posting_m)
     boulders = sample_boulders(spec, n * spec.posting_m, rng)
     _stamp_boulders(heights, boulders, -half, half, spec.posting_m)
-    albedo = spec.albedo_mean * (1.0 + spec.albedo_variation
-                                 * _unit_rms(fractal_surface(n, spec.posting_m, 0.5, 1.0, rng)))
+    albedo = spec.albedo_mean * (
+        1.0 + spec.albedo_variation * _unit_rms(fractal_surface(n, spec.posting_m, 0.5, 1.0, rng))
+    )
     _brighten_fresh_ejecta(albedo, craters, -half, half, spec.posting_m)
-    return Terrain(heights.astype(np.float32), albedo.astype(np.float32), transform,
-                   local_crs(lon_deg, lat_deg), craters)
+    return Terrain(
+        heights.astype(np.float32),
+        albedo.astype(np.float32),
+        transform,
+        local_crs(lon_deg, lat_deg),
+        craters,
+    )
 
 
-def fractal_surface(n: int, posting_m: float, hurst: float, rms_slope_deg: float,
-                    rng: np.random.Generator) -> np.ndarray:
+def fractal_surface(
+    n: int, posting_m: float, hurst: float, rms_slope_deg: float, rng: np.random.Generator
+) -> np.ndarray:
     """Isotropic fractional Brownian surface (n, n) by spectral synthesis, scaled so that
     its RMS slope over a 1 m baseline is ``rms_slope_deg`` (power spectrum ~ k^-(2H+2))."""
     k = fft.fftfreq(n, d=posting_m)
@@ -94,8 +102,9 @@ def fractal_surface(n: int, posting_m: float, hurst: float, rms_slope_deg: float
     sample = surface[::7]  # every 7th row and column: the RMS slope to well under 1 %
     along = np.diff(sample[:, ::lag], axis=1)
     across = np.diff(surface[::lag, ::7], axis=0)
-    rms = np.sqrt((np.sum(along ** 2) + np.sum(across ** 2))
-                  / (along.size + across.size)) / (lag * posting_m)
+    rms = np.sqrt((np.sum(along**2) + np.sum(across**2)) / (along.size + across.size)) / (
+        lag * posting_m
+    )
     if rms_slope_deg == 0.0 or rms == 0.0:
         return np.zeros((n, n))
     return surface * np.tan(np.radians(rms_slope_deg)) / rms
@@ -106,10 +115,11 @@ def _unit_rms(field: np.ndarray) -> np.ndarray:
     return field / max(float(field.std()), 1e-12)
 
 
-def _power_law(rng: np.random.Generator, count: int, d_min: float, d_max: float,
-               exponent: float) -> np.ndarray:
+def _power_law(
+    rng: np.random.Generator, count: int, d_min: float, d_max: float, exponent: float
+) -> np.ndarray:
     """Diameters with cumulative N(>D) ~ D^-exponent between d_min and d_max."""
-    a, b = d_min ** -exponent, d_max ** -exponent
+    a, b = d_min**-exponent, d_max**-exponent
     return (a - rng.random(count) * (a - b)) ** (-1.0 / exponent)
 
 
@@ -119,7 +129,7 @@ def sample_craters(spec: TerrainSpec, extent_m: float, rng: np.random.Generator)
     d_max = spec.crater_max_diameter_m or extent_m / 3
     d_min = spec.crater_min_diameter_m
     area = (extent_m + d_max) ** 2
-    mean_count = area * spec.crater_coefficient * (d_min ** -2 - d_max ** -2)
+    mean_count = area * spec.crater_coefficient * (d_min**-2 - d_max**-2)
     count = rng.poisson(mean_count)
     diameter = _power_law(rng, count, d_min, d_max, 2.0)
     freshness = rng.random(count) ** 2  # most craters are degraded
@@ -130,7 +140,7 @@ def sample_craters(spec: TerrainSpec, extent_m: float, rng: np.random.Generator)
 
 def sample_boulders(spec: TerrainSpec, extent_m: float, rng: np.random.Generator) -> np.ndarray:
     """Boulder table (n, 3): x, y, diameter (0.3 to 3 m)."""
-    count = rng.poisson(extent_m ** 2 * spec.boulder_coefficient * (0.3 ** -2.5 - 3.0 ** -2.5))
+    count = rng.poisson(extent_m**2 * spec.boulder_coefficient * (0.3**-2.5 - 3.0**-2.5))
     diameter = _power_law(rng, count, 0.3, 3.0, 2.5)
     xy = (rng.random((count, 2)) - 0.5) * extent_m
     return np.column_stack([xy, diameter])

@@ -1,4 +1,5 @@
 """The FastAPI application: catalog REST API under /api, OpenAPI docs at /docs, web UI at /."""
+
 from __future__ import annotations
 
 import asyncio
@@ -66,14 +67,28 @@ def api_router() -> APIRouter:
     """Every router of the API under one ``/api`` router, in the order their paths are
     matched (estimate's ``/jobs/estimate`` before jobs' ``/jobs/{job_id}``)."""
     api = APIRouter(prefix="/api")
-    for module in (health, products, ingest, dtms, pairs, tiles, footprints, rois, estimate,
-                   jobs, stages, mosaics, dems):
+    for module in (
+        health,
+        products,
+        ingest,
+        dtms,
+        pairs,
+        tiles,
+        footprints,
+        rois,
+        estimate,
+        jobs,
+        stages,
+        mosaics,
+        dems,
+    ):
         api.include_router(module.router)
     return api
 
 
-def create_app(settings: Settings | None = None, *, worker: bool = False,
-               reload_tokens: bool = False) -> FastAPI:
+def create_app(
+    settings: Settings | None = None, *, worker: bool = False, reload_tokens: bool = False
+) -> FastAPI:
     """Build the application: create the data directory, migrate the database to head,
     mount the routers and the static web files; with ``worker``, run an embedded job
     worker while the application runs; with ``reload_tokens`` (``ohrc serve``), SIGHUP
@@ -82,8 +97,9 @@ def create_app(settings: Settings | None = None, *, worker: bool = False,
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     upgrade_to_head(settings.database_url)
     service = settings.service
-    engine = make_engine(settings.database_url, pool_size=service.pool_size,
-                         pool_timeout_s=service.db_pool_timeout_s)
+    engine = make_engine(
+        settings.database_url, pool_size=service.pool_size, pool_timeout_s=service.db_pool_timeout_s
+    )
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -102,8 +118,12 @@ def create_app(settings: Settings | None = None, *, worker: bool = False,
             app.state.health.close()
             engine.dispose()
 
-    app = FastAPI(title="OHRC DEM Studio", version=version("ohrc-dem-studio"),
-                  docs_url="/docs", lifespan=lifespan)
+    app = FastAPI(
+        title="OHRC DEM Studio",
+        version=version("ohrc-dem-studio"),
+        docs_url="/docs",
+        lifespan=lifespan,
+    )
     app.state.settings = settings
     app.state.job_changes = JobChanges(settings.database_url)  # read by a lifespan task
     app.state.health = CatalogHealth(settings.database_url)
@@ -111,8 +131,12 @@ def create_app(settings: Settings | None = None, *, worker: bool = False,
     app.include_router(api_router())
     install_admission(app, service)  # before the access check: inside it
     install_limits(app)  # before the access check: its middleware runs inside the check's
-    install_access(app, settings.api_tokens, settings.cors_origins,  # before the "/" mount
-                   settings.session_max_age_s)
+    install_access(
+        app,
+        settings.api_tokens,
+        settings.cors_origins,  # before the "/" mount
+        settings.session_max_age_s,
+    )
     install_error_answers(app)
     app.mount("/", WebFiles(directory=WEB_DIR, html=True, check_dir=False), name="web")
     return app

@@ -21,6 +21,7 @@ The access settings (tokens, origins, the host check) are read by ``server.core.
 - CORS is off unless ``OHRC_CORS_ORIGINS`` lists origins (comma-separated,
   ``scheme://host[:port]``); then exactly those may call the API from a browser.
 """
+
 from __future__ import annotations
 
 import functools
@@ -97,8 +98,12 @@ class Access:
     """The access state of one application: the tokens in force, the browser sessions
     (``server.api.sessions``) and the sign-in throttle (``server.api.throttle``)."""
 
-    def __init__(self, tokens: Sequence[str], session_max_age_s: float = SESSION_DAYS * 86400,
-                 throttle: Throttle | None = None) -> None:
+    def __init__(
+        self,
+        tokens: Sequence[str],
+        session_max_age_s: float = SESSION_DAYS * 86400,
+        throttle: Throttle | None = None,
+    ) -> None:
         self.keys = AccessKeys.of(tokens)
         self.sessions = Sessions(session_max_age_s)
         self.throttle = throttle or Throttle()
@@ -125,8 +130,13 @@ class Access:
         bearer = scheme.lower() == "bearer"
         if not bearer and verdict is not Verdict.FORGED:
             presented = "authorization" in headers or verdict is Verdict.ENDED
-            return (Outcome.ENDED if verdict is Verdict.ENDED else
-                    Outcome.REFUSED if presented else Outcome.MISSING), 0.0
+            return (
+                Outcome.ENDED
+                if verdict is Verdict.ENDED
+                else Outcome.REFUSED
+                if presented
+                else Outcome.MISSING
+            ), 0.0
         wait = self.throttle.wait(address)
         if wait > 0:
             return Outcome.THROTTLED, wait
@@ -154,8 +164,10 @@ def needs_key(path: str) -> bool:
     """Whether a request path is an API path that needs a token (its spellings with
     repeated slashes, dot segments or capitals count as the API path they look like)."""
     spellings = {path, posixpath.normpath(re.sub(r"/+", "/", path) or "/")}
-    return any((p.lower() == "/api" or p.lower().startswith("/api/")) and p not in OPEN_PATHS
-               for p in spellings)
+    return any(
+        (p.lower() == "/api" or p.lower().startswith("/api/")) and p not in OPEN_PATHS
+        for p in spellings
+    )
 
 
 _DETAILS = {
@@ -185,22 +197,34 @@ class AccessGate:
             return
         if outcome is Outcome.THROTTLED:
             response = JSONResponse(
-                {"detail": "too many refused access tokens from this address: try again "
-                           f"in {retry_after(wait)} s"},
-                status_code=429, headers={"Retry-After": retry_after(wait)})
+                {
+                    "detail": "too many refused access tokens from this address: try again "
+                    f"in {retry_after(wait)} s"
+                },
+                status_code=429,
+                headers={"Retry-After": retry_after(wait)},
+            )
         else:
             response = JSONResponse(
-                {"detail": f"{_DETAILS[outcome]}: send 'Authorization: Bearer <token>', or "
-                           "sign in at /login"},
-                status_code=401, headers={"WWW-Authenticate": "Bearer"})
+                {
+                    "detail": f"{_DETAILS[outcome]}: send 'Authorization: Bearer <token>', or "
+                    "sign in at /login"
+                },
+                status_code=401,
+                headers={"WWW-Authenticate": "Bearer"},
+            )
         await response(scope, receive, send)
 
 
 # --- the application ------------------------------------------------------------------
 
 
-def install_access(app: FastAPI, tokens: Sequence[str], origins: Sequence[str],
-                   session_max_age_s: float = SESSION_DAYS * 86400) -> Access:
+def install_access(
+    app: FastAPI,
+    tokens: Sequence[str],
+    origins: Sequence[str],
+    session_max_age_s: float = SESSION_DAYS * 86400,
+) -> Access:
     """Add the login routes, the token gate (with tokens) and CORS (with origins) to
     ``app``; call before mounting the static files at ``/``. The access state is also
     ``app.state.access``."""
@@ -211,11 +235,14 @@ def install_access(app: FastAPI, tokens: Sequence[str], origins: Sequence[str],
         app.add_middleware(AccessGate, access=access)
         _document_security(app)
     if origins:  # outermost: answers preflight requests, and adds its headers to 401s
-        app.add_middleware(CORSMiddleware, allow_origins=list(origins), allow_credentials=True,
-                           allow_methods=["GET", "POST", "PUT", "DELETE"],
-                           allow_headers=["Authorization", "Content-Type", "Range"],
-                           expose_headers=["Content-Range", "Accept-Ranges", "Content-Length",
-                                           "Retry-After"])
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=list(origins),
+            allow_credentials=True,
+            allow_methods=["GET", "POST", "PUT", "DELETE"],
+            allow_headers=["Authorization", "Content-Type", "Range"],
+            expose_headers=["Content-Range", "Accept-Ranges", "Content-Length", "Retry-After"],
+        )
     return access
 
 
@@ -235,8 +262,10 @@ def reload_tokens_on_hangup(access: Access, environ: Mapping[str, str]) -> bool:
             log.error("SIGHUP: the access tokens are kept: %s", exc)
             return
         if not tokens:
-            log.error("SIGHUP: no access token configured any more: the tokens are kept "
-                      "(restart to open access)")
+            log.error(
+                "SIGHUP: no access token configured any more: the tokens are kept "
+                "(restart to open access)"
+            )
             return
         access.set_tokens(tokens)
 
@@ -255,8 +284,9 @@ def login_router(access: Access) -> APIRouter:
 
     @router.get("/login", response_class=HTMLResponse)
     def login_form(next_page: Annotated[str, Query(alias="next")] = "/") -> HTMLResponse:
-        return _login_page(_local(next_page),
-                           "" if access.enabled else "This server needs no access token.")
+        return _login_page(
+            _local(next_page), "" if access.enabled else "This server needs no access token."
+        )
 
     @router.post("/login")
     async def login(request: Request) -> Response:
@@ -269,16 +299,25 @@ def login_router(access: Access) -> APIRouter:
             return RedirectResponse(target, status_code=303)
         cookie, wait = access.sign_in(token, client_address(request.scope))
         if wait > 0:
-            page = _login_page(target, "Too many refused tokens from this address: try again "
-                                       f"in {retry_after(wait)} s.", 429)
+            page = _login_page(
+                target,
+                f"Too many refused tokens from this address: try again in {retry_after(wait)} s.",
+                429,
+            )
             page.headers["Retry-After"] = retry_after(wait)
             return page
         if cookie is None:
             return _login_page(target, "This token is not accepted.", 401)
         response = RedirectResponse(target, status_code=303)
-        response.set_cookie(COOKIE, cookie, max_age=int(access.sessions.max_age_s), path="/",
-                            httponly=True, samesite="strict",
-                            secure=request.url.scheme == "https")
+        response.set_cookie(
+            COOKIE,
+            cookie,
+            max_age=int(access.sessions.max_age_s),
+            path="/",
+            httponly=True,
+            samesite="strict",
+            secure=request.url.scheme == "https",
+        )
         return response
 
     @router.get("/logout")
@@ -312,7 +351,10 @@ def _local(target: str) -> str:
 
 def _login_page(target: str, message: str, status: int = 200) -> HTMLResponse:
     note = f'<p class="note">{html.escape(message)}</p>' if message else ""
-    return HTMLResponse(status_code=status, headers={"Cache-Control": "no-store"}, content=f"""\
+    return HTMLResponse(
+        status_code=status,
+        headers={"Cache-Control": "no-store"},
+        content=f"""\
 <!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>Sign in: OHRC DEM Studio</title>
 <meta name="viewport" content="width=device-width, initial-scale=1">
@@ -324,7 +366,8 @@ input {{ width: 100%; padding: 0.4rem; margin: 0.4rem 0 1rem; }} .note {{ color:
 <input id="token" name="token" type="password" autocomplete="current-password" autofocus>
 <input type="hidden" name="next" value="{html.escape(target, quote=True)}">
 <button type="submit">Sign in</button></form></body></html>
-""")
+""",
+    )
 
 
 def _document_security(app: FastAPI) -> None:
@@ -336,12 +379,14 @@ def _document_security(app: FastAPI) -> None:
         schema = plain()
         schema.setdefault("components", {})["securitySchemes"] = {
             "token": {"type": "http", "scheme": "bearer"},
-            "session": {"type": "apiKey", "in": "cookie", "name": COOKIE}}
+            "session": {"type": "apiKey", "in": "cookie", "name": COOKIE},
+        }
         for path, operations in schema.get("paths", {}).items():
             for operation in operations.values() if needs_key(path) else ():
                 operation["security"] = [{"token": []}, {"session": []}]
                 operation.setdefault("responses", {})["401"] = {
-                    "description": "no accepted access token or session cookie"}
+                    "description": "no accepted access token or session cookie"
+                }
         return schema
 
     app.openapi = openapi  # type: ignore[method-assign]  # FastAPI's way to amend the schema

@@ -3,6 +3,7 @@ request (its database session, the application's settings and the job pipeline),
 lookups and query parsing several routers answer with (``pair_or_404``, ``parse_bbox``),
 and queueing a prepared job (``queue_job``, ``refused``, ``NO_DISK``: the jobs and mosaics
 routers). No router imports another."""
+
 from __future__ import annotations
 
 from collections.abc import Iterator
@@ -81,8 +82,7 @@ def parse_bbox(text: str) -> LonLatBox:
         lon_min, lat_min, lon_max, lat_max = (float(part) for part in text.split(","))
     except ValueError:
         lon_min = lat_min = lon_max = lat_max = float("nan")
-    if not (0 <= lon_min <= 360 and 0 <= lon_max <= 360
-            and -90 <= lat_min <= lat_max <= 90):
+    if not (0 <= lon_min <= 360 and 0 <= lon_max <= 360 and -90 <= lat_min <= lat_max <= 90):
         raise HTTPException(
             422,
             f"bbox {text!r} must be lon_min,lat_min,lon_max,lat_max with longitudes 0..360 east "
@@ -93,8 +93,7 @@ def parse_bbox(text: str) -> LonLatBox:
 
 def unknown_pair(pair_id: int) -> HTTPException:
     """HTTP 404 naming the pair id and where to list pairs."""
-    return HTTPException(404, f"no pair {pair_id} in the catalog: list pairs with "
-                              "GET /api/pairs")
+    return HTTPException(404, f"no pair {pair_id} in the catalog: list pairs with GET /api/pairs")
 
 
 def pair_or_404(session: Session, pair_id: int) -> Pair:
@@ -115,7 +114,8 @@ def pair_product(session: Session, product_id: str) -> Product:
 
 
 NO_DISK: dict[int | str, dict[str, Any]] = {
-    507: {"model": ErrorOut, "description": "too little free disk for the job"}}
+    507: {"model": ErrorOut, "description": "too little free disk for the job"}
+}
 """The answer of a route that queues a job when the disk it needs is not free."""
 
 
@@ -134,16 +134,28 @@ def refused(exc: JobRequestError | PathRefused) -> RequestValidationError:
     field = getattr(exc, "field", None)
     parts = tuple(int(p) if p.isdigit() else p for p in field.split(".")) if field else ()
     loc = getattr(exc, "loc", parts or ("reference_dtm",))
-    return RequestValidationError([{"type": "value_error", "loc": ("body", *loc),
-                                    "msg": str(exc), "input": None}])
+    return RequestValidationError(
+        [{"type": "value_error", "loc": ("body", *loc), "msg": str(exc), "input": None}]
+    )
 
 
-def queue_job(prepared: PreparedJob, request: Request, session: Session, settings: Settings,
-              pipeline: JobPipeline) -> JobDetail:
+def queue_job(
+    prepared: PreparedJob,
+    request: Request,
+    session: Session,
+    settings: Settings,
+    pipeline: JobPipeline,
+) -> JobDetail:
     """Queue a prepared job (507 when the disk it needs is not free), wake the embedded
     worker, and return the job's detail."""
     check_disk(settings, prepared.spec, pipeline)
-    job = queue.submit(session, prepared.spec, prepared.left_id, prepared.right_id,
-                       prepared.pair_id, prepared.selection)
+    job = queue.submit(
+        session,
+        prepared.spec,
+        prepared.left_id,
+        prepared.right_id,
+        prepared.pair_id,
+        prepared.selection,
+    )
     wake_worker(request)
     return job_detail(job, job_folder_or_404(settings, job.id), pipeline_of(job.spec, pipeline))

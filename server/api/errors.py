@@ -10,6 +10,7 @@ schema-driven tests know every answer they can get, and answers 422 when a numbe
 request is out of the range the database stores (an id past 64 bits: SQLite raises
 OverflowError, PostgreSQL a DataError), whichever route met it.
 """
+
 from __future__ import annotations
 
 import functools
@@ -41,7 +42,8 @@ def install_error_answers(app: FastAPI) -> None:
     def openapi() -> dict[str, Any]:
         schema = plain()
         schema.setdefault("components", {}).setdefault("schemas", {})["ErrorOut"] = (
-            ErrorOut.model_json_schema())
+            ErrorOut.model_json_schema()
+        )
         for path, operations in schema.get("paths", {}).items():
             for operation in operations.values() if path.startswith("/api/") else ():
                 _declare(operation.setdefault("responses", {}))
@@ -52,21 +54,35 @@ def install_error_answers(app: FastAPI) -> None:
 
 async def _out_of_range(_request: Request, exc: Exception) -> JSONResponse:
     reason = getattr(exc, "orig", exc)  # the driver's own message, without the SQL
-    return JSONResponse(status_code=422, content={"detail": (
-        f"a value of the request is out of the range the catalog stores ({reason}): "
-        "ids and counts are 64-bit integers at most")})
+    return JSONResponse(
+        status_code=422,
+        content={
+            "detail": (
+                f"a value of the request is out of the range the catalog stores ({reason}): "
+                "ids and counts are 64-bit integers at most"
+            )
+        },
+    )
 
 
 def _declare(responses: dict[str, Any]) -> None:
     """Add the 4XX message answer and let a 422 be either a field list or a message."""
-    responses.setdefault("4XX", {
-        "description": "the request cannot be served: `detail` says why and what to fix",
-        "content": {"application/json": {"schema": _ERROR_REF}}})
-    responses.setdefault("503", {
-        "description": "the server is busy (every rendering slot or database connection "
-                       "taken, or the stream limit reached): retry after `Retry-After` "
-                       "seconds (``server.core.admission``)",
-        "content": {"application/json": {"schema": _ERROR_REF}}})
+    responses.setdefault(
+        "4XX",
+        {
+            "description": "the request cannot be served: `detail` says why and what to fix",
+            "content": {"application/json": {"schema": _ERROR_REF}},
+        },
+    )
+    responses.setdefault(
+        "503",
+        {
+            "description": "the server is busy (every rendering slot or database connection "
+            "taken, or the stream limit reached): retry after `Retry-After` "
+            "seconds (``server.core.admission``)",
+            "content": {"application/json": {"schema": _ERROR_REF}},
+        },
+    )
     unprocessable = responses.get("422", {}).get("content", {}).get("application/json")
     if unprocessable is not None and "anyOf" not in unprocessable["schema"]:
         unprocessable["schema"] = {"anyOf": [unprocessable["schema"], _ERROR_REF]}

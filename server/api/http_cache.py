@@ -4,6 +4,7 @@ Rendered tiles (image and DEM) are also kept in a process-wide LRU by ETag, at m
 ``MAX_KEPT_BYTES``: a tile another viewer asked for is not rendered again. Their ETags name
 the file version and every rendering parameter, so a kept tile is never stale.
 """
+
 from __future__ import annotations
 
 import threading
@@ -67,8 +68,14 @@ def if_none_match(request: Request, etag: str) -> bool:
     return "*" in tags or etag in tags
 
 
-def cached(request: Request, etag: str, cache_control: str, media_type: str,
-           body: Callable[[], bytes], keep: bool = False) -> Response:
+def cached(
+    request: Request,
+    etag: str,
+    cache_control: str,
+    media_type: str,
+    body: Callable[[], bytes],
+    keep: bool = False,
+) -> Response:
     """The body (built only when needed) with its ETag and Cache-Control, or 304. With
     ``keep`` (an ETag that names its content whatever the catalog: a rendered tile), the
     body is kept in ``KEPT`` and served from there next time."""

@@ -7,6 +7,7 @@ once after an ingest), and waited for at most ``WAIT_S``: a database that does n
 in time makes the health ``database`` "slow" (the last count is given), one that fails
 "unavailable". The answer never says more about the database than that.
 """
+
 from __future__ import annotations
 
 import asyncio
@@ -45,8 +46,11 @@ class CatalogHealth:
     async def check(self) -> tuple[int, str]:
         """(products, database state): "ok", "slow" or "unavailable"."""
         if time.monotonic() - self._read_at > MAX_AGE_S:
-            if (self._reading is None or self._reading.done()
-                    or self._reading.get_loop() is not asyncio.get_running_loop()):
+            if (
+                self._reading is None
+                or self._reading.done()
+                or self._reading.get_loop() is not asyncio.get_running_loop()
+            ):
                 self._reading = asyncio.create_task(self._read())
             try:
                 await asyncio.wait_for(asyncio.shield(self._reading), WAIT_S)

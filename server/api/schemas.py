@@ -2,6 +2,7 @@
 
 Angles in degrees, longitudes 0..360 east, lengths in metres, times UTC.
 """
+
 from __future__ import annotations
 
 import json
@@ -39,7 +40,8 @@ class CameraOut(BaseModel):
 
     source: Literal[CAMERA_SOURCES] = Field(  # type: ignore[valid-type]
         description="isd (beside the label), spice or oat (built at ingest), label (none: "
-                    "label geometry only)")
+        "label geometry only)"
+    )
     isd_path: str | None
     model_name: str | None
     sensor_name: str | None
@@ -47,9 +49,11 @@ class CameraOut(BaseModel):
     status: str
     report: dict[str, Any] | None = Field(
         description="built cameras: line time chosen and both values (s), kernels or OAT "
-                    "convention and misfit (m); what was tried (inputs)")
+        "convention and misfit (m); what was tried (inputs)"
+    )
     geolocation_median_m: float | None = Field(
-        description="median ground offset from the download's lattice, metres")
+        description="median ground offset from the download's lattice, metres"
+    )
     geolocation_max_m: float | None = Field(description="largest ground offset, metres")
     geolocation_points: int | None = Field(description="lattice points compared")
 
@@ -63,17 +67,24 @@ def _label_fields() -> dict[str, Any]:
     """The ``ProductLabel`` fields a products row stores as they are (one declaration of the
     label's fields: ``pipeline.formats.label``)."""
     hints = get_type_hints(ProductLabel)
-    return {f.name: (hints[f.name], ...) for f in dataclass_fields(ProductLabel)
-            if f.name not in _NOT_LABEL_FIELDS}
+    return {
+        f.name: (hints[f.name], ...)
+        for f in dataclass_fields(ProductLabel)
+        if f.name not in _NOT_LABEL_FIELDS
+    }
 
 
 if TYPE_CHECKING:  # the model made below, as type checkers can follow it
+
     class ProductLabelFields(BaseModel):
         """The label's fields."""
 else:
     ProductLabelFields = create_model(
-        "ProductLabelFields", __doc__="The fields of pipeline.formats.label.ProductLabel a "
-        "product row stores (SI units, angles in degrees).", **_label_fields())
+        "ProductLabelFields",
+        __doc__="The fields of pipeline.formats.label.ProductLabel a "
+        "product row stores (SI units, angles in degrees).",
+        **_label_fields(),
+    )
 
 
 class ProductOut(ProductLabelFields):
@@ -100,7 +111,8 @@ class ProductOut(ProductLabelFields):
     image_path: str | None
     ancillary: dict[str, str] | None = Field(
         description="the download's files of the product by kind: oat, oath, grid (the "
-                    "longitude/latitude lattice), browse")
+        "longitude/latitude lattice), browse"
+    )
     camera: CameraOut | None
 
     @computed_field  # type: ignore[prop-decorator]
@@ -154,7 +166,8 @@ class IngestRequest(BaseModel):
     most MAX_INGEST_PATHS of them (``ohrc ingest`` takes any number)."""
 
     paths: list[Annotated[StrictStr, Field(max_length=8192)]] = Field(
-        min_length=1, max_length=MAX_INGEST_PATHS)
+        min_length=1, max_length=MAX_INGEST_PATHS
+    )
 
 
 class IngestLineOut(BaseModel):
@@ -186,7 +199,8 @@ class HealthOut(BaseModel):
     products: int
     database: Literal["ok", "slow", "unavailable", "unknown"] = Field(
         description="the catalog database answered (ok), answered late (slow: products is "
-                    "the last count), or failed (unavailable)")
+        "the last count), or failed (unavailable)"
+    )
 
 
 class ScoreTermOut(BaseModel):
@@ -217,13 +231,17 @@ def _pair_figure_fields() -> dict[str, Any]:
 
 
 if TYPE_CHECKING:  # what the model made below holds, as type checkers can follow it
+
     class PairOut(PairBase, PairFigures):
         """One stereo pair."""
 else:
     PairOut = create_model(
-        "PairOut", __base__=PairBase, __doc__="One stereo pair: every figure of "
+        "PairOut",
+        __base__=PairBase,
+        __doc__="One stereo pair: every figure of "
         "pipeline.pairs.PairFigures (degrees, metres, hours) and its verdict.",
-        **_pair_figure_fields())
+        **_pair_figure_fields(),
+    )
 
 
 class PairDetailOut(PairOut):
@@ -232,7 +250,8 @@ class PairDetailOut(PairOut):
     terms: list[ScoreTermOut]
     rejections: list[str] = Field(description="the hard criteria it fails")
     common_footprint: dict[str, Any] | None = Field(
-        description="GeoJSON Polygon (lon, lat); longitudes continuous across 0/360")
+        description="GeoJSON Polygon (lon, lat); longitudes continuous across 0/360"
+    )
 
 
 class PairPage(BaseModel):
@@ -265,10 +284,14 @@ if TYPE_CHECKING:  # a model of optional floats, one per PairCriteria field
     PairCriteriaIn = BaseModel
 else:
     PairCriteriaIn = create_model(
-        "PairCriteriaIn", __config__=ConfigDict(extra="forbid"),
+        "PairCriteriaIn",
+        __config__=ConfigDict(extra="forbid"),
         __doc__="Criteria to change (the others keep their values): fractions, degrees, days.",
-        **{f.name: (float | None, Field(None, ge=0, allow_inf_nan=False))
-           for f in fields(PairCriteria)})
+        **{
+            f.name: (float | None, Field(None, ge=0, allow_inf_nan=False))
+            for f in fields(PairCriteria)
+        },
+    )
 
 
 class StretchOut(BaseModel):
@@ -308,7 +331,8 @@ class ProposeWindowOut(BaseModel):
     projected_window: list[int]
     score: float | None = Field(description="normalised correlation of the coarse match")
     method: Literal["cameras+coarse-match", "cameras"] = Field(
-        description="moved by the coarse match, or the camera projection kept")
+        description="moved by the coarse match, or the camera projection kept"
+    )
 
 
 class OverlapOut(BaseModel):
@@ -350,8 +374,9 @@ class EstimateIn(BaseModel):
 
     left_window: Window
     right_window: Window | None = None
-    posting_m: float | None = Field(None, ge=0.01, le=1000, allow_inf_nan=False,
-                                    description="DEM posting, metres")
+    posting_m: float | None = Field(
+        None, ge=0.01, le=1000, allow_inf_nan=False, description="DEM posting, metres"
+    )
     matcher: Literal[tuple(MATCHER_MPX_S)] = "ncc"  # type: ignore[valid-type]
     pair_id: StrictInt | None = None
 
@@ -370,8 +395,10 @@ class EstimateOut(BaseModel):
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Vertex = tuple[Finite, Finite]
 """A polyline vertex in map metres: [x, y]."""
-LonLat = tuple[Annotated[float, Field(ge=-360, le=720, allow_inf_nan=False)],
-               Annotated[float, Field(ge=-90, le=90, allow_inf_nan=False)]]
+LonLat = tuple[
+    Annotated[float, Field(ge=-360, le=720, allow_inf_nan=False)],
+    Annotated[float, Field(ge=-90, le=90, allow_inf_nan=False)],
+]
 """A polyline vertex in degrees: [lon, lat], longitude east (0..360; -360..720 accepted,
 for lines drawn across the seam), latitude -90..90."""
 Reference = StrictInt | Annotated[StrictStr, Field(min_length=1, max_length=300)]

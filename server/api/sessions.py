@@ -10,6 +10,7 @@ by default). ``/logout`` ends the session; removing its token ends it (``Access.
 restarting the server ends every session (browsers sign in again). Sessions live in one
 process: several API processes behind one address would each need their own sign-in.
 """
+
 from __future__ import annotations
 
 import base64
@@ -49,8 +50,12 @@ class _Session:
 class Sessions:
     """The sessions of one application process (thread-safe)."""
 
-    def __init__(self, max_age_s: float = SESSION_DAYS * 86400,
-                 clock: Callable[[], float] = time.time, limit: int = MAX_SESSIONS) -> None:
+    def __init__(
+        self,
+        max_age_s: float = SESSION_DAYS * 86400,
+        clock: Callable[[], float] = time.time,
+        limit: int = MAX_SESSIONS,
+    ) -> None:
         self.max_age_s, self.clock, self.limit = max_age_s, clock, limit
         self._key = secrets.token_bytes(32)
         self._live: OrderedDict[str, _Session] = OrderedDict()
@@ -77,8 +82,11 @@ class Sessions:
             if session is None or session.issued != issued:
                 return Verdict.ENDED
             now = self.clock()
-            if (session.token not in tokens or now - issued > self.max_age_s
-                    or issued > now + CLOCK_SKEW_S):
+            if (
+                session.token not in tokens
+                or now - issued > self.max_age_s
+                or issued > now + CLOCK_SKEW_S
+            ):
                 del self._live[session_id]
                 return Verdict.ENDED
         return Verdict.LIVE
@@ -107,8 +115,12 @@ class Sessions:
     def _verified(self, cookie: str) -> tuple[str | None, int]:
         """(session id, issue time) of a cookie whose signature is right, else (None, 0)."""
         parts = cookie.split(".")
-        if len(parts) != 4 or parts[0] != _VERSION or not parts[2].isdigit() or not (
-                cookie.isascii() and len(cookie) < 200):
+        if (
+            len(parts) != 4
+            or parts[0] != _VERSION
+            or not parts[2].isdigit()
+            or not (cookie.isascii() and len(cookie) < 200)
+        ):
             return None, 0
         body = ".".join(parts[:3])
         if not hmac.compare_digest(self._sign(body), parts[3]):

@@ -14,6 +14,7 @@ The address is the connection's peer as uvicorn reports it: behind a reverse pro
 same host, uvicorn takes the client's from ``X-Forwarded-For`` (its ``--proxy-headers``
 default trusts 127.0.0.1 only); otherwise every client behind the proxy shares one address.
 """
+
 from __future__ import annotations
 
 import logging
@@ -44,9 +45,15 @@ class _Record:
 class Throttle:
     """Failures and lock-outs per client address (thread-safe)."""
 
-    def __init__(self, free: int = FREE_FAILURES, base_s: float = BASE_S, max_s: float = MAX_S,
-                 forget_s: float = FORGET_S, clock: Callable[[], float] = time.monotonic,
-                 capacity: int = MAX_ADDRESSES) -> None:
+    def __init__(
+        self,
+        free: int = FREE_FAILURES,
+        base_s: float = BASE_S,
+        max_s: float = MAX_S,
+        forget_s: float = FORGET_S,
+        clock: Callable[[], float] = time.monotonic,
+        capacity: int = MAX_ADDRESSES,
+    ) -> None:
         self.free, self.base_s, self.max_s, self.forget_s = free, base_s, max_s, forget_s
         self.clock, self.capacity = clock, capacity
         self._records: OrderedDict[str, _Record] = OrderedDict()
@@ -75,8 +82,13 @@ class Throttle:
             locked = min(self.max_s, self.base_s * 2.0 ** min(beyond - 1, 60))
             record.until = now + locked
             failures = record.failures
-        log.warning("%s refused %d times from %s: its sign-ins are refused for %.0f s "
-                    "(HTTP 429)", what, failures, address, locked)
+        log.warning(
+            "%s refused %d times from %s: its sign-ins are refused for %.0f s (HTTP 429)",
+            what,
+            failures,
+            address,
+            locked,
+        )
         return locked
 
     def succeeded(self, address: str) -> None:
@@ -101,5 +113,3 @@ class Throttle:
 def retry_after(seconds: float) -> str:
     """A ``Retry-After`` value: whole seconds, at least 1."""
     return str(max(1, math.ceil(seconds)))
-
-

@@ -19,6 +19,7 @@ Paths (``server.core.paths``): the image is the file the label names inside the 
 files lie directly in the browse folder, named by the product id, and stay inside it once
 links are resolved; anything else is an ImageError saying why.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -101,8 +102,10 @@ def pyramid_paths(browse_dir: Path, product_id: str) -> tuple[Path, Path]:
         except PathRefused as exc:
             raise ImageError(f"{exc}: it cannot name a browse file") from None
         if path.parent != browse_dir or not is_inside(path.resolve(), [root]):
-            raise ImageError(f"product id {product_id!r} cannot name a browse file in "
-                             f"{browse_dir} (a path, or a link leading out of it)")
+            raise ImageError(
+                f"product id {product_id!r} cannot name a browse file in "
+                f"{browse_dir} (a path, or a link leading out of it)"
+            )
     return files
 
 
@@ -113,8 +116,9 @@ def check_image_file(label: ProductLabel) -> None:
     try:
         resolve_relative(label.file_name or "", folder, (folder,), "image file")
     except PathRefused as exc:
-        raise ImageError(f"product {label.product_id}: {exc}: browse tiles read only the "
-                         "image beside its label") from None
+        raise ImageError(
+            f"product {label.product_id}: {exc}: browse tiles read only the image beside its label"
+        ) from None
 
 
 def ensure_pyramid(row: Product, browse_dir: Path, label_path: Path) -> Pyramid:
@@ -122,11 +126,14 @@ def ensure_pyramid(row: Product, browse_dir: Path, label_path: Path) -> Pyramid:
     label at ``label_path`` names (a path the caller has checked may be read). Raises
     ImageError for a product without its image or with an image that is not 8-bit."""
     if row.image_status != "ok" or row.image_path is None:
-        raise ImageError(f"product {row.id} has no image ({row.image_status}): there is "
-                         f"nothing to show; put its IMG beside {row.label_path} and ingest it")
+        raise ImageError(
+            f"product {row.id} has no image ({row.image_status}): there is "
+            f"nothing to show; put its IMG beside {row.label_path} and ingest it"
+        )
     if row.data_type != "UnsignedByte":
-        raise ImageError(f"product {row.id}: browse tiles need 8-bit (UnsignedByte) images, "
-                         f"not {row.data_type}")
+        raise ImageError(
+            f"product {row.id}: browse tiles need 8-bit (UnsignedByte) images, not {row.data_type}"
+        )
     tif, sidecar = pyramid_paths(browse_dir, row.id)
     stamp = _stamp(row)
     pyramid = _load(tif, sidecar, stamp)
@@ -138,21 +145,35 @@ def ensure_pyramid(row: Product, browse_dir: Path, label_path: Path) -> Pyramid:
             label = read_label(label_path)
             browse_dir.mkdir(parents=True, exist_ok=True)
             low, high = build_pyramid(label, tif)
-            write_json({"stamp": stamp, "width": label.samples, "height": label.lines,
-                        "max_zoom": max_zoom(label.samples, label.lines),
-                        "stretch": {"low": low, "high": high}}, sidecar)
+            write_json(
+                {
+                    "stamp": stamp,
+                    "width": label.samples,
+                    "height": label.lines,
+                    "max_zoom": max_zoom(label.samples, label.lines),
+                    "stretch": {"low": low, "high": high},
+                },
+                sidecar,
+            )
             pyramid = _load(tif, sidecar, stamp)
     if pyramid is None:
-        raise ImageError(f"product {row.id}: the browse pyramid just built in {tif.parent} "
-                         "cannot be read back")
+        raise ImageError(
+            f"product {row.id}: the browse pyramid just built in {tif.parent} cannot be read back"
+        )
     return pyramid
 
 
 def _stamp(row: Product) -> dict:
     """What the pyramid depends on: the catalogued image file and the pyramid version."""
-    return {"version": VERSION, "image_path": row.image_path, "size": row.image_size,
-            "mtime_ns": row.image_mtime_ns, "lines": row.lines, "samples": row.samples,
-            "offset_bytes": row.offset_bytes}
+    return {
+        "version": VERSION,
+        "image_path": row.image_path,
+        "size": row.image_size,
+        "mtime_ns": row.image_mtime_ns,
+        "lines": row.lines,
+        "samples": row.samples,
+        "offset_bytes": row.offset_bytes,
+    }
 
 
 def _load(tif: Path, sidecar: Path, stamp: dict) -> Pyramid | None:
@@ -164,8 +185,15 @@ def _load(tif: Path, sidecar: Path, stamp: dict) -> Pyramid | None:
     if meta.get("stamp") != stamp or not tif.is_file():
         return None
     key = hashlib.sha1(json.dumps(stamp, sort_keys=True).encode()).hexdigest()[:16]
-    return Pyramid(tif, meta["width"], meta["height"], meta["max_zoom"],
-                   meta["stretch"]["low"], meta["stretch"]["high"], key)
+    return Pyramid(
+        tif,
+        meta["width"],
+        meta["height"],
+        meta["max_zoom"],
+        meta["stretch"]["low"],
+        meta["stretch"]["high"],
+        key,
+    )
 
 
 def _lock(product_id: str) -> threading.Lock:
@@ -183,20 +211,35 @@ def build_pyramid(label: ProductLabel, path: Path) -> tuple[float, float]:
     width, height = padded_size(samples, lines)
     step = max(1, -(-lines // STRETCH_SAMPLE_ROWS))
     histogram = np.zeros(256, np.int64)
-    profile = dict(driver="GTiff", width=width, height=height, count=1, dtype="uint8",
-                   transform=Affine.identity(), tiled=True, blockxsize=TILE_SIZE,
-                   blockysize=TILE_SIZE, compress="zstd", zstd_level=1, bigtiff="IF_SAFER")
-    with (OhrcImage.open(label) as image, atomic_path(path) as temporary,
-          rasterio.Env(**_GDAL_OPTIONS), warnings.catch_warnings()):
+    profile = dict(
+        driver="GTiff",
+        width=width,
+        height=height,
+        count=1,
+        dtype="uint8",
+        transform=Affine.identity(),
+        tiled=True,
+        blockxsize=TILE_SIZE,
+        blockysize=TILE_SIZE,
+        compress="zstd",
+        zstd_level=1,
+        bigtiff="IF_SAFER",
+    )
+    with (
+        OhrcImage.open(label) as image,
+        atomic_path(path) as temporary,
+        rasterio.Env(**_GDAL_OPTIONS),
+        warnings.catch_warnings(),
+    ):
         warnings.simplefilter("ignore", NotGeoreferencedWarning)
         with rasterio.open(temporary, "w", **profile) as dst:
             for top in range(0, height, BAND_ROWS):
                 rows = min(BAND_ROWS, height - top)
                 band = _padded_band(image, top, rows, width)
-                real = band[:max(0, min(rows, lines - top))]
-                histogram += np.bincount(real[(-top) % step::step].ravel(), minlength=256)
+                real = band[: max(0, min(rows, lines - top))]
+                histogram += np.bincount(real[(-top) % step :: step].ravel(), minlength=256)
                 dst.write(band, 1, window=rasterio.windows.Window(0, top, width, rows))
-            factors = [2 ** k for k in range(1, max_zoom(samples, lines) + 1)]
+            factors = [2**k for k in range(1, max_zoom(samples, lines) + 1)]
             if factors:
                 dst.build_overviews(factors, Resampling.average)
     low, high = (percentile_dn(histogram, p) for p in STRETCH_PERCENTILES)

@@ -4,6 +4,7 @@ product's image, a product ready for processing (image and valid camera present)
 Each check raises ``pipeline.errors.OhrcError`` (or returns a reason) with a message naming
 what to fix; callers turn it into their own answer (a 422 naming the request field, a 409).
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -26,22 +27,26 @@ NO_CAMERA_FILE = "no camera file beside the label"
 
 def camera_advice(label_path: str) -> str:
     """How to give the product of ``label_path`` a camera (docs/cameras.md)."""
-    return ("to give it one, ingest it with SPICE kernels (`ohrc ingest PATH --kernels DIR`, "
-            "or OHRC_KERNELS for the server), or put its .oat orbit and attitude file beside "
-            "the label or in the download's miscellaneous/ folder and ingest again, or write "
-            f"its ISD with `ohrc camera {label_path} --kernels DIR` and ingest again")
+    return (
+        "to give it one, ingest it with SPICE kernels (`ohrc ingest PATH --kernels DIR`, "
+        "or OHRC_KERNELS for the server), or put its .oat orbit and attitude file beside "
+        "the label or in the download's miscellaneous/ folder and ingest again, or write "
+        f"its ISD with `ohrc camera {label_path} --kernels DIR` and ingest again"
+    )
 
 
 def processing_problem(product: Product) -> str | None:
     """Why the product cannot be processed (its image or a valid camera is missing, with
     how to give it one), or None when it can."""
     if product.image_status != "ok":
-        return f"product {product.id}: {product.image_status} (expected beside " \
-               f"{product.label_path})"
+        return (
+            f"product {product.id}: {product.image_status} (expected beside {product.label_path})"
+        )
     camera = product.camera
     if camera is None or camera.status != "ok":
         reason = camera.status if camera else NO_CAMERA_FILE
-        return (f"product {product.id} has no usable camera: {reason}; "
-                f"{camera_advice(product.label_path)}")
+        return (
+            f"product {product.id} has no usable camera: {reason}; "
+            f"{camera_advice(product.label_path)}"
+        )
     return None
-

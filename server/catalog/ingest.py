@@ -41,6 +41,7 @@ the ancillary files the same paths, and a built camera (or its absence) is curre
 (``server.catalog.product_camera.camera_is_current``) (DTMs: size and mtime; images and DTMs are too
 large to hash at every scan).
 """
+
 from __future__ import annotations
 
 import json
@@ -84,7 +85,8 @@ NOT_INGESTIBLE = "not a PDS4/ISIS label (.xml, .lbl) or a GeoTIFF DTM (.tif, .ti
 OUTSIDE_ROOTS = "resolves outside the archive roots (symbolic link?): not read"
 _CATALOGUED = frozenset({"added", "updated", "unchanged"})
 _LABEL_COLUMNS = tuple(
-    f.name for f in fields(ProductLabel)
+    f.name
+    for f in fields(ProductLabel)
     if f.name not in {"product_id", "label_path", "corners", "missing"}
 )
 """ProductLabel fields stored as-is in the products table, under the same name."""
@@ -145,8 +147,11 @@ class ProductFiles:
             label_path=label.label_path,
             label=FileStamp.of(label.label_path, hash_content=True),
             image_path=image_path,
-            image=(FileStamp.of(image_path, hash_content=False)
-                   if image_path and image_path.is_file() else None),
+            image=(
+                FileStamp.of(image_path, hash_content=False)
+                if image_path and image_path.is_file()
+                else None
+            ),
             isd_path=isd_path,
             isd=FileStamp.of(isd_path, hash_content=True) if isd_path else None,
             ancillary=find_ancillary(label),
@@ -157,8 +162,14 @@ class ProductFiles:
         ``stored_fingerprint``."""
         image = (self.image.size, self.image.mtime_ns) if self.image else None
         isd = (str(self.isd_path), self.isd.sha256) if self.isd else None
-        return (str(self.label_path), self.label.sha256, _str(self.image_path), image, isd,
-                self.ancillary)
+        return (
+            str(self.label_path),
+            self.label.sha256,
+            _str(self.image_path),
+            image,
+            isd,
+            self.ancillary,
+        )
 
 
 def stored_fingerprint(row: Product) -> tuple:
@@ -170,9 +181,14 @@ def stored_fingerprint(row: Product) -> tuple:
 
 
 def ingest_paths(
-    session: Session, paths: Iterable[str | Path], roots: Sequence[str | Path], *,
-    browse_dir: Path | None = None, cameras: CameraBuilder | None = None,
-    unpack_root: Path | None = None, progress: Progress | None = None,
+    session: Session,
+    paths: Iterable[str | Path],
+    roots: Sequence[str | Path],
+    *,
+    browse_dir: Path | None = None,
+    cameras: CameraBuilder | None = None,
+    unpack_root: Path | None = None,
+    progress: Progress | None = None,
     max_files: int | None = None,
 ) -> IngestReport:
     """Ingest files and folders (recursively) into the catalog; one line per file read.
@@ -199,21 +215,34 @@ def ingest_paths(
                 raise ZipRefused(f"{target}: no archive root to unpack the download into")
             folders.append(unpack_download(target, Path(unpack_root), progress or log.info))
         except (ZipRefused, OSError) as exc:
-            report.lines.extend(_record(session, [
-                ReportLine(str(target), "archive", "error", message=str(exc))]))
+            report.lines.extend(
+                _record(session, [ReportLine(str(target), "archive", "error", message=str(exc))])
+            )
     read = 0
     for path, named in _scan(folders):
         if max_files is not None and _handler(path)[1] is not None:
             if read == max_files:
-                report.lines.extend(_record(session, [ReportLine(
-                    str(path), "file", "skipped", message=(
-                        f"not read, nor the files after it: one request ingests at most "
-                        f"{max_files:,} files; ingest again (catalogued files are skipped "
-                        "quickly), name narrower folders, or use `ohrc ingest`"))]))
+                report.lines.extend(
+                    _record(
+                        session,
+                        [
+                            ReportLine(
+                                str(path),
+                                "file",
+                                "skipped",
+                                message=(
+                                    "not read, nor the files after it: one request ingests "
+                                    f"at most {max_files:,} files; ingest again (catalogued "
+                                    "files are skipped quickly), name narrower folders, or "
+                                    "use `ohrc ingest`"
+                                ),
+                            )
+                        ],
+                    )
+                )
                 break
             read += 1
-        report.lines.extend(_ingest_file(session, path, named, resolved_roots, browse_dir,
-                                         cameras))
+        report.lines.extend(_ingest_file(session, path, named, resolved_roots, browse_dir, cameras))
     return report
 
 
@@ -228,9 +257,14 @@ def _scan(targets: Sequence[Path]) -> Iterator[tuple[Path, bool]]:
                 yield path, path == target
 
 
-def _ingest_file(session: Session, path: Path, named: bool, roots: Sequence[Path],
-                 browse_dir: Path | None = None, cameras: CameraBuilder | None = None
-                 ) -> list[ReportLine]:
+def _ingest_file(
+    session: Session,
+    path: Path,
+    named: bool,
+    roots: Sequence[Path],
+    browse_dir: Path | None = None,
+    cameras: CameraBuilder | None = None,
+) -> list[ReportLine]:
     """Ingest one file in its own transaction and record its report lines as events."""
     kind, handler = _handler(path)
     if handler is None:
@@ -256,8 +290,14 @@ def _record(session: Session, lines: list[ReportLine]) -> list[ReportLine]:
     session.add_all(IngestionEvent(time=now, **asdict(line)) for line in lines)
     session.commit()
     for line in lines:
-        log.log(logging.WARNING if line.status == "error" else logging.INFO,
-                "%s %s %s %s", line.status, line.kind, line.path, line.message)
+        log.log(
+            logging.WARNING if line.status == "error" else logging.INFO,
+            "%s %s %s %s",
+            line.status,
+            line.kind,
+            line.path,
+            line.message,
+        )
     return lines
 
 
@@ -265,14 +305,19 @@ def _pyramid_lines(session: Session, line: ReportLine, browse_dir: Path) -> list
     """Build the browse pyramid of the product a label line catalogued, unless it is
     current; an error line when it cannot be built (the product stays catalogued)."""
     row = session.get(Product, line.product_id) if line.status in _CATALOGUED else None
-    if (row is None or row.image_status != "ok" or row.image_path is None
-            or row.data_type != "UnsignedByte"):
+    if (
+        row is None
+        or row.image_status != "ok"
+        or row.image_path is None
+        or row.data_type != "UnsignedByte"
+    ):
         return []
     try:
         ensure_pyramid(row, browse_dir, Path(row.label_path))
     except (OhrcError, OSError) as exc:
-        return [ReportLine(row.image_path, "image", "error", row.id,
-                           f"browse pyramid not built: {exc}")]
+        return [
+            ReportLine(row.image_path, "image", "error", row.id, f"browse pyramid not built: {exc}")
+        ]
     return []
 
 
@@ -289,8 +334,13 @@ def _handler(path: Path) -> tuple[str, Callable[..., list[ReportLine]] | None]:
     return "file", None
 
 
-def ingest_label(session: Session, path: Path, cameras: CameraBuilder | None = None, *,
-                 roots: Sequence[Path] = ()) -> list[ReportLine]:
+def ingest_label(
+    session: Session,
+    path: Path,
+    cameras: CameraBuilder | None = None,
+    *,
+    roots: Sequence[Path] = (),
+) -> list[ReportLine]:
     """Catalogue the product of a PDS4 label, with its camera (built by ``cameras`` when
     it has no ISD beside its label); ISIS cube labels are skipped. A product whose image,
     ISD or ancillary files lead outside ``roots`` is not catalogued (nor changed), before
@@ -308,8 +358,11 @@ def ingest_label(session: Session, path: Path, cameras: CameraBuilder | None = N
         return refused_product(label, path, exc)
     files = ProductFiles.find(label)
     camera_current = row is not None and camera_is_current(row.camera, files.ancillary, cameras)
-    if row is not None and files.fingerprint() == stored_fingerprint(row) and (
-            files.isd is not None or camera_current):
+    if (
+        row is not None
+        and files.fingerprint() == stored_fingerprint(row)
+        and (files.isd is not None or camera_current)
+    ):
         return product_lines(row, "unchanged")
     if files.image is not None:
         try:
@@ -318,16 +371,22 @@ def ingest_label(session: Session, path: Path, cameras: CameraBuilder | None = N
         except ImageError as exc:
             return [
                 ReportLine(str(files.image_path), "image", "error", label.product_id, str(exc)),
-                ReportLine(str(path), "label", "error", label.product_id,
-                           "not catalogued: its image disagrees with the label"),
+                ReportLine(
+                    str(path),
+                    "label",
+                    "error",
+                    label.product_id,
+                    "not catalogued: its image disagrees with the label",
+                ),
             ]
     status = "added" if row is None else "updated"
     keep_camera = row is not None and camera_current and row.label_sha256 == files.label.sha256
     row = row or Product(id=label.product_id, ingested_at=utc_now())
     fill_product(row, label, files)
     camera = row.camera or Camera()  # updated in place: product_id is unique
-    catalogue_camera(camera, label, files.isd_path, files.isd, files.ancillary, cameras,
-                     keep=keep_camera)
+    catalogue_camera(
+        camera, label, files.isd_path, files.isd, files.ancillary, cameras, keep=keep_camera
+    )
     row.camera = camera
     session.add(row)
     update_pairs_for(session, row)  # same transaction: neighbours only
@@ -337,10 +396,17 @@ def ingest_label(session: Session, path: Path, cameras: CameraBuilder | None = N
 def refused_product(label: ProductLabel, path: Path, exc: FileRefused) -> list[ReportLine]:
     """The report lines of a product refused because one of its files leads outside."""
     kind = exc.kind if exc.kind in ("image", "camera") else "file"
-    return [ReportLine(exc.path, kind, "error", label.product_id, str(exc)),
-            ReportLine(str(path), "label", "error", label.product_id,
-                       f"not catalogued: its {exc.kind} file leads outside the archive roots "
-                       "and the data directory, or is missing")]
+    return [
+        ReportLine(exc.path, kind, "error", label.product_id, str(exc)),
+        ReportLine(
+            str(path),
+            "label",
+            "error",
+            label.product_id,
+            f"not catalogued: its {exc.kind} file leads outside the archive roots "
+            "and the data directory, or is missing",
+        ),
+    ]
 
 
 def fill_product(row: Product, label: ProductLabel, files: ProductFiles) -> None:
@@ -353,7 +419,8 @@ def fill_product(row: Product, label: ProductLabel, files: ProductFiles) -> None
     row.footprint_geojson = footprint_geojson(label.corners)
     row.set_bbox(
         lonlat_bbox([c.lon for c in label.corners], [c.lat for c in label.corners])
-        if label.corners else None
+        if label.corners
+        else None
     )
     row.image_path = _str(files.image_path)
     row.image_status = "ok" if files.image else "image missing"
@@ -373,8 +440,11 @@ def product_lines(row: Product, status: str) -> list[ReportLine]:
     camera's line gives its source and geolocation check; an invalid camera is an "error"
     line when just recorded, "unchanged" on later scans.
     """
-    notes = [] if row.image_status == "ok" else [
-        f"image missing: {row.image_path or 'the label names no file'}"]
+    notes = (
+        []
+        if row.image_status == "ok"
+        else [f"image missing: {row.image_path or 'the label names no file'}"]
+    )
     camera = row.camera
     if camera is None or camera.isd_path is None:
         reason = camera.status if camera else NO_CAMERA_FILE
@@ -385,8 +455,9 @@ def product_lines(row: Product, status: str) -> list[ReportLine]:
     if camera is not None and camera.isd_path is not None:
         ok = camera.status == "ok"
         camera_status = status if ok or status == "unchanged" else "error"
-        lines.append(ReportLine(camera.isd_path, "camera", camera_status, row.id,
-                                camera_summary(camera)))
+        lines.append(
+            ReportLine(camera.isd_path, "camera", camera_status, row.id, camera_summary(camera))
+        )
     return lines
 
 

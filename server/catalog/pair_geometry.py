@@ -13,6 +13,7 @@ cameras (and then outline nothing on the images). Cameras whose footprints do no
 (geolocation errors larger than the overlap) give empty polygons; the coarse match of the
 proposal still finds the right window.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -66,35 +67,45 @@ def open_product(row: Product, roots: Sequence[Path]) -> ImageProduct:
         raise PairGeometryError(f"product {row.id}: {exc}") from exc
 
 
-def propose(left_row: Product, right_row: Product, window: Window, roots: Sequence[Path]
-            ) -> Proposal:
+def propose(
+    left_row: Product, right_row: Product, window: Window, roots: Sequence[Path]
+) -> Proposal:
     """The right window for a left window inside the left image, as the crop stage
     proposes it with its defaults (height 0, 3 km tolerance)."""
     left, right = open_product(left_row, roots), open_product(right_row, roots)
     found = propose_right_window(left, right, window)
     matched = found.score is not None and found.score >= MIN_REFINE_SCORE
-    return Proposal(found.window.as_list(), found.from_cameras.as_list(), found.score,
-                    "cameras+coarse-match" if matched else "cameras")
+    return Proposal(
+        found.window.as_list(),
+        found.from_cameras.as_list(),
+        found.score,
+        "cameras+coarse-match" if matched else "cameras",
+    )
 
 
-def image_border(lines: int, samples: int, points: int = EDGE_POINTS
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def image_border(
+    lines: int, samples: int, points: int = EDGE_POINTS
+) -> tuple[np.ndarray, np.ndarray]:
     """CSM (line, sample) of ``points`` points per edge along the image's outer border,
     clockwise on screen from the upper-left corner."""
     steps = np.arange(points) / points
-    line = np.concatenate([np.zeros(points), steps * lines, np.full(points, lines),
-                           (1 - steps) * lines])
-    sample = np.concatenate([steps * samples, np.full(points, samples), (1 - steps) * samples,
-                             np.zeros(points)])
+    line = np.concatenate(
+        [np.zeros(points), steps * lines, np.full(points, lines), (1 - steps) * lines]
+    )
+    sample = np.concatenate(
+        [steps * samples, np.full(points, samples), (1 - steps) * samples, np.zeros(points)]
+    )
     return line, sample
 
 
-def overlap_outline(left: ImageProduct, right: ImageProduct
-                    ) -> tuple[list[list[float]], list[list[float]]]:
+def overlap_outline(
+    left: ImageProduct, right: ImageProduct
+) -> tuple[list[list[float]], list[list[float]]]:
     """The common footprint as closed rings [[x, y], ...] (sample, line) in the left and
     the right image; two empty lists when the cameras' footprints do not meet."""
-    ground = right.camera.image_to_ground(*image_border(right.label.lines,
-                                                        right.label.samples), 0.0)
+    ground = right.camera.image_to_ground(
+        *image_border(right.label.lines, right.label.samples), 0.0
+    )
     line, sample = left.camera.ground_to_image(ground)
     width, height = left.label.samples, left.label.lines
     seen = Polygon(zip(sample, line)).buffer(0).intersection(box(0, 0, width, height))

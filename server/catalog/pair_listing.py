@@ -7,6 +7,7 @@ order), loaded on first use and dropped when the table's version
 (``server.catalog.pairs.table_version``, bumped by every change) moves on; a page then costs a few
 milliseconds whatever the filters and sort, and only its rows are read from the database.
 """
+
 from __future__ import annotations
 
 import threading
@@ -21,11 +22,15 @@ from pipeline.geometry.geodesy import LonLatBox
 from server.catalog.pairs import table_version
 from server.core.models import Pair
 
-NUMERIC_COLUMNS = tuple(c.name for c in Pair.__table__.columns
-                        if isinstance(c.type, (Float, Integer)) and c.name != "id")
+NUMERIC_COLUMNS = tuple(
+    c.name
+    for c in Pair.__table__.columns
+    if isinstance(c.type, (Float, Integer)) and c.name != "id"
+)
 """Columns with ``<name>_min`` and ``<name>_max`` filters (inclusive)."""
-SORT_COLUMNS = tuple(c.name for c in Pair.__table__.columns
-                     if isinstance(c.type, (Float, Integer, Boolean, String)))
+SORT_COLUMNS = tuple(
+    c.name for c in Pair.__table__.columns if isinstance(c.type, (Float, Integer, Boolean, String))
+)
 """Columns a listing can be sorted on (strings in their lexicographic order)."""
 _STRINGS = frozenset(c.name for c in Pair.__table__.columns if isinstance(c.type, String))
 _BOX = ("lon_min", "lon_max", "lat_min", "lat_max")
@@ -66,14 +71,15 @@ class PairColumns:
         total = len(matching)
         key = self.values[query.sort.lstrip("-")][matching]
         descending = query.sort.startswith("-")
-        key = np.where(np.isnan(key), np.inf if descending else -np.inf,
-                       -key if descending else key)  # NULLs first ascending, last descending
+        key = np.where(
+            np.isnan(key), np.inf if descending else -np.inf, -key if descending else key
+        )  # NULLs first ascending, last descending
         end = query.offset + query.limit
         if end < len(key):  # only the rows up to the page's end need sorting
             bound = np.partition(key, end - 1)[end - 1]
             matching, key = matching[key <= bound], key[key <= bound]
         ids = self.values["id"][matching]
-        page = np.lexsort((ids, key))[query.offset:end]
+        page = np.lexsort((ids, key))[query.offset : end]
         return total, ids[page].astype(int)
 
     def _mask(self, query: Any, box: LonLatBox | None) -> np.ndarray:
@@ -86,8 +92,9 @@ class PairColumns:
         if query.geometry_source is not None:
             keep &= v["geometry_source"] == codes["geometry_source"].get(query.geometry_source, -1)
         if query.product is not None:
-            keep &= ((v["left_id"] == codes["left_id"].get(query.product, -1))
-                     | (v["right_id"] == codes["right_id"].get(query.product, -1)))
+            keep &= (v["left_id"] == codes["left_id"].get(query.product, -1)) | (
+                v["right_id"] == codes["right_id"].get(query.product, -1)
+            )
         if box is not None:
             keep &= boxes_overlap(v["lon_min"], v["lon_max"], v["lat_min"], v["lat_max"], box)
         with np.errstate(invalid="ignore"):  # NaN (NULL) never passes a bound
@@ -101,8 +108,10 @@ class PairColumns:
 
 def _bounds(query: Any) -> list[tuple[str, float | None, float | None]]:
     """The (column, min, max) filters a query sets."""
-    bounds = [(name, getattr(query, f"{name}_min"), getattr(query, f"{name}_max"))
-              for name in NUMERIC_COLUMNS]
+    bounds = [
+        (name, getattr(query, f"{name}_min"), getattr(query, f"{name}_max"))
+        for name in NUMERIC_COLUMNS
+    ]
     return [(name, low, high) for name, low, high in bounds if (low, high) != (None, None)]
 
 
@@ -116,8 +125,13 @@ def _used_columns(query: Any, box: LonLatBox | None) -> set[str]:
     return used | (set(_BOX) if box is not None else set())
 
 
-def boxes_overlap(lon_min: np.ndarray, lon_max: np.ndarray, lat_min: np.ndarray,
-                  lat_max: np.ndarray, box: LonLatBox) -> np.ndarray:
+def boxes_overlap(
+    lon_min: np.ndarray,
+    lon_max: np.ndarray,
+    lat_min: np.ndarray,
+    lat_max: np.ndarray,
+    box: LonLatBox,
+) -> np.ndarray:
     """Whether stored boxes (arrays, degrees) overlap ``box``, both under the seam rule
     (``server.core.models.bbox_overlaps`` on arrays; NaN boxes never match)."""
     with np.errstate(invalid="ignore"):
@@ -153,8 +167,7 @@ def pair_columns(session: Session, names: set[str]) -> PairColumns:
     raise RuntimeError("the pair table kept changing while its columns were read: retry")
 
 
-def page_of_pairs(session: Session, query: Any, box: LonLatBox | None
-                  ) -> tuple[int, list[Row]]:
+def page_of_pairs(session: Session, query: Any, box: LonLatBox | None) -> tuple[int, list[Row]]:
     """Total and page rows (in order; every pairs column, by attribute) of the pairs
     matching ``query`` (a ``PairQuery``) and ``box``."""
     total, ids = pair_columns(session, _used_columns(query, box)).select(query, box)

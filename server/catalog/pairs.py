@@ -9,6 +9,7 @@ when the footprints overlap with a positive area, so they give the same table. R
 the figures and the verdict (score, candidate, recommended); the explanation and the
 common footprint polygon are derived from them when asked for.
 """
+
 from __future__ import annotations
 
 import functools
@@ -55,12 +56,17 @@ from server.core.models import Camera, Pair, PairState, Product, bbox_overlaps, 
 log = logging.getLogger(__name__)
 
 STATE_ROW_ID = 1
-_VIEW_FIELDS = tuple(f.name for f in fields(View)
-                     if f.name not in {"product_id", "corners", "camera"})
+_VIEW_FIELDS = tuple(
+    f.name for f in fields(View) if f.name not in {"product_id", "corners", "camera"}
+)
 """View fields read from the products row under the same name."""
-_VIEW_COLUMNS = (Product.id, Product.footprint_geojson,
-                 *(getattr(Product, name) for name in _VIEW_FIELDS),
-                 Camera.status.label("camera_status"), Camera.isd_path)
+_VIEW_COLUMNS = (
+    Product.id,
+    Product.footprint_geojson,
+    *(getattr(Product, name) for name in _VIEW_FIELDS),
+    Camera.status.label("camera_status"),
+    Camera.isd_path,
+)
 _FLOAT_COLUMNS = frozenset(c.name for c in Pair.__table__.columns if isinstance(c.type, Float))
 _VERDICT = ("score", "candidate", "recommended")
 """The columns that depend on the criteria."""
@@ -88,19 +94,25 @@ def _changed(session: Session, criteria: PairCriteria | None = None) -> None:
     session.add(state)
 
 
-def views_where(session: Session, condition: ColumnElement[bool], with_camera: bool = True
-                ) -> dict[str, View]:
+def views_where(
+    session: Session, condition: ColumnElement[bool], with_camera: bool = True
+) -> dict[str, View]:
     """The products matching ``condition`` that have a footprint, as pair geometry sees
     them, by id; each with its camera when ``with_camera`` and its ISD is valid and loads."""
-    statement = (select(*_VIEW_COLUMNS).outerjoin(Camera)
-                 .where(Product.footprint_geojson.is_not(None), condition))
+    statement = (
+        select(*_VIEW_COLUMNS)
+        .outerjoin(Camera)
+        .where(Product.footprint_geojson.is_not(None), condition)
+    )
     views = {}
     for row in session.execute(statement).mappings():
         camera = _camera(row["id"], row["camera_status"], row["isd_path"]) if with_camera else None
         views[row["id"]] = View(
-            product_id=row["id"], camera=camera,
+            product_id=row["id"],
+            camera=camera,
             corners=corners_from_geojson(row["footprint_geojson"]),
-            **{name: row[name] for name in _VIEW_FIELDS})
+            **{name: row[name] for name in _VIEW_FIELDS},
+        )
     return views
 
 
@@ -114,8 +126,9 @@ def _camera(product_id: str, status: str | None, isd_path: str | None) -> Linesc
         return None
 
 
-def _insert(session: Session, table: PairTable, criteria: PairCriteria,
-            ids: dict[tuple[str, str], int]) -> int:
+def _insert(
+    session: Session, table: PairTable, criteria: PairCriteria, ids: dict[tuple[str, str], int]
+) -> int:
     """Insert the pairs of ``table``, scored under ``criteria``, a pair listed in ``ids``
     (by left and right product) under its former id; return how many."""
     if not len(table):
@@ -139,8 +152,11 @@ def _pair_ids(session: Session, condition: ColumnElement[bool]) -> dict[tuple[st
     return {(left, right): pair_id for left, right, pair_id in rows}
 
 
-def _execute_many(connection: Connection, lists: dict[str, list],
-                  statement: tuple[str, tuple[str, ...], bool] | None = None) -> None:
+def _execute_many(
+    connection: Connection,
+    lists: dict[str, list],
+    statement: tuple[str, tuple[str, ...], bool] | None = None,
+) -> None:
     """Run an insert of pairs rows (or ``statement``, from ``_rescore_statement``) for
     parameters given as column lists, through the driver's executemany with values
     converted by each column type's bind processor: at 1e5 rows SQLAlchemy's per-row
@@ -151,8 +167,9 @@ def _execute_many(connection: Connection, lists: dict[str, list],
 
 
 @functools.lru_cache(maxsize=8)
-def _insert_statement(dialect: Dialect, names: tuple[str, ...]
-                      ) -> tuple[str, tuple[str, ...], bool]:
+def _insert_statement(
+    dialect: Dialect, names: tuple[str, ...]
+) -> tuple[str, tuple[str, ...], bool]:
     """SQL of an insert of these pairs columns, its parameter order and paramstyle kind."""
     compiled = insert(Pair).compile(dialect=dialect, column_keys=list(names))
     return str(compiled), tuple(compiled.positiontup or names), compiled.positional
@@ -162,8 +179,11 @@ def _insert_statement(dialect: Dialect, names: tuple[str, ...]
 def _rescore_statement(dialect: Dialect) -> tuple[str, tuple[str, ...], bool]:
     """SQL of an update of one pair's verdict by id (parameter ``pair_id``), as above."""
     table = cast(Table, Pair.__table__)  # declared as a FromClause; a Table for a model
-    compiled = (update(table).where(table.c.id == bindparam("pair_id"))
-                .values({name: bindparam(name) for name in _VERDICT})).compile(dialect=dialect)
+    compiled = (
+        update(table)
+        .where(table.c.id == bindparam("pair_id"))
+        .values({name: bindparam(name) for name in _VERDICT})
+    ).compile(dialect=dialect)
     return str(compiled), tuple(compiled.positiontup or ("pair_id", *_VERDICT)), compiled.positional
 
 
@@ -189,10 +209,11 @@ def update_pairs_for(session: Session, product: Product) -> int:
     box = product.bbox()
     if view is None or box is None:
         return 0
-    neighbours = views_where(session, and_(_selective_latitude(box), bbox_overlaps(Product, box),
-                                           Product.id != product.id))
-    return _insert(session, pairs_of(view, list(neighbours.values())), load_criteria(session),
-                   ids)
+    neighbours = views_where(
+        session,
+        and_(_selective_latitude(box), bbox_overlaps(Product, box), Product.id != product.id),
+    )
+    return _insert(session, pairs_of(view, list(neighbours.values())), load_criteria(session), ids)
 
 
 def _selective_latitude(box: LonLatBox) -> ColumnElement[bool]:
@@ -222,8 +243,10 @@ def save_criteria(session: Session, criteria: PairCriteria) -> int:
     names = ("id", *SCORED_FIELDS)
     rows = session.execute(select(*(getattr(Pair, name) for name in names))).all()
     if rows:
-        columns = {name: np.array(values, dtype=object if name == "geometry_source" else float)
-                   for name, values in zip(names, zip(*rows))}
+        columns = {
+            name: np.array(values, dtype=object if name == "geometry_source" else float)
+            for name, values in zip(names, zip(*rows))
+        }
         verdict = score_columns(columns, criteria)
         lists = {"pair_id": [int(i) for i in columns["id"]]}
         lists |= {name: verdict[name].tolist() for name in _VERDICT}
@@ -253,6 +276,10 @@ class PairCounts:
 def count_pairs(session: Session) -> PairCounts:
     """The counts of the pair table."""
     total, candidates, recommended = session.execute(
-        select(func.count(), func.coalesce(func.sum(case((Pair.candidate, 1), else_=0)), 0),
-               func.coalesce(func.sum(case((Pair.recommended, 1), else_=0)), 0))).one()
+        select(
+            func.count(),
+            func.coalesce(func.sum(case((Pair.candidate, 1), else_=0)), 0),
+            func.coalesce(func.sum(case((Pair.recommended, 1), else_=0)), 0),
+        )
+    ).one()
     return PairCounts(total, candidates, recommended)

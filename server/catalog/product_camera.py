@@ -17,6 +17,7 @@ against it (``pipeline.camera.geolocation``): the median and largest ground offs
 stored with the camera row; a lattice that cannot be read or used leaves them None and
 says why in the report (``geolocation_error``).
 """
+
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
@@ -42,9 +43,12 @@ from server.core.file_access import (
 )
 from server.core.models import Camera
 
-SOURCE_NAMES = {"isd": "ISD beside the label", "spice": "built from SPICE kernels",
-                "oat": "built from the .oat orbit and attitude file",
-                "label": "none: label geometry only"}
+SOURCE_NAMES = {
+    "isd": "ISD beside the label",
+    "spice": "built from SPICE kernels",
+    "oat": "built from the .oat orbit and attitude file",
+    "label": "none: label geometry only",
+}
 """What each camera source means, for reports."""
 
 
@@ -59,8 +63,9 @@ class CameraBuilder:
     line_time: str = "label"
 
     @classmethod
-    def open(cls, data_dir: Path, kernels: str | Path | None = None,
-             roots: Sequence[Path] = ()) -> CameraBuilder:
+    def open(
+        cls, data_dir: Path, kernels: str | Path | None = None, roots: Sequence[Path] = ()
+    ) -> CameraBuilder:
         """The builder of a data directory (ISDs in ``<data dir>/cameras``, the kernels'
         coverage index kept there); CameraError when ``kernels`` holds no kernel, or a
         kernel file leads outside the kernels' folder and ``roots``
@@ -80,12 +85,15 @@ class CameraBuilder:
         file's [path, size, mtime_ns] (None for what is absent)."""
         oat = ancillary.get("oat")
         stamp = FileStamp.of(Path(oat), hash_content=False) if oat else None
-        return {"kernels": str(self.kernels.root) if self.kernels else None,
-                "oat": [oat, stamp.size, stamp.mtime_ns] if stamp else None}
+        return {
+            "kernels": str(self.kernels.root) if self.kernels else None,
+            "oat": [oat, stamp.size, stamp.mtime_ns] if stamp else None,
+        }
 
 
-def camera_is_current(camera: Camera | None, ancillary: Mapping[str, str],
-                      builder: CameraBuilder | None) -> bool:
+def camera_is_current(
+    camera: Camera | None, ancillary: Mapping[str, str], builder: CameraBuilder | None
+) -> bool:
     """Whether a product without an ISD beside its label keeps its catalogued ``camera``
     (module doc); False when it has none yet or its ISD beside the label is gone."""
     if camera is None or camera.source == "isd":
@@ -96,8 +104,9 @@ def camera_is_current(camera: Camera | None, ancillary: Mapping[str, str],
         return True
     tried = (camera.report or {}).get("inputs", {})
     now = builder.inputs(ancillary)
-    return not any(now[name] is not None and now[name] != tried.get(name)
-                   for name in ("kernels", "oat"))
+    return not any(
+        now[name] is not None and now[name] != tried.get(name) for name in ("kernels", "oat")
+    )
 
 
 def _isd_unchanged(camera: Camera) -> bool:
@@ -105,9 +114,15 @@ def _isd_unchanged(camera: Camera) -> bool:
     return path.is_file() and FileStamp.of(path, hash_content=True).sha256 == camera.sha256
 
 
-def catalogue_camera(camera: Camera, label: ProductLabel, isd_path: Path | None,
-                     isd: FileStamp | None, ancillary: Mapping[str, str],
-                     builder: CameraBuilder | None, keep: bool = False) -> None:
+def catalogue_camera(
+    camera: Camera,
+    label: ProductLabel,
+    isd_path: Path | None,
+    isd: FileStamp | None,
+    ancillary: Mapping[str, str],
+    builder: CameraBuilder | None,
+    keep: bool = False,
+) -> None:
     """Fill a product's camera row: the ISD beside its label when there is one, else the
     built camera (or its absence) it holds when ``keep`` (the caller found it current for
     an unchanged label), else a camera built by ``builder`` (or none); then the
@@ -145,8 +160,9 @@ def load_checked_isd(path: Path):
         raise CameraError(f"{path}: JSON nested too deep: not an ISD") from None
 
 
-def _build(camera: Camera, label: ProductLabel, ancillary: Mapping[str, str],
-           builder: CameraBuilder | None) -> None:
+def _build(
+    camera: Camera, label: ProductLabel, ancillary: Mapping[str, str], builder: CameraBuilder | None
+) -> None:
     """Build the camera into the builder's folder, or record why there is none."""
     if builder is None:
         _no_camera(camera, NO_CAMERA_FILE, {})
@@ -154,8 +170,7 @@ def _build(camera: Camera, label: ProductLabel, ancillary: Mapping[str, str],
     inputs = builder.inputs(ancillary)
     oat = ancillary.get("oat")
     try:
-        built = build_camera(label, builder.kernels, Path(oat) if oat else None,
-                             builder.line_time)
+        built = build_camera(label, builder.kernels, Path(oat) if oat else None, builder.line_time)
     except CameraError as exc:
         _no_camera(camera, f"{NO_CAMERA_FILE}; {exc}", inputs)
         return
@@ -182,8 +197,9 @@ def _check_geolocation(camera: Camera, ancillary: Mapping[str, str]) -> None:
     if lattice is None or camera.status != "ok" or camera.isd_path is None:
         return
     try:
-        found = check_geolocation(LinescanCamera(load_checked_isd(Path(camera.isd_path or ""))),
-                                  read_lattice(lattice))
+        found = check_geolocation(
+            LinescanCamera(load_checked_isd(Path(camera.isd_path or ""))), read_lattice(lattice)
+        )
     except OhrcError as exc:
         camera.report = {**(camera.report or {}), "geolocation_error": str(exc)}
         return
@@ -196,14 +212,17 @@ def camera_summary(camera: Camera) -> str:
     parts = [SOURCE_NAMES.get(camera.source, camera.source)]
     report = camera.report or {}
     if "line_time_s" in report:
-        parts.append(f"line time {report['line_time_s'] * 1e6:.1f} us "
-                     f"({report['line_time_source']})")
+        parts.append(
+            f"line time {report['line_time_s'] * 1e6:.1f} us ({report['line_time_source']})"
+        )
     if camera.status != "ok":
         parts.append(camera.status)
     if camera.geolocation_points is not None:
-        parts.append(f"geolocation against the lattice: median {camera.geolocation_median_m:.1f}"
-                     f" m, max {camera.geolocation_max_m:.1f} m over "
-                     f"{camera.geolocation_points} points")
+        parts.append(
+            f"geolocation against the lattice: median {camera.geolocation_median_m:.1f}"
+            f" m, max {camera.geolocation_max_m:.1f} m over "
+            f"{camera.geolocation_points} points"
+        )
     elif report.get("geolocation_error"):
         parts.append(f"geolocation not checked: {report['geolocation_error']}")
     return "; ".join(parts)

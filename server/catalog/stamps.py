@@ -1,4 +1,5 @@
 """File stamps: what ingest compares to tell an unchanged file from a changed one."""
+
 from __future__ import annotations
 
 import hashlib

@@ -12,6 +12,7 @@ A tile is a 256 x 256 PNG: 8-bit greyscale inside the image; a tile that reaches
 image's right or bottom edge is RGBA (grey in R = G = B, alpha 0 past the edge; OpenCV's
 PNG encoder has no grey + alpha mode), so that every tile has the same size.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -24,8 +25,12 @@ from rasterio.windows import Window as RasterWindow
 from server.catalog.browse import TILE_SIZE, Pyramid, padded_size
 
 PNG_COMPRESSION = 1
-PNG_OPTIONS = [cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION, cv2.IMWRITE_PNG_STRATEGY,
-               cv2.IMWRITE_PNG_STRATEGY_RLE]
+PNG_OPTIONS = [
+    cv2.IMWRITE_PNG_COMPRESSION,
+    PNG_COMPRESSION,
+    cv2.IMWRITE_PNG_STRATEGY,
+    cv2.IMWRITE_PNG_STRATEGY_RLE,
+]
 """zlib level 1 with run-length coding only: on lunar image tiles (noise-like texture,
 runs in shadows) it encodes faster and smaller than level 1's default matching (2.7
 against 4.4 ms, 48 against 51 KB for a 256 x 256 demo tile)."""
@@ -60,12 +65,13 @@ def tile_area(pyramid: Pyramid, z: int, x: int, y: int) -> TileArea:
     span = TILE_SIZE * factor
     across, down = -(-pyramid.width // span), -(-pyramid.height // span)
     if not (0 <= x < across and 0 <= y < down):
-        raise TileRangeError(f"tile ({x}, {y}) is outside zoom {z}, which has tiles x 0.."
-                             f"{across - 1} and y 0..{down - 1}")
+        raise TileRangeError(
+            f"tile ({x}, {y}) is outside zoom {z}, which has tiles x 0.."
+            f"{across - 1} and y 0..{down - 1}"
+        )
     padded_width, padded_height = padded_size(pyramid.width, pyramid.height)
     left, top = x * span, y * span
-    window = RasterWindow(left, top, min(span, padded_width - left),
-                          min(span, padded_height - top))
+    window = RasterWindow(left, top, min(span, padded_width - left), min(span, padded_height - top))
     columns = min(TILE_SIZE, -(-(pyramid.width - left) // factor))
     rows = min(TILE_SIZE, -(-(pyramid.height - top) // factor))
     return TileArea(window, factor, columns, rows)
@@ -77,7 +83,7 @@ def read_tile(pyramid: Pyramid, area: TileArea) -> np.ndarray:
     shape = (int(area.window.height) // area.factor, int(area.window.width) // area.factor)
     with rasterio.open(pyramid.path) as src:
         data = src.read(1, window=area.window, out_shape=shape)
-    return data[:area.rows, :area.columns]
+    return data[: area.rows, : area.columns]
 
 
 def stretch_table(low: float, high: float) -> np.ndarray:
@@ -93,8 +99,8 @@ def tile_png(dn: np.ndarray, low: float, high: float) -> bytes:
     grey = stretch_table(low, high)[dn]
     if grey.shape != (TILE_SIZE, TILE_SIZE):
         rgba = np.zeros((TILE_SIZE, TILE_SIZE, 4), np.uint8)
-        rgba[:grey.shape[0], :grey.shape[1], :3] = grey[..., None]
-        rgba[:grey.shape[0], :grey.shape[1], 3] = 255
+        rgba[: grey.shape[0], : grey.shape[1], :3] = grey[..., None]
+        rgba[: grey.shape[0], : grey.shape[1], 3] = 255
         grey = rgba
     return encode_png(grey)
 

@@ -15,6 +15,7 @@ The target folder carries ``.ohrc-unpacked.json`` (the zip's path, size and mtim
 unpacked before and unchanged is not unpacked again; a changed one replaces its folder. A
 folder of that name that was not unpacked here is never replaced.
 """
+
 from __future__ import annotations
 
 import json
@@ -62,8 +63,10 @@ def unpack_download(zip_path: Path, root: Path, progress: Progress = log.info) -
             progress(f"{zip_path.name}: unpacked before in {target}")
             return target
     elif target.exists():
-        raise ZipRefused(f"{zip_path}: {target} exists and was not unpacked from this zip: "
-                         "move it away, or ingest that folder")
+        raise ZipRefused(
+            f"{zip_path}: {target} exists and was not unpacked from this zip: "
+            "move it away, or ingest that folder"
+        )
     root.mkdir(parents=True, exist_ok=True)
     temporary = Path(tempfile.mkdtemp(dir=root, prefix=f".{zip_path.stem}.", suffix=".partial"))
     try:
@@ -80,8 +83,7 @@ def unpack_download(zip_path: Path, root: Path, progress: Progress = log.info) -
 
 def _stamp(zip_path: Path) -> dict[str, object]:
     status = zip_path.stat()
-    return {"zip": str(zip_path.resolve()), "size": status.st_size,
-            "mtime_ns": status.st_mtime_ns}
+    return {"zip": str(zip_path.resolve()), "size": status.st_size, "mtime_ns": status.st_mtime_ns}
 
 
 def _read_marker(folder: Path) -> dict[str, object] | None:
@@ -106,8 +108,7 @@ def _extract(zip_path: Path, into: Path, progress: Progress) -> None:
                 if not is_inside(destination.resolve(), [into.resolve()]):
                     raise ZipRefused(f"{zip_path}: entry {name!r} leads outside the folder")
                 destination.parent.mkdir(parents=True, exist_ok=True)
-                progress(f"{zip_path.name}: {number}/{len(files)} {name} "
-                         f"({entry.file_size} bytes)")
+                progress(f"{zip_path.name}: {number}/{len(files)} {name} ({entry.file_size} bytes)")
                 with archive.open(entry) as source, destination.open("wb") as sink:
                     shutil.copyfileobj(source, sink, 1 << 20)
     except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, zlib.error) as exc:
@@ -139,8 +140,11 @@ def _check_md5s(zip_path: Path, folder: Path, progress: Progress) -> None:
         except LabelError:
             continue
         relative = path.relative_to(folder)
-        if label.label_format != "pds4" or label.md5 is None or not (
-                label.image_path and label.image_path.is_file()):
+        if (
+            label.label_format != "pds4"
+            or label.md5 is None
+            or not (label.image_path and label.image_path.is_file())
+        ):
             progress(f"{zip_path.name}: {relative}: MD5 not checked (no image or no md5)")
             continue
         try:

@@ -5,6 +5,7 @@ commands one module each (``pairs``, ``prune``, ``bench``, ``camera``, ``mosaic`
 Results go to standard output (a readable table, or JSON with ``--json``), logs to standard
 error. Exit status 0 on success, 1 when some files failed, 2 when the command could not run.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -42,8 +43,11 @@ log = logging.getLogger("ohrc")
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one ``ohrc`` command and return its exit status."""
     args = build_parser().parse_args(argv)
-    logging.basicConfig(stream=sys.stderr, format="%(levelname)s %(name)s: %(message)s",
-                        level=logging.INFO if args.verbose else logging.WARNING)
+    logging.basicConfig(
+        stream=sys.stderr,
+        format="%(levelname)s %(name)s: %(message)s",
+        level=logging.INFO if args.verbose else logging.WARNING,
+    )
     for handler in logging.getLogger().handlers:  # the job log keeps INFO; stderr follows -v
         handler.setLevel(logging.INFO if args.verbose else logging.WARNING)
     try:
@@ -64,14 +68,21 @@ def build_parser() -> argparse.ArgumentParser:
     serve.set_defaults(command=cmd_serve)
 
     ingest = commands.add_parser("ingest", help="add archive files and folders to the catalog")
-    ingest.add_argument("paths", nargs="+", metavar="PATH",
-                        help="file, folder (recursive) or a download's zip (unpacked into the "
-                             "first archive root, else <data dir>/archive)")
+    ingest.add_argument(
+        "paths",
+        nargs="+",
+        metavar="PATH",
+        help="file, folder (recursive) or a download's zip (unpacked into the "
+        "first archive root, else <data dir>/archive)",
+    )
     ingest.add_argument("--data-dir", help="data directory (default $OHRC_DATA_DIR or ./data)")
-    ingest.add_argument("--kernels", metavar="DIR",
-                        help="SPICE kernels (a folder in any layout or a .tm meta-kernel) to "
-                             "build the cameras of products without an ISD (default "
-                             "$OHRC_KERNELS; without them, from each product's .oat file)")
+    ingest.add_argument(
+        "--kernels",
+        metavar="DIR",
+        help="SPICE kernels (a folder in any layout or a .tm meta-kernel) to "
+        "build the cameras of products without an ISD (default "
+        "$OHRC_KERNELS; without them, from each product's .oat file)",
+    )
     ingest.add_argument("--json", action="store_true", help="print the report as JSON")
     ingest.set_defaults(command=cmd_ingest)
 
@@ -81,8 +92,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     synth = commands.add_parser("synth", help="build a synthetic OHRC archive with known truth")
     synth.add_argument("out", metavar="OUT", help="output folder (archive/, truth/, manifest.json)")
-    synth.add_argument("--preset", required=True, metavar="NAME",
-                       help="tiny (tests, seconds), demo (the app's default), paper (benchmarks)")
+    synth.add_argument(
+        "--preset",
+        required=True,
+        metavar="NAME",
+        help="tiny (tests, seconds), demo (the app's default), paper (benchmarks)",
+    )
     synth.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     synth.add_argument("--json", action="store_true", help="print the manifest as JSON")
     synth.set_defaults(command=cmd_synth)
@@ -102,8 +117,11 @@ def _add_server_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data-dir", help="data directory (default $OHRC_DATA_DIR or ./data)")
     parser.add_argument("--host", help="interface to listen on (default 127.0.0.1)")
     parser.add_argument("--port", type=int, help="port to listen on (default 8000)")
-    parser.add_argument("--no-worker", action="store_true",
-                        help="run no job worker in the server (jobs wait for `ohrc worker`)")
+    parser.add_argument(
+        "--no-worker",
+        action="store_true",
+        help="run no job worker in the server (jobs wait for `ohrc worker`)",
+    )
 
 
 def settings_from_args(args: argparse.Namespace) -> Settings:
@@ -113,8 +131,12 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
     return replace(settings, **{k: v for k, v in overrides.items() if v is not None})
 
 
-def run_ingest(settings: Settings, paths: Sequence[str | Path], roots: Sequence[Path],
-               kernels: str | Path | None = None) -> IngestReport:
+def run_ingest(
+    settings: Settings,
+    paths: Sequence[str | Path],
+    roots: Sequence[Path],
+    kernels: str | Path | None = None,
+) -> IngestReport:
     """Migrate the catalog database and ingest ``paths`` into it, building missing cameras
     from ``kernels`` (default: the settings' kernels) or the products' ``.oat`` files and
     unpacking zips into the settings' unpack root (progress on stderr); a catalog with
@@ -131,12 +153,19 @@ def run_ingest(settings: Settings, paths: Sequence[str | Path], roots: Sequence[
     engine = make_engine(settings.database_url)
     try:
         with make_sessionmaker(engine)() as session:
-            report = ingest_paths(session, paths, roots,
-                                  browse_dir=browse_folder(settings.data_dir),
-                                  cameras=cameras, unpack_root=settings.unpack_root,
-                                  progress=_progress)
-            if count_pairs(session).pairs == 0 and session.execute(
-                    select(func.count()).select_from(Product)).scalar_one() > 1:
+            report = ingest_paths(
+                session,
+                paths,
+                roots,
+                browse_dir=browse_folder(settings.data_dir),
+                cameras=cameras,
+                unpack_root=settings.unpack_root,
+                progress=_progress,
+            )
+            if (
+                count_pairs(session).pairs == 0
+                and session.execute(select(func.count()).select_from(Product)).scalar_one() > 1
+            ):
                 rebuild_pairs(session)
             return report
     finally:
@@ -146,11 +175,15 @@ def run_ingest(settings: Settings, paths: Sequence[str | Path], roots: Sequence[
 def format_report(report: IngestReport) -> str:
     """The report as an aligned text table followed by the count per status."""
     header = ("STATUS", "KIND", "PRODUCT", "PATH", "MESSAGE")
-    rows = [header] + [(line.status, line.kind, line.product_id or "-", line.path, line.message)
-                       for line in report.lines]
+    rows = [header] + [
+        (line.status, line.kind, line.product_id or "-", line.path, line.message)
+        for line in report.lines
+    ]
     widths = [max(len(row[i]) for row in rows) for i in range(len(header) - 1)]
-    text = ["  ".join([*(cell.ljust(w) for cell, w in zip(row, widths)), row[-1]]).rstrip()
-            for row in rows]
+    text = [
+        "  ".join([*(cell.ljust(w) for cell, w in zip(row, widths)), row[-1]]).rstrip()
+        for row in rows
+    ]
     counts = ", ".join(f"{n} {status}" for status, n in sorted(report.counts.items()))
     return "\n".join([*text, counts or "no files to ingest"])
 
@@ -167,8 +200,11 @@ def cmd_ingest(args: argparse.Namespace) -> int:
     else:
         print(format_report(report))
     if report.errors:
-        print(f"ohrc ingest: {len(report.errors)} of {len(report.lines)} files failed "
-              "(see the report)", file=sys.stderr)
+        print(
+            f"ohrc ingest: {len(report.errors)} of {len(report.lines)} files failed "
+            "(see the report)",
+            file=sys.stderr,
+        )
         return 1
     return 0
 
@@ -206,12 +242,16 @@ def cmd_synth(args: argparse.Namespace) -> int:
         print(json.dumps(manifest, indent=2))
         return 0
     build = manifest["build"]
-    print(f"{len(manifest['images'])} images at {len(manifest['sites'])} sites in {args.out} "
-          f"({build['seconds']:.1f} s, {build['megapixels_per_second']:.2f} Mpx/s)")
+    print(
+        f"{len(manifest['images'])} images at {len(manifest['sites'])} sites in {args.out} "
+        f"({build['seconds']:.1f} s, {build['megapixels_per_second']:.2f} Mpx/s)"
+    )
     print(f"{'LEFT':44}  {'RIGHT':44}  {'B/H':>5}  {'CONV':>5}  OVERLAP")
     for pair in manifest["pairs"]:
-        print(f"{pair['left']:44}  {pair['right']:44}  {pair['b_over_h']:5.3f}  "
-              f"{pair['convergence_deg']:5.1f}  {pair['overlap']:.2f}")
+        print(
+            f"{pair['left']:44}  {pair['right']:44}  {pair['b_over_h']:5.3f}  "
+            f"{pair['convergence_deg']:5.1f}  {pair['overlap']:.2f}"
+        )
     return 0
 
 
@@ -228,5 +268,9 @@ def serve(settings: Settings, worker: bool = True) -> None:
     from server.api.app import create_app  # the routers import the whole pipeline
     from server.core.admission import UVICORN_OPTIONS
 
-    uvicorn.run(create_app(settings, worker=worker, reload_tokens=True), host=settings.host,
-                port=settings.port, **UVICORN_OPTIONS)
+    uvicorn.run(
+        create_app(settings, worker=worker, reload_tokens=True),
+        host=settings.host,
+        port=settings.port,
+        **UVICORN_OPTIONS,
+    )

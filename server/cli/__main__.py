@@ -1,4 +1,5 @@
 """``python -m server.cli ARGS``: the ``ohrc`` command."""
+
 import sys
 
 from server.cli import main

@@ -1,4 +1,5 @@
 """``ohrc bench NAME``: run a named benchmark; its figures go to stdout (JSON with --json)."""
+
 from __future__ import annotations
 
 import argparse
@@ -6,14 +7,18 @@ import importlib
 import json
 from pathlib import Path
 
-BENCHMARKS = {"stereo": "pipeline.bench.stereo", "paper": "pipeline.bench.paper",
-              "align": "pipeline.bench.align"}
+BENCHMARKS = {
+    "stereo": "pipeline.bench.stereo",
+    "paper": "pipeline.bench.paper",
+    "align": "pipeline.bench.align",
+}
 
 
 def add_bench_command(commands: argparse._SubParsersAction) -> None:
     bench = commands.add_parser("bench", help="run a benchmark and print its figures")
-    bench.add_argument("benchmark", metavar="NAME", choices=sorted(BENCHMARKS),
-                       help=", ".join(sorted(BENCHMARKS)))
+    bench.add_argument(
+        "benchmark", metavar="NAME", choices=sorted(BENCHMARKS), help=", ".join(sorted(BENCHMARKS))
+    )
     bench.add_argument("--work", metavar="DIR", help="work folder (default: a temporary one)")
     bench.add_argument("--json", action="store_true", help="print only the figures as JSON")
     bench.set_defaults(command=cmd_bench)

@@ -1,6 +1,7 @@
 """``ohrc pairs``: the best stereo pair candidates of the catalog, as a table shaped like the
 source study's geometry table (location, B/H, convergence angle, expected DEM resolution)
 plus the score, or as JSON."""
+
 from __future__ import annotations
 
 import argparse
@@ -22,13 +23,23 @@ def add_pairs_command(commands: argparse._SubParsersAction, settings_from_args) 
     """Add ``ohrc pairs`` to the subcommands; ``settings_from_args`` resolves --data-dir."""
     pairs = commands.add_parser("pairs", help="list the best stereo pair candidates")
     pairs.add_argument("--data-dir", help="data directory (default $OHRC_DATA_DIR or ./data)")
-    pairs.add_argument("--site", type=_site, metavar="LON,LAT",
-                       help="only pairs whose common footprint covers this point (degrees)")
-    pairs.add_argument("--top", type=int, default=20, metavar="N",
-                       help="how many pairs, best score first (default 20)")
+    pairs.add_argument(
+        "--site",
+        type=_site,
+        metavar="LON,LAT",
+        help="only pairs whose common footprint covers this point (degrees)",
+    )
+    pairs.add_argument(
+        "--top",
+        type=int,
+        default=20,
+        metavar="N",
+        help="how many pairs, best score first (default 20)",
+    )
     pairs.add_argument("--all", action="store_true", help="rejected pairs too")
-    pairs.add_argument("--rebuild", action="store_true",
-                       help="recompute every pair's geometry first")
+    pairs.add_argument(
+        "--rebuild", action="store_true", help="recompute every pair's geometry first"
+    )
     pairs.add_argument("--json", action="store_true", help="print the page of pairs as JSON")
     pairs.set_defaults(command=lambda args: cmd_pairs(args, settings_from_args(args)))
 
@@ -37,8 +48,7 @@ def _site(text: str) -> tuple[float, float]:
     try:
         lon, lat = (float(part) for part in text.split(","))
     except ValueError as exc:
-        raise argparse.ArgumentTypeError(
-            f"{text!r}: give LON,LAT in degrees, e.g. 32,-69") from exc
+        raise argparse.ArgumentTypeError(f"{text!r}: give LON,LAT in degrees, e.g. 32,-69") from exc
     if not -90 <= lat <= 90:
         raise argparse.ArgumentTypeError(f"latitude {lat} outside -90..90")
     return lon % 360.0, lat
@@ -69,8 +79,9 @@ def cmd_pairs(args: argparse.Namespace, settings: Settings) -> int:
     with catalog_session(settings) as session:
         if args.rebuild:
             rebuild_pairs(session)
-        query = PairQuery(bbox=box, limit=min(args.top, 1000),
-                          status="all" if args.all else "candidate")
+        query = PairQuery(
+            bbox=box, limit=min(args.top, 1000), status="all" if args.all else "candidate"
+        )
         page = list_pairs(session, query)
     print(page.model_dump_json(indent=2) if args.json else format_pairs(page))
     return 0
@@ -79,16 +90,38 @@ def cmd_pairs(args: argparse.Namespace, settings: Settings) -> int:
 def format_pairs(page: PairPage) -> str:
     """The pairs as an aligned table: location, products, B/H, convergence (direct and
     2 arctan(B/H / 2)), expected DEM resolution, score, geometry source, flags."""
-    header = ("LOCATION", "LEFT", "RIGHT", "B/H", "CONV", "APPROX", "DEM RES", "SCORE",
-              "GEOMETRY", "FLAGS")
-    rows = [header] + [(
-        _location(p.centroid_lon, p.centroid_lat), p.left_id, p.right_id, f"{p.b_over_h:.3f}",
-        f"{p.convergence_deg:.1f}", f"{p.convergence_approx_deg:.1f}",
-        f"{p.dem_posting_m:.2f} m", f"{p.score:.2f}", p.geometry_source,
-        "; ".join(p.flags) or "-") for p in page.items]
+    header = (
+        "LOCATION",
+        "LEFT",
+        "RIGHT",
+        "B/H",
+        "CONV",
+        "APPROX",
+        "DEM RES",
+        "SCORE",
+        "GEOMETRY",
+        "FLAGS",
+    )
+    rows = [header] + [
+        (
+            _location(p.centroid_lon, p.centroid_lat),
+            p.left_id,
+            p.right_id,
+            f"{p.b_over_h:.3f}",
+            f"{p.convergence_deg:.1f}",
+            f"{p.convergence_approx_deg:.1f}",
+            f"{p.dem_posting_m:.2f} m",
+            f"{p.score:.2f}",
+            p.geometry_source,
+            "; ".join(p.flags) or "-",
+        )
+        for p in page.items
+    ]
     widths = [max(len(row[i]) for row in rows) for i in range(len(header) - 1)]
-    lines = ["  ".join([*(cell.ljust(w) for cell, w in zip(row, widths)), row[-1]]).rstrip()
-             for row in rows]
+    lines = [
+        "  ".join([*(cell.ljust(w) for cell, w in zip(row, widths)), row[-1]]).rstrip()
+        for row in rows
+    ]
     shown = f"{len(page.items)} of {page.total} pairs" if page.items else "no pairs"
     return "\n".join([*lines, shown])
 

@@ -1,5 +1,6 @@
 """``ohrc report DIR...``: the report of finished jobs (one region each) as one HTML page,
 with the figures as a table on standard output (JSON with --json)."""
+
 from __future__ import annotations
 
 import argparse
@@ -10,8 +11,12 @@ def add_report_command(commands: argparse._SubParsersAction) -> None:
     """Add ``ohrc report`` to the subcommands (docs/architecture.md, Layers)."""
     report = commands.add_parser("report", help="HTML report and figures of finished jobs")
     report.add_argument("dirs", nargs="+", metavar="DIR", help="job folder (one per region)")
-    report.add_argument("--out", default="report.html", metavar="HTML",
-                        help="the HTML page to write (default report.html)")
+    report.add_argument(
+        "--out",
+        default="report.html",
+        metavar="HTML",
+        help="the HTML page to write (default report.html)",
+    )
     report.add_argument("--json", action="store_true", help="print the figures as JSON")
     report.set_defaults(command=cmd_report)
 
@@ -35,13 +40,16 @@ def format_regions(figures: dict) -> str:
     lines = [f"{'REGION':16} {'B/H':>6} {'RMSE':>7} {'STD':>7} {'NMAD':>7} {'VOID%':>6}  FLAGS"]
     for r in figures["regions"]:
         native = r["native"] or {}
-        flags = [note for note in (validation_note(r),) if note] + \
-            (["high void fraction"] if r["void_fraction_high"] else [])
-        lines.append(f"{r['name'][:16]:16} {_number(r['geometry'].get('b_over_h')):>6} "
-                     f"{_number(native.get('rmse')):>7} "
-                     f"{_number(native.get('std_after_bias_removal')):>7} "
-                     f"{_number(native.get('nmad')):>7} {100 * r['void_fraction']:6.1f}  "
-                     f"{', '.join(flags)}")
+        flags = [note for note in (validation_note(r),) if note] + (
+            ["high void fraction"] if r["void_fraction_high"] else []
+        )
+        lines.append(
+            f"{r['name'][:16]:16} {_number(r['geometry'].get('b_over_h')):>6} "
+            f"{_number(native.get('rmse')):>7} "
+            f"{_number(native.get('std_after_bias_removal')):>7} "
+            f"{_number(native.get('nmad')):>7} {100 * r['void_fraction']:6.1f}  "
+            f"{', '.join(flags)}"
+        )
     return "\n".join(lines)
 
 

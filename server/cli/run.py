@@ -1,4 +1,5 @@
 """``ohrc run``: the stereo pipeline on a pair and crop windows, into a job folder."""
+
 from __future__ import annotations
 
 import argparse
@@ -20,10 +21,21 @@ def add_run_command(commands: argparse._SubParsersAction, settings_from_args) ->
     run = commands.add_parser("run", help="run the stereo pipeline on a pair")
     run.add_argument("left", metavar="LEFT", help="catalog product id or PDS4 label path")
     run.add_argument("right", metavar="RIGHT", help="catalog product id or PDS4 label path")
-    run.add_argument("--left-window", type=int, nargs=4, required=True,
-                     metavar=("X", "Y", "W", "H"), help="left crop window, full-image pixels")
-    run.add_argument("--right-window", type=int, nargs=4, metavar=("X", "Y", "W", "H"),
-                     help="right crop window (proposed through the cameras when absent)")
+    run.add_argument(
+        "--left-window",
+        type=int,
+        nargs=4,
+        required=True,
+        metavar=("X", "Y", "W", "H"),
+        help="left crop window, full-image pixels",
+    )
+    run.add_argument(
+        "--right-window",
+        type=int,
+        nargs=4,
+        metavar=("X", "Y", "W", "H"),
+        help="right crop window (proposed through the cameras when absent)",
+    )
     run.add_argument("--reference-dtm", metavar="TIF", help="reference DTM GeoTIFF")
     run.add_argument("--posting", type=float, metavar="M", help="DEM posting in metres")
     run.add_argument("--stages", metavar="FIRST..LAST", help="stages to run (default all)")
@@ -37,10 +49,14 @@ def cmd_run(args: argparse.Namespace, settings: Settings) -> int:
     """Run the selected stages into the --out job folder, once its disk is checked."""
     from pipeline.pipelines.stereo import run_pipeline  # every stage: open3d, OpenCV... (seconds)
 
-    spec = {**product_entries(args.left, "left", settings),
-            **product_entries(args.right, "right", settings),
-            "left_window": args.left_window, "right_window": args.right_window,
-            "reference_dtm": args.reference_dtm, "posting_m": args.posting}
+    spec = {
+        **product_entries(args.left, "left", settings),
+        **product_entries(args.right, "right", settings),
+        "left_window": args.left_window,
+        "right_window": args.right_window,
+        "reference_dtm": args.reference_dtm,
+        "posting_m": args.posting,
+    }
     spec = {key: value for key, value in spec.items() if value is not None}
     out = Path(args.out)
     check_disk(spec, out, settings.min_free_bytes)
@@ -51,8 +67,11 @@ def cmd_run(args: argparse.Namespace, settings: Settings) -> int:
     else:
         print(f"{'STAGE':12} {'SECONDS':>8}  FIGURES")
         for name, done in results.items():
-            figures = ", ".join(f"{k}={_short(v)}" for k, v in done["figures"].items()
-                                if not isinstance(v, (dict, list)))
+            figures = ", ".join(
+                f"{k}={_short(v)}"
+                for k, v in done["figures"].items()
+                if not isinstance(v, (dict, list))
+            )
             print(f"{name:12} {done['seconds']:8.1f}  {figures}")
     return 0
 
@@ -79,8 +98,7 @@ def product_entries(text: str, side: str, settings: Settings) -> dict[str, str]:
         with make_sessionmaker(engine)() as session:
             product = session.get(Product, text)
             if product is None:
-                raise FileNotFoundError(f"{text}: neither a label file nor a catalogued "
-                                        "product id")
+                raise FileNotFoundError(f"{text}: neither a label file nor a catalogued product id")
             entries = {side: product.label_path}
             if product.camera is not None and product.camera.built_isd:
                 entries[f"{side}_camera"] = product.camera.built_isd
@@ -90,8 +108,7 @@ def product_entries(text: str, side: str, settings: Settings) -> dict[str, str]:
 
 
 def _progress(stage: str, fraction: float, overall: float) -> None:
-    print(f"\r{stage:12} {fraction:4.0%}   job {overall:4.0%}", end="", file=sys.stderr,
-          flush=True)
+    print(f"\r{stage:12} {fraction:4.0%}   job {overall:4.0%}", end="", file=sys.stderr, flush=True)
 
 
 def _short(value) -> str:

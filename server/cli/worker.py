@@ -3,6 +3,7 @@
 Started jobs are asked to stop at their next tile and go back to the queue, where any
 worker resumes them from their finished stages.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -32,8 +33,12 @@ def worker_parser() -> argparse.ArgumentParser:
 
 def _add_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data-dir", help="data directory (default $OHRC_DATA_DIR or ./data)")
-    parser.add_argument("--concurrency", type=_positive, metavar="N",
-                        help="jobs run at once (default $OHRC_WORKER_CONCURRENCY or 1)")
+    parser.add_argument(
+        "--concurrency",
+        type=_positive,
+        metavar="N",
+        help="jobs run at once (default $OHRC_WORKER_CONCURRENCY or 1)",
+    )
 
 
 def _positive(text: str) -> int:
@@ -42,8 +47,9 @@ def _positive(text: str) -> int:
     return int(text)
 
 
-def cmd_worker(args: argparse.Namespace, settings: Settings,
-               pipeline: JobPipeline | None = None) -> int:
+def cmd_worker(
+    args: argparse.Namespace, settings: Settings, pipeline: JobPipeline | None = None
+) -> int:
     """Migrate the database, then claim and run jobs (of ``pipeline``, by default the
     stereo pipeline) until a signal stops the worker."""
     from server.jobs.worker import Worker  # Dask: imported by this command only
@@ -56,8 +62,11 @@ def cmd_worker(args: argparse.Namespace, settings: Settings,
     worker = Worker(settings, pipeline)
     for signum in (signal.SIGTERM, signal.SIGINT):
         signal.signal(signum, lambda *_: worker.stop())
-    print(f"worker {worker.id}: waiting for jobs in {settings.data_dir} (up to "
-          f"{settings.jobs.concurrency} at once); stop with Ctrl-C or SIGTERM",
-          file=sys.stderr, flush=True)
+    print(
+        f"worker {worker.id}: waiting for jobs in {settings.data_dir} (up to "
+        f"{settings.jobs.concurrency} at once); stop with Ctrl-C or SIGTERM",
+        file=sys.stderr,
+        flush=True,
+    )
     worker.run()
     return 0

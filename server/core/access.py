@@ -10,6 +10,7 @@ The requests themselves are checked by ``server.api.auth``.
 - CORS is off unless ``OHRC_CORS_ORIGINS`` lists origins (comma-separated,
   ``scheme://host[:port]``); then exactly those may call the API from a browser.
 """
+
 from __future__ import annotations
 
 import ipaddress
@@ -42,11 +43,15 @@ def read_token_file(path: Path) -> list[str]:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise AccessConfigError(f"OHRC_API_TOKEN_FILE {path}: cannot read it ({exc})") from None
-    tokens = [_checked(line.split("#", 1)[0].strip(), f"OHRC_API_TOKEN_FILE {path} line {n}")
-              for n, line in enumerate(text.splitlines(), 1) if line.split("#", 1)[0].strip()]
+    tokens = [
+        _checked(line.split("#", 1)[0].strip(), f"OHRC_API_TOKEN_FILE {path} line {n}")
+        for n, line in enumerate(text.splitlines(), 1)
+        if line.split("#", 1)[0].strip()
+    ]
     if not tokens:
-        raise AccessConfigError(f"OHRC_API_TOKEN_FILE {path} holds no token (one a line, "
-                                "'#' starts a comment)")
+        raise AccessConfigError(
+            f"OHRC_API_TOKEN_FILE {path} holds no token (one a line, '#' starts a comment)"
+        )
     return tokens
 
 
@@ -55,18 +60,22 @@ def _checked(token: str, where: str) -> str:
         raise AccessConfigError(
             f"{where}: a token must be at least {MIN_TOKEN_LENGTH} printable ASCII "
             "characters; make one with: python -c 'import secrets; "
-            "print(secrets.token_urlsafe(32))'")
+            "print(secrets.token_urlsafe(32))'"
+        )
     return token
 
 
 def cors_origins(env: Mapping[str, str]) -> tuple[str, ...]:
     """The origins of ``OHRC_CORS_ORIGINS`` (comma-separated ``scheme://host[:port]``)."""
-    origins = tuple(o.strip().rstrip("/") for o in env.get("OHRC_CORS_ORIGINS", "").split(",")
-                    if o.strip())
+    origins = tuple(
+        o.strip().rstrip("/") for o in env.get("OHRC_CORS_ORIGINS", "").split(",") if o.strip()
+    )
     for origin in origins:
         if not _ORIGIN.fullmatch(origin):
-            raise AccessConfigError(f"OHRC_CORS_ORIGINS: {origin!r} is not an origin "
-                                    "(scheme://host[:port], no path, no wildcard)")
+            raise AccessConfigError(
+                f"OHRC_CORS_ORIGINS: {origin!r} is not an origin "
+                "(scheme://host[:port], no path, no wildcard)"
+            )
     return origins
 
 
@@ -86,4 +95,5 @@ def check_listen_host(host: str, tokens: Sequence[str]) -> None:
         raise AccessConfigError(
             f"refusing to listen on {host} without an access token: anyone who reaches it "
             "could use the API. Set OHRC_API_TOKEN or OHRC_API_TOKEN_FILE, or listen on "
-            "127.0.0.1")
+            "127.0.0.1"
+        )

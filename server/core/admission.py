@@ -21,6 +21,7 @@
   thread and no connection (``server.jobs.broadcast``).
 - ``GET /api/health`` reads nothing from the request pool (``server.api.monitor``).
 """
+
 from __future__ import annotations
 
 import os
@@ -47,8 +48,9 @@ class AdmissionError(ValueError):
 
 
 def _half_the_cores() -> int:
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
-        os.cpu_count() or 2)
+    cores = (
+        len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 2)
+    )
     return max(1, cores // 2)
 
 
@@ -76,8 +78,9 @@ class ServiceLimits:
             if not text:
                 return None
             if not text.isdigit() or int(text) < low:
-                raise AdmissionError(f"{name} must be a whole number of at least {low}, "
-                                     f"got {text!r}")
+                raise AdmissionError(
+                    f"{name} must be a whole number of at least {low}, got {text!r}"
+                )
             return int(text)
 
         def whole(name: str, value: int, low: int = 1) -> int:
@@ -90,8 +93,9 @@ class ServiceLimits:
         except ValueError:
             timeout_s = -1.0
         if not 0 < timeout_s < 3600:
-            raise AdmissionError(f"OHRC_DB_POOL_TIMEOUT_S must be seconds (0 to 3600), got "
-                                 f"{timeout!r}")
+            raise AdmissionError(
+                f"OHRC_DB_POOL_TIMEOUT_S must be seconds (0 to 3600), got {timeout!r}"
+            )
         return cls(
             api_threads=whole("OHRC_API_THREADS", default.api_threads),
             db_pool_size=given("OHRC_DB_POOL_SIZE"),
@@ -99,8 +103,10 @@ class ServiceLimits:
             tile_concurrency=whole("OHRC_TILE_CONCURRENCY", default.tile_concurrency),
             tile_queue=whole("OHRC_TILE_QUEUE", default.tile_queue, 0),
             max_streams=whole("OHRC_MAX_STREAMS", default.max_streams),
-            max_streams_per_client=whole("OHRC_MAX_STREAMS_PER_CLIENT",
-                                         default.max_streams_per_client))
+            max_streams_per_client=whole(
+                "OHRC_MAX_STREAMS_PER_CLIENT", default.max_streams_per_client
+            ),
+        )
 
     @property
     def pool_size(self) -> int:
@@ -168,10 +174,14 @@ class Streams:
             del self.open[address]
 
 
-_TILES = re.compile(r"/api/(products/[^/]+/tiles/[^/]+/[^/]+/[^/]+\.png|"
-                    r"dems/[^/]+/tiles/[^/]+/[^/]+/[^/]+\.png)/?")
-_HEAVY = re.compile(r"/api/(pairs/[^/]+/(propose-window|overlap)|pairs/rebuild|"
-                    r"dems/[^/]+/(profile|legend|view3d))/?")
+_TILES = re.compile(
+    r"/api/(products/[^/]+/tiles/[^/]+/[^/]+/[^/]+\.png|"
+    r"dems/[^/]+/tiles/[^/]+/[^/]+/[^/]+\.png)/?"
+)
+_HEAVY = re.compile(
+    r"/api/(pairs/[^/]+/(propose-window|overlap)|pairs/rebuild|"
+    r"dems/[^/]+/(profile|legend|view3d))/?"
+)
 _INGEST = re.compile(r"/api/ingest/?")
 _EVENTS = re.compile(r"/api/jobs/[^/]+/events/?")
 
@@ -208,8 +218,10 @@ class Admission:
             await self.app(scope, receive, send)
             return
         if not await slots.enter():
-            await busy(f"the server is busy: every {slots.name} slot is taken; retry in "
-                       f"{BUSY_RETRY_S} s", BUSY_RETRY_S)(scope, receive, send)
+            await busy(
+                f"the server is busy: every {slots.name} slot is taken; retry in {BUSY_RETRY_S} s",
+                BUSY_RETRY_S,
+            )(scope, receive, send)
             return
         try:
             await self.app(scope, receive, send)
@@ -220,12 +232,16 @@ class Admission:
         address = client_address(scope)
         refused = self.streams.enter(address)
         if refused is not None:
-            detail = (f"this client has {self.streams.per_client} event streams open, the "
-                      "most it may" if refused == 429 else
-                      f"the server has {self.streams.total} event streams open, the most it "
-                      "serves")
-            await busy(f"{detail}: close one, or poll GET /api/jobs/{{id}}; retry in "
-                       f"{STREAM_RETRY_S} s", STREAM_RETRY_S, refused)(scope, receive, send)
+            detail = (
+                f"this client has {self.streams.per_client} event streams open, the most it may"
+                if refused == 429
+                else f"the server has {self.streams.total} event streams open, the most it serves"
+            )
+            await busy(
+                f"{detail}: close one, or poll GET /api/jobs/{{id}}; retry in {STREAM_RETRY_S} s",
+                STREAM_RETRY_S,
+                refused,
+            )(scope, receive, send)
             return
         try:
             await self.app(scope, receive, send)
@@ -235,13 +251,16 @@ class Admission:
 
 def busy(detail: str, retry_s: int, status: int = 503) -> JSONResponse:
     """A 503 (or 429) answer saying when to retry."""
-    return JSONResponse({"detail": detail}, status_code=status,
-                        headers={"Retry-After": str(retry_s)})
+    return JSONResponse(
+        {"detail": detail}, status_code=status, headers={"Retry-After": str(retry_s)}
+    )
 
 
 async def _pool_timeout(_request: Request, exc: Exception) -> JSONResponse:
-    return busy("the server is busy: no database connection came free in time; retry in "
-                f"{BUSY_RETRY_S} s", BUSY_RETRY_S)
+    return busy(
+        f"the server is busy: no database connection came free in time; retry in {BUSY_RETRY_S} s",
+        BUSY_RETRY_S,
+    )
 
 
 def install_admission(app: FastAPI, limits: ServiceLimits) -> None:

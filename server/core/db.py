@@ -5,6 +5,7 @@ SQLite connections run in WAL mode (readers do not block the writer), wait up to
 application's pool is sized for its request threads (``server.core.admission``); a request
 holds its connection only while its route runs (``SessionDep``).
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -21,15 +22,19 @@ ALEMBIC_DIR = Path(__file__).resolve().parents[2] / "alembic"
 BUSY_TIMEOUT_MS = 10_000
 
 
-def make_engine(url: str, *, pool_size: int | None = None,
-                pool_timeout_s: float | None = None) -> Engine:
+def make_engine(
+    url: str, *, pool_size: int | None = None, pool_timeout_s: float | None = None
+) -> Engine:
     """An engine for ``url``; SQLite connections get the WAL, busy-timeout and FK pragmas.
     With ``pool_size``, the pool holds that many connections and no more, and a checkout
     waits at most ``pool_timeout_s`` (then sqlalchemy.exc.TimeoutError)."""
     options: dict = {}
     if pool_size is not None and make_url(url).database not in (None, "", ":memory:"):
-        options = {"pool_size": pool_size, "max_overflow": 0,
-                   "pool_timeout": pool_timeout_s if pool_timeout_s is not None else 30.0}
+        options = {
+            "pool_size": pool_size,
+            "max_overflow": 0,
+            "pool_timeout": pool_timeout_s if pool_timeout_s is not None else 30.0,
+        }
     engine = create_engine(url, pool_pre_ping=url.startswith("postgresql"), **options)
     if engine.dialect.name == "sqlite":
         event.listen(engine, "connect", _sqlite_pragmas)

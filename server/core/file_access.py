@@ -19,6 +19,7 @@ for that file: Python's parser would exhaust its stack on it).
 What the rule cannot do: a link swapped in between the check and the open (milliseconds
 for the API; for a job, the time until a stage opens the file) is followed.
 """
+
 from __future__ import annotations
 
 import os
@@ -46,14 +47,14 @@ class FileRefused(PathRefused):
     ``kind`` says what it is (label, image, camera, dtm, oat...), ``path`` the file as named,
     ``field`` the request or spec field it belongs to (when there is one)."""
 
-    def __init__(self, message: str, path: str | Path, kind: str,
-                 field: str | None = None) -> None:
+    def __init__(self, message: str, path: str | Path, kind: str, field: str | None = None) -> None:
         super().__init__(message)
         self.path, self.kind, self.field = str(path), kind, field
 
 
-def real_file(path: str | Path, roots: Sequence[Path], kind: str = "file",
-              field: str | None = None) -> Path:
+def real_file(
+    path: str | Path, roots: Sequence[Path], kind: str = "file", field: str | None = None
+) -> Path:
     """The real path of the existing file ``path`` names, which must lie inside one of
     the (resolved) ``roots``; FileRefused otherwise."""
     text = str(path)
@@ -69,8 +70,9 @@ def real_file(path: str | Path, roots: Sequence[Path], kind: str = "file",
     return real
 
 
-def check_inside(path: str | Path, roots: Sequence[Path], kind: str = "file",
-                 field: str | None = None) -> None:
+def check_inside(
+    path: str | Path, roots: Sequence[Path], kind: str = "file", field: str | None = None
+) -> None:
     """Refuse ``path`` when it exists and its real path lies outside ``roots`` (a missing
     file is the caller's to report)."""
     if os.path.lexists(path):
@@ -91,8 +93,9 @@ class CheckedProduct:
     ancillary: Mapping[str, str]
 
 
-def check_product(label: Any, roots: Sequence[Path], camera: str | Path | None = None,
-                  field: str | None = None) -> CheckedProduct:
+def check_product(
+    label: Any, roots: Sequence[Path], camera: str | Path | None = None, field: str | None = None
+) -> CheckedProduct:
     """Check every file of a product whose label (``pipeline.label.ProductLabel``) has
     been read: the label itself, the image it names, the ISD ``camera`` (a camera built at
     ingest) or else the one beside the label, and the download's ancillary files.
@@ -111,12 +114,14 @@ def check_product(label: Any, roots: Sequence[Path], camera: str | Path | None =
     ancillary = find_ancillary(label)
     for kind, path in ancillary.items():
         real_file(path, roots, kind, field)
-    return CheckedProduct(checked_label, image if image and image.is_file() else None, isd,
-                          ancillary)
+    return CheckedProduct(
+        checked_label, image if image and image.is_file() else None, isd, ancillary
+    )
 
 
-def open_checked_label(label_path: str | Path, roots: Sequence[Path],
-                       field: str | None = None) -> Any:
+def open_checked_label(
+    label_path: str | Path, roots: Sequence[Path], field: str | None = None
+) -> Any:
     """The label at ``label_path`` once its real path is known to lie inside ``roots``
     (read from the real path)."""
     from pipeline.formats.pds4 import read_label
@@ -124,9 +129,12 @@ def open_checked_label(label_path: str | Path, roots: Sequence[Path],
     return read_label(real_file(label_path, roots, "label", field))
 
 
-def check_product_files(label_path: str | Path, roots: Sequence[Path],
-                        camera: str | Path | None = None, field: str | None = None
-                        ) -> CheckedProduct:
+def check_product_files(
+    label_path: str | Path,
+    roots: Sequence[Path],
+    camera: str | Path | None = None,
+    field: str | None = None,
+) -> CheckedProduct:
     """``check_product`` for a product named by its label path (the label is read from
     its real path, once that is checked), with the ISD's nesting checked too."""
     checked = check_product(open_checked_label(label_path, roots, field), roots, camera, field)
@@ -192,8 +200,9 @@ def json_depth(data: bytes) -> int:
     bare = np.frombuffer(_JSON_STRING.sub(b'""', data), dtype=np.uint8)
     if bare.size == 0:
         return 0
-    steps = (np.isin(bare, (ord("["), ord("{"))).astype(np.int64)
-             - np.isin(bare, (ord("]"), ord("}"))))
+    steps = np.isin(bare, (ord("["), ord("{"))).astype(np.int64) - np.isin(
+        bare, (ord("]"), ord("}"))
+    )
     return int(np.cumsum(steps).max(initial=0))
 
 
@@ -202,12 +211,11 @@ def check_json_depth(path: Path, limit: int = MAX_JSON_DEPTH) -> None:
     try:
         size = path.stat().st_size
         if size > MAX_ISD_BYTES:
-            raise CameraError(f"{path}: {size:,} bytes, larger than an ISD can be "
-                              f"({MAX_ISD_BYTES:,})")
+            raise CameraError(
+                f"{path}: {size:,} bytes, larger than an ISD can be ({MAX_ISD_BYTES:,})"
+            )
         depth = json_depth(path.read_bytes())
     except OSError as exc:
-        raise CameraError(f"{path}: cannot read the camera file ({exc.strerror or exc})") \
-            from None
+        raise CameraError(f"{path}: cannot read the camera file ({exc.strerror or exc})") from None
     if depth > limit:
-        raise CameraError(f"{path}: JSON nested {depth} levels deep (at most {limit}): not "
-                          "an ISD")
+        raise CameraError(f"{path}: JSON nested {depth} levels deep (at most {limit}): not an ISD")

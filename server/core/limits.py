@@ -20,6 +20,7 @@
   per ingest (``MAX_INGEST_PATHS``; files per ingest request ``MAX_INGEST_FILES``), DEMs
   per mosaic, profile vertices, job parameters, transect numbers (``MAX_TRANSECT_NUMBERS``).
 """
+
 from __future__ import annotations
 
 import json
@@ -83,12 +84,20 @@ class RequestLimits:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        head = len(scope.get("raw_path") or b"") + len(scope.get("query_string") or b"") + sum(
-            len(name) + len(value) + 4 for name, value in scope["headers"])
+        head = (
+            len(scope.get("raw_path") or b"")
+            + len(scope.get("query_string") or b"")
+            + sum(len(name) + len(value) + 4 for name, value in scope["headers"])
+        )
         if head > MAX_HEAD_BYTES:
-            await JSONResponse({"detail": f"the request's path and headers are larger than "
-                                          f"{MAX_HEAD_BYTES:,} bytes"}, status_code=431,
-                               headers={"Connection": "close"})(scope, receive, send)
+            await JSONResponse(
+                {
+                    "detail": f"the request's path and headers are larger than "
+                    f"{MAX_HEAD_BYTES:,} bytes"
+                },
+                status_code=431,
+                headers={"Connection": "close"},
+            )(scope, receive, send)
             return
         headers = Headers(scope=scope)
         declared = headers.get("content-length")
@@ -114,8 +123,11 @@ class RequestLimits:
                 break
         if body and _is_json(headers.get("content-type")):
             data = bytes(body)
-            problem = (json_problem(data) if len(data) <= _THREAD_BYTES
-                       else await anyio.to_thread.run_sync(json_problem, data))
+            problem = (
+                json_problem(data)
+                if len(data) <= _THREAD_BYTES
+                else await anyio.to_thread.run_sync(json_problem, data)
+            )
             if problem is not None:
                 await JSONResponse({"detail": [problem]}, status_code=422)(scope, receive, send)
                 return
@@ -139,9 +151,11 @@ def _replay(body: bytes, disconnected: bool, receive: Receive) -> Receive:
 
 
 def _too_large(limit: int) -> JSONResponse:
-    return JSONResponse({"detail": f"the request body is larger than this route takes "
-                                   f"({limit:,} bytes)"}, status_code=413,
-                        headers={"Connection": "close"})
+    return JSONResponse(
+        {"detail": f"the request body is larger than this route takes ({limit:,} bytes)"},
+        status_code=413,
+        headers={"Connection": "close"},
+    )
 
 
 def _is_json(content_type: str | None) -> bool:
@@ -172,18 +186,23 @@ def json_problem(body: bytes) -> dict[str, Any] | None:
     that is not finite; None when it has neither (or is not JSON: FastAPI answers that)."""
     depth = json_depth(body)
     if depth > MAX_JSON_DEPTH:
-        return {"type": "json_too_deep", "loc": ["body"],
-                "msg": f"the JSON body nests {depth} levels deep, more than "
-                       f"{MAX_JSON_DEPTH}"}
+        return {
+            "type": "json_too_deep",
+            "loc": ["body"],
+            "msg": f"the JSON body nests {depth} levels deep, more than {MAX_JSON_DEPTH}",
+        }
     try:
         data = json.loads(body, parse_constant=lambda _: _NON_FINITE, parse_float=_number)
     except (ValueError, RecursionError):
         return None
     for loc, value in _leaves(data):
         if value is _NON_FINITE:
-            return {"type": "finite_number", "loc": ["body", *loc],
-                    "msg": "must be a finite number (NaN, Infinity and numbers beyond "
-                           "+/-1.8e308 are not)"}
+            return {
+                "type": "finite_number",
+                "loc": ["body", *loc],
+                "msg": "must be a finite number (NaN, Infinity and numbers beyond "
+                "+/-1.8e308 are not)",
+            }
     return None
 
 
@@ -195,16 +214,16 @@ def _leaves(data: Any) -> Iterator[tuple[list[str | int], Any]]:
         if isinstance(value, dict):
             stack.extend((loc + [key], item) for key, item in reversed(value.items()))
         elif isinstance(value, list):
-            stack.extend((loc + [index], item) for index, item in reversed(
-                list(enumerate(value))))
+            stack.extend((loc + [index], item) for index, item in reversed(list(enumerate(value))))
         else:
             yield loc, value
 
 
 def count_numbers(data: Any) -> int:
     """How many numbers decoded JSON holds (booleans aside)."""
-    return sum(isinstance(value, int | float) and not isinstance(value, bool)
-               for _, value in _leaves(data))
+    return sum(
+        isinstance(value, int | float) and not isinstance(value, bool) for _, value in _leaves(data)
+    )
 
 
 # --- error answers ----------------------------------------------------------------------
@@ -212,17 +231,23 @@ def count_numbers(data: Any) -> int:
 
 def clip(text: str, limit: int) -> str:
     """``text`` cut to ``limit`` characters (an ellipsis marks the cut)."""
-    return text if len(text) <= limit else text[:limit - 3] + "..."
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 async def validation_answer(_request: Request, exc: Exception) -> JSONResponse:
     """FastAPI's 422 without the inputs: each error's type, location and message."""
     assert isinstance(exc, RequestValidationError)
-    errors = [{"type": str(error.get("type", "value_error")),
-               "loc": [part if isinstance(part, int) else clip(str(part), 100)
-                       for part in error.get("loc", ())],
-               "msg": clip(str(error.get("msg", "")), MAX_MESSAGE_CHARS)}
-              for error in exc.errors()[:MAX_ERRORS]]
+    errors = [
+        {
+            "type": str(error.get("type", "value_error")),
+            "loc": [
+                part if isinstance(part, int) else clip(str(part), 100)
+                for part in error.get("loc", ())
+            ],
+            "msg": clip(str(error.get("msg", "")), MAX_MESSAGE_CHARS),
+        }
+        for error in exc.errors()[:MAX_ERRORS]
+    ]
     return JSONResponse({"detail": errors}, status_code=422)
 
 
@@ -230,8 +255,9 @@ async def short_http_answer(request: Request, exc: Exception) -> Response:
     """Starlette's answer to an HTTPException, its message cut to MAX_DETAIL_CHARS."""
     assert isinstance(exc, StarletteHTTPException)
     if isinstance(exc.detail, str) and len(exc.detail) > MAX_DETAIL_CHARS:
-        exc = StarletteHTTPException(exc.status_code, clip(exc.detail, MAX_DETAIL_CHARS),
-                                     exc.headers)
+        exc = StarletteHTTPException(
+            exc.status_code, clip(exc.detail, MAX_DETAIL_CHARS), exc.headers
+        )
     return await http_exception_handler(request, exc)
 
 

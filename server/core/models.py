@@ -7,6 +7,7 @@ footprint around a pole is stored as lon 0..360 reaching the pole. ``bbox_overla
 the rule for both stored boxes and query boxes. Footprint GeoJSON keeps continuous
 longitudes (a footprint across the seam may hold values past 360) so its polygon stays valid.
 """
+
 from __future__ import annotations
 
 from datetime import UTC, datetime
@@ -87,8 +88,12 @@ class BBoxColumns:
 
     def bbox(self) -> LonLatBox | None:
         """The stored box, or None when the row has none (``set_bbox`` sets all four)."""
-        if (self.lon_min is None or self.lon_max is None or self.lat_min is None
-                or self.lat_max is None):
+        if (
+            self.lon_min is None
+            or self.lon_max is None
+            or self.lat_min is None
+            or self.lat_max is None
+        ):
             return None
         return LonLatBox(self.lon_min, self.lon_max, self.lat_min, self.lat_max)
 
@@ -241,14 +246,16 @@ class Pair(Base):
     """
 
     __tablename__ = "pairs"
-    __table_args__ = (UniqueConstraint("left_id", "right_id"),
-                      {"sqlite_autoincrement": True})  # ids of removed pairs are not reused
+    __table_args__ = (
+        UniqueConstraint("left_id", "right_id"),
+        {"sqlite_autoincrement": True},
+    )  # ids of removed pairs are not reused
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
-    left_id: Mapped[str] = mapped_column(
-        String(128), ForeignKey("products.id", ondelete="CASCADE"))
+    left_id: Mapped[str] = mapped_column(String(128), ForeignKey("products.id", ondelete="CASCADE"))
     right_id: Mapped[str] = mapped_column(
-        String(128), ForeignKey("products.id", ondelete="CASCADE"), index=True)
+        String(128), ForeignKey("products.id", ondelete="CASCADE"), index=True
+    )
     geometry_source: Mapped[str] = mapped_column(String(8))  # "isd" or "label"
     centroid_lon: Mapped[float] = mapped_column(Float)
     centroid_lat: Mapped[float] = mapped_column(Float)
@@ -300,6 +307,7 @@ class PairState(Base):
     criteria: Mapped[dict | None] = mapped_column(JSON)
     version: Mapped[int] = mapped_column(Integer)
     updated_at: Mapped[datetime] = mapped_column(UtcDateTime)
+
 
 def bbox_overlaps(model: type[BBoxColumns], box: LonLatBox) -> ColumnElement[bool]:
     """SQL condition: the row's stored box overlaps ``box``, both under the seam rule.

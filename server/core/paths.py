@@ -17,6 +17,7 @@ The checks apply to the text as the route receives it, after percent-decoding: a
 decodes ``%2e%2e%2f`` into ``../`` (refused), and a double-encoded ``%252e%252e%252f`` into
 the literal name ``%2e%2e%2f``, an ordinary (absent) file name; never decoded again here.
 """
+
 from __future__ import annotations
 
 import os
@@ -41,8 +42,9 @@ def check_path_text(text: str, what: str = "path") -> None:
         raise PathRefused(f"{what} is longer than {MAX_PATH_BYTES} bytes")
     for part in text.replace("\\", "/").split("/"):
         if len(os.fsencode(part)) > MAX_COMPONENT_BYTES:
-            raise PathRefused(f"{what} has a name longer than {MAX_COMPONENT_BYTES} bytes "
-                              f"({part[:40]}...)")
+            raise PathRefused(
+                f"{what} has a name longer than {MAX_COMPONENT_BYTES} bytes ({part[:40]}...)"
+            )
 
 
 def is_inside(path: Path, roots: Sequence[Path]) -> bool:
@@ -67,10 +69,12 @@ def resolve_inside(given: str | Path, roots: Sequence[Path], what: str = "path")
         found = False
     if not found:  # one answer whether it is missing or outside: no existence oracle
         allowed = ", ".join(map(str, roots)) or "none configured"
-        raise PathRefused(f"{given}: no such file or folder, or it is outside the archive "
-                          f"roots and the data directory ({allowed}): check the path, add "
-                          "its folder to OHRC_ARCHIVE_ROOTS, or ingest it with the ohrc "
-                          "command")
+        raise PathRefused(
+            f"{given}: no such file or folder, or it is outside the archive "
+            f"roots and the data directory ({allowed}): check the path, add "
+            "its folder to OHRC_ARCHIVE_ROOTS, or ingest it with the ohrc "
+            "command"
+        )
     return path
 
 
@@ -87,8 +91,7 @@ def check_relative_text(relative: str, what: str = "path") -> PurePosixPath:
     return posix
 
 
-def resolve_relative(relative: str, base: Path, roots: Sequence[Path],
-                     what: str = "path") -> Path:
+def resolve_relative(relative: str, base: Path, roots: Sequence[Path], what: str = "path") -> Path:
     """The existing file ``relative`` names under the folder ``base``, which must
     stay inside ``base`` and one of ``roots`` once symbolic links are resolved.
 

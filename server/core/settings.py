@@ -38,6 +38,7 @@
 - How much the API serves at once (request threads, database pool, rendering slots, event
   streams): ``server.core.admission``.
 """
+
 from __future__ import annotations
 
 import math
@@ -84,19 +85,23 @@ class JobSettings:
             poll_s=_number(env, "OHRC_WORKER_POLL_S", cls.poll_s),
             job_nice=int(_number(env, "OHRC_JOB_NICE", cls.job_nice, whole=True, zero=True)),
             dask_scheduler=env.get("OHRC_DASK_SCHEDULER") or None,
-            dask_workers=(None if not env.get("OHRC_DASK_WORKERS") else
-                          int(_number(env, "OHRC_DASK_WORKERS", 0, whole=True, zero=True))),
+            dask_workers=(
+                None
+                if not env.get("OHRC_DASK_WORKERS")
+                else int(_number(env, "OHRC_DASK_WORKERS", 0, whole=True, zero=True))
+            ),
             dask_dashboard=env.get("OHRC_DASK_DASHBOARD") or cls.dask_dashboard,
         )
         if ":" not in settings.dask_dashboard:
-            raise _error(f"OHRC_DASK_DASHBOARD must be host:port, got "
-                         f"{settings.dask_dashboard!r}")
+            raise _error(f"OHRC_DASK_DASHBOARD must be host:port, got {settings.dask_dashboard!r}")
         if settings.job_nice > 19:
             raise _error(f"OHRC_JOB_NICE must be 0 to 19 (Unix niceness), got {settings.job_nice}")
         if settings.stale_s <= 2 * settings.heartbeat_s:
-            raise _error(f"OHRC_JOB_STALE_S ({settings.stale_s:g}) must be more than twice "
-                         f"OHRC_JOB_HEARTBEAT_S ({settings.heartbeat_s:g}), or live jobs "
-                         "would be taken from their workers")
+            raise _error(
+                f"OHRC_JOB_STALE_S ({settings.stale_s:g}) must be more than twice "
+                f"OHRC_JOB_HEARTBEAT_S ({settings.heartbeat_s:g}), or live jobs "
+                "would be taken from their workers"
+            )
         return settings
 
     @property
@@ -104,12 +109,16 @@ class JobSettings:
         """Worker processes of the local Dask cluster: the setting, or one per CPU core."""
         if self.dask_workers is not None:
             return self.dask_workers
-        return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
-            os.cpu_count() or 1)
+        return (
+            len(os.sched_getaffinity(0))
+            if hasattr(os, "sched_getaffinity")
+            else (os.cpu_count() or 1)
+        )
 
 
-def _number(env: Mapping[str, str], name: str, default: float, *, whole: bool = False,
-            zero: bool = False) -> float:
+def _number(
+    env: Mapping[str, str], name: str, default: float, *, whole: bool = False, zero: bool = False
+) -> float:
     """A positive number (or zero, with ``zero``) from ``env[name]``, else ``default``."""
     text = env.get(name)
     if not text:
@@ -120,8 +129,9 @@ def _number(env: Mapping[str, str], name: str, default: float, *, whole: bool = 
         value = -1
     if value < 0 or (value == 0 and not zero):
         kind = "whole number" if whole else "number"
-        raise _error(f"{name} must be a {'non-negative' if zero else 'positive'} {kind}, "
-                     f"got {text!r}")
+        raise _error(
+            f"{name} must be a {'non-negative' if zero else 'positive'} {kind}, got {text!r}"
+        )
     return value
 
 

@@ -12,6 +12,7 @@ A stream sees every state its job passes through that a read catches (the worker
 progress at most every 0.2 s; a read every 0.25 s catches nearly every step), the last one
 always.
 """
+
 from __future__ import annotations
 
 import asyncio
@@ -126,10 +127,17 @@ class JobChanges:
             self._wake.set()
         if self._engine.dialect.name == "postgresql":
             self._listening = True
-            threading.Thread(target=listen, name="ohrc-job-changes", daemon=True, kwargs={
-                "database_url": self.database_url, "stop": self._stop,
-                "wake": lambda: loop.call_soon_threadsafe(self._wake.set),
-                "channel": CHANGES_CHANNEL}).start()
+            threading.Thread(
+                target=listen,
+                name="ohrc-job-changes",
+                daemon=True,
+                kwargs={
+                    "database_url": self.database_url,
+                    "stop": self._stop,
+                    "wake": lambda: loop.call_soon_threadsafe(self._wake.set),
+                    "channel": CHANGES_CHANNEL,
+                },
+            ).start()
         try:
             while True:
                 if self._watched:
@@ -145,8 +153,7 @@ class JobChanges:
                 if not ids:
                     continue
                 try:
-                    jobs = await anyio.to_thread.run_sync(self._read, ids,
-                                                          limiter=self._limiter)
+                    jobs = await anyio.to_thread.run_sync(self._read, ids, limiter=self._limiter)
                 except SQLAlchemyError as exc:
                     log.warning("cannot read the watched jobs: %s", exc)
                     await asyncio.sleep(ERROR_BACKOFF_S)
@@ -178,4 +185,3 @@ class JobChanges:
         """Stop listening and release the connection."""
         self._stop.set()
         self._engine.dispose()
-

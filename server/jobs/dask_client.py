@@ -11,6 +11,7 @@ started with ``dask scheduler`` / ``dask worker``, or with dask-jobqueue on SLUR
 The job itself runs in a child process, which connects to the same scheduler by address
 (``connect``); results do not depend on where a tile ran.
 """
+
 from __future__ import annotations
 
 import logging
@@ -33,11 +34,17 @@ def get_client(settings: JobSettings) -> Client | None:
     workers = settings.local_dask_workers
     if workers == 0:
         return None
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           memory_limit="auto", host="127.0.0.1",
-                           dashboard_address=settings.dask_dashboard)
-    log.info("started a local Dask cluster of %d workers, dashboard %s", workers,
-             cluster.dashboard_link)
+    cluster = LocalCluster(
+        n_workers=workers,
+        threads_per_worker=1,
+        processes=True,
+        memory_limit="auto",
+        host="127.0.0.1",
+        dashboard_address=settings.dask_dashboard,
+    )
+    log.info(
+        "started a local Dask cluster of %d workers, dashboard %s", workers, cluster.dashboard_link
+    )
     client = Client(cluster, set_as_default=False)
     client.register_plugin(LowerPriority(settings.job_nice))
     return client
@@ -61,8 +68,10 @@ def connect(address: str) -> Client:
     try:
         return Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
     except (OSError, TimeoutError) as exc:
-        raise OSError(f"no Dask scheduler answers at {address} ({exc}): start one, or unset "
-                      "OHRC_DASK_SCHEDULER to use a local cluster") from exc
+        raise OSError(
+            f"no Dask scheduler answers at {address} ({exc}): start one, or unset "
+            "OHRC_DASK_SCHEDULER to use a local cluster"
+        ) from exc
 
 
 def close_client(client: Client | None) -> None:

@@ -1,4 +1,5 @@
 """The job detail: the row's state and progress with each stage's ``done.json`` figures."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -23,11 +24,18 @@ def job_detail(job: Job, job_dir: Path, pipeline: JobPipeline) -> JobDetail:
         if state == "running" and job.stage_started_at is not None:
             seconds = (utc_now() - job.stage_started_at).total_seconds()
         fraction = job.stage_progress.get(stage.name, 1.0 if record else 0.0)
-        stages.append(StageOut(
-            name=stage.name, folder=stage.folder, state=state, fraction=fraction,
-            seconds=seconds, finished=record.get("finished") if record else None,
-            parameters=record.get("parameters") if record else None,
-            figures=record.get("figures") if record else None))
+        stages.append(
+            StageOut(
+                name=stage.name,
+                folder=stage.folder,
+                state=state,
+                fraction=fraction,
+                seconds=seconds,
+                finished=record.get("finished") if record else None,
+                parameters=record.get("parameters") if record else None,
+                figures=record.get("figures") if record else None,
+            )
+        )
     base = JobOut.model_validate(job).model_dump()
     return JobDetail(**base, spec=job.spec, stages=stages)
 

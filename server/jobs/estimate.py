@@ -14,6 +14,7 @@ holds four COGs: float32 DEM, float32 error, int32 count, uint8 ortho (13 bytes 
 Compression assumption: none (ZSTD only makes them smaller), plus a third for the COG
 overviews (1/4 + 1/16 + ...): the size is an upper bound.
 """
+
 from __future__ import annotations
 
 import math
@@ -49,9 +50,13 @@ class Estimate:
     points: int
 
 
-def estimate(left: Window, right: Window | None, posting_m: float | None = None,
-             matcher: str = "ncc", gsd_m: tuple[float | None, float | None] = (None, None)
-             ) -> Estimate:
+def estimate(
+    left: Window,
+    right: Window | None,
+    posting_m: float | None = None,
+    matcher: str = "ncc",
+    gsd_m: tuple[float | None, float | None] = (None, None),
+) -> Estimate:
     """The estimate for windows (pixels) of images of GSD ``gsd_m`` (left, right; metres,
     nominal when unknown) at ``posting_m`` (default, as the grid stage: the coarser GSD)."""
     left_gsd, right_gsd = (g or NOMINAL_GSD_M for g in gsd_m)
@@ -60,10 +65,16 @@ def estimate(left: Window, right: Window | None, posting_m: float | None = None,
     right_pixels = right.width * right.height if right is not None else left_pixels
     matching = MATCHER_MPX_S["ncc"] / MATCHER_MPX_S[matcher]
     scaled = CHAIN_SECONDS - BUNDLE_SECONDS
-    seconds = BUNDLE_SECONDS + (scaled * 0.5 * (left_pixels + right_pixels) / CHAIN_PIXELS
-                                * (1.0 + CHAIN_SECONDS / scaled * STEREO_SHARE * (matching - 1.0)))
+    seconds = BUNDLE_SECONDS + (
+        scaled
+        * 0.5
+        * (left_pixels + right_pixels)
+        / CHAIN_PIXELS
+        * (1.0 + CHAIN_SECONDS / scaled * STEREO_SHARE * (matching - 1.0))
+    )
     columns = math.ceil(left.width * left_gsd / posting) + 1
     rows = math.ceil(left.height * left_gsd / posting) + 1
     raster_bytes = columns * rows * CELL_BYTES * OVERVIEW_FACTOR
-    return Estimate(seconds, int(raster_bytes + left_pixels * POINT_BYTES), (columns, rows),
-                    left_pixels)
+    return Estimate(
+        seconds, int(raster_bytes + left_pixels * POINT_BYTES), (columns, rows), left_pixels
+    )

@@ -7,6 +7,7 @@ was deleted. A browser's ``EventSource`` reconnects by itself (``retry``). The j
 by the process's one reader of job changes (``server.jobs.broadcast``): a stream holds no
 database connection, and notices within ``DISCONNECT_CHECK_S`` that its client has gone.
 """
+
 from __future__ import annotations
 
 import json
@@ -30,8 +31,9 @@ def format_event(event: str, data: Any, event_id: int | None = None) -> str:
     return f"{head}event: {event}\ndata: {json.dumps(data, default=str)}\n\n"
 
 
-async def job_events(request: Request, watch: Watch, job: dict[str, Any] | None
-                     ) -> AsyncIterator[str]:
+async def job_events(
+    request: Request, watch: Watch, job: dict[str, Any] | None
+) -> AsyncIterator[str]:
     """Events of the watched job, starting from its first read ``job``, until it finishes,
     is deleted or the client goes away; the watch is closed at the end."""
     try:

@@ -6,6 +6,7 @@ hidden temporary files). A requested artifact path is resolved (following symbol
 and served only when it lies inside both the job folder and the data directory
 (``server.core.paths``).
 """
+
 from __future__ import annotations
 
 import re
@@ -62,8 +63,7 @@ DATA_DIR_ADVICE = "or set OHRC_DATA_DIR to a folder on a larger disk"
 """The end of the disk message where the data directory holds the job folders."""
 
 
-def check_free_space(folder: Path, need: int, reserve: int,
-                     advice: str = DATA_DIR_ADVICE) -> None:
+def check_free_space(folder: Path, need: int, reserve: int, advice: str = DATA_DIR_ADVICE) -> None:
     """Raise DiskSpaceError, with both figures and what to do (``advice`` ends it), unless
     the file system of ``folder`` (or of its nearest existing parent) has ``need`` bytes
     free beyond the ``reserve`` kept for the catalog and other jobs."""
@@ -73,7 +73,8 @@ def check_free_space(folder: Path, need: int, reserve: int,
             f"not enough free disk for the job in {folder}: {_size(free)} free, the job "
             f"needs about {_size(need)} (its estimate) and {_size(reserve)} must stay free "
             f"(OHRC_MIN_FREE_BYTES): free some space (ohrc prune), choose a smaller window "
-            f"{advice}")
+            f"{advice}"
+        )
 
 
 def _existing(path: Path) -> Path:
@@ -149,8 +150,10 @@ def resolve_artifact(data_dir: Path, job_dir: Path, relative: str) -> Path:
     try:
         path = resolve_relative(relative, job_dir, (data_dir,), "artifact path")
     except PathRefused as exc:
-        raise ArtifactError(f"{exc}: no such artifact of job {job_dir.name}, list them with "
-                            f"GET /api/jobs/{job_dir.name}/artifacts") from None
+        raise ArtifactError(
+            f"{exc}: no such artifact of job {job_dir.name}, list them with "
+            f"GET /api/jobs/{job_dir.name}/artifacts"
+        ) from None
     if _is_work_in_progress(path.relative_to(job_dir.resolve())):
         raise ArtifactError(f"{relative!r} in job {job_dir.name} is still being written")
     return path

@@ -1,6 +1,7 @@
 """The niceness of job processes and of the local Dask workers (``OHRC_JOB_NICE``): they
 share the machine with the API, which keeps answering quickly while a job takes every core.
 """
+
 from __future__ import annotations
 
 import os

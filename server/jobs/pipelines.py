@@ -3,6 +3,7 @@ the stereo pipeline (``default_pipeline``: ``pipeline.pipelines.stereo``) unless
 application or the worker is given another, and the pipelines of jobs of other kinds
 (``kind_pipeline``: a mosaic job runs ``pipeline.pipelines.mosaic``).
 """
+
 from __future__ import annotations
 
 import functools
@@ -60,8 +61,13 @@ def mosaic_pipeline() -> JobPipeline:
     needed: job processes of stereo jobs never load it)."""
     from pipeline.pipelines import mosaic
 
-    return JobPipeline(mosaic.STAGES, mosaic.validate_mosaic_spec, mosaic.run_mosaic,
-                       mosaic.__name__, mosaic_job_bytes)
+    return JobPipeline(
+        mosaic.STAGES,
+        mosaic.validate_mosaic_spec,
+        mosaic.run_mosaic,
+        mosaic.__name__,
+        mosaic_job_bytes,
+    )
 
 
 def kind_pipeline(spec: dict[str, Any]) -> JobPipeline | None:

@@ -9,6 +9,7 @@ so a worker killed outright leaves no job running behind it.
 The child reports to its worker through a pipe: ``("progress", stage, stage_fraction,
 overall)`` messages, then one ``("outcome", state, stage, message)``.
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -49,10 +50,19 @@ def _main_modules() -> list[str]:
     spec = getattr(main, "__spec__", None)
     if spec is not None:  # python -m NAME
         return [] if spec.name.endswith("__main__") else [spec.name]
-    names = {getattr(value, "__module__", None) for value in vars(main or object).values()
-             if callable(value)}
-    return sorted(name for name in names if isinstance(name, str) and name != "__main__"
-                  and name in sys.modules and name != "builtins")
+    names = {
+        getattr(value, "__module__", None)
+        for value in vars(main or object).values()
+        if callable(value)
+    }
+    return sorted(
+        name
+        for name in names
+        if isinstance(name, str)
+        and name != "__main__"
+        and name in sys.modules
+        and name != "builtins"
+    )
 
 
 def start_job_server(pipeline: JobPipeline) -> None:
@@ -67,8 +77,16 @@ def _nothing() -> None:
     """The warm-up process's work."""
 
 
-def child_main(run: Runner, spec: dict[str, Any], job_dir: str, selection: str | None,
-               pipe: Connection, cancel: Any, dask_address: str | None, nice: int) -> None:
+def child_main(
+    run: Runner,
+    spec: dict[str, Any],
+    job_dir: str,
+    selection: str | None,
+    pipe: Connection,
+    cancel: Any,
+    dask_address: str | None,
+    nice: int,
+) -> None:
     """Entry point of a job process: run the job at niceness ``nice``, send progress and
     then the outcome."""
     _die_with_parent()
@@ -85,8 +103,14 @@ def child_main(run: Runner, spec: dict[str, Any], job_dir: str, selection: str |
             from server.jobs.dask_client import connect
 
             client = connect(dask_address)
-        run(spec, Path(job_dir), selection=selection, progress=progress,
-            cancelled=cancel.is_set, client=client)
+        run(
+            spec,
+            Path(job_dir),
+            selection=selection,
+            progress=progress,
+            cancelled=cancel.is_set,
+            client=client,
+        )
         outcome = ("succeeded", None, None)
     except Cancelled as exc:
         outcome = ("cancelled", None, str(exc))

@@ -3,6 +3,7 @@
 Windows are <x, y, width, height> in full-image pixels (x counts samples, y lines, from 0);
 times are UTC; progress fractions run from 0 to 1.
 """
+
 from __future__ import annotations
 
 from datetime import datetime
@@ -14,8 +15,9 @@ from server.core.limits import MAX_MOSAIC_DEMS, MAX_PARAMETERS
 from server.core.models import JobKind, JobState
 from server.review.dems import MAX_DEM_ID, MOSAIC_STEM
 
-Window = Annotated[list[StrictInt], Field(min_length=4, max_length=4,
-                                         description="x, y, width, height (pixels)")]
+Window = Annotated[
+    list[StrictInt], Field(min_length=4, max_length=4, description="x, y, width, height (pixels)")
+]
 ProductId = Annotated[StrictStr, Field(min_length=1, max_length=255)]
 """A product id (a PDS4 file stem), as given: no number stands for it."""
 PathText = Annotated[StrictStr, Field(min_length=1, max_length=8192)]
@@ -34,23 +36,29 @@ class JobRequest(BaseModel):
 
     left: ProductId | None = Field(None, description="product id of the left image")
     right: ProductId | None = Field(None, description="product id of the right image")
-    pair_id: StrictInt | None = Field(None,
-                                      description="a catalogued pair (instead of left, right)")
+    pair_id: StrictInt | None = Field(
+        None, description="a catalogued pair (instead of left, right)"
+    )
     left_window: Window
     right_window: Window | None = Field(None, description="proposed by the pipeline if absent")
-    parameters: dict[str, Any] = Field(default_factory=dict, max_length=MAX_PARAMETERS,
-                                       description="pipeline parameters (see the pipeline)")
+    parameters: dict[str, Any] = Field(
+        default_factory=dict,
+        max_length=MAX_PARAMETERS,
+        description="pipeline parameters (see the pipeline)",
+    )
     reference_dtm: StrictInt | PathText | None = Field(
-        None, description="id or path of a catalogued reference DTM")
-    stages: StageRange | None = Field(None,
-                                      description="FIRST..LAST, one stage, or all if absent")
+        None, description="id or path of a catalogued reference DTM"
+    )
+    stages: StageRange | None = Field(None, description="FIRST..LAST, one stage, or all if absent")
 
     @field_validator("stages")
     @classmethod
     def _some_stages(cls, stages: str | None) -> str | None:
         if stages is not None and not stages.strip():
-            raise ValueError("stages is empty: give FIRST..LAST or one stage name, or leave "
-                             "it out to run every stage")
+            raise ValueError(
+                "stages is empty: give FIRST..LAST or one stage name, or leave "
+                "it out to run every stage"
+            )
         return stages
 
 
@@ -60,24 +68,34 @@ class MosaicRequest(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    name: str = Field(min_length=1, max_length=100,
-                      description="the mosaic's name: letters, digits, _ . - (a file stem)")
-    dems: list[DemId] = Field(min_length=1, max_length=MAX_MOSAIC_DEMS,
-                              description="DEM ids, highest priority first")
+    name: str = Field(
+        min_length=1,
+        max_length=100,
+        description="the mosaic's name: letters, digits, _ . - (a file stem)",
+    )
+    dems: list[DemId] = Field(
+        min_length=1, max_length=MAX_MOSAIC_DEMS, description="DEM ids, highest priority first"
+    )
     reference_dtm: StrictInt | DemId | None = Field(
-        None, description="a reference DTM id (dtm:<id>, or the bare number) beneath the DEMs")
+        None, description="a reference DTM id (dtm:<id>, or the bare number) beneath the DEMs"
+    )
     blend_px: StrictInt | None = Field(
-        None, gt=0,
-        description="blending length (cells); pipeline.stages.mosaic.BLEND_PX, 14, if absent")
-    posting_m: float | None = Field(None, gt=0, allow_inf_nan=False,
-                                    description="mosaic posting (m); the first DEM's if absent")
+        None,
+        gt=0,
+        description="blending length (cells); pipeline.stages.mosaic.BLEND_PX, 14, if absent",
+    )
+    posting_m: float | None = Field(
+        None, gt=0, allow_inf_nan=False, description="mosaic posting (m); the first DEM's if absent"
+    )
 
     @field_validator("name")
     @classmethod
     def _file_stem(cls, name: str) -> str:
         if not MOSAIC_STEM.match(name):
-            raise ValueError(f"{name!r} is not a file stem: use letters, digits, _ . and - "
-                             "(not first: . or -), without spaces or slashes")
+            raise ValueError(
+                f"{name!r} is not a file stem: use letters, digits, _ . and - "
+                "(not first: . or -), without spaces or slashes"
+            )
         return name
 
 

@@ -12,6 +12,7 @@ path; the spec names their files. Its checks name the field too: an unknown DEM,
 twice, a DEM or DTM of another body, a reference that is not a reference DTM, a grid too
 large to build.
 """
+
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
@@ -34,8 +35,16 @@ from server.jobs.schemas import JobRequest, MosaicRequest
 from server.review.dems import DemNotFound, DemRef, resolve_dem, resolve_reference
 from server.review.rasters import dem_info
 
-REQUEST_FIELDS = ("left", "right", "left_window", "right_window", "reference_dtm", "stages",
-                  "left_camera", "right_camera")
+REQUEST_FIELDS = (
+    "left",
+    "right",
+    "left_window",
+    "right_window",
+    "reference_dtm",
+    "stages",
+    "left_camera",
+    "right_camera",
+)
 """Request fields and catalog-made spec entries: not accepted among the parameters."""
 
 
@@ -62,8 +71,9 @@ def prepare(session: Session, request: JobRequest, pipeline: JobPipeline) -> Pre
     """Check ``request`` against the catalog and the pipeline; raise JobRequestError."""
     left_id, right_id = _pair(session, request)
     if left_id == right_id:
-        raise JobRequestError(("right",), f"right is {right_id!r} again: a stereo pair needs "
-                                          "two different images")
+        raise JobRequestError(
+            ("right",), f"right is {right_id!r} again: a stereo pair needs two different images"
+        )
     spec: dict[str, Any] = {}
     for side, product_id in (("left", left_id), ("right", right_id)):
         product = _product(session, side, product_id)
@@ -79,15 +89,18 @@ def prepare(session: Session, request: JobRequest, pipeline: JobPipeline) -> Pre
         spec["reference_dtm"] = _reference_dtm(session, request.reference_dtm)
     for name, value in request.parameters.items():
         if name in REQUEST_FIELDS:
-            raise JobRequestError(("parameters", name),
-                                  f"give {name} as a field of the request, not a parameter")
+            raise JobRequestError(
+                ("parameters", name), f"give {name} as a field of the request, not a parameter"
+            )
         spec[name] = value
     transects = request.parameters.get("transects")
     if transects is not None and count_numbers(transects) > MAX_TRANSECT_NUMBERS:
-        raise JobRequestError(("parameters", "transects"),
-                              f"the transects hold {count_numbers(transects):,} numbers: at "
-                              f"most {MAX_TRANSECT_NUMBERS:,} ({MAX_TRANSECT_NUMBERS // 2:,} "
-                              "vertices)")
+        raise JobRequestError(
+            ("parameters", "transects"),
+            f"the transects hold {count_numbers(transects):,} numbers: at "
+            f"most {MAX_TRANSECT_NUMBERS:,} ({MAX_TRANSECT_NUMBERS // 2:,} "
+            "vertices)",
+        )
     try:
         selected = stage_range(list(pipeline.stages), request.stages)
     except OhrcError as exc:
@@ -106,13 +119,20 @@ def _pair(session: Session, request: JobRequest) -> tuple[str, str]:
     if request.pair_id is not None:
         pair = session.get(Pair, request.pair_id)
         if pair is None:
-            raise JobRequestError(("pair_id",), f"no pair {request.pair_id} in the catalog: "
-                                                "list pairs with GET /api/pairs")
-        for side, given, stored in (("left", request.left, pair.left_id),
-                                    ("right", request.right, pair.right_id)):
+            raise JobRequestError(
+                ("pair_id",),
+                f"no pair {request.pair_id} in the catalog: list pairs with GET /api/pairs",
+            )
+        for side, given, stored in (
+            ("left", request.left, pair.left_id),
+            ("right", request.right, pair.right_id),
+        ):
             if given is not None and given != stored:
-                raise JobRequestError((side,), f"pair {pair.id} has {side} {stored!r}, not "
-                                               f"{given!r}: give the pair or the products")
+                raise JobRequestError(
+                    (side,),
+                    f"pair {pair.id} has {side} {stored!r}, not "
+                    f"{given!r}: give the pair or the products",
+                )
         return pair.left_id, pair.right_id
     return _required("left", request.left), _required("right", request.right)
 
@@ -127,8 +147,11 @@ def _product(session: Session, side: str, product_id: str) -> Product:
     """The catalogued product, which must have its image and a valid camera."""
     product = session.get(Product, product_id)
     if product is None:
-        raise JobRequestError((side,), f"no product {product_id!r} in the catalog: list ids "
-                                       "with GET /api/products or ingest its folder")
+        raise JobRequestError(
+            (side,),
+            f"no product {product_id!r} in the catalog: list ids "
+            "with GET /api/products or ingest its folder",
+        )
     problem = processing_problem(product)
     if problem is not None:
         raise JobRequestError((side,), problem)
@@ -147,17 +170,28 @@ def _reference_dtm(session: Session, reference: int | str) -> str:
     if isinstance(reference, int):
         dtm = session.get(ReferenceDtm, reference)
     else:
-        dtm = session.scalar(select(ReferenceDtm).where(
-            ReferenceDtm.path.in_({reference, str(Path(reference).resolve())})))
+        dtm = session.scalar(
+            select(ReferenceDtm).where(
+                ReferenceDtm.path.in_({reference, str(Path(reference).resolve())})
+            )
+        )
     if dtm is None:
-        raise JobRequestError(("reference_dtm",), f"no reference DTM {reference!r} in the "
-                                                  "catalog: list them with GET "
-                                                  "/api/reference-dtms")
+        raise JobRequestError(
+            ("reference_dtm",),
+            f"no reference DTM {reference!r} in the "
+            "catalog: list them with GET "
+            "/api/reference-dtms",
+        )
     return dtm.path
 
 
-def prepare_mosaic(session: Session, request: MosaicRequest, data_dir: Path,
-                   folders: Mapping[str, str], roots: Sequence[Path]) -> PreparedJob:
+def prepare_mosaic(
+    session: Session,
+    request: MosaicRequest,
+    data_dir: Path,
+    folders: Mapping[str, str],
+    roots: Sequence[Path],
+) -> PreparedJob:
     """The spec of a mosaic job (``pipeline.pipelines.mosaic``) from the DEMs the app lists
     (``folders``: the job pipeline's stage folders), each file inside ``roots``
     (``server.core.file_access``) before it is read; raise JobRequestError naming the field."""
@@ -168,18 +202,25 @@ def prepare_mosaic(session: Session, request: MosaicRequest, data_dir: Path,
         dem = _listed_dem(session, data_dir, folders, roots, dem_id, ("dems", index))
         twice = next((i for i, other in enumerate(dems) if _same_file(other, dem)), None)
         if twice is not None:
-            raise JobRequestError(("dems", index), f"{dem_id!r} is the DEM of dems[{twice}] "
-                                                   "again: give each DEM once")
+            raise JobRequestError(
+                ("dems", index), f"{dem_id!r} is the DEM of dems[{twice}] again: give each DEM once"
+            )
         dems.append(dem)
     reference = None
     if request.reference_dtm is not None:
-        reference = _mosaic_reference(session, data_dir, folders, roots, request.reference_dtm,
-                                      dems)
-    spec = {"kind": mosaic.KIND, "name": request.name,
-            "dems": [str(dem.path) for dem in dems], "dem_ids": [dem.id for dem in dems],
-            "reference_dtm": str(reference.path) if reference else None,
-            "reference_id": reference.id if reference else None,
-            "blend_px": request.blend_px, "posting_m": request.posting_m}
+        reference = _mosaic_reference(
+            session, data_dir, folders, roots, request.reference_dtm, dems
+        )
+    spec = {
+        "kind": mosaic.KIND,
+        "name": request.name,
+        "dems": [str(dem.path) for dem in dems],
+        "dem_ids": [dem.id for dem in dems],
+        "reference_dtm": str(reference.path) if reference else None,
+        "reference_id": reference.id if reference else None,
+        "blend_px": request.blend_px,
+        "posting_m": request.posting_m,
+    }
     try:
         spec = mosaic.validate_mosaic_spec(spec)
     except ParameterError as exc:
@@ -192,8 +233,14 @@ def prepare_mosaic(session: Session, request: MosaicRequest, data_dir: Path,
     return PreparedJob(spec, None, None, None, None)
 
 
-def _listed_dem(session: Session, data_dir: Path, folders: Mapping[str, str],
-                roots: Sequence[Path], dem_id: str, loc: tuple[str | int, ...]) -> DemRef:
+def _listed_dem(
+    session: Session,
+    data_dir: Path,
+    folders: Mapping[str, str],
+    roots: Sequence[Path],
+    dem_id: str,
+    loc: tuple[str | int, ...],
+) -> DemRef:
     """The DEM ``dem_id`` names, inside ``roots`` and in a lunar map projection."""
     try:
         dem = resolve_dem(session, data_dir, folders, dem_id)
@@ -204,9 +251,14 @@ def _listed_dem(session: Session, data_dir: Path, folders: Mapping[str, str],
     return dem
 
 
-def _mosaic_reference(session: Session, data_dir: Path, folders: Mapping[str, str],
-                      roots: Sequence[Path], reference: int | str, dems: list[DemRef]
-                      ) -> DemRef:
+def _mosaic_reference(
+    session: Session,
+    data_dir: Path,
+    folders: Mapping[str, str],
+    roots: Sequence[Path],
+    reference: int | str,
+    dems: list[DemRef],
+) -> DemRef:
     """The reference DTM (``dtm:<id>`` or its number) beneath the mosaic's DEMs."""
     loc = ("reference_dtm",)
     try:
@@ -214,11 +266,15 @@ def _mosaic_reference(session: Session, data_dir: Path, folders: Mapping[str, st
     except DemNotFound as exc:
         raise JobRequestError(loc, str(exc)) from exc
     if dtm.kind != "dtm":
-        raise JobRequestError(loc, f"{dtm.id!r} is not a reference DTM: give a dtm:<id> of "
-                                   "GET /api/dems, or put this DEM among dems")
+        raise JobRequestError(
+            loc,
+            f"{dtm.id!r} is not a reference DTM: give a dtm:<id> of "
+            "GET /api/dems, or put this DEM among dems",
+        )
     if any(_same_file(dem, dtm) for dem in dems):
-        raise JobRequestError(loc, f"{dtm.id!r} is also among dems: give it once, as dems "
-                                   "or as reference_dtm")
+        raise JobRequestError(
+            loc, f"{dtm.id!r} is also among dems: give it once, as dems or as reference_dtm"
+        )
     return _listed_dem(session, data_dir, folders, roots, dtm.id, loc)
 
 

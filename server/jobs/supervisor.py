@@ -7,6 +7,7 @@ worker writes the heartbeat of all its jobs. Ownership and cancellation are chec
 ``TICK_S``. A job process that has not stopped ``cancel_grace_s`` after being asked to is
 killed; so is one whose job another worker took over.
 """
+
 from __future__ import annotations
 
 import threading
@@ -50,23 +51,38 @@ class Progress:
     def values(self) -> dict[str, Any]:
         """Column values of the job row, and mark them written."""
         self.changed = self.stage_changed = False
-        return {"stage": self.stage, "progress": self.overall,
-                "stage_progress": dict(self.stages), "stage_started_at": self.stage_started_at}
+        return {
+            "stage": self.stage,
+            "progress": self.overall,
+            "stage_progress": dict(self.stages),
+            "stage_started_at": self.stage_started_at,
+        }
 
 
 class JobProcess:
     """A job's child process and the pipe it reports through."""
 
-    def __init__(self, module: str, run: Runner, job: Job, job_dir: Path,
-                 dask_address: str | None, nice: int) -> None:
+    def __init__(
+        self, module: str, run: Runner, job: Job, job_dir: Path, dask_address: str | None, nice: int
+    ) -> None:
         """Start ``run`` on the job in a process of the fork server preloading ``module``."""
         context = process_context(module)
         self.messages, sender = context.Pipe(duplex=False)
         self.cancel = context.Event()
         self.process = context.Process(
-            target=child_main, name=f"ohrc-job-{job.id}",
-            args=(run, job.spec, str(job_dir), job.selection, sender, self.cancel,
-                  dask_address, nice))
+            target=child_main,
+            name=f"ohrc-job-{job.id}",
+            args=(
+                run,
+                job.spec,
+                str(job_dir),
+                job.selection,
+                sender,
+                self.cancel,
+                dask_address,
+                nice,
+            ),
+        )
         self.process.start()
         sender.close()
         self.outcome: tuple[str, str | None, str | None] | None = None
@@ -138,8 +154,9 @@ class Supervision:
                 check_job_files(self.job.spec, self.roots)
             except FileRefused as exc:
                 return self._record(queue.FAILED, None, f"input refused: {exc}")
-        child = JobProcess(pipeline.module, own.run, self.job, self.job_dir, dask_address,
-                           self.settings.job_nice)
+        child = JobProcess(
+            pipeline.module, own.run, self.job, self.job_dir, dask_address, self.settings.job_nice
+        )
         progress = Progress()
         try:
             self._watch(child, progress)
@@ -157,7 +174,8 @@ class Supervision:
             if self.stop_reason == "lost":
                 return
             if progress.stage_changed or (
-                    progress.changed and now - last_write >= PROGRESS_INTERVAL_S):
+                progress.changed and now - last_write >= PROGRESS_INTERVAL_S
+            ):
                 with self.sessions() as session:
                     queue.beat(session, self.job.id, self.worker_id, **progress.values())
                 last_write = now
@@ -175,8 +193,11 @@ class Supervision:
                 self.stop_time = now
                 child.cancel.set()
         elif now - self.stop_time > self.settings.cancel_grace_s and child.running:
-            append_log(self.job_dir, f"the job process did not stop within "
-                       f"{self.settings.cancel_grace_s:g} s: killed", "WARNING")
+            append_log(
+                self.job_dir,
+                f"the job process did not stop within {self.settings.cancel_grace_s:g} s: killed",
+                "WARNING",
+            )
             child.kill()
 
     def _conclude(self, child: JobProcess, progress: Progress) -> str:
@@ -185,8 +206,12 @@ class Supervision:
         if self.stop_reason is None and self.stopping.is_set():
             self.stop_reason = "shutdown"  # the process ended before it was asked to stop
         if self.stop_reason == "lost":
-            append_log(self.job_dir, f"worker {self.worker_id}: another worker took the job "
-                       "over (this worker's heartbeat was late); stopped here", "WARNING")
+            append_log(
+                self.job_dir,
+                f"worker {self.worker_id}: another worker took the job "
+                "over (this worker's heartbeat was late); stopped here",
+                "WARNING",
+            )
             return "lost"
         if progress.changed:
             with self.sessions() as session:
@@ -194,8 +219,9 @@ class Supervision:
         if self.stop_reason == "shutdown" and state != "succeeded":
             with self.sessions() as session:
                 queue.release(session, self.job.id, self.worker_id)
-            append_log(self.job_dir, f"worker {self.worker_id} is shutting down: job returned "
-                       "to the queue")
+            append_log(
+                self.job_dir, f"worker {self.worker_id} is shutting down: job returned to the queue"
+            )
             return queue.QUEUED
         if self.stop_reason == "cancelled" and state != "succeeded":
             state, stage, message = queue.CANCELLED, None, "cancelled at the user's request"
@@ -207,14 +233,19 @@ class Supervision:
         """Write the job's final state to its row and its log; return the state."""
         with self.sessions() as session:
             queue.finish(session, self.job.id, self.worker_id, state, stage, message)
-        append_log(self.job_dir, f"job {state}" + (f": {message}" if message else ""),
-                   "ERROR" if state == queue.FAILED else "INFO")
+        append_log(
+            self.job_dir,
+            f"job {state}" + (f": {message}" if message else ""),
+            "ERROR" if state == queue.FAILED else "INFO",
+        )
         return state
 
 
 def _died(exitcode: int | None) -> str:
     """Why a job process ended without reporting an outcome."""
     if exitcode is not None and exitcode < 0:
-        return (f"the job process was killed by signal {-exitcode} (out of memory?): read "
-                "the log, then retry")
+        return (
+            f"the job process was killed by signal {-exitcode} (out of memory?): read "
+            "the log, then retry"
+        )
     return f"the job process ended with exit code {exitcode} before finishing: read the log"

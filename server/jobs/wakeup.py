@@ -5,6 +5,7 @@ commits) and every worker LISTENs on a connection of its own, so a worker on any
 claims the job within milliseconds. On SQLite a separate ``ohrc worker`` polls every
 ``OHRC_WORKER_POLL_S``; the worker embedded in ``ohrc serve`` is woken by the API itself.
 """
+
 from __future__ import annotations
 
 import logging
@@ -36,8 +37,9 @@ def notify_change(session: Session) -> None:
         session.execute(text(f"NOTIFY {CHANGES_CHANNEL}"))
 
 
-def listen(database_url: str, wake: Callable[[], None], stop: threading.Event,
-           channel: str = CHANNEL) -> None:
+def listen(
+    database_url: str, wake: Callable[[], None], stop: threading.Event, channel: str = CHANNEL
+) -> None:
     """Call ``wake`` at each notification on ``channel`` until ``stop`` is set (PostgreSQL
     only; returns at once elsewhere); after a lost connection, reconnect every
     RECONNECT_S."""

@@ -7,6 +7,7 @@ keeps the worker's running jobs marked alive. On shutdown a worker stops claimin
 job processes to stop, and puts their jobs back in the queue, where they resume from their
 finished stages.
 """
+
 from __future__ import annotations
 
 import logging
@@ -66,10 +67,15 @@ class Worker:
         start_job_server(self.pipeline)
         heartbeat = threading.Thread(target=self._beat, name="ohrc-heartbeat", daemon=True)
         heartbeat.start()
-        threading.Thread(target=listen, args=(self.settings.database_url, self.wake, self._done),
-                         name="ohrc-listen", daemon=True).start()
-        log.info("worker %s: running up to %d jobs at once", self.id,
-                 self.settings.jobs.concurrency)
+        threading.Thread(
+            target=listen,
+            args=(self.settings.database_url, self.wake, self._done),
+            name="ohrc-listen",
+            daemon=True,
+        ).start()
+        log.info(
+            "worker %s: running up to %d jobs at once", self.id, self.settings.jobs.concurrency
+        )
         try:
             while not self.stopping.is_set():
                 self._wake.clear()
@@ -106,19 +112,28 @@ class Worker:
             with self._sessions() as session:
                 if not queue.has_work(session, self.settings.jobs):
                     return False
-                job = queue.claim(session, self.id, self.settings.jobs,
-                                  dashboard_link(self._client))
+                job = queue.claim(
+                    session, self.id, self.settings.jobs, dashboard_link(self._client)
+                )
         except SQLAlchemyError as exc:
             log.warning("worker %s: cannot reach the job queue: %s", self.id, exc)
             return False
         if job is None:
             return False
         log.info("worker %s: claimed job %s", self.id, job.id)
-        supervision = Supervision(self._sessions, self.settings.jobs, self.id, job,
-                                  job_folder(self.settings.data_dir, job.id), self.stopping,
-                                  self.settings.min_free_bytes, self.settings.allowed_roots)
-        thread = threading.Thread(target=self._supervise, args=(supervision,),
-                                  name=f"ohrc-job-{job.id}", daemon=True)
+        supervision = Supervision(
+            self._sessions,
+            self.settings.jobs,
+            self.id,
+            job,
+            job_folder(self.settings.data_dir, job.id),
+            self.stopping,
+            self.settings.min_free_bytes,
+            self.settings.allowed_roots,
+        )
+        thread = threading.Thread(
+            target=self._supervise, args=(supervision,), name=f"ohrc-job-{job.id}", daemon=True
+        )
         self._threads[job.id] = thread
         thread.start()
         return True
@@ -134,8 +149,7 @@ class Worker:
 
 
 @contextmanager
-def embedded_worker(settings: Settings, pipeline: JobPipeline | None = None
-                    ) -> Iterator[Worker]:
+def embedded_worker(settings: Settings, pipeline: JobPipeline | None = None) -> Iterator[Worker]:
     """A worker running in a background thread for the duration of the block."""
     worker = Worker(settings, pipeline)
     thread = threading.Thread(target=worker.run, name="ohrc-worker", daemon=True)

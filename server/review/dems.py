@@ -12,6 +12,7 @@ Ids (the only way the API names a DEM; no path ever comes from a client):
 
 Every id resolves to a file inside the data directory, or to a catalogued DTM path.
 """
+
 from __future__ import annotations
 
 import json
@@ -66,21 +67,27 @@ def list_dems(session: Session, data_dir: Path, folders: Mapping[str, str]) -> l
     then the reference DTMs. ``folders`` maps the job pipeline's stage names to folders."""
     dems = []
     for job in session.scalars(select(Job).order_by(Job.created_at.desc(), Job.id)):
-        dems += [_job_dem(session, data_dir, job, stage, folder)
-                 for stage, folder in _stage_folders(job, folders).items()
-                 if _finished_dem(data_dir / "jobs" / job.id / folder)]
+        dems += [
+            _job_dem(session, data_dir, job, stage, folder)
+            for stage, folder in _stage_folders(job, folders).items()
+            if _finished_dem(data_dir / "jobs" / job.id / folder)
+        ]
     mosaics = data_dir / "mosaics"
     if mosaics.is_dir():
-        dems += [_mosaic_dem(path) for path in sorted(mosaics.glob("*.tif"))
-                 if MOSAIC_STEM.match(path.stem)]
+        dems += [
+            _mosaic_dem(path)
+            for path in sorted(mosaics.glob("*.tif"))
+            if MOSAIC_STEM.match(path.stem)
+        ]
     for row in session.scalars(select(ReferenceDtm).order_by(ReferenceDtm.path)):
         if Path(row.path).is_file():
             dems.append(_dtm_dem(row))
     return dems
 
 
-def resolve_dem(session: Session, data_dir: Path, folders: Mapping[str, str],
-                dem_id: str) -> DemRef:
+def resolve_dem(
+    session: Session, data_dir: Path, folders: Mapping[str, str], dem_id: str
+) -> DemRef:
     """The DEM of ``dem_id``; DemNotFound saying what ids look like otherwise (an id too
     long to name one included: it is not looked up on disk)."""
     kind, _, rest = dem_id.partition(":") if len(dem_id) <= MAX_DEM_ID else ("", "", "")
@@ -101,13 +108,16 @@ def resolve_dem(session: Session, data_dir: Path, folders: Mapping[str, str],
             dem = _dtm_dem(row)
     if dem is None:
         shown = dem_id if len(dem_id) <= 80 else f"{dem_id[:60]}... ({len(dem_id)} characters)"
-        raise DemNotFound(f"no DEM {shown!r}: ids are job:<job id>:<stage>, "
-                          "mosaic:<name> or dtm:<id>; list them with GET /api/dems")
+        raise DemNotFound(
+            f"no DEM {shown!r}: ids are job:<job id>:<stage>, "
+            "mosaic:<name> or dtm:<id>; list them with GET /api/dems"
+        )
     return dem
 
 
-def resolve_reference(session: Session, data_dir: Path, folders: Mapping[str, str],
-                      reference: str | int) -> DemRef:
+def resolve_reference(
+    session: Session, data_dir: Path, folders: Mapping[str, str], reference: str | int
+) -> DemRef:
     """A raster to compare with: any DEM id, or a bare reference DTM id (``3`` = ``dtm:3``)."""
     text = str(reference)
     return resolve_dem(session, data_dir, folders, f"dtm:{text}" if text.isdigit() else text)
@@ -132,8 +142,7 @@ def _finished_dem(stage_dir: Path) -> bool:
     (a link leading out is not a job's DEM)."""
     dem = stage_dir / DEM_FILE
     jobs = stage_dir.parent.parent.resolve()
-    return (dem.is_file() and is_inside(dem.resolve(), [jobs])
-            and read_done(stage_dir) is not None)
+    return dem.is_file() and is_inside(dem.resolve(), [jobs]) and read_done(stage_dir) is not None
 
 
 def _job_dem(session: Session, data_dir: Path, job: Job, stage: str, folder: str) -> DemRef:
@@ -141,20 +150,27 @@ def _job_dem(session: Session, data_dir: Path, job: Job, stage: str, folder: str
     row = None
     if reference:
         row = session.scalars(select(ReferenceDtm).where(ReferenceDtm.path == reference)).first()
-    subject = (f"mosaic {job.name}" if job.kind == "mosaic"
-               else f"{job.left_id} / {job.right_id}")
-    return DemRef(id=f"job:{job.id}:{stage}", kind="job",
-                  label=f"{subject} ({stage}, job {job.id[:8]})",
-                  path=data_dir / "jobs" / job.id / folder / DEM_FILE, job_id=job.id,
-                  stage=stage, reference_path=Path(row.path) if row else None,
-                  reference_id=f"dtm:{row.id}" if row else None)
+    subject = f"mosaic {job.name}" if job.kind == "mosaic" else f"{job.left_id} / {job.right_id}"
+    return DemRef(
+        id=f"job:{job.id}:{stage}",
+        kind="job",
+        label=f"{subject} ({stage}, job {job.id[:8]})",
+        path=data_dir / "jobs" / job.id / folder / DEM_FILE,
+        job_id=job.id,
+        stage=stage,
+        reference_path=Path(row.path) if row else None,
+        reference_id=f"dtm:{row.id}" if row else None,
+    )
 
 
 def _mosaic_dem(path: Path) -> DemRef:
-    return DemRef(id=f"mosaic:{path.stem}", kind="mosaic", label=f"mosaic {path.stem}",
-                  path=path)
+    return DemRef(id=f"mosaic:{path.stem}", kind="mosaic", label=f"mosaic {path.stem}", path=path)
 
 
 def _dtm_dem(row: ReferenceDtm) -> DemRef:
-    return DemRef(id=f"dtm:{row.id}", kind="dtm", label=f"reference DTM {Path(row.path).name}",
-                  path=Path(row.path))
+    return DemRef(
+        id=f"dtm:{row.id}",
+        kind="dtm",
+        label=f"reference DTM {Path(row.path).name}",
+        path=Path(row.path),
+    )

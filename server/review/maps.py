@@ -6,6 +6,7 @@ tile pixels of the DEM's layer, so two maps side by side share one projection an
 The difference style is DEM - reference on the same pixels. Tiles are cached in memory per
 file version of both rasters and the drawing parameters.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -53,14 +54,16 @@ class TileRequest:
         return self.reference.path
 
 
-def tile_request(dem: Path, reference: Path | None, z: int, x: int, y: int, style: Style,
-                 layer: str) -> TileRequest:
+def tile_request(
+    dem: Path, reference: Path | None, z: int, x: int, y: int, style: Style, layer: str
+) -> TileRequest:
     """A checked tile request with the style's limits filled in: TileRangeError for a tile
     outside the matrix, ReviewError when the layer or style needs a missing reference."""
     TileMatrix(grid_of(dem)).check(z, x, y)
     style = scale_limits(dem, reference, style, layer)
-    return TileRequest(FileVersion.of(dem), FileVersion.of(reference) if reference else None,
-                       z, x, y, style, layer)
+    return TileRequest(
+        FileVersion.of(dem), FileVersion.of(reference) if reference else None, z, x, y, style, layer
+    )
 
 
 def scale_limits(dem: Path, reference: Path | None, style: Style, layer: str = "dem") -> Style:
@@ -70,8 +73,10 @@ def scale_limits(dem: Path, reference: Path | None, style: Style, layer: str = "
         raise ReviewError(f"layer must be one of {', '.join(LAYERS)}, got {layer!r}")
     needs_reference = layer == "reference" or style.name == "difference"
     if needs_reference and reference is None:
-        raise ReviewError("this DEM has no reference DTM: pass reference=dtm:<id> (list them "
-                          "with GET /api/reference-dtms)")
+        raise ReviewError(
+            "this DEM has no reference DTM: pass reference=dtm:<id> (list them "
+            "with GET /api/reference-dtms)"
+        )
     if style.name == "difference" and reference is not None:
         if layer == "reference":
             raise ReviewError("the difference style is drawn on layer=dem only")

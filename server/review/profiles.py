@@ -7,6 +7,7 @@ wherever any of the four surrounding cells is no-data or outside, read by bounde
 along the line (``sample_raster``) from rasters kept open (``server.review.rasters``). The
 points are projected into the reference's CRS once, with a cached transformer.
 """
+
 from __future__ import annotations
 
 import csv
@@ -34,13 +35,18 @@ CHECK_SAMPLES = 2000
 CSV_COLUMNS = ("distance_m", "x", "y", "dem_m", "reference_m", "difference_m")
 
 
-def line_vertices(crs: str, line: Sequence[Sequence[float]] | None = None,
-                  lonlat: Sequence[Sequence[float]] | None = None) -> np.ndarray:
+def line_vertices(
+    crs: str,
+    line: Sequence[Sequence[float]] | None = None,
+    lonlat: Sequence[Sequence[float]] | None = None,
+) -> np.ndarray:
     """The polyline (N, 2) in the DEM's map metres, from map metres or lon/lat degrees
     (0..360 east); ProfileError unless exactly one is given, as pairs of numbers."""
     if (line is None) == (lonlat is None):
-        raise ProfileError("give the profile as either line (map metres) or lonlat "
-                           "(degrees, 0..360 east), not both or neither")
+        raise ProfileError(
+            "give the profile as either line (map metres) or lonlat "
+            "(degrees, 0..360 east), not both or neither"
+        )
     points = np.asarray(line if line is not None else lonlat, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 2 or not np.isfinite(points).all():
         raise ProfileError("a profile line is a list of [x, y] (or [lon, lat]) number pairs")
@@ -64,13 +70,16 @@ def check_sample_count(vertices: np.ndarray, spacing_m: float) -> None:
     length = line_length(vertices)
     if spacing_m > 0 and length / spacing_m + 2 > MAX_PROFILE_SAMPLES:
         smallest = length / (MAX_PROFILE_SAMPLES - 2)
-        raise ProfileError(f"a spacing of {spacing_m:g} m along {length:.1f} m gives more than "
-                           f"the limit of {MAX_PROFILE_SAMPLES} samples: use spacing_m >= "
-                           f"{smallest:.4g}")
+        raise ProfileError(
+            f"a spacing of {spacing_m:g} m along {length:.1f} m gives more than "
+            f"the limit of {MAX_PROFILE_SAMPLES} samples: use spacing_m >= "
+            f"{smallest:.4g}"
+        )
 
 
-def sample_profile(dem: Path, reference: Path | None, vertices: np.ndarray,
-                   spacing_m: float, crs: str) -> Profile:
+def sample_profile(
+    dem: Path, reference: Path | None, vertices: np.ndarray, spacing_m: float, crs: str
+) -> Profile:
     """The DEM and the reference (NaN throughout when there is none) along the line;
     ProfileError for one vertex, zero length, too many samples or a line off the DEM."""
     check_sample_count(vertices, spacing_m)
@@ -88,8 +97,14 @@ def sample_columns(profile: Profile) -> list[list[float | None]]:
     """The CSV_COLUMNS of a profile as lists of floats, None at gaps."""
     samples: Samples = profile.samples
     columns = []
-    for column in (samples.distance_m, samples.x, samples.y, profile.dem_m,
-                   profile.reference_m, profile.difference_m):
+    for column in (
+        samples.distance_m,
+        samples.x,
+        samples.y,
+        profile.dem_m,
+        profile.reference_m,
+        profile.difference_m,
+    ):
         cells = column.astype(object)
         cells[~np.isfinite(column)] = None
         columns.append(cells.tolist())
@@ -104,8 +119,7 @@ def sample_records(profile: Profile) -> list[dict[str, float | None]]:
 def check_line(dem: Path, vertices: np.ndarray, crs: str, posting_m: float) -> None:
     """ProfileError unless the line has two vertices or more, a length, and crosses the
     DEM's valid cells (looked at in CHECK_SAMPLES points at most)."""
-    sample_profile(dem, None, vertices, bounded_spacing(vertices, posting_m, CHECK_SAMPLES),
-                   crs)
+    sample_profile(dem, None, vertices, bounded_spacing(vertices, posting_m, CHECK_SAMPLES), crs)
 
 
 def profile_csv(profile: Profile) -> str:

@@ -5,6 +5,7 @@ A file version is its path, modification time (ns) and size, so a DEM rewritten 
 run again gets new facts. Heights are metres above the 1737.4 km sphere, NaN for no-data;
 grids are north-up in the raster's own map CRS (metres).
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -88,8 +89,15 @@ def dem_info(path: Path | str) -> DemInfo:
 def _dem_info(version: FileVersion) -> DemInfo:
     info = read_dtm_info(version.path)
     low, high = height_range(version.path)
-    return DemInfo(_grid(version), proj_string(info.crs_wkt), info.bounds, info.lonlat,
-                   low, high, info.nodata_fraction)
+    return DemInfo(
+        _grid(version),
+        proj_string(info.crs_wkt),
+        info.bounds,
+        info.lonlat,
+        low,
+        high,
+        info.nodata_fraction,
+    )
 
 
 def proj_string(wkt: str) -> str:

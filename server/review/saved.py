@@ -13,6 +13,7 @@ mosaic's beside it (``<data dir>/mosaics/<stem>.profiles.geojson``); a reference
 ``<data dir>/profiles/dtm-<id>.geojson`` (archive folders may be read-only). The file is
 rewritten atomically under a lock held by this process.
 """
+
 from __future__ import annotations
 
 import json
@@ -60,11 +61,15 @@ def add_profile(path: Path, name: str, lonlat: np.ndarray, dem_id: str) -> dict[
     """Append a profile (lon/lat vertices, degrees) and rewrite the file; the new feature."""
     profile_id = uuid.uuid4().hex[:12]
     created = datetime.now(UTC).isoformat(timespec="seconds")
-    feature = {"type": "Feature", "id": profile_id,
-               "properties": {"id": profile_id, "name": name, "dem": dem_id,
-                              "created": created},
-               "geometry": {"type": "LineString",
-                            "coordinates": [[float(lon), float(lat)] for lon, lat in lonlat]}}
+    feature = {
+        "type": "Feature",
+        "id": profile_id,
+        "properties": {"id": profile_id, "name": name, "dem": dem_id, "created": created},
+        "geometry": {
+            "type": "LineString",
+            "coordinates": [[float(lon), float(lat)] for lon, lat in lonlat],
+        },
+    }
     with _lock:
         collection = load_profiles(path)
         collection["features"].append(feature)

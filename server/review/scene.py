@@ -18,6 +18,7 @@ around the origin and a vertical exaggeration e is a scale (1, 1, e) about z = 0
   CAMERA_LINES lines spread over each crop window: spacecraft positions, and the look
   direction of the window's centre sample down to where it meets the median height.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -58,8 +59,9 @@ class SceneFrame:
 
     def local(self, x: np.ndarray, y: np.ndarray, height: np.ndarray) -> np.ndarray:
         """(N, 3) float32 scene coordinates of map points (m) at heights (m)."""
-        return np.column_stack([np.ravel(x) - self.x0, np.ravel(y) - self.y0,
-                                np.ravel(height) - self.z0]).astype(np.float32)
+        return np.column_stack(
+            [np.ravel(x) - self.x0, np.ravel(y) - self.y0, np.ravel(height) - self.z0]
+        ).astype(np.float32)
 
     def from_body_fixed(self, xyz: np.ndarray) -> np.ndarray:
         """(N, 3) scene coordinates of body-fixed points (IAU_MOON metres)."""
@@ -156,8 +158,7 @@ def grid_surface(heights: np.ndarray, grid: Grid, frame: SceneFrame) -> Surface:
 def hillshade_texture(dem: Path) -> np.ndarray:
     """The DEM's hillshade (uint8 grey, 0 at no-data) at TEXTURE_SIDE at most."""
     grid = grid_of(dem)
-    heights, reduced = read_reduced(dem, reduced_shape(grid.shape[1], grid.shape[0],
-                                                       TEXTURE_SIDE))
+    heights, reduced = read_reduced(dem, reduced_shape(grid.shape[1], grid.shape[0], TEXTURE_SIDE))
     return np.rint(np.nan_to_num(hillshade(heights, reduced.posting_m)) * 255).astype(np.uint8)
 
 
@@ -174,16 +175,16 @@ def ortho_texture(dem: DemRef) -> np.ndarray:
     DEM's extent at TEXTURE_SIDE at most."""
     ortho = ortho_path(dem)
     if ortho is None:
-        raise ReviewError(f"{dem.id} has no ortho image (only job DEMs do): use texture "
-                          "hillshade")
+        raise ReviewError(f"{dem.id} has no ortho image (only job DEMs do): use texture hillshade")
     grid = grid_of(dem.path)
     shape = reduced_shape(grid.shape[1], grid.shape[0], TEXTURE_SIDE)
     image = warp_onto(ortho, reduced_grid(grid, shape))
     return np.rint(np.clip(np.nan_to_num(image), 0, 255)).astype(np.uint8)
 
 
-def difference_colours(dem_heights: np.ndarray, reference_heights: np.ndarray,
-                       limit_m: float) -> np.ndarray:
+def difference_colours(
+    dem_heights: np.ndarray, reference_heights: np.ndarray, limit_m: float
+) -> np.ndarray:
     """RGB uint8 (..., 3) of DEM - reference on the diverging scale +/- ``limit_m``; grey
     where the difference is undefined."""
     difference = dem_heights - reference_heights
@@ -222,8 +223,9 @@ def camera_tracks(job_dir: Path, spec: dict, frame: SceneFrame) -> list[CameraTr
     """The camera tracks of the module docstring (OhrcError or ReviewError when the
     products, cameras or windows cannot be read)."""
     tracks = []
-    for name, camera, window in zip(("left", "right"), job_cameras(job_dir, spec),
-                                    crop_windows(job_dir, spec)):
+    for name, camera, window in zip(
+        ("left", "right"), job_cameras(job_dir, spec), crop_windows(job_dir, spec)
+    ):
         x, y, width, height = (float(v) for v in window)
         lines = y + np.linspace(0.0, height, CAMERA_LINES)
         samples = np.full(CAMERA_LINES, x + width / 2)
@@ -231,6 +233,7 @@ def camera_tracks(job_dir: Path, spec: dict, frame: SceneFrame) -> list[CameraTr
         ground = camera.image_to_ground(lines, samples, frame.z0)
         if not np.isfinite(ground).all():
             raise OhrcError(f"the {name} camera's rays miss the Moon over its crop window")
-        tracks.append(CameraTrack(name, frame.from_body_fixed(positions),
-                                  frame.from_body_fixed(ground)))
+        tracks.append(
+            CameraTrack(name, frame.from_body_fixed(positions), frame.from_body_fixed(ground))
+        )
     return tracks

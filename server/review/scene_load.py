@@ -1,6 +1,7 @@
 """Building the 3D scene of a DEM from its files (``server.review.scene`` has the frame and
 the pieces): the terrain mesh and texture, the reference surface, the saved profiles and,
 for a job DEM, the cameras. Parts that cannot be shown are left out with a note."""
+
 from __future__ import annotations
 
 import json
@@ -35,8 +36,14 @@ from server.review.warp import difference_limit, warp_onto
 TEXTURES = ("hillshade", "ortho")
 
 
-def build_scene(dem: DemRef, reference: Path | None, data_dir: Path, budget: int,
-                texture: str, roots: Sequence[Path] | None = None) -> Scene:
+def build_scene(
+    dem: DemRef,
+    reference: Path | None,
+    data_dir: Path,
+    budget: int,
+    texture: str,
+    roots: Sequence[Path] | None = None,
+) -> Scene:
     """The scene of ``dem`` within ``budget`` triangles, textured with ``texture``
     (hillshade or ortho), with the reference surface when there is a reference; a job
     DEM's camera tracks are read from its products' files when they lie inside ``roots``
@@ -44,16 +51,22 @@ def build_scene(dem: DemRef, reference: Path | None, data_dir: Path, budget: int
     if texture not in TEXTURES:
         raise ReviewError(f"texture must be one of {', '.join(TEXTURES)}, got {texture!r}")
     grid = grid_of(dem.path)
-    heights, mesh_grid = read_reduced(dem.path, mesh_shape(grid.shape[1], grid.shape[0],
-                                                           budget))
+    heights, mesh_grid = read_reduced(dem.path, mesh_shape(grid.shape[1], grid.shape[0], budget))
     if not np.isfinite(heights).any():
         raise ReviewError(f"{dem.id} has no valid height to show")
     rows, cols = grid.shape
     centre_x, centre_y = grid.transform @ (cols / 2, rows / 2)
     frame = SceneFrame(centre_x, centre_y, float(np.nanmedian(heights)), grid.crs)
     image = hillshade_texture(dem.path) if texture == "hillshade" else ortho_texture(dem)
-    scene = Scene(dem.id, dem.label, frame, max(cols, rows) * grid.posting_m,
-                  grid_surface(heights, mesh_grid, frame), image, texture)
+    scene = Scene(
+        dem.id,
+        dem.label,
+        frame,
+        max(cols, rows) * grid.posting_m,
+        grid_surface(heights, mesh_grid, frame),
+        image,
+        texture,
+    )
     if reference is not None:
         add_reference(scene, dem.path, reference, heights, mesh_grid)
     add_profiles(scene, dem, reference, data_dir)
@@ -62,8 +75,9 @@ def build_scene(dem: DemRef, reference: Path | None, data_dir: Path, budget: int
     return scene
 
 
-def add_reference(scene: Scene, dem: Path, reference: Path, heights: np.ndarray,
-                  mesh_grid: Grid) -> None:
+def add_reference(
+    scene: Scene, dem: Path, reference: Path, heights: np.ndarray, mesh_grid: Grid
+) -> None:
     """The reference surface on the mesh grid, textured with DEM - reference."""
     dem_info(reference)  # refuses a reference without a lunar metric CRS
     reference_heights = warp_onto(reference, mesh_grid)
@@ -85,8 +99,13 @@ def add_profiles(scene: Scene, dem: DemRef, reference: Path | None, data_dir: Pa
         coordinates = np.asarray(feature["geometry"]["coordinates"], dtype=np.float64)
         vertices = lonlat_to_map(coordinates[:, 0], coordinates[:, 1], crs)
         try:
-            profile = sample_profile(dem.path, reference, vertices,
-                                     bounded_spacing(vertices, posting, PROFILE_POINTS), crs)
+            profile = sample_profile(
+                dem.path,
+                reference,
+                vertices,
+                bounded_spacing(vertices, posting, PROFILE_POINTS),
+                crs,
+            )
         except ProfileError as exc:
             scene.notes.append(f"profile {name!r} left out: {exc}")
             continue

@@ -13,6 +13,7 @@ degrees; azimuths clockwise from north (map up), as ``pipeline.formats.raster.hi
 - ``slope``: slope angle on the SLOPE ramp, 0 to SLOPE_MAX_DEG.
 - ``difference``: DEM - reference on the diverging DIFFERENCE ramp, symmetric about 0.
 """
+
 from __future__ import annotations
 
 import functools
@@ -49,8 +50,10 @@ class Ramp:
 
     def legend(self, low: float, high: float) -> list[dict]:
         """The stops as values between low and high with their colours (hex)."""
-        return [{"value": low + stop * (high - low), "color": "#{:02x}{:02x}{:02x}".format(*colour)}
-                for stop, colour in self.stops]
+        return [
+            {"value": low + stop * (high - low), "color": "#{:02x}{:02x}{:02x}".format(*colour)}
+            for stop, colour in self.stops
+        ]
 
 
 @functools.cache
@@ -58,23 +61,36 @@ def _ramp_table(stops: tuple[tuple[float, tuple[int, int, int]], ...]) -> np.nda
     """A ramp's RAMP_LEVELS colours, RGB uint8 (RAMP_LEVELS, 3), made once per ramp."""
     where = [stop for stop, _ in stops]
     fraction = np.linspace(0.0, 1.0, RAMP_LEVELS)
-    channels = [np.interp(fraction, where, [colour[k] for _, colour in stops])
-                for k in range(3)]
+    channels = [np.interp(fraction, where, [colour[k] for _, colour in stops]) for k in range(3)]
     return np.rint(np.stack(channels, axis=-1)).astype(np.uint8)
 
 
 GREY = Ramp(((0.0, (0, 0, 0)), (1.0, (255, 255, 255))))
-RELIEF = Ramp(((0.0, (38, 70, 83)), (0.25, (42, 157, 143)), (0.5, (233, 196, 106)),
-               (0.75, (244, 162, 97)), (1.0, (250, 250, 250))))
-SLOPE = Ramp(((0.0, (255, 255, 255)), (0.33, (254, 224, 139)), (0.66, (244, 109, 67)),
-              (1.0, (120, 0, 30))))
-DIFFERENCE = Ramp(((0.0, (5, 48, 97)), (0.25, (67, 147, 195)), (0.5, (247, 247, 247)),
-                   (0.75, (214, 96, 77)), (1.0, (103, 0, 31))))
+RELIEF = Ramp(
+    (
+        (0.0, (38, 70, 83)),
+        (0.25, (42, 157, 143)),
+        (0.5, (233, 196, 106)),
+        (0.75, (244, 162, 97)),
+        (1.0, (250, 250, 250)),
+    )
+)
+SLOPE = Ramp(
+    ((0.0, (255, 255, 255)), (0.33, (254, 224, 139)), (0.66, (244, 109, 67)), (1.0, (120, 0, 30)))
+)
+DIFFERENCE = Ramp(
+    (
+        (0.0, (5, 48, 97)),
+        (0.25, (67, 147, 195)),
+        (0.5, (247, 247, 247)),
+        (0.75, (214, 96, 77)),
+        (1.0, (103, 0, 31)),
+    )
+)
 """Blue: the DEM lies below the reference; red: above it."""
 
 
-def multidirectional(heights: np.ndarray, posting_m: float, elevation_deg: float
-                     ) -> np.ndarray:
+def multidirectional(heights: np.ndarray, posting_m: float, elevation_deg: float) -> np.ndarray:
     """The multidirectional hillshade of the module docstring, 0..1 (NaN where undefined)."""
     east, north = gradients(heights, posting_m)
     aspect = np.arctan2(-east, -north)  # downslope direction, clockwise from north
@@ -144,5 +160,10 @@ def legend(style: Style) -> dict:
     """The colour stops of a style with its limits and units (m, deg, or none for shades)."""
     ramp, low, high = colour_scale(style)
     units = {"slope": "deg", "color-relief": "m", "difference": "m"}.get(style.name, "")
-    return {"style": style.name, "units": units, "min": low, "max": high,
-            "stops": ramp.legend(low, high)}
+    return {
+        "style": style.name,
+        "units": units,
+        "min": low,
+        "max": high,
+        "stops": ramp.legend(low, high),
+    }

@@ -11,6 +11,7 @@ down from the top. Tile pixel (i, j) (column, row) is the average of the DEM cel
 A tile pixel that would reach past the DEM's right or bottom edge (only where the DEM's
 size is not a multiple of r) is left empty, as are pixels beyond the DEM.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -63,22 +64,31 @@ class TileMatrix:
         span = TILE_SIZE * self.factor(z)
         across, down = -(-self.grid.shape[1] // span), -(-self.grid.shape[0] // span)
         if not (0 <= x < across and 0 <= y < down):
-            raise TileRangeError(f"tile ({x}, {y}) is outside zoom {z}, which has tiles x 0.."
-                                 f"{across - 1} and y 0..{down - 1}")
+            raise TileRangeError(
+                f"tile ({x}, {y}) is outside zoom {z}, which has tiles x 0.."
+                f"{across - 1} and y 0..{down - 1}"
+            )
 
     def tile_grid(self, z: int, x: int, y: int, margin: int = 0) -> Grid:
         """The grid of tile pixels of (z, x, y), widened by ``margin`` pixels each side."""
         r = self.factor(z)
         cell = self.grid.posting_m * r
         left, top = self.origin
-        transform = Affine(cell, 0.0, left + (x * TILE_SIZE - margin) * cell, 0.0, -cell,
-                           top - (y * TILE_SIZE - margin) * cell)
+        transform = Affine(
+            cell,
+            0.0,
+            left + (x * TILE_SIZE - margin) * cell,
+            0.0,
+            -cell,
+            top - (y * TILE_SIZE - margin) * cell,
+        )
         size = TILE_SIZE + 2 * margin
         return Grid(transform, (size, size), self.grid.crs)
 
 
-def read_tile_heights(path: str, matrix: TileMatrix, z: int, x: int, y: int,
-                      margin: int = 0) -> np.ndarray:
+def read_tile_heights(
+    path: str, matrix: TileMatrix, z: int, x: int, y: int, margin: int = 0
+) -> np.ndarray:
     """Heights (m, NaN = empty) of tile (z, x, y) and ``margin`` pixels around it, shape
     (256 + 2 margin) squared, read from the DEM window at the tile's resolution."""
     r = matrix.factor(z)
@@ -92,8 +102,8 @@ def read_tile_heights(path: str, matrix: TileMatrix, z: int, x: int, y: int,
         return out
     window = Window(c0 * r, r0 * r, (c1 - c0) * r, (r1 - r0) * r)
     src = open_raster(path)
-    data = src.read(1, window=window, out_shape=(r1 - r0, c1 - c0),
-                    resampling=Resampling.average)
-    out[r0 - first_row:r1 - first_row, c0 - first_col:c1 - first_col] = with_nan(data,
-                                                                                src.nodata)
+    data = src.read(1, window=window, out_shape=(r1 - r0, c1 - c0), resampling=Resampling.average)
+    out[r0 - first_row : r1 - first_row, c0 - first_col : c1 - first_col] = with_nan(
+        data, src.nodata
+    )
     return out

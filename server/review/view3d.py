@@ -13,6 +13,7 @@ as polylines (``/profiles/<n>``) with their charts in the GUI panel, and the cam
 positions and look directions (``/cameras/...``, hidden at first); GUI controls for the
 vertical exaggeration and the toggles.
 """
+
 from __future__ import annotations
 
 import io
@@ -72,8 +73,9 @@ class Viewer:
             if self._server is None:
                 import viser
 
-                self._server = viser.ViserServer(host=self.host, port=self.port,
-                                                 label="OHRC DEM Studio", verbose=False)
+                self._server = viser.ViserServer(
+                    host=self.host, port=self.port, label="OHRC DEM Studio", verbose=False
+                )
             return self._server
 
     def url(self, request_host: str | None = None) -> str:
@@ -94,23 +96,34 @@ class Viewer:
             server.gui.reset()
             server.scene.set_up_direction("+z")
             light_scene(server)
-            handles = {"dem": server.scene.add_mesh_trimesh(
-                "/terrain/dem", textured_mesh(scene.terrain, scene.texture),
-                scale=(1.0, 1.0, exaggeration))}
+            handles = {
+                "dem": server.scene.add_mesh_trimesh(
+                    "/terrain/dem",
+                    textured_mesh(scene.terrain, scene.texture),
+                    scale=(1.0, 1.0, exaggeration),
+                )
+            }
             if scene.reference is not None and scene.reference_texture is not None:
                 handles["reference"] = server.scene.add_mesh_trimesh(
-                    "/terrain/reference", textured_mesh(scene.reference, scene.reference_texture),
-                    scale=(1.0, 1.0, exaggeration), visible=False)
+                    "/terrain/reference",
+                    textured_mesh(scene.reference, scene.reference_texture),
+                    scale=(1.0, 1.0, exaggeration),
+                    visible=False,
+                )
             for n, profile in enumerate(scene.profiles):
-                handles[f"profile:{n}"] = add_polyline(server, f"/profiles/{n}", profile,
-                                                       exaggeration)
+                handles[f"profile:{n}"] = add_polyline(
+                    server, f"/profiles/{n}", profile, exaggeration
+                )
             for track in scene.cameras:
                 handles.update(add_camera(server, track, scene.extent_m))
             self.handles = handles
             add_gui(server, scene, handles, exaggeration)
             aim_camera(server, scene)
-        return Shown(len(scene.terrain.vertices), len(scene.terrain.faces),
-                     (scene.texture.shape[1], scene.texture.shape[0]))
+        return Shown(
+            len(scene.terrain.vertices),
+            len(scene.terrain.faces),
+            (scene.texture.shape[1], scene.texture.shape[0]),
+        )
 
     def stop(self) -> None:
         """Stop the viser server (if it was started)."""
@@ -131,13 +144,18 @@ def light_scene(server: Any) -> None:
 def textured_mesh(surface: Surface, image: np.ndarray) -> trimesh.Trimesh:
     """A surface as a trimesh with a matte texture image (JPEG inside the GLB: a 2048 px
     PNG would take seconds to encode)."""
-    ok, jpeg = cv2.imencode(".jpg", image if image.ndim == 2 else image[..., ::-1],
-                            [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+    ok, jpeg = cv2.imencode(
+        ".jpg",
+        image if image.ndim == 2 else image[..., ::-1],
+        [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY],
+    )
     if not ok:
         raise RuntimeError("OpenCV could not encode the texture")
     material = trimesh.visual.material.PBRMaterial(
-        baseColorTexture=Image.open(io.BytesIO(jpeg.tobytes())), metallicFactor=0.0,
-        roughnessFactor=1.0)
+        baseColorTexture=Image.open(io.BytesIO(jpeg.tobytes())),
+        metallicFactor=0.0,
+        roughnessFactor=1.0,
+    )
     visual = trimesh.visual.TextureVisuals(uv=surface.uv, material=material)
     return trimesh.Trimesh(surface.vertices, surface.faces, visual=visual, process=False)
 
@@ -150,33 +168,52 @@ def segments(points: np.ndarray) -> np.ndarray:
 
 def add_polyline(server: Any, name: str, profile: DrapedProfile, exaggeration: float) -> Any:
     """A draped profile as red line segments (gaps left open)."""
-    return server.scene.add_line_segments(name, segments(profile.points), DEM_RED,
-                                          thickness=3.0, thickness_units="screen",
-                                          scale=(1.0, 1.0, exaggeration))
+    return server.scene.add_line_segments(
+        name,
+        segments(profile.points),
+        DEM_RED,
+        thickness=3.0,
+        thickness_units="screen",
+        scale=(1.0, 1.0, exaggeration),
+    )
 
 
 def add_camera(server: Any, track: CameraTrack, extent_m: float) -> dict[str, Any]:
     """A camera's positions (points) and look directions (segments to the ground)."""
     colour = CAMERA_COLOURS.get(track.name, (255, 255, 255))
     points = server.scene.add_point_cloud(
-        f"/cameras/{track.name}/positions", track.positions,
+        f"/cameras/{track.name}/positions",
+        track.positions,
         colors=np.tile(np.array(colour, np.uint8), (len(track.positions), 1)),
-        point_size=max(extent_m / 20, 1.0), point_shape="circle", precision="float32",
-        visible=False)
+        point_size=max(extent_m / 20, 1.0),
+        point_shape="circle",
+        precision="float32",
+        visible=False,
+    )
     looks = server.scene.add_line_segments(
-        f"/cameras/{track.name}/looks", np.stack([track.positions, track.ground], axis=1),
-        colour, thickness=2.0, thickness_units="screen", visible=False)
+        f"/cameras/{track.name}/looks",
+        np.stack([track.positions, track.ground], axis=1),
+        colour,
+        thickness=2.0,
+        thickness_units="screen",
+        visible=False,
+    )
     return {f"camera:{track.name}": points, f"look:{track.name}": looks}
 
 
 def add_gui(server: Any, scene: Scene, handles: dict[str, Any], exaggeration: float) -> None:
     """The panel: title and notes, exaggeration slider, toggles, profile charts."""
-    server.gui.add_markdown(f"**{scene.label}**  \n`{scene.dem_id}`, texture: "
-                            f"{scene.texture_kind}" + "".join(f"  \n_{note}_"
-                                                              for note in scene.notes))
-    slider = server.gui.add_slider("Vertical exaggeration", min=EXAGGERATION_RANGE[0],
-                                   max=EXAGGERATION_RANGE[1], step=0.1,
-                                   initial_value=exaggeration)
+    server.gui.add_markdown(
+        f"**{scene.label}**  \n`{scene.dem_id}`, texture: "
+        f"{scene.texture_kind}" + "".join(f"  \n_{note}_" for note in scene.notes)
+    )
+    slider = server.gui.add_slider(
+        "Vertical exaggeration",
+        min=EXAGGERATION_RANGE[0],
+        max=EXAGGERATION_RANGE[1],
+        step=0.1,
+        initial_value=exaggeration,
+    )
     scaled = [h for key, h in handles.items() if not key.startswith(("camera:", "look:"))]
 
     @slider.on_update
@@ -186,8 +223,12 @@ def add_gui(server: Any, scene: Scene, handles: dict[str, Any], exaggeration: fl
 
     add_toggle(server, "OHRC DEM", [handles["dem"]], True)
     if "reference" in handles:
-        add_toggle(server, f"NAC surface (OHRC - NAC, +/- {scene.difference_limit_m:.2f} m)",
-                   [handles["reference"]], False)
+        add_toggle(
+            server,
+            f"NAC surface (OHRC - NAC, +/- {scene.difference_limit_m:.2f} m)",
+            [handles["reference"]],
+            False,
+        )
     cameras = [h for key, h in handles.items() if key.startswith(("camera:", "look:"))]
     if cameras:
         add_toggle(server, "Cameras and look directions", cameras, False)
@@ -217,18 +258,26 @@ def add_chart(server: Any, draped: DrapedProfile) -> None:
     pad = max(0.05 * (high - low), 0.5)
     title = draped.name
     if figures["count"]:
-        title += (f": RMSE {figures['rmse']:.2f} m, bias {figures['bias']:.2f} m, "
-                  f"NMAD {figures['nmad']:.2f} m")
+        title += (
+            f": RMSE {figures['rmse']:.2f} m, bias {figures['bias']:.2f} m, "
+            f"NMAD {figures['nmad']:.2f} m"
+        )
     server.gui.add_uplot(
         data=(profile.samples.distance_m, profile.dem_m, profile.reference_m),
-        series=({"label": "distance (m)"},
-                {"label": "OHRC (m)", "stroke": "#{:02x}{:02x}{:02x}".format(*DEM_RED),
-                 "width": 2},
-                {"label": "NAC (m)", "stroke": "#{:02x}{:02x}{:02x}".format(*REFERENCE_GREEN),
-                 "width": 2}),
-        title=title, scales={"x": {"time": False}, "y": {"auto": False,
-                                                          "range": (low - pad, high + pad)}},
-        axes=({"label": "distance (m)"}, {"label": "height (m)", "size": 64}), aspect=1.4)
+        series=(
+            {"label": "distance (m)"},
+            {"label": "OHRC (m)", "stroke": "#{:02x}{:02x}{:02x}".format(*DEM_RED), "width": 2},
+            {
+                "label": "NAC (m)",
+                "stroke": "#{:02x}{:02x}{:02x}".format(*REFERENCE_GREEN),
+                "width": 2,
+            },
+        ),
+        title=title,
+        scales={"x": {"time": False}, "y": {"auto": False, "range": (low - pad, high + pad)}},
+        axes=({"label": "distance (m)"}, {"label": "height (m)", "size": 64}),
+        aspect=1.4,
+    )
 
 
 def aim_camera(server: Any, scene: Scene) -> None:

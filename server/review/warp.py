@@ -9,6 +9,7 @@ and the target cell centres are mapped into the raster's CRS exactly at a lattic
 LATTICE_STEP cells and bilinearly in between (the map projections here are smooth: the
 error is far below a thousandth of a cell).
 """
+
 from __future__ import annotations
 
 from functools import lru_cache
@@ -43,8 +44,7 @@ DIFFERENCE_PERCENTILE = 98.0
 @lru_cache(maxsize=256)
 def same_crs(first: str, second: str) -> bool:
     """Whether two CRS texts name the same projection (cached: parsing WKT takes time)."""
-    return Grid(Affine.identity(), (1, 1), first).same_crs(Grid(Affine.identity(), (1, 1),
-                                                                second))
+    return Grid(Affine.identity(), (1, 1), first).same_crs(Grid(Affine.identity(), (1, 1), second))
 
 
 @lru_cache(maxsize=64)
@@ -86,8 +86,7 @@ def source_points(grid: Grid, crs: str) -> tuple[np.ndarray, np.ndarray]:
     return from_lattice(np.asarray(x), down, across), from_lattice(np.asarray(y), down, across)
 
 
-def sample_points(src: DatasetReader, x: np.ndarray, y: np.ndarray, factor: int = 1
-                  ) -> np.ndarray:
+def sample_points(src: DatasetReader, x: np.ndarray, y: np.ndarray, factor: int = 1) -> np.ndarray:
     """Bilinear values of band 1 at map points (x, y) of the raster's own CRS, NaN where
     any of the four surrounding cell centres is no-data or outside, read from the window
     the points span averaged by ``factor`` (cells of factor x factor source cells)."""
@@ -101,8 +100,15 @@ def sample_points(src: DatasetReader, x: np.ndarray, y: np.ndarray, factor: int 
     c1 = min(int(np.floor(col[inside].max())) + 2, src.width)
     r1 = min(int(np.floor(row[inside].max())) + 2, src.height)
     shape = (-(-(r1 - r0) // factor), -(-(c1 - c0) // factor))
-    data = with_nan(src.read(1, window=Window(c0, r0, c1 - c0, r1 - r0), out_shape=shape,
-                             resampling=Resampling.average), src.nodata)
+    data = with_nan(
+        src.read(
+            1,
+            window=Window(c0, r0, c1 - c0, r1 - r0),
+            out_shape=shape,
+            resampling=Resampling.average,
+        ),
+        src.nodata,
+    )
     scale_col, scale_row = (c1 - c0) / shape[1], (r1 - r0) / shape[0]
     at_col = np.clip((col[inside] + 0.5 - c0) / scale_col - 0.5, 0, shape[1] - 1)
     at_row = np.clip((row[inside] + 0.5 - r0) / scale_row - 0.5, 0, shape[0] - 1)
@@ -129,11 +135,14 @@ def difference_limit(dem: Path | str, reference: Path | str) -> float:
 @lru_cache(maxsize=256)
 def _difference_limit(dem: FileVersion, reference: FileVersion) -> float:
     grid = grid_of(dem.path)
-    heights, reduced = read_reduced(dem.path, reduced_shape(grid.shape[1], grid.shape[0],
-                                                            STATISTICS_SIDE))
+    heights, reduced = read_reduced(
+        dem.path, reduced_shape(grid.shape[1], grid.shape[0], STATISTICS_SIDE)
+    )
     difference = heights - warp_onto(reference.path, reduced)
     finite = np.abs(difference[np.isfinite(difference)])
     if finite.size == 0:
-        raise ReviewError(f"the DEM and the reference {Path(reference.path).name} have no "
-                          "valid cell in common: choose a reference that covers the DEM")
+        raise ReviewError(
+            f"the DEM and the reference {Path(reference.path).name} have no "
+            "valid cell in common: choose a reference that covers the DEM"
+        )
     return max(float(np.percentile(finite, DIFFERENCE_PERCENTILE)), 0.01)

@@ -3,6 +3,7 @@ cost of building cameras from SPICE kernels without ISIS (per product, index kep
 
 Run with `make bench`; prints points per second for each direction and seconds per camera.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -26,8 +27,9 @@ def _rate(function, count: int) -> float:
 
 
 def test_camera_throughput():
-    camera = LinescanCamera(dataclasses.replace(load_isd(ISD), image_lines=101051,
-                                                image_samples=12000))
+    camera = LinescanCamera(
+        dataclasses.replace(load_isd(ISD), image_lines=101051, image_samples=12000)
+    )
     rng = np.random.default_rng(0)
     n = 200_000
     lines, samples = rng.uniform(0, 101051, n), rng.uniform(0, 12000, n)

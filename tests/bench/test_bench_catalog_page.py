@@ -7,6 +7,7 @@ footprints are added) and the ranked pair table is filled. Each load uses a fres
 context (no HTTP cache). Run with `make bench` or
 `.venv/bin/python -m pytest -q -s tests/bench/test_bench_catalog_page.py`.
 """
+
 from __future__ import annotations
 
 import statistics
@@ -68,8 +69,10 @@ def test_catalog_page_with_ten_thousand_footprints(big_catalog: str):
     assert drawn == str(CATALOG_SIZE) and rows == 50
     footprints = statistics.median(a["footprints"] for a in arrived)
     pairs = statistics.median(a["pairs"] for a in arrived)
-    print(f"\ncatalog page, {CATALOG_SIZE} footprints and the first 50 ranked pairs: "
-          f"interactive after {statistics.median(ready):.0f} ms (median of {LOADS} loads, "
-          f"max {max(ready):.0f} ms; target {TARGET_MS:.0f} ms); the footprints arrive at "
-          f"{footprints:.0f} ms, the pairs at {pairs:.0f} ms (medians)")
+    print(
+        f"\ncatalog page, {CATALOG_SIZE} footprints and the first 50 ranked pairs: "
+        f"interactive after {statistics.median(ready):.0f} ms (median of {LOADS} loads, "
+        f"max {max(ready):.0f} ms; target {TARGET_MS:.0f} ms); the footprints arrive at "
+        f"{footprints:.0f} ms, the pairs at {pairs:.0f} ms (medians)"
+    )
     assert statistics.median(ready) <= TARGET_MS

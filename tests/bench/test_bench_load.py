@@ -17,6 +17,7 @@ and without the others (a closed loop, the most 50 clients can ask) gives the sa
 throughput. Run with `make bench` (or `pytest -s tests/bench/test_bench_load.py`); the
 figures are printed.
 """
+
 from __future__ import annotations
 
 import asyncio
@@ -72,16 +73,27 @@ def server(tmp_path_factory: pytest.TempPathFactory):
     root = tmp_path_factory.mktemp("load")
     build_archive(presets.tiny(), root / "synthetic")
     archive, data = root / "synthetic" / "archive", root / "data"
-    env = {**os.environ, "OHRC_API_TOKEN": TOKEN, "OHRC_ARCHIVE_ROOTS": str(archive),
-           "OHRC_DATA_DIR": str(data), "OHRC_DASK_WORKERS": "0"}
+    env = {
+        **os.environ,
+        "OHRC_API_TOKEN": TOKEN,
+        "OHRC_ARCHIVE_ROOTS": str(archive),
+        "OHRC_DATA_DIR": str(data),
+        "OHRC_DASK_WORKERS": "0",
+    }
     env.pop("DATABASE_URL", None)
     cli = [sys.executable, "-m", "server.cli"]
-    subprocess.run([*cli, "ingest", str(archive)], env=env, cwd=REPO_ROOT, check=True,
-                   stdout=subprocess.DEVNULL)
+    subprocess.run(
+        [*cli, "ingest", str(archive)],
+        env=env,
+        cwd=REPO_ROOT,
+        check=True,
+        stdout=subprocess.DEVNULL,
+    )
     port = _free_port()
     log = (root / "server.log").open("w")
-    process = subprocess.Popen([*cli, "serve", "--port", str(port)], env=env, cwd=REPO_ROOT,
-                               stdout=log, stderr=log)
+    process = subprocess.Popen(
+        [*cli, "serve", "--port", str(port)], env=env, cwd=REPO_ROOT, stdout=log, stderr=log
+    )
     url = f"http://127.0.0.1:{port}"
     deadline = time.monotonic() + 60
     while True:
@@ -108,9 +120,12 @@ def _targets(api: httpx.Client) -> dict[str, list[str]]:
     """Request paths per endpoint, with real ids; submits the jobs and warms the tiles."""
     products = [p["id"] for p in api.get("/api/products").json()["items"]]
     pairs = [p["id"] for p in api.get("/api/pairs", params={"status": "all"}).json()["items"]]
-    jobs = [api.post("/api/jobs", json={"left": products[0], "right": products[1],
-                                        "left_window": WINDOW}).json()["id"]
-            for _ in range(JOBS)]
+    jobs = [
+        api.post(
+            "/api/jobs", json={"left": products[0], "right": products[1], "left_window": WINDOW}
+        ).json()["id"]
+        for _ in range(JOBS)
+    ]
     tiles = [f"/api/products/{p}/tiles/0/0/0.png" for p in products]
     for path in tiles:
         assert api.get(path).status_code == 200  # builds the pyramid once
@@ -126,8 +141,15 @@ def _targets(api: httpx.Client) -> dict[str, list[str]]:
     }
 
 
-def _client(url: str, targets: dict[str, list[str]], stop: float, seed: int, think_s: float,
-            latencies: dict[str, list[float]], errors: list[str]) -> None:
+def _client(
+    url: str,
+    targets: dict[str, list[str]],
+    stop: float,
+    seed: int,
+    think_s: float,
+    latencies: dict[str, list[float]],
+    errors: list[str],
+) -> None:
     """One client: arrives within ``RAMP_S``, then on its own connection a request and a
     pause of mean ``think_s`` (0: none), until ``stop``. Latencies of requests started
     before the warm-up ends go under the name "warm-up"."""
@@ -135,8 +157,9 @@ def _client(url: str, targets: dict[str, list[str]], stop: float, seed: int, thi
     names = sorted(targets)
     warm = stop - SECONDS + WARMUP_S
     time.sleep(rng.uniform(0, RAMP_S))
-    with httpx.Client(base_url=url, headers={"Authorization": f"Bearer {TOKEN}"},
-                      timeout=30) as client:
+    with httpx.Client(
+        base_url=url, headers={"Authorization": f"Bearer {TOKEN}"}, timeout=30
+    ) as client:
         while time.monotonic() < stop:
             name = rng.choice(names)
             key = name if time.monotonic() >= warm else "warm-up"
@@ -154,15 +177,17 @@ def _client(url: str, targets: dict[str, list[str]], stop: float, seed: int, thi
 
 def _watch_jobs(url: str, stop: float, seen: set[str]) -> None:
     """The job states during the run, once a second (to show a job was running)."""
-    with httpx.Client(base_url=url, headers={"Authorization": f"Bearer {TOKEN}"},
-                      timeout=30) as client:
+    with httpx.Client(
+        base_url=url, headers={"Authorization": f"Bearer {TOKEN}"}, timeout=30
+    ) as client:
         while time.monotonic() < stop:
             seen.update(job["state"] for job in client.get("/api/jobs").json()["items"])
             time.sleep(1.0)
 
 
-def _load(url: str, targets: dict[str, list[str]], think_s: float,
-          others: Others | None = None) -> tuple[dict, list, set]:
+def _load(
+    url: str, targets: dict[str, list[str]], think_s: float, others: Others | None = None
+) -> tuple[dict, list, set]:
     """Run the clients (threads: the async client of httpx could not keep 50 connections
     busy) and the job watcher for SECONDS, and ``others`` (streams, viewers, the health
     probe) beside them; latencies per endpoint, errors, job states."""
@@ -170,11 +195,15 @@ def _load(url: str, targets: dict[str, list[str]], think_s: float,
     errors: list[str] = []
     states: set[str] = set()
     stop = time.monotonic() + SECONDS  # CLOCK_MONOTONIC: the same in every process
-    processes = [] if others is None else [others.start(url, stop, part)
-                                           for part in ("health", "viewers")]
+    processes = (
+        [] if others is None else [others.start(url, stop, part) for part in ("health", "viewers")]
+    )
     threads = [threading.Thread(target=_watch_jobs, args=(url, stop, states))] + [
-        threading.Thread(target=_client, args=(url, targets, stop, seed, think_s, latencies,
-                                               errors)) for seed in range(CLIENTS)]
+        threading.Thread(
+            target=_client, args=(url, targets, stop, seed, think_s, latencies, errors)
+        )
+        for seed in range(CLIENTS)
+    ]
     for thread in threads:
         thread.start()
     for thread in threads:
@@ -204,8 +233,7 @@ class Others:
         the pipe its figures come back through)."""
         context = multiprocessing.get_context("fork")
         receiver, sender = context.Pipe(duplex=False)
-        process = context.Process(target=self._part, args=(url, stop, part, sender),
-                                  daemon=True)
+        process = context.Process(target=self._part, args=(url, stop, part, sender), daemon=True)
         process.start()
         sender.close()
         return process, receiver
@@ -226,8 +254,13 @@ class Others:
             if isinstance(value, list):
                 getattr(self, name).extend(value)
             else:
-                setattr(self, name, getattr(self, name) + value if name != "most_streams"
-                        else max(getattr(self, name), value))
+                setattr(
+                    self,
+                    name,
+                    getattr(self, name) + value
+                    if name != "most_streams"
+                    else max(getattr(self, name), value),
+                )
 
     def health(self, url: str, stop: float) -> None:
         """Probe /api/health every 0.1 s on a connection of its own (no token: it needs
@@ -246,10 +279,13 @@ class Others:
 
     async def run(self, url: str, stop: float) -> None:
         headers = {"Authorization": f"Bearer {TOKEN}"}
-        async with httpx.AsyncClient(base_url=url, headers=headers, timeout=30,
-                                     limits=httpx.Limits(max_connections=None)) as client:
-            await asyncio.gather(*(self._stream(client, stop, n) for n in range(STREAMS)),
-                                 *(self._viewer(client, stop, n) for n in range(TILE_CLIENTS)))
+        async with httpx.AsyncClient(
+            base_url=url, headers=headers, timeout=30, limits=httpx.Limits(max_connections=None)
+        ) as client:
+            await asyncio.gather(
+                *(self._stream(client, stop, n) for n in range(STREAMS)),
+                *(self._viewer(client, stop, n) for n in range(TILE_CLIENTS)),
+            )
 
     async def _stream(self, client: httpx.AsyncClient, stop: float, seed: int) -> None:
         """A job's event stream, read until its end; then (after 1 s) another one's."""
@@ -258,8 +294,9 @@ class Others:
         while time.monotonic() < stop:
             job = rng.choice(self.jobs)
             try:
-                async with client.stream("GET", f"/api/jobs/{job}/events",
-                                         timeout=httpx.Timeout(30, read=20)) as stream:
+                async with client.stream(
+                    "GET", f"/api/jobs/{job}/events", timeout=httpx.Timeout(30, read=20)
+                ) as stream:
                     if stream.status_code != 200:
                         self.errors.append(f"events: HTTP {stream.status_code}")
                         await asyncio.sleep(1.0)
@@ -290,8 +327,10 @@ class Others:
                 stretch = {"low": low, "high": rng.randint(low + 100, 255)}
                 started = time.perf_counter()
                 try:
-                    answer = await client.get(rng.choice(self.tiles), params=(
-                        stretch if rng.random() < RESTRETCH else None))
+                    answer = await client.get(
+                        rng.choice(self.tiles),
+                        params=(stretch if rng.random() < RESTRETCH else None),
+                    )
                 except httpx.HTTPError as exc:
                     self.errors.append(f"tile: {type(exc).__name__}")
                     continue
@@ -306,13 +345,15 @@ class Others:
             await asyncio.sleep(rng.expovariate(1 / TILE_THINK_S))
 
     def report(self) -> None:
-        print(f"beside them: {STREAMS} event streams ({self.streams_opened} opened, at most "
-              f"{self.most_streams} at once, {self.events} job events), {TILE_CLIENTS} "
-              f"viewers ({self.tiles_served} tiles served, p99 "
-              f"{_percentile(self.tile_ms or [0.0], 0.99):.0f} ms, {self.tiles_shed} shed "
-              f"with 503 + Retry-After), health: {len(self.health_ms)} probes, p99 "
-              f"{_percentile(self.health_ms or [0.0], 0.99):.0f} ms, max "
-              f"{max(self.health_ms or [0.0]):.0f} ms; {len(self.errors)} errors")
+        print(
+            f"beside them: {STREAMS} event streams ({self.streams_opened} opened, at most "
+            f"{self.most_streams} at once, {self.events} job events), {TILE_CLIENTS} "
+            f"viewers ({self.tiles_served} tiles served, p99 "
+            f"{_percentile(self.tile_ms or [0.0], 0.99):.0f} ms, {self.tiles_shed} shed "
+            f"with 503 + Retry-After), health: {len(self.health_ms)} probes, p99 "
+            f"{_percentile(self.health_ms or [0.0], 0.99):.0f} ms, max "
+            f"{max(self.health_ms or [0.0]):.0f} ms; {len(self.errors)} errors"
+        )
 
 
 def _percentile(values: list[float], fraction: float) -> float:
@@ -320,40 +361,51 @@ def _percentile(values: list[float], fraction: float) -> float:
     return ordered[min(len(ordered) - 1, int(fraction * len(ordered)))]
 
 
-def _report(title: str, latencies: dict[str, list[float]], errors: list[str],
-            states: set[str]) -> float:
+def _report(
+    title: str, latencies: dict[str, list[float]], errors: list[str], states: set[str]
+) -> float:
     """Print the figures of one run; its p99 over every request after the warm-up (ms)."""
     warm_up = latencies.pop("warm-up", [])
     every = [ms for values in latencies.values() for ms in values]
-    print(f"\n{title}: {CLIENTS} clients, {SECONDS:.0f} s ({WARMUP_S:.0f} s warm-up: "
-          f"{len(warm_up)} requests, p99 {_percentile(warm_up or [0.0], 0.99):.0f} ms), "
-          f"{len(every)} requests after it ({len(every) / (SECONDS - WARMUP_S):.0f}/s), "
-          f"{len(errors)} errors, job states seen: "
-          f"{', '.join(sorted(states))}; load average {os.getloadavg()[0]:.1f}")
+    print(
+        f"\n{title}: {CLIENTS} clients, {SECONDS:.0f} s ({WARMUP_S:.0f} s warm-up: "
+        f"{len(warm_up)} requests, p99 {_percentile(warm_up or [0.0], 0.99):.0f} ms), "
+        f"{len(every)} requests after it ({len(every) / (SECONDS - WARMUP_S):.0f}/s), "
+        f"{len(errors)} errors, job states seen: "
+        f"{', '.join(sorted(states))}; load average {os.getloadavg()[0]:.1f}"
+    )
     print(f"{'endpoint':34} {'requests':>8} {'p50 ms':>7} {'p95 ms':>7} {'p99 ms':>7}")
     rows = sorted(latencies.items()) + [("all", every)]
     for name, values in rows:
-        print(f"{name:34} {len(values):8} {statistics.median(values):7.1f} "
-              f"{_percentile(values, 0.95):7.1f} {_percentile(values, 0.99):7.1f}")
+        print(
+            f"{name:34} {len(values):8} {statistics.median(values):7.1f} "
+            f"{_percentile(values, 0.95):7.1f} {_percentile(values, 0.99):7.1f}"
+        )
     return _percentile(every, 0.99)
 
 
 def test_fifty_clients_for_thirty_seconds_while_a_job_runs(server):
     url, log = server
-    with httpx.Client(base_url=url, headers={"Authorization": f"Bearer {TOKEN}"},
-                      timeout=60) as api:
+    with httpx.Client(
+        base_url=url, headers={"Authorization": f"Bearer {TOKEN}"}, timeout=60
+    ) as api:
         targets = _targets(api)
         products = [p["id"] for p in api.get("/api/products").json()["items"]]
-        streamed = [api.post("/api/jobs", json={"left": products[0], "right": products[1],
-                                                "left_window": WINDOW}).json()["id"]
-                    for _ in range(STREAM_JOBS)]  # queued behind the others: streams stay open
+        streamed = [
+            api.post(
+                "/api/jobs", json={"left": products[0], "right": products[1], "left_window": WINDOW}
+            ).json()["id"]
+            for _ in range(STREAM_JOBS)
+        ]  # queued behind the others: streams stay open
         deadline = time.monotonic() + 120
         while "running" not in {j["state"] for j in api.get("/api/jobs").json()["items"]}:
             assert time.monotonic() < deadline, f"no job started: {log.read_text()[-2000:]}"
             time.sleep(0.2)
-    tiles = [f"{path.rsplit('/', 3)[0]}/{z}/0/{y}.png"
-             for path in targets["GET .../tiles/{z}/{x}/{y}.png"]
-             for z, y in ((0, 0), (1, 0), (1, 1))]
+    tiles = [
+        f"{path.rsplit('/', 3)[0]}/{z}/0/{y}.png"
+        for path in targets["GET .../tiles/{z}/{x}/{y}.png"]
+        for z, y in ((0, 0), (1, 0), (1, 1))
+    ]
     others = Others(streamed, tiles)
     latencies, errors, states = _load(url, targets, THINK_S, others)
     p99 = _report(f"users (think time {THINK_S} s)", latencies, errors, states)

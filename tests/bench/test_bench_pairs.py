@@ -7,6 +7,7 @@ uvicorn on 127.0.0.1, returns pages of 50 of 100 000 pairs under filters and sor
 at most 50 ms over real HTTP requests). Last, the label-only estimate is compared with
 the ISD geometry and the truth on every pair of the synthetic ``demo`` archive.
 """
+
 from __future__ import annotations
 
 import os
@@ -57,8 +58,7 @@ def product_row(view: View) -> Product:
     """A label-only products row for a synthetic footprint, as ingest would record it."""
     label = label_of(view)
     row = Product(id=label.product_id, ingested_at=utc_now())
-    fill_product(row, label, ProductFiles(label.label_path, FileStamp(0, 0, "0" * 64),
-                                          *[None] * 4))
+    fill_product(row, label, ProductFiles(label.label_path, FileStamp(0, 0, "0" * 64), *[None] * 4))
     return row
 
 
@@ -82,16 +82,20 @@ def test_build_the_pair_table(catalog):
     count = rebuild_pairs(session)
     seconds = time.perf_counter() - started
     candidates = session.scalar(select(func.count()).where(Pair.candidate))
-    print(f"\npair table of {CATALOG_SIZE} footprints: {count} pairs ({candidates} "
-          f"candidates) in {seconds:.2f} s")
+    print(
+        f"\npair table of {CATALOG_SIZE} footprints: {count} pairs ({candidates} "
+        f"candidates) in {seconds:.2f} s"
+    )
     assert count >= API_PAIRS and seconds <= 10.0
 
 
 def test_add_one_product(catalog):
     _, session = catalog
     add_ms = _add_products(session, count=20)
-    print(f"\nadding one product: median {statistics.median(add_ms):.1f} ms, "
-          f"max {max(add_ms):.1f} ms (20 products near a pole)")
+    print(
+        f"\nadding one product: median {statistics.median(add_ms):.1f} ms, "
+        f"max {max(add_ms):.1f} ms (20 products near a pole)"
+    )
     assert max(add_ms) <= 100.0
 
 
@@ -101,9 +105,11 @@ def test_serve_pages_of_pairs(catalog):
     session.commit()
     assert session.scalar(select(func.count()).select_from(Pair)) == API_PAIRS
     p95 = _serve_and_time(data_dir)
-    print(f"\nGET /api/pairs over {API_PAIRS} pairs, pages of 50, {REQUESTS_PER_QUERY} "
-          f"requests per query: p95 {max(p95.values()):.1f} ms (per query: "
-          f"{', '.join(f'{v:.1f}' for v in p95.values())})")
+    print(
+        f"\nGET /api/pairs over {API_PAIRS} pairs, pages of 50, {REQUESTS_PER_QUERY} "
+        f"requests per query: p95 {max(p95.values()):.1f} ms (per query: "
+        f"{', '.join(f'{v:.1f}' for v in p95.values())})"
+    )
     assert max(p95.values()) <= 50.0
 
 
@@ -127,8 +133,21 @@ def _serve_and_time(data_dir: Path) -> dict[str, float]:
     port = _free_port()
     env = dict(os.environ, OHRC_DATA_DIR=str(data_dir))
     server = subprocess.Popen(
-        [sys.executable, "-m", "uvicorn", "server.api.app:create_app", "--factory",
-         "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"], env=env)
+        [
+            sys.executable,
+            "-m",
+            "uvicorn",
+            "server.api.app:create_app",
+            "--factory",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(port),
+            "--log-level",
+            "warning",
+        ],
+        env=env,
+    )
     try:
         base = f"http://127.0.0.1:{port}"
         _wait_until_up(base)
@@ -173,17 +192,27 @@ def test_label_only_error_on_the_demo_archive(tmp_path_factory):
     truth of the manifest, over every pair of the demo archive."""
     out = tmp_path_factory.mktemp("demo_pairs")
     manifest = build_archive(preset("demo"), out)
-    figures = {name: _pairs_by_key(out, manifest, with_camera)
-               for name, with_camera in (("ISD", True), ("label-only", False))}
+    figures = {
+        name: _pairs_by_key(out, manifest, with_camera)
+        for name, with_camera in (("ISD", True), ("label-only", False))
+    }
     figures["truth"] = {frozenset((p["left"], p["right"])): p for p in manifest["pairs"]}
     assert figures["ISD"].keys() == figures["label-only"].keys() == figures["truth"].keys()
     for estimate, reference in (("ISD", "truth"), ("label-only", "truth"), ("label-only", "ISD")):
-        bh, theta = np.abs([[figures[estimate][k][name] - figures[reference][k][name]
-                             for name in ("b_over_h", "convergence_deg")]
-                            for k in figures["truth"]]).T
-        print(f"\n{estimate} vs {reference}, {len(bh)} pairs: |dB/H| median "
-              f"{np.median(bh):.4f} max {bh.max():.4f}; |dtheta| median {np.median(theta):.3f} "
-              f"max {theta.max():.3f} deg")
+        bh, theta = np.abs(
+            [
+                [
+                    figures[estimate][k][name] - figures[reference][k][name]
+                    for name in ("b_over_h", "convergence_deg")
+                ]
+                for k in figures["truth"]
+            ]
+        ).T
+        print(
+            f"\n{estimate} vs {reference}, {len(bh)} pairs: |dB/H| median "
+            f"{np.median(bh):.4f} max {bh.max():.4f}; |dtheta| median {np.median(theta):.3f} "
+            f"max {theta.max():.3f} deg"
+        )
 
 
 def _pairs_by_key(out: Path, manifest: dict, with_camera: bool) -> dict[frozenset, dict]:
@@ -191,6 +220,7 @@ def _pairs_by_key(out: Path, manifest: dict, with_camera: bool) -> dict[frozense
     views = []
     for image in manifest["images"]:
         camera = LinescanCamera(load_isd(out / image["label"].replace(".xml", ".json")))
-        views.append(View.from_label(read_label(out / image["label"]),
-                                     camera if with_camera else None))
+        views.append(
+            View.from_label(read_label(out / image["label"]), camera if with_camera else None)
+        )
     return {frozenset((f.left_id, f.right_id)): vars(f) for f in find_pairs(views).records()}

@@ -18,6 +18,7 @@ checked against the CPU figures, which do not depend on what else the machine ru
 
 Run with `make bench` or `.venv/bin/python -m pytest -q -s tests/bench/test_bench_review.py`.
 """
+
 from __future__ import annotations
 
 import functools
@@ -104,15 +105,20 @@ def review_api(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Review]:
     url = _catalog(data_dir, archive)
     engine = make_engine(url)
     with make_sessionmaker(engine)() as session:
-        spec = {"left": "l.xml", "right": "r.xml", "left_window": [0, 0, SIDE, SIDE],
-                "reference_dtm": str(reference.resolve())}
+        spec = {
+            "left": "l.xml",
+            "right": "r.xml",
+            "left_window": [0, 0, SIDE, SIDE],
+            "reference_dtm": str(reference.resolve()),
+        }
         job = queue.submit(session, spec, "left", "right")
     engine.dispose()
     stage = data_dir / "jobs" / job.id / "60-grid"
     write_surface(stage / "dem.tif", noisy, grid)
     (stage / "done.json").write_text('{"stage": "grid", "key": "bench", "figures": {}}')
-    print(f"\n{SIDE} x {SIDE} DEM and its reference written in "
-          f"{time.perf_counter() - started:.1f} s")
+    print(
+        f"\n{SIDE} x {SIDE} DEM and its reference written in {time.perf_counter() - started:.1f} s"
+    )
     monkey = pytest.MonkeyPatch()
     monkey.setenv("OHRC_VISER_PORT", str(_free_port()))
     try:
@@ -127,7 +133,7 @@ def _random_tiles(max_zoom: int, seed: int) -> Iterator[tuple[int, int, int, flo
     rng = np.random.default_rng(seed)
     for _ in range(TILE_REQUESTS):
         z = int(rng.integers(0, max_zoom + 1))
-        x, y = (int(v) for v in rng.integers(0, 2 ** z, 2))
+        x, y = (int(v) for v in rng.integers(0, 2**z, 2))
         yield z, x, y, round(float(rng.uniform(0, 360)), 3)
 
 
@@ -137,37 +143,50 @@ def _tiles(review: Review, style: str) -> tuple[list[float], list[float]]:
     max_zoom = TileMatrix(Grid.of(review.dem)).max_zoom
     wall = []
     for z, x, y, azimuth in _random_tiles(max_zoom, seed=3):
-        ms, answer = _timed(review.client, "GET",
-                            f"/api/dems/{review.dem_id}/tiles/{z}/{x}/{y}.png",
-                            params={"style": style, "azimuth": azimuth})
+        ms, answer = _timed(
+            review.client,
+            "GET",
+            f"/api/dems/{review.dem_id}/tiles/{z}/{x}/{y}.png",
+            params={"style": style, "azimuth": azimuth},
+        )
         assert answer.status_code == 200, answer.text
         wall.append(ms)
 
     def render(z: int, x: int, y: int, azimuth: float) -> None:
-        render_tile(tile_request(review.dem, review.reference, z, x, y, Style(style, azimuth),
-                                 "dem"))
+        render_tile(
+            tile_request(review.dem, review.reference, z, x, y, Style(style, azimuth), "dem")
+        )
 
-    cpu = [_cpu_ms(functools.partial(render, z, x, y, azimuth))
-           for z, x, y, azimuth in _random_tiles(max_zoom, seed=4)]
+    cpu = [
+        _cpu_ms(functools.partial(render, z, x, y, azimuth))
+        for z, x, y, azimuth in _random_tiles(max_zoom, seed=4)
+    ]
     return wall, cpu
 
 
 def _summary(timings: list[float]) -> str:
     p95 = float(np.percentile(timings, 95))
-    return (f"p95 {p95:.1f} ms, median {statistics.median(timings):.1f} ms, "
-            f"max {max(timings):.1f} ms")
+    return (
+        f"p95 {p95:.1f} ms, median {statistics.median(timings):.1f} ms, max {max(timings):.1f} ms"
+    )
 
 
 def test_tiles(review_api: Review):
-    first, _ = _timed(review_api.client, "GET", f"/api/dems/{review_api.dem_id}/tiles/0/0/0.png",
-                      params={"style": "difference"})
+    first, _ = _timed(
+        review_api.client,
+        "GET",
+        f"/api/dems/{review_api.dem_id}/tiles/0/0/0.png",
+        params={"style": "difference"},
+    )
     print(f"\nfirst difference tile (the DEM's difference scale computed): {first:.0f} ms")
     results = {}
     for style in ("hillshade", "difference"):
         wall, cpu = _tiles(review_api, style)
         results[style] = float(np.percentile(cpu, 95))
-        print(f"{style} tiles, {TILE_REQUESTS} at random zooms: over HTTP {_summary(wall)} "
-              f"({_load()}); CPU {_summary(cpu)}")
+        print(
+            f"{style} tiles, {TILE_REQUESTS} at random zooms: over HTTP {_summary(wall)} "
+            f"({_load()}); CPU {_summary(cpu)}"
+        )
     assert max(results.values()) <= 100.0
 
 
@@ -180,38 +199,68 @@ def test_profile_of_ten_thousand_samples(review_api: Review):
     cold, answer = _timed(client, "POST", f"/api/dems/{dem_id}/profile", json=body)
     assert answer.status_code == 200, answer.text
     assert abs(len(answer.json()["samples"]) - PROFILE_SAMPLES) <= 1
-    as_json = [_timed(client, "POST", f"/api/dems/{dem_id}/profile", json=body)[0]
-               for _ in range(PROFILE_REPEATS)]
-    as_csv = [_timed(client, "POST", f"/api/dems/{dem_id}/profile", json=body,
-                     params={"format": "csv"})[0] for _ in range(PROFILE_REPEATS)]
+    as_json = [
+        _timed(client, "POST", f"/api/dems/{dem_id}/profile", json=body)[0]
+        for _ in range(PROFILE_REPEATS)
+    ]
+    as_csv = [
+        _timed(client, "POST", f"/api/dems/{dem_id}/profile", json=body, params={"format": "csv"})[
+            0
+        ]
+        for _ in range(PROFILE_REPEATS)
+    ]
     crs = Grid.of(review_api.dem).crs
-    cpu = [_cpu_ms(lambda: msgspec.json.encode(sample_records(sample_profile(
-        review_api.dem, review_api.reference, np.array(line), spacing, crs))))
-        for _ in range(PROFILE_REPEATS)]
-    print(f"\nprofile of {PROFILE_SAMPLES} samples over HTTP: JSON median "
-          f"{statistics.median(as_json):.0f} ms (max {max(as_json):.0f}), CSV median "
-          f"{statistics.median(as_csv):.0f} ms (max {max(as_csv):.0f}), first request (DEM "
-          f"and reference facts read) {cold:.0f} ms ({_load()}); CPU, sampled and encoded: "
-          f"{_summary(cpu)}")
+    cpu = [
+        _cpu_ms(
+            lambda: msgspec.json.encode(
+                sample_records(
+                    sample_profile(
+                        review_api.dem, review_api.reference, np.array(line), spacing, crs
+                    )
+                )
+            )
+        )
+        for _ in range(PROFILE_REPEATS)
+    ]
+    print(
+        f"\nprofile of {PROFILE_SAMPLES} samples over HTTP: JSON median "
+        f"{statistics.median(as_json):.0f} ms (max {max(as_json):.0f}), CSV median "
+        f"{statistics.median(as_csv):.0f} ms (max {max(as_csv):.0f}), first request (DEM "
+        f"and reference facts read) {cold:.0f} ms ({_load()}); CPU, sampled and encoded: "
+        f"{_summary(cpu)}"
+    )
     assert float(np.percentile(cpu, 95)) <= 200.0
 
 
 def test_view3d_of_a_4096_dem(review_api: Review, tmp_path: Path):
     timings = []
     for _ in range(2):
-        ms, answer = _timed(review_api.client, "POST", f"/api/dems/{review_api.dem_id}/view3d",
-                            json={}, timeout=120.0)
+        ms, answer = _timed(
+            review_api.client,
+            "POST",
+            f"/api/dems/{review_api.dem_id}/view3d",
+            json={},
+            timeout=120.0,
+        )
         assert answer.status_code == 200, answer.text
         timings.append(ms / 1e3)
     shown = answer.json()
     dem = DemRef("mosaic:bench", "mosaic", "bench", review_api.dem)
     viewer = Viewer("127.0.0.1", _free_port())
     try:
-        cpu = _cpu_ms(lambda: viewer.show(build_scene(dem, review_api.reference, tmp_path,
-                                                      500_000, "hillshade"))) / 1e3
+        cpu = (
+            _cpu_ms(
+                lambda: viewer.show(
+                    build_scene(dem, review_api.reference, tmp_path, 500_000, "hillshade")
+                )
+            )
+            / 1e3
+        )
     finally:
         viewer.stop()
-    print(f"\n3D scene of {SIDE} x {SIDE}: {shown['faces']} triangles, {shown['vertices']} "
-          f"vertices, texture {shown['texture_size']}: ready in {timings[0]:.2f} s (first), "
-          f"{timings[1]:.2f} s (again) over HTTP ({_load()}); CPU {cpu:.2f} s")
+    print(
+        f"\n3D scene of {SIDE} x {SIDE}: {shown['faces']} triangles, {shown['vertices']} "
+        f"vertices, texture {shown['texture_size']}: ready in {timings[0]:.2f} s (first), "
+        f"{timings[1]:.2f} s (again) over HTTP ({_load()}); CPU {cpu:.2f} s"
+    )
     assert shown["faces"] <= 500_000 and cpu <= 5.0

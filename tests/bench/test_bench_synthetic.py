@@ -2,6 +2,7 @@
 
 Targets: the tiny preset in at most 5 s, the demo preset in at most 90 s on 2 cores.
 """
+
 from __future__ import annotations
 
 import time
@@ -16,10 +17,12 @@ def _build(name: str, out: Path) -> dict:
     manifest = build_archive(preset(name), out)
     seconds = time.perf_counter() - started
     build = manifest["build"]
-    print(f"\n{name}: {len(manifest['images'])} images, {build['pixels'] / 1e6:.2f} Mpx in "
-          f"{seconds:.1f} s ({build['megapixels_per_second']:.2f} Mpx/s overall, "
-          f"{build['render_megapixels_per_second']:.2f} Mpx/s rendering with photometry, "
-          f"noise and file writing)")
+    print(
+        f"\n{name}: {len(manifest['images'])} images, {build['pixels'] / 1e6:.2f} Mpx in "
+        f"{seconds:.1f} s ({build['megapixels_per_second']:.2f} Mpx/s overall, "
+        f"{build['render_megapixels_per_second']:.2f} Mpx/s rendering with photometry, "
+        f"noise and file writing)"
+    )
     return {"seconds": seconds, **build}
 
 

@@ -11,6 +11,7 @@
 
 Run with `make bench` or `.venv/bin/python -m pytest -q -s tests/bench/test_bench_tiles.py`.
 """
+
 from __future__ import annotations
 
 import os
@@ -51,8 +52,7 @@ def _catalog(data_dir: Path, archive: Path | None = None) -> str:
     if archive is not None:
         engine = make_engine(url)
         with make_sessionmaker(engine)() as session:
-            report = ingest_paths(session, [archive], [archive],
-                                  browse_dir=browse_folder(data_dir))
+            report = ingest_paths(session, [archive], [archive], browse_dir=browse_folder(data_dir))
             assert not report.errors, report.errors
         engine.dispose()
     return url
@@ -62,11 +62,23 @@ def _catalog(data_dir: Path, archive: Path | None = None) -> str:
 def _serve(data_dir: Path, archive: Path | None = None) -> Iterator[httpx.Client]:
     """A client of uvicorn serving the data directory (and the archive root) on loopback."""
     port = _free_port()
-    env = dict(os.environ, OHRC_DATA_DIR=str(data_dir),
-               OHRC_ARCHIVE_ROOTS=str(archive or data_dir))
+    env = dict(os.environ, OHRC_DATA_DIR=str(data_dir), OHRC_ARCHIVE_ROOTS=str(archive or data_dir))
     server = subprocess.Popen(
-        [sys.executable, "-m", "uvicorn", "server.api.app:create_app", "--factory",
-         "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"], env=env)
+        [
+            sys.executable,
+            "-m",
+            "uvicorn",
+            "server.api.app:create_app",
+            "--factory",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(port),
+            "--log-level",
+            "warning",
+        ],
+        env=env,
+    )
     try:
         base = f"http://127.0.0.1:{port}"
         _wait_until_up(base, timeout_s=120.0)  # imports take long on a loaded machine
@@ -77,8 +89,7 @@ def _serve(data_dir: Path, archive: Path | None = None) -> Iterator[httpx.Client
         server.wait(timeout=10)
 
 
-def _timed(client: httpx.Client, method: str, url: str, **kwargs
-           ) -> tuple[float, httpx.Response]:
+def _timed(client: httpx.Client, method: str, url: str, **kwargs) -> tuple[float, httpx.Response]:
     """Milliseconds of one request, and its response."""
     started = time.perf_counter()
     response = client.request(method, url, **kwargs)
@@ -103,22 +114,26 @@ def test_footprints_of_ten_thousand_products(footprint_api: tuple[httpx.Client, 
     client.get("/api/footprints")  # warm-up
     built, kept, revalidated = [], [], []
     for k in range(REPEATS):
-        session.execute(update(Product).where(Product.id == f"synfp_{k:06d}")
-                        .values(updated_at=utc_now()))  # a new catalog version
+        session.execute(
+            update(Product).where(Product.id == f"synfp_{k:06d}").values(updated_at=utc_now())
+        )  # a new catalog version
         session.commit()
         for timings in (built, kept):
             ms, response = _timed(client, "GET", "/api/footprints")
             assert response.status_code == 200
             timings.append(ms)
-        ms, answer = _timed(client, "GET", "/api/footprints",
-                            headers={"If-None-Match": response.headers["etag"]})
+        ms, answer = _timed(
+            client, "GET", "/api/footprints", headers={"If-None-Match": response.headers["etag"]}
+        )
         assert answer.status_code == 304
         revalidated.append(ms)
     assert response.content.count(b'"type":"Feature"') == CATALOG_SIZE
-    print(f"\nGET /api/footprints, {CATALOG_SIZE} products ({len(response.content) / 1e6:.1f} "
-          f"MB), median (max) of {REPEATS}: after a catalog change {statistics.median(built):.0f}"
-          f" ({max(built):.0f}) ms, then {statistics.median(kept):.0f} ({max(kept):.0f}) ms; "
-          f"304 revalidation {statistics.median(revalidated):.1f} ms")
+    print(
+        f"\nGET /api/footprints, {CATALOG_SIZE} products ({len(response.content) / 1e6:.1f} "
+        f"MB), median (max) of {REPEATS}: after a catalog change {statistics.median(built):.0f}"
+        f" ({max(built):.0f}) ms, then {statistics.median(kept):.0f} ({max(kept):.0f}) ms; "
+        f"304 revalidation {statistics.median(revalidated):.1f} ms"
+    )
     assert statistics.median(built) < 300.0
 
 
@@ -150,9 +165,11 @@ def test_tile_latency(tile_api: tuple[httpx.Client, str]):
         assert response.status_code == 200, response.text
         timings.append(ms)
     p95 = float(np.percentile(timings, 95))
-    print(f"tiles of a 1200 x 1600 image (zoom 0..{info['max_zoom']}), {TILE_REQUESTS} random "
-          f"requests: p95 {p95:.1f} ms, median {statistics.median(timings):.1f} ms, "
-          f"max {max(timings):.1f} ms")
+    print(
+        f"tiles of a 1200 x 1600 image (zoom 0..{info['max_zoom']}), {TILE_REQUESTS} random "
+        f"requests: p95 {p95:.1f} ms, median {statistics.median(timings):.1f} ms, "
+        f"max {max(timings):.1f} ms"
+    )
     assert p95 <= 100.0
 
 
@@ -169,15 +186,23 @@ def demo_api(tmp_path_factory) -> Iterator[httpx.Client]:
 
 def test_propose_window_on_the_demo_archive(demo_api: httpx.Client):
     pairs = demo_api.get("/api/pairs", params={"status": "all", "limit": 4}).json()["items"]
-    first, _ = _timed(demo_api, "POST", f"/api/pairs/{pairs[0]['id']}/propose-window",
-                      json={"left_window": [0, 0, 64, 64]})
+    first, _ = _timed(
+        demo_api,
+        "POST",
+        f"/api/pairs/{pairs[0]['id']}/propose-window",
+        json={"left_window": [0, 0, 64, 64]},
+    )
     print(f"\npropose-window, first request of the server: {first:.0f} ms")
     lines = []
     for pair in pairs:
         left = demo_api.get(f"/api/products/{pair['left_id']}").json()
         for window in ([100, 100, 1024, 1024], [0, 0, left["samples"], left["lines"]]):
-            ms, response = _timed(demo_api, "POST", f"/api/pairs/{pair['id']}/propose-window",
-                                  json={"left_window": window})
+            ms, response = _timed(
+                demo_api,
+                "POST",
+                f"/api/pairs/{pair['id']}/propose-window",
+                json={"left_window": window},
+            )
             assert response.status_code == 200, response.text
             lines.append((window[2] * window[3], ms, response.json()["method"]))
     for pixels, ms, method in lines:

@@ -1,5 +1,6 @@
 """Shared fixtures of the pipeline tests: label editing (``fixtures_dir`` is in
 tests/conftest.py)."""
+
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping

@@ -2,6 +2,7 @@
 removed, composable steps, the masked NCC against a direct computation, bad references
 that fail with a reason, soft rejections that keep the unaligned DEM, and the real chain
 on the tiny archive."""
+
 from __future__ import annotations
 
 import json
@@ -62,12 +63,15 @@ def displaced(site, centre, injected, size_m=256.0):
     return case, case.elevation(site[0].crs)
 
 
-@pytest.mark.parametrize("centre, shift", [
-    ((-900.0, -800.0), (1400.0, 1400.0, 100.0)),   # 1980 m
-    ((1000.0, 200.0), (-2000.0, 0.0, -100.0)),
-    ((1200.0, 1200.0), (0.0, 1500.0, 40.0)),        # claimed place off the NAC
-    ((0.0, 0.0), (20.0, -15.0, 100.0)),
-])
+@pytest.mark.parametrize(
+    "centre, shift",
+    [
+        ((-900.0, -800.0), (1400.0, 1400.0, 100.0)),  # 1980 m
+        ((1000.0, 200.0), (-2000.0, 0.0, -100.0)),
+        ((1200.0, 1200.0), (0.0, 1500.0, 40.0)),  # claimed place off the NAC
+        ((0.0, 0.0), (20.0, -15.0, 100.0)),
+    ],
+)
 def test_injected_offsets_are_recovered(site, centre, shift):
     case, dem = displaced(site, centre, injection(*shift, rotation_deg=0.05))
     reference = reference_around(site[1], dem.grid, SEARCH_M)
@@ -82,8 +86,11 @@ def test_steps_compose_by_addition(site):
     case, dem = displaced(site, (300.0, -400.0), injection(35.0, -12.0, 8.0, 0.0), 128.0)
     reference = reference_around(site[1], dem.grid, 200.0)
     pipeline = (CoarseShift(200.0) + VerticalShift()) + ICP()
-    assert isinstance(pipeline, CoregPipeline) and [s.name for s in pipeline.steps] == \
-        ["coarse", "vertical", "icp"]
+    assert isinstance(pipeline, CoregPipeline) and [s.name for s in pipeline.steps] == [
+        "coarse",
+        "vertical",
+        "icp",
+    ]
     pipeline.fit(reference, dem)
     coarse = CoarseShift(200.0).fit(reference, dem)
     moved = coarse.apply(dem)
@@ -100,8 +107,9 @@ def test_steps_compose_by_addition(site):
     assert shifted.grid.transform.f == pytest.approx(dem.grid.transform.f + dy)
     np.testing.assert_allclose(shifted.heights, dem.heights + dz)
     points = dem.points()[:100]
-    np.testing.assert_allclose(pipeline.apply_points(points),
-                               points @ pipeline.matrix[:3, :3].T + pipeline.matrix[:3, 3])
+    np.testing.assert_allclose(
+        pipeline.apply_points(points), points @ pipeline.matrix[:3, :3].T + pipeline.matrix[:3, 3]
+    )
     assert residual(pipeline.matrix, case)["horizontal_m"] < 1.0
     assert pipeline.figures["icp"]["rotation_dropped"] is True  # 64 NAC cells across
     with pytest.raises(OhrcError, match="call fit"):
@@ -120,7 +128,7 @@ def test_masked_ncc_equals_the_direct_correlation():
         window = np.full(template.shape, np.nan)
         r0, c0 = max(row, 0), max(col, 0)
         r1, c1 = min(row + h, 40), min(col + w, 50)
-        window[r0 - row:r1 - row, c0 - col:c1 - col] = reference[r0:r1, c0:c1]
+        window[r0 - row : r1 - row, c0 - col : c1 - col] = reference[r0:r1, c0:c1]
         both = np.isfinite(window) & np.isfinite(template)
         direct = np.corrcoef(window[both], template[both])[0, 1]
         index = (row + h - 1, col + w - 1)
@@ -157,13 +165,17 @@ def test_map_points_round_trip_through_body_fixed():
 
 # Bad references fail early with what to fix.
 
+
 def _grid_at(lon: float, lat: float) -> Grid:
     return Grid(Affine(0.5, 0.0, -64.0, 0.0, -0.5, 64.0), (256, 256), local_crs(lon, lat))
 
 
 def test_reference_that_does_not_reach_the_dem(site):
-    with pytest.raises(OhrcError, match=r"does not reach within 3000 m of the DEM .*"
-                                        r"align_search_m"):
+    with pytest.raises(
+        OhrcError,
+        match=r"does not reach within 3000 m of the DEM .*"
+        r"align_search_m",
+    ):
         reference_around(site[1], _grid_at(25.0, -10.0), SEARCH_M)
 
 
@@ -189,16 +201,24 @@ def test_mostly_void_reference(site, tmp_path):
 
 # The stages, run by the stage runner from a synthetic point cloud.
 
+
 def _chain(job_dir: Path, crs: str, case, spec: dict) -> dict:
     """Run a stand-in triangulate stage (the case's points, body-fixed) and then the real
     grid, align and offset stages."""
+
     def triangulate(context: StageContext) -> dict:
-        np.savez(context.out / "points.npz", xyz=from_map(case.points, crs),
-                 error=np.full(len(case.points), 0.05), intensity=np.full(len(case.points), 0.5))
+        np.savez(
+            context.out / "points.npz",
+            xyz=from_map(case.points, crs),
+            error=np.full(len(case.points), 0.05),
+            intensity=np.full(len(case.points), 0.5),
+        )
         return {}
 
-    stages = [Stage("triangulate", "50-triangulate", (), triangulate),
-              *[s for s in STAGES if s.name in ("grid", "align", "offset")]]
+    stages = [
+        Stage("triangulate", "50-triangulate", (), triangulate),
+        *[s for s in STAGES if s.name in ("grid", "align", "offset")],
+    ]
     return run_stages(stages, {"posting_m": case.posting_m, **spec}, job_dir)
 
 
@@ -210,14 +230,17 @@ def _true_residual(job_dir: Path, crs: str, case) -> dict[str, float]:
     moved = to_map(from_map(transform_points(case.corners, case.injected), crs), grid_crs)
     aligned = to_map(from_map(transform_points(moved, matrix), grid_crs), crs)
     left = aligned - case.corners
-    return {"horizontal_m": float(np.hypot(left[:, 0], left[:, 1]).max()),
-            "vertical_m": float(np.abs(left[:, 2]).max())}
+    return {
+        "horizontal_m": float(np.hypot(left[:, 0], left[:, 1]).max()),
+        "vertical_m": float(np.abs(left[:, 2]).max()),
+    }
 
 
 def test_align_and_offset_stages_recover_the_truth(site, tmp_path):
     terrain, nac = site
-    case = displaced_dem(terrain, (-600.0, 700.0), 256.0, 0.5,
-                         injection(1200.0, -1500.0, 100.0, 0.05))
+    case = displaced_dem(
+        terrain, (-600.0, 700.0), 256.0, 0.5, injection(1200.0, -1500.0, 100.0, 0.05)
+    )
     results = _chain(tmp_path, terrain.crs, case, {"reference_dtm": str(nac)})
     figures = results["align"]["figures"]
     assert figures["aligned"] is True and figures["coarse_confidence"] > 2.0
@@ -231,8 +254,9 @@ def test_align_and_offset_stages_recover_the_truth(site, tmp_path):
     grid_crs = Grid.of(tmp_path / "60-grid" / "dem.tif").crs
     transform = json.loads((tmp_path / "70-align" / "transform.json").read_text())
     assert transform["frame"]["crs"] == grid_crs and transform["aligned"] is True
-    moved = from_map(transform_points(to_map(cloud, grid_crs), np.array(transform["matrix"])),
-                     grid_crs)
+    moved = from_map(
+        transform_points(to_map(cloud, grid_crs), np.array(transform["matrix"])), grid_crs
+    )
     lon, lat, _ = xyz_to_lonlat(np.median(moved, axis=0))
     aligned_crs = Grid.of(tmp_path / "70-align" / "dem.tif").crs
     assert _crs_centre(aligned_crs) == pytest.approx((float(lon), float(lat)), abs=2e-9)
@@ -268,8 +292,9 @@ def test_low_confidence_keeps_the_unaligned_dem(site, tmp_path):
     figures = results["align"]["figures"]
     assert figures["aligned"] is False and "low confidence" in figures["reason"]
     assert figures["steps"]["coarse"]["confidence"] < 1.5
-    assert (tmp_path / "70-align" / "dem.tif").read_bytes() == \
-        (tmp_path / "60-grid" / "dem.tif").read_bytes()
+    assert (tmp_path / "70-align" / "dem.tif").read_bytes() == (
+        tmp_path / "60-grid" / "dem.tif"
+    ).read_bytes()
     transform = json.loads((tmp_path / "70-align" / "transform.json").read_text())
     assert transform["matrix"] == np.eye(4).tolist() and transform["aligned"] is False
     assert "WARNING stage align: keeping the unaligned DEM" in (tmp_path / "log.txt").read_text()
@@ -279,13 +304,16 @@ def test_without_a_reference_both_stages_pass_the_dem_through(site, tmp_path):
     terrain, _ = site
     case = displaced_dem(terrain, (0.0, 0.0), 64.0, 0.5, translation(5.0, 0.0, 0.0))
     results = _chain(tmp_path, terrain.crs, case, {})
-    assert results["align"]["figures"] == {"aligned": False,
-                                           "skipped": "no reference_dtm in the job spec"}
+    assert results["align"]["figures"] == {
+        "aligned": False,
+        "skipped": "no reference_dtm in the job spec",
+    }
     assert "skipped" in results["offset"]["figures"]
     for folder in ("70-align", "75-offset"):
         for name in ("dem.tif", "error.tif", "count.tif", "ortho.tif"):
-            assert (tmp_path / folder / name).read_bytes() == \
-                (tmp_path / "60-grid" / name).read_bytes()
+            assert (tmp_path / folder / name).read_bytes() == (
+                tmp_path / "60-grid" / name
+            ).read_bytes()
 
 
 def _offset_run(site, tmp_path, bias, transects=None) -> dict:
@@ -306,11 +334,19 @@ def _offset_run(site, tmp_path, bias, transects=None) -> dict:
 def test_offset_removes_the_vertical_bias(site, tmp_path):
     terrain, nac = site
     lon, lat = Transformer.from_crs(terrain.crs, MOON_LONLAT, always_xy=True).transform(
-        [150.0, 250.0], [300.0, 310.0])
+        [150.0, 250.0], [300.0, 310.0]
+    )
     line = [[float(a) % 360.0, float(b)] for a, b in zip(lon, lat)]
-    transects = {"type": "FeatureCollection", "features": [
-        {"type": "Feature", "properties": {"name": "west-east"},
-         "geometry": {"type": "LineString", "coordinates": line}}]}
+    transects = {
+        "type": "FeatureCollection",
+        "features": [
+            {
+                "type": "Feature",
+                "properties": {"name": "west-east"},
+                "geometry": {"type": "LineString", "coordinates": line},
+            }
+        ],
+    }
     figures, out, dem = _offset_run(site, tmp_path, 0.7, transects)
     assert figures["offset_m"] == pytest.approx(0.7, abs=0.05)
     assert figures["nmad_m"] < 0.6 and figures["samples"] > 40_000
@@ -347,14 +383,19 @@ def test_spec_validation_of_the_new_keys(tmp_path):
 
 # The real chain on the tiny archive.
 
+
 @pytest.fixture(scope="module")
 def tiny_job(tmp_path_factory):
     archive = tmp_path_factory.mktemp("align-tiny")
     build_archive(tiny(), archive)
     labels = sorted((archive / "archive" / "tiny").glob("*.xml"))
     job = tmp_path_factory.mktemp("align-job")
-    spec = {"left": str(labels[0]), "right": str(labels[1]), "left_window": [0, 0, 256, 320],
-            "reference_dtm": str(archive / "archive" / "tiny" / "nac_tiny.tif")}
+    spec = {
+        "left": str(labels[0]),
+        "right": str(labels[1]),
+        "left_window": [0, 0, 256, 320],
+        "reference_dtm": str(archive / "archive" / "tiny" / "nac_tiny.tif"),
+    }
     return archive, job, run_pipeline(spec, job, selection="crop..offset")
 
 
@@ -366,8 +407,10 @@ def test_tiny_chain_aligns_the_dem_onto_the_truth(tiny_job):
     truth = archive / "truth" / "tiny"
     spec = json.loads((job / "job.json").read_text())
     ties = np.load(job / "30-bundle" / "tiepoints.npz")
-    cameras = [LinescanCamera(load_isd(truth / f"{read_label(spec[n]).product_id}_truth_isd.json"))
-               for n in ("left", "right")]
+    cameras = [
+        LinescanCamera(load_isd(truth / f"{read_label(spec[n]).product_id}_truth_isd.json"))
+        for n in ("left", "right")
+    ]
     rotation, shift = kabsch(ties["ground"], initial_points(cameras, [ties["left"], ties["right"]]))
     crs = Grid.of(job / "60-grid" / "dem.tif").crs
     points = to_map(dem_points(job / "60-grid" / "dem.tif"), crs)
@@ -392,7 +435,8 @@ def test_the_repass_corrects_the_cameras_and_regrids_wider(tiny_job, tmp_path):
     assert figures["camera_fit_misfit_max_m"] < 0.01  # the map transform is rigid to 1 cm
     assert figures["cloud_difference_max_m"] < 0.02  # new rays meet where the cloud moved
     assert figures["search_radius_m"] == pytest.approx(
-        2 * read_done(job / "60-grid")["figures"]["search_radius_m"])
+        2 * read_done(job / "60-grid")["figures"]["search_radius_m"]
+    )
     assert figures["completeness_after"] >= figures["completeness_before"] > 0.5
     moved = json.loads((repassed / "70-align" / "cameras.json").read_text())
     rotation, translation = np.array(moved["rotation"]), np.array(moved["translation_m"])

@@ -2,6 +2,7 @@
 synthetic archive whose supplied cameras are tens of metres too low and nearly right
 horizontally (the NAC-like DTM is right): with the constraint, the adjusted tie points'
 heights come to the truth's."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -42,8 +43,12 @@ def archive(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def spec(archive) -> dict:
     labels = sorted((archive / "archive" / "tiny").glob("*.xml"))
-    return {"left": str(labels[0]), "right": str(labels[1]), "left_window": [0, 0, 256, 320],
-            "reference_dtm": str(archive / "archive" / "tiny" / "nac_tiny.tif")}
+    return {
+        "left": str(labels[0]),
+        "right": str(labels[1]),
+        "left_window": [0, 0, 256, 320],
+        "reference_dtm": str(archive / "archive" / "tiny" / "nac_tiny.tif"),
+    }
 
 
 @pytest.fixture(scope="module")
@@ -63,15 +68,19 @@ def bundle(spec: dict, matched: Path, job: Path) -> dict:
 def height_errors(job: Path, spec: dict, archive: Path) -> np.ndarray:
     """Adjusted tie point heights minus those triangulated by the truth cameras (m)."""
     ties = np.load(job / "30-bundle" / "tiepoints.npz")
-    truth = [LinescanCamera(load_isd(archive / "truth" / "tiny"
-                                     / f"{read_label(spec[n]).product_id}_truth_isd.json"))
-             for n in ("left", "right")]
+    truth = [
+        LinescanCamera(
+            load_isd(
+                archive / "truth" / "tiny" / f"{read_label(spec[n]).product_id}_truth_isd.json"
+            )
+        )
+        for n in ("left", "right")
+    ]
     true_points = initial_points(truth, [ties["left"], ties["right"]])
     return np.linalg.norm(ties["ground"], axis=1) - np.linalg.norm(true_points, axis=1)
 
 
-def test_the_constraint_brings_tie_point_heights_to_the_truth(spec, matched, archive,
-                                                              tmp_path):
+def test_the_constraint_brings_tie_point_heights_to_the_truth(spec, matched, archive, tmp_path):
     free = bundle(spec, matched, tmp_path / "free")
     held = bundle({**spec, "bundle_dtm_constraint": True}, matched, tmp_path / "held")
     before = height_errors(tmp_path / "free", spec, archive)
@@ -84,17 +93,32 @@ def test_the_constraint_brings_tie_point_heights_to_the_truth(spec, matched, arc
     assert held["reprojection_rmse_after_px"] < 0.3  # the images still agree
 
 
-def flat_dtm(path: Path, height_m: float, centre_m: tuple[float, float] = (0.0, 0.0),
-             size_m: float = 200.0, posting_m: float = 2.0) -> Path:
+def flat_dtm(
+    path: Path,
+    height_m: float,
+    centre_m: tuple[float, float] = (0.0, 0.0),
+    size_m: float = 200.0,
+    posting_m: float = 2.0,
+) -> Path:
     """A flat DTM in the site's local stereographic projection, with a void in a corner."""
     n = int(size_m / posting_m)
     heights = np.full((n, n), height_m, np.float32)
     heights[:5, :5] = -3.4028226550889045e38
-    transform = Affine(posting_m, 0, centre_m[0] - size_m / 2, 0, -posting_m,
-                       centre_m[1] + size_m / 2)
-    with rasterio.open(path, "w", driver="GTiff", width=n, height=n, count=1, dtype="float32",
-                       crs=local_crs(LON, LAT), transform=transform,
-                       nodata=-3.4028226550889045e38) as dst:
+    transform = Affine(
+        posting_m, 0, centre_m[0] - size_m / 2, 0, -posting_m, centre_m[1] + size_m / 2
+    )
+    with rasterio.open(
+        path,
+        "w",
+        driver="GTiff",
+        width=n,
+        height=n,
+        count=1,
+        dtype="float32",
+        crs=local_crs(LON, LAT),
+        transform=transform,
+        nodata=-3.4028226550889045e38,
+    ) as dst:
         dst.write(heights, 1)
     return path
 
@@ -113,8 +137,12 @@ def test_height_residuals_on_a_flat_dtm(tmp_path):
     height = np.array([103.0, 97.0, 100.5, 100.0, 100.0])
     points = body(east, north, height)
     path = flat_dtm(tmp_path / "flat.tif", 100.0)
-    heights = dtm_heights(_resolved({"bundle_dtm_constraint": True, "reference_dtm": str(path),
-                                     "bundle_dtm_sigma_m": 0.5}), points[:3])
+    heights = dtm_heights(
+        _resolved(
+            {"bundle_dtm_constraint": True, "reference_dtm": str(path), "bundle_dtm_sigma_m": 0.5}
+        ),
+        points[:3],
+    )
     assert heights.used.all() and heights.sigma_m == 0.5
     np.testing.assert_allclose(heights.differences(points[:3]), [3.0, -3.0, 0.5], atol=1e-6)
     np.testing.assert_allclose(heights.residuals(points[:3]), [6.0, -6.0, 1.0], atol=1e-5)
@@ -143,8 +171,9 @@ def test_a_dtm_away_from_the_tie_points_fails_with_the_reason(tmp_path):
     with pytest.raises(DtmError, match="heights under only 0 of 4 tie points"):
         dtm_heights(_resolved({"bundle_dtm_constraint": True, "reference_dtm": str(near)}), points)
     with pytest.raises(OhrcError, match="bundle_dtm_sigma_m must be above 0 m, got -1"):
-        _resolved({"bundle_dtm_constraint": True, "reference_dtm": str(near),
-                   "bundle_dtm_sigma_m": -1.0})
+        _resolved(
+            {"bundle_dtm_constraint": True, "reference_dtm": str(near), "bundle_dtm_sigma_m": -1.0}
+        )
 
 
 def test_the_constraint_needs_a_reference_dtm(spec, matched, tmp_path):

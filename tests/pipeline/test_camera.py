@@ -4,6 +4,7 @@ The physical checks are those of tests/fixtures/ohrc/README.md, compared with th
 label of the same image. The fixture ISD describes a 100 x 100 crop whose tables span the
 whole strip, so the full-size geometry (12000 samples, 101051 lines) is evaluated.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -46,8 +47,9 @@ def isd(request):
 
 @pytest.fixture(scope="module")
 def camera(isd):
-    return LinescanCamera(dataclasses.replace(isd, image_lines=FULL_LINES,
-                                              image_samples=FULL_SAMPLES))
+    return LinescanCamera(
+        dataclasses.replace(isd, image_lines=FULL_LINES, image_samples=FULL_SAMPLES)
+    )
 
 
 @pytest.fixture(scope="module")
@@ -139,8 +141,10 @@ def test_round_trip_on_the_sphere(camera, height):
 def _rough_dem(camera, mid_line, posting=1.0, size=6000, relief=150.0) -> DemSurface:
     """A rough synthetic DEM (filtered noise plus ridges) centred under the strip."""
     lon, lat, _ = xyz_to_lonlat(camera.image_to_ground(mid_line, BORESIGHT_SAMPLE))
-    crs = (f"+proj=stere +lat_0={lat[0]} +lon_0={lon[0]} +k=1 +x_0=0 +y_0=0 "
-           f"+R={MOON_RADIUS_M:.0f} +units=m +no_defs")
+    crs = (
+        f"+proj=stere +lat_0={lat[0]} +lon_0={lon[0]} +k=1 +x_0=0 +y_0=0 "
+        f"+R={MOON_RADIUS_M:.0f} +units=m +no_defs"
+    )
     rng = np.random.default_rng(7)
     rows, cols = np.mgrid[0:size, 0:size]
     heights = gaussian_filter(rng.normal(size=(size, size)), 6) * relief * 20
@@ -197,8 +201,9 @@ def test_adjustment_moves_the_camera_rigidly(camera, mid_line):
 
 def test_adjustment_rotation_turns_the_look_vectors(camera, mid_line):
     rotvec = np.array([2e-5, -1e-5, 3e-5])
-    turned = camera.with_adjustment(Adjustment(rotation_rad=rotvec,
-                                               rotation_rate_rad_s=[1e-7, 0, 0]))
+    turned = camera.with_adjustment(
+        Adjustment(rotation_rad=rotvec, rotation_rate_rad_s=[1e-7, 0, 0])
+    )
     lines, samples = _random_pixels(50, seed=6)
     _, look = camera.look_vectors(lines, samples)
     _, turned_look = turned.look_vectors(lines, samples)
@@ -260,16 +265,26 @@ def _write_isd(tmp_path: Path, change) -> Path:
     return path
 
 
-@pytest.mark.parametrize("change, message", [
-    (lambda raw: raw.__setitem__("name_model", "USGS_ASTRO_FRAME_SENSOR_MODEL"),
-     "only USGS_ASTRO_LINE"),
-    (lambda raw: raw["instrument_position"]["positions"][3].__setitem__(1, float("nan")), "NaN"),
-    (lambda raw: raw.pop("instrument_pointing"), "instrument_pointing"),
-    (lambda raw: raw["instrument_pointing"]["ephemeris_times"].reverse(), "increase"),
-    (lambda raw: raw.__setitem__("image_lines", -4), "positive whole number"),
-    (lambda raw: raw["instrument_pointing"].__setitem__("constant_rotation", [1] * 9),
-     "rotation matrix"),
-])
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (
+            lambda raw: raw.__setitem__("name_model", "USGS_ASTRO_FRAME_SENSOR_MODEL"),
+            "only USGS_ASTRO_LINE",
+        ),
+        (
+            lambda raw: raw["instrument_position"]["positions"][3].__setitem__(1, float("nan")),
+            "NaN",
+        ),
+        (lambda raw: raw.pop("instrument_pointing"), "instrument_pointing"),
+        (lambda raw: raw["instrument_pointing"]["ephemeris_times"].reverse(), "increase"),
+        (lambda raw: raw.__setitem__("image_lines", -4), "positive whole number"),
+        (
+            lambda raw: raw["instrument_pointing"].__setitem__("constant_rotation", [1] * 9),
+            "rotation matrix",
+        ),
+    ],
+)
 def test_bad_isds_are_refused_with_a_reason(tmp_path, change, message):
     with pytest.raises(CameraError, match=message):
         load_isd(_write_isd(tmp_path, change))

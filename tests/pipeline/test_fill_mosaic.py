@@ -2,6 +2,7 @@
 of a straight valid edge (distance / blend length), priority order, seam steps within twice
 the NMAD on DEMs with independent noise (and a hard seam failing it), inputs in another
 CRS reprojected, another body's CRS refused; the NAC-like DTM of the tiny preset fills."""
+
 from __future__ import annotations
 
 import json
@@ -75,8 +76,7 @@ def test_priority_blending_composites_the_higher_dem_over_the_lower(tmp_path):
 
 
 def test_seam_steps_stay_within_twice_the_nmad_and_a_hard_seam_does_not(tmp_path):
-    high = noisy_dem(tmp_path / "high.tif", bias=0.5, seed=3,
-                     void=lambda x, y: np.hypot(x, y) > 30)
+    high = noisy_dem(tmp_path / "high.tif", bias=0.5, seed=3, void=lambda x, y: np.hypot(x, y) > 30)
     low = noisy_dem(tmp_path / "low.tif", seed=4)
     seam = mosaic([(high, 2), (low, 1)], tmp_path / "m.tif")["seams"][0]
     sigma = np.sqrt(2) * 0.1  # the difference of two independent noises
@@ -92,14 +92,19 @@ def test_seam_steps_stay_within_twice_the_nmad_and_a_hard_seam_does_not(tmp_path
 
 def test_inputs_in_other_projections_are_reprojected_onto_the_first(tmp_path):
     high = noisy_dem(tmp_path / "high.tif", sigma=0.0, void=lambda x, y: x > 0)
-    transform = Affine(0.7, 0, 25.0 * np.pi / 180 * 1737400 * np.cos(np.radians(13)) - 45.0,
-                       0, -0.7, -13.0 * np.pi / 180 * 1737400 + 45.0)
+    transform = Affine(
+        0.7,
+        0,
+        25.0 * np.pi / 180 * 1737400 * np.cos(np.radians(13)) - 45.0,
+        0,
+        -0.7,
+        -13.0 * np.pi / 180 * 1737400 + 45.0,
+    )
     eqc_grid = Grid(transform, (130, 130), EQC)
     x, y = eqc_grid.centres()
     lx, ly = Transformer.from_crs(EQC, LOCAL, always_xy=True).transform(x, y)
     write_dem(terrain(lx, ly), eqc_grid, tmp_path / "eqc.tif")
-    figures = mosaic([(high, 2), (tmp_path / "eqc.tif", 1)], tmp_path / "m.tif",
-                     grid=GRID)
+    figures = mosaic([(high, 2), (tmp_path / "eqc.tif", 1)], tmp_path / "m.tif", grid=GRID)
     heights, grid = read_dem(tmp_path / "m.tif")
     assert grid.same_crs(GRID) and figures["crs"] == GRID.crs
     gx, gy = GRID.centres()
@@ -139,11 +144,11 @@ def tiny_nac(tmp_path_factory):
     return out / manifest["sites"][0]["nac_dtm"]
 
 
-def test_fill_takes_the_nac_in_the_voids_and_says_where_each_cell_came_from(tmp_path,
-                                                                             tiny_nac):
+def test_fill_takes_the_nac_in_the_voids_and_says_where_each_cell_came_from(tmp_path, tiny_nac):
     grid = Grid(Affine(0.5, 0, -80.0, 0, -0.5, 40.0), (160, 240), LOCAL)  # beyond the NAC
-    dem = noisy_dem(tmp_path / "input.tif", grid=grid,
-                    void=lambda x, y: (np.hypot(x, y) < 15) | (x < -70))
+    dem = noisy_dem(
+        tmp_path / "input.tif", grid=grid, void=lambda x, y: (np.hypot(x, y) < 15) | (x < -70)
+    )
     figures = fill(dem, tiny_nac, tmp_path)
     filled, _ = read_dem(tmp_path / "dem.tif")
     with rasterio.open(tmp_path / "source.tif") as src:

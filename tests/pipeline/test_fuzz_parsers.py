@@ -6,6 +6,7 @@ single edit of a kind is tried in turn (a sweep), then Hypothesis combines sever
 byte damage. The readers either return a record that keeps their documented conventions
 or raise their documented error (LabelError, CameraError); nothing else may escape, and a
 label that never closes its quote is refused in linear time."""
+
 from __future__ import annotations
 
 import copy
@@ -27,35 +28,116 @@ from pipeline.errors import CameraError, LabelError
 from pipeline.formats.label import ProductLabel
 from pipeline.formats.pds4 import read_label
 
-FUZZ = settings(max_examples=100, deadline=None, derandomize=True, database=None,
-                suppress_health_check=[HealthCheck.too_slow])
-PDS4_LABELS = ("ch2_ohr_ncp_20240229T0921593215_d_img_d18.xml",
-               "ch2_ohr_ncp_20240316T2008014680_d_img_d18.xml")
-ISIS_LABELS = ("ch2_ohr_nrp_20200827T0226453039_d_img_d18_isis3.lbl",
-               "ch2_ohr_nrp_20251109T1108358871_d_img_d18_isis.lbl")
+FUZZ = settings(
+    max_examples=100,
+    deadline=None,
+    derandomize=True,
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow],
+)
+PDS4_LABELS = (
+    "ch2_ohr_ncp_20240229T0921593215_d_img_d18.xml",
+    "ch2_ohr_ncp_20240316T2008014680_d_img_d18.xml",
+)
+ISIS_LABELS = (
+    "ch2_ohr_nrp_20200827T0226453039_d_img_d18_isis3.lbl",
+    "ch2_ohr_nrp_20251109T1108358871_d_img_d18_isis.lbl",
+)
 ISD = "ch2_ohr_nrp_20251109T1108358871_d_img_d18_isd.json"
 
-ODD_WORDS = ["", "-1", "1e308", "-1e308", "nan", "2024-13-45T99:99:99Z",
-             "3000-01-01T00:00:00Z", "..", "99999999999999999999999", "9" * 400, "NA", "0",
-             "1e309", "1_000", "1,5", "2024-03-16T20:08:01.4680", "Ascending",
-             "../../etc/passwd"]
+ODD_WORDS = [
+    "",
+    "-1",
+    "1e308",
+    "-1e308",
+    "nan",
+    "2024-13-45T99:99:99Z",
+    "3000-01-01T00:00:00Z",
+    "..",
+    "99999999999999999999999",
+    "9" * 400,
+    "NA",
+    "0",
+    "1e309",
+    "1_000",
+    "1,5",
+    "2024-03-16T20:08:01.4680",
+    "Ascending",
+    "../../etc/passwd",
+]
 """Odd element texts, the likeliest to break a reader first (the sweep takes ten)."""
 ODD_TEXT = st.one_of(
-    st.sampled_from([*ODD_WORDS, " ", "N/A", "-1.0", "-0", "-1e309", "inf", "0x1F", "12:00",
-                     "a/b.img", ".", "\u00e9\u00e8", "<![CDATA[x]]>", "1e-320"]),
-    st.text(max_size=30))
-UNITS = st.one_of(st.sampled_from(["ms", "s", "us", "km", "m", "mm", "deg", "rad", "byte",
-                                   "m/pixel", "", "MS", "furlong", "ms ms"]),
-                  st.text(max_size=8))
-ODD_JSON = [None, True, 0, -1, 10 ** 400, 1e308, -1e308, "1.5", "", [], {}, [[]],
-            {"radial": {}}, [float("nan")]]
+    st.sampled_from(
+        [
+            *ODD_WORDS,
+            " ",
+            "N/A",
+            "-1.0",
+            "-0",
+            "-1e309",
+            "inf",
+            "0x1F",
+            "12:00",
+            "a/b.img",
+            ".",
+            "\u00e9\u00e8",
+            "<![CDATA[x]]>",
+            "1e-320",
+        ]
+    ),
+    st.text(max_size=30),
+)
+UNITS = st.one_of(
+    st.sampled_from(
+        [
+            "ms",
+            "s",
+            "us",
+            "km",
+            "m",
+            "mm",
+            "deg",
+            "rad",
+            "byte",
+            "m/pixel",
+            "",
+            "MS",
+            "furlong",
+            "ms ms",
+        ]
+    ),
+    st.text(max_size=8),
+)
+ODD_JSON = [
+    None,
+    True,
+    0,
+    -1,
+    10**400,
+    1e308,
+    -1e308,
+    "1.5",
+    "",
+    [],
+    {},
+    [[]],
+    {"radial": {}},
+    [float("nan")],
+]
 JSON_VALUES = st.recursive(
-    st.one_of(st.none(), st.booleans(), st.integers(), st.floats(allow_nan=True),
-              st.sampled_from([*ODD_JSON, 2 ** 70, "km"]),
-              st.text(max_size=10)),
-    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner,
-                                                                 max_size=3),
-    max_leaves=8)
+    st.one_of(
+        st.none(),
+        st.booleans(),
+        st.integers(),
+        st.floats(allow_nan=True),
+        st.sampled_from([*ODD_JSON, 2**70, "km"]),
+        st.text(max_size=10),
+    ),
+    lambda inner: (
+        st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=3)
+    ),
+    max_leaves=8,
+)
 
 
 @pytest.fixture(scope="module")
@@ -77,7 +159,7 @@ def damaged(draw: st.DrawFn, data: bytes) -> bytes:
     if kind == "truncate":
         return data[:at]
     garbage = draw(st.binary(min_size=1, max_size=16))
-    return data[:at] + garbage + data[at + (len(garbage) if kind == "overwrite" else 0):]
+    return data[:at] + garbage + data[at + (len(garbage) if kind == "overwrite" else 0) :]
 
 
 def check_label(label: ProductLabel) -> None:
@@ -117,8 +199,7 @@ def mutated_pds4(draw: st.DrawFn, fixtures: Path) -> bytes:
         if not elements:
             break
         element = draw(st.sampled_from(elements))
-        action = draw(st.sampled_from(["delete", "duplicate", "text", "unit", "rename",
-                                       "empty"]))
+        action = draw(st.sampled_from(["delete", "duplicate", "text", "unit", "rename", "empty"]))
         if action == "delete":
             element.getparent().remove(element)
         elif action == "duplicate":
@@ -143,8 +224,7 @@ def _xml_safe(text: str) -> bool:
     return True
 
 
-def test_every_single_pds4_edit_gives_a_label_or_a_label_error(fixtures_dir: Path,
-                                                               scratch: Path):
+def test_every_single_pds4_edit_gives_a_label_or_a_label_error(fixtures_dir: Path, scratch: Path):
     """Each element deleted and duplicated; each leaf given another unit and odd texts."""
     tree = etree.parse(str(fixtures_dir / PDS4_LABELS[0]))
     elements = [e for e in tree.getroot().iter() if isinstance(e.tag, str)]
@@ -166,8 +246,9 @@ def test_every_single_pds4_edit_gives_a_label_or_a_label_error(fixtures_dir: Pat
 
 @FUZZ
 @given(data=st.data())
-def test_mutated_pds4_labels_give_a_label_or_a_label_error(data: st.DataObject,
-                                                           fixtures_dir: Path, scratch: Path):
+def test_mutated_pds4_labels_give_a_label_or_a_label_error(
+    data: st.DataObject, fixtures_dir: Path, scratch: Path
+):
     read_or_refuse(scratch / "label.xml", data.draw(mutated_pds4(fixtures_dir)))
 
 
@@ -177,8 +258,9 @@ def test_mutated_pds4_labels_give_a_label_or_a_label_error(data: st.DataObject,
 @st.composite
 def mutated_isis(draw: st.DrawFn, fixtures: Path) -> bytes:
     """A real ISIS cube label with lines dropped, repeated or rewritten, then damaged."""
-    lines = (fixtures / draw(st.sampled_from(ISIS_LABELS))).read_text(
-        encoding="latin-1").splitlines()
+    lines = (
+        (fixtures / draw(st.sampled_from(ISIS_LABELS))).read_text(encoding="latin-1").splitlines()
+    )
     for _ in range(draw(st.integers(1, 4))):
         at = draw(st.integers(0, len(lines) - 1))
         action = draw(st.sampled_from(["delete", "duplicate", "value", "unit", "insert"]))
@@ -192,14 +274,29 @@ def mutated_isis(draw: st.DrawFn, fixtures: Path) -> bytes:
         elif action == "unit":
             lines[at] = f"{lines[at]} <{draw(UNITS)}>"
         else:
-            lines.insert(at, draw(st.sampled_from(["End_Group", "End_Object", "End",
-                                                   "Group = X", "Object = Y", "= 3",
-                                                   '"', "(1, 2", "A = (", "B = -"])))
+            lines.insert(
+                at,
+                draw(
+                    st.sampled_from(
+                        [
+                            "End_Group",
+                            "End_Object",
+                            "End",
+                            "Group = X",
+                            "Object = Y",
+                            "= 3",
+                            '"',
+                            "(1, 2",
+                            "A = (",
+                            "B = -",
+                        ]
+                    )
+                ),
+            )
     return draw(damaged("\n".join(lines).encode("latin-1", "replace")))
 
 
-def test_every_single_isis_edit_gives_a_label_or_a_label_error(fixtures_dir: Path,
-                                                               scratch: Path):
+def test_every_single_isis_edit_gives_a_label_or_a_label_error(fixtures_dir: Path, scratch: Path):
     lines = (fixtures_dir / ISIS_LABELS[0]).read_text(encoding="latin-1").splitlines()
     edits = ["delete", '"', "1e309 <furlong>"]  # Hypothesis below tries the other kinds
     for at, edit in itertools.product(range(len(lines)), edits):
@@ -214,8 +311,11 @@ def test_every_single_isis_edit_gives_a_label_or_a_label_error(fixtures_dir: Pat
 
 
 def test_an_unterminated_isis_value_is_refused_in_linear_time(scratch: Path):
-    lines = ["Object = IsisCube", '  Name = "never closed'] + [
-        f"  Keyword{i} = {i}" for i in range(40_000)] + ["End_Object", "End"]
+    lines = (
+        ["Object = IsisCube", '  Name = "never closed']
+        + [f"  Keyword{i} = {i}" for i in range(40_000)]
+        + ["End_Object", "End"]
+    )
     path = scratch / "long_isis.lbl"
     path.write_text("\n".join(lines))
     started = time.monotonic()
@@ -226,8 +326,9 @@ def test_an_unterminated_isis_value_is_refused_in_linear_time(scratch: Path):
 
 @FUZZ
 @given(data=st.data())
-def test_mutated_isis_labels_give_a_label_or_a_label_error(data: st.DataObject,
-                                                           fixtures_dir: Path, scratch: Path):
+def test_mutated_isis_labels_give_a_label_or_a_label_error(
+    data: st.DataObject, fixtures_dir: Path, scratch: Path
+):
     read_or_refuse(scratch / "label_isis.lbl", data.draw(mutated_isis(fixtures_dir)))
 
 
@@ -236,8 +337,13 @@ def test_mutated_isis_labels_give_a_label_or_a_label_error(data: st.DataObject,
 
 def _places(node: Any, deepest: int, depth: int = 0) -> list[tuple[int, Any, Any]]:
     """(depth, container, key or index) of every value inside ``node`` down to ``deepest``."""
-    items = (node.items() if isinstance(node, dict) else
-             enumerate(node) if isinstance(node, list) else ())
+    items = (
+        node.items()
+        if isinstance(node, dict)
+        else enumerate(node)
+        if isinstance(node, list)
+        else ()
+    )
     places = []
     for key, value in items:
         places.append((depth, node, key))
@@ -262,11 +368,10 @@ def mutated_isd(draw: st.DrawFn, original: dict) -> bytes:
             del container[key]
         elif action == "value":
             container[key] = draw(JSON_VALUES)
-        elif action == "scale" and isinstance(value, (int, float)) and not isinstance(
-                value, bool):
+        elif action == "scale" and isinstance(value, (int, float)) and not isinstance(value, bool):
             container[key] = value * draw(st.sampled_from([0, -1, 1e300, 1e-300, 1.0001]))
         elif isinstance(value, list):
-            container[key] = value[:draw(st.integers(0, len(value)))]
+            container[key] = value[: draw(st.integers(0, len(value)))]
     return draw(damaged(json.dumps(isd).encode()))
 
 
@@ -306,7 +411,8 @@ def load_or_refuse(path: Path, data: bytes) -> None:
 
 @FUZZ
 @given(data=st.data())
-def test_mutated_isds_give_a_camera_or_a_camera_error(data: st.DataObject, fixtures_dir: Path,
-                                                      scratch: Path):
+def test_mutated_isds_give_a_camera_or_a_camera_error(
+    data: st.DataObject, fixtures_dir: Path, scratch: Path
+):
     original = json.loads((fixtures_dir / ISD).read_text())
     load_or_refuse(scratch / "camera.json", data.draw(mutated_isd(original)))

@@ -1,6 +1,7 @@
 """The geolocation check of a camera against a download's longitude/latitude lattice: a
 lattice drawn from the real ISD's camera gives no offset, one moved north gives the move;
 columns are found by name; malformed lattices are refused naming the file."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -50,13 +51,16 @@ def test_points_outside_the_image_are_left_out(camera: LinescanCamera, tmp_path:
     assert check_geolocation(camera, read_lattice(path)).points == 121
 
 
-@pytest.mark.parametrize(("text", "words"), [
-    ("10.0,-85.0,0,0\n", "names no longitude/lon column"),
-    ("Longitude,Latitude,Pixel\n10.0,-85.0,0\n", "names no scan/line column"),
-    ("Longitude,Latitude,Pixel,Scan\n10.0,north,0,0\n", "not a longitude/latitude lattice"),
-    ("Longitude,Latitude,Pixel,Scan\n", "holds no point"),
-    ("Longitude,Latitude,Pixel,Scan\n10.0,-95.0,0,0\n", "latitudes beyond 90"),
-])
+@pytest.mark.parametrize(
+    ("text", "words"),
+    [
+        ("10.0,-85.0,0,0\n", "names no longitude/lon column"),
+        ("Longitude,Latitude,Pixel\n10.0,-85.0,0\n", "names no scan/line column"),
+        ("Longitude,Latitude,Pixel,Scan\n10.0,north,0,0\n", "not a longitude/latitude lattice"),
+        ("Longitude,Latitude,Pixel,Scan\n", "holds no point"),
+        ("Longitude,Latitude,Pixel,Scan\n10.0,-95.0,0,0\n", "latitudes beyond 90"),
+    ],
+)
 def test_malformed_lattices_are_refused(tmp_path: Path, text: str, words: str):
     path = tmp_path / "bad_g_grd.csv"
     path.write_text(text)

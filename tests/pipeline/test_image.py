@@ -1,4 +1,5 @@
 """Windowed reads of OHRC image files written next to edited copies of a real label."""
+
 from __future__ import annotations
 
 import hashlib
@@ -22,9 +23,17 @@ LINES, SAMPLES = 37, 53
 MB = 1024 * 1024
 
 
-def write_product(tmp_path: Path, fixtures_dir: Path, edit_label, lines: int, samples: int,
-                  data_type: str = "UnsignedByte", offset: int = 0, image: bytes | None = None,
-                  **file_edits: str | None) -> ProductLabel:
+def write_product(
+    tmp_path: Path,
+    fixtures_dir: Path,
+    edit_label,
+    lines: int,
+    samples: int,
+    data_type: str = "UnsignedByte",
+    offset: int = 0,
+    image: bytes | None = None,
+    **file_edits: str | None,
+) -> ProductLabel:
     """A copy of a real label describing a lines x samples image, with that image written
     (``image`` bytes after ``offset`` zero bytes; None: no image file). ``file_edits`` override
     File elements (file_size, md5_checksum); by default they describe the written file."""
@@ -55,24 +64,31 @@ def ramp(lines: int = LINES, samples: int = SAMPLES, dtype: str = "u1") -> np.nd
 def small(tmp_path: Path, fixtures_dir: Path, edit_label) -> tuple[ProductLabel, np.ndarray]:
     """A 37 x 53 UnsignedByte product 100 bytes into its file, and its pixels."""
     pixels = ramp()
-    label = write_product(tmp_path, fixtures_dir, edit_label, LINES, SAMPLES, offset=100,
-                          image=pixels.tobytes())
+    label = write_product(
+        tmp_path, fixtures_dir, edit_label, LINES, SAMPLES, offset=100, image=pixels.tobytes()
+    )
     return label, pixels
 
 
-@pytest.mark.parametrize(("x", "y", "width", "height"), [
-    (0, 0, SAMPLES, LINES), (5, 7, 10, 4), (0, 0, 1, 1), (SAMPLES - 1, LINES - 1, 1, 1),
-    (SAMPLES - 3, 0, 3, LINES), (0, 20, SAMPLES, 2),
-])
-def test_read_window_returns_exact_pixels(small, x: int, y: int, width: int,
-                                          height: int) -> None:
+@pytest.mark.parametrize(
+    ("x", "y", "width", "height"),
+    [
+        (0, 0, SAMPLES, LINES),
+        (5, 7, 10, 4),
+        (0, 0, 1, 1),
+        (SAMPLES - 1, LINES - 1, 1, 1),
+        (SAMPLES - 3, 0, 3, LINES),
+        (0, 20, SAMPLES, 2),
+    ],
+)
+def test_read_window_returns_exact_pixels(small, x: int, y: int, width: int, height: int) -> None:
     label, pixels = small
     with OhrcImage.open(label) as image:
         assert image.shape == (LINES, SAMPLES)
         window = image.read_window(x, y, width, height)
     assert window.dtype == np.uint8
     assert window.shape == (height, width)
-    np.testing.assert_array_equal(window, pixels[y:y + height, x:x + width])
+    np.testing.assert_array_equal(window, pixels[y : y + height, x : x + width])
 
 
 def test_window_is_an_independent_copy(small) -> None:
@@ -85,49 +101,89 @@ def test_window_is_an_independent_copy(small) -> None:
         image.read_window(0, 0, 1, 1)
 
 
-@pytest.mark.parametrize(("data_type", "dtype"), [
-    ("UnsignedMSB2", ">u2"), ("UnsignedLSB2", "<u2"), ("IEEE754LSBSingle", "<f4"),
-])
-def test_other_data_types(tmp_path: Path, fixtures_dir: Path, edit_label, data_type: str,
-                          dtype: str) -> None:
+@pytest.mark.parametrize(
+    ("data_type", "dtype"),
+    [
+        ("UnsignedMSB2", ">u2"),
+        ("UnsignedLSB2", "<u2"),
+        ("IEEE754LSBSingle", "<f4"),
+    ],
+)
+def test_other_data_types(
+    tmp_path: Path, fixtures_dir: Path, edit_label, data_type: str, dtype: str
+) -> None:
     pixels = ramp(dtype=dtype)
-    label = write_product(tmp_path, fixtures_dir, edit_label, LINES, SAMPLES, data_type,
-                          offset=3, image=pixels.tobytes())
+    label = write_product(
+        tmp_path,
+        fixtures_dir,
+        edit_label,
+        LINES,
+        SAMPLES,
+        data_type,
+        offset=3,
+        image=pixels.tobytes(),
+    )
     with OhrcImage.open(label) as image:
         window = image.read_window(4, 9, 20, 6)
     assert window.dtype == np.dtype(dtype).newbyteorder("=")
     np.testing.assert_array_equal(window, pixels[9:15, 4:24])
 
 
-@pytest.mark.parametrize(("x", "y", "width", "height"), [
-    (-1, 0, 1, 1), (0, -1, 1, 1), (SAMPLES - 3, 0, 4, 1), (0, LINES - 2, 1, 3), (0, 0, 0, 1),
-    (0, 0, 1, 0), (SAMPLES, 0, 1, 1),
-])
+@pytest.mark.parametrize(
+    ("x", "y", "width", "height"),
+    [
+        (-1, 0, 1, 1),
+        (0, -1, 1, 1),
+        (SAMPLES - 3, 0, 4, 1),
+        (0, LINES - 2, 1, 3),
+        (0, 0, 0, 1),
+        (0, 0, 1, 0),
+        (SAMPLES, 0, 1, 1),
+    ],
+)
 def test_window_outside_the_image(small, x: int, y: int, width: int, height: int) -> None:
     with OhrcImage.open(small[0]) as image:
-        with pytest.raises(ImageError, match=rf"window x={x} y={y} width={width} "
-                                             rf"height={height} is empty or outside the image "
-                                             rf"of {SAMPLES} samples x {LINES} lines"):
+        with pytest.raises(
+            ImageError,
+            match=rf"window x={x} y={y} width={width} "
+            rf"height={height} is empty or outside the image "
+            rf"of {SAMPLES} samples x {LINES} lines",
+        ):
             image.read_window(x, y, width, height)
 
 
 def test_truncated_image(tmp_path: Path, fixtures_dir: Path, edit_label) -> None:
     data = ramp().tobytes()[:-10]
-    label = write_product(tmp_path, fixtures_dir, edit_label, LINES, SAMPLES, offset=100,
-                          image=data)
+    label = write_product(
+        tmp_path, fixtures_dir, edit_label, LINES, SAMPLES, offset=100, image=data
+    )
     needed = 100 + LINES * SAMPLES
-    with pytest.raises(ImageError, match=rf"truncated: the label needs {needed} bytes .* the "
-                                         rf"file has {needed - 10}"):
+    with pytest.raises(
+        ImageError,
+        match=rf"truncated: the label needs {needed} bytes .* the "
+        rf"file has {needed - 10}",
+    ):
         OhrcImage.open(label)
 
 
-def test_size_disagreeing_with_label_file_size(tmp_path: Path, fixtures_dir: Path,
-                                               edit_label) -> None:
+def test_size_disagreeing_with_label_file_size(
+    tmp_path: Path, fixtures_dir: Path, edit_label
+) -> None:
     size = LINES * SAMPLES
-    label = write_product(tmp_path, fixtures_dir, edit_label, LINES, SAMPLES,
-                          image=ramp().tobytes(), file_size=str(size + 1))
-    with pytest.raises(ImageError, match=rf"the file has {size} bytes but the label's "
-                                         rf"file_size is {size + 1}"):
+    label = write_product(
+        tmp_path,
+        fixtures_dir,
+        edit_label,
+        LINES,
+        SAMPLES,
+        image=ramp().tobytes(),
+        file_size=str(size + 1),
+    )
+    with pytest.raises(
+        ImageError,
+        match=rf"the file has {size} bytes but the label's "
+        rf"file_size is {size + 1}",
+    ):
         OhrcImage.open(label)
 
 
@@ -139,16 +195,24 @@ def test_missing_image(tmp_path: Path, fixtures_dir: Path, edit_label) -> None:
 
 def test_md5(tmp_path: Path, fixtures_dir: Path, edit_label, small) -> None:
     OhrcImage.open(small[0], verify_md5=True).close()
-    label = write_product(tmp_path, fixtures_dir, edit_label, LINES, SAMPLES,
-                          image=ramp().tobytes(), md5_checksum="0" * 32)
+    label = write_product(
+        tmp_path,
+        fixtures_dir,
+        edit_label,
+        LINES,
+        SAMPLES,
+        image=ramp().tobytes(),
+        md5_checksum="0" * 32,
+    )
     OhrcImage.open(label).close()  # not verified unless asked
     with pytest.raises(ImageError, match=r"MD5 [0-9a-f]{32} differs from the label's 0{32}"):
         OhrcImage.open(label, verify_md5=True)
 
 
 def test_unsupported_data_type(tmp_path: Path, fixtures_dir: Path, edit_label) -> None:
-    label = write_product(tmp_path, fixtures_dir, edit_label, LINES, SAMPLES, "ComplexMSB16",
-                          image=ramp().tobytes())
+    label = write_product(
+        tmp_path, fixtures_dir, edit_label, LINES, SAMPLES, "ComplexMSB16", image=ramp().tobytes()
+    )
     with pytest.raises(ImageError, match=r"data type 'ComplexMSB16' is not supported"):
         OhrcImage.open(label)
 
@@ -165,11 +229,19 @@ def _peak_rss_bytes() -> int:
     return peak if sys.platform == "darwin" else peak * 1024
 
 
-def test_full_size_window_costs_memory_of_the_window(tmp_path: Path, fixtures_dir: Path,
-                                                     edit_label) -> None:
+def test_full_size_window_costs_memory_of_the_window(
+    tmp_path: Path, fixtures_dir: Path, edit_label
+) -> None:
     lines, samples = 100000, 12000
-    label = write_product(tmp_path, fixtures_dir, edit_label, lines, samples, image=b"",
-                          file_size=str(lines * samples))
+    label = write_product(
+        tmp_path,
+        fixtures_dir,
+        edit_label,
+        lines,
+        samples,
+        image=b"",
+        file_size=str(lines * samples),
+    )
     x, y = 5000, 50000
     with (tmp_path / f"{PRODUCT}.img").open("r+b") as stream:
         stream.truncate(lines * samples)  # sparse: no disk blocks, reads as zeros

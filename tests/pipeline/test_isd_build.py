@@ -4,6 +4,7 @@ The fixture ISD (tests/fixtures/ohrc) was written by ALE from the mission's kern
 kernels folder holds excerpts of the same SPK and CK files. The ISD built here must equal
 ALE's to machine precision, and a PDS4 label of the same image must give the same camera.
 """
+
 from __future__ import annotations
 
 import json
@@ -47,17 +48,32 @@ def test_layout_and_constants_equal_ales(ale, built):
     assert list(built) == list(ale)
     assert list(built["naif_keywords"]) == list(ale["naif_keywords"])
     assert built["naif_keywords"] == ale["naif_keywords"]
-    for key in ("image_lines", "image_samples", "name_sensor", "name_model", "radii",
-                "detector_center", "focal_length_model", "focal2pixel_lines",
-                "focal2pixel_samples", "optical_distortion", "starting_ephemeris_time",
-                "center_ephemeris_time", "line_scan_rate"):
+    for key in (
+        "image_lines",
+        "image_samples",
+        "name_sensor",
+        "name_model",
+        "radii",
+        "detector_center",
+        "focal_length_model",
+        "focal2pixel_lines",
+        "focal2pixel_samples",
+        "optical_distortion",
+        "starting_ephemeris_time",
+        "center_ephemeris_time",
+        "line_scan_rate",
+    ):
         assert built[key] == ale[key], key
     for table in ("instrument_position", "instrument_pointing", "body_rotation", "sun_position"):
-        assert built[table]["ephemeris_times"] == pytest.approx(ale[table]["ephemeris_times"],
-                                                                abs=1e-6)
+        assert built[table]["ephemeris_times"] == pytest.approx(
+            ale[table]["ephemeris_times"], abs=1e-6
+        )
         assert len(built[table]["ephemeris_times"]) == len(ale[table]["ephemeris_times"])
-    assert np.allclose(built["instrument_pointing"]["constant_rotation"],
-                       ale["instrument_pointing"]["constant_rotation"], atol=1e-15)
+    assert np.allclose(
+        built["instrument_pointing"]["constant_rotation"],
+        ale["instrument_pointing"]["constant_rotation"],
+        atol=1e-15,
+    )
 
 
 def test_states_equal_ales_to_machine_precision(ale, built):
@@ -83,8 +99,10 @@ def test_built_camera_matches_ales_on_the_ground(ale, built):
 
     from pipeline.camera import LinescanCamera
 
-    cameras = [LinescanCamera(dataclasses.replace(parse_isd(d), image_lines=101051,
-                                                  image_samples=12000)) for d in (built, ale)]
+    cameras = [
+        LinescanCamera(dataclasses.replace(parse_isd(d), image_lines=101051, image_samples=12000))
+        for d in (built, ale)
+    ]
     rng = np.random.default_rng(3)
     lines, samples = rng.uniform(0, 101051, 500), rng.uniform(0, 12000, 500)
     ground = [c.image_to_ground(lines, samples) for c in cameras]
@@ -100,8 +118,9 @@ def _pds4_label_of_the_fixture_product(folder: Path) -> Path:
         "//pds:Axis_Array[pds:axis_name='Line']/pds:elements": "100",
         "//pds:Axis_Array[pds:axis_name='Sample']/pds:elements": "100",
         "//isda:line_exposure_duration": "0.1621",
-        "//pds:logical_identifier":
-            "urn:isro:isda:ch2_cho.ohr:data_raw:ch2_ohr_nrp_20251109t1108358871_d_img_d18",
+        "//pds:logical_identifier": (
+            "urn:isro:isda:ch2_cho.ohr:data_raw:ch2_ohr_nrp_20251109t1108358871_d_img_d18"
+        ),
         "//pds:File/pds:file_name": "ch2_ohr_nrp_20251109T1108358871_d_img_d18.img",
     }
     for xpath, text in values.items():
@@ -119,11 +138,19 @@ def test_a_pds4_label_of_the_same_image_gives_the_same_camera(tmp_path, built):
     assert label.label_format == "pds4"
     assert label.line_time_s == pytest.approx(1.621e-4)
     other = isd_from_kernels(label, KernelSet.open(KERNELS)).isd
-    for key in ("starting_ephemeris_time", "center_ephemeris_time", "line_scan_rate",
-                "image_lines", "image_samples", "naif_keywords"):
+    for key in (
+        "starting_ephemeris_time",
+        "center_ephemeris_time",
+        "line_scan_rate",
+        "image_lines",
+        "image_samples",
+        "naif_keywords",
+    ):
         assert other[key] == built[key], key
-    for table, field in (("instrument_position", "positions"),
-                         ("instrument_pointing", "quaternions")):
+    for table, field in (
+        ("instrument_position", "positions"),
+        ("instrument_pointing", "quaternions"),
+    ):
         assert np.array_equal(other[table][field], built[table][field])
 
 
@@ -142,9 +169,12 @@ def test_line_time_from_the_span_is_offered(built):
 
 def test_a_product_no_kernel_covers_is_refused_with_what_is_missing():
     label = read_label(PDS4_FIXTURE)  # 2024-03-16, outside the kernels' two spans
-    with pytest.raises(CameraError, match=r"no position kernel .* covers "
-                                          r"2024-03-16T20:08:01 - 20:08:17 for CHANDRAYAAN-2 "
-                                          r"\(-152\)"):
+    with pytest.raises(
+        CameraError,
+        match=r"no position kernel .* covers "
+        r"2024-03-16T20:08:01 - 20:08:17 for CHANDRAYAAN-2 "
+        r"\(-152\)",
+    ):
         isd_from_kernels(label, KernelSet.open(KERNELS))
 
 
@@ -152,8 +182,11 @@ def test_missing_attitude_is_named(tmp_path):
     for path in KERNELS.iterdir():
         if path.suffix != ".bc":
             shutil.copy(path, tmp_path)
-    with pytest.raises(CameraError, match=r"no attitude kernel .* covers 2025-11-09T11:08:35 - "
-                                          r"11:08:51 for CH2_ORBITER \(-152001\)"):
+    with pytest.raises(
+        CameraError,
+        match=r"no attitude kernel .* covers 2025-11-09T11:08:35 - "
+        r"11:08:51 for CH2_ORBITER \(-152001\)",
+    ):
         isd_from_kernels(read_label(ISIS_LABEL), KernelSet.open(tmp_path))
 
 
@@ -181,9 +214,11 @@ def test_isis_data_area_layout_and_meta_kernel(tmp_path, built):
 
     names = "\n".join(f"'$AREA/{p.parent.name}/{p.name}'" for p in sorted(area.rglob("*.*")))
     meta = tmp_path / "ch2.tm"
-    meta.write_text(f"\\begindata\nPATH_VALUES = ( {_continued(str(area))} )\n"
-                    "PATH_SYMBOLS = ( 'AREA' )\n"
-                    f"KERNELS_TO_LOAD = ( {names} )\n\\begintext\n")
+    meta.write_text(
+        f"\\begindata\nPATH_VALUES = ( {_continued(str(area))} )\n"
+        "PATH_SYMBOLS = ( 'AREA' )\n"
+        f"KERNELS_TO_LOAD = ( {names} )\n\\begintext\n"
+    )
     kernels = KernelSet.open(meta)
     assert kernels.counts() == {"ck": 2, "spk": 2, "lsk": 1, "pck": 1, "sclk": 1}
     from_meta = isd_from_kernels(read_label(ISIS_LABEL), kernels).isd
@@ -193,7 +228,7 @@ def test_isis_data_area_layout_and_meta_kernel(tmp_path, built):
 def _continued(text: str, width: int = 40) -> str:
     """A string value of a text kernel, split into pieces joined by SPICE's '+' continuation
     (kernel strings hold at most 80 characters a line)."""
-    pieces = [text[i:i + width] for i in range(0, len(text), width)]
+    pieces = [text[i : i + width] for i in range(0, len(text), width)]
     return "\n".join(f"'{piece}+'" for piece in pieces[:-1]) + f"\n'{pieces[-1]}'"
 
 
@@ -211,8 +246,9 @@ def test_coverage_index_is_kept_and_refreshed(tmp_path):
         if entry["stamp"].startswith(str(spk.path)):
             entry["coverage"] = [[-152, 0.0, 1.0]]
     index.write_text(json.dumps(saved))
-    assert not next(k for k in KernelSet.open(folder, index).kernels
-                    if k.path == spk.path).covers(-152, 815958590.0, 815958591.0)
+    assert not next(k for k in KernelSet.open(folder, index).kernels if k.path == spk.path).covers(
+        -152, 815958590.0, 815958591.0
+    )
     # A touched file is read again.
     os.utime(spk.path, ns=(1, 1))
     again = next(k for k in KernelSet.open(folder, index).kernels if k.path == spk.path)
@@ -235,12 +271,26 @@ def test_ohrc_camera_writes_isds_and_reports_failures(tmp_path, capsys, ale):
     written = camera_path(read_label(label))
     assert rows[0]["source"] == "spice" and rows[0]["isd"] == str(written)
     mine = json.loads(written.read_text())
-    assert np.allclose(mine["instrument_position"]["positions"],
-                       ale["instrument_position"]["positions"], rtol=0, atol=1e-6)
+    assert np.allclose(
+        mine["instrument_position"]["positions"],
+        ale["instrument_position"]["positions"],
+        rtol=0,
+        atol=1e-6,
+    )
 
     out = tmp_path / "out"
-    status = main(["camera", str(label), str(PDS4_FIXTURE), "--kernels", str(KERNELS),
-                   "--out", str(out), *data])
+    status = main(
+        [
+            "camera",
+            str(label),
+            str(PDS4_FIXTURE),
+            "--kernels",
+            str(KERNELS),
+            "--out",
+            str(out),
+            *data,
+        ]
+    )
     captured = capsys.readouterr()
     assert status == 1
     assert "ok     spice" in captured.out and "no position kernel" in captured.out

@@ -1,5 +1,6 @@
 """SIFT tie points on a pair related by a known shift, their balance over the grid, and the
 refusal of textureless chips."""
+
 from __future__ import annotations
 
 import cv2
@@ -19,8 +20,9 @@ def pair() -> tuple[np.ndarray, np.ndarray]:
     texture = gaussian_filter(rng.normal(size=(512, 512)), 2.0)
     left = ((texture - texture.min()) / np.ptp(texture)).astype(np.float32)
     move = np.float32([[1, 0, SHIFT[0]], [0, 1, SHIFT[1]]])
-    right = cv2.warpAffine(left, move, (512, 512), flags=cv2.INTER_CUBIC,
-                           borderMode=cv2.BORDER_REFLECT)
+    right = cv2.warpAffine(
+        left, move, (512, 512), flags=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT
+    )
     return left, right
 
 
@@ -34,8 +36,9 @@ def test_tie_points_follow_the_shift(pair):
 
 def test_tie_points_are_balanced_over_the_grid(pair):
     left_xy, _, _ = tie_points(*pair, per_cell=3)
-    cells = (np.minimum((left_xy[:, 1] * GRID / 512).astype(int), GRID - 1) * GRID
-             + np.minimum((left_xy[:, 0] * GRID / 512).astype(int), GRID - 1))
+    cells = np.minimum((left_xy[:, 1] * GRID / 512).astype(int), GRID - 1) * GRID + np.minimum(
+        (left_xy[:, 0] * GRID / 512).astype(int), GRID - 1
+    )
     per_cell = np.bincount(cells, minlength=GRID * GRID)
     assert per_cell.max() <= 3 and (per_cell > 0).sum() >= GRID * GRID - 2
 

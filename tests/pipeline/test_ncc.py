@@ -2,6 +2,7 @@
 (window means and deviations in float64, NCC = mean((L - mean_L)(R - mean_R)) /
 (sigma_L sigma_R), first maximum over the levels, right-to-left winners, parabola), and
 against known shifts."""
+
 from __future__ import annotations
 
 import numba
@@ -28,7 +29,7 @@ def reference(left, right, levels, r, min_score):
     have no statistics: their NCC is 0, and such left pixels take no part."""
     h, w = left.shape
     padded = np.full((h, w + levels - 1), np.nan)
-    padded[:, :min(right.shape[1], padded.shape[1])] = right[:, :padded.shape[1]]
+    padded[:, : min(right.shape[1], padded.shape[1])] = right[:, : padded.shape[1]]
     wl, wr = windows(left, r), windows(padded, r)
     mean_l, mean_r = wl.mean(axis=(2, 3)), wr.mean(axis=(2, 3))
     dev_l, dev_r = wl.std(axis=(2, 3)), wr.std(axis=(2, 3))
@@ -37,11 +38,12 @@ def reference(left, right, levels, r, min_score):
     hh, ww = ok_l.shape
     cost = np.zeros((hh, ww, levels))
     for d in range(levels):
-        cov = ((wl - mean_l[..., None, None]) * (wr[:, d:d + ww] - mean_r[:, d:d + ww, None, None])
-               ).mean(axis=(2, 3))
+        cov = (
+            (wl - mean_l[..., None, None]) * (wr[:, d : d + ww] - mean_r[:, d : d + ww, None, None])
+        ).mean(axis=(2, 3))
         with np.errstate(invalid="ignore", divide="ignore"):
-            ncc = cov / (dev_l * dev_r[:, d:d + ww])
-        cost[..., d] = np.where(ok_l & ok_r[:, d:d + ww], ncc, 0.0)
+            ncc = cov / (dev_l * dev_r[:, d : d + ww])
+        cost[..., d] = np.where(ok_l & ok_r[:, d : d + ww], ncc, 0.0)
     top = cost.argmax(axis=2)
     best = np.take_along_axis(cost, top[..., None], 2)[..., 0]
     ordered = np.sort(cost, axis=2)
@@ -71,9 +73,9 @@ def reference(left, right, levels, r, min_score):
     disparity = np.full((h, w), np.nan)
     score = np.full((h, w), np.nan)
     margins = np.full((h, w), np.inf)
-    disparity[r:h - r, r:w - r] = np.where(valid, top + offset, np.nan)
-    score[r:h - r, r:w - r] = np.where(ok_l, best, np.nan)
-    margins[r:h - r, r:w - r] = np.where(ok_l, margin, np.inf)
+    disparity[r : h - r, r : w - r] = np.where(valid, top + offset, np.nan)
+    score[r : h - r, r : w - r] = np.where(ok_l, best, np.nan)
+    margins[r : h - r, r : w - r] = np.where(ok_l, margin, np.inf)
     return disparity, score, margins
 
 

@@ -6,6 +6,7 @@ records before the image to a few after it, with boresight points from that geom
 camera built from them must agree with the fixture ISD on the ground. Neither side uses
 the module under test.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -41,8 +42,9 @@ EXTRA_RECORDS = 4
 def reference() -> LinescanCamera:
     """The fixture ISD's camera at the image's full size."""
     isd = load_isd(ISD_FIXTURE)
-    return LinescanCamera(dataclasses.replace(isd, image_lines=FULL_LINES,
-                                              image_samples=FULL_SAMPLES))
+    return LinescanCamera(
+        dataclasses.replace(isd, image_lines=FULL_LINES, image_samples=FULL_SAMPLES)
+    )
 
 
 @pytest.fixture(scope="module")
@@ -51,8 +53,9 @@ def label(reference) -> ProductLabel:
     (the ISIS label has none)."""
     lon, lat, _ = xyz_to_lonlat(reference.footprint())
     corners = tuple(Corner(float(a), float(o)) for a, o in zip(lat, lon))
-    return dataclasses.replace(read_label(ISIS_LABEL), lines=FULL_LINES,
-                               samples=FULL_SAMPLES, corners=corners)
+    return dataclasses.replace(
+        read_label(ISIS_LABEL), lines=FULL_LINES, samples=FULL_SAMPLES, corners=corners
+    )
 
 
 @pytest.fixture(scope="module")
@@ -79,6 +82,7 @@ def _edit_line(path: Path, number: int, edit) -> None:
 
 # --- format -------------------------------------------------------------------------------
 
+
 def test_fields_that_touch_are_read_by_their_columns(tmp_path, truth):
     path = _write(tmp_path, _records(truth))
     line = path.read_text().splitlines()[0]
@@ -102,7 +106,10 @@ def test_header_is_read_and_earth_centred_files_are_refused(tmp_path, truth):
     header = read_oath(path.with_suffix(".oath"))
     assert len(path.with_suffix(".oath").read_text().rstrip("\n")) == 201
     assert (header.project, header.mission_phase, header.record_length) == (
-        "CHANDRAYAAN-2 MISSION", 3, 628)
+        "CHANDRAYAAN-2 MISSION",
+        3,
+        628,
+    )
     assert (header.start_utc, header.end_utc) == (truth["utc"][0], truth["utc"][-1])
     earth = dataclasses.replace(header, mission_phase=1)
     write_oat(path, dataclasses.replace(_records(truth), header=earth))
@@ -117,11 +124,14 @@ def test_short_record_is_refused_with_its_line(tmp_path, truth):
         read_oat(path)
 
 
-@pytest.mark.parametrize(("columns", "text", "message"), [
-    ((506, 516), "       NaN", r"line 7: slant range is 'NaN', NaN"),
-    ((202, 216), "   0.12x45678", r"line 7: attitude quaternion \[1\] is '0.12x45678', not a"),
-    ((384, 398), " " * 14, r"line 7: sub-satellite longitude is blank"),
-])
+@pytest.mark.parametrize(
+    ("columns", "text", "message"),
+    [
+        ((506, 516), "       NaN", r"line 7: slant range is 'NaN', NaN"),
+        ((202, 216), "   0.12x45678", r"line 7: attitude quaternion \[1\] is '0.12x45678', not a"),
+        ((384, 398), " " * 14, r"line 7: sub-satellite longitude is blank"),
+    ],
+)
 def test_bad_fields_are_refused_with_their_line(tmp_path, truth, columns, text, message):
     path = _write(tmp_path, _records(truth))
     a, b = columns
@@ -137,17 +147,30 @@ def test_quaternions_must_be_of_unit_norm(tmp_path, truth):
         read_oat(path)
 
 
-@settings(max_examples=150, deadline=None, derandomize=True, database=None,
-          suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(edits=st.lists(st.tuples(st.integers(0, 40), st.integers(0, 640),
-                                st.sampled_from([*"0123456789 .-+eEnaN*\t", "", "99999"])),
-                      min_size=1, max_size=6))
+@settings(
+    max_examples=150,
+    deadline=None,
+    derandomize=True,
+    database=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
+)
+@given(
+    edits=st.lists(
+        st.tuples(
+            st.integers(0, 40),
+            st.integers(0, 640),
+            st.sampled_from([*"0123456789 .-+eEnaN*\t", "", "99999"]),
+        ),
+        min_size=1,
+        max_size=6,
+    )
+)
 def test_damaged_files_are_read_or_refused(tmp_path, truth, edits):
     path = _write(tmp_path, _records(truth))
     lines = path.read_text().splitlines()
     for number, column, text in edits:
         line = lines[number % len(lines)]
-        lines[number % len(lines)] = line[:column] + text + line[column + 1:]
+        lines[number % len(lines)] = line[:column] + text + line[column + 1 :]
     path.write_text("\n".join(lines) + "\n")
     try:
         records = read_oat(path)
@@ -169,24 +192,30 @@ def test_times_must_increase(tmp_path, truth):
 def test_a_gap_over_the_image_is_refused(tmp_path, truth):
     middle = len(truth["utc"]) // 2
     keep = [k for k in range(len(truth["utc"])) if not middle <= k < middle + 6]
-    subset = {key: (np.asarray(v)[keep] if key != "utc" else [v[k] for k in keep])
-              for key, v in truth.items()}
+    subset = {
+        key: (np.asarray(v)[keep] if key != "utc" else [v[k] for k in keep])
+        for key, v in truth.items()
+    }
     records = read_oat(_write(tmp_path, _records(subset)))
     with loaded(()):
         start, stop = (utc_to_et(t) for t in (ISD_START, ISD_START + timedelta(seconds=15.58)))
-    with pytest.raises(CameraError, match=rf"a gap of 3\.584 s over the image .* between line "
-                                          rf"{middle} .* and line {middle + 1} "):
+    with pytest.raises(
+        CameraError,
+        match=rf"a gap of 3\.584 s over the image .* between line "
+        rf"{middle} .* and line {middle + 1} ",
+    ):
         check_coverage(records, start, stop)
 
 
 def test_records_must_reach_both_ends_of_the_image(tmp_path, truth, label):
-    late = {key: v[EXTRA_RECORDS + 2:] for key, v in truth.items()}
+    late = {key: v[EXTRA_RECORDS + 2 :] for key, v in truth.items()}
     path = _write(tmp_path, _records(late))
     with pytest.raises(CameraError, match=r"line 1: the first record .* s after the start"):
         isd_from_oat(label, path)
 
 
 # --- quaternion readings and the camera ---------------------------------------------------
+
 
 @pytest.mark.parametrize("convention", CONVENTIONS, ids=lambda c: c.name)
 def test_every_quaternion_reading_is_recognised(tmp_path, truth, label, reference, convention):
@@ -212,14 +241,16 @@ def test_every_quaternion_reading_is_recognised(tmp_path, truth, label, referenc
     assert np.max(apart) < 1.0
     # Within the tables the records' 512 ms attitude sampling is all that differs.
     in_tables = reference.time(lines.ravel()) <= reference.isd.positions.times[-1] - (
-        reference.isd.center_ephemeris_time)
+        reference.isd.center_ephemeris_time
+    )
     assert np.max(apart[in_tables]) < 0.3
 
 
 def test_a_label_without_corners_is_checked_by_the_boresight_points(tmp_path, truth, label):
     reading = Convention(scalar_first=False, into_frame=False)
-    _, report = isd_from_oat(dataclasses.replace(label, corners=None),
-                             _write(tmp_path, _records(truth, reading)))
+    _, report = isd_from_oat(
+        dataclasses.replace(label, corners=None), _write(tmp_path, _records(truth, reading))
+    )
     assert report["quaternion_convention"] == reading.name
     assert report["misfit_m"]["corners"] is None
     assert report["records_in_image"] == 30  # 15.58 s at 512 ms
@@ -235,8 +266,11 @@ def test_garbage_quaternions_are_refused_with_the_figures(tmp_path, truth, label
     message = str(error.value)
     assert "no reading of the quaternions fits within 1.000 km" in message
     assert message.count("boresight") == 5
-    right = re.search(r"scalar first, J2000 to frame: lunar-fixed 0\.000 km, boresight "
-                      r"([\d.]+) km, corners ([\d.]+) km", message)
+    right = re.search(
+        r"scalar first, J2000 to frame: lunar-fixed 0\.000 km, boresight "
+        r"([\d.]+) km, corners ([\d.]+) km",
+        message,
+    )
     assert right and min(float(right[1]), float(right[2])) > 1.0
 
 
@@ -244,8 +278,10 @@ def test_the_sun_without_kernels_matches_the_isd():
     isd = load_isd(ISD_FIXTURE)
     sun = sun_states(isd.sun.times)
     cosine = np.sum(sun.positions * isd.sun.positions, axis=1) / (
-        np.linalg.norm(sun.positions, axis=1) * np.linalg.norm(isd.sun.positions, axis=1))
+        np.linalg.norm(sun.positions, axis=1) * np.linalg.norm(isd.sun.positions, axis=1)
+    )
     assert np.degrees(np.arccos(np.min(cosine))) * 3600 < 0.1  # arcsec
     assert np.linalg.norm(sun.positions, axis=1) == pytest.approx(
-        np.linalg.norm(isd.sun.positions, axis=1), abs=50e3)
+        np.linalg.norm(isd.sun.positions, axis=1), abs=50e3
+    )
     assert sun.velocities == pytest.approx(isd.sun.velocities, abs=10.0)

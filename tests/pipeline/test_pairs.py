@@ -1,5 +1,6 @@
 """Stereo pair identification and ranking (pipeline.pairs): closed-form geometry, the
 synthetic archive's truth, the 0/360 seam and the poles, the real labels, scoring."""
+
 from __future__ import annotations
 
 import json
@@ -49,6 +50,7 @@ def symmetric_pair(b_over_h: float, altitude_m: float = 100e3):
 
 # --- closed form ------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("b_over_h", [0.2, 0.5, 0.9, 1.2])
 def test_symmetric_cameras_give_the_analytic_b_over_h_and_convergence(b_over_h):
     ground, s1, s2, theta = symmetric_pair(b_over_h)
@@ -60,8 +62,10 @@ def test_symmetric_cameras_give_the_analytic_b_over_h_and_convergence(b_over_h):
     assert geometry.expected_precision_m == pytest.approx(expected, rel=1e-9)
 
 
-@pytest.mark.parametrize("b_over_h, altitude_km, study_deg", [
-    (0.396, 102.0, 22), (0.414, 124.0, 23), (0.559, 99.5, 31), (0.877, 104.0, 47)])
+@pytest.mark.parametrize(
+    "b_over_h, altitude_km, study_deg",
+    [(0.396, 102.0, 22), (0.414, 124.0, 23), (0.559, 99.5, 31), (0.877, 104.0, 47)],
+)
 def test_the_approximation_reproduces_the_source_study_table(b_over_h, altitude_km, study_deg):
     geometry = pair_geometry(*symmetric_pair(b_over_h, altitude_km * 1e3)[:3], gsd_m=0.25)
     assert geometry.convergence_approx_deg == pytest.approx(study_deg, abs=1.0)
@@ -74,6 +78,7 @@ def test_the_approximation_underestimates_at_high_b_over_h():
 
 
 # --- the synthetic archive ----------------------------------------------------------------
+
 
 @pytest.fixture(scope="module")
 def archive(tmp_path_factory) -> tuple[Path, dict]:
@@ -94,7 +99,8 @@ def test_isd_geometry_matches_the_manifest(archive):
     out, manifest = archive
     figures = find_pairs(archive_views(out, manifest, with_camera=True)).records()
     assert [(f.left_id, f.right_id) for f in figures] == [
-        (p["left"], p["right"]) for p in manifest["pairs"]]
+        (p["left"], p["right"]) for p in manifest["pairs"]
+    ]
     for f, truth in zip(figures, manifest["pairs"]):
         assert f.geometry_source == "isd" and f.b_over_h_error is None
         assert f.b_over_h == pytest.approx(truth["b_over_h"], abs=0.01)
@@ -106,15 +112,18 @@ def test_isd_geometry_matches_the_manifest(archive):
 def test_label_only_estimate_error_on_the_synthetic_archive(archive):
     out, manifest = archive
     figures = find_pairs(archive_views(out, manifest, with_camera=False)).records()
-    errors = [(f.b_over_h - t["b_over_h"], f.convergence_deg - t["convergence_deg"])
-              for f, t in zip(figures, manifest["pairs"])]
+    errors = [
+        (f.b_over_h - t["b_over_h"], f.convergence_deg - t["convergence_deg"])
+        for f, t in zip(figures, manifest["pairs"])
+    ]
     worst_bh, worst_theta = np.abs(errors).max(axis=0)
     print(f"\nlabel-only vs truth: |dB/H| <= {worst_bh:.4f}, |dtheta| <= {worst_theta:.3f} deg")
     assert worst_bh < 0.005 and worst_theta < 0.2
     for f in figures:
         assert f.geometry_source == "label"
-        assert f.b_over_h_error == pytest.approx(math.radians(math.hypot(
-            LABEL_POINTING_ERROR_DEG, LABEL_POINTING_ERROR_DEG)))
+        assert f.b_over_h_error == pytest.approx(
+            math.radians(math.hypot(LABEL_POINTING_ERROR_DEG, LABEL_POINTING_ERROR_DEG))
+        )
         assert f.b_over_h_error > worst_bh and f.convergence_error_deg > worst_theta
 
 
@@ -133,21 +142,26 @@ def test_a_point_outside_a_short_image_is_seen_along_the_orbit(archive):
 
 # --- footprints: seam, poles, neighbours -------------------------------------------------
 
+
 def strip(lon: float, lat: float, offset_m=(0.0, 0.0), size_m=(3000.0, 25000.0)) -> np.ndarray:
     """Corners (4, 2) lon, lat of a rectangle size (across, along) centred ``offset`` (east,
     north metres) from (lon, lat), in the local frame there."""
     basis = fp.local_basis(lonlat_to_xyz(lon, lat)[None])[0]
     centre = np.array([*offset_m, 0.0])
     half = 0.5 * np.array(size_m)
-    local = [centre + [sx * half[0], sy * half[1], 0.0] for sx, sy in
-             ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+    local = [
+        centre + [sx * half[0], sy * half[1], 0.0]
+        for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))
+    ]
     points = basis[2] + np.array(local) @ basis / R  # tangent plane, then onto the sphere
     lon_, lat_, _ = xyz_to_lonlat(points)
     return np.column_stack([lon_, lat_])
 
 
-@pytest.mark.parametrize("lon, lat", [(180.0, 0.0), (0.0, 0.0), (359.999, 30.0),
-                                      (0.0, -90.0), (137.0, 89.95), (12.0, -60.0)])
+@pytest.mark.parametrize(
+    "lon, lat",
+    [(180.0, 0.0), (0.0, 0.0), (359.999, 30.0), (0.0, -90.0), (137.0, 89.95), (12.0, -60.0)],
+)
 def test_overlap_is_the_same_on_the_seam_and_at_the_poles(lon, lat):
     a = fp.corner_vectors(strip(lon, lat)[None])
     b = fp.corner_vectors(strip(lon, lat, offset_m=(1000.0, 8000.0))[None])
@@ -219,6 +233,7 @@ def test_incremental_pairs_equal_the_batch():
 
 # --- real labels -----------------------------------------------------------------------------
 
+
 def real_views(fixtures_dir: Path) -> list[View]:
     return [View.from_label(read_label(path)) for path in sorted(fixtures_dir.glob("*.xml"))]
 
@@ -228,8 +243,9 @@ def test_real_labels_get_label_only_geometry(fixtures_dir):
     poses = label_poses(views)
     for view, position, centre in zip(views, poses.position, poses.centre):
         assert np.linalg.norm(position) - R == pytest.approx(view.altitude_m, abs=1.0)
-        off_nadir = math.acos(math.cos(math.radians(view.roll_deg))
-                              * math.cos(math.radians(view.pitch_deg)))
+        off_nadir = math.acos(
+            math.cos(math.radians(view.roll_deg)) * math.cos(math.radians(view.pitch_deg))
+        )
         emission = math.degrees(math.asin((R + view.altitude_m) / R * math.sin(off_nadir)))
         assert emission_angles(centre[None], position[None])[0] == pytest.approx(emission, abs=0.01)
     # The two real strips (ascending and descending, 16 days apart) cross near 85.3 S
@@ -244,17 +260,23 @@ def test_real_labels_get_label_only_geometry(fixtures_dir):
 
 def test_a_non_overlapping_or_identical_product_is_never_paired(fixtures_dir):
     view = real_views(fixtures_dir)[0]
-    far = replace(view, product_id="far", corners=tuple((lon + 10.0, lat)
-                                                        for lon, lat in view.corners))
+    far = replace(
+        view, product_id="far", corners=tuple((lon + 10.0, lat) for lon, lat in view.corners)
+    )
     assert len(pairs_of(far, [view])) == 0
     assert len(pairs_of(view, [view])) == 0
 
 
 def test_a_label_only_pair_of_the_real_geometry(fixtures_dir):
     view = real_views(fixtures_dir)[1]
-    later = replace(view, product_id="copy", start_utc=view.start_utc + timedelta(hours=2),
-                    stop_utc=view.stop_utc + timedelta(hours=2), roll_deg=view.roll_deg + 20,
-                    orbit_number=view.orbit_number + 1)
+    later = replace(
+        view,
+        product_id="copy",
+        start_utc=view.start_utc + timedelta(hours=2),
+        stop_utc=view.stop_utc + timedelta(hours=2),
+        roll_deg=view.roll_deg + 20,
+        orbit_number=view.orbit_number + 1,
+    )
     (figures,) = pairs_of(later, [view]).records()
     assert figures.geometry_source == "label" and figures.overlap_fraction == pytest.approx(1.0)
     assert 0.2 < figures.b_over_h < 1.0 and math.isfinite(figures.convergence_deg)
@@ -270,11 +292,24 @@ def test_labels_without_pointing_assume_nadir_with_a_large_error(fixtures_dir):
 
 # --- scoring -------------------------------------------------------------------------------
 
+
 def figures(**overrides) -> SimpleNamespace:
-    base = dict(geometry_source="isd", overlap_fraction=0.9, b_over_h=0.88, b_over_h_error=None,
-                convergence_error_deg=None, expected_precision_m=0.05, incidence_diff_deg=2.0,
-                sun_azimuth_diff_deg=3.0, sun_elevation_min_deg=20.0, time_gap_hours=2.0,
-                orbit_gap=1, gsd1_m=0.25, gsd2_m=0.26, gsd_ratio=1.04)
+    base = dict(
+        geometry_source="isd",
+        overlap_fraction=0.9,
+        b_over_h=0.88,
+        b_over_h_error=None,
+        convergence_error_deg=None,
+        expected_precision_m=0.05,
+        incidence_diff_deg=2.0,
+        sun_azimuth_diff_deg=3.0,
+        sun_elevation_min_deg=20.0,
+        time_gap_hours=2.0,
+        orbit_gap=1,
+        gsd1_m=0.25,
+        gsd2_m=0.26,
+        gsd_ratio=1.04,
+    )
     return SimpleNamespace(**(base | overrides))
 
 
@@ -287,30 +322,48 @@ def test_explanation_terms_reasons_and_flags():
     assert sum(t.weight for t in verdict.terms) == pytest.approx(1.0)
     assert all(t.contribution == pytest.approx(t.weight * t.value) for t in verdict.terms)
 
-    bad = explain(figures(sun_azimuth_diff_deg=41.0, b_over_h=1.05, sun_elevation_min_deg=3.0,
-                          gsd_ratio=1.8, geometry_source="label", b_over_h_error=0.04,
-                          convergence_error_deg=2.1))
+    bad = explain(
+        figures(
+            sun_azimuth_diff_deg=41.0,
+            b_over_h=1.05,
+            sun_elevation_min_deg=3.0,
+            gsd_ratio=1.8,
+            geometry_source="label",
+            b_over_h_error=0.04,
+            convergence_error_deg=2.1,
+        )
+    )
     reasons = {term.name: term.reason for term in bad.terms}
     assert reasons["sun_azimuth"] == "sun azimuth differs by 41 deg: shadows will not match"
     assert not bad.candidate and bad.rejections == ["sun azimuth differs by 41 deg (at most 30)"]
-    assert bad.flags == ["B/H 1.05 above 0.9: high void fraction expected",
-                         "sun elevation 3.0 deg: long shadows",
-                         "GSD ratio 1.80: large scale difference between the images",
-                         "label-only geometry: B/H within about +/-0.04, convergence +/-2.1 deg"]
+    assert bad.flags == [
+        "B/H 1.05 above 0.9: high void fraction expected",
+        "sun elevation 3.0 deg: long shadows",
+        "GSD ratio 1.80: large scale difference between the images",
+        "label-only geometry: B/H within about +/-0.04, convergence +/-2.1 deg",
+    ]
 
 
 def test_unknown_sun_angles_score_half_and_never_reject():
-    verdict = explain(figures(incidence_diff_deg=None, sun_azimuth_diff_deg=None,
-                              sun_elevation_min_deg=None))
+    verdict = explain(
+        figures(incidence_diff_deg=None, sun_azimuth_diff_deg=None, sun_elevation_min_deg=None)
+    )
     terms = {term.name: term for term in verdict.terms}
     assert terms["sun_azimuth"].value == 0.5 and "unknown" in terms["sun_azimuth"].reason
     assert verdict.candidate
 
 
 def test_column_scores_equal_the_explanations():
-    rows = [figures(b_over_h=x, overlap_fraction=o, sun_azimuth_diff_deg=a, time_gap_hours=h)
-            for x, o, a, h in [(0.1, 0.9, 1, 2), (0.25, 0.2, 5, 100), (0.6, 0.5, 35, 9000),
-                               (1.0, 1.0, np.nan, 30), (1.3, 0.4, 10, 2)]]
+    rows = [
+        figures(b_over_h=x, overlap_fraction=o, sun_azimuth_diff_deg=a, time_gap_hours=h)
+        for x, o, a, h in [
+            (0.1, 0.9, 1, 2),
+            (0.25, 0.2, 5, 100),
+            (0.6, 0.5, 35, 9000),
+            (1.0, 1.0, np.nan, 30),
+            (1.3, 0.4, 10, 2),
+        ]
+    ]
     columns = {name: np.array([getattr(r, name) for r in rows]) for name in vars(rows[0])}
     criteria = PairCriteria(min_overlap=0.3)
     scored = score_columns(columns, criteria)

@@ -1,5 +1,6 @@
 """The parameter model: one declaration per stage parameter, resolved specs, stage keys of
 resolved values, and the published JSON Schema."""
+
 from __future__ import annotations
 
 import json
@@ -25,10 +26,14 @@ def test_zero_is_a_value_not_the_default():
 
 def test_null_means_the_default():
     """An explicit null used to pass validation and raise a TypeError in the stage."""
-    spec = validate_spec({**BASE, "speckle_px": None, "max_tie_points": None,
-                          "geolocation_tolerance_m": None})
-    assert (spec["speckle_px"], spec["max_tie_points"], spec["geolocation_tolerance_m"]) == \
-        (100, 1000, 3000.0)
+    spec = validate_spec(
+        {**BASE, "speckle_px": None, "max_tie_points": None, "geolocation_tolerance_m": None}
+    )
+    assert (spec["speckle_px"], spec["max_tie_points"], spec["geolocation_tolerance_m"]) == (
+        100,
+        1000,
+        3000.0,
+    )
 
 
 def test_the_resolved_spec_is_complete():
@@ -38,19 +43,22 @@ def test_the_resolved_spec_is_complete():
     assert grid.PARAMETERS[0].derived == "the coarser GSD of the two images"
 
 
-@pytest.mark.parametrize("name, value, message", [
-    ("ncc_radius", -3, "ncc_radius must be at least 1 px, got -3"),
-    ("ncc_radius", 2.5, "ncc_radius must be a whole number, got 2.5"),
-    ("ncc_radius", True, "ncc_radius must be a whole number, got True"),
-    ("posting_m", -1, "posting_m must be at least 0.01 m, got -1"),
-    ("posting_m", math.nan, "posting_m must be a finite number, got nan"),
-    ("ground_height_m", math.inf, "ground_height_m must be a finite number, got inf"),
-    ("matcher", "census", "matcher must be one of ncc, sgbm, got 'census'"),
-    ("min_ncc", 1.5, "min_ncc must be at most 1, got 1.5"),
-    ("align_repass", "yes", "align_repass must be true or false, got 'yes'"),
-    ("transects", "north", "transects must be a GeoJSON object or a list of them"),
-    ("stages", "crop..nowhere", "unknown stage 'nowhere'"),
-])
+@pytest.mark.parametrize(
+    "name, value, message",
+    [
+        ("ncc_radius", -3, "ncc_radius must be at least 1 px, got -3"),
+        ("ncc_radius", 2.5, "ncc_radius must be a whole number, got 2.5"),
+        ("ncc_radius", True, "ncc_radius must be a whole number, got True"),
+        ("posting_m", -1, "posting_m must be at least 0.01 m, got -1"),
+        ("posting_m", math.nan, "posting_m must be a finite number, got nan"),
+        ("ground_height_m", math.inf, "ground_height_m must be a finite number, got inf"),
+        ("matcher", "census", "matcher must be one of ncc, sgbm, got 'census'"),
+        ("min_ncc", 1.5, "min_ncc must be at most 1, got 1.5"),
+        ("align_repass", "yes", "align_repass must be true or false, got 'yes'"),
+        ("transects", "north", "transects must be a GeoJSON object or a list of them"),
+        ("stages", "crop..nowhere", "unknown stage 'nowhere'"),
+    ],
+)
 def test_bad_values_name_their_field(name, value, message):
     with pytest.raises(ParameterError, match=message) as caught:
         validate_spec({**BASE, name: value})
@@ -76,9 +84,20 @@ def test_a_changed_default_changes_the_stage_key():
     """The key hashes resolved values: a new code default re-runs the stage on resume."""
     stage = next(s for s in STAGES if s.name == "stereo")
     before = stage_key(stage, validate_spec(BASE), {})
-    changed = tuple(Parameter(p.name, p.type, 0.5 if p.name == "min_ncc" else p.default,
-                              p.description, p.unit, p.minimum, p.above, p.maximum, p.choices)
-                    for p in stage.settings)
+    changed = tuple(
+        Parameter(
+            p.name,
+            p.type,
+            0.5 if p.name == "min_ncc" else p.default,
+            p.description,
+            p.unit,
+            p.minimum,
+            p.above,
+            p.maximum,
+            p.choices,
+        )
+        for p in stage.settings
+    )
     resolved = resolve(changed, BASE)
     assert stage_key(stage, resolved, {}) != before
     assert stage_key(stage, validate_spec({**BASE, "min_ncc": None}), {}) == before
@@ -112,16 +131,22 @@ def test_json_schema_publishes_every_declaration():
     assert matcher["enum"] == ["ncc", "sgbm"] and matcher["default"] == "ncc"
     assert matcher["x-advanced"] is False
     radius = schema["properties"]["ncc_radius"]
-    assert (radius["type"], radius["minimum"], radius["maximum"], radius["x-unit"]) == \
-        ("integer", 1, 15, "px")
+    assert (radius["type"], radius["minimum"], radius["maximum"], radius["x-unit"]) == (
+        "integer",
+        1,
+        15,
+        "px",
+    )
     json.dumps(schema, allow_nan=False)
 
 
 def test_the_readme_table_is_the_declarations():
     table = markdown_table(PARAMETERS)
     assert table.count("\n") == len(PARAMETERS) + 1
-    assert "| `posting_m` | number | the coarser GSD of the two images | m | >= 0.01, <= 100 |" \
+    assert (
+        "| `posting_m` | number | the coarser GSD of the two images | m | >= 0.01, <= 100 |"
         in table
+    )
 
 
 def test_the_readme_holds_the_current_table():
@@ -129,8 +154,9 @@ def test_the_readme_holds_the_current_table():
 
     from tests.conftest import REPO_ROOT
 
-    loader = util.spec_from_file_location("parameter_table",
-                                          REPO_ROOT / "scripts/parameter_table.py")
+    loader = util.spec_from_file_location(
+        "parameter_table", REPO_ROOT / "scripts/parameter_table.py"
+    )
     module = util.module_from_spec(loader)
     loader.loader.exec_module(module)
     text = (REPO_ROOT / "README.md").read_text()

@@ -1,4 +1,5 @@
 """Reading real OHRC labels (PDS4 XML and ISIS cube labels) and rejecting bad ones."""
+
 from __future__ import annotations
 
 from datetime import UTC, datetime
@@ -22,8 +23,14 @@ PARAMS = "pds:Observation_Area/pds:Mission_Area/isda:Product_Parameters/isda:"
 GEOMETRY = "pds:Observation_Area/pds:Mission_Area/isda:Geometry_Parameters/isda:"
 START = "pds:Observation_Area/pds:Time_Coordinates/pds:start_date_time"
 LINE_TIME_S = 162.1e-6
-ANGLE_FIELDS = ("roll_deg", "pitch_deg", "yaw_deg", "sun_azimuth_deg", "sun_elevation_deg",
-                "solar_incidence_deg")
+ANGLE_FIELDS = (
+    "roll_deg",
+    "pitch_deg",
+    "yaw_deg",
+    "sun_azimuth_deg",
+    "sun_elevation_deg",
+    "solar_incidence_deg",
+)
 
 
 def test_march_2024_label_fields(fixtures_dir: Path) -> None:
@@ -53,8 +60,12 @@ def test_march_2024_label_fields(fixtures_dir: Path) -> None:
     assert (label.projection, label.area) == ("Polar stereographic", "South Pole")
     assert label.job_id == "OHRXXD18CHO2033202NNNN24077121755300_V3_1"
     assert label.corners_source == "refined"
-    assert label.corners == (Corner(-85.907571, 34.330103), Corner(-85.934206, 33.066466),
-                             Corner(-85.117078, 30.211200), Corner(-85.095173, 31.275579))
+    assert label.corners == (
+        Corner(-85.907571, 34.330103),
+        Corner(-85.934206, 33.066466),
+        Corner(-85.117078, 30.211200),
+        Corner(-85.095173, 31.275579),
+    )
     assert label.missing == ()
 
 
@@ -74,8 +85,12 @@ def test_february_2024_label_fields(fixtures_dir: Path) -> None:
     assert label.orbit_direction == "descending"
     assert label.md5 == "6b7f8d489fbc9a1899a49c20d6c0a725"
     assert label.job_id == "OHRXXD18CHO2012702NNNN24060200055380_V6_1_00"
-    assert label.corners == (Corner(-85.086985, 31.591745), Corner(-85.129545, 32.859870),
-                             Corner(-85.908155, 28.763498), Corner(-85.857953, 27.309084))
+    assert label.corners == (
+        Corner(-85.086985, 31.591745),
+        Corner(-85.129545, 32.859870),
+        Corner(-85.908155, 28.763498),
+        Corner(-85.857953, 27.309084),
+    )
 
 
 def test_isis_2025_label(fixtures_dir: Path) -> None:
@@ -114,10 +129,14 @@ def test_isis_2020_label_importer_defaults_are_missing(fixtures_dir: Path) -> No
     assert {"projection", "area"} <= set(label.missing)
 
 
-def test_line_time_in_milliseconds_is_not_rescaled(fixtures_dir: Path, tmp_path: Path,
-                                                   edit_label) -> None:
-    path = edit_label(fixtures_dir / f"{MARCH}.xml", tmp_path / "label.xml",
-                      {PARAMS + "line_exposure_duration": "0.1621"})
+def test_line_time_in_milliseconds_is_not_rescaled(
+    fixtures_dir: Path, tmp_path: Path, edit_label
+) -> None:
+    path = edit_label(
+        fixtures_dir / f"{MARCH}.xml",
+        tmp_path / "label.xml",
+        {PARAMS + "line_exposure_duration": "0.1621"},
+    )
     assert read_label(path).line_time_s == pytest.approx(LINE_TIME_S, rel=1e-12)
 
 
@@ -131,11 +150,17 @@ def test_units_come_from_the_unit_attribute(fixtures_dir: Path, tmp_path: Path) 
     assert label.focal_length_m == 2.08
 
 
-def test_system_corners_when_refined_are_absent(fixtures_dir: Path, tmp_path: Path,
-                                                edit_label) -> None:
-    path = edit_label(fixtures_dir / f"{FEBRUARY}.xml", tmp_path / "label.xml",
-                      {GEOMETRY + "Refined_Corner_Coordinates": None,
-                       GEOMETRY + "System_Level_Coordinates/isda:upper_left_longitude": "-10.5"})
+def test_system_corners_when_refined_are_absent(
+    fixtures_dir: Path, tmp_path: Path, edit_label
+) -> None:
+    path = edit_label(
+        fixtures_dir / f"{FEBRUARY}.xml",
+        tmp_path / "label.xml",
+        {
+            GEOMETRY + "Refined_Corner_Coordinates": None,
+            GEOMETRY + "System_Level_Coordinates/isda:upper_left_longitude": "-10.5",
+        },
+    )
     label = read_label(path)
     assert label.corners_source == "system"
     assert label.corners is not None
@@ -143,38 +168,55 @@ def test_system_corners_when_refined_are_absent(fixtures_dir: Path, tmp_path: Pa
 
 
 def test_no_corners_is_missing(fixtures_dir: Path, tmp_path: Path, edit_label) -> None:
-    path = edit_label(fixtures_dir / f"{MARCH}.xml", tmp_path / "label.xml",
-                      {"pds:Observation_Area/pds:Mission_Area/isda:Geometry_Parameters": None})
+    path = edit_label(
+        fixtures_dir / f"{MARCH}.xml",
+        tmp_path / "label.xml",
+        {"pds:Observation_Area/pds:Mission_Area/isda:Geometry_Parameters": None},
+    )
     label = read_label(path)
     assert (label.corners, label.corners_source) == (None, None)
     assert label.missing == ("corners", "corners_source")
 
 
-def test_missing_optional_fields_are_listed(fixtures_dir: Path, tmp_path: Path,
-                                            edit_label) -> None:
-    path = edit_label(fixtures_dir / f"{MARCH}.xml", tmp_path / "label.xml",
-                      {PARAMS + "roll": None, PARAMS + "sun_azimuth": None, PARAMS + "area": "NA",
-                       "pds:File_Area_Observational/pds:File/pds:md5_checksum": None})
+def test_missing_optional_fields_are_listed(fixtures_dir: Path, tmp_path: Path, edit_label) -> None:
+    path = edit_label(
+        fixtures_dir / f"{MARCH}.xml",
+        tmp_path / "label.xml",
+        {
+            PARAMS + "roll": None,
+            PARAMS + "sun_azimuth": None,
+            PARAMS + "area": "NA",
+            "pds:File_Area_Observational/pds:File/pds:md5_checksum": None,
+        },
+    )
     label = read_label(path)
     assert (label.roll_deg, label.sun_azimuth_deg, label.area, label.md5) == (None,) * 4
     assert label.missing == ("md5", "roll_deg", "sun_azimuth_deg", "area")
     assert label.pitch_deg == 32.999214
 
 
-@pytest.mark.parametrize(("level", "expected"), [("Raw", "raw"), ("Calibrated", "calibrated"),
-                                                 (None, "calibrated")])
-def test_processing_level(fixtures_dir: Path, tmp_path: Path, edit_label, level: str | None,
-                          expected: str) -> None:
-    path = edit_label(fixtures_dir / f"{MARCH}.xml", tmp_path / "label.xml",
-                      {"pds:Observation_Area/pds:Primary_Result_Summary/pds:processing_level":
-                       level})
+@pytest.mark.parametrize(
+    ("level", "expected"), [("Raw", "raw"), ("Calibrated", "calibrated"), (None, "calibrated")]
+)
+def test_processing_level(
+    fixtures_dir: Path, tmp_path: Path, edit_label, level: str | None, expected: str
+) -> None:
+    path = edit_label(
+        fixtures_dir / f"{MARCH}.xml",
+        tmp_path / "label.xml",
+        {"pds:Observation_Area/pds:Primary_Result_Summary/pds:processing_level": level},
+    )
     assert read_label(path).processing_level == expected  # None: from the "ncp" file name
 
 
-def test_product_id_without_matching_file_name(fixtures_dir: Path, tmp_path: Path,
-                                               edit_label) -> None:
-    path = edit_label(fixtures_dir / f"{MARCH}.xml", tmp_path / "label.xml",
-                      {"pds:File_Area_Observational/pds:File/pds:file_name": "other.img"})
+def test_product_id_without_matching_file_name(
+    fixtures_dir: Path, tmp_path: Path, edit_label
+) -> None:
+    path = edit_label(
+        fixtures_dir / f"{MARCH}.xml",
+        tmp_path / "label.xml",
+        {"pds:File_Area_Observational/pds:File/pds:file_name": "other.img"},
+    )
     assert read_label(path).product_id == "ch2_ohr_ncp_20240316t2008014680_d_img_d18"
 
 
@@ -183,32 +225,64 @@ def _write(path: Path, text: str) -> Path:
     return path
 
 
-@pytest.mark.parametrize(("edits", "message"), [
-    ({START: None}, r"mandatory field Observation_Area/Time_Coordinates/start_date_time "
-                    r"is missing"),
-    ({START: "yesterday"}, r"start_date_time: 'yesterday' is not an ISO 8601"),
-    ({PARAMS + "roll": "1.2.3"}, r"isda:roll: '1.2.3' is not a number"),
-    ({PARAMS + "pitch": "nan"}, r"isda:pitch: 'nan' is not a number"),
-    ({PARAMS + "imaging_orbit_number": "20323a"}, r"imaging_orbit_number: '20323a' is not a "
-                                                  r"non-negative integer"),
-    ({"pds:File_Area_Observational/pds:Array_2D_Image/pds:Axis_Array[1]/pds:elements": "0"},
-     r"Axis_Array\[normalize-space\(axis_name\)='Line'\]/elements: '0' is not a positive"),
-    ({"pds:File_Area_Observational/pds:Array_2D_Image/pds:Axis_Array[2]": None},
-     r"mandatory field .*'Sample'.* is missing"),
-    ({"pds:File_Area_Observational/pds:Array_2D_Image/pds:Element_Array": None},
-     r"mandatory field .*Element_Array/data_type is missing"),
-    ({PARAMS + "orbit_limb_direction": "Sideways"}, r"orbit_limb_direction: 'Sideways' is "
-                                                    r"neither Ascending nor Descending"),
-    ({"pds:File_Area_Observational/pds:File/pds:file_name": "../x.img"},
-     r"file_name: '../x.img' is not a bare file name"),
-    ({"pds:File_Area_Observational/pds:File/pds:md5_checksum": "xyz"}, r"not an MD5 checksum"),
-    ({"pds:Observation_Area/pds:Time_Coordinates/pds:stop_date_time": "2024-03-16T20:00:00Z"},
-     r"stop time .* is before start time"),
-    ({"pds:File_Area_Observational/pds:Array_2D_Image/pds:Axis_Array[1]/pds:sequence_number":
-      "2"}, r"Axis_Array Line has sequence_number 2"),
-])
-def test_bad_pds4_fields(fixtures_dir: Path, tmp_path: Path, edit_label, edits: dict,
-                         message: str) -> None:
+@pytest.mark.parametrize(
+    ("edits", "message"),
+    [
+        (
+            {START: None},
+            r"mandatory field Observation_Area/Time_Coordinates/start_date_time "
+            r"is missing",
+        ),
+        ({START: "yesterday"}, r"start_date_time: 'yesterday' is not an ISO 8601"),
+        ({PARAMS + "roll": "1.2.3"}, r"isda:roll: '1.2.3' is not a number"),
+        ({PARAMS + "pitch": "nan"}, r"isda:pitch: 'nan' is not a number"),
+        (
+            {PARAMS + "imaging_orbit_number": "20323a"},
+            r"imaging_orbit_number: '20323a' is not a "
+            r"non-negative integer",
+        ),
+        (
+            {"pds:File_Area_Observational/pds:Array_2D_Image/pds:Axis_Array[1]/pds:elements": "0"},
+            r"Axis_Array\[normalize-space\(axis_name\)='Line'\]/elements: '0' is not a positive",
+        ),
+        (
+            {"pds:File_Area_Observational/pds:Array_2D_Image/pds:Axis_Array[2]": None},
+            r"mandatory field .*'Sample'.* is missing",
+        ),
+        (
+            {"pds:File_Area_Observational/pds:Array_2D_Image/pds:Element_Array": None},
+            r"mandatory field .*Element_Array/data_type is missing",
+        ),
+        (
+            {PARAMS + "orbit_limb_direction": "Sideways"},
+            r"orbit_limb_direction: 'Sideways' is "
+            r"neither Ascending nor Descending",
+        ),
+        (
+            {"pds:File_Area_Observational/pds:File/pds:file_name": "../x.img"},
+            r"file_name: '../x.img' is not a bare file name",
+        ),
+        ({"pds:File_Area_Observational/pds:File/pds:md5_checksum": "xyz"}, r"not an MD5 checksum"),
+        (
+            {
+                "pds:Observation_Area/pds:Time_Coordinates/pds:stop_date_time": (
+                    "2024-03-16T20:00:00Z"
+                )
+            },
+            r"stop time .* is before start time",
+        ),
+        (
+            {
+                "pds:File_Area_Observational/pds:Array_2D_Image/pds:Axis_Array[1]"
+                "/pds:sequence_number": "2"
+            },
+            r"Axis_Array Line has sequence_number 2",
+        ),
+    ],
+)
+def test_bad_pds4_fields(
+    fixtures_dir: Path, tmp_path: Path, edit_label, edits: dict, message: str
+) -> None:
     path = edit_label(fixtures_dir / f"{MARCH}.xml", tmp_path / "bad.xml", edits)
     with pytest.raises(LabelError, match=message) as caught:
         read_label(path)
@@ -216,17 +290,24 @@ def test_bad_pds4_fields(fixtures_dir: Path, tmp_path: Path, edit_label, edits: 
 
 
 def test_bad_unit(fixtures_dir: Path, tmp_path: Path) -> None:
-    text = (fixtures_dir / f"{MARCH}.xml").read_text().replace('altitude unit="km"',
-                                                               'altitude unit="furlong"')
+    text = (
+        (fixtures_dir / f"{MARCH}.xml")
+        .read_text()
+        .replace('altitude unit="km"', 'altitude unit="furlong"')
+    )
     path = _write(tmp_path / "bad.xml", text)
-    with pytest.raises(LabelError, match=r"bad.xml: .*isda:spacecraft_altitude: unknown unit "
-                                         r"'furlong'"):
+    with pytest.raises(
+        LabelError,
+        match=r"bad.xml: .*isda:spacecraft_altitude: unknown unit "
+        r"'furlong'",
+    ):
         read_label(path)
 
 
 def test_missing_unit(fixtures_dir: Path, tmp_path: Path) -> None:
-    text = (fixtures_dir / f"{MARCH}.xml").read_text().replace('<isda:roll unit="deg">',
-                                                               "<isda:roll>")
+    text = (
+        (fixtures_dir / f"{MARCH}.xml").read_text().replace('<isda:roll unit="deg">', "<isda:roll>")
+    )
     with pytest.raises(LabelError, match=r"isda:roll: unknown unit None"):
         read_label(_write(tmp_path / "bad.xml", text))
 
@@ -241,16 +322,25 @@ def test_other_instrument(fixtures_dir: Path, tmp_path: Path) -> None:
     text = (fixtures_dir / f"{MARCH}.xml").read_text()
     text = text.replace("ch2_cho.ohr:", "ch2_cho.tmc:").replace("ch2_ohr_ncp", "ch2_tmc_nca")
     text = text.replace("orbiter high resolution camera", "terrain mapping camera 2")
-    with pytest.raises(LabelError, match=r"not an OHRC label \(instrument terrain mapping "
-                                         r"camera 2"):
+    with pytest.raises(
+        LabelError,
+        match=r"not an OHRC label \(instrument terrain mapping "
+        r"camera 2",
+    ):
         read_label(_write(tmp_path / "tmc.xml", text))
 
 
 def test_not_product_observational(fixtures_dir: Path, tmp_path: Path) -> None:
-    text = (fixtures_dir / f"{MARCH}.xml").read_text().replace("Product_Observational",
-                                                               "Product_Browse")
-    with pytest.raises(LabelError, match=r"root element is .*Product_Browse.*, not a PDS4 "
-                                         r"Product_Observational"):
+    text = (
+        (fixtures_dir / f"{MARCH}.xml")
+        .read_text()
+        .replace("Product_Observational", "Product_Browse")
+    )
+    with pytest.raises(
+        LabelError,
+        match=r"root element is .*Product_Browse.*, not a PDS4 "
+        r"Product_Observational",
+    ):
         read_label(_write(tmp_path / "browse.xml", text))
 
 
@@ -268,26 +358,47 @@ def test_missing_and_unknown_files(tmp_path: Path) -> None:
 
 
 def test_isis_other_instrument(fixtures_dir: Path, tmp_path: Path) -> None:
-    text = (fixtures_dir / ISIS_2025).read_text().replace("InstrumentId         = OHRC",
-                                                          "InstrumentId         = TMC2")
+    text = (
+        (fixtures_dir / ISIS_2025)
+        .read_text()
+        .replace("InstrumentId         = OHRC", "InstrumentId         = TMC2")
+    )
     with pytest.raises(LabelError, match=r"not an OHRC label \(InstrumentId TMC2\)"):
         read_label(_write(tmp_path / "tmc_isis.lbl", text))
 
 
-@pytest.mark.parametrize(("old", "new", "message"), [
-    ("    StartTime            = 2025-11-09T11:08:35.8871\n", "",
-     r"mandatory field Instrument/StartTime is missing"),
-    ("Roll                   = 0.942839", "Roll = zero", r"Archive/Roll: 'zero' is not a number"),
-    ("0.1621 <ms>", "0.1621 <fortnights>", r"Instrument/LineExposureDuration: unknown unit "
-                                          r"'fortnights'"),
-    ("      Type       = UnsignedByte\n", "", r"mandatory field Core/Pixels/Type is missing"),
-    ("  End_Group\n\n  Group = Archive", "\n  Group = Archive",
-     r"line 88: End_Object does not close an open object"),
-    ("  Group = BandBin", "End\n  Group = BandBin", r"object 'IsisCube' is never closed"),
-    ("      Lines   = 100", "      Lines   = (100, 200)", r"Core/Dimensions/Lines is a list"),
-])
-def test_bad_isis_labels(fixtures_dir: Path, tmp_path: Path, old: str, new: str,
-                         message: str) -> None:
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        (
+            "    StartTime            = 2025-11-09T11:08:35.8871\n",
+            "",
+            r"mandatory field Instrument/StartTime is missing",
+        ),
+        (
+            "Roll                   = 0.942839",
+            "Roll = zero",
+            r"Archive/Roll: 'zero' is not a number",
+        ),
+        (
+            "0.1621 <ms>",
+            "0.1621 <fortnights>",
+            r"Instrument/LineExposureDuration: unknown unit "
+            r"'fortnights'",
+        ),
+        ("      Type       = UnsignedByte\n", "", r"mandatory field Core/Pixels/Type is missing"),
+        (
+            "  End_Group\n\n  Group = Archive",
+            "\n  Group = Archive",
+            r"line 88: End_Object does not close an open object",
+        ),
+        ("  Group = BandBin", "End\n  Group = BandBin", r"object 'IsisCube' is never closed"),
+        ("      Lines   = 100", "      Lines   = (100, 200)", r"Core/Dimensions/Lines is a list"),
+    ],
+)
+def test_bad_isis_labels(
+    fixtures_dir: Path, tmp_path: Path, old: str, new: str, message: str
+) -> None:
     text = (fixtures_dir / ISIS_2025).read_text()
     assert old in text
     path = _write(tmp_path / ISIS_2025, text.replace(old, new, 1))
@@ -321,31 +432,52 @@ binary \x00 data after the label"""
     assert group.get("Absent") is None
 
 
-@pytest.mark.parametrize(("text", "message"), [
-    ("Object = A\nEnd_Group\n", r"line 2: End_Group does not close an open group"),
-    ("Object = A\n  Key = (1, 2\n", r"line 2: value of Key never ends"),
-    ("Object = A\n  just words\nEnd_Object\n", r"line 2: cannot read 'just words'"),
-    ("Object = A\n  K = 1\n  K = 2\nEnd_Object\n", r"line 3: keyword K appears twice"),
-    ("Object = A\n  K = \"a\"b\nEnd_Object\n", r"line 2: unterminated quoted string"),
-])
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("Object = A\nEnd_Group\n", r"line 2: End_Group does not close an open group"),
+        ("Object = A\n  Key = (1, 2\n", r"line 2: value of Key never ends"),
+        ("Object = A\n  just words\nEnd_Object\n", r"line 2: cannot read 'just words'"),
+        ("Object = A\n  K = 1\n  K = 2\nEnd_Object\n", r"line 3: keyword K appears twice"),
+        ('Object = A\n  K = "a"b\nEnd_Object\n', r"line 2: unterminated quoted string"),
+    ],
+)
 def test_pvl_errors(text: str, message: str) -> None:
     with pytest.raises(LabelError, match=r"t.lbl: " + message):
         pvl.parse(text, "t.lbl")
 
 
 TEXTS = st.one_of(
-    st.sampled_from(["", "NA", "-1", "0", "-5", "1e999", "nan", "9" * 40, "Line", "Sample",
-                     "2024-13-45T99:99:99Z", "ohrc", "<x>", "../a.img", "Raw"]),
-    st.text(alphabet=st.characters(codec="utf-8", exclude_categories=("Cs", "Cc")),
-            max_size=24),
+    st.sampled_from(
+        [
+            "",
+            "NA",
+            "-1",
+            "0",
+            "-5",
+            "1e999",
+            "nan",
+            "9" * 40,
+            "Line",
+            "Sample",
+            "2024-13-45T99:99:99Z",
+            "ohrc",
+            "<x>",
+            "../a.img",
+            "Raw",
+        ]
+    ),
+    st.text(alphabet=st.characters(codec="utf-8", exclude_categories=("Cs", "Cc")), max_size=24),
 )
 
 
-@settings(max_examples=300, deadline=None,
-          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(data=st.data())
-def test_mutated_pds4_labels_raise_only_label_error(fixtures_dir: Path, tmp_path: Path,
-                                                     data: st.DataObject) -> None:
+def test_mutated_pds4_labels_raise_only_label_error(
+    fixtures_dir: Path, tmp_path: Path, data: st.DataObject
+) -> None:
     name = data.draw(st.sampled_from([MARCH, FEBRUARY]))
     tree = etree.parse(str(fixtures_dir / f"{name}.xml"))
     root = tree.getroot()
@@ -368,11 +500,13 @@ def test_mutated_pds4_labels_raise_only_label_error(fixtures_dir: Path, tmp_path
         pass
 
 
-@settings(max_examples=300, deadline=None,
-          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(data=st.data())
-def test_mutated_isis_labels_raise_only_label_error(fixtures_dir: Path, tmp_path: Path,
-                                                    data: st.DataObject) -> None:
+def test_mutated_isis_labels_raise_only_label_error(
+    fixtures_dir: Path, tmp_path: Path, data: st.DataObject
+) -> None:
     name = data.draw(st.sampled_from([ISIS_2025, ISIS_2020]))
     lines = (fixtures_dir / name).read_text().splitlines()
     for _ in range(data.draw(st.integers(0, 6))):

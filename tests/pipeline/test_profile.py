@@ -1,6 +1,7 @@
 """Profiles and difference statistics against closed forms: a bilinear surface is sampled
 exactly, gaps stay gaps, reads stay within bounded windows along the line, reprojection of
 the line is honoured, the statistics match their textbook definitions."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -86,11 +87,13 @@ def test_windows_along_a_diagonal_of_a_huge_raster_stay_small():
     for group, window in sample_windows(col, row, side, side):
         assert window.width <= WINDOW_CELLS + 1 and window.height <= WINDOW_CELLS + 1
         assert (np.floor(col[group]) >= window.col_off).all()
-        assert (np.minimum(np.floor(col[group]) + 1, side - 1)
-                < window.col_off + window.width).all()
+        assert (
+            np.minimum(np.floor(col[group]) + 1, side - 1) < window.col_off + window.width
+        ).all()
         assert (np.floor(row[group]) >= window.row_off).all()
-        assert (np.minimum(np.floor(row[group]) + 1, side - 1)
-                < window.row_off + window.height).all()
+        assert (
+            np.minimum(np.floor(row[group]) + 1, side - 1) < window.row_off + window.height
+        ).all()
         covered[group] += 1
         area += window.width * window.height
     assert (covered == 1).all()
@@ -99,8 +102,9 @@ def test_windows_along_a_diagonal_of_a_huge_raster_stay_small():
 
 def test_a_line_given_in_lonlat_samples_the_same_places(dem):
     vertices = np.array([[-20.0, -20.0], [20.0, 25.0]])
-    lon, lat = Transformer.from_crs(CRS, "+proj=longlat +R=1737400 +no_defs",
-                                    always_xy=True).transform(vertices[:, 0], vertices[:, 1])
+    lon, lat = Transformer.from_crs(
+        CRS, "+proj=longlat +R=1737400 +no_defs", always_xy=True
+    ).transform(vertices[:, 0], vertices[:, 1])
     assert np.allclose(lonlat_to_map(np.asarray(lon) % 360, lat, CRS), vertices, atol=1e-6)
 
 
@@ -108,16 +112,16 @@ def test_comparison_along_a_line_reports_the_offset(dem, tmp_path):
     grid = Grid.of(dem)
     x, y = grid.centres()
     write_dem(surface(x, y) - 0.25, grid, tmp_path / "reference.tif")
-    profile = compare_along(dem, tmp_path / "reference.tif",
-                            np.array([[-30.0, 0.0], [30.0, 0.0]]), 0.5, CRS)
+    profile = compare_along(
+        dem, tmp_path / "reference.tif", np.array([[-30.0, 0.0], [30.0, 0.0]]), 0.5, CRS
+    )
     figures = profile.figures()
     assert figures["bias"] == pytest.approx(0.25, abs=1e-4)
     assert figures["rmse"] == pytest.approx(0.25, abs=1e-4)
     assert figures["length_m"] == pytest.approx(60.0)
     assert len(profile.rows()) == len(profile.samples.distance_m)
     with pytest.raises(ProfileError, match="does not cross"):
-        compare_along(dem, tmp_path / "reference.tif", np.array([[900.0, 0], [950.0, 0]]),
-                      0.5, CRS)
+        compare_along(dem, tmp_path / "reference.tif", np.array([[900.0, 0], [950.0, 0]]), 0.5, CRS)
     with pytest.raises(ProfileError, match="two vertices"):
         compare_along(dem, tmp_path / "reference.tif", np.array([[0.0, 0.0]]), 0.5, CRS)
 

@@ -1,6 +1,7 @@
 """The whole chain on the tiny preset through fill, mosaic and validate, with and without a
 NAC DTM, and the report of both jobs: its tables, images and flags, as a page and as JSON
 (also through ``ohrc report``)."""
+
 from __future__ import annotations
 
 import base64
@@ -32,9 +33,13 @@ def jobs(tmp_path_factory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("report")
     manifest = build_archive(tiny(), root / "synthetic")
     labels = sorted((root / "synthetic" / "archive" / "tiny").glob("*.xml"))
-    spec = {"left": str(labels[0]), "right": str(labels[1]), "left_window": [0, 0, 256, 320],
-            "bundle_max_points": 150,
-            "reference_dtm": str(root / "synthetic" / manifest["sites"][0]["nac_dtm"])}
+    spec = {
+        "left": str(labels[0]),
+        "right": str(labels[1]),
+        "left_window": [0, 0, 256, 320],
+        "bundle_max_points": 150,
+        "reference_dtm": str(root / "synthetic" / manifest["sites"][0]["nac_dtm"]),
+    }
     run_pipeline(spec, root / "with_nac")
     shutil.copytree(root / "with_nac", root / "without_nac")
     del spec["reference_dtm"]
@@ -44,9 +49,15 @@ def jobs(tmp_path_factory) -> dict[str, Path]:
 
 def test_the_chain_writes_fill_mosaic_and_validate_outputs(jobs):
     job = jobs["with_nac"]
-    for name in ("80-fill/dem.tif", "80-fill/source.tif", "90-mosaic/dem.tif",
-                 "90-mosaic/dem_source.tif", "95-validate/figures.json",
-                 "95-validate/difference.tif", "95-validate/profiles.csv"):
+    for name in (
+        "80-fill/dem.tif",
+        "80-fill/source.tif",
+        "90-mosaic/dem.tif",
+        "90-mosaic/dem_source.tif",
+        "95-validate/figures.json",
+        "95-validate/difference.tif",
+        "95-validate/profiles.csv",
+    ):
         assert (job / name).is_file(), name
     mosaic = json.loads((job / "90-mosaic" / "done.json").read_text())["figures"]
     assert mosaic["seams_ok"] is True and mosaic["valid_fraction"] > 0.95
@@ -70,8 +81,7 @@ def report(jobs) -> tuple[dict, str]:
 
 def test_report_tables_hold_geometry_accuracy_and_timing(report):
     figures, page = report
-    for caption in ("Pair geometry per region", "Vertical accuracy per region",
-                    "Time per stage"):
+    for caption in ("Pair geometry per region", "Vertical accuracy per region", "Time per stage"):
         assert caption in page
     with_nac, without = figures["regions"]
     assert with_nac["geometry"]["b_over_h"] == pytest.approx(0.5, abs=0.01)
@@ -81,8 +91,10 @@ def test_report_tables_hold_geometry_accuracy_and_timing(report):
     assert "no NAC DTM: no NAC validation" in page
     assert set(with_nac["stage_seconds"]) >= {"crop", "grid", "align", "fill", "validate"}
     assert with_nac["total_seconds"] == pytest.approx(sum(with_nac["stage_seconds"].values()))
-    assert "std after bias removal (the study&#x27;s RMSE)" in page or \
-        "std after bias removal (the study's RMSE)" in page
+    assert (
+        "std after bias removal (the study&#x27;s RMSE)" in page
+        or "std after bias removal (the study's RMSE)" in page
+    )
 
 
 def test_report_embeds_hillshades_difference_map_and_profiles(report):
@@ -97,8 +109,9 @@ def test_report_embeds_hillshades_difference_map_and_profiles(report):
 def test_a_region_with_a_high_void_fraction_is_flagged(jobs):
     entry = region(jobs["with_nac"])
     assert "void fraction above" not in accuracy_table([entry])
-    assert "void fraction above" in accuracy_table([entry | {"void_fraction_high": True,
-                                                             "void_fraction": 0.3}])
+    assert "void fraction above" in accuracy_table(
+        [entry | {"void_fraction_high": True, "void_fraction": 0.3}]
+    )
     assert entry["void_fraction_high"] == (entry["void_fraction"] > VOID_FRACTION_HIGH)
 
 
@@ -118,8 +131,9 @@ def test_void_cells_are_traced_to_the_left_image_and_split_by_cause(jobs):
     chip = read_chip(job / "10-crop" / "left.tif")
     rows, cols = np.nonzero(np.isfinite(heights))
     rows, cols = rows[::50], cols[::50]
-    col, row, seen = left_chip_pixels(rows, cols, heights[rows, cols], grid, job / "10-crop",
-                                      job / "30-bundle", spec, chip.shape)
+    col, row, seen = left_chip_pixels(
+        rows, cols, heights[rows, cols], grid, job / "10-crop", job / "30-bundle", spec, chip.shape
+    )
     assert seen.mean() > 0.99  # valid cells came from the chip
     # the grid's ortho is the chip's brightness at the cells' points, averaged by the splat
     brightness = (ortho[rows, cols][seen] - 1) / 254
@@ -127,5 +141,6 @@ def test_void_cells_are_traced_to_the_left_image_and_split_by_cause(jobs):
     causes = json.loads((job / "95-validate" / "figures.json").read_text())["void_causes"]
     figures = json.loads((job / "95-validate" / "figures.json").read_text())
     assert causes["void_fraction_shadow"] + causes["void_fraction_stereo"] == pytest.approx(
-        figures["void_fraction"])
+        figures["void_fraction"]
+    )
     assert causes["grid"]["void_samples"] > 0 and 0 <= causes["grid"]["shadow_share"] <= 1

@@ -1,5 +1,6 @@
 """The shadow-edge filter on closed-form disparity fields: a plane of disparities with a
 shadow in the left or the right image, gross errors planted beside it."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -39,7 +40,7 @@ def test_gross_errors_beside_a_left_shadow_go_and_good_pixels_stay():
     assert kept_band > 0.6  # the shadow's inner pixels lack lit support; its ring is kept
     assert np.array_equal(out[~band], truth[~band])  # unaffected pixels never change
     assert figures["shadow_edge_rejected_fraction"] > 0
-    assert figures["shadow_fraction_left"] == pytest.approx(1600 / SIZE ** 2)
+    assert figures["shadow_fraction_left"] == pytest.approx(1600 / SIZE**2)
 
 
 def test_an_island_of_matches_inside_a_shadow_is_rejected():

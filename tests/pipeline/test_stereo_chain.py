@@ -1,5 +1,6 @@
 """The stereo core on the tiny synthetic archive: crop to gridded DEM, accuracy against the
 truth, resume, right-window proposal, and bad input that fails early with a reason."""
+
 from __future__ import annotations
 
 import shutil
@@ -43,10 +44,32 @@ def job(archive, labels, tmp_path_factory) -> tuple[Path, dict]:
 
 def test_every_stage_writes_its_outputs_and_done_json(job):
     job_dir, results = job
-    assert list(results) == ["crop", "match", "bundle", "stereo", "triangulate", "grid",
-                             "align", "offset", "fill", "mosaic", "validate"]
-    for folder in ("10-crop", "20-match", "30-bundle", "40-stereo", "50-triangulate", "60-grid",
-                   "70-align", "75-offset", "80-fill", "90-mosaic", "95-validate"):
+    assert list(results) == [
+        "crop",
+        "match",
+        "bundle",
+        "stereo",
+        "triangulate",
+        "grid",
+        "align",
+        "offset",
+        "fill",
+        "mosaic",
+        "validate",
+    ]
+    for folder in (
+        "10-crop",
+        "20-match",
+        "30-bundle",
+        "40-stereo",
+        "50-triangulate",
+        "60-grid",
+        "70-align",
+        "75-offset",
+        "80-fill",
+        "90-mosaic",
+        "95-validate",
+    ):
         done = read_done(job_dir / folder)
         assert done is not None and done["seconds"] >= 0 and "figures" in done
     for name in ("dem.tif", "error.tif", "count.tif", "ortho.tif"):
@@ -77,8 +100,9 @@ def test_resume_skips_finished_stages(job, labels):
     job_dir, results = job
     spec = {"left": str(labels[0]), "right": str(labels[1]), "left_window": FULL}
     again = run_pipeline(spec, job_dir)
-    assert {k: v["finished"] for k, v in again.items()} == \
-        {k: v["finished"] for k, v in results.items()}
+    assert {k: v["finished"] for k, v in again.items()} == {
+        k: v["finished"] for k, v in results.items()
+    }
     changed = run_pipeline({**spec, "posting_m": 0.5}, job_dir, selection="grid")
     assert changed["grid"]["figures"]["posting_m"] == 0.5
     assert changed["stereo"]["finished"] == results["stereo"]["finished"]
@@ -88,20 +112,27 @@ def test_right_window_proposal_finds_the_same_ground(labels, archive):
     left, right = Product.open(labels[0]), Product.open(labels[2])
     window = Window(64, 80, 128, 128)
     proposal = propose_right_window(left, right, window)
-    truth = [LinescanCamera(load_isd(archive / "truth" / "tiny" / f"{p.label.product_id}"
-                                                                   "_truth_isd.json"))
-             for p in (left, right)]
-    lines, samples = project_window(Product(left.label, truth[0]), window,
-                                    Product(right.label, truth[1]), 0.0)
+    truth = [
+        LinescanCamera(
+            load_isd(archive / "truth" / "tiny" / f"{p.label.product_id}_truth_isd.json")
+        )
+        for p in (left, right)
+    ]
+    lines, samples = project_window(
+        Product(left.label, truth[0]), window, Product(right.label, truth[1]), 0.0
+    )
     assert abs(proposal.window.x - samples.min()) < 12 and abs(proposal.window.y - lines.min()) < 12
     assert proposal.score is not None and proposal.score > 0.5
 
 
-@pytest.mark.parametrize("window, message", [
-    ([200, 0, 100, 100], "outside the image"),
-    ([0, 0, 0, 50], "zero size"),
-    ([0, 0, 10.5, 10, 3], "four whole numbers"),
-])
+@pytest.mark.parametrize(
+    "window, message",
+    [
+        ([200, 0, 100, 100], "outside the image"),
+        ([0, 0, 0, 50], "zero size"),
+        ([0, 0, 10.5, 10, 3], "four whole numbers"),
+    ],
+)
 def test_bad_windows_fail_in_the_crop_stage(labels, tmp_path, window, message):
     spec = {"left": str(labels[0]), "right": str(labels[1]), "left_window": window}
     with pytest.raises((OhrcError, StageError), match=message):
@@ -110,8 +141,13 @@ def test_bad_windows_fail_in_the_crop_stage(labels, tmp_path, window, message):
 
 
 def test_windows_apart_on_the_ground_fail_before_matching(labels, tmp_path):
-    spec = {"left": str(labels[0]), "right": str(labels[0]), "left_window": [0, 0, 32, 32],
-            "right_window": [224, 288, 32, 32], "geolocation_tolerance_m": 0.0}
+    spec = {
+        "left": str(labels[0]),
+        "right": str(labels[0]),
+        "left_window": [0, 0, 32, 32],
+        "right_window": [224, 288, 32, 32],
+        "geolocation_tolerance_m": 0.0,
+    }
     with pytest.raises(StageError, match="do not overlap on the ground"):
         run_pipeline(spec, tmp_path)
     assert (tmp_path / "10-crop.failed").is_dir() and not (tmp_path / "10-crop").exists()
@@ -138,8 +174,7 @@ def test_unmatched_images_fail_in_the_match_stage_with_the_count(labels, tmp_pat
 
 def test_sgbm_matcher_option(job, archive, labels, tmp_path):
     job_dir, _ = job
-    spec = {"left": str(labels[0]), "right": str(labels[1]), "left_window": FULL,
-            "matcher": "sgbm"}
+    spec = {"left": str(labels[0]), "right": str(labels[1]), "left_window": FULL, "matcher": "sgbm"}
     for folder in ("10-crop", "20-match", "30-bundle"):
         shutil.copytree(job_dir / folder, tmp_path / folder)
     results = run_pipeline(spec, tmp_path, selection="crop..grid")
@@ -174,13 +209,16 @@ def test_dask_tiles_equal_the_serial_result(job):
     left = read_chip(job_dir / "10-crop" / "left.tif")
     tall = np.vstack([left, left[::-1]])  # more than one tile of rows
     assert tall.shape[0] > TILE_ROWS
-    shifted = warp(tall, np.array([[1.0, 0.0, 3.3], [0.0, 1.0, 0.0]]), tall.shape[1] + 40,
-                   tall.shape[0])
+    shifted = warp(
+        tall, np.array([[1.0, 0.0, 3.3], [0.0, 1.0, 0.0]]), tall.shape[1] + 40, tall.shape[0]
+    )
     shifted = shifted + rng.normal(0, 0.01, shifted.shape).astype(np.float32)
     context = StageContext({}, job_dir, job_dir, {})
     serial = match_tiles(tall, shifted, 16, 4, 0.7, context)
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False) as cluster, \
-            Client(cluster) as client:
+    with (
+        LocalCluster(n_workers=2, threads_per_worker=1, processes=False) as cluster,
+        Client(cluster) as client,
+    ):
         context.client = client
         distributed = match_tiles(tall, shifted, 16, 4, 0.7, context)
     for a, b in zip(serial, distributed):

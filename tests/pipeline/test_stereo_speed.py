@@ -1,5 +1,6 @@
 """The parallel gridding kernel against the definition (brute-force distances in numpy) and
 closed forms, and its independence of the number of threads."""
+
 from __future__ import annotations
 
 import numba
@@ -12,7 +13,7 @@ from pipeline.geometry.gridding import grid_for, splat
 
 def brute_force(x, y, values, transform, shape, radius):
     """Sums, weights and counts from every point-to-cell-centre distance."""
-    rows, cols = np.mgrid[0:shape[0], 0:shape[1]]
+    rows, cols = np.mgrid[0 : shape[0], 0 : shape[1]]
     cx, cy = transform * (cols.ravel() + 0.5, rows.ravel() + 0.5)
     distance = np.hypot(cx[:, None] - x[None, :], cy[:, None] - y[None, :])  # (cells, points)
     near = distance <= radius
@@ -39,10 +40,11 @@ def test_one_point_on_a_cell_centre():
     """Radius 1.5 postings: the cell itself (weight capped at 1 / 0.05 posting), its four
     neighbours at one posting and the four diagonal ones at sqrt(2); none at two."""
     transform = Affine(0.25, 0, 0.0, 0, -0.25, 2.5)
-    sums, weights, counts = splat(np.array([1.125]), np.array([1.375]), np.array([[2.0]]),
-                                  transform, (10, 10), 0.375)
+    sums, weights, counts = splat(
+        np.array([1.125]), np.array([1.375]), np.array([[2.0]]), transform, (10, 10), 0.375
+    )
     row, col = 4, 4
-    assert counts.sum() == 9 and counts[row - 1:row + 2, col - 1:col + 2].all()
+    assert counts.sum() == 9 and counts[row - 1 : row + 2, col - 1 : col + 2].all()
     assert weights[row, col] == pytest.approx(1 / (0.05 * 0.25))
     assert weights[row, col + 1] == pytest.approx(1 / 0.25)
     assert weights[row + 1, col + 1] == pytest.approx(1 / (np.sqrt(2) * 0.25))
@@ -60,8 +62,9 @@ def test_a_plane_sampled_symmetrically_is_reproduced():
     sums, weights, _ = splat(x, y, height[:, None], transform, (20, 20), 1.6 * posting)
     rows, cols = np.mgrid[2:18, 2:18]
     cx, cy = transform * (cols + 0.5, rows + 0.5)
-    np.testing.assert_allclose(sums[2:18, 2:18, 0] / weights[2:18, 2:18],
-                               3.0 + 0.2 * cx - 0.7 * cy, atol=1e-9)
+    np.testing.assert_allclose(
+        sums[2:18, 2:18, 0] / weights[2:18, 2:18], 3.0 + 0.2 * cx - 0.7 * cy, atol=1e-9
+    )
 
 
 def test_splat_does_not_depend_on_the_threads():

@@ -1,5 +1,6 @@
 """The synthetic OHRC archive: real formats read by independent readers, geometry and
 photometry checked against closed-form cases, and bad scenarios refused."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -57,8 +58,9 @@ def test_pds4_tools_reads_every_label_and_array(archive):
         data = structures[0].data
         assert data.shape == (label.lines, label.samples) and data.dtype == np.uint8
         with OhrcImage.open(label) as image:
-            assert np.array_equal(np.asarray(data), image.read_window(0, 0, label.samples,
-                                                                      label.lines))
+            assert np.array_equal(
+                np.asarray(data), image.read_window(0, 0, label.samples, label.lines)
+            )
 
 
 def test_gdal_pds4_driver_reads_the_same_pixels(archive):
@@ -107,8 +109,9 @@ def test_supplied_cameras_carry_the_configured_errors(archive):
         truth = LinescanCamera(load_isd(out / record["truth_isd"]))
         supplied = LinescanCamera(load_isd(label_path.with_suffix(".json")))
         offset = np.linalg.norm(supplied.pose(0.0)[0] - truth.pose(0.0)[0])
-        assert offset == pytest.approx(np.linalg.norm(record["camera_errors"]["position_m"]),
-                                       rel=1e-6)
+        assert offset == pytest.approx(
+            np.linalg.norm(record["camera_errors"]["position_m"]), rel=1e-6
+        )
         assert 200.0 < offset < 2500.0  # shared period error plus the independent part
 
 
@@ -116,8 +119,9 @@ def test_manifest_pair_geometry_matches_the_cameras(archive):
     out, manifest = archive
     site = manifest["sites"][0]
     ground = lonlat_to_xyz(site["lon_deg"], site["lat_deg"])
-    cameras = {r["product_id"]: LinescanCamera(load_isd(out / r["truth_isd"]))
-               for r in manifest["images"]}
+    cameras = {
+        r["product_id"]: LinescanCamera(load_isd(out / r["truth_isd"])) for r in manifest["images"]
+    }
 
     def seen_from(camera: LinescanCamera) -> np.ndarray:
         line, _ = camera.ground_to_image(ground)
@@ -134,9 +138,13 @@ def test_manifest_pair_geometry_matches_the_cameras(archive):
 
 def _flat_terrain(albedo: np.ndarray, posting: float, lon: float, lat: float) -> Terrain:
     half = albedo.shape[0] * posting / 2
-    return Terrain(np.zeros(albedo.shape, np.float32), albedo.astype(np.float32),
-                   Affine(posting, 0, -half, 0, -posting, half), local_crs(lon, lat),
-                   np.zeros((0, 5)))
+    return Terrain(
+        np.zeros(albedo.shape, np.float32),
+        albedo.astype(np.float32),
+        Affine(posting, 0, -half, 0, -posting, half),
+        local_crs(lon, lat),
+        np.zeros((0, 5)),
+    )
 
 
 def _nadir_camera(lon: float, lat: float, lines: int, samples: int) -> LinescanCamera:
@@ -164,12 +172,17 @@ def test_planar_albedo_pattern_renders_where_the_camera_projects_it():
     # The rendered image against the analytic pattern at the projected points:
     t = terrain.transform
     from pipeline.camera.surface import bilinear
-    rendered = bilinear(terrain.albedo.astype(float), (t.f - ys) / t.a - 0.5,
-                        (xs - t.c) / t.a - 0.5)
+
+    rendered = bilinear(
+        terrain.albedo.astype(float), (t.f - ys) / t.a - 0.5, (xs - t.c) / t.a - 0.5
+    )
     analytic = pattern(gx, gy).reshape(160, 160)
     d_line, d_sample = np.gradient(analytic)
-    shift, *_ = np.linalg.lstsq(np.column_stack([d_line.ravel(), d_sample.ravel()]),
-                                (rendered - analytic).ravel(), rcond=None)
+    shift, *_ = np.linalg.lstsq(
+        np.column_stack([d_line.ravel(), d_sample.ravel()]),
+        (rendered - analytic).ravel(),
+        rcond=None,
+    )
     assert np.max(np.abs(shift)) < 0.05  # pixels
 
 
@@ -182,20 +195,25 @@ def test_crater_shadow_length_matches_the_geometry():
     x, y = np.meshgrid(centres, -centres)
     r = np.hypot(x, y) / radius
     rim = crater_rim(diameter, 1.0)
-    heights = np.where(r <= 1, rim - depth * (1 - r ** 2),
-                       np.where(r < 2, rim * (r ** -3.0 - 0.125) / 0.875, 0.0))
+    heights = np.where(
+        r <= 1, rim - depth * (1 - r**2), np.where(r < 2, rim * (r**-3.0 - 0.125) / 0.875, 0.0)
+    )
     elevation = np.radians(15.0)
     sun = np.array([np.cos(elevation), 0.0, np.sin(elevation)])  # from the east
     shadow = cast_shadows(heights, posting, sun)
     row = n // 2
     shaded_x = centres[shadow[row] & (np.abs(centres) < radius)]
-    expected_end = radius ** 2 * np.tan(elevation) / depth - radius
+    expected_end = radius**2 * np.tan(elevation) / depth - radius
     assert shaded_x.max() == pytest.approx(radius, abs=2 * posting)
     assert shaded_x.min() == pytest.approx(expected_end, abs=2 * posting)  # 1 px at 0.25 m GSD
     # And the rendered image shows it: dark pixels across the crater, as long as that.
-    terrain = Terrain(heights.astype(np.float32), np.full(heights.shape, 0.12, np.float32),
-                      Affine(posting, 0, -n * posting / 2, 0, -posting, n * posting / 2),
-                      local_crs(25.0, 0.0), np.zeros((0, 5)))
+    terrain = Terrain(
+        heights.astype(np.float32),
+        np.full(heights.shape, 0.12, np.float32),
+        Affine(posting, 0, -n * posting / 2, 0, -posting, n * posting / 2),
+        local_crs(25.0, 0.0),
+        np.zeros((0, 5)),
+    )
     scene = radiance(terrain.heights, terrain.albedo, posting, sun, np.array([0.0, 0.0, 1.0]))
     floor = scene[row, np.abs(centres) < radius]
     dark = floor < 0.2 * np.median(scene)
@@ -206,26 +224,34 @@ def test_local_frame_is_the_local_stereographic_projection():
     from pyproj import CRS, Transformer
 
     from pipeline.camera.surface import MOON_LONLAT
+
     frame = LocalFrame.at(342.0, -69.0)
     rng = np.random.default_rng(4)
     lon, lat = 342.0 + rng.uniform(-0.5, 0.5, 50), -69.0 + rng.uniform(-0.2, 0.2, 50)
     x, y, h = frame.to_local(lonlat_to_xyz(lon, lat, 12.5))
-    px, py = Transformer.from_crs(MOON_LONLAT, CRS.from_proj4(local_crs(342.0, -69.0)),
-                                  always_xy=True).transform(lon, lat)
+    px, py = Transformer.from_crs(
+        MOON_LONLAT, CRS.from_proj4(local_crs(342.0, -69.0)), always_xy=True
+    ).transform(lon, lat)
     assert np.max(np.abs(x - px)) < 1e-6 and np.max(np.abs(y - py)) < 1e-6
     assert h == pytest.approx(12.5)
 
 
 def test_paper_preset_reproduces_the_study_geometry():
-    expected = {"region1": (0.396, 102.0), "region2": (0.414, 124.0), "region3": (0.559, 99.5),
-                "region4": (0.877, 104.0), "region5": (1.161, 76.5)}
+    expected = {
+        "region1": (0.396, 102.0),
+        "region2": (0.414, 124.0),
+        "region3": (0.559, 99.5),
+        "region4": (0.877, 104.0),
+        "region5": (1.161, 76.5),
+    }
     scenario = paper()
     for site in scenario.sites:
         first, second = plan_site(site, scenario.epoch_et)
         ground = lonlat_to_xyz(site.lon_deg, site.lat_deg)
         b_over_h, altitude_km = expected[site.name]
-        assert geometry_of([first.geometry, second.geometry], ground).b_over_h == \
-            pytest.approx(b_over_h, abs=0.02)
+        assert geometry_of([first.geometry, second.geometry], ground).b_over_h == pytest.approx(
+            b_over_h, abs=0.02
+        )
         camera = LinescanCamera(make_isd(first.geometry))
         line, sample = first.geometry.lines / 2, first.geometry.samples / 2
         g = camera.image_to_ground([line, line], [sample, sample + 1])
@@ -241,13 +267,16 @@ def _tiny_with(**period_changes):
     return dataclasses.replace(scenario, sites=(dataclasses.replace(site, periods=(period,)),))
 
 
-@pytest.mark.parametrize("changes, message", [
-    ({"altitude_m": -5e3}, "altitude must be positive"),
-    ({"sun_elevation_deg": -2.0}, "sun above the horizon"),
-    ({"sun_elevation_deg": 80.0}, "never reaches"),  # 13 S: the noon sun stays lower
-    ({"images": (ImageSpec(0), ImageSpec(1, pitch_deg=85.0))}, "never seen at pitch"),
-    ({"images": (ImageSpec(0), ImageSpec(1, aim_offset_m=(0.0, 3000.0)))}, "does not cover"),
-])
+@pytest.mark.parametrize(
+    "changes, message",
+    [
+        ({"altitude_m": -5e3}, "altitude must be positive"),
+        ({"sun_elevation_deg": -2.0}, "sun above the horizon"),
+        ({"sun_elevation_deg": 80.0}, "never reaches"),  # 13 S: the noon sun stays lower
+        ({"images": (ImageSpec(0), ImageSpec(1, pitch_deg=85.0))}, "never seen at pitch"),
+        ({"images": (ImageSpec(0), ImageSpec(1, aim_offset_m=(0.0, 3000.0)))}, "does not cover"),
+    ],
+)
 def test_impossible_scenarios_fail_fast_with_a_reason(tmp_path, changes, message):
     with pytest.raises(OhrcError, match=message):
         build_archive(_tiny_with(pair_b_over_h=None, **changes), tmp_path)

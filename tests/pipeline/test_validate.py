@@ -4,6 +4,7 @@
 demcompare installs top-level ``tests`` and ``report`` packages that would shadow this
 project's, so it lives beside Pandora in the benchmark environment ``.venv-bench`` (or the
 interpreter named by ``OHRC_DEMCOMPARE_PYTHON``) and runs there in a subprocess."""
+
 from __future__ import annotations
 
 import csv
@@ -27,11 +28,17 @@ EQC = "+proj=eqc +lat_ts=-13 +lat_0=0 +lon_0=0 +x_0=0 +y_0=0 +R=1737400 +units=m
 LONLAT = "+proj=longlat +R=1737400 +no_defs"
 DEM_GRID = Grid(Affine(0.5, 0, -50.0, 0, -0.5, 50.0), (200, 200), LOCAL)
 BIAS, SIGMA, HOLE_M = 0.4, 0.15, 10.0
-BUMPS = np.column_stack([np.random.default_rng(7).uniform(-90, 90, (60, 2)),
-                         np.random.default_rng(8).uniform(3, 10, 60),
-                         np.random.default_rng(9).uniform(-3, 3, 60)])
-DEMCOMPARE = Path(os.environ.get("OHRC_DEMCOMPARE_PYTHON") or
-                  Path(__file__).resolve().parents[2] / ".venv-bench/bin/python")
+BUMPS = np.column_stack(
+    [
+        np.random.default_rng(7).uniform(-90, 90, (60, 2)),
+        np.random.default_rng(8).uniform(3, 10, 60),
+        np.random.default_rng(9).uniform(-3, 3, 60),
+    ]
+)
+DEMCOMPARE = Path(
+    os.environ.get("OHRC_DEMCOMPARE_PYTHON")
+    or Path(__file__).resolve().parents[2] / ".venv-bench/bin/python"
+)
 
 
 def relief(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -62,8 +69,11 @@ def write_nac(path: Path, grid: Grid, void_fraction: float = 0.0) -> Path:
 
 def write_ohrc(path: Path, shift=(0.0, 0.0), seed: int = 0) -> Path:
     x, y = DEM_GRID.centres()
-    heights = relief(x - shift[0], y - shift[1]) + BIAS \
+    heights = (
+        relief(x - shift[0], y - shift[1])
+        + BIAS
         + np.random.default_rng(seed).normal(0, SIGMA, DEM_GRID.shape)
+    )
     heights[np.hypot(x - 10, y) < HOLE_M] = np.nan
     write_dem(heights, DEM_GRID, path)
     return path
@@ -74,8 +84,12 @@ def pair(tmp_path_factory) -> dict[str, Path]:
     folder = tmp_path_factory.mktemp("pair")
     error = 0.05 + 0.02 * (np.indices(DEM_GRID.shape).sum(axis=0) % 2)  # mean 0.06, std 0.01
     write_dem(error, DEM_GRID, folder / "error.tif")
-    return {"dem": write_ohrc(folder / "dem.tif"), "error": folder / "error.tif",
-            "nac": write_nac(folder / "nac.tif", eqc_grid(2.0, 80.0)), "folder": folder}
+    return {
+        "dem": write_ohrc(folder / "dem.tif"),
+        "error": folder / "error.tif",
+        "nac": write_nac(folder / "nac.tif", eqc_grid(2.0, 80.0)),
+        "folder": folder,
+    }
 
 
 @pytest.fixture(scope="module")
@@ -106,11 +120,11 @@ def test_figures_at_the_nac_posting_average_sixteen_cells(figures):
 
 def test_void_fractions_and_triangulation_error_match_their_closed_forms(figures):
     f = figures[0]
-    assert f["void_fraction"] == pytest.approx(np.pi * HOLE_M ** 2 / 100.0 ** 2, rel=0.02)
+    assert f["void_fraction"] == pytest.approx(np.pi * HOLE_M**2 / 100.0**2, rel=0.02)
     assert f["void_fraction"] == pytest.approx(f["void_fraction_grid"])  # corners are valid
     assert not f["void_fraction_high"]
-    inner = np.pi * (HOLE_M - np.sqrt(2)) ** 2 / 100.0 ** 2  # NAC cells wholly in the hole
-    assert inner * 0.9 < f["nac_posting"]["void_fraction"] < np.pi * HOLE_M ** 2 / 100.0 ** 2
+    inner = np.pi * (HOLE_M - np.sqrt(2)) ** 2 / 100.0**2  # NAC cells wholly in the hole
+    assert inner * 0.9 < f["nac_posting"]["void_fraction"] < np.pi * HOLE_M**2 / 100.0**2
     assert f["triangulation_error"]["mean_m"] == pytest.approx(0.06)
     assert f["triangulation_error"]["std_m"] == pytest.approx(0.01)
 
@@ -138,9 +152,14 @@ def test_horizontal_offset_recovers_an_injected_shift(pair, tmp_path):
 def test_profiles_along_given_lonlat_transects(pair, tmp_path):
     to_lonlat = Transformer.from_crs(LOCAL, LONLAT, always_xy=True)
     lon, lat = to_lonlat.transform(np.array([-45.0, 45.0]), np.array([-30.0, -30.0]))
-    line = {"type": "Feature", "properties": {"name": "south"},
-            "geometry": {"type": "LineString", "coordinates": [[lo % 360, la]
-                                                              for lo, la in zip(lon, lat)]}}
+    line = {
+        "type": "Feature",
+        "properties": {"name": "south"},
+        "geometry": {
+            "type": "LineString",
+            "coordinates": [[lo % 360, la] for lo, la in zip(lon, lat)],
+        },
+    }
     f = validate(pair["dem"], pair["nac"], tmp_path, transects=[line])
     (profile,) = f["profiles"]
     assert profile["name"] == "south" and profile["source"] == "spec"
@@ -156,8 +175,7 @@ def test_profiles_along_given_lonlat_transects(pair, tmp_path):
 def test_automatic_transects_cross_the_relief(figures):
     lines = figures[0]["profiles"]
     assert [p["source"] for p in lines] == ["auto", "auto"]
-    directions = [np.degrees(np.arctan2(*np.subtract(*p["vertices_m"])[::-1])) % 180
-                  for p in lines]
+    directions = [np.degrees(np.arctan2(*np.subtract(*p["vertices_m"])[::-1])) % 180 for p in lines]
     apart = abs(directions[0] - directions[1]) % 180
     assert min(apart, 180 - apart) >= 45
     assert all(p["figures"]["length_m"] > 60 for p in lines)
@@ -181,9 +199,11 @@ def test_a_mostly_void_or_distant_nac_is_warned_of_and_another_bodys_refused(pai
     assert any("does not overlap" in w for w in f["warnings"]) and "native" not in f
     assert not (tmp_path / "far" / "difference.tif").exists()
     earth = eqc_grid(2.0, 80.0)
-    write_dem(np.zeros(earth.shape), Grid(earth.transform, earth.shape,
-                                          EQC.replace("1737400", "6378137")),
-              tmp_path / "earth.tif")
+    write_dem(
+        np.zeros(earth.shape),
+        Grid(earth.transform, earth.shape, EQC.replace("1737400", "6378137")),
+        tmp_path / "earth.tif",
+    )
     with pytest.raises(DtmError, match="another body"):
         reference_of({"reference_dtm": str(tmp_path / "earth.tif")})
 
@@ -214,17 +234,24 @@ def agreement(pair, tmp_path_factory) -> dict[str, tuple[dict, dict]]:
     """Our native figures and demcompare's for the pair as it is (demcompare resamples the
     NAC) and with the NAC already on the DEM's grid; demcompare runs once for both."""
     if not DEMCOMPARE.is_file():
-        pytest.skip(f"demcompare's environment not found at {DEMCOMPARE}: python3 -m venv "
-                    ".venv-bench && .venv-bench/bin/pip install demcompare==0.6.1")
+        pytest.skip(
+            f"demcompare's environment not found at {DEMCOMPARE}: python3 -m venv "
+            ".venv-bench && .venv-bench/bin/pip install demcompare==0.6.1"
+        )
     folder = tmp_path_factory.mktemp("demcompare")
     same = folder / "nac_on_dem_grid.tif"
     write_dem(resample_onto(pair["nac"], DEM_GRID), DEM_GRID, same)
     cases = {"same_grid": same, "own_grid": pair["nac"]}
     arguments = [str(p) for reference in cases.values() for p in (reference, pair["dem"])]
-    done = subprocess.run([str(DEMCOMPARE), "-c", DEMCOMPARE_SCRIPT, *arguments],
-                          capture_output=True, text=True, timeout=300, cwd=folder)
+    done = subprocess.run(
+        [str(DEMCOMPARE), "-c", DEMCOMPARE_SCRIPT, *arguments],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=folder,
+    )
     assert done.returncode == 0, done.stderr[-2000:]
-    theirs = [json.loads(line) for line in done.stdout.strip().splitlines()[-len(cases):]]
+    theirs = [json.loads(line) for line in done.stdout.strip().splitlines()[-len(cases) :]]
     out = {}
     for (name, reference), result in zip(cases.items(), theirs):
         (folder / name).mkdir()
@@ -237,10 +264,14 @@ def check_agreement(ours: dict, theirs: dict, rel: float) -> None:
     difference is reference minus DEM, its percentil_90 is our le90_after_bias_removal."""
     full = theirs["full"]
     assert theirs["count"] == ours["count"]
-    for mine, their, sign in (("bias", "mean", -1), ("median", "median", -1),
-                              ("rmse", "rmse", 1), ("std_after_bias_removal", "std", 1),
-                              ("nmad", "nmad", 1),
-                              ("le90_after_bias_removal", "percentil_90", 1)):
+    for mine, their, sign in (
+        ("bias", "mean", -1),
+        ("median", "median", -1),
+        ("rmse", "rmse", 1),
+        ("std_after_bias_removal", "std", 1),
+        ("nmad", "nmad", 1),
+        ("le90_after_bias_removal", "percentil_90", 1),
+    ):
         assert sign * full[their] == pytest.approx(ours[mine], rel=rel), mine
     rounded = theirs["rounded"]  # its statistics module rounds to 5 decimals
     assert rounded["rmse"] == pytest.approx(ours["rmse"], abs=1e-5)

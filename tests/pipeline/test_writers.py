@@ -1,6 +1,7 @@
 """Writing OHRC products (PDS4 label, raw IMG) and CSM ISDs, checked against the real
 fixtures (read in place through ``fixtures_dir``, FIXTURES of conftest) and against
 independent readers (NASA's pds4_tools, GDAL's PDS4 driver)."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -29,9 +30,23 @@ RAW_ID = "ch2_ohr_nrp_20251109t1108358871_d_img_d18"
 CREATED = datetime(2025, 11, 20, 8, 30, 0, tzinfo=UTC)
 PARAMS = "pds:Observation_Area/pds:Mission_Area/isda:Product_Parameters/isda:"
 TABLES = ("body_rotation", "instrument_pointing", "instrument_position", "sun_position")
-OPTIONAL_NONE = ("file_name", "file_size", "md5", "orbit_number", "roll_deg", "pitch_deg",
-                 "yaw_deg", "sun_azimuth_deg", "sun_elevation_deg", "solar_incidence_deg",
-                 "corners", "corners_source", "projection", "area", "job_id")
+OPTIONAL_NONE = (
+    "file_name",
+    "file_size",
+    "md5",
+    "orbit_number",
+    "roll_deg",
+    "pitch_deg",
+    "yaw_deg",
+    "sun_azimuth_deg",
+    "sun_elevation_deg",
+    "solar_incidence_deg",
+    "corners",
+    "corners_source",
+    "projection",
+    "area",
+    "job_id",
+)
 PATTERN = (np.arange(40 * 30).reshape(40, 30) * 7 % 256).astype(np.uint8)
 
 
@@ -63,8 +78,14 @@ def _product(tmp_path: Path, label: ProductLabel) -> Path:
     """Write the 40 x 30 test pattern and a label describing it; return the label path."""
     size, md5 = write_image(PATTERN, tmp_path / f"{label.product_id}.img")
     lines, samples = PATTERN.shape
-    label = dataclasses.replace(label, lines=lines, samples=samples, file_size=size, md5=md5,
-                                file_name=f"{label.product_id}.img")
+    label = dataclasses.replace(
+        label,
+        lines=lines,
+        samples=samples,
+        file_size=size,
+        md5=md5,
+        file_name=f"{label.product_id}.img",
+    )
     write_label(label, tmp_path / f"{label.product_id}.xml", created=CREATED)
     return tmp_path / f"{label.product_id}.xml"
 
@@ -81,25 +102,34 @@ def test_real_label_round_trips(name: str, fixtures_dir: Path, tmp_path: Path) -
 def test_line_time_is_written_with_the_2024_quirk(march: ProductLabel, tmp_path: Path) -> None:
     path = tmp_path / "label.xml"
     write_label(march, path, created=CREATED)
-    element = etree.parse(str(path)).getroot().xpath(PARAMS + "line_exposure_duration",
-                                                     namespaces=PDS4_NAMESPACES)[0]
+    element = (
+        etree.parse(str(path))
+        .getroot()
+        .xpath(PARAMS + "line_exposure_duration", namespaces=PDS4_NAMESPACES)[0]
+    )
     assert (element.text, element.get("unit")) == ("162.100", "ms")
     assert read_label(path).line_time_s == pytest.approx(162.1e-6)
 
 
-def test_short_line_time_is_written_in_true_milliseconds(march: ProductLabel,
-                                                         tmp_path: Path) -> None:
+def test_short_line_time_is_written_in_true_milliseconds(
+    march: ProductLabel, tmp_path: Path
+) -> None:
     label = dataclasses.replace(march, line_time_s=5e-6)
     assert _written(label, tmp_path / "label.xml").line_time_s == 5e-6
 
 
 def test_missing_fields_are_left_out_and_listed(march: ProductLabel, tmp_path: Path) -> None:
     label = dataclasses.replace(
-        march, product_id=RAW_ID, processing_level="raw",
+        march,
+        product_id=RAW_ID,
+        processing_level="raw",
         start_utc=datetime(2025, 11, 9, 11, 8, 35, 887100, tzinfo=UTC),
         stop_utc=datetime(2025, 11, 9, 11, 8, 51, 468900, tzinfo=UTC),
-        altitude_m=90440.0, orbit_direction="descending",
-        **dict.fromkeys(OPTIONAL_NONE), missing=OPTIONAL_NONE)
+        altitude_m=90440.0,
+        orbit_direction="descending",
+        **dict.fromkeys(OPTIONAL_NONE),
+        missing=OPTIONAL_NONE,
+    )
     written = _written(label, tmp_path / "label.xml")
     _same_record(written, label)
     assert set(written.missing) == set(OPTIONAL_NONE)
@@ -113,17 +143,21 @@ def test_system_footprint_round_trips(march: ProductLabel, tmp_path: Path) -> No
     _same_record(_written(label, tmp_path / "label.xml"), label)
 
 
-@pytest.mark.parametrize("moment, text", [
-    (datetime(2024, 3, 16, 20, 8, 1, 468000, tzinfo=UTC), "2024-03-16T20:08:01.4680Z"),
-    (datetime(2024, 12, 31, 23, 59, 59, 999960, tzinfo=UTC), "2025-01-01T00:00:00.0000Z"),
-])
+@pytest.mark.parametrize(
+    "moment, text",
+    [
+        (datetime(2024, 3, 16, 20, 8, 1, 468000, tzinfo=UTC), "2024-03-16T20:08:01.4680Z"),
+        (datetime(2024, 12, 31, 23, 59, 59, 999960, tzinfo=UTC), "2025-01-01T00:00:00.0000Z"),
+    ],
+)
 def test_utc_text_has_four_decimals(moment: datetime, text: str) -> None:
     assert utc_text(moment) == text
 
 
 @pytest.mark.parametrize("name", [MARCH, FEBRUARY])
-def test_written_label_has_the_real_structure(name: str, fixtures_dir: Path,
-                                              tmp_path: Path) -> None:
+def test_written_label_has_the_real_structure(
+    name: str, fixtures_dir: Path, tmp_path: Path
+) -> None:
     real = fixtures_dir / f"{name}.xml"
     path = tmp_path / "label.xml"
     write_label(read_label(real), path, created=CREATED)
@@ -181,8 +215,11 @@ def _assert_same(written: Any, original: Any, name: str) -> None:
     if dataclasses.is_dataclass(original):
         for field in dataclasses.fields(original):
             if field.name != "path":
-                _assert_same(getattr(written, field.name), getattr(original, field.name),
-                             f"{name}.{field.name}")
+                _assert_same(
+                    getattr(written, field.name),
+                    getattr(original, field.name),
+                    f"{name}.{field.name}",
+                )
     elif isinstance(original, (np.ndarray, float)):
         np.testing.assert_allclose(written, original, rtol=1e-15, atol=0, err_msg=name)
     else:

@@ -4,6 +4,7 @@ SQLite catalog holding the tiny synthetic archive, ingested with browse pyramids
 The fixtures are named ``tiny_data_dir`` (once per module), ``tiny_settings``,
 ``tiny_catalog`` (a copy of it) and ``tiny_api``; a test module imports their functions
 (``_tiny_api``...) so that pytest finds them."""
+
 from __future__ import annotations
 
 import shutil
@@ -35,8 +36,9 @@ def _tiny_data_dir(tmp_path_factory: pytest.TempPathFactory, tiny_archive: Path)
     upgrade_to_head(url)
     engine = make_engine(url)
     with make_sessionmaker(engine)() as session:
-        report = ingest_paths(session, [tiny_archive], [tiny_archive],
-                              browse_dir=browse_folder(data_dir))
+        report = ingest_paths(
+            session, [tiny_archive], [tiny_archive], browse_dir=browse_folder(data_dir)
+        )
         assert not report.errors, report.errors
     engine.dispose()  # the last connection checkpoints the WAL into the file
     return data_dir
@@ -48,8 +50,11 @@ def _tiny_settings(tmp_path: Path, archive: Path, tiny_archive: Path) -> Setting
     tiny archive."""
     data_dir = tmp_path / "data"
     data_dir.mkdir()
-    return Settings(data_dir=data_dir, database_url=sqlite_url(data_dir / "catalog.sqlite"),
-                    archive_roots=(archive, tiny_archive))
+    return Settings(
+        data_dir=data_dir,
+        database_url=sqlite_url(data_dir / "catalog.sqlite"),
+        archive_roots=(archive, tiny_archive),
+    )
 
 
 @pytest.fixture(name="tiny_catalog")

@@ -1,4 +1,5 @@
 """Fixtures of the server tests: settings on a real SQLite file, sessions, the app, DTMs."""
+
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
@@ -38,8 +39,11 @@ def settings(tmp_path: Path, archive: Path) -> Settings:
     """Settings with a data directory and an SQLite catalog file under tmp_path."""
     data_dir = tmp_path / "data"
     data_dir.mkdir()
-    return Settings(data_dir=data_dir, database_url=sqlite_url(data_dir / "catalog.sqlite"),
-                    archive_roots=(archive,))
+    return Settings(
+        data_dir=data_dir,
+        database_url=sqlite_url(data_dir / "catalog.sqlite"),
+        archive_roots=(archive,),
+    )
 
 
 @pytest.fixture
@@ -61,8 +65,10 @@ def client(settings: Settings) -> Iterator[TestClient]:
 
 def row_counts(session: Session) -> dict[str, int]:
     """Number of rows per catalog table."""
-    return {name: session.scalar(select(func.count()).select_from(table))
-            for name, table in Base.metadata.tables.items()}
+    return {
+        name: session.scalar(select(func.count()).select_from(table))
+        for name, table in Base.metadata.tables.items()
+    }
 
 
 @pytest.fixture
@@ -70,16 +76,31 @@ def write_dtm() -> WriteDtm:
     """Write a float32 GeoTIFF DTM: ``write(path, crs=LUNAR_EQC, origin=(x, y), size=(w, h),
     pixel=5.0, nodata_rows=0)``; the first ``nodata_rows`` rows hold the no-data value."""
 
-    def write(path: Path, crs: str | None = LUNAR_EQC, origin: tuple[float, float] = (0.0, 0.0),
-              size: tuple[int, int] = (64, 48), pixel: float = 5.0, nodata_rows: int = 0) -> Path:
+    def write(
+        path: Path,
+        crs: str | None = LUNAR_EQC,
+        origin: tuple[float, float] = (0.0, 0.0),
+        size: tuple[int, int] = (64, 48),
+        pixel: float = 5.0,
+        nodata_rows: int = 0,
+    ) -> Path:
         width, height = size
         heights = np.linspace(-500.0, 500.0, width * height, dtype=np.float32)
         heights = heights.reshape(height, width)
         heights[:nodata_rows] = -32768.0
         transform = Affine(pixel, 0.0, origin[0], 0.0, -pixel, origin[1])
-        profile = dict(driver="GTiff", width=width, height=height, count=1, dtype="float32",
-                       nodata=-32768.0, transform=transform,
-                       tiled=True, blockxsize=16, blockysize=16)
+        profile = dict(
+            driver="GTiff",
+            width=width,
+            height=height,
+            count=1,
+            dtype="float32",
+            nodata=-32768.0,
+            transform=transform,
+            tiled=True,
+            blockxsize=16,
+            blockysize=16,
+        )
         if crs is not None:
             profile["crs"] = crs
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -11,6 +11,7 @@ Run as ``python -m jobs_pipeline [--data-dir D] [--concurrency N]`` (with this f
 ``PYTHONPATH``), this module is ``ohrc worker`` with that pipeline, in a real process. It
 imports little, as the job processes' fork server preloads it.
 """
+
 from __future__ import annotations
 
 import functools
@@ -48,8 +49,11 @@ def read_stage(context: StageContext) -> dict[str, Any]:
 def smooth_band(chip: np.ndarray, start: int, stop: int) -> np.ndarray:
     """Rows start..stop of a 3 x 3 box filter of the chip (edges repeated)."""
     padded = np.pad(chip.astype(np.float64), 1, mode="edge")
-    rows = [padded[start + dy:stop + dy, dx:dx + chip.shape[1]]
-            for dy in range(3) for dx in range(3)]
+    rows = [
+        padded[start + dy : stop + dy, dx : dx + chip.shape[1]]
+        for dy in range(3)
+        for dx in range(3)
+    ]
     return np.mean(rows, axis=0)
 
 
@@ -68,8 +72,9 @@ def smooth_stage(context: StageContext) -> dict[str, Any]:
     stops = [min(start + step, chip.shape[0]) for start in starts]
     delays = [spec["delay_s"]] * len(starts)
     if context.client is not None:
-        tasks = context.client.map(_slow_band, [chip] * len(starts), starts, stops, delays,
-                                   pure=False)
+        tasks = context.client.map(
+            _slow_band, [chip] * len(starts), starts, stops, delays, pure=False
+        )
     else:
         tasks = [functools.partial(_slow_band, chip, *args) for args in zip(starts, stops, delays)]
     results = []
@@ -94,8 +99,7 @@ def total_stage(context: StageContext) -> dict[str, Any]:
 SMOOTH_PARAMETERS = (
     Parameter("band_rows", "integer", 32, "rows per band", minimum=1, maximum=4096),
     Parameter("delay_s", "number", 0.0, "sleep per band", unit="s", minimum=0, maximum=600),
-    Parameter("fail_if_exists", "string", "", "fail while this file exists",
-              affects_output=False),
+    Parameter("fail_if_exists", "string", "", "fail while this file exists", affects_output=False),
     Parameter("stubborn", "boolean", False, "ignore cancellation", affects_output=False),
 )
 TEST_STAGES = (
@@ -107,8 +111,17 @@ TEST_STAGES = (
 
 def validate_test_spec(spec: dict[str, Any]) -> dict[str, Any]:
     """The spec, checked: the labels exist, the parameters are known and well typed."""
-    unknown = sorted(set(spec) - {"left", "right", "left_window", "right_window",
-                                  "reference_dtm", *(p.name for p in SMOOTH_PARAMETERS)})
+    unknown = sorted(
+        set(spec)
+        - {
+            "left",
+            "right",
+            "left_window",
+            "right_window",
+            "reference_dtm",
+            *(p.name for p in SMOOTH_PARAMETERS),
+        }
+    )
     if unknown:
         raise ParameterError(unknown[0], f"unknown job parameter(s): {', '.join(unknown)}")
     for name in ("left", "right"):
@@ -117,15 +130,15 @@ def validate_test_spec(spec: dict[str, Any]) -> dict[str, Any]:
     return resolve(SMOOTH_PARAMETERS, spec)
 
 
-TEST_PIPELINE = JobPipeline(TEST_STAGES, validate_test_spec,
-                            functools.partial(run_stages, list(TEST_STAGES)), __name__)
+TEST_PIPELINE = JobPipeline(
+    TEST_STAGES, validate_test_spec, functools.partial(run_stages, list(TEST_STAGES)), __name__
+)
 
 
 def runs(job_dir: Path) -> list[str]:
     """The stages that ran in the job folder, in order (one line per run)."""
     path = job_dir / "runs.txt"
     return [line.split()[0] for line in path.read_text().splitlines()] if path.exists() else []
-
 
 
 def main() -> int:

@@ -1,5 +1,6 @@
 """Support of the job tests: both databases, the tiny archive catalogued, submitting and
 waiting for jobs, worker processes running the test pipeline (``jobs_pipeline``)."""
+
 from __future__ import annotations
 
 import os
@@ -25,8 +26,12 @@ from server.core.settings import Settings, sqlite_url
 from server.jobs import queue
 
 POSTGRES_ENV = "OHRC_TEST_POSTGRES_URL"
-QUICK_ENV = {"OHRC_JOB_HEARTBEAT_S": "0.3", "OHRC_JOB_STALE_S": "3",
-             "OHRC_JOB_CANCEL_GRACE_S": "1", "OHRC_DASK_WORKERS": "0"}
+QUICK_ENV = {
+    "OHRC_JOB_HEARTBEAT_S": "0.3",
+    "OHRC_JOB_STALE_S": "3",
+    "OHRC_JOB_CANCEL_GRACE_S": "1",
+    "OHRC_DASK_WORKERS": "0",
+}
 """Worker settings that make heartbeats and stale detection quick in tests, without Dask."""
 WINDOW = [0, 0, 256, 320]
 HERE = Path(__file__).resolve().parent
@@ -71,8 +76,10 @@ def job_settings(tmp_path: Path, database_url: str, tiny_archive: Path) -> Setti
     their archive root (jobs read files only inside the roots: ``server.core.file_access``)."""
     data_dir = tmp_path / "data"
     data_dir.mkdir()
-    return Settings.from_env({**QUICK_ENV, "DATABASE_URL": database_url,
-                              "OHRC_ARCHIVE_ROOTS": str(tiny_archive)}, data_dir=data_dir)
+    return Settings.from_env(
+        {**QUICK_ENV, "DATABASE_URL": database_url, "OHRC_ARCHIVE_ROOTS": str(tiny_archive)},
+        data_dir=data_dir,
+    )
 
 
 @pytest.fixture
@@ -89,15 +96,17 @@ def catalog(job_settings: Settings, tiny_archive: Path) -> Iterator[Session]:
 
 def product_ids(session: Session) -> list[str]:
     """The catalogued products by acquisition time."""
-    return list(session.scalars(Product.__table__.select().with_only_columns(Product.id)
-                                .order_by(Product.start_utc)))
+    return list(
+        session.scalars(
+            Product.__table__.select().with_only_columns(Product.id).order_by(Product.start_utc)
+        )
+    )
 
 
 def submit_jobs(session: Session, count: int, **parameters: Any) -> list[str]:
     """Queue ``count`` jobs of the test pipeline over the first pair; their ids."""
     left, right = (session.get(Product, pid) for pid in product_ids(session)[:2])
-    spec = {"left": left.label_path, "right": right.label_path, "left_window": WINDOW,
-            **parameters}
+    spec = {"left": left.label_path, "right": right.label_path, "left_window": WINDOW, **parameters}
     return [queue.submit(session, spec, left.id, right.id).id for _ in range(count)]
 
 
@@ -112,9 +121,9 @@ def wait_for(condition: Callable[[], Any], timeout: float, what: str) -> Any:
     raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
-def api_state(api: TestClient, job_id: str, states: tuple[str, ...], timeout: float = 30
-              ) -> dict:
+def api_state(api: TestClient, job_id: str, states: tuple[str, ...], timeout: float = 30) -> dict:
     """The job detail from the API once the job is in one of ``states``."""
+
     def reached() -> dict | None:
         job = api.get(f"/api/jobs/{job_id}").json()
         return job if job["state"] in states else None
@@ -127,8 +136,9 @@ def job_states(settings: Settings, ids: list[str]) -> list[str]:
     engine = make_engine(settings.database_url)
     try:
         with engine.connect() as connection:
-            states = dict(connection.execute(
-                select(Job.id, Job.state).where(Job.id.in_(ids))).all())
+            states = dict(
+                connection.execute(select(Job.id, Job.state).where(Job.id.in_(ids))).all()
+            )
         return [states[job_id] for job_id in ids]
     finally:
         engine.dispose()
@@ -146,21 +156,38 @@ def job_row(settings: Settings, job_id: str) -> Job:
 
 # Worker processes ------------------------------------------------------------------------
 
-def start_worker(settings: Settings, concurrency: int = 1,
-                 extra_env: dict[str, str] | None = None) -> subprocess.Popen:
+
+def start_worker(
+    settings: Settings, concurrency: int = 1, extra_env: dict[str, str] | None = None
+) -> subprocess.Popen:
     """A worker process running the test pipeline on the settings' database; its standard
     error goes to ``worker-<pid>.log`` in the data directory."""
-    path = os.pathsep.join(filter(None, [str(HERE), str(REPO_ROOT),
-                                         os.environ.get("PYTHONPATH")]))
-    env = {**os.environ, **QUICK_ENV, "DATABASE_URL": settings.database_url,
-           "OHRC_ARCHIVE_ROOTS": os.pathsep.join(map(str, settings.archive_roots)),
-           "PYTHONPATH": path, **(extra_env or {})}
+    path = os.pathsep.join(filter(None, [str(HERE), str(REPO_ROOT), os.environ.get("PYTHONPATH")]))
+    env = {
+        **os.environ,
+        **QUICK_ENV,
+        "DATABASE_URL": settings.database_url,
+        "OHRC_ARCHIVE_ROOTS": os.pathsep.join(map(str, settings.archive_roots)),
+        "PYTHONPATH": path,
+        **(extra_env or {}),
+    }
     log = (settings.data_dir / f"worker-{uuid.uuid4().hex[:8]}.log").open("w")
     with log:
         process = subprocess.Popen(
-            [sys.executable, "-m", "jobs_pipeline", "--data-dir", str(settings.data_dir),
-             "--concurrency", str(concurrency)],
-            cwd=REPO_ROOT, env=env, stdout=subprocess.DEVNULL, stderr=log)
+            [
+                sys.executable,
+                "-m",
+                "jobs_pipeline",
+                "--data-dir",
+                str(settings.data_dir),
+                "--concurrency",
+                str(concurrency),
+            ],
+            cwd=REPO_ROOT,
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=log,
+        )
     process.log_path = Path(log.name)
     return process
 
@@ -174,6 +201,7 @@ def stop_worker(process: subprocess.Popen, timeout: float = 20) -> str:
     except subprocess.TimeoutExpired as exc:
         process.kill()
         process.wait()
-        raise AssertionError(f"worker did not stop within {timeout} s after SIGTERM: "
-                             f"{process.log_path.read_text()}") from exc
+        raise AssertionError(
+            f"worker did not stop within {timeout} s after SIGTERM: {process.log_path.read_text()}"
+        ) from exc
     return process.log_path.read_text()

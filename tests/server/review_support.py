@@ -5,6 +5,7 @@ Surfaces are functions of the DEM map's (x, y) metres, so a reference written in
 CRS evaluates the same function at its own cell centres taken into the DEM's map: a
 reference that is aligned reproduces the DEM's values wherever the surface is smooth.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable
@@ -32,12 +33,18 @@ Surface = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 def waves(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """A smooth rolling surface (m): a slope, two waves of 60 and 90 m wavelength."""
-    return (-1500.0 + 0.05 * x - 0.02 * y + 5.0 * np.sin(2 * np.pi * x / 60.0)
-            + 4.0 * np.cos(2 * np.pi * y / 90.0))
+    return (
+        -1500.0
+        + 0.05 * x
+        - 0.02 * y
+        + 5.0 * np.sin(2 * np.pi * x / 60.0)
+        + 4.0 * np.cos(2 * np.pi * y / 90.0)
+    )
 
 
-def write_surface(path: Path, surface: Surface, grid: Grid,
-                  voids: np.ndarray | None = None) -> Path:
+def write_surface(
+    path: Path, surface: Surface, grid: Grid, voids: np.ndarray | None = None
+) -> Path:
     """A DEM COG of ``surface`` at the cell centres of ``grid`` (NaN where ``voids``)."""
     x, y = grid.centres()
     heights = surface(x, y)
@@ -48,14 +55,24 @@ def write_surface(path: Path, surface: Surface, grid: Grid,
     return path
 
 
-def dem_grid(shape: tuple[int, int] = (200, 300), posting: float = 1.0,
-             origin: tuple[float, float] = (-150.0, 100.0), crs: str = DEM_CRS) -> Grid:
+def dem_grid(
+    shape: tuple[int, int] = (200, 300),
+    posting: float = 1.0,
+    origin: tuple[float, float] = (-150.0, 100.0),
+    crs: str = DEM_CRS,
+) -> Grid:
     """A north-up grid with its top-left corner at ``origin`` (map metres)."""
     return Grid(Affine(posting, 0.0, origin[0], 0.0, -posting, origin[1]), shape, crs)
 
 
-def write_reference(path: Path, surface: Surface, dem: Grid, posting: float = 1.0,
-                    crs: str = REFERENCE_CRS, margin_m: float = 20.0) -> Path:
+def write_reference(
+    path: Path,
+    surface: Surface,
+    dem: Grid,
+    posting: float = 1.0,
+    crs: str = REFERENCE_CRS,
+    margin_m: float = 20.0,
+) -> Path:
     """A reference DTM in ``crs`` covering the DEM grid (plus a margin), holding
     ``surface`` evaluated at its cell centres mapped into the DEM's CRS."""
     rows, cols = dem.shape
@@ -87,21 +104,33 @@ class JobDem:
 def ingest(client: TestClient, path: Path) -> str:
     """Catalogue a reference DTM through the API; its DEM id (``dtm:<id>``)."""
     assert client.post("/api/ingest", json={"paths": [str(path)]}).status_code == 200
-    row = next(d for d in client.get("/api/reference-dtms").json()
-               if Path(d["path"]) == path.resolve())
+    row = next(
+        d for d in client.get("/api/reference-dtms").json() if Path(d["path"]) == path.resolve()
+    )
     return f"dtm:{row['id']}"
 
 
-def make_job_dem(client: TestClient, session: Session, data_dir: Path, archive: Path,
-                 surface: Surface = waves, reference_surface: Surface | None = None,
-                 grid: Grid | None = None, voids: np.ndarray | None = None) -> JobDem:
+def make_job_dem(
+    client: TestClient,
+    session: Session,
+    data_dir: Path,
+    archive: Path,
+    surface: Surface = waves,
+    reference_surface: Surface | None = None,
+    grid: Grid | None = None,
+    voids: np.ndarray | None = None,
+) -> JobDem:
     """A job row, its folder with a finished grid stage (``dem.tif``, ``done.json``,
     ``job.json``), and its reference DTM (catalogued, named by the job's spec)."""
     grid = grid or dem_grid()
     reference = write_reference(archive / "nac.tif", reference_surface or surface, grid)
     reference_id = ingest(client, reference)
-    spec = {"left": "left.xml", "right": "right.xml", "left_window": [0, 0, 100, 100],
-            "reference_dtm": str(reference.resolve())}
+    spec = {
+        "left": "left.xml",
+        "right": "right.xml",
+        "left_window": [0, 0, 100, 100],
+        "reference_dtm": str(reference.resolve()),
+    }
     job = queue.submit(session, spec, "ch2_left", "ch2_right")
     job_dir = data_dir / "jobs" / job.id
     dem = write_surface(job_dir / "60-grid" / "dem.tif", surface, grid, voids)

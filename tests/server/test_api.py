@@ -1,4 +1,5 @@
 """REST API on a real SQLite catalog: product filters and pagination, ingest, health, web."""
+
 from __future__ import annotations
 
 from datetime import UTC, datetime
@@ -19,10 +20,18 @@ def catalog(client: TestClient, archive: Path, make_product: MakeProduct) -> dic
     """Three products: south polar (fixture corners), across the seam, equatorial raw."""
     labels = {
         "polar": make_product(archive, 4, 5, start=T0.replace(month=3), sun_elevation=2.0),
-        "seam": make_product(archive, 4, 5, start=T0.replace(month=4), corners=SEAM,
-                             sun_elevation=5.0),
-        "equatorial": make_product(archive, 4, 5, start=T0.replace(month=5), level="raw",
-                                   corners=EQUATORIAL, sun_elevation=20.0),
+        "seam": make_product(
+            archive, 4, 5, start=T0.replace(month=4), corners=SEAM, sun_elevation=5.0
+        ),
+        "equatorial": make_product(
+            archive,
+            4,
+            5,
+            start=T0.replace(month=5),
+            level="raw",
+            corners=EQUATORIAL,
+            sun_elevation=20.0,
+        ),
     }
     response = client.post("/api/ingest", json={"paths": [str(archive)]})
     assert response.status_code == 200, response.text
@@ -36,17 +45,20 @@ def ids(client: TestClient, **params) -> list[str]:
     return [item["id"] for item in response.json()["items"]]
 
 
-@pytest.mark.parametrize("bbox, expected", [
-    ("0,-90,360,90", ["polar", "seam", "equatorial"]),
-    ("359,9,1,12", ["seam"]),  # query across the seam
-    ("0,9,0.5,12", ["seam"]),  # east half of the seam footprint
-    ("359.5,9,360,12", ["seam"]),  # west half
-    ("350,9,359.5,12", []),  # just west of it
-    ("1,9,99,12", []),  # between seam and equatorial
-    ("300,-90,50,12", ["polar", "seam"]),  # wide query across the seam
-    ("100.5,10.5,200,20", ["equatorial"]),
-    ("30,-86,35,-85", ["polar"]),
-])
+@pytest.mark.parametrize(
+    "bbox, expected",
+    [
+        ("0,-90,360,90", ["polar", "seam", "equatorial"]),
+        ("359,9,1,12", ["seam"]),  # query across the seam
+        ("0,9,0.5,12", ["seam"]),  # east half of the seam footprint
+        ("359.5,9,360,12", ["seam"]),  # west half
+        ("350,9,359.5,12", []),  # just west of it
+        ("1,9,99,12", []),  # between seam and equatorial
+        ("300,-90,50,12", ["polar", "seam"]),  # wide query across the seam
+        ("100.5,10.5,200,20", ["equatorial"]),
+        ("30,-86,35,-85", ["polar"]),
+    ],
+)
 def test_bbox_filter_honours_the_seam(client: TestClient, catalog, bbox, expected):
     assert ids(client, bbox=bbox) == [catalog[name] for name in expected]
 
@@ -59,19 +71,24 @@ def test_seam_footprint_is_stored_wrapped(client: TestClient, catalog):
 
 
 def test_filters_by_time_level_and_sun(client: TestClient, catalog):
-    assert ids(client, start="2024-03-15T00:00:00Z", end="2024-04-15T00:00:00") == [
-        catalog["seam"]]
+    assert ids(client, start="2024-03-15T00:00:00Z", end="2024-04-15T00:00:00") == [catalog["seam"]]
     assert ids(client, processing_level="raw") == [catalog["equatorial"]]
     assert ids(client, processing_level="calibrated") == [catalog["polar"], catalog["seam"]]
     assert ids(client, sun_elevation_min=4, sun_elevation_max=25) == [
-        catalog["seam"], catalog["equatorial"]]
+        catalog["seam"],
+        catalog["equatorial"],
+    ]
 
 
 def test_pagination_reports_the_total(client: TestClient, catalog):
     first = client.get("/api/products", params={"limit": 2}).json()
     second = client.get("/api/products", params={"limit": 2, "offset": 2}).json()
     assert (first["total"], len(first["items"]), second["total"], len(second["items"])) == (
-        3, 2, 3, 1)
+        3,
+        2,
+        3,
+        1,
+    )
     assert [i["id"] for i in first["items"] + second["items"]] == list(catalog.values())
     filtered = client.get("/api/products", params={"limit": 1, "processing_level": "calibrated"})
     assert filtered.json()["total"] == 2
@@ -95,8 +112,7 @@ def test_malformed_bbox_is_refused(client: TestClient, bbox: str):
     assert "lon_min,lat_min,lon_max,lat_max" in response.json()["detail"]
 
 
-def test_ingest_refuses_paths_outside_the_roots(client: TestClient, tmp_path: Path,
-                                                archive: Path):
+def test_ingest_refuses_paths_outside_the_roots(client: TestClient, tmp_path: Path, archive: Path):
     outside = tmp_path / "elsewhere"
     outside.mkdir()
     response = client.post("/api/ingest", json={"paths": [str(outside)]})
@@ -110,8 +126,11 @@ def test_ingest_refuses_paths_outside_the_roots(client: TestClient, tmp_path: Pa
 def test_ingest_reports_bad_files_by_name(client: TestClient, archive: Path):
     (archive / "broken.xml").write_text("<oops")
     line = client.post("/api/ingest", json={"paths": [str(archive)]}).json()["lines"][0]
-    assert (Path(line["path"]).name, line["kind"], line["status"]) == ("broken.xml", "label",
-                                                                       "error")
+    assert (Path(line["path"]).name, line["kind"], line["status"]) == (
+        "broken.xml",
+        "label",
+        "error",
+    )
     assert "malformed XML" in line["message"]
 
 

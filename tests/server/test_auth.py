@@ -3,6 +3,7 @@ routers added later are covered) answers 401 without a token and with a wrong on
 serves with the right token as a header or as the login page's cookie; the health check,
 the login page and the static front end stay reachable; token files; CORS; the refusal to
 listen beyond loopback without a token."""
+
 from __future__ import annotations
 
 import asyncio
@@ -40,9 +41,14 @@ def api_routes(app: FastAPI) -> list[tuple[str, str]]:
         routes = list(app.routes)
     else:
         routes = list(iter_route_contexts(app.routes))
-    return sorted({(method, route.path) for route in routes
-                   for method in (getattr(route, "methods", None) or ())
-                   if (route.path or "").startswith("/api/") and method != "HEAD"})
+    return sorted(
+        {
+            (method, route.path)
+            for route in routes
+            for method in (getattr(route, "methods", None) or ())
+            if (route.path or "").startswith("/api/") and method != "HEAD"
+        }
+    )
 
 
 def concrete(path: str) -> str:
@@ -69,11 +75,15 @@ def test_the_walk_finds_every_router(gated: TestClient):
 
 
 @pytest.mark.parametrize("credential", ["none", "wrong header", "wrong cookie", "malformed"])
-def test_every_api_route_refuses_a_request_without_an_accepted_token(gated: TestClient,
-                                                                     credential: str):
-    headers = {"none": {}, "wrong header": {"Authorization": f"Bearer {WRONG}"},
-               "wrong cookie": {"Cookie": f"{COOKIE}={FORGED_COOKIE}"},
-               "malformed": {"Authorization": TOKEN}}[credential]
+def test_every_api_route_refuses_a_request_without_an_accepted_token(
+    gated: TestClient, credential: str
+):
+    headers = {
+        "none": {},
+        "wrong header": {"Authorization": f"Bearer {WRONG}"},
+        "wrong cookie": {"Cookie": f"{COOKIE}={FORGED_COOKIE}"},
+        "malformed": {"Authorization": TOKEN},
+    }[credential]
     served = []
     for method, path in api_routes(gated.app):
         if path in auth.OPEN_PATHS:
@@ -107,28 +117,33 @@ def test_health_login_page_and_front_end_need_no_token(gated: TestClient):
     assert page.status_code == 200 and 'name="token"' in page.text
     assert 'value="/pairs"' in page.text
     assert gated.get("/openapi.json").json()["components"]["securitySchemes"]["token"] == {
-        "type": "http", "scheme": "bearer"}
+        "type": "http",
+        "scheme": "bearer",
+    }
 
 
 def test_login_sets_a_strict_http_only_cookie_that_is_not_the_token(gated: TestClient):
     refused = gated.post("/login", data={"token": WRONG}, follow_redirects=False)
     assert refused.status_code == 401 and "not accepted" in refused.text
     assert "set-cookie" not in refused.headers
-    answer = gated.post("/login", data={"token": TOKEN, "next": "/api/products"},
-                        follow_redirects=False)
+    answer = gated.post(
+        "/login", data={"token": TOKEN, "next": "/api/products"}, follow_redirects=False
+    )
     assert answer.status_code == 303 and answer.headers["location"] == "/api/products"
     cookie = answer.headers["set-cookie"]
     assert cookie.startswith(f"{COOKIE}=v1.") and TOKEN not in cookie
     assert f"max-age={7 * 86400}" in cookie.lower()
     assert {"httponly", "samesite=strict", "path=/"} <= {
-        part.strip().lower() for part in cookie.split(";")}
+        part.strip().lower() for part in cookie.split(";")
+    }
     assert gated.get("/api/products").status_code == 200
     assert gated.get("/logout", follow_redirects=False).headers["location"] == "/login"
     assert gated.get("/api/products").status_code == 401
 
 
-@pytest.mark.parametrize("target", ["//evil.example/x", "https://evil.example/", "/\\evil",
-                                    "javascript:alert(1)"])
+@pytest.mark.parametrize(
+    "target", ["//evil.example/x", "https://evil.example/", "/\\evil", "javascript:alert(1)"]
+)
 def test_login_never_redirects_off_the_server(gated: TestClient, target: str):
     answer = gated.post("/login", data={"token": TOKEN, "next": target}, follow_redirects=False)
     assert answer.headers["location"] == "/"
@@ -150,8 +165,7 @@ def test_tokens_are_compared_with_every_configured_token(monkeypatch: pytest.Mon
     keys = auth.AccessKeys.of([TOKEN, OTHER, "third-token-of-this-server"])
     calls = []
     compare = hmac.compare_digest
-    monkeypatch.setattr(auth.hmac, "compare_digest",
-                        lambda a, b: calls.append(1) or compare(a, b))
+    monkeypatch.setattr(auth.hmac, "compare_digest", lambda a, b: calls.append(1) or compare(a, b))
     for presented in (TOKEN, OTHER, WRONG, ""):
         calls.clear()
         assert keys.accepts_token(presented) == (presented in (TOKEN, OTHER))
@@ -159,8 +173,15 @@ def test_tokens_are_compared_with_every_configured_token(monkeypatch: pytest.Mon
 
 
 def test_api_path_spellings_are_all_gated():
-    for path in ("/api/products", "/api//products", "/API/products", "/./api/products",
-                 "/api/health/../jobs", "/api", "/api/health/"):
+    for path in (
+        "/api/products",
+        "/api//products",
+        "/API/products",
+        "/./api/products",
+        "/api/health/../jobs",
+        "/api",
+        "/api/health/",
+    ):
         assert needs_key(path), path
     for path in ("/api/health", "/login", "/", "/index.html", "/docs", "/apiary.html"):
         assert not needs_key(path), path
@@ -169,20 +190,23 @@ def test_api_path_spellings_are_all_gated():
 def test_token_file_comments_blank_lines_and_the_environment_token(tmp_path: Path):
     tokens = tmp_path / "tokens"
     tokens.write_text(f"# lab server tokens\n\n{OTHER}   # the group's\n  {TOKEN}\n")
-    settings = Settings.from_env({"OHRC_API_TOKEN_FILE": str(tokens),
-                                  "OHRC_API_TOKEN": "token-from-the-environment"},
-                                 data_dir=tmp_path)
+    settings = Settings.from_env(
+        {"OHRC_API_TOKEN_FILE": str(tokens), "OHRC_API_TOKEN": "token-from-the-environment"},
+        data_dir=tmp_path,
+    )
     assert settings.api_tokens == ("token-from-the-environment", OTHER, TOKEN)
     assert TOKEN not in repr(settings)
 
 
-@pytest.mark.parametrize("content, message", [
-    ("# nothing but comments\n\n", "holds no token"),
-    ("short\n", "line 1: a token must be at least 16"),
-    (f"{TOKEN}\nnon-ascii-tøken-value-xxxx\n", "line 2: a token must be"),
-])
-def test_bad_token_files_are_refused_naming_the_line(tmp_path: Path, content: str,
-                                                     message: str):
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        ("# nothing but comments\n\n", "holds no token"),
+        ("short\n", "line 1: a token must be at least 16"),
+        (f"{TOKEN}\nnon-ascii-tøken-value-xxxx\n", "line 2: a token must be"),
+    ],
+)
+def test_bad_token_files_are_refused_naming_the_line(tmp_path: Path, content: str, message: str):
     tokens = tmp_path / "tokens"
     tokens.write_text(content, encoding="utf-8")
     with pytest.raises(SettingsError, match=message):
@@ -195,7 +219,8 @@ def test_a_missing_token_file_is_refused(tmp_path: Path):
 
 
 def test_serve_listens_on_loopback_by_default_and_refuses_other_hosts_without_a_token(
-        tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch):
+    tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch
+):
     for name in ("OHRC_API_TOKEN", "OHRC_API_TOKEN_FILE", "OHRC_HOST"):
         monkeypatch.delenv(name, raising=False)
     args = build_parser().parse_args(["serve", "--data-dir", str(tmp_path / "d")])
@@ -217,9 +242,14 @@ def test_which_hosts_need_a_token():
 
 
 def _preflight(client: TestClient, origin: str):
-    return client.options("/api/products", headers={
-        "Origin": origin, "Access-Control-Request-Method": "GET",
-        "Access-Control-Request-Headers": "authorization"})
+    return client.options(
+        "/api/products",
+        headers={
+            "Origin": origin,
+            "Access-Control-Request-Method": "GET",
+            "Access-Control-Request-Headers": "authorization",
+        },
+    )
 
 
 def test_cors_is_off_unless_configured(gated: TestClient):
@@ -229,8 +259,9 @@ def test_cors_is_off_unless_configured(gated: TestClient):
 
 
 def test_cors_allows_exactly_the_configured_origins(settings: Settings):
-    origins = Settings.from_env({"OHRC_CORS_ORIGINS": " http://viewer.lab:5173/ ,"
-                                                      "https://dem.lab.example"}).cors_origins
+    origins = Settings.from_env(
+        {"OHRC_CORS_ORIGINS": " http://viewer.lab:5173/ ,https://dem.lab.example"}
+    ).cors_origins
     assert origins == ("http://viewer.lab:5173", "https://dem.lab.example")
     app = create_app(replace(settings, api_tokens=(TOKEN,), cors_origins=origins))
     with TestClient(app) as client:
@@ -238,8 +269,9 @@ def test_cors_allows_exactly_the_configured_origins(settings: Settings):
         assert allowed.status_code == 200
         assert allowed.headers["access-control-allow-origin"] == "http://viewer.lab:5173"
         assert "authorization" in allowed.headers["access-control-allow-headers"].lower()
-        assert "access-control-allow-origin" not in _preflight(client, "http://evil.example"
-                                                               ).headers
+        assert (
+            "access-control-allow-origin" not in _preflight(client, "http://evil.example").headers
+        )
         refused = client.get("/api/products", headers={"Origin": "https://dem.lab.example"})
         assert refused.status_code == 401  # CORS lets the browser read the 401, no more
         assert refused.headers["access-control-allow-origin"] == "https://dem.lab.example"
@@ -280,8 +312,9 @@ def test_each_sign_in_is_a_new_session_that_reveals_no_token(gated: TestClient):
     first, second = _signed_in(gated), _signed_in(gated)
     assert first != second and first.startswith("v1.") and second.startswith("v1.")
     for value in (first, second):
-        assert TOKEN not in value and hmac.new(TOKEN.encode(), b"", "sha256").hexdigest() \
-            not in value
+        assert (
+            TOKEN not in value and hmac.new(TOKEN.encode(), b"", "sha256").hexdigest() not in value
+        )
         assert _with_cookie(gated, value) == 200
 
 
@@ -311,7 +344,12 @@ def test_forged_and_old_style_cookies_are_refused(gated: TestClient, settings: S
         f"{body}.{signature[:-1]}{'A' if signature[-1] != 'A' else 'B'}",  # signature changed
         f"{version}.{session_id}.{int(issued) + 86400 * 30}.{signature}",  # issue time moved
         hmac.new(TOKEN.encode(), b"ohrc-dem-studio session v1", "sha256").hexdigest(),
-        "", "v1...", "v1.x.y.z", "x" * 500, FORGED_COOKIE]
+        "",
+        "v1...",
+        "v1.x.y.z",
+        "x" * 500,
+        FORGED_COOKIE,
+    ]
     for forged in forgeries:
         gated.app.state.access.throttle.forget()
         assert _with_cookie(gated, forged) == 401, forged
@@ -326,8 +364,9 @@ def test_removing_a_token_ends_its_sessions(gated: TestClient):
     assert _with_cookie(gated, mine) == 200
     assert _with_cookie(gated, theirs) == 401
     gated.cookies.clear()
-    assert gated.get("/api/products", headers={"Authorization": f"Bearer {OTHER}"}
-                     ).status_code == 401
+    assert (
+        gated.get("/api/products", headers={"Authorization": f"Bearer {OTHER}"}).status_code == 401
+    )
 
 
 def test_the_session_lifetime_is_configurable(settings: Settings, tmp_path: Path):
@@ -353,7 +392,8 @@ def _throttle_clock(client: TestClient) -> Clock:
 
 
 def test_wrong_sign_ins_are_throttled_with_exponential_back_off(
-        gated: TestClient, caplog: pytest.LogCaptureFixture):
+    gated: TestClient, caplog: pytest.LogCaptureFixture
+):
     clock = _throttle_clock(gated)
     statuses, waits = [], []
     with caplog.at_level("WARNING", logger="ohrc.throttle"):
@@ -374,23 +414,24 @@ def test_wrong_sign_ins_are_throttled_with_exponential_back_off(
         backoff.append(int(refused.headers["retry-after"]))
     assert backoff == [2, 4, 8, 16, 32]
     clock.now += 1000
-    assert gated.post("/login", data={"token": TOKEN}, follow_redirects=False
-                      ).status_code == 303
+    assert gated.post("/login", data={"token": TOKEN}, follow_redirects=False).status_code == 303
     assert gated.post("/login", data={"token": WRONG}).status_code == 401  # forgiven
 
 
-def test_wrong_bearer_tokens_are_throttled_but_signed_in_browsers_are_not(
-        gated: TestClient):
+def test_wrong_bearer_tokens_are_throttled_but_signed_in_browsers_are_not(gated: TestClient):
     _throttle_clock(gated)
     cookie = _signed_in(gated)
     gated.cookies.clear()
-    statuses = [gated.get("/api/products", headers={"Authorization": f"Bearer {WRONG}-{n}"}
-                          ).status_code for n in range(300)]
+    statuses = [
+        gated.get("/api/products", headers={"Authorization": f"Bearer {WRONG}-{n}"}).status_code
+        for n in range(300)
+    ]
     assert statuses[:6] == [401] * 6 and set(statuses[6:]) == {429}
     locked = gated.get("/api/products", headers={"Authorization": f"Bearer {TOKEN}"})
     assert locked.status_code == 429 and int(locked.headers["retry-after"]) >= 1
-    assert gated.get("/api/products", headers={"Cookie": f"{COOKIE}={cookie}"}
-                     ).status_code == 200  # a live session is not a guess
+    assert (
+        gated.get("/api/products", headers={"Cookie": f"{COOKIE}={cookie}"}).status_code == 200
+    )  # a live session is not a guess
     assert gated.get("/api/health").status_code == 200
 
 
@@ -402,8 +443,7 @@ def test_forged_cookies_count_as_failures(gated: TestClient):
 
 def test_the_throttle_forgets_and_bounds_its_memory():
     clock = Clock(0.0)
-    throttle = auth.Throttle(free=2, base_s=1, max_s=5, forget_s=100, clock=clock,
-                             capacity=3)
+    throttle = auth.Throttle(free=2, base_s=1, max_s=5, forget_s=100, clock=clock, capacity=3)
     assert [throttle.failed("a") for _ in range(6)] == [0, 0, 1, 2, 4, 5]
     assert throttle.wait("a") == 5 and throttle.wait("b") == 0
     clock.now += 101

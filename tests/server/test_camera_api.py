@@ -2,6 +2,7 @@
 details show each camera's source, build report and geolocation check, a product without a
 camera says how to give it one, and a job over it is refused (422) with that advice, while
 a job over built cameras names their ISDs in its spec."""
+
 from __future__ import annotations
 
 from collections.abc import Iterator
@@ -22,25 +23,30 @@ WINDOW = [0, 0, 32, 32]
 
 
 @pytest.fixture
-def api(settings: Settings, archive: Path, make_product: MakeProduct
-        ) -> Iterator[TestClient]:
+def api(settings: Settings, archive: Path, make_product: MakeProduct) -> Iterator[TestClient]:
     """The application with OHRC_KERNELS set, on an archive holding a download of the
     covered product, a second product the kernels cover and one they do not."""
     make_download(archive / "download", make_product)
-    make_product(archive / "second", 100, 100, start=ISD_START + timedelta(seconds=2),
-                 stop=ISD_STOP, level="raw")
+    make_product(
+        archive / "second",
+        100,
+        100,
+        start=ISD_START + timedelta(seconds=2),
+        stop=ISD_STOP,
+        level="raw",
+    )
     make_product(archive / "old", 20, 30)
     with TestClient(create_app(replace(settings, kernels=KERNELS, min_free_bytes=0))) as client:
         answer = client.post("/api/ingest", json={"paths": [str(archive)]})
         assert answer.status_code == 200, answer.text
         labels = [line for line in answer.json()["lines"] if line["kind"] == "label"]
-        client.ids = {Path(line["path"]).relative_to(archive).parts[0]: line["product_id"]
-                      for line in labels}  # by folder: download, second, old
+        client.ids = {
+            Path(line["path"]).relative_to(archive).parts[0]: line["product_id"] for line in labels
+        }  # by folder: download, second, old
         yield client
 
 
-def test_product_details_show_the_built_camera_and_its_check(api: TestClient,
-                                                             settings: Settings):
+def test_product_details_show_the_built_camera_and_its_check(api: TestClient, settings: Settings):
     product = api.get(f"/api/products/{api.ids['download']}").json()
     camera = product["camera"]
     assert (camera["source"], camera["status"]) == ("spice", "ok")
@@ -63,8 +69,10 @@ def test_a_product_without_camera_says_how_to_get_one(api: TestClient):
 
 
 def test_a_job_over_a_product_without_camera_is_refused_with_the_advice(api: TestClient):
-    answer = api.post("/api/jobs", json={"left": api.ids["download"], "right": api.ids["old"],
-                                         "left_window": WINDOW})
+    answer = api.post(
+        "/api/jobs",
+        json={"left": api.ids["download"], "right": api.ids["old"], "left_window": WINDOW},
+    )
     assert answer.status_code == 422
     error = answer.json()["detail"][0]
     assert error["loc"] == ["body", "right"]
@@ -73,12 +81,13 @@ def test_a_job_over_a_product_without_camera_is_refused_with_the_advice(api: Tes
 
 
 def test_a_job_over_built_cameras_names_their_isds(api: TestClient, settings: Settings):
-    answer = api.post("/api/jobs", json={"left": api.ids["download"],
-                                         "right": api.ids["second"], "left_window": WINDOW})
+    answer = api.post(
+        "/api/jobs",
+        json={"left": api.ids["download"], "right": api.ids["second"], "left_window": WINDOW},
+    )
     assert answer.status_code == 201, answer.text
     spec = answer.json()["spec"]
     for side in ("left", "right"):
         product = api.ids["download" if side == "left" else "second"]
-        assert spec[f"{side}_camera"] == str(settings.data_dir / "cameras"
-                                             / f"{product}_isd.json")
+        assert spec[f"{side}_camera"] == str(settings.data_dir / "cameras" / f"{product}_isd.json")
         assert open_side(spec, side).camera.isd.path == Path(spec[f"{side}_camera"])

@@ -1,4 +1,5 @@
 """The ``ohrc`` command line, run as a subprocess on real files."""
+
 from __future__ import annotations
 
 import json
@@ -18,15 +19,22 @@ from tests.server.test_download_ingest import make_download, zip_tree
 
 def ohrc(*args: str) -> subprocess.CompletedProcess[str]:
     """Run ``python -m server.cli ARGS`` from the repository root."""
-    return subprocess.run([sys.executable, "-m", "server.cli", *args], cwd=REPO_ROOT,
-                          capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "server.cli", *args],
+        cwd=REPO_ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 def table_rows(data_dir: Path) -> dict[str, int]:
     engine = make_engine(sqlite_url(data_dir / "catalog.sqlite"))
     with engine.connect() as connection:
-        counts = {name: connection.scalar(select(func.count()).select_from(table))
-                  for name, table in Base.metadata.tables.items()}
+        counts = {
+            name: connection.scalar(select(func.count()).select_from(table))
+            for name, table in Base.metadata.tables.items()
+        }
     engine.dispose()
     return counts
 
@@ -43,7 +51,8 @@ def test_ingest_real_fixtures_as_json_twice(fixtures_dir: Path, tmp_path: Path):
     isis = [line for name, line in lines.items() if name.endswith(".lbl")]
     assert len(isis) == 2
     assert {(line["status"], line["message"]) for line in isis} == {
-        ("skipped", "ISIS cube label; ingest the PDS4 product")}
+        ("skipped", "ISIS cube label; ingest the PDS4 product")
+    }
     assert len(lines) == 4  # kernels and the ISD of the ISIS label are not reported
     for line in pds4.values():  # 2024 products: no kernels given, no .oat file
         assert "no camera file beside the label" in line["message"]
@@ -54,8 +63,11 @@ def test_ingest_real_fixtures_as_json_twice(fixtures_dir: Path, tmp_path: Path):
     second = ohrc("ingest", str(fixtures_dir), "--data-dir", str(data_dir), "--json")
     assert second.returncode == 0, second.stderr
     report = json.loads(second.stdout)
-    statuses = {line["status"] for line in report["lines"] if line["kind"] == "label"
-                and line["path"].endswith(".xml")}
+    statuses = {
+        line["status"]
+        for line in report["lines"]
+        if line["kind"] == "label" and line["path"].endswith(".xml")
+    }
     assert statuses == {"unchanged"}
     after = table_rows(data_dir)
     assert after.pop("ingestion_events") == 2 * rows.pop("ingestion_events")
@@ -68,11 +80,11 @@ def test_table_output_and_exit_status_on_failure(tmp_path: Path):
     (archive / "broken.xml").write_text("<oops")
     result = ohrc("ingest", str(archive), "--data-dir", str(tmp_path / "data"))
     assert result.returncode == 1
-    assert result.stdout.splitlines()[0].split() == ["STATUS", "KIND", "PRODUCT", "PATH",
-                                                     "MESSAGE"]
+    assert result.stdout.splitlines()[0].split() == ["STATUS", "KIND", "PRODUCT", "PATH", "MESSAGE"]
     assert "broken.xml" in result.stdout and "malformed XML" in result.stdout
     assert result.stderr.strip().splitlines()[-1] == (
-        "ohrc ingest: 1 of 1 files failed (see the report)")
+        "ohrc ingest: 1 of 1 files failed (see the report)"
+    )
 
 
 def test_missing_path_is_a_one_line_failure(tmp_path: Path):
@@ -122,34 +134,37 @@ def test_ingest_builds_the_pairs_of_a_catalog_made_before_pairs(tmp_path: Path):
     assert table_rows(data_dir)["pairs"] == 3
 
 
-def test_ingest_with_kernels_builds_the_cameras(tmp_path: Path, make_product: MakeProduct,
-                                                capsys):
+def test_ingest_with_kernels_builds_the_cameras(tmp_path: Path, make_product: MakeProduct, capsys):
     archive, data_dir = tmp_path / "archive", tmp_path / "data"
     label = make_product(archive, 100, 100, start=ISD_START, stop=ISD_STOP, level="raw")
-    status = main(["ingest", str(archive), "--data-dir", str(data_dir), "--kernels",
-                   str(KERNELS), "--json"])
+    status = main(
+        ["ingest", str(archive), "--data-dir", str(data_dir), "--kernels", str(KERNELS), "--json"]
+    )
     printed = capsys.readouterr()
     assert status == 0, printed.err
     cameras = [line for line in json.loads(printed.out)["lines"] if line["kind"] == "camera"]
     assert [line["path"] for line in cameras] == [
-        str(data_dir / "cameras" / f"{label.stem}_isd.json")]
+        str(data_dir / "cameras" / f"{label.stem}_isd.json")
+    ]
     assert cameras[0]["message"].startswith("built from SPICE kernels; line time 162.1 us")
     assert list((data_dir / "kernel-index").glob("*.json"))  # the coverage, kept
 
-    status = main(["ingest", str(archive), "--data-dir", str(data_dir), "--kernels",
-                   str(tmp_path / "absent")])
+    status = main(
+        ["ingest", str(archive), "--data-dir", str(data_dir), "--kernels", str(tmp_path / "absent")]
+    )
     assert status == 2
-    assert capsys.readouterr().err.startswith(f"ohrc ingest: {tmp_path / 'absent'}: kernels "
-                                              "folder not found")
+    assert capsys.readouterr().err.startswith(
+        f"ohrc ingest: {tmp_path / 'absent'}: kernels folder not found"
+    )
 
 
 def test_ingest_of_a_download_zip_unpacks_it_into_the_data_directory(
-        tmp_path: Path, make_product: MakeProduct, capsys):
+    tmp_path: Path, make_product: MakeProduct, capsys
+):
     make_download(tmp_path / "tree", make_product)
     zip_path = zip_tree(tmp_path / "tree", tmp_path / "download.zip")
     data_dir = tmp_path / "data"
-    status = main(["ingest", str(zip_path), "--data-dir", str(data_dir), "--kernels",
-                   str(KERNELS)])
+    status = main(["ingest", str(zip_path), "--data-dir", str(data_dir), "--kernels", str(KERNELS)])
     printed = capsys.readouterr()
     assert status == 0, printed.err
     assert "download.zip: 1/8 browse/raw/20251109/" in printed.err  # progress, per file

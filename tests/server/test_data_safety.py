@@ -3,6 +3,7 @@ completes; SQLite writers wait for each other; a job needing more disk than is f
 refused with both figures, at submission and again when a worker or ``ohrc run`` starts it;
 ``DELETE /api/jobs/{id}`` and ``ohrc prune`` remove a job's
 folder and row together and never a running job."""
+
 from __future__ import annotations
 
 import json
@@ -63,8 +64,12 @@ def _consistency(database: Path, archive: Path) -> int:
         assert db.execute("PRAGMA foreign_key_check").fetchall() == []
         products = db.execute("SELECT id, label_path, image_status FROM products").fetchall()
         cameras = dict(db.execute("SELECT product_id, isd_path FROM cameras").fetchall())
-        events = {row[0] for row in db.execute(
-            "SELECT DISTINCT product_id FROM ingestion_events WHERE kind = 'label'")}
+        events = {
+            row[0]
+            for row in db.execute(
+                "SELECT DISTINCT product_id FROM ingestion_events WHERE kind = 'label'"
+            )
+        }
     for product_id, label_path, image_status in products:
         label = Path(label_path)
         assert label.parent == archive and image_status == "ok"
@@ -75,14 +80,23 @@ def _consistency(database: Path, archive: Path) -> int:
 
 
 def test_an_ingest_killed_mid_run_leaves_a_consistent_catalog(
-        many_products: Path, settings: Settings, session: Session):
-    env = {**os.environ, "OHRC_DATA_DIR": str(settings.data_dir),
-           "DATABASE_URL": settings.database_url}
-    process = subprocess.Popen([sys.executable, "-m", "server.cli", "ingest",
-                                str(many_products)], cwd=REPO_ROOT, env=env,
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    many_products: Path, settings: Settings, session: Session
+):
+    env = {
+        **os.environ,
+        "OHRC_DATA_DIR": str(settings.data_dir),
+        "DATABASE_URL": settings.database_url,
+    }
+    process = subprocess.Popen(
+        [sys.executable, "-m", "server.cli", "ingest", str(many_products)],
+        cwd=REPO_ROOT,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     database = settings.data_dir / "catalog.sqlite"
     try:
+
         def some_products() -> bool:
             with sqlite3.connect(database, timeout=10) as db:
                 return db.execute("SELECT count(*) FROM products").fetchone()[0] >= 8
@@ -102,8 +116,9 @@ def test_an_ingest_killed_mid_run_leaves_a_consistent_catalog(
     assert _consistency(database, many_products) == PRODUCTS
 
 
-def test_sqlite_writers_wait_for_each_other_instead_of_failing(settings: Settings,
-                                                              session: Session):
+def test_sqlite_writers_wait_for_each_other_instead_of_failing(
+    settings: Settings, session: Session
+):
     """A writer holding the lock for a second does not make another one fail: the busy
     timeout makes it wait (the API, the workers and an ingest share one file)."""
     engine = make_engine(settings.database_url)
@@ -146,7 +161,8 @@ def _request(session: Session) -> dict:
 
 
 def test_a_job_needing_more_disk_than_is_free_is_refused_with_both_figures(
-        job_settings: Settings, catalog: Session):
+    job_settings: Settings, catalog: Session
+):
     free = shutil.disk_usage(job_settings.data_dir).free
     need = estimated_job_bytes({"left_window": WINDOW})
     assert need == 1_000_000 + 64 * 256 * 320
@@ -157,8 +173,9 @@ def test_a_job_needing_more_disk_than_is_free_is_refused_with_both_figures(
         answer = api.post("/api/jobs", json=_request(catalog))
         assert answer.status_code == 507, answer.text
         message = answer.json()["detail"]
-        said_free = int(re.search(r"([\d,]+) bytes \([\d.]+ GB\) free", message)[1]
-                        .replace(",", ""))
+        said_free = int(
+            re.search(r"([\d,]+) bytes \([\d.]+ GB\) free", message)[1].replace(",", "")
+        )
         assert abs(said_free - free) < 0.01 * free  # the figure measured at submission
         assert f"needs about {need:,} bytes" in message and "OHRC_MIN_FREE_BYTES" in message
         assert api.get("/api/jobs").json()["total"] == 0
@@ -175,18 +192,21 @@ def _said_free(message: str) -> int:
 
 
 def test_a_worker_fails_a_job_whose_disk_ran_short_before_its_first_stage(
-        job_settings: Settings, catalog: Session):
+    job_settings: Settings, catalog: Session
+):
     """Queued while the disk sufficed; by the time a worker claims it, the reserve leaves
     too little room (the real free space of the data directory's file system)."""
     job_id = submit_jobs(catalog, 1)[0]
     free = shutil.disk_usage(job_settings.data_dir).free
     short = replace(job_settings, min_free_bytes=free)
     with embedded_worker(short, TEST_PIPELINE):
-        row = wait_for(lambda: (job := job_row(short, job_id)).state == "failed" and job, 60,
-                       "the job to fail")
+        row = wait_for(
+            lambda: (job := job_row(short, job_id)).state == "failed" and job, 60, "the job to fail"
+        )
     message = row.error_message
-    assert message.startswith(f"not enough free disk for the job in "
-                              f"{job_folder(short.data_dir, job_id)}")
+    assert message.startswith(
+        f"not enough free disk for the job in {job_folder(short.data_dir, job_id)}"
+    )
     assert abs(_said_free(message) - free) < 0.01 * free
     assert f"needs about {estimated_job_bytes({'left_window': WINDOW}):,} bytes" in message
     assert "OHRC_DATA_DIR" in message and row.error_stage is None
@@ -197,12 +217,24 @@ def test_a_worker_fails_a_job_whose_disk_ran_short_before_its_first_stage(
 
 
 def test_ohrc_run_refuses_a_job_folder_short_of_disk_and_runs_one_with_room(
-        tiny_archive: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
-        capsys: pytest.CaptureFixture):
+    tiny_archive: Path,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture,
+):
     left, right = map(str, sorted(tiny_archive.rglob("*.xml"))[:2])  # the first pair
     out = tmp_path / "runs" / "first"
-    command = ["run", left, right, "--left-window", *map(str, WINDOW), "--out", str(out),
-               "--stages", "crop"]
+    command = [
+        "run",
+        left,
+        right,
+        "--left-window",
+        *map(str, WINDOW),
+        "--out",
+        str(out),
+        "--stages",
+        "crop",
+    ]
     free = shutil.disk_usage(tmp_path).free
     monkeypatch.setenv("OHRC_MIN_FREE_BYTES", str(free))
     assert main(command) == 2
@@ -221,7 +253,8 @@ def test_ohrc_run_refuses_a_job_folder_short_of_disk_and_runs_one_with_room(
 
 
 def test_delete_removes_the_folder_and_the_row_and_refuses_a_running_job(
-        job_settings: Settings, catalog: Session):
+    job_settings: Settings, catalog: Session
+):
     app = create_app(job_settings, worker=True)
     app.state.job_pipeline = TEST_PIPELINE
     with TestClient(app) as api:
@@ -253,8 +286,11 @@ def test_a_queued_job_is_deleted_at_once(idle_api: TestClient, catalog: Session)
 def _aged_job(session: Session, data_dir: Path, state: str, days: float) -> str:
     """A job in ``state`` that finished ``days`` ago, with a folder of 1000 bytes."""
     job = queue.submit(session, {"left_window": WINDOW}, "left", "right")
-    session.execute(update(Job).where(Job.id == job.id).values(
-        state=state, finished_at=utc_now() - timedelta(days=days)))
+    session.execute(
+        update(Job)
+        .where(Job.id == job.id)
+        .values(state=state, finished_at=utc_now() - timedelta(days=days))
+    )
     session.commit()
     folder = job_folder(data_dir, job.id)
     folder.mkdir(parents=True)
@@ -263,8 +299,11 @@ def _aged_job(session: Session, data_dir: Path, state: str, days: float) -> str:
 
 
 def test_prune_removes_old_finished_jobs_with_their_folders(
-        settings: Settings, session: Session, capsys: pytest.CaptureFixture,
-        monkeypatch: pytest.MonkeyPatch):
+    settings: Settings,
+    session: Session,
+    capsys: pytest.CaptureFixture,
+    monkeypatch: pytest.MonkeyPatch,
+):
     monkeypatch.delenv("DATABASE_URL", raising=False)
     data = settings.data_dir
     old_ok, old_failed = (_aged_job(session, data, s, 10) for s in ("succeeded", "failed"))

@@ -1,4 +1,5 @@
 """The catalog database: SQLite pragmas and migrations that match the models."""
+
 from __future__ import annotations
 
 from alembic.autogenerate import compare_metadata
@@ -40,8 +41,11 @@ def test_upgrade_is_repeatable(settings: Settings):
 
 
 def test_settings_from_environment(tmp_path):
-    env = {"OHRC_DATA_DIR": str(tmp_path / "d"), "OHRC_ARCHIVE_ROOTS": f"{tmp_path}/a:{tmp_path}/b",
-           "OHRC_PORT": "9000"}
+    env = {
+        "OHRC_DATA_DIR": str(tmp_path / "d"),
+        "OHRC_ARCHIVE_ROOTS": f"{tmp_path}/a:{tmp_path}/b",
+        "OHRC_PORT": "9000",
+    }
     settings = Settings.from_env(env)
     assert settings.data_dir == (tmp_path / "d").resolve()
     assert settings.database_url == f"sqlite:///{settings.data_dir}/catalog.sqlite"

@@ -2,6 +2,7 @@
 as PRADAN's (``data/``, ``geometry/``, ``miscellaneous/``, ``browse/``) is unpacked into the
 archive root and ingested with its ancillary files and the geolocation check of its camera; a zip
 with a bad MD5 or an entry that escapes is refused with nothing left behind."""
+
 from __future__ import annotations
 
 import hashlib
@@ -44,8 +45,15 @@ def make_download(folder: Path, make_product: MakeProduct, north_m: float = 0.0)
     and attitude file and header, a browse image with its label."""
     camera = LinescanCamera(load_isd(ISD_FIXTURE))
     lon, lat, _ = xyz_to_lonlat(camera.footprint())
-    label = make_product(folder / "data" / "raw" / DAY, 100, 100, start=ISD_START,
-                         stop=ISD_STOP, level="raw", corners=list(zip(lat, lon)))
+    label = make_product(
+        folder / "data" / "raw" / DAY,
+        100,
+        100,
+        start=ISD_START,
+        stop=ISD_STOP,
+        level="raw",
+        corners=list(zip(lat, lon)),
+    )
     geometry = folder / "geometry" / "raw" / DAY
     write_lattice(geometry / f"{PRODUCT}_g_grd_d18.csv", camera, north_m=north_m)
     (geometry / f"{PRODUCT}_g_grd_d18.xml").write_text("<Product_Observational/>")
@@ -69,22 +77,42 @@ def zip_tree(tree: Path, zip_path: Path, extra: dict[str, bytes] | None = None) 
     return zip_path
 
 
-def ingest_zip(session: Session, settings: Settings, archive: Path, zip_path: Path,
-               kernels: Path | None = KERNELS):
-    return ingest_paths(session, [zip_path], [archive, zip_path.parent],
-                        cameras=CameraBuilder.open(settings.data_dir, kernels),
-                        unpack_root=archive, progress=lambda line: None)
+def ingest_zip(
+    session: Session,
+    settings: Settings,
+    archive: Path,
+    zip_path: Path,
+    kernels: Path | None = KERNELS,
+):
+    return ingest_paths(
+        session,
+        [zip_path],
+        [archive, zip_path.parent],
+        cameras=CameraBuilder.open(settings.data_dir, kernels),
+        unpack_root=archive,
+        progress=lambda line: None,
+    )
 
 
 def test_a_download_zip_is_unpacked_and_ingested_with_its_ancillary_files(
-        session: Session, settings: Settings, archive: Path, downloads: Path, tmp_path: Path,
-        make_product: MakeProduct):
+    session: Session,
+    settings: Settings,
+    archive: Path,
+    downloads: Path,
+    tmp_path: Path,
+    make_product: MakeProduct,
+):
     make_download(tmp_path / "tree", make_product)
     zip_path = zip_tree(tmp_path / "tree", downloads / f"{PRODUCT}_d_img_d18.zip")
     progress: list[str] = []
-    report = ingest_paths(session, [zip_path], [archive, downloads],
-                          cameras=CameraBuilder.open(settings.data_dir, KERNELS),
-                          unpack_root=archive, progress=progress.append)
+    report = ingest_paths(
+        session,
+        [zip_path],
+        [archive, downloads],
+        cameras=CameraBuilder.open(settings.data_dir, KERNELS),
+        unpack_root=archive,
+        progress=progress.append,
+    )
     assert report.errors == []
     unpacked = archive / zip_path.stem
     assert sorted(p.name for p in archive.iterdir()) == [unpacked.name]  # no temporary left
@@ -99,13 +127,15 @@ def test_a_download_zip_is_unpacked_and_ingested_with_its_ancillary_files(
         "oat": unpacked / "miscellaneous" / "raw" / DAY / f"{PRODUCT}_d_oat_d18.oat",
         "oath": unpacked / "miscellaneous" / "raw" / DAY / f"{PRODUCT}_d_oat_d18.oath",
         "grid": unpacked / "geometry" / "raw" / DAY / f"{PRODUCT}_g_grd_d18.csv",
-        "browse": unpacked / "browse" / "raw" / DAY / f"{PRODUCT}_b_brw_d18.png"}
+        "browse": unpacked / "browse" / "raw" / DAY / f"{PRODUCT}_b_brw_d18.png",
+    }
     camera = product.camera
     assert (camera.source, camera.status) == ("spice", "ok")
     assert camera.geolocation_points == 121 and camera.geolocation_max_m < 0.01
     line = by_name(report)[Path(camera.isd_path).name]
-    assert "geolocation against the lattice: median 0.0 m, max 0.0 m over 121 points" \
-        in line.message
+    assert (
+        "geolocation against the lattice: median 0.0 m, max 0.0 m over 121 points" in line.message
+    )
     assert {Path(line.path).suffix for line in report.lines} == {".xml", ".img", ".json"}
 
     again = ingest_zip(session, settings, archive, zip_path)
@@ -113,22 +143,26 @@ def test_a_download_zip_is_unpacked_and_ingested_with_its_ancillary_files(
 
 
 def test_the_geolocation_check_measures_a_moved_lattice(
-        session: Session, settings: Settings, archive: Path, make_product: MakeProduct):
+    session: Session, settings: Settings, archive: Path, make_product: MakeProduct
+):
     make_download(archive / "download", make_product, north_m=40.0)
-    ingest_paths(session, [archive], [archive],
-                 cameras=CameraBuilder.open(settings.data_dir, KERNELS))
+    ingest_paths(
+        session, [archive], [archive], cameras=CameraBuilder.open(settings.data_dir, KERNELS)
+    )
     camera = session.scalars(select(Product)).one().camera
     assert camera.geolocation_median_m == pytest.approx(40.0, abs=0.05)
     assert camera.geolocation_max_m == pytest.approx(40.0, abs=0.05)
 
 
 def test_an_unreadable_lattice_is_reported_and_the_camera_kept(
-        session: Session, settings: Settings, archive: Path, make_product: MakeProduct):
+    session: Session, settings: Settings, archive: Path, make_product: MakeProduct
+):
     make_download(archive / "download", make_product)
     lattice = next((archive / "download" / "geometry").rglob("*.csv"))
     lattice.write_text("no header\n")
-    report = ingest_paths(session, [archive], [archive],
-                          cameras=CameraBuilder.open(settings.data_dir, KERNELS))
+    report = ingest_paths(
+        session, [archive], [archive], cameras=CameraBuilder.open(settings.data_dir, KERNELS)
+    )
     camera = session.scalars(select(Product)).one().camera
     assert camera.status == "ok" and camera.geolocation_points is None
     assert "names no longitude/lon column" in camera.report["geolocation_error"]
@@ -136,10 +170,10 @@ def test_an_unreadable_lattice_is_reported_and_the_camera_kept(
 
 
 def test_without_kernels_the_downloads_oat_file_is_tried(
-        session: Session, settings: Settings, archive: Path, make_product: MakeProduct):
+    session: Session, settings: Settings, archive: Path, make_product: MakeProduct
+):
     make_download(archive / "download", make_product)
-    ingest_paths(session, [archive], [archive],
-                 cameras=CameraBuilder.open(settings.data_dir, None))
+    ingest_paths(session, [archive], [archive], cameras=CameraBuilder.open(settings.data_dir, None))
     product = session.scalars(select(Product)).one()
     oat = product.ancillary["oat"]
     assert product.camera.report["inputs"]["oat"][0] == oat
@@ -150,12 +184,12 @@ def test_without_kernels_the_downloads_oat_file_is_tried(
 
 
 def test_a_damaged_oat_file_leaves_label_geometry_and_says_why(
-        session: Session, settings: Settings, archive: Path, make_product: MakeProduct):
+    session: Session, settings: Settings, archive: Path, make_product: MakeProduct
+):
     make_download(archive / "download", make_product)
     oat = next((archive / "download" / "miscellaneous").rglob("*.oat"))
     oat.write_text("ORBTATTD\n")
-    ingest_paths(session, [archive], [archive],
-                 cameras=CameraBuilder.open(settings.data_dir, None))
+    ingest_paths(session, [archive], [archive], cameras=CameraBuilder.open(settings.data_dir, None))
     product = session.scalars(select(Product)).one()
     assert product.camera.source == "label" and oat.name in product.camera.status
 
@@ -173,23 +207,34 @@ def _symlink(archive: zipfile.ZipFile) -> None:
     archive.writestr(entry, "/etc/passwd")
 
 
-@pytest.mark.parametrize(("spoil", "words"), [
-    ("md5", "differs from the label's"),
-    ("../escape.txt", "may not contain '..'"),
-    ("/tmp/absolute.txt", "must be relative"),
-    ("data\\..\\escape.txt", "must be relative"),
-    ("symlink", "is a symbolic link"),
-    ("twice", "is given twice"),
-])
+@pytest.mark.parametrize(
+    ("spoil", "words"),
+    [
+        ("md5", "differs from the label's"),
+        ("../escape.txt", "may not contain '..'"),
+        ("/tmp/absolute.txt", "must be relative"),
+        ("data\\..\\escape.txt", "must be relative"),
+        ("symlink", "is a symbolic link"),
+        ("twice", "is given twice"),
+    ],
+)
 def test_a_bad_or_unsafe_zip_is_refused_with_nothing_left_behind(
-        session: Session, settings: Settings, archive: Path, downloads: Path, tmp_path: Path,
-        make_product: MakeProduct, spoil: str, words: str):
+    session: Session,
+    settings: Settings,
+    archive: Path,
+    downloads: Path,
+    tmp_path: Path,
+    make_product: MakeProduct,
+    spoil: str,
+    words: str,
+):
     tree = tmp_path / "tree"
     make_download(tree, make_product)
     if spoil == "md5":
         _bad_md5(tree)
-    zip_path = zip_tree(tree, downloads / "download.zip",
-                        {spoil: b"x"} if spoil.endswith(".txt") else None)
+    zip_path = zip_tree(
+        tree, downloads / "download.zip", {spoil: b"x"} if spoil.endswith(".txt") else None
+    )
     if spoil in ("symlink", "twice"):
         with zipfile.ZipFile(zip_path, "a") as appended:
             if spoil == "symlink":
@@ -209,8 +254,13 @@ def test_a_bad_or_unsafe_zip_is_refused_with_nothing_left_behind(
 
 
 def test_a_folder_of_that_name_not_unpacked_here_is_not_replaced(
-        session: Session, settings: Settings, archive: Path, downloads: Path, tmp_path: Path,
-        make_product: MakeProduct):
+    session: Session,
+    settings: Settings,
+    archive: Path,
+    downloads: Path,
+    tmp_path: Path,
+    make_product: MakeProduct,
+):
     make_download(tmp_path / "tree", make_product)
     zip_path = zip_tree(tmp_path / "tree", downloads / "download.zip")
     (archive / "download").mkdir()
@@ -222,8 +272,13 @@ def test_a_folder_of_that_name_not_unpacked_here_is_not_replaced(
 
 
 def test_a_changed_zip_replaces_its_folder(
-        session: Session, settings: Settings, archive: Path, downloads: Path, tmp_path: Path,
-        make_product: MakeProduct):
+    session: Session,
+    settings: Settings,
+    archive: Path,
+    downloads: Path,
+    tmp_path: Path,
+    make_product: MakeProduct,
+):
     make_download(tmp_path / "tree", make_product)
     zip_path = zip_tree(tmp_path / "tree", downloads / "download.zip")
     ingest_zip(session, settings, archive, zip_path)

@@ -2,6 +2,7 @@
 proposes it), the common footprint on both images (inside them, and round-tripping through
 the cameras), the job estimate (scaling with area), the footprints GeoJSON, and the 4xx
 answers, among them the window rule shared with job submission."""
+
 from __future__ import annotations
 
 import json
@@ -42,6 +43,7 @@ def pair_products(session: Session) -> tuple[int, Product, Product]:
 
 # --- propose-window ---------------------------------------------------------------------------
 
+
 def test_the_proposal_is_the_crop_stage_proposal(tiny_api: TestClient, tiny_catalog: Session):
     pair_id, left, right = pair_products(tiny_catalog)
     window = [32, 40, 192, 240]
@@ -55,20 +57,27 @@ def test_the_proposal_is_the_crop_stage_proposal(tiny_api: TestClient, tiny_cata
     assert body["method"] == "cameras+coarse-match" and expected.score >= 0.3
     x, y, w, h = body["right_window"]
     assert 0 <= x and 0 <= y and x + w <= right.label.samples and y + h <= right.label.lines
-    whole = tiny_api.post(f"/api/pairs/{pair_id}/propose-window",
-                          json={"left_window": [0, 0, 256, 320]}).json()
+    whole = tiny_api.post(
+        f"/api/pairs/{pair_id}/propose-window", json={"left_window": [0, 0, 256, 320]}
+    ).json()
     assert whole["method"] == "cameras" and whole["score"] is None  # nothing left to search
     assert whole["right_window"] == whole["projected_window"]
 
 
-@pytest.mark.parametrize(("window", "words"), [
-    ([0, 0, 257, 10], "left_window [0, 0, 257, 10] is outside the image (256 samples x 320 "
-                      "lines)"),
-    ([-1, 0, 10, 10], "is outside the image"),
-    ([0, 0, 0, 10], "left_window [0, 0, 0, 10] has zero size"),
-])
-def test_a_window_outside_the_left_image_is_refused(tiny_api: TestClient,
-                                                    tiny_catalog: Session, window, words):
+@pytest.mark.parametrize(
+    ("window", "words"),
+    [
+        (
+            [0, 0, 257, 10],
+            "left_window [0, 0, 257, 10] is outside the image (256 samples x 320 lines)",
+        ),
+        ([-1, 0, 10, 10], "is outside the image"),
+        ([0, 0, 0, 10], "left_window [0, 0, 0, 10] has zero size"),
+    ],
+)
+def test_a_window_outside_the_left_image_is_refused(
+    tiny_api: TestClient, tiny_catalog: Session, window, words
+):
     pair = first_pair(tiny_catalog)
     answer = tiny_api.post(f"/api/pairs/{pair.id}/propose-window", json={"left_window": window})
     assert answer.status_code == 422 and words in answer.json()["detail"]
@@ -95,8 +104,11 @@ def cameraless_api(tmp_path: Path, tiny_archive: Path) -> TestClient:
     first.unlink()
     data_dir = tmp_path / "data_copy"
     data_dir.mkdir()
-    settings = Settings(data_dir=data_dir, database_url=sqlite_url(data_dir / "catalog.sqlite"),
-                        archive_roots=(copy,))
+    settings = Settings(
+        data_dir=data_dir,
+        database_url=sqlite_url(data_dir / "catalog.sqlite"),
+        archive_roots=(copy,),
+    )
     with TestClient(create_app(settings)) as api:
         assert api.post("/api/ingest", json={"paths": [str(copy)]}).status_code == 200
         api.lost = first.stem
@@ -104,20 +116,26 @@ def cameraless_api(tmp_path: Path, tiny_archive: Path) -> TestClient:
 
 
 def test_a_pair_without_a_camera_has_no_geometry(cameraless_api: TestClient):
-    pairs = cameraless_api.get("/api/pairs", params={"status": "all",
-                                                     "product": cameraless_api.lost}).json()
+    pairs = cameraless_api.get(
+        "/api/pairs", params={"status": "all", "product": cameraless_api.lost}
+    ).json()
     pair_id = pairs["items"][0]["id"]
-    for answer in (cameraless_api.post(f"/api/pairs/{pair_id}/propose-window",
-                                       json={"left_window": [0, 0, 64, 64]}),
-                   cameraless_api.get(f"/api/pairs/{pair_id}/overlap")):
+    for answer in (
+        cameraless_api.post(
+            f"/api/pairs/{pair_id}/propose-window", json={"left_window": [0, 0, 64, 64]}
+        ),
+        cameraless_api.get(f"/api/pairs/{pair_id}/overlap"),
+    ):
         assert answer.status_code == 409
         assert "no usable camera: no camera file beside the label" in answer.json()["detail"]
 
 
 # --- overlap ----------------------------------------------------------------------------------
 
-def test_the_overlap_lies_inside_both_images_and_round_trips(tiny_api: TestClient,
-                                                             tiny_catalog: Session):
+
+def test_the_overlap_lies_inside_both_images_and_round_trips(
+    tiny_api: TestClient, tiny_catalog: Session
+):
     pair_id, left, right = pair_products(tiny_catalog)
     answer = tiny_api.get(f"/api/pairs/{pair_id}/overlap")
     assert answer.status_code == 200, answer.text
@@ -132,13 +150,16 @@ def test_the_overlap_lies_inside_both_images_and_round_trips(tiny_api: TestClien
     ground = right.camera.image_to_ground(rings["right"][:, 1], rings["right"][:, 0], 0.0)
     line, sample = left.camera.ground_to_image(ground)
     assert np.abs(np.column_stack([sample, line]) - rings["left"]).max() < 0.01
-    area = 0.5 * abs(np.dot(rings["left"][:-1, 0], rings["left"][1:, 1])
-                     - np.dot(rings["left"][1:, 0], rings["left"][:-1, 1]))
+    area = 0.5 * abs(
+        np.dot(rings["left"][:-1, 0], rings["left"][1:, 1])
+        - np.dot(rings["left"][1:, 0], rings["left"][:-1, 1])
+    )
     assert area > 0.05 * left.label.samples * left.label.lines
 
 
-def test_the_overlap_outlines_where_the_left_image_sees_the_right_one(tiny_api: TestClient,
-                                                                      tiny_catalog: Session):
+def test_the_overlap_outlines_where_the_left_image_sees_the_right_one(
+    tiny_api: TestClient, tiny_catalog: Session
+):
     pair_id, left, right = pair_products(tiny_catalog)
     ring = np.array(tiny_api.get(f"/api/pairs/{pair_id}/overlap").json()["left"])
     outline = Polygon(ring)
@@ -146,17 +167,17 @@ def test_the_overlap_outlines_where_the_left_image_sees_the_right_one(tiny_api: 
     samples = rng.uniform(0, left.label.samples, 300)
     lines = rng.uniform(0, left.label.lines, 300)
     line, sample = right.camera.ground_to_image(left.camera.image_to_ground(lines, samples))
-    seen = ((sample > 0) & (sample < right.label.samples) & (line > 0)
-            & (line < right.label.lines))
-    inside = np.array([outline.buffer(0.5).contains(Point(s, v)) for s, v in
-                       zip(samples, lines)])
-    strictly = np.array([outline.buffer(-0.5).contains(Point(s, v)) for s, v in
-                         zip(samples, lines)])
+    seen = (sample > 0) & (sample < right.label.samples) & (line > 0) & (line < right.label.lines)
+    inside = np.array([outline.buffer(0.5).contains(Point(s, v)) for s, v in zip(samples, lines)])
+    strictly = np.array(
+        [outline.buffer(-0.5).contains(Point(s, v)) for s, v in zip(samples, lines)]
+    )
     assert seen.any() and not seen.all()
     assert (inside | ~seen).all() and (seen | ~strictly).all()
 
 
 # --- estimate ---------------------------------------------------------------------------------
+
 
 def estimate(api: TestClient, **body) -> dict:
     answer = api.post("/api/jobs/estimate", json=body)
@@ -176,12 +197,11 @@ def test_the_estimate_scales_with_the_window_area(tiny_api: TestClient):
     coarse = estimate(tiny_api, left_window=[0, 0, 2048, 2048], posting_m=1.0)
     assert coarse["dem_size"] == [513, 513]
     cells = 513 * 513
-    assert coarse["output_bytes"] == int(cells * 13 * 4 / 3 + 2048 ** 2 * POINT_BYTES)
+    assert coarse["output_bytes"] == int(cells * 13 * 4 / 3 + 2048**2 * POINT_BYTES)
     assert reference["output_bytes"] > coarse["output_bytes"]
     sgbm = estimate(tiny_api, left_window=[0, 0, 2048, 2048], matcher="sgbm")
     assert sgbm["seconds"] > reference["seconds"]
-    wide_right = estimate(tiny_api, left_window=[0, 0, 1024, 1024],
-                          right_window=[0, 0, 2048, 2048])
+    wide_right = estimate(tiny_api, left_window=[0, 0, 1024, 1024], right_window=[0, 0, 2048, 2048])
     assert wide_right["seconds"] == pytest.approx(BUNDLE_SECONDS + scaled * 5 / 8, abs=0.1)
     tiny_window = estimate(tiny_api, left_window=[0, 0, 256, 256])
     assert tiny_window["seconds"] > BUNDLE_SECONDS
@@ -191,29 +211,38 @@ def test_the_estimate_knows_every_matcher_of_the_pipeline():
     assert set(MATCHER_MPX_S) == set(MATCHERS)
 
 
-def test_the_estimate_uses_the_pair_and_checks_its_windows(tiny_api: TestClient,
-                                                           tiny_catalog: Session):
+def test_the_estimate_uses_the_pair_and_checks_its_windows(
+    tiny_api: TestClient, tiny_catalog: Session
+):
     pair = first_pair(tiny_catalog)
     body = estimate(tiny_api, left_window=[0, 0, 256, 320], pair_id=pair.id)
     posting = max(pair.gsd1_m, pair.gsd2_m)
-    assert body["dem_size"] == [int(np.ceil(256 * pair.gsd1_m / posting)) + 1,
-                                int(np.ceil(320 * pair.gsd1_m / posting)) + 1]
+    assert body["dem_size"] == [
+        int(np.ceil(256 * pair.gsd1_m / posting)) + 1,
+        int(np.ceil(320 * pair.gsd1_m / posting)) + 1,
+    ]
     for request, status, words in (
-            ({"left_window": [0, 0, 300, 10], "pair_id": pair.id}, 422, "outside the image"),
-            ({"left_window": [0, 0, 10, 10], "right_window": [250, 0, 10, 10],
-              "pair_id": pair.id}, 422, "right_window [250, 0, 10, 10] is outside"),
-            ({"left_window": [0, 0, 0, 10]}, 422, "has zero size"),
-            ({"left_window": [0, 0, 10, 10], "pair_id": 9999}, 404, "no pair 9999"),
-            ({"left_window": [0, 0, 10, 10], "matcher": "bm"}, 422, "matcher"),
-            ({"left_window": [0, 0, 10, 10], "posting_m": 0}, 422, "posting_m")):
+        ({"left_window": [0, 0, 300, 10], "pair_id": pair.id}, 422, "outside the image"),
+        (
+            {"left_window": [0, 0, 10, 10], "right_window": [250, 0, 10, 10], "pair_id": pair.id},
+            422,
+            "right_window [250, 0, 10, 10] is outside",
+        ),
+        ({"left_window": [0, 0, 0, 10]}, 422, "has zero size"),
+        ({"left_window": [0, 0, 10, 10], "pair_id": 9999}, 404, "no pair 9999"),
+        ({"left_window": [0, 0, 10, 10], "matcher": "bm"}, 422, "matcher"),
+        ({"left_window": [0, 0, 10, 10], "posting_m": 0}, 422, "posting_m"),
+    ):
         answer = tiny_api.post("/api/jobs/estimate", json=request)
         assert answer.status_code == status and words in str(answer.json()["detail"])
 
 
 # --- footprints -------------------------------------------------------------------------------
 
-def test_footprints_are_one_feature_per_product(tiny_api: TestClient, tiny_catalog: Session,
-                                                make_product, tiny_settings: Settings):
+
+def test_footprints_are_one_feature_per_product(
+    tiny_api: TestClient, tiny_catalog: Session, make_product, tiny_settings: Settings
+):
     answer = tiny_api.get("/api/footprints")
     assert answer.status_code == 200
     assert answer.headers["content-type"] == "application/geo+json"
@@ -224,9 +253,18 @@ def test_footprints_are_one_feature_per_product(tiny_api: TestClient, tiny_catal
     for feature, row in zip(collection["features"], rows):
         product = tiny_api.get(f"/api/products/{row.id}").json()
         assert feature["geometry"] == product["footprint"]
-        assert feature["properties"] == {name: product[name] for name in (
-            "id", "processing_level", "start_utc", "sun_elevation_deg", "sun_azimuth_deg",
-            "pixel_resolution_m", "orbit_number")}
+        assert feature["properties"] == {
+            name: product[name]
+            for name in (
+                "id",
+                "processing_level",
+                "start_utc",
+                "sun_elevation_deg",
+                "sun_azimuth_deg",
+                "pixel_resolution_m",
+                "orbit_number",
+            )
+        }
     etag = answer.headers["etag"]
     assert tiny_api.get("/api/footprints", headers={"If-None-Match": etag}).status_code == 304
     label = make_product(tiny_settings.archive_roots[0], lines=16, samples=16)
@@ -236,11 +274,13 @@ def test_footprints_are_one_feature_per_product(tiny_api: TestClient, tiny_catal
     assert json.loads(changed.content)["features"][-1]["properties"]["id"] == label.stem
 
 
-def test_the_database_writes_the_same_features_as_python(tiny_catalog: Session, make_product,
-                                                         tiny_settings: Settings):
+def test_the_database_writes_the_same_features_as_python(
+    tiny_catalog: Session, make_product, tiny_settings: Settings
+):
     make_product(tiny_settings.archive_roots[0], lines=16, samples=16, sun_elevation=12.5)
     ingest_paths(tiny_catalog, [tiny_settings.archive_roots[0]], tiny_settings.allowed_roots)
-    written, formatted = (json.loads(feature_collection(tiny_catalog, in_database=flag))
-                          for flag in (True, False))
+    written, formatted = (
+        json.loads(feature_collection(tiny_catalog, in_database=flag)) for flag in (True, False)
+    )
     assert len(written["features"]) == 4
     assert written == formatted

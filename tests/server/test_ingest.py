@@ -1,4 +1,5 @@
 """Ingestion into a real SQLite catalog: idempotence, updates, and bad files in a folder."""
+
 from __future__ import annotations
 
 import json
@@ -43,8 +44,9 @@ def good_folder(archive: Path, make_product: MakeProduct, write_dtm: WriteDtm) -
     return folder
 
 
-def test_folder_is_catalogued_and_reingest_changes_nothing(session: Session, good_folder: Path,
-                                                           archive: Path):
+def test_folder_is_catalogued_and_reingest_changes_nothing(
+    session: Session, good_folder: Path, archive: Path
+):
     first = ingest_paths(session, [good_folder], [archive])
     assert first.counts == {"added": 7}  # 3 labels, 2 images, 1 camera, 1 DTM
     assert first.errors == []
@@ -63,8 +65,9 @@ def test_folder_is_catalogued_and_reingest_changes_nothing(session: Session, goo
     assert {line.status for line in second.lines} == {"unchanged"}
     assert len(second.lines) == len(first.lines)
     session.expire_all()
-    assert {p.id: (p.updated_at, p.label_sha256)
-            for p in session.scalars(select(Product))} == snapshot
+    assert {
+        p.id: (p.updated_at, p.label_sha256) for p in session.scalars(select(Product))
+    } == snapshot
     after = row_counts(session)
     assert after.pop("ingestion_events") == 2 * counts.pop("ingestion_events")
     assert after == counts
@@ -80,8 +83,9 @@ def test_changed_label_is_updated(session: Session, archive: Path, make_product:
     assert session.scalars(select(Product)).one().sun_elevation_deg == 7.5
 
 
-def test_added_camera_updates_the_product(session: Session, archive: Path,
-                                          make_product: MakeProduct):
+def test_added_camera_updates_the_product(
+    session: Session, archive: Path, make_product: MakeProduct
+):
     label = make_product(archive, 100, 100, start=ISD_START, level="raw")
     ingest_paths(session, [archive], [archive])
     isd = write_isd(label)
@@ -100,7 +104,8 @@ def _frame_model(isd: dict) -> None:
 
 @pytest.mark.parametrize("edit, reason", [(_nan_position, "NaN"), (_frame_model, "name_model")])
 def test_bad_camera_is_an_error_but_the_product_is_catalogued(
-        session: Session, archive: Path, make_product: MakeProduct, edit, reason: str):
+    session: Session, archive: Path, make_product: MakeProduct, edit, reason: str
+):
     label = make_product(archive, 100, 100, start=ISD_START, level="raw")
     isd = write_isd(label, edit)
     report = by_name(ingest_paths(session, [archive], [archive]))
@@ -111,7 +116,8 @@ def test_bad_camera_is_an_error_but_the_product_is_catalogued(
 
 
 def test_an_isd_nested_200000_deep_is_a_camera_error_for_that_file_only(
-        session: Session, archive: Path, make_product: MakeProduct):
+    session: Session, archive: Path, make_product: MakeProduct
+):
     """Python's JSON parser overflows its stack on it (RecursionError): it is an invalid
     camera of its product, and the folder's other products are catalogued after it."""
     deep = make_product(archive, 100, 100, start=ISD_START, level="raw")
@@ -125,8 +131,9 @@ def test_an_isd_nested_200000_deep_is_a_camera_error_for_that_file_only(
     assert camera.status.startswith("invalid: ") and "200000 levels deep" in camera.status
 
 
-def test_camera_of_another_image_is_invalid(session: Session, archive: Path,
-                                            make_product: MakeProduct):
+def test_camera_of_another_image_is_invalid(
+    session: Session, archive: Path, make_product: MakeProduct
+):
     label = make_product(archive, 100, 100, level="raw")  # another start time
     isd = write_isd(label)
     line = by_name(ingest_paths(session, [archive], [archive]))[isd.name]
@@ -134,17 +141,24 @@ def test_camera_of_another_image_is_invalid(session: Session, archive: Path,
 
 
 def test_bad_files_are_reported_and_change_nothing_else(
-        session: Session, archive: Path, good_folder: Path, make_product: MakeProduct,
-        write_dtm: WriteDtm):
+    session: Session,
+    archive: Path,
+    good_folder: Path,
+    make_product: MakeProduct,
+    write_dtm: WriteDtm,
+):
     ingest_paths(session, [good_folder], [archive])
-    before = {p.id: (p.updated_at, p.label_sha256, p.image_status)
-              for p in session.scalars(select(Product))}
+    before = {
+        p.id: (p.updated_at, p.label_sha256, p.image_status)
+        for p in session.scalars(select(Product))
+    }
 
     mixed = archive / "mixed"
     good = make_product(mixed, 8, 9)
     (mixed / "broken.xml").write_text("<Product_Observational><unclosed>")
-    other = PDS4_FIXTURE.read_text().replace("orbiter high resolution camera",
-                                             "imaging infrared spectrometer")
+    other = PDS4_FIXTURE.read_text().replace(
+        "orbiter high resolution camera", "imaging infrared spectrometer"
+    )
     (mixed / "iirs.xml").write_text(other.replace("ch2_ohr_", "ch2_iir_"))
     truncated = make_product(mixed, 40, 50)
     image = truncated.with_suffix(".img")
@@ -164,15 +178,19 @@ def test_bad_files_are_reported_and_change_nothing_else(
     session.expire_all()
     products = {p.id: p for p in session.scalars(select(Product))}
     assert set(products) == set(before) | {good.stem}
-    assert {pid: (p.updated_at, p.label_sha256, p.image_status)
-            for pid, p in products.items() if pid in before} == before
+    assert {
+        pid: (p.updated_at, p.label_sha256, p.image_status)
+        for pid, p in products.items()
+        if pid in before
+    } == before
     assert row_counts(session)["reference_dtms"] == 1
     events = session.scalars(select(IngestionEvent).where(IngestionEvent.status == "error"))
     assert {Path(e.path).name for e in events} == errors
 
 
 def test_truncated_image_of_a_catalogued_product_keeps_the_old_record(
-        session: Session, archive: Path, make_product: MakeProduct):
+    session: Session, archive: Path, make_product: MakeProduct
+):
     label = make_product(archive, 20, 30)
     ingest_paths(session, [archive], [archive])
     image = label.with_suffix(".img")
@@ -184,28 +202,30 @@ def test_truncated_image_of_a_catalogued_product_keeps_the_old_record(
 
 
 def test_isis_label_is_skipped(session: Session, fixtures_dir: Path, archive: Path):
-    isis = shutil.copy(fixtures_dir / "ch2_ohr_nrp_20251109T1108358871_d_img_d18_isis.lbl",
-                       archive)
+    isis = shutil.copy(fixtures_dir / "ch2_ohr_nrp_20251109T1108358871_d_img_d18_isis.lbl", archive)
     line = ingest_paths(session, [isis], [archive]).lines[0]
     assert (line.status, line.message) == ("skipped", "ISIS cube label; ingest the PDS4 product")
     assert row_counts(session)["products"] == 0
 
 
-def test_paths_outside_the_roots_or_missing_are_refused(session: Session, tmp_path: Path,
-                                                        archive: Path):
+def test_paths_outside_the_roots_or_missing_are_refused(
+    session: Session, tmp_path: Path, archive: Path
+):
     outside = tmp_path / "elsewhere"
     outside.mkdir()
     messages = []
     for given in (outside, archive / "absent", outside / "absent"):
-        with pytest.raises(IngestPathError, match="no such file or folder, or it is outside "
-                                                  "the archive roots") as refused:
+        with pytest.raises(
+            IngestPathError, match="no such file or folder, or it is outside the archive roots"
+        ) as refused:
             ingest_paths(session, [given], [archive])
         messages.append(str(refused.value).replace(str(given), "<path>"))
     assert len(set(messages)) == 1  # no existence oracle
 
 
-def test_symlink_out_of_the_roots_is_not_followed(session: Session, tmp_path: Path,
-                                                  archive: Path, make_product: MakeProduct):
+def test_symlink_out_of_the_roots_is_not_followed(
+    session: Session, tmp_path: Path, archive: Path, make_product: MakeProduct
+):
     label = make_product(tmp_path / "private", 5, 6)
     (archive / label.name).symlink_to(label)
     line = ingest_paths(session, [archive], [archive]).lines[0]

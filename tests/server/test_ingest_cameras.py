@@ -3,6 +3,7 @@ SPICE kernels of ch2_ohr_nrp_20251109T1108358871: a PDS4 label of that product g
 ``spice`` camera written into the data directory, a product no kernel covers is catalogued
 with ``label`` geometry and the advice, re-ingesting changes nothing, and a product that
 had none gets one when kernels come."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -24,8 +25,7 @@ from tests.server.test_ingest import by_name
 @pytest.fixture
 def covered(archive: Path, make_product: MakeProduct) -> Path:
     """A PDS4 label (and image) of the product the fixture kernels cover."""
-    return make_product(archive / "covered", 100, 100, start=ISD_START, stop=ISD_STOP,
-                        level="raw")
+    return make_product(archive / "covered", 100, 100, start=ISD_START, stop=ISD_STOP, level="raw")
 
 
 def builder(settings: Settings, kernels: Path | None = KERNELS) -> CameraBuilder:
@@ -33,7 +33,8 @@ def builder(settings: Settings, kernels: Path | None = KERNELS) -> CameraBuilder
 
 
 def test_a_product_without_isd_gets_its_camera_from_the_kernels(
-        session: Session, settings: Settings, archive: Path, covered: Path):
+    session: Session, settings: Settings, archive: Path, covered: Path
+):
     report = ingest_paths(session, [archive], [archive], cameras=builder(settings))
     assert report.errors == []
     camera = session.scalars(select(Camera)).one()
@@ -56,13 +57,17 @@ def test_a_product_without_isd_gets_its_camera_from_the_kernels(
     # the same camera as ALE's ISD of this image, to the millimetre
     ours, ale = (LinescanCamera(load_isd(p)) for p in (isd_path, ISD_FIXTURE))
     line, sample = np.meshgrid([0.5, 50.0, 99.5], [0.5, 50.0, 99.5])
-    offsets = np.linalg.norm(ours.image_to_ground(line.ravel(), sample.ravel())
-                             - ale.image_to_ground(line.ravel(), sample.ravel()), axis=1)
+    offsets = np.linalg.norm(
+        ours.image_to_ground(line.ravel(), sample.ravel())
+        - ale.image_to_ground(line.ravel(), sample.ravel()),
+        axis=1,
+    )
     assert offsets.max() < 1e-3
 
 
 def test_reingest_leaves_the_built_camera_alone(
-        session: Session, settings: Settings, archive: Path, covered: Path):
+    session: Session, settings: Settings, archive: Path, covered: Path
+):
     ingest_paths(session, [archive], [archive], cameras=builder(settings))
     camera = session.scalars(select(Camera)).one()
     before = (camera.sha256, Path(camera.isd_path).stat().st_mtime_ns)
@@ -75,7 +80,8 @@ def test_reingest_leaves_the_built_camera_alone(
 
 
 def test_a_product_no_kernel_covers_has_label_geometry_and_the_advice(
-        session: Session, settings: Settings, archive: Path, make_product: MakeProduct):
+    session: Session, settings: Settings, archive: Path, make_product: MakeProduct
+):
     label = make_product(archive, 20, 30)  # 2024: outside the kernels
     report = ingest_paths(session, [archive], [archive], cameras=builder(settings))
     assert report.errors == [] and report.counts == {"added": 2}  # label, image
@@ -85,8 +91,12 @@ def test_a_product_no_kernel_covers_has_label_geometry_and_the_advice(
     assert "no position kernel in" in camera.status and "no .oat file found" in camera.status
     assert camera.report == {"inputs": {"kernels": str(KERNELS.resolve()), "oat": None}}
     message = by_name(report)[label.name].message
-    for advice in ("no position kernel", f"ohrc camera {label} --kernels DIR",
-                   "ohrc ingest PATH --kernels DIR", ".oat orbit and attitude file"):
+    for advice in (
+        "no position kernel",
+        f"ohrc camera {label} --kernels DIR",
+        "ohrc ingest PATH --kernels DIR",
+        ".oat orbit and attitude file",
+    ):
         assert advice in message
     assert not (settings.data_dir / "cameras").exists()
 
@@ -96,7 +106,8 @@ def test_a_product_no_kernel_covers_has_label_geometry_and_the_advice(
 
 
 def test_a_product_without_camera_gets_one_when_kernels_come(
-        session: Session, settings: Settings, archive: Path, covered: Path):
+    session: Session, settings: Settings, archive: Path, covered: Path
+):
     first = ingest_paths(session, [archive], [archive], cameras=builder(settings, None))
     assert session.scalars(select(Camera)).one().source == "label"
     assert "no .oat file found" in by_name(first)[covered.name].message
@@ -108,7 +119,8 @@ def test_a_product_without_camera_gets_one_when_kernels_come(
 
 
 def test_without_a_builder_a_product_has_label_geometry(
-        session: Session, archive: Path, covered: Path):
+    session: Session, archive: Path, covered: Path
+):
     report = ingest_paths(session, [archive], [archive])
     camera = session.scalars(select(Camera)).one()
     assert (camera.source, camera.status) == ("label", "no camera file beside the label")

@@ -1,6 +1,7 @@
 """The job API over an application with its embedded worker (running the test pipeline):
 submit, detail, list, events, log, artifacts with ranges, failure and retry, cancel, and
 the requests rejected before anything is queued."""
+
 from __future__ import annotations
 
 import json
@@ -46,15 +47,17 @@ def _request(session: Session, **changes) -> dict:
     return {"left": left, "right": right, "left_window": WINDOW, **changes}
 
 
-def test_a_job_runs_and_shows_stages_figures_log_and_artifacts(api: TestClient,
-                                                                catalog: Session):
+def test_a_job_runs_and_shows_stages_figures_log_and_artifacts(api: TestClient, catalog: Session):
     answer = api.post("/api/jobs", json=_request(catalog, parameters={"band_rows": 64}))
     assert answer.status_code == 201, answer.text
     job_id = answer.json()["id"]
     job = api_state(api, job_id, ("succeeded",))
     assert job["progress"] == 1.0 and job["attempts"] == 1 and job["error_message"] is None
     assert [(s["name"], s["state"], s["fraction"]) for s in job["stages"]] == [
-        ("read", "done", 1.0), ("smooth", "done", 1.0), ("total", "done", 1.0)]
+        ("read", "done", 1.0),
+        ("smooth", "done", 1.0),
+        ("total", "done", 1.0),
+    ]
     assert job["stages"][1]["figures"] == {"bands": 5, "dask": False}
     assert job["stages"][0]["seconds"] >= 0 and job["spec"]["band_rows"] == 64
     runs_file = (job_folder(api.app.state.settings.data_dir, job_id) / "runs.txt").read_text()
@@ -63,8 +66,13 @@ def test_a_job_runs_and_shows_stages_figures_log_and_artifacts(api: TestClient,
     log = api.get(f"/api/jobs/{job_id}/log").text
     assert "stage smooth: done" in log and "job succeeded" in log
     artifacts = {a["path"]: a for a in api.get(f"/api/jobs/{job_id}/artifacts").json()}
-    assert {"job.json", "log.txt", "10-read/chip.npy", "20-smooth/smooth.npy",
-            "30-total/done.json"} <= set(artifacts)
+    assert {
+        "job.json",
+        "log.txt",
+        "10-read/chip.npy",
+        "20-smooth/smooth.npy",
+        "30-total/done.json",
+    } <= set(artifacts)
     smooth = artifacts["20-smooth/smooth.npy"]
     whole = api.get(smooth["url"])
     assert whole.status_code == 200 and len(whole.content) == smooth["size"]
@@ -75,8 +83,10 @@ def test_a_job_runs_and_shows_stages_figures_log_and_artifacts(api: TestClient,
 
 def test_listing_filters_by_state_pair_and_product(idle_api: TestClient, catalog: Session):
     first, second, third = product_ids(catalog)
-    ids = [idle_api.post("/api/jobs", json=_request(catalog, left=left, right=right)
-                         ).json()["id"] for left, right in ((first, second), (first, third))]
+    ids = [
+        idle_api.post("/api/jobs", json=_request(catalog, left=left, right=right)).json()["id"]
+        for left, right in ((first, second), (first, third))
+    ]
     idle_api.post(f"/api/jobs/{ids[0]}/cancel")
     page = idle_api.get("/api/jobs").json()
     assert page["total"] == 2 and [job["id"] for job in page["items"]] == ids[::-1]
@@ -85,8 +95,9 @@ def test_listing_filters_by_state_pair_and_product(idle_api: TestClient, catalog
     assert both["total"] == 2
     assert idle_api.get(f"/api/jobs?product={third}").json()["total"] == 1
     assert idle_api.get(f"/api/jobs?product={first}").json()["total"] == 2
-    pair = catalog.scalars(select(Pair).where(Pair.left_id == first,
-                                              Pair.right_id == second)).first()
+    pair = catalog.scalars(
+        select(Pair).where(Pair.left_id == first, Pair.right_id == second)
+    ).first()
     if pair is not None:
         by_pair = idle_api.post("/api/jobs", json={"pair_id": pair.id, "left_window": WINDOW})
         assert by_pair.status_code == 201, by_pair.text
@@ -96,8 +107,9 @@ def test_listing_filters_by_state_pair_and_product(idle_api: TestClient, catalog
 
 
 def test_events_stream_progress_until_the_end(api: TestClient, catalog: Session):
-    job_id = api.post("/api/jobs", json=_request(
-        catalog, parameters={"delay_s": 0.05, "band_rows": 32})).json()["id"]
+    job_id = api.post(
+        "/api/jobs", json=_request(catalog, parameters={"delay_s": 0.05, "band_rows": 32})
+    ).json()["id"]
     events = []
     with api.stream("GET", f"/api/jobs/{job_id}/events") as stream:
         assert stream.headers["content-type"].startswith("text/event-stream")
@@ -110,16 +122,21 @@ def test_events_stream_progress_until_the_end(api: TestClient, catalog: Session)
     assert events[-1] == ("end", {"state": "succeeded"})
     progress = [data["progress"] for kind, data in events if kind == "job"]
     assert progress == sorted(progress) and progress[-1] == 1.0 and len(progress) >= 4
-    assert any(data["stage"] == "smooth" and 0 < data["stage_progress"]["smooth"] < 1
-               for kind, data in events if kind == "job")
+    assert any(
+        data["stage"] == "smooth" and 0 < data["stage_progress"]["smooth"] < 1
+        for kind, data in events
+        if kind == "job"
+    )
 
 
 def test_failing_stage_keeps_log_and_outputs_and_retry_resumes(
-        api: TestClient, catalog: Session, job_settings: Settings, tmp_path: Path):
+    api: TestClient, catalog: Session, job_settings: Settings, tmp_path: Path
+):
     trigger = tmp_path / "broken"
     trigger.touch()
-    job_id = api.post("/api/jobs", json=_request(
-        catalog, parameters={"fail_if_exists": str(trigger)})).json()["id"]
+    job_id = api.post(
+        "/api/jobs", json=_request(catalog, parameters={"fail_if_exists": str(trigger)})
+    ).json()["id"]
     job = api_state(api, job_id, ("failed",))
     assert job["error_stage"] == "smooth"
     assert job["error_message"] == f"stage smooth failed: band 0: {trigger} exists (remove it)"
@@ -135,17 +152,20 @@ def test_failing_stage_keeps_log_and_outputs_and_retry_resumes(
     assert job["attempts"] == 2 and job["error_stage"] is None
     assert runs(job_dir) == ["read", "smooth", "smooth", "total"]
     assert "stage read: finished before with the same inputs, skipped" in (
-        api.get(f"/api/jobs/{job_id}/log").text)
+        api.get(f"/api/jobs/{job_id}/log").text
+    )
     assert api.post(f"/api/jobs/{job_id}/retry").status_code == 409
 
 
 @pytest.mark.parametrize("stubborn", [False, True], ids=["between-tiles", "killed"])
 def test_cancel_stops_a_running_job_within_5_s_and_frees_the_worker(
-        api: TestClient, catalog: Session, stubborn: bool):
+    api: TestClient, catalog: Session, stubborn: bool
+):
     slow = {"delay_s": 0.5, "band_rows": 4, "stubborn": stubborn}
     job_id = api.post("/api/jobs", json=_request(catalog, parameters=slow)).json()["id"]
-    wait_for(lambda: api.get(f"/api/jobs/{job_id}").json()["stage"] == "smooth", 30,
-             "smooth to start")
+    wait_for(
+        lambda: api.get(f"/api/jobs/{job_id}").json()["stage"] == "smooth", 30, "smooth to start"
+    )
     started = time.monotonic()
     assert api.post(f"/api/jobs/{job_id}/cancel").json()["cancel_requested"] is True
     job = api_state(api, job_id, ("cancelled",), timeout=5)
@@ -166,15 +186,21 @@ def test_cancel_a_queued_job_and_unknown_jobs(idle_api: TestClient, catalog: Ses
 
 
 def test_artifacts_are_served_only_from_inside_the_job_folder(
-        api: TestClient, catalog: Session, job_settings: Settings, tmp_path: Path):
+    api: TestClient, catalog: Session, job_settings: Settings, tmp_path: Path
+):
     job_id = api.post("/api/jobs", json=_request(catalog)).json()["id"]
     api_state(api, job_id, ("succeeded",))
     job_dir = job_folder(job_settings.data_dir, job_id)
     (tmp_path / "secret.txt").write_text("secret")
     (job_dir / "leak.txt").symlink_to(tmp_path / "secret.txt")
     base = f"/api/jobs/{job_id}/artifacts"
-    for path in ("../../catalog.sqlite", "%2e%2e/%2e%2e/catalog.sqlite", "leak.txt",
-                 "20-smooth", "missing.tif"):
+    for path in (
+        "../../catalog.sqlite",
+        "%2e%2e/%2e%2e/catalog.sqlite",
+        "leak.txt",
+        "20-smooth",
+        "missing.tif",
+    ):
         assert api.get(f"{base}/{path}").status_code == 404, path
     assert "leak.txt" not in {a["path"] for a in api.get(base).json()}
 
@@ -206,11 +232,14 @@ BAD_REQUESTS = [
 ]
 
 
-@pytest.mark.parametrize("change, loc, message", BAD_REQUESTS,
-                         ids=[".".join(loc[1:]) + f"-{i}" for i, (_, loc, _) in
-                              enumerate(BAD_REQUESTS)])
-def test_bad_requests_are_rejected_naming_the_field(idle_api: TestClient, catalog: Session,
-                                                    change: dict, loc: list, message: str):
+@pytest.mark.parametrize(
+    "change, loc, message",
+    BAD_REQUESTS,
+    ids=[".".join(loc[1:]) + f"-{i}" for i, (_, loc, _) in enumerate(BAD_REQUESTS)],
+)
+def test_bad_requests_are_rejected_naming_the_field(
+    idle_api: TestClient, catalog: Session, change: dict, loc: list, message: str
+):
     answer = idle_api.post("/api/jobs", json=_request(catalog, **change))
     assert answer.status_code == 422, answer.text
     [error] = answer.json()["detail"]
@@ -219,10 +248,12 @@ def test_bad_requests_are_rejected_naming_the_field(idle_api: TestClient, catalo
 
 
 def test_a_catalogued_reference_dtm_and_a_stage_range_are_accepted(
-        idle_api: TestClient, catalog: Session):
+    idle_api: TestClient, catalog: Session
+):
     dtm = catalog.scalars(select(ReferenceDtm)).first()
-    answer = idle_api.post("/api/jobs", json=_request(catalog, reference_dtm=dtm.id,
-                                                      stages="read..smooth"))
+    answer = idle_api.post(
+        "/api/jobs", json=_request(catalog, reference_dtm=dtm.id, stages="read..smooth")
+    )
     assert answer.status_code == 201, answer.text
     job = answer.json()
     assert job["spec"]["reference_dtm"] == dtm.path and job["selection"] == "read..smooth"
@@ -239,24 +270,32 @@ def test_a_pair_of_one_image_twice_is_refused(idle_api: TestClient, catalog: Ses
 
 
 @pytest.mark.parametrize("value", [1.0, True, "1"])
-def test_a_reference_dtm_id_is_a_whole_number_or_a_path(idle_api: TestClient,
-                                                         catalog: Session, value):
+def test_a_reference_dtm_id_is_a_whole_number_or_a_path(
+    idle_api: TestClient, catalog: Session, value
+):
     answer = idle_api.post("/api/jobs", json=_request(catalog, reference_dtm=value))
     assert answer.status_code == 422, answer.text
-    assert all(error["loc"][:2] == ["body", "reference_dtm"]
-               for error in answer.json()["detail"])
+    assert all(error["loc"][:2] == ["body", "reference_dtm"] for error in answer.json()["detail"])
     assert idle_api.get("/api/jobs").json()["total"] == 0
 
 
-STEREO_PARAMETERS = [("posting_m", -1), ("posting_m", "NaN"), ("posting_m", 1e-6),
-                     ("ncc_radius", -3), ("ground_height_m", "Infinity"),
-                     ("ncc_radius", 2.5), ("posting_m", "1")]
+STEREO_PARAMETERS = [
+    ("posting_m", -1),
+    ("posting_m", "NaN"),
+    ("posting_m", 1e-6),
+    ("ncc_radius", -3),
+    ("ground_height_m", "Infinity"),
+    ("ncc_radius", 2.5),
+    ("posting_m", "1"),
+]
 
 
-@pytest.mark.parametrize("name, value", STEREO_PARAMETERS,
-                         ids=[f"{n}={v}" for n, v in STEREO_PARAMETERS])
+@pytest.mark.parametrize(
+    "name, value", STEREO_PARAMETERS, ids=[f"{n}={v}" for n, v in STEREO_PARAMETERS]
+)
 def test_the_pipelines_parameters_are_checked_at_submission(
-        job_settings: Settings, catalog: Session, name: str, value):
+    job_settings: Settings, catalog: Session, name: str, value
+):
     """The stereo pipeline's own parameters (pipeline.parameters), through the API: 422
     naming the parameter, nothing queued (NaN and Infinity written as JSON allows them
     to be read, by Python's parser)."""
@@ -264,8 +303,7 @@ def test_the_pipelines_parameters_are_checked_at_submission(
         number = value if not isinstance(value, str) or value == "1" else f"__{value}__"
         body = json.dumps(_request(catalog, parameters={name: number}))
         body = body.replace(f'"__{value}__"', str(value))
-        answer = api.post("/api/jobs", content=body,
-                          headers={"Content-Type": "application/json"})
+        answer = api.post("/api/jobs", content=body, headers={"Content-Type": "application/json"})
         assert answer.status_code == 422, answer.text
         [error] = answer.json()["detail"]
         assert error["loc"] == ["body", "parameters", name], error

@@ -2,6 +2,7 @@
 docker-compose.yml runs a real ``ohrc`` or ``dask`` command with options those commands
 accept, and the services agree on the data volume, the database and the scheduler; the
 Dockerfile builds the image they share; ``make test`` (which CI runs) starts PostgreSQL."""
+
 from __future__ import annotations
 
 import re
@@ -50,8 +51,10 @@ def test_the_services_and_their_commands(compose: dict):
     dashboard_port = scheduler["dashboard_address"].rsplit(":", 1)[1]
     assert f"{dashboard_port}:{dashboard_port}" in services["dask-scheduler"]["ports"]
     dask_workers = _dask(services["dask-worker"]["command"])
-    assert "deploy" not in services["dask-worker"] and "container_name" not in (
-        services["dask-worker"])  # scalable: --scale dask-worker=N
+    assert (
+        "deploy" not in services["dask-worker"]
+        and "container_name" not in (services["dask-worker"])
+    )  # scalable: --scale dask-worker=N
     scheduler_url = services["worker"]["environment"]["OHRC_DASK_SCHEDULER"]
     assert dask_workers["scheduler"] == scheduler_url
     assert urlsplit(scheduler_url).hostname == "dask-scheduler"
@@ -74,7 +77,10 @@ def test_volumes_environment_and_database_agree(compose: dict):
     database = services["postgres"]["environment"]
     assert (url.host, url.port) == ("postgres", 5432)
     assert (url.username, url.password, url.database) == (
-        database["POSTGRES_USER"], database["POSTGRES_PASSWORD"], database["POSTGRES_DB"])
+        database["POSTGRES_USER"],
+        database["POSTGRES_PASSWORD"],
+        database["POSTGRES_DB"],
+    )
     url.get_dialect()  # the driver is installed
     settings = Settings.from_env(env)
     assert settings.jobs.dask_scheduler == env["OHRC_DASK_SCHEDULER"]
@@ -97,8 +103,9 @@ def test_the_dockerfile_installs_the_project_for_every_service():
 def test_make_test_runs_the_suite_beside_postgresql():
     makefile = (REPO / "Makefile").read_text()
     recipe = re.search(r"^test:.*\n((?:\t.*\n)+)", makefile, re.M).group(1)
-    assert any("sh scripts/postgres-test.sh " in line and "pytest" in line
-               for line in recipe.splitlines())
+    assert any(
+        "sh scripts/postgres-test.sh " in line and "pytest" in line for line in recipe.splitlines()
+    )
     assert "make test" in (REPO / ".ci/run").read_text()
     script = (REPO / "scripts/postgres-test.sh").read_text()
     assert "OHRC_TEST_POSTGRES_URL" in script and "listen_addresses=127.0.0.1" in script

@@ -1,6 +1,7 @@
 """End to end: the stereo pipeline as a job over the tiny synthetic pair, through the API
 and the embedded worker, cancelled during the bundle adjustment and retried; the resumed
 job skips its finished stages and its DEM is bit-identical to that of an uninterrupted job."""
+
 from __future__ import annotations
 
 import pytest
@@ -15,16 +16,18 @@ from server.jobs.files import job_folder
 
 
 @pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
-def test_stereo_job_cancelled_retried_and_bit_identical(job_settings: Settings,
-                                                        catalog: Session):
+def test_stereo_job_cancelled_retried_and_bit_identical(job_settings: Settings, catalog: Session):
     left, right = product_ids(catalog)[:2]
     request = {"left": left, "right": right, "left_window": WINDOW}
     with TestClient(create_app(job_settings, worker=True)) as api:
         answer = api.post("/api/jobs", json=request)
         assert answer.status_code == 201, answer.text
         job_id = answer.json()["id"]
-        wait_for(lambda: api.get(f"/api/jobs/{job_id}").json()["stage"] == "bundle", 120,
-                 "the bundle adjustment to start")
+        wait_for(
+            lambda: api.get(f"/api/jobs/{job_id}").json()["stage"] == "bundle",
+            120,
+            "the bundle adjustment to start",
+        )
         api.post(f"/api/jobs/{job_id}/cancel")
         cancelled = api_state(api, job_id, ("cancelled",), 5)
         assert [s["state"] for s in cancelled["stages"]][:3] == ["done", "done", "pending"]
@@ -34,11 +37,11 @@ def test_stereo_job_cancelled_retried_and_bit_identical(job_settings: Settings,
         assert job["state"] == "succeeded", job["error_message"]
         log = api.get(f"/api/jobs/{job_id}/log").text
         dem = api.get(f"/api/jobs/{job_id}/artifacts/60-grid/dem.tif")
-        head = api.get(f"/api/jobs/{job_id}/artifacts/60-grid/dem.tif",
-                       headers={"Range": "bytes=0-3"})
+        head = api.get(
+            f"/api/jobs/{job_id}/artifacts/60-grid/dem.tif", headers={"Range": "bytes=0-3"}
+        )
         uninterrupted = api.post("/api/jobs", json=request).json()["id"]
-        assert api_state(api, uninterrupted, ("succeeded", "failed"), 300)["state"] == (
-            "succeeded")
+        assert api_state(api, uninterrupted, ("succeeded", "failed"), 300)["state"] == ("succeeded")
     assert [s["name"] for s in job["stages"]] == [stage.name for stage in STAGES]
     assert {s["state"] for s in job["stages"]} == {"done"}
     assert job["stages"][-1]["figures"]["posting_m"] > 0

@@ -3,6 +3,7 @@ database connection from the other requests, the health check answers within a s
 throughout, the busy routes say so (503 or 429 with Retry-After) instead of queueing
 without end, and oversized bodies are refused at once. Against a real ``ohrc serve``
 (uvicorn in its own process, on loopback) or uvicorn in a thread, with bounded clients."""
+
 from __future__ import annotations
 
 import asyncio
@@ -58,26 +59,35 @@ def catalogued(tmp_path_factory: pytest.TempPathFactory, tiny_archive: Path) -> 
     upgrade_to_head(url)
     engine = make_engine(url)
     with make_sessionmaker(engine)() as session:
-        assert not ingest_paths(session, [tiny_archive], [tiny_archive],
-                                browse_dir=browse_folder(data_dir)).errors
+        assert not ingest_paths(
+            session, [tiny_archive], [tiny_archive], browse_dir=browse_folder(data_dir)
+        ).errors
     engine.dispose()
     return data_dir
 
 
 @contextmanager
-def ohrc_serve(data_dir: Path, archive: Path, **env: str
-               ) -> Iterator[tuple[str, subprocess.Popen]]:
+def ohrc_serve(data_dir: Path, archive: Path, **env: str) -> Iterator[tuple[str, subprocess.Popen]]:
     """``ohrc serve --no-worker`` in its own process on a free loopback port; its URL and
     process."""
     port = _free_port()
-    environment = {**os.environ, "OHRC_DATA_DIR": str(data_dir), "OHRC_ARCHIVE_ROOTS":
-                   str(archive), "OHRC_DASK_WORKERS": "0", **env}
+    environment = {
+        **os.environ,
+        "OHRC_DATA_DIR": str(data_dir),
+        "OHRC_ARCHIVE_ROOTS": str(archive),
+        "OHRC_DASK_WORKERS": "0",
+        **env,
+    }
     for name in ("DATABASE_URL", "OHRC_API_TOKEN", "OHRC_API_TOKEN_FILE"):
         environment.pop(name, None)
     log = (data_dir / f"serve-{port}.log").open("w")
-    process = subprocess.Popen([sys.executable, "-m", "server.cli", "serve", "--port",
-                                str(port), "--no-worker"], env=environment, cwd=REPO_ROOT,
-                               stdout=log, stderr=log)
+    process = subprocess.Popen(
+        [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--no-worker"],
+        env=environment,
+        cwd=REPO_ROOT,
+        stdout=log,
+        stderr=log,
+    )
     url = f"http://127.0.0.1:{port}"
     try:
         deadline = time.monotonic() + 60
@@ -87,8 +97,9 @@ def ohrc_serve(data_dir: Path, archive: Path, **env: str
                     break
             except httpx.TransportError:
                 pass
-            assert process.poll() is None and time.monotonic() < deadline, \
-                (data_dir / f"serve-{port}.log").read_text()[-3000:]
+            assert process.poll() is None and time.monotonic() < deadline, (
+                data_dir / f"serve-{port}.log"
+            ).read_text()[-3000:]
             time.sleep(0.2)
         yield url, process
     finally:
@@ -143,8 +154,15 @@ def _judge(answer: httpx.Response, statuses: Counter, errors: list[str], what: s
     errors.append(f"{what}: HTTP {answer.status_code} {answer.text[:200]}")
 
 
-async def _stream(url: str, job_id: str, opened: asyncio.Event, count: list[int],
-                  stop: asyncio.Event, statuses: Counter, errors: list[str]) -> None:
+async def _stream(
+    url: str,
+    job_id: str,
+    opened: asyncio.Event,
+    count: list[int],
+    stop: asyncio.Event,
+    statuses: Counter,
+    errors: list[str],
+) -> None:
     """One event stream held open until ``stop``."""
     async with httpx.AsyncClient(base_url=url, timeout=httpx.Timeout(30, read=60)) as client:
         async with client.stream("GET", f"/api/jobs/{job_id}/events") as stream:
@@ -160,8 +178,9 @@ async def _stream(url: str, job_id: str, opened: asyncio.Event, count: list[int]
             await stop.wait()
 
 
-async def _tile_client(url: str, tiles: list[str], seed: int, statuses: Counter,
-                       errors: list[str]) -> None:
+async def _tile_client(
+    url: str, tiles: list[str], seed: int, statuses: Counter, errors: list[str]
+) -> None:
     """TILE_REQUESTS random tiles with a random stretch (so that each one is rendered),
     one after the other; a busy answer is waited out as its Retry-After says (at most 1 s
     here, the load being bounded)."""
@@ -169,25 +188,29 @@ async def _tile_client(url: str, tiles: list[str], seed: int, statuses: Counter,
     async with httpx.AsyncClient(base_url=url, timeout=30) as client:
         for _ in range(TILE_REQUESTS):
             low = rng.randint(0, 60)
-            answer = await client.get(rng.choice(tiles), params={
-                "low": low, "high": rng.randint(low + 100, 255)})
+            answer = await client.get(
+                rng.choice(tiles), params={"low": low, "high": rng.randint(low + 100, 255)}
+            )
             _judge(answer, statuses, errors, "tile")
             if answer.status_code == 503:
-                await asyncio.sleep(min(1.0, float(answer.headers["retry-after"])) *
-                                    rng.random())
+                await asyncio.sleep(min(1.0, float(answer.headers["retry-after"])) * rng.random())
 
 
 async def _load(url: str, jobs: list[str], tiles: list[str]) -> tuple[Counter, Counter, list]:
     statuses_streams, statuses_tiles, errors = Counter(), Counter(), []
     opened, stop, count = asyncio.Event(), asyncio.Event(), [0]
-    streams = [asyncio.create_task(_stream(url, jobs[n % len(jobs)], opened, count, stop,
-                                           statuses_streams, errors))
-               for n in range(STREAMS)]
+    streams = [
+        asyncio.create_task(
+            _stream(url, jobs[n % len(jobs)], opened, count, stop, statuses_streams, errors)
+        )
+        for n in range(STREAMS)
+    ]
     await asyncio.wait_for(opened.wait(), 60)  # 30 streams held open from here on
     async with httpx.AsyncClient(base_url=url, timeout=10) as api:
         assert (await api.get("/api/jobs")).status_code == 200  # the API still answers
-    await asyncio.gather(*(_tile_client(url, tiles, seed, statuses_tiles, errors)
-                           for seed in range(TILE_CLIENTS)))
+    await asyncio.gather(
+        *(_tile_client(url, tiles, seed, statuses_tiles, errors) for seed in range(TILE_CLIENTS))
+    )
     async with httpx.AsyncClient(base_url=url, timeout=10) as api:
         assert (await api.get("/api/products")).status_code == 200
     stop.set()
@@ -196,26 +219,36 @@ async def _load(url: str, jobs: list[str], tiles: list[str]) -> tuple[Counter, C
 
 
 def test_streams_and_tile_clients_leave_the_health_check_answering(
-        catalogued: Path, tiny_archive: Path):
+    catalogued: Path, tiny_archive: Path
+):
     """30 held event streams (each used to hold a pooled connection: after 15, every
     request waited for one) and 100 clients rendering tiles: the health check answers
     every probe within 1 s, nothing answers 500, the streams all open."""
     with ohrc_serve(catalogued, tiny_archive) as (url, _):
         with httpx.Client(base_url=url, timeout=30) as api:
             products = [p["id"] for p in api.get("/api/products").json()["items"]]
-            jobs = [api.post("/api/jobs", json={"left": products[0], "right": products[1],
-                                                "left_window": WINDOW}).json()["id"]
-                    for _ in range(5)]  # queued: no worker, the streams stay open
-            tiles = [f"/api/products/{p}/tiles/{z}/0/{y}.png" for p in products
-                     for z, y in ((0, 0), (1, 0), (1, 1))]
+            jobs = [
+                api.post(
+                    "/api/jobs",
+                    json={"left": products[0], "right": products[1], "left_window": WINDOW},
+                ).json()["id"]
+                for _ in range(5)
+            ]  # queued: no worker, the streams stay open
+            tiles = [
+                f"/api/products/{p}/tiles/{z}/0/{y}.png"
+                for p in products
+                for z, y in ((0, 0), (1, 0), (1, 1))
+            ]
         probe = HealthProbe(url).begin()
         try:
             streams, tile_statuses, errors = asyncio.run(_load(url, jobs, tiles))
         finally:
             probe.stop.set()
             probe.join()
-    print(f"\nstreams {dict(streams)}, tiles {dict(tile_statuses)}; health: "
-          f"{len(probe.latencies)} probes, max {max(probe.latencies) * 1000:.0f} ms")
+    print(
+        f"\nstreams {dict(streams)}, tiles {dict(tile_statuses)}; health: "
+        f"{len(probe.latencies)} probes, max {max(probe.latencies) * 1000:.0f} ms"
+    )
     assert errors == [], errors[:5]
     assert streams == {200: STREAMS}
     assert sum(tile_statuses.values()) == TILE_CLIENTS * TILE_REQUESTS
@@ -225,7 +258,8 @@ def test_streams_and_tile_clients_leave_the_health_check_answering(
 
 
 def test_oversized_bodies_are_refused_at_once_and_health_keeps_answering(
-        catalogued: Path, tiny_archive: Path):
+    catalogued: Path, tiny_archive: Path
+):
     """Bodies announcing 50 MB get 413 before the server reads any of them, chunked bodies
     as soon as they pass the route's limit (64 kB), while the health check answers."""
     with ohrc_serve(catalogued, tiny_archive) as (url, _):
@@ -243,8 +277,10 @@ def test_oversized_bodies_are_refused_at_once_and_health_keeps_answering(
             with socket.create_connection(("127.0.0.1", port), timeout=5) as connection:
                 length = "Transfer-Encoding: chunked" if chunked else "Content-Length: 50000000"
                 started = time.monotonic()
-                connection.sendall(f"POST /api/ingest HTTP/1.1\r\nHost: x\r\nContent-Type: "
-                                   f"application/json\r\n{length}\r\n\r\n".encode())
+                connection.sendall(
+                    f"POST /api/ingest HTTP/1.1\r\nHost: x\r\nContent-Type: "
+                    f"application/json\r\n{length}\r\n\r\n".encode()
+                )
                 piece = b"[" * 4096
                 for _ in range(17 if chunked else 0):  # chunks past the 64 kB limit
                     connection.sendall(f"{len(piece):x}\r\n".encode() + piece + b"\r\n")
@@ -252,8 +288,7 @@ def test_oversized_bodies_are_refused_at_once_and_health_keeps_answering(
                 answers.append((head.split("\r\n", 1)[0], time.monotonic() - started))
 
         try:
-            threads = [threading.Thread(target=oversized, args=(n % 2 == 1,))
-                       for n in range(20)]
+            threads = [threading.Thread(target=oversized, args=(n % 2 == 1,)) for n in range(20)]
             for thread in threads:
                 thread.start()
             for thread in threads:
@@ -295,15 +330,19 @@ def load_settings(tmp_path: Path, catalogued: Path, tiny_archive: Path) -> Setti
     import shutil
 
     data_dir = Path(shutil.copytree(catalogued, tmp_path / "data"))
-    return Settings(data_dir=data_dir, database_url=sqlite_url(data_dir / "catalog.sqlite"),
-                    archive_roots=(tiny_archive,))
+    return Settings(
+        data_dir=data_dir,
+        database_url=sqlite_url(data_dir / "catalog.sqlite"),
+        archive_roots=(tiny_archive,),
+    )
 
 
 def _queued_job(url: str) -> str:
     with httpx.Client(base_url=url, timeout=10) as api:
         products = [p["id"] for p in api.get("/api/products").json()["items"]]
-        return api.post("/api/jobs", json={"left": products[0], "right": products[1],
-                                           "left_window": WINDOW}).json()["id"]
+        return api.post(
+            "/api/jobs", json={"left": products[0], "right": products[1], "left_window": WINDOW}
+        ).json()["id"]
 
 
 def test_event_streams_are_capped_per_client_and_in_all(load_settings: Settings):
@@ -314,10 +353,14 @@ def test_event_streams_are_capped_per_client_and_in_all(load_settings: Settings)
         async def open_streams() -> list[tuple[str, int, str | None]]:
             held, answers = [], []
             for source in ["127.0.0.1"] * 4 + ["127.0.0.2"] * 3:
-                client = httpx.AsyncClient(base_url=url, timeout=10, transport=(
-                    httpx.AsyncHTTPTransport(local_address=source)))
-                stream = await client.send(client.build_request(
-                    "GET", f"/api/jobs/{job}/events"), stream=True)
+                client = httpx.AsyncClient(
+                    base_url=url,
+                    timeout=10,
+                    transport=(httpx.AsyncHTTPTransport(local_address=source)),
+                )
+                stream = await client.send(
+                    client.build_request("GET", f"/api/jobs/{job}/events"), stream=True
+                )
                 answers.append((source, stream.status_code, stream.headers.get("retry-after")))
                 held.append((client, stream))
             for client, stream in held:
@@ -334,12 +377,12 @@ def test_event_streams_are_capped_per_client_and_in_all(load_settings: Settings)
 
 
 def test_tiles_beyond_the_rendering_slots_are_answered_503_at_once(
-        load_settings: Settings, monkeypatch: pytest.MonkeyPatch):
+    load_settings: Settings, monkeypatch: pytest.MonkeyPatch
+):
     import server.api.routers.tiles as tile_routes
 
     render = tile_routes.tile_png
-    monkeypatch.setattr(tile_routes, "tile_png",
-                        lambda *args: (time.sleep(0.5), render(*args))[1])
+    monkeypatch.setattr(tile_routes, "tile_png", lambda *args: (time.sleep(0.5), render(*args))[1])
     limits = replace(ServiceLimits(), tile_concurrency=1, tile_queue=1)
     with live(create_app(replace(load_settings, service=limits))) as url:
         with httpx.Client(base_url=url) as api:
@@ -347,14 +390,15 @@ def test_tiles_beyond_the_rendering_slots_are_answered_503_at_once(
 
         def fetch(n: int) -> tuple[int, str | None, float]:
             started = time.monotonic()
-            answer = httpx.get(f"{url}/api/products/{product}/tiles/0/0/0.png",
-                               params={"low": n, "high": 200}, timeout=30)
-            return answer.status_code, answer.headers.get("retry-after"), \
-                time.monotonic() - started
+            answer = httpx.get(
+                f"{url}/api/products/{product}/tiles/0/0/0.png",
+                params={"low": n, "high": 200},
+                timeout=30,
+            )
+            return answer.status_code, answer.headers.get("retry-after"), time.monotonic() - started
 
         results: list = []
-        threads = [threading.Thread(target=lambda n=n: results.append(fetch(n)))
-                   for n in range(6)]
+        threads = [threading.Thread(target=lambda n=n: results.append(fetch(n))) for n in range(6)]
         for thread in threads:
             thread.start()
         for thread in threads:
@@ -367,7 +411,8 @@ def test_tiles_beyond_the_rendering_slots_are_answered_503_at_once(
 
 
 def test_health_needs_no_pooled_connection_and_a_request_waiting_too_long_is_503(
-        load_settings: Settings):
+    load_settings: Settings,
+):
     """Every connection of the request pool taken (here its only one): the health check
     still answers, with the product count; other requests wait the pool timeout and get
     503 with Retry-After."""
@@ -390,12 +435,16 @@ def test_a_stream_holds_no_connection_of_the_request_pool(load_settings: Setting
     limits = replace(ServiceLimits(), db_pool_size=1, db_pool_timeout_s=2)
     with live(create_app(replace(load_settings, service=limits))) as url:
         job = _queued_job(url)
-        with httpx.Client(base_url=url, timeout=10) as first, \
-                httpx.Client(base_url=url, timeout=10) as second, \
-                httpx.Client(base_url=url, timeout=10) as third, \
-                httpx.Client(base_url=url, timeout=5) as api:
-            held = [client.send(client.build_request("GET", f"/api/jobs/{job}/events"),
-                                stream=True) for client in (first, second, third)]
+        with (
+            httpx.Client(base_url=url, timeout=10) as first,
+            httpx.Client(base_url=url, timeout=10) as second,
+            httpx.Client(base_url=url, timeout=10) as third,
+            httpx.Client(base_url=url, timeout=5) as api,
+        ):
+            held = [
+                client.send(client.build_request("GET", f"/api/jobs/{job}/events"), stream=True)
+                for client in (first, second, third)
+            ]
             assert [stream.status_code for stream in held] == [200, 200, 200]
             for _ in range(5):
                 assert api.get(f"/api/jobs/{job}").status_code == 200
@@ -404,7 +453,8 @@ def test_a_stream_holds_no_connection_of_the_request_pool(load_settings: Setting
 
 
 def test_serve_stops_within_seconds_with_streams_open_and_closes_idle_connections(
-        catalogued: Path, tiny_archive: Path):
+    catalogued: Path, tiny_archive: Path
+):
     """uvicorn waits for open connections at shutdown: an event stream used to keep
     ``ohrc serve`` running after SIGTERM until killed. Idle keep-alive connections are
     closed after 5 s; a request whose path and headers pass 16 kB is refused (431)."""
@@ -421,8 +471,7 @@ def test_serve_stops_within_seconds_with_streams_open_and_closes_idle_connection
         big = httpx.get(f"{url}/api/health", headers={"X-Padding": "p" * 20_000})
         assert big.status_code == 431
         stream = httpx.Client(base_url=url, timeout=30)
-        held = stream.send(stream.build_request("GET", f"/api/jobs/{job}/events"),
-                           stream=True)
+        held = stream.send(stream.build_request("GET", f"/api/jobs/{job}/events"), stream=True)
         assert held.status_code == 200
         started = time.monotonic()
         process.send_signal(signal.SIGTERM)
@@ -432,4 +481,3 @@ def test_serve_stops_within_seconds_with_streams_open_and_closes_idle_connection
         stopped = time.monotonic() - started
         stream.close()
     assert stopped < 9
-

@@ -2,6 +2,7 @@
 at a time (read from the scripts, so a new migration is covered without editing this
 file), each table holding rows written at every earlier step; at head the application's
 models read every row and the tiny archive ingests on top."""
+
 from __future__ import annotations
 
 import itertools
@@ -44,8 +45,9 @@ def _value(column: sa.Column, serial: int, parents: dict[str, dict]):
         return None if column.nullable else {}
     if isinstance(kind, sa.String):
         return f"r{serial}"[: kind.length or None]
-    raise AssertionError(f"no representative value for {column.table.name}.{column.name} "
-                         f"({kind!r}): extend _value")
+    raise AssertionError(
+        f"no representative value for {column.table.name}.{column.name} ({kind!r}): extend _value"
+    )
 
 
 def populate(engine: sa.Engine, serials: itertools.count) -> dict[str, int]:
@@ -58,14 +60,24 @@ def populate(engine: sa.Engine, serials: itertools.count) -> dict[str, int]:
             if table.name == "alembic_version":
                 continue
             serial = next(serials)
-            row = {column.name: _value(column, serial, written) for column in table.columns
-                   if not (column.primary_key and column.autoincrement is True
-                           and isinstance(column.type, sa.Integer))}
+            row = {
+                column.name: _value(column, serial, written)
+                for column in table.columns
+                if not (
+                    column.primary_key
+                    and column.autoincrement is True
+                    and isinstance(column.type, sa.Integer)
+                )
+            }
             key = connection.execute(table.insert().values(row)).inserted_primary_key
             written[table.name] = {**row, **dict(zip((c.name for c in table.primary_key), key))}
-        return {table.name: connection.execute(sa.select(sa.func.count()).select_from(table))
-                .scalar_one() for table in metadata.sorted_tables
-                if table.name != "alembic_version"}
+        return {
+            table.name: connection.execute(
+                sa.select(sa.func.count()).select_from(table)
+            ).scalar_one()
+            for table in metadata.sorted_tables
+            if table.name != "alembic_version"
+        }
 
 
 def test_each_migration_upgrades_a_populated_database(database_url: str, tiny_archive: Path):
@@ -94,18 +106,19 @@ def test_each_migration_upgrades_a_populated_database(database_url: str, tiny_ar
 
 
 def _check_the_tiny_archive(session: Session) -> None:
-    products = session.execute(sa.text(
-        "SELECT count(*) FROM products WHERE image_status = 'ok' AND id LIKE 'ch2_ohr_%'"))
+    products = session.execute(
+        sa.text("SELECT count(*) FROM products WHERE image_status = 'ok' AND id LIKE 'ch2_ohr_%'")
+    )
     assert products.scalar_one() == 3
     assert session.execute(sa.text("SELECT count(*) FROM pairs")).scalar_one() >= 1
-
 
 
 def _job_products(engine: sa.Engine) -> list[tuple]:
     """(id, left_id, right_id) of every job, by id."""
     with engine.connect() as connection:
-        return connection.execute(sa.text(
-            "SELECT id, left_id, right_id FROM jobs ORDER BY id")).all()
+        return connection.execute(
+            sa.text("SELECT id, left_id, right_id FROM jobs ORDER BY id")
+        ).all()
 
 
 def test_0005_keeps_the_jobs_and_lets_a_mosaic_job_have_no_products(database_url: str):
@@ -131,8 +144,9 @@ def test_0005_keeps_the_jobs_and_lets_a_mosaic_job_have_no_products(database_url
 def _cameras(engine: sa.Engine) -> list[tuple]:
     """(product_id, isd_path, source) of every camera, by product."""
     with engine.connect() as connection:
-        return connection.execute(sa.text(
-            "SELECT product_id, isd_path, source FROM cameras ORDER BY product_id")).all()
+        return connection.execute(
+            sa.text("SELECT product_id, isd_path, source FROM cameras ORDER BY product_id")
+        ).all()
 
 
 def test_0006_marks_the_cameras_as_isd_files_and_admits_label_rows(database_url: str):
@@ -148,10 +162,16 @@ def test_0006_marks_the_cameras_as_isd_files_and_admits_label_rows(database_url:
     products = sa.Table("products", sa.MetaData(), autoload_with=engine)
     assert all(cameras.c[name].nullable for name in ("isd_path", "sha256", "size", "mtime_ns"))
     product = {column.name: _value(column, 99, {}) for column in products.columns}
-    row = {column.name: _value(column, 99, {"products": product}) for column in cameras.columns
-           if column.name != "id"}
-    label_row = {**row, **dict.fromkeys(("isd_path", "sha256", "size", "mtime_ns")),
-                 "source": "label"}
+    row = {
+        column.name: _value(column, 99, {"products": product})
+        for column in cameras.columns
+        if column.name != "id"
+    }
+    label_row = {
+        **row,
+        **dict.fromkeys(("isd_path", "sha256", "size", "mtime_ns")),
+        "source": "label",
+    }
     with engine.begin() as connection:
         connection.execute(products.insert().values(product))
         connection.execute(cameras.insert().values(label_row))
@@ -159,7 +179,9 @@ def test_0006_marks_the_cameras_as_isd_files_and_admits_label_rows(database_url:
     counts = populate(engine, itertools.count(200))  # rows the products' copy would lose
     command.downgrade(config, "0005_mosaic_jobs")  # the label row goes, the rest stays
     with engine.connect() as connection:
-        after = {table: connection.execute(sa.text(f"SELECT count(*) FROM {table}"))
-                 .scalar_one() for table in counts}
+        after = {
+            table: connection.execute(sa.text(f"SELECT count(*) FROM {table}")).scalar_one()
+            for table in counts
+        }
     assert after == {**counts, "cameras": counts["cameras"] - 1}
     engine.dispose()

@@ -1,6 +1,7 @@
 """Stereo pairs in the catalog and the API: filled on ingest, one product at a time;
 listing with filters, sorts and pages; one pair's explanation; criteria; bad input; the
 ``ohrc pairs`` command."""
+
 from __future__ import annotations
 
 import json
@@ -37,8 +38,11 @@ def settings(tmp_path: Path, archive: Path, synthetic) -> Settings:
     """The shared settings, with the synthetic archive as a second archive root."""
     data_dir = tmp_path / "data"
     data_dir.mkdir()
-    return Settings(data_dir=data_dir, database_url=sqlite_url(data_dir / "catalog.sqlite"),
-                    archive_roots=(archive, synthetic[0]))
+    return Settings(
+        data_dir=data_dir,
+        database_url=sqlite_url(data_dir / "catalog.sqlite"),
+        archive_roots=(archive, synthetic[0]),
+    )
 
 
 @pytest.fixture
@@ -56,6 +60,7 @@ def pairs(client: TestClient, **params) -> dict:
 
 
 # --- filled on ingest ------------------------------------------------------------------------
+
 
 def test_ingest_adds_pairs_one_product_at_a_time(session: Session, synthetic):
     out, manifest = synthetic
@@ -96,8 +101,9 @@ def test_pair_ids_survive_recomputation_and_are_never_reused(session: Session, s
     product = session.get(Product, manifest["images"][0]["product_id"])
     footprint, box = product.footprint_geojson, (product.lon_min, product.lon_max)
     ring = json.loads(footprint)["coordinates"][0]
-    product.footprint_geojson = json.dumps({"type": "Polygon", "coordinates": [
-        [[lon + 100.0, lat] for lon, lat in ring]]})  # moved 100 deg east
+    product.footprint_geojson = json.dumps(
+        {"type": "Polygon", "coordinates": [[[lon + 100.0, lat] for lon, lat in ring]]}
+    )  # moved 100 deg east
     product.lon_min, product.lon_max = product.lon_min + 100, product.lon_max + 100
     update_pairs_for(session, product)
     session.commit()
@@ -110,8 +116,9 @@ def test_pair_ids_survive_recomputation_and_are_never_reused(session: Session, s
     assert all(restored[k] > max(before.values()) for k in before if product.id in k)
 
 
-def test_products_without_an_isd_get_label_only_pairs(client: TestClient, archive: Path,
-                                                      make_product, fixtures_dir):
+def test_products_without_an_isd_get_label_only_pairs(
+    client: TestClient, archive: Path, make_product, fixtures_dir
+):
     corners = [(-85.9, 34.33), (-85.93, 33.07), (-85.12, 30.21), (-85.1, 31.28)]
     shifted = [(lat + 0.01, lon + 0.05) for lat, lon in corners]
     far = [(lat, lon + 90.0) for lat, lon in corners]
@@ -126,8 +133,9 @@ def test_products_without_an_isd_get_label_only_pairs(client: TestClient, archiv
     assert pairs(client, status="all", product=labels[2].stem)["total"] == 0
 
 
-def test_the_real_fixtures_cross_but_are_rejected(client: TestClient, session: Session,
-                                                  fixtures_dir: Path):
+def test_the_real_fixtures_cross_but_are_rejected(
+    client: TestClient, session: Session, fixtures_dir: Path
+):
     ingest_paths(session, [fixtures_dir], [fixtures_dir])
     assert pairs(client)["total"] == 0
     (pair,) = pairs(client, status="rejected")["items"]
@@ -138,6 +146,7 @@ def test_the_real_fixtures_cross_but_are_rejected(client: TestClient, session: S
 
 
 # --- listing ---------------------------------------------------------------------------------
+
 
 def test_listing_filters_sorts_and_pages(client: TestClient, ingested):
     by_score = pairs(client)
@@ -166,7 +175,8 @@ def test_pair_detail_explains_its_score(client: TestClient, ingested):
     assert detail["score"] == pytest.approx(sum(t["contribution"] for t in detail["terms"]))
     terms = {t["name"]: t for t in detail["terms"]}
     assert terms["b_over_h"]["reason"] == (
-        f"B/H {detail['b_over_h']:.2f} inside the recommended 0.3-0.9")
+        f"B/H {detail['b_over_h']:.2f} inside the recommended 0.3-0.9"
+    )
     assert detail["rejections"] == [] and detail["flags"] == best["flags"]
     ring = np.array(detail["common_footprint"]["coordinates"][0])
     assert detail["common_footprint"]["type"] == "Polygon" and (ring[0] == ring[-1]).all()
@@ -181,11 +191,18 @@ def test_unknown_ids_give_404_with_the_id(client: TestClient, ingested):
     assert unknown.status_code == 404 and "ch2_nothing" in unknown.json()["detail"]
 
 
-@pytest.mark.parametrize("params, field", [
-    ({"b_over_h_min": "abc"}, "b_over_h_min"), ({"sort": "bogus"}, "sort"),
-    ({"limit": "0"}, "limit"), ({"status": "maybe"}, "status"),
-    ({"geometry_source": "gps"}, "geometry_source"), ({"nonsense": "1"}, "nonsense"),
-    ({"offset": "-1"}, "offset")])
+@pytest.mark.parametrize(
+    "params, field",
+    [
+        ({"b_over_h_min": "abc"}, "b_over_h_min"),
+        ({"sort": "bogus"}, "sort"),
+        ({"limit": "0"}, "limit"),
+        ({"status": "maybe"}, "status"),
+        ({"geometry_source": "gps"}, "geometry_source"),
+        ({"nonsense": "1"}, "nonsense"),
+        ({"offset": "-1"}, "offset"),
+    ],
+)
 def test_invalid_filters_give_422_naming_the_field(client: TestClient, params, field):
     response = client.get("/api/pairs", params=params)
     assert response.status_code == 422
@@ -199,10 +216,12 @@ def test_a_bad_bbox_gives_422_naming_it(client: TestClient):
 
 # --- criteria ------------------------------------------------------------------------------
 
+
 def test_changed_criteria_rescore_every_pair(client: TestClient, ingested):
     before = {i["id"]: i["b_over_h"] for i in pairs(client)["items"]}
-    changed = client.put("/api/pairs/criteria",
-                         json={"b_over_h_max": 0.6, "recommended_b_over_h_max": 0.6})
+    changed = client.put(
+        "/api/pairs/criteria", json={"b_over_h_max": 0.6, "recommended_b_over_h_max": 0.6}
+    )
     assert changed.status_code == 200, changed.text
     assert changed.json()["counts"] == {"pairs": 3, "candidates": 2, "recommended": 2}
     assert changed.json()["criteria"]["b_over_h_max"] == 0.6
@@ -211,13 +230,21 @@ def test_changed_criteria_rescore_every_pair(client: TestClient, ingested):
     assert detail["rejections"] == [f"B/H {rejected['b_over_h']:.2f} outside 0.2-0.6"]
     assert rejected["b_over_h"] == before[rejected["id"]]  # the geometry is kept
     assert client.get("/api/pairs/criteria").json() == changed.json()
-    assert client.post("/api/pairs/rebuild").json() == {"pairs": 3, "candidates": 2,
-                                                        "recommended": 2}
+    assert client.post("/api/pairs/rebuild").json() == {
+        "pairs": 3,
+        "candidates": 2,
+        "recommended": 2,
+    }
 
 
-@pytest.mark.parametrize("body, text", [
-    ({"b_over_h_min": -1}, "b_over_h_min"), ({"bogus": 1}, "bogus"),
-    ({"b_over_h_max": 0.1}, "b_over_h_max")])
+@pytest.mark.parametrize(
+    "body, text",
+    [
+        ({"b_over_h_min": -1}, "b_over_h_min"),
+        ({"bogus": 1}, "bogus"),
+        ({"b_over_h_max": 0.1}, "b_over_h_max"),
+    ],
+)
 def test_invalid_criteria_give_422_naming_the_field(client: TestClient, body, text):
     response = client.put("/api/pairs/criteria", json=body)
     assert response.status_code == 422 and text in json.dumps(response.json())
@@ -225,12 +252,16 @@ def test_invalid_criteria_give_422_naming_the_field(client: TestClient, body, te
 
 # --- the in-memory listing against SQL --------------------------------------------------------
 
+
 def catalogue(session: Session, views) -> None:
     """Add label-only products for synthetic footprints, as ingest would record them."""
     for label in map(label_of, views):
         row = Product(id=label.product_id, ingested_at=utc_now())
-        fill_product(row, label, ProductFiles(label.label_path, FileStamp(0, 0, "0" * 64),
-                                              None, None, None, None))
+        fill_product(
+            row,
+            label,
+            ProductFiles(label.label_path, FileStamp(0, 0, "0" * 64), None, None, None, None),
+        )
         session.add(row)
     session.commit()
 
@@ -251,6 +282,7 @@ def test_listing_boxes_agree_with_the_sql_seam_rule(session: Session):
 
 # --- the command line ----------------------------------------------------------------------
 
+
 def test_ohrc_pairs_prints_the_geometry_table(synthetic, tmp_path: Path, capsys):
     out, manifest = synthetic
     data = ["--data-dir", str(tmp_path / "data")]
@@ -258,13 +290,23 @@ def test_ohrc_pairs_prints_the_geometry_table(synthetic, tmp_path: Path, capsys)
     capsys.readouterr()
     assert main(["pairs", *data, "--site", "25,-13", "--top", "2"]) == 0
     header, *rows, summary = capsys.readouterr().out.splitlines()
-    assert header.split()[:9] == ["LOCATION", "LEFT", "RIGHT", "B/H", "CONV", "APPROX", "DEM",
-                                  "RES", "SCORE"]
+    assert header.split()[:9] == [
+        "LOCATION",
+        "LEFT",
+        "RIGHT",
+        "B/H",
+        "CONV",
+        "APPROX",
+        "DEM",
+        "RES",
+        "SCORE",
+    ]
     assert len(rows) == 2 and rows[0].startswith("13.0S 25.0E") and summary == "2 of 3 pairs"
     assert main(["pairs", *data, "--json"]) == 0
     page = json.loads(capsys.readouterr().out)
     assert page["total"] == 3 and sorted(i["b_over_h"] for i in page["items"]) == pytest.approx(
-        sorted(p["b_over_h"] for p in manifest["pairs"]), abs=0.01)
+        sorted(p["b_over_h"] for p in manifest["pairs"]), abs=0.01
+    )
     assert main(["pairs", *data, "--site", "100,50"]) == 0
     assert capsys.readouterr().out.strip().endswith("no pairs")
     with pytest.raises(SystemExit) as exit_status:

@@ -5,6 +5,7 @@ a 4xx by the artifact, log, ingest, reference-DTM and tile endpoints, through a 
 uvicorn server (real percent-decoding) and the test client, and nothing outside is read:
 image tiles come only from the image beside its label, never through a link or a label's
 ``../`` file name, and browse pyramid files that are links leading out are refused."""
+
 from __future__ import annotations
 
 import hashlib
@@ -111,8 +112,9 @@ def _urls(base: str, outside: Path) -> list[str]:
     return [f"{base}/{t.format(outside=outside, outside_encoded=encoded)}" for t in TRAVERSALS]
 
 
-def test_artifact_traversal_is_refused_through_uvicorn(job_dir: Path, settings: Settings,
-                                                       outside: Path):
+def test_artifact_traversal_is_refused_through_uvicorn(
+    job_dir: Path, settings: Settings, outside: Path
+):
     with TestClient(create_app(settings)) as in_process, live_server(in_process.app) as url:
         base = f"/api/jobs/{job_dir.name}/artifacts"
         with httpx.Client(base_url=url) as client:
@@ -127,12 +129,19 @@ def test_artifact_traversal_is_refused_through_uvicorn(job_dir: Path, settings: 
             assert listed == {"10-crop/chip.txt"}
 
 
-def test_ingest_paths_outside_the_roots_are_refused(client: TestClient, archive: Path,
-                                                    outside: Path):
+def test_ingest_paths_outside_the_roots_are_refused(
+    client: TestClient, archive: Path, outside: Path
+):
     (archive / "elsewhere").symlink_to(outside)
-    for given in (f"{archive}/../outside", str(outside / "secret.txt"), f"{archive}/elsewhere",
-                  f"{archive}/x\0y", f"{archive}/{'a' * 300}", "/" + "a/" * 2100,
-                  "../outside"):
+    for given in (
+        f"{archive}/../outside",
+        str(outside / "secret.txt"),
+        f"{archive}/elsewhere",
+        f"{archive}/x\0y",
+        f"{archive}/{'a' * 300}",
+        "/" + "a/" * 2100,
+        "../outside",
+    ):
         answer = client.post("/api/ingest", json={"paths": [given]})
         assert answer.status_code == 400, (given, answer.text)
         assert SECRET not in answer.text
@@ -140,7 +149,8 @@ def test_ingest_paths_outside_the_roots_are_refused(client: TestClient, archive:
 
 
 def test_a_reference_dtm_named_by_path_must_lie_inside_the_roots(
-        job_settings: Settings, catalog: Session, tmp_path: Path):
+    job_settings: Settings, catalog: Session, tmp_path: Path
+):
     """A DTM catalogued from a folder that is no archive root of ``job_settings``: named by
     path it is refused, and by id too (the job would read it outside the roots); once its
     folder is a root, both are accepted."""
@@ -149,8 +159,11 @@ def test_a_reference_dtm_named_by_path_must_lie_inside_the_roots(
     elsewhere.mkdir()
     shutil.copy(tiny_dtm.path, elsewhere / "nac_elsewhere.tif")
     assert not ingest_paths(catalog, [elsewhere], [elsewhere]).errors
-    dtm = catalog.scalars(select(ReferenceDtm).where(
-        ReferenceDtm.path == str((elsewhere / "nac_elsewhere.tif").resolve()))).one()
+    dtm = catalog.scalars(
+        select(ReferenceDtm).where(
+            ReferenceDtm.path == str((elsewhere / "nac_elsewhere.tif").resolve())
+        )
+    ).one()
     left, right = product_ids(catalog)[:2]
     request = {"left": left, "right": right, "left_window": WINDOW}
     with TestClient(create_app(job_settings)) as api:
@@ -158,22 +171,27 @@ def test_a_reference_dtm_named_by_path_must_lie_inside_the_roots(
             answer = api.post("/api/jobs", json={**request, "reference_dtm": given})
             assert answer.status_code == 422, answer.text
             assert answer.json()["detail"][0]["loc"] == ["body", "reference_dtm"]
-        assert "outside the archive roots" in api.post(
-            "/api/jobs", json={**request, "reference_dtm": dtm.path}).text
+        assert (
+            "outside the archive roots"
+            in api.post("/api/jobs", json={**request, "reference_dtm": dtm.path}).text
+        )
         by_id = api.post("/api/jobs", json={**request, "reference_dtm": dtm.id})
         assert by_id.status_code == 422 and "outside the archive roots" in by_id.text
         assert by_id.json()["detail"][0]["loc"] == ["body", "reference_dtm"]
-        assert api.post("/api/jobs", json={**request, "reference_dtm": tiny_dtm.id}
-                        ).status_code == 201
+        assert (
+            api.post("/api/jobs", json={**request, "reference_dtm": tiny_dtm.id}).status_code == 201
+        )
     roots = replace(job_settings, archive_roots=(*job_settings.archive_roots, elsewhere))
     with TestClient(create_app(roots)) as api:
         for given in (dtm.path, dtm.id):
-            assert api.post("/api/jobs", json={**request, "reference_dtm": given}
-                            ).status_code == 201
+            assert (
+                api.post("/api/jobs", json={**request, "reference_dtm": given}).status_code == 201
+            )
 
 
 def test_tiles_of_a_product_outside_the_roots_or_a_traversing_id_are_refused(
-        job_settings: Settings, catalog: Session, outside: Path):
+    job_settings: Settings, catalog: Session, outside: Path
+):
     product = product_ids(catalog)[0]
     with TestClient(create_app(replace(job_settings, archive_roots=()))) as api:
         assert api.get(f"/api/products/{product}/tiles").status_code == 409
@@ -190,7 +208,8 @@ def _secret_image(outside: Path, size: int) -> Path:
 
 
 def test_tiles_read_only_the_image_beside_its_label(
-        client: TestClient, settings: Settings, archive: Path, outside: Path, make_product):
+    client: TestClient, settings: Settings, archive: Path, outside: Path, make_product
+):
     """The IMG beside a label is a link to a file outside: the product is refused at ingest
     and nothing is built from it; a link to a file in the label's own folder tree is
     followed."""
@@ -206,7 +225,9 @@ def test_tiles_read_only_the_image_beside_its_label(
     report = client.post("/api/ingest", json={"paths": [str(archive)]}).json()
     refused = [line for line in report["lines"] if line["status"] == "error"]
     assert [(line["kind"], line["path"]) for line in refused] == [
-        ("image", str(image)), ("label", str(label))], report
+        ("image", str(image)),
+        ("label", str(label)),
+    ], report
     assert "leads outside the archive roots" in refused[0]["message"]
     assert SECRET not in str(report)
     for url in (f"/api/products/{label.stem}/tiles", f"/api/products/{label.stem}/tiles/0/0/0.png"):
@@ -218,7 +239,8 @@ def test_tiles_read_only_the_image_beside_its_label(
 
 
 def test_a_label_naming_its_image_by_a_path_is_refused_at_ingest(
-        client: TestClient, archive: Path, outside: Path, make_product):
+    client: TestClient, archive: Path, outside: Path, make_product
+):
     label = make_product(archive, 64, 48)
     image = label.with_suffix(".img")
     _secret_image(outside, image.stat().st_size)
@@ -231,8 +253,8 @@ def test_a_label_naming_its_image_by_a_path_is_refused_at_ingest(
 
 @pytest.mark.parametrize("suffix", [".tif", ".json"])
 def test_browse_pyramid_files_that_link_outside_are_refused(
-        client: TestClient, settings: Settings, archive: Path, outside: Path, make_product,
-        suffix: str):
+    client: TestClient, settings: Settings, archive: Path, outside: Path, make_product, suffix: str
+):
     label = make_product(archive, 64, 48)
     assert client.post("/api/ingest", json={"paths": [str(archive)]}).status_code == 200
     planted = browse_folder(settings.data_dir) / f"{label.stem}{suffix}"
@@ -246,9 +268,12 @@ def test_browse_pyramid_files_that_link_outside_are_refused(
 
 def test_check_path_text_refuses_nul_and_overlong_text():
     check_path_text("a" * MAX_COMPONENT_BYTES + "/" + "b" * MAX_COMPONENT_BYTES)
-    for text, message in (("a\0b", "NUL"), ("a" * (MAX_COMPONENT_BYTES + 1), "name longer"),
-                          ("é" * 128, "name longer"),  # 256 bytes in UTF-8
-                          ("ab/" * 1366, "longer than 4096")):
+    for text, message in (
+        ("a\0b", "NUL"),
+        ("a" * (MAX_COMPONENT_BYTES + 1), "name longer"),
+        ("é" * 128, "name longer"),  # 256 bytes in UTF-8
+        ("ab/" * 1366, "longer than 4096"),
+    ):
         with pytest.raises(PathRefused, match=message):
             check_path_text(text)
 
@@ -261,10 +286,15 @@ def test_resolve_relative_stays_inside_its_folder(tmp_path: Path, outside: Path)
     (base / "out").symlink_to(outside / "secret.txt")
     assert resolve_relative("sub/file.txt", base, (tmp_path,)) == base / "sub" / "file.txt"
     assert resolve_relative("inner/file.txt", base, (tmp_path,)) == base / "sub" / "file.txt"
-    for given, message in (("../one/sub/file.txt", "'..'"), ("/etc/passwd", "relative"),
-                           ("sub\\file.txt", "relative"), ("C:file.txt", "relative"),
-                           ("out", "leads outside"), ("sub/absent", "no such file"),
-                           ("sub", "no such file")):
+    for given, message in (
+        ("../one/sub/file.txt", "'..'"),
+        ("/etc/passwd", "relative"),
+        ("sub\\file.txt", "relative"),
+        ("C:file.txt", "relative"),
+        ("out", "leads outside"),
+        ("sub/absent", "no such file"),
+        ("sub", "no such file"),
+    ):
         with pytest.raises(PathRefused, match=message):
             resolve_relative(given, base, (tmp_path,))
     with pytest.raises(PathRefused, match="leads outside"):  # inside base, outside the roots
@@ -277,8 +307,15 @@ def test_resolve_inside_follows_links_and_checks_the_roots(tmp_path: Path, outsi
     (root / "away").symlink_to(outside)
     assert resolve_inside(root, (root,)) == root.resolve()
     messages = []
-    for given in (root / "away", f"{root}/../outside", root / "absent", outside / "absent",
-                  outside / "secret.txt", "~nobody-at-all/x", root / "loop"):
+    for given in (
+        root / "away",
+        f"{root}/../outside",
+        root / "absent",
+        outside / "absent",
+        outside / "secret.txt",
+        "~nobody-at-all/x",
+        root / "loop",
+    ):
         if given == root / "loop":
             (root / "loop").symlink_to(root / "loop")
         with pytest.raises(PathRefused) as refused:
@@ -291,13 +328,20 @@ def test_resolve_inside_follows_links_and_checks_the_roots(tmp_path: Path, outsi
 # --- one rule for every file the server or a job opens (server.core.file_access) ------------
 
 
-def test_ingest_answers_the_same_for_missing_and_outside_paths(client: TestClient,
-                                                                archive: Path, outside: Path):
+def test_ingest_answers_the_same_for_missing_and_outside_paths(
+    client: TestClient, archive: Path, outside: Path
+):
     """No existence oracle: a path outside the roots that exists, one that does not, and
     a missing one inside the roots get the same answer (but for the path itself)."""
     answers = []
-    for given in ("/etc/doesnotexist", "/etc/passwd", str(outside / "secret.txt"),
-                  str(outside / "absent.txt"), str(archive / "absent"), "~nobody/x"):
+    for given in (
+        "/etc/doesnotexist",
+        "/etc/passwd",
+        str(outside / "secret.txt"),
+        str(outside / "absent.txt"),
+        str(archive / "absent"),
+        "~nobody/x",
+    ):
         answer = client.post("/api/ingest", json={"paths": [given]})
         assert answer.status_code == 400, (given, answer.text)
         answers.append(answer.json()["detail"].replace(given, "<path>"))
@@ -330,7 +374,8 @@ def _secret_bytes(size: int) -> bytes:
 
 @pytest.mark.parametrize("kind", ["image", "camera"])
 def test_a_product_whose_image_or_isd_links_outside_is_refused_at_ingest(
-        client: TestClient, tiny_copy: Path, outside: Path, kind: str):
+    client: TestClient, tiny_copy: Path, outside: Path, kind: str
+):
     """An IMG (a file of the right size holding a secret) or an ISD (like /etc/passwd)
     beside a label is a link to a file outside: nothing of it is read or hashed, the
     product is not catalogued and the report says which file leads outside."""
@@ -338,8 +383,7 @@ def test_a_product_whose_image_or_isd_links_outside_is_refused_at_ingest(
     target = label.with_suffix(".img" if kind == "image" else ".json")
     _swap_for_a_link(target, outside, _secret_bytes(target.stat().st_size))
     report = client.post("/api/ingest", json={"paths": [str(tiny_copy)]}).json()
-    errors = [(line["kind"], line["path"]) for line in report["lines"]
-              if line["status"] == "error"]
+    errors = [(line["kind"], line["path"]) for line in report["lines"] if line["status"] == "error"]
     assert errors == [(kind, str(target)), ("label", str(label))], report
     message = next(line["message"] for line in report["lines"] if line["path"] == str(target))
     assert "leads outside the archive roots" in message
@@ -358,12 +402,16 @@ def _pair_of(client: TestClient, label: Path) -> int:
 
 @pytest.mark.parametrize("kind", ["image", "camera"])
 def test_a_link_swapped_in_after_ingest_is_refused_at_open(
-        client: TestClient, tiny_copy: Path, outside: Path, kind: str):
+    client: TestClient, tiny_copy: Path, outside: Path, kind: str
+):
     """Catalogued while its files were inside; then the IMG or the ISD becomes a link to a
     file outside (a readable one, just elsewhere): the geometry endpoints and job
     submission refuse the product, saying why, and read nothing of it."""
-    assert not client.post("/api/ingest", json={"paths": [str(tiny_copy)]}).json()[
-        "counts"].get("error")
+    assert (
+        not client.post("/api/ingest", json={"paths": [str(tiny_copy)]})
+        .json()["counts"]
+        .get("error")
+    )
     label = next(path for path in _labels(tiny_copy) if _has_pair(client, path))
     pair = _pair_of(client, label)
     before = client.post(f"/api/pairs/{pair}/propose-window", json={"left_window": WINDOW})
@@ -371,8 +419,11 @@ def test_a_link_swapped_in_after_ingest_is_refused_at_open(
     target = label.with_suffix(".img" if kind == "image" else ".json")
     _swap_for_a_link(target, outside)
     for path in (f"/api/pairs/{pair}/propose-window", f"/api/pairs/{pair}/overlap"):
-        answer = (client.post(path, json={"left_window": WINDOW}) if "propose" in path
-                  else client.get(path))
+        answer = (
+            client.post(path, json={"left_window": WINDOW})
+            if "propose" in path
+            else client.get(path)
+        )
         assert answer.status_code == 409, (path, answer.text)
         assert "leads outside the archive roots" in answer.json()["detail"]
         assert str(target) in answer.json()["detail"]
@@ -390,7 +441,8 @@ def _has_pair(client: TestClient, label: Path) -> bool:
 
 @pytest.mark.parametrize("kind", ["image", "camera"])
 def test_a_job_queued_before_the_swap_fails_before_its_crop_reads_anything(
-        settings: Settings, tiny_copy: Path, outside: Path, kind: str):
+    settings: Settings, tiny_copy: Path, outside: Path, kind: str
+):
     """A crop job queued while the files were inside; the IMG (now a secret of the same
     size) or the ISD becomes a link outside before a worker starts it: the job fails,
     naming the file, and its crop stage never ran (no 10-crop/left.tif to download)."""
@@ -398,13 +450,16 @@ def test_a_job_queued_before_the_swap_fails_before_its_crop_reads_anything(
     with TestClient(create_app(quick)) as api:
         assert api.post("/api/ingest", json={"paths": [str(tiny_copy)]}).status_code == 200
         label = next(path for path in _labels(tiny_copy) if _has_pair(api, path))
-        answer = api.post("/api/jobs", json={"pair_id": _pair_of(api, label),
-                                             "left_window": WINDOW, "stages": "crop"})
+        answer = api.post(
+            "/api/jobs",
+            json={"pair_id": _pair_of(api, label), "left_window": WINDOW, "stages": "crop"},
+        )
         assert answer.status_code == 201, answer.text
         job_id = answer.json()["id"]
         target = label.with_suffix(".img" if kind == "image" else ".json")
-        _swap_for_a_link(target, outside, _secret_bytes(target.stat().st_size)
-                         if kind == "image" else None)
+        _swap_for_a_link(
+            target, outside, _secret_bytes(target.stat().st_size) if kind == "image" else None
+        )
         with embedded_worker(quick):
             job = api_state(api, job_id, ("succeeded", "failed"), timeout=120)
         assert job["state"] == "failed", job

@@ -1,6 +1,7 @@
 """Profiles through the API: the raster's own values at the samples (a bilinear surface is
 reproduced exactly by bilinear sampling), gaps at no-data, the reference and the figures,
 lon/lat lines, CSV export, bad input, and saved profiles (GeoJSON in the job folder)."""
+
 from __future__ import annotations
 
 import csv
@@ -34,8 +35,15 @@ def bilinear(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 def job(client: TestClient, session: Session, settings: Settings, archive: Path):
     voids = np.zeros((200, 300), bool)
     voids[VOID] = True
-    return make_job_dem(client, session, settings.data_dir, archive, surface=bilinear,
-                        reference_surface=lambda x, y: bilinear(x, y) - 1.0, voids=voids)
+    return make_job_dem(
+        client,
+        session,
+        settings.data_dir,
+        archive,
+        surface=bilinear,
+        reference_surface=lambda x, y: bilinear(x, y) - 1.0,
+        voids=voids,
+    )
 
 
 def sample(client: TestClient, dem_id: str, **body):
@@ -53,17 +61,23 @@ def test_samples_are_the_rasters_bilinear_values_with_gaps(client: TestClient, j
     assert result["spacing_m"] == 1.0 and result["reference"] == job.reference_id
     assert np.allclose(np.diff(distance)[:-1], 1.0)
     length = np.hypot(*np.diff(np.array(LINE), axis=0).T).sum()
-    assert distance[-1] == pytest.approx(length) and result["figures"]["length_m"] == \
-        pytest.approx(length)
+    assert distance[-1] == pytest.approx(length) and result["figures"]["length_m"] == pytest.approx(
+        length
+    )
     col, row = (x + 150.0) - 0.5, (100.0 - y) - 0.5  # centre-based cell indices
-    near_void = ((np.floor(row) + 1 >= VOID[0].start) & (np.floor(row) < VOID[0].stop)
-                 & (np.floor(col) + 1 >= VOID[1].start) & (np.floor(col) < VOID[1].stop))
+    near_void = (
+        (np.floor(row) + 1 >= VOID[0].start)
+        & (np.floor(row) < VOID[0].stop)
+        & (np.floor(col) + 1 >= VOID[1].start)
+        & (np.floor(col) < VOID[1].stop)
+    )
     dem = np.array([np.nan if s["dem_m"] is None else s["dem_m"] for s in samples])
     assert near_void.sum() > 10
     assert np.isnan(dem[near_void]).all() and np.isfinite(dem[~near_void]).all()
     assert np.abs(dem[~near_void] - bilinear(x, y)[~near_void]).max() < 1e-3
-    reference = np.array([np.nan if s["reference_m"] is None else s["reference_m"]
-                          for s in samples])
+    reference = np.array(
+        [np.nan if s["reference_m"] is None else s["reference_m"] for s in samples]
+    )
     assert np.abs(reference - (bilinear(x, y) - 1.0)).max() < 1e-2  # no gaps in the NAC
     difference = [s["difference_m"] for s in samples]
     assert all((d is None) == v for d, v in zip(difference, near_void))
@@ -83,12 +97,14 @@ def test_samples_at_cell_centres_are_the_stored_values(client: TestClient, job):
 
 
 def test_lonlat_lines_and_a_coarser_spacing(client: TestClient, job):
-    to_lonlat = Transformer.from_crs(job.grid.crs, "+proj=longlat +R=1737400 +no_defs",
-                                     always_xy=True)
+    to_lonlat = Transformer.from_crs(
+        job.grid.crs, "+proj=longlat +R=1737400 +no_defs", always_xy=True
+    )
     lon, lat = to_lonlat.transform(*np.array(LINE).T)
     by_map = sample(client, job.dem_id, line=LINE, spacing_m=2.5).json()
-    by_lonlat = sample(client, job.dem_id, lonlat=np.column_stack([lon % 360, lat]).tolist(),
-                       spacing_m=2.5).json()
+    by_lonlat = sample(
+        client, job.dem_id, lonlat=np.column_stack([lon % 360, lat]).tolist(), spacing_m=2.5
+    ).json()
     assert by_map["spacing_m"] == 2.5 and len(by_map["samples"]) == len(by_lonlat["samples"])
     for a, b in zip(by_map["samples"], by_lonlat["samples"]):
         assert a["x"] == pytest.approx(b["x"], abs=1e-6)
@@ -97,8 +113,9 @@ def test_lonlat_lines_and_a_coarser_spacing(client: TestClient, job):
 
 def test_csv_export_has_the_sampled_values(client: TestClient, job):
     as_json = sample(client, job.dem_id, line=LINE).json()["samples"]
-    answer = client.post(f"/api/dems/{job.dem_id}/profile", params={"format": "csv"},
-                         json={"line": LINE})
+    answer = client.post(
+        f"/api/dems/{job.dem_id}/profile", params={"format": "csv"}, json={"line": LINE}
+    )
     assert answer.status_code == 200 and answer.headers["content-type"].startswith("text/csv")
     rows = list(csv.DictReader(io.StringIO(answer.text)))
     assert list(rows[0]) == ["distance_m", "x", "y", "dem_m", "reference_m", "difference_m"]
@@ -108,15 +125,18 @@ def test_csv_export_has_the_sampled_values(client: TestClient, job):
             assert (row[key] == "") if value is None else float(row[key]) == value
 
 
-@pytest.mark.parametrize("body, words", [
-    ({"line": [[0.0, 0.0]]}, "at least two vertices"),
-    ({"line": [[5.0, 5.0], [5.0, 5.0]]}, "zero length"),
-    ({"line": [[1000.0, 1000.0], [1200.0, 1100.0]]}, "does not cross"),
-    ({"line": LINE, "lonlat": LINE}, "either line"),
-    ({}, "either line"),
-    ({"line": LINE, "spacing_m": 0.001}, f"limit of {MAX_PROFILE_SAMPLES} samples"),
-    ({"line": LINE, "reference": "dtm:999"}, "no DEM 'dtm:999'"),
-])
+@pytest.mark.parametrize(
+    "body, words",
+    [
+        ({"line": [[0.0, 0.0]]}, "at least two vertices"),
+        ({"line": [[5.0, 5.0], [5.0, 5.0]]}, "zero length"),
+        ({"line": [[1000.0, 1000.0], [1200.0, 1100.0]]}, "does not cross"),
+        ({"line": LINE, "lonlat": LINE}, "either line"),
+        ({}, "either line"),
+        ({"line": LINE, "spacing_m": 0.001}, f"limit of {MAX_PROFILE_SAMPLES} samples"),
+        ({"line": LINE, "reference": "dtm:999"}, "no DEM 'dtm:999'"),
+    ],
+)
 def test_bad_profiles_get_a_clear_422(client: TestClient, job, body: dict, words: str):
     answer = sample(client, job.dem_id, **body)
     assert answer.status_code in (404, 422), answer.text
@@ -143,15 +163,15 @@ def test_saved_profiles_round_trip_through_geojson(client: TestClient, job, sett
     profile = created.json()
     assert profile["name"] == "crater rim" and profile["dem"] == job.dem_id
     assert np.allclose(profile["line"], LINE, atol=1e-6)
-    stored = json.loads((settings.data_dir / "jobs" / job.job_id / "profiles.geojson")
-                        .read_text())
+    stored = json.loads((settings.data_dir / "jobs" / job.job_id / "profiles.geojson").read_text())
     assert stored["type"] == "FeatureCollection"
     feature = stored["features"][0]
     assert feature["geometry"]["type"] == "LineString" and feature["id"] == profile["id"]
     lon, lat = np.array(feature["geometry"]["coordinates"]).T
     assert ((24.9 < lon) & (lon < 25.1) & (-13.1 < lat) & (lat < -12.9)).all()
-    second = client.post(base, json={"name": "mare", "lonlat": feature["geometry"]
-                                     ["coordinates"][:2]}).json()
+    second = client.post(
+        base, json={"name": "mare", "lonlat": feature["geometry"]["coordinates"][:2]}
+    ).json()
     assert [p["name"] for p in client.get(base).json()] == ["crater rim", "mare"]
     assert client.delete(f"{base}/{profile['id']}").status_code == 204
     assert [p["id"] for p in client.get(base).json()] == [second["id"]]
@@ -160,11 +180,15 @@ def test_saved_profiles_round_trip_through_geojson(client: TestClient, job, sett
 
 
 def test_saving_a_line_off_the_dem_is_refused(client: TestClient, job):
-    answer = client.post(f"/api/dems/{job.dem_id}/profiles",
-                         json={"name": "away", "line": [[900.0, 900.0], [950.0, 950.0]]})
+    answer = client.post(
+        f"/api/dems/{job.dem_id}/profiles",
+        json={"name": "away", "line": [[900.0, 900.0], [950.0, 950.0]]},
+    )
     assert answer.status_code == 422 and "does not cross" in answer.json()["detail"]
-    assert client.post(f"/api/dems/{job.dem_id}/profiles",
-                       json={"name": "", "line": LINE}).status_code == 422
+    assert (
+        client.post(f"/api/dems/{job.dem_id}/profiles", json={"name": "", "line": LINE}).status_code
+        == 422
+    )
 
 
 def test_mosaic_profiles_are_kept_beside_the_mosaic(client: TestClient, settings: Settings):

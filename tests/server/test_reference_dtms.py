@@ -1,4 +1,5 @@
 """Reference DTMs: reading their georeferencing by windows, and listing them over the API."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -19,8 +20,9 @@ def test_info_of_an_equirectangular_dtm(tmp_path: Path, write_dtm: WriteDtm, mon
     monkeypatch.setattr(pipeline.formats.dtm, "WINDOW_PIXELS", 64 * 16)  # one block row per window
     west = 10.0 * MOON_METRES_PER_DEGREE
     north = -20.0 * MOON_METRES_PER_DEGREE
-    path = write_dtm(tmp_path / "eqc.tif", origin=(west, north), size=(64, 48), pixel=5.0,
-                     nodata_rows=12)
+    path = write_dtm(
+        tmp_path / "eqc.tif", origin=(west, north), size=(64, 48), pixel=5.0, nodata_rows=12
+    )
     info = read_dtm_info(path)
     assert (info.width, info.height) == (64, 48)
     assert info.resolution == (5.0, 5.0)
@@ -41,20 +43,29 @@ def test_dtm_across_the_seam_gets_lon_min_above_lon_max(tmp_path: Path, write_dt
 
 
 def test_polar_dtm_around_the_pole_covers_every_longitude(tmp_path: Path, write_dtm: WriteDtm):
-    path = write_dtm(tmp_path / "pole.tif", crs=LUNAR_SOUTH_POLE, origin=(-500.0, 500.0),
-                     size=(100, 100), pixel=10.0)
+    path = write_dtm(
+        tmp_path / "pole.tif",
+        crs=LUNAR_SOUTH_POLE,
+        origin=(-500.0, 500.0),
+        size=(100, 100),
+        pixel=10.0,
+    )
     box = read_dtm_info(path).lonlat
     assert (box.lon_min, box.lon_max, box.lat_min) == (0.0, 360.0, -90.0)
     assert box.lat_max < -89.9
 
 
-@pytest.mark.parametrize("crs, pixel, message", [
-    (None, 5.0, "has no CRS: assign one with gdal_edit.py -a_srs"),
-    ("EPSG:3857", 5.0, "CRS of another body"),
-    ("+proj=longlat +R=1737400 +no_defs", 0.001, "not a metric map projection"),
-])
-def test_unusable_georeferencing_is_refused(tmp_path: Path, write_dtm: WriteDtm, crs, pixel,
-                                            message):
+@pytest.mark.parametrize(
+    "crs, pixel, message",
+    [
+        (None, 5.0, "has no CRS: assign one with gdal_edit.py -a_srs"),
+        ("EPSG:3857", 5.0, "CRS of another body"),
+        ("+proj=longlat +R=1737400 +no_defs", 0.001, "not a metric map projection"),
+    ],
+)
+def test_unusable_georeferencing_is_refused(
+    tmp_path: Path, write_dtm: WriteDtm, crs, pixel, message
+):
     path = write_dtm(tmp_path / "bad.tif", crs=crs, pixel=pixel)
     with pytest.raises(DtmError, match=message):
         read_dtm_info(path)

@@ -1,5 +1,6 @@
 """Saved ROIs of a pair: create, list, delete; windows checked inside each image; unknown
 pairs and ROIs; ROIs kept through a rebuild of the pair table (which re-inserts pairs)."""
+
 from __future__ import annotations
 
 from datetime import UTC, datetime, timedelta
@@ -24,11 +25,14 @@ def rois_url(pair_id: int) -> str:
 def test_save_list_and_delete_rois(tiny_api: TestClient, tiny_catalog: Session):
     pair_id = first_pair(tiny_catalog).id
     assert tiny_api.get(rois_url(pair_id)).json() == []
-    first = tiny_api.post(rois_url(pair_id), json={"name": "crater rim",
-                                                   "left_window": [10, 20, 100, 120]})
+    first = tiny_api.post(
+        rois_url(pair_id), json={"name": "crater rim", "left_window": [10, 20, 100, 120]}
+    )
     assert first.status_code == 201, first.text
-    second = tiny_api.post(rois_url(pair_id), json={"name": "both", "left_window": [0, 0, 64, 64],
-                                                    "right_window": [5, 6, 70, 80]})
+    second = tiny_api.post(
+        rois_url(pair_id),
+        json={"name": "both", "left_window": [0, 0, 64, 64], "right_window": [5, 6, 70, 80]},
+    )
     assert second.status_code == 201
     saved = first.json()
     assert saved["pair_id"] == pair_id and saved["name"] == "crater rim"
@@ -44,16 +48,23 @@ def test_save_list_and_delete_rois(tiny_api: TestClient, tiny_catalog: Session):
     assert again.status_code == 404 and f"has no ROI {saved['id']}" in again.json()["detail"]
 
 
-@pytest.mark.parametrize(("body", "words"), [
-    ({"name": "x", "left_window": [200, 0, 100, 10]},
-     "left_window [200, 0, 100, 10] is outside the image (256 samples x 320 lines)"),
-    ({"name": "x", "left_window": [0, 0, 10, 10], "right_window": [0, 300, 10, 21]},
-     "right_window [0, 300, 10, 21] is outside the image"),
-    ({"name": "x", "left_window": [0, 0, 10, 0]}, "has zero size"),
-    ({"name": "", "left_window": [0, 0, 10, 10]}, "name"),
-    ({"name": "x", "left_window": [0, 0, 10]}, "left_window"),
-    ({"name": "x", "left_window": [0, 0, 10, 10], "colour": "red"}, "colour"),
-])
+@pytest.mark.parametrize(
+    ("body", "words"),
+    [
+        (
+            {"name": "x", "left_window": [200, 0, 100, 10]},
+            "left_window [200, 0, 100, 10] is outside the image (256 samples x 320 lines)",
+        ),
+        (
+            {"name": "x", "left_window": [0, 0, 10, 10], "right_window": [0, 300, 10, 21]},
+            "right_window [0, 300, 10, 21] is outside the image",
+        ),
+        ({"name": "x", "left_window": [0, 0, 10, 0]}, "has zero size"),
+        ({"name": "", "left_window": [0, 0, 10, 10]}, "name"),
+        ({"name": "x", "left_window": [0, 0, 10]}, "left_window"),
+        ({"name": "x", "left_window": [0, 0, 10, 10], "colour": "red"}, "colour"),
+    ],
+)
 def test_bad_rois_are_refused(tiny_api: TestClient, tiny_catalog: Session, body, words):
     pair_id = first_pair(tiny_catalog).id
     answer = tiny_api.post(rois_url(pair_id), json=body)
@@ -62,9 +73,11 @@ def test_bad_rois_are_refused(tiny_api: TestClient, tiny_catalog: Session, body,
 
 
 def test_rois_of_an_unknown_pair(tiny_api: TestClient):
-    for answer in (tiny_api.get(rois_url(9999)),
-                   tiny_api.post(rois_url(9999), json={"name": "x", "left_window": [0, 0, 1, 1]}),
-                   tiny_api.delete(f"{rois_url(9999)}/1")):
+    for answer in (
+        tiny_api.get(rois_url(9999)),
+        tiny_api.post(rois_url(9999), json={"name": "x", "left_window": [0, 0, 1, 1]}),
+        tiny_api.delete(f"{rois_url(9999)}/1"),
+    ):
         assert answer.status_code == 404 and "no pair 9999" in answer.json()["detail"]
 
 
@@ -76,10 +89,10 @@ def test_an_roi_belongs_to_its_pair(tiny_api: TestClient, tiny_catalog: Session)
     assert tiny_api.delete(f"{rois_url(other)}/{roi['id']}").status_code == 404
 
 
-def test_rois_survive_a_rebuild_of_the_pair_table(tiny_api: TestClient,
-                                                  tiny_catalog: Session):
+def test_rois_survive_a_rebuild_of_the_pair_table(tiny_api: TestClient, tiny_catalog: Session):
     pair_id = first_pair(tiny_catalog).id
-    roi = tiny_api.post(rois_url(pair_id), json={"name": "kept",
-                                                 "left_window": [0, 0, 8, 8]}).json()
+    roi = tiny_api.post(
+        rois_url(pair_id), json={"name": "kept", "left_window": [0, 0, 8, 8]}
+    ).json()
     assert tiny_api.post("/api/pairs/rebuild").status_code == 200
     assert tiny_api.get(rois_url(pair_id)).json() == [roi]

@@ -1,5 +1,6 @@
 """GET /api/stages: the stages jobs run, in order, with their folders and one sentence each
 from the pipeline's own docstrings; the job form lists them from here."""
+
 from __future__ import annotations
 
 import inspect
@@ -16,8 +17,7 @@ from server.core.settings import Settings
 def _docstrings(stage) -> str:
     """The stage's module and function docstrings, whitespace collapsed, without reST
     literal marks."""
-    texts = (inspect.getdoc(sys.modules[stage.function.__module__]),
-             inspect.getdoc(stage.function))
+    texts = (inspect.getdoc(sys.modules[stage.function.__module__]), inspect.getdoc(stage.function))
     return " ".join(" ".join(text.split()) for text in texts if text).replace("``", "")
 
 

@@ -2,6 +2,7 @@
 lazily for products catalogued before), the tile description's formula, tile pixels
 against the image (full resolution exactly; overviews as GDAL's AVERAGE computes them,
 and near the true block mean), the stretch, cache headers and the 4xx answers."""
+
 from __future__ import annotations
 
 import math
@@ -52,8 +53,9 @@ def cascaded_average(image: np.ndarray, level: int) -> np.ndarray:
     half up, from the image padded by repeating its last row and column."""
     block = 2 ** max_zoom(image.shape[1], image.shape[0])
     rows, cols = -(-image.shape[0] // block) * block, -(-image.shape[1] // block) * block
-    values = np.pad(image, ((0, rows - image.shape[0]), (0, cols - image.shape[1])),
-                    mode="edge").astype(float)
+    values = np.pad(
+        image, ((0, rows - image.shape[0]), (0, cols - image.shape[1])), mode="edge"
+    ).astype(float)
     for _ in range(level):
         h, w = values.shape[0] // 2, values.shape[1] // 2
         values = np.floor(values.reshape(h, 2, w, 2).mean(axis=(1, 3)) + 0.5)
@@ -63,8 +65,12 @@ def cascaded_average(image: np.ndarray, level: int) -> np.ndarray:
 def block_mean(image: np.ndarray, factor: int) -> np.ndarray:
     """The exact mean of each whole factor x factor block of the image."""
     h, w = image.shape[0] // factor, image.shape[1] // factor
-    return image[:h * factor, :w * factor].astype(float).reshape(h, factor, w, factor).mean(
-        axis=(1, 3))
+    return (
+        image[: h * factor, : w * factor]
+        .astype(float)
+        .reshape(h, factor, w, factor)
+        .mean(axis=(1, 3))
+    )
 
 
 @pytest.fixture
@@ -84,25 +90,29 @@ def tile(api: TestClient, product_id: str, z: int, x: int, y: int, **stretch):
 
 # --- the pyramid -----------------------------------------------------------------------------
 
-@pytest.mark.parametrize(("width", "height"), [(1, 1), (256, 256), (257, 10), (256, 320),
-                                              (1200, 1600), (12000, 93000), (4096, 4096)])
+
+@pytest.mark.parametrize(
+    ("width", "height"),
+    [(1, 1), (256, 256), (257, 10), (256, 320), (1200, 1600), (12000, 93000), (4096, 4096)],
+)
 def test_max_zoom_is_the_closed_form(width: int, height: int):
     expected = max(0, math.ceil(math.log2(max(width, height) / 256)))
     assert max_zoom(width, height) == expected
-    assert -(-max(width, height) // 2 ** expected) <= 256
+    assert -(-max(width, height) // 2**expected) <= 256
 
 
 def test_percentile_is_numpy_inverted_cdf():
     values = np.random.default_rng(3).integers(0, 256, 5000) ** 2 // 255
     histogram = np.bincount(values, minlength=256)
     for percent in (0.0, 2.0, 50.0, 98.0, 100.0):
-        assert percentile_dn(histogram, percent) == np.percentile(values, percent,
-                                                                  method="inverted_cdf")
+        assert percentile_dn(histogram, percent) == np.percentile(
+            values, percent, method="inverted_cdf"
+        )
 
 
-def test_ingest_builds_pyramids_and_skips_current_ones(tiny_settings: Settings,
-                                                       tiny_catalog: Session,
-                                                       tiny_archive: Path):
+def test_ingest_builds_pyramids_and_skips_current_ones(
+    tiny_settings: Settings, tiny_catalog: Session, tiny_archive: Path
+):
     folder = browse_folder(tiny_settings.data_dir)
     rows = products_by_time(tiny_catalog)
     for row in rows:
@@ -111,48 +121,61 @@ def test_ingest_builds_pyramids_and_skips_current_ones(tiny_settings: Settings,
             assert src.overviews(1) == [2] and src.block_shapes == [(256, 256)]
             assert src.crs is None
     stamps = {row.id: (folder / f"{row.id}.tif").stat().st_mtime_ns for row in rows}
-    again = ingest_paths(tiny_catalog, [tiny_archive], tiny_settings.allowed_roots,
-                         browse_dir=folder)
+    again = ingest_paths(
+        tiny_catalog, [tiny_archive], tiny_settings.allowed_roots, browse_dir=folder
+    )
     assert set(again.counts) == {"unchanged"}
     assert {row.id: (folder / f"{row.id}.tif").stat().st_mtime_ns for row in rows} == stamps
 
 
-def test_a_changed_image_gets_a_new_pyramid(tiny_settings: Settings, tiny_archive: Path,
-                                            tmp_path: Path, tiny_catalog: Session):
+def test_a_changed_image_gets_a_new_pyramid(
+    tiny_settings: Settings, tiny_archive: Path, tmp_path: Path, tiny_catalog: Session
+):
     folder = browse_folder(tiny_settings.data_dir)
     row = products_by_time(tiny_catalog)[0]
     image_path = Path(row.image_path)
     before = (folder / f"{row.id}.tif").stat().st_mtime_ns
     os.utime(image_path, ns=(image_path.stat().st_atime_ns, row.image_mtime_ns + 10**9))
     try:
-        report = ingest_paths(tiny_catalog, [image_path.with_suffix(".xml")],
-                              tiny_settings.allowed_roots, browse_dir=folder)
+        report = ingest_paths(
+            tiny_catalog,
+            [image_path.with_suffix(".xml")],
+            tiny_settings.allowed_roots,
+            browse_dir=folder,
+        )
         assert report.lines[0].status == "updated"
         assert (folder / f"{row.id}.tif").stat().st_mtime_ns != before
     finally:
         os.utime(image_path, ns=(image_path.stat().st_atime_ns, row.image_mtime_ns))
 
 
-def test_the_pyramid_is_written_band_by_band(big_product, tmp_path: Path,
-                                             monkeypatch: pytest.MonkeyPatch):
+def test_the_pyramid_is_written_band_by_band(
+    big_product, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
     whole = tmp_path / "whole.tif"
     stretch = browse.build_pyramid(big_product, whole)  # one band of 1024 rows
     heights = []
     read = OhrcImage.read_window
-    monkeypatch.setattr(OhrcImage, "read_window",
-                        lambda self, x, y, w, h: heights.append(h) or read(self, x, y, w, h))
+    monkeypatch.setattr(
+        OhrcImage,
+        "read_window",
+        lambda self, x, y, w, h: heights.append(h) or read(self, x, y, w, h),
+    )
     monkeypatch.setattr(browse, "BAND_ROWS", 256)
     banded = tmp_path / "banded.tif"
     assert browse.build_pyramid(big_product, banded) == stretch
     assert max(heights) == 256 and len(heights) >= 3
     for level in (None, 0, 1, 2):
-        with rasterio.open(whole, overview_level=level) as a, \
-                rasterio.open(banded, overview_level=level) as b:
+        with (
+            rasterio.open(whole, overview_level=level) as a,
+            rasterio.open(banded, overview_level=level) as b,
+        ):
             assert np.array_equal(a.read(1), b.read(1))
 
 
 def test_products_catalogued_before_get_their_pyramid_at_the_first_request(
-        tiny_settings: Settings, tiny_archive: Path):
+    tiny_settings: Settings, tiny_archive: Path
+):
     upgrade_to_head(tiny_settings.database_url)
     engine = make_engine(tiny_settings.database_url)
     with make_sessionmaker(engine)() as session:
@@ -167,20 +190,25 @@ def test_products_catalogued_before_get_their_pyramid_at_the_first_request(
 
 # --- description and pixels -------------------------------------------------------------------
 
+
 def test_tile_description_follows_the_formula(tiny_api: TestClient, tiny_catalog: Session):
     row = products_by_time(tiny_catalog)[0]
     info = tiny_api.get(f"/api/products/{row.id}/tiles").json()
     zoom = math.ceil(math.log2(320 / 256))
     step = math.ceil(320 / STRETCH_SAMPLE_ROWS)
     low, high = np.percentile(image_of(row)[::step], [2, 98], method="inverted_cdf")
-    assert info == {"width": 256, "height": 320, "tile_size": 256, "max_zoom": zoom,
-                    "resolutions": [2 ** (zoom - z) for z in range(zoom + 1)],
-                    "url": f"/api/products/{row.id}/tiles/{{z}}/{{x}}/{{y}}.png",
-                    "stretch": {"low": low, "high": high}}
+    assert info == {
+        "width": 256,
+        "height": 320,
+        "tile_size": 256,
+        "max_zoom": zoom,
+        "resolutions": [2 ** (zoom - z) for z in range(zoom + 1)],
+        "url": f"/api/products/{row.id}/tiles/{{z}}/{{x}}/{{y}}.png",
+        "stretch": {"low": low, "high": high},
+    }
 
 
-def test_full_resolution_tiles_are_the_stretched_image(tiny_api: TestClient,
-                                                       tiny_catalog: Session):
+def test_full_resolution_tiles_are_the_stretched_image(tiny_api: TestClient, tiny_catalog: Session):
     row = products_by_time(tiny_catalog)[1]
     info = tiny_api.get(f"/api/products/{row.id}/tiles").json()
     low, high = info["stretch"]["low"], info["stretch"]["high"]
@@ -203,11 +231,10 @@ def test_stretch_table_maps_low_to_black_and_high_to_white():
     assert np.array_equal(stretch_table(0.0, 255.0), np.arange(256))
 
 
-def test_overview_tiles_are_gdal_averages_near_the_block_mean(tiny_api: TestClient,
-                                                              big_product):
+def test_overview_tiles_are_gdal_averages_near_the_block_mean(tiny_api: TestClient, big_product):
     image = image_of(big_product)
     for z, level in ((2, 1), (1, 2), (0, 3)):
-        factor = 2 ** level
+        factor = 2**level
         pixels = tile(tiny_api, big_product.product_id, z, 0, 0, low=0, high=255)
         valid = (-(-700 // factor), -(-1100 // factor))
         if z == 0:
@@ -217,8 +244,8 @@ def test_overview_tiles_are_gdal_averages_near_the_block_mean(tiny_api: TestClie
         expected = cascaded_average(image, level)[:rows, :cols]
         assert np.array_equal(grey[:rows, :cols], expected), f"zoom {z}"
         mean = block_mean(image, factor)
-        inner = grey[:min(rows, mean.shape[0]), :min(cols, mean.shape[1])]
-        assert np.abs(inner - mean[:inner.shape[0], :inner.shape[1]]).max() <= 0.5 * level
+        inner = grey[: min(rows, mean.shape[0]), : min(cols, mean.shape[1])]
+        assert np.abs(inner - mean[: inner.shape[0], : inner.shape[1]]).max() <= 0.5 * level
 
 
 def test_a_tile_addresses_its_image_columns_and_rows(tiny_api: TestClient, big_product):
@@ -234,6 +261,7 @@ def test_a_tile_addresses_its_image_columns_and_rows(tiny_api: TestClient, big_p
 
 # --- cache headers and errors ----------------------------------------------------------------
 
+
 def test_tiles_carry_an_etag_and_answer_304(tiny_api: TestClient, tiny_catalog: Session):
     row = products_by_time(tiny_catalog)[0]
     url = f"/api/products/{row.id}/tiles/0/0/0.png"
@@ -246,9 +274,9 @@ def test_tiles_carry_an_etag_and_answer_304(tiny_api: TestClient, tiny_catalog: 
     assert other.status_code == 200 and other.headers["etag"] != etag
 
 
-def test_a_tile_rendered_once_is_kept_for_the_next_viewer(tiny_api: TestClient,
-                                                          tiny_catalog: Session,
-                                                          monkeypatch: pytest.MonkeyPatch):
+def test_a_tile_rendered_once_is_kept_for_the_next_viewer(
+    tiny_api: TestClient, tiny_catalog: Session, monkeypatch: pytest.MonkeyPatch
+):
     import server.api.routers.tiles as tile_routes
     from server.api.http_cache import KEPT
 
@@ -265,27 +293,32 @@ def test_a_tile_rendered_once_is_kept_for_the_next_viewer(tiny_api: TestClient,
     assert len(renders) == 3
 
 
-@pytest.mark.parametrize(("path", "status", "words"), [
-    ("/api/products/nope/tiles", 404, "no product 'nope'"),
-    ("/api/products/nope/tiles/0/0/0.png", 404, "no product 'nope'"),
-    ("/api/products/{id}/tiles/2/0/0.png", 404, "zoom 2 is outside 0..1"),
-    ("/api/products/{id}/tiles/-1/0/0.png", 404, "zoom -1 is outside 0..1"),
-    ("/api/products/{id}/tiles/1/1/0.png", 404, "x 0..0 and y 0..1"),
-    ("/api/products/{id}/tiles/0/0/1.png", 404, "x 0..0 and y 0..0"),
-    ("/api/products/{id}/tiles/1/0/-1.png", 404, "outside zoom 1"),
-    ("/api/products/{id}/tiles/1/0/0.png?low=90&high=20", 422, "low (90) must be less than"),
-    ("/api/products/{id}/tiles/1/0/0.png?high=300", 422, "high"),
-])
-def test_bad_tile_requests(tiny_api: TestClient, tiny_catalog: Session, path: str,
-                           status: int, words: str):
+@pytest.mark.parametrize(
+    ("path", "status", "words"),
+    [
+        ("/api/products/nope/tiles", 404, "no product 'nope'"),
+        ("/api/products/nope/tiles/0/0/0.png", 404, "no product 'nope'"),
+        ("/api/products/{id}/tiles/2/0/0.png", 404, "zoom 2 is outside 0..1"),
+        ("/api/products/{id}/tiles/-1/0/0.png", 404, "zoom -1 is outside 0..1"),
+        ("/api/products/{id}/tiles/1/1/0.png", 404, "x 0..0 and y 0..1"),
+        ("/api/products/{id}/tiles/0/0/1.png", 404, "x 0..0 and y 0..0"),
+        ("/api/products/{id}/tiles/1/0/-1.png", 404, "outside zoom 1"),
+        ("/api/products/{id}/tiles/1/0/0.png?low=90&high=20", 422, "low (90) must be less than"),
+        ("/api/products/{id}/tiles/1/0/0.png?high=300", 422, "high"),
+    ],
+)
+def test_bad_tile_requests(
+    tiny_api: TestClient, tiny_catalog: Session, path: str, status: int, words: str
+):
     product_id = products_by_time(tiny_catalog)[0].id
     response = tiny_api.get(path.replace("{id}", product_id))
     assert response.status_code == status, response.text
     assert words in str(response.json()["detail"])
 
 
-def test_a_product_without_its_image_has_no_tiles(tiny_api: TestClient, make_product,
-                                                  archive: Path):
+def test_a_product_without_its_image_has_no_tiles(
+    tiny_api: TestClient, make_product, archive: Path
+):
     label = make_product(archive / "labels", lines=64, samples=64, with_image=False)
     assert tiny_api.post("/api/ingest", json={"paths": [str(label)]}).status_code == 200
     product_id = label.stem

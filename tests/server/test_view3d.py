@@ -1,6 +1,7 @@
 """The viser 3D view: a real viser server on a free port, loaded through the API; the scene
 it holds (the mesh in its GLB, texture, reference surface, profile polylines, cameras), and
 a screenshot of the viser client in Debian's Chromium showing a rendered scene."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -27,8 +28,13 @@ from server.review.scene import NO_DIFFERENCE_GREY, mesh_shape
 from server.review.view3d import listen_host
 
 CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--use-gl=swiftshader",
-                 "--enable-unsafe-swiftshader", "--disable-background-networking"]
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--use-gl=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--disable-background-networking",
+]
 SCREENSHOTS = Path(__file__).resolve().parents[2] / "test-artifacts" / "screenshots"
 LINE = [[-120.0, 50.0], [0.0, -60.0], [130.0, 30.0]]
 BUDGET = 20_000
@@ -50,14 +56,20 @@ def viewer_client(settings: Settings) -> Iterator[TestClient]:
 
 
 @pytest.fixture
-def job(viewer_client: TestClient, session: Session, settings: Settings, archive: Path
-        ) -> JobDem:
+def job(viewer_client: TestClient, session: Session, settings: Settings, archive: Path) -> JobDem:
     voids = np.zeros((200, 300), bool)
     voids[:, :30] = True  # a void strip on the west side
-    job = make_job_dem(viewer_client, session, settings.data_dir, archive, voids=voids,
-                       reference_surface=lambda x, y: waves(x, y) - 0.01 * x)
-    answer = viewer_client.post(f"/api/dems/{job.dem_id}/profiles",
-                                json={"name": "traverse", "line": LINE})
+    job = make_job_dem(
+        viewer_client,
+        session,
+        settings.data_dir,
+        archive,
+        voids=voids,
+        reference_surface=lambda x, y: waves(x, y) - 0.01 * x,
+    )
+    answer = viewer_client.post(
+        f"/api/dems/{job.dem_id}/profiles", json={"name": "traverse", "line": LINE}
+    )
     assert answer.status_code == 201
     return job
 
@@ -68,10 +80,12 @@ def glb_mesh(handle) -> trimesh.Trimesh:
     return next(iter(scene.geometry.values()))
 
 
-def test_scene_holds_the_mesh_texture_reference_and_profiles(viewer_client: TestClient,
-                                                              job: JobDem):
-    answer = viewer_client.post(f"/api/dems/{job.dem_id}/view3d",
-                                json={"triangle_budget": BUDGET, "exaggeration": 2.0})
+def test_scene_holds_the_mesh_texture_reference_and_profiles(
+    viewer_client: TestClient, job: JobDem
+):
+    answer = viewer_client.post(
+        f"/api/dems/{job.dem_id}/view3d", json={"triangle_budget": BUDGET, "exaggeration": 2.0}
+    )
     assert answer.status_code == 200, answer.text
     shown = answer.json()
     viewer = viewer_client.app.state.view3d
@@ -106,8 +120,7 @@ def test_scene_holds_the_mesh_texture_reference_and_profiles(viewer_client: Test
     assert tuple(profile.scale) == (1.0, 1.0, 2.0)
 
 
-def test_budget_and_texture_are_checked(viewer_client: TestClient, job: JobDem,
-                                        settings: Settings):
+def test_budget_and_texture_are_checked(viewer_client: TestClient, job: JobDem, settings: Settings):
     base = f"/api/dems/{job.dem_id}/view3d"
     assert viewer_client.post(base, json={"triangle_budget": 1}).status_code == 422
     assert viewer_client.post(base, json={"texture": "photo"}).status_code == 422
@@ -117,19 +130,32 @@ def test_budget_and_texture_are_checked(viewer_client: TestClient, job: JobDem,
     assert small.status_code == 200 and small.json()["faces"] <= 200
 
 
-def test_cameras_of_a_job_over_the_tiny_archive(viewer_client: TestClient, session: Session,
-                                                settings: Settings, archive: Path,
-                                                tiny_archive: Path):
+def test_cameras_of_a_job_over_the_tiny_archive(
+    viewer_client: TestClient,
+    session: Session,
+    settings: Settings,
+    archive: Path,
+    tiny_archive: Path,
+):
     labels = sorted(tiny_archive.rglob("*.xml"))[:2]
     camera = Product.open(labels[0]).camera
     lon, lat, _ = xyz_to_lonlat(camera.image_to_ground([160.0], [128.0], 0.0)[0])
-    grid = dem_grid(shape=(100, 100), origin=(-50.0, 50.0), crs=local_crs(float(lon),
-                                                                          float(lat)))
-    job = make_job_dem(viewer_client, session, settings.data_dir, archive, grid=grid,
-                       surface=lambda x, y: waves(x, y) + 1500.0)  # about the site's height
+    grid = dem_grid(shape=(100, 100), origin=(-50.0, 50.0), crs=local_crs(float(lon), float(lat)))
+    job = make_job_dem(
+        viewer_client,
+        session,
+        settings.data_dir,
+        archive,
+        grid=grid,
+        surface=lambda x, y: waves(x, y) + 1500.0,
+    )  # about the site's height
     spec_path = settings.data_dir / "jobs" / job.job_id / "job.json"
-    spec = {"left": str(labels[0]), "right": str(labels[1]), "left_window": [0, 0, 256, 320],
-            "right_window": [0, 0, 256, 320]}
+    spec = {
+        "left": str(labels[0]),
+        "right": str(labels[1]),
+        "left_window": [0, 0, 256, 320],
+        "right_window": [0, 0, 256, 320],
+    }
     spec_path.write_text(json.dumps(spec))
     answer = viewer_client.post(f"/api/dems/{job.dem_id}/view3d", json={})
     assert answer.status_code == 200 and answer.json()["cameras"] == 0  # outside the roots
@@ -153,10 +179,15 @@ def test_cameras_of_a_job_over_the_tiny_archive(viewer_client: TestClient, sessi
 def test_listen_host_keeps_viser_on_loopback_behind_tokens(settings: Settings):
     token = ("x" * 32,)
     assert listen_host(settings) == "127.0.0.1"
-    assert listen_host(dataclasses.replace(settings, host="0.0.0.0", api_tokens=token)
-                       ) == "127.0.0.1"
-    assert listen_host(dataclasses.replace(settings, host="0.0.0.0", api_tokens=token,
-                                           viser_host="0.0.0.0")) == "0.0.0.0"
+    assert (
+        listen_host(dataclasses.replace(settings, host="0.0.0.0", api_tokens=token)) == "127.0.0.1"
+    )
+    assert (
+        listen_host(
+            dataclasses.replace(settings, host="0.0.0.0", api_tokens=token, viser_host="0.0.0.0")
+        )
+        == "0.0.0.0"
+    )
     assert listen_host(dataclasses.replace(settings, host="::1")) == "::1"
 
 
@@ -165,8 +196,9 @@ def test_viser_client_renders_the_scene(viewer_client: TestClient, job: JobDem):
         pytest.fail(f"{CHROMIUM} is missing: run `make test`, which installs Debian's chromium")
     from playwright.sync_api import sync_playwright
 
-    url = viewer_client.post(f"/api/dems/{job.dem_id}/view3d",
-                             json={"triangle_budget": BUDGET, "exaggeration": 3.0}).json()["url"]
+    url = viewer_client.post(
+        f"/api/dems/{job.dem_id}/view3d", json={"triangle_budget": BUDGET, "exaggeration": 3.0}
+    ).json()["url"]
     SCREENSHOTS.mkdir(parents=True, exist_ok=True)
     path = SCREENSHOTS / "view3d.png"
     with sync_playwright() as playwright:

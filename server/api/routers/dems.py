@@ -5,6 +5,7 @@ A DEM is named by its id (``job:<job id>:<stage>``, ``mosaic:<name>``, ``dtm:<id
 by a path. Unknown ids answer 404; requests these rasters cannot answer (a line off the
 DEM, a missing reference, a reference whose CRS is not lunar...) 422 with the reason.
 """
+
 from __future__ import annotations
 
 import threading
@@ -64,8 +65,12 @@ from server.review.view3d import Viewer, listen_host
 
 StyleName = Literal[STYLES]  # type: ignore[valid-type]
 LayerName = Literal[LAYERS]  # type: ignore[valid-type]
-ReferenceQuery = Annotated[str | None, Query(
-    description="a DEM id or reference DTM id to compare with (default: the DEM's reference)")]
+ReferenceQuery = Annotated[
+    str | None,
+    Query(
+        description="a DEM id or reference DTM id to compare with (default: the DEM's reference)"
+    ),
+]
 _viewer_lock = threading.Lock()
 
 
@@ -94,8 +99,9 @@ def answers() -> Iterator[None]:
         raise HTTPException(422, str(exc)) from None
 
 
-def get_dem(dem_id: str, session: SessionDep, settings: SettingsDep,
-            pipeline: PipelineDep) -> DemRef:
+def get_dem(
+    dem_id: str, session: SessionDep, settings: SettingsDep, pipeline: PipelineDep
+) -> DemRef:
     """The DEM named in the path (404 unless the app knows it; 409 when its file now
     leads outside the archive roots and the data directory)."""
     with answers():
@@ -107,9 +113,13 @@ def get_dem(dem_id: str, session: SessionDep, settings: SettingsDep,
 DemDep = Annotated[DemRef, Depends(get_dem)]
 
 
-def reference_path(dem: DemRef, reference: str | int | None, session: SessionDep,
-                   settings: SettingsDep, pipeline: PipelineDep
-                   ) -> tuple[Path | None, str | None]:
+def reference_path(
+    dem: DemRef,
+    reference: str | int | None,
+    session: SessionDep,
+    settings: SettingsDep,
+    pipeline: PipelineDep,
+) -> tuple[Path | None, str | None]:
     """(path, id) of the raster to compare with: the one asked for, else the DEM's."""
     if reference is None:
         path, ref_id = dem.reference_path, dem.reference_id
@@ -125,18 +135,28 @@ def dem_out(dem: DemRef) -> dict:
     """The fields of DemOut."""
     grid = grid_of(dem.path)
     modified = datetime.fromtimestamp(dem.path.stat().st_mtime, UTC)
-    return dict(id=dem.id, kind=dem.kind, label=dem.label, job_id=dem.job_id,
-                stage=dem.stage, width=grid.shape[1], height=grid.shape[0],
-                posting_m=grid.posting_m, reference=dem.reference_id, modified=modified)
+    return dict(
+        id=dem.id,
+        kind=dem.kind,
+        label=dem.label,
+        job_id=dem.job_id,
+        stage=dem.stage,
+        width=grid.shape[1],
+        height=grid.shape[0],
+        posting_m=grid.posting_m,
+        reference=dem.reference_id,
+        modified=modified,
+    )
 
 
 @router.get("", response_model=list[DemOut], summary="List every DEM the app knows")
-def list_all(session: SessionDep, settings: SettingsDep, pipeline: PipelineDep
-             ) -> list[DemOut]:
+def list_all(session: SessionDep, settings: SettingsDep, pipeline: PipelineDep) -> list[DemOut]:
     """Each job's finished stage DEMs (newest job first), the mosaics, the reference DTMs."""
-    return [DemOut(**dem_out(dem))
-            for dem in list_dems(session, settings.data_dir, pipeline.folders)
-            if _readable(dem, settings)]
+    return [
+        DemOut(**dem_out(dem))
+        for dem in list_dems(session, settings.data_dir, pipeline.folders)
+        if _readable(dem, settings)
+    ]
 
 
 @router.get("/{dem_id}", response_model=DemDetailOut, summary="One DEM's metadata")
@@ -149,15 +169,21 @@ def detail(dem: DemDep, settings: SettingsDep) -> DemDetailOut:
     left, bottom, right, top = info.bounds
     box = info.lonlat
     return DemDetailOut(
-        **dem_out(dem), crs_wkt=info.grid.crs, crs_proj=info.crs_proj,
+        **dem_out(dem),
+        crs_wkt=info.grid.crs,
+        crs_proj=info.crs_proj,
         bounds=dict(left=left, bottom=bottom, right=right, top=top),
-        lonlat=dict(lon_min=box.lon_min, lon_max=box.lon_max, lat_min=box.lat_min,
-                    lat_max=box.lat_max),
-        height_min_m=_finite(info.height_min_m), height_max_m=_finite(info.height_max_m),
+        lonlat=dict(
+            lon_min=box.lon_min, lon_max=box.lon_max, lat_min=box.lat_min, lat_max=box.lat_max
+        ),
+        height_min_m=_finite(info.height_min_m),
+        height_max_m=_finite(info.height_max_m),
         nodata_fraction=info.nodata_fraction,
         reference_label=dem.reference_path.name if dem.reference_path else None,
-        validation=validation_figures(dem), has_ortho=ortho_path(dem) is not None,
-        profiles=len(profiles))
+        validation=validation_figures(dem),
+        has_ortho=ortho_path(dem) is not None,
+        profiles=len(profiles),
+    )
 
 
 @router.get("/{dem_id}/tiles", response_model=DemTilesOut, summary="The DEM's tile matrix")
@@ -165,21 +191,40 @@ def tiles(dem: DemDep) -> DemTilesOut:
     """The tile matrix in the DEM's own map CRS and the tile URL template."""
     matrix = TileMatrix(grid_of(dem.path))
     return DemTilesOut(
-        crs=proj_string(matrix.grid.crs), crs_wkt=matrix.grid.crs, extent=list(matrix.extent),
-        origin=list(matrix.origin), tile_size=TILE_SIZE, max_zoom=matrix.max_zoom,
-        resolutions=matrix.resolutions(), url=f"/api/dems/{dem.id}/tiles/{{z}}/{{x}}/{{y}}.png",
-        styles=list(STYLES), layers=list(LAYERS))
+        crs=proj_string(matrix.grid.crs),
+        crs_wkt=matrix.grid.crs,
+        extent=list(matrix.extent),
+        origin=list(matrix.origin),
+        tile_size=TILE_SIZE,
+        max_zoom=matrix.max_zoom,
+        resolutions=matrix.resolutions(),
+        url=f"/api/dems/{dem.id}/tiles/{{z}}/{{x}}/{{y}}.png",
+        styles=list(STYLES),
+        layers=list(LAYERS),
+    )
 
 
-@router.get("/{dem_id}/tiles/{z}/{x}/{y}.png", response_class=Response,
-            responses={200: {"content": {"image/png": {}}}}, summary="One map tile (PNG)")
-def tile(dem: DemDep, z: int, x: int, y: int, request: Request, session: SessionDep,
-         settings: SettingsDep, pipeline: PipelineDep, style: StyleName = "hillshade",
-         azimuth: Annotated[float, Query(ge=0, le=360, description="sun, deg from north")
-                            ] = 315.0,
-         elevation: Annotated[float, Query(ge=0, le=90, description="sun, deg")] = 45.0,
-         layer: LayerName = "dem", reference: ReferenceQuery = None
-         ) -> Response:
+@router.get(
+    "/{dem_id}/tiles/{z}/{x}/{y}.png",
+    response_class=Response,
+    responses={200: {"content": {"image/png": {}}}},
+    summary="One map tile (PNG)",
+)
+def tile(
+    dem: DemDep,
+    z: int,
+    x: int,
+    y: int,
+    request: Request,
+    session: SessionDep,
+    settings: SettingsDep,
+    pipeline: PipelineDep,
+    style: StyleName = "hillshade",
+    azimuth: Annotated[float, Query(ge=0, le=360, description="sun, deg from north")] = 315.0,
+    elevation: Annotated[float, Query(ge=0, le=90, description="sun, deg")] = 45.0,
+    layer: LayerName = "dem",
+    reference: ReferenceQuery = None,
+) -> Response:
     """A 256 x 256 RGBA PNG, transparent where there is no value. ``layer=reference``
     draws the reference reprojected onto the same tile pixels; ``style=difference`` is
     DEM - reference on a diverging scale fixed per DEM (see the legend). 404 for a tile
@@ -187,13 +232,20 @@ def tile(dem: DemDep, z: int, x: int, y: int, request: Request, session: Session
     with answers():
         ref, _ = reference_path(dem, reference, session, settings, pipeline)
         wanted = tile_request(dem.path, ref, z, x, y, Style(style, azimuth, elevation), layer)
-    return cached(request, wanted.etag, TILE_CACHE, "image/png", lambda: render_tile(wanted),
-                  keep=True)
+    return cached(
+        request, wanted.etag, TILE_CACHE, "image/png", lambda: render_tile(wanted), keep=True
+    )
 
 
 @router.get("/{dem_id}/legend", response_model=LegendOut, summary="A style's colour scale")
-def legend(dem: DemDep, session: SessionDep, settings: SettingsDep, pipeline: PipelineDep,
-           style: StyleName = "hillshade", reference: ReferenceQuery = None) -> LegendOut:
+def legend(
+    dem: DemDep,
+    session: SessionDep,
+    settings: SettingsDep,
+    pipeline: PipelineDep,
+    style: StyleName = "hillshade",
+    reference: ReferenceQuery = None,
+) -> LegendOut:
     """Colour stops and limits with units: shades 0..1, heights (m) for colour relief,
     slope (deg), DEM - reference (m) symmetric about 0 for the difference."""
     with answers():
@@ -201,10 +253,20 @@ def legend(dem: DemDep, session: SessionDep, settings: SettingsDep, pipeline: Pi
         return LegendOut(**style_legend(dem.path, ref, Style(style)))
 
 
-@router.post("/{dem_id}/profile", response_model=ProfileOut,
-             responses={200: {"content": {"text/csv": {}}}}, summary="Sample a profile")
-def profile(dem: DemDep, body: ProfileIn, session: SessionDep, settings: SettingsDep,
-            pipeline: PipelineDep, format: Literal["json", "csv"] = "json"):
+@router.post(
+    "/{dem_id}/profile",
+    response_model=ProfileOut,
+    responses={200: {"content": {"text/csv": {}}}},
+    summary="Sample a profile",
+)
+def profile(
+    dem: DemDep,
+    body: ProfileIn,
+    session: SessionDep,
+    settings: SettingsDep,
+    pipeline: PipelineDep,
+    format: Literal["json", "csv"] = "json",
+):
     """The DEM and the reference sampled along the line every ``spacing_m`` (bilinear at
     cell centres; null at no-data), and the figures of the difference; ``?format=csv``
     returns the samples as text/csv. 422 for one vertex, a line off the DEM, a reference
@@ -218,23 +280,37 @@ def profile(dem: DemDep, body: ProfileIn, session: SessionDep, settings: Setting
         spacing = body.spacing_m or grid_of(dem.path).posting_m
         sampled = sample_profile(dem.path, ref, vertices, spacing, crs)
     if format == "csv":
-        return Response(profile_csv(sampled), media_type="text/csv",
-                        headers={"Content-Disposition": 'attachment; filename="profile.csv"'})
-    payload = {"samples": sample_records(sampled), "figures": _figures(sampled),
-               "spacing_m": spacing, "reference": ref_id}  # ProfileOut, encoded fast
+        return Response(
+            profile_csv(sampled),
+            media_type="text/csv",
+            headers={"Content-Disposition": 'attachment; filename="profile.csv"'},
+        )
+    payload = {
+        "samples": sample_records(sampled),
+        "figures": _figures(sampled),
+        "spacing_m": spacing,
+        "reference": ref_id,
+    }  # ProfileOut, encoded fast
     return Response(msgspec.json.encode(payload), media_type="application/json")
 
 
-@router.get("/{dem_id}/profiles", response_model=list[SavedProfileOut],
-            summary="Profiles saved with the DEM")
+@router.get(
+    "/{dem_id}/profiles",
+    response_model=list[SavedProfileOut],
+    summary="Profiles saved with the DEM",
+)
 def saved_profiles(dem: DemDep, settings: SettingsDep) -> list[SavedProfileOut]:
     """The saved profiles, oldest first, in lon/lat and in the DEM's map metres."""
     collection = saved.load_profiles(saved.profiles_file(settings.data_dir, dem))
     return [_saved_out(feature, grid_of(dem.path).crs) for feature in collection["features"]]
 
 
-@router.post("/{dem_id}/profiles", response_model=SavedProfileOut, status_code=201,
-             summary="Save a profile with the DEM")
+@router.post(
+    "/{dem_id}/profiles",
+    response_model=SavedProfileOut,
+    status_code=201,
+    summary="Save a profile with the DEM",
+)
 def save_profile(dem: DemDep, body: SavedProfileIn, settings: SettingsDep) -> SavedProfileOut:
     """Store a named profile in the DEM's profiles GeoJSON (for a job DEM: the job folder's
     ``profiles.geojson``, usable as the offset stage's ``transects``); 422 unless the line
@@ -243,18 +319,24 @@ def save_profile(dem: DemDep, body: SavedProfileIn, settings: SettingsDep) -> Sa
     with answers():
         vertices = line_vertices(crs, body.line, body.lonlat)
         check_line(dem.path, vertices, crs, grid_of(dem.path).posting_m)
-    feature = saved.add_profile(saved.profiles_file(settings.data_dir, dem), body.name,
-                                saved.map_to_lonlat(vertices, crs), dem.id)
+    feature = saved.add_profile(
+        saved.profiles_file(settings.data_dir, dem),
+        body.name,
+        saved.map_to_lonlat(vertices, crs),
+        dem.id,
+    )
     return _saved_out(feature, crs)
 
 
-@router.delete("/{dem_id}/profiles/{profile_id}", status_code=204,
-               summary="Delete a saved profile")
+@router.delete("/{dem_id}/profiles/{profile_id}", status_code=204, summary="Delete a saved profile")
 def delete_profile(dem: DemDep, profile_id: str, settings: SettingsDep) -> Response:
     """Remove one saved profile; 404 when the DEM has no such profile."""
     if not saved.delete_profile(saved.profiles_file(settings.data_dir, dem), profile_id):
-        raise HTTPException(404, f"no saved profile {profile_id!r} on {dem.id}: list them "
-                                 f"with GET /api/dems/{dem.id}/profiles")
+        raise HTTPException(
+            404,
+            f"no saved profile {profile_id!r} on {dem.id}: list them "
+            f"with GET /api/dems/{dem.id}/profiles",
+        )
     return Response(status_code=204)
 
 
@@ -268,22 +350,35 @@ def get_viewer(request: Request) -> Viewer:
 
 
 @router.post("/{dem_id}/view3d", response_model=View3dOut, summary="Show the DEM in 3D")
-def view3d(dem: DemDep, body: View3dIn, request: Request, session: SessionDep,
-           settings: SettingsDep, pipeline: PipelineDep) -> View3dOut:
+def view3d(
+    dem: DemDep,
+    body: View3dIn,
+    request: Request,
+    session: SessionDep,
+    settings: SettingsDep,
+    pipeline: PipelineDep,
+) -> View3dOut:
     """Load the DEM's scene into the viser view (one scene for every viewer of this app:
     loading another DEM replaces it) and return the client's address. viser has no access
     control: it listens on loopback unless OHRC_VISER_HOST says otherwise when the app
     uses access tokens (``server.review.view3d``)."""
     with answers():
         ref, _ = reference_path(dem, body.reference, session, settings, pipeline)
-        scene = build_scene(dem, ref, settings.data_dir, body.triangle_budget, body.texture,
-                            settings.allowed_roots)
+        scene = build_scene(
+            dem, ref, settings.data_dir, body.triangle_budget, body.texture, settings.allowed_roots
+        )
     viewer = get_viewer(request)
     shown = viewer.show(scene, body.exaggeration)
-    return View3dOut(url=viewer.url(request.url.hostname), vertices=shown.vertices,
-                     faces=shown.faces, texture_size=list(shown.texture_size),
-                     reference=scene.reference is not None, profiles=len(scene.profiles),
-                     cameras=len(scene.cameras), notes=scene.notes)
+    return View3dOut(
+        url=viewer.url(request.url.hostname),
+        vertices=shown.vertices,
+        faces=shown.faces,
+        texture_size=list(shown.texture_size),
+        reference=scene.reference is not None,
+        profiles=len(scene.profiles),
+        cameras=len(scene.cameras),
+        notes=scene.notes,
+    )
 
 
 def _readable(dem: DemRef, settings: Settings) -> bool:
@@ -300,13 +395,21 @@ def _finite(value: float) -> float | None:
 
 
 def _figures(profile: Profile) -> dict:
-    return {name: value if name == "count" else _finite(value)
-            for name, value in profile.figures().items()}
+    return {
+        name: value if name == "count" else _finite(value)
+        for name, value in profile.figures().items()
+    }
 
 
 def _saved_out(feature: dict, crs: str) -> SavedProfileOut:
     lonlat = np.asarray(feature["geometry"]["coordinates"], dtype=np.float64)
     line = lonlat_to_map(lonlat[:, 0], lonlat[:, 1], crs)
     props = feature["properties"]
-    return SavedProfileOut(id=props["id"], name=props["name"], dem=props["dem"],
-                           created=props["created"], lonlat=lonlat.tolist(), line=line.tolist())
+    return SavedProfileOut(
+        id=props["id"],
+        name=props["name"],
+        dem=props["dem"],
+        created=props["created"],
+        lonlat=lonlat.tolist(),
+        line=line.tolist(),
+    )

@@ -1,4 +1,5 @@
 """Reference DTMs (LRO NAC GeoTIFFs) known to the catalog."""
+
 from __future__ import annotations
 
 from fastapi import APIRouter

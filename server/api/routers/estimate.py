@@ -1,4 +1,5 @@
 """Processing time and output size of a job before queueing it (``server.jobs.estimate``)."""
+
 from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException
@@ -27,14 +28,21 @@ def estimate_job(body: EstimateIn, session: SessionDep) -> EstimateOut:
 
     try:
         left = checked(body.left_window, "left_window", "left_id")
-        right = (None if body.right_window is None
-                 else checked(body.right_window, "right_window", "right_id"))
+        right = (
+            None
+            if body.right_window is None
+            else checked(body.right_window, "right_window", "right_id")
+        )
     except OhrcError as exc:
         raise HTTPException(422, str(exc)) from None
     gsd = (pair.gsd1_m, pair.gsd2_m) if pair is not None else (None, None)
     result = estimate(left, right, body.posting_m, body.matcher, gsd)
-    return EstimateOut(seconds=round(result.seconds, 1), output_bytes=result.output_bytes,
-                       dem_size=list(result.dem_size), points=result.points)
+    return EstimateOut(
+        seconds=round(result.seconds, 1),
+        output_bytes=result.output_bytes,
+        dem_size=list(result.dem_size),
+        points=result.points,
+    )
 
 
 def _sized(window: Window, name: str) -> Window:

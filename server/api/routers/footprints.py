@@ -11,6 +11,7 @@ a product changes it. A client revalidates with If-None-Match and gets 304 while
 the application keeps the body of the latest version, so other clients get it without a
 rebuild.
 """
+
 from __future__ import annotations
 
 import json
@@ -27,15 +28,20 @@ from server.api.http_cache import cached
 from server.core.models import Product
 
 router = APIRouter(prefix="/footprints", tags=["products"])
-PROPERTIES = (Product.id, Product.processing_level, Product.start_utc,
-              Product.sun_elevation_deg, Product.sun_azimuth_deg, Product.pixel_resolution_m,
-              Product.orbit_number)
+PROPERTIES = (
+    Product.id,
+    Product.processing_level,
+    Product.start_utc,
+    Product.sun_elevation_deg,
+    Product.sun_azimuth_deg,
+    Product.pixel_resolution_m,
+    Product.orbit_number,
+)
 """The feature properties, under the column names."""
 ORDER = (Product.start_utc, Product.id)
 
 
-@router.get("", response_class=Response,
-            responses={200: {"content": {"application/geo+json": {}}}})
+@router.get("", response_class=Response, responses={200: {"content": {"application/geo+json": {}}}})
 def footprints(request: Request, session: SessionDep) -> Response:
     """A FeatureCollection of every product's footprint, by acquisition time; properties
     id, processing_level, start_utc (ISO 8601 UTC), sun_elevation_deg, sun_azimuth_deg,
@@ -61,10 +67,13 @@ def feature_collection(session: Session, in_database: bool | None = None) -> byt
         in_database = connection.dialect.name == "sqlite"
     if in_database:
         texts: Iterable[str] = connection.execute(
-            select(_sqlite_feature()).order_by(*ORDER)).scalars()
+            select(_sqlite_feature()).order_by(*ORDER)
+        ).scalars()
     else:
-        texts = map(_feature, connection.execute(
-            select(Product.footprint_geojson, *PROPERTIES).order_by(*ORDER)))
+        texts = map(
+            _feature,
+            connection.execute(select(Product.footprint_geojson, *PROPERTIES).order_by(*ORDER)),
+        )
     return ('{"type":"FeatureCollection","features":[' + ",".join(texts) + "]}").encode()
 
 
@@ -73,8 +82,10 @@ def _feature(row: Row) -> str:
     geometry, *values = row
     properties = dict(zip((column.key for column in PROPERTIES), values))
     properties["start_utc"] = properties["start_utc"].isoformat().replace("+00:00", "Z")
-    return (f'{{"type":"Feature","id":{json.dumps(properties["id"])},'
-            f'"geometry":{geometry or "null"},"properties":{json.dumps(properties)}}}')
+    return (
+        f'{{"type":"Feature","id":{json.dumps(properties["id"])},'
+        f'"geometry":{geometry or "null"},"properties":{json.dumps(properties)}}}'
+    )
 
 
 def _sqlite_feature() -> ColumnElement[str]:
@@ -84,8 +95,15 @@ def _sqlite_feature() -> ColumnElement[str]:
     values: dict[str, SQLColumnExpression[Any]] = {column.key: column for column in PROPERTIES}
     stored = type_coerce(Product.start_utc, Text)
     values["start_utc"] = func.replace(func.replace(stored, " ", "T"), ".000000", "") + "Z"
-    properties = func.json_object(*(part for name, value in values.items()
-                                    for part in (name, value)))
-    return (literal('{"type":"Feature","id":', Text) + func.json_quote(Product.id)
-            + ',"geometry":' + func.coalesce(Product.footprint_geojson, "null")
-            + ',"properties":' + properties + "}")
+    properties = func.json_object(
+        *(part for name, value in values.items() for part in (name, value))
+    )
+    return (
+        literal('{"type":"Feature","id":', Text)
+        + func.json_quote(Product.id)
+        + ',"geometry":'
+        + func.coalesce(Product.footprint_geojson, "null")
+        + ',"properties":'
+        + properties
+        + "}"
+    )

@@ -1,4 +1,5 @@
 """Ingestion of archive files and folders into the catalog."""
+
 from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException, Request
@@ -33,9 +34,15 @@ def ingest(
     except OhrcError as exc:
         raise HTTPException(503, f"OHRC_KERNELS: {exc}") from exc
     try:
-        report = ingest_paths(session, body.paths, settings.allowed_roots,
-                              browse_dir=browse_folder(settings.data_dir), cameras=cameras,
-                              unpack_root=settings.unpack_root, max_files=MAX_INGEST_FILES)
+        report = ingest_paths(
+            session,
+            body.paths,
+            settings.allowed_roots,
+            browse_dir=browse_folder(settings.data_dir),
+            cameras=cameras,
+            unpack_root=settings.unpack_root,
+            max_files=MAX_INGEST_FILES,
+        )
     except IngestPathError as exc:
         raise HTTPException(400, str(exc)) from exc
     finally:

@@ -1,6 +1,7 @@
 """Jobs: submit (validated against the catalog and the free disk before queueing), list,
 detail, live progress as server-sent events, cancel, retry, delete, the log, and the
 artifacts (with HTTP range requests, for large rasters)."""
+
 from __future__ import annotations
 
 from datetime import UTC, datetime
@@ -55,8 +56,13 @@ def _check_reference_path(body: JobRequest, spec: dict, settings: Settings) -> N
 
 
 @router.post("", status_code=201, response_model=JobDetail, responses=NO_DISK)
-def submit_job(body: JobRequest, request: Request, session: SessionDep,
-               settings: SettingsDep, pipeline: PipelineDep) -> JobDetail:
+def submit_job(
+    body: JobRequest,
+    request: Request,
+    session: SessionDep,
+    settings: SettingsDep,
+    pipeline: PipelineDep,
+) -> JobDetail:
     """Queue a job; 422 naming the field when the pair, a window, the reference DTM, the
     stages or a parameter is wrong (then nothing is queued). Mosaic jobs are queued with
     POST /api/mosaics."""
@@ -76,8 +82,7 @@ def list_jobs(
     session: SessionDep,
     state: Annotated[list[JobState] | None, Query(description="one or more states")] = None,
     pair_id: int | None = None,
-    product: Annotated[str | None, Query(description="jobs of this product, either side")
-                       ] = None,
+    product: Annotated[str | None, Query(description="jobs of this product, either side")] = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     offset: Annotated[int, Query(ge=0)] = 0,
 ) -> JobPage:
@@ -90,15 +95,18 @@ def list_jobs(
     if product is not None:
         query = query.where(or_(Job.left_id == product, Job.right_id == product))
     total = session.scalar(select(func.count()).select_from(query.subquery())) or 0
-    rows = session.scalars(query.order_by(Job.created_at.desc(), Job.id).limit(limit)
-                           .offset(offset))
-    return JobPage(total=total, limit=limit, offset=offset,
-                   items=[JobOut.model_validate(row) for row in rows])
+    rows = session.scalars(
+        query.order_by(Job.created_at.desc(), Job.id).limit(limit).offset(offset)
+    )
+    return JobPage(
+        total=total, limit=limit, offset=offset, items=[JobOut.model_validate(row) for row in rows]
+    )
 
 
 @router.get("/{job_id}", response_model=JobDetail)
-def get_job(job_id: str, session: SessionDep, settings: SettingsDep,
-            pipeline: PipelineDep) -> JobDetail:
+def get_job(
+    job_id: str, session: SessionDep, settings: SettingsDep, pipeline: PipelineDep
+) -> JobDetail:
     """State, current stage, progress overall and per stage, timings, each stage's figures
     and the Dask dashboard address."""
     job = _job(session, job_id)
@@ -106,10 +114,16 @@ def get_job(job_id: str, session: SessionDep, settings: SettingsDep,
 
 
 STREAM_REFUSED: dict[int | str, dict[str, Any]] = {
-    429: {"model": ErrorOut, "description": "this client has the most event streams it may "
-                                            "hold open (Retry-After)"},
-    503: {"model": ErrorOut, "description": "the server has the most event streams it serves "
-                                            "open, or cannot read the job now (Retry-After)"}}
+    429: {
+        "model": ErrorOut,
+        "description": "this client has the most event streams it may hold open (Retry-After)",
+    },
+    503: {
+        "model": ErrorOut,
+        "description": "the server has the most event streams it serves "
+        "open, or cannot read the job now (Retry-After)",
+    },
+}
 
 
 @router.get("/{job_id}/events", responses=STREAM_REFUSED)
@@ -124,11 +138,15 @@ async def job_event_stream(job_id: str, request: Request) -> Response:
     if first is TIMEOUT or first is GONE:
         watch.close()
         if first is TIMEOUT:
-            raise HTTPException(503, "the job cannot be read now: retry in 2 s",
-                                headers={"Retry-After": "2"})
+            raise HTTPException(
+                503, "the job cannot be read now: retry in 2 s", headers={"Retry-After": "2"}
+            )
         raise HTTPException(404, f"no job {job_id!r}: list jobs with GET /api/jobs")
-    return StreamingResponse(job_events(request, watch, first), media_type="text/event-stream",
-                             headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
+    return StreamingResponse(
+        job_events(request, watch, first),
+        media_type="text/event-stream",
+        headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
+    )
 
 
 @router.post("/{job_id}/cancel", response_model=JobOut)
@@ -143,8 +161,9 @@ def cancel_job(job_id: str, session: SessionDep) -> JobOut:
 
 
 @router.post("/{job_id}/retry", response_model=JobOut, responses=NO_DISK)
-def retry_job(job_id: str, request: Request, session: SessionDep,
-              settings: SettingsDep, pipeline: PipelineDep) -> JobOut:
+def retry_job(
+    job_id: str, request: Request, session: SessionDep, settings: SettingsDep, pipeline: PipelineDep
+) -> JobOut:
     """Queue a failed or cancelled job again; it resumes after its finished stages."""
     check_disk(settings, _job(session, job_id).spec, pipeline)
     try:
@@ -187,14 +206,21 @@ def job_log(job_id: str, session: SessionDep, settings: SettingsDep) -> Response
 def job_artifacts(job_id: str, session: SessionDep, settings: SettingsDep) -> list[ArtifactOut]:
     """The finished files of the job folder, by path."""
     _job(session, job_id)
-    return [ArtifactOut(path=a.path, size=a.size, url=f"/api/jobs/{job_id}/artifacts/{a.path}",
-                        modified=datetime.fromtimestamp(a.modified, UTC))
-            for a in list_artifacts(job_folder_or_404(settings, job_id))]
+    return [
+        ArtifactOut(
+            path=a.path,
+            size=a.size,
+            url=f"/api/jobs/{job_id}/artifacts/{a.path}",
+            modified=datetime.fromtimestamp(a.modified, UTC),
+        )
+        for a in list_artifacts(job_folder_or_404(settings, job_id))
+    ]
 
 
 @router.get("/{job_id}/artifacts/{path:path}")
-def job_artifact(job_id: str, path: str, session: SessionDep,
-                 settings: SettingsDep) -> FileResponse:
+def job_artifact(
+    job_id: str, path: str, session: SessionDep, settings: SettingsDep
+) -> FileResponse:
     """Download one artifact; HTTP range requests return 206 with the bytes asked for."""
     _job(session, job_id)
     try:

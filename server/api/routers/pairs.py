@@ -1,6 +1,7 @@
 """Stereo pair candidates: filtered, sorted, paginated listing; one pair with the
 explanation of its score; the criteria in force; a full rebuild; the pair page's image
 geometry (the right window proposed for a left one, the common footprint on both images)."""
+
 from __future__ import annotations
 
 from dataclasses import asdict
@@ -59,13 +60,17 @@ class _PairQueryBase(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     status: Literal["candidate", "rejected", "all"] = Field(
-        "candidate", description="candidates (pass every hard criterion), rejected pairs, or all")
+        "candidate", description="candidates (pass every hard criterion), rejected pairs, or all"
+    )
     recommended: bool | None = None
     geometry_source: Literal["isd", "label"] | None = None
     product: str | None = Field(None, description="pairs with this product id")
-    bbox: str | None = Field(None, description="lon_min,lat_min,lon_max,lat_max (0..360 east; "
-                             "lon_min > lon_max across 0/360): the common footprint's box "
-                             "overlaps it")
+    bbox: str | None = Field(
+        None,
+        description="lon_min,lat_min,lon_max,lat_max (0..360 east; "
+        "lon_min > lon_max across 0/360): the common footprint's box "
+        "overlaps it",
+    )
     sort: SortKey = Field("-score", description="a column, '-' first for descending")
     limit: int = Field(50, ge=1, le=1000)
     offset: int = Field(0, ge=0)
@@ -75,11 +80,17 @@ if TYPE_CHECKING:  # with the range filters below (read by name)
     PairQuery = _PairQueryBase
 else:
     PairQuery = create_model(
-        "PairQuery", __base__=_PairQueryBase,
-        **{f"{name}_{end}": (float | None, Field(None, description=f"{name} {word}",
-                                                 allow_inf_nan=False))
-           for name in NUMERIC_COLUMNS for end, word in (("min", "at least"),
-                                                         ("max", "at most"))})
+        "PairQuery",
+        __base__=_PairQueryBase,
+        **{
+            f"{name}_{end}": (
+                float | None,
+                Field(None, description=f"{name} {word}", allow_inf_nan=False),
+            )
+            for name in NUMERIC_COLUMNS
+            for end, word in (("min", "at least"), ("max", "at most"))
+        },
+    )
 
 
 @router.get("", response_model=PairPage)
@@ -87,13 +98,15 @@ def list_pairs(session: SessionDep, query: Annotated[PairQuery, Query()]) -> Pai
     """Pairs matching the filters, sorted, with the total number of matches and each
     pair's risk flags under the criteria in force; 404 for an unknown product id."""
     if query.product is not None and session.get(Product, query.product) is None:
-        raise HTTPException(404, f"no product {query.product!r} in the catalog: list ids "
-                                 "with GET /api/products")
+        raise HTTPException(
+            404, f"no product {query.product!r} in the catalog: list ids with GET /api/products"
+        )
     box = parse_bbox(query.bbox) if query.bbox is not None else None
     total, rows = page_of_pairs(session, query, box)
     criteria = load_criteria(session)
-    items = [PairOut.model_validate(row._asdict() | {"flags": risk_flags(row, criteria)})
-             for row in rows]
+    items = [
+        PairOut.model_validate(row._asdict() | {"flags": risk_flags(row, criteria)}) for row in rows
+    ]
     return PairPage(total=total, limit=query.limit, offset=query.offset, items=items)
 
 
@@ -137,14 +150,20 @@ def get_pair(pair_id: int, session: SessionDep) -> PairDetailOut:
         raise unknown_pair(pair_id)
     verdict = explain(row, load_criteria(session))
     return PairDetailOut.model_validate(
-        row._asdict() | {"flags": verdict.flags, "rejections": verdict.rejections,
-                         "terms": [asdict(term) for term in verdict.terms],
-                         "common_footprint": common_footprint_geojson(session, row)})
+        row._asdict()
+        | {
+            "flags": verdict.flags,
+            "rejections": verdict.rejections,
+            "terms": [asdict(term) for term in verdict.terms],
+            "common_footprint": common_footprint_geojson(session, row),
+        }
+    )
 
 
 @router.post("/{pair_id}/propose-window", response_model=ProposeWindowOut)
-def propose_window(pair_id: int, body: ProposeWindowIn, session: SessionDep,
-                   settings: SettingsDep) -> ProposeWindowOut:
+def propose_window(
+    pair_id: int, body: ProposeWindowIn, session: SessionDep, settings: SettingsDep
+) -> ProposeWindowOut:
     """The right window seeing a window drawn on the left image: projected through the
     cameras, then moved by a coarse match. 422 for a window outside the left image, 409
     when an image or camera is missing."""
@@ -168,8 +187,10 @@ def overlap(pair_id: int, session: SessionDep, settings: SettingsDep) -> Overlap
     camera is missing."""
     pair = pair_or_404(session, pair_id)
     try:
-        left, right = (open_product(pair_product(session, product_id), settings.allowed_roots)
-                       for product_id in (pair.left_id, pair.right_id))
+        left, right = (
+            open_product(pair_product(session, product_id), settings.allowed_roots)
+            for product_id in (pair.left_id, pair.right_id)
+        )
         left_ring, right_ring = overlap_outline(left, right)
     except OhrcError as exc:
         raise HTTPException(409, str(exc)) from None

@@ -1,4 +1,5 @@
 """Catalogued OHRC products: filtered, paginated listing and single products."""
+
 from __future__ import annotations
 
 from datetime import UTC, datetime
@@ -48,9 +49,13 @@ def _filtered(
 @router.get("", response_model=ProductPage)
 def list_products(
     session: SessionDep,
-    bbox: Annotated[str | None, Query(
-        description="lon_min,lat_min,lon_max,lat_max, degrees, longitudes 0..360 east; "
-                    "lon_min > lon_max selects across the 0/360 seam")] = None,
+    bbox: Annotated[
+        str | None,
+        Query(
+            description="lon_min,lat_min,lon_max,lat_max, degrees, longitudes 0..360 east; "
+            "lon_min > lon_max selects across the 0/360 seam"
+        ),
+    ] = None,
     start: Annotated[datetime | None, Query(description="acquired at or after (UTC)")] = None,
     end: Annotated[datetime | None, Query(description="acquired at or before (UTC)")] = None,
     processing_level: Literal["raw", "calibrated"] | None = None,
@@ -78,7 +83,8 @@ def get_product(product_id: str, session: SessionDep) -> ProductOut:
     row = session.get(Product, product_id)
     if row is None:
         raise HTTPException(
-            404, f"no product {product_id!r} in the catalog: list ids with GET /api/products "
-                 "or ingest its folder with POST /api/ingest"
+            404,
+            f"no product {product_id!r} in the catalog: list ids with GET /api/products "
+            "or ingest its folder with POST /api/ingest",
         )
     return ProductOut.model_validate(row)

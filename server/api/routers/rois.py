@@ -1,4 +1,5 @@
 """Saved regions of interest of a pair: named crop windows to reuse on the pair page."""
+
 from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException, Response
@@ -33,8 +34,13 @@ def save_roi(pair_id: int, body: RoiIn, session: SessionDep) -> RoiOut:
                 checked_window(values, pair_product(session, product_id), name)
             except OhrcError as exc:
                 raise HTTPException(422, str(exc)) from None
-    roi = Roi(pair_id=pair_id, name=body.name, left_window=body.left_window,
-              right_window=body.right_window, created_at=utc_now())
+    roi = Roi(
+        pair_id=pair_id,
+        name=body.name,
+        left_window=body.left_window,
+        right_window=body.right_window,
+        created_at=utc_now(),
+    )
     session.add(roi)
     session.commit()
     return RoiOut.model_validate(roi)
@@ -46,8 +52,9 @@ def delete_roi(pair_id: int, roi_id: int, session: SessionDep) -> Response:
     pair_or_404(session, pair_id)
     roi = session.get(Roi, roi_id)
     if roi is None or roi.pair_id != pair_id:
-        raise HTTPException(404, f"pair {pair_id} has no ROI {roi_id}: list them with "
-                                 f"GET /api/pairs/{pair_id}/rois")
+        raise HTTPException(
+            404, f"pair {pair_id} has no ROI {roi_id}: list them with GET /api/pairs/{pair_id}/rois"
+        )
     session.delete(roi)
     session.commit()
     return Response(status_code=204)

@@ -1,6 +1,7 @@
 """The stages jobs run, in order, for the job form: each one's name, its folder in the job
 folder, a one-line description taken from the pipeline's own docstrings, and its
 parameters as JSON Schema (``pipeline.parameters``), from which the form is generated."""
+
 from __future__ import annotations
 
 import inspect
@@ -28,8 +29,9 @@ class PipelineStageOut(BaseModel):
     description: str = Field(description="what it does, in one sentence")
     parameters: dict[str, Any] = Field(
         description="its parameters as a JSON Schema object: type, default, range or "
-                    "choices, x-unit, x-advanced (folded away in the form), x-affects-output, "
-                    "x-derived (how a null default is derived)")
+        "choices, x-unit, x-advanced (folded away in the form), x-affects-output, "
+        "x-derived (how a null default is derived)"
+    )
 
 
 def stage_description(stage: Stage) -> str:
@@ -38,17 +40,22 @@ def stage_description(stage: Stage) -> str:
     stage:`` (else the function's, else the module's, first paragraph), without the
     opening, the references to docs/architecture.md and the reST literal marks; "" when
     there is none."""
-    opening = re.compile(rf"^(Stage {re.escape(stage.name)}|The {re.escape(stage.name)} "
-                         r"stage)\s*:\s*")
+    opening = re.compile(
+        rf"^(Stage {re.escape(stage.name)}|The {re.escape(stage.name)} "
+        r"stage)\s*:\s*"
+    )
     module = sys.modules.get(stage.function.__module__)
-    paragraphs = [doc.split("\n\n")[0] for doc in
-                  (inspect.getdoc(module), inspect.getdoc(stage.function)) if doc]
+    paragraphs = [
+        doc.split("\n\n")[0]
+        for doc in (inspect.getdoc(module), inspect.getdoc(stage.function))
+        if doc
+    ]
     fallback = paragraphs[-1] if paragraphs else ""
     text = next((p for p in paragraphs if opening.match(p)), fallback)
     text = _ARCHITECTURE_REFERENCE.sub("", opening.sub("", " ".join(text.split())))
     text = text.replace("``", "")
     end = _SENTENCE_END.search(text)
-    sentence = text[:end.start() + 1] if end else text
+    sentence = text[: end.start() + 1] if end else text
     return sentence[:1].upper() + sentence[1:]
 
 
@@ -56,7 +63,12 @@ def stage_description(stage: Stage) -> str:
 def list_stages(pipeline: PipelineDep) -> list[PipelineStageOut]:
     """The stages of the pipeline that jobs run, in the order they run, with their
     parameters; a job's ``stages`` names a range of them (``FIRST..LAST``)."""
-    return [PipelineStageOut(name=stage.name, folder=stage.folder,
-                             description=stage_description(stage),
-                             parameters=json_schema(stage.settings))
-            for stage in pipeline.stages]
+    return [
+        PipelineStageOut(
+            name=stage.name,
+            folder=stage.folder,
+            description=stage_description(stage),
+            parameters=json_schema(stage.settings),
+        )
+        for stage in pipeline.stages
+    ]

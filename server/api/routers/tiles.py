@@ -1,6 +1,7 @@
 """Image tiles of a product for the zoomable viewers: the pyramid's description and PNG
 tiles with a contrast stretch (``server.catalog.browse``, ``server.catalog.tiling``). A
 product catalogued before pyramids existed gets its pyramid at its first request here."""
+
 from __future__ import annotations
 
 from typing import Annotated
@@ -26,8 +27,9 @@ def product_pyramid(session: SessionDep, settings: Settings, product_id: str) ->
     product, 409 when it has no 8-bit image or its label cannot be read."""
     row = session.get(Product, product_id)
     if row is None:
-        raise HTTPException(404, f"no product {product_id!r} in the catalog: list ids with "
-                                 "GET /api/products")
+        raise HTTPException(
+            404, f"no product {product_id!r} in the catalog: list ids with GET /api/products"
+        )
     try:
         label_path = resolve_inside(row.label_path, settings.allowed_roots, "label")
         return ensure_pyramid(row, browse_folder(settings.data_dir), label_path)
@@ -41,16 +43,30 @@ def tile_info(product_id: str, session: SessionDep, settings: SettingsDep) -> Ti
     the tile URL template and the default stretch (2nd and 98th percentile DN)."""
     pyramid = product_pyramid(session, settings, product_id)
     return TileInfoOut(
-        width=pyramid.width, height=pyramid.height, tile_size=TILE_SIZE,
-        max_zoom=pyramid.max_zoom, resolutions=resolutions(pyramid.max_zoom),
+        width=pyramid.width,
+        height=pyramid.height,
+        tile_size=TILE_SIZE,
+        max_zoom=pyramid.max_zoom,
+        resolutions=resolutions(pyramid.max_zoom),
         url=f"/api/products/{product_id}/tiles/{{z}}/{{x}}/{{y}}.png",
-        stretch=StretchOut(low=pyramid.low, high=pyramid.high))
+        stretch=StretchOut(low=pyramid.low, high=pyramid.high),
+    )
 
 
-@router.get("/{z}/{x}/{y}.png", response_class=Response,
-            responses={200: {"content": {"image/png": {}}}})
-def tile(product_id: str, z: int, x: int, y: int, request: Request, session: SessionDep,
-         settings: SettingsDep, low: Dn = None, high: Dn = None) -> Response:
+@router.get(
+    "/{z}/{x}/{y}.png", response_class=Response, responses={200: {"content": {"image/png": {}}}}
+)
+def tile(
+    product_id: str,
+    z: int,
+    x: int,
+    y: int,
+    request: Request,
+    session: SessionDep,
+    settings: SettingsDep,
+    low: Dn = None,
+    high: Dn = None,
+) -> Response:
     """A 256 x 256 PNG tile, stretched linearly from ``low`` (black) to ``high`` (white)
     DN (default: the stored percentiles); greyscale, or RGBA with transparent pixels past
     the image's edge. 404 for a tile outside the image, 422 unless low < high."""
@@ -64,5 +80,11 @@ def tile(product_id: str, z: int, x: int, y: int, request: Request, session: Ses
     except TileRangeError as exc:
         raise HTTPException(404, f"product {product_id}: {exc}") from None
     etag = f'"{pyramid.key}-{z}-{x}-{y}-{low!r}-{high!r}"'
-    return cached(request, etag, TILE_CACHE, "image/png",
-                  lambda: tile_png(read_tile(pyramid, area), low, high), keep=True)
+    return cached(
+        request,
+        etag,
+        TILE_CACHE,
+        "image/png",
+        lambda: tile_png(read_tile(pyramid, area), low, high),
+        keep=True,
+    )
