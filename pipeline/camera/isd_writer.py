@@ -47,6 +47,12 @@ def write_isd(isd: Isd, path: Path) -> None:
     would accept it (CameraError otherwise)."""
     data = isd_to_json(isd)
     parse_isd(data, Path(path))
+    write_isd_json(data, Path(path))
+
+
+def write_isd_json(data: dict[str, Any], path: Path) -> None:
+    """Write an ISD JSON object that ``parse_isd`` accepted (as ``isd_build.assemble_isd``'s
+    are) at ``path``, atomically: indented, no NaN, one final newline."""
     with atomic_output(Path(path)) as stream:
         stream.write(json.dumps(data, indent=2, allow_nan=False).encode() + b"\n")
 

@@ -214,7 +214,7 @@ def _kernel(path: Path, known: dict[str, Any] | None, files: Sequence[Path]) -> 
     kind = _kind(path) or ""
     if known is not None:
         return Kernel(path, kind, tuple(Coverage(*c) for c in known["coverage"]))
-    if kind not in ("spk", "ck") or path.suffix.lower() == ".bpc":
+    if kind not in ("spk", "ck"):  # text kernels and binary PCKs: no coverage to index
         return Kernel(path, kind)
     return Kernel(path, kind, _coverage(path, kind, files))
 

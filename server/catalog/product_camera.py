@@ -28,10 +28,10 @@ from typing import Any
 from pipeline.camera import LinescanCamera, check_isd_matches_label, load_isd
 from pipeline.camera.geolocation import check_geolocation, read_lattice
 from pipeline.camera.isd_build import camera_path
+from pipeline.camera.isd_writer import write_isd_json
 from pipeline.camera.sources import build_camera
 from pipeline.camera.spice_kernels import KernelSet, index_file
 from pipeline.errors import CameraError, OhrcError
-from pipeline.fileio import write_json
 from pipeline.formats.label import ProductLabel
 from server.catalog.checks import NO_CAMERA_FILE
 from server.catalog.stamps import FileStamp
@@ -176,7 +176,7 @@ def _build(
         return
     path = camera_path(label, builder.out_dir)
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_json(built.isd, path)
+    write_isd_json(built.isd, path)
     fill_camera(camera, path, FileStamp.of(path, hash_content=True), label)
     camera.source, camera.report = built.source, {**built.report, "inputs": inputs}
 

@@ -54,6 +54,7 @@ def add_camera_command(
 def cmd_camera(args: argparse.Namespace, settings: Settings) -> int:
     """Build and write every label's camera; exit 1 when some product got none."""
     from pipeline.camera.isd_build import camera_path
+    from pipeline.camera.isd_writer import write_isd_json
     from pipeline.camera.sources import build_camera
     from pipeline.camera.spice_kernels import KernelSet, index_file
     from pipeline.errors import OhrcError
@@ -79,7 +80,7 @@ def cmd_camera(args: argparse.Namespace, settings: Settings) -> int:
                 label, kernels, Path(args.oat) if args.oat else None, args.line_time
             )
             path = camera_path(label, out)
-            _write_json(path, camera.isd)
+            write_isd_json(camera.isd, path)
             rows.append(
                 {
                     "label": name,
@@ -100,13 +101,6 @@ def cmd_camera(args: argparse.Namespace, settings: Settings) -> int:
             file=sys.stderr,
         )
     return 1 if failed else 0
-
-
-def _write_json(path: Path, isd: dict[str, Any]) -> None:
-    from pipeline.fileio import atomic_output
-
-    with atomic_output(path) as stream:
-        stream.write(json.dumps(isd, indent=2, allow_nan=False).encode() + b"\n")
 
 
 def _table(rows: list[dict[str, Any]]) -> str:
