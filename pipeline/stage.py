@@ -240,9 +240,7 @@ def _run_one(
     cancelled: Callable[[], bool],
     client: Any,
 ) -> dict[str, Any]:
-    partial = folder.with_name(folder.name + ".partial")
-    shutil.rmtree(partial, ignore_errors=True)
-    partial.mkdir()
+    partial = _working_folder(folder, key)
     parameters = {k: spec.get(k) for k in stage.parameters}
     log.info("stage %s: started with %s", stage.name, json.dumps(parameters, default=str))
     context = StageContext(spec, job_dir, partial, inputs, report, cancelled, client)
@@ -251,8 +249,7 @@ def _run_one(
         report(0.0)
         figures = stage.function(context)
     except Cancelled:
-        log.warning("stage %s: cancelled", stage.name)
-        shutil.rmtree(partial, ignore_errors=True)
+        log.warning("stage %s: cancelled (its finished tiles are kept for a resume)", stage.name)
         raise
     except Exception as exc:
         failed = folder.with_name(folder.name + ".failed")
@@ -275,6 +272,7 @@ def _run_one(
         "seconds": time.perf_counter() - started,
         "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
+    (partial / KEY_FILE).unlink(missing_ok=True)
     write_json(done, partial / "done.json")
     if folder.exists():
         shutil.rmtree(folder)
@@ -288,6 +286,33 @@ def _run_one(
     )
     report(1.0)
     return done
+
+
+def _working_folder(folder: Path, key: str) -> Path:
+    """The folder a stage is built in, ``<folder>.partial``: kept from an interrupted,
+    cancelled or failed run with the same key (``KEY_FILE``), whose finished units of work
+    (tiles: ``pipeline.stages.tiles``) the stage then reuses; otherwise made empty."""
+    partial = folder.with_name(folder.name + ".partial")
+    failed = folder.with_name(folder.name + ".failed")
+    for candidate in (partial, failed):
+        try:
+            same = (candidate / KEY_FILE).read_text() == key
+        except OSError:
+            same = False
+        if same:
+            if candidate is failed:
+                shutil.rmtree(partial, ignore_errors=True)
+                failed.rename(partial)
+            log.info("stage %s: resuming in %s", folder.name, partial.name)
+            return partial
+    shutil.rmtree(partial, ignore_errors=True)
+    partial.mkdir()
+    (partial / KEY_FILE).write_text(key)
+    return partial
+
+
+KEY_FILE = "key.txt"
+"""The stage key a working folder was started with."""
 
 
 def _save_spec(spec: dict[str, Any], job_dir: Path) -> None:

@@ -6,7 +6,6 @@ rectified pair, each timed and scored against the truth disparity."""
 from __future__ import annotations
 
 import json
-import os
 import resource
 import tempfile
 import time
@@ -15,24 +14,23 @@ from pathlib import Path
 import cv2
 import numba
 import numpy as np
-from distributed import Client, LocalCluster
 
 from pipeline.camera import LinescanCamera, load_isd
 from pipeline.camera.surface import DemSurface
 from pipeline.formats.pds4 import read_label
-from pipeline.geometry.rectify import Rectification, apply, warp
+from pipeline.geometry.rectify import apply, warp
 from pipeline.matching.ncc import match
 from pipeline.pipelines.stereo import run_pipeline
-from pipeline.stage import StageContext, read_finished
+from pipeline.stage import read_finished
 from pipeline.stages.chips import crop_windows, read_chip, write_chip
 from pipeline.stages.stereo import (
     MIN_NCC,
     NCC_RADIUS,
-    match_tiles,
     opencv_disparity,
     right_for_levels,
     sgbm_disparity,
 )
+from pipeline.stages.tiles import TilePlacement, read_tile_done
 from pipeline.synthetic.archive import Scenario, build_archive
 from pipeline.synthetic.evaluate import dem_errors
 from pipeline.synthetic.scenario import ImageSpec, PeriodSpec, SiteSpec
@@ -89,7 +87,6 @@ def run(work: Path | None = None) -> dict:
         "grid_points_per_second": results["grid"]["figures"]["points_per_second"],
         "dem": dem_errors(work / "job", truth),
         "matchers": compare_matchers(work / "job", truth),
-        "dask_stereo": dask_scaling(work / "job"),
     }
     return figures
 
@@ -150,15 +147,28 @@ def reference_throughput(left: np.ndarray, right: np.ndarray, runs: int = 3) -> 
     }
 
 
+def _from_chip(matrix: np.ndarray, origin: tuple[int, int]) -> np.ndarray:
+    """An affine map from sub-chip px made to take whole-chip px (sub-chip = chip - origin)."""
+    moved = matrix.copy()
+    moved[:, 2] -= matrix[:, :2] @ np.asarray(origin, float)
+    return moved
+
+
 def _rectified_pair(job: Path, truth: Path, levels: int) -> tuple[np.ndarray, np.ndarray, dict]:
     """The stereo stage's rectified chips (levels starting at 0) and the truth disparity at
     sampled left pixels: ((rows, cols), disparity)."""
-    rect = Rectification.from_dict(
-        json.loads((job / "40-stereo" / "rectification.json").read_text())
+    tile = job / "40-stereo" / "tiles" / "r0c0"  # the benchmark's window is one tile
+    placed = TilePlacement.read(tile)
+    rect = placed.rect
+    low = read_tile_done(tile)["disparity_min"]
+    left_matrix = _from_chip(rect.left, placed.left_origin)
+    left = warp(
+        read_chip(job / "10-crop" / "left.tif"),
+        left_matrix,
+        rect.width,
+        rect.height,
     )
-    low = read_finished(job / "40-stereo")["figures"]["disparity_min"]
-    right_matrix = right_for_levels(rect, low)
-    left = warp(read_chip(job / "10-crop" / "left.tif"), rect.left, rect.width, rect.height)
+    right_matrix = _from_chip(right_for_levels(rect, low), placed.right_origin)
     right = warp(
         read_chip(job / "10-crop" / "right.tif"),
         right_matrix,
@@ -176,7 +186,7 @@ def _rectified_pair(job: Path, truth: Path, levels: int) -> tuple[np.ndarray, np
         for n in ("left", "right")
     ]
     dem = DemSurface.from_raster(truth / "truth_dem.tif")
-    x, y = rect.to_chip(rect.left, cols.astype(float), rows.astype(float))
+    x, y = rect.to_chip(left_matrix, cols.astype(float), rows.astype(float))
     ground = cameras[0].image_to_ground_dem(*windows["left"].to_image(x, y), dem)
     ok = np.isfinite(ground[:, 0])
     line, sample = cameras[1].ground_to_image(ground[ok])
@@ -283,36 +293,3 @@ def _score(disparity: np.ndarray, truth: dict, pixels: int, seconds: float) -> d
 def _warm_up(levels: int) -> None:
     noise = np.random.default_rng(0).random((64, 64 + levels + 2 * NCC_RADIUS), np.float32)
     match(noise[:, :64], noise, levels, NCC_RADIUS, MIN_NCC)
-
-
-def dask_scaling(job: Path, workers: tuple[int, ...] = (1, 2)) -> dict:
-    """Throughput of the stereo stage's tile matching over local Dask clusters of one and
-    two single-threaded worker processes (numba limited to one thread each), on the job's
-    rectified pair; the disparities must equal the serial result."""
-    levels = read_finished(job / "40-stereo")["figures"]["levels"]
-    left, right, _ = _rectified_pair(job, job.parent / "synthetic" / "truth" / "bench", levels)
-    pixels = int(np.isfinite(left).sum())  # inside the chip, as compare_matchers counts
-    out, reference = {}, None
-    os.environ["NUMBA_NUM_THREADS"] = "1"  # read by the worker processes at start
-    for count in workers:
-        with (
-            LocalCluster(n_workers=count, threads_per_worker=1, processes=True) as cluster,
-            Client(cluster) as client,
-        ):
-            context = StageContext({}, job, job, {}, client=client)
-            client.run(_warm_up, levels)  # load the compiled kernel in every worker
-            started = time.perf_counter()
-            disparity, _ = match_tiles(left, right, levels, NCC_RADIUS, MIN_NCC, context)
-            seconds = time.perf_counter() - started
-        if reference is None:
-            reference = disparity
-        out[f"{count}_workers"] = {
-            "mpx_per_s": pixels / 1e6 / seconds,
-            "seconds": seconds,
-            "identical": bool(np.array_equal(disparity, reference, equal_nan=True)),
-        }
-    os.environ.pop("NUMBA_NUM_THREADS")
-    first = out[f"{workers[0]}_workers"]["mpx_per_s"]
-    for entry in out.values():
-        entry["speedup"] = entry["mpx_per_s"] / first
-    return out

@@ -9,12 +9,14 @@ centre of cell (row, col) is ``transform @ (col + 0.5, row + 0.5)``.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 import rasterio
+import rasterio.shutil
 from affine import Affine
 from rasterio.crs import CRS
 from rasterio.warp import Resampling, reproject
@@ -90,25 +92,73 @@ def resample_onto(
 def write_cog(
     array: np.ndarray, transform: Affine, crs: str, path: Path, nodata: float | None
 ) -> None:
-    """A one-band Cloud Optimised GeoTIFF (GDAL's COG driver, ZSTD, overviews by averaging,
-    which keeps no-data out of them), written atomically."""
-    profile = dict(
-        driver="COG",
-        width=array.shape[1],
-        height=array.shape[0],
-        count=1,
-        dtype=array.dtype.name,
-        crs=crs,
-        transform=transform,
-        nodata=nodata,
-        compress="zstd",
-        level=1,
-        blocksize=256,
-        overview_resampling="average",
-    )
-    with atomic_path(path) as temporary:
-        with rasterio.open(temporary, "w", **profile) as dst:
-            dst.write(array, 1)
+    """A one-band Cloud Optimised GeoTIFF of an array in memory (``CogWriter``)."""
+    with CogWriter(path, array.shape, array.dtype.name, transform, crs, nodata) as writer:
+        writer.write(0, array)
+
+
+class CogWriter:
+    """A one-band Cloud Optimised GeoTIFF written by bands of rows, so that no more than a
+    band is ever in memory: the rows go into a tiled GeoTIFF beside ``path``, which GDAL's
+    COG driver then copies (ZSTD, overviews by averaging, which keeps no-data out of them)
+    to ``path`` atomically when the block ends without error."""
+
+    def __init__(
+        self,
+        path: Path,
+        shape: tuple[int, int],
+        dtype: str,
+        transform: Affine,
+        crs: str,
+        nodata: float | None,
+    ) -> None:
+        self.path = Path(path)
+        self.rows = self.path.with_name(f".{self.path.name}.{os.getpid()}.rows.tif")
+        self.profile = dict(
+            width=shape[1],
+            height=shape[0],
+            count=1,
+            dtype=dtype,
+            crs=crs,
+            transform=transform,
+            nodata=nodata,
+        )
+
+    def __enter__(self) -> CogWriter:
+        self.dataset = rasterio.open(
+            self.rows,
+            "w",
+            driver="GTiff",
+            tiled=True,
+            blockxsize=256,
+            blockysize=256,
+            BIGTIFF="IF_SAFER",
+            **self.profile,
+        )
+        return self
+
+    def write(self, row: int, band: np.ndarray) -> None:
+        """Rows ``row`` .. ``row + len(band)`` of the raster."""
+        window = ((row, row + band.shape[0]), (0, band.shape[1]))
+        self.dataset.write(band, 1, window=window)
+
+    def __exit__(self, kind, value, traceback) -> None:  # noqa: ANN001
+        self.dataset.close()
+        try:
+            if kind is None:
+                with atomic_path(self.path) as temporary:
+                    rasterio.shutil.copy(
+                        self.rows,
+                        temporary,
+                        driver="COG",
+                        compress="zstd",
+                        level=1,
+                        blocksize=256,
+                        overview_resampling="average",
+                        BIGTIFF="IF_SAFER",
+                    )
+        finally:
+            self.rows.unlink(missing_ok=True)
 
 
 def write_dem(heights: np.ndarray, grid: Grid, path: Path) -> None:

@@ -1,7 +1,6 @@
-"""Body-fixed points onto a north-up map grid: inverse-distance-weighted splatting
-(``splat``) on a grid aligned to multiples of the posting (``grid_for``), and the grid
-stage's rasters of a triangulated cloud (``grid_points``: used by the grid stage and by
-align's regridding and re-pass; coregistration grids moved DEMs with ``splat`` too).
+"""Points onto a north-up map grid: inverse-distance-weighted splatting (``splat``: the
+grid stage's tiles, ``pipeline.stages.tiled_grid``, and coregistration's moved DEMs) on a
+grid aligned to multiples of the posting (``grid_for``).
 
 Each cell takes the inverse-distance-weighted mean of the points within the search radius
 of its centre; cells with none are no-data. Rasters are Cloud Optimised GeoTIFFs in the
@@ -10,74 +9,9 @@ local stereographic frame of the cloud's median (docs/architecture.md, Conventio
 
 from __future__ import annotations
 
-import time
-from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
-
 import numba
 import numpy as np
 from affine import Affine
-
-from pipeline.errors import OhrcError
-from pipeline.formats.raster import NODATA, write_cog
-from pipeline.geometry.geodesy import LocalFrame, local_crs, xyz_to_lonlat
-
-
-def grid_points(
-    xyz: np.ndarray,
-    error: np.ndarray,
-    intensity: np.ndarray,
-    posting: float,
-    radius: float,
-    out: Path,
-) -> dict:
-    """Grid body-fixed points ``xyz`` (N, 3, m) with their triangulation errors (m) and
-    chip intensities (0..1) at ``posting`` m within ``radius`` m into ``out`` (dem.tif,
-    error.tif, count.tif, ortho.tif, in the local stereographic frame of the cloud's
-    median); return the figures."""
-    if len(xyz) == 0:
-        raise OhrcError(
-            "no points to grid: the stereo stage found no valid disparity "
-            "(check its valid_fraction; try a larger ncc_radius or a lower min_ncc)"
-        )
-    lon, lat, _ = xyz_to_lonlat(np.median(xyz, axis=0))
-    frame = LocalFrame.at(float(lon), float(lat))
-    x, y, h = frame.to_local(xyz)
-    transform, shape = grid_for(x, y, posting)
-    values = np.column_stack([h, error, intensity]).astype(np.float64)
-    started = time.perf_counter()
-    sums, weights, counts = splat(x, y, values, transform, shape, radius)
-    splat_seconds = time.perf_counter() - started
-    with np.errstate(invalid="ignore", divide="ignore"):
-        means = sums / weights[..., None]
-    empty = counts == 0
-    crs = local_crs(float(lon), float(lat))
-    dem = np.where(empty, NODATA, means[..., 0]).astype(np.float32)
-    rasters = {
-        "dem.tif": (dem, NODATA),
-        "error.tif": (np.where(empty, NODATA, means[..., 1]).astype(np.float32), NODATA),
-        "count.tif": (counts, None),
-        "ortho.tif": (
-            np.where(empty, 0, np.clip(means[..., 2] * 254 + 1, 1, 255)).astype(np.uint8),
-            0,
-        ),
-    }
-    with ThreadPoolExecutor(2) as pool:  # GDAL compresses outside the GIL
-        for future in [
-            pool.submit(write_cog, array, transform, crs, out / name, nodata)
-            for name, (array, nodata) in rasters.items()
-        ]:
-            future.result()
-    return {
-        "posting_m": posting,
-        "search_radius_m": radius,
-        "crs": crs,
-        "points_per_second": len(xyz) / splat_seconds,
-        "size": [shape[1], shape[0]],
-        "valid_fraction": float((~empty).mean()),
-        "height_min_m": float(dem[~empty].min()),
-        "height_max_m": float(dem[~empty].max()),
-    }
 
 
 def grid_for(x: np.ndarray, y: np.ndarray, posting: float) -> tuple[Affine, tuple[int, int]]:

@@ -22,6 +22,7 @@ the moved one.
 from __future__ import annotations
 
 import logging
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -41,20 +42,19 @@ from pipeline.coreg.steps import (
     VerticalShift,
     lattice_grid,
     rotation_deg,
-    transform_points,
 )
 from pipeline.errors import OhrcError
 from pipeline.fileio import write_json
 from pipeline.formats.dtm import read_dtm_info
 from pipeline.formats.raster import Grid, footprint_void_fraction, read_dem, resample_onto
-from pipeline.geometry.geodesy import lonlat_to_xyz, xyz_to_lonlat
-from pipeline.geometry.gridding import grid_points
-from pipeline.geometry.rigid import MovedCamera, kabsch
+from pipeline.geometry.rigid import kabsch
 from pipeline.geometry.stats import difference_stats
 from pipeline.parameters import Parameter
 from pipeline.stage import StageContext, read_finished
-from pipeline.stages.cameras import adjusted_cameras, triangulate_disparities
+from pipeline.stages.cameras import triangulate_tile
 from pipeline.stages.dems import pass_through
+from pipeline.stages.tiled_grid import MapMove, grid_tiles, sample_cloud
+from pipeline.stages.tiles import load_layout, map_tiles
 
 log = logging.getLogger("ohrc.pipeline")
 
@@ -147,21 +147,6 @@ def default_pipeline(search_m: float = SEARCH_M) -> CoregPipeline:
     return CoarseShift(search_m) + VerticalShift() + ICP()
 
 
-def to_map(xyz: np.ndarray, crs: str) -> np.ndarray:
-    """(N, 3) map points (x, y, height) of body-fixed points (m) in a DEM's CRS."""
-    lon, lat, height = xyz_to_lonlat(xyz)
-    x, y = Transformer.from_crs(MOON_LONLAT, crs, always_xy=True).transform(lon, lat)
-    return np.column_stack([x, y, height])
-
-
-def from_map(points: np.ndarray, crs: str) -> np.ndarray:
-    """(N, 3) body-fixed points (m) of map points (x, y, height) in a DEM's CRS."""
-    lon, lat = Transformer.from_crs(crs, MOON_LONLAT, always_xy=True).transform(
-        points[:, 0], points[:, 1]
-    )
-    return lonlat_to_xyz(np.asarray(lon), np.asarray(lat), points[:, 2])
-
-
 def residuals(dem_path: Path, reference_path: Path | str) -> dict[str, float | None]:
     """DEM minus reference over the DEM's cells (reference resampled bilinearly onto the
     DEM's grid): count, median, NMAD and RMSE (m)."""
@@ -174,24 +159,19 @@ def residuals(dem_path: Path, reference_path: Path | str) -> dict[str, float | N
 
 
 def regrid(context: StageContext, matrix: np.ndarray, crs: str) -> dict[str, Any]:
-    """Move the triangulated point cloud by ``matrix`` (map frame of ``crs``) and grid it
-    with the grid stage's gridding (``grid_points``) at its posting and search radius, into
+    """Move the tiles' triangulated clouds by ``matrix`` (map frame of ``crs``) and grid them
+    with the grid stage's gridding (``grid_tiles``) at its posting and search radius, into
     ``context.out``; return the grid stage's figures of the moved cloud."""
-    cloud = np.load(context.inputs["triangulate"] / "points.npz")
-    moved = from_map(transform_points(to_map(cloud["xyz"], crs), matrix), crs)
+    points = context.inputs["triangulate"]
     grid_figures = read_finished(context.inputs["grid"])["figures"]
-    return grid_points(
-        moved,
-        cloud["error"],
-        cloud["intensity"],
+    return grid_tiles(
+        context,
+        points,
+        load_layout(points),
         grid_figures["posting_m"],
         grid_figures["search_radius_m"],
-        context.out,
+        MapMove(matrix, crs),
     )
-
-
-REPASS_SAMPLES = 20_000
-"""Cloud points the body-fixed fit of the transform is taken from."""
 
 
 def repass(context: StageContext, matrix: np.ndarray, crs: str) -> dict[str, Any]:
@@ -204,16 +184,11 @@ def repass(context: StageContext, matrix: np.ndarray, crs: str) -> dict[str, Any
             f"align_repass re-triangulates the stereo disparities: the chain has "
             f"no finished {', '.join(missing)} stage; run it, or drop align_repass"
         )
-    cloud = np.load(inputs["triangulate"] / "points.npz")
-    step = max(1, len(cloud["xyz"]) // REPASS_SAMPLES)
-    sample = cloud["xyz"][::step]
-    moved = from_map(transform_points(to_map(sample, crs), matrix), crs)
+    tiles = load_layout(inputs["triangulate"])
+    sample = sample_cloud(inputs["triangulate"], tiles)
+    moved = MapMove(matrix, crs).apply(sample)
     rotation, translation = kabsch(sample, moved)
     misfit = np.linalg.norm(sample @ rotation.T + translation - moved, axis=1)
-    cameras = [
-        MovedCamera(camera, rotation, translation)
-        for camera in adjusted_cameras(inputs["bundle"], spec)
-    ]
     write_json(
         {
             "rotation": rotation.tolist(),
@@ -223,20 +198,30 @@ def repass(context: StageContext, matrix: np.ndarray, crs: str) -> dict[str, Any
         },
         context.out / "cameras.json",
     )
-    xyz, error, intensity = triangulate_disparities(
-        inputs["stereo"], inputs["crop"], cameras, context
+    points = replace(context, out=context.out / "points")
+    points.out.mkdir(exist_ok=True)
+    map_tiles(
+        points,
+        tiles,
+        triangulate_tile,
+        inputs["stereo"],
+        inputs["crop"],
+        inputs["bundle"],
+        spec,
+        (rotation, translation),
     )
     grid_figures = read_finished(inputs["grid"])["figures"]
     radius = spec["repass_search_radius_m"] or 2 * grid_figures["search_radius_m"]
-    figures = grid_points(xyz, error, intensity, grid_figures["posting_m"], radius, context.out)
+    figures = grid_tiles(context, points.out, tiles, grid_figures["posting_m"], radius)
+    # the same disparities in the same order: the samples hold the same points
+    again = sample_cloud(points.out, tiles)
     return {
         "grid": figures,
         "search_radius_m": radius,
         "completeness_before": completeness(inputs["grid"] / "dem.tif"),
         "completeness_after": completeness(context.out / "dem.tif"),
         "camera_fit_misfit_max_m": float(misfit.max()),
-        # the same disparities in the same order: point i is the cloud's point i
-        "cloud_difference_max_m": float(np.linalg.norm(xyz[::step] - moved, axis=1).max()),
+        "cloud_difference_max_m": float(np.linalg.norm(again - moved, axis=1).max()),
     }
 
 

@@ -15,12 +15,12 @@ import numpy as np
 from pipeline.camera import Adjustment, LinescanCamera
 from pipeline.formats.product import open_side
 from pipeline.geometry.rays import midpoint
-from pipeline.geometry.rectify import Rectification
-from pipeline.stage import StageContext
-from pipeline.stages.chips import crop_windows, read_chip
+from pipeline.geometry.rigid import MovedCamera
+from pipeline.stages.chips import crop_windows, read_chip, read_chip_window
+from pipeline.stages.tiles import Tile, TilePlacement, tile_folder
 
 CHUNK = 1_000_000
-"""Disparities triangulated at a time (between cancellation checks and progress reports)."""
+"""Disparities triangulated at a time (bounds the rays' memory)."""
 
 
 def adjusted_cameras(bundle_dir: Path, spec: dict) -> list[LinescanCamera]:
@@ -32,31 +32,53 @@ def adjusted_cameras(bundle_dir: Path, spec: dict) -> list[LinescanCamera]:
     ]
 
 
-def triangulate_disparities(
-    stereo: Path, crop: Path, cameras: list, context: StageContext
+def triangulate_tile(
+    tile: Tile,
+    folder: Path,
+    stereo: Path,
+    crop: Path,
+    bundle: Path,
+    spec: dict,
+    moved: tuple[np.ndarray, np.ndarray] | None = None,
+) -> dict:
+    """Triangulate one tile (``pipeline.stages.tiles.TileWork``): the stereo stage's valid
+    disparities in the tile's core, through the bundle-adjusted cameras (moved rigidly by
+    ``moved`` = (rotation, translation), body-fixed x' = R x + t, when given), into
+    ``points.npz`` in ``folder``: xyz (N, 3) body-fixed m, error (m, float32, the rays'
+    closest distance), intensity (the left chip's brightness, float32)."""
+    cameras = adjusted_cameras(bundle, spec)
+    if moved is not None:
+        cameras = [MovedCamera(camera, *moved) for camera in cameras]
+    xyz, error, intensity = _triangulate(tile, tile_folder(stereo, tile), crop, cameras)
+    np.savez(folder / "points.npz", xyz=xyz, error=error, intensity=intensity)
+    return {
+        "points": int(len(xyz)),
+        "error_sum_m": float(np.sum(error, dtype=np.float64)),
+        "error_sample_m": error[:: max(1, len(error) // ERROR_SAMPLE)].tolist(),
+    }
+
+
+ERROR_SAMPLE = 2000
+"""Triangulation errors a tile keeps in its figures (evenly taken) for the median."""
+
+
+def _triangulate(
+    tile: Tile, matched: Path, crop: Path, cameras: list
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Ground points (N, 3) body-fixed m of the stereo stage's valid disparities inside the
-    left chip, seen through ``cameras`` (left, right: anything with ``look_vectors``), their
-    triangulation errors (m, float32) and the left chip's brightness there (float32)."""
-    disparity = read_chip(stereo / "disparity.tif")
-    rect = Rectification.from_dict(json.loads((stereo / "rectification.json").read_text()))
+    if not (matched / "tile.json").is_file():  # the tile saw nothing of the right chip
+        return np.empty((0, 3)), np.empty(0, np.float32), np.empty(0, np.float32)
+    placed = TilePlacement.read(matched)
+    disparity = read_chip(matched / "disparity.tif")
     windows = crop_windows(crop)
-    left_chip = read_chip(crop / "left.tif")
     v, u = np.nonzero(np.isfinite(disparity))
     d = disparity[v, u].astype(np.float64)
-    xl, yl = rect.to_chip(rect.left, u.astype(float), v.astype(float))
-    xr, yr = rect.to_chip(rect.right, u + d, v.astype(float))
-    inside = (
-        (xl >= -0.5)
-        & (yl >= -0.5)
-        & (xl < left_chip.shape[1] - 0.5)
-        & (yl < left_chip.shape[0] - 0.5)
-    )
+    xl, yl = placed.left_chip(u.astype(float), v.astype(float))
+    xr, yr = placed.right_chip(u + d, v.astype(float))
+    inside = tile.contains(xl, yl)
     xl, yl, xr, yr = xl[inside], yl[inside], xr[inside], yr[inside]
     points = np.empty((len(xl), 3))
     errors = np.empty(len(xl))
     for start in range(0, len(xl), CHUNK):
-        context.check_cancelled()
         part = slice(start, start + CHUNK)
         rays = []
         for camera, (x, y), name in zip(
@@ -64,9 +86,10 @@ def triangulate_disparities(
         ):
             rays.append(camera.look_vectors(*windows[name].to_image(x, y)))
         points[part], errors[part] = midpoint(rays[0][0], rays[0][1], rays[1][0], rays[1][1])
-        context.report(min(1.0, (start + CHUNK) / max(len(xl), 1)))
-    intensity = left_chip[
-        np.clip(np.rint(yl).astype(int), 0, left_chip.shape[0] - 1),
-        np.clip(np.rint(xl).astype(int), 0, left_chip.shape[1] - 1),
+    core = (tile.x, tile.y, tile.x + tile.width, tile.y + tile.height)
+    chip = read_chip_window(crop / "left.tif", core)
+    intensity = chip[
+        np.clip(np.rint(yl).astype(int) - tile.y, 0, chip.shape[0] - 1),
+        np.clip(np.rint(xl).astype(int) - tile.x, 0, chip.shape[1] - 1),
     ]
     return points, errors.astype(np.float32), intensity.astype(np.float32)

@@ -44,6 +44,23 @@ def read_chip(path: Path) -> np.ndarray:
             return src.read(1)
 
 
+def read_chip_window(path: Path, box: tuple[int, ...]) -> np.ndarray:
+    """The part (x0, y0, x1, y1: chip px, end exclusive) of a chip file."""
+    x0, y0, x1, y1 = box
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NotGeoreferencedWarning)
+        with rasterio.open(path) as src:
+            return src.read(1, window=((y0, y1), (x0, x1)))
+
+
+def chip_shape(path: Path) -> tuple[int, int]:
+    """(height, width) of a chip file."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NotGeoreferencedWarning)
+        with rasterio.open(path) as src:
+            return src.height, src.width
+
+
 def crop_windows(crop_dir: Path) -> dict[str, Window]:
     """The windows a finished crop stage used, by image ("left", "right")."""
     figures = read_finished(crop_dir)["figures"]

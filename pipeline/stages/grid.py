@@ -1,20 +1,20 @@
-"""Stage grid: the point cloud onto a local stereographic grid (docs/architecture.md,
-Conventions).
+"""Stage grid: the tiles' point clouds onto one local stereographic grid
+(docs/architecture.md, Conventions and Tiles).
 
 Each cell takes the inverse-distance-weighted mean of the points within the search radius
-of its centre; cells with none are no-data (``pipeline.geometry.gridding.grid_points``).
-Outputs Cloud Optimised GeoTIFFs: the DEM (float32, metres above the 1737.4 km sphere), the
-mean triangulation error, the point count, and an ortho image of the left chip.
+of its centre, from whichever tile they come; cells with none are no-data
+(``pipeline.stages.tiled_grid``). Outputs Cloud Optimised GeoTIFFs: the DEM (float32, metres
+above the 1737.4 km sphere), the mean triangulation error, the point count, and an ortho
+image of the left chip.
 """
 
 from __future__ import annotations
 
-import numpy as np
-
 from pipeline.formats.pds4 import read_label
-from pipeline.geometry.gridding import grid_points
 from pipeline.parameters import Parameter
 from pipeline.stage import StageContext
+from pipeline.stages.tiled_grid import grid_tiles
+from pipeline.stages.tiles import load_layout
 
 PARAMETERS = (
     Parameter(
@@ -42,13 +42,11 @@ PARAMETERS = (
 
 
 def run(context: StageContext) -> dict:
-    """The grid stage: the triangulated cloud onto the DEM grid (``grid_points``)."""
-    cloud = np.load(context.inputs["triangulate"] / "points.npz")
+    """The grid stage: the tiles' triangulated clouds onto the DEM grid (``grid_tiles``)."""
+    points = context.inputs["triangulate"]
     posting = context.spec["posting_m"] or default_posting(context.spec)
     radius = context.spec["search_radius_m"] or 1.5 * posting
-    return grid_points(
-        cloud["xyz"], cloud["error"], cloud["intensity"], posting, radius, context.out
-    )
+    return grid_tiles(context, points, load_layout(points), posting, radius)
 
 
 def default_posting(spec: dict) -> float:

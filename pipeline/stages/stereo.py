@@ -1,26 +1,27 @@
-"""Stage stereo: rectify the chips from the tie points, then dense NCC matching by tiles.
+"""Stage stereo: each tile of the left chip rectified from its tie points, then matched
+densely (docs/architecture.md, Tiles).
 
 Alignment choice: affine epipolar rectification from the bundle's tie points
 (``pipeline.geometry.rectify``). It needs no reference DTM (which would first have to be aligned to
-the images, kilometres away), keeps the chips at their native sampling, and over an ROI of
-a few thousand pixels leaves a row misalignment far below a pixel (reported), so the search
-is one-dimensional and as small as the relief's parallax.
-Tiles of rows, overlapping by the window's half-size, are matched independently (over a
-Dask client when the job has one, otherwise one after the other with the matcher's own
-threads): the disparities do not depend on the tiling beyond float32 rounding, and the
-serial and Dask runs are equal bit for bit.
+the images, kilometres away), keeps the chips at their native sampling, and over a tile of a
+few thousand pixels leaves a row misalignment far below a pixel (reported), so the search
+is one-dimensional and as small as the relief's parallax. Each tile (``pipeline.stages.tiles``)
+takes the tie points around it, so its rectification and its disparity search range are its
+own: along a long strip, the views' drift and the relief's range change from tile to tile.
+A tile's chips reach beyond its core by the window's half size and ``PAD_PX``, so its core is
+matched as the whole window would be; its disparities are kept for its core only.
 """
 
 from __future__ import annotations
 
-import json
-from concurrent.futures import ThreadPoolExecutor
+import logging
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from pipeline.errors import OhrcError
+from pipeline.fileio import write_json
 from pipeline.geometry.rectify import Rectification, apply, rectify, warp
 from pipeline.matching.ncc import match
 from pipeline.matching.shadow_edges import (
@@ -30,15 +31,20 @@ from pipeline.matching.shadow_edges import (
 )
 from pipeline.parameters import Parameter
 from pipeline.stage import StageContext, read_finished
-from pipeline.stages.chips import crop_windows, read_chip, write_chip
+from pipeline.stages.chips import (
+    chip_shape,
+    crop_windows,
+    read_chip_window,
+    write_chip,
+)
+from pipeline.stages.tiles import TILE_SIZE, Tile, TilePlacement, layout, map_tiles, save_layout
+
+log = logging.getLogger("ohrc.pipeline")
 
 NCC_RADIUS = 4
 """Default matching window 9 x 9 (2.25 m at 0.25 m GSD): on the synthetic benchmark it keeps
 crater rims sharper than 15 x 15 (NMAD 0.14 m against 0.17 m, RMSE 0.27 against 0.71 m)."""
 MIN_NCC = 0.7
-TILE_ROWS = 256
-"""Rows per matching tile: 11 tiles for a 2048 x 2048 chip turned by 45 degrees, enough
-to keep two Dask workers busy, few enough that the tiles' overlaps cost little."""
 MAX_LEVELS = 512
 MATCHERS = ("ncc", "sgbm")
 PARAMETERS = (
@@ -87,62 +93,183 @@ PARAMETERS = (
         minimum=0,
         maximum=1,
     ),
+    TILE_SIZE,
 )
 
 
 def run(context: StageContext) -> dict:
+    """The stereo stage: every tile of the left chip matched on its own (``match_tile``);
+    figures of the whole window and per tile."""
     spec = context.spec
-    radius, min_score = spec["ncc_radius"], spec["min_ncc"]
-    crop = context.inputs["crop"]
-    left, right = read_chip(crop / "left.tif"), read_chip(crop / "right.tif")
-    left_xy, right_xy = chip_tie_points(context.inputs["bundle"], crop)
-    rect = rectify(left_xy, right_xy, left.shape)
-    low, levels = search_range(rect, left_xy, right_xy, spec["disparity_margin_px"])
-    right_matrix = right_for_levels(rect, low)
-    left_r = warp(left, rect.left, rect.width, rect.height)
-    right_r = warp(right, right_matrix, rect.width + levels + 2 * radius, rect.height)
-    if spec["matcher"] == "sgbm":
-        disparity = sgbm_disparity(left_r, right_r, levels)
-        score = np.where(np.isfinite(disparity), 1.0, np.nan).astype(np.float32)
-    else:
-        disparity, score = match_tiles(left_r, right_r, levels, radius, min_score, context)
+    crop, bundle = context.inputs["crop"], context.inputs["bundle"]
+    left_xy, right_xy = chip_tie_points(bundle, crop)
+    chips = read_finished(crop)["figures"]["chips"]
+    width, height = crop_windows(crop)["left"].width, crop_windows(crop)["left"].height
+    tiles = layout(width, height, spec["tile_px"])
+    save_layout(tiles, context.out)
+    settings = {
+        key: spec[key]
+        for key in ("matcher", "ncc_radius", "min_ncc", "disparity_margin_px", "speckle_px")
+    }
     fraction = spec["shadow_fraction"]
-    shadow_figures: dict = {}
-    if fraction > 0:
-        chips = read_finished(crop)["figures"]["chips"]
-        disparity, shadow_figures = filter_shadow_edges(
-            disparity,
-            left_r,
-            right_r,
-            normalised_threshold(chips["left"], fraction),
-            normalised_threshold(chips["right"], fraction),
-            radius,
-        )
-    disparity = remove_speckles(disparity, spec["speckle_px"])
-    shifted = np.where(np.isfinite(disparity), disparity + low, np.nan).astype(np.float32)
-    with ThreadPoolExecutor(2) as pool:  # compression runs outside the GIL
-        list(
-            pool.map(
-                write_chip,
-                (shifted, score),
-                (context.out / "disparity.tif", context.out / "score.tif"),
-            )
-        )
-    with open(context.out / "rectification.json", "w") as stream:
-        json.dump(rect.as_dict(), stream)
-    inside = np.isfinite(left_r)
-    valid = np.isfinite(disparity)
+    settings["shadow_thresholds"] = (
+        [normalised_threshold(chips[side], fraction) for side in ("left", "right")]
+        if fraction > 0
+        else None
+    )
+    per_tile = map_tiles(context, tiles, match_tile, crop, left_xy, right_xy, settings)
+    matched = [f for f in per_tile.values() if f.get("levels")]
+    inside = sum(f["inside_px"] for f in per_tile.values())
     return {
         "matcher": spec["matcher"],
+        "tiles": len(tiles),
+        "tile_px": spec["tile_px"],
+        "levels": max((f["levels"] for f in matched), default=0),
+        "disparity_min": min((f["disparity_min"] for f in matched), default=0),
+        "ncc_radius": spec["ncc_radius"],
+        "min_ncc": spec["min_ncc"],
+        "row_residual_px": max((f["row_residual_px"] for f in matched), default=None),
+        "valid_fraction": sum(f["valid_px"] for f in per_tile.values()) / max(inside, 1),
+        "per_tile": per_tile,
+    }
+
+
+PAD_PX = 8
+"""Chip pixels read beyond a tile's core on every side besides the matching window's half
+size, so that the core's edge pixels are matched with their whole window."""
+MIN_TILE_TIES = 24
+"""Tie points a tile's rectification and search range are fitted to: those around the
+tile, else the nearest ones."""
+
+
+def match_tile(
+    tile: Tile,
+    folder: Path,
+    crop: Path,
+    left_xy: np.ndarray,
+    right_xy: np.ndarray,
+    settings: dict,
+) -> dict:
+    """Match one tile: the left chip around its core against the right chip area its tie
+    points map it onto, rectified from those tie points; writes ``disparity.tif``
+    (levels: rectified left column u matches right column u + d), ``score.tif`` and
+    ``tile.json`` (the rectification and where the two sub-chips lie in their chips)."""
+    radius = settings["ncc_radius"]
+    pad = radius + PAD_PX
+    left_shape, right_shape = chip_shape(crop / "left.tif"), chip_shape(crop / "right.tif")
+    left_box = _clip_box(
+        (tile.x - pad, tile.y - pad, tile.x + tile.width + pad, tile.y + tile.height + pad),
+        left_shape,
+    )
+    near = _tile_ties(tile, left_xy)
+    lx, ly = left_box[:2]
+    right_box = _right_box(left_box, left_xy[near], right_xy[near], settings, right_shape)
+    if right_box is None:
+        return _empty(tile)
+    rx, ry = right_box[:2]
+    left = read_chip_window(crop / "left.tif", left_box)
+    right = read_chip_window(crop / "right.tif", right_box)
+    local_left, local_right = left_xy[near] - (lx, ly), right_xy[near] - (rx, ry)
+    rect = rectify(local_left, local_right, left.shape)
+    low, levels = search_range(rect, local_left, local_right, settings["disparity_margin_px"])
+    left_r = warp(left, rect.left, rect.width, rect.height)
+    right_r = warp(
+        right, right_for_levels(rect, low), rect.width + levels + 2 * radius, rect.height
+    )
+    disparity, score = dense_disparity(left_r, right_r, levels, settings)
+    shadow_figures: dict = {}
+    if settings["shadow_thresholds"] is not None:
+        disparity, shadow_figures = filter_shadow_edges(
+            disparity, left_r, right_r, *settings["shadow_thresholds"], radius
+        )
+    disparity = remove_speckles(disparity, settings["speckle_px"])
+    shifted = np.where(np.isfinite(disparity), disparity + low, np.nan).astype(np.float32)
+    write_chip(shifted, folder / "disparity.tif")
+    write_chip(score, folder / "score.tif")
+    placed = TilePlacement(rect, (lx, ly), (rx, ry))
+    write_json(placed.as_dict(), folder / "tile.json")
+    in_core = placed.in_core(tile, np.isfinite(left_r))
+    return {
         "levels": levels,
         "disparity_min": low,
-        "ncc_radius": radius,
-        "min_ncc": min_score,
         "row_residual_px": rect.row_residual_px,
-        "valid_fraction": float(valid.sum() / max(inside.sum(), 1)),
+        "tie_points": int(near.sum()),
+        "inside_px": int(in_core.sum()),
+        "valid_px": int((in_core & np.isfinite(disparity)).sum()),
         "rectified_size": [rect.width, rect.height],
         **shadow_figures,
     }
+
+
+def _empty(tile: Tile) -> dict:
+    log.warning("tile %s: its tie points map it outside the right chip: nothing matched", tile.id)
+    return {"levels": 0, "inside_px": tile.width * tile.height, "valid_px": 0}
+
+
+def _clip_box(box: tuple[int, int, int, int], shape: tuple[int, int]) -> tuple[int, ...]:
+    """A box (x0, y0, x1, y1), chip px, end exclusive, clipped to a chip of ``shape``."""
+    x0, y0, x1, y1 = box
+    return max(0, x0), max(0, y0), min(shape[1], x1), min(shape[0], y1)
+
+
+def _tile_ties(tile: Tile, left_xy: np.ndarray) -> np.ndarray:
+    """Which tie points a tile is fitted to: those within half a tile of its core, or the
+    ``MIN_TILE_TIES`` nearest to its centre when there are fewer."""
+    reach = max(tile.width, tile.height) / 2
+    grown = Tile(
+        tile.id,
+        int(tile.x - reach),
+        int(tile.y - reach),
+        *(int(s + 2 * reach) for s in (tile.width, tile.height)),
+    )
+    near = grown.contains(left_xy[:, 0], left_xy[:, 1])
+    if near.sum() >= MIN_TILE_TIES:
+        return near
+    centre = np.array([tile.x + tile.width / 2, tile.y + tile.height / 2])
+    order = np.argsort(np.linalg.norm(left_xy - centre, axis=1), kind="stable")
+    near = np.zeros(len(left_xy), bool)
+    near[order[:MIN_TILE_TIES]] = True
+    return near
+
+
+def _right_box(
+    left_box: tuple[int, ...],
+    left_xy: np.ndarray,
+    right_xy: np.ndarray,
+    settings: dict,
+    right_shape: tuple[int, int],
+) -> tuple[int, ...] | None:
+    """The right chip box (x0, y0, x1, y1) seeing a left box: its corners mapped by the
+    affine fit of the tie points, grown by their misfit, the disparity margin and the
+    window; None when it lies outside the right chip."""
+    design = np.column_stack([left_xy, np.ones(len(left_xy))])
+    fit = np.linalg.lstsq(design, right_xy, rcond=None)[0]
+    misfit = float(np.abs(design @ fit - right_xy).max()) if len(left_xy) else 0.0
+    x0, y0, x1, y1 = left_box
+    corners = np.array([[x0, y0, 1], [x1, y0, 1], [x1, y1, 1], [x0, y1, 1]], float) @ fit
+    grow = misfit + settings["disparity_margin_px"] + settings["ncc_radius"] + 2 * PAD_PX
+    low, high = corners.min(axis=0) - grow, corners.max(axis=0) + grow
+    box = _clip_box(
+        (
+            int(np.floor(low[0])),
+            int(np.floor(low[1])),
+            int(np.ceil(high[0])),
+            int(np.ceil(high[1])),
+        ),
+        right_shape,
+    )
+    return box if box[2] > box[0] + 1 and box[3] > box[1] + 1 else None
+
+
+def dense_disparity(
+    left: np.ndarray, right: np.ndarray, levels: int, settings: dict
+) -> tuple[np.ndarray, np.ndarray]:
+    """Disparity (levels) and score of a rectified pair by the settings' matcher."""
+    if settings["matcher"] == "sgbm":
+        disparity = sgbm_disparity(left, right, levels)
+        return disparity, np.where(np.isfinite(disparity), 1.0, np.nan).astype(np.float32)
+    result = match(left, right, levels, settings["ncc_radius"], settings["min_ncc"])
+    return result.disparity, result.score
 
 
 def chip_tie_points(bundle_dir: Path, crop_dir: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -180,60 +307,6 @@ def search_range(
             "smaller window or check the tie points"
         )
     return first, levels
-
-
-def match_tiles(
-    left: np.ndarray,
-    right: np.ndarray,
-    levels: int,
-    radius: int,
-    min_score: float,
-    context: StageContext,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Disparity and score of the whole rectified pair, matched by row tiles."""
-    h = left.shape[0]
-    starts = list(range(0, h, TILE_ROWS))
-    disparity = np.full(left.shape, np.nan, np.float32)
-    score = np.full(left.shape, np.nan, np.float32)
-
-    def bounds(start: int) -> tuple[int, int]:
-        return max(0, start - radius), min(h, start + TILE_ROWS + radius)
-
-    def place(start: int, result) -> None:
-        lo, hi = bounds(start)
-        stop = min(h, start + TILE_ROWS)
-        disparity[start:stop] = result[0][start - lo : stop - lo]
-        score[start:stop] = result[1][start - lo : stop - lo]
-
-    if context.client is not None:
-        futures = [
-            context.client.submit(
-                _tile,
-                left[slice(*bounds(s))],
-                right[slice(*bounds(s))],
-                levels,
-                radius,
-                min_score,
-                pure=False,
-            )
-            for s in starts
-        ]
-        for i, (start, future) in enumerate(zip(starts, futures)):
-            context.check_cancelled()
-            place(start, future.result())
-            context.report((i + 1) / len(starts))
-    else:
-        for i, start in enumerate(starts):
-            context.check_cancelled()
-            lo, hi = bounds(start)
-            place(start, _tile(left[lo:hi], right[lo:hi], levels, radius, min_score))
-            context.report((i + 1) / len(starts))
-    return disparity, score
-
-
-def _tile(left: np.ndarray, right: np.ndarray, levels: int, radius: int, min_score: float):
-    result = match(left, right, levels, radius, min_score)
-    return result.disparity, result.score
 
 
 def sgbm_disparity(left: np.ndarray, right: np.ndarray, levels: int) -> np.ndarray:

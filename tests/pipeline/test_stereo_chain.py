@@ -193,34 +193,3 @@ def test_spec_validation_names_the_field(labels):
         validate_spec({**base, "matcher": "census"})
     with pytest.raises(OhrcError, match="right: no file"):
         validate_spec({**base, "right": "/nowhere.xml"})
-
-
-def test_dask_tiles_equal_the_serial_result(job):
-    """The stereo stage's tiles mapped over a real Dask cluster give the serial disparity."""
-    from distributed import Client, LocalCluster
-
-    from pipeline.geometry.rectify import warp
-    from pipeline.stage import StageContext
-    from pipeline.stages.chips import read_chip
-    from pipeline.stages.stereo import TILE_ROWS, match_tiles
-
-    job_dir, _ = job
-    rng = np.random.default_rng(1)
-    left = read_chip(job_dir / "10-crop" / "left.tif")
-    tall = np.vstack([left, left[::-1]])  # more than one tile of rows
-    assert tall.shape[0] > TILE_ROWS
-    shifted = warp(
-        tall, np.array([[1.0, 0.0, 3.3], [0.0, 1.0, 0.0]]), tall.shape[1] + 40, tall.shape[0]
-    )
-    shifted = shifted + rng.normal(0, 0.01, shifted.shape).astype(np.float32)
-    context = StageContext({}, job_dir, job_dir, {})
-    serial = match_tiles(tall, shifted, 16, 4, 0.7, context)
-    with (
-        LocalCluster(n_workers=2, threads_per_worker=1, processes=False) as cluster,
-        Client(cluster) as client,
-    ):
-        context.client = client
-        distributed = match_tiles(tall, shifted, 16, 4, 0.7, context)
-    for a, b in zip(serial, distributed):
-        assert np.array_equal(a, b, equal_nan=True)
-    assert np.nanmedian(serial[0]) == pytest.approx(3.3, abs=0.15)  # parabola pixel-locking
