@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import rasterio
+from rasterio.enums import Resampling
 from rasterio.errors import NotGeoreferencedWarning
 
 from pipeline.fileio import atomic_path
@@ -21,20 +22,43 @@ from pipeline.stage import read_finished
 
 def write_chip(chip: np.ndarray, path: Path) -> None:
     """A float32 image in chip pixels (no georeferencing), as a tiled GeoTIFF."""
-    with atomic_path(path) as temporary, warnings.catch_warnings():
-        warnings.simplefilter("ignore", NotGeoreferencedWarning)
-        with rasterio.open(
-            temporary,
-            "w",
-            driver="GTiff",
-            width=chip.shape[1],
-            height=chip.shape[0],
-            count=1,
-            dtype="float32",
-            tiled=True,
-            compress="zstd",
-        ) as dst:
-            dst.write(chip, 1)
+    with ChipWriter(path, chip.shape) as writer:
+        writer.write(0, chip)
+
+
+class ChipWriter:
+    """A chip file (float32 tiled GeoTIFF, ZSTD, no georeferencing) written by bands of
+    rows, under a temporary name renamed to ``path`` when the block ends without error."""
+
+    def __init__(self, path: Path, shape: tuple[int, int]) -> None:
+        self.path, self.shape = Path(path), shape
+
+    def __enter__(self) -> ChipWriter:
+        self._atomic = atomic_path(self.path)
+        temporary = self._atomic.__enter__()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", NotGeoreferencedWarning)
+            self.dataset = rasterio.open(
+                temporary,
+                "w",
+                driver="GTiff",
+                width=self.shape[1],
+                height=self.shape[0],
+                count=1,
+                dtype="float32",
+                tiled=True,
+                compress="zstd",
+                BIGTIFF="IF_SAFER",
+            )
+        return self
+
+    def write(self, row: int, band: np.ndarray) -> None:
+        """Chip rows ``row`` .. ``row + len(band)``."""
+        self.dataset.write(band, 1, window=((row, row + band.shape[0]), (0, band.shape[1])))
+
+    def __exit__(self, kind, value, traceback) -> None:  # noqa: ANN001
+        self.dataset.close()
+        self._atomic.__exit__(kind, value, traceback)
 
 
 def read_chip(path: Path) -> np.ndarray:
@@ -51,6 +75,16 @@ def read_chip_window(path: Path, box: tuple[int, ...]) -> np.ndarray:
         warnings.simplefilter("ignore", NotGeoreferencedWarning)
         with rasterio.open(path) as src:
             return src.read(1, window=((y0, y1), (x0, x1)))
+
+
+def read_chip_decimated(path: Path, factor: int) -> np.ndarray:
+    """A chip file averaged over ``factor`` x ``factor`` blocks (GDAL's average resampling,
+    reading no more than the result's memory)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NotGeoreferencedWarning)
+        with rasterio.open(path) as src:
+            shape = (max(1, src.height // factor), max(1, src.width // factor))
+            return src.read(1, out_shape=shape, resampling=Resampling.average)
 
 
 def chip_shape(path: Path) -> tuple[int, int]:

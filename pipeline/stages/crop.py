@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -19,7 +20,7 @@ from pipeline.formats.product import Product, Window, open_side
 from pipeline.geometry.geodesy import enu_basis, xyz_to_lonlat
 from pipeline.parameters import Parameter
 from pipeline.stage import StageContext
-from pipeline.stages.chips import write_chip
+from pipeline.stages.chips import ChipWriter
 
 log = logging.getLogger("ohrc.pipeline")
 
@@ -81,8 +82,7 @@ def run(context: StageContext) -> dict:
     context.report(0.5)
     stats = {}
     for name, product, window in (("left", left, left_window), ("right", right, right_window)):
-        chip, mean, sigma = normalise(product.read(window).astype(np.float32))
-        write_chip(chip, context.out / f"{name}.tif")
+        mean, sigma = write_normalised(product, window, context.out / f"{name}.tif")
         stats[name] = {"window": window.as_list(), "mean_dn": mean, "sigma_dn": sigma}
     figures = {
         "left_window": left_window.as_list(),
@@ -115,16 +115,44 @@ def ground_height(spec: dict) -> float:
     return 0.0
 
 
-def normalise(chip: np.ndarray) -> tuple[np.ndarray, float, float]:
-    """Map mean +/- 2 sigma to 0..1 (clipped); return the chip, its mean and sigma (DN)."""
-    mean, sigma = float(chip.mean()), float(chip.std())
+BAND_LINES = 1024
+"""Image lines read at a time when a window is normalised into its chip."""
+
+
+def write_normalised(product: Product, window: Window, path: Path) -> tuple[float, float]:
+    """Write the window's chip normalised (``normalise``) by bands of ``BAND_LINES``, so that
+    a window of any size needs a band's memory; return its mean and sigma (DN)."""
+    bands = [
+        Window(window.x, y, window.width, min(BAND_LINES, window.y + window.height - y))
+        for y in range(window.y, window.y + window.height, BAND_LINES)
+    ]
+    total, squares = 0.0, 0.0
+    for band in bands:  # exact sums: 8-bit DN in float64 over at most ~1e9 pixels
+        pixels = product.read(band).astype(np.float64)
+        total, squares = total + pixels.sum(), squares + np.square(pixels).sum()
+    count = window.width * window.height
+    mean = total / count
+    sigma = float(np.sqrt(max(squares / count - mean * mean, 0.0)))
+    with ChipWriter(path, (window.height, window.width)) as writer:
+        for band in bands:
+            chip = normalise(product.read(band).astype(np.float32), mean, sigma)
+            writer.write(band.y - window.y, chip)
+    return float(mean), sigma
+
+
+def normalise(
+    chip: np.ndarray, mean: float | None = None, sigma: float | None = None
+) -> np.ndarray:
+    """Map mean +/- 2 sigma (DN; the chip's own when not given) to 0..1, clipped."""
+    mean = float(chip.mean()) if mean is None else mean
+    sigma = float(chip.std()) if sigma is None else sigma
     if sigma == 0:
         raise OhrcError(
             f"the chip is uniform (all pixels {mean:.0f} DN): nothing to match; "
             "choose a window with texture"
         )
     low = mean - 2 * sigma
-    return np.clip((chip - low) / (4 * sigma), 0.0, 1.0).astype(np.float32), mean, sigma
+    return np.clip((chip - low) / (4 * sigma), 0.0, 1.0).astype(np.float32)
 
 
 def project_window(
@@ -197,7 +225,7 @@ def _coarse_offset(
         right,
     )
     template = cv2.resize(
-        left.read(left_window).astype(np.float32),
+        _read_downsampled(left, left_window, factor),
         (max(1, proposal.width // factor), max(1, proposal.height // factor)),
         interpolation=cv2.INTER_AREA,
     )

@@ -5,13 +5,21 @@ Tie points are saved in full-image CSM coordinates (line, sample; pixel centres 
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 
 from pipeline.errors import OhrcError
 from pipeline.parameters import Parameter
 from pipeline.stage import StageContext
-from pipeline.stages.chips import crop_windows, read_chip
+from pipeline.stages.chips import (
+    chip_shape,
+    crop_windows,
+    read_chip,
+    read_chip_decimated,
+    read_chip_window,
+)
 
 RATIO = 0.8
 RANSAC_PX = 1.5
@@ -35,10 +43,14 @@ PARAMETERS = (
 
 def run(context: StageContext) -> dict:
     crop = context.inputs["crop"]
-    left, right = read_chip(crop / "left.tif"), read_chip(crop / "right.tif")
     windows = crop_windows(crop)
     per_cell = context.spec["max_tie_points"] // (GRID * GRID)
-    xy_left, xy_right, found = tie_points(left, right, per_cell)
+    shape = chip_shape(crop / "left.tif")
+    if max(shape) <= WHOLE_CHIP_PX:
+        left, right = read_chip(crop / "left.tif"), read_chip(crop / "right.tif")
+        xy_left, xy_right, found = tie_points(left, right, per_cell)
+    else:
+        xy_left, xy_right, found = patch_tie_points(crop, shape, per_cell, context)
     left_ls = np.column_stack(windows["left"].to_image(xy_left[:, 0], xy_left[:, 1]))
     right_ls = np.column_stack(windows["right"].to_image(xy_right[:, 0], xy_right[:, 1]))
     np.savez(context.out / "tiepoints.npz", left=left_ls, right=right_ls)
@@ -46,13 +58,89 @@ def run(context: StageContext) -> dict:
         "keypoint_matches": found["ratio"],
         "after_ransac": found["ransac"],
         "tie_points": len(left_ls),
+        **({"patches": found["patches"]} if "patches" in found else {}),
     }
+
+
+WHOLE_CHIP_PX = 3072
+"""Chips up to this size (px, longest side) are matched whole; larger ones by patches."""
+PATCH_PX = 1024
+"""Side of the left chip patches a large window's tie points are matched in: one centred
+in each cell of side ``PATCH_STEP_PX``, so they spread over the whole window."""
+PATCH_STEP_PX = 2048
+
+
+def patch_tie_points(
+    crop: Path, shape: tuple[int, int], per_cell: int, context: StageContext
+) -> tuple[np.ndarray, np.ndarray, dict[str, int]]:
+    """Tie points of a chip too large to match whole, in bounded memory: the two chips
+    matched at a coarse scale (longest side ``PATCH_STEP_PX``) give an affine map from left
+    to right chip; then each left patch is matched against the right chip area the map
+    sends it to. Chip (x, y) in each chip, balanced over the whole left chip, and counts."""
+    factor = int(np.ceil(max(shape) / PATCH_STEP_PX))
+    coarse = [read_chip_decimated(crop / f"{side}.tif", factor) for side in ("left", "right")]
+    c1, c2, _ = tie_points(*coarse, per_cell)
+    affine, _ = cv2.estimateAffine2D(c1 * factor, c2 * factor, ransacReprojThreshold=2 * factor)
+    if affine is None:
+        raise _too_few(len(c1), after="the coarse match")
+    right_shape = chip_shape(crop / "right.tif")
+    rows, cols = (int(np.ceil(n / PATCH_STEP_PX)) for n in shape)
+    found = {"ratio": 0, "ransac": 0, "patches": 0}
+    points: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    for r in range(rows):
+        for c in range(cols):
+            context.check_cancelled()
+            box = _patch_box(r, c, rows, cols, shape)
+            right_box = _mapped_box(affine, box, 2 * factor + 32, right_shape)
+            try:
+                p1, p2, counts = tie_points(
+                    read_chip_window(crop / "left.tif", box),
+                    read_chip_window(crop / "right.tif", right_box),
+                    per_cell,
+                )
+            except OhrcError:
+                continue  # a patch in shadow or off the right chip: the others spread
+            points.append((p1 + box[:2], p2 + right_box[:2], counts["quality"]))
+            found["ratio"] += counts["ratio"]
+            found["ransac"] += counts["ransac"]
+            found["patches"] += 1
+            context.report((r * cols + c + 1) / (rows * cols))
+    if not points:
+        raise _too_few(0)
+    p1, p2, quality = (np.concatenate(parts) for parts in zip(*points))
+    keep = _balanced(p1, quality, shape, per_cell)
+    return p1[keep], p2[keep], found
+
+
+def _patch_box(r: int, c: int, rows: int, cols: int, shape: tuple[int, int]) -> tuple[int, ...]:
+    """The left chip patch (x0, y0, x1, y1) centred in cell (r, c) of a rows x cols grid."""
+    cy, cx = (r + 0.5) * shape[0] / rows, (c + 0.5) * shape[1] / cols
+    x0 = int(np.clip(cx - PATCH_PX / 2, 0, max(shape[1] - PATCH_PX, 0)))
+    y0 = int(np.clip(cy - PATCH_PX / 2, 0, max(shape[0] - PATCH_PX, 0)))
+    return x0, y0, min(shape[1], x0 + PATCH_PX), min(shape[0], y0 + PATCH_PX)
+
+
+def _mapped_box(
+    affine: np.ndarray, box: tuple[int, ...], margin: int, shape: tuple[int, int]
+) -> tuple[int, ...]:
+    """The right chip box covering a left box mapped by ``affine``, grown by ``margin``."""
+    x0, y0, x1, y1 = box
+    corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], float) @ affine[:, :2].T
+    corners += affine[:, 2]
+    low, high = np.floor(corners.min(axis=0)) - margin, np.ceil(corners.max(axis=0)) + margin
+    return (
+        int(max(0, low[0])),
+        int(max(0, low[1])),
+        int(min(shape[1], max(high[0], 1))),
+        int(min(shape[0], max(high[1], 1))),
+    )
 
 
 def tie_points(
     left: np.ndarray, right: np.ndarray, per_cell: int
-) -> tuple[np.ndarray, np.ndarray, dict[str, int]]:
-    """Matched (x, y) chip coordinates in each chip (OpenCV convention), and counts."""
+) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Matched (x, y) chip coordinates in each chip (OpenCV convention), counts, and each
+    kept point's ratio-test quality (``quality``: lower is more distinctive)."""
     cv2.setRNGSeed(RANDOM_SEED)  # RANSAC and FLANN's trees: the same tie points every run
     sift = cv2.SIFT.create(
         nfeatures=max(8 * per_cell * GRID * GRID, MAX_KEYPOINTS), contrastThreshold=0.01
@@ -79,7 +167,8 @@ def tie_points(
         raise _too_few(int(inliers.sum()), after="RANSAC")
     p1, p2, ratios = p1[inliers], p2[inliers], ratios[inliers]
     keep = _balanced(p1, ratios, left.shape, per_cell)
-    return p1[keep], p2[keep], {"ratio": len(good), "ransac": int(inliers.sum())}
+    counts = {"ratio": len(good), "ransac": int(inliers.sum()), "quality": ratios[keep]}
+    return p1[keep], p2[keep], counts
 
 
 def _balanced(

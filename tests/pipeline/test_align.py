@@ -39,9 +39,11 @@ from pipeline.parameters import resolve
 from pipeline.pipelines.stereo import STAGES, run_pipeline, validate_spec
 from pipeline.stage import Stage, StageContext, read_done, run_stages
 from pipeline.stages import offset
-from pipeline.stages.align import default_pipeline, from_map, reference_around, residuals, to_map
+from pipeline.stages.align import default_pipeline, reference_around, residuals
 from pipeline.stages.bundle import initial_points
 from pipeline.stages.cameras import adjusted_cameras
+from pipeline.stages.tiled_grid import from_map, to_map
+from pipeline.stages.tiles import Tile, map_tiles, save_layout
 from pipeline.synthetic.archive import build_archive
 from pipeline.synthetic.evaluate import dem_points
 from pipeline.synthetic.presets import tiny
@@ -207,12 +209,18 @@ def _chain(job_dir: Path, crs: str, case, spec: dict) -> dict:
     grid, align and offset stages."""
 
     def triangulate(context: StageContext) -> dict:
-        np.savez(
-            context.out / "points.npz",
-            xyz=from_map(case.points, crs),
-            error=np.full(len(case.points), 0.05),
-            intensity=np.full(len(case.points), 0.5),
-        )
+        def points(tile: Tile, folder: Path) -> dict:
+            np.savez(
+                folder / "points.npz",
+                xyz=from_map(case.points, crs),
+                error=np.full(len(case.points), 0.05),
+                intensity=np.full(len(case.points), 0.5),
+            )
+            return {"points": len(case.points)}
+
+        tiles = [Tile("r0c0", 0, 0, 1, 1)]  # one tile holding the whole cloud
+        save_layout(tiles, context.out)
+        map_tiles(context, tiles, points)
         return {}
 
     stages = [
@@ -250,7 +258,7 @@ def test_align_and_offset_stages_recover_the_truth(site, tmp_path):
     assert left["horizontal_m"] <= 0.5 and left["vertical_m"] <= 0.15, left
     # the aligned DEM is the point cloud moved by the reported matrix: the grid stage
     # centres its CRS on the median of the moved points
-    cloud = np.load(tmp_path / "50-triangulate" / "points.npz")["xyz"]
+    cloud = np.load(tmp_path / "50-triangulate" / "tiles" / "r0c0" / "points.npz")["xyz"]
     grid_crs = Grid.of(tmp_path / "60-grid" / "dem.tif").crs
     transform = json.loads((tmp_path / "70-align" / "transform.json").read_text())
     assert transform["frame"]["crs"] == grid_crs and transform["aligned"] is True

@@ -52,3 +52,31 @@ def test_textureless_chips_are_refused_with_advice():
     flat = np.full((256, 256), 0.5, np.float32)
     with pytest.raises(OhrcError, match="tie points after the ratio test .* textureless"):
         tie_points(flat, flat, per_cell=4)
+
+
+def test_a_large_chip_is_matched_by_patches_spread_over_it(tmp_path):
+    """A chip too large to match whole (3400 x 2200 px): a coarse match maps each patch to
+    its right area; the tie points follow the affine relation everywhere and cover every
+    part of the window."""
+    from pipeline.stage import StageContext
+    from pipeline.stages.chips import write_chip
+    from pipeline.stages.match import WHOLE_CHIP_PX, patch_tie_points
+
+    rng = np.random.default_rng(5)
+    shape = (2200, 3400)
+    assert max(shape) > WHOLE_CHIP_PX
+    texture = gaussian_filter(rng.normal(size=shape), 1.5)
+    left = ((texture - texture.min()) / np.ptp(texture)).astype(np.float32)
+    # right chip: 40 px further along, rotated by 0.3 degrees, as two passes' chips are
+    move = cv2.getRotationMatrix2D((1700.0, 1100.0), 0.3, 1.0)
+    move[:, 2] += (-40.0, 25.0)
+    right = cv2.warpAffine(left, move, (shape[1], shape[0]), flags=cv2.INTER_CUBIC)
+    write_chip(left, tmp_path / "left.tif")
+    write_chip(right, tmp_path / "right.tif")
+    context = StageContext({}, tmp_path, tmp_path, {})
+    left_xy, right_xy, found = patch_tie_points(tmp_path, shape, 15, context)
+    assert found["patches"] == 2 * 2
+    predicted = left_xy @ move[:, :2].T + move[:, 2]
+    assert np.percentile(np.linalg.norm(right_xy - predicted, axis=1), 95) < 0.5
+    quadrants = {(int(x > shape[1] / 2), int(y > shape[0] / 2)) for x, y in left_xy}
+    assert len(quadrants) == 4 and len(left_xy) >= 300

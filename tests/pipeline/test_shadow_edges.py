@@ -68,7 +68,8 @@ def test_the_threshold_in_normalised_units():
     assert normalised_threshold({"mean_dn": 80.0, "sigma_dn": 40.0}) == pytest.approx(0.025)
     chip = np.random.default_rng(0).uniform(0, 200, (64, 64)).astype(np.float32)
     chip[:8] = 2.0  # a shadow at 2 DN
-    normalised, mean, sigma = normalise(chip)
+    mean, sigma = float(chip.mean()), float(chip.std())
+    normalised = normalise(chip)
     threshold = normalised_threshold({"mean_dn": mean, "sigma_dn": sigma})
     dn = np.where(chip <= 0.05 * mean)
     assert (normalised[dn] <= threshold + 1e-6).all()
