@@ -13,7 +13,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import rasterio
-from shapely.geometry import Polygon
+from shapely.geometry import Polygon, box
 
 from pipeline.errors import OhrcError
 from pipeline.formats.product import Product, Window, open_side
@@ -276,3 +276,63 @@ def check_ground_overlap(
             f"lon {float(lon):.3f}, lat {float(lat):.3f} (tolerance "
             f"{tolerance_m:.0f} m); draw the right window over the same terrain"
         )
+
+
+EDGE_PX = 1e-3
+"""Projection round-off (px) not counted as a further pixel at a window's edges."""
+BORDER_POINTS = 64
+"""Points per image side projected into the other image."""
+
+
+def whole_overlap_window(
+    left: Product, right: Product, height_m: float = 0.0, tolerance_m: float = 3000.0
+) -> Window:
+    """The left window covering the pair's whole common footprint ("whole overlap"), full
+    image pixels.
+
+    The right image's border is sampled, projected to the ground through its camera on the
+    sphere of radius R + ``height_m`` and into the left image; the window is the bounding
+    box of the part of the left image inside that outline. The supplied cameras may
+    misplace the images by up to ``tolerance_m``: the middle half of that first window is
+    found in the right image by a coarse match (``propose_right_window``), and the border is
+    projected again with the shift the match found (unless it was inconclusive)."""
+    first = _seen_part(right, left, height_m, (0, 0))
+    middle = Window(
+        first.x + first.width // 4,
+        first.y + first.height // 4,
+        max(1, first.width // 2),
+        max(1, first.height // 2),
+    )
+    proposal = propose_right_window(left, right, middle, height_m, tolerance_m)
+    if proposal.score is None or proposal.score < MIN_REFINE_SCORE:
+        return first
+    shift = (
+        proposal.window.x - proposal.from_cameras.x,
+        proposal.window.y - proposal.from_cameras.y,
+    )
+    return _seen_part(right, left, height_m, shift)
+
+
+def _seen_part(source: Product, target: Product, height_m: float, shift: tuple[int, int]) -> Window:
+    """The window of ``target`` inside ``source``'s outline projected into it; ``shift``
+    (x, y, source px) is where the cameras misplace the source image: its pixel (x, y) sees
+    what they project at (x - dx, y - dy)."""
+    lines, samples = source.label.lines, source.label.samples
+    t = np.linspace(0.0, 1.0, BORDER_POINTS, endpoint=False)
+    line = np.concatenate([0 * t, t * lines, 0 * t + lines, (1 - t) * lines])
+    sample = np.concatenate([t * samples, 0 * t + samples, (1 - t) * samples, 0 * t])
+    ground = source.camera.image_to_ground(line - shift[1], sample - shift[0], height_m)
+    seen_line, seen_sample = target.camera.ground_to_image(ground)
+    outline = Polygon(np.column_stack([seen_sample, seen_line])).buffer(0)
+    image = box(0, 0, target.label.samples, target.label.lines)
+    part = outline.intersection(image)
+    if part.is_empty or part.area < 1:
+        raise OhrcError(
+            f"{source.label.product_id} and {target.label.product_id} have no common "
+            "footprint through their cameras: choose a pair that overlaps"
+        )
+    x0, y0, x1, y1 = part.bounds
+    x0, y0 = (max(0, int(np.floor(v + EDGE_PX))) for v in (x0, y0))
+    x1, y1 = (int(np.ceil(v - EDGE_PX)) for v in (x1, y1))
+    x1, y1 = min(target.label.samples, x1), min(target.label.lines, y1)
+    return Window(x0, y0, x1 - x0, y1 - y0)

@@ -174,7 +174,8 @@ TileWork = Callable[..., dict[str, Any]]
 def map_tiles(
     context: StageContext, tiles: list[Tile], work: TileWork, *arguments: Any
 ) -> dict[str, dict[str, Any]]:
-    """Run ``work`` on every tile not finished yet (over Dask when the job has a client);
+    """Run ``work`` on every tile not finished yet (over Dask when the job has a client
+    and more than one tile is left);
     return each tile's figures by id, in layout order. Reports progress as tiles finish;
     raises OhrcError naming the tile and its window when one fails twice."""
     figures: dict[str, dict[str, Any]] = {}
@@ -192,7 +193,7 @@ def map_tiles(
         figures[tile.id] = result
         context.report(len(figures) / len(tiles))
 
-    if context.client is None:
+    if context.client is None or len(todo) == 1:  # one tile: the job's threads are faster
         for tile in todo:
             context.check_cancelled()
             finished(tile, _with_retry(tile, work, context.out, arguments))
@@ -217,7 +218,9 @@ def _map_dask(
         for tile in todo
     }
     try:
-        for future in as_completed(futures):
+        with context.client.as_current():  # as_completed follows the current client
+            finishing = as_completed(list(futures))
+        for future in finishing:
             tile = futures[future]
             if future.status == "error":
                 raise _tile_failed(tile, future.exception())

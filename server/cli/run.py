@@ -5,11 +5,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
+from pipeline.formats.product import Window
 from server.core.db import make_engine, make_sessionmaker, upgrade_to_head
 from server.core.models import Product
 from server.core.settings import Settings
+from server.jobs.dask_client import close_client, get_client
 from server.jobs.files import DiskSpaceError, append_log, check_free_space, estimated_job_bytes
 
 OUT_ADVICE = "or give --out a folder on a larger disk"
@@ -21,13 +24,18 @@ def add_run_command(commands: argparse._SubParsersAction, settings_from_args) ->
     run = commands.add_parser("run", help="run the stereo pipeline on a pair")
     run.add_argument("left", metavar="LEFT", help="catalog product id or PDS4 label path")
     run.add_argument("right", metavar="RIGHT", help="catalog product id or PDS4 label path")
-    run.add_argument(
+    where = run.add_mutually_exclusive_group(required=True)
+    where.add_argument(
         "--left-window",
         type=int,
         nargs=4,
-        required=True,
         metavar=("X", "Y", "W", "H"),
         help="left crop window, full-image pixels",
+    )
+    where.add_argument(
+        "--whole-overlap",
+        action="store_true",
+        help="the left window covering the pair's whole common footprint (through the cameras)",
     )
     run.add_argument(
         "--right-window",
@@ -39,6 +47,14 @@ def add_run_command(commands: argparse._SubParsersAction, settings_from_args) ->
     run.add_argument("--reference-dtm", metavar="TIF", help="reference DTM GeoTIFF")
     run.add_argument("--posting", type=float, metavar="M", help="DEM posting in metres")
     run.add_argument("--stages", metavar="FIRST..LAST", help="stages to run (default all)")
+    run.add_argument("--tile-px", type=int, metavar="PX", help="tile side (default 2048)")
+    run.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        help="Dask worker processes the tiles run on (0: in this process, one after the "
+        "other; default OHRC_DASK_WORKERS or OHRC_DASK_SCHEDULER as for the job queue)",
+    )
     run.add_argument("--out", required=True, metavar="DIR", help="job folder")
     run.add_argument("--data-dir", help="data directory, for product ids (default ./data)")
     run.add_argument("--json", action="store_true", help="print every stage's done.json")
@@ -56,11 +72,22 @@ def cmd_run(args: argparse.Namespace, settings: Settings) -> int:
         "right_window": args.right_window,
         "reference_dtm": args.reference_dtm,
         "posting_m": args.posting,
+        "tile_px": args.tile_px,
     }
     spec = {key: value for key, value in spec.items() if value is not None}
+    if args.whole_overlap:
+        spec["left_window"] = whole_overlap(spec).as_list()
+        print(f"whole overlap: left window {spec['left_window']}", file=sys.stderr)
     out = Path(args.out)
     check_disk(spec, out, settings.min_free_bytes)
-    results = run_pipeline(spec, out, selection=args.stages, progress=_progress)
+    jobs = settings.jobs
+    if args.workers is not None:
+        jobs = replace(jobs, dask_scheduler=None, dask_workers=args.workers)
+    client = get_client(jobs)
+    try:
+        results = run_pipeline(spec, out, selection=args.stages, progress=_progress, client=client)
+    finally:
+        close_client(client)
     print(file=sys.stderr)
     if args.json:
         print(json.dumps(results, indent=2))
@@ -74,6 +101,17 @@ def cmd_run(args: argparse.Namespace, settings: Settings) -> int:
             )
             print(f"{name:12} {done['seconds']:8.1f}  {figures}")
     return 0
+
+
+def whole_overlap(spec: dict) -> Window:
+    """The left window of the pair's whole common footprint, at the height the crop stage
+    projects windows at."""
+    from pipeline.formats.product import open_side
+    from pipeline.stages.crop import ground_height, whole_overlap_window
+
+    return whole_overlap_window(
+        open_side(spec, "left"), open_side(spec, "right"), ground_height(spec)
+    )
 
 
 def check_disk(spec: dict, out: Path, reserve: int) -> None:

@@ -324,3 +324,21 @@ def test_prune_removes_old_finished_jobs_with_their_folders(
     remaining = {row[0] for row in session.execute(text("SELECT id FROM jobs"))}
     assert remaining == {recent, running}
     assert {p.name for p in (data / "jobs").iterdir()} == {recent, running}
+
+
+def test_ohrc_run_whole_overlap_over_dask_workers(tiny_archive: Path, tmp_path: Path, capsys):
+    """``ohrc run --whole-overlap``: the left window of the pair's common footprint, the
+    tiles on a local cluster of two worker processes."""
+    from pipeline.formats.product import Product
+    from pipeline.stages.crop import whole_overlap_window
+
+    left, right = map(str, sorted(tiny_archive.rglob("*.xml"))[:2])  # the first pair
+    out = tmp_path / "whole"
+    command = ["run", left, right, "--whole-overlap", "--workers", "2", "--tile-px", "128"]
+    assert main([*command, "--stages", "crop..stereo", "--out", str(out)]) == 0
+    window = whole_overlap_window(Product.open(left), Product.open(right)).as_list()
+    assert f"whole overlap: left window {window}" in capsys.readouterr().err
+    crop = json.loads((out / "10-crop" / "done.json").read_text())["figures"]
+    assert crop["left_window"] == window
+    stereo = json.loads((out / "40-stereo" / "done.json").read_text())["figures"]
+    assert stereo["tiles"] > 1 and stereo["valid_fraction"] > 0.5
