@@ -25,20 +25,25 @@ from pipeline.geometry.rigid import kabsch
 from pipeline.stages.bundle import initial_points
 
 
+def truth_alignment(job_dir: Path, truth_dir: Path) -> tuple[np.ndarray, np.ndarray]:
+    """The rigid transform (rotation, translation: body-fixed x' = R x + t, m) taking the
+    job's DEM onto the truth (the module docstring)."""
+    job = json.loads((Path(job_dir) / "job.json").read_text())
+    ties = np.load(Path(job_dir) / "30-bundle" / "tiepoints.npz")
+    cameras = [
+        LinescanCamera(load_isd(truth_dir / f"{read_label(job[n]).product_id}_truth_isd.json"))
+        for n in ("left", "right")
+    ]
+    return kabsch(ties["ground"], initial_points(cameras, [ties["left"], ties["right"]]))
+
+
 def dem_errors(job_dir: Path, truth_dir: Path) -> dict[str, float]:
     """NMAD, RMSE and bias (m) of the job's DEM against the truth DEM after the rigid
     alignment, the number of cells compared, and the size of the alignment's shift (m);
     ``truth_dir`` holds ``truth_dem.tif`` and the ``<id>_truth_isd.json`` cameras."""
     job_dir, truth_dir = Path(job_dir), Path(truth_dir)
-    job = json.loads((job_dir / "job.json").read_text())
     ties = np.load(job_dir / "30-bundle" / "tiepoints.npz")
-    cameras = [
-        LinescanCamera(load_isd(truth_dir / f"{read_label(job[n]).product_id}_truth_isd.json"))
-        for n in ("left", "right")
-    ]
-    rotation, translation = kabsch(
-        ties["ground"], initial_points(cameras, [ties["left"], ties["right"]])
-    )
+    rotation, translation = truth_alignment(job_dir, truth_dir)
     moved = dem_points(job_dir / "60-grid" / "dem.tif") @ rotation.T + translation
     truth = DemSurface.from_raster(truth_dir / "truth_dem.tif")
     difference = np.linalg.norm(moved, axis=1) - MOON_RADIUS_M - truth.height_at_xyz(moved)

@@ -11,6 +11,7 @@ BENCHMARKS = {
     "stereo": "pipeline.bench.stereo",
     "paper": "pipeline.bench.paper",
     "align": "pipeline.bench.align",
+    "scale": "pipeline.bench.scale",
 }
 
 
@@ -21,12 +22,22 @@ def add_bench_command(commands: argparse._SubParsersAction) -> None:
     )
     bench.add_argument("--work", metavar="DIR", help="work folder (default: a temporary one)")
     bench.add_argument("--json", action="store_true", help="print only the figures as JSON")
+    bench.add_argument(
+        "--lines",
+        type=int,
+        metavar="N",
+        help="scale: the strip's length in image lines (default 16000: windows of "
+        "12000 x 8000 and 12000 x 16000 px)",
+    )
     bench.set_defaults(command=cmd_bench)
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
     module = importlib.import_module(BENCHMARKS[args.benchmark])
-    figures = module.run(Path(args.work) if args.work else None)
+    if args.lines and args.benchmark != "scale":
+        raise SystemExit("ohrc bench: --lines is an option of the scale benchmark only")
+    options = {"lines": args.lines} if args.lines else {}
+    figures = module.run(Path(args.work) if args.work else None, **options)
     if not args.json and hasattr(module, "table"):  # a benchmark with its own table
         print(module.table(figures))
     else:

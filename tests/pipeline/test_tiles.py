@@ -131,6 +131,18 @@ def test_a_failing_tile_is_named_with_its_window(labels, serial, tmp_path):
     assert (job / "50-triangulate.failed" / "tiles" / "r0c0" / "points.npz").is_file()
 
 
+def test_the_seams_do_not_show_in_the_dem(labels, serial):
+    """Near the tiles' seams the DEM is as accurate as away from them, and its error does
+    not step across a seam more than between any two neighbouring cells."""
+    from pipeline.synthetic.seams import seam_errors
+
+    truth = labels[0].parents[2] / "truth" / "tiny"
+    seams = seam_errors(serial, truth, reach=5)
+    assert seams["near_cells"] > 1000 and seams["away_cells"] > 1000
+    assert seams["near_nmad_m"] <= 1.1 * seams["away_nmad_m"], seams
+    assert seams["step_ratio"] < 1.1, seams
+
+
 def test_tiny_tiles_are_refused(labels, tmp_path):
     with pytest.raises(OhrcError, match="tile_px must be at least 64"):
         run_pipeline(spec_of(labels, tile_px=16), tmp_path)
