@@ -54,8 +54,9 @@ class Elevation:
     grid: Grid
 
     @classmethod
-    def read(cls, path: Path | str) -> Elevation:
-        return cls(*read_dem(path))
+    def read(cls, path: Path | str, max_cells: int | None = None) -> Elevation:
+        """A DEM file, averaged onto at most ``max_cells`` cells when given (``read_dem``)."""
+        return cls(*read_dem(path, max_cells))
 
     def bounds(self) -> tuple[float, float, float, float]:
         """(west, south, east, north) map metres of the grid's outer cell edges."""

@@ -57,12 +57,19 @@ class Grid:
         return CRS.from_user_input(self.crs) == CRS.from_user_input(other.crs)
 
 
-def read_dem(path: Path | str) -> tuple[np.ndarray, Grid]:
+def read_dem(path: Path | str, max_cells: int | None = None) -> tuple[np.ndarray, Grid]:
     """A one-band DEM as float64 with NaN for no-data (and for non-finite values), and its
-    grid. For rasters larger than memory, read windows with rasterio instead."""
+    grid. With ``max_cells``, a larger DEM is read averaged over k x k cells (from its
+    overviews when it has them) into a grid of at most that many cells."""
     with rasterio.open(path) as src:
-        data = src.read(1, masked=True).astype(np.float64).filled(np.nan)
-        grid = Grid(src.transform, (src.height, src.width), src.crs.to_wkt())
+        factor = 1
+        if max_cells and src.width * src.height > max_cells:
+            factor = int(np.ceil(np.sqrt(src.width * src.height / max_cells)))
+        shape = (max(1, src.height // factor), max(1, src.width // factor))
+        data = src.read(1, masked=True, out_shape=shape, resampling=Resampling.average)
+        data = data.astype(np.float64).filled(np.nan)
+        transform = src.transform @ Affine.scale(src.width / shape[1], src.height / shape[0])
+        grid = Grid(transform, shape, src.crs.to_wkt())
     data[~np.isfinite(data)] = np.nan
     return data, grid
 

@@ -1,7 +1,8 @@
 """Stage align: the gridded DEM onto the reference NAC DTM by a rigid transform
 (docs/architecture.md, Stages).
 
-The reference is read around the DEM (``reference_around``), the default coregistration
+The reference is read around the DEM (``reference_around``; a DEM larger than ``FIT_CELLS``
+is fitted on its average onto a coarser grid), the default coregistration
 (``default_pipeline``: pipeline.coreg.coarse_search.CoarseShift, then pipeline.coreg.steps's
 VerticalShift and ICP) is fitted, and the triangulated point cloud, moved by the fitted
 transform, is gridded again by the grid stage (``regrid``). The transform goes to
@@ -58,6 +59,10 @@ from pipeline.stages.tiles import load_layout, map_tiles
 
 log = logging.getLogger("ohrc.pipeline")
 
+FIT_CELLS = 16_000_000
+"""DEM cells the transform is fitted on, and the residuals and completeness measured on: a
+larger DEM (a whole overlap) is averaged onto a coarser grid of about as many cells, so that
+the fit's memory does not grow with the window; the moved clouds are gridded in full."""
 MIN_REFERENCE_VALID = 0.2
 """Least share of the reference cells within the search area that must hold a height."""
 PARAMETERS = (
@@ -149,8 +154,9 @@ def default_pipeline(search_m: float = SEARCH_M) -> CoregPipeline:
 
 def residuals(dem_path: Path, reference_path: Path | str) -> dict[str, float | None]:
     """DEM minus reference over the DEM's cells (reference resampled bilinearly onto the
-    DEM's grid): count, median, NMAD and RMSE (m)."""
-    heights, grid = read_dem(dem_path)
+    DEM's grid, or onto its average over at most ``FIT_CELLS`` cells): count, median, NMAD
+    and RMSE (m)."""
+    heights, grid = read_dem(dem_path, FIT_CELLS)
     stats = difference_stats(heights - resample_onto(reference_path, grid))
     return {
         key: stats[key] if np.isfinite(stats[key]) else None
@@ -227,7 +233,7 @@ def repass(context: StageContext, matrix: np.ndarray, crs: str) -> dict[str, Any
 
 def completeness(dem_path: Path) -> float:
     """The share of a DEM's footprint (convex hull of its valid cells) holding a height."""
-    heights, _ = read_dem(dem_path)
+    heights, _ = read_dem(dem_path, FIT_CELLS)
     return 1.0 - footprint_void_fraction(np.isfinite(heights))
 
 
@@ -241,7 +247,7 @@ def run(context: StageContext) -> dict[str, Any]:
         pass_through(source, context.out)
         return {"aligned": False, "skipped": "no reference_dtm in the job spec"}
     search_m = context.spec["align_search_m"]
-    dem = Elevation.read(source / "dem.tif")
+    dem = Elevation.read(source / "dem.tif", FIT_CELLS)
     reference = reference_around(reference_path, dem.grid, search_m)
     before = residuals(source / "dem.tif", reference_path)
     pipeline = default_pipeline(search_m)
@@ -286,6 +292,7 @@ def run(context: StageContext) -> dict[str, Any]:
     )
     return {
         **summary(pipeline),
+        "fit_posting_m": dem.grid.posting_m,
         "residual_before": before,
         "residual_after": residuals(context.out / "dem.tif", reference_path),
         "valid_fraction": grid_figures["valid_fraction"],

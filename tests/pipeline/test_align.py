@@ -464,3 +464,27 @@ def test_the_repass_corrects_the_cameras_and_regrids_wider(tiny_job, tmp_path):
     point = adjusted.image_to_ground(line, sample)
     back = corrected.ground_to_image(point @ rotation.T + translation)
     assert np.allclose(np.concatenate(back), [line[0], sample[0]], atol=0.01)
+
+
+def test_a_large_dem_is_read_averaged_onto_a_coarser_grid(tmp_path):
+    """read_dem(max_cells): a tilted plane of 1000 x 600 cells averaged onto at most 60 000
+    cells (4 x 4 blocks: the smallest whole factor) keeps its bounds and, at each coarse
+    cell centre, the plane's height there."""
+    from affine import Affine
+
+    from pipeline.formats.raster import write_cog
+
+    rows, cols = np.mgrid[0:600, 0:1000]
+    transform = Affine(0.5, 0.0, 100.0, 0.0, -0.5, 900.0)
+    x, y = transform @ (cols + 0.5, rows + 0.5)
+    plane = (0.02 * x - 0.01 * y + 5).astype(np.float32)
+    write_cog(plane, transform, _grid_at(25.0, -13.0).crs, tmp_path / "plane.tif", NODATA)
+    heights, grid = read_dem(tmp_path / "plane.tif", max_cells=60_000)
+    assert heights.size <= 60_000 and grid.shape == (150, 250)
+    full, full_grid = read_dem(tmp_path / "plane.tif")
+    assert full.shape == (600, 1000) and full_grid.posting_m == 0.5
+    west, north = grid.transform.c, grid.transform.f
+    assert (west, north) == (100.0, 900.0)
+    assert (grid.transform.a, grid.transform.e) == (2.0, -2.0)
+    cx, cy = grid.centres()
+    np.testing.assert_allclose(heights, 0.02 * cx - 0.01 * cy + 5, atol=2e-3)
