@@ -24,7 +24,7 @@ reader never sees a partly written file.
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
@@ -207,14 +207,31 @@ def write_image(array: np.ndarray, path: Path) -> tuple[int, str]:
             f"{path}: an OHRC image is a non-empty 2-D uint8 array, "
             f"got {array.dtype} of shape {array.shape}"
         )
-    digest = hashlib.md5()
     step = max(1, IMAGE_CHUNK_BYTES // array.shape[1])
+    return write_image_bands(
+        (array[first : first + step] for first in range(0, len(array), step)), path
+    )
+
+
+def write_image_bands(bands: Iterable[np.ndarray], path: Path) -> tuple[int, str]:
+    """Write 2-D uint8 bands of lines, top to bottom, as one raw IMG file (atomically), so
+    that an image never needs to be whole in memory; size and MD5 as ``write_image``."""
+    digest, size, samples = hashlib.md5(), 0, None
     with atomic_output(Path(path)) as stream:
-        for first in range(0, array.shape[0], step):
-            block = np.ascontiguousarray(array[first : first + step])
+        for band in bands:
+            samples = samples or band.shape[-1]
+            if band.ndim != 2 or band.dtype != np.uint8 or band.shape[1] != samples:
+                raise ImageError(
+                    f"{path}: the bands of an OHRC image are 2-D uint8 arrays of one width, "
+                    f"got {band.dtype} of shape {band.shape}"
+                )
+            block = np.ascontiguousarray(band)
             stream.write(block.data)
             digest.update(block.data)
-    return array.size, digest.hexdigest()
+            size += block.size
+        if size == 0:
+            raise ImageError(f"{path}: an OHRC image needs at least one line")
+    return size, digest.hexdigest()
 
 
 def number_text(value: float, factor: float, decimals: int) -> str:

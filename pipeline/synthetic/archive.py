@@ -26,13 +26,14 @@ from pipeline.camera.isd_writer import write_isd
 from pipeline.camera.surface import DemSurface, bilinear
 from pipeline.errors import OhrcError
 from pipeline.fileio import write_json
-from pipeline.formats.pds4_writer import write_image, write_label
+from pipeline.formats.pds4_writer import write_image_bands, write_label
 from pipeline.geometry.geodesy import LocalFrame, lonlat_to_xyz
 from pipeline.synthetic.cameras import CameraErrors, Jitter, make_isd
+from pipeline.synthetic.imaging import BAND_ROWS, SensorSpec, form_array, form_image
 from pipeline.synthetic.photometry import radiance
-from pipeline.synthetic.products import SensorSpec, form_image, make_label, product_id
+from pipeline.synthetic.products import make_label, product_id
 from pipeline.synthetic.reference import write_geotiff, write_nac_dtm
-from pipeline.synthetic.render import trace
+from pipeline.synthetic.render import RayCaster
 from pipeline.synthetic.scenario import (
     PlannedImage,
     SiteSpec,
@@ -68,8 +69,14 @@ class Scenario:
     seed: int = 0
 
 
-def build_archive(scenario: Scenario, out: Path, progress: Progress | None = None) -> dict:
-    """Render every image of the scenario into ``out``; return the manifest (also written)."""
+def build_archive(
+    scenario: Scenario,
+    out: Path,
+    progress: Progress | None = None,
+    band_lines: int = BAND_ROWS,
+) -> dict:
+    """Render every image of the scenario into ``out``, ``band_lines`` image lines at a
+    time (the result does not depend on it); return the manifest (also written)."""
     say = progress or (lambda message: None)
     out = Path(out)
     rng = np.random.default_rng(scenario.seed)
@@ -92,16 +99,17 @@ def build_archive(scenario: Scenario, out: Path, progress: Progress | None = Non
         )
         terrain = make_terrain(site.terrain, site.lon_deg, site.lat_deg)
         manifest["sites"].append(_write_site(site, terrain, out, rng))
+        caster = RayCaster(terrain, LocalFrame.at(site.lon_deg, site.lat_deg))
         images: list[tuple[PlannedImage, dict]] = []
         shared = [_shared_error(scenario.errors, rng) for _ in site.periods]
         for image in planned:
             render_start = time.perf_counter()
             record, scene = _render_image(
-                scenario, image, terrain, shared[image.period_index], out, rng
+                scenario, image, caster, shared[image.period_index], out, rng, band_lines
             )
             render_seconds += time.perf_counter() - render_start
             if not images:  # the ortho image: the truth under the first image's illumination
-                ortho = form_image(scene, scenario.sensor, None)
+                ortho = form_array(scene, scenario.sensor, None)
                 write_geotiff(
                     ortho, terrain.transform, terrain.crs, out / "truth" / site.name / "ortho.tif"
                 )
@@ -158,25 +166,19 @@ def _shared_error(spec: ErrorSpec, rng: np.random.Generator) -> np.ndarray:
 def _render_image(
     scenario: Scenario,
     image: PlannedImage,
-    terrain: Terrain,
+    caster: RayCaster,
     shared: np.ndarray,
     out: Path,
     rng: np.random.Generator,
+    band_lines: int,
 ) -> tuple[dict, np.ndarray]:
-    """Render, write label, IMG and both ISDs; return the manifest record and the scene
-    radiance grid."""
-    site, geometry = image.site, image.geometry
+    """Render by bands of lines, write label, IMG and both ISDs; return the manifest record
+    and the scene radiance grid."""
+    site, geometry, terrain, frame = image.site, image.geometry, caster.terrain, caster.frame
     errors = scenario.errors
-    frame = LocalFrame.at(site.lon_deg, site.lat_deg)
     jitter = Jitter(errors.jitter_rad, phases=rng.uniform(0, 2 * np.pi, (3, 2)))
     truth = make_isd(geometry, jitter=jitter)
     camera = LinescanCamera(truth)
-    xs, ys = trace(camera, terrain, frame, np.arange(geometry.lines), np.arange(geometry.samples))
-    if np.isnan(xs).any():
-        raise OhrcError(
-            f"{site.name}: {int(np.isnan(xs).sum())} rays of pass "
-            f"{image.spec.pass_index} missed the terrain grid"
-        )
     centre = np.array([geometry.lines / 2]), np.array([geometry.samples / 2])
     sun_body = camera.sun_position(0.0)[0]
     ground = camera.image_to_ground(*centre)[0]
@@ -189,12 +191,24 @@ def _render_image(
         )
     scene = radiance(terrain.heights, terrain.albedo, terrain.posting_m, sun, view)
     t = terrain.transform
-    values = bilinear(scene.astype(np.float64), (t.f - ys) / t.a - 0.5, (xs - t.c) / t.a - 0.5)
-    pixels = form_image(values, scenario.sensor, rng)
+    samples = np.arange(geometry.samples)
+
+    def lines_radiance(first: int, last: int) -> np.ndarray:
+        xs, ys = caster.trace(camera, np.arange(first, last), samples)
+        if np.isnan(xs).any():
+            raise OhrcError(
+                f"{site.name}: {int(np.isnan(xs).sum())} rays of pass "
+                f"{image.spec.pass_index} (lines {first} to {last}) missed the terrain grid"
+            )
+        return bilinear(scene, (t.f - ys) / t.a - 0.5, (xs - t.c) / t.a - 0.5)
+
+    bands = form_image(lines_radiance, geometry.lines, scenario.sensor, rng, band_lines)
+    folder = out / "archive" / site.name
+    pid = product_id(geometry.start_time, image.spec.level)
+    size_md5 = write_image_bands(bands, folder / f"{pid}.img")
     dem = DemSurface(terrain.heights, terrain.transform, terrain.crs)
     folder = out / "archive" / site.name
     pid = product_id(geometry.start_time, image.spec.level)
-    size_md5 = write_image(pixels, folder / f"{pid}.img")
     label = make_label(
         geometry, camera, dem, image.spec.level, image.orbit_number, size_md5, folder / f"{pid}.xml"
     )

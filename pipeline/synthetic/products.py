@@ -1,13 +1,11 @@
-"""Image formation and PDS4 label records of synthetic OHRC images."""
+"""PDS4 label records and product ids of synthetic OHRC images."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from datetime import timedelta
 from pathlib import Path
 
 import numpy as np
-from scipy.ndimage import gaussian_filter
 
 from pipeline.camera import LinescanCamera
 from pipeline.camera.surface import DemSurface
@@ -16,36 +14,6 @@ from pipeline.formats.label import Corner, ProductLabel
 from pipeline.geometry.geodesy import azimuth_elevation, xyz_to_lonlat
 from pipeline.synthetic.cameras import FOCAL_LENGTH_MM, PIXEL_PITCH_MM, ImageGeometry
 from pipeline.timeutil import et_to_utc
-
-
-@dataclass(frozen=True)
-class SensorSpec:
-    """Image formation: Gaussian blur (px), full well (electrons at 255 DN), read noise
-    (DN), and the exposure: this percentile of the scene maps to ``saturation_dn``."""
-
-    blur_sigma_px: float = 0.5
-    full_well_e: float = 20000.0
-    read_noise_dn: float = 0.8
-    exposure_percentile: float = 99.9
-    exposure_dn: float = 230.0
-
-
-def form_image(
-    scene: np.ndarray, sensor: SensorSpec, rng: np.random.Generator | None
-) -> np.ndarray:
-    """Blur, expose, add photon and read noise (none without ``rng``), quantise to uint8."""
-    blurred = (
-        gaussian_filter(scene.astype(np.float64), sensor.blur_sigma_px)
-        if sensor.blur_sigma_px > 0
-        else scene.astype(np.float64)
-    )
-    level = np.percentile(blurred, sensor.exposure_percentile)
-    dn = blurred * (sensor.exposure_dn / level) if level > 0 else blurred
-    if rng is not None:
-        electrons_per_dn = sensor.full_well_e / 255.0
-        dn = rng.poisson(np.clip(dn, 0, None) * electrons_per_dn) / electrons_per_dn
-        dn = dn + rng.normal(0.0, sensor.read_noise_dn, dn.shape)
-    return np.clip(np.rint(dn), 0, 255).astype(np.uint8)
 
 
 def product_id(start_et: float, level: str) -> str:

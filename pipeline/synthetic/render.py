@@ -22,34 +22,36 @@ BLOCK = 8
 """Cells per side of the blocks whose maximum height lets rays skip empty space."""
 
 
-def trace(
-    camera: LinescanCamera,
-    terrain: Terrain,
-    frame: LocalFrame,
-    lines: np.ndarray,
-    samples: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Local (x, y) of the first terrain point seen by each pixel (centres: CSM line l + 0.5
-    and sample s + 0.5 for integer indices); NaN where a ray misses the terrain grid."""
-    origins, rotations = camera.pose(camera.time(np.asarray(lines, dtype=float) + 0.5))
-    looks = camera.sensor_looks(np.asarray(samples, dtype=float) + 0.5)
-    heights = terrain.heights.astype(np.float64)
-    block_max = _block_max(heights)
-    t = terrain.transform
-    return _trace(
-        origins,
-        rotations,
-        looks,
-        frame.basis,
-        heights,
-        block_max,
-        t.c,
-        t.f,
-        t.a,
-        float(np.nanmin(heights)),
-        float(np.nanmax(heights)),
-        MOON_RADIUS_M,
-    )
+class RayCaster:
+    """Pixel rays against one terrain grid: its height range and the block maxima that let
+    rays skip empty space are computed once, for every camera and band of lines."""
+
+    def __init__(self, terrain: Terrain, frame: LocalFrame) -> None:
+        self.terrain, self.frame = terrain, frame
+        self.block_max = _block_max(terrain.heights)
+        self.height_range = float(np.nanmin(terrain.heights)), float(np.nanmax(terrain.heights))
+
+    def trace(
+        self, camera: LinescanCamera, lines: np.ndarray, samples: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Local (x, y) of the first terrain point seen by each pixel (centres: CSM line
+        l + 0.5 and sample s + 0.5 for integer indices); NaN where a ray misses the grid."""
+        origins, rotations = camera.pose(camera.time(np.asarray(lines, dtype=float) + 0.5))
+        looks = camera.sensor_looks(np.asarray(samples, dtype=float) + 0.5)
+        t = self.terrain.transform
+        return _trace(
+            origins,
+            rotations,
+            looks,
+            self.frame.basis,
+            self.terrain.heights,  # float32: every use is promoted to float64, exactly
+            self.block_max,
+            t.c,
+            t.f,
+            t.a,
+            *self.height_range,
+            MOON_RADIUS_M,
+        )
 
 
 def _block_max(heights: np.ndarray) -> np.ndarray:

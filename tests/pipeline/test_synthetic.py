@@ -25,7 +25,7 @@ from pipeline.synthetic.cameras import ImageGeometry, make_isd
 from pipeline.synthetic.orbit import aim, polar_orbit_over
 from pipeline.synthetic.photometry import cast_shadows, radiance
 from pipeline.synthetic.presets import paper, preset, tiny
-from pipeline.synthetic.render import trace
+from pipeline.synthetic.render import RayCaster
 from pipeline.synthetic.scenario import ImageSpec, geometry_of, plan_site
 from pipeline.synthetic.terrain import Terrain, TerrainSpec, crater_rim
 
@@ -165,7 +165,7 @@ def test_planar_albedo_pattern_renders_where_the_camera_projects_it():
     terrain = _flat_terrain(pattern(x, y), posting, lon, lat)
     camera = _nadir_camera(lon, lat, 160, 160)
     frame = LocalFrame.at(lon, lat)
-    xs, ys = trace(camera, terrain, frame, np.arange(160), np.arange(160))
+    xs, ys = RayCaster(terrain, frame).trace(camera, np.arange(160), np.arange(160))
     lines, samples = np.meshgrid(np.arange(160) + 0.5, np.arange(160) + 0.5, indexing="ij")
     gx, gy, _ = frame.to_local(camera.image_to_ground(lines.ravel(), samples.ravel()))
     assert np.max(np.hypot(xs.ravel() - gx, ys.ravel() - gy)) < 0.005  # metres
