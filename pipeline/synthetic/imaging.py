@@ -49,7 +49,7 @@ def form_image(
     """The uint8 bands (top to bottom) of the image whose radiance ``source`` gives: blurred,
     exposed, with photon and read noise (none without ``rng``), quantised."""
     with tempfile.TemporaryFile(prefix="ohrc-synth-") as scratch:
-        count, top = 0, _TopValues(sensor.exposure_percentile)
+        count, top = 0, TopValues(sensor.exposure_percentile)
         shapes = []
         for band in _blurred_bands(source, rows, sensor.blur_sigma_px, band_rows):
             top.add(band, rows * band.shape[1])
@@ -103,7 +103,7 @@ def _read(stream: BinaryIO, shape: tuple[int, ...]) -> np.ndarray:
     return np.frombuffer(stream.read(8 * int(np.prod(shape))), dtype=np.float64).reshape(shape)
 
 
-class _TopValues:
+class TopValues:
     """The largest values of an image seen band by band: as many as its linear percentile
     (``np.percentile``'s default method) needs, which it then gives exactly."""
 

@@ -1,5 +1,6 @@
 """Scenario presets: ``tiny`` (unit tests, seconds), ``demo`` (the app's embedded archive),
-``paper`` (the five regions of the source study, for benchmarks)."""
+``paper`` (the five regions of the source study, for benchmarks), ``strip`` (two full-width
+images, the input of the scale benchmarks)."""
 
 from __future__ import annotations
 
@@ -131,6 +132,53 @@ def paper(seed: int = 0) -> Scenario:
     return Scenario("paper", tuple(sites), seed=seed)
 
 
+STRIP_SAMPLES = 12_000
+STRIP_POSTING_M = 0.5
+"""Truth posting of the strip: two pixels of the 0.25 m GSD (see ``strip``)."""
+STRIP_HALF_SWATH_M = 1870.0
+"""Half the pitched image's swath across the track, with room for relief displacement."""
+STRIP_REACH_M = (0.155, 330.0)
+"""How far along the track the pitched image's footprint corners reach from the site
+centre: per image line (0.25 m lines stretched by the 25 deg pitch), plus the skew of the
+footprint and a margin (m)."""
+
+
+def strip(seed: int = 0, lines: int = 8000) -> Scenario:
+    """Two full-width OHRC images (12 000 samples x ``lines``) of one site at 20S 30E from
+    consecutive passes at 100 km, B/H 0.6: the first at nadir (0.25 m GSD), the second
+    rolled about 17 deg and pitched about 24 deg ahead; sun 20 deg in the morning; a NAC
+    DTM at 2 m. The input of the scale benchmarks (``lines`` sets the strip's length).
+
+    The truth terrain covers both footprints (3.7 km across, 0.155 m per line along the
+    track plus the skew) posted at 0.5 m rather than the other presets' 0.125 m: a 0.125 m
+    grid of the 8000-line strip would hold 900 M cells (7 GB of heights and albedo alone)
+    and the matcher resolves nothing finer than a pixel anyway. Each cell's relief still
+    shades the image, and the fractal albedo varies down to the cell."""
+    if lines < 1:
+        raise OhrcError(f"the strip needs at least one image line, got {lines}")
+    period = PeriodSpec(
+        sun_elevation_deg=20.0,
+        morning=True,
+        altitude_m=100e3,
+        ascending=True,
+        images=(ImageSpec(0), ImageSpec(1, pitch_deg=10.0)),
+        pair_b_over_h=(0, 1, 0.6),
+        overhead_pass=0.0,
+    )
+    per_line, skew = STRIP_REACH_M
+    size = 2 * max(STRIP_HALF_SWATH_M, per_line * lines + skew)
+    site = SiteSpec(
+        "strip",
+        30.0,
+        -20.0,
+        TerrainSpec(size_m=size, posting_m=STRIP_POSTING_M, seed=seed, crater_max_diameter_m=400.0),
+        (period,),
+        lines=lines,
+        samples=STRIP_SAMPLES,
+    )
+    return Scenario("strip", (site,), seed=seed)
+
+
 def _pass_gap(lat_deg: float, altitude_m: float, b_over_h: float) -> int:
     """Orbits between the two passes: the largest gap whose cross-track baseline alone stays
     below the target B/H (pitch supplies the rest)."""
@@ -143,7 +191,7 @@ def _pass_gap(lat_deg: float, altitude_m: float, b_over_h: float) -> int:
     return max(1, int(b_over_h * altitude_m / shift))
 
 
-PRESETS = {"tiny": tiny, "demo": demo, "paper": paper}
+PRESETS = {"tiny": tiny, "demo": demo, "paper": paper, "strip": strip}
 
 
 def preset(name: str, seed: int = 0) -> Scenario:

@@ -180,21 +180,43 @@ def _window(cx, cy, reach, x0, y0, posting, rows, cols):
     return r_lo, r_hi, c_lo, c_hi
 
 
-@numba.njit(cache=True, parallel=True)
+PARALLEL_CRATER_ROWS = 256
+"""Craters whose window spans at least this many grid rows are stamped on all cores; the
+many small ones one after another (a parallel region per crater would cost more)."""
+
+
+@numba.njit(cache=True)
 def _stamp_craters(heights, craters, x0, y0, posting):
+    """Add each crater's ``crater_height`` to the cells within two radii of its centre, in
+    the table's order."""
     rows, cols = heights.shape
     for k in range(craters.shape[0]):
         cx, cy, diameter, depth, freshness = craters[k]
-        radius = 0.5 * diameter
-        rim = crater_rim(diameter, freshness)
-        reach = 2.0 * radius
+        reach = diameter  # two radii
         r_lo, r_hi, c_lo, c_hi = _window(cx, cy, reach, x0, y0, posting, rows, cols)
-        for i in numba.prange(r_lo, r_hi):
-            y = y0 - (i + 0.5) * posting
-            for j in range(c_lo, c_hi):
-                x = x0 + (j + 0.5) * posting
-                r = np.sqrt((x - cx) ** 2 + (y - cy) ** 2) / radius
-                heights[i, j] += crater_height(r, depth, rim, freshness)
+        if r_hi - r_lo >= PARALLEL_CRATER_ROWS:
+            _stamp_rows_parallel(heights, craters[k], r_lo, r_hi, c_lo, c_hi, x0, y0, posting)
+        else:
+            for i in range(r_lo, r_hi):
+                _stamp_row(heights, craters[k], i, c_lo, c_hi, x0, y0, posting)
+
+
+@numba.njit(cache=True, parallel=True)
+def _stamp_rows_parallel(heights, crater, r_lo, r_hi, c_lo, c_hi, x0, y0, posting):
+    for i in numba.prange(r_lo, r_hi):
+        _stamp_row(heights, crater, i, c_lo, c_hi, x0, y0, posting)
+
+
+@numba.njit(cache=True)
+def _stamp_row(heights, crater, i, c_lo, c_hi, x0, y0, posting):
+    cx, cy, diameter, depth, freshness = crater
+    radius = 0.5 * diameter
+    rim = crater_rim(diameter, freshness)
+    y = y0 - (i + 0.5) * posting
+    for j in range(c_lo, c_hi):
+        x = x0 + (j + 0.5) * posting
+        r = np.sqrt((x - cx) ** 2 + (y - cy) ** 2) / radius
+        heights[i, j] += crater_height(r, depth, rim, freshness)
 
 
 @numba.njit(cache=True)

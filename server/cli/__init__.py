@@ -96,7 +96,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--preset",
         required=True,
         metavar="NAME",
-        help="tiny (tests, seconds), demo (the app's default), paper (benchmarks)",
+        help="tiny (tests, seconds), demo (the app's default), paper (benchmarks), "
+        "strip (two 12 000 x 8 000 images, the scale benchmarks' input; minutes)",
     )
     synth.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     synth.add_argument("--json", action="store_true", help="print the manifest as JSON")

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import rasterio
 from affine import Affine
+from shapely.geometry import Polygon
 
 from pipeline.camera import LinescanCamera, check_isd_matches_label, load_isd
 from pipeline.camera.surface import DemSurface
@@ -22,11 +23,12 @@ from pipeline.geometry.geodesy import LocalFrame, local_crs, lonlat_to_xyz
 from pipeline.geometry.viewing import pair_geometry
 from pipeline.synthetic.archive import build_archive
 from pipeline.synthetic.cameras import ImageGeometry, make_isd
+from pipeline.synthetic.imaging import TopValues
 from pipeline.synthetic.orbit import aim, polar_orbit_over
 from pipeline.synthetic.photometry import cast_shadows, radiance
-from pipeline.synthetic.presets import paper, preset, tiny
+from pipeline.synthetic.presets import paper, preset, strip, tiny
 from pipeline.synthetic.render import RayCaster
-from pipeline.synthetic.scenario import ImageSpec, geometry_of, plan_site
+from pipeline.synthetic.scenario import ImageSpec, check_coverage, geometry_of, plan_site
 from pipeline.synthetic.terrain import Terrain, TerrainSpec, crater_rim
 
 
@@ -258,6 +260,56 @@ def test_paper_preset_reproduces_the_study_geometry():
         nominal_gsd = altitude_km * 1e3 * 5.2e-6 / 2.08
         assert np.linalg.norm(g[1] - g[0]) == pytest.approx(nominal_gsd, abs=0.02)
     assert [s.nac is None for s in scenario.sites] == [False, False, True, False, False]
+
+
+@pytest.mark.parametrize("lines", [8000, 16000])
+def test_strip_preset_geometry_without_rendering(lines):
+    """The scale benchmarks' input, planned only: two full-width images of ``lines`` lines,
+    B/H 0.6 seen from the cameras' positions, footprints overlapping over most of their
+    length, a terrain covering both and a NAC DTM."""
+    scenario = preset("strip") if lines == 8000 else strip(lines=lines)
+    (site,) = scenario.sites
+    planned = plan_site(site, scenario.epoch_et)
+    check_coverage(planned)
+    assert [(p.geometry.samples, p.geometry.lines) for p in planned] == [(12000, lines)] * 2
+    assert site.nac is not None and site.terrain.posting_m == 0.5
+    cameras = [LinescanCamera(make_isd(p.geometry)) for p in planned]
+    ground = lonlat_to_xyz(site.lon_deg, site.lat_deg)
+    positions = []
+    for camera in cameras:  # where each camera is when it sees the site centre
+        line, _ = camera.ground_to_image(ground)
+        positions.append(camera.pose(camera.time(line))[0][0])
+    assert pair_geometry(ground, *positions, 0.25).b_over_h == pytest.approx(0.6, abs=0.01)
+    centre = [lines / 2, lines / 2], [6000.0, 6001.0]
+    nadir = cameras[0].image_to_ground(*centre)
+    assert np.linalg.norm(nadir[1] - nadir[0]) == pytest.approx(0.25, abs=0.005)
+    frame = LocalFrame.at(site.lon_deg, site.lat_deg)
+    footprints = [Polygon(zip(*frame.to_local(c.footprint())[:2])) for c in cameras]
+    common = footprints[0].intersection(footprints[1])
+    assert common.area / footprints[0].area > 0.9
+    _, south, _, north = common.bounds
+    _, first_south, _, first_north = footprints[0].bounds
+    assert (north - south) / (first_north - first_south) > 0.9  # along the track
+
+
+def test_banded_rendering_equals_bit_for_bit(archive, tmp_path):
+    """Bands of 50 lines (seven, each blurred with its halo) give the same images as the
+    default bands of 256 (two for the tiny preset's 320 lines)."""
+    out, manifest = archive
+    build_archive(tiny(), tmp_path, band_lines=50)
+    for record in manifest["images"]:
+        image = Path(record["label"]).with_suffix(".img")
+        assert (tmp_path / image).read_bytes() == (out / image).read_bytes()
+
+
+def test_banded_exposure_percentile_is_numpys():
+    rng = np.random.default_rng(3)
+    for rows in (1, 7, 300):
+        values = rng.gamma(2.0, size=(rows, 53)).round(2)  # many ties
+        top = TopValues(99.9)
+        for band in np.array_split(values, 5):
+            top.add(band, values.size)
+        assert top.percentile(values.size) == np.percentile(values, 99.9)
 
 
 def _tiny_with(**period_changes):
