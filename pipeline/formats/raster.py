@@ -10,6 +10,7 @@ centre of cell (row, col) is ``transform @ (col + 0.5, row + 0.5)``.
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -72,6 +73,36 @@ def read_dem(path: Path | str, max_cells: int | None = None) -> tuple[np.ndarray
         grid = Grid(transform, shape, src.crs.to_wkt())
     data[~np.isfinite(data)] = np.nan
     return data, grid
+
+
+BAND_CELLS = 4_000_000
+"""Cells of a DEM a band-by-band pass reads at a time (``band_grids``)."""
+
+
+def band_grids(grid: Grid, cells: int = BAND_CELLS) -> Iterator[tuple[int, Grid]]:
+    """The grid cut into bands of whole rows of about ``cells`` cells: (first row, the
+    band's own grid)."""
+    rows = max(1, cells // grid.shape[1])
+    for row in range(0, grid.shape[0], rows):
+        height = min(rows, grid.shape[0] - row)
+        yield (
+            row,
+            Grid(grid.transform @ Affine.translation(0, row), (height, grid.shape[1]), grid.crs),
+        )
+
+
+def read_dem_rows(path: Path | str, row: int, rows: int) -> np.ndarray:
+    """Rows ``row`` .. ``row + rows`` of a one-band DEM, float64 with NaN for no-data."""
+    with rasterio.open(path) as src:
+        data = src.read(1, masked=True, window=((row, row + rows), (0, src.width)))
+    data = data.astype(np.float64).filled(np.nan)
+    data[~np.isfinite(data)] = np.nan
+    return data
+
+
+def dem_values(heights: np.ndarray) -> np.ndarray:
+    """Heights (NaN = no data) as written to DEM files: float32 with ``NODATA``."""
+    return np.where(np.isfinite(heights), heights, NODATA).astype(np.float32)
 
 
 def resample_onto(
@@ -170,8 +201,7 @@ class CogWriter:
 
 def write_dem(heights: np.ndarray, grid: Grid, path: Path) -> None:
     """A DEM (NaN = no-data in memory) as a float32 COG with ``NODATA``, atomically."""
-    data = np.where(np.isfinite(heights), heights, NODATA).astype(np.float32)
-    write_cog(data, grid.transform, grid.crs, Path(path), NODATA)
+    write_cog(dem_values(heights), grid.transform, grid.crs, Path(path), NODATA)
 
 
 def gradients(heights: np.ndarray, posting_m: float) -> tuple[np.ndarray, np.ndarray]:

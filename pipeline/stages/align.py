@@ -53,16 +53,12 @@ from pipeline.geometry.stats import difference_stats
 from pipeline.parameters import Parameter
 from pipeline.stage import StageContext, read_finished
 from pipeline.stages.cameras import triangulate_tile
-from pipeline.stages.dems import pass_through
+from pipeline.stages.dems import FIT_CELLS, pass_through
 from pipeline.stages.tiled_grid import MapMove, grid_tiles, sample_cloud
 from pipeline.stages.tiles import load_layout, map_tiles
 
 log = logging.getLogger("ohrc.pipeline")
 
-FIT_CELLS = 16_000_000
-"""DEM cells the transform is fitted on, and the residuals and completeness measured on: a
-larger DEM (a whole overlap) is averaged onto a coarser grid of about as many cells, so that
-the fit's memory does not grow with the window; the moved clouds are gridded in full."""
 MIN_REFERENCE_VALID = 0.2
 """Least share of the reference cells within the search area that must hold a height."""
 PARAMETERS = (

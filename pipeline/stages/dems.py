@@ -12,6 +12,11 @@ from typing import Any
 from pipeline.fileio import atomic_path
 from pipeline.formats.dtm import read_dtm_info
 
+FIT_CELLS = 16_000_000
+"""DEM cells a stage estimates from (align's fit, offset's bias, their residuals): a larger
+DEM (a whole overlap) is averaged onto a coarser grid of about as many cells
+(``pipeline.formats.raster.read_dem``), so that memory does not grow with the window; what
+the stages write is written in full, band by band."""
 AUX_RASTERS = ("error.tif", "count.tif", "ortho.tif")
 """Rasters beside dem.tif that stages from align on pass through or regrid likewise."""
 

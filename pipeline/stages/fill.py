@@ -3,7 +3,8 @@
 The NAC DTM (spec ``reference_dtm``, any lunar CRS) is resampled bilinearly onto the OHRC
 grid (pipeline.formats.raster.resample_onto: a cell takes the NAC value at its centre, NaN where
 any of the four surrounding NAC cells is void or outside). Every cell the OHRC DEM leaves
-empty takes that value. Outputs in ``80-fill/``:
+empty takes that value. The DEM is filled band by band, so memory does not grow with it.
+Outputs in ``80-fill/``:
 
 - ``dem.tif``: the filled DEM (float32 COG, metres above the 1737.4 km sphere, NODATA);
 - ``source.tif``: uint8 COG, 1 = OHRC, 2 = NAC, 0 = empty (also its declared no-data).
@@ -19,7 +20,15 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.formats.raster import Grid, read_dem, resample_onto, write_cog, write_dem
+from pipeline.formats.raster import (
+    NODATA,
+    CogWriter,
+    Grid,
+    band_grids,
+    dem_values,
+    read_dem_rows,
+    resample_onto,
+)
 from pipeline.stage import StageContext
 from pipeline.stages.dems import reference_of
 
@@ -35,48 +44,49 @@ def fill_voids(dem: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, np.n
     return np.where(ohrc, dem, reference), source
 
 
-def source_fractions(source: np.ndarray) -> dict[str, float]:
-    """Shares (0..1) of the grid's cells by source."""
-    return {
-        "ohrc_fraction": float((source == SOURCE_OHRC).mean()),
-        "nac_fraction": float((source == SOURCE_NAC).mean()),
-        "empty_fraction": float((source == SOURCE_EMPTY).mean()),
-    }
-
-
 def fill(dem_path: Path, reference: Path | None, out: Path) -> dict[str, Any]:
     """Write ``out/dem.tif`` and ``out/source.tif`` from a DEM and an optional reference
-    DTM; return the figures (fractions of each source, and what was done)."""
-    heights, grid = read_dem(dem_path)
-    if reference is None:
-        nac = np.full(grid.shape, np.nan)
-    else:
-        nac = resample_onto(reference, grid)
-    filled, source = fill_voids(heights, nac)
-    write_dem(filled, grid, out / "dem.tif")
-    write_source(source, grid, out / "source.tif")
-    figures: dict[str, Any] = {"cells": int(source.size), **source_fractions(source)}
+    DTM, band by band; return the figures (fractions of each source, and what was done)."""
+    grid = Grid.of(dem_path)
+    counts = np.zeros(3, np.int64)
+    voids, nac_seen = 0, False
+    with (
+        CogWriter(out / "dem.tif", grid.shape, "float32", grid.transform, grid.crs, NODATA) as dem,
+        CogWriter(
+            out / "source.tif", grid.shape, "uint8", grid.transform, grid.crs, SOURCE_EMPTY
+        ) as sources,
+    ):
+        for row, band in band_grids(grid):
+            heights = read_dem_rows(dem_path, row, band.shape[0])
+            nac = (
+                np.full(band.shape, np.nan) if reference is None else resample_onto(reference, band)
+            )
+            filled, source = fill_voids(heights, nac)
+            dem.write(row, dem_values(filled))
+            sources.write(row, source)
+            counts += np.bincount(source.ravel(), minlength=3)[:3]
+            voids += int((~np.isfinite(heights)).sum())
+            nac_seen = nac_seen or bool(np.isfinite(nac).any())
+    cells = int(counts.sum())
+    figures: dict[str, Any] = {
+        "cells": cells,
+        "ohrc_fraction": float(counts[SOURCE_OHRC] / cells),
+        "nac_fraction": float(counts[SOURCE_NAC] / cells),
+        "empty_fraction": float(counts[SOURCE_EMPTY] / cells),
+    }
     warnings = []
     if reference is None:
         figures["skipped"] = "no reference_dtm: the DEM passes through unfilled"
     else:
         figures["reference_dtm"] = str(reference)
-        voids = int((~np.isfinite(heights)).sum())
-        figures["voids_filled_fraction"] = (
-            float((source == SOURCE_NAC).sum() / voids) if voids else 1.0
-        )
-        if not np.isfinite(nac).any():
+        figures["voids_filled_fraction"] = float(counts[SOURCE_NAC] / voids) if voids else 1.0
+        if not nac_seen:
             warnings.append(
                 f"the reference DTM {reference} has no valid cell over the DEM's "
                 "grid: no void was filled"
             )
     figures["warnings"] = warnings
     return figures
-
-
-def write_source(source: np.ndarray, grid: Grid, path: Path) -> None:
-    """A uint8 source raster (codes of this module, 0 = empty = no-data) as a COG."""
-    write_cog(source.astype(np.uint8), grid.transform, grid.crs, Path(path), SOURCE_EMPTY)
 
 
 def run(context: StageContext) -> dict[str, Any]:

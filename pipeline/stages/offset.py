@@ -8,7 +8,8 @@ the same median is taken along profile transects: the spec's ``transects`` (GeoJ
 LineStrings in lon/lat degrees, 0..360 east: pipeline.geometry.profile.transect_vertices), or, when
 absent, two lines across the relief through the centre of the DEM's valid cells
 (pipeline.geometry.profile.relief_transects). The corrected DEM is the input minus
-the overlap's median. Heights are metres above the 1737.4 km sphere.
+the overlap's median, written band by band; a DEM larger than ``FIT_CELLS`` has its bias
+estimated on its average onto a coarser grid. Heights are metres above the 1737.4 km sphere.
 """
 
 from __future__ import annotations
@@ -19,7 +20,17 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import OhrcError
-from pipeline.formats.raster import Grid, read_dem, resample_onto, slope_deg, write_dem
+from pipeline.formats.raster import (
+    NODATA,
+    CogWriter,
+    Grid,
+    band_grids,
+    dem_values,
+    read_dem,
+    read_dem_rows,
+    resample_onto,
+    slope_deg,
+)
 from pipeline.geometry.profile import (
     ProfileError,
     compare_along,
@@ -29,7 +40,7 @@ from pipeline.geometry.profile import (
 from pipeline.geometry.stats import nmad
 from pipeline.parameters import Parameter
 from pipeline.stage import StageContext
-from pipeline.stages.dems import AUX_RASTERS, pass_through
+from pipeline.stages.dems import AUX_RASTERS, FIT_CELLS, pass_through
 
 MAX_SLOPE_DEG = 20.0
 """Cells where the reference is steeper than this are left out of the bias estimate."""
@@ -80,6 +91,14 @@ def _finite(value: float) -> float | None:
     return float(value) if np.isfinite(value) else None
 
 
+def shift_dem(source: Path, shift_m: float, out: Path) -> None:
+    """Write the DEM ``source`` with ``shift_m`` added to every height, band by band."""
+    grid = Grid.of(source)
+    with CogWriter(out, grid.shape, "float32", grid.transform, grid.crs, NODATA) as writer:
+        for row, band in band_grids(grid):
+            writer.write(row, dem_values(read_dem_rows(source, row, band.shape[0]) + shift_m))
+
+
 def run(context: StageContext) -> dict[str, Any]:
     """Stage offset: estimate and remove the constant vertical bias against
     ``reference_dtm``; without one, or without enough overlap, the DEM passes through."""
@@ -88,7 +107,7 @@ def run(context: StageContext) -> dict[str, Any]:
     if not reference_path:
         pass_through(source, context.out)
         return {"offset_m": 0.0, "skipped": "no reference_dtm in the job spec"}
-    heights, grid = read_dem(source / "dem.tif")
+    heights, grid = read_dem(source / "dem.tif", FIT_CELLS)
     differences = stable_differences(heights, resample_onto(reference_path, grid), grid.posting_m)
     if differences.size < MIN_SAMPLES:
         pass_through(source, context.out)
@@ -108,7 +127,7 @@ def run(context: StageContext) -> dict[str, Any]:
         ]
     )
     profiles = transect_figures(source / "dem.tif", reference_path, lines, grid)
-    write_dem(heights - offset, grid, context.out / "dem.tif")
+    shift_dem(source / "dem.tif", -offset, context.out / "dem.tif")
     pass_through(source, context.out, AUX_RASTERS)
     medians = [p["median_m"] for p in profiles if p["median_m"] is not None]
     return {

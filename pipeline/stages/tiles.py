@@ -47,6 +47,8 @@ TILE_SIZE = Parameter(
     minimum=64,
     maximum=8192,
 )
+FAILED = "failed.json"
+"""Written in a tile's folder when it failed twice: its error."""
 RETRIES = 1
 """Times a failed tile is tried again before its stage fails."""
 
@@ -223,7 +225,7 @@ def _map_dask(
         for future in finishing:
             tile = futures[future]
             if future.status == "error":
-                raise _tile_failed(tile, future.exception())
+                raise _tile_failed(tile, future.exception(), context.out)
             finished(tile, future.result())
             context.check_cancelled()
     except (Cancelled, OhrcError):
@@ -242,13 +244,18 @@ def _with_retry(
             raise
         except Exception as exc:
             if attempt == RETRIES:
-                raise _tile_failed(tile, exc) from exc
+                raise _tile_failed(tile, exc, stage_out) from exc
             log.warning("tile %s failed (%s): trying it again", tile.id, exc)
     raise AssertionError("unreachable")
 
 
-def _tile_failed(tile: Tile, exc: BaseException | None) -> OhrcError:
+def _tile_failed(tile: Tile, exc: BaseException | None, stage_out: Path) -> OhrcError:
+    """The stage's error for a tile that failed twice, recorded in the tile's
+    ``failed.json`` (the jobs page shows it)."""
     reason = str(exc) if isinstance(exc, OhrcError) else f"{type(exc).__name__}: {exc}"
+    folder = tile_folder(stage_out, tile)
+    folder.mkdir(parents=True, exist_ok=True)
+    write_json({"error": reason}, folder / FAILED)
     return OhrcError(
         f"tile {tile.id} (left chip window x {tile.x}, y {tile.y}, {tile.width} x "
         f"{tile.height} px) failed twice: {reason}"
@@ -261,6 +268,7 @@ def run_tile(tile: Tile, work: TileWork, stage_out: Path, *arguments: Any) -> di
     _use_worker_threads()
     folder = tile_folder(stage_out, tile)
     folder.mkdir(parents=True, exist_ok=True)
+    (folder / FAILED).unlink(missing_ok=True)
     figures = work(tile, folder, *arguments)
     write_json(figures, folder / "done.json")
     return figures

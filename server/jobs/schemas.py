@@ -163,3 +163,20 @@ class ArtifactOut(BaseModel):
     size: int
     modified: datetime
     url: str
+
+
+class TileOut(BaseModel):
+    """One tile of a tiled stage: its id, core window <x, y, width, height> (left chip
+    pixels) and state (done, pending: queued or running, failed)."""
+
+    id: str
+    window: list[int]
+    state: Literal["done", "pending", "failed"]
+
+
+class TiledStageOut(BaseModel):
+    """A tiled stage (stereo, triangulate, grid) that has started, its state and tiles."""
+
+    stage: str
+    state: Literal["done", "running", "failed"]
+    tiles: list[TileOut]

@@ -40,6 +40,7 @@ def test_stereo_job_cancelled_retried_and_bit_identical(job_settings: Settings, 
         head = api.get(
             f"/api/jobs/{job_id}/artifacts/60-grid/dem.tif", headers={"Range": "bytes=0-3"}
         )
+        tiled = api.get(f"/api/jobs/{job_id}/tiles").json()
         uninterrupted = api.post("/api/jobs", json=request).json()["id"]
         assert api_state(api, uninterrupted, ("succeeded", "failed"), 300)["state"] == ("succeeded")
     assert [s["name"] for s in job["stages"]] == [stage.name for stage in STAGES]
@@ -47,6 +48,12 @@ def test_stereo_job_cancelled_retried_and_bit_identical(job_settings: Settings, 
     assert job["stages"][-1]["figures"]["posting_m"] > 0
     for name in ("crop", "match"):
         assert f"stage {name}: finished before with the same inputs, skipped" in log
+    assert [(s["stage"], s["state"]) for s in tiled] == [
+        ("stereo", "done"),
+        ("triangulate", "done"),
+        ("grid", "done"),
+    ]
+    assert tiled[0]["tiles"] == [{"id": "r0c0", "window": [0, 0, *WINDOW[2:]], "state": "done"}]
     assert head.status_code == 206 and head.content == dem.content[:4]
     reference = job_folder(job_settings.data_dir, uninterrupted) / "60-grid/dem.tif"
     assert dem.content == reference.read_bytes()

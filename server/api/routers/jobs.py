@@ -33,8 +33,17 @@ from server.jobs.detail import job_detail
 from server.jobs.events import job_events
 from server.jobs.files import JOB_ID, ArtifactError, list_artifacts, resolve_artifact
 from server.jobs.pipelines import pipeline_of
-from server.jobs.schemas import ArtifactOut, JobDetail, JobOut, JobPage, JobRequest, JobState
+from server.jobs.schemas import (
+    ArtifactOut,
+    JobDetail,
+    JobOut,
+    JobPage,
+    JobRequest,
+    JobState,
+    TiledStageOut,
+)
 from server.jobs.submit import JobRequestError, prepare
+from server.jobs.tiles import tile_states
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
 FIRST_READ_S = 10.0
@@ -200,6 +209,13 @@ def job_log(job_id: str, session: SessionDep, settings: SettingsDep) -> Response
     except ArtifactError as exc:
         raise HTTPException(404, str(exc)) from exc
     return FileResponse(path, media_type="text/plain; charset=utf-8")
+
+
+@router.get("/{job_id}/tiles", response_model=list[TiledStageOut])
+def job_tiles(job_id: str, session: SessionDep, settings: SettingsDep) -> list[TiledStageOut]:
+    """The tiles of the job's tiled stages and their states (empty before stereo starts)."""
+    _job(session, job_id)
+    return [TiledStageOut(**stage) for stage in tile_states(job_folder_or_404(settings, job_id))]
 
 
 @router.get("/{job_id}/artifacts", response_model=list[ArtifactOut])
