@@ -21,6 +21,7 @@ from pipeline.geometry.geodesy import enu_basis, xyz_to_lonlat
 from pipeline.parameters import Parameter
 from pipeline.stage import StageContext
 from pipeline.stages.chips import ChipWriter
+from pipeline.stages.tiles import map_ordered
 
 log = logging.getLogger("ohrc.pipeline")
 
@@ -80,10 +81,12 @@ def run(context: StageContext) -> dict:
         left, left_window, right, right_window, height, spec["geolocation_tolerance_m"]
     )
     context.report(0.5)
-    stats = {}
-    for name, product, window in (("left", left, left_window), ("right", right, right_window)):
-        mean, sigma = write_normalised(product, window, context.out / f"{name}.tif")
-        stats[name] = {"window": window.as_list(), "mean_dn": mean, "sigma_dn": sigma}
+    sides = [("left", left_window), ("right", right_window)]
+    written = map_ordered(context, write_side, sides, spec, context.out)  # both at once
+    stats = {
+        name: {"window": window.as_list(), "mean_dn": mean, "sigma_dn": sigma}
+        for (name, window), (mean, sigma) in zip(sides, written)
+    }
     figures = {
         "left_window": left_window.as_list(),
         "right_window": right_window.as_list(),
@@ -117,6 +120,12 @@ def ground_height(spec: dict) -> float:
 
 BAND_LINES = 1024
 """Image lines read at a time when a window is normalised into its chip."""
+
+
+def write_side(side: tuple[str, Window], spec: dict, out: Path) -> tuple[float, float]:
+    """Write the chip of one side (name, window) of the spec into ``out``/<name>.tif."""
+    name, window = side
+    return write_normalised(open_side(spec, name), window, out / f"{name}.tif")
 
 
 def write_normalised(product: Product, window: Window, path: Path) -> tuple[float, float]:

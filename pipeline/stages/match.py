@@ -20,6 +20,7 @@ from pipeline.stages.chips import (
     read_chip_decimated,
     read_chip_window,
 )
+from pipeline.stages.tiles import map_ordered
 
 RATIO = 0.8
 RANSAC_PX = 1.5
@@ -85,31 +86,41 @@ def patch_tie_points(
         raise _too_few(len(c1), after="the coarse match")
     right_shape = chip_shape(crop / "right.tif")
     rows, cols = (int(np.ceil(n / PATCH_STEP_PX)) for n in shape)
-    found = {"ratio": 0, "ransac": 0, "patches": 0}
-    points: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    boxes = []
     for r in range(rows):
         for c in range(cols):
-            context.check_cancelled()
             box = _patch_box(r, c, rows, cols, shape)
-            right_box = _mapped_box(affine, box, 2 * factor + 32, right_shape)
-            try:
-                p1, p2, counts = tie_points(
-                    read_chip_window(crop / "left.tif", box),
-                    read_chip_window(crop / "right.tif", right_box),
-                    per_cell,
-                )
-            except OhrcError:
-                continue  # a patch in shadow or off the right chip: the others spread
-            points.append((p1 + box[:2], p2 + right_box[:2], counts["quality"]))
-            found["ratio"] += counts["ratio"]
-            found["ransac"] += counts["ransac"]
-            found["patches"] += 1
-            context.report((r * cols + c + 1) / (rows * cols))
+            boxes.append((box, _mapped_box(affine, box, 2 * factor + 32, right_shape)))
+    matched = map_ordered(context, match_patch, boxes, crop, per_cell)
+    points = [m for m in matched if m is not None]
+    found = {
+        "ratio": sum(m[3]["ratio"] for m in points),
+        "ransac": sum(m[3]["ransac"] for m in points),
+        "patches": len(points),
+    }
     if not points:
         raise _too_few(0)
-    p1, p2, quality = (np.concatenate(parts) for parts in zip(*points))
+    p1, p2, quality = (np.concatenate([m[k] for m in points]) for k in range(3))
     keep = _balanced(p1, quality, shape, per_cell)
     return p1[keep], p2[keep], found
+
+
+def match_patch(
+    boxes: tuple[tuple[int, ...], tuple[int, ...]], crop: Path, per_cell: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict] | None:
+    """Tie points of one left patch against its right area (boxes (x0, y0, x1, y1) chip px):
+    chip (x, y) in each chip, their quality and counts; None for a patch without enough
+    (in shadow or off the right chip: the other patches spread over the window)."""
+    box, right_box = boxes
+    try:
+        p1, p2, counts = tie_points(
+            read_chip_window(crop / "left.tif", box),
+            read_chip_window(crop / "right.tif", right_box),
+            per_cell,
+        )
+    except OhrcError:
+        return None
+    return p1 + box[:2], p2 + right_box[:2], counts.pop("quality"), counts
 
 
 def _patch_box(r: int, c: int, rows: int, cols: int, shape: tuple[int, int]) -> tuple[int, ...]:

@@ -204,6 +204,34 @@ def map_tiles(
     return {tile.id: figures[tile.id] for tile in tiles}
 
 
+def map_ordered(
+    context: StageContext, function: Callable[..., Any], items: list[Any], *arguments: Any
+) -> list[Any]:
+    """``function(item, *arguments)`` for every item, in order (over Dask when the job has a
+    client and there is more than one item): for units of work that need no resume."""
+    if context.client is None or len(items) < 2:
+        results = []
+        for index, item in enumerate(items):
+            context.check_cancelled()
+            results.append(function(item, *arguments))
+            context.report((index + 1) / len(items))
+        return results
+    futures = [
+        context.client.submit(_on_worker, function, item, *arguments, pure=False) for item in items
+    ]
+    results = []
+    for index, future in enumerate(futures):
+        results.append(future.result())
+        context.report((index + 1) / len(items))
+        context.check_cancelled()
+    return results
+
+
+def _on_worker(function: Callable[..., Any], *arguments: Any) -> Any:
+    _use_worker_threads()
+    return function(*arguments)
+
+
 def _map_dask(
     context: StageContext,
     todo: list[Tile],

@@ -378,6 +378,7 @@ class EstimateIn(BaseModel):
         None, ge=0.01, le=1000, allow_inf_nan=False, description="DEM posting, metres"
     )
     matcher: Literal[tuple(MATCHER_MPX_S)] = "ncc"  # type: ignore[valid-type]
+    tile_px: int = Field(2048, ge=64, le=8192, description="tile side, pixels")
     pair_id: StrictInt | None = None
 
 
@@ -388,6 +389,9 @@ class EstimateOut(BaseModel):
     output_bytes: int
     dem_size: list[int] = Field(description="DEM columns, rows")
     points: int = Field(description="point cloud size")
+    peak_memory_bytes: int = Field(
+        description="peak resident memory of the job's largest process (job or Dask worker)"
+    )
 
 
 # --- DEM review (server.review, server.api.routers.dems) -----------------------------------

@@ -40,14 +40,29 @@ CELL_BYTES = 4 + 4 + 4 + 1
 OVERVIEW_FACTOR = 4 / 3
 
 
+TILE_WORKER_BYTES = int(1.12 * 2**30)
+"""Peak resident memory of a Dask worker running 2048 px tiles (``ohrc bench scale``,
+4096 x 4096 window of the strip preset, 2026-12-23); a tile's memory grows with its area."""
+JOB_PROCESS_BYTES = int(1.47 * 2**30)
+"""Peak resident memory of the job process on that run (tie points, bundle adjustment, the
+bands of the DEM's assembly); bounded whatever the window (docs/architecture.md, Tiles)."""
+
+
 @dataclass(frozen=True)
 class Estimate:
-    """Seconds on this machine, output bytes, DEM size (columns, rows), point count."""
+    """Seconds on this machine, output bytes, DEM size (columns, rows), point count, and the
+    peak resident memory of the largest process of the job (bytes)."""
 
     seconds: float
     output_bytes: int
     dem_size: tuple[int, int]
     points: int
+    peak_memory_bytes: int
+
+
+def peak_memory(tile_px: int = 2048) -> int:
+    """Bytes: the larger of the job process's peak and a worker's for tiles of ``tile_px``."""
+    return max(JOB_PROCESS_BYTES, int(TILE_WORKER_BYTES * (tile_px / 2048) ** 2))
 
 
 def estimate(
@@ -56,6 +71,7 @@ def estimate(
     posting_m: float | None = None,
     matcher: str = "ncc",
     gsd_m: tuple[float | None, float | None] = (None, None),
+    tile_px: int = 2048,
 ) -> Estimate:
     """The estimate for windows (pixels) of images of GSD ``gsd_m`` (left, right; metres,
     nominal when unknown) at ``posting_m`` (default, as the grid stage: the coarser GSD)."""
@@ -76,5 +92,9 @@ def estimate(
     rows = math.ceil(left.height * left_gsd / posting) + 1
     raster_bytes = columns * rows * CELL_BYTES * OVERVIEW_FACTOR
     return Estimate(
-        seconds, int(raster_bytes + left_pixels * POINT_BYTES), (columns, rows), left_pixels
+        seconds,
+        int(raster_bytes + left_pixels * POINT_BYTES),
+        (columns, rows),
+        left_pixels,
+        peak_memory(tile_px),
     )

@@ -31,7 +31,13 @@ from server.api.routers.footprints import feature_collection
 from server.catalog.ingest import ingest_paths
 from server.core.models import Product as ProductRow
 from server.core.settings import Settings, sqlite_url
-from server.jobs.estimate import BUNDLE_SECONDS, CHAIN_SECONDS, MATCHER_MPX_S, POINT_BYTES
+from server.jobs.estimate import (
+    BUNDLE_SECONDS,
+    CHAIN_SECONDS,
+    MATCHER_MPX_S,
+    POINT_BYTES,
+    TILE_WORKER_BYTES,
+)
 
 
 def pair_products(session: Session) -> tuple[int, Product, Product]:
@@ -205,6 +211,11 @@ def test_the_estimate_scales_with_the_window_area(tiny_api: TestClient):
     assert wide_right["seconds"] == pytest.approx(BUNDLE_SECONDS + scaled * 5 / 8, abs=0.1)
     tiny_window = estimate(tiny_api, left_window=[0, 0, 256, 256])
     assert tiny_window["seconds"] > BUNDLE_SECONDS
+    # tiles bound the memory: a whole strip's window peaks as a 2048 px one does
+    strip = estimate(tiny_api, left_window=[0, 0, 12000, 90000])
+    assert strip["peak_memory_bytes"] == reference["peak_memory_bytes"] < 3 * 2**30
+    large_tiles = estimate(tiny_api, left_window=[0, 0, 12000, 90000], tile_px=4096)
+    assert large_tiles["peak_memory_bytes"] == 4 * TILE_WORKER_BYTES
 
 
 def test_the_estimate_knows_every_matcher_of_the_pipeline():
