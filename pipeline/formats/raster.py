@@ -20,6 +20,7 @@ from rasterio.crs import CRS
 from rasterio.warp import Resampling, reproject
 
 from pipeline.fileio import atomic_path
+from pipeline.geometry.geodesy import moon_crs
 
 NODATA = -3.4028226550889045e38
 """The no-data value written into DEM GeoTIFFs (as LRO NAC DTMs)."""
@@ -91,14 +92,15 @@ def write_cog(
     array: np.ndarray, transform: Affine, crs: str, path: Path, nodata: float | None
 ) -> None:
     """A one-band Cloud Optimised GeoTIFF (GDAL's COG driver, ZSTD, overviews by averaging,
-    which keeps no-data out of them), written atomically."""
+    which keeps no-data out of them), written atomically; a CRS on the unnamed lunar sphere
+    is written as the IAU 2015 Moon (``pipeline.geometry.geodesy.moon_crs``)."""
     profile = dict(
         driver="COG",
         width=array.shape[1],
         height=array.shape[0],
         count=1,
         dtype=array.dtype.name,
-        crs=crs,
+        crs=moon_crs(crs),
         transform=transform,
         nodata=nodata,
         compress="zstd",

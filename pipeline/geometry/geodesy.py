@@ -11,8 +11,14 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
+from pyproj import CRS
+from pyproj.crs import ProjectedCRS
 
 from pipeline.constants import MOON_RADIUS_M
+
+MOON_GEOGRAPHIC = "IAU_2015:30100"
+"""PROJ's IAU 2015 lunar sphere (radius 1737.4 km): geographic CRS, planetocentric latitude."""
+_SPHERE_TOLERANCE_M = 1.0
 
 
 def lonlat_to_xyz(
@@ -125,12 +131,37 @@ def lonlat_bbox(lons: Sequence[float], lats: Sequence[float]) -> LonLatBox:
 
 
 def local_crs(lon_deg: float, lat_deg: float) -> str:
-    """PROJ string of the local stereographic projection centred on a site
-    (docs/architecture.md, Conventions)."""
-    return (
+    """WKT of the local stereographic projection centred on a site, on the IAU 2015 lunar
+    sphere (docs/architecture.md, Conventions)."""
+    return moon_crs(
         f"+proj=stere +lat_0={lat_deg:.9f} +lon_0={lon_deg:.9f} +k=1 +x_0=0 +y_0=0 "
         f"+R={MOON_RADIUS_M:.0f} +units=m +no_defs"
     )
+
+
+def moon_crs(crs: str) -> str:
+    """WKT of ``crs`` with its datum named: a CRS on an unnamed sphere of the Moon's radius
+    (a ``+R=1737400`` PROJ string, GDAL's "unknown" datum) rebuilt on PROJ's IAU 2015 lunar
+    sphere with the same projection, so that GDAL and QGIS report the Moon; any other CRS
+    (already named, another body) is returned unchanged."""
+    parsed = CRS.from_user_input(crs)
+    ellipsoid = parsed.ellipsoid
+    unnamed = parsed.datum is not None and parsed.datum.name in ("unknown", "")
+    lunar = (
+        ellipsoid is not None
+        and abs(ellipsoid.semi_major_metre - MOON_RADIUS_M) < _SPHERE_TOLERANCE_M
+        and abs(ellipsoid.semi_minor_metre - MOON_RADIUS_M) < _SPHERE_TOLERANCE_M
+    )
+    if not (unnamed and lunar):
+        return crs
+    base = CRS.from_user_input(MOON_GEOGRAPHIC)
+    if parsed.is_geographic:
+        return base.to_wkt()
+    if not parsed.is_projected or parsed.coordinate_operation is None:
+        return crs
+    conversion = parsed.coordinate_operation
+    name = f"{base.datum.name} / {conversion.method_name}"
+    return ProjectedCRS(conversion=conversion, geodetic_crs=base, name=name).to_wkt()
 
 
 @dataclass(frozen=True)

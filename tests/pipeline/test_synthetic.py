@@ -230,7 +230,7 @@ def test_local_frame_is_the_local_stereographic_projection():
     lon, lat = 342.0 + rng.uniform(-0.5, 0.5, 50), -69.0 + rng.uniform(-0.2, 0.2, 50)
     x, y, h = frame.to_local(lonlat_to_xyz(lon, lat, 12.5))
     px, py = Transformer.from_crs(
-        MOON_LONLAT, CRS.from_proj4(local_crs(342.0, -69.0)), always_xy=True
+        MOON_LONLAT, CRS.from_user_input(local_crs(342.0, -69.0)), always_xy=True
     ).transform(lon, lat)
     assert np.max(np.abs(x - px)) < 1e-6 and np.max(np.abs(y - py)) < 1e-6
     assert h == pytest.approx(12.5)
