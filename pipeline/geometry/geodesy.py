@@ -160,7 +160,7 @@ def moon_crs(crs: str) -> str:
     if not parsed.is_projected or parsed.coordinate_operation is None:
         return crs
     conversion = parsed.coordinate_operation
-    name = f"{base.datum.name} / {conversion.method_name}"
+    name = f"Moon (2015) - Sphere / {conversion.method_name}"
     return ProjectedCRS(conversion=conversion, geodetic_crs=base, name=name).to_wkt()
 
 
