@@ -48,11 +48,12 @@ class PlaneFit:
 
 
 def window_cells(baseline_m: float, posting_m: float) -> int:
-    """The odd window side (cells, at least 3) nearest to ``baseline_m``."""
+    """The window side (cells): the smallest odd count, at least 3, whose span reaches
+    ``baseline_m`` (a lander's footprint fits inside its window)."""
     if not (np.isfinite(baseline_m) and baseline_m > 0 and posting_m > 0):
         raise HazardError(f"the baseline must be a positive length in metres, got {baseline_m}")
-    half = int(round(baseline_m / posting_m / 2.0 - 0.5))
-    return max(3, 2 * half + 1)
+    cells = int(np.ceil(baseline_m / posting_m - 1e-9))
+    return max(3, cells + 1 - cells % 2)
 
 
 def plane_fit(heights: np.ndarray, posting_m: float, baseline_m: float) -> PlaneFit:

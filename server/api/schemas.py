@@ -24,6 +24,7 @@ from pydantic import (
 
 from pipeline.formats.label import ProductLabel
 from pipeline.pairs import PairCriteria, PairFigures
+from server.api.review_schemas import DownloadOut, GeolocationOut
 from server.catalog.checks import camera_advice
 from server.core.limits import MAX_INGEST_PATHS
 from server.core.models import CAMERA_SOURCES
@@ -460,6 +461,8 @@ class DemDetailOut(DemOut):
     validation: dict[str, Any] | None
     has_ortho: bool
     profiles: int
+    geolocation: GeolocationOut | None = None
+    downloads: list[DownloadOut] = []
 
 
 class DemTilesOut(BaseModel):

@@ -5,8 +5,9 @@
 - ``OHRC_ARCHIVE_ROOTS``: folders the server may read products from, separated by
   ``os.pathsep``; the data directory is always allowed too.
 - ``OHRC_HOST`` / ``OHRC_PORT``: where ``ohrc serve`` listens (default 127.0.0.1:8000).
-- ``OHRC_VISER_PORT`` (default 8081) / ``OHRC_VISER_HOST`` (default: the app's host): where
-  the viser 3D view listens (``server.review.view3d``); viser has no access control.
+- ``OHRC_VISER_PORT`` (default: a free port per instance) / ``OHRC_VISER_HOST`` (default:
+  the app's host): where the viser 3D view listens (``server.review.view3d``); viser has
+  no access control.
 - ``OHRC_API_TOKEN`` / ``OHRC_API_TOKEN_FILE``: access tokens; ``OHRC_CORS_ORIGINS``:
   origins allowed to call the API from a browser (``server.core.access``);
   ``OHRC_SESSION_DAYS``: how long a browser's sign-in lasts (default 7 days,
@@ -149,7 +150,7 @@ class Settings:
     host: str = "127.0.0.1"
     port: int = 8000
     jobs: JobSettings = field(default_factory=JobSettings)
-    viser_port: int = 8081
+    viser_port: int = 0  # 0: a free port, chosen when the 3D view first starts
     viser_host: str | None = None
     api_tokens: tuple[str, ...] = field(default=(), repr=False)
     cors_origins: tuple[str, ...] = ()
@@ -169,7 +170,7 @@ class Settings:
         port = env.get("OHRC_PORT", "8000")
         if not port.isdigit():
             raise SettingsError(f"OHRC_PORT must be a port number, got {port!r}")
-        viser_port = env.get("OHRC_VISER_PORT", "8081")
+        viser_port = env.get("OHRC_VISER_PORT", "0")
         if not viser_port.isdigit():
             raise SettingsError(f"OHRC_VISER_PORT must be a port number, got {viser_port!r}")
         reserve = env.get("OHRC_MIN_FREE_BYTES", str(cls.min_free_bytes))

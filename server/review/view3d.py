@@ -1,6 +1,9 @@
 """The viser 3D view: one viser server per application process, started on the first
 request, showing one DEM's scene (``server.review.scene``) at a time to every client.
 
+Its port: ``OHRC_VISER_PORT`` when set, otherwise a port free when the view first starts
+(so that two instances on one machine never collide); the page shows the address.
+
 Where it listens (``listen_host``): ``OHRC_VISER_HOST`` when set; otherwise the app's own
 host (``OHRC_HOST``), except that an app with access tokens listening beyond loopback gets
 its viser server on 127.0.0.1. viser has no access control of its own: whoever reaches its
@@ -17,6 +20,7 @@ vertical exaggeration and the toggles.
 from __future__ import annotations
 
 import io
+import socket
 import threading
 from dataclasses import dataclass
 from typing import Any
@@ -49,6 +53,13 @@ def listen_host(settings: Settings) -> str:
     return settings.host
 
 
+def free_port(host: str) -> int:
+    """A TCP port free on ``host`` now (the system's choice), for this instance's view."""
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as probe:
+        probe.bind((host if host not in WILDCARDS else "", 0))
+        return int(probe.getsockname()[1])
+
+
 @dataclass(frozen=True)
 class Shown:
     """What a loaded scene holds: mesh vertex and face counts, texture (width, height)."""
@@ -73,8 +84,9 @@ class Viewer:
             if self._server is None:
                 import viser
 
+                port = self.port or free_port(self.host)
                 self._server = viser.ViserServer(
-                    host=self.host, port=self.port, label="OHRC DEM Studio", verbose=False
+                    host=self.host, port=port, label="OHRC DEM Studio", verbose=False
                 )
             return self._server
 

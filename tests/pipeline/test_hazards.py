@@ -106,7 +106,8 @@ def test_an_ellipse_azimuth_turns_its_major_axis_clockwise_from_north():
 
 
 def test_windows_are_odd_and_bad_parameters_are_refused():
-    assert window_cells(2.0, 0.25) in (7, 9) and window_cells(5.0, 0.25) == 21
+    assert window_cells(2.0, 0.25) == 9 and window_cells(5.0, 0.25) == 21
+    assert window_cells(5.0, 0.5) == 11 and window_cells(2.1, 0.5) == 5
     assert window_cells(0.3, 1.0) == 3
     with pytest.raises(HazardError, match="positive length"):
         window_cells(-1.0, 0.25)

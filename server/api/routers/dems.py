@@ -8,6 +8,7 @@ DEM, a missing reference, a reference whose CRS is not lunar...) 422 with the re
 
 from __future__ import annotations
 
+import tempfile
 import threading
 from collections.abc import AsyncIterator, Iterator
 from contextlib import asynccontextmanager, contextmanager
@@ -18,11 +19,15 @@ from typing import Annotated, Literal
 import msgspec
 import numpy as np
 from fastapi import APIRouter, Depends, FastAPI, HTTPException, Query, Request, Response
+from fastapi.responses import FileResponse
 
 from pipeline.errors import OhrcError
+from pipeline.geometry.hazards import Ellipse
 from pipeline.geometry.profile import Profile, lonlat_to_map
+from pipeline.pipelines.geolocation import applied_shift
 from server.api.deps import PipelineDep, SessionDep, SettingsDep
 from server.api.http_cache import TILE_CACHE, cached
+from server.api.review_schemas import HazardsOut
 from server.api.schemas import (
     DemDetailOut,
     DemOut,
@@ -38,8 +43,9 @@ from server.api.schemas import (
 from server.catalog.browse import TILE_SIZE
 from server.catalog.tiling import TileRangeError
 from server.core.file_access import FileRefused, real_file
+from server.core.models import Job
 from server.core.settings import Settings
-from server.review import saved
+from server.review import hazards, saved
 from server.review.dems import (
     DemNotFound,
     DemRef,
@@ -48,6 +54,8 @@ from server.review.dems import (
     resolve_reference,
     validation_figures,
 )
+from server.review.downloads import LAYERS as DOWNLOAD_LAYERS
+from server.review.downloads import downloads
 from server.review.maps import LAYERS, render_tile, style_legend, tile_request
 from server.review.profiles import (
     check_line,
@@ -64,6 +72,8 @@ from server.review.tiles import TileMatrix
 from server.review.view3d import Viewer, listen_host
 
 StyleName = Literal[STYLES]  # type: ignore[valid-type]
+DownloadLayer = Literal[DOWNLOAD_LAYERS]  # type: ignore[valid-type]
+ExportLayer = Literal[hazards.EXPORT_LAYERS]  # type: ignore[valid-type]
 LayerName = Literal[LAYERS]  # type: ignore[valid-type]
 ReferenceQuery = Annotated[
     str | None,
@@ -160,9 +170,12 @@ def list_all(session: SessionDep, settings: SettingsDep, pipeline: PipelineDep) 
 
 
 @router.get("/{dem_id}", response_model=DemDetailOut, summary="One DEM's metadata")
-def detail(dem: DemDep, settings: SettingsDep) -> DemDetailOut:
+def detail(
+    dem: DemDep, session: SessionDep, settings: SettingsDep, pipeline: PipelineDep
+) -> DemDetailOut:
     """CRS, bounds, posting, size, lon/lat box, height range, reference, the job's
-    validation figures; 404 for an unknown id."""
+    validation figures and the align stage's correction (``geolocation``), the files to
+    download; 404 for an unknown id."""
     with answers():
         info = dem_info(dem.path)
     profiles = saved.load_profiles(saved.profiles_file(settings.data_dir, dem))["features"]
@@ -183,6 +196,123 @@ def detail(dem: DemDep, settings: SettingsDep) -> DemDetailOut:
         validation=validation_figures(dem),
         has_ortho=ortho_path(dem) is not None,
         profiles=len(profiles),
+        geolocation=applied_shift(dem.job_dir) if dem.job_dir else None,
+        downloads=[
+            dict(layer=d.layer, name=d.name, url=f"/api/dems/{dem.id}/download/{d.layer}")
+            for d in downloads(dem, _job(session, dem), pipeline.folders)
+        ],
+    )
+
+
+@router.get(
+    "/{dem_id}/download/{layer}",
+    response_class=FileResponse,
+    responses={200: {"content": {"image/tiff": {}}}},
+    summary="Download the DEM, its ortho image or its difference map",
+)
+def download(
+    dem: DemDep, layer: DownloadLayer, session: SessionDep, pipeline: PipelineDep
+) -> FileResponse:
+    """The GeoTIFF named ``<pair>_<window>_<layer>.tif`` (``server.review.downloads``);
+    GDAL reads it in place with ``/vsicurl/`` (ranges supported). 404 when the DEM has no
+    such file (no ortho, no validation)."""
+    offered = {d.layer: d for d in downloads(dem, _job(session, dem), pipeline.folders)}
+    if layer not in offered:
+        raise HTTPException(404, f"{dem.id} has no {layer} file: it offers {sorted(offered)}")
+    chosen = offered[layer]
+    return FileResponse(chosen.path, media_type="image/tiff", filename=chosen.name)
+
+
+def hazard_parameters(
+    baseline_m: Annotated[
+        list[float] | None, Query(description="lander baselines (m); default 2 and 5")
+    ] = None,
+    max_slope_deg: Annotated[float, Query(gt=0, lt=90)] = 15.0,
+    max_roughness_m: Annotated[float, Query(gt=0)] = 0.3,
+) -> hazards.HazardParameters:
+    """The hazard thresholds and baselines of the query."""
+    return hazards.HazardParameters(tuple(baseline_m or (2.0, 5.0)), max_slope_deg, max_roughness_m)
+
+
+HazardDep = Annotated[hazards.HazardParameters, Depends(hazard_parameters)]
+
+
+@router.get("/{dem_id}/hazards", response_model=HazardsOut, summary="Landing-site hazards")
+def hazard_figures(
+    dem: DemDep,
+    request: Request,
+    parameters: HazardDep,
+    ellipse: Annotated[
+        list[float] | None,
+        Query(
+            min_length=4,
+            max_length=5,
+            description="landing ellipse: x, y (map m), semi-major, semi-minor (m), "
+            "azimuth of the major axis (deg clockwise from north, default 0)",
+        ),
+    ] = None,
+) -> HazardsOut:
+    """Slope (deg) and roughness (m) of least-squares planes over each lander baseline,
+    the hazard map's class shares under the thresholds, the safe share of the landing
+    ellipse; the overlay PNG's and the GeoTIFF exports' addresses. 422 for a baseline
+    longer than the DEM, an ellipse off it, or a DEM too large."""
+    with answers():
+        result = hazards.analyse(dem.path, parameters)
+        shape = Ellipse(*ellipse) if ellipse else None
+        figures = hazards.figures(result, shape)
+    query = request.url.query
+    base = f"/api/dems/{dem.id}/hazards"
+    exports = {"hazard": f"{base}.tif?{query}&layer=hazard"}
+    for fit in result.fits:
+        for layer in ("slope", "roughness"):
+            exports[f"{layer}_{fit.baseline_m:g}m"] = (
+                f"{base}.tif?{query}&layer={layer}&export_baseline_m={fit.baseline_m:g}"
+            )
+    return HazardsOut(**figures, overlay_url=f"{base}.png?{query}", export_urls=exports)
+
+
+@router.get(
+    "/{dem_id}/hazards.png",
+    response_class=Response,
+    responses={200: {"content": {"image/png": {}}}},
+    summary="The hazard map as an overlay PNG",
+)
+def hazard_overlay(dem: DemDep, parameters: HazardDep) -> Response:
+    """One pixel a DEM cell over the DEM's extent: safe green, slope orange, roughness
+    red, both magenta, no height transparent."""
+    with answers():
+        png = hazards.overlay_png(hazards.analyse(dem.path, parameters))
+    return Response(png, media_type="image/png")
+
+
+@router.get(
+    "/{dem_id}/hazards.tif",
+    response_class=Response,
+    responses={200: {"content": {"image/tiff": {}}}},
+    summary="Export the hazard map, a slope or a roughness as GeoTIFF",
+)
+def hazard_export(
+    dem: DemDep,
+    parameters: HazardDep,
+    layer: ExportLayer = "hazard",
+    export_baseline_m: Annotated[float | None, Query(description="baseline (m)")] = None,
+) -> Response:
+    """A GeoTIFF on the DEM's grid: hazard codes (uint8: 0 safe, 1 slope, 2 roughness,
+    3 both, 255 no height) or one baseline's slope (deg) or roughness (m)."""
+    with answers(), tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "hazard.tif"
+        hazards.export_geotiff(
+            hazards.analyse(dem.path, parameters), layer, export_baseline_m, path
+        )
+        data = path.read_bytes()
+    stem = dem.id.replace(":", "_")
+    name = (
+        f"{stem}_{layer}.tif" if layer == "hazard" else f"{stem}_{layer}_{export_baseline_m}m.tif"
+    )
+    return Response(
+        data,
+        media_type="image/tiff",
+        headers={"Content-Disposition": f'attachment; filename="{name}"'},
     )
 
 
@@ -379,6 +509,10 @@ def view3d(
         cameras=len(scene.cameras),
         notes=scene.notes,
     )
+
+
+def _job(session: SessionDep, dem: DemRef) -> Job | None:
+    return session.get(Job, dem.job_id) if dem.job_id else None
 
 
 def _readable(dem: DemRef, settings: Settings) -> bool:

@@ -1,0 +1,99 @@
+"""Schemas of the review's geolocation record, downloads and landing-site hazards
+(``server.api.routers.dems``); lengths in metres, angles in degrees."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, Field
+
+
+class ResidualOut(BaseModel):
+    """DEM - reference over the DEM's cells (m)."""
+
+    count: float | None = None
+    median: float | None = None
+    nmad: float | None = None
+    rmse: float | None = None
+
+
+class GeolocationOut(BaseModel):
+    """What the align stage moved the DEM by onto the reference (map frame: east, north,
+    up): the supplied cameras' geolocation error, which the validation's residual
+    horizontal offset does not show. ``aligned`` False: the DEM kept its place (reason)."""
+
+    aligned: bool
+    reason: str | None
+    east_m: float | None
+    north_m: float | None
+    horizontal_m: float | None
+    vertical_m: float | None
+    rotation_deg: float | None
+    confidence: float | None = Field(
+        description="coarse search: next candidate's NMAD over the winner's (1 ambiguous)"
+    )
+    icp_rmse_m: float | None
+    residual_before: ResidualOut | None
+    residual_after: ResidualOut | None
+
+
+class DownloadOut(BaseModel):
+    """A file of the DEM to download (``layer`` dem, ortho or difference) and its name."""
+
+    layer: str
+    name: str
+    url: str
+
+
+class StatsOut(BaseModel):
+    median: float | None
+    p95: float | None
+    max: float | None
+
+
+class BaselineOut(BaseModel):
+    """One lander baseline's planes: the window actually used (m, cells), slope (deg)
+    and roughness (m, RMS residual of the plane)."""
+
+    baseline_m: float
+    window_m: float
+    window_cells: int
+    slope_deg: StatsOut
+    roughness_m: StatsOut
+
+
+class FractionsOut(BaseModel):
+    """Shares of the cells with a height: safe, steep, rough (a cell may be both)."""
+
+    safe: float | None
+    steep: float | None
+    rough: float | None
+
+
+class EllipseOut(BaseModel):
+    """Inside the landing ellipse: area (m²), cells, safe share of the cells with a
+    height, share without a height."""
+
+    area_m2: float
+    cells: int
+    safe_fraction: float | None
+    no_data_fraction: float
+
+
+class HazardClassOut(BaseModel):
+    code: int
+    name: str
+    rgba: list[int]
+
+
+class HazardsOut(BaseModel):
+    """The hazard analysis of a DEM under the thresholds asked for; ``extent`` (min x,
+    min y, max x, max y, map m) is where the overlay PNG lies."""
+
+    baselines: list[BaselineOut]
+    max_slope_deg: float
+    max_roughness_m: float
+    fractions: FractionsOut
+    ellipse: EllipseOut | None
+    extent: list[float]
+    classes: list[HazardClassOut]
+    overlay_url: str
+    export_urls: dict[str, str]
