@@ -445,10 +445,9 @@ class LonLatBoxOut(BaseModel):
 
 
 class DemDetailOut(DemOut):
-    """A DEM's map CRS (WKT and PROJ string), bounds, lon/lat box, height range (metres
-    above the 1737.4 km sphere), no-data share, its reference, the job's validation
-    figures (``95-validate/figures.json``) when the job has them, whether an ortho image
-    can texture its 3D view, and how many profiles are saved with it."""
+    """A DEM's map CRS (WKT, PROJ), bounds, lon/lat box, height range (m above the 1737.4 km
+    sphere), no-data share, reference, the job's validation figures and align shift, if
+    any, whether an ortho textures its 3D view, its saved profiles and downloads."""
 
     crs_wkt: str
     crs_proj: str
@@ -513,12 +512,14 @@ class ProfileIn(BaseModel):
 
 
 class ProfileSampleOut(BaseModel):
-    """One sample: distance along the line and map position (m), DEM, reference and
-    DEM - reference heights (m; null at a gap)."""
+    """One sample: distance along the line and map position (m), lon (0..360 E) and lat
+    (deg), DEM, reference and DEM - reference heights (m; null at a gap)."""
 
     distance_m: float
     x: float
     y: float
+    lon: float
+    lat: float
     dem_m: float | None
     reference_m: float | None
     difference_m: float | None
@@ -547,6 +548,7 @@ class ProfileOut(BaseModel):
     figures: ProfileFiguresOut
     spacing_m: float
     reference: str | None
+    reference_name: str | None = Field(None, description="the reference's file name")
 
 
 class SavedProfileIn(BaseModel):

@@ -32,7 +32,10 @@ MAX_PROFILE_SAMPLES = 50_000
 """Most samples one profile may have; a finer spacing is refused with the smallest allowed."""
 CHECK_SAMPLES = 2000
 """Samples at most used to check that a line to save crosses the DEM."""
-CSV_COLUMNS = ("distance_m", "x", "y", "dem_m", "reference_m", "difference_m")
+CSV_COLUMNS = ("distance_m", "x", "y", "lon", "lat", "dem_m", "reference_m", "difference_m")
+"""Distance along the line and map position (m, the DEM's CRS), longitude (0..360 east) and
+planetocentric latitude (deg), DEM, reference and DEM - reference heights (m)."""
+LUNAR_LONLAT = "+proj=longlat +R=1737400 +no_defs"
 
 
 def line_vertices(
@@ -93,14 +96,18 @@ def sample_profile(
     return Profile(samples, heights, sample_raster(open_raster(reference), x, y))
 
 
-def sample_columns(profile: Profile) -> list[list[float | None]]:
-    """The CSV_COLUMNS of a profile as lists of floats, None at gaps."""
+def sample_columns(profile: Profile, crs: str) -> list[list[float | None]]:
+    """The CSV_COLUMNS of a profile sampled in the map CRS ``crs`` as lists of floats,
+    None at gaps."""
     samples: Samples = profile.samples
+    lon, lat = transformer(crs, LUNAR_LONLAT).transform(samples.x, samples.y)
     columns = []
     for column in (
         samples.distance_m,
         samples.x,
         samples.y,
+        np.mod(np.asarray(lon), 360.0),
+        np.asarray(lat),
         profile.dem_m,
         profile.reference_m,
         profile.difference_m,
@@ -111,9 +118,9 @@ def sample_columns(profile: Profile) -> list[list[float | None]]:
     return columns
 
 
-def sample_records(profile: Profile) -> list[dict[str, float | None]]:
+def sample_records(profile: Profile, crs: str) -> list[dict[str, float | None]]:
     """One record per sample, as ``Profile.rows`` (None = gap), built column-wise."""
-    return [dict(zip(CSV_COLUMNS, row)) for row in zip(*sample_columns(profile))]
+    return [dict(zip(CSV_COLUMNS, row)) for row in zip(*sample_columns(profile, crs))]
 
 
 def check_line(dem: Path, vertices: np.ndarray, crs: str, posting_m: float) -> None:
@@ -122,10 +129,10 @@ def check_line(dem: Path, vertices: np.ndarray, crs: str, posting_m: float) -> N
     sample_profile(dem, None, vertices, bounded_spacing(vertices, posting_m, CHECK_SAMPLES), crs)
 
 
-def profile_csv(profile: Profile) -> str:
+def profile_csv(profile: Profile, crs: str) -> str:
     """The samples as CSV with a header (CSV_COLUMNS); gaps are empty fields."""
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
     writer.writerow(CSV_COLUMNS)
-    writer.writerows(zip(*sample_columns(profile)))  # the csv module writes None as ""
+    writer.writerows(zip(*sample_columns(profile, crs)))  # the csv module writes None as ""
     return out.getvalue()

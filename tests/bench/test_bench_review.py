@@ -216,7 +216,8 @@ def test_profile_of_ten_thousand_samples(review_api: Review):
                 sample_records(
                     sample_profile(
                         review_api.dem, review_api.reference, np.array(line), spacing, crs
-                    )
+                    ),
+                    crs,
                 )
             )
         )

@@ -16,6 +16,8 @@ from fastapi.testclient import TestClient
 from pyproj import Transformer
 from sqlalchemy.orm import Session
 
+from pipeline.formats.raster import Grid
+from pipeline.geometry.profile import lonlat_to_map
 from review_support import dem_grid, make_job_dem, write_surface
 from server.core.settings import Settings
 from server.review.profiles import MAX_PROFILE_SAMPLES
@@ -118,8 +120,21 @@ def test_csv_export_has_the_sampled_values(client: TestClient, job):
     )
     assert answer.status_code == 200 and answer.headers["content-type"].startswith("text/csv")
     rows = list(csv.DictReader(io.StringIO(answer.text)))
-    assert list(rows[0]) == ["distance_m", "x", "y", "dem_m", "reference_m", "difference_m"]
+    assert list(rows[0]) == [
+        "distance_m",
+        "x",
+        "y",
+        "lon",
+        "lat",
+        "dem_m",
+        "reference_m",
+        "difference_m",
+    ]
     assert len(rows) == len(as_json)
+    lon, lat = (np.array([float(row[key]) for row in rows]) for key in ("lon", "lat"))
+    back = lonlat_to_map(lon, lat, Grid.of(job.dem).crs)  # the lon/lat are the map points'
+    np.testing.assert_allclose(back[:, 0], [float(row["x"]) for row in rows], atol=1e-6)
+    np.testing.assert_allclose(back[:, 1], [float(row["y"]) for row in rows], atol=1e-6)
     for row, expected in zip(rows, as_json):
         for key, value in expected.items():
             assert (row[key] == "") if value is None else float(row[key]) == value

@@ -411,15 +411,16 @@ def profile(
         sampled = sample_profile(dem.path, ref, vertices, spacing, crs)
     if format == "csv":
         return Response(
-            profile_csv(sampled),
+            profile_csv(sampled, crs),
             media_type="text/csv",
             headers={"Content-Disposition": 'attachment; filename="profile.csv"'},
         )
     payload = {
-        "samples": sample_records(sampled),
+        "samples": sample_records(sampled, crs),
         "figures": _figures(sampled),
         "spacing_m": spacing,
         "reference": ref_id,
+        "reference_name": ref.name if ref is not None else None,
     }  # ProfileOut, encoded fast
     return Response(msgspec.json.encode(payload), media_type="application/json")
 
