@@ -51,9 +51,11 @@ function drawPanel(svg: SVGSVGElement, panel: Panel, distances: number[], sx: (v
   }
 }
 
-/** The chart of one sampled profile (an SVG element labelled for screen readers). */
-export function profileChart(result: ProfileResult): SVGSVGElement {
-  const svg = el("svg", { xmlns: NS, viewBox: `0 0 ${WIDTH} ${HEIGHT}`, width: WIDTH, height: HEIGHT, role: "img", id: "profile-chart" });
+/** The chart of one sampled profile (an SVG element labelled for screen readers); moving
+ * the pointer over it draws a cursor at the nearest sample and calls ``onCursor`` with
+ * that sample's index (null when the pointer leaves). */
+export function profileChart(result: ProfileResult, onCursor: (index: number | null) => void = () => {}): SVGSVGElement {
+  const svg = el("svg", { xmlns: NS, viewBox: `0 0 ${WIDTH} ${HEIGHT}`, width: WIDTH, height: HEIGHT, role: "img", class: "profile-svg" });
   const f = result.figures;
   svg.append(el("title", {}, `Profile of ${result.samples.length} samples over ${label(f.length_m)} m: OHRC DEM (red) and reference (green) heights, difference below`));
   svg.append(el("rect", { x: 0, y: 0, width: WIDTH, height: HEIGHT, fill: "#12161c" }));
@@ -78,7 +80,41 @@ export function profileChart(result: ProfileResult): SVGSVGElement {
     svg.append(el("line", { x1: x, x2: x + 18, y1: LEGEND_Y, y2: LEGEND_Y, stroke: color, "stroke-width": 3 }));
     svg.append(el("text", { x: x + 24, y: LEGEND_Y + 4, fill: "#e6ebf1", "font-size": 12, "font-family": "sans-serif" }, name));
   });
+  addCursor(svg, distances, sx, onCursor);
   return svg;
+}
+
+/** The index of the sample nearest to ``distance`` (distances increasing). */
+export function nearestSample(distances: number[], distance: number): number {
+  let low = 0;
+  let high = distances.length - 1;
+  while (high - low > 1) {
+    const middle = (low + high) >> 1;
+    if (distances[middle] <= distance) low = middle;
+    else high = middle;
+  }
+  return Math.abs(distances[high] - distance) < Math.abs(distance - distances[low]) ? high : low;
+}
+
+function addCursor(svg: SVGSVGElement, distances: number[], sx: (v: number) => number, onCursor: (index: number | null) => void): void {
+  const line = el("line", { y1: TOP.y, y2: BOTTOM.y + BOTTOM.height, stroke: "#ffd400", "stroke-width": 1, visibility: "hidden", "data-cursor": "" });
+  const area = el("rect", { x: LEFT, y: TOP.y, width: WIDTH - LEFT - RIGHT, height: BOTTOM.y + BOTTOM.height - TOP.y, fill: "transparent", "data-hover": "" });
+  const span = extentOf(distances, 0);
+  area.addEventListener("pointermove", (event) => {
+    const box = svg.getBoundingClientRect();
+    const x = ((event.clientX - box.left) / box.width) * WIDTH;
+    const distance = span[0] + ((x - LEFT) / (WIDTH - LEFT - RIGHT)) * (span[1] - span[0]);
+    const index = nearestSample(distances, distance);
+    line.setAttribute("x1", String(sx(distances[index])));
+    line.setAttribute("x2", String(sx(distances[index])));
+    line.setAttribute("visibility", "visible");
+    onCursor(index);
+  });
+  area.addEventListener("pointerleave", () => {
+    line.setAttribute("visibility", "hidden");
+    onCursor(null);
+  });
+  svg.append(line, area);
 }
 
 /** The chart drawn into a PNG (2x the SVG's size, for print). */

@@ -2,6 +2,8 @@
 // see it beside its reference in the DEM's own map CRS (one shared view), compare them by
 // swipe or blend, shade them (style, sun azimuth and elevation), read the difference map
 // with its legend and the job's validation figures, draw and save profiles, open the 3D view.
+// The page leads with the DEM's geolocation (the align stage's shift beside the residual
+// offset); downloads, and the landing-site hazard map, follow the comparison.
 import "ol/ol.css";
 import "../styles.css";
 import "./review.css";
@@ -14,6 +16,8 @@ import { demApi, type DemDetail, type DemTiles } from "./api";
 import { chooseDem } from "./choose";
 import { Comparison, type CompareMode } from "./compare";
 import { DemLayer, demProjection, reviewMap, sharedView, type Shading } from "./maps";
+import { downloadsPanel, geolocationPanel } from "./geolocation";
+import { HazardTool } from "./hazards";
 import { legendBar, validationTable } from "./panels";
 import { ProfileTool } from "./profile";
 import { divideX } from "./swipe";
@@ -66,8 +70,14 @@ class ReviewPage {
       this.maps.push(reviewMap(byId("dem-map"), view, [demLayer.layer, profile.layer()]));
       fill(byId("reference-map"), h("p", { class: "note" }, "This DEM has no reference DTM."));
       fill(byId("difference-map"), h("p", { class: "note" }, "No difference without a reference DTM."));
-      for (const id of ["compare-mode", "swipe", "opacity"]) byId<HTMLInputElement>(id).disabled = true;
+      byId<HTMLSelectElement>("compare-mode").disabled = true;
     }
+    const hazardBase = new DemLayer(this.tiles, projection, "dem", { ...shade, style: "hillshade" });
+    const hazardMap = reviewMap(byId("hazard-map"), view, [hazardBase.layer]);
+    this.maps.push(hazardMap);
+    new HazardTool(dem.id, hazardMap, projection);
+    fill(byId("geolocation-body"), ...geolocationPanel(dem));
+    fill(byId("downloads"), ...downloadsPanel(dem));
     view.fit(this.tiles.extent, { size: this.maps[0].getSize() });
     profile.attach(this.maps[0]);
     this.wireControls();
@@ -91,6 +101,8 @@ class ReviewPage {
       const mode = byId<HTMLSelectElement>("compare-mode").value as CompareMode;
       const fraction = byId<HTMLInputElement>("swipe").valueAsNumber / 100;
       this.comparison?.set(mode, fraction, byId<HTMLInputElement>("opacity").valueAsNumber / 100);
+      byId<HTMLInputElement>("swipe").disabled = mode !== "swipe"; // each slider acts in its mode only
+      byId<HTMLInputElement>("opacity").disabled = mode !== "blend";
       const divide = byId("swipe-divide");
       divide.hidden = mode !== "swipe";
       divide.style.left = `${divideX(fraction, byId("dem-map").clientWidth)}px`;
@@ -119,6 +131,9 @@ class ReviewPage {
     button.disabled = true;
     try {
       const scene = await demApi.view3d(this.dem.id);
+      const port = new URL(scene.url).port;
+      fill(byId("view3d-note"), "3D view of this instance on port ", h("a", { href: scene.url, target: "_blank", rel: "noopener", id: "view3d-link" }, port),
+        " (OHRC_VISER_PORT sets it)");
       if (tab) {
         tab.opener = null;
         tab.location.href = scene.url;

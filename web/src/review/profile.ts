@@ -1,23 +1,27 @@
 // Profiles on the review page: a line drawn on the DEM map (clicks, double-click ends) or
-// typed, sampled by the server, charted with its figures, exported as CSV or PNG, saved
-// with the DEM and listed. The line (map metres of the DEM's CRS) shows on every map.
+// typed, sampled by the server, charted with its figures, exported as CSV (map metres and
+// lon/lat) or PNG, saved with the DEM and listed. The line (map metres of the DEM's CRS)
+// shows on every map, with a marker at the sample under the chart's cursor.
 import Feature from "ol/Feature";
 import type OlMap from "ol/Map";
 import LineString from "ol/geom/LineString";
+import Point from "ol/geom/Point";
 import Draw from "ol/interaction/Draw";
 import VectorLayer from "ol/layer/Vector";
 import VectorSource from "ol/source/Vector";
-import { Stroke, Style } from "ol/style";
+import { Circle, Fill, Stroke, Style } from "ol/style";
 import { byId, fill, reporting, showAlert } from "../ui/dom";
-import { demApi, profileCsv, type MapPoint, type SavedProfile } from "./api";
+import { demApi, profileCsv, type MapPoint, type ProfileResult, type SavedProfile } from "./api";
 import { chartPng, download, profileChart } from "./chart";
 import { formatLine, parseLine } from "./choose";
 import { profileFigures, savedList } from "./panels";
 
 const LINE_STYLE = new Style({ stroke: new Stroke({ color: "#ffd400", width: 2.5 }) });
+const MARKER_STYLE = new Style({ image: new Circle({ radius: 6, fill: new Fill({ color: "#ffd400" }), stroke: new Stroke({ color: "#04121f", width: 2 }) }) });
 
 export class ProfileTool {
-  readonly source = new VectorSource<Feature<LineString>>({ wrapX: false });
+  readonly source = new VectorSource<Feature<LineString | Point>>({ wrapX: false });
+  private readonly marker = new Feature<Point>();
   private line: MapPoint[] | null = null;
   private draw: Draw | null = null;
   private readonly drawButton = byId<HTMLButtonElement>("draw-profile");
@@ -38,8 +42,8 @@ export class ProfileTool {
   }
 
   /** A vector layer of the line, for one map (every map gets its own on the same source). */
-  layer(): VectorLayer<VectorSource<Feature<LineString>>> {
-    return new VectorLayer({ source: this.source, style: LINE_STYLE });
+  layer(): VectorLayer<VectorSource<Feature<LineString | Point>>> {
+    return new VectorLayer({ source: this.source, style: (feature) => (feature === this.marker ? MARKER_STYLE : LINE_STYLE) });
   }
 
   /** Draw profiles on ``map``. */
@@ -80,9 +84,10 @@ export class ProfileTool {
     try {
       const result = await demApi.profile(this.demId, line);
       this.line = line;
-      fill(byId("profile-chart"), profileChart(result));
+      fill(byId("profile-chart"), profileChart(result, (index) => this.moveMarker(result, index)));
       fill(byId("profile-summary"), profileFigures(result.figures));
-      status.textContent = `${result.samples.length} samples every ${result.spacing_m.toFixed(2)} m, compared with ${result.reference ?? "no reference"}.`;
+      const against = result.reference_name ? `compared with ${result.reference_name}` : "no reference to compare with";
+      status.textContent = `${result.samples.length} samples every ${result.spacing_m.toFixed(2)} m, ${against}.`;
       for (const id of ["export-csv", "export-png", "save-profile"]) byId<HTMLButtonElement>(id).disabled = false;
       showAlert("");
     } catch (error) {
@@ -91,9 +96,23 @@ export class ProfileTool {
     }
   }
 
+  /** Put the marker on sample ``index`` of the charted profile (none for null). */
+  private moveMarker(result: ProfileResult, index: number | null): void {
+    const target = this.drawMap?.getTargetElement();
+    if (index === null) {
+      if (this.source.hasFeature(this.marker)) this.source.removeFeature(this.marker);
+      if (target) delete target.dataset.profileCursor;
+      return;
+    }
+    const sample = result.samples[index];
+    this.marker.setGeometry(new Point([sample.x, sample.y]));
+    if (!this.source.hasFeature(this.marker)) this.source.addFeature(this.marker);
+    if (target) target.dataset.profileCursor = `${sample.x.toFixed(2)} ${sample.y.toFixed(2)} ${sample.distance_m.toFixed(2)}`;
+  }
+
   private async exportCsv(): Promise<void> {
     const text = await profileCsv(this.demId, this.line!);
-    download(new Blob([text], { type: "text/csv" }), "profile.csv");
+    download(new Blob([text], { type: "text/csv" }), `${this.demId.replace(/[^A-Za-z0-9_.-]+/g, "_")}_profile.csv`);
   }
 
   private async exportPng(): Promise<void> {
