@@ -140,7 +140,8 @@ def test_review_a_finished_job(live_server, finished_job, page, tmp_path):
     saved = tmp_path / "profile.csv"
     download.value.save_as(saved)
     records = list(csv.DictReader(saved.open()))
-    assert list(records[0]) == ["distance_m", "x", "y", "dem_m", "reference_m", "difference_m"]
+    assert list(records[0]) == ["distance_m", "x", "y", "lon", "lat", "dem_m", "reference_m",
+                               "difference_m"]
     samples = int(page.inner_text("#profile-status").split()[0])
     assert len(records) == samples > 20
     heights = [float(r["dem_m"]) for r in records if r["dem_m"]]
