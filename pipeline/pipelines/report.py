@@ -10,9 +10,13 @@ posting), the void fraction with a flag above ``VOID_FRACTION_HIGH`` (20 % of th
 footprint), and each stage's time from its ``done.json``. Plots (matplotlib, Agg canvas,
 PNG embedded as base64): OHRC and NAC hillshades side by side on the OHRC grid, the
 difference map (diverging colours, limits symmetric at the 98th percentile of |d|) with its
-colour bar, and the profiles (OHRC red, NAC green). A region without a NAC DTM shows its
-hillshade alone and says that it has no NAC validation (and why: no NAC DTM, or one that
-the validate stage could not use, whose warning the page repeats).
+colour bar, the landing-site hazard map (slope and roughness of planes over 2 m and 5 m
+lander baselines, thresholds 15 deg and 0.3 m: ``pipeline.geometry.hazards``), and the
+profiles (OHRC red, NAC green). The geolocation table leads: what the align stage moved
+the DEM by (``pipeline.pipelines.geolocation``) beside the residual offset after it. A
+region without a NAC DTM shows its hillshade alone and says that it has no NAC validation
+(and why: no NAC DTM, or one that the validate stage could not use, whose warning the page
+repeats).
 """
 
 from __future__ import annotations
@@ -26,18 +30,32 @@ from typing import Any
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import ListedColormap
 from matplotlib.figure import Figure
+from matplotlib.patches import Patch
 from rasterio.transform import array_bounds
 
 from pipeline.errors import OhrcError
 from pipeline.fileio import atomic_output
 from pipeline.formats.product import open_side
 from pipeline.formats.raster import hillshade, read_dem, resample_onto
+from pipeline.geometry.hazards import (
+    fit_figures,
+    hazard_fractions,
+    hazard_map,
+    plane_fit,
+)
 from pipeline.pairs import View, find_pairs
+from pipeline.pipelines.geolocation import applied_shift
 from pipeline.pipelines.stereo import STAGES
 from pipeline.stage import read_done
 from pipeline.stages.validate import VOID_FRACTION_HIGH, json_safe
 
+HAZARD_BASELINES_M = (2.0, 5.0)
+HAZARD_MAX_SLOPE_DEG = 15.0
+HAZARD_MAX_ROUGHNESS_M = 0.3
+HAZARD_COLOURS = ("#2ea043", "#ff9800", "#e53935", "#d81bc4")
+"""Safe, slope, roughness, both (the review's overlay colours)."""
 GEOMETRY_FIELDS = (
     "centroid_lon",
     "centroid_lat",
@@ -112,6 +130,25 @@ def region(job_dir: Path) -> dict[str, Any]:
         "total_seconds": sum(seconds.values()),
         "dem": validation["dem"],
         "reference_dtm": validation.get("reference_dtm"),
+        "geolocation": applied_shift(job_dir),
+        "hazards": hazards(Path(validation["dem"])),
+    }
+
+
+def hazards(dem_path: Path) -> dict[str, Any]:
+    """The DEM's landing-site hazards at the report's baselines and thresholds: each
+    baseline's slope and roughness figures, the class shares, and the hazard codes."""
+    heights, grid = read_dem(dem_path)
+    baselines = [b for b in HAZARD_BASELINES_M if b <= grid.posting_m * min(heights.shape)]
+    if not baselines:
+        return {"note": "the DEM is smaller than the lander baselines", "baselines": []}
+    fits = [plane_fit(heights, grid.posting_m, b) for b in baselines]
+    codes = hazard_map(fits, HAZARD_MAX_SLOPE_DEG, HAZARD_MAX_ROUGHNESS_M)
+    return {
+        "baselines": [fit_figures(fit) for fit in fits],
+        "fractions": hazard_fractions(codes),
+        "codes": codes,
+        "extent": _extent(grid),
     }
 
 
@@ -194,6 +231,107 @@ def profile_plots(entry: dict[str, Any]) -> list[str]:
         axes.legend()
         plots.append(_png(figure))
     return plots
+
+
+def hazard_plot(entry: dict[str, Any]) -> str | None:
+    """The hazard map (safe, slope, roughness, both; no height white) with its legend."""
+    found = entry["hazards"]
+    if "codes" not in found:
+        return None
+    codes = np.where(found["codes"] == 255, np.nan, found["codes"].astype(float))
+    figure = Figure(figsize=(6, 5))
+    axes = figure.add_subplot()
+    axes.imshow(
+        codes,
+        cmap=ListedColormap(HAZARD_COLOURS),
+        vmin=-0.5,
+        vmax=3.5,
+        extent=found["extent"],
+        interpolation="nearest",
+    )
+    names = ("safe", "slope > 15°", "roughness > 0.3 m", "both")
+    axes.legend(
+        handles=[Patch(color=c, label=n) for c, n in zip(HAZARD_COLOURS, names)],
+        loc="lower right",
+        fontsize=7,
+    )
+    baselines = " and ".join(f"{b['baseline_m']:g} m" for b in found["baselines"])
+    axes.set_title(f"{entry['name']}: landing hazards over {baselines} baselines")
+    axes.set_xlabel("x (m)")
+    axes.set_ylabel("y (m)")
+    return _png(figure)
+
+
+def geolocation_table(regions: list[dict[str, Any]]) -> str:
+    """What the align stage moved each DEM by (the supplied cameras' geolocation error)
+    beside the residual horizontal offset the validation measured after the move."""
+    rows = []
+    for r in regions:
+        shift = r["geolocation"] or {}
+        offset = r["horizontal_offset"] or {}
+        state = "aligned" if shift.get("aligned") else (shift.get("reason") or "no align stage")
+        rows.append(
+            [
+                _cell(r["name"]),
+                _cell(state),
+                _cell(shift.get("horizontal_m"), 2),
+                _cell(shift.get("east_m"), 2),
+                _cell(shift.get("north_m"), 2),
+                _cell(shift.get("vertical_m"), 2),
+                _cell(shift.get("rotation_deg"), 4),
+                _cell(shift.get("confidence"), 2),
+                _cell(offset.get("magnitude_m"), 3),
+            ]
+        )
+    return _table(
+        "Geolocation: the shift the alignment applied, and what remains after it",
+        [
+            "region",
+            "alignment",
+            "applied horizontal shift (m)",
+            "east (m)",
+            "north (m)",
+            "applied vertical shift (m)",
+            "rotation (deg)",
+            "confidence",
+            "residual horizontal offset (m)",
+        ],
+        rows,
+    )
+
+
+def hazard_table(regions: list[dict[str, Any]]) -> str:
+    """Slope and roughness per lander baseline, and the safe share, per region."""
+    rows = []
+    for r in regions:
+        for b in r["hazards"]["baselines"]:
+            rows.append(
+                [
+                    _cell(r["name"]),
+                    _cell(b["baseline_m"], 1),
+                    _cell(b["window_m"], 2),
+                    _cell(b["slope_deg"]["median"], 1),
+                    _cell(b["slope_deg"]["p95"], 1),
+                    _cell(b["roughness_m"]["median"], 3),
+                    _cell(b["roughness_m"]["p95"], 3),
+                    _percent(r["hazards"]["fractions"]["safe"]),
+                ]
+            )
+    return _table(
+        f"Landing-site hazards (safe: slope <= {HAZARD_MAX_SLOPE_DEG:g} deg and roughness "
+        f"<= {HAZARD_MAX_ROUGHNESS_M:g} m at every baseline)",
+        [
+            "region",
+            "baseline (m)",
+            "window (m)",
+            "slope median (deg)",
+            "slope p95 (deg)",
+            "roughness median (m)",
+            "roughness p95 (m)",
+            "safe (%)",
+        ],
+        rows,
+    )
 
 
 def _cell(value: Any, digits: int = 3) -> str:
@@ -344,8 +482,10 @@ def render_html(regions: list[dict[str, Any]]) -> str:
     parts = [
         f"<!doctype html><html><head><meta charset='utf-8'><title>OHRC DEM report</title>"
         f"<style>{STYLE}</style></head><body><h1>OHRC DEM report</h1>",
+        geolocation_table(regions),
         geometry_table(regions),
         accuracy_table(regions),
+        hazard_table(regions),
         timing_table(regions),
         f"<p>Void fraction: share of the DEM footprint (convex hull of its valid cells) "
         f"without height; regions above {VOID_FRACTION_HIGH:.0%} are flagged. RMSE "
@@ -355,7 +495,7 @@ def render_html(regions: list[dict[str, Any]]) -> str:
     for r in regions:
         parts.append(f"<h2>{html.escape(r['name'])}</h2>")
         parts.extend(f"<p class='warn'>{html.escape(w)}</p>" for w in r["warnings"])
-        images = [hillshade_plot(r), difference_plot(r), *profile_plots(r)]
+        images = [hillshade_plot(r), difference_plot(r), hazard_plot(r), *profile_plots(r)]
         parts.extend(
             f"<img alt='{html.escape(r['name'])} plot' src='data:image/png;base64,{png}'>"
             for png in images
@@ -378,8 +518,9 @@ def build_report(job_dirs: list[Path | str], out_html: Path | str) -> dict[str, 
             "html": str(out_html),
             "void_fraction_threshold": VOID_FRACTION_HIGH,
             "regions": [
-                {k: v for k, v in r.items() if k != "profiles"}
+                {k: v for k, v in r.items() if k not in ("profiles", "hazards")}
                 | {"profiles": [{"name": p["name"], **p["figures"]} for p in r["profiles"]]}
+                | {"hazards": {k: v for k, v in r["hazards"].items() if k != "codes"}}
                 for r in regions
             ],
         }

@@ -97,12 +97,34 @@ def test_report_tables_hold_geometry_accuracy_and_timing(report):
     )
 
 
+def test_report_leads_with_the_applied_geolocation_shift_and_maps_hazards(report, jobs):
+    figures, page = report
+    assert page.index("Geolocation: the shift the alignment applied") < page.index(
+        "Pair geometry per region"
+    )
+    with_nac, without = figures["regions"]
+    done = json.loads((Path(with_nac["job_dir"]) / "70-align" / "done.json").read_text())
+    shift = with_nac["geolocation"]
+    assert shift["aligned"] == done["figures"]["aligned"]
+    if shift["aligned"]:
+        assert shift["horizontal_m"] == pytest.approx(done["figures"]["horizontal_shift_m"])
+        assert shift["vertical_m"] == pytest.approx(done["figures"]["translation_m"][2])
+    assert without["geolocation"]["aligned"] is False  # no reference: kept in place
+    assert "no reference_dtm" in without["geolocation"]["reason"]
+    assert "Landing-site hazards" in page
+    for region in (with_nac, without):
+        baselines = region["hazards"]["baselines"]
+        assert [b["baseline_m"] for b in baselines] == [2.0, 5.0]
+        assert 0.0 <= region["hazards"]["fractions"]["safe"] <= 1.0
+
+
 def test_report_embeds_hillshades_difference_map_and_profiles(report):
     figures, page = report
     images = re.findall(r"data:image/png;base64,([A-Za-z0-9+/=]+)", page)
     profiles = len(figures["regions"][0]["profiles"])
     assert profiles == 2
-    assert len(images) == 1 + 1 + profiles + 1  # hillshades, difference, profiles; hillshade
+    # hillshades, difference, hazards, profiles; hillshade, hazards
+    assert len(images) == 1 + 1 + 1 + profiles + 1 + 1
     assert all(base64.b64decode(image)[:8] == PNG for image in images)
 
 
