@@ -112,10 +112,10 @@ def test_report_leads_with_the_applied_geolocation_shift_and_maps_hazards(report
     assert without["geolocation"]["aligned"] is False  # no reference: kept in place
     assert "no reference_dtm" in without["geolocation"]["reason"]
     assert "Landing-site hazards" in page
-    for region in (with_nac, without):
-        baselines = region["hazards"]["baselines"]
+    for entry in (with_nac, without):
+        baselines = entry["hazards"]["baselines"]
         assert [b["baseline_m"] for b in baselines] == [2.0, 5.0]
-        assert 0.0 <= region["hazards"]["fractions"]["safe"] <= 1.0
+        assert 0.0 <= entry["hazards"]["fractions"]["safe"] <= 1.0
 
 
 def test_report_embeds_hillshades_difference_map_and_profiles(report):
