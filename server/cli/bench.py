@@ -11,6 +11,7 @@ BENCHMARKS = {
     "stereo": "pipeline.bench.stereo",
     "paper": "pipeline.bench.paper",
     "align": "pipeline.bench.align",
+    "hazards": "pipeline.bench.hazards",
 }
 
 
