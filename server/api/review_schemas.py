@@ -97,3 +97,17 @@ class HazardsOut(BaseModel):
     classes: list[HazardClassOut]
     overlay_url: str
     export_urls: dict[str, str]
+
+
+class ValidationIn(BaseModel):
+    """The catalogued reference DTM to validate against: its id (``3`` or ``dtm:3``)."""
+
+    reference_dtm: int | str
+
+
+class ValidationOut(BaseModel):
+    """The queued validation job: its id, the stages it runs, the DEM it will produce."""
+
+    job_id: str
+    stages: str
+    dem_id: str

@@ -18,6 +18,7 @@ from sqlalchemy.orm import Session
 
 from pipeline.fileio import write_json
 from review_support import dem_grid, make_job_dem
+from server.core.models import Job
 from server.core.settings import Settings
 
 TILT_DEG = 10.0
@@ -158,3 +159,41 @@ def test_hazards_of_a_tilted_plane(client: TestClient, job):
 def test_bad_hazard_parameters_are_refused_with_the_reason(client, job, params, message):
     answer = client.get(f"/api/dems/{job.dem_id}/hazards", params=params)
     assert answer.status_code == 422 and message in answer.json()["detail"], answer.text
+
+
+def _finish_stages_before_grid(job_dir: Path) -> None:
+    for folder in ("10-crop", "20-match", "30-bundle", "40-stereo", "50-triangulate", "60-grid"):
+        (job_dir / folder).mkdir(exist_ok=True)
+        (job_dir / folder / "out.bin").write_bytes(folder.encode())
+        done = {"stage": folder, "key": folder, "figures": {}, "seconds": 1.0}
+        write_json(done, job_dir / folder / "done.json")
+
+
+def test_a_dem_is_validated_later_by_a_job_on_its_own_stages(client, job, settings, session):
+    source_dir = settings.data_dir / "jobs" / job.job_id
+    refused = client.post(
+        f"/api/dems/{job.dem_id}/validate", json={"reference_dtm": job.reference_id}
+    )
+    assert refused.status_code == 422 and "has not finished crop" in refused.json()["detail"]
+    _finish_stages_before_grid(source_dir)
+    row = session.get(Job, job.job_id)
+    labels = {side: settings.data_dir / f"{side}.xml" for side in ("left", "right")}
+    for path in labels.values():
+        path.write_text("<label/>")
+    row.spec = {**row.spec, **{side: str(path) for side, path in labels.items()}}
+    session.commit()
+    answer = client.post(
+        f"/api/dems/{job.dem_id}/validate", json={"reference_dtm": job.reference_id}
+    )
+    assert answer.status_code == 201, answer.text
+    queued = answer.json()
+    assert queued["stages"] == "align..validate"
+    detail = client.get(f"/api/jobs/{queued['job_id']}").json()
+    assert detail["spec"]["reference_dtm"] == str(job.reference.resolve())
+    assert detail["spec"]["left_window"] == [0, 0, 100, 100]
+    new_dir = settings.data_dir / "jobs" / queued["job_id"]
+    for name in ("10-crop/out.bin", "60-grid/dem.tif", "60-grid/done.json"):
+        assert (new_dir / name).stat().st_ino == (source_dir / name).stat().st_ino  # linked
+    assert not list((settings.data_dir / "jobs").glob(".seed-*"))
+    not_a_dtm = client.post(f"/api/dems/{job.dem_id}/validate", json={"reference_dtm": job.dem_id})
+    assert not_a_dtm.status_code == 422 and "not a catalogued reference DTM" in not_a_dtm.text

@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import time
 from pathlib import Path
 from urllib.parse import urlparse
 
@@ -216,3 +217,23 @@ def test_the_3d_view_port_is_stated(live_server, finished_job, wide):
     link.wait_for(timeout=60_000)
     port = urlparse(viewer.url).port
     assert link.inner_text() == str(port) == urlparse(link.get_attribute("href")).netloc.split(":")[1]
+
+
+def test_a_dem_is_validated_later_from_the_review_page(live_server, finished_job, wide):
+    _open_review(wide, live_server.base, finished_job)
+    wide.locator("#validate-run").scroll_into_view_if_needed()
+    wide.click("#validate-run")
+    wide.locator("#validate-job").wait_for(timeout=30_000)
+    job_id = wide.get_attribute("#validate-job", "href").split("id=")[1]
+    deadline = time.monotonic() + 600
+    while (job := httpx.get(f"{live_server.base}/api/jobs/{job_id}").json())["state"] not in (
+            "succeeded", "failed", "cancelled"):
+        assert time.monotonic() < deadline, "the validation job did not finish"
+        time.sleep(1.0)
+    assert job["state"] == "succeeded", job["error_message"]
+    assert job["spec"]["reference_dtm"]
+    ran = {stage["name"] for stage in job["stages"] if stage["state"] == "done"}
+    assert {"align", "validate"} <= ran
+    dems = [d for d in httpx.get(f"{live_server.base}/api/dems").json() if d["job_id"] == job_id]
+    validated = httpx.get(f"{live_server.base}/api/dems/{dems[0]['id']}").json()
+    assert validated["validation"]["native"]["rmse"] > 0

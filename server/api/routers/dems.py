@@ -25,9 +25,9 @@ from pipeline.errors import OhrcError
 from pipeline.geometry.hazards import Ellipse
 from pipeline.geometry.profile import Profile, lonlat_to_map
 from pipeline.pipelines.geolocation import applied_shift
-from server.api.deps import PipelineDep, SessionDep, SettingsDep
+from server.api.deps import PipelineDep, SessionDep, SettingsDep, wake_worker
 from server.api.http_cache import TILE_CACHE, cached
-from server.api.review_schemas import HazardsOut
+from server.api.review_schemas import HazardsOut, ValidationIn, ValidationOut
 from server.api.schemas import (
     DemDetailOut,
     DemOut,
@@ -69,6 +69,7 @@ from server.review.scene import ortho_path
 from server.review.scene_load import build_scene
 from server.review.styles import STYLES, Style
 from server.review.tiles import TileMatrix
+from server.review.validation_job import check_seedable, submit_validation, validation_spec
 from server.review.view3d import Viewer, listen_host
 
 StyleName = Literal[STYLES]  # type: ignore[valid-type]
@@ -221,6 +222,43 @@ def download(
         raise HTTPException(404, f"{dem.id} has no {layer} file: it offers {sorted(offered)}")
     chosen = offered[layer]
     return FileResponse(chosen.path, media_type="image/tiff", filename=chosen.name)
+
+
+@router.post(
+    "/{dem_id}/validate",
+    response_model=ValidationOut,
+    status_code=201,
+    summary="Validate a job's DEM later against a catalogued DTM",
+)
+def validate_later(
+    dem: DemDep,
+    body: ValidationIn,
+    request: Request,
+    session: SessionDep,
+    settings: SettingsDep,
+    pipeline: PipelineDep,
+) -> ValidationOut:
+    """Queue a validation job: the DEM's job again with ``reference_dtm`` set, running
+    align..validate on that job's finished stages up to grid (``server.review.
+    validation_job``). 422 for a DEM that is not a stereo job's, an unknown DTM or a job
+    whose stages up to grid have not finished."""
+    job = _job(session, dem)
+    if job is None:
+        raise HTTPException(422, f"{dem.id} is not a job's DEM: validate a stereo job's DEM")
+    with answers():
+        check_seedable(settings.data_dir, job, pipeline.folders)
+        reference = resolve_reference(
+            session, settings.data_dir, pipeline.folders, body.reference_dtm
+        )
+        if reference.kind != "dtm":
+            raise ReviewError(f"{reference.id} is not a catalogued reference DTM: give a dtm id")
+        real_file(reference.path, settings.allowed_roots, "reference DTM")
+        spec = pipeline.validate(validation_spec(job, str(reference.path)))
+        queued = submit_validation(session, settings.data_dir, job, spec, pipeline.folders)
+    wake_worker(request)
+    return ValidationOut(
+        job_id=queued.id, stages=queued.selection or "", dem_id=f"job:{queued.id}:mosaic"
+    )
 
 
 def hazard_parameters(

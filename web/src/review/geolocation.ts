@@ -2,10 +2,16 @@
 // geolocation error, in map metres east, north, up, and degrees) and its confidence, set
 // beside the residual offset the validation measured after that move; and the downloads
 // of the DEM, its ortho image and its difference map with a one-line GDAL recipe to open
-// the DEM straight from the server.
-import { h } from "../ui/dom";
+// the DEM straight from the server; and, for a job DEM, a validation job against any
+// catalogued DTM.
+import { send } from "../api/client";
+import { api } from "../api/endpoints";
+import type { Schemas } from "../api/types";
+import { fill, h, reporting } from "../ui/dom";
 import { num } from "../ui/format";
 import type { DemDetail } from "./api";
+
+type ValidationOut = Schemas["ValidationOut"];
 
 type Geolocation = NonNullable<DemDetail["geolocation"]>;
 
@@ -72,4 +78,28 @@ export function downloadsPanel(dem: DemDetail): HTMLElement[] {
   return [links, h("div", { class: "recipe" },
     h("p", { class: "note" }, "Open the DEM in place (GDAL, or QGIS: Layer › Add Raster Layer › Protocol HTTP(S) with this URL and the header):"),
     h("code", { id: "gdal-recipe" }, command))];
+}
+
+/** For a job DEM: a chooser of the catalogued DTMs and a button that queues a validation
+ * job (align..validate on the job's own stages, against the chosen DTM), then links it. */
+export async function validateLaterPanel(dem: DemDetail): Promise<HTMLElement[]> {
+  if (dem.kind !== "job") return [];
+  const dtms = await api.referenceDtms();
+  if (!dtms.length) return [h("p", { class: "note" }, "No reference DTM is catalogued: ingest one to validate this DEM against it.")];
+  const chooser = h("select", { id: "validate-dtm" },
+    ...dtms.map((dtm) => h("option", { value: String(dtm.id), selected: `dtm:${dtm.id}` === dem.reference }, dtm.path.split("/").pop() ?? dtm.path)));
+  const button = h("button", { type: "button", id: "validate-run" }, "Validate against this DTM");
+  const result = h("p", { class: "note", id: "validate-result", "aria-live": "polite" });
+  button.addEventListener("click", () => void reporting("Validation job", async () => {
+    button.disabled = true;
+    try {
+      const queued = await send<ValidationOut>(`/api/dems/${encodeURIComponent(dem.id)}/validate`, { reference_dtm: Number(chooser.value) });
+      fill(result, `Validation job queued (${queued.stages}): `, h("a", { href: `jobs.html?id=${queued.job_id}`, id: "validate-job" }, `job ${queued.job_id.slice(0, 8)}`),
+        "; review its DEM when it has finished.");
+    } finally {
+      button.disabled = false;
+    }
+  }));
+  const why = dem.reference ? "Validate again against another catalogued DTM" : "This DEM has no reference: validate it against a catalogued DTM";
+  return [h("div", { class: "toolbar" }, h("label", { for: "validate-dtm" }, `${why} (a job running align..validate on this job's stages)`), chooser, button), result];
 }

@@ -16,7 +16,7 @@ import { demApi, type DemDetail, type DemTiles } from "./api";
 import { chooseDem } from "./choose";
 import { Comparison, type CompareMode } from "./compare";
 import { DemLayer, demProjection, reviewMap, sharedView, type Shading } from "./maps";
-import { downloadsPanel, geolocationPanel } from "./geolocation";
+import { downloadsPanel, geolocationPanel, validateLaterPanel } from "./geolocation";
 import { HazardTool } from "./hazards";
 import { legendBar, validationTable } from "./panels";
 import { ProfileTool } from "./profile";
@@ -86,6 +86,7 @@ class ReviewPage {
       this.showLegends(),
       hasReference ? this.differenceLegend() : Promise.resolve(),
       profile.loadSaved(),
+      validateLaterPanel(dem).then((panel) => fill(byId("validate-later"), ...panel)),
     ]);
   }
 
