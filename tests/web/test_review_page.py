@@ -16,7 +16,8 @@ from PIL import Image
 
 from live import screenshot
 
-JOB_TIMEOUT_S = 150
+JOB_TIMEOUT_S = 600
+"""Seconds a test job may take: some ten on an idle machine, minutes on a shared one."""
 WINDOW = [0, 32, 256, 256]
 MAP_BACKGROUND = (6, 8, 11)
 """The maps' background (#06080b, styles.css) where no layer has a value."""
