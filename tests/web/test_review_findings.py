@@ -22,22 +22,17 @@ from PIL import Image
 from pyproj import CRS
 
 from live import REPO_ROOT
-from test_review_page import finished_job  # noqa: F401 (the module's job fixture)
+from test_review_page import click_profile, finished_job  # noqa: F401 (its job fixture)
 
 DOCS_SCREENSHOTS = REPO_ROOT / "docs" / "screenshots"
 VIEWPORT = {"width": 1440, "height": 900}
 
 
 @pytest.fixture
-def wide(browser):
-    """A 1440 x 900 page whose uncaught script errors fail the test."""
-    context = browser.new_context(viewport=VIEWPORT, accept_downloads=True)
-    page = context.new_page()
-    errors: list[str] = []
-    page.on("pageerror", lambda error: errors.append(str(error)))
-    yield page
-    context.close()
-    assert not errors, f"script errors on the page: {errors}"
+def wide(page):
+    """The test page at 1440 x 900 (the screens of issue 18)."""
+    page.set_viewport_size(VIEWPORT)
+    return page
 
 
 def _open_review(page, base: str, job_id: str) -> dict:
@@ -88,14 +83,7 @@ def test_finding_8_profiles_are_drawn_and_charted_without_scrolling(live_server,
     assert len(ids) == len(set(ids)), sorted(i for i in ids if ids.count(i) > 1)
     assert _in_viewport(wide, "#draw-profile") and _in_viewport(wide, "#dem-map")
     wide.click("#draw-profile")
-    box = wide.locator("#dem-map").bounding_box()
-    at = lambda fx, fy: (box["x"] + fx * box["width"], box["y"] + fy * box["height"])  # noqa: E731
-    for fraction in ((0.3, 0.35), (0.5, 0.5)):
-        wide.mouse.move(*at(*fraction), steps=5)
-        wide.mouse.click(*at(*fraction))
-        wide.wait_for_timeout(300)
-    wide.mouse.move(*at(0.7, 0.6), steps=5)
-    wide.mouse.dblclick(*at(0.7, 0.6))
+    click_profile(wide)
     wide.wait_for_selector("#profile-chart svg path[data-series='dem']", timeout=30_000)
     assert _scroll_y(wide) == 0, "drawing scrolled the page"
     assert _in_viewport(wide, "#profile-chart svg")

@@ -52,6 +52,18 @@ def finished_job(live_server) -> str:
     return job_id
 
 
+def click_profile(page) -> None:
+    """Click two vertices on the DEM map and double-click a third (drawing is on)."""
+    box = page.locator("#dem-map").bounding_box()
+    at = lambda fx, fy: (box["x"] + fx * box["width"], box["y"] + fy * box["height"])  # noqa: E731
+    for fraction in ((0.3, 0.35), (0.5, 0.5)):
+        page.mouse.move(*at(*fraction), steps=5)
+        page.mouse.click(*at(*fraction))
+        page.wait_for_timeout(300)
+    page.mouse.move(*at(0.7, 0.6), steps=5)
+    page.mouse.dblclick(*at(0.7, 0.6))
+
+
 def _map_pixels(page, selector: str) -> np.ndarray:
     """The element's rendering as an RGB array (rows, columns, 3)."""
     return np.asarray(Image.open(io.BytesIO(page.locator(selector).screenshot())).convert("RGB"),
@@ -119,14 +131,7 @@ def test_review_a_finished_job(live_server, finished_job, page, tmp_path):
     page.click("#draw-profile")
     assert page.get_attribute("#draw-profile", "aria-pressed") == "true"
     page.locator("#dem-map").scroll_into_view_if_needed()
-    box = page.locator("#dem-map").bounding_box()
-    at = lambda fx, fy: (box["x"] + fx * box["width"], box["y"] + fy * box["height"])  # noqa: E731
-    for fraction in ((0.3, 0.35), (0.5, 0.5)):
-        page.mouse.move(*at(*fraction), steps=5)
-        page.mouse.click(*at(*fraction))
-        page.wait_for_timeout(300)
-    page.mouse.move(*at(0.7, 0.6), steps=5)
-    page.mouse.dblclick(*at(0.7, 0.6))
+    click_profile(page)
     page.wait_for_selector("#profile-chart svg path[data-series='reference']", timeout=30_000)
     for series in ("dem", "reference", "difference"):
         path = page.get_attribute(f"#profile-chart path[data-series='{series}']", "d")
