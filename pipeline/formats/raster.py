@@ -23,6 +23,7 @@ from rasterio.crs import CRS
 from rasterio.warp import Resampling, reproject
 
 from pipeline.fileio import atomic_path
+from pipeline.geometry.geodesy import moon_crs
 
 NODATA = -3.4028226550889045e38
 """The no-data value written into DEM GeoTIFFs (as LRO NAC DTMs)."""
@@ -139,7 +140,8 @@ class CogWriter:
     """A one-band Cloud Optimised GeoTIFF written by bands of rows, so that no more than a
     band is ever in memory: the rows go into a tiled GeoTIFF beside ``path``, which GDAL's
     COG driver then copies (ZSTD, overviews by averaging, which keeps no-data out of them)
-    to ``path`` atomically when the block ends without error."""
+    to ``path`` atomically when the block ends without error. A CRS on the unnamed lunar
+    sphere is written as the IAU 2015 Moon (``pipeline.geometry.geodesy.moon_crs``)."""
 
     def __init__(
         self,
@@ -157,7 +159,7 @@ class CogWriter:
             height=shape[0],
             count=1,
             dtype=dtype,
-            crs=crs,
+            crs=moon_crs(crs),
             transform=transform,
             nodata=nodata,
         )

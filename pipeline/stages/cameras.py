@@ -1,7 +1,7 @@
 """The cameras the stages after bundle look through, and what they see: the bundle stage's
-adjusted cameras (``adjusted_cameras``), and the stereo stage's disparities triangulated
-through a pair of cameras (``triangulate_disparities``: the triangulate stage, and align's
-re-pass through the moved cameras). Ground points are body-fixed metres; rays meet at the
+adjusted cameras (``adjusted_cameras``), and one tile of the stereo stage's disparities
+triangulated through them (``triangulate_tile``: the triangulate stage, and align's re-pass
+through the moved cameras). Ground points are body-fixed metres; rays meet at the
 midpoint of their closest approach (``pipeline.geometry.rays.midpoint``).
 """
 

@@ -24,10 +24,10 @@ from pydantic import (
 
 from pipeline.formats.label import ProductLabel
 from pipeline.pairs import PairCriteria, PairFigures
+from server.api.review_schemas import DownloadOut, GeolocationOut
 from server.catalog.checks import camera_advice
 from server.core.limits import MAX_INGEST_PATHS
 from server.core.models import CAMERA_SOURCES
-from server.jobs.estimate import MATCHER_MPX_S
 from server.jobs.schemas import Window
 
 
@@ -366,34 +366,6 @@ class RoiOut(BaseModel):
     created_at: datetime
 
 
-class EstimateIn(BaseModel):
-    """A job to estimate: its windows and the parameters that change its cost; ``pair_id``
-    (optional) checks the windows against the pair's images and takes its GSD."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    left_window: Window
-    right_window: Window | None = None
-    posting_m: float | None = Field(
-        None, ge=0.01, le=1000, allow_inf_nan=False, description="DEM posting, metres"
-    )
-    matcher: Literal[tuple(MATCHER_MPX_S)] = "ncc"  # type: ignore[valid-type]
-    tile_px: int = Field(2048, ge=64, le=8192, description="tile side, pixels")
-    pair_id: StrictInt | None = None
-
-
-class EstimateOut(BaseModel):
-    """Expected processing time on this machine and output size (``server.jobs.estimate``)."""
-
-    seconds: float
-    output_bytes: int
-    dem_size: list[int] = Field(description="DEM columns, rows")
-    points: int = Field(description="point cloud size")
-    peak_memory_bytes: int = Field(
-        description="peak resident memory of the job's largest process (job or Dask worker)"
-    )
-
-
 # --- DEM review (server.review, server.api.routers.dems) -----------------------------------
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
@@ -448,10 +420,9 @@ class LonLatBoxOut(BaseModel):
 
 
 class DemDetailOut(DemOut):
-    """A DEM's map CRS (WKT and PROJ string), bounds, lon/lat box, height range (metres
-    above the 1737.4 km sphere), no-data share, its reference, the job's validation
-    figures (``95-validate/figures.json``) when the job has them, whether an ortho image
-    can texture its 3D view, and how many profiles are saved with it."""
+    """A DEM's map CRS (WKT, PROJ), bounds, lon/lat box, height range (m above the 1737.4 km
+    sphere), no-data share, reference, the job's validation figures and align shift, if
+    any, whether an ortho textures its 3D view, its saved profiles and downloads."""
 
     crs_wkt: str
     crs_proj: str
@@ -464,6 +435,8 @@ class DemDetailOut(DemOut):
     validation: dict[str, Any] | None
     has_ortho: bool
     profiles: int
+    geolocation: GeolocationOut | None = None
+    downloads: list[DownloadOut] = []
 
 
 class DemTilesOut(BaseModel):
@@ -514,12 +487,14 @@ class ProfileIn(BaseModel):
 
 
 class ProfileSampleOut(BaseModel):
-    """One sample: distance along the line and map position (m), DEM, reference and
-    DEM - reference heights (m; null at a gap)."""
+    """One sample: distance along the line and map position (m), lon (0..360 E) and lat
+    (deg), DEM, reference and DEM - reference heights (m; null at a gap)."""
 
     distance_m: float
     x: float
     y: float
+    lon: float
+    lat: float
     dem_m: float | None
     reference_m: float | None
     difference_m: float | None
@@ -548,6 +523,7 @@ class ProfileOut(BaseModel):
     figures: ProfileFiguresOut
     spacing_m: float
     reference: str | None
+    reference_name: str | None = Field(None, description="the reference's file name")
 
 
 class SavedProfileIn(BaseModel):

@@ -12,6 +12,7 @@ BENCHMARKS = {
     "paper": "pipeline.bench.paper",
     "align": "pipeline.bench.align",
     "scale": "pipeline.bench.scale",
+    "hazards": "pipeline.bench.hazards",
 }
 
 

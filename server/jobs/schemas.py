@@ -13,6 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field, StrictInt, StrictStr, field_v
 
 from server.core.limits import MAX_MOSAIC_DEMS, MAX_PARAMETERS
 from server.core.models import JobKind, JobState
+from server.jobs.estimate import MATCHER_MPX_S
 from server.review.dems import MAX_DEM_ID, MOSAIC_STEM
 
 Window = Annotated[
@@ -180,3 +181,31 @@ class TiledStageOut(BaseModel):
     stage: str
     state: Literal["done", "running", "failed"]
     tiles: list[TileOut]
+
+
+class EstimateIn(BaseModel):
+    """A job to estimate: its windows and the parameters that change its cost; ``pair_id``
+    (optional) checks the windows against the pair's images and takes its GSD."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    left_window: Window
+    right_window: Window | None = None
+    posting_m: float | None = Field(
+        None, ge=0.01, le=1000, allow_inf_nan=False, description="DEM posting, metres"
+    )
+    matcher: Literal[tuple(MATCHER_MPX_S)] = "ncc"  # type: ignore[valid-type]
+    tile_px: int = Field(2048, ge=64, le=8192, description="tile side, pixels")
+    pair_id: StrictInt | None = None
+
+
+class EstimateOut(BaseModel):
+    """Expected processing time on this machine and output size (``server.jobs.estimate``)."""
+
+    seconds: float
+    output_bytes: int
+    dem_size: list[int] = Field(description="DEM columns, rows")
+    points: int = Field(description="point cloud size")
+    peak_memory_bytes: int = Field(
+        description="peak resident memory of the job's largest process (job or Dask worker)"
+    )

@@ -16,7 +16,8 @@ from PIL import Image
 
 from live import screenshot
 
-JOB_TIMEOUT_S = 150
+JOB_TIMEOUT_S = 600
+"""Seconds a test job may take: some ten on an idle machine, minutes on a shared one."""
 WINDOW = [0, 32, 256, 256]
 MAP_BACKGROUND = (6, 8, 11)
 """The maps' background (#06080b, styles.css) where no layer has a value."""
@@ -49,6 +50,18 @@ def finished_job(live_server) -> str:
     job_id = answer.json()["id"]
     _wait_succeeded(base, job_id)
     return job_id
+
+
+def click_profile(page) -> None:
+    """Click two vertices on the DEM map and double-click a third (drawing is on)."""
+    box = page.locator("#dem-map").bounding_box()
+    at = lambda fx, fy: (box["x"] + fx * box["width"], box["y"] + fy * box["height"])  # noqa: E731
+    for fraction in ((0.3, 0.35), (0.5, 0.5)):
+        page.mouse.move(*at(*fraction), steps=5)
+        page.mouse.click(*at(*fraction))
+        page.wait_for_timeout(300)
+    page.mouse.move(*at(0.7, 0.6), steps=5)
+    page.mouse.dblclick(*at(0.7, 0.6))
 
 
 def _map_pixels(page, selector: str) -> np.ndarray:
@@ -118,14 +131,7 @@ def test_review_a_finished_job(live_server, finished_job, page, tmp_path):
     page.click("#draw-profile")
     assert page.get_attribute("#draw-profile", "aria-pressed") == "true"
     page.locator("#dem-map").scroll_into_view_if_needed()
-    box = page.locator("#dem-map").bounding_box()
-    at = lambda fx, fy: (box["x"] + fx * box["width"], box["y"] + fy * box["height"])  # noqa: E731
-    for fraction in ((0.3, 0.35), (0.5, 0.5)):
-        page.mouse.move(*at(*fraction), steps=5)
-        page.mouse.click(*at(*fraction))
-        page.wait_for_timeout(300)
-    page.mouse.move(*at(0.7, 0.6), steps=5)
-    page.mouse.dblclick(*at(0.7, 0.6))
+    click_profile(page)
     page.wait_for_selector("#profile-chart svg path[data-series='reference']", timeout=30_000)
     for series in ("dem", "reference", "difference"):
         path = page.get_attribute(f"#profile-chart path[data-series='{series}']", "d")
@@ -140,7 +146,8 @@ def test_review_a_finished_job(live_server, finished_job, page, tmp_path):
     saved = tmp_path / "profile.csv"
     download.value.save_as(saved)
     records = list(csv.DictReader(saved.open()))
-    assert list(records[0]) == ["distance_m", "x", "y", "dem_m", "reference_m", "difference_m"]
+    assert list(records[0]) == ["distance_m", "x", "y", "lon", "lat", "dem_m", "reference_m",
+                               "difference_m"]
     samples = int(page.inner_text("#profile-status").split()[0])
     assert len(records) == samples > 20
     heights = [float(r["dem_m"]) for r in records if r["dem_m"]]

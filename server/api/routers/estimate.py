@@ -7,9 +7,9 @@ from fastapi import APIRouter, HTTPException
 from pipeline.errors import OhrcError
 from pipeline.formats.product import Window
 from server.api.deps import SessionDep, pair_or_404, pair_product
-from server.api.schemas import EstimateIn, EstimateOut
 from server.catalog.checks import checked_window
 from server.jobs.estimate import estimate
+from server.jobs.schemas import EstimateIn, EstimateOut
 
 router = APIRouter(prefix="/jobs/estimate", tags=["jobs"])
 
