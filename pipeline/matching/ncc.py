@@ -49,13 +49,20 @@ class MatchResult:
 
 
 def match(
-    left: np.ndarray, right: np.ndarray, levels: int, radius: int, min_score: float = 0.5
+    left: np.ndarray,
+    right: np.ndarray,
+    levels: int,
+    radius: int,
+    min_score: float = 0.5,
+    cells: np.ndarray | None = None,
 ) -> MatchResult:
     """Best disparity per left pixel over [0, levels): the right image is compared at
     columns x .. x + levels - 1 (columns beyond its width count as no data). Sub-pixel by a
     parabola through the three scores around the peak; invalid where the score is below
     ``min_score``, the left window is textureless, or the right-to-left winner differs by
-    more than one level."""
+    more than one level. ``cells`` (int64 rows of y0, y1, lo, hi, first, count) narrow the
+    search of the left pixels in rows y0 .. y1 - 1, columns lo .. hi - 1 to the levels
+    first .. first + count - 1 (``search_cells``; default: every level everywhere)."""
     h, w = left.shape
     if right.shape[0] != h or levels < 1 or radius < 1:
         raise OhrcError(
@@ -63,6 +70,8 @@ def match(
             f"radius >= 1: got {h} and {right.shape[0]} rows, {levels} levels, "
             f"radius {radius}"
         )
+    if cells is None:
+        cells = search_cells(h, w, radius, BLOCK_ROWS, w, np.zeros(1, np.int64), np.full(1, levels))
     left_c, mean_l, inv_l = _prepare(left, w, radius)
     right_c, b_r, a_r = _prepare(right, w + levels - 1, radius)  # every column searched
     b_r *= a_r
@@ -70,7 +79,7 @@ def match(
     disparity = np.full((h, w), np.nan, np.float32)
     score = np.full((h, w), np.nan, np.float32)
     consistent = np.zeros((h, w), np.bool_)
-    with numba.parallel_chunksize(1):  # bands of rows go to whichever thread is free
+    with numba.parallel_chunksize(1):  # cells go to whichever thread is free
         _sweep(
             left_c,
             right_c,
@@ -78,7 +87,7 @@ def match(
             inv_l,
             a_r,
             b_r,
-            levels,
+            cells,
             radius,
             np.float32(min_score),
             disparity,
@@ -86,6 +95,29 @@ def match(
             consistent,
         )
     return MatchResult(disparity, score, consistent)
+
+
+def search_cells(
+    h: int, w: int, radius: int, rows: int, columns: int, first: np.ndarray, count: np.ndarray
+) -> np.ndarray:
+    """The cells of an (h, w) image cut into blocks of ``rows`` x ``columns`` pixels over
+    the matchable part (``radius`` from the border), block (i, j) searching the levels
+    first[i, j] .. first[i, j] + count[i, j] - 1 (arrays broadcast to the blocks' grid)."""
+    ys = np.arange(radius, max(h - radius, radius), rows)
+    xs = np.arange(radius, max(w - radius, radius), columns)
+    grid = np.meshgrid(ys, xs, indexing="ij")
+    first = np.broadcast_to(first, grid[0].shape)
+    count = np.broadcast_to(count, grid[0].shape)
+    return np.column_stack(
+        [
+            grid[0].ravel(),
+            np.minimum(grid[0] + rows, h - radius).ravel(),
+            grid[1].ravel(),
+            np.minimum(grid[1] + columns, w - radius).ravel(),
+            first.ravel(),
+            count.ravel(),
+        ]
+    ).astype(np.int64)
 
 
 def _prepare(
@@ -186,26 +218,25 @@ def _stats_out(count, s1, s2, n, mean, inverse):
 
 
 @numba.njit(cache=True, parallel=True, fastmath=True)
-def _sweep(
-    left, right, mean_l, inv_l, a_r, b_r, levels, r, min_score, disparity, score, consistent
-):
-    """The matching sweep, bands of BLOCK_ROWS rows in parallel, into ``disparity``
-    (NaN-filled), ``score`` (NaN-filled) and ``consistent``. ``left``, ``right`` are
-    centred with no-data set to 0; per right pixel a_r = inv_r / (2r+1)^2 and b_r = mean_r
-    inv_r, so that NCC(x, d) = (box(x, d) a_r[x + d] - mean_l[x] b_r[x + d]) inv_l[x], box
-    being the window sum of L[x'] R[x' + d]; it is 0 where either window has no statistics."""
+def _sweep(left, right, mean_l, inv_l, a_r, b_r, cells, r, min_score, disparity, score, consistent):
+    """The matching sweep, cells in parallel, into ``disparity`` (NaN-filled), ``score``
+    (NaN-filled) and ``consistent``. ``left``, ``right`` are centred with no-data set to 0;
+    per right pixel a_r = inv_r / (2r+1)^2 and b_r = mean_r inv_r, so that NCC(x, d) =
+    (box(x, d) a_r[x + d] - mean_l[x] b_r[x + d]) inv_l[x], box being the window sum of
+    L[x'] R[x' + d]; it is 0 where either window has no statistics. A cell scores the left
+    pixels up to count - 1 columns beyond its own on either side too, so that every right
+    pixel its matches reach has all its left candidates for the left-right check."""
     h, w = left.shape
-    n_blocks = max(0, (h - 2 * r + BLOCK_ROWS - 1) // BLOCK_ROWS) if w > 2 * r else 0
-    for block in numba.prange(n_blocks):
-        y0 = r + block * BLOCK_ROWS
-        y1 = min(y0 + BLOCK_ROWS, h - r)
-        lo, hi = w, 0  # the columns of the band's left windows with statistics
+    levels = right.shape[1] - w + 1
+    for i in numba.prange(cells.shape[0]):
+        y0, y1, out_lo, out_hi, first, n = cells[i]
+        lo, hi = w, 0  # the scored columns with statistics
         for y in range(y0, y1):
-            for x in range(r, w - r):
+            for x in range(max(r, out_lo - n + 1), min(w - r, out_hi + n - 1)):
                 if inv_l[y, x] > 0:
                     lo, hi = min(lo, x), max(hi, x + 1)
-        if lo < hi:
-            band = Band(y0, y1, lo, hi, levels, r, right.shape[1])
+        if max(lo, out_lo) < min(hi, out_hi) and n > 0:
+            band = Band(y0, y1, lo, hi, out_lo, out_hi, first, n, levels, r, right.shape[1])
             _match_band(
                 band,
                 left,
@@ -221,38 +252,40 @@ def _sweep(
             )
 
 
-Band = namedtuple("Band", "y0 y1 lo hi levels r width")
-"""Output rows y0 .. y1 - 1 and columns lo .. hi - 1 matched from one set of running sums,
-over ``levels`` with windows of radius ``r``; ``width`` is the right image's."""
+Band = namedtuple("Band", "y0 y1 lo hi out_lo out_hi first n levels r width")
+"""Rows y0 .. y1 - 1 and columns lo .. hi - 1 scored from one set of running sums over the
+levels first .. first + n - 1 (of ``levels`` in all) with windows of radius ``r``, the
+results kept at columns out_lo .. out_hi - 1; ``width`` is the right image's."""
 
 
 @numba.njit(cache=True, fastmath=True, inline="always")
 def _match_band(
     band, left, right, mean_l, inv_l, a_r, b_r, min_score, disparity, score, consistent
 ):
-    """One band: the column sums over its first window's rows, then row by row."""
-    levels, r, wr = band.levels, band.r, band.width
-    w = left.shape[1]
-    column = np.zeros(w * levels, np.float32)  # [x, d]: window-row sums of L[x] R[x + d]
+    """One cell: the column sums over its first window's rows, then row by row."""
+    n, r, wr, first = band.n, band.r, band.width, band.first
+    x0 = band.lo - r  # the first column of the column sums
+    span = band.hi - band.lo
+    column = np.zeros((span + 2 * r) * n, np.float32)  # [x - x0, d]: sums of L[x] R[x + d]
     for y in range(band.y0 - r, band.y0 + r):
-        for x in range(band.lo - r, band.hi + r):
+        for x in range(x0, band.hi + r):
             _column_update(
                 column,
-                U(x * levels),
+                U((x - x0) * n),
                 right,
-                U(y * wr + x),
-                U(y * wr + x),
+                U(y * wr + x + first),
+                U(y * wr + x + first),
                 left[y, x],
                 np.float32(0.0),
-                U(levels),
+                U(n),
             )
     work = (
-        np.zeros(levels, np.float32),
-        np.zeros(levels, np.float32),
-        np.zeros(w + levels, np.float32),
-        np.zeros(w + levels, np.int32),
-        np.zeros(w, np.int32),
-        np.zeros((2, w), np.float32),
+        np.zeros(n, np.float32),
+        np.zeros(n, np.float32),
+        np.zeros(span + n, np.float32),
+        np.zeros(span + n, np.int32),
+        np.zeros(span, np.int32),
+        np.zeros((2, span), np.float32),
     )
     for y in range(band.y0, band.y1):
         _match_row(band, y, column, work, left, right, mean_l, inv_l, a_r, b_r, score)
@@ -263,79 +296,85 @@ def _match_band(
 def _match_row(band, y, column, work, left, right, mean_l, inv_l, a_r, b_r, score):
     """Advance the column sums to row y and score its pixels: the best level into
     ``work`` (-1 where the left window has no statistics) with the scores beside it, the
-    best score into ``score``, and the right pixels' winners into ``work``."""
-    lo, hi, levels, r, wr = band.lo, band.hi, band.levels, band.r, band.width
+    best score of the cell's own pixels into ``score``, and the right pixels' winners into
+    ``work``."""
+    lo, hi, n, r, wr, first = band.lo, band.hi, band.n, band.r, band.width, band.first
     box, ncc, rl_score, rl_level, best, sides = work
-    n = U(levels)
+    x0 = lo - r
+    nu = U(n)
     y_new, y_old = y + r, max(y - r - 1, 0)  # the rows entering and leaving the window
     on = np.float32(1.0) if y > band.y0 else np.float32(0.0)  # none leaves at the start
     for x in range(lo - r, lo + r):
         _column_update(
             column,
-            U(x * levels),
+            U((x - x0) * n),
             right,
-            U(y_new * wr + x),
-            U(y_old * wr + x),
+            U(y_new * wr + x + first),
+            U(y_old * wr + x + first),
             left[y_new, x],
             on * left[y_old, x],
-            n,
+            nu,
         )
     box[:] = 0.0
     for x in range(lo - r, lo + r):
-        for d in range(levels):
-            box[d] += column[x * levels + d]
-    rl_score[lo : hi + levels] = -2.0
+        for d in range(n):
+            box[d] += column[(x - x0) * n + d]
+    rl_score[:] = -2.0
     for x in range(lo, hi):
         c = x + r
         _column_update(
             column,
-            U(c * levels),
+            U((c - x0) * n),
             right,
-            U(y_new * wr + c),
-            U(y_old * wr + c),
+            U(y_new * wr + c + first),
+            U(y_old * wr + c + first),
             left[y_new, c],
             on * left[y_old, c],
-            n,
+            nu,
         )
-        at_out, out_on = U((x - r - 1 if x > lo else c) * levels), np.float32(x > lo)
+        at_out, out_on = U((x - r - 1 - x0 if x > lo else c - x0) * n), np.float32(x > lo)
         if inv_l[y, x] == 0:  # no statistics: slide the sums, take no part
-            _slide_box(box, column, U(c * levels), at_out, out_on, n)
-            best[x] = -1
+            _slide_box(box, column, U((c - x0) * n), at_out, out_on, nu)
+            best[x - lo] = -1
             continue
         top = _score_levels(
             box,
             column,
-            U(c * levels),
+            U((c - x0) * n),
             at_out,
             out_on,
             a_r,
             b_r,
-            U(y * wr + x),
+            U(y * wr + x + first),
             mean_l[y, x],
             inv_l[y, x],
             ncc,
-            n,
+            nu,
         )
-        _right_winners(ncc, rl_score, rl_level, U(x), n)
-        best[x] = top
-        score[y, x] = ncc[top]
-        sides[0, x], sides[1, x] = ncc[max(top - 1, 0)], ncc[min(top + 1, levels - 1)]
+        _right_winners(ncc, rl_score, rl_level, U(x - lo), nu)
+        best[x - lo] = top
+        if band.out_lo <= x < band.out_hi:
+            score[y, x] = ncc[top]
+        sides[0, x - lo], sides[1, x - lo] = ncc[max(top - 1, 0)], ncc[min(top + 1, n - 1)]
 
 
 @numba.njit(cache=True, inline="always")
 def _check_row(band, y, work, min_score, disparity, score, consistent):
-    """The left-right check of row y against the right pixels' winners, the score
-    threshold, and the sub-pixel disparity of the pixels that pass."""
+    """The left-right check of the cell's own pixels in row y against the right pixels'
+    winners, the score threshold, and the sub-pixel disparity of the pixels that pass. A
+    peak on an edge of a narrowed range is no match (the best may lie beyond it)."""
     _, _, _, rl_level, best, sides = work
-    for x in range(band.lo, band.hi):
-        top = best[x]
+    lo, n, first = band.lo, band.n, band.first
+    for x in range(max(lo, band.out_lo), min(band.hi, band.out_hi)):
+        top = best[x - lo]
         if top < 0:
             continue
-        ok = abs(rl_level[x + top] - top) <= 1
+        ok = abs(rl_level[x - lo + top] - top) <= 1
         consistent[y, x] = ok
-        if ok and score[y, x] >= min_score:
-            disparity[y, x] = top + _parabola(
-                sides[0, x], score[y, x], sides[1, x], top, band.levels
+        cut = (top == 0 and first > 0) or (top == n - 1 and first + n < band.levels)
+        if ok and not cut and score[y, x] >= min_score:
+            disparity[y, x] = (
+                first + top + _parabola(sides[0, x - lo], score[y, x], sides[1, x - lo], top, n)
             )
 
 

@@ -22,6 +22,7 @@ import numpy as np
 
 from pipeline.errors import OhrcError
 from pipeline.geometry.rectify import Rectification, apply, rectify, warp
+from pipeline.matching.dense import MATCHERS, dense_disparity
 from pipeline.matching.ncc import match
 from pipeline.matching.shadow_edges import (
     SHADOW_FRACTION,
@@ -40,13 +41,14 @@ TILE_ROWS = 256
 """Rows per matching tile: 11 tiles for a 2048 x 2048 chip turned by 45 degrees, enough
 to keep two Dask workers busy, few enough that the tiles' overlaps cost little."""
 MAX_LEVELS = 512
-MATCHERS = ("ncc", "sgbm")
 PARAMETERS = (
     Parameter(
         "matcher",
         "string",
         "ncc",
-        "dense matcher: NCC block matching, or OpenCV's semi-global matcher",
+        "dense matcher: NCC block matching searched coarse to fine, MGM (census costs, "
+        "semi-global aggregation over 8 directions), both refined to sub-pixel on the "
+        "images, or OpenCV's semi-global matcher",
         choices=MATCHERS,
         advanced=False,
     ),
@@ -101,11 +103,9 @@ def run(context: StageContext) -> dict:
     right_matrix = right_for_levels(rect, low)
     left_r = warp(left, rect.left, rect.width, rect.height)
     right_r = warp(right, right_matrix, rect.width + levels + 2 * radius, rect.height)
-    if spec["matcher"] == "sgbm":
-        disparity = sgbm_disparity(left_r, right_r, levels)
-        score = np.where(np.isfinite(disparity), 1.0, np.nan).astype(np.float32)
-    else:
-        disparity, score = match_tiles(left_r, right_r, levels, radius, min_score, context)
+    disparity, score = dense_disparity(
+        left_r, right_r, levels, matcher=spec["matcher"], radius=radius, min_score=min_score
+    )
     fraction = spec["shadow_fraction"]
     shadow_figures: dict = {}
     if fraction > 0:
@@ -234,43 +234,6 @@ def match_tiles(
 def _tile(left: np.ndarray, right: np.ndarray, levels: int, radius: int, min_score: float):
     result = match(left, right, levels, radius, min_score)
     return result.disparity, result.score
-
-
-def sgbm_disparity(left: np.ndarray, right: np.ndarray, levels: int) -> np.ndarray:
-    """OpenCV's semi-global matcher (5 x 5 blocks, left-right check) in our convention."""
-    levels16 = -(-levels // 16) * 16
-    matcher = cv2.StereoSGBM.create(
-        minDisparity=0,
-        numDisparities=levels16,
-        blockSize=5,
-        P1=8 * 25,
-        P2=32 * 25,
-        uniquenessRatio=5,
-        disp12MaxDiff=1,
-        mode=cv2.STEREO_SGBM_MODE_SGBM,
-    )
-    return opencv_disparity(matcher, left, right, levels16)
-
-
-def opencv_disparity(matcher, left: np.ndarray, right: np.ndarray, levels16: int) -> np.ndarray:
-    """An OpenCV stereo matcher on a rectified pair, in our convention (left x matches right
-    x + d, d in [0, levels16)); NaN where it found no match. OpenCV matches its left image
-    at x with its right image at x - d, so it is given our right image as its left one,
-    and each disparity is moved from its right pixel to its left pixel."""
-    width = max(right.shape[1], left.shape[1] + levels16)
-    ours_right = np.zeros((right.shape[0], width), np.uint8)
-    ours_right[:, : right.shape[1]] = np.nan_to_num(right * 255).clip(0, 255)
-    ours_left = np.zeros_like(ours_right)
-    ours_left[:, : left.shape[1]] = np.nan_to_num(left * 255).clip(0, 255)
-    raw = matcher.compute(ours_right, ours_left)
-    by_right = np.where(raw >= 0, raw / 16.0, np.nan)
-    out = np.full(left.shape, np.nan, np.float32)
-    rows, cols = np.nonzero(np.isfinite(by_right))
-    d = by_right[rows, cols]
-    target = np.rint(cols - d).astype(int)
-    keep = (target >= 0) & (target < left.shape[1])
-    out[rows[keep], target[keep]] = d[keep]
-    return np.where(np.isfinite(left), out, np.nan).astype(np.float32)
 
 
 def remove_speckles(disparity: np.ndarray, max_size: int, max_step: float = 1.0) -> np.ndarray:

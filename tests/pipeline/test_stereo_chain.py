@@ -189,7 +189,7 @@ def test_spec_validation_names_the_field(labels):
         validate_spec({**base, "colour": "red"})
     with pytest.raises(OhrcError, match="posting_m must be a number"):
         validate_spec({**base, "posting_m": "fine"})
-    with pytest.raises(OhrcError, match="matcher must be one of ncc, sgbm"):
+    with pytest.raises(OhrcError, match="matcher must be one of ncc, mgm, sgbm"):
         validate_spec({**base, "matcher": "census"})
     with pytest.raises(OhrcError, match="right: no file"):
         validate_spec({**base, "right": "/nowhere.xml"})

@@ -1,0 +1,85 @@
+"""Coarse-to-fine NCC matching: each level of an image pyramid narrows the search of the next.
+
+The pair is halved (2 x 2 means, no-data where any of the four is) until the search range
+is at most ``EXHAUSTIVE_LEVELS`` levels; that coarsest pair is matched over its whole range.
+At each finer level the image is cut into cells of ``CELL_ROWS`` x ``CELL_COLUMNS`` pixels
+and a cell searches only the levels spanned by the doubled coarse disparities over its
+footprint (one coarse pixel wider on every side), ``MARGIN`` levels beyond on either side;
+a cell without any coarse match searches every level. With smooth relief a cell searches
+a handful of levels instead of all of them, so wide search ranges cost little. The windows
+keep their size in pixels at every level (a coarse window sees four times the ground).
+A peak on the edge of a narrowed range is no match (``pipeline.matching.ncc``), so a
+coarse miss shows as a void rather than as a wrong disparity.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.matching.ncc import MatchResult, match, search_cells
+
+EXHAUSTIVE_LEVELS = 16
+"""Search ranges up to this many levels are matched exhaustively."""
+CELL_ROWS, CELL_COLUMNS = 64, 128
+"""Pixels of one cell at the finer level; one range of levels is searched per cell."""
+STEP = 4
+"""Resolution ratio between two levels of the pyramid (a power of 2)."""
+MARGIN = 4
+"""Levels searched beyond the coarse disparities' range on either side (a coarse level's
+half-pixel error at the finer level, and as much again)."""
+
+
+def coarse_to_fine(
+    left: np.ndarray, right: np.ndarray, levels: int, radius: int, min_score: float
+) -> MatchResult:
+    """``pipeline.matching.ncc.match`` over [0, levels), the search narrowed by a pyramid
+    (same arguments and result; ``right`` at least levels - 1 columns wider than
+    ``left``, as the matcher compares it)."""
+    h, w = left.shape
+    if levels <= EXHAUSTIVE_LEVELS or min(h, w) < STEP * (4 * radius + 2):
+        return match(left, right, levels, radius, min_score)
+    small_left, small_right = left, right
+    for _ in range(STEP.bit_length() - 1):
+        small_left, small_right = halve(small_left), halve(small_right)
+    coarse = coarse_to_fine(
+        small_left, small_right, (levels + STEP - 1) // STEP + 1, radius, min_score
+    ).disparity
+    first, count = _cell_ranges(coarse, h, w, radius, levels)
+    cells = search_cells(h, w, radius, CELL_ROWS, CELL_COLUMNS, first, count)
+    return match(left, right, levels, radius, min_score, cells)
+
+
+def halve(image: np.ndarray) -> np.ndarray:
+    """The image at half resolution (float32): means of 2 x 2 blocks, NaN where any of the
+    four is; an odd last row or column is dropped."""
+    h, w = image.shape[0] // 2 * 2, image.shape[1] // 2 * 2
+    blocks = image[:h, :w].reshape(h // 2, 2, w // 2, 2)
+    return blocks.mean(axis=(1, 3), dtype=np.float32)
+
+
+def _cell_ranges(
+    coarse: np.ndarray, h: int, w: int, radius: int, levels: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """First level and level count per cell of ``search_cells(h, w, radius, CELL_ROWS,
+    CELL_COLUMNS, ...)``, from the coarse disparity (coarse levels, NaN where none)."""
+    ys = np.arange(radius, max(h - radius, radius), CELL_ROWS)
+    xs = np.arange(radius, max(w - radius, radius), CELL_COLUMNS)
+    low = np.full((ys.size, xs.size), np.inf)
+    high = np.full((ys.size, xs.size), -np.inf)
+    valid = np.isfinite(coarse)
+    padded_low = np.where(valid, coarse, np.inf)
+    padded_high = np.where(valid, coarse, -np.inf)
+    for i, y in enumerate(ys):
+        rows = slice(max(y // STEP - 1, 0), -(-min(y + CELL_ROWS, h) // STEP) + 1)
+        row_low = padded_low[rows].min(axis=0, initial=np.inf)
+        row_high = padded_high[rows].max(axis=0, initial=-np.inf)
+        for j, x in enumerate(xs):
+            columns = slice(max(x // STEP - 1, 0), -(-min(x + CELL_COLUMNS, w) // STEP) + 1)
+            low[i, j] = row_low[columns].min(initial=np.inf)
+            high[i, j] = row_high[columns].max(initial=-np.inf)
+    found = np.isfinite(low)
+    first = np.where(found, np.floor(STEP * np.where(found, low, 0)) - MARGIN, 0)
+    last = np.where(found, np.ceil(STEP * np.where(found, high, 0)) + MARGIN, levels - 1)
+    first = np.clip(first, 0, levels - 1).astype(np.int64)
+    last = np.clip(last, first, levels - 1).astype(np.int64)
+    return first, last - first + 1
