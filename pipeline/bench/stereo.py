@@ -16,12 +16,15 @@ import cv2
 import numba
 import numpy as np
 from distributed import Client, LocalCluster
+from scipy.ndimage import gaussian_filter, map_coordinates
 
 from pipeline.camera import LinescanCamera, load_isd
 from pipeline.camera.surface import DemSurface
 from pipeline.formats.pds4 import read_label
 from pipeline.geometry.rectify import Rectification, apply, warp
+from pipeline.matching.dense import MATCHERS, dense_disparity, opencv_disparity, opencv_inputs
 from pipeline.matching.ncc import match
+from pipeline.matching.pyramid import coarse_to_fine
 from pipeline.pipelines.stereo import run_pipeline
 from pipeline.stage import StageContext, read_finished
 from pipeline.stages.chips import crop_windows, read_chip, write_chip
@@ -29,9 +32,7 @@ from pipeline.stages.stereo import (
     MIN_NCC,
     NCC_RADIUS,
     match_tiles,
-    opencv_disparity,
     right_for_levels,
-    sgbm_disparity,
 )
 from pipeline.synthetic.archive import Scenario, build_archive
 from pipeline.synthetic.evaluate import dem_errors
@@ -95,59 +96,108 @@ def run(work: Path | None = None) -> dict:
 
 
 def compare_matchers(job: Path, truth: Path) -> dict:
-    """The matchers on the job's rectified pair over its disparity range (rounded up to a
-    multiple of 16 for OpenCV): Mpx/s, valid fraction, NMAD and bias (px) against the truth
-    disparity at sampled pixels, and the speed ratio to ours; plus our throughput at the
-    reference setting of 64 levels and a 15 x 15 window (``reference_throughput``).
-    Mpx/s count the left pixels inside the chip (the rectified frame around it, turned,
-    holds as many again without data, which our matcher skips and the others do not)."""
+    """Every matcher on the job's rectified pair over its disparity range (rounded up to a
+    multiple of 16 for OpenCV), one after the other in this run: Mpx/s, valid fraction,
+    NMAD and bias (px) against the truth disparity at sampled pixels, the histogram of the
+    sub-pixel fractions, and the speed ratio to our NCC; then the throughput figures at
+    the reference settings (``reference_throughput``) on this pair and on a plain textured
+    one. Mpx/s count the left pixels inside the chip (the rectified frame around it,
+    turned, holds as many again without data, which our matchers skip and OpenCV's do
+    not). The matchers were compiled before they are timed."""
     levels = -(-read_finished(job / "40-stereo")["figures"]["levels"] // 16) * 16
     left, right, reference = _rectified_pair(job, truth, levels)
     pixels = int(np.isfinite(left).sum())
-    out = {"ohrc_ncc_64_levels_15x15": reference_throughput(left, right)}
-    started = time.perf_counter()
-    ours = match(left, right, levels, NCC_RADIUS, MIN_NCC).disparity
-    out["ohrc_ncc"] = _score(ours, reference, pixels, time.perf_counter() - started)
-    bm = cv2.StereoBM.create(numDisparities=levels, blockSize=2 * NCC_RADIUS + 1)
-    for name, run_matcher in (
-        ("opencv_stereobm", lambda: opencv_disparity(bm, left, right, levels)),
-        ("opencv_stereosgbm", lambda: sgbm_disparity(left, right, levels)),
-    ):
+    _warm_up(levels)
+    out = {}
+    for matcher in MATCHERS:
         started = time.perf_counter()
-        disparity = run_matcher()
-        out[name] = _score(disparity, reference, pixels, time.perf_counter() - started)
+        disparity, _ = dense_disparity(
+            left, right, levels, matcher=matcher, radius=NCC_RADIUS, min_score=MIN_NCC
+        )
+        seconds = time.perf_counter() - started
+        out[f"ohrc_{matcher}"] = _score(disparity, reference, pixels, seconds)
+    bm = cv2.StereoBM.create(numDisparities=levels, blockSize=2 * NCC_RADIUS + 1)
+    bm.setDisp12MaxDiff(1)
+    started = time.perf_counter()
+    disparity = opencv_disparity(bm, left, right, levels)
+    seconds = time.perf_counter() - started
+    out["opencv_stereobm"] = _score(disparity, reference, pixels, seconds)
     out.update(_pandora(left, right, reference, pixels, levels))
     base = out["ohrc_ncc"]["mpx_per_s"]
     for entry in out.values():
         if "mpx_per_s" in entry:
             entry["speed_ratio_to_ohrc"] = entry["mpx_per_s"] / base
+    out["reference_throughput"] = {
+        "rectified_chips": reference_throughput(left, right),
+        "plain_pair": reference_throughput(*plain_pair()),
+    }
     return out
 
 
+def plain_pair(size: int = ROI) -> tuple[np.ndarray, np.ndarray]:
+    """A textured pair of ``size`` x ``size`` left pixels without no data (smoothed white
+    noise, correlation length ~1 px), the right image wide enough for ``LEVELS`` levels
+    and shifted by a disparity varying smoothly from 12 to 36 levels (sub-pixel values)."""
+    rng = np.random.default_rng(7)
+    width = size + LEVELS + 2 * RADIUS
+    right = gaussian_filter(rng.random((size, width)), 1.0)
+    right = ((right - right.min()) / np.ptp(right)).astype(np.float32)
+    rows, cols = np.mgrid[0:size, 0:size].astype(np.float32)
+    shift = 24 + 8 * np.sin(rows / 300) + 4 * np.cos(cols / 250)
+    left = map_coordinates(right, [rows, cols + shift], order=3).astype(np.float32)
+    return left, right
+
+
 def reference_throughput(left: np.ndarray, right: np.ndarray, runs: int = 3) -> dict:
-    """Our matcher at 64 levels and 15 x 15 windows, one full match (window statistics,
-    both directions' winners, left-right check, sub-pixel), best of ``runs`` warm runs:
-    left pixels inside the chip per second of wall time and per second of CPU time (all
-    threads), and rectified-frame pixels per second."""
-    right = right[:, : left.shape[1] + LEVELS - 1]
-    match(left[:64], right[:64], LEVELS, RADIUS)  # compiled and warm
-    wall, cpu = [], []
-    for _ in range(runs):
-        started, cpu_started = time.perf_counter(), time.process_time()
-        match(left, right, LEVELS, RADIUS)
-        wall.append(time.perf_counter() - started)
-        cpu.append(time.process_time() - cpu_started)
-    inside, frame = int(np.isfinite(left).sum()), left.size
-    return {
-        "mpx_per_s": inside / 1e6 / min(wall),
-        "cpu_mpx_per_s": inside / 1e6 / min(cpu),
-        "frame_mpx_per_s": frame / 1e6 / min(wall),
-        "seconds": min(wall),
-        "cpu_seconds": min(cpu),
-        "inside_mpx": inside / 1e6,
-        "frame_mpx": frame / 1e6,
-        "threads": numba.get_num_threads(),
+    """Throughput at ``LEVELS`` levels, best of ``runs`` warm runs, left pixels with data
+    per second of wall time: our NCC sweep (window statistics, coarse-to-fine search,
+    both directions' winners, left-right check, parabola), the same with the sub-pixel
+    step (the ``ncc`` matcher), and OpenCV's StereoBM with its left-right check
+    (``setDisp12MaxDiff(1)``), all with (2 ``RADIUS`` + 1)^2 windows; our MGM and OpenCV's
+    SGBM in its 3-way mode (5 x 5 blocks, left-right check), each with its sub-pixel.
+    OpenCV is timed on its own call (``compute`` on the 8-bit pair), not the conversions
+    around it. Ratios: ours over OpenCV's Mpx/s."""
+    right = right[:, : left.shape[1] + LEVELS + 2 * RADIUS]
+    inside = int(np.isfinite(left).sum())
+    ours_right, ours_left = opencv_inputs(left, right, LEVELS)
+    bm = cv2.StereoBM.create(numDisparities=LEVELS, blockSize=2 * RADIUS + 1)
+    bm.setDisp12MaxDiff(1)
+    sgbm = cv2.StereoSGBM.create(
+        minDisparity=0,
+        numDisparities=LEVELS,
+        blockSize=5,
+        P1=8 * 25,
+        P2=32 * 25,
+        uniquenessRatio=5,
+        disp12MaxDiff=1,
+        mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY,
+    )
+    candidates = {
+        "ohrc_ncc_sweep": lambda: coarse_to_fine(left, right, LEVELS, RADIUS, 0.5),
+        "ohrc_ncc": lambda: dense_disparity(
+            left, right, LEVELS, matcher="ncc", radius=RADIUS, min_score=0.5
+        ),
+        "opencv_stereobm_lr": lambda: bm.compute(ours_right, ours_left),
+        "ohrc_mgm": lambda: dense_disparity(
+            left, right, LEVELS, matcher="mgm", radius=RADIUS, min_score=0.5
+        ),
+        "opencv_sgbm_3way": lambda: sgbm.compute(ours_right, ours_left),
     }
+    out: dict = {"levels": LEVELS, "window": 2 * RADIUS + 1, "inside_mpx": inside / 1e6}
+    _warm_up(LEVELS)
+    for name, call in candidates.items():
+        wall = []
+        for _ in range(runs):
+            started = time.perf_counter()
+            call()
+            wall.append(time.perf_counter() - started)
+        out[name] = {"mpx_per_s": inside / 1e6 / min(wall), "seconds": min(wall)}
+    out["threads"] = numba.get_num_threads()
+    mpx = {name: out[name]["mpx_per_s"] for name in candidates}
+    out["ratio_ncc_sweep_to_stereobm"] = mpx["ohrc_ncc_sweep"] / mpx["opencv_stereobm_lr"]
+    out["ratio_ncc_to_stereobm"] = mpx["ohrc_ncc"] / mpx["opencv_stereobm_lr"]
+    out["ratio_mgm_to_sgbm_3way"] = mpx["ohrc_mgm"] / mpx["opencv_sgbm_3way"]
+    return out
 
 
 def _rectified_pair(job: Path, truth: Path, levels: int) -> tuple[np.ndarray, np.ndarray, dict]:
@@ -277,12 +327,27 @@ def _score(disparity: np.ndarray, truth: dict, pixels: int, seconds: float) -> d
         if difference.size
         else None,
         "bias_px": float(median) if difference.size else None,
+        "subpixel_histogram": subpixel_histogram(disparity),
     }
 
 
+def subpixel_histogram(disparity: np.ndarray, bins: int = 10) -> list[float]:
+    """The valid disparities' fractional parts in ``bins`` equal bins over [0, 1), each
+    count over the mean count: all 1 without pixel locking (the disparities spread over
+    many levels), high at the ends and low in the middle with it."""
+    fractions = np.mod(disparity[np.isfinite(disparity)], 1.0)
+    counts = np.histogram(fractions, bins=bins, range=(0.0, 1.0))[0]
+    return [round(float(c), 3) for c in counts / max(counts.mean(), 1e-12)]
+
+
 def _warm_up(levels: int) -> None:
-    noise = np.random.default_rng(0).random((64, 64 + levels + 2 * NCC_RADIUS), np.float32)
-    match(noise[:, :64], noise, levels, NCC_RADIUS, MIN_NCC)
+    """Every kernel compiled (or loaded from numba's cache) on a small noise pair."""
+    noise = np.random.default_rng(0).random((160, 160 + levels + 2 * NCC_RADIUS), np.float32)
+    match(noise[:64, :64], noise[:64], levels, NCC_RADIUS, MIN_NCC)
+    for matcher in MATCHERS:
+        dense_disparity(
+            noise[:, :160], noise, levels, matcher=matcher, radius=NCC_RADIUS, min_score=MIN_NCC
+        )
 
 
 def dask_scaling(job: Path, workers: tuple[int, ...] = (1, 2)) -> dict:

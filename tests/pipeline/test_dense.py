@@ -1,0 +1,76 @@
+"""The dense matchers behind ``dense_disparity`` on a rendered pair of known sub-pixel
+disparity (tests/pipeline/stereo_support.py): accuracy, no pixel locking after the
+sub-pixel step, the coarse-to-fine search against the exhaustive one, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.errors import OhrcError
+from pipeline.matching.dense import MATCHERS, dense_disparity
+from pipeline.matching.ncc import match
+from pipeline.matching.pyramid import EXHAUSTIVE_LEVELS, coarse_to_fine
+from tests.pipeline.stereo_support import fraction_histogram, nmad, rendered_pair
+
+LEVELS = 32
+
+
+@pytest.fixture(scope="module")
+def pair():
+    return rendered_pair(160, 256, LEVELS)
+
+
+@pytest.fixture(scope="module")
+def results(pair):
+    left, right, _ = pair
+    return {
+        matcher: dense_disparity(left, right, LEVELS, matcher=matcher, radius=4, min_score=0.5)
+        for matcher in MATCHERS
+    }
+
+
+@pytest.mark.parametrize(
+    "matcher, max_nmad, max_gross",
+    [("ncc", 0.08, 0.002), ("mgm", 0.08, 0.002), ("sgbm", 0.25, 0.02)],
+)
+def test_every_matcher_recovers_the_known_disparity(pair, results, matcher, max_nmad, max_gross):
+    """NMAD (px) against the truth, and the share of errors beyond one level."""
+    _, _, truth = pair
+    disparity, score = results[matcher]
+    error = disparity - truth
+    valid = np.isfinite(disparity)
+    assert valid.mean() > 0.85  # the border the windows cannot reach is the rest
+    assert np.mean(np.abs(error[valid]) > 1) < max_gross
+    assert nmad(error) < max_nmad
+    assert abs(np.nanmedian(error)) < 0.03
+    assert np.array_equal(np.isfinite(score) & valid, valid)
+
+
+def test_the_sub_pixel_step_removes_pixel_locking(pair, results):
+    """The truth's fractions are uniform; the parabola's are not, the refined ones are."""
+    left, right, truth = pair
+    assert np.abs(fraction_histogram(truth) - 1).max() < 0.03
+    parabola = match(left, right, LEVELS, 4, 0.5).disparity
+    assert np.abs(fraction_histogram(parabola) - 1).max() > 0.1
+    for matcher in ("ncc", "mgm"):
+        assert np.abs(fraction_histogram(results[matcher][0]) - 1).max() < 0.08
+    assert nmad(results["ncc"][0] - truth) < nmad(parabola - truth)
+
+
+def test_coarse_to_fine_finds_what_the_exhaustive_search_finds():
+    levels = 96
+    assert levels > EXHAUSTIVE_LEVELS
+    left, right, truth = rendered_pair(256, 320, levels, seed=3)
+    exhaustive = match(left, right, levels, 4, 0.5)
+    narrowed = coarse_to_fine(left, right, levels, 4, 0.5)
+    both = np.isfinite(exhaustive.disparity) & np.isfinite(narrowed.disparity)
+    assert both.sum() > 0.98 * np.isfinite(exhaustive.disparity).sum()
+    assert np.abs(narrowed.disparity[both] - exhaustive.disparity[both]).max() < 1e-3
+    assert np.nanmax(np.abs(narrowed.disparity - truth)) < 1
+
+
+def test_an_unknown_matcher_is_refused(pair):
+    left, right, _ = pair
+    with pytest.raises(OhrcError, match="unknown matcher 'census': choose one of ncc, mgm"):
+        dense_disparity(left, right, LEVELS, matcher="census", radius=4, min_score=0.5)
