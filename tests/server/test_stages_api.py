@@ -9,6 +9,7 @@ import sys
 from fastapi.testclient import TestClient
 
 from jobs_pipeline import TEST_PIPELINE, TEST_STAGES
+from pipeline.matching.dense import MATCHERS
 from pipeline.pipelines.stereo import STAGES
 from server.api.app import create_app
 from server.core.settings import Settings
@@ -42,3 +43,9 @@ def test_the_stages_follow_the_pipeline_the_jobs_run(settings: Settings):
         stages = api.get("/api/stages").json()
     assert [s["name"] for s in stages] == [s.name for s in TEST_STAGES]
     assert stages[-1]["description"] == "The sum of the smoothed chip, as total.json figures."
+
+
+def test_the_job_form_offers_every_dense_matcher(client: TestClient):
+    stages = {s["name"]: s for s in client.get("/api/stages").json()}
+    matcher = stages["stereo"]["parameters"]["properties"]["matcher"]
+    assert matcher["enum"] == list(MATCHERS) and "mgm" in matcher["enum"]
