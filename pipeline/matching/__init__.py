@@ -1,2 +1,4 @@
-"""The dense matchers' kernels: the NCC disparity sweep (``ncc``) and the shadow-edge
-filter (``shadow_edges``). See docs/architecture.md, Layers."""
+"""The dense matchers (``dense.dense_disparity`` dispatches to the NCC sweep ``ncc``
+searched coarse to fine by ``pyramid``, MGM ``mgm``, or OpenCV's SGBM, with the sub-pixel
+step ``subpixel``) and the shadow-edge filter (``shadow_edges``). See docs/architecture.md,
+Layers."""
