@@ -103,8 +103,7 @@ def search_cells(
     """The cells of an (h, w) image cut into blocks of ``rows`` x ``columns`` pixels over
     the matchable part (``radius`` from the border), block (i, j) searching the levels
     first[i, j] .. first[i, j] + count[i, j] - 1 (arrays broadcast to the blocks' grid)."""
-    ys = np.arange(radius, max(h - radius, radius), rows)
-    xs = np.arange(radius, max(w - radius, radius), columns)
+    ys, xs = cell_starts(h, w, radius, rows, columns)
     grid = np.meshgrid(ys, xs, indexing="ij")
     first = np.broadcast_to(first, grid[0].shape)
     count = np.broadcast_to(count, grid[0].shape)
@@ -118,6 +117,16 @@ def search_cells(
             count.ravel(),
         ]
     ).astype(np.int64)
+
+
+def cell_starts(
+    h: int, w: int, radius: int, rows: int, columns: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """First row and first column of the cells of ``search_cells``."""
+    return (
+        np.arange(radius, max(h - radius, radius), rows),
+        np.arange(radius, max(w - radius, radius), columns),
+    )
 
 
 def _prepare(

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.matching.ncc import MatchResult, match, search_cells
+from pipeline.matching.ncc import MatchResult, cell_starts, match, search_cells
 
 EXHAUSTIVE_LEVELS = 16
 """Search ranges up to this many levels are matched exhaustively."""
@@ -62,18 +62,17 @@ def _cell_ranges(
 ) -> tuple[np.ndarray, np.ndarray]:
     """First level and level count per cell of ``search_cells(h, w, radius, CELL_ROWS,
     CELL_COLUMNS, ...)``, from the coarse disparity (coarse levels, NaN where none)."""
-    ys = np.arange(radius, max(h - radius, radius), CELL_ROWS)
-    xs = np.arange(radius, max(w - radius, radius), CELL_COLUMNS)
+    ys, xs = cell_starts(h, w, radius, CELL_ROWS, CELL_COLUMNS)
     low = np.full((ys.size, xs.size), np.inf)
     high = np.full((ys.size, xs.size), -np.inf)
     valid = np.isfinite(coarse)
     padded_low = np.where(valid, coarse, np.inf)
     padded_high = np.where(valid, coarse, -np.inf)
-    for i, y in enumerate(ys):
+    for i, y in enumerate(ys.tolist()):
         rows = slice(max(y // STEP - 1, 0), -(-min(y + CELL_ROWS, h) // STEP) + 1)
         row_low = padded_low[rows].min(axis=0, initial=np.inf)
         row_high = padded_high[rows].max(axis=0, initial=-np.inf)
-        for j, x in enumerate(xs):
+        for j, x in enumerate(xs.tolist()):
             columns = slice(max(x // STEP - 1, 0), -(-min(x + CELL_COLUMNS, w) // STEP) + 1)
             low[i, j] = row_low[columns].min(initial=np.inf)
             high[i, j] = row_high[columns].max(initial=-np.inf)
