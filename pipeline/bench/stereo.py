@@ -22,7 +22,13 @@ from pipeline.camera import LinescanCamera, load_isd
 from pipeline.camera.surface import DemSurface
 from pipeline.formats.pds4 import read_label
 from pipeline.geometry.rectify import Rectification, apply, warp
-from pipeline.matching.dense import MATCHERS, dense_disparity, opencv_disparity, opencv_inputs
+from pipeline.matching.dense import (
+    MATCHERS,
+    dense_disparity,
+    opencv_disparity,
+    opencv_inputs,
+    opencv_sgbm,
+)
 from pipeline.matching.ncc import match
 from pipeline.matching.pyramid import coarse_to_fine
 from pipeline.pipelines.stereo import run_pipeline
@@ -162,16 +168,7 @@ def reference_throughput(left: np.ndarray, right: np.ndarray, runs: int = 3) -> 
     ours_right, ours_left = opencv_inputs(left, right, LEVELS)
     bm = cv2.StereoBM.create(numDisparities=LEVELS, blockSize=2 * RADIUS + 1)
     bm.setDisp12MaxDiff(1)
-    sgbm = cv2.StereoSGBM.create(
-        minDisparity=0,
-        numDisparities=LEVELS,
-        blockSize=5,
-        P1=8 * 25,
-        P2=32 * 25,
-        uniquenessRatio=5,
-        disp12MaxDiff=1,
-        mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY,
-    )
+    sgbm = opencv_sgbm(LEVELS, cv2.STEREO_SGBM_MODE_SGBM_3WAY)
     candidates = {
         "ohrc_ncc_sweep": lambda: coarse_to_fine(left, right, LEVELS, RADIUS, 0.5),
         "ohrc_ncc": lambda: dense_disparity(

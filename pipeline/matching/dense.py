@@ -49,9 +49,16 @@ def dense_disparity(
 
 
 def sgbm_disparity(left: np.ndarray, right: np.ndarray, levels: int) -> np.ndarray:
-    """OpenCV's semi-global matcher (5 x 5 blocks, left-right check) in our convention."""
+    """OpenCV's semi-global matcher (``opencv_sgbm``) in our convention."""
     levels16 = -(-levels // 16) * 16
-    matcher = cv2.StereoSGBM.create(
+    return opencv_disparity(opencv_sgbm(levels16), left, right, levels16)
+
+
+def opencv_sgbm(levels16: int, mode: int = cv2.STEREO_SGBM_MODE_SGBM):
+    """OpenCV's semi-global matcher over [0, levels16) (a multiple of 16): 5 x 5 blocks,
+    penalties 8 and 32 per block pixel, uniqueness 5 %, left-right check within 1 level;
+    ``mode`` its paths (5 directions by default, ``STEREO_SGBM_MODE_SGBM_3WAY``: 3)."""
+    return cv2.StereoSGBM.create(
         minDisparity=0,
         numDisparities=levels16,
         blockSize=5,
@@ -59,9 +66,8 @@ def sgbm_disparity(left: np.ndarray, right: np.ndarray, levels: int) -> np.ndarr
         P2=32 * 25,
         uniquenessRatio=5,
         disp12MaxDiff=1,
-        mode=cv2.STEREO_SGBM_MODE_SGBM,
+        mode=mode,
     )
-    return opencv_disparity(matcher, left, right, levels16)
 
 
 def opencv_disparity(matcher, left: np.ndarray, right: np.ndarray, levels16: int) -> np.ndarray:
