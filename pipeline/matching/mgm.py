@@ -14,7 +14,8 @@ pixel j) agrees within one level.
 
 Memory is bounded by tiles of ``TILE_ROWS`` rows (plus ``TILE_MARGIN`` rows on either side
 for the vertical paths to settle, discarded): each tile holds its cost volume (uint8), the
-path cost of one direction and S (float32), tiles run in parallel threads.
+path cost of one direction and S (float32) over the columns where its rows hold left data
+(the no-data frame around a turned chip costs nothing), tiles run in parallel threads.
 """
 
 from __future__ import annotations
@@ -87,25 +88,33 @@ def _tiles(census_l, ok_l, census_r, ok_r, levels, starts, disparity):
     for t in numba.prange(starts.size):
         top = max(starts[t] - TILE_MARGIN, 0)
         bottom = min(starts[t] + TILE_ROWS + TILE_MARGIN, h)
-        cost = _costs(census_l, ok_l, census_r, ok_r, levels, top, bottom)
+        lo, hi = w, 0  # the columns holding left data: the tile's width
+        for y in range(top, bottom):
+            for x in range(w):
+                if ok_l[y, x]:
+                    lo, hi = min(lo, x), max(hi, x + 1)
+        if lo >= hi:
+            continue
+        cost = _costs(census_l, ok_l, census_r, ok_r, levels, top, bottom, lo, hi)
         total = np.zeros(cost.shape, np.float32)
-        path = np.empty((bottom - top, w, levels + 2), np.float32)
-        lowest = np.empty((bottom - top, w), np.float32)
+        path = np.empty((bottom - top, hi - lo, levels + 2), np.float32)
+        lowest = np.empty((bottom - top, hi - lo), np.float32)
         for dx, dy in DIRECTIONS:
             _aggregate(cost, path, lowest, total, dx, dy)
         for y in range(starts[t], min(starts[t] + TILE_ROWS, h)):
-            _winners(total[y - top], ok_l[y], disparity[y])
+            _winners(total[y - top], ok_l[y, lo:hi], disparity[y, lo:hi])
 
 
 @numba.njit(cache=True)
-def _costs(census_l, ok_l, census_r, ok_r, levels, top, bottom):
-    """The tile's cost volume (rows, w, levels), uint8 Hamming distances."""
-    w, wr = census_l.shape[1], census_r.shape[1]
-    cost = np.empty((bottom - top, w, levels), np.uint8)
+def _costs(census_l, ok_l, census_r, ok_r, levels, top, bottom, lo, hi):
+    """The cost volume (rows, columns, levels) of rows top .. bottom - 1 and columns
+    lo .. hi - 1, uint8 Hamming distances."""
+    wr = census_r.shape[1]
+    cost = np.empty((bottom - top, hi - lo, levels), np.uint8)
     half = np.uint8(CENSUS_BITS // 2)
     for y in range(top, bottom):
-        for x in range(w):
-            row = cost[y - top, x]
+        for x in range(lo, hi):
+            row = cost[y - top, x - lo]
             if not ok_l[y, x]:
                 row[:] = half
                 continue
