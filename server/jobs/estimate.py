@@ -30,9 +30,10 @@ BUNDLE_SECONDS = CHAIN_SECONDS * 20.6 / 62.7
 """Bundle adjustment's part of the chain (same breakdown). Its cost follows the number of
 tie points (capped by ``bundle_max_points``), not the window's area, so it is counted once
 whatever the window: a 256 px job takes about this long, not a 64th of the chain."""
-MATCHER_MPX_S = {"ncc": 0.89, "mgm": 0.1, "sgbm": 0.77}
+MATCHER_MPX_S = {"ncc": 0.89, "mgm": 0.042, "sgbm": 0.77}
 """Dense matching throughput on the benchmark's rectified pair (README, matchers table),
-for each of the pipeline's matchers (``pipeline.stages.stereo.MATCHERS``)."""
+for each of the pipeline's matchers (``pipeline.stages.stereo.MATCHERS``); ``mgm`` is
+scaled from its ratio to ``ncc`` in the run of 2026-12-23 (0.048)."""
 NOMINAL_GSD_M = 0.25
 POINT_BYTES = 3 * 8 + 4 + 4
 """xyz float64, triangulation error float32, intensity float32 (pipeline.stages.triangulate)."""
