@@ -11,7 +11,7 @@ import pytest
 from numpy.lib.stride_tricks import sliding_window_view
 from scipy.ndimage import gaussian_filter
 
-from pipeline.matching.ncc import MIN_DEVIATION, match
+from pipeline.matching.ncc import MIN_DEVIATION, match, search_cells
 
 TIE = 1e-4
 """Decisions closer than this in score are left out of the exact comparison: float32
@@ -147,3 +147,23 @@ def test_threads_do_not_change_the_result():
         numba.set_num_threads(before)
     assert np.array_equal(one.disparity, many.disparity, equal_nan=True)
     assert np.array_equal(one.score, many.score, equal_nan=True)
+
+
+def test_narrowed_cells_search_their_levels_only():
+    """Cells searching levels around the match give the exhaustive result (to float32
+    rounding: the running sums start elsewhere); cells whose levels stop short of it give
+    no match at the edge of their range (only a rare secondary peak inside it)."""
+    base = gaussian_filter(np.random.default_rng(6).random((80, 200)), 1.5)
+    x = np.arange(200, dtype=np.float64)
+    right = base.astype(np.float32)
+    left = np.stack([np.interp(x[:160] + 9.4, x, row) for row in base]).astype(np.float32)
+    exhaustive = match(left, right, 32, 4, 0.5)
+    around = search_cells(80, 160, 4, 16, 32, np.array([[6]]), np.array([[8]]))
+    narrowed = match(left, right, 32, 4, 0.5, around)
+    both = np.isfinite(narrowed.disparity) & np.isfinite(exhaustive.disparity)
+    assert both.sum() > 0.99 * np.isfinite(exhaustive.disparity).sum() > 0.8 * 72 * 152
+    assert np.abs(narrowed.disparity[both] - exhaustive.disparity[both]).max() < 1e-3
+    short = search_cells(80, 160, 4, 16, 32, np.array([[2]]), np.array([[5]]))
+    cut = match(left, right, 32, 4, 0.5, short).disparity
+    assert np.isnan(cut).mean() > 0.98
+    assert np.all((cut[np.isfinite(cut)] >= 2.5) & (cut[np.isfinite(cut)] <= 5.5))
