@@ -26,25 +26,32 @@ def test_mgm_recovers_the_known_disparity_and_skips_no_data():
 
 
 MEMORY_PROBE = """
-import json, resource, sys
+import json, sys
 import numpy as np
 from pipeline.matching.mgm import mgm
+
+def status(field):
+    with open("/proc/self/status") as stream:
+        line = next(line for line in stream if line.startswith(field + ":"))
+    return int(line.split()[1]) * 1024
+
 h, w, levels = (int(v) for v in sys.argv[1:])
 rng = np.random.default_rng(0)
 mgm(rng.random((64, 64), np.float32), rng.random((64, 64 + levels), np.float32), levels)
 left = rng.random((h, w), np.float32)
 right = rng.random((h, w + levels), np.float32)
-with open("/proc/self/statm") as stream:
-    before = int(stream.read().split()[1]) * resource.getpagesize()
+with open("/proc/self/clear_refs", "w") as stream:
+    stream.write("5")  # the peak resident size starts again from the current one
+before = status("VmRSS")
 mgm(left, right, levels)
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-print(json.dumps({"growth": peak - before}))
+print(json.dumps({"growth": status("VmHWM") - before}))
 """
 
 
 def test_mgm_memory_is_bounded_by_its_tiles():
     """A pair of 16 tiles: the whole image's cost, path and sum volumes would take 8 times
-    what two tiles at a time (two threads) and the per-pixel arrays take."""
+    what two tiles at a time (two threads) and the per-pixel arrays take. The peak resident
+    size is reset before the call (the compiler's own peak comes before it)."""
     h, w, levels = 16 * TILE_ROWS, 512, 64
     whole = h * w * (levels + 4 * (levels + 2) + 4 * levels)
     out = subprocess.run(
