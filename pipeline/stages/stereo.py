@@ -23,7 +23,7 @@ import numpy as np
 from pipeline.errors import OhrcError
 from pipeline.fileio import write_json
 from pipeline.geometry.rectify import Rectification, apply, rectify, warp
-from pipeline.matching.ncc import match
+from pipeline.matching.dense import MATCHERS, dense_disparity
 from pipeline.matching.shadow_edges import (
     SHADOW_FRACTION,
     filter_shadow_edges,
@@ -46,13 +46,14 @@ NCC_RADIUS = 4
 crater rims sharper than 15 x 15 (NMAD 0.14 m against 0.17 m, RMSE 0.27 against 0.71 m)."""
 MIN_NCC = 0.7
 MAX_LEVELS = 512
-MATCHERS = ("ncc", "sgbm")
 PARAMETERS = (
     Parameter(
         "matcher",
         "string",
         "ncc",
-        "dense matcher: NCC block matching, or OpenCV's semi-global matcher",
+        "dense matcher: NCC block matching searched coarse to fine, MGM (census costs, "
+        "semi-global aggregation over 8 directions), both refined to sub-pixel on the "
+        "images, or OpenCV's semi-global matcher",
         choices=MATCHERS,
         advanced=False,
     ),
@@ -176,7 +177,14 @@ def match_tile(
     right_r = warp(
         right, right_for_levels(rect, low), rect.width + levels + 2 * radius, rect.height
     )
-    disparity, score = dense_disparity(left_r, right_r, levels, settings)
+    disparity, score = dense_disparity(
+        left_r,
+        right_r,
+        levels,
+        matcher=settings["matcher"],
+        radius=radius,
+        min_score=settings["min_ncc"],
+    )
     shadow_figures: dict = {}
     if settings["shadow_thresholds"] is not None:
         disparity, shadow_figures = filter_shadow_edges(
@@ -261,17 +269,6 @@ def _right_box(
     return box if box[2] > box[0] + 1 and box[3] > box[1] + 1 else None
 
 
-def dense_disparity(
-    left: np.ndarray, right: np.ndarray, levels: int, settings: dict
-) -> tuple[np.ndarray, np.ndarray]:
-    """Disparity (levels) and score of a rectified pair by the settings' matcher."""
-    if settings["matcher"] == "sgbm":
-        disparity = sgbm_disparity(left, right, levels)
-        return disparity, np.where(np.isfinite(disparity), 1.0, np.nan).astype(np.float32)
-    result = match(left, right, levels, settings["ncc_radius"], settings["min_ncc"])
-    return result.disparity, result.score
-
-
 def chip_tie_points(bundle_dir: Path, crop_dir: Path) -> tuple[np.ndarray, np.ndarray]:
     """The bundle's inlier tie points in chip (x, y), OpenCV convention."""
     ties = np.load(bundle_dir / "tiepoints.npz")
@@ -307,43 +304,6 @@ def search_range(
             "smaller window or check the tie points"
         )
     return first, levels
-
-
-def sgbm_disparity(left: np.ndarray, right: np.ndarray, levels: int) -> np.ndarray:
-    """OpenCV's semi-global matcher (5 x 5 blocks, left-right check) in our convention."""
-    levels16 = -(-levels // 16) * 16
-    matcher = cv2.StereoSGBM.create(
-        minDisparity=0,
-        numDisparities=levels16,
-        blockSize=5,
-        P1=8 * 25,
-        P2=32 * 25,
-        uniquenessRatio=5,
-        disp12MaxDiff=1,
-        mode=cv2.STEREO_SGBM_MODE_SGBM,
-    )
-    return opencv_disparity(matcher, left, right, levels16)
-
-
-def opencv_disparity(matcher, left: np.ndarray, right: np.ndarray, levels16: int) -> np.ndarray:
-    """An OpenCV stereo matcher on a rectified pair, in our convention (left x matches right
-    x + d, d in [0, levels16)); NaN where it found no match. OpenCV matches its left image
-    at x with its right image at x - d, so it is given our right image as its left one,
-    and each disparity is moved from its right pixel to its left pixel."""
-    width = max(right.shape[1], left.shape[1] + levels16)
-    ours_right = np.zeros((right.shape[0], width), np.uint8)
-    ours_right[:, : right.shape[1]] = np.nan_to_num(right * 255).clip(0, 255)
-    ours_left = np.zeros_like(ours_right)
-    ours_left[:, : left.shape[1]] = np.nan_to_num(left * 255).clip(0, 255)
-    raw = matcher.compute(ours_right, ours_left)
-    by_right = np.where(raw >= 0, raw / 16.0, np.nan)
-    out = np.full(left.shape, np.nan, np.float32)
-    rows, cols = np.nonzero(np.isfinite(by_right))
-    d = by_right[rows, cols]
-    target = np.rint(cols - d).astype(int)
-    keep = (target >= 0) & (target < left.shape[1])
-    out[rows[keep], target[keep]] = d[keep]
-    return np.where(np.isfinite(left), out, np.nan).astype(np.float32)
 
 
 def remove_speckles(disparity: np.ndarray, max_size: int, max_step: float = 1.0) -> np.ndarray:

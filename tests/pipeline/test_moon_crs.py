@@ -22,8 +22,10 @@ from pipeline.geometry.geodesy import (
     lonlat_to_xyz,
     moon_crs,
 )
-from pipeline.geometry.gridding import grid_points
+from pipeline.stage import StageContext
 from pipeline.stages.mosaic import mosaic
+from pipeline.stages.tiled_grid import grid_tiles
+from pipeline.stages.tiles import Tile, map_tiles
 
 UNNAMED_STERE = "+proj=stere +lat_0=-13 +lon_0=25 +k=1 +x_0=0 +y_0=0 +R=1737400 +units=m +no_defs"
 UNNAMED_EQC = "+proj=eqc +lat_ts=-13 +lon_0=25 +R=1737400 +units=m +no_defs"
@@ -95,9 +97,23 @@ def test_the_grid_stage_rasters_name_the_moon(tmp_path):
     lon = 25.0 + rng.uniform(-1e-3, 1e-3, 4000)
     lat = -13.0 + rng.uniform(-1e-3, 1e-3, 4000)
     xyz = lonlat_to_xyz(lon, lat, rng.normal(0, 1, lon.size))
-    grid_points(xyz, np.ones(lon.size), np.full(lon.size, 0.5), 2.0, 2.0, tmp_path)
+
+    def cloud(tile: Tile, folder: Path) -> dict:  # one tile holding the points
+        np.savez(
+            folder / "points.npz",
+            xyz=xyz,
+            error=np.ones(lon.size),
+            intensity=np.full(lon.size, 0.5),
+        )
+        return {"points": lon.size}
+
+    points, out = tmp_path / "points", tmp_path / "grid"
+    points.mkdir(), out.mkdir()
+    tiles = [Tile("r0c0", 0, 0, 1, 1)]
+    map_tiles(StageContext({}, tmp_path, points, {}), tiles, cloud)
+    grid_tiles(StageContext({}, tmp_path, out, {}), points, tiles, 2.0, 2.0)
     for name in ("dem.tif", "error.tif", "count.tif", "ortho.tif"):
-        assert_names_the_moon(tmp_path / name)
+        assert_names_the_moon(out / name)
 
 
 @pytest.mark.parametrize("crs", [UNNAMED_STERE, local_crs(25.0, -13.0)])
