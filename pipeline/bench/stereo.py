@@ -37,7 +37,7 @@ from pipeline.stages.stereo import (
     NCC_RADIUS,
     right_for_levels,
 )
-from pipeline.stages.tiles import TilePlacement, read_tile_done
+from pipeline.stages.tiles import TilePlacement
 from pipeline.synthetic.archive import Scenario, build_archive
 from pipeline.synthetic.evaluate import dem_errors
 from pipeline.synthetic.scenario import ImageSpec, PeriodSpec, SiteSpec
@@ -207,7 +207,7 @@ def _rectified_pair(job: Path, truth: Path, levels: int) -> tuple[np.ndarray, np
     tile = job / "40-stereo" / "tiles" / "r0c0"  # the benchmark's window is one tile
     placed = TilePlacement.read(tile)
     rect = placed.rect
-    low = read_tile_done(tile)["disparity_min"]
+    low = read_finished(tile)["disparity_min"]
     left_matrix = _from_chip(rect.left, placed.left_origin)
     left = warp(
         read_chip(job / "10-crop" / "left.tif"),

@@ -108,7 +108,7 @@ def validate_mosaic_spec(spec: dict[str, Any]) -> dict[str, Any]:
         raise ParameterError("dems", "dems names a DEM file twice: give each DEM once")
     if out.get("reference_dtm") is not None:
         try:
-            out["reference_dtm"] = existing_file(out["reference_dtm"], "reference_dtm")
+            out["reference_dtm"] = existing_file(str(out["reference_dtm"]), "reference_dtm")
         except OhrcError as exc:
             raise ParameterError("reference_dtm", str(exc)) from None
         if out["reference_dtm"] in out["dems"]:

@@ -46,7 +46,7 @@ def triangulate_tile(
     ``moved`` = (rotation, translation), body-fixed x' = R x + t, when given), into
     ``points.npz`` in ``folder``: xyz (N, 3) body-fixed m, error (m, float32, the rays'
     closest distance), intensity (the left chip's brightness, float32)."""
-    cameras = adjusted_cameras(bundle, spec)
+    cameras: list = adjusted_cameras(bundle, spec)
     if moved is not None:
         cameras = [MovedCamera(camera, *moved) for camera in cameras]
     xyz, error, intensity = _triangulate(tile, tile_folder(stereo, tile), crop, cameras)

@@ -80,7 +80,7 @@ def patch_tie_points(
     sends it to. Chip (x, y) in each chip, balanced over the whole left chip, and counts."""
     factor = int(np.ceil(max(shape) / PATCH_STEP_PX))
     coarse = [read_chip_decimated(crop / f"{side}.tif", factor) for side in ("left", "right")]
-    c1, c2, _ = tie_points(*coarse, per_cell)
+    c1, c2, _ = tie_points(coarse[0], coarse[1], per_cell)
     affine, _ = cv2.estimateAffine2D(c1 * factor, c2 * factor, ransacReprojThreshold=2 * factor)
     if affine is None:
         raise _too_few(len(c1), after="the coarse match")
@@ -172,8 +172,10 @@ def tie_points(
     p1 = np.array([kp1[m.queryIdx].pt for m, _ in good], dtype=np.float64)
     p2 = np.array([kp2[m.trainIdx].pt for m, _ in good], dtype=np.float64)
     ratios = np.array([r for _, r in good])
-    _, inliers = cv2.findFundamentalMat(p1, p2, cv2.FM_RANSAC, RANSAC_PX, 0.999, 5000)
-    inliers = inliers.ravel().astype(bool) if inliers is not None else np.zeros(len(p1), bool)
+    _, mask = cv2.findFundamentalMat(p1, p2, cv2.FM_RANSAC, RANSAC_PX, 0.999, 5000)
+    inliers: np.ndarray = (
+        np.asarray(mask).ravel().astype(bool) if mask is not None else np.zeros(len(p1), bool)
+    )
     if inliers.sum() < MIN_MATCHES:
         raise _too_few(int(inliers.sum()), after="RANSAC")
     p1, p2, ratios = p1[inliers], p2[inliers], ratios[inliers]

@@ -187,8 +187,9 @@ def match_tile(
     )
     shadow_figures: dict = {}
     if settings["shadow_thresholds"] is not None:
+        left_dark, right_dark = settings["shadow_thresholds"]
         disparity, shadow_figures = filter_shadow_edges(
-            disparity, left_r, right_r, *settings["shadow_thresholds"], radius
+            disparity, left_r, right_r, left_dark, right_dark, radius
         )
     disparity = remove_speckles(disparity, settings["speckle_px"])
     shifted = np.where(np.isfinite(disparity), disparity + low, np.nan).astype(np.float32)

@@ -80,7 +80,9 @@ def tile_cloud(
 
 def sample_cloud(points_stage: Path, tiles: list[Tile], move: MapMove | None = None) -> np.ndarray:
     """Every k-th point of every tile (about ``SAMPLE_POINTS`` in all), moved; body-fixed m."""
-    counts = [read_tile_done(tile_folder(points_stage, t))["points"] for t in tiles]
+    counts = [
+        (read_tile_done(tile_folder(points_stage, t)) or {"points": 0})["points"] for t in tiles
+    ]
     step = max(1, sum(counts) // SAMPLE_POINTS)
     parts = []
     for tile, count in zip(tiles, counts):

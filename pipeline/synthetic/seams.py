@@ -39,7 +39,7 @@ def seam_errors(job_dir: Path, truth_dir: Path, reach: int = SEAM_REACH) -> dict
     near = seam_mask(labels, reach)
     error = dem_error(heights, grid.transform, grid.crs, job_dir, Path(truth_dir))
     valid = np.isfinite(error)
-    steps = {"across": [], "elsewhere": []}
+    steps: dict[str, list[np.ndarray]] = {"across": [], "elsewhere": []}
     for axis in (0, 1):
         a, b = _neighbours(error, axis)
         la, lb = _neighbours(labels, axis)

@@ -80,7 +80,7 @@ def source_points(grid: Grid, crs: str) -> tuple[np.ndarray, np.ndarray]:
     lattice_cols = np.unique(np.append(np.arange(0, cols, LATTICE_STEP), cols - 1))
     c, r = np.meshgrid(lattice_cols + 0.5, lattice_rows + 0.5)
     # affine maps arrays of points too, though its overloads name only floats
-    centres = grid.transform @ (c, r)  # type: ignore[operator]
+    centres = grid.transform @ (c, r)
     x, y = transformer(grid.crs, crs).transform(*centres)
     down, across = lattice_axis(rows, lattice_rows), lattice_axis(cols, lattice_cols)
     return from_lattice(np.asarray(x), down, across), from_lattice(np.asarray(y), down, across)
