@@ -115,7 +115,13 @@ def compare_matchers(job: Path, truth: Path) -> dict:
     for matcher in MATCHERS:
         started = time.perf_counter()
         disparity, _ = dense_disparity(
-            left, right, levels, matcher=matcher, radius=NCC_RADIUS, min_score=MIN_NCC
+            left,
+            right,
+            levels,
+            matcher=matcher,
+            radius=NCC_RADIUS,
+            min_score=MIN_NCC,
+            subpixel="lucas-kanade",
         )
         seconds = time.perf_counter() - started
         out[f"ohrc_{matcher}"] = _score(disparity, reference, pixels, seconds)
@@ -169,11 +175,23 @@ def reference_throughput(left: np.ndarray, right: np.ndarray, runs: int = 3) -> 
     candidates = {
         "ohrc_ncc_sweep": lambda: coarse_to_fine(left, right, LEVELS, RADIUS, 0.5),
         "ohrc_ncc": lambda: dense_disparity(
-            left, right, LEVELS, matcher="ncc", radius=RADIUS, min_score=0.5
+            left,
+            right,
+            LEVELS,
+            matcher="ncc",
+            radius=RADIUS,
+            min_score=0.5,
+            subpixel="lucas-kanade",
         ),
         "opencv_stereobm_lr": lambda: bm.compute(ours_right, ours_left),
         "ohrc_mgm": lambda: dense_disparity(
-            left, right, LEVELS, matcher="mgm", radius=RADIUS, min_score=0.5
+            left,
+            right,
+            LEVELS,
+            matcher="mgm",
+            radius=RADIUS,
+            min_score=0.5,
+            subpixel="lucas-kanade",
         ),
         "opencv_sgbm_3way": lambda: sgbm.compute(ours_right, ours_left),
     }
@@ -353,5 +371,11 @@ def _warm_up(levels: int) -> None:
     match(noise[:64, :64], noise[:64], levels, NCC_RADIUS, MIN_NCC)
     for matcher in MATCHERS:
         dense_disparity(
-            noise[:, :160], noise, levels, matcher=matcher, radius=NCC_RADIUS, min_score=MIN_NCC
+            noise[:, :160],
+            noise,
+            levels,
+            matcher=matcher,
+            radius=NCC_RADIUS,
+            min_score=MIN_NCC,
+            subpixel="lucas-kanade",
         )

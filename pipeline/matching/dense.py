@@ -20,6 +20,7 @@ from pipeline.matching.pyramid import coarse_to_fine
 from pipeline.matching.subpixel import refine
 
 MATCHERS = ("ncc", "mgm", "sgbm")
+SUBPIXEL = ("parabola", "lucas-kanade")
 
 
 def dense_disparity(
@@ -30,17 +31,24 @@ def dense_disparity(
     matcher: str,
     radius: int,
     min_score: float,
+    subpixel: str,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Disparity (float32 levels, NaN where no match) and score (float32: the NCC of the
     match for ``ncc``, NaN where the left window has no statistics; 1 where valid for the
     others) of a rectified pair, ``right`` compared at columns x .. x + levels - 1.
     ``radius``: the NCC window's and the sub-pixel fit's half-width (px); ``min_score``:
-    the lowest NCC an ``ncc`` match keeps."""
+    the lowest NCC an ``ncc`` match keeps; ``subpixel`` (``SUBPIXEL``): the parabola through
+    the costs around the best level only (``parabola``), or then the Lucas-Kanade step on the
+    images that removes pixel locking (``lucas-kanade``, several times the matching's cost)
+    for ``ncc`` and ``mgm``."""
+    if subpixel not in SUBPIXEL:
+        raise OhrcError(f"unknown subpixel {subpixel!r}: choose one of {', '.join(SUBPIXEL)}")
+    step = refine if subpixel == "lucas-kanade" else (lambda _l, _r, d, _radius: d)
     if matcher == "ncc":
         result = coarse_to_fine(left, right, levels, radius, min_score)
-        return refine(left, right, result.disparity, radius), result.score
+        return step(left, right, result.disparity, radius), result.score
     if matcher == "mgm":
-        disparity = refine(left, right, mgm(left, right, levels), radius)
+        disparity = step(left, right, mgm(left, right, levels), radius)
     elif matcher == "sgbm":
         disparity = sgbm_disparity(left, right, levels)
     else:

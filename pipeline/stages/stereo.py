@@ -23,7 +23,7 @@ import numpy as np
 from pipeline.errors import OhrcError
 from pipeline.fileio import write_json
 from pipeline.geometry.rectify import Rectification, apply, rectify, warp
-from pipeline.matching.dense import MATCHERS, dense_disparity
+from pipeline.matching.dense import MATCHERS, SUBPIXEL, dense_disparity
 from pipeline.matching.shadow_edges import (
     SHADOW_FRACTION,
     filter_shadow_edges,
@@ -52,10 +52,18 @@ PARAMETERS = (
         "string",
         "ncc",
         "dense matcher: NCC block matching searched coarse to fine, MGM (census costs, "
-        "semi-global aggregation over 8 directions), both refined to sub-pixel on the "
-        "images, or OpenCV's semi-global matcher",
+        "semi-global aggregation over 8 directions), or OpenCV's semi-global matcher",
         choices=MATCHERS,
         advanced=False,
+    ),
+    Parameter(
+        "subpixel",
+        "string",
+        "parabola",
+        "sub-pixel refinement of ncc and mgm: the parabola through the matching costs, or "
+        "then a Lucas-Kanade step on the images, which removes pixel locking at several "
+        "times the matching's cost",
+        choices=SUBPIXEL,
     ),
     Parameter(
         "ncc_radius",
@@ -110,7 +118,14 @@ def run(context: StageContext) -> dict:
     save_layout(tiles, context.out)
     settings = {
         key: spec[key]
-        for key in ("matcher", "ncc_radius", "min_ncc", "disparity_margin_px", "speckle_px")
+        for key in (
+            "matcher",
+            "subpixel",
+            "ncc_radius",
+            "min_ncc",
+            "disparity_margin_px",
+            "speckle_px",
+        )
     }
     fraction = spec["shadow_fraction"]
     settings["shadow_thresholds"] = (
@@ -184,6 +199,7 @@ def match_tile(
         matcher=settings["matcher"],
         radius=radius,
         min_score=settings["min_ncc"],
+        subpixel=settings["subpixel"],
     )
     shadow_figures: dict = {}
     if settings["shadow_thresholds"] is not None:

@@ -25,7 +25,9 @@ def pair():
 def results(pair):
     left, right, _ = pair
     return {
-        matcher: dense_disparity(left, right, LEVELS, matcher=matcher, radius=4, min_score=0.5)
+        matcher: dense_disparity(
+            left, right, LEVELS, matcher=matcher, radius=4, min_score=0.5, subpixel="lucas-kanade"
+        )
         for matcher in MATCHERS
     }
 
@@ -73,4 +75,6 @@ def test_coarse_to_fine_finds_what_the_exhaustive_search_finds():
 def test_an_unknown_matcher_is_refused(pair):
     left, right, _ = pair
     with pytest.raises(OhrcError, match="unknown matcher 'census': choose one of ncc, mgm"):
-        dense_disparity(left, right, LEVELS, matcher="census", radius=4, min_score=0.5)
+        dense_disparity(
+            left, right, LEVELS, matcher="census", radius=4, min_score=0.5, subpixel="parabola"
+        )

@@ -52,7 +52,7 @@ def test_the_resolved_spec_is_complete():
         ("posting_m", -1, "posting_m must be at least 0.01 m, got -1"),
         ("posting_m", math.nan, "posting_m must be a finite number, got nan"),
         ("ground_height_m", math.inf, "ground_height_m must be a finite number, got inf"),
-        ("matcher", "census", "matcher must be one of ncc, sgbm, got 'census'"),
+        ("matcher", "census", "matcher must be one of ncc, mgm, sgbm, got 'census'"),
         ("min_ncc", 1.5, "min_ncc must be at most 1, got 1.5"),
         ("align_repass", "yes", "align_repass must be true or false, got 'yes'"),
         ("transects", "north", "transects must be a GeoJSON object or a list of them"),
