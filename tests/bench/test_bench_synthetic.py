@@ -51,10 +51,12 @@ def test_strip_build_time_and_peak_memory(tmp_path: Path):
         stdout=subprocess.DEVNULL,
     )
     seconds = time.perf_counter() - started
-    peak_gb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024 / 1e9
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    peak_gb = usage.ru_maxrss * 1024 / 1e9
     build = json.loads((out / "manifest.json").read_text())["build"]
     print(
-        f"\nstrip: {build['pixels'] / 1e6:.0f} Mpx in {seconds:.0f} s "
+        f"\nstrip: {build['pixels'] / 1e6:.0f} Mpx in {seconds:.0f} s, CPU "
+        f"{usage.ru_utime + usage.ru_stime:.0f} s "
         f"({build['render_megapixels_per_second']:.2f} Mpx/s rendering), "
         f"peak resident memory {peak_gb:.2f} GB"
     )
