@@ -79,7 +79,7 @@ def cast_shadows(heights: np.ndarray, posting_m: float, sun: np.ndarray) -> np.n
     east, north, up = (float(c) for c in sun)
     if up <= 0:
         return np.ones(heights.shape, dtype=bool)
-    grid = heights.astype(np.float64)
+    grid = np.asarray(heights)
     transpose = abs(east) > abs(north)
     # Towards the sun in (row, col) index steps: rows run south, columns east.
     step_row, step_col = (-north, east) if not transpose else (east, -north)
@@ -90,7 +90,7 @@ def cast_shadows(heights: np.ndarray, posting_m: float, sun: np.ndarray) -> np.n
         grid = grid[::-1]
     offset = step_col / abs(step_row)  # columns per row step, towards the sun
     drop = posting_m * np.hypot(1.0, offset) * up / np.hypot(east, north)
-    shadow = _sweep(np.ascontiguousarray(grid), offset, drop)
+    shadow = _sweep(np.ascontiguousarray(grid, dtype=np.float64), offset, drop)  # one copy
     if flip:
         shadow = shadow[::-1]
     return shadow.T if transpose else shadow

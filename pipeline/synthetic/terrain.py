@@ -74,9 +74,10 @@ def make_terrain(spec: TerrainSpec, lon_deg: float, lat_deg: float) -> Terrain:
     _stamp_craters(heights, craters, -half, half, spec.posting_m)
     boulders = sample_boulders(spec, n * spec.posting_m, rng)
     _stamp_boulders(heights, boulders, -half, half, spec.posting_m)
-    albedo = spec.albedo_mean * (
-        1.0 + spec.albedo_variation * _unit_rms(fractal_surface(n, spec.posting_m, 0.5, 1.0, rng))
-    )
+    albedo = _unit_rms(fractal_surface(n, spec.posting_m, 0.5, 1.0, rng))
+    albedo *= spec.albedo_variation  # in place: a grid of the strip preset is 1 GB
+    albedo += 1.0
+    albedo *= spec.albedo_mean
     _brighten_fresh_ejecta(albedo, craters, -half, half, spec.posting_m)
     return Terrain(
         heights.astype(np.float32),
@@ -95,9 +96,12 @@ def fractal_surface(
     k = fft.fftfreq(n, d=posting_m)
     kk = np.hypot(k[:, None], k[None, : n // 2 + 1])
     kk[0, 0] = np.inf
-    amplitude = kk ** -(hurst + 1.0)
+    amplitude = np.power(kk, -(hurst + 1.0), out=kk)  # in place, as below: large grids
     noise = fft.rfft2(rng.standard_normal((n, n)), workers=-1)
-    surface = fft.irfft2(noise * amplitude, s=(n, n), workers=-1)
+    noise *= amplitude
+    del amplitude, kk
+    surface = fft.irfft2(noise, s=(n, n), workers=-1)
+    del noise
     lag = max(1, int(round(1.0 / posting_m)))
     sample = surface[::7]  # every 7th row and column: the RMS slope to well under 1 %
     along = np.diff(sample[:, ::lag], axis=1)
@@ -107,12 +111,16 @@ def fractal_surface(
     )
     if rms_slope_deg == 0.0 or rms == 0.0:
         return np.zeros((n, n))
-    return surface * np.tan(np.radians(rms_slope_deg)) / rms
+    surface *= np.tan(np.radians(rms_slope_deg))
+    surface /= rms
+    return surface
 
 
 def _unit_rms(field: np.ndarray) -> np.ndarray:
-    field = field - field.mean()
-    return field / max(float(field.std()), 1e-12)
+    """``field`` shifted to zero mean and scaled to unit RMS, in place."""
+    field -= field.mean()
+    field /= max(float(field.std()), 1e-12)
+    return field
 
 
 def _power_law(
