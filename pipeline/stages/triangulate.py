@@ -1,6 +1,6 @@
 """Stage triangulate: every valid disparity to a ground point, by the midpoint of the two
 adjusted cameras' rays, with the triangulation error (the rays' closest distance); tile by
-tile (docs/architecture.md, Tiles), each tile's points in ``tiles/<id>/points.npz``."""
+tile, each tile's points in ``tiles/<id>/points.npz`` (docs/architecture.md, Tiles)."""
 
 from __future__ import annotations
 

@@ -128,7 +128,7 @@ def test_json_schema_publishes_every_declaration():
     schema = json_schema(stereo.PARAMETERS)
     assert schema["additionalProperties"] is False
     matcher = schema["properties"]["matcher"]
-    assert matcher["enum"] == ["ncc", "sgbm"] and matcher["default"] == "ncc"
+    assert matcher["enum"] == ["ncc", "mgm", "sgbm"] and matcher["default"] == "ncc"
     assert matcher["x-advanced"] is False
     radius = schema["properties"]["ncc_radius"]
     assert (radius["type"], radius["minimum"], radius["maximum"], radius["x-unit"]) == (
