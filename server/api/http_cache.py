@@ -1,8 +1,10 @@
 """Conditional GET: answers with an ETag, and 304 Not Modified when the client has it.
 
 Rendered tiles (image and DEM) are also kept in a process-wide LRU by ETag, at most
-``MAX_KEPT_BYTES``: a tile another viewer asked for is not rendered again. Their ETags name
-the file version and every rendering parameter, so a kept tile is never stale.
+``MAX_KEPT_BYTES``: a tile another viewer asked for is not rendered again, and is answered
+without waiting for a rendering slot (only a tile to render takes one:
+``server.core.admission.rendering``). Their ETags name the file version and every
+rendering parameter, so a kept tile is never stale.
 """
 
 from __future__ import annotations
@@ -12,6 +14,8 @@ from collections import OrderedDict
 from collections.abc import Callable
 
 from fastapi import Request, Response
+
+from server.core.admission import rendering
 
 TILE_CACHE = "private, max-age=3600"
 """Cache-Control of image and DEM tiles. Tiles change only when their image is re-ingested
@@ -78,7 +82,8 @@ def cached(
 ) -> Response:
     """The body (built only when needed) with its ETag and Cache-Control, or 304. With
     ``keep`` (an ETag that names its content whatever the catalog: a rendered tile), the
-    body is kept in ``KEPT`` and served from there next time."""
+    body is kept in ``KEPT`` and served from there next time; it is built holding a
+    rendering slot (503 with Retry-After when none comes in time)."""
     headers = {"ETag": etag, "Cache-Control": cache_control}
     if if_none_match(request, etag):
         return Response(status_code=304, headers=headers)
@@ -87,6 +92,7 @@ def cached(
     key = (media_type, etag)
     content = KEPT.get(key)
     if content is None:
-        content = body()
+        with rendering(request):
+            content = body()
         KEPT.put(key, content)
     return Response(content, media_type=media_type, headers=headers)

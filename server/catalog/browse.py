@@ -121,10 +121,10 @@ def check_image_file(label: ProductLabel) -> None:
         ) from None
 
 
-def ensure_pyramid(row: Product, browse_dir: Path, label_path: Path) -> Pyramid:
-    """The product's pyramid, built first when missing or stale from the image that the
-    label at ``label_path`` names (a path the caller has checked may be read). Raises
-    ImageError for a product without its image or with an image that is not 8-bit."""
+def current_pyramid(row: Product, browse_dir: Path) -> Pyramid | None:
+    """The product's pyramid when it is built for the catalogued image, else None (nothing
+    is read but the pyramid's sidecar). ImageError for a product without its image or with
+    an image that is not 8-bit."""
     if row.image_status != "ok" or row.image_path is None:
         raise ImageError(
             f"product {row.id} has no image ({row.image_status}): there is "
@@ -134,11 +134,18 @@ def ensure_pyramid(row: Product, browse_dir: Path, label_path: Path) -> Pyramid:
         raise ImageError(
             f"product {row.id}: browse tiles need 8-bit (UnsignedByte) images, not {row.data_type}"
         )
-    tif, sidecar = pyramid_paths(browse_dir, row.id)
-    stamp = _stamp(row)
-    pyramid = _load(tif, sidecar, stamp)
+    return _load(*pyramid_paths(browse_dir, row.id), _stamp(row))
+
+
+def ensure_pyramid(row: Product, browse_dir: Path, label_path: Path) -> Pyramid:
+    """The product's pyramid, built first when missing or stale from the image that the
+    label at ``label_path`` names (a path the caller has checked may be read). Raises
+    ImageError as ``current_pyramid`` does."""
+    pyramid = current_pyramid(row, browse_dir)
     if pyramid is not None:
         return pyramid
+    tif, sidecar = pyramid_paths(browse_dir, row.id)
+    stamp = _stamp(row)
     with _lock(row.id):
         pyramid = _load(tif, sidecar, stamp)
         if pyramid is None:

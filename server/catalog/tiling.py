@@ -19,10 +19,10 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-import rasterio
 from rasterio.windows import Window as RasterWindow
 
 from server.catalog.browse import TILE_SIZE, Pyramid, padded_size
+from server.core.datasets import open_raster
 
 PNG_COMPRESSION = 1
 PNG_OPTIONS = [
@@ -30,10 +30,14 @@ PNG_OPTIONS = [
     PNG_COMPRESSION,
     cv2.IMWRITE_PNG_STRATEGY,
     cv2.IMWRITE_PNG_STRATEGY_RLE,
+    cv2.IMWRITE_PNG_FILTER,
+    cv2.IMWRITE_PNG_FILTER_UP,
 ]
-"""zlib level 1 with run-length coding only: on lunar image tiles (noise-like texture,
-runs in shadows) it encodes faster and smaller than level 1's default matching (2.7
-against 4.4 ms, 48 against 51 KB for a 256 x 256 demo tile)."""
+"""zlib level 1 with run-length coding only, every row filtered against the row above
+(PNG's "up" filter): on lunar image tiles (noise-like texture, runs in shadows) the same
+size as libpng's adaptive choice among the five filters at a third of the time (1.4
+against 3.9 ms, 49 KB both, for a 256 x 256 tile of the tiny archive; 64 KB unfiltered and
+uncompressed)."""
 
 
 class TileRangeError(LookupError):
@@ -79,10 +83,11 @@ def tile_area(pyramid: Pyramid, z: int, x: int, y: int) -> TileArea:
 
 def read_tile(pyramid: Pyramid, area: TileArea) -> np.ndarray:
     """The tile's image DN (rows, columns) uint8 from the pyramid level of its factor
-    (GDAL picks the overview that matches the requested out_shape exactly)."""
+    (GDAL picks the overview that matches the requested out_shape exactly), through the
+    pyramid this thread keeps open (``server.core.datasets``)."""
     shape = (int(area.window.height) // area.factor, int(area.window.width) // area.factor)
-    with rasterio.open(pyramid.path) as src:
-        data = src.read(1, window=area.window, out_shape=shape)
+    src = open_raster(pyramid.path, (pyramid.path.parent,), "browse pyramid")
+    data = src.read(1, window=area.window, out_shape=shape)
     return data[: area.rows, : area.columns]
 
 

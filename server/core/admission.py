@@ -6,15 +6,17 @@
   sent, so a long download holds none). The request pool has ``api_threads + 4``
   connections (``OHRC_DB_POOL_SIZE``) and a request that waits ``db_pool_timeout_s``
   (``OHRC_DB_POOL_TIMEOUT_S``, 10 s) for one is answered 503 with ``Retry-After``.
-- Rendering: image and DEM tiles (and a product's pyramid, built at its first tile) run at
-  most ``tile_concurrency`` at once (``OHRC_TILE_CONCURRENCY``, default half the cores, at
-  least one: the rest of the API keeps its share of the machine), with ``tile_queue`` more
-  (``OHRC_TILE_QUEUE``, 64) waiting up to ``WAIT_S``; the rest are answered 503 with
-  ``Retry-After`` at once, without a thread. The other heavy routes (propose-window, the
-  overlap, profiles, legends, the 3D view, a pair rebuild) share a second limit of the
-  same size; ingest runs one request at a time. A product's tile matrix is not limited (it
-  is read from the pyramid's sidecar; a missing pyramid is built once, under a lock per
-  product).
+- Rendering: a tile (image or DEM) already rendered is answered from the kept tiles
+  (``server.api.http_cache``) or with 304 at once; only a tile to render takes one of
+  ``tile_concurrency`` rendering slots (``OHRC_TILE_CONCURRENCY``, default half the cores,
+  at least one: the rest of the API keeps its share of the machine), as does a product's
+  pyramid built at its first tile. At most ``tile_queue`` more (``OHRC_TILE_QUEUE``, 16,
+  fewer than the request threads: a waiting render holds its thread) wait up to ``WAIT_S``
+  for a slot, which goes to the waiting clients in turn (round robin by address, so one
+  viewer's burst does not hold back another client's tile); the rest are answered 503 with
+  ``Retry-After`` at once. The other heavy routes (propose-window, the overlap, profiles,
+  legends, the 3D view, a pair rebuild) share a second limit of the same size, taken before
+  the route runs (waiting without a thread); ingest runs one request at a time.
 - Event streams (``GET /api/jobs/{id}/events``): at most ``max_streams_per_client`` per
   client address (``OHRC_MAX_STREAMS_PER_CLIENT``, 32: answered 429) and ``max_streams`` in
   all (``OHRC_MAX_STREAMS``, 256: answered 503), with ``Retry-After``. A stream holds no
@@ -26,13 +28,14 @@ from __future__ import annotations
 
 import os
 import re
-from collections import Counter
-from collections.abc import Mapping
+from collections import Counter, OrderedDict, deque
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
 import anyio
-from fastapi import FastAPI, Request
+from fastapi import FastAPI, HTTPException, Request
 from fastapi.responses import JSONResponse
 from sqlalchemy.exc import TimeoutError as PoolTimeoutError
 from starlette.types import ASGIApp, Receive, Scope, Send
@@ -62,7 +65,7 @@ class ServiceLimits:
     db_pool_size: int | None = None
     db_pool_timeout_s: float = 10.0
     tile_concurrency: int = field(default_factory=_half_the_cores)
-    tile_queue: int = 64
+    tile_queue: int = 16
     max_streams: int = 256
     max_streams_per_client: int = 32
 
@@ -96,7 +99,7 @@ class ServiceLimits:
             raise AdmissionError(
                 f"OHRC_DB_POOL_TIMEOUT_S must be seconds (0 to 3600), got {timeout!r}"
             )
-        return cls(
+        limits = cls(
             api_threads=whole("OHRC_API_THREADS", default.api_threads),
             db_pool_size=given("OHRC_DB_POOL_SIZE"),
             db_pool_timeout_s=timeout_s,
@@ -107,6 +110,12 @@ class ServiceLimits:
                 "OHRC_MAX_STREAMS_PER_CLIENT", default.max_streams_per_client
             ),
         )
+        if limits.tile_queue >= limits.api_threads:
+            raise AdmissionError(
+                f"OHRC_TILE_QUEUE ({limits.tile_queue}) must be less than OHRC_API_THREADS "
+                f"({limits.api_threads}): a tile waiting for a rendering slot holds a thread"
+            )
+        return limits
 
     @property
     def pool_size(self) -> int:
@@ -116,39 +125,78 @@ class ServiceLimits:
 
 class Slots:
     """At most ``size`` holders at once and ``queue`` more waiting up to ``wait_s``
-    seconds (the event loop's own: no lock)."""
+    seconds, then refused. A slot that comes free goes to the waiting clients in turn
+    (round robin by client address, first come first served within one): a burst of one
+    client waits behind the single requests of the others. The event loop's own: no lock."""
 
     def __init__(self, name: str, size: int, queue: int, wait_s: float = WAIT_S) -> None:
         self.name, self.size, self.queue, self.wait_s = name, size, queue, wait_s
         self.busy = self.waiting = self.refused = 0
-        self._free: anyio.Semaphore | None = None
+        self._lines: OrderedDict[str, deque[anyio.Event]] = OrderedDict()
 
-    async def enter(self) -> bool:
+    async def enter(self, client: str = "") -> bool:
         """Take a slot, waiting if allowed; False when none came."""
-        if self._free is None:
-            self._free = anyio.Semaphore(self.size)
-        if self._free.value > 0:
-            self._free.acquire_nowait()
+        if self.busy < self.size:
             self.busy += 1
             return True
         if self.waiting >= self.queue or self.wait_s <= 0:
             self.refused += 1
             return False
+        granted = anyio.Event()
+        self._lines.setdefault(client, deque()).append(granted)
         self.waiting += 1
         try:
             with anyio.move_on_after(self.wait_s):
-                await self._free.acquire()
-                self.busy += 1
-                return True
-        finally:
-            self.waiting -= 1
+                await granted.wait()
+        except BaseException:  # cancelled (the client left): pass on a slot handed over
+            if granted.is_set():
+                self.leave()
+            else:
+                self._withdraw(client, granted)
+            raise
+        if granted.is_set():
+            return True
+        self._withdraw(client, granted)
         self.refused += 1
         return False
 
+    def _withdraw(self, client: str, granted: anyio.Event) -> None:
+        line = self._lines[client]
+        line.remove(granted)
+        self.waiting -= 1
+        if not line:
+            del self._lines[client]
+
     def leave(self) -> None:
-        assert self._free is not None
-        self.busy -= 1
-        self._free.release()
+        """Give the slot back: to the next client in turn, else free."""
+        if not self._lines:
+            self.busy -= 1
+            return
+        client, line = next(iter(self._lines.items()))
+        line.popleft().set()
+        self.waiting -= 1
+        if line:
+            self._lines.move_to_end(client)
+        else:
+            del self._lines[client]
+
+
+@contextmanager
+def rendering(request: Request) -> Iterator[None]:
+    """Hold one of the application's tile rendering slots (``app.state.rendering``) for
+    the block, from a request thread: the thread waits on the event loop like any other
+    request; HTTPException 503 with Retry-After when none comes in time."""
+    slots: Slots = request.app.state.rendering
+    if not anyio.from_thread.run(slots.enter, client_address(request.scope)):
+        raise HTTPException(
+            503,
+            f"the server is busy: every {slots.name} slot is taken; retry in {BUSY_RETRY_S} s",
+            headers={"Retry-After": str(BUSY_RETRY_S)},
+        )
+    try:
+        yield
+    finally:
+        anyio.from_thread.run_sync(slots.leave)
 
 
 class Streams:
@@ -174,10 +222,6 @@ class Streams:
             del self.open[address]
 
 
-_TILES = re.compile(
-    r"/api/(products/[^/]+/tiles/[^/]+/[^/]+/[^/]+\.png|"
-    r"dems/[^/]+/tiles/[^/]+/[^/]+/[^/]+\.png)/?"
-)
 _HEAVY = re.compile(
     r"/api/(pairs/[^/]+/(propose-window|overlap)|pairs/rebuild|"
     r"dems/[^/]+/(profile|legend|view3d))/?"
@@ -187,18 +231,16 @@ _EVENTS = re.compile(r"/api/jobs/[^/]+/events/?")
 
 
 class Admission:
-    """ASGI middleware: the rendering slots and the stream caps of the module doc."""
+    """ASGI middleware: the computation and ingest slots and the stream caps of the module
+    doc (tiles take their rendering slot inside the route: ``rendering``)."""
 
     def __init__(self, app: ASGIApp, limits: ServiceLimits) -> None:
         self.app = app
-        self.tiles = Slots("tile", limits.tile_concurrency, limits.tile_queue)
         self.heavy = Slots("computation", limits.tile_concurrency, limits.tile_queue)
         self.ingest = Slots("ingest", 1, 0, 0.0)
         self.streams = Streams(limits.max_streams_per_client, limits.max_streams)
 
     def _slots(self, method: str, path: str) -> Slots | None:
-        if method == "GET" and _TILES.fullmatch(path):
-            return self.tiles
         if _HEAVY.fullmatch(path) and method in ("GET", "POST"):
             return self.heavy
         if method == "POST" and _INGEST.fullmatch(path):
@@ -217,7 +259,7 @@ class Admission:
         if slots is None:
             await self.app(scope, receive, send)
             return
-        if not await slots.enter():
+        if not await slots.enter(client_address(scope)):
             await busy(
                 f"the server is busy: every {slots.name} slot is taken; retry in {BUSY_RETRY_S} s",
                 BUSY_RETRY_S,
@@ -264,8 +306,9 @@ async def _pool_timeout(_request: Request, exc: Exception) -> JSONResponse:
 
 
 def install_admission(app: FastAPI, limits: ServiceLimits) -> None:
-    """Add the admission middleware and the 503 answer to a request that waited too long
-    for a database connection."""
+    """Add the admission middleware, the tile rendering slots (``app.state.rendering``)
+    and the 503 answer to a request that waited too long for a database connection."""
+    app.state.rendering = Slots("tile rendering", limits.tile_concurrency, limits.tile_queue)
     app.add_exception_handler(PoolTimeoutError, _pool_timeout)
     app.add_middleware(Admission, limits=limits)
 

@@ -16,7 +16,9 @@ the DEMs of a mosaic and the kernels. It is checked twice:
 An ISD is also refused when its JSON nests deeper than ``MAX_JSON_DEPTH`` (a camera error
 for that file: Python's parser would exhaust its stack on it).
 
-What the rule cannot do: a link swapped in between the check and the open (milliseconds
+The rasters the API reads (``server.core.datasets``) are opened once and checked by their
+descriptor (``opened_inside``): a link swapped in between the check and the read is not
+followed there. Elsewhere a link swapped in between the check and the open (milliseconds
 for the API; for a job, the time until a stage opens the file) is followed.
 """
 
@@ -24,6 +26,7 @@ from __future__ import annotations
 
 import os
 import re
+import stat
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -63,11 +66,47 @@ def real_file(
         real = Path(os.path.realpath(text))
     except (PathRefused, OSError, ValueError) as exc:
         raise FileRefused(f"{kind} {text}: {exc}", text, kind, field) from None
-    if not is_inside(real, [Path(root).resolve() for root in roots]):
+    if not _inside(real, roots):
         raise FileRefused(f"{kind} {text} {_OUTSIDE}", text, kind, field)
     if not real.is_file():
         raise FileRefused(f"{kind} {text}: no such file", text, kind, field)
     return real
+
+
+def opened_inside(
+    path: str | Path, roots: Sequence[Path] | None, kind: str = "file", field: str | None = None
+) -> int:
+    """A read-only descriptor of the regular file ``path`` names, once the real path of
+    the file actually opened (the descriptor's, read from ``/proc/self/fd``: Linux) lies
+    inside one of ``roots`` (None: anywhere); FileRefused otherwise. Whatever replaces the
+    path afterwards, reads through the descriptor read the checked file. The caller closes
+    it."""
+    text = str(path)
+    try:
+        check_path_text(text, kind)
+        descriptor = os.open(text, os.O_RDONLY | os.O_CLOEXEC | os.O_NONBLOCK)
+    except (PathRefused, OSError, ValueError) as exc:
+        if roots is not None and not _inside(Path(os.path.realpath(text)), roots):
+            raise FileRefused(f"{kind} {text} {_OUTSIDE}", text, kind, field) from None
+        raise FileRefused(f"{kind} {text}: {_reason(exc)}", text, kind, field) from None
+    try:
+        real = Path(os.readlink(f"/proc/self/fd/{descriptor}"))
+        if roots is not None and not _inside(real, roots):
+            raise FileRefused(f"{kind} {text} {_OUTSIDE}", text, kind, field)
+        if not stat.S_ISREG(os.fstat(descriptor).st_mode):
+            raise FileRefused(f"{kind} {text}: not a regular file", text, kind, field)
+    except BaseException:
+        os.close(descriptor)
+        raise
+    return descriptor
+
+
+def _inside(real: Path, roots: Sequence[Path]) -> bool:
+    return is_inside(real, [Path(root).resolve() for root in roots])
+
+
+def _reason(exc: Exception) -> str:
+    return "no such file" if isinstance(exc, FileNotFoundError) else str(exc)
 
 
 def check_inside(

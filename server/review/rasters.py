@@ -1,17 +1,16 @@
 """Facts about the DEM rasters under review, cached per file version, and whole-raster reads
 at a reduced resolution (GDAL picks the overview of a COG).
 
-A file version is its path, modification time (ns) and size, so a DEM rewritten by a stage
-run again gets new facts. Heights are metres above the 1737.4 km sphere, NaN for no-data;
-grids are north-up in the raster's own map CRS (metres).
+A file version (``server.core.datasets.FileVersion``: path, modification time, size, inode)
+changes when a stage run again rewrites a DEM, so it gets new facts; rasters are read
+through the datasets each thread keeps open (``server.core.datasets.open_raster``).
+Heights are metres above the 1737.4 km sphere, NaN for no-data; grids are north-up in the
+raster's own map CRS (metres).
 """
 
 from __future__ import annotations
 
-import hashlib
-import threading
 import warnings
-from collections import OrderedDict
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -25,34 +24,11 @@ from rasterio.enums import Resampling
 from pipeline.formats.dtm import read_dtm_info, row_windows
 from pipeline.formats.raster import Grid
 from pipeline.geometry.geodesy import LonLatBox
-
-OPEN_PER_THREAD = 8
-"""Rasters each server thread keeps open (with GDAL's cache of their decoded blocks)."""
-_open = threading.local()
+from server.core.datasets import FileVersion, open_raster
 
 
 class ReviewError(ValueError):
     """A review request these rasters cannot answer (the API answers 422 with the text)."""
-
-
-@dataclass(frozen=True)
-class FileVersion:
-    """One version of a file: its path, modification time (ns) and size (bytes)."""
-
-    path: str
-    mtime_ns: int
-    size: int
-
-    @classmethod
-    def of(cls, path: Path | str) -> FileVersion:
-        stat = Path(path).stat()
-        return cls(str(path), stat.st_mtime_ns, stat.st_size)
-
-    @property
-    def tag(self) -> str:
-        """A short hash that changes with the version (for HTTP ETags)."""
-        text = f"{self.path}\0{self.mtime_ns}\0{self.size}"
-        return hashlib.sha1(text.encode("utf-8", "surrogateescape")).hexdigest()[:16]
 
 
 @dataclass(frozen=True)
@@ -106,22 +82,6 @@ def proj_string(wkt: str) -> str:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
         return CRS.from_wkt(wkt).to_proj4()
-
-
-def open_raster(path: Path | str) -> rasterio.DatasetReader:
-    """The raster open for reading in this thread, kept open per file version (the last
-    OPEN_PER_THREAD of them), so that tiles of one raster reuse its decoded blocks.
-    Datasets are never shared between threads (rasterio's are not thread-safe)."""
-    version = FileVersion.of(path)
-    cache: OrderedDict = getattr(_open, "datasets", None) or OrderedDict()
-    _open.datasets = cache
-    if version in cache:
-        cache.move_to_end(version)
-        return cache[version]
-    cache[version] = rasterio.open(version.path)
-    while len(cache) > OPEN_PER_THREAD:
-        cache.popitem(last=False)[1].close()
-    return cache[version]
 
 
 def with_nan(data: np.ndarray, nodata: float | None) -> np.ndarray:

@@ -376,38 +376,139 @@ def test_event_streams_are_capped_per_client_and_in_all(load_settings: Settings)
     assert all(retry for _, status, retry in answers if status != 200)
 
 
-def test_tiles_beyond_the_rendering_slots_are_answered_503_at_once(
-    load_settings: Settings, monkeypatch: pytest.MonkeyPatch
-):
+def _slow_renders(monkeypatch: pytest.MonkeyPatch, seconds: float) -> None:
+    """Every image tile rendered takes ``seconds`` longer."""
     import server.api.routers.tiles as tile_routes
 
     render = tile_routes.tile_png
-    monkeypatch.setattr(tile_routes, "tile_png", lambda *args: (time.sleep(0.5), render(*args))[1])
+    monkeypatch.setattr(
+        tile_routes, "tile_png", lambda *args: (time.sleep(seconds), render(*args))[1]
+    )
+
+
+def _at_once(url: str, paths: list[str]) -> list[tuple[int, str | None, float]]:
+    """GET every path at the same moment, each on a client opened beforehand (opening one
+    costs tenths of a second on a busy machine); (status, Retry-After, seconds) each."""
+    clients = [httpx.Client(base_url=url, timeout=30) for _ in paths]
+    start = threading.Barrier(len(paths))
+    results: list = [None] * len(paths)
+
+    def fetch(n: int) -> None:
+        start.wait()
+        started = time.monotonic()
+        answer = clients[n].get(paths[n])
+        results[n] = (
+            answer.status_code,
+            answer.headers.get("retry-after"),
+            time.monotonic() - started,
+        )
+
+    threads = [threading.Thread(target=fetch, args=(n,)) for n in range(len(paths))]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    for client in clients:
+        client.close()
+    return results
+
+
+def test_tiles_beyond_the_rendering_slots_are_answered_503_at_once(
+    load_settings: Settings, monkeypatch: pytest.MonkeyPatch
+):
+    _slow_renders(monkeypatch, 0.5)
     limits = replace(ServiceLimits(), tile_concurrency=1, tile_queue=1)
     with live(create_app(replace(load_settings, service=limits))) as url:
         with httpx.Client(base_url=url) as api:
             product = api.get("/api/products").json()["items"][0]["id"]
-
-        def fetch(n: int) -> tuple[int, str | None, float]:
-            started = time.monotonic()
-            answer = httpx.get(
-                f"{url}/api/products/{product}/tiles/0/0/0.png",
-                params={"low": n, "high": 200},
-                timeout=30,
-            )
-            return answer.status_code, answer.headers.get("retry-after"), time.monotonic() - started
-
-        results: list = []
-        threads = [threading.Thread(target=lambda n=n: results.append(fetch(n))) for n in range(6)]
-        for thread in threads:
-            thread.start()
-        for thread in threads:
-            thread.join()
+        tiles = [f"/api/products/{product}/tiles/0/0/0.png?low={n}&high=200" for n in range(6)]
+        results = _at_once(url, tiles)
         assert httpx.get(f"{url}/api/health").status_code == 200
     statuses = Counter(status for status, _, _ in results)
     assert statuses == {200: 2, 503: 4}, results  # one rendering, one waiting, 4 refused
     refused = [(retry, seconds) for status, retry, seconds in results if status == 503]
     assert all(retry == "1" and seconds < 0.4 for retry, seconds in refused), refused
+
+
+def test_a_rendered_tile_is_answered_while_every_rendering_slot_is_taken(
+    load_settings: Settings, monkeypatch: pytest.MonkeyPatch
+):
+    """A tile already rendered (kept, or the client's own copy: 304) needs no rendering
+    slot: it is answered at once while slow renders hold the only slot and its queue."""
+    _slow_renders(monkeypatch, 1.0)
+    limits = replace(ServiceLimits(), tile_concurrency=1, tile_queue=1)
+    with live(create_app(replace(load_settings, service=limits))) as url:
+        with httpx.Client(base_url=url) as api:
+            product = api.get("/api/products").json()["items"][0]["id"]
+            kept = f"/api/products/{product}/tiles/0/0/0.png"
+            etag = api.get(kept).headers["etag"]  # rendered once, then kept
+        renders = [f"{kept}?low={n}&high=200" for n in range(2)]
+        with httpx.Client(base_url=url, timeout=30) as viewer:
+            answers: list[int] = []
+            threads = [
+                threading.Thread(target=lambda p=p: answers.append(viewer.get(p).status_code))
+                for p in renders
+            ]
+            for thread in threads:
+                thread.start()
+            time.sleep(0.3)  # both renders admitted: one rendering, one waiting
+            started = time.monotonic()
+            again = viewer.get(kept)
+            revalidated = viewer.get(kept, headers={"If-None-Match": etag})
+            seconds = time.monotonic() - started
+            for thread in threads:
+                thread.join()
+    assert again.status_code == 200 and revalidated.status_code == 304
+    assert seconds < 0.5, seconds
+    assert sorted(answers) == [200, 200]
+
+
+def test_a_free_rendering_slot_goes_to_the_waiting_clients_in_turn():
+    """Client A's burst of three waits behind client B's single request: slots are handed
+    out round robin by client, first come first served within one."""
+    from server.core.admission import Slots
+
+    async def run() -> list[str]:
+        slots = Slots("tile rendering", 1, 8, wait_s=5.0)
+        served: list[str] = []
+        assert await slots.enter("held")
+
+        async def ask(client: str, n: int) -> None:
+            assert await slots.enter(client)
+            served.append(f"{client}{n}")
+            await asyncio.sleep(0.01)
+            slots.leave()
+
+        tasks = [asyncio.create_task(ask("A", n)) for n in range(3)]
+        await asyncio.sleep(0.01)
+        tasks.append(asyncio.create_task(ask("B", 0)))
+        await asyncio.sleep(0.01)
+        slots.leave()  # the held slot comes free
+        await asyncio.gather(*tasks)
+        assert slots.busy == slots.waiting == 0
+        return served
+
+    assert asyncio.run(run()) == ["A0", "B0", "A1", "A2"]
+
+
+def test_a_waiting_render_that_times_out_or_leaves_gives_its_place_back():
+    from server.core.admission import Slots
+
+    async def run() -> None:
+        slots = Slots("tile rendering", 1, 1, wait_s=0.05)
+        assert await slots.enter("a")
+        assert not await slots.enter("b")  # waited 0.05 s, none came
+        assert slots.waiting == 0 and slots.refused == 1
+        waiting = asyncio.create_task(slots.enter("c"))
+        await asyncio.sleep(0.01)
+        waiting.cancel()  # the client left
+        with pytest.raises(asyncio.CancelledError):
+            await waiting
+        assert slots.waiting == 0
+        slots.leave()
+        assert slots.busy == 0
+
+    asyncio.run(run())
 
 
 def test_health_needs_no_pooled_connection_and_a_request_waiting_too_long_is_503(

@@ -12,8 +12,15 @@ from pipeline.errors import ImageError
 from server.api.deps import SessionDep, SettingsDep
 from server.api.http_cache import TILE_CACHE, cached
 from server.api.schemas import StretchOut, TileInfoOut
-from server.catalog.browse import TILE_SIZE, Pyramid, browse_folder, ensure_pyramid
+from server.catalog.browse import (
+    TILE_SIZE,
+    Pyramid,
+    browse_folder,
+    current_pyramid,
+    ensure_pyramid,
+)
 from server.catalog.tiling import TileRangeError, read_tile, resolutions, tile_area, tile_png
+from server.core.admission import rendering
 from server.core.models import Product
 from server.core.paths import PathRefused, resolve_inside
 from server.core.settings import Settings
@@ -22,26 +29,36 @@ router = APIRouter(prefix="/products/{product_id}/tiles", tags=["tiles"])
 Dn = Annotated[float | None, Query(ge=0, le=255, description="stretch bound, DN")]
 
 
-def product_pyramid(session: SessionDep, settings: Settings, product_id: str) -> Pyramid:
-    """The product's pyramid, built now if it is missing or stale; 404 for an unknown
-    product, 409 when it has no 8-bit image or its label cannot be read."""
+def product_pyramid(
+    request: Request, session: SessionDep, settings: Settings, product_id: str
+) -> Pyramid:
+    """The product's pyramid, built now (holding a rendering slot) if it is missing or
+    stale; 404 for an unknown product, 409 when it has no 8-bit image or its label cannot
+    be read."""
     row = session.get(Product, product_id)
     if row is None:
         raise HTTPException(
             404, f"no product {product_id!r} in the catalog: list ids with GET /api/products"
         )
+    folder = browse_folder(settings.data_dir)
     try:
+        pyramid = current_pyramid(row, folder)
+        if pyramid is not None:
+            return pyramid
         label_path = resolve_inside(row.label_path, settings.allowed_roots, "label")
-        return ensure_pyramid(row, browse_folder(settings.data_dir), label_path)
+        with rendering(request):
+            return ensure_pyramid(row, folder, label_path)
     except (ImageError, PathRefused) as exc:
         raise HTTPException(409, str(exc)) from None
 
 
 @router.get("", response_model=TileInfoOut)
-def tile_info(product_id: str, session: SessionDep, settings: SettingsDep) -> TileInfoOut:
+def tile_info(
+    product_id: str, request: Request, session: SessionDep, settings: SettingsDep
+) -> TileInfoOut:
     """How to address the product's tiles: image size, zoom levels and their resolutions,
     the tile URL template and the default stretch (2nd and 98th percentile DN)."""
-    pyramid = product_pyramid(session, settings, product_id)
+    pyramid = product_pyramid(request, session, settings, product_id)
     return TileInfoOut(
         width=pyramid.width,
         height=pyramid.height,
@@ -70,7 +87,7 @@ def tile(
     """A 256 x 256 PNG tile, stretched linearly from ``low`` (black) to ``high`` (white)
     DN (default: the stored percentiles); greyscale, or RGBA with transparent pixels past
     the image's edge. 404 for a tile outside the image, 422 unless low < high."""
-    pyramid = product_pyramid(session, settings, product_id)
+    pyramid = product_pyramid(request, session, settings, product_id)
     low = pyramid.low if low is None else low
     high = pyramid.high if high is None else high
     if not low < high:
