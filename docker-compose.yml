@@ -2,7 +2,9 @@
 # workers (scale them: `docker compose up --scale dask-worker=4 --scale worker=2`), one
 # shared data volume (catalog files, job folders, the archive under /data/archive), and
 # PostgreSQL as the database (the job queue is a table in it).
-#   docker compose up --build      then open http://localhost:8000 (Dask: :8787)
+#   docker compose up --build      then open http://localhost:8000 (Dask's dashboard:
+#   http://localhost:8787, published on the host's loopback only: it has no access control;
+#   from another machine, use an SSH tunnel)
 # Put the archive in the data volume (or mount a host folder at /data/archive) and ingest it:
 #   docker compose exec api ohrc ingest /data/archive
 # The API listens beyond loopback, so it needs an access token: put OHRC_API_TOKEN=<a long
@@ -66,7 +68,7 @@ services:
     command: ["dask", "scheduler", "--host", "0.0.0.0", "--port", "8786",
               "--dashboard-address", ":8787"]
     ports:
-      - "8787:8787"
+      - "127.0.0.1:8787:8787"  # loopback of the host only: the dashboard has no access control
 
   dask-worker:
     <<: *ohrc-service
