@@ -49,7 +49,7 @@ def test_the_services_and_their_commands(compose: dict):
     assert services["worker"]["stop_signal"] == "SIGTERM"
     scheduler = _dask(services["dask-scheduler"]["command"])
     dashboard_port = scheduler["dashboard_address"].rsplit(":", 1)[1]
-    assert f"{dashboard_port}:{dashboard_port}" in services["dask-scheduler"]["ports"]
+    assert services["dask-scheduler"]["ports"] == [f"127.0.0.1:{dashboard_port}:{dashboard_port}"]
     dask_workers = _dask(services["dask-worker"]["command"])
     assert (
         "deploy" not in services["dask-worker"]
