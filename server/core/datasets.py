@@ -23,7 +23,7 @@ from pathlib import Path
 
 import rasterio
 
-from server.core.file_access import opened_inside
+from server.core.file_access import check_descriptor, opened_inside
 
 OPEN_PER_THREAD = 8
 """Rasters each request thread keeps open (with GDAL's cache of their decoded blocks)."""
@@ -43,7 +43,10 @@ class FileVersion:
 
     @classmethod
     def of(cls, path: Path | str) -> FileVersion:
-        stat = Path(path).stat()
+        return cls.of_stat(path, os.stat(path))
+
+    @classmethod
+    def of_stat(cls, path: Path | str, stat: os.stat_result) -> FileVersion:
         return cls(str(path), stat.st_mtime_ns, stat.st_size, stat.st_dev, stat.st_ino)
 
     @property
@@ -54,14 +57,11 @@ class FileVersion:
 
 
 class _Opened:
-    """A dataset and the descriptor GDAL reads it through."""
+    """A dataset, the descriptor GDAL reads it through and the version it holds."""
 
     def __init__(self, path: Path | str, roots: Sequence[Path] | None, kind: str) -> None:
         self.descriptor = opened_inside(path, roots, kind)
-        stat = os.fstat(self.descriptor)
-        self.version = FileVersion(
-            str(path), stat.st_mtime_ns, stat.st_size, stat.st_dev, stat.st_ino
-        )
+        self.version = FileVersion.of_stat(path, os.fstat(self.descriptor))
         try:
             self.dataset = rasterio.open(f"/proc/self/fd/{self.descriptor}")
         except BaseException:
@@ -78,17 +78,21 @@ def open_raster(
 ) -> rasterio.DatasetReader:
     """The raster open for reading in this thread, kept open per file version (the last
     OPEN_PER_THREAD of them). With ``roots``, FileRefused unless the opened file's real
-    path lies inside one of them (``server.core.file_access.opened_inside``)."""
-    checked = None if roots is None else tuple(roots)
-    key = (FileVersion.of(path), checked)
-    cache: OrderedDict[tuple, _Opened] = getattr(_open, "datasets", None) or OrderedDict()
+    path lies inside one of them (``server.core.file_access.opened_inside``; a dataset
+    kept open is checked again by its descriptor)."""
+    version = FileVersion.of(path)
+    cache: OrderedDict[FileVersion, _Opened] = getattr(_open, "datasets", None) or OrderedDict()
     _open.datasets = cache
-    opened = cache.get(key)
+    opened = cache.get(version)
     if opened is not None:
-        cache.move_to_end(key)
+        if roots is not None:
+            check_descriptor(opened.descriptor, path, roots, kind)
+        cache.move_to_end(version)
         return opened.dataset
-    opened = _Opened(path, checked, kind)
-    cache[(opened.version, checked)] = opened
+    opened = _Opened(path, roots, kind)
+    for old in [v for v in cache if v.path == version.path]:  # replaced since: let it go
+        cache.pop(old).close()
+    cache[opened.version] = opened
     while len(cache) > OPEN_PER_THREAD:
         cache.popitem(last=False)[1].close()
     return opened.dataset

@@ -90,15 +90,27 @@ def opened_inside(
             raise FileRefused(f"{kind} {text} {_OUTSIDE}", text, kind, field) from None
         raise FileRefused(f"{kind} {text}: {_reason(exc)}", text, kind, field) from None
     try:
-        real = Path(os.readlink(f"/proc/self/fd/{descriptor}"))
-        if roots is not None and not _inside(real, roots):
-            raise FileRefused(f"{kind} {text} {_OUTSIDE}", text, kind, field)
-        if not stat.S_ISREG(os.fstat(descriptor).st_mode):
-            raise FileRefused(f"{kind} {text}: not a regular file", text, kind, field)
+        check_descriptor(descriptor, text, roots, kind, field)
     except BaseException:
         os.close(descriptor)
         raise
     return descriptor
+
+
+def check_descriptor(
+    descriptor: int,
+    path: str | Path,
+    roots: Sequence[Path] | None,
+    kind: str = "file",
+    field: str | None = None,
+) -> None:
+    """FileRefused unless the open ``descriptor`` (of the file ``path`` named) is a
+    regular file whose real path lies inside one of ``roots`` (None: anywhere)."""
+    real = Path(os.readlink(f"/proc/self/fd/{descriptor}"))
+    if roots is not None and not _inside(real, roots):
+        raise FileRefused(f"{kind} {path} {_OUTSIDE}", path, kind, field)
+    if not stat.S_ISREG(os.fstat(descriptor).st_mode):
+        raise FileRefused(f"{kind} {path}: not a regular file", path, kind, field)
 
 
 def _inside(real: Path, roots: Sequence[Path]) -> bool:
