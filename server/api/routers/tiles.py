@@ -97,11 +97,11 @@ def tile(
     except TileRangeError as exc:
         raise HTTPException(404, f"product {product_id}: {exc}") from None
     etag = f'"{pyramid.key}-{z}-{x}-{y}-{low!r}-{high!r}"'
-    return cached(
-        request,
-        etag,
-        TILE_CACHE,
-        "image/png",
-        lambda: tile_png(read_tile(pyramid, area), low, high),
-        keep=True,
-    )
+
+    def render() -> bytes:
+        try:
+            return tile_png(read_tile(pyramid, area), low, high)
+        except PathRefused as exc:  # the pyramid file now leads outside the data directory
+            raise HTTPException(409, str(exc)) from None
+
+    return cached(request, etag, TILE_CACHE, "image/png", render, keep=True)
