@@ -582,3 +582,11 @@ def test_serve_stops_within_seconds_with_streams_open_and_closes_idle_connection
         stopped = time.monotonic() - started
         stream.close()
     assert stopped < 9
+
+
+def test_renders_waiting_must_leave_request_threads_free():
+    from server.core.admission import AdmissionError
+
+    assert ServiceLimits.from_env({"OHRC_TILE_QUEUE": "31"}).tile_queue == 31
+    with pytest.raises(AdmissionError, match="OHRC_TILE_QUEUE .32. must be less than"):
+        ServiceLimits.from_env({"OHRC_TILE_QUEUE": "32"})
