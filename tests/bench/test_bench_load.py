@@ -12,7 +12,8 @@ them with a random stretch of their own (rendered for them), and pausing ``TILE_
 on average, and a health probe every 0.1 s; the viewers and streams, and the probe, run
 in processes of their own. Targets: no error from any of them (a tile a viewer is
 answered 503 with Retry-After, the server shedding load, is counted apart and waited
-out), API p99 at most 200 ms, every health probe within 1 s. A second run without pauses
+out; one sent on a kept-alive connection the server closed after its 5 idle seconds is sent
+again once, as a browser does, and counted apart too), API p99 at most 200 ms, every health probe within 1 s. A second run without pauses
 and without the others (a closed loop, the most 50 clients can ask) gives the saturation
 throughput. Run with `make bench` (or `pytest -s tests/bench/test_bench_load.py`); the
 figures are printed.
@@ -224,6 +225,7 @@ class Others:
         self.errors: list[str] = []
         self.health_ms: list[float] = []
         self.streams_opened = self.events = self.tiles_served = self.tiles_shed = 0
+        self.tiles_retried = 0
         self.tile_ms: list[float] = []
         self.most_streams = self._open = 0
 
@@ -318,19 +320,25 @@ class Others:
 
     async def _viewer(self, client: httpx.AsyncClient, stop: float, seed: int) -> None:
         """Bursts of TILE_BURST tiles with a random stretch, TILE_THINK_S apart on average;
-        a 503 with Retry-After is waited out."""
+        a 503 with Retry-After is waited out, a request on a connection the server closed
+        (idle past its keep-alive) is sent again once."""
         rng = random.Random(2000 + seed)
         await asyncio.sleep(rng.uniform(0, RAMP_S))
         while time.monotonic() < stop:
             for _ in range(TILE_BURST):
                 low = rng.randint(0, 60)
                 stretch = {"low": low, "high": rng.randint(low + 100, 255)}
+                path = rng.choice(self.tiles)
+                params = stretch if rng.random() < RESTRETCH else None
                 started = time.perf_counter()
                 try:
-                    answer = await client.get(
-                        rng.choice(self.tiles),
-                        params=(stretch if rng.random() < RESTRETCH else None),
-                    )
+                    try:
+                        answer = await client.get(path, params=params)
+                    except (httpx.ReadError, httpx.RemoteProtocolError):
+                        # a kept-alive connection the server closed as it was reused (idle
+                        # 5 s): retried once on a new one, as browsers do
+                        self.tiles_retried += 1
+                        answer = await client.get(path, params=params)
                 except httpx.HTTPError as exc:
                     self.errors.append(f"tile: {type(exc).__name__}")
                     continue
@@ -350,7 +358,8 @@ class Others:
             f"{self.most_streams} at once, {self.events} job events), {TILE_CLIENTS} "
             f"viewers ({self.tiles_served} tiles served, p99 "
             f"{_percentile(self.tile_ms or [0.0], 0.99):.0f} ms, {self.tiles_shed} shed "
-            f"with 503 + Retry-After), health: {len(self.health_ms)} probes, p99 "
+            f"with 503 + Retry-After, {self.tiles_retried} retried on a new connection), "
+            f"health: {len(self.health_ms)} probes, p99 "
             f"{_percentile(self.health_ms or [0.0], 0.99):.0f} ms, max "
             f"{max(self.health_ms or [0.0]):.0f} ms; {len(self.errors)} errors"
         )
