@@ -14,7 +14,9 @@
   fewer than the request threads: a waiting render holds its thread) wait up to ``WAIT_S``
   for a slot, which goes to the waiting clients in turn (round robin by address, so one
   viewer's burst does not hold back another client's tile); the rest are answered 503 with
-  ``Retry-After`` at once. The other heavy routes (propose-window, the overlap, profiles,
+  ``Retry-After`` at once. While the queue is full, tile requests are answered so at the
+  door, before they take a thread (kept ones too: the server is overloaded). The other
+  heavy routes (propose-window, the overlap, profiles,
   legends, the 3D view, a pair rebuild) share a second limit of the same size, taken before
   the route runs (waiting without a thread); ingest runs one request at a time.
 - Event streams (``GET /api/jobs/{id}/events``): at most ``max_streams_per_client`` per
@@ -139,7 +141,7 @@ class Slots:
         if self.busy < self.size:
             self.busy += 1
             return True
-        if self.waiting >= self.queue or self.wait_s <= 0:
+        if self.full:
             self.refused += 1
             return False
         granted = anyio.Event()
@@ -159,6 +161,11 @@ class Slots:
         self._withdraw(client, granted)
         self.refused += 1
         return False
+
+    @property
+    def full(self) -> bool:
+        """Every slot taken and the queue full: the next request would be refused."""
+        return self.busy >= self.size and (self.waiting >= self.queue or self.wait_s <= 0)
 
     def _withdraw(self, client: str, granted: anyio.Event) -> None:
         line = self._lines[client]
@@ -222,6 +229,10 @@ class Streams:
             del self.open[address]
 
 
+_TILES = re.compile(
+    r"/api/(products/[^/]+/tiles/[^/]+/[^/]+/[^/]+\.png|"
+    r"dems/[^/]+/tiles/[^/]+/[^/]+/[^/]+\.png)/?"
+)
 _HEAVY = re.compile(
     r"/api/(pairs/[^/]+/(propose-window|overlap)|pairs/rebuild|"
     r"dems/[^/]+/(profile|legend|view3d))/?"
@@ -232,10 +243,11 @@ _EVENTS = re.compile(r"/api/jobs/[^/]+/events/?")
 
 class Admission:
     """ASGI middleware: the computation and ingest slots and the stream caps of the module
-    doc (tiles take their rendering slot inside the route: ``rendering``)."""
+    doc, and tiles shed while the rendering queue is full (tiles take their rendering slot
+    inside the route: ``rendering``)."""
 
-    def __init__(self, app: ASGIApp, limits: ServiceLimits) -> None:
-        self.app = app
+    def __init__(self, app: ASGIApp, limits: ServiceLimits, rendering: Slots) -> None:
+        self.app, self.rendering = app, rendering
         self.heavy = Slots("computation", limits.tile_concurrency, limits.tile_queue)
         self.ingest = Slots("ingest", 1, 0, 0.0)
         self.streams = Streams(limits.max_streams_per_client, limits.max_streams)
@@ -255,15 +267,16 @@ class Admission:
         if method == "GET" and _EVENTS.fullmatch(path):
             await self._stream(scope, receive, send)
             return
+        if method == "GET" and _TILES.fullmatch(path) and self.rendering.full:
+            self.rendering.refused += 1  # overloaded: shed at the door, without a thread
+            await _slots_taken(self.rendering)(scope, receive, send)
+            return
         slots = self._slots(method, path)
         if slots is None:
             await self.app(scope, receive, send)
             return
         if not await slots.enter(client_address(scope)):
-            await busy(
-                f"the server is busy: every {slots.name} slot is taken; retry in {BUSY_RETRY_S} s",
-                BUSY_RETRY_S,
-            )(scope, receive, send)
+            await _slots_taken(slots)(scope, receive, send)
             return
         try:
             await self.app(scope, receive, send)
@@ -291,6 +304,13 @@ class Admission:
             self.streams.leave(address)
 
 
+def _slots_taken(slots: Slots) -> JSONResponse:
+    return busy(
+        f"the server is busy: every {slots.name} slot is taken; retry in {BUSY_RETRY_S} s",
+        BUSY_RETRY_S,
+    )
+
+
 def busy(detail: str, retry_s: int, status: int = 503) -> JSONResponse:
     """A 503 (or 429) answer saying when to retry."""
     return JSONResponse(
@@ -310,7 +330,7 @@ def install_admission(app: FastAPI, limits: ServiceLimits) -> None:
     and the 503 answer to a request that waited too long for a database connection."""
     app.state.rendering = Slots("tile rendering", limits.tile_concurrency, limits.tile_queue)
     app.add_exception_handler(PoolTimeoutError, _pool_timeout)
-    app.add_middleware(Admission, limits=limits)
+    app.add_middleware(Admission, limits=limits, rendering=app.state.rendering)
 
 
 UVICORN_OPTIONS: dict[str, Any] = {

@@ -434,9 +434,10 @@ def test_a_rendered_tile_is_answered_while_every_rendering_slot_is_taken(
     load_settings: Settings, monkeypatch: pytest.MonkeyPatch
 ):
     """A tile already rendered (kept, or the client's own copy: 304) needs no rendering
-    slot: it is answered at once while slow renders hold the only slot and its queue."""
+    slot: it is answered at once while slow renders hold the only slot and wait for it
+    (the queue not full: then tiles are shed at the door)."""
     _slow_renders(monkeypatch, 1.0)
-    limits = replace(ServiceLimits(), tile_concurrency=1, tile_queue=1)
+    limits = replace(ServiceLimits(), tile_concurrency=1, tile_queue=2)
     with live(create_app(replace(load_settings, service=limits))) as url:
         with httpx.Client(base_url=url) as api:
             product = api.get("/api/products").json()["items"][0]["id"]
