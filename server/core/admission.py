@@ -14,8 +14,11 @@
   fewer than the request threads: a waiting render holds its thread) wait up to ``WAIT_S``
   for a slot, which goes to the waiting clients in turn (round robin by address, so one
   viewer's burst does not hold back another client's tile); the rest are answered 503 with
-  ``Retry-After`` at once. While the queue is full, tile requests are answered so at the
-  door, before they take a thread (kept ones too: the server is overloaded). The other
+  ``Retry-After`` at once. Before it takes a thread, a tile request passes one of
+  ``DOORS_PER_SLOT`` doors per rendering slot (quick work: finding the tile, answering it
+  kept; ``DOOR_QUEUE`` more wait on the event loop, round robin too), so that few threads
+  compete with the event loop at once; while the rendering queue is full, tile requests
+  are answered 503 at the door (kept ones too: the server is overloaded). The other
   heavy routes (propose-window, the overlap, profiles,
   legends, the 3D view, a pair rebuild) share a second limit of the same size, taken before
   the route runs (waiting without a thread); ingest runs one request at a time.
@@ -44,6 +47,12 @@ from starlette.types import ASGIApp, Receive, Scope, Send
 
 WAIT_S = 2.0
 """Longest a request waits for a rendering slot."""
+DOORS_PER_SLOT = 4
+"""Tile requests in a request thread at once, finding their tile or answering a kept one
+(not counting those waiting for a rendering slot or rendering), per rendering slot."""
+DOOR_QUEUE = 64
+"""Tile requests waiting for a door (on the event loop, without a thread)."""
+_DOOR = "ohrc.tile_door"
 STREAM_RETRY_S = 10
 BUSY_RETRY_S = 1
 
@@ -194,6 +203,9 @@ def rendering(request: Request) -> Iterator[None]:
     the block, from a request thread: the thread waits on the event loop like any other
     request; HTTPException 503 with Retry-After when none comes in time."""
     slots: Slots = request.app.state.rendering
+    door = request.scope.pop(_DOOR, None)
+    if door is not None:  # waiting for a render is not a door's quick work
+        anyio.from_thread.run_sync(door.leave)
     if not anyio.from_thread.run(slots.enter, client_address(request.scope)):
         raise HTTPException(
             503,
@@ -248,6 +260,7 @@ class Admission:
 
     def __init__(self, app: ASGIApp, limits: ServiceLimits, rendering: Slots) -> None:
         self.app, self.rendering = app, rendering
+        self.doors = Slots("tile", DOORS_PER_SLOT * limits.tile_concurrency, DOOR_QUEUE)
         self.heavy = Slots("computation", limits.tile_concurrency, limits.tile_queue)
         self.ingest = Slots("ingest", 1, 0, 0.0)
         self.streams = Streams(limits.max_streams_per_client, limits.max_streams)
@@ -267,9 +280,8 @@ class Admission:
         if method == "GET" and _EVENTS.fullmatch(path):
             await self._stream(scope, receive, send)
             return
-        if method == "GET" and _TILES.fullmatch(path) and self.rendering.full:
-            self.rendering.refused += 1  # overloaded: shed at the door, without a thread
-            await _slots_taken(self.rendering)(scope, receive, send)
+        if method == "GET" and _TILES.fullmatch(path):
+            await self._tile(scope, receive, send)
             return
         slots = self._slots(method, path)
         if slots is None:
@@ -282,6 +294,22 @@ class Admission:
             await self.app(scope, receive, send)
         finally:
             slots.leave()
+
+    async def _tile(self, scope: Scope, receive: Receive, send: Send) -> None:
+        """A tile request: refused at once while the rendering queue is full, else one of
+        the doors (a request thread's worth of work: finding the tile, answering it kept)
+        until the answer is sent or the route waits for a rendering slot (``rendering``
+        gives the door back then)."""
+        if self.rendering.full or not await self.doors.enter(client_address(scope)):
+            self.rendering.refused += 1
+            await _slots_taken(self.rendering)(scope, receive, send)
+            return
+        scope[_DOOR] = self.doors
+        try:
+            await self.app(scope, receive, send)
+        finally:
+            if scope.pop(_DOOR, None) is not None:
+                self.doors.leave()
 
     async def _stream(self, scope: Scope, receive: Receive, send: Send) -> None:
         address = client_address(scope)
