@@ -12,11 +12,11 @@ them with a random stretch of their own (rendered for them), and pausing ``TILE_
 on average, and a health probe every 0.1 s; the viewers and streams, and the probe, run
 in processes of their own. Targets: no error from any of them (a tile a viewer is
 answered 503 with Retry-After, the server shedding load, is counted apart and waited
-out; one sent on a kept-alive connection the server closed after its 5 idle seconds is sent
-again once, as a browser does, and counted apart too), API p99 at most 200 ms, every health probe within 1 s. A second run without pauses
-and without the others (a closed loop, the most 50 clients can ask) gives the saturation
-throughput. Run with `make bench` (or `pytest -s tests/bench/test_bench_load.py`); the
-figures are printed.
+out; one sent on a kept-alive connection the server closed after its 5 idle seconds is
+sent again once, as a browser does, and counted apart too), API p99 at most 200 ms, every
+health probe within 1 s. A second run without pauses and without the others (a closed
+loop, the most 50 clients can ask) gives the saturation throughput. Run with `make bench`
+(or `pytest -s tests/bench/test_bench_load.py`); the figures are printed.
 """
 
 from __future__ import annotations
