@@ -17,8 +17,7 @@
   ``Retry-After`` at once. Before it takes a thread, a tile request passes one of
   ``DOORS_PER_SLOT`` doors per rendering slot (quick work: finding the tile, answering it
   kept; ``DOOR_QUEUE`` more wait on the event loop, round robin too), so that few threads
-  compete with the event loop at once; while the rendering queue is full, tile requests
-  are answered 503 at the door (kept ones too: the server is overloaded). The other
+  compete with the event loop at once. The other
   heavy routes (propose-window, the overlap, profiles,
   legends, the 3D view, a pair rebuild) share a second limit of the same size, taken before
   the route runs (waiting without a thread); ingest runs one request at a time.
@@ -47,7 +46,7 @@ from starlette.types import ASGIApp, Receive, Scope, Send
 
 WAIT_S = 2.0
 """Longest a request waits for a rendering slot."""
-DOORS_PER_SLOT = 4
+DOORS_PER_SLOT = 8
 """Tile requests in a request thread at once, finding their tile or answering a kept one
 (not counting those waiting for a rendering slot or rendering), per rendering slot."""
 DOOR_QUEUE = 64
@@ -255,11 +254,11 @@ _EVENTS = re.compile(r"/api/jobs/[^/]+/events/?")
 
 class Admission:
     """ASGI middleware: the computation and ingest slots and the stream caps of the module
-    doc, and tiles shed while the rendering queue is full (tiles take their rendering slot
+    doc, and the doors of tile requests (tiles take their rendering slot
     inside the route: ``rendering``)."""
 
-    def __init__(self, app: ASGIApp, limits: ServiceLimits, rendering: Slots) -> None:
-        self.app, self.rendering = app, rendering
+    def __init__(self, app: ASGIApp, limits: ServiceLimits) -> None:
+        self.app = app
         self.doors = Slots("tile", DOORS_PER_SLOT * limits.tile_concurrency, DOOR_QUEUE)
         self.heavy = Slots("computation", limits.tile_concurrency, limits.tile_queue)
         self.ingest = Slots("ingest", 1, 0, 0.0)
@@ -296,13 +295,11 @@ class Admission:
             slots.leave()
 
     async def _tile(self, scope: Scope, receive: Receive, send: Send) -> None:
-        """A tile request: refused at once while the rendering queue is full, else one of
-        the doors (a request thread's worth of work: finding the tile, answering it kept)
-        until the answer is sent or the route waits for a rendering slot (``rendering``
-        gives the door back then)."""
-        if self.rendering.full or not await self.doors.enter(client_address(scope)):
-            self.rendering.refused += 1
-            await _slots_taken(self.rendering)(scope, receive, send)
+        """A tile request holds one of the doors (a request thread's quick work: finding
+        the tile, answering it kept) until its answer is sent or it waits for a rendering
+        slot (``rendering`` gives the door back then)."""
+        if not await self.doors.enter(client_address(scope)):
+            await _slots_taken(self.doors)(scope, receive, send)
             return
         scope[_DOOR] = self.doors
         try:
@@ -358,7 +355,7 @@ def install_admission(app: FastAPI, limits: ServiceLimits) -> None:
     and the 503 answer to a request that waited too long for a database connection."""
     app.state.rendering = Slots("tile rendering", limits.tile_concurrency, limits.tile_queue)
     app.add_exception_handler(PoolTimeoutError, _pool_timeout)
-    app.add_middleware(Admission, limits=limits, rendering=app.state.rendering)
+    app.add_middleware(Admission, limits=limits)
 
 
 UVICORN_OPTIONS: dict[str, Any] = {
