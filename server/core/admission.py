@@ -16,7 +16,8 @@
   viewer's burst does not hold back another client's tile); the rest are answered 503 with
   ``Retry-After`` at once. Before it takes a thread, a tile request passes one of
   ``DOORS_PER_SLOT`` doors per rendering slot (quick work: finding the tile, answering it
-  kept; ``DOOR_QUEUE`` more wait on the event loop, round robin too), so that few threads
+  kept; ``DOOR_QUEUE`` more wait on the event loop up to ``DOOR_WAIT_S``, round robin
+  too), so that few threads
   compete with the event loop at once. The other
   heavy routes (propose-window, the overlap, profiles,
   legends, the 3D view, a pair rebuild) share a second limit of the same size, taken before
@@ -49,8 +50,10 @@ WAIT_S = 2.0
 DOORS_PER_SLOT = 8
 """Tile requests in a request thread at once, finding their tile or answering a kept one
 (not counting those waiting for a rendering slot or rendering), per rendering slot."""
-DOOR_QUEUE = 64
-"""Tile requests waiting for a door (on the event loop, without a thread)."""
+DOOR_QUEUE = 256
+DOOR_WAIT_S = 5.0
+"""Tile requests waiting for a door (on the event loop, without a thread), and for how
+long at most: longer than a render's wait, the doors' work being short."""
 _DOOR = "ohrc.tile_door"
 STREAM_RETRY_S = 10
 BUSY_RETRY_S = 1
@@ -259,7 +262,9 @@ class Admission:
 
     def __init__(self, app: ASGIApp, limits: ServiceLimits) -> None:
         self.app = app
-        self.doors = Slots("tile", DOORS_PER_SLOT * limits.tile_concurrency, DOOR_QUEUE)
+        self.doors = Slots(
+            "tile", DOORS_PER_SLOT * limits.tile_concurrency, DOOR_QUEUE, DOOR_WAIT_S
+        )
         self.heavy = Slots("computation", limits.tile_concurrency, limits.tile_queue)
         self.ingest = Slots("ingest", 1, 0, 0.0)
         self.streams = Streams(limits.max_streams_per_client, limits.max_streams)
