@@ -17,11 +17,10 @@
   ``Retry-After`` at once. Before it takes a thread, a tile request passes one of
   ``DOORS_PER_SLOT`` doors per rendering slot (quick work: finding the tile, answering it
   kept; ``DOOR_QUEUE`` more wait on the event loop up to ``DOOR_WAIT_S``, round robin
-  too), so that few threads
-  compete with the event loop at once. The other
-  heavy routes (propose-window, the overlap, profiles,
-  legends, the 3D view, a pair rebuild) share a second limit of the same size, taken before
-  the route runs (waiting without a thread); ingest runs one request at a time.
+  too), so that few threads compete with the event loop at once. The other heavy routes
+  (propose-window, the overlap, profiles, legends, the 3D view, a pair rebuild) share a
+  second limit of the same size, taken before the route runs (waiting without a thread);
+  ingest runs one request at a time.
 - Event streams (``GET /api/jobs/{id}/events``): at most ``max_streams_per_client`` per
   client address (``OHRC_MAX_STREAMS_PER_CLIENT``, 32: answered 429) and ``max_streams`` in
   all (``OHRC_MAX_STREAMS``, 256: answered 503), with ``Retry-After``. A stream holds no
