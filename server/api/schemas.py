@@ -223,6 +223,7 @@ class PairBase(BaseModel):
     candidate: bool = Field(description="passes every hard criterion")
     recommended: bool = Field(description="a candidate with B/H in the recommended range")
     flags: list[str] = Field(description="risks, one sentence each")
+    rejections: list[str] = Field(description="the hard criteria it fails")
 
 
 def _pair_figure_fields() -> dict[str, Any]:
@@ -248,7 +249,6 @@ class PairDetailOut(PairOut):
     """One pair with the explanation of its score and its common footprint."""
 
     terms: list[ScoreTermOut]
-    rejections: list[str] = Field(description="the hard criteria it fails")
     common_footprint: dict[str, Any] | None = Field(
         description="GeoJSON Polygon (lon, lat); longitudes continuous across 0/360"
     )
@@ -332,6 +332,9 @@ class ProposeWindowOut(BaseModel):
     score: float | None = Field(description="normalised correlation of the coarse match")
     method: Literal["cameras+coarse-match", "cameras"] = Field(
         description="moved by the coarse match, or the camera projection kept"
+    )
+    warning: str | None = Field(
+        None, description="why the proposal should be checked by eye (a weak or no match)"
     )
 
 

@@ -9,9 +9,11 @@ The outline is the part of the left image that sees the right image's ground: th
 image's border, densified, is projected to the ground and into the left image, clipped to
 the left image; that polygon is projected into the right image through the ground. It
 follows the cameras rather than the labels' corners, which can be kilometres off the
-cameras (and then outline nothing on the images). Cameras whose footprints do not meet
-(geolocation errors larger than the overlap) give empty polygons; the coarse match of the
-proposal still finds the right window.
+cameras (and then outline nothing on the images), moved by the coarse match of the left
+image's centre (``matched_shift``): at height 0 the cameras alone miss terrain that lies
+hundreds of metres above the sphere, or cameras off relative to each other. Cameras whose
+footprints do not meet (geolocation errors larger than the overlap) give empty polygons;
+the coarse match of the proposal still finds the right window.
 """
 
 from __future__ import annotations
@@ -33,6 +35,12 @@ from server.core.file_access import check_product_files
 from server.core.models import Product
 from server.core.paths import PathRefused
 
+CONFIDENT_MATCH_SCORE = 0.5
+"""Coarse match scores below this (normalised correlation) leave a proposal in doubt: on
+the demo a 0.30 match landed about 700 pixels off the right ground."""
+CENTRE_WINDOW_PX = 1024
+"""Largest side of the left image's central window whose coarse match places the common
+footprint (pixels)."""
 EDGE_POINTS = 32
 """Points per image edge of the outline (the projected edges bend slightly)."""
 
@@ -43,13 +51,34 @@ class PairGeometryError(OhrcError):
 
 @dataclass(frozen=True)
 class Proposal:
-    """A proposed right window, the cameras' projection, the coarse match score, and
-    whether the match moved the window ("cameras+coarse-match") or not ("cameras")."""
+    """A proposed right window, the cameras' projection, the coarse match score,
+    whether the match moved the window ("cameras+coarse-match") or not ("cameras"), and
+    what to check when the proposal is in doubt (None otherwise)."""
 
     right_window: list[int]
     projected_window: list[int]
     score: float | None
     method: str
+    warning: str | None
+
+
+def proposal_warning(score: float | None, moved_px: float) -> str | None:
+    """Why a proposal whose coarse match scored ``score`` (None: no match) and moved the
+    cameras' window by ``moved_px`` pixels needs checking by eye, or None."""
+    if score is None:
+        return "no coarse match: the window is the cameras' projection, check it on the image"
+    if score < MIN_REFINE_SCORE:
+        return (
+            f"the coarse match scored {score:.2f} (below {MIN_REFINE_SCORE}): the window is "
+            "the cameras' projection, which can be hundreds of pixels off; check it on the image"
+        )
+    if score < CONFIDENT_MATCH_SCORE:
+        return (
+            f"low coarse match score {score:.2f} (below {CONFIDENT_MATCH_SCORE}): the match "
+            f"moved the cameras' window by {moved_px:.0f} px and may have locked onto the wrong "
+            "ground; check that both windows show the same features"
+        )
+    return None
 
 
 def open_product(row: Product, roots: Sequence[Path]) -> ImageProduct:
@@ -75,11 +104,13 @@ def propose(
     left, right = open_product(left_row, roots), open_product(right_row, roots)
     found = propose_right_window(left, right, window)
     matched = found.score is not None and found.score >= MIN_REFINE_SCORE
+    moved = np.hypot(found.window.x - found.from_cameras.x, found.window.y - found.from_cameras.y)
     return Proposal(
         found.window.as_list(),
         found.from_cameras.as_list(),
         found.score,
         "cameras+coarse-match" if matched else "cameras",
+        proposal_warning(found.score, float(moved)),
     )
 
 
@@ -98,14 +129,36 @@ def image_border(
     return line, sample
 
 
+def matched_shift(left: ImageProduct, right: ImageProduct) -> tuple[float, float]:
+    """Where the right image really sees the left image's centre, relative to the cameras'
+    projection at height 0: (dx, dy) right-image pixels, from the coarse match of a window
+    of at most CENTRE_WINDOW_PX at the left image's centre; (0, 0) when the match is not
+    confident (below CONFIDENT_MATCH_SCORE). The cameras' relative error and the terrain's
+    height above the sphere shift the projection; this measures both."""
+    width = min(CENTRE_WINDOW_PX, left.label.samples)
+    height = min(CENTRE_WINDOW_PX, left.label.lines)
+    window = Window(
+        (left.label.samples - width) // 2, (left.label.lines - height) // 2, width, height
+    )
+    found = propose_right_window(left, right, window)
+    if found.score is None or found.score < CONFIDENT_MATCH_SCORE:
+        return 0.0, 0.0
+    return (
+        float(found.window.x - found.from_cameras.x),
+        float(found.window.y - found.from_cameras.y),
+    )
+
+
 def overlap_outline(
-    left: ImageProduct, right: ImageProduct
+    left: ImageProduct, right: ImageProduct, shift: tuple[float, float] = (0.0, 0.0)
 ) -> tuple[list[list[float]], list[list[float]]]:
     """The common footprint as closed rings [[x, y], ...] (sample, line) in the left and
-    the right image; two empty lists when the cameras' footprints do not meet."""
-    ground = right.camera.image_to_ground(
-        *image_border(right.label.lines, right.label.samples), 0.0
-    )
+    the right image; two empty lists when the cameras' footprints do not meet. ``shift``
+    (dx, dy right-image pixels, ``matched_shift``) moves the cameras' projection into the
+    right image onto the ground the right image really sees."""
+    dx, dy = shift
+    line, sample = image_border(right.label.lines, right.label.samples)
+    ground = right.camera.image_to_ground(line - dy, sample - dx, 0.0)
     line, sample = left.camera.ground_to_image(ground)
     width, height = left.label.samples, left.label.lines
     seen = Polygon(zip(sample, line)).buffer(0).intersection(box(0, 0, width, height))
@@ -116,4 +169,4 @@ def overlap_outline(
     ring = np.array(shapely.segmentize(seen, max(width, height) / EDGE_POINTS).exterior.coords)
     ground = left.camera.image_to_ground(ring[:, 1], ring[:, 0], 0.0)
     right_line, right_sample = right.camera.ground_to_image(ground)
-    return ring.tolist(), np.column_stack([right_sample, right_line]).tolist()
+    return ring.tolist(), np.column_stack([right_sample + dx, right_line + dy]).tolist()

@@ -37,6 +37,22 @@ _BOX = ("lon_min", "lon_max", "lat_min", "lat_max")
 _LOAD_ATTEMPTS = 3
 
 
+def site_box(text: str) -> LonLatBox:
+    """The point box of a site ``"lon,lat"`` (degrees; the longitude taken modulo 360 to
+    0..360 east): a pair's common footprint box overlaps it when it contains the point.
+    ValueError saying the expected form otherwise."""
+    try:
+        lon, lat = (float(part) for part in text.split(","))
+    except ValueError:
+        lon = lat = float("nan")
+    if not (np.isfinite(lon) and -90.0 <= lat <= 90.0):
+        raise ValueError(
+            f"site {text!r} must be LON,LAT in degrees (e.g. 32,-69), latitude -90..90"
+        )
+    lon %= 360.0
+    return LonLatBox(lon, lon, lat, lat)
+
+
 @dataclass
 class PairColumns:
     """Columns of the pair table at one version, in id order: floats (NULL as NaN),
@@ -95,8 +111,11 @@ class PairColumns:
             keep &= (v["left_id"] == codes["left_id"].get(query.product, -1)) | (
                 v["right_id"] == codes["right_id"].get(query.product, -1)
             )
-        if box is not None:
-            keep &= boxes_overlap(v["lon_min"], v["lon_max"], v["lat_min"], v["lat_max"], box)
+        for wanted in (box, None if query.site is None else site_box(query.site)):
+            if wanted is not None:
+                keep &= boxes_overlap(
+                    v["lon_min"], v["lon_max"], v["lat_min"], v["lat_max"], wanted
+                )
         with np.errstate(invalid="ignore"):  # NaN (NULL) never passes a bound
             for name, low, high in _bounds(query):
                 if low is not None:
@@ -122,7 +141,8 @@ def _used_columns(query: Any, box: LonLatBox | None) -> set[str]:
     used |= {"recommended"} if query.recommended is not None else set()
     used |= {"geometry_source"} if query.geometry_source is not None else set()
     used |= {"left_id", "right_id"} if query.product is not None else set()
-    return used | (set(_BOX) if box is not None else set())
+    located = box is not None or query.site is not None
+    return used | (set(_BOX) if located else set())
 
 
 def boxes_overlap(

@@ -44,14 +44,15 @@ def add_pairs_command(commands: argparse._SubParsersAction, settings_from_args) 
     pairs.set_defaults(command=lambda args: cmd_pairs(args, settings_from_args(args)))
 
 
-def _site(text: str) -> tuple[float, float]:
+def _site(text: str) -> str:
+    """The site as the API's ``site`` query parameter takes it (checked now)."""
+    from server.catalog.pair_listing import site_box
+
     try:
-        lon, lat = (float(part) for part in text.split(","))
+        site_box(text)
     except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"{text!r}: give LON,LAT in degrees, e.g. 32,-69") from exc
-    if not -90 <= lat <= 90:
-        raise argparse.ArgumentTypeError(f"latitude {lat} outside -90..90")
-    return lon % 360.0, lat
+        raise argparse.ArgumentTypeError(str(exc)) from exc
+    return text
 
 
 @contextmanager
@@ -75,12 +76,11 @@ def cmd_pairs(args: argparse.Namespace, settings: Settings) -> int:
     if args.top < 1:
         print("ohrc pairs: --top must be at least 1", file=sys.stderr)
         return 2
-    box = None if args.site is None else "{0},{1},{0},{1}".format(*args.site)
     with catalog_session(settings) as session:
         if args.rebuild:
             rebuild_pairs(session)
         query = PairQuery(
-            bbox=box, limit=min(args.top, 1000), status="all" if args.all else "candidate"
+            site=args.site, limit=min(args.top, 1000), status="all" if args.all else "candidate"
         )
         page = list_pairs(session, query)
     print(page.model_dump_json(indent=2) if args.json else format_pairs(page))

@@ -41,7 +41,7 @@ def test_filters_explain_and_state_in_the_url(live_server, page):
     page.focus("button[aria-label^='Sort by B/H']")
     page.keyboard.press("Enter")
     page.wait_for_selector("th[aria-sort='descending'] >> text=B/H")
-    values = [float(v) for v in page.locator(f"{ROW} td:nth-child(5)").all_inner_texts()]
+    values = [float(v) for v in page.locator(f"{ROW} td:nth-child(6)").all_inner_texts()]
     assert values == sorted(values, reverse=True)
 
     page.locator(f"{ROW} button.explain").first.click()

@@ -4,7 +4,9 @@ artifacts (with HTTP range requests, for large rasters)."""
 
 from __future__ import annotations
 
+import re
 from datetime import UTC, datetime
+from pathlib import Path
 from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Query, Request
@@ -237,10 +239,52 @@ def job_artifacts(job_id: str, session: SessionDep, settings: SettingsDep) -> li
 def job_artifact(
     job_id: str, path: str, session: SessionDep, settings: SettingsDep
 ) -> FileResponse:
-    """Download one artifact; HTTP range requests return 206 with the bytes asked for."""
-    _job(session, job_id)
+    """Download one artifact, named for the job (``download_name``); HTTP range requests
+    return 206 with the bytes asked for."""
+    job = _job(session, job_id)
+    folder = job_folder_or_404(settings, job_id)
     try:
-        file = resolve_artifact(settings.data_dir, job_folder_or_404(settings, job_id), path)
+        file = resolve_artifact(settings.data_dir, folder, path)
     except ArtifactError as exc:
         raise HTTPException(404, str(exc)) from exc
-    return FileResponse(file, filename=file.name)
+    return FileResponse(file, filename=download_name(job, path, _final_dem(folder)))
+
+
+@router.get("/{job_id}/report", response_class=FileResponse)
+def job_report(job_id: str, session: SessionDep, settings: SettingsDep) -> FileResponse:
+    """The job's report (``pipeline.pipelines.report``: geometry, vertical accuracy against
+    the NAC DTM, voids, plots) as one HTML page, written into the job folder as
+    ``report.html`` on first request and again once the validate stage has run anew; 409
+    for a job that has not run through the validate stage."""
+    from pipeline.pipelines.report import ReportError, build_report  # matplotlib
+
+    _job(session, job_id)
+    folder = job_folder_or_404(settings, job_id)
+    page, figures = folder / "report.html", folder / "95-validate" / "figures.json"
+    if not page.is_file() or (figures.is_file() and figures.stat().st_mtime > page.stat().st_mtime):
+        try:
+            build_report([folder], page)
+        except ReportError as exc:
+            raise HTTPException(409, f"no report for job {job_id}: {exc}") from exc
+    return FileResponse(page, media_type="text/html; charset=utf-8")
+
+
+def _final_dem(folder: Path) -> str | None:
+    """The job's final DEM: ``dem.tif`` of its last stage folder holding one (the stage
+    folders are numbered in pipeline order), relative to the job folder."""
+    dems = sorted(folder.glob("[0-9]*-*/dem.tif"))
+    return f"{dems[-1].parent.name}/dem.tif" if dems else None
+
+
+def download_name(job: Job, path: str, final_dem: str | None) -> str:
+    """The name a job's artifact downloads under: ``<pair>_<window>_`` (``pair12_0-32-256x256_``:
+    the pair id and the left window x-y-widthxheight, full-image pixels), or ``mosaic-<name>_``,
+    then ``dem.tif`` for the final DEM, else the stage folder and the file
+    (``60-grid_ortho.tif``)."""
+    window = job.spec.get("left_window")
+    if job.pair_id is not None and window:
+        x, y, width, height = window
+        prefix = f"pair{job.pair_id}_{x}-{y}-{width}x{height}"
+    else:
+        prefix = "mosaic-" + re.sub(r"[^A-Za-z0-9_.-]+", "-", job.name or job.id[:8])
+    return f"{prefix}_{'dem.tif' if path == final_dem else path.replace('/', '_')}"

@@ -8,13 +8,12 @@ from dataclasses import asdict
 from typing import TYPE_CHECKING, Annotated, Literal
 
 from fastapi import APIRouter, HTTPException, Query
-from pydantic import BaseModel, ConfigDict, Field, create_model
-from sqlalchemy import select
+from pydantic import BaseModel, ConfigDict, Field, create_model, field_validator
+from sqlalchemy import Row, select
 from sqlalchemy.orm import Session
 
 from pipeline.errors import OhrcError
 from pipeline.pairs import PairCriteria, explain
-from pipeline.pairs.scoring import risk_flags
 from server.api.deps import (
     SessionDep,
     SettingsDep,
@@ -35,8 +34,8 @@ from server.api.schemas import (
     ProposeWindowOut,
 )
 from server.catalog.checks import checked_window
-from server.catalog.pair_geometry import open_product, overlap_outline, propose
-from server.catalog.pair_listing import NUMERIC_COLUMNS, SORT_COLUMNS, page_of_pairs
+from server.catalog.pair_geometry import matched_shift, open_product, overlap_outline, propose
+from server.catalog.pair_listing import NUMERIC_COLUMNS, SORT_COLUMNS, page_of_pairs, site_box
 from server.catalog.pairs import (
     common_footprint_geojson,
     count_pairs,
@@ -71,9 +70,21 @@ class _PairQueryBase(BaseModel):
         "lon_min > lon_max across 0/360): the common footprint's box "
         "overlaps it",
     )
+    site: str | None = Field(
+        None,
+        description="lon,lat in degrees (0..360 east, or -180..180): pairs whose common "
+        "footprint's box contains this point, as `ohrc pairs --site`",
+    )
     sort: SortKey = Field("-score", description="a column, '-' first for descending")
     limit: int = Field(50, ge=1, le=1000)
     offset: int = Field(0, ge=0)
+
+    @field_validator("site")
+    @classmethod
+    def _known_site(cls, site: str | None) -> str | None:
+        if site is not None:
+            site_box(site)  # ValueError: a 422 naming the field
+        return site
 
 
 if TYPE_CHECKING:  # with the range filters below (read by name)
@@ -96,7 +107,8 @@ else:
 @router.get("", response_model=PairPage)
 def list_pairs(session: SessionDep, query: Annotated[PairQuery, Query()]) -> PairPage:
     """Pairs matching the filters, sorted, with the total number of matches and each
-    pair's risk flags under the criteria in force; 404 for an unknown product id."""
+    pair's risk flags and rejections under the criteria in force; 404 for an unknown
+    product id."""
     if query.product is not None and session.get(Product, query.product) is None:
         raise HTTPException(
             404, f"no product {query.product!r} in the catalog: list ids with GET /api/products"
@@ -104,10 +116,14 @@ def list_pairs(session: SessionDep, query: Annotated[PairQuery, Query()]) -> Pai
     box = parse_bbox(query.bbox) if query.bbox is not None else None
     total, rows = page_of_pairs(session, query, box)
     criteria = load_criteria(session)
-    items = [
-        PairOut.model_validate(row._asdict() | {"flags": risk_flags(row, criteria)}) for row in rows
-    ]
+    items = [PairOut.model_validate(row._asdict() | _verdict(row, criteria)) for row in rows]
     return PairPage(total=total, limit=query.limit, offset=query.offset, items=items)
+
+
+def _verdict(row: Row, criteria: PairCriteria) -> dict[str, list[str]]:
+    """The risk flags and the failed hard criteria of a pair row."""
+    verdict = explain(row, criteria)
+    return {"flags": verdict.flags, "rejections": verdict.rejections}
 
 
 @router.get("/criteria", response_model=PairCriteriaOut)
@@ -183,15 +199,15 @@ def propose_window(
 @router.get("/{pair_id}/overlap", response_model=OverlapOut)
 def overlap(pair_id: int, session: SessionDep, settings: SettingsDep) -> OverlapOut:
     """The common footprint as closed rings [[x, y], ...] (sample, line) on each image,
-    through the cameras (empty when their footprints do not meet); 409 when an image or
-    camera is missing."""
+    through the cameras, moved by the coarse match of the left image's centre (empty when
+    their footprints do not meet); 409 when an image or camera is missing."""
     pair = pair_or_404(session, pair_id)
     try:
         left, right = (
             open_product(pair_product(session, product_id), settings.allowed_roots)
             for product_id in (pair.left_id, pair.right_id)
         )
-        left_ring, right_ring = overlap_outline(left, right)
+        left_ring, right_ring = overlap_outline(left, right, matched_shift(left, right))
     except OhrcError as exc:
         raise HTTPException(409, str(exc)) from None
     return OverlapOut(left=left_ring, right=right_ring)

@@ -33,7 +33,7 @@ export function pairQuery(params: URLSearchParams): Record<string, string> {
   const status = params.get("status");
   if (status && (STATUS_VALUES as readonly string[]).includes(status)) query.status = status;
   if (params.get("recommended") === "true") query.recommended = "true";
-  for (const key of ["bbox", "product"]) {
+  for (const key of ["bbox", "product", "site"]) {
     const value = params.get(key);
     if (value) query[key] = value;
   }

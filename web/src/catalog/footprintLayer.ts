@@ -1,13 +1,17 @@
 // The footprints of the whole catalog as one OpenLayers layer drawn straight onto a canvas:
 // 10 000 footprints as OpenLayers features cost a second to build and index, and these are
-// only drawn, coloured and picked. Rings are kept as one flat array of map coordinates;
-// a footprint narrower than DOT_BELOW_PX screen pixels is drawn as a dot at its centre.
+// only drawn, coloured, labelled and picked. Rings are kept as one flat array of map
+// coordinates; a footprint narrower than DOT_BELOW_PX screen pixels is drawn as a dot at its
+// centre (a marker DOT_RADIUS_PX across, outlined, so that it shows at global zoom), one
+// wider than LABEL_ABOVE_PX gets its label.
 import type { FrameState } from "ol/Map";
 import Layer from "ol/layer/Layer";
 
 /** Footprints narrower than this many screen pixels are drawn as dots. */
 export const DOT_BELOW_PX = 6;
-const DOT_RADIUS_PX = 3.5;
+const DOT_RADIUS_PX = 5;
+/** Footprints wider than this many screen pixels carry their label. */
+export const LABEL_ABOVE_PX = 90;
 const FILL_ALPHA = 0.35;
 
 export interface FootprintGeometry {
@@ -56,6 +60,7 @@ export class FootprintLayer extends Layer {
   /** Footprint indices grouped by colour, and each group's colour. */
   private groups: { color: string; members: number[] }[] = [];
   private readonly canvas = document.createElement("canvas");
+  private labels: string[] = [];
 
   constructor() {
     super({});
@@ -63,8 +68,9 @@ export class FootprintLayer extends Layer {
   }
 
   /** Draw these footprints in these colours (one per footprint). */
-  setFootprints(geometry: FootprintGeometry, colors: string[]): void {
+  setFootprints(geometry: FootprintGeometry, colors: string[], labels: string[]): void {
     this.geometry = geometry;
+    this.labels = labels;
     this.setColors(colors);
   }
 
@@ -95,6 +101,7 @@ export class FootprintLayer extends Layer {
     const resolution = frameState.viewState.resolution;
     const [viewMinX, viewMinY, viewMaxX, viewMaxY] = frameState.extent!;
     const { coordinates, starts, boxes } = this.geometry;
+    const labelled: number[] = [];
     for (const { color, members } of this.groups) {
       const dots = new Path2D();
       const rings = new Path2D();
@@ -116,6 +123,7 @@ export class FootprintLayer extends Layer {
           else rings.lineTo(px, py);
         }
         rings.closePath();
+        if (boxWidth(boxes, i) / resolution > LABEL_ABOVE_PX) labelled.push(i);
       }
       context.fillStyle = color;
       context.strokeStyle = color;
@@ -125,17 +133,38 @@ export class FootprintLayer extends Layer {
       context.lineWidth = 1.4;
       context.stroke(rings);
       context.fill(dots);
-      context.lineWidth = 0.8;
-      context.strokeStyle = "rgba(17, 17, 17, 0.55)";
+      context.lineWidth = 1.5;
+      context.strokeStyle = "rgba(255, 255, 255, 0.9)";
       context.stroke(dots);
     }
+    this.drawLabels(context, labelled, [a, b, c, d, e, f]);
     return this.canvas;
   }
 
-  /** The footprint drawn at map coordinate (x, y), the last drawn first; within
-   * ``tolerancePx`` screen pixels of a dot. */
-  hit(x: number, y: number, resolution: number, tolerancePx: number): number | null {
+  /** Each labelled footprint's label at its box centre, white on a dark halo. */
+  private drawLabels(context: CanvasRenderingContext2D, members: number[], transform: number[]): void {
+    const [a, b, c, d, e, f] = transform;
     const { boxes } = this.geometry;
+    context.font = "12px system-ui, sans-serif";
+    context.textAlign = "center";
+    context.textBaseline = "middle";
+    context.lineWidth = 3;
+    context.strokeStyle = "rgba(0, 0, 0, 0.8)";
+    context.fillStyle = "#ffffff";
+    for (const i of members) {
+      const x = (boxes[4 * i] + boxes[4 * i + 2]) / 2;
+      const y = (boxes[4 * i + 1] + boxes[4 * i + 3]) / 2;
+      const [px, py] = [a * x + c * y + e, b * x + d * y + f];
+      context.strokeText(this.labels[i] ?? "", px, py);
+      context.fillText(this.labels[i] ?? "", px, py);
+    }
+  }
+
+  /** Every footprint drawn at map coordinate (x, y), the last drawn (topmost) first; a dot
+   * within ``tolerancePx`` screen pixels counts. */
+  hits(x: number, y: number, resolution: number, tolerancePx: number): number[] {
+    const { boxes } = this.geometry;
+    const found: number[] = [];
     for (let g = this.groups.length - 1; g >= 0; g -= 1) {
       const members = this.groups[g].members;
       for (let m = members.length - 1; m >= 0; m -= 1) {
@@ -143,12 +172,12 @@ export class FootprintLayer extends Layer {
         if (boxWidth(boxes, i) / resolution < DOT_BELOW_PX) {
           const dx = (boxes[4 * i] + boxes[4 * i + 2]) / 2 - x;
           const dy = (boxes[4 * i + 1] + boxes[4 * i + 3]) / 2 - y;
-          if (Math.hypot(dx, dy) / resolution <= DOT_RADIUS_PX + tolerancePx) return i;
+          if (Math.hypot(dx, dy) / resolution <= DOT_RADIUS_PX + tolerancePx) found.push(i);
         } else if (ringContains(this.geometry, i, x, y)) {
-          return i;
+          found.push(i);
         }
       }
     }
-    return null;
+    return found;
   }
 }

@@ -1,17 +1,22 @@
 // The catalog map: every product footprint in a lunar projection with a graticule,
 // coloured by an attribute (footprints smaller than a few screen pixels drawn as dots),
-// the selected product and pair highlighted, and a region drawn as a box.
+// labelled when large enough, with a tooltip under the pointer and a chooser when a click
+// falls on several; the selected product and pair highlighted, a region drawn as a box, a
+// site marked, the products' own images draped on their footprints (imageryLayer.ts), and
+// the pointer's longitude and latitude read out.
 import Feature from "ol/Feature";
 import OlMap from "ol/Map";
+import Overlay from "ol/Overlay";
 import View from "ol/View";
 import { defaults as defaultControls, ScaleLine } from "ol/control";
 import type { Geometry } from "ol/geom";
+import Point from "ol/geom/Point";
 import Polygon from "ol/geom/Polygon";
 import Draw, { createBox } from "ol/interaction/Draw";
 import Graticule from "ol/layer/Graticule";
 import VectorLayer from "ol/layer/Vector";
 import VectorSource from "ol/source/Vector";
-import { Fill, Stroke, Style } from "ol/style";
+import { Fill, RegularShape, Stroke, Style } from "ol/style";
 import type { FootprintCollection, FootprintProperties, GeoJsonPolygon } from "../api/types";
 import { boxOfMapExtent, boxOutline, type LonLatBox } from "../geo/region";
 import {
@@ -23,7 +28,11 @@ import {
   toMap,
   type MapProjectionName,
 } from "../geo/projections";
+import { h } from "../ui/dom";
+import { utc } from "../ui/format";
 import { FootprintLayer, footprintGeometry, type FootprintGeometry } from "./footprintLayer";
+import { ImageryLayer } from "./imageryLayer";
+import { shortId } from "./pairTable";
 
 /** Screen pixels around the pointer within which a click picks a footprint's dot. */
 const PICK_TOLERANCE_PX = 4;
@@ -35,7 +44,7 @@ export interface ViewState {
   resolution: number;
 }
 
-interface Footprint {
+export interface Footprint {
   props: FootprintProperties;
   ring: number[][];
 }
@@ -53,7 +62,17 @@ const HIGHLIGHT = {
   pair: new Style({ stroke: new Stroke({ color: "#ffd400", width: 2.5, lineDash: [6, 4] }) }),
   common: new Style({ stroke: new Stroke({ color: "#ffffff", width: 2 }), fill: new Fill({ color: "rgba(255, 255, 255, 0.25)" }) }),
   region: new Style({ stroke: new Stroke({ color: "#00e5ff", width: 2, lineDash: [8, 6] }), fill: new Fill({ color: "rgba(0, 229, 255, 0.08)" }) }),
+  site: new Style({ image: new RegularShape({ points: 4, radius: 10, radius2: 0, angle: Math.PI / 4, stroke: new Stroke({ color: "#00e5ff", width: 3 }) }) }),
 };
+
+/** Graticule spacings (degrees), decimal so that every label is a distinct short number. */
+const GRATICULE_INTERVALS = [90, 45, 30, 20, 10, 5, 2, 1, 0.5, 0.2, 0.1, 0.05, 0.02, 0.01, 0.005, 0.002, 0.001, 0.0005, 0.0002, 0.0001];
+
+/** One footprint's tooltip: its short id, acquisition time, level and sun elevation. */
+export function footprintTooltip(props: FootprintProperties): string {
+  const sun = props.sun_elevation_deg === null ? "" : `, sun ${props.sun_elevation_deg.toFixed(1)}° high`;
+  return `${props.id}\n${utc(props.start_utc)}, ${props.processing_level}${sun}`;
+}
 
 export class FootprintMap {
   readonly map: OlMap;
@@ -69,13 +88,22 @@ export class FootprintMap {
   private selectedId: string | null = null;
   private pairRings: { left?: GeoJsonPolygon | null; right?: GeoJsonPolygon | null; common?: GeoJsonPolygon | null } = {};
   private region: LonLatBox | null = null;
+  private site: [number, number] | null = null;
+  readonly imagery = new ImageryLayer();
+  private readonly tooltip = h("div", { class: "map-tooltip", role: "tooltip", id: "map-tooltip" });
+  private readonly chooser = h("div", { class: "map-chooser", id: "map-chooser", role: "dialog", "aria-label": "Footprints under the click" });
+  private readonly tooltipOverlay = new Overlay({ element: this.tooltip, offset: [14, 14], stopEvent: false });
+  private readonly chooserOverlay = new Overlay({ element: this.chooser, offset: [6, 6], stopEvent: true });
 
-  constructor(target: HTMLElement, projection: MapProjectionName, onSelect: (id: string | null) => void) {
+  constructor(target: HTMLElement, projection: MapProjectionName, private readonly onSelect: (id: string | null) => void,
+    readout: HTMLElement) {
     this.projectionName = projection;
     this.graticule = this.makeGraticule();
     this.map = new OlMap({
       target,
+      overlays: [this.tooltipOverlay, this.chooserOverlay],
       layers: [
+        this.imagery.group,
         this.graticule,
         this.layer,
         new VectorLayer({ source: this.regionSource, style: HIGHLIGHT.region }),
@@ -87,10 +115,54 @@ export class FootprintMap {
     this.fit();
     this.map.on("singleclick", (event) => {
       if (this.draw) return;
-      const [x, y] = event.coordinate;
-      const hit = this.layer.hit(x, y, this.map.getView().getResolution() ?? 1, PICK_TOLERANCE_PX);
-      onSelect(hit === null ? null : this.footprints[hit].props.id);
+      const hits = this.hitsAt(event.coordinate);
+      if (hits.length > 1) this.choose(hits.map((i) => this.footprints[i].props), event.coordinate);
+      else {
+        this.closeChooser();
+        onSelect(hits.length ? this.footprints[hits[0]].props.id : null);
+      }
     });
+    this.map.on("pointermove", (event) => {
+      const [lon, lat] = fromMap(this.projectionName, event.coordinate[0], event.coordinate[1]);
+      readout.textContent = Number.isFinite(lon) && Number.isFinite(lat) ? `Cursor ${formatLongitude(lon)}, ${formatLatitude(lat)}` : "";
+      const hits = event.dragging ? [] : this.hitsAt(event.coordinate);
+      this.tooltip.textContent = hits.length
+        ? footprintTooltip(this.footprints[hits[0]].props) + (hits.length > 1 ? `\n(+${hits.length - 1} more under the pointer: click to choose)` : "")
+        : "";
+      this.tooltipOverlay.setPosition(hits.length ? event.coordinate : undefined);
+    });
+    target.addEventListener("pointerleave", () => {
+      readout.textContent = "";
+      this.tooltipOverlay.setPosition(undefined);
+    });
+    this.map.on("moveend", () => this.imagery.update(this.map, this.projectionName, this.footprints, this.geometry));
+  }
+
+  private hitsAt(coordinate: number[]): number[] {
+    return this.layer.hits(coordinate[0], coordinate[1], this.map.getView().getResolution() ?? 1, PICK_TOLERANCE_PX);
+  }
+
+  /** A list of ``choices`` at ``coordinate``: clicking one selects it. */
+  choose(choices: FootprintProperties[], coordinate?: number[]): void {
+    const close = h("button", { type: "button", class: "close", "aria-label": "Close the list" }, "×");
+    close.addEventListener("click", () => this.closeChooser());
+    const buttons = choices.map((props) => {
+      const button = h("button", { type: "button", "data-product": props.id, title: footprintTooltip(props) },
+        shortId(props.id), h("span", { class: "note" }, ` ${props.processing_level}`));
+      button.addEventListener("click", () => {
+        this.closeChooser();
+        this.onSelect(props.id);
+        if (!coordinate) this.fit([props.id]);
+      });
+      return h("li", {}, button);
+    });
+    this.chooser.replaceChildren(h("div", { class: "chooser-head" }, `${choices.length} footprints here: choose one`, close), h("ul", {}, ...buttons));
+    this.chooserOverlay.setPosition(coordinate ?? this.map.getView().getCenter());
+    buttons[0]?.querySelector("button")?.focus();
+  }
+
+  closeChooser(): void {
+    this.chooserOverlay.setPosition(undefined);
   }
 
   get projection(): MapProjectionName {
@@ -111,6 +183,10 @@ export class FootprintMap {
       strokeStyle: new Stroke({ color: "rgba(200, 210, 230, 0.45)", width: 1, lineDash: [2, 4] }),
       showLabels: true,
       wrapX: false,
+      intervals: GRATICULE_INTERVALS,
+      targetSize: 120,
+      lonLabelPosition: 0.02,
+      latLabelPosition: 0.98,
       lonLabelFormatter: formatLongitude,
       latLabelFormatter: formatLatitude,
     });
@@ -141,7 +217,8 @@ export class FootprintMap {
       const lat = meanLatitude(f.ring);
       return lat >= latMin && lat <= latMax ? ringToMap(this.projectionName, f.ring) : [];
     }));
-    this.layer.setFootprints(this.geometry, this.colors);
+    this.layer.setFootprints(this.geometry, this.colors, this.footprints.map((f) => shortId(f.props.id)));
+    this.imagery.update(this.map, this.projectionName, this.footprints, this.geometry);
     this.refreshHighlight();
     this.showRegion(this.region);
   }
@@ -220,6 +297,24 @@ export class FootprintMap {
     add(this.pairRings.common, "common");
     const selected = this.footprints.find((f) => f.props.id === this.selectedId);
     if (selected) add({ type: "Polygon", coordinates: [selected.ring] }, "product");
+    if (this.site) this.highlight.addFeature(new Feature({ geometry: new Point(toMap(this.projectionName, ...this.site)), kind: "site" }));
+  }
+
+  /** Show or hide the product imagery basemap. */
+  setImagery(visible: boolean): void {
+    this.imagery.setVisible(visible);
+    this.imagery.update(this.map, this.projectionName, this.footprints, this.geometry);
+  }
+
+  /** Mark a site (lon, lat degrees; null clears it). */
+  showSite(site: [number, number] | null): void {
+    this.site = site;
+    this.refreshHighlight();
+  }
+
+  /** Centre the view on (lon, lat) degrees at ``resolution`` metres per pixel. */
+  goTo(lon: number, lat: number, resolution: number): void {
+    this.setViewState({ lon, lat, resolution });
   }
 
   /** Show a region box (null hides it). */

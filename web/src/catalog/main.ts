@@ -7,8 +7,8 @@ import "../styles.css";
 import "../ui/header";
 import { api } from "../api/endpoints";
 import type { FootprintCollection, Page, Pair } from "../api/types";
-import { chooseProjection, LUNAR_PROJECTIONS, type MapProjectionName } from "../geo/projections";
-import { formatBox, parseBox } from "../geo/region";
+import { chooseProjection, formatLatitude, formatLongitude, LUNAR_PROJECTIONS, type MapProjectionName } from "../geo/projections";
+import { describeBox, formatBox, parseBox, parseLonLat } from "../geo/region";
 import { numberParam, updateUrl, urlParams } from "../state/url";
 import { byId, fill, h, reporting, showAlert } from "../ui/dom";
 import { COLOR_ATTRIBUTES, colorFootprints, type ColorAttribute } from "./coloring";
@@ -18,6 +18,10 @@ import { pairPanel, productPanel } from "./panels";
 import { renderPairTable } from "./pairTable";
 
 const PAGE_SIZE = 50;
+/** Map scale after "go to" (metres per pixel): a few kilometres across the map. */
+const SITE_RESOLUTION_M = 10;
+/** Products listed at most by a product search matching several. */
+const MAX_CHOICES = 30;
 
 function isProjection(value: string | null): value is MapProjectionName {
   return value !== null && value in LUNAR_PROJECTIONS;
@@ -34,7 +38,8 @@ class CatalogPage {
   constructor() {
     const params = urlParams();
     const projection = params.get("proj");
-    this.map = new FootprintMap(byId("map"), isProjection(projection) ? projection : "equirectangular", (id) => this.selectProduct(id));
+    this.map = new FootprintMap(byId("map"), isProjection(projection) ? projection : "equirectangular", (id) => this.selectProduct(id),
+      byId("cursor-readout"));
     this.buildToolbar();
     fill(byId("filters"), ...filterFields(params, (key, value) => {
       updateUrl({ [key]: value, offset: null });
@@ -86,6 +91,33 @@ class CatalogPage {
       this.showRegion();
       void this.loadPairs();
     });
+    const basemap = byId<HTMLSelectElement>("basemap");
+    basemap.value = params.get("basemap") === "imagery" ? "imagery" : "";
+    const applyBasemap = () => {
+      this.map.setImagery(basemap.value === "imagery");
+      updateUrl({ basemap: basemap.value || null });
+    };
+    basemap.addEventListener("change", applyBasemap);
+    applyBasemap();
+    byId<HTMLFormElement>("go-to").addEventListener("submit", (event) => {
+      event.preventDefault();
+      const text = byId<HTMLInputElement>("site").value;
+      const site = parseLonLat(text);
+      if (!site) {
+        showAlert(`"${text}" is not a place: give the longitude and latitude in degrees, e.g. 32.1, -69.4`, "Go to");
+        return;
+      }
+      showAlert("");
+      updateUrl({ site: `${site[0].toFixed(5)},${site[1].toFixed(5)}`, offset: null });
+      this.map.goTo(site[0], site[1], SITE_RESOLUTION_M);
+      this.showSite();
+      void this.loadPairs();
+    });
+    byId("clear-site").addEventListener("click", () => {
+      updateUrl({ site: null, offset: null });
+      this.showSite();
+      void this.loadPairs();
+    });
     const ids = byId<HTMLInputElement>("product-id");
     ids.addEventListener("focus", () => {
       const list = byId<HTMLDataListElement>("product-ids");
@@ -94,13 +126,22 @@ class CatalogPage {
     const find = byId<HTMLFormElement>("find-product");
     find.addEventListener("submit", (event) => {
       event.preventDefault();
-      const id = byId<HTMLInputElement>("product-id").value.trim();
-      if (!this.map.properties.some((p) => p.id === id)) {
-        showAlert(`no footprint of product ${id || "(empty)"} on the map`, "Find product");
+      const text = byId<HTMLInputElement>("product-id").value.trim();
+      const matches = text ? this.map.properties.filter((p) => p.id.toLowerCase().includes(text.toLowerCase())) : [];
+      const exact = matches.find((p) => p.id === text);
+      if (!matches.length) {
+        showAlert(`no footprint on the map has an id containing "${text || "(empty)"}"`, "Find product");
         return;
       }
-      this.selectProduct(id);
-      this.map.fit([id]);
+      showAlert("");
+      if (exact || matches.length === 1) {
+        const id = (exact ?? matches[0]).id;
+        this.selectProduct(id);
+        this.map.fit([id]);
+        return;
+      }
+      this.map.fit(matches.map((p) => p.id));
+      this.map.choose(matches.slice(0, MAX_CHOICES));
     });
   }
 
@@ -124,6 +165,7 @@ class CatalogPage {
     if (view.length === 3 && view.every(Number.isFinite)) this.map.setViewState({ lon: view[0], lat: view[1], resolution: view[2] });
     else this.map.fit();
     this.showRegion();
+    this.showSite();
     byId("footprint-count").textContent = `${this.map.footprintCount} footprint(s)`;
     const selected = params.get("sel");
     if (selected) this.selectProduct(selected);
@@ -140,8 +182,18 @@ class CatalogPage {
   private showRegion(): void {
     const box = parseBox(urlParams().get("bbox"));
     this.map.showRegion(box);
-    byId("region-text").textContent = box ? `Region ${formatBox(box)}` : "No region: all of the Moon";
+    const region = byId("region-text");
+    region.textContent = box ? `Region ${describeBox(box)}` : "No region: all of the Moon";
+    region.title = box ? `bbox=${formatBox(box)} (lon_min,lat_min,lon_max,lat_max)` : "";
     byId<HTMLButtonElement>("clear-region").disabled = box === null;
+  }
+
+  private showSite(): void {
+    const site = parseLonLat(urlParams().get("site") ?? "");
+    this.map.showSite(site);
+    byId("site-text").textContent = site ? `Pairs covering ${formatLongitude(site[0])}, ${formatLatitude(site[1])}` : "No site";
+    byId<HTMLButtonElement>("clear-site").disabled = site === null;
+    if (site) byId<HTMLInputElement>("site").value = `${site[0]}, ${site[1]}`;
   }
 
   private selectProduct(id: string | null): void {

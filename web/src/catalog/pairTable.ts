@@ -41,7 +41,8 @@ export interface PairTableEvents {
 export function renderPairTable(table: HTMLTableElement, page: Page<Pair>, sort: string, selected: number | null, events: PairTableEvents): void {
   const sortKey = sort.replace(/^-/, "");
   const descending = sort.startsWith("-");
-  const header = h("tr", {}, h("th", { scope: "col" }, "#"),
+  const header = h("tr", {}, h("th", { scope: "col", title: "rank in this listing" }, "Rank"),
+    h("th", { scope: "col", title: "the pair's id, as on its page and in the API" }, "Pair"),
     ...COLUMNS.map((column) => {
       const sorted = column.key === sortKey;
       const next = sorted && descending ? column.key : `-${column.key}`;
@@ -51,21 +52,36 @@ export function renderPairTable(table: HTMLTableElement, page: Page<Pair>, sort:
       button.addEventListener("click", () => events.sort(next));
       return h("th", { scope: "col", "aria-sort": sorted ? (descending ? "descending" : "ascending") : null }, button);
     }),
-    h("th", { scope: "col" }, "Flags"), h("th", { scope: "col" }, "Actions"));
+    h("th", { scope: "col" }, "Verdict"), h("th", { scope: "col" }, "Actions"));
   const rows = page.items.map((pair, i) => {
     const explain = h("button", { type: "button", class: "explain", "aria-label": `Explain the score of pair ${pair.id}` }, "Explain");
     explain.addEventListener("click", () => events.explain(pair));
     const open = h("a", { href: `pair.html?id=${pair.id}`, class: "open", "aria-label": `Open pair ${pair.id}` }, "Open");
-    return h("tr", { "data-pair": pair.id, class: pair.id === selected ? "selected" : null },
+    const classes = [pair.id === selected ? "selected" : "", pair.candidate ? "" : "rejected"].join(" ").trim();
+    return h("tr", { "data-pair": pair.id, "data-candidate": String(pair.candidate), class: classes || null },
       h("td", {}, page.offset + i + 1),
+      h("td", {}, h("a", { href: `pair.html?id=${pair.id}`, class: "pair-id" }, pair.id)),
       ...COLUMNS.map((column) => h("td", { title: column.key.endsWith("_id") ? (pair as unknown as Record<string, string>)[column.key] : null }, column.cell(pair))),
-      h("td", { class: "flags" }, pair.flags.length ? h("span", { title: pair.flags.join("\n") }, `⚠ ${pair.flags.length}`) : (pair.recommended ? "recommended" : "")),
+      h("td", { class: "verdict" }, verdict(pair)),
       h("td", { class: "actions" }, explain, " ", open));
   });
   table.replaceChildren(h("caption", {}, `${page.total} pair(s) match`), h("thead", {}, header), h("tbody", {}, ...rows));
   table.dataset.loaded = String(page.items.length);
   const pager = table.nextElementSibling as HTMLElement | null;
   if (pager?.classList.contains("pager")) renderPager(pager, page, events);
+}
+
+/** The verdict cell: "rejected" with its reasons, else "recommended" or "candidate", and
+ * the number of risk flags (each in words in the tooltip). */
+export function verdict(pair: Pick<Pair, "candidate" | "recommended" | "flags" | "rejections">): HTMLElement {
+  const flags = pair.flags.length
+    ? h("span", { class: "flag-count", title: pair.flags.join("\n") }, ` ⚠ ${pair.flags.length} risk${pair.flags.length > 1 ? "s" : ""}`)
+    : null;
+  if (!pair.candidate) {
+    return h("span", {}, h("span", { class: "badge bad", title: pair.rejections.join("\n") }, "✗ rejected"),
+      h("span", { class: "reason" }, ` ${pair.rejections.join("; ")}`), flags);
+  }
+  return h("span", {}, pair.recommended ? h("span", { class: "badge" }, "✓ recommended") : h("span", { class: "badge neutral" }, "candidate"), flags);
 }
 
 function renderPager(pager: HTMLElement, page: Page<Pair>, events: PairTableEvents): void {

@@ -91,3 +91,47 @@ export function boxOutline(name: MapProjectionName, box: LonLatBox, steps = 48):
   ring.push(ring[0]);
   return ringToMap(name, ring);
 }
+
+/** A box in words: "24.95° E to 25.05° E, 13.05° S to 12.95° S" (0..360 east; "across
+ * 0/360" when it wraps), to 4 decimals with trailing zeros dropped. */
+export function describeBox(box: LonLatBox): string {
+  const lon = (value: number) => `${Number(value.toFixed(4))}° E`;
+  const lat = (value: number) => (value === 0 ? "0°" : `${Number(Math.abs(value).toFixed(4))}° ${value < 0 ? "S" : "N"}`);
+  const seam = box.lonMin > box.lonMax ? " (across 0/360)" : "";
+  return `${lon(box.lonMin)} to ${lon(box.lonMax)}${seam}, ${lat(box.latMin)} to ${lat(box.latMax)}`;
+}
+
+/** The box of a lon/lat ring (degrees; longitudes continuous, as GeoJSON footprints). */
+export function ringBox(ring: number[][]): LonLatBox {
+  const [lonMin, lonMax] = longitudeArc(ring.map(([lon]) => lon));
+  const lats = ring.map(([, lat]) => lat);
+  return { lonMin, lonMax, latMin: Math.min(...lats), latMax: Math.max(...lats) };
+}
+
+/** Longitude span of a box, degrees (0..360), across the seam when lonMin > lonMax. */
+const lonSpan = (box: LonLatBox) => (box.lonMax >= box.lonMin ? box.lonMax - box.lonMin : box.lonMax + 360 - box.lonMin);
+
+/** The fraction (0..1) of box ``inner``'s lon/lat area inside box ``outer`` (both under the
+ * seam rule; degrees of longitude weighted alike, which at the size of a pair's footprint
+ * is its area fraction). */
+export function coveredFraction(inner: LonLatBox, outer: LonLatBox): number {
+  const width = lonSpan(inner);
+  const height = inner.latMax - inner.latMin;
+  const dLat = Math.max(0, Math.min(inner.latMax, outer.latMax) - Math.max(inner.latMin, outer.latMin));
+  // Longitudes measured east from the inner box's start, so both arcs are plain intervals.
+  const start = (((outer.lonMin - inner.lonMin) % 360) + 360) % 360;
+  const arcs = [[start, start + lonSpan(outer)], [start - 360, start - 360 + lonSpan(outer)]];
+  const dLon = arcs.reduce((sum, [a, b]) => sum + Math.max(0, Math.min(width, b) - Math.max(0, a)), 0);
+  if (width === 0 || height === 0) return 0;
+  return Math.min(1, (dLon * dLat) / (width * height));
+}
+
+/** Parse "lon, lat" (degrees; spaces, a comma or both between them; east longitudes
+ * 0..360 or -180..180); null when it is not two numbers with the latitude in -90..90. */
+export function parseLonLat(text: string): [number, number] | null {
+  const parts = text.trim().split(/[\s,]+/).map(Number);
+  if (parts.length !== 2 || !parts.every(Number.isFinite)) return null;
+  const [lon, lat] = parts;
+  if (lat < -90 || lat > 90 || lon < -180 || lon > 360) return null;
+  return [lon360(lon), lat];
+}

@@ -13,7 +13,7 @@ import TileLayer from "ol/layer/Tile";
 import VectorLayer from "ol/layer/Vector";
 import XYZ from "ol/source/XYZ";
 import VectorSource from "ol/source/Vector";
-import { Fill, Stroke, Style } from "ol/style";
+import { Fill, Stroke, Style, Text } from "ol/style";
 import type { MapBrowserEvent } from "ol";
 import type { TileInfo } from "../api/types";
 import { imageProjection, imageTileGrid, tileUrl } from "./tiles";
@@ -38,11 +38,56 @@ const CURSORS: Record<Handle, string> = {
   ne: "nesw-resize", sw: "nesw-resize", nw: "nwse-resize", se: "nwse-resize",
 };
 
-const STYLES = {
-  window: new Style({ stroke: new Stroke({ color: "#ffd400", width: 2 }), fill: new Fill({ color: "rgba(255, 212, 0, 0.05)" }) }),
-  projected: new Style({ stroke: new Stroke({ color: "#ff2d95", width: 1.5, lineDash: [6, 5] }) }),
-  overlap: new Style({ stroke: new Stroke({ color: "#4fb3ff", width: 2, lineDash: [10, 6] }), fill: new Fill({ color: "rgba(79, 179, 255, 0.06)" }) }),
+/** A label drawn on an outline (so that the outlines differ by words as well as colour
+ * and dash pattern), ``placement`` along its top edge or at its centre. */
+const label = (text: string, color: string, placement: "top" | "centre") => new Text({
+  text, font: "600 12px system-ui, sans-serif", fill: new Fill({ color }), stroke: new Stroke({ color: "rgba(0, 0, 0, 0.85)", width: 3 }),
+  overflow: true, ...(placement === "top" ? { textAlign: "left", textBaseline: "bottom", offsetY: -4 } : {}),
+});
+
+/** The outlines' looks, shared with the page's legend (OUTLINES). */
+export const OUTLINES = {
+  window: { color: "#ffd400", dash: [] as number[], width: 2, text: "crop window" },
+  projected: { color: "#ff2d95", dash: [6, 5], width: 1.5, text: "left window through the cameras" },
+  overlap: { color: "#4fb3ff", dash: [10, 6], width: 2, text: "common footprint" },
 };
+
+const STYLES = {
+  window: new Style({ stroke: new Stroke({ color: OUTLINES.window.color, width: OUTLINES.window.width }), fill: new Fill({ color: "rgba(255, 212, 0, 0.05)" }),
+    text: label(OUTLINES.window.text, OUTLINES.window.color, "centre") }),
+  projected: new Style({ stroke: new Stroke({ color: OUTLINES.projected.color, width: OUTLINES.projected.width, lineDash: OUTLINES.projected.dash }) }),
+  overlap: new Style({ stroke: new Stroke({ color: OUTLINES.overlap.color, width: OUTLINES.overlap.width, lineDash: OUTLINES.overlap.dash }), fill: new Fill({ color: "rgba(79, 179, 255, 0.06)" }),
+    text: label(OUTLINES.overlap.text, OUTLINES.overlap.color, "centre") }),
+};
+
+/** The legend of the outlines: each one's line (colour, dash pattern) and name, as SVG. */
+export function outlineLegend(): HTMLElement {
+  const entries = Object.entries(OUTLINES).map(([kind, o]) => {
+    const svg = document.createElementNS("http://www.w3.org/2000/svg", "svg");
+    svg.setAttribute("width", "36");
+    svg.setAttribute("height", "10");
+    svg.setAttribute("aria-hidden", "true");
+    const line = document.createElementNS("http://www.w3.org/2000/svg", "line");
+    for (const [name, value] of [["x1", "1"], ["y1", "5"], ["x2", "35"], ["y2", "5"], ["stroke", o.color], ["stroke-width", String(o.width + 1)], ["stroke-dasharray", o.dash.join(" ")]]) {
+      line.setAttribute(name, value);
+    }
+    svg.append(line);
+    const entry = document.createElement("span");
+    entry.className = "legend-entry";
+    entry.dataset.outline = kind;
+    entry.append(svg, ` ${o.text}${o.dash.length ? (o.dash[0] > 8 ? " (long dashes)" : " (short dashes)") : " (solid)"}`);
+    return entry;
+  });
+  const legend = document.createElement("div");
+  legend.className = "legend";
+  legend.id = "outline-legend";
+  legend.setAttribute("aria-label", "Legend of the outlines on the images");
+  const title = document.createElement("span");
+  title.className = "legend-title";
+  title.textContent = "Outlines:";
+  legend.append(title, ...entries);
+  return legend;
+}
 
 type Stretch = { low: number; high: number };
 

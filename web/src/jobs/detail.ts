@@ -63,8 +63,9 @@ export function timeline(stages: JobStage[]): HTMLElement {
 
 export function figures(stages: JobStage[]): HTMLElement {
   const done = stages.filter((stage) => stage.figures && Object.keys(stage.figures).length);
-  if (!done.length) return h("section", { "aria-label": "Figures" }, h("h3", {}, "Figures"), h("p", { class: "note" }, "No stage has finished yet."));
-  return h("section", { "aria-label": "Figures" }, h("h3", {}, "Figures"),
+  const summary = h("summary", {}, h("h3", {}, "Raw figures of every stage"));
+  if (!done.length) return h("details", { "aria-label": "Figures", id: "raw-figures" }, summary, h("p", { class: "note" }, "No stage has finished yet."));
+  return h("details", { "aria-label": "Figures", id: "raw-figures" }, summary,
     ...done.map((stage) => h("table", { class: "figures", "data-stage": stage.name },
       h("caption", {}, stage.name),
       h("tbody", {}, ...Object.entries(stage.figures!).map(([name, value]) =>
@@ -72,7 +73,7 @@ export function figures(stages: JobStage[]): HTMLElement {
 }
 
 export function artifactList(artifacts: Artifact[]): HTMLElement {
-  return h("section", { "aria-label": "Artifacts" }, h("h3", {}, "Artifacts"),
+  return h("details", { "aria-label": "Artifacts", id: "all-files" }, h("summary", {}, h("h3", {}, `All files (${artifacts.length})`)),
     artifacts.length
       ? h("ul", { class: "artifacts" }, ...artifacts.map((a) => h("li", {},
           h("a", { href: a.url, download: a.path.split("/").pop(), "data-path": a.path }, a.path), ` ${bytes(a.size)}`)))

@@ -7,6 +7,7 @@ import type { Job, JobDetail } from "../api/types";
 import { updateUrl, urlParams } from "../state/url";
 import { byId, errorText, fill, h, reporting, showAlert } from "../ui/dom";
 import { artifactList, figures, jobHeader, timeline } from "./detail";
+import { results } from "./results";
 import { jobRow, jobTableHead } from "./list";
 import { FINISHED, JobStreams } from "./stream";
 
@@ -108,7 +109,9 @@ class JobsPage {
   }
 
   private async loadFiles(id: string): Promise<void> {
-    fill(byId("job-artifacts"), artifactList(await api.artifacts(id)));
+    const [artifacts, job] = await Promise.all([api.artifacts(id), api.job(id)]);
+    fill(byId("job-results"), results(job, artifacts));
+    fill(byId("job-artifacts"), artifactList(artifacts));
     await this.loadLog(id);
   }
 

@@ -5,6 +5,7 @@
 // and each parameter under its own name) and become the body of POST /api/jobs.
 import { pipelineStages, type PipelineStage } from "../api/endpoints";
 import type { EstimateRequest, ReferenceDtm } from "../api/types";
+import { coveredFraction, type LonLatBox } from "../geo/region";
 import { updateUrl, urlParams } from "../state/url";
 import { h, reporting } from "../ui/dom";
 import { defaultText, labelText, parameterValue, type ParameterSchema } from "./parameterFields";
@@ -63,21 +64,34 @@ export class JobForm {
   /** Settles once the stages and their parameters have been shown (or the error reported). */
   readonly loaded: Promise<unknown>;
 
-  constructor(container: HTMLElement, dtms: ReferenceDtm[], private readonly defaultPosting: number,
-    private readonly changed: () => void) {
+  private readonly dtmNote: HTMLElement;
+
+  constructor(container: HTMLElement, dtms: ReferenceDtm[], footprint: LonLatBox | null,
+    private readonly defaultPosting: number, private readonly changed: () => void) {
     const params = urlParams();
-    this.dtm = h("select", { id: "reference-dtm" }, h("option", { value: "" }, "none"),
-      ...dtms.map((d) => h("option", { value: d.id, selected: params.get("dtm") === String(d.id), title: d.path },
-        `${d.path.split("/").pop()} (${d.resolution_x.toFixed(1)} m, ${(d.nodata_fraction * 100).toFixed(0)} % void)`)));
+    const covering = footprint ? coveringDtm(dtms, footprint) : null;
+    const chosen = params.get("dtm") ?? (covering ? String(covering.dtm.id) : "");
+    const coverage = (d: ReferenceDtm) => {
+      if (!footprint) return "";
+      const box = dtmBox(d);
+      const fraction = box ? coveredFraction(footprint, box) : 0;
+      return fraction > 0 ? `, covers ${(fraction * 100).toFixed(0)} % of the pair` : ", outside the pair";
+    };
+    this.dtm = h("select", { id: "reference-dtm" }, h("option", { value: "", selected: chosen === "" }, "none"),
+      ...dtms.map((d) => h("option", { value: d.id, selected: chosen === String(d.id), title: d.path },
+        `${d.path.split("/").pop()} (${d.resolution_x.toFixed(1)} m, ${(d.nodata_fraction * 100).toFixed(0)} % void${coverage(d)})`)));
+    this.dtmNote = h("p", { class: "note", id: "dtm-note", "aria-live": "polite" });
     this.first = h("select", { id: "first-stage" });
     this.last = h("select", { id: "last-stage" });
     this.main = h("div", { class: "form-grid", id: "main-parameters" },
       field("Reference DTM", this.dtm), field("First stage", this.first), field("Last stage", this.last));
     this.advanced = h("details", { id: "advanced-parameters" }, h("summary", {}, "Advanced parameters"));
-    container.append(this.main,
+    container.append(this.main, this.dtmNote,
       h("p", { class: "note", id: "posting-hint" }, `Empty fields keep their defaults; an empty posting is the pair's expected posting, ${defaultPosting.toFixed(2)} m.`),
       this.advanced);
     for (const control of [this.dtm, this.first, this.last]) control.addEventListener("change", () => this.save());
+    this.dtm.addEventListener("change", () => this.explainDtm(dtms.length > 0));
+    this.explainDtm(dtms.length > 0);
     this.loaded = reporting("Pipeline stages", async () => this.showStages(await pipelineStages()));
   }
 
@@ -105,6 +119,17 @@ export class JobForm {
         this.advanced.append(h("fieldset", { "data-stage": stage.name }, h("legend", {}, stage.name), ...advanced));
       }
     }
+  }
+
+  /** Say what the reference DTM choice does; with none, what is lost. */
+  private explainDtm(catalogued: boolean): void {
+    const none = this.dtm.value === "";
+    this.dtmNote.classList.toggle("warning", none);
+    this.dtmNote.textContent = none
+      ? `No reference DTM${catalogued ? "" : " (none is catalogued: ingest a NAC DTM to add one)"}: the align, offset, fill and validate stages are skipped, ` +
+        "so the DEM keeps the supplied cameras' geolocation (it can be hundreds of metres off, horizontally and in height) " +
+        "and gets no accuracy figures; it can be validated later from the review page."
+      : "The DEM will be aligned to this DTM (horizontal and vertical shift), its voids filled from it, and validated against it.";
   }
 
   private save(): void {
@@ -140,6 +165,23 @@ export class JobForm {
       stages: this.stageChoice(),
     };
   }
+}
+
+/** A reference DTM's lon/lat box, or null when the catalog has none for it. */
+function dtmBox(d: ReferenceDtm): LonLatBox | null {
+  if (d.lon_min === null || d.lon_max === null || d.lat_min === null || d.lat_max === null) return null;
+  return { lonMin: d.lon_min, lonMax: d.lon_max, latMin: d.lat_min, latMax: d.lat_max };
+}
+
+/** The DTM that covers most of ``footprint`` (ties: the finer, then the one with fewer
+ * voids), with the fraction it covers; null when none covers any of it. */
+export function coveringDtm(dtms: ReferenceDtm[], footprint: LonLatBox): { dtm: ReferenceDtm; fraction: number } | null {
+  const ranked = dtms.map((dtm) => {
+    const box = dtmBox(dtm);
+    return { dtm, fraction: box ? coveredFraction(footprint, box) : 0 };
+  }).filter((entry) => entry.fraction > 0);
+  ranked.sort((a, b) => b.fraction - a.fraction || a.dtm.resolution_x - b.dtm.resolution_x || a.dtm.nodata_fraction - b.dtm.nodata_fraction);
+  return ranked[0] ?? null;
 }
 
 function field(label: string, control: HTMLElement, hint?: string): HTMLElement {

@@ -7,11 +7,12 @@ import "../styles.css";
 import "../ui/header";
 import { api } from "../api/endpoints";
 import type { PairDetail, TileInfo } from "../api/types";
-import { ImageViewer } from "../image/viewer";
+import { ringBox } from "../geo/region";
+import { ImageViewer, outlineLegend } from "../image/viewer";
 import { fromTuple, parseWindowText, toTuple, windowText, type Window } from "../image/window";
 import { WindowModel } from "../image/windowModel";
 import { numberParam, updateUrl, urlParams } from "../state/url";
-import { byId, debounce, errorText, h, reporting, showAlert } from "../ui/dom";
+import { byId, debounce, errorText, fill, h, reporting, showAlert } from "../ui/dom";
 import { bytes, duration, num } from "../ui/format";
 import { JobForm } from "./jobForm";
 import { RoiList } from "./rois";
@@ -42,7 +43,8 @@ class PairPage {
       right: new ImageViewer(byId("right-map"), tiles.right, `image:${pair.right_id}`),
     };
     for (const side of ["left", "right"] as const) this.setUpSide(side, tiles[side]);
-    this.form = new JobForm(byId("job-fields"), dtms, pair.dem_posting_m, () => this.refreshEstimate());
+    const ring = pair.common_footprint?.coordinates[0];
+    this.form = new JobForm(byId("job-fields"), dtms, ring?.length ? ringBox(ring) : null, pair.dem_posting_m, () => this.refreshEstimate());
     this.rois = new RoiList(pair.id, byId("rois"), (left, right) => this.useRoi(left, right));
     this.wire();
   }
@@ -130,6 +132,7 @@ class PairPage {
     const request = ++this.proposing;
     const status = byId("proposal");
     status.textContent = "Proposing the right window…";
+    byId("proposal-warning").hidden = true;
     try {
       const proposal = await api.proposeWindow(this.pair.id, toTuple(left));
       if (request !== this.proposing) return;
@@ -138,6 +141,9 @@ class PairPage {
       const score = proposal.score === null ? "" : `, score ${num(proposal.score, 3)}`;
       status.textContent = `Proposed by ${proposal.method}${score}: ${proposal.right_window.join(", ")} (dashed: the left window projected through the cameras, ${proposal.projected_window.join(", ")}).`;
       status.dataset.proposed = windowText(fromTuple(proposal.right_window));
+      const warning = byId("proposal-warning");
+      warning.hidden = !proposal.warning;
+      warning.textContent = proposal.warning ? `⚠ Check the right window: ${proposal.warning}.` : "";
     } catch (error) {
       if (request !== this.proposing) return;
       status.textContent = "";
@@ -252,6 +258,12 @@ function describe(pair: PairDetail): void {
     `expected precision ${num(pair.expected_precision_m, 3)} m · posting ${num(pair.dem_posting_m, 2)} m · `,
     h("a", { href: `index.html?pair=${pair.id}&status=all` }, "explain the score in the catalog"));
   document.title = `Pair ${pair.id} · OHRC DEM Studio`;
+  const verdict = byId("pair-verdict");
+  verdict.hidden = pair.candidate;
+  if (!pair.candidate) {
+    fill(verdict, h("strong", {}, "✗ Rejected pair: "), "it fails the catalog's hard criteria, so a DEM from it is likely to fail or mislead.",
+      h("ul", {}, ...pair.rejections.map((reason) => h("li", {}, reason))));
+  }
 }
 
 async function start(): Promise<void> {
@@ -261,6 +273,7 @@ async function start(): Promise<void> {
     return;
   }
   byId("viewers").append(viewerPanel("left"), viewerPanel("right"));
+  byId("viewers").after(outlineLegend());
   const pair = await api.pair(id);
   describe(pair);
   const [left, right, dtms] = await Promise.all([api.tiles(pair.left_id), api.tiles(pair.right_id), api.referenceDtms()]);

@@ -23,5 +23,6 @@ export function viewerPanel(side: Side): HTMLElement {
     h("div", { id: `${side}-map`, class: "map", tabindex: "0",
       "aria-label": `${Side} image: arrow keys pan, + and - zoom; drag the window to move it, its edges to resize it` }),
     h("div", { id: `${side}-fields` }),
-    side === "right" ? h("p", { id: "proposal", class: "note", "aria-live": "polite" }) : null);
+    side === "right" ? h("p", { id: "proposal", class: "note", "aria-live": "polite" }) : null,
+    side === "right" ? h("p", { id: "proposal-warning", class: "warning", role: "status", hidden: true }) : null);
 }
