@@ -13,6 +13,9 @@
   ``server.api.sessions``).
 - ``OHRC_KERNELS``: Chandrayaan-2 SPICE kernels (a folder in any layout or a meta-kernel)
   from which ingest builds the camera of every product that has none (docs/cameras.md).
+- ``OHRC_BASEMAP``: the catalog map's user basemap: a GeoTIFF path (for example a lunar
+  mosaic), served as tiles by the app, or an XYZ tile URL template
+  (``server.catalog.basemap``).
 - ``OHRC_MIN_FREE_BYTES``: disk that must stay free in the data directory beyond a new
   job's estimated need (default 1 GB; ``server.jobs.files.check_free_space``).
 - Job queue, worker and Dask settings (``JobSettings``):
@@ -157,6 +160,7 @@ class Settings:
     kernels: Path | None = None
     session_max_age_s: float = SESSION_DAYS * 86400
     service: ServiceLimits = field(default_factory=ServiceLimits)
+    basemap: str | None = None
 
     @classmethod
     def from_env(
@@ -198,6 +202,7 @@ class Settings:
             kernels=Path(env["OHRC_KERNELS"]).resolve() if env.get("OHRC_KERNELS") else None,
             session_max_age_s=_positive(env, "OHRC_SESSION_DAYS", SESSION_DAYS) * 86400,
             service=service,
+            basemap=env.get("OHRC_BASEMAP") or None,
         )
 
     @property

@@ -84,8 +84,13 @@ def test_region_drawn_on_the_map_filters_the_pairs(live_server, page):
     assert _row_count(page) == 4
     box = page.locator("#map").bounding_box()
     cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
-    # The site's footprints are dots at this scale: a click on them picks one.
+    # The site's three footprints are stacked dots at this scale: a click on them lists
+    # them, and the one chosen is selected.
     page.mouse.click(cx, cy)
+    choices = page.locator("#map-chooser li button")
+    choices.first.wait_for()
+    assert choices.count() == 3
+    choices.first.click()
     page.locator("#product-panel h3").wait_for()
     picked = page.inner_text("#product-panel h3")
     assert parse_qs(urlparse(page.url).query)["sel"] == [picked]

@@ -1,4 +1,5 @@
-"""Every product footprint as one GeoJSON FeatureCollection, for the catalog map.
+"""Every product footprint as one GeoJSON FeatureCollection, for the catalog map, and the
+map's user basemap (``OHRC_BASEMAP``, ``server.catalog.basemap``) with its tiles.
 
 Built from one Core query (no ORM objects) and written out as text: the stored footprint
 Polygon is embedded as it is (``ProductOut.footprint``: lon 0..360 east continuous across
@@ -18,14 +19,25 @@ import json
 from collections.abc import Iterable
 from typing import Any
 
-from fastapi import APIRouter, Request, Response
+from fastapi import APIRouter, HTTPException, Request, Response
 from sqlalchemy import Row, SQLColumnExpression, Text, func, literal, select, type_coerce
 from sqlalchemy.orm import Session
 from sqlalchemy.sql.elements import ColumnElement
 
-from server.api.deps import SessionDep
-from server.api.http_cache import cached
+from server.api.deps import SessionDep, SettingsDep
+from server.api.http_cache import TILE_CACHE, cached
+from server.api.schemas import BasemapOut
+from server.catalog.basemap import (
+    MAX_ZOOM,
+    TILE_SIZE,
+    Basemap,
+    BasemapError,
+    parse_basemap,
+    tile_bounds,
+)
+from server.catalog.basemap import render_tile as render_basemap_tile
 from server.core.models import Product
+from server.core.settings import Settings
 
 router = APIRouter(prefix="/footprints", tags=["products"])
 PROPERTIES = (
@@ -107,3 +119,62 @@ def _sqlite_feature() -> ColumnElement[str]:
         + properties
         + "}"
     )
+
+
+NO_BASEMAP = "no basemap: set OHRC_BASEMAP to a GeoTIFF path or an XYZ tile URL template"
+
+
+def _basemap(settings: Settings) -> Basemap:
+    """The configured basemap; 404 when none is set, 409 when the setting is unusable."""
+    if settings.basemap is None:
+        raise HTTPException(404, NO_BASEMAP)
+    try:
+        return parse_basemap(settings.basemap)
+    except BasemapError as exc:
+        raise HTTPException(409, str(exc)) from None
+
+
+@router.get("/basemaps", response_model=list[BasemapOut])
+def basemaps(settings: SettingsDep) -> list[BasemapOut]:
+    """The user basemaps and where their tiles are: the one OHRC_BASEMAP names, or none;
+    409 when the setting is unusable."""
+    if settings.basemap is None:
+        return []
+    chosen = _basemap(settings)
+    url = chosen.url or "/api/footprints/basemap/{z}/{x}/{y}.png"
+    kind = "xyz" if chosen.url else "geotiff"
+    return [
+        BasemapOut(name=chosen.name, kind=kind, url=url, max_zoom=MAX_ZOOM, tile_size=TILE_SIZE)
+    ]
+
+
+@router.get(
+    "/basemap/{z}/{x}/{y}.png",
+    response_class=Response,
+    responses={200: {"content": {"image/png": {}}}},
+)
+def basemap_tile(z: int, x: int, y: int, request: Request, settings: SettingsDep) -> Response:
+    """A PNG tile of the GeoTIFF basemap (RGBA, transparent outside its data); 404 for a tile
+    outside the grid or an XYZ basemap (the browser fetches those itself), 409 for a file
+    GDAL cannot read or reproject."""
+    chosen = _basemap(settings)
+    if chosen.path is None:
+        raise HTTPException(404, f"basemap {chosen.name} is an XYZ URL: fetch its tiles there")
+    try:
+        version = chosen.path.stat().st_mtime_ns
+    except OSError as exc:
+        raise HTTPException(409, f"basemap {chosen.path}: {exc}") from None
+    try:
+        tile_bounds(z, x, y)
+    except BasemapError as exc:
+        raise HTTPException(404, f"basemap {chosen.name}: {exc}") from None
+    path = chosen.path
+
+    def body() -> bytes:
+        try:
+            return render_basemap_tile(path, z, x, y)
+        except BasemapError as exc:
+            raise HTTPException(409, str(exc)) from None
+
+    etag = f'"basemap-{version}-{z}-{x}-{y}"'
+    return cached(request, etag, TILE_CACHE, "image/png", body, keep=True)

@@ -33,6 +33,7 @@ export const api = {
   pairs: (query: Query) => request<Page<Pair>>(`/api/pairs${queryString(query)}`),
   pair: (id: number) => request<PairDetail>(`/api/pairs/${id}`),
   tiles: (productId: string) => request<TileInfo>(`/api/products/${enc(productId)}/tiles`),
+  basemaps: () => request<Schemas["BasemapOut"][]>("/api/footprints/basemaps"),
   proposeWindow: (pairId: number, leftWindow: WindowTuple) =>
     send<WindowProposal>(`/api/pairs/${pairId}/propose-window`, { left_window: leftWindow }),
   overlap: (pairId: number) => request<Overlap>(`/api/pairs/${pairId}/overlap`),

@@ -14,6 +14,8 @@ import Point from "ol/geom/Point";
 import Polygon from "ol/geom/Polygon";
 import Draw, { createBox } from "ol/interaction/Draw";
 import Graticule from "ol/layer/Graticule";
+import type TileLayer from "ol/layer/Tile";
+import type XYZ from "ol/source/XYZ";
 import VectorLayer from "ol/layer/Vector";
 import VectorSource from "ol/source/Vector";
 import { Fill, RegularShape, Stroke, Style } from "ol/style";
@@ -36,6 +38,9 @@ import { shortId } from "./pairTable";
 
 /** Screen pixels around the pointer within which a click picks a footprint's dot. */
 const PICK_TOLERANCE_PX = 4;
+
+/** The basemaps the map can show under the footprints. */
+export type Basemap = "" | "imagery" | "user";
 
 export interface ViewState {
   lon: number;
@@ -90,6 +95,7 @@ export class FootprintMap {
   private region: LonLatBox | null = null;
   private site: [number, number] | null = null;
   readonly imagery = new ImageryLayer();
+  private userBasemap: TileLayer<XYZ> | null = null;
   private readonly tooltip = h("div", { class: "map-tooltip", role: "tooltip", id: "map-tooltip" });
   private readonly chooser = h("div", { class: "map-chooser", id: "map-chooser", role: "dialog", "aria-label": "Footprints under the click" });
   private readonly tooltipOverlay = new Overlay({ element: this.tooltip, offset: [14, 14], stopEvent: false });
@@ -300,10 +306,17 @@ export class FootprintMap {
     if (this.site) this.highlight.addFeature(new Feature({ geometry: new Point(toMap(this.projectionName, ...this.site)), kind: "site" }));
   }
 
-  /** Show or hide the product imagery basemap. */
-  setImagery(visible: boolean): void {
-    this.imagery.setVisible(visible);
+  /** Show one basemap: none, the product imagery, or the user's basemap (if added). */
+  setBasemap(kind: Basemap): void {
+    this.imagery.setVisible(kind === "imagery");
+    this.userBasemap?.setVisible(kind === "user");
     this.imagery.update(this.map, this.projectionName, this.footprints, this.geometry);
+  }
+
+  /** Add the user's basemap (hidden until chosen) under every other layer. */
+  addUserBasemap(layer: TileLayer<XYZ>): void {
+    this.userBasemap = layer;
+    this.map.getLayers().insertAt(0, layer);
   }
 
   /** Mark a site (lon, lat degrees; null clears it). */

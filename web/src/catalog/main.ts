@@ -13,7 +13,8 @@ import { numberParam, updateUrl, urlParams } from "../state/url";
 import { byId, fill, h, reporting, showAlert } from "../ui/dom";
 import { COLOR_ATTRIBUTES, colorFootprints, type ColorAttribute } from "./coloring";
 import { filterFields, pairQuery } from "./filters";
-import { FootprintMap, meanLatitude } from "./footprintMap";
+import { userBasemapLayer } from "./basemapLayer";
+import { FootprintMap, meanLatitude, type Basemap } from "./footprintMap";
 import { pairPanel, productPanel } from "./panels";
 import { renderPairTable } from "./pairTable";
 
@@ -93,12 +94,8 @@ class CatalogPage {
     });
     const basemap = byId<HTMLSelectElement>("basemap");
     basemap.value = params.get("basemap") === "imagery" ? "imagery" : "";
-    const applyBasemap = () => {
-      this.map.setImagery(basemap.value === "imagery");
-      updateUrl({ basemap: basemap.value || null });
-    };
-    basemap.addEventListener("change", applyBasemap);
-    applyBasemap();
+    basemap.addEventListener("change", () => this.applyBasemap());
+    this.applyBasemap();
     byId<HTMLFormElement>("go-to").addEventListener("submit", (event) => {
       event.preventDefault();
       const text = byId<HTMLInputElement>("site").value;
@@ -143,6 +140,26 @@ class CatalogPage {
       this.map.fit(matches.map((p) => p.id));
       this.map.choose(matches.slice(0, MAX_CHOICES));
     });
+  }
+
+  private applyBasemap(): void {
+    const value = byId<HTMLSelectElement>("basemap").value;
+    const kind: Basemap = value === "imagery" || value === "user" ? value : "";
+    this.map.setBasemap(kind);
+    updateUrl({ basemap: kind || null });
+  }
+
+  /** Offer the user's basemap when the server has one (OHRC_BASEMAP). */
+  async loadUserBasemap(): Promise<void> {
+    const [info] = await api.basemaps();
+    if (!info) return;
+    this.map.addUserBasemap(userBasemapLayer(info));
+    const select = byId<HTMLSelectElement>("basemap");
+    select.append(h("option", { value: "user", title: info.url }, `${info.name} (${info.kind === "geotiff" ? "GeoTIFF" : "XYZ"})`));
+    if (urlParams().get("basemap") === "user") {
+      select.value = "user";
+      this.applyBasemap();
+    }
   }
 
   private automaticProjection(): MapProjectionName {
@@ -258,6 +275,7 @@ class CatalogPage {
     await Promise.all([
       reporting("Footprints", () => this.loadFootprints(footprints)),
       this.loadPairs(pairs),
+      reporting("Basemap", () => this.loadUserBasemap()),
     ]);
     this.trackView();
     if (pairId !== null) await this.explainPair({ id: pairId });
