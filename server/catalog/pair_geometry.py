@@ -29,7 +29,7 @@ from shapely.geometry import Polygon, box
 from pipeline.errors import OhrcError
 from pipeline.formats.product import Product as ImageProduct
 from pipeline.formats.product import Window
-from pipeline.stages.crop import MIN_REFINE_SCORE, propose_right_window
+from pipeline.stages.crop import MIN_REFINE_SCORE, project_window, propose_right_window
 from server.catalog.checks import processing_problem
 from server.core.file_access import check_product_files
 from server.core.models import Product
@@ -39,8 +39,9 @@ CONFIDENT_MATCH_SCORE = 0.5
 """Coarse match scores below this (normalised correlation) leave a proposal in doubt: on
 the demo a 0.30 match landed about 700 pixels off the right ground."""
 CENTRE_WINDOW_PX = 1024
-"""Largest side of the left image's central window whose coarse match places the common
-footprint (pixels)."""
+MIN_CENTRE_WINDOW_PX = 32
+"""Largest and smallest side of the left image's central window whose coarse match places
+the common footprint (pixels)."""
 EDGE_POINTS = 32
 """Points per image edge of the outline (the projected edges bend slightly)."""
 
@@ -132,20 +133,21 @@ def image_border(
 def matched_shift(left: ImageProduct, right: ImageProduct) -> tuple[float, float]:
     """Where the right image really sees the left image's centre, relative to the cameras'
     projection at height 0: (dx, dy) right-image pixels, from the coarse match of a window
-    of at most CENTRE_WINDOW_PX at the left image's centre; (0, 0) when the match is not
-    confident (below CONFIDENT_MATCH_SCORE). The cameras' relative error and the terrain's
-    height above the sphere shift the projection; this measures both."""
-    width = min(CENTRE_WINDOW_PX, left.label.samples)
-    height = min(CENTRE_WINDOW_PX, left.label.lines)
-    window = Window(
-        (left.label.samples - width) // 2, (left.label.lines - height) // 2, width, height
-    )
+    at the left image's centre (a third of each side, at most CENTRE_WINDOW_PX), measured
+    from the unclipped projection; (0, 0) when the match is not confident (below
+    CONFIDENT_MATCH_SCORE). The cameras' relative error and the terrain's height above
+    the sphere shift the projection; this measures both."""
+    samples, lines = left.label.samples, left.label.lines
+    width = max(MIN_CENTRE_WINDOW_PX, min(CENTRE_WINDOW_PX, samples // 3))
+    height = max(MIN_CENTRE_WINDOW_PX, min(CENTRE_WINDOW_PX, lines // 3))
+    window = Window((samples - width) // 2, (lines - height) // 2, width, height)
     found = propose_right_window(left, right, window)
     if found.score is None or found.score < CONFIDENT_MATCH_SCORE:
         return 0.0, 0.0
+    projected_line, projected_sample = project_window(left, window, right, 0.0)
     return (
-        float(found.window.x - found.from_cameras.x),
-        float(found.window.y - found.from_cameras.y),
+        float(found.window.x - np.floor(projected_sample.min())),
+        float(found.window.y - np.floor(projected_line.min())),
     )
 
 
