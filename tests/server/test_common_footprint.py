@@ -38,7 +38,8 @@ def test_the_common_footprint_is_where_the_images_really_overlap(
 ):
     pair = first_pair(tiny_catalog)
     left, right = (
-        Product.open(tiny_catalog.get(ProductRow, i).label_path) for i in (pair.left_id, pair.right_id)
+        Product.open(tiny_catalog.get(ProductRow, i).label_path)
+        for i in (pair.left_id, pair.right_id)
     )
     ring = tiny_api.get(f"/api/pairs/{pair.id}/overlap").json()["left"]
     drawn = Polygon(ring)

@@ -29,6 +29,7 @@ from pipeline.stages.stereo import MATCHERS
 from server.api.app import create_app
 from server.api.routers.footprints import feature_collection
 from server.catalog.ingest import ingest_paths
+from server.catalog.pair_geometry import matched_shift
 from server.core.models import Product as ProductRow
 from server.core.settings import Settings, sqlite_url
 from server.jobs.estimate import (
@@ -153,7 +154,9 @@ def test_the_overlap_lies_inside_both_images_and_round_trips(
         assert (ring >= -0.01).all()
         assert (ring[:, 0] <= product.label.samples + 0.01).all()
         assert (ring[:, 1] <= product.label.lines + 0.01).all()
-    ground = right.camera.image_to_ground(rings["right"][:, 1], rings["right"][:, 0], 0.0)
+    # Through the cameras once the right ring is moved back by the coarse match's shift.
+    dx, dy = matched_shift(left, right)
+    ground = right.camera.image_to_ground(rings["right"][:, 1] - dy, rings["right"][:, 0] - dx, 0.0)
     line, sample = left.camera.ground_to_image(ground)
     assert np.abs(np.column_stack([sample, line]) - rings["left"]).max() < 0.01
     area = 0.5 * abs(
@@ -173,6 +176,8 @@ def test_the_overlap_outlines_where_the_left_image_sees_the_right_one(
     samples = rng.uniform(0, left.label.samples, 300)
     lines = rng.uniform(0, left.label.lines, 300)
     line, sample = right.camera.ground_to_image(left.camera.image_to_ground(lines, samples))
+    dx, dy = matched_shift(left, right)
+    line, sample = line + dy, sample + dx
     seen = (sample > 0) & (sample < right.label.samples) & (line > 0) & (line < right.label.lines)
     inside = np.array([outline.buffer(0.5).contains(Point(s, v)) for s, v in zip(samples, lines)])
     strictly = np.array(

@@ -11,6 +11,7 @@ import rasterio
 from playwright.sync_api import expect
 
 from live import screenshot
+from screens import WINDOW, docs_screenshot
 from pipeline.pipelines.stereo import STAGES
 
 JOB_TIMEOUT_MS = 150_000
@@ -111,6 +112,7 @@ def test_draw_propose_submit_watch_download(live_server, page, tmp_path):
     page.fill("#param-bundle_max_points", "100")
     page.dispatch_event("#param-bundle_max_points", "change")
     screenshot(page, "pair")
+    page.set_viewport_size(WINDOW)  # the window of the findings
     page.click("#submit-job")
     page.wait_for_url("**/jobs.html?id=*", timeout=30_000)
     job_id = parse_qs(urlparse(page.url).query)["id"][0]
@@ -120,14 +122,29 @@ def test_draw_propose_submit_watch_download(live_server, page, tmp_path):
     page.wait_for_selector("#job-detail[data-state='succeeded']", timeout=JOB_TIMEOUT_MS)
     page.locator("#job-table tr[data-job='%s'] [data-state='succeeded']" % job_id).wait_for()
     page.locator("ol.timeline li.stage-done[data-stage='grid']").wait_for()
-    page.locator("table.figures[data-stage='grid']").wait_for()
+    page.locator("table.figures[data-stage='grid']").wait_for(state="attached")
     # The log tail is fetched after the detail that shows the new state: wait for it.
     expect(page.locator("#job-log")).to_contain_text("stage grid: done", timeout=10_000)
-    link = page.locator("a[data-path='60-grid/dem.tif']")
-    link.wait_for()
+    # Results first: the products (the final DEM named for the pair and window) and the
+    # headline figures with their units; the raw figures and every file one click away.
+    results = page.locator("#results")
+    results.locator("tr[data-product='Final DEM']").wait_for()
+    assert page.evaluate("() => Boolean(document.querySelector('#results').compareDocumentPosition("
+                         "document.querySelector('#job-timeline')) & Node.DOCUMENT_POSITION_FOLLOWING)")
+    for product in ("Ortho image", "Error map"):
+        results.locator(f"tr[data-product='{product}']").wait_for()
+    posting = results.locator("table.key-figures tr[data-figure='posting_m']")
+    assert posting.locator("td").last.inner_text() == "m"
+    assert not page.locator("#raw-figures").evaluate("d => d.open")
+    assert not page.locator("#all-files").evaluate("d => d.open")
+    assert page.locator("#all-files a[data-path='60-grid/dem.tif']").is_hidden()
+    assert page.evaluate("() => document.documentElement.scrollWidth") <= WINDOW["width"]
+    docs_screenshot(page, "jobs-results")
+    link = results.locator("a[data-path='60-grid/dem.tif']")
     screenshot(page, "jobs")
     with page.expect_download() as download:
         link.click()
+    assert download.value.suggested_filename == f"pair{pair_id}_0-32-256x256_dem.tif"
     saved = tmp_path / "dem.tif"
     download.value.save_as(saved)
     with rasterio.open(saved) as dem:

@@ -12,7 +12,9 @@ export const DOT_BELOW_PX = 6;
 const DOT_RADIUS_PX = 5;
 /** Footprints wider than this many screen pixels carry their label. */
 export const LABEL_ABOVE_PX = 90;
-const FILL_ALPHA = 0.35;
+export const FILL_ALPHA = 0.35;
+/** Footprint fill opacity over a basemap, which the fill would otherwise tint. */
+export const FILL_ALPHA_OVER_BASEMAP = 0.06;
 
 export interface FootprintGeometry {
   /** Every ring's map coordinates, x0, y0, x1, y1, ..., one ring after another. */
@@ -61,6 +63,7 @@ export class FootprintLayer extends Layer {
   private groups: { color: string; members: number[] }[] = [];
   private readonly canvas = document.createElement("canvas");
   private labels: string[] = [];
+  private fillAlpha = FILL_ALPHA;
 
   constructor() {
     super({});
@@ -72,6 +75,12 @@ export class FootprintLayer extends Layer {
     this.geometry = geometry;
     this.labels = labels;
     this.setColors(colors);
+  }
+
+  /** The opacity of the footprints' fill (0..1; outlines and dots stay opaque). */
+  setFillAlpha(alpha: number): void {
+    this.fillAlpha = alpha;
+    this.changed();
   }
 
   setColors(colors: string[]): void {
@@ -127,7 +136,7 @@ export class FootprintLayer extends Layer {
       }
       context.fillStyle = color;
       context.strokeStyle = color;
-      context.globalAlpha = FILL_ALPHA;
+      context.globalAlpha = this.fillAlpha;
       context.fill(rings);
       context.globalAlpha = 1;
       context.lineWidth = 1.4;

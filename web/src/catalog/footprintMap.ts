@@ -24,6 +24,7 @@ import { boxOfMapExtent, boxOutline, type LonLatBox } from "../geo/region";
 import {
   formatLatitude,
   formatLongitude,
+  GRATICULE_INTERVALS,
   fromMap,
   olProjection,
   ringToMap,
@@ -32,7 +33,7 @@ import {
 } from "../geo/projections";
 import { h } from "../ui/dom";
 import { utc } from "../ui/format";
-import { FootprintLayer, footprintGeometry, type FootprintGeometry } from "./footprintLayer";
+import { FILL_ALPHA, FILL_ALPHA_OVER_BASEMAP, FootprintLayer, footprintGeometry, type FootprintGeometry } from "./footprintLayer";
 import { ImageryLayer } from "./imageryLayer";
 import { shortId } from "./pairTable";
 
@@ -70,8 +71,6 @@ const HIGHLIGHT = {
   site: new Style({ image: new RegularShape({ points: 4, radius: 10, radius2: 0, angle: Math.PI / 4, stroke: new Stroke({ color: "#00e5ff", width: 3 }) }) }),
 };
 
-/** Graticule spacings (degrees), decimal so that every label is a distinct short number. */
-const GRATICULE_INTERVALS = [90, 45, 30, 20, 10, 5, 2, 1, 0.5, 0.2, 0.1, 0.05, 0.02, 0.01, 0.005, 0.002, 0.001, 0.0005, 0.0002, 0.0001];
 
 /** One footprint's tooltip: its short id, acquisition time, level and sun elevation. */
 export function footprintTooltip(props: FootprintProperties): string {
@@ -130,7 +129,7 @@ export class FootprintMap {
     });
     this.map.on("pointermove", (event) => {
       const [lon, lat] = fromMap(this.projectionName, event.coordinate[0], event.coordinate[1]);
-      readout.textContent = Number.isFinite(lon) && Number.isFinite(lat) ? `Cursor ${formatLongitude(lon)}, ${formatLatitude(lat)}` : "";
+      readout.textContent = Number.isFinite(lon) && Number.isFinite(lat) ? `Cursor ${formatLongitude(lon, 5)}, ${formatLatitude(lat, 5)}` : "";
       const hits = event.dragging ? [] : this.hitsAt(event.coordinate);
       this.tooltip.textContent = hits.length
         ? footprintTooltip(this.footprints[hits[0]].props) + (hits.length > 1 ? `\n(+${hits.length - 1} more under the pointer: click to choose)` : "")
@@ -310,6 +309,7 @@ export class FootprintMap {
   setBasemap(kind: Basemap): void {
     this.imagery.setVisible(kind === "imagery");
     this.userBasemap?.setVisible(kind === "user");
+    this.layer.setFillAlpha(kind ? FILL_ALPHA_OVER_BASEMAP : FILL_ALPHA);
     this.imagery.update(this.map, this.projectionName, this.footprints, this.geometry);
   }
 

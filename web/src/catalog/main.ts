@@ -35,6 +35,8 @@ function isColor(value: string | null): value is ColorAttribute {
 class CatalogPage {
   private readonly map: FootprintMap;
   private pairsRequest = 0;
+  /** The basemap the URL asks for (the user's one is offered once the server lists it). */
+  private readonly wantedBasemap = urlParams().get("basemap");
 
   constructor() {
     const params = urlParams();
@@ -93,9 +95,9 @@ class CatalogPage {
       void this.loadPairs();
     });
     const basemap = byId<HTMLSelectElement>("basemap");
-    basemap.value = params.get("basemap") === "imagery" ? "imagery" : "";
+    basemap.value = this.wantedBasemap === "imagery" ? "imagery" : "";
     basemap.addEventListener("change", () => this.applyBasemap());
-    this.applyBasemap();
+    if (this.wantedBasemap !== "user") this.applyBasemap();  // "user" once the server offers it
     byId<HTMLFormElement>("go-to").addEventListener("submit", (event) => {
       event.preventDefault();
       const text = byId<HTMLInputElement>("site").value;
@@ -156,7 +158,7 @@ class CatalogPage {
     this.map.addUserBasemap(userBasemapLayer(info));
     const select = byId<HTMLSelectElement>("basemap");
     select.append(h("option", { value: "user", title: info.url }, `${info.name} (${info.kind === "geotiff" ? "GeoTIFF" : "XYZ"})`));
-    if (urlParams().get("basemap") === "user") {
+    if (this.wantedBasemap === "user") {
       select.value = "user";
       this.applyBasemap();
     }

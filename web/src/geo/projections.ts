@@ -154,12 +154,19 @@ export function chooseProjection(latitudes: number[]): MapProjectionName {
   return "equirectangular";
 }
 
-/** Graticule label of a longitude: 0..360 east. */
-export function formatLongitude(lon: number): string {
-  return `${Math.round(lon360(lon) * 100) / 100}° E`;
+/** Graticule spacings (degrees), decimal so that every label, to formatLongitude's 4
+ * decimals, is a distinct short number (OpenLayers' default spacings in minutes and
+ * seconds of arc repeat once rounded). */
+export const GRATICULE_INTERVALS = [90, 45, 30, 20, 10, 5, 2, 1, 0.5, 0.2, 0.1, 0.05, 0.02, 0.01, 0.005, 0.002, 0.001, 0.0005, 0.0002, 0.0001];
+
+/** A longitude as "25.0123° E" (0..360 east), to ``digits`` decimals, trailing zeros
+ * dropped (the graticule's finest spacing, 0.0001 degree, needs the default 4). */
+export function formatLongitude(lon: number, digits = 4): string {
+  return `${Number(lon360(lon).toFixed(digits)) % 360}° E`;
 }
 
-export function formatLatitude(lat: number): string {
-  const rounded = Math.round(Math.abs(lat) * 100) / 100;
-  return lat === 0 ? "0°" : `${rounded}° ${lat < 0 ? "S" : "N"}`;
+/** A latitude as "13.05° S" (or "0°"), to ``digits`` decimals, trailing zeros dropped. */
+export function formatLatitude(lat: number, digits = 4): string {
+  const rounded = Number(Math.abs(lat).toFixed(digits));
+  return rounded === 0 ? "0°" : `${rounded}° ${lat < 0 ? "S" : "N"}`;
 }

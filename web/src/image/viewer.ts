@@ -6,6 +6,7 @@ import Feature from "ol/Feature";
 import OlMap from "ol/Map";
 import View from "ol/View";
 import type { Geometry } from "ol/geom";
+import Point from "ol/geom/Point";
 import Polygon, { fromExtent } from "ol/geom/Polygon";
 import Draw, { createBox } from "ol/interaction/Draw";
 import PointerInteraction from "ol/interaction/Pointer";
@@ -15,6 +16,7 @@ import XYZ from "ol/source/XYZ";
 import VectorSource from "ol/source/Vector";
 import { Fill, Stroke, Style, Text } from "ol/style";
 import type { MapBrowserEvent } from "ol";
+import type { FeatureLike } from "ol/Feature";
 import type { TileInfo } from "../api/types";
 import { imageProjection, imageTileGrid, tileUrl } from "./tiles";
 import {
@@ -39,11 +41,17 @@ const CURSORS: Record<Handle, string> = {
 };
 
 /** A label drawn on an outline (so that the outlines differ by words as well as colour
- * and dash pattern), ``placement`` along its top edge or at its centre. */
-const label = (text: string, color: string, placement: "top" | "centre") => new Text({
+ * and dash pattern): at its centre, or inside its upper-left corner. */
+const label = (text: string, color: string, placement: "corner" | "centre") => new Text({
   text, font: "600 12px system-ui, sans-serif", fill: new Fill({ color }), stroke: new Stroke({ color: "rgba(0, 0, 0, 0.85)", width: 3 }),
-  overflow: true, ...(placement === "top" ? { textAlign: "left", textBaseline: "bottom", offsetY: -4 } : {}),
+  overflow: true, ...(placement === "corner" ? { textAlign: "left", textBaseline: "top", offsetX: 5, offsetY: 5 } : {}),
 });
+
+/** The upper-left corner of a feature's extent, where a "corner" label goes. */
+const upperLeft = (feature: FeatureLike) => {
+  const [minX, , , maxY] = feature.getGeometry()!.getExtent();
+  return new Point([minX, maxY]);
+};
 
 /** The outlines' looks, shared with the page's legend (OUTLINES). */
 export const OUTLINES = {
@@ -56,8 +64,10 @@ const STYLES = {
   window: new Style({ stroke: new Stroke({ color: OUTLINES.window.color, width: OUTLINES.window.width }), fill: new Fill({ color: "rgba(255, 212, 0, 0.05)" }),
     text: label(OUTLINES.window.text, OUTLINES.window.color, "centre") }),
   projected: new Style({ stroke: new Stroke({ color: OUTLINES.projected.color, width: OUTLINES.projected.width, lineDash: OUTLINES.projected.dash }) }),
-  overlap: new Style({ stroke: new Stroke({ color: OUTLINES.overlap.color, width: OUTLINES.overlap.width, lineDash: OUTLINES.overlap.dash }), fill: new Fill({ color: "rgba(79, 179, 255, 0.06)" }),
-    text: label(OUTLINES.overlap.text, OUTLINES.overlap.color, "centre") }),
+  overlap: [
+    new Style({ stroke: new Stroke({ color: OUTLINES.overlap.color, width: OUTLINES.overlap.width, lineDash: OUTLINES.overlap.dash }), fill: new Fill({ color: "rgba(79, 179, 255, 0.06)" }) }),
+    new Style({ geometry: upperLeft, text: label(OUTLINES.overlap.text, OUTLINES.overlap.color, "corner") }),
+  ],
 };
 
 /** The legend of the outlines: each one's line (colour, dash pattern) and name, as SVG. */

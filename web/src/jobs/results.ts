@@ -36,6 +36,8 @@ export function jobProducts(artifacts: Artifact[]): Product[] {
 
 interface FigureRow {
   stage: string;
+  /** The figure's key in the stage's figures ("group.figure" one level down). */
+  key: string;
   name: string;
   value: string;
   unit: string;
@@ -49,6 +51,12 @@ export function figureUnit(name: string): string {
     [/_px$/, "px"], [/_per_second$/, "per s"], [/^(rmse|nmad|bias|le90|std|mean|median|std_after_bias_removal)$/, "m"],
   ];
   return units.find(([pattern]) => pattern.test(name))?.[1] ?? "";
+}
+
+/** A figure's name in words, its unit suffix dropped (the table's unit column has it):
+ * "posting_m" -> "posting". */
+export function figureName(name: string): string {
+  return name.replace(/_(m2|m|metres|deg|s|seconds|px)$/, "").replace(/_/g, " ");
 }
 
 /** A figure's value in its unit: fractions as percentages, others to 4 significant digits;
@@ -69,11 +77,11 @@ export function headlineFigures(stages: JobStage[]): FigureRow[] {
   for (const stage of stages) {
     for (const [name, value] of Object.entries(stage.figures ?? {})) {
       const text = figureValue(name, value);
-      if (text !== null) rows.push({ stage: stage.name, name: name.replace(/_/g, " "), value: text, unit: figureUnit(name) });
+      if (text !== null) rows.push({ stage: stage.name, key: name, name: figureName(name), value: text, unit: figureUnit(name) });
       else if (value && typeof value === "object" && !Array.isArray(value) && name !== "steps") {
         for (const [inner, innerValue] of Object.entries(value as Record<string, unknown>)) {
           const innerText = figureValue(inner, innerValue);
-          if (innerText !== null) rows.push({ stage: stage.name, name: `${name} ${inner}`.replace(/_/g, " "), value: innerText, unit: figureUnit(inner) });
+          if (innerText !== null) rows.push({ stage: stage.name, key: `${name}.${inner}`, name: `${figureName(name)} ${figureName(inner)}`, value: innerText, unit: figureUnit(inner) });
         }
       }
     }
@@ -105,7 +113,7 @@ export function results(job: JobDetail, artifacts: Artifact[]): HTMLElement {
     figures.length
       ? h("table", { class: "data key-figures" }, h("caption", {}, "Figures"),
         h("thead", {}, h("tr", {}, ...["Stage", "Figure", "Value", "Unit"].map((t) => h("th", { scope: "col" }, t)))),
-        h("tbody", {}, ...figures.map((row) => h("tr", {}, h("td", {}, row.stage), h("th", { scope: "row" }, row.name),
+        h("tbody", {}, ...figures.map((row) => h("tr", { "data-figure": row.key, "data-stage": row.stage }, h("td", {}, row.stage), h("th", { scope: "row" }, row.name),
           h("td", { class: "number" }, row.value), h("td", {}, row.unit)))))
       : null);
 }

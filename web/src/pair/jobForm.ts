@@ -10,6 +10,9 @@ import { updateUrl, urlParams } from "../state/url";
 import { h, reporting } from "../ui/dom";
 import { defaultText, labelText, parameterValue, type ParameterSchema } from "./parameterFields";
 
+/** The URL value of the reference DTM field when the user chose none. */
+const NO_DTM = "none";
+
 export interface JobChoices {
   parameters: Record<string, unknown>;
   reference_dtm?: number;
@@ -70,7 +73,9 @@ export class JobForm {
     private readonly defaultPosting: number, private readonly changed: () => void) {
     const params = urlParams();
     const covering = footprint ? coveringDtm(dtms, footprint) : null;
-    const chosen = params.get("dtm") ?? (covering ? String(covering.dtm.id) : "");
+    // "none" in the URL is the user's choice of no DTM; no dtm at all, the default.
+    const asked = params.get("dtm");
+    const chosen = asked === NO_DTM ? "" : asked ?? (covering ? String(covering.dtm.id) : "");
     const coverage = (d: ReferenceDtm) => {
       if (!footprint) return "";
       const box = dtmBox(d);
@@ -134,7 +139,7 @@ export class JobForm {
 
   private save(): void {
     const parameters = Object.fromEntries([...this.fields].map(([name, { control }]) => [name, control.value.trim()]));
-    updateUrl({ ...parameters, dtm: this.dtm.value,
+    updateUrl({ ...parameters, dtm: this.dtm.value || NO_DTM,
       first: this.first.value === this.stages[0] ? null : this.first.value,
       last: this.last.value === this.stages[this.stages.length - 1] ? null : this.last.value });
     this.changed();
