@@ -600,15 +600,3 @@ class View3dOut(BaseModel):
     profiles: int
     cameras: int
     notes: list[str]
-
-
-class BasemapOut(BaseModel):
-    """The catalog map's user basemap (``OHRC_BASEMAP``): its name, whether the app renders
-    it from a GeoTIFF or the browser fetches an XYZ URL, and its tile URL template (grid:
-    ``server.catalog.basemap``: 0..360 E, 2 x 1 tiles at zoom 0)."""
-
-    name: str
-    kind: Literal["geotiff", "xyz"]
-    url: str = Field(description="tile URL template with {z}, {x} and {y}")
-    max_zoom: int
-    tile_size: int

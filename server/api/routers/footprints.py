@@ -17,16 +17,16 @@ from __future__ import annotations
 
 import json
 from collections.abc import Iterable
-from typing import Any
+from typing import Any, Literal
 
 from fastapi import APIRouter, HTTPException, Request, Response
+from pydantic import BaseModel, Field
 from sqlalchemy import Row, SQLColumnExpression, Text, func, literal, select, type_coerce
 from sqlalchemy.orm import Session
 from sqlalchemy.sql.elements import ColumnElement
 
 from server.api.deps import SessionDep, SettingsDep
 from server.api.http_cache import TILE_CACHE, cached
-from server.api.schemas import BasemapOut
 from server.catalog.basemap import (
     MAX_ZOOM,
     TILE_SIZE,
@@ -119,6 +119,18 @@ def _sqlite_feature() -> ColumnElement[str]:
         + properties
         + "}"
     )
+
+
+class BasemapOut(BaseModel):
+    """The catalog map's user basemap (``OHRC_BASEMAP``): its name, whether the app renders
+    it from a GeoTIFF or the browser fetches an XYZ URL, and its tile URL template (grid:
+    ``server.catalog.basemap``: 0..360 E, 2 x 1 tiles at zoom 0)."""
+
+    name: str
+    kind: Literal["geotiff", "xyz"]
+    url: str = Field(description="tile URL template with {z}, {x} and {y}")
+    max_zoom: int
+    tile_size: int
 
 
 NO_BASEMAP = "no basemap: set OHRC_BASEMAP to a GeoTIFF path or an XYZ tile URL template"

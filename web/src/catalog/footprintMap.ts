@@ -128,9 +128,9 @@ export class FootprintMap {
       }
     });
     this.map.on("pointermove", (event) => {
+      const hits = event.dragging ? [] : this.hitsAt(event.coordinate);
       const [lon, lat] = fromMap(this.projectionName, event.coordinate[0], event.coordinate[1]);
       readout.textContent = Number.isFinite(lon) && Number.isFinite(lat) ? `Cursor ${formatLongitude(lon, 5)}, ${formatLatitude(lat, 5)}` : "";
-      const hits = event.dragging ? [] : this.hitsAt(event.coordinate);
       this.tooltip.textContent = hits.length
         ? footprintTooltip(this.footprints[hits[0]].props) + (hits.length > 1 ? `\n(+${hits.length - 1} more under the pointer: click to choose)` : "")
         : "";
