@@ -84,16 +84,10 @@ class CatalogPage {
       draw.setAttribute("aria-pressed", "true");
       this.map.drawRegion((box) => {
         draw.setAttribute("aria-pressed", "false");
-        updateUrl({ bbox: formatBox(box), offset: null });
-        this.showRegion();
-        void this.loadPairs();
+        this.locate({ bbox: formatBox(box) });
       });
     });
-    byId("clear-region").addEventListener("click", () => {
-      updateUrl({ bbox: null, offset: null });
-      this.showRegion();
-      void this.loadPairs();
-    });
+    byId("clear-region").addEventListener("click", () => this.locate({ bbox: null }));
     const basemap = byId<HTMLSelectElement>("basemap");
     basemap.value = this.wantedBasemap === "imagery" ? "imagery" : "";
     basemap.addEventListener("change", () => this.applyBasemap());
@@ -107,16 +101,10 @@ class CatalogPage {
         return;
       }
       showAlert("");
-      updateUrl({ site: `${site[0].toFixed(5)},${site[1].toFixed(5)}`, offset: null });
       this.map.goTo(site[0], site[1], SITE_RESOLUTION_M);
-      this.showSite();
-      void this.loadPairs();
+      this.locate({ site: `${site[0].toFixed(5)},${site[1].toFixed(5)}` });
     });
-    byId("clear-site").addEventListener("click", () => {
-      updateUrl({ site: null, offset: null });
-      this.showSite();
-      void this.loadPairs();
-    });
+    byId("clear-site").addEventListener("click", () => this.locate({ site: null }));
     const ids = byId<HTMLInputElement>("product-id");
     ids.addEventListener("focus", () => {
       const list = byId<HTMLDataListElement>("product-ids");
@@ -142,6 +130,14 @@ class CatalogPage {
       this.map.fit(matches.map((p) => p.id));
       this.map.choose(matches.slice(0, MAX_CHOICES));
     });
+  }
+
+  /** Set or clear the region (bbox) or the site of the pair listing, from its first page. */
+  private locate(changes: { bbox?: string | null; site?: string | null }): void {
+    updateUrl({ ...changes, offset: null });
+    this.showRegion();
+    this.showSite();
+    void this.loadPairs();
   }
 
   private applyBasemap(): void {
