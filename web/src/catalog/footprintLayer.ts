@@ -10,8 +10,12 @@ import Layer from "ol/layer/Layer";
 /** Footprints narrower than this many screen pixels are drawn as dots. */
 export const DOT_BELOW_PX = 6;
 const DOT_RADIUS_PX = 5;
-/** Footprints wider than this many screen pixels carry their label. */
+/** Footprints wider than this many screen pixels carry their label, the widest first, at
+ * most MAX_LABELS of them and none over another (a label holds a LABEL_CELL_PX cell of the
+ * screen): thousands of stacked labels say nothing and cost seconds of text drawing. */
 export const LABEL_ABOVE_PX = 90;
+export const MAX_LABELS = 60;
+const LABEL_CELL_PX = [150, 18];
 export const FILL_ALPHA = 0.35;
 /** Footprint fill opacity over a basemap, which the fill would otherwise tint. */
 export const FILL_ALPHA_OVER_BASEMAP = 0.06;
@@ -150,7 +154,8 @@ export class FootprintLayer extends Layer {
     return this.canvas;
   }
 
-  /** Each labelled footprint's label at its box centre, white on a dark halo. */
+  /** The labels of the widest labelled footprints at their box centres (white on a dark
+   * halo), each in a screen cell no other label holds. */
   private drawLabels(context: CanvasRenderingContext2D, members: number[], transform: number[]): void {
     const [a, b, c, d, e, f] = transform;
     const { boxes } = this.geometry;
@@ -160,10 +165,16 @@ export class FootprintLayer extends Layer {
     context.lineWidth = 3;
     context.strokeStyle = "rgba(0, 0, 0, 0.8)";
     context.fillStyle = "#ffffff";
-    for (const i of members) {
+    const taken = new Set<string>();
+    const widest = members.sort((i, j) => boxWidth(boxes, j) - boxWidth(boxes, i));
+    for (const i of widest) {
+      if (taken.size >= MAX_LABELS) break;
       const x = (boxes[4 * i] + boxes[4 * i + 2]) / 2;
       const y = (boxes[4 * i + 1] + boxes[4 * i + 3]) / 2;
       const [px, py] = [a * x + c * y + e, b * x + d * y + f];
+      const cell = `${Math.floor(px / LABEL_CELL_PX[0])},${Math.floor(py / LABEL_CELL_PX[1])}`;
+      if (taken.has(cell)) continue;
+      taken.add(cell);
       context.strokeText(this.labels[i] ?? "", px, py);
       context.fillText(this.labels[i] ?? "", px, py);
     }
