@@ -18,6 +18,8 @@ export interface JobChoices {
   reference_dtm?: number;
   stages?: string;
   posting_m?: number;
+  /** The tile side (px) the estimate needs: the field's value, else its default. */
+  tile_px: number;
   matcher: NonNullable<EstimateRequest["matcher"]>;
 }
 
@@ -124,6 +126,7 @@ export class JobForm {
         this.advanced.append(h("fieldset", { "data-stage": stage.name }, h("legend", {}, stage.name), ...advanced));
       }
     }
+    this.changed();  // the estimate needs the declared defaults (tile_px)
   }
 
   /** Say what the reference DTM choice does; with none, what is lost. */
@@ -154,6 +157,14 @@ export class JobForm {
     throw new Error("the pipeline's stages have not arrived yet (GET /api/stages): wait a moment, or reload the page");
   }
 
+  /** The tile side: the value given, else the declared default; an Error before the
+   * pipeline's declarations have come. */
+  private tilePx(given: unknown): number {
+    const value = given ?? this.fields.get("tile_px")?.schema.default;
+    if (typeof value !== "number") throw new Error("the pipeline's parameters have not arrived yet (GET /api/stages): wait a moment");
+    return value;
+  }
+
   /** The form's choices: every parameter given a value; throws an Error naming the field. */
   choices(): JobChoices {
     const parameters: Record<string, unknown> = {};
@@ -166,6 +177,7 @@ export class JobForm {
       parameters,
       posting_m: parameters.posting_m as number | undefined,
       matcher: (parameters.matcher ?? matcherSchema?.default ?? "ncc") as JobChoices["matcher"],
+      tile_px: this.tilePx(parameters.tile_px),
       reference_dtm: this.dtm.value ? Number(this.dtm.value) : undefined,
       stages: this.stageChoice(),
     };

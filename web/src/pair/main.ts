@@ -175,7 +175,7 @@ class PairPage {
       const right = this.models.right.window;
       const estimate = await api.estimate({
         pair_id: this.pair.id, left_window: toTuple(left), right_window: right && !this.models.right.problem() ? toTuple(right) : undefined,
-        posting_m: choices.posting_m, matcher: choices.matcher,
+        posting_m: choices.posting_m, matcher: choices.matcher, tile_px: choices.tile_px,
       });
       if (request !== this.estimating) return;
       target.textContent = `About ${duration(estimate.seconds)} of processing; DEM of ${estimate.dem_size[0]} × ${estimate.dem_size[1]} cells, about ${bytes(estimate.output_bytes)} of output, ${estimate.points.toLocaleString("en")} points.`;
