@@ -333,9 +333,7 @@ class ProposeWindowOut(BaseModel):
     method: Literal["cameras+coarse-match", "cameras"] = Field(
         description="moved by the coarse match, or the camera projection kept"
     )
-    warning: str | None = Field(
-        None, description="why the proposal should be checked by eye (a weak or no match)"
-    )
+    warning: str | None = Field(None, description="why to check it by eye (a weak or no match)")
 
 
 class OverlapOut(BaseModel):
