@@ -41,7 +41,7 @@ def test_filters_explain_and_state_in_the_url(live_server, page):
     page.focus("button[aria-label^='Sort by B/H']")
     page.keyboard.press("Enter")
     page.wait_for_selector("th[aria-sort='descending'] >> text=B/H")
-    values = [float(v) for v in page.locator(f"{ROW} td:nth-child(5)").all_inner_texts()]
+    values = [float(v) for v in page.locator(f"{ROW} td:nth-child(6)").all_inner_texts()]
     assert values == sorted(values, reverse=True)
 
     page.locator(f"{ROW} button.explain").first.click()
@@ -84,8 +84,13 @@ def test_region_drawn_on_the_map_filters_the_pairs(live_server, page):
     assert _row_count(page) == 4
     box = page.locator("#map").bounding_box()
     cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
-    # The site's footprints are dots at this scale: a click on them picks one.
+    # The site's three footprints are stacked dots at this scale: a click on them lists
+    # them, and the one chosen is selected.
     page.mouse.click(cx, cy)
+    choices = page.locator("#map-chooser li button")
+    choices.first.wait_for()
+    assert choices.count() == 3
+    choices.first.click()
     page.locator("#product-panel h3").wait_for()
     picked = page.inner_text("#product-panel h3")
     assert parse_qs(urlparse(page.url).query)["sel"] == [picked]

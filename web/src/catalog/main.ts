@@ -7,17 +7,22 @@ import "../styles.css";
 import "../ui/header";
 import { api } from "../api/endpoints";
 import type { FootprintCollection, Page, Pair } from "../api/types";
-import { chooseProjection, LUNAR_PROJECTIONS, type MapProjectionName } from "../geo/projections";
-import { formatBox, parseBox } from "../geo/region";
+import { chooseProjection, formatLatitude, formatLongitude, LUNAR_PROJECTIONS, type MapProjectionName } from "../geo/projections";
+import { describeBox, formatBox, parseBox, parseLonLat } from "../geo/region";
 import { numberParam, updateUrl, urlParams } from "../state/url";
 import { byId, fill, h, reporting, showAlert } from "../ui/dom";
 import { COLOR_ATTRIBUTES, colorFootprints, type ColorAttribute } from "./coloring";
 import { filterFields, pairQuery } from "./filters";
-import { FootprintMap, meanLatitude } from "./footprintMap";
+import { userBasemapLayer } from "./basemapLayer";
+import { FootprintMap, meanLatitude, type Basemap } from "./footprintMap";
 import { pairPanel, productPanel } from "./panels";
 import { renderPairTable } from "./pairTable";
 
 const PAGE_SIZE = 50;
+/** Map scale after "go to" (metres per pixel): a few kilometres across the map. */
+const SITE_RESOLUTION_M = 10;
+/** Products listed at most by a product search matching several. */
+const MAX_CHOICES = 30;
 
 function isProjection(value: string | null): value is MapProjectionName {
   return value !== null && value in LUNAR_PROJECTIONS;
@@ -30,11 +35,14 @@ function isColor(value: string | null): value is ColorAttribute {
 class CatalogPage {
   private readonly map: FootprintMap;
   private pairsRequest = 0;
+  /** The basemap the URL asks for (the user's one is offered once the server lists it). */
+  private readonly wantedBasemap = urlParams().get("basemap");
 
   constructor() {
     const params = urlParams();
     const projection = params.get("proj");
-    this.map = new FootprintMap(byId("map"), isProjection(projection) ? projection : "equirectangular", (id) => this.selectProduct(id));
+    this.map = new FootprintMap(byId("map"), isProjection(projection) ? projection : "equirectangular", (id) => this.selectProduct(id),
+      byId("cursor-readout"));
     this.buildToolbar();
     fill(byId("filters"), ...filterFields(params, (key, value) => {
       updateUrl({ [key]: value, offset: null });
@@ -76,16 +84,27 @@ class CatalogPage {
       draw.setAttribute("aria-pressed", "true");
       this.map.drawRegion((box) => {
         draw.setAttribute("aria-pressed", "false");
-        updateUrl({ bbox: formatBox(box), offset: null });
-        this.showRegion();
-        void this.loadPairs();
+        this.locate({ bbox: formatBox(box) });
       });
     });
-    byId("clear-region").addEventListener("click", () => {
-      updateUrl({ bbox: null, offset: null });
-      this.showRegion();
-      void this.loadPairs();
+    byId("clear-region").addEventListener("click", () => this.locate({ bbox: null }));
+    const basemap = byId<HTMLSelectElement>("basemap");
+    basemap.value = this.wantedBasemap === "imagery" ? "imagery" : "";
+    basemap.addEventListener("change", () => this.applyBasemap());
+    if (this.wantedBasemap !== "user") this.applyBasemap();  // "user" once the server offers it
+    byId<HTMLFormElement>("go-to").addEventListener("submit", (event) => {
+      event.preventDefault();
+      const text = byId<HTMLInputElement>("site").value;
+      const site = parseLonLat(text);
+      if (!site) {
+        showAlert(`"${text}" is not a place: give the longitude and latitude in degrees, e.g. 32.1, -69.4`, "Go to");
+        return;
+      }
+      showAlert("");
+      this.map.goTo(site[0], site[1], SITE_RESOLUTION_M);
+      this.locate({ site: `${site[0].toFixed(5)},${site[1].toFixed(5)}` });
     });
+    byId("clear-site").addEventListener("click", () => this.locate({ site: null }));
     const ids = byId<HTMLInputElement>("product-id");
     ids.addEventListener("focus", () => {
       const list = byId<HTMLDataListElement>("product-ids");
@@ -94,14 +113,51 @@ class CatalogPage {
     const find = byId<HTMLFormElement>("find-product");
     find.addEventListener("submit", (event) => {
       event.preventDefault();
-      const id = byId<HTMLInputElement>("product-id").value.trim();
-      if (!this.map.properties.some((p) => p.id === id)) {
-        showAlert(`no footprint of product ${id || "(empty)"} on the map`, "Find product");
+      const text = byId<HTMLInputElement>("product-id").value.trim();
+      const matches = text ? this.map.properties.filter((p) => p.id.toLowerCase().includes(text.toLowerCase())) : [];
+      const exact = matches.find((p) => p.id === text);
+      if (!matches.length) {
+        showAlert(`no footprint on the map has an id containing "${text || "(empty)"}"`, "Find product");
         return;
       }
-      this.selectProduct(id);
-      this.map.fit([id]);
+      showAlert("");
+      if (exact || matches.length === 1) {
+        const id = (exact ?? matches[0]).id;
+        this.selectProduct(id);
+        this.map.fit([id]);
+        return;
+      }
+      this.map.fit(matches.map((p) => p.id));
+      this.map.choose(matches.slice(0, MAX_CHOICES));
     });
+  }
+
+  /** Set or clear the region (bbox) or the site of the pair listing, from its first page. */
+  private locate(changes: { bbox?: string | null; site?: string | null }): void {
+    updateUrl({ ...changes, offset: null });
+    this.showRegion();
+    this.showSite();
+    void this.loadPairs();
+  }
+
+  private applyBasemap(): void {
+    const value = byId<HTMLSelectElement>("basemap").value;
+    const kind: Basemap = value === "imagery" || value === "user" ? value : "";
+    this.map.setBasemap(kind);
+    updateUrl({ basemap: kind || null });
+  }
+
+  /** Offer the user's basemap when the server has one (OHRC_BASEMAP). */
+  async loadUserBasemap(): Promise<void> {
+    const [info] = await api.basemaps();
+    if (!info) return;
+    this.map.addUserBasemap(userBasemapLayer(info));
+    const select = byId<HTMLSelectElement>("basemap");
+    select.append(h("option", { value: "user", title: info.url }, `${info.name} (${info.kind === "geotiff" ? "GeoTIFF" : "XYZ"})`));
+    if (this.wantedBasemap === "user") {
+      select.value = "user";
+      this.applyBasemap();
+    }
   }
 
   private automaticProjection(): MapProjectionName {
@@ -124,6 +180,7 @@ class CatalogPage {
     if (view.length === 3 && view.every(Number.isFinite)) this.map.setViewState({ lon: view[0], lat: view[1], resolution: view[2] });
     else this.map.fit();
     this.showRegion();
+    this.showSite();
     byId("footprint-count").textContent = `${this.map.footprintCount} footprint(s)`;
     const selected = params.get("sel");
     if (selected) this.selectProduct(selected);
@@ -140,8 +197,18 @@ class CatalogPage {
   private showRegion(): void {
     const box = parseBox(urlParams().get("bbox"));
     this.map.showRegion(box);
-    byId("region-text").textContent = box ? `Region ${formatBox(box)}` : "No region: all of the Moon";
+    const region = byId("region-text");
+    region.textContent = box ? `Region ${describeBox(box)}` : "No region: all of the Moon";
+    region.title = box ? `bbox=${formatBox(box)} (lon_min,lat_min,lon_max,lat_max)` : "";
     byId<HTMLButtonElement>("clear-region").disabled = box === null;
+  }
+
+  private showSite(): void {
+    const site = parseLonLat(urlParams().get("site") ?? "");
+    this.map.showSite(site);
+    byId("site-text").textContent = site ? `Pairs covering ${formatLongitude(site[0])}, ${formatLatitude(site[1])}` : "No site";
+    byId<HTMLButtonElement>("clear-site").disabled = site === null;
+    if (site) byId<HTMLInputElement>("site").value = `${site[0]}, ${site[1]}`;
   }
 
   private selectProduct(id: string | null): void {
@@ -206,6 +273,7 @@ class CatalogPage {
     await Promise.all([
       reporting("Footprints", () => this.loadFootprints(footprints)),
       this.loadPairs(pairs),
+      reporting("Basemap", () => this.loadUserBasemap()),
     ]);
     this.trackView();
     if (pairId !== null) await this.explainPair({ id: pairId });
