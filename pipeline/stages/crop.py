@@ -297,44 +297,80 @@ def whole_overlap_window(
     left: Product, right: Product, height_m: float = 0.0, tolerance_m: float = 3000.0
 ) -> Window:
     """The left window covering the pair's whole common footprint ("whole overlap"), full
-    image pixels.
-
-    The right image's border is sampled, projected to the ground through its camera on the
-    sphere of radius R + ``height_m`` and into the left image; the window is the bounding
-    box of the part of the left image inside that outline. The supplied cameras may
-    misplace the images by up to ``tolerance_m``: the middle half of that first window is
-    found in the right image by a coarse match (``propose_right_window``), and the border is
-    projected again with the shift the match found (unless it was inconclusive)."""
-    first = _seen_part(right, left, height_m, (0, 0))
+    image pixels: the bounding box of ``seen_part`` of the left image, with the shift the
+    coarse match of that part's middle half finds (``matched_shift``)."""
+    first = seen_part(right, left, height_m)
     middle = Window(
         first.x + first.width // 4,
         first.y + first.height // 4,
         max(1, first.width // 2),
         max(1, first.height // 2),
     )
-    proposal = propose_right_window(left, right, middle, height_m, tolerance_m)
-    if proposal.score is None or proposal.score < MIN_REFINE_SCORE:
-        return first
-    shift = (
-        proposal.window.x - proposal.from_cameras.x,
-        proposal.window.y - proposal.from_cameras.y,
+    shift = matched_shift(left, right, middle, height_m, tolerance_m, MIN_REFINE_SCORE)
+    return seen_part(right, left, height_m, shift)
+
+
+def matched_shift(
+    left: Product,
+    right: Product,
+    window: Window,
+    height_m: float = 0.0,
+    tolerance_m: float = 3000.0,
+    min_score: float = MIN_REFINE_SCORE,
+) -> tuple[float, float]:
+    """Where the right image really sees a left window, relative to the cameras' projection
+    on the sphere of radius R + ``height_m``: (dx, dy) right-image pixels, from the coarse
+    match of the window (``propose_right_window``) measured from the unclipped projection;
+    (0, 0) when the match scores below ``min_score``. The cameras' relative error and the
+    terrain's height above that sphere shift the projection; this measures both."""
+    found = propose_right_window(left, right, window, height_m, tolerance_m)
+    if found.score is None or found.score < min_score:
+        return 0.0, 0.0
+    projected_line, projected_sample = project_window(left, window, right, height_m)
+    return (
+        float(found.window.x - np.floor(projected_sample.min())),
+        float(found.window.y - np.floor(projected_line.min())),
     )
-    return _seen_part(right, left, height_m, shift)
 
 
-def _seen_part(source: Product, target: Product, height_m: float, shift: tuple[int, int]) -> Window:
-    """The window of ``target`` inside ``source``'s outline projected into it; ``shift``
-    (x, y, source px) is where the cameras misplace the source image: its pixel (x, y) sees
-    what they project at (x - dx, y - dy)."""
-    lines, samples = source.label.lines, source.label.samples
-    t = np.linspace(0.0, 1.0, BORDER_POINTS, endpoint=False)
-    line = np.concatenate([0 * t, t * lines, 0 * t + lines, (1 - t) * lines])
-    sample = np.concatenate([t * samples, 0 * t + samples, (1 - t) * samples, 0 * t])
+def image_border(
+    lines: int, samples: int, points: int = BORDER_POINTS
+) -> tuple[np.ndarray, np.ndarray]:
+    """CSM (line, sample) of ``points`` points per edge along an image's outer border,
+    clockwise on screen from the upper-left corner."""
+    steps = np.arange(points) / points
+    line = np.concatenate(
+        [np.zeros(points), steps * lines, np.full(points, lines), (1 - steps) * lines]
+    )
+    sample = np.concatenate(
+        [steps * samples, np.full(points, samples), (1 - steps) * samples, np.zeros(points)]
+    )
+    return line, sample
+
+
+def seen_outline(
+    source: Product, target: Product, height_m: float, shift: tuple[float, float] = (0, 0)
+) -> Polygon:
+    """The part of ``target``'s image (sample, line polygon) inside ``source``'s border
+    projected into it through the cameras on the sphere of radius R + ``height_m``; empty
+    when they do not meet. ``shift`` (dx, dy source px, ``matched_shift``) is where the
+    cameras misplace the source image: its pixel (x, y) sees what they project at
+    (x - dx, y - dy). A bent border can clip into pieces: the largest is kept."""
+    line, sample = image_border(source.label.lines, source.label.samples)
     ground = source.camera.image_to_ground(line - shift[1], sample - shift[0], height_m)
     seen_line, seen_sample = target.camera.ground_to_image(ground)
     outline = Polygon(np.column_stack([seen_sample, seen_line])).buffer(0)
-    image = box(0, 0, target.label.samples, target.label.lines)
-    part = outline.intersection(image)
+    seen = outline.intersection(box(0, 0, target.label.samples, target.label.lines))
+    if seen.geom_type != "Polygon":
+        seen = max(getattr(seen, "geoms", [seen]), key=lambda part: part.area)
+    return seen
+
+
+def seen_part(
+    source: Product, target: Product, height_m: float, shift: tuple[float, float] = (0, 0)
+) -> Window:
+    """The window (bounding box) of ``seen_outline``; OhrcError when the images do not meet."""
+    part = seen_outline(source, target, height_m, shift)
     if part.is_empty or part.area < 1:
         raise OhrcError(
             f"{source.label.product_id} and {target.label.product_id} have no common "

@@ -24,12 +24,12 @@ from pathlib import Path
 
 import numpy as np
 import shapely
-from shapely.geometry import Polygon, box
 
 from pipeline.errors import OhrcError
 from pipeline.formats.product import Product as ImageProduct
 from pipeline.formats.product import Window
-from pipeline.stages.crop import MIN_REFINE_SCORE, project_window, propose_right_window
+from pipeline.stages.crop import MIN_REFINE_SCORE, propose_right_window, seen_outline
+from pipeline.stages.crop import matched_shift as crop_shift
 from server.catalog.checks import processing_problem
 from server.core.file_access import check_product_files
 from server.core.models import Product
@@ -115,40 +115,15 @@ def propose(
     )
 
 
-def image_border(
-    lines: int, samples: int, points: int = EDGE_POINTS
-) -> tuple[np.ndarray, np.ndarray]:
-    """CSM (line, sample) of ``points`` points per edge along the image's outer border,
-    clockwise on screen from the upper-left corner."""
-    steps = np.arange(points) / points
-    line = np.concatenate(
-        [np.zeros(points), steps * lines, np.full(points, lines), (1 - steps) * lines]
-    )
-    sample = np.concatenate(
-        [steps * samples, np.full(points, samples), (1 - steps) * samples, np.zeros(points)]
-    )
-    return line, sample
-
-
 def matched_shift(left: ImageProduct, right: ImageProduct) -> tuple[float, float]:
-    """Where the right image really sees the left image's centre, relative to the cameras'
-    projection at height 0: (dx, dy) right-image pixels, from the coarse match of a window
-    at the left image's centre (a third of each side, at most CENTRE_WINDOW_PX), measured
-    from the unclipped projection; (0, 0) when the match is not confident (below
-    CONFIDENT_MATCH_SCORE). The cameras' relative error and the terrain's height above
-    the sphere shift the projection; this measures both."""
+    """The shift (``pipeline.stages.crop.matched_shift``) of a window at the left image's
+    centre (a third of each side, at most CENTRE_WINDOW_PX) at height 0, when the match is
+    confident (CONFIDENT_MATCH_SCORE)."""
     samples, lines = left.label.samples, left.label.lines
     width = max(MIN_CENTRE_WINDOW_PX, min(CENTRE_WINDOW_PX, samples // 3))
     height = max(MIN_CENTRE_WINDOW_PX, min(CENTRE_WINDOW_PX, lines // 3))
     window = Window((samples - width) // 2, (lines - height) // 2, width, height)
-    found = propose_right_window(left, right, window)
-    if found.score is None or found.score < CONFIDENT_MATCH_SCORE:
-        return 0.0, 0.0
-    projected_line, projected_sample = project_window(left, window, right, 0.0)
-    return (
-        float(found.window.x - np.floor(projected_sample.min())),
-        float(found.window.y - np.floor(projected_line.min())),
-    )
+    return crop_shift(left, right, window, min_score=CONFIDENT_MATCH_SCORE)
 
 
 def overlap_outline(
@@ -159,15 +134,10 @@ def overlap_outline(
     (dx, dy right-image pixels, ``matched_shift``) moves the cameras' projection into the
     right image onto the ground the right image really sees."""
     dx, dy = shift
-    line, sample = image_border(right.label.lines, right.label.samples)
-    ground = right.camera.image_to_ground(line - dy, sample - dx, 0.0)
-    line, sample = left.camera.ground_to_image(ground)
-    width, height = left.label.samples, left.label.lines
-    seen = Polygon(zip(sample, line)).buffer(0).intersection(box(0, 0, width, height))
+    seen = seen_outline(right, left, 0.0, shift)
     if seen.is_empty or seen.area == 0:
         return [], []
-    if seen.geom_type != "Polygon":  # a bent border can clip into pieces: keep the largest
-        seen = max(getattr(seen, "geoms", [seen]), key=lambda part: part.area)
+    width, height = left.label.samples, left.label.lines
     ring = np.array(shapely.segmentize(seen, max(width, height) / EDGE_POINTS).exterior.coords)
     ground = left.camera.image_to_ground(ring[:, 1], ring[:, 0], 0.0)
     right_line, right_sample = right.camera.ground_to_image(ground)

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from pipeline.formats.product import Product
-from pipeline.stages.crop import _seen_part, whole_overlap_window
+from pipeline.stages.crop import seen_part, whole_overlap_window
 from pipeline.synthetic.archive import build_archive
 from pipeline.synthetic.presets import tiny
 
@@ -41,15 +41,15 @@ def test_a_camera_shift_moves_the_window_by_as_much(archive):
     # the second image's pixel (x, y) sees what its camera projects at (x - 30, y - 20):
     # only the first image's pixels up to 256 - 30, 320 - 20 are seen by it
     image = products(archive)[0]
-    assert _seen_part(image, image, 0.0, (30, 20)).as_list() == [0, 0, 226, 300]
-    assert _seen_part(image, image, 0.0, (-30, 0)).as_list() == [30, 0, 226, 320]
+    assert seen_part(image, image, 0.0, (30, 20)).as_list() == [0, 0, 226, 300]
+    assert seen_part(image, image, 0.0, (-30, 0)).as_list() == [30, 0, 226, 320]
 
 
 def test_the_window_through_misplaced_cameras_is_the_true_one(archive):
     supplied, truth = products(archive), products(archive, truth=True)
     found = whole_overlap_window(supplied[0], supplied[1])
-    true = _seen_part(truth[1], truth[0], 0.0, (0, 0))
-    from_cameras = _seen_part(supplied[1], supplied[0], 0.0, (0, 0))
+    true = seen_part(truth[1], truth[0], 0.0, (0, 0))
+    from_cameras = seen_part(supplied[1], supplied[0], 0.0, (0, 0))
     assert max(abs(a - b) for a, b in zip(found.as_list(), true.as_list())) <= 3
     # the supplied cameras alone miss it by more
     assert max(abs(a - b) for a, b in zip(from_cameras.as_list(), true.as_list())) > 10

@@ -23,7 +23,7 @@ from jobs_support import tiny_archive  # noqa: F401
 from pipeline.camera.isd import load_isd
 from pipeline.camera.linescan import LinescanCamera
 from pipeline.formats.product import Product
-from server.catalog.pair_geometry import image_border
+from pipeline.stages.crop import image_border
 from server.core.models import Product as ProductRow
 
 
