@@ -88,7 +88,7 @@ def sample_cloud(points_stage: Path, tiles: list[Tile], move: MapMove | None = N
     for tile, count in zip(tiles, counts):
         if count:
             with np.load(tile_folder(points_stage, tile) / "points.npz") as cloud:
-                parts.append(cloud["xyz"][::step])
+                parts.append(cloud["xyz"][::step].copy())  # not a view holding the tile
     if not parts:
         raise OhrcError(
             "no points to grid: the stereo stage found no valid disparity "
