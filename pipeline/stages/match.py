@@ -69,16 +69,19 @@ PATCH_PX = 1024
 """Side of the left chip patches a large window's tie points are matched in: one centred
 in each cell of side ``PATCH_STEP_PX``, so they spread over the whole window."""
 PATCH_STEP_PX = 2048
+COARSE_PX = 1024
+"""Longest side of the two chips' coarse match (px), which sends each patch to its right
+area: its affine map needs to hold to a few coarse pixels only (the patches' margin)."""
 
 
 def patch_tie_points(
     crop: Path, shape: tuple[int, int], per_cell: int, context: StageContext
 ) -> tuple[np.ndarray, np.ndarray, dict[str, int]]:
     """Tie points of a chip too large to match whole, in bounded memory: the two chips
-    matched at a coarse scale (longest side ``PATCH_STEP_PX``) give an affine map from left
+    matched at a coarse scale (longest side ``COARSE_PX``) give an affine map from left
     to right chip; then each left patch is matched against the right chip area the map
     sends it to. Chip (x, y) in each chip, balanced over the whole left chip, and counts."""
-    factor = int(np.ceil(max(shape) / PATCH_STEP_PX))
+    factor = int(np.ceil(max(shape) / COARSE_PX))
     coarse = [read_chip_decimated(crop / f"{side}.tif", factor) for side in ("left", "right")]
     c1, c2, _ = tie_points(coarse[0], coarse[1], per_cell)
     affine, _ = cv2.estimateAffine2D(c1 * factor, c2 * factor, ransacReprojThreshold=2 * factor)

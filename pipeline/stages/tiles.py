@@ -303,12 +303,16 @@ def run_tile(tile: Tile, work: TileWork, stage_out: Path, *arguments: Any) -> di
 
 
 def _use_worker_threads() -> None:
+    """On a Dask worker, numba's kernels and OpenCV use the worker's threads only (its
+    nanny limits the BLAS libraries likewise), so that workers do not oversubscribe cores."""
     try:
         from distributed import get_worker
 
         threads = get_worker().state.nthreads
     except (ImportError, ValueError, AttributeError):
         return
+    import cv2
     import numba
 
+    cv2.setNumThreads(threads)
     numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))  # type: ignore[attr-defined]
