@@ -9,6 +9,7 @@ import json
 import resource
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 
 import cv2
@@ -172,27 +173,14 @@ def reference_throughput(left: np.ndarray, right: np.ndarray, runs: int = 3) -> 
     bm = cv2.StereoBM.create(numDisparities=LEVELS, blockSize=2 * RADIUS + 1)
     bm.setDisp12MaxDiff(1)
     sgbm = opencv_sgbm(LEVELS, cv2.STEREO_SGBM_MODE_SGBM_3WAY)
+    ours = partial(
+        dense_disparity, left, right, LEVELS, radius=RADIUS, min_score=0.5, subpixel="lucas-kanade"
+    )
     candidates = {
         "ohrc_ncc_sweep": lambda: coarse_to_fine(left, right, LEVELS, RADIUS, 0.5),
-        "ohrc_ncc": lambda: dense_disparity(
-            left,
-            right,
-            LEVELS,
-            matcher="ncc",
-            radius=RADIUS,
-            min_score=0.5,
-            subpixel="lucas-kanade",
-        ),
+        "ohrc_ncc": lambda: ours(matcher="ncc"),
         "opencv_stereobm_lr": lambda: bm.compute(ours_right, ours_left),
-        "ohrc_mgm": lambda: dense_disparity(
-            left,
-            right,
-            LEVELS,
-            matcher="mgm",
-            radius=RADIUS,
-            min_score=0.5,
-            subpixel="lucas-kanade",
-        ),
+        "ohrc_mgm": lambda: ours(matcher="mgm"),
         "opencv_sgbm_3way": lambda: sgbm.compute(ours_right, ours_left),
     }
     out: dict = {"levels": LEVELS, "window": 2 * RADIUS + 1, "inside_mpx": inside / 1e6}
