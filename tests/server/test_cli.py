@@ -113,7 +113,9 @@ def test_synth_tiny_archive_is_ingested_whole(tmp_path: Path):
 def test_synth_refuses_an_unknown_preset(tmp_path: Path):
     result = ohrc("synth", str(tmp_path / "x"), "--preset", "huge")
     assert result.returncode == 2
-    assert result.stderr == "ohrc synth: unknown preset 'huge': choose one of tiny, demo, paper, strip\n"
+    assert result.stderr == (
+        "ohrc synth: unknown preset 'huge': choose one of tiny, demo, paper, strip\n"
+    )
     assert not (tmp_path / "x").exists()
 
 
