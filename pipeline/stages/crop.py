@@ -376,8 +376,14 @@ def seen_part(
             f"{source.label.product_id} and {target.label.product_id} have no common "
             "footprint through their cameras: choose a pair that overlaps"
         )
-    x0, y0, x1, y1 = part.bounds
-    x0, y0 = (max(0, int(np.floor(v + EDGE_PX))) for v in (x0, y0))
-    x1, y1 = (int(np.ceil(v - EDGE_PX)) for v in (x1, y1))
-    x1, y1 = min(target.label.samples, x1), min(target.label.lines, y1)
-    return Window(x0, y0, x1 - x0, y1 - y0)
+    return covering_window(part.bounds, target.label.samples, target.label.lines)
+
+
+def covering_window(bounds: tuple[float, float, float, float], samples: int, lines: int) -> Window:
+    """The whole pixels covering ``bounds`` (x0, y0, x1, y1: sample, line, pixel edges at
+    whole numbers) inside an image of ``samples`` x ``lines``."""
+    x0, y0, x1, y1 = bounds
+    left, top = (max(0, int(np.floor(v + EDGE_PX))) for v in (x0, y0))
+    right, bottom = (int(np.ceil(v - EDGE_PX)) for v in (x1, y1))
+    right, bottom = min(samples, right), min(lines, bottom)
+    return Window(left, top, right - left, bottom - top)

@@ -338,10 +338,15 @@ class ProposeWindowOut(BaseModel):
 
 class OverlapOut(BaseModel):
     """The pair's common ground footprint as polygons [[x, y], ...] in each image's pixel
-    coordinates (x = sample, y = line, CSM: the first pixel's centre at (0.5, 0.5))."""
+    coordinates (x = sample, y = line, CSM: the first pixel's centre at (0.5, 0.5)), and the
+    left window <x, y, width, height> (full-image pixels) that covers it: the "whole overlap"
+    job window (null when the footprints do not meet)."""
 
     left: list[list[float]]
     right: list[list[float]]
+    whole_window: list[int] | None = Field(
+        description="left window covering the common footprint, full-image pixels"
+    )
 
 
 class RoiIn(BaseModel):

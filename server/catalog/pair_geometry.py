@@ -28,7 +28,12 @@ import shapely
 from pipeline.errors import OhrcError
 from pipeline.formats.product import Product as ImageProduct
 from pipeline.formats.product import Window
-from pipeline.stages.crop import MIN_REFINE_SCORE, propose_right_window, seen_outline
+from pipeline.stages.crop import (
+    MIN_REFINE_SCORE,
+    covering_window,
+    propose_right_window,
+    seen_outline,
+)
 from pipeline.stages.crop import matched_shift as crop_shift
 from server.catalog.checks import processing_problem
 from server.core.file_access import check_product_files
@@ -142,3 +147,14 @@ def overlap_outline(
     ground = left.camera.image_to_ground(ring[:, 1], ring[:, 0], 0.0)
     right_line, right_sample = right.camera.ground_to_image(ground)
     return ring.tolist(), np.column_stack([right_sample + dx, right_line + dy]).tolist()
+
+
+def ring_window(ring: list[list[float]], image: ImageProduct) -> list[int] | None:
+    """The window <x, y, width, height> (full-image pixels) covering a ring [[x, y], ...]
+    of ``overlap_outline`` on ``image``; None for an empty ring."""
+    if not ring:
+        return None
+    corners = np.asarray(ring)
+    low, high = corners.min(axis=0), corners.max(axis=0)
+    bounds = (float(low[0]), float(low[1]), float(high[0]), float(high[1]))
+    return covering_window(bounds, image.label.samples, image.label.lines).as_list()

@@ -56,3 +56,19 @@ def test_the_common_footprint_is_where_the_images_really_overlap(
     assert overlap > 0.9, f"drawn and true common footprints share {overlap:.0%}"
     assert abs(drawn.area - truth.area) < 0.1 * image.area
     assert np.isfinite(np.array(ring)).all()
+
+
+def test_the_whole_overlap_window_covers_the_common_footprint(
+    tiny_api: TestClient, tiny_catalog: Session
+):
+    pair = first_pair(tiny_catalog)
+    left = Product.open(tiny_catalog.get(ProductRow, pair.left_id).label_path)
+    overlap = tiny_api.get(f"/api/pairs/{pair.id}/overlap").json()
+    x, y, width, height = overlap["whole_window"]
+    ring = Polygon(overlap["left"])
+    x0, y0, x1, y1 = ring.bounds
+    # The whole pixels around the drawn footprint, inside the image: no more, no less.
+    assert (x, y) == (max(0, int(np.floor(x0))), max(0, int(np.floor(y0))))
+    assert x + width == min(left.label.samples, int(np.ceil(x1)))
+    assert y + height == min(left.label.lines, int(np.ceil(y1)))
+    assert box(x, y, x + width, y + height).contains(ring.buffer(-1e-6))

@@ -34,7 +34,13 @@ from server.api.schemas import (
     ProposeWindowOut,
 )
 from server.catalog.checks import checked_window
-from server.catalog.pair_geometry import matched_shift, open_product, overlap_outline, propose
+from server.catalog.pair_geometry import (
+    matched_shift,
+    open_product,
+    overlap_outline,
+    propose,
+    ring_window,
+)
 from server.catalog.pair_listing import NUMERIC_COLUMNS, SORT_COLUMNS, page_of_pairs, site_box
 from server.catalog.pairs import (
     common_footprint_geojson,
@@ -200,7 +206,8 @@ def propose_window(
 def overlap(pair_id: int, session: SessionDep, settings: SettingsDep) -> OverlapOut:
     """The common footprint as closed rings [[x, y], ...] (sample, line) on each image,
     through the cameras, moved by the coarse match of the left image's centre (empty when
-    their footprints do not meet); 409 when an image or camera is missing."""
+    their footprints do not meet), and the left window covering it (the pair page's "whole
+    overlap"); 409 when an image or camera is missing."""
     pair = pair_or_404(session, pair_id)
     try:
         left, right = (
@@ -210,4 +217,4 @@ def overlap(pair_id: int, session: SessionDep, settings: SettingsDep) -> Overlap
         left_ring, right_ring = overlap_outline(left, right, matched_shift(left, right))
     except OhrcError as exc:
         raise HTTPException(409, str(exc)) from None
-    return OverlapOut(left=left_ring, right=right_ring)
+    return OverlapOut(left=left_ring, right=right_ring, whole_window=ring_window(left_ring, left))
