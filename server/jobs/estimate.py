@@ -21,6 +21,7 @@ import math
 from dataclasses import dataclass
 
 from pipeline.formats.product import Window
+from pipeline.stages.tiles import layout
 
 CHAIN_SECONDS = 34.0
 CHAIN_PIXELS = 2048 * 2048
@@ -52,13 +53,15 @@ bands of the DEM's assembly); bounded whatever the window (docs/architecture.md,
 @dataclass(frozen=True)
 class Estimate:
     """Seconds on this machine, output bytes, DEM size (columns, rows), point count, and the
-    peak resident memory of the largest process of the job (bytes)."""
+    peak resident memory of the largest process of the job (bytes) and the number of tiles
+    its tiled stages run (``pipeline.stages.tiles.layout`` of the left window)."""
 
     seconds: float
     output_bytes: int
     dem_size: tuple[int, int]
     points: int
     peak_memory_bytes: int
+    tiles: int
 
 
 def peak_memory(tile_px: int = 2048) -> int:
@@ -98,4 +101,5 @@ def estimate(
         (columns, rows),
         left_pixels,
         peak_memory(tile_px),
+        len(layout(left.width, left.height, tile_px)),
     )

@@ -168,11 +168,11 @@ class ArtifactOut(BaseModel):
 
 class TileOut(BaseModel):
     """One tile of a tiled stage: its id, core window <x, y, width, height> (left chip
-    pixels) and state (done, pending: queued or running, failed)."""
+    pixels) and state (done, running: started on a worker, pending: queued, failed)."""
 
     id: str
     window: list[int]
-    state: Literal["done", "pending", "failed"]
+    state: Literal["done", "running", "pending", "failed"]
 
 
 class TiledStageOut(BaseModel):
@@ -209,3 +209,4 @@ class EstimateOut(BaseModel):
     peak_memory_bytes: int = Field(
         description="peak resident memory of the job's largest process (job or Dask worker)"
     )
+    tiles: int = Field(description="tiles of the tiled stages (stereo, triangulate, grid)")

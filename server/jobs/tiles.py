@@ -2,7 +2,9 @@
 Tiles): for each tiled stage that started (stereo, triangulate, grid), each tile's core
 window in left chip pixels and its state, read from the job folder: ``done`` (its
 ``done.json`` is written), ``failed`` (it failed twice: its ``failed.json`` holds the
-error), or ``pending`` (not finished yet: queued, running on a worker, or not reached)."""
+error), ``running`` (its stage is in progress and the tile's folder exists: a worker started
+it, ``pipeline.stages.tiles.run_tile``; after a kill, until the job resumes, it is the tile
+that was running then) or ``pending`` (queued or not reached)."""
 
 from __future__ import annotations
 
@@ -55,4 +57,6 @@ def _stage_folder(job_dir: Path, folder: str) -> tuple[Path, str] | None:
 def _tile_state(folder: Path, stage_state: str) -> str:
     if stage_state == "done" or read_tile_done(folder) is not None:
         return "done"
-    return "failed" if (folder / FAILED).is_file() else "pending"
+    if (folder / FAILED).is_file():
+        return "failed"
+    return "running" if stage_state == "running" and folder.is_dir() else "pending"

@@ -221,6 +221,10 @@ def test_the_estimate_scales_with_the_window_area(tiny_api: TestClient):
     assert strip["peak_memory_bytes"] == reference["peak_memory_bytes"] < 3 * 2**30
     large_tiles = estimate(tiny_api, left_window=[0, 0, 12000, 90000], tile_px=4096)
     assert large_tiles["peak_memory_bytes"] == 4 * TILE_WORKER_BYTES
+    # tiles of 2048 px: 6 columns (the last 1760 px) by 44 rows (the last 1936 px)
+    assert (reference["tiles"], strip["tiles"], large_tiles["tiles"]) == (1, 6 * 44, 3 * 22)
+    # a remainder under a quarter tile joins its neighbour: 2048 + 400 px is one column
+    assert estimate(tiny_api, left_window=[0, 0, 2448, 2048])["tiles"] == 1
 
 
 def test_the_estimate_knows_every_matcher_of_the_pipeline():

@@ -34,6 +34,10 @@ def test_tile_states_follow_the_job(tiny_archive: Path, tmp_path: Path):
     states = [t["state"] for t in stereo["tiles"]]
     assert states.count("done") == 2 and states.count("pending") == 4
     assert stereo["tiles"][1] == {"id": "r0c1", "window": [128, 0, 128, 128], "state": "done"}
+    # a worker starting a tile makes its folder first (pipeline.stages.tiles.run_tile)
+    (tmp_path / "40-stereo.partial" / "tiles" / "r1c0").mkdir(parents=True)
+    (stereo,) = tile_states(tmp_path)
+    assert [t["state"] for t in stereo["tiles"]][2:4] == ["running", "pending"]
 
     run_pipeline(spec, tmp_path)
     assert [(s["stage"], s["state"]) for s in tile_states(tmp_path)] == [

@@ -43,6 +43,7 @@ def estimate_job(body: EstimateIn, session: SessionDep) -> EstimateOut:
         dem_size=list(result.dem_size),
         points=result.points,
         peak_memory_bytes=result.peak_memory_bytes,
+        tiles=result.tiles,
     )
 
 
