@@ -50,6 +50,7 @@ export const api = {
   cancelJob: (id: string) => send<Job>(`/api/jobs/${enc(id)}/cancel`, {}),
   retryJob: (id: string) => send<Job>(`/api/jobs/${enc(id)}/retry`, {}),
   artifacts: (id: string) => request<Artifact[]>(`/api/jobs/${enc(id)}/artifacts`),
+  jobTiles: (id: string) => request<Schemas["TiledStageOut"][]>(`/api/jobs/${enc(id)}/tiles`),
 };
 
 /** The last ``bytes`` of a job's log (an HTTP range request; the whole log when shorter). */

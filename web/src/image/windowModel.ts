@@ -3,7 +3,7 @@
 // with its origin so that the view that made it does not write it back over its own input.
 import { sameWindow, windowProblem, type ImageSize, type Window } from "./window";
 
-export type WindowOrigin = "map" | "fields" | "proposal" | "roi" | "url";
+export type WindowOrigin = "map" | "fields" | "proposal" | "roi" | "url" | "overlap";
 
 export type WindowListener = (window: Window | null, origin: WindowOrigin) => void;
 

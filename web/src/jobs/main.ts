@@ -1,5 +1,5 @@
 // The jobs page: every job with live state and progress, and the job of ?id= in detail
-// (timeline, figures, log tail, artifacts, cancel, retry). URL state: id, state (filter).
+// (timeline, tiles, figures, log tail, artifacts, cancel, retry). URL state: id, state (filter).
 import "../styles.css";
 import "../ui/header";
 import { api, jobLogTail } from "../api/endpoints";
@@ -9,6 +9,7 @@ import { byId, errorText, fill, h, reporting, showAlert } from "../ui/dom";
 import { artifactList, figures, jobHeader, timeline } from "./detail";
 import { results } from "./results";
 import { jobRow, jobTableHead } from "./list";
+import { tileGrids } from "./tileGrid";
 import { FINISHED, JobStreams } from "./stream";
 
 const POLL_MS = 3000;
@@ -103,7 +104,7 @@ class JobsPage {
       const id = this.selected!;
       void reporting(`Job ${id}`, async () => {
         this.renderDetail(await api.job(id));
-        await this.loadLog(id);
+        await Promise.all([this.loadLog(id), this.loadTiles(id)]);
       });
     }, wait);
   }
@@ -112,7 +113,11 @@ class JobsPage {
     const [artifacts, job] = await Promise.all([api.artifacts(id), api.job(id)]);
     fill(byId("job-results"), results(job, artifacts));
     fill(byId("job-artifacts"), artifactList(artifacts));
-    await this.loadLog(id);
+    await Promise.all([this.loadLog(id), this.loadTiles(id)]);
+  }
+
+  private async loadTiles(id: string): Promise<void> {
+    fill(byId("job-tiles"), tileGrids(await api.jobTiles(id)));
   }
 
   private async loadLog(id: string): Promise<void> {

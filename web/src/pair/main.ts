@@ -6,7 +6,7 @@ import "ol/ol.css";
 import "../styles.css";
 import "../ui/header";
 import { api } from "../api/endpoints";
-import type { PairDetail, TileInfo } from "../api/types";
+import type { Overlap, PairDetail, TileInfo } from "../api/types";
 import { ringBox } from "../geo/region";
 import { ImageViewer, outlineLegend } from "../image/viewer";
 import { fromTuple, parseWindowText, toTuple, windowText, type Window } from "../image/window";
@@ -178,7 +178,8 @@ class PairPage {
         posting_m: choices.posting_m, matcher: choices.matcher, tile_px: choices.tile_px,
       });
       if (request !== this.estimating) return;
-      target.textContent = `About ${duration(estimate.seconds)} of processing; DEM of ${estimate.dem_size[0]} × ${estimate.dem_size[1]} cells, about ${bytes(estimate.output_bytes)} of output, ${estimate.points.toLocaleString("en")} points.`;
+      const tiles = estimate.tiles === 1 ? "one tile" : `${estimate.tiles} tiles of ${choices.tile_px} px`;
+      target.textContent = `About ${duration(estimate.seconds)} of processing; DEM of ${estimate.dem_size[0]} × ${estimate.dem_size[1]} cells, about ${bytes(estimate.output_bytes)} of output, ${estimate.points.toLocaleString("en")} points; ${tiles}, peak memory about ${bytes(estimate.peak_memory_bytes)} per process.`;
     } catch (error) {
       if (request === this.estimating) target.textContent = `No estimate: ${errorText(error)}`;
     }
@@ -233,10 +234,21 @@ class PairPage {
     await reporting("Save ROI", () => this.rois.save(name, left, this.models.right.window));
   }
 
-  /** Outline the common footprint (image pixel coordinates) on both images. */
-  showOverlap(left: [number, number][], right: [number, number][]): void {
-    this.viewers.left.showOverlap(left);
-    this.viewers.right.showOverlap(right);
+  /** Outline the common footprint (image pixel coordinates) on both images; the "whole
+   * overlap" button sets the left window to the window covering it. */
+  showOverlap(overlap: Overlap): void {
+    this.viewers.left.showOverlap(overlap.left as [number, number][]);
+    this.viewers.right.showOverlap(overlap.right as [number, number][]);
+    const whole = overlap.whole_window;
+    const button = byId<HTMLButtonElement>("whole-overlap");
+    button.disabled = !whole;
+    if (!whole) button.title = "the cameras' footprints do not meet: draw the window by hand";
+    button.addEventListener("click", () => {
+      if (!whole) return;
+      this.viewers.left.setDrawing(false);
+      this.models.left.set(fromTuple(whole as [number, number, number, number]), "overlap");
+      this.viewers.left.fitWindow();
+    });
   }
 
   /** Settles once the job form has its stage list. */
@@ -279,8 +291,7 @@ async function start(): Promise<void> {
   const [left, right, dtms] = await Promise.all([api.tiles(pair.left_id), api.tiles(pair.right_id), api.referenceDtms()]);
   const page = new PairPage(pair, { left, right }, dtms);
   await Promise.all([page.loadRois(), page.formLoaded(), reporting("Common footprint", async () => {
-    const overlap = await api.overlap(id);
-    page.showOverlap(overlap.left as [number, number][], overlap.right as [number, number][]);
+    page.showOverlap(await api.overlap(id));
   })]);
   document.body.dataset.ready = "true";
 }

@@ -1,5 +1,6 @@
 // The markup of one image panel of the pair page: title, tools (draw, zoom, stretch; on the
-// right also the proposal from the left window), the viewer and the window fields' place.
+// left also the whole overlap, on the right the proposal from the left window), the viewer
+// and the window fields' place.
 import { h } from "../ui/dom";
 
 type Side = "left" | "right";
@@ -10,7 +11,8 @@ export function viewerPanel(side: Side): HTMLElement {
     ? [h("button", { type: "button", id: "propose", "aria-label": "Propose the right window from the left one through the cameras" }, "Propose from left"),
        h("input", { type: "checkbox", id: "follow", checked: true }),
        h("label", { for: "follow" }, "Follows the left window")]
-    : [];
+    : [h("button", { type: "button", id: "whole-overlap", disabled: true,
+        "aria-label": "Set the left window to the pair's whole common footprint (a tiled job)" }, "Whole overlap")];
   return h("section", { class: "viewer", "aria-labelledby": `${side}-title` },
     h("h3", { id: `${side}-title` }, `${Side} image`),
     h("div", { class: "toolbar", role: "toolbar", "aria-label": `${Side} image tools` },

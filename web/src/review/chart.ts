@@ -2,9 +2,9 @@
 // green), the difference DEM - reference below, both against distance (m). Colours and
 // fonts are attributes, not style-sheet rules, so that the PNG export draws the same.
 import type { ProfileResult } from "./api";
+import { SVG_NS, svgNode as el } from "../ui/dom";
 import { extentOf, linearScale, seriesPath, ticks } from "./scale";
 
-const NS = "http://www.w3.org/2000/svg";
 export const CHART_COLORS = { dem: "#e53935", reference: "#43a047", difference: "#4fb3ff" };
 const WIDTH = 760;
 const TOP = { y: 10, height: 190 };
@@ -13,13 +13,6 @@ const LEFT = 64;
 const RIGHT = 12;
 const HEIGHT = BOTTOM.y + BOTTOM.height + 34;
 const LEGEND_Y = TOP.y + TOP.height + 22;
-
-function el<K extends keyof SVGElementTagNameMap>(tag: K, attributes: Record<string, string | number>, text?: string): SVGElementTagNameMap[K] {
-  const node = document.createElementNS(NS, tag);
-  for (const [name, value] of Object.entries(attributes)) node.setAttribute(name, String(value));
-  if (text !== undefined) node.textContent = text;
-  return node;
-}
 
 const label = (value: number) => String(Number(value.toPrecision(6)));
 
@@ -55,7 +48,7 @@ function drawPanel(svg: SVGSVGElement, panel: Panel, distances: number[], sx: (v
  * the pointer over it draws a cursor at the nearest sample and calls ``onCursor`` with
  * that sample's index (null when the pointer leaves). */
 export function profileChart(result: ProfileResult, onCursor: (index: number | null) => void = () => {}): SVGSVGElement {
-  const svg = el("svg", { xmlns: NS, viewBox: `0 0 ${WIDTH} ${HEIGHT}`, width: WIDTH, height: HEIGHT, role: "img", class: "profile-svg" });
+  const svg = el("svg", { xmlns: SVG_NS, viewBox: `0 0 ${WIDTH} ${HEIGHT}`, width: WIDTH, height: HEIGHT, role: "img", class: "profile-svg" });
   const f = result.figures;
   svg.append(el("title", {}, `Profile of ${result.samples.length} samples over ${label(f.length_m)} m: OHRC DEM (red) and reference (green) heights, difference below`));
   svg.append(el("rect", { x: 0, y: 0, width: WIDTH, height: HEIGHT, fill: "#12161c" }));
