@@ -24,6 +24,7 @@ from server.api.routers import (
     estimate,
     footprints,
     health,
+    heights,
     ingest,
     jobs,
     mosaics,
@@ -81,6 +82,7 @@ def api_router() -> APIRouter:
         stages,
         mosaics,
         dems,
+        heights,
     ):
         api.include_router(module.router)
     return api

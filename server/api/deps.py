@@ -7,6 +7,7 @@ routers). No router imports another."""
 from __future__ import annotations
 
 from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -14,8 +15,11 @@ from fastapi import Depends, HTTPException, Request
 from fastapi.exceptions import RequestValidationError
 from sqlalchemy.orm import Session
 
+from pipeline.errors import OhrcError
 from pipeline.geometry.geodesy import LonLatBox
 from server.api.errors import ErrorOut
+from server.catalog.tiling import TileRangeError
+from server.core.file_access import FileRefused, real_file
 from server.core.models import Pair, Product
 from server.core.paths import PathRefused
 from server.core.settings import Settings
@@ -25,6 +29,8 @@ from server.jobs.files import ArtifactError, DiskSpaceError, check_free_space, j
 from server.jobs.pipelines import JobPipeline, default_pipeline, pipeline_of
 from server.jobs.schemas import JobDetail
 from server.jobs.submit import JobRequestError, PreparedJob
+from server.review.dems import DemNotFound, DemRef, resolve_dem
+from server.review.rasters import ReviewError
 
 
 def get_session(request: Request) -> Iterator[Session]:
@@ -57,6 +63,36 @@ def get_pipeline(request: Request) -> JobPipeline:
 
 
 PipelineDep = Annotated[JobPipeline, Depends(get_pipeline)]
+
+
+@contextmanager
+def answers() -> Iterator[None]:
+    """Turn review errors into HTTP answers: 404 for unknown DEMs and tiles, 409 for a
+    file leading outside the allowed folders, 422 for requests the rasters cannot answer
+    (the pipeline's OhrcError included)."""
+    try:
+        yield
+    except (DemNotFound, TileRangeError) as exc:
+        raise HTTPException(404, str(exc)) from None
+    except FileRefused as exc:
+        raise HTTPException(409, str(exc)) from None
+    except (ReviewError, OhrcError) as exc:
+        raise HTTPException(422, str(exc)) from None
+
+
+def get_dem(
+    dem_id: str, session: SessionDep, settings: SettingsDep, pipeline: PipelineDep
+) -> DemRef:
+    """The DEM named in the path (404 unless the app knows it; 409 when its file now
+    leads outside the archive roots and the data directory)."""
+    with answers():
+        dem = resolve_dem(session, settings.data_dir, pipeline.folders, dem_id)
+        real_file(dem.path, settings.allowed_roots, "DEM")
+        return dem
+
+
+DemDep = Annotated[DemRef, Depends(get_dem)]
+"""Route parameter annotation for the DEM named by the path's ``dem_id``."""
 
 
 def wake_worker(request: Request) -> None:

@@ -1,9 +1,10 @@
-"""Schemas of the review's geolocation record, downloads and landing-site hazards
-(``server.api.routers.dems``); lengths in metres, angles in degrees."""
+"""Schemas of the review's geolocation record, downloads, landing-site hazards
+(``server.api.routers.dems``) and the heights under the maps' cursor (``server.review.
+heights``); lengths in metres, angles in degrees."""
 
 from __future__ import annotations
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field
 
 
 class ResidualOut(BaseModel):
@@ -111,3 +112,36 @@ class ValidationOut(BaseModel):
     job_id: str
     stages: str
     dem_id: str
+
+
+class PointIn(BaseModel):
+    """A point on the 1737.4 km lunar sphere: longitude east (degrees; 0..360, -360..720
+    accepted) and planetocentric latitude (degrees)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    lon: float = Field(ge=-360, le=720, allow_inf_nan=False, description="degrees east")
+    lat: float = Field(ge=-90, le=90, allow_inf_nan=False, description="degrees north")
+
+
+class PixelIn(BaseModel):
+    """A position on an image: x along samples, y along lines (full-image pixels, CSM:
+    pixel edges at whole numbers, the first pixel's centre at 0.5, 0.5)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    x: float = Field(ge=0, allow_inf_nan=False, description="sample")
+    y: float = Field(ge=0, allow_inf_nan=False, description="line")
+
+
+class PointHeightOut(BaseModel):
+    """A ground point (longitude 0..360 east, planetocentric latitude, degrees) and the
+    height there (m above the 1737.4 km sphere) of the raster named by ``source`` (its
+    file or label) and ``source_id`` (its DEM id); all three null without a covering
+    raster."""
+
+    lon: float
+    lat: float
+    height_m: float | None
+    source: str | None
+    source_id: str | None

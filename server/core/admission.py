@@ -18,9 +18,9 @@
   ``DOORS_PER_SLOT`` doors per rendering slot (quick work: finding the tile, answering it
   kept; ``DOOR_QUEUE`` more wait on the event loop up to ``DOOR_WAIT_S``, round robin
   too), so that few threads compete with the event loop at once. The other heavy routes
-  (propose-window, the overlap, profiles, legends, the 3D view, a pair rebuild) share a
-  second limit of the same size, taken before the route runs (waiting without a thread);
-  ingest runs one request at a time.
+  (propose-window, the overlap, an image position on the ground, profiles, legends, the
+  3D view, a pair rebuild) share a second limit of the same size, taken before the route
+  runs (waiting without a thread); ingest runs one request at a time.
 - Event streams (``GET /api/jobs/{id}/events``): at most ``max_streams_per_client`` per
   client address (``OHRC_MAX_STREAMS_PER_CLIENT``, 32: answered 429) and ``max_streams`` in
   all (``OHRC_MAX_STREAMS``, 256: answered 503), with ``Retry-After``. A stream holds no
@@ -247,7 +247,7 @@ _TILES = re.compile(
     r"dems/[^/]+/tiles/[^/]+/[^/]+/[^/]+\.png)/?"
 )
 _HEAVY = re.compile(
-    r"/api/(pairs/[^/]+/(propose-window|overlap)|pairs/rebuild|"
+    r"/api/(pairs/[^/]+/(propose-window|overlap)|pairs/rebuild|products/[^/]+/ground|"
     r"dems/[^/]+/(profile|legend|view3d))/?"
 )
 _INGEST = re.compile(r"/api/ingest/?")

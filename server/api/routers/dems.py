@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import tempfile
 import threading
-from collections.abc import AsyncIterator, Iterator
-from contextlib import asynccontextmanager, contextmanager
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Annotated, Literal
@@ -21,11 +21,17 @@ import numpy as np
 from fastapi import APIRouter, Depends, FastAPI, HTTPException, Query, Request, Response
 from fastapi.responses import FileResponse
 
-from pipeline.errors import OhrcError
 from pipeline.geometry.hazards import Ellipse
 from pipeline.geometry.profile import Profile, lonlat_to_map
 from pipeline.pipelines.geolocation import applied_shift
-from server.api.deps import PipelineDep, SessionDep, SettingsDep, wake_worker
+from server.api.deps import (
+    DemDep,
+    PipelineDep,
+    SessionDep,
+    SettingsDep,
+    answers,
+    wake_worker,
+)
 from server.api.http_cache import TILE_CACHE, cached
 from server.api.review_schemas import HazardsOut, ValidationIn, ValidationOut
 from server.api.schemas import (
@@ -41,16 +47,13 @@ from server.api.schemas import (
     View3dOut,
 )
 from server.catalog.browse import TILE_SIZE
-from server.catalog.tiling import TileRangeError
 from server.core.file_access import FileRefused, real_file
 from server.core.models import Job
 from server.core.settings import Settings
 from server.review import hazards, saved
 from server.review.dems import (
-    DemNotFound,
     DemRef,
     list_dems,
-    resolve_dem,
     resolve_reference,
     validation_figures,
 )
@@ -94,34 +97,6 @@ async def _stop_viewer(app: FastAPI) -> AsyncIterator[None]:
 
 
 router = APIRouter(prefix="/dems", tags=["DEM review"], lifespan=_stop_viewer)
-
-
-@contextmanager
-def answers() -> Iterator[None]:
-    """Turn review errors into HTTP answers: 404 for unknown DEMs and tiles, 422 for
-    requests the rasters cannot answer (the pipeline's OhrcError included)."""
-    try:
-        yield
-    except (DemNotFound, TileRangeError) as exc:
-        raise HTTPException(404, str(exc)) from None
-    except FileRefused as exc:
-        raise HTTPException(409, str(exc)) from None
-    except (ReviewError, OhrcError) as exc:
-        raise HTTPException(422, str(exc)) from None
-
-
-def get_dem(
-    dem_id: str, session: SessionDep, settings: SettingsDep, pipeline: PipelineDep
-) -> DemRef:
-    """The DEM named in the path (404 unless the app knows it; 409 when its file now
-    leads outside the archive roots and the data directory)."""
-    with answers():
-        dem = resolve_dem(session, settings.data_dir, pipeline.folders, dem_id)
-        real_file(dem.path, settings.allowed_roots, "DEM")
-        return dem
-
-
-DemDep = Annotated[DemRef, Depends(get_dem)]
 
 
 def reference_path(
