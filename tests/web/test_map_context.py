@@ -37,9 +37,10 @@ def _map_centre(page) -> tuple[float, float]:
 
 
 def _readout(page) -> tuple[float, float]:
-    """The cursor readout's longitude (east) and latitude (north positive), degrees."""
+    """The cursor readout's longitude (east) and latitude (north positive), degrees (the
+    height there follows once the server answers: test_cursor_heights)."""
     text = page.inner_text("#cursor-readout")
-    match = re.fullmatch(r"Cursor ([\d.]+)° E, ([\d.]+)° ([NS])", text)
+    match = re.fullmatch(r"Cursor ([\d.]+)° E, ([\d.]+)° ([NS])( · .+)?", text)
     assert match, text
     return float(match[1]), float(match[2]) * (-1 if match[3] == "S" else 1)
 

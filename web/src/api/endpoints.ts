@@ -15,6 +15,7 @@ import type {
   Page,
   Pair,
   PairDetail,
+  PointHeight,
   Product,
   ReferenceDtm,
   Roi,
@@ -43,6 +44,10 @@ export const api = {
     request<null>(`/api/pairs/${pairId}/rois/${roiId}`, { method: "DELETE" }),
   estimate: (body: EstimateRequest) => send<Estimate>("/api/jobs/estimate", body),
   referenceDtms: () => request<ReferenceDtm[]>("/api/reference-dtms"),
+  referenceHeight: (lon: number, lat: number) =>
+    request<PointHeight>(`/api/reference-dtms/height${queryString({ lon, lat })}`),
+  ground: (productId: string, x: number, y: number) =>
+    request<PointHeight>(`/api/products/${enc(productId)}/ground${queryString({ x, y })}`),
   submitJob: (body: JobRequest) => send<JobDetail>("/api/jobs", body),
   submitMosaic: (body: MosaicRequest) => send<JobDetail>("/api/mosaics", body),
   jobs: (query: Query) => request<Page<Job>>(`/api/jobs${queryString(query)}`),

@@ -57,6 +57,8 @@ export type Roi = Omit<Schemas["RoiOut"], "left_window" | "right_window"> & {
   left_window: WindowTuple; right_window: WindowTuple | null };
 export type Estimate = Schemas["EstimateOut"];
 export type ReferenceDtm = Schemas["ReferenceDtmOut"];
+/** A ground point (degrees) and the height there (m above the 1737.4 km sphere). */
+export type PointHeight = Schemas["PointHeightOut"];
 export type Job = Schemas["JobOut"];
 export type JobState = Job["state"];
 export type JobKind = Job["kind"];

@@ -3,7 +3,7 @@
 // labelled when large enough, with a tooltip under the pointer and a chooser when a click
 // falls on several; the selected product and pair highlighted, a region drawn as a box, a
 // site marked, the products' own images draped on their footprints (imageryLayer.ts), and
-// the pointer's longitude and latitude read out.
+// the pointer's longitude and latitude read out (with the height there, geo/readout.ts).
 import Feature from "ol/Feature";
 import OlMap from "ol/Map";
 import Overlay from "ol/Overlay";
@@ -20,6 +20,7 @@ import VectorLayer from "ol/layer/Vector";
 import VectorSource from "ol/source/Vector";
 import { Fill, RegularShape, Stroke, Style } from "ol/style";
 import type { FootprintCollection, FootprintProperties, GeoJsonPolygon } from "../api/types";
+import { type CursorReadout, trackPointer } from "../geo/readout";
 import { boxOfMapExtent, boxOutline, type LonLatBox } from "../geo/region";
 import {
   formatLatitude,
@@ -101,7 +102,7 @@ export class FootprintMap {
   private readonly chooserOverlay = new Overlay({ element: this.chooser, offset: [6, 6], stopEvent: true });
 
   constructor(target: HTMLElement, projection: MapProjectionName, private readonly onSelect: (id: string | null) => void,
-    readout: HTMLElement) {
+    readout: CursorReadout<[number, number]>) {
     this.projectionName = projection;
     this.graticule = this.makeGraticule();
     this.map = new OlMap({
@@ -129,17 +130,13 @@ export class FootprintMap {
     });
     this.map.on("pointermove", (event) => {
       const hits = event.dragging ? [] : this.hitsAt(event.coordinate);
-      const [lon, lat] = fromMap(this.projectionName, event.coordinate[0], event.coordinate[1]);
-      readout.textContent = Number.isFinite(lon) && Number.isFinite(lat) ? `Cursor ${formatLongitude(lon, 5)}, ${formatLatitude(lat, 5)}` : "";
       this.tooltip.textContent = hits.length
         ? footprintTooltip(this.footprints[hits[0]].props) + (hits.length > 1 ? `\n(+${hits.length - 1} more under the pointer: click to choose)` : "")
         : "";
       this.tooltipOverlay.setPosition(hits.length ? event.coordinate : undefined);
     });
-    target.addEventListener("pointerleave", () => {
-      readout.textContent = "";
-      this.tooltipOverlay.setPosition(undefined);
-    });
+    trackPointer(this.map, readout, (x, y) => fromMap(this.projectionName, x, y)); // after the hit test
+    target.addEventListener("pointerleave", () => this.tooltipOverlay.setPosition(undefined));
     this.map.on("moveend", () => this.imagery.update(this.map, this.projectionName, this.footprints, this.geometry));
   }
 

@@ -8,6 +8,7 @@ import "../ui/header";
 import { api } from "../api/endpoints";
 import type { FootprintCollection, Page, Pair } from "../api/types";
 import { chooseProjection, formatLatitude, formatLongitude, LUNAR_PROJECTIONS, type MapProjectionName } from "../geo/projections";
+import { CursorReadout, heightText } from "../geo/readout";
 import { describeBox, formatBox, parseBox, parseLonLat } from "../geo/region";
 import { numberParam, updateUrl, urlParams } from "../state/url";
 import { byId, fill, h, reporting, showAlert } from "../ui/dom";
@@ -42,7 +43,8 @@ class CatalogPage {
     const params = urlParams();
     const projection = params.get("proj");
     this.map = new FootprintMap(byId("map"), isProjection(projection) ? projection : "equirectangular", (id) => this.selectProduct(id),
-      byId("cursor-readout"));
+      new CursorReadout(byId("cursor-readout"), async ([lon, lat]) => [await api.referenceHeight(lon, lat)],
+        ([found]) => heightText(found, "height", "no NAC DTM here")));
     this.buildToolbar();
     fill(byId("filters"), ...filterFields(params, (key, value) => {
       updateUrl({ [key]: value, offset: null });

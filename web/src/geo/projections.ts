@@ -123,7 +123,21 @@ export function toMap(name: MapProjectionName, lon: number, lat: number): [numbe
 
 /** Lon/lat (degrees, longitude 0..360 east) of a map point (metres). */
 export function fromMap(name: MapProjectionName, x: number, y: number): [number, number] {
-  const [lon, lat] = converter(name).inverse([x, y]);
+  registerLunarProjections();
+  return lunarLonLat(LUNAR_PROJECTIONS[name].code, x, y);
+}
+
+const inverses = new Map<string, Converter>();
+
+/** Lon/lat (degrees, longitude 0..360 east, on the 1737.4 km sphere) of a point (metres)
+ * of the lunar map projection proj4 knows as ``code`` (the converter made once). */
+export function lunarLonLat(code: string, x: number, y: number): [number, number] {
+  let found = inverses.get(code);
+  if (!found) {
+    found = proj4(code, LUNAR_GEOGRAPHIC);
+    inverses.set(code, found);
+  }
+  const [lon, lat] = found.forward([x, y]);
   return [lon360(lon), lat];
 }
 

@@ -1,7 +1,7 @@
 // A tiled, zoomable viewer of one OHRC image: OpenLayers in a pixel projection (image pixel
 // (x, y) at map (x, -y)) over the server's PNG pyramid, with the common footprint outlined,
 // the crop window drawn as a rectangle that is dragged to move and by its edges or corners
-// to resize, and a box drawing mode for a new window.
+// to resize, a box drawing mode for a new window, and the image position under the pointer.
 import Feature from "ol/Feature";
 import OlMap from "ol/Map";
 import View from "ol/View";
@@ -156,6 +156,17 @@ export class ImageViewer {
       const handle = this.handleUnder(event.coordinate);
       this.target.style.cursor = handle ? CURSORS[handle] : "";
     });
+  }
+
+  /** Call ``listener`` with the image position (x along samples, y along lines, full-image
+   * pixels) under the pointer, or null when it is off the image or leaves the map. */
+  onPointer(listener: (pixel: [number, number] | null) => void): void {
+    this.map.on("pointermove", (event) => {
+      if (event.dragging) return;
+      const [x, y] = mapToImage(event.coordinate);
+      listener(x >= 0 && y >= 0 && x <= this.info.width && y <= this.info.height ? [x, y] : null);
+    });
+    this.target.addEventListener("pointerleave", () => listener(null));
   }
 
   /** Contrast stretch of the tiles (DN low..high to 0..255); null: the server's default. */

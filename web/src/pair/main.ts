@@ -1,12 +1,15 @@
 // The pair page: the two images as tiled viewers with the common footprint, the left window
 // drawn or typed, the right one proposed through the cameras (or edited by hand), the
 // estimate, the job form, saved ROIs, and submission. URL state: id, lw, rw (x,y,w,h),
-// follow, stretch (lstretch, rstretch as low,high) and the job form's keys.
+// follow, stretch (lstretch, rstretch as low,high) and the job form's keys. Each viewer reads
+// out the image position under the pointer, its ground point through the camera and the
+// NAC DTMs' height there.
 import "ol/ol.css";
 import "../styles.css";
 import "../ui/header";
 import { api } from "../api/endpoints";
-import type { PairDetail, TileInfo } from "../api/types";
+import type { PairDetail, PointHeight, TileInfo } from "../api/types";
+import { CursorReadout, heightText, lonLatText, mapReadout } from "../geo/readout";
 import { ringBox } from "../geo/region";
 import { ImageViewer, outlineLegend } from "../image/viewer";
 import { fromTuple, parseWindowText, toTuple, windowText, type Window } from "../image/window";
@@ -20,6 +23,11 @@ import { viewerPanel } from "./viewerPanel";
 import { windowFields } from "./windowFields";
 
 type Side = "left" | "right";
+
+/** An image position's ground point and height (on the sphere without a NAC DTM). */
+function describeGround([ground]: PointHeight[]): string {
+  return `${lonLatText(ground.lon, ground.lat)}, ${heightText(ground, "height", "on the sphere (no NAC DTM here)")}`;
+}
 
 class PairPage {
   private readonly models: Record<Side, WindowModel>;
@@ -53,6 +61,9 @@ class PairPage {
     const model = this.models[side];
     const viewer = this.viewers[side];
     viewer.attach(model);
+    const productId = side === "left" ? this.pair.left_id : this.pair.right_id;
+    const readout = new CursorReadout(mapReadout(viewer.map), async ([x, y]: [number, number]) => [await api.ground(productId, x, y)], describeGround);
+    viewer.onPointer((pixel) => (pixel ? readout.show(`Pixel ${pixel[0].toFixed(1)}, ${pixel[1].toFixed(1)}`, pixel) : readout.clear()));
     windowFields(byId(`${side}-fields`), side, model);
     const draw = byId<HTMLButtonElement>(`${side}-draw`);
     draw.addEventListener("click", () => viewer.setDrawing(!viewer.drawing));

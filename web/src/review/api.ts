@@ -2,7 +2,7 @@
 // into src/api/schema.d.ts at build time): lengths and heights in metres, map coordinates in
 // the DEM's own CRS (metres).
 import { ApiError, detailMessage, queryString, request, send } from "../api/client";
-import type { Schemas } from "../api/types";
+import type { PointHeight, Schemas } from "../api/types";
 
 export type MapPoint = [number, number];
 
@@ -25,6 +25,8 @@ export const demApi = {
   dems: () => request<Dem[]>("/api/dems"),
   dem: (id: string) => request<DemDetail>(base(id)),
   tiles: (id: string) => request<DemTiles>(`${base(id)}/tiles`),
+  height: (id: string, lon: number, lat: number) =>
+    request<PointHeight>(`${base(id)}/height${queryString({ lon, lat })}`),
   legend: (id: string, style: string) => request<Legend>(`${base(id)}/legend${queryString({ style })}`),
   profile: (id: string, line: MapPoint[]) => send<ProfileResult>(`${base(id)}/profile`, { line }),
   profiles: (id: string) => request<SavedProfile[]>(`${base(id)}/profiles`),

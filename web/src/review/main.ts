@@ -3,12 +3,16 @@
 // swipe or blend, shade them (style, sun azimuth and elevation), read the difference map
 // with its legend and the job's validation figures, draw and save profiles, open the 3D view.
 // The page leads with the DEM's geolocation (the align stage's shift beside the residual
-// offset); downloads, and the landing-site hazard map, follow the comparison.
+// offset); downloads, and the landing-site hazard map, follow the comparison. Every map
+// reads out the lon/lat under the pointer with the DEM's and the reference's heights.
 import "ol/ol.css";
 import "../styles.css";
 import "./review.css";
 import "../ui/header";
 import type OlMap from "ol/Map";
+import type { PointHeight } from "../api/types";
+import { lunarLonLat } from "../geo/projections";
+import { CursorReadout, heightText, mapReadout, trackPointer } from "../geo/readout";
 import { updateUrl, urlParams } from "../state/url";
 import { byId, fill, h, reporting, showAlert } from "../ui/dom";
 import { num } from "../ui/format";
@@ -78,6 +82,10 @@ class ReviewPage {
     new HazardTool(dem.id, hazardMap, projection);
     fill(byId("geolocation-body"), ...geolocationPanel(dem));
     fill(byId("downloads"), ...downloadsPanel(dem));
+    for (const map of this.maps) {
+      const readout = new CursorReadout<[number, number]>(mapReadout(map), ([lon, lat]) => this.heightsAt(lon, lat), describeHeights);
+      trackPointer(map, readout, (x, y) => lunarLonLat(projection.getCode(), x, y));
+    }
     view.fit(this.tiles.extent, { size: this.maps[0].getSize() });
     profile.attach(this.maps[0]);
     this.wireControls();
@@ -88,6 +96,12 @@ class ReviewPage {
       profile.loadSaved(),
       validateLaterPanel(dem).then((panel) => fill(byId("validate-later"), ...panel)),
     ]);
+  }
+
+  /** The DEM's height at a point and, when it has one, its reference's. */
+  private heightsAt(lon: number, lat: number): Promise<PointHeight[]> {
+    const ids = [this.dem.id, this.dem.reference].filter((id): id is string => Boolean(id));
+    return Promise.all(ids.map((id) => demApi.height(id, lon, lat)));
   }
 
   private wireControls(): void {
@@ -149,6 +163,13 @@ class ReviewPage {
       button.disabled = false;
     }
   }
+}
+
+/** The readout of the DEM's height and its reference's (named by its file). */
+function describeHeights([dem, reference]: PointHeight[]): string {
+  const parts = [heightText(dem, "DEM", "no DEM height here", false)];
+  if (reference) parts.push(heightText(reference, "reference", "no reference height here"));
+  return parts.join(" · ");
 }
 
 async function start(): Promise<void> {
