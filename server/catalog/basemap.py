@@ -1,6 +1,10 @@
 """The user's basemap (``OHRC_BASEMAP``): a local GeoTIFF (for example a downloaded LROC WAC
-mosaic, in any lunar CRS GDAL reads) rendered as PNG map tiles, or an XYZ tile URL the
-browser fetches itself.
+mosaic, in any lunar CRS GDAL reads) rendered as PNG map tiles, or a tile URL the browser
+fetches itself: an XYZ template (``{z}``, ``{x}``, ``{y}``) in the grid below, or a WMTS one,
+REST or KVP (``{TileMatrix}``, ``{TileRow}``, ``{TileCol}``, as a WMTS ``ResourceURL`` or a
+GetTile query names them) of a geographic tile matrix set laid out as OGC's
+InspireCRS84Quad: TileMatrix z has 2**(z + 1) x 2**z tiles from 180 W, 90 N, so that it is
+the grid below with its columns started half a turn west (``WMTS_LON_ORIGIN``).
 
 Tile grid (both kinds): geographic, longitudes 0..360 east from the left edge, latitudes
 90 N at the top; zoom z has 2**(z + 1) x 2**z tiles of TILE_SIZE pixels, each
@@ -18,6 +22,7 @@ import math
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import rasterio
@@ -39,29 +44,50 @@ GEOGRAPHIC = CRS.from_proj4(f"+proj=longlat +R={MOON_RADIUS_M:.0f} +lon_wrap=180
 """Planetocentric longitude (0..360 east) and latitude on the lunar sphere, degrees."""
 
 
+XYZ_KEYS = ("{z}", "{x}", "{y}")
+WMTS_KEYS = ("{TileMatrix}", "{TileRow}", "{TileCol}")
+BasemapKind = Literal["geotiff", "xyz", "wmts"]
+WMTS_LON_ORIGIN = -180.0
+"""Longitude (degrees east) of the left edge of a WMTS basemap's tile columns."""
+
+
 class BasemapError(OhrcError):
     """A basemap setting or tile that cannot be served (the message says what to fix)."""
 
 
 @dataclass(frozen=True)
 class Basemap:
-    """The configured basemap: a GeoTIFF ``path`` or an XYZ ``url`` template."""
+    """The configured basemap: a GeoTIFF ``path``, or a ``url`` template of ``kind`` xyz or
+    wmts."""
 
     name: str
     path: Path | None = None
     url: str | None = None
+    kind: BasemapKind = "geotiff"
+
+    @property
+    def lon_origin(self) -> float:
+        """Longitude (degrees east) of the left edge of the tile columns."""
+        return WMTS_LON_ORIGIN if self.kind == "wmts" else 0.0
 
 
 def parse_basemap(text: str) -> Basemap:
-    """The basemap of an ``OHRC_BASEMAP`` value: an http(s) URL holding {z}, {x} and {y}, or
-    the path of a GeoTIFF file; BasemapError otherwise."""
+    """The basemap of an ``OHRC_BASEMAP`` value: an http(s) URL holding {z}, {x} and {y}
+    (XYZ) or {TileMatrix}, {TileRow} and {TileCol} (WMTS, REST or KVP), or the path of a
+    GeoTIFF file; BasemapError otherwise."""
     if text.startswith(("http://", "https://")):
-        if not all(key in text for key in ("{z}", "{x}", "{y}")):
-            raise BasemapError(
-                f"OHRC_BASEMAP {text!r} is a URL without {{z}}, {{x}} and {{y}}: give an XYZ "
-                "tile URL template (0..360 E, 2 x 1 tiles at zoom 0) or a GeoTIFF path"
-            )
-        return Basemap(name=text.split("/")[2], url=text)
+        kinds: tuple[tuple[BasemapKind, tuple[str, ...]], ...] = (
+            ("wmts", WMTS_KEYS),
+            ("xyz", XYZ_KEYS),
+        )
+        for kind, keys in kinds:
+            if all(key in text for key in keys):
+                return Basemap(name=text.split("/")[2], url=text, kind=kind)
+        raise BasemapError(
+            f"OHRC_BASEMAP {text!r} is a URL without {{z}}, {{x}} and {{y}} (XYZ: 0..360 E, "
+            "2 x 1 tiles at zoom 0) nor {TileMatrix}, {TileRow} and {TileCol} (WMTS: "
+            "InspireCRS84Quad, from 180 W): give a tile URL template or a GeoTIFF path"
+        )
     path = Path(text).expanduser().resolve()
     if not path.is_file():
         raise BasemapError(

@@ -15,7 +15,7 @@
 - ``OHRC_KERNELS``: Chandrayaan-2 SPICE kernels (a folder in any layout or a meta-kernel)
   from which ingest builds the camera of every product that has none (docs/cameras.md).
 - ``OHRC_BASEMAP``: the catalog map's user basemap: a GeoTIFF path (for example a lunar
-  mosaic), served as tiles by the app, or an XYZ tile URL template
+  mosaic), served as tiles by the app, or an XYZ or WMTS (REST or KVP) tile URL template
   (``server.catalog.basemap``).
 - ``OHRC_MIN_FREE_BYTES``: disk that must stay free in the data directory beyond a new
   job's estimated need (default 1 GB; ``server.jobs.files.check_free_space``).

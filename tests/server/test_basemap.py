@@ -1,6 +1,7 @@
 """The user basemap (OHRC_BASEMAP): a real lunar GeoTIFF rendered as map tiles through GDAL,
 checked against where its features lie (closed form of the tile grid), across the
-source's 180 E seam, with its no-data transparent; the XYZ form and bad settings."""
+source's 180 E seam, with its no-data transparent; the XYZ and WMTS (REST, KVP) forms and
+bad settings."""
 
 from __future__ import annotations
 
@@ -100,7 +101,7 @@ def test_xyz_urls_and_bad_settings(settings: Settings, tmp_path: Path):
     with _client(settings, url) as client:
         (info,) = client.get("/api/footprints/basemaps").json()
         assert info == {"name": "tiles.example.org", "kind": "xyz", "url": url,
-                        "max_zoom": 20, "tile_size": 256}  # fmt: skip
+                        "max_zoom": 20, "tile_size": 256, "lon_origin": 0.0}  # fmt: skip
         assert client.get("/api/footprints/basemap/0/0/0.png").status_code == 404
     with _client(settings, None) as client:
         assert client.get("/api/footprints/basemaps").json() == []
@@ -114,3 +115,24 @@ def test_xyz_urls_and_bad_settings(settings: Settings, tmp_path: Path):
     assert tile_bounds(1, 3, 1) == (270.0, -90.0, 360.0, 0.0)
     with pytest.raises(BasemapError, match="x 0..3, y 0..1"):
         tile_bounds(1, 4, 0)
+
+
+@pytest.mark.parametrize(
+    "url",
+    [
+        "https://trek.example.org/tiles/Moon/EQ/WAC/1.0.0/default/default028mm"
+        "/{TileMatrix}/{TileRow}/{TileCol}.jpg",
+        "https://trek.example.org/wmts?SERVICE=WMTS&REQUEST=GetTile&VERSION=1.0.0&LAYER=wac"
+        "&STYLE=default&FORMAT=image/jpeg&TILEMATRIXSET=InspireCRS84Quad"
+        "&TILEMATRIX={TileMatrix}&TILEROW={TileRow}&TILECOL={TileCol}",
+    ],
+)
+def test_wmts_urls_rest_and_kvp(settings: Settings, url: str):
+    with _client(settings, url) as client:
+        (info,) = client.get("/api/footprints/basemaps").json()
+        assert info == {"name": "trek.example.org", "kind": "wmts", "url": url,
+                        "max_zoom": 20, "tile_size": 256, "lon_origin": -180.0}  # fmt: skip
+        answer = client.get("/api/footprints/basemap/0/0/0.png")
+        assert answer.status_code == 404 and "WMTS URL" in answer.text
+    with pytest.raises(BasemapError, match="TileCol"):
+        parse_basemap(url.replace("{TileCol}", "7"))

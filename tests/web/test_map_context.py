@@ -180,3 +180,47 @@ def test_a_user_basemap_geotiff_is_served_by_the_app(live_server, browser, basem
     finally:
         context.close()
         stop_server(process)
+
+
+WMTS = ("https://wmts.example.org/wmts?SERVICE=WMTS&REQUEST=GetTile&VERSION=1.0.0&LAYER=wac"
+        "&STYLE=default&FORMAT=image/png&TILEMATRIXSET=InspireCRS84Quad"
+        "&TILEMATRIX={TileMatrix}&TILEROW={TileRow}&TILECOL={TileCol}")
+"""A WMTS basemap as a GetTile (KVP) template; its tiles are answered by the test."""
+
+
+def _wmts_tile(route) -> None:
+    """A grey tile of the WMTS grid (InspireCRS84Quad: columns from 180 W): bright when its
+    longitudes hold 25 E, dark otherwise."""
+    query = {k.upper(): v[0] for k, v in parse_qs(urlparse(route.request.url).query).items()}
+    zoom, column = int(query["TILEMATRIX"]), int(query["TILECOL"])
+    span = 180.0 / 2**zoom
+    west = -180.0 + column * span
+    png = io.BytesIO()
+    Image.new("L", (256, 256), 220 if west <= 25.0 < west + span else 40).save(png, "PNG")
+    route.fulfill(status=200, content_type="image/png", body=png.getvalue())
+
+
+def test_a_wmts_basemap_lies_where_its_tile_matrix_puts_it(live_server, browser, tmp_path,
+                                                          monkeypatch):
+    monkeypatch.setenv("OHRC_BASEMAP", WMTS)
+    process, base = start_server(live_server.data_dir, tmp_path / "server.log", "--no-worker")
+    context = browser.new_context(viewport=WINDOW)
+    asked = []
+    context.route("https://wmts.example.org/**", lambda route: (asked.append(route.request.url),
+                                                                 _wmts_tile(route)))
+    page = context.new_page()
+    try:
+        _open(page, f"{base}/?view=25,-13,3000&proj=equirectangular&basemap=user")
+        page.locator("#basemap option[value='user']", has_text="wmts.example.org").wait_for(
+            state="attached")
+        page.wait_for_timeout(1500)
+        assert asked and all("SERVICE=WMTS&REQUEST=GetTile" in url for url in asked)
+        x, y = _map_centre(page)
+        shot = lambda dx: np.asarray(Image.open(io.BytesIO(page.screenshot(clip={  # noqa: E731
+            "x": x + dx - 2, "y": y + 40, "width": 4, "height": 4}))).convert("L"), float)
+        # 3 km per pixel: the bright tile (22.5 to 45 E at zoom 3, 11.25 to 22.5 E at zoom 4
+        # and so on) holds the centre, 25 E; 12 degrees (120 pixels) west lies another tile.
+        assert shot(0).mean() > shot(-120).mean() + 80
+    finally:
+        context.close()
+        stop_server(process)

@@ -1,7 +1,8 @@
 // Map context of the catalog and pair pages: graticule labels, places and regions in words,
-// the share of a pair a DTM covers, the drape of a product image on its footprint quad, and
-// the job results' figures with units.
+// the share of a pair a DTM covers, the drape of a product image on its footprint quad, the
+// job results' figures with units, and the user basemap's tile addresses.
 import { describe, expect, it } from "vitest";
+import { basemapTileUrl } from "../src/catalog/basemapLayer";
 import { bilinear, inverseBilinear } from "../src/catalog/imageryLayer";
 import { figureName, figureUnit, figureValue, finalDem, headlineFigures } from "../src/jobs/results";
 import { coveringDtm } from "../src/pair/jobForm";
@@ -86,5 +87,27 @@ describe("job results", () => {
       { stage: "align", key: "coarse_confidence", name: "coarse confidence", value: "0.9000", unit: "" },
       { stage: "align", key: "residual_after.rmse", name: "residual after rmse", value: "1.500", unit: "m" },
     ]);
+  });
+});
+
+describe("user basemap tile addresses", () => {
+  const base = { name: "trek", max_zoom: 20, tile_size: 256 };
+  const wmts = { ...base, kind: "wmts" as const, lon_origin: -180, url: "https://t/{TileMatrix}/{TileRow}/{TileCol}.jpg" };
+
+  it("count a WMTS basemap's columns from 180 W", () => {
+    // zoom 1: 4 x 2 tiles of 90 degrees; the app's first column (0..90 E) is WMTS column 2
+    expect(basemapTileUrl(wmts, 1, 0, 1)).toBe("https://t/1/1/2.jpg");
+    expect(basemapTileUrl(wmts, 1, 3, 0)).toBe("https://t/1/0/1.jpg");  // 270..360 E: 90 W..0
+    expect(basemapTileUrl(wmts, 0, 1, 0)).toBe("https://t/0/0/0.jpg");  // 180..360 E: 180 W..0
+  });
+
+  it("fill a WMTS GetTile query (KVP)", () => {
+    const kvp = { ...wmts, url: "https://t/wmts?SERVICE=WMTS&REQUEST=GetTile&TILEMATRIX={TileMatrix}&TILEROW={TileRow}&TILECOL={TileCol}" };
+    expect(basemapTileUrl(kvp, 3, 1, 2)).toBe("https://t/wmts?SERVICE=WMTS&REQUEST=GetTile&TILEMATRIX=3&TILEROW=2&TILECOL=9");
+  });
+
+  it("address XYZ and GeoTIFF basemaps in the app's own grid", () => {
+    const xyz = { ...base, kind: "xyz" as const, lon_origin: 0, url: "https://t/{z}/{x}/{y}.png" };
+    expect(basemapTileUrl(xyz, 3, 5, 2)).toBe("https://t/3/5/2.png");
   });
 });

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Iterable
-from typing import Any, Literal
+from typing import Any
 
 from fastapi import APIRouter, HTTPException, Request, Response
 from pydantic import BaseModel, Field
@@ -32,6 +32,7 @@ from server.catalog.basemap import (
     TILE_SIZE,
     Basemap,
     BasemapError,
+    BasemapKind,
     parse_basemap,
     tile_bounds,
 )
@@ -123,17 +124,21 @@ def _sqlite_feature() -> ColumnElement[str]:
 
 class BasemapOut(BaseModel):
     """The catalog map's user basemap (``OHRC_BASEMAP``): its name, whether the app renders
-    it from a GeoTIFF or the browser fetches an XYZ URL, and its tile URL template (grid:
-    ``server.catalog.basemap``: 0..360 E, 2 x 1 tiles at zoom 0)."""
+    it from a GeoTIFF or the browser fetches an XYZ or WMTS URL, and its tile URL template
+    (grid: ``server.catalog.basemap``: 2 x 1 tiles at zoom 0, columns from ``lon_origin``)."""
 
     name: str
-    kind: Literal["geotiff", "xyz"]
-    url: str = Field(description="tile URL template with {z}, {x} and {y}")
+    kind: BasemapKind
+    url: str = Field(
+        description="tile URL template with {z}, {x} and {y}, or for WMTS {TileMatrix}, "
+        "{TileRow} and {TileCol}"
+    )
     max_zoom: int
     tile_size: int
+    lon_origin: float = Field(description="longitude (deg east) of the tile columns' left edge")
 
 
-NO_BASEMAP = "no basemap: set OHRC_BASEMAP to a GeoTIFF path or an XYZ tile URL template"
+NO_BASEMAP = "no basemap: set OHRC_BASEMAP to a GeoTIFF path or an XYZ or WMTS tile URL template"
 
 
 def _basemap(settings: Settings) -> Basemap:
@@ -154,9 +159,15 @@ def basemaps(settings: SettingsDep) -> list[BasemapOut]:
         return []
     chosen = _basemap(settings)
     url = chosen.url or "/api/footprints/basemap/{z}/{x}/{y}.png"
-    kind = "xyz" if chosen.url else "geotiff"
     return [
-        BasemapOut(name=chosen.name, kind=kind, url=url, max_zoom=MAX_ZOOM, tile_size=TILE_SIZE)
+        BasemapOut(
+            name=chosen.name,
+            kind=chosen.kind,
+            url=url,
+            max_zoom=MAX_ZOOM,
+            tile_size=TILE_SIZE,
+            lon_origin=chosen.lon_origin,
+        )
     ]
 
 
@@ -171,7 +182,9 @@ def basemap_tile(z: int, x: int, y: int, request: Request, settings: SettingsDep
     GDAL cannot read or reproject."""
     chosen = _basemap(settings)
     if chosen.path is None:
-        raise HTTPException(404, f"basemap {chosen.name} is an XYZ URL: fetch its tiles there")
+        raise HTTPException(
+            404, f"basemap {chosen.name} is an {chosen.kind.upper()} URL: fetch its tiles there"
+        )
     try:
         version = chosen.path.stat().st_mtime_ns
     except OSError as exc:

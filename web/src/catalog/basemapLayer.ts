@@ -1,7 +1,9 @@
-// The user basemap (OHRC_BASEMAP, GET /api/footprints/basemap): XYZ tiles in the app's
+// The user basemap (OHRC_BASEMAP, GET /api/footprints/basemap): tiles in the app's
 // geographic grid (server.catalog.basemap: 0..360 E from the left edge, 90 N at the top,
 // 2 x 1 tiles at zoom 0), which is the equirectangular map's own grid tile for tile; the
-// polar maps reproject its tiles.
+// polar maps reproject its tiles. An XYZ or GeoTIFF basemap is addressed in that grid, a
+// WMTS one (REST or KVP template) by TileMatrix, TileRow and a TileCol counted from its
+// own left edge (180 W for InspireCRS84Quad).
 import TileLayer from "ol/layer/Tile";
 import XYZ from "ol/source/XYZ";
 import TileGrid from "ol/tilegrid/TileGrid";
@@ -18,10 +20,23 @@ export function basemapTileGrid(maxZoom: number, tileSize: number): TileGrid {
   return new TileGrid({ extent: [-half, -half / 2, half, half / 2], origin: [-half, half / 2], resolutions, tileSize });
 }
 
+/** The address of tile (z, x, y) of the app's grid (columns from 0 E) in the basemap's
+ * template: {z}, {x}, {y}, or WMTS's {TileMatrix}, {TileRow}, {TileCol}, the column
+ * counted from the basemap's ``lon_origin`` (degrees east). */
+export function basemapTileUrl(info: BasemapInfo, z: number, x: number, y: number): string {
+  const columns = 2 ** (z + 1);
+  const shift = Math.round((-info.lon_origin / 360) * columns);
+  const column = String((((x + shift) % columns) + columns) % columns);
+  const keys: Record<string, string> = info.kind === "wmts"
+    ? { "{TileMatrix}": String(z), "{TileRow}": String(y), "{TileCol}": column }
+    : { "{z}": String(z), "{x}": column, "{y}": String(y) };
+  return Object.entries(keys).reduce((url, [key, value]) => url.replaceAll(key, value), info.url);
+}
+
 /** A hidden tile layer of the basemap ``info`` describes. */
 export function userBasemapLayer(info: BasemapInfo): TileLayer<XYZ> {
   const source = new XYZ({
-    url: info.url,
+    tileUrlFunction: ([z, x, y]) => basemapTileUrl(info, z, x, y),
     projection: olProjection("equirectangular"),
     tileGrid: basemapTileGrid(info.max_zoom, info.tile_size),
     wrapX: false,
