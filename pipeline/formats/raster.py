@@ -80,10 +80,10 @@ BAND_CELLS = 4_000_000
 """Cells of a DEM a band-by-band pass reads at a time (``band_grids``)."""
 
 
-def band_grids(grid: Grid, cells: int = BAND_CELLS) -> Iterator[tuple[int, Grid]]:
-    """The grid cut into bands of whole rows of about ``cells`` cells: (first row, the
-    band's own grid)."""
-    rows = max(1, cells // grid.shape[1])
+def band_grids(grid: Grid, cells: int | None = None) -> Iterator[tuple[int, Grid]]:
+    """The grid cut into bands of whole rows of about ``cells`` cells (default
+    ``BAND_CELLS``): (first row, the band's own grid)."""
+    rows = max(1, (cells or BAND_CELLS) // grid.shape[1])
     for row in range(0, grid.shape[0], rows):
         height = min(rows, grid.shape[0] - row)
         yield (
@@ -99,6 +99,13 @@ def read_dem_rows(path: Path | str, row: int, rows: int) -> np.ndarray:
     data = data.astype(np.float64).filled(np.nan)
     data[~np.isfinite(data)] = np.nan
     return data
+
+
+def dem_bands(path: Path | str) -> Iterator[tuple[int, Grid, np.ndarray]]:
+    """A one-band DEM band by band (``band_grids``): (first row, the band's grid, its
+    heights as ``read_dem_rows`` gives them)."""
+    for row, band in band_grids(Grid.of(path)):
+        yield row, band, read_dem_rows(path, row, band.shape[0])
 
 
 def dem_values(heights: np.ndarray) -> np.ndarray:
@@ -243,10 +250,62 @@ def footprint_void_fraction(valid: np.ndarray, inside: np.ndarray | None = None)
 
 
 def valid_footprint(valid: np.ndarray) -> np.ndarray:
-    """A DEM's footprint: the convex hull of its valid cells (cell centres) as a mask."""
-    hull = np.zeros(valid.shape, np.uint8)
-    rows, cols = np.nonzero(valid)
-    if rows.size:
-        points = np.column_stack([cols, rows]).astype(np.int32)
-        cv2.fillConvexPoly(hull, cv2.convexHull(points), 1)
-    return hull.astype(bool) | valid
+    """A DEM's footprint: the convex hull of its valid cells (``Footprint``) as a mask."""
+    return Footprint.of(valid).mask(0, valid)
+
+
+class Footprint:
+    """The convex hull of a DEM's valid cells, gathered band by band: each band's first and
+    last valid cell of every row (cell indices: column, row of the whole grid) are folded
+    into the hull so far (OpenCV's ``convexHull``). A cell is inside when its index lies in
+    the closed hull (exact integer arithmetic, ``spans``), or is valid itself."""
+
+    def __init__(self) -> None:
+        self.vertices = np.empty((0, 2), np.int64)
+
+    @classmethod
+    def of(cls, valid: np.ndarray) -> Footprint:
+        """The footprint of a whole validity mask."""
+        footprint = cls()
+        footprint.add(0, valid)
+        return footprint
+
+    def add(self, row: int, valid: np.ndarray) -> None:
+        """Fold in the valid cells of the band whose first row is ``row`` (bool, rows x
+        the grid's columns)."""
+        rows = np.flatnonzero(valid.any(axis=1))
+        if rows.size == 0:
+            return
+        first = valid[rows].argmax(axis=1)
+        last = valid.shape[1] - 1 - valid[rows, ::-1].argmax(axis=1)
+        ends = np.concatenate([np.column_stack([first, rows]), np.column_stack([last, rows])])
+        points = np.concatenate([self.vertices, ends + (0, row)]).astype(np.int32)
+        self.vertices = cv2.convexHull(points)[:, 0, :].astype(np.int64)
+
+    def spans(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(first, last) column inside the hull on each of ``rows`` (grid rows); first >
+        last where the row misses it."""
+        rows = np.asarray(rows, np.int64)[:, None]
+        first = np.full(rows.shape[0], np.iinfo(np.int64).max)
+        last = np.full(rows.shape[0], np.iinfo(np.int64).min)
+        if len(self.vertices) == 0:
+            return first, last
+        a, b = self.vertices, np.roll(self.vertices, -1, axis=0)
+        up = (a[:, 1] <= b[:, 1])[:, None]
+        low, high = np.where(up, a, b), np.where(up, b, a)
+        dy = high[:, 1] - low[:, 1]
+        on = (rows >= low[:, 1]) & (rows <= high[:, 1])
+        flat = dy == 0
+        numerator = low[:, 0] * dy + (rows - low[:, 1]) * (high[:, 0] - low[:, 0])
+        step = np.where(flat, 1, dy)
+        left = np.where(flat, np.minimum(low[:, 0], high[:, 0]), -(-numerator // step))
+        right = np.where(flat, np.maximum(low[:, 0], high[:, 0]), numerator // step)
+        first = np.where(on, left, first[:, None]).min(axis=1)
+        last = np.where(on, right, last[:, None]).max(axis=1)
+        return first, last
+
+    def mask(self, row: int, valid: np.ndarray) -> np.ndarray:
+        """The footprint over the band whose first row is ``row`` with validity ``valid``."""
+        first, last = self.spans(np.arange(row, row + valid.shape[0]))
+        cols = np.arange(valid.shape[1])
+        return ((cols >= first[:, None]) & (cols <= last[:, None])) | valid

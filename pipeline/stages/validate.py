@@ -41,6 +41,20 @@ Figures (metres; ``d`` = OHRC minus NAC over the cells both hold):
   absent, two lines through the DEM's centre across its relief (pipeline.geometry.profile), sampled
   every DEM posting: the same statistics per line.
 
+Memory (docs/architecture.md, Tiles): the DEM, the NAC resampled onto it and the
+difference are handled by bands of rows (``pipeline.formats.raster.band_grids``), the
+difference written band by band (``CogWriter``), so memory does not grow with the DEM.
+``count``, ``bias``, ``rmse``, ``std_after_bias_removal``, the triangulation error's mean
+and std, and the void fractions are exact (sums over the bands); ``median``, ``nmad``,
+``le90``, ``le90_after_bias_removal`` and the triangulation error's median are taken on a
+bounded deterministic sample (every k-th finite value in row-major order, at most
+``pipeline.geometry.stats.SAMPLE_VALUES``: exact on any DEM with no more cells than that).
+The footprint is the convex hull of every row's first and last valid cell, gathered by
+bands (``pipeline.formats.raster.Footprint``). The automatic transects are chosen on the
+DEM averaged onto at most ``FIT_CELLS`` cells, and the horizontal offset is correlated on
+at most ``OFFSET_CELLS`` cells (a coarser posting for a larger DEM); the void causes
+(pipeline.stages.voids) still read the grid stage's DEM whole.
+
 Warnings (``warnings``, never silent): no reference DTM (the validation against NAC is
 skipped; triangulation error and void fractions are still given), a NAC that does not
 overlap the DEM, one mostly void over it (more than ``MOSTLY_VOID`` of the DEM's cells
@@ -82,13 +96,18 @@ from scipy.ndimage import gaussian_filter
 from pipeline.coreg.coarse_search import shade
 from pipeline.coreg.steps import lattice_grid
 from pipeline.fileio import atomic_output, write_json
+from pipeline.formats import raster
 from pipeline.formats.raster import (
+    NODATA,
+    CogWriter,
+    Footprint,
     Grid,
-    footprint_void_fraction,
+    band_grids,
+    dem_bands,
+    dem_values,
     read_dem,
+    read_dem_rows,
     resample_onto,
-    valid_footprint,
-    write_dem,
 )
 from pipeline.geometry.profile import (
     ProfileError,
@@ -96,9 +115,9 @@ from pipeline.geometry.profile import (
     relief_transects,
     transect_vertices,
 )
-from pipeline.geometry.stats import difference_stats
+from pipeline.geometry.stats import Summary
 from pipeline.stage import StageContext, read_done
-from pipeline.stages.dems import reference_of
+from pipeline.stages.dems import FIT_CELLS, reference_of
 from pipeline.stages.voids import split, void_causes
 
 log = logging.getLogger("ohrc.pipeline")
@@ -122,6 +141,9 @@ UPSAMPLE = 50
 MAX_ITERATIONS = 5
 CONVERGED_CELLS = 0.02
 """The horizontal offset is re-estimated at the shift found until the step is this small."""
+OFFSET_CELLS = 4_000_000
+"""Most cells of the grid the horizontal offset is correlated on: a larger DEM is
+correlated at a coarser posting, so that memory does not grow with it."""
 
 DEFINITIONS = {
     "difference": "OHRC DEM minus NAC DTM (m), over the cells both hold",
@@ -137,43 +159,66 @@ DEFINITIONS = {
 }
 
 
-def accuracy(differences: np.ndarray) -> dict[str, Any]:
-    """The module's labelled statistics of elevation differences (pipeline.geometry.stats)."""
-    stats = difference_stats(differences)
+def accuracy(differences: Summary) -> dict[str, Any]:
+    """The module's labelled statistics of elevation differences gathered band by band
+    (pipeline.geometry.stats.Summary: the mean-based figures exact, the median-based ones
+    and ``le90_after_bias_removal`` on its bounded sample)."""
+    stats = differences.stats()
     stats["std_after_bias_removal"] = stats.pop("std")
-    d = np.asarray(differences, dtype=np.float64)
-    d = d[np.isfinite(d)]
+    sample = differences.sample()
     stats["le90_after_bias_removal"] = (
-        float(np.percentile(np.abs(d - d.mean()), 90)) if d.size else math.nan
+        float(np.percentile(np.abs(sample - stats["bias"]), 90)) if sample.size else math.nan
     )
     return stats
 
 
-def void_figures(heights: np.ndarray, inside: np.ndarray) -> dict[str, Any]:
-    """Void fractions of a DEM over its footprint ``inside`` and over its whole grid."""
-    valid = np.isfinite(heights)
-    fraction = footprint_void_fraction(valid, inside)
+def cells_of(grid: Grid) -> int:
+    """The number of cells of a grid."""
+    return grid.shape[0] * grid.shape[1]
+
+
+def dem_footprint(dem: Path) -> Footprint:
+    """The footprint (convex hull of the valid cells) of a DEM file, read band by band."""
+    footprint = Footprint()
+    for row, _, heights in dem_bands(dem):
+        footprint.add(row, np.isfinite(heights))
+    return footprint
+
+
+def void_figures(dem: Path, footprint: Footprint) -> dict[str, Any]:
+    """Void fractions of a DEM file over its footprint and over its whole grid, counted
+    band by band."""
+    valid = inside = valid_inside = cells = 0
+    for row, _, heights in dem_bands(dem):
+        finite = np.isfinite(heights)
+        mask = footprint.mask(row, finite)
+        valid, cells = valid + int(finite.sum()), cells + finite.size
+        inside, valid_inside = inside + int(mask.sum()), valid_inside + int((finite & mask).sum())
+    fraction = 1.0 - valid_inside / inside if inside else 1.0
     return {
         "void_fraction": fraction,
-        "void_fraction_grid": float(1.0 - valid.mean()),
-        "footprint_cells": int(inside.sum()),
+        "void_fraction_grid": 1.0 - valid / cells,
+        "footprint_cells": inside,
         "void_fraction_high": bool(fraction > VOID_FRACTION_HIGH),
     }
 
 
 def triangulation_error(path: Path | None) -> dict[str, Any]:
-    """Mean and population std (m) of a per-cell triangulation error raster."""
+    """Mean and population std (m) of a per-cell triangulation error raster, exact by
+    bands, and its median on a bounded sample (pipeline.geometry.stats.Summary)."""
     if path is None or not Path(path).is_file():
         return {"note": "no triangulation error raster"}
-    error, _ = read_dem(path)
-    values = error[np.isfinite(error)]
-    if values.size == 0:
+    values = Summary(cells_of(Grid.of(path)))
+    for _, _, error in dem_bands(path):
+        values.add(error)
+    if values.count == 0:
         return {"cells": 0, "mean_m": None, "std_m": None, "median_m": None}
+    stats = values.stats()
     return {
-        "cells": int(values.size),
-        "mean_m": float(values.mean()),
-        "std_m": float(values.std()),
-        "median_m": float(np.median(values)),
+        "cells": values.count,
+        "mean_m": stats["bias"],
+        "std_m": stats["std"],
+        "median_m": stats["median"],
     }
 
 
@@ -193,31 +238,46 @@ def reference_window_grid(reference: Path, grid: Grid) -> Grid | None:
         return Grid(src.window_transform(window), (row1 - row0, col1 - col0), src.crs.to_wkt())
 
 
-def at_nac_posting(dem: Path, reference: Path, grid: Grid, inside: np.ndarray) -> dict[str, Any]:
+def at_nac_posting(dem: Path, reference: Path, grid: Grid, footprint: Footprint) -> dict[str, Any]:
     """Statistics with the DEM averaged onto the reference's own grid, and the void
-    fraction there (NAC cells inside the DEM footprint ``inside`` that no OHRC cell
-    reaches)."""
+    fraction there (NAC cells inside the DEM's footprint that no OHRC cell reaches), by
+    bands of the reference's grid holding about ``BAND_CELLS`` DEM cells each."""
     coarse = reference_window_grid(reference, grid)
     if coarse is None:
-        return accuracy(np.array([])) | {"void_fraction": None}
-    averaged = resample_onto(dem, coarse, Resampling.average)
-    nac = resample_onto(reference, coarse, Resampling.nearest)  # same grid: its own values
-    inside = _footprint_onto(inside, grid, coarse)
-    figures = accuracy(averaged - nac)
+        return accuracy(Summary()) | {"void_fraction": None}
+    differences, void, inside_cells = Summary(cells_of(coarse)), 0, 0
+    ratio = (coarse.posting_m / grid.posting_m) ** 2
+    for _, band in band_grids(coarse, int(raster.BAND_CELLS / max(ratio, 1.0))):
+        averaged = resample_onto(dem, band, Resampling.average)
+        nac = resample_onto(reference, band, Resampling.nearest)  # same grid: its own values
+        inside = _footprint_onto(dem, grid, footprint, band)
+        differences.add(averaged - nac)
+        void += int((~np.isfinite(averaged) & inside).sum())
+        inside_cells += int(inside.sum())
+    figures = accuracy(differences)
     figures["posting_m"] = coarse.posting_m
-    figures["void_fraction"] = (
-        float((~np.isfinite(averaged) & inside).sum() / inside.sum()) if inside.any() else None
-    )
+    figures["void_fraction"] = void / inside_cells if inside_cells else None
     return figures
 
 
-def _footprint_onto(mask: np.ndarray, grid: Grid, other: Grid) -> np.ndarray:
-    """A footprint mask moved onto another grid: the cells at least half inside it."""
+def _footprint_onto(dem: Path, grid: Grid, footprint: Footprint, other: Grid) -> np.ndarray:
+    """The footprint of the DEM on ``grid`` moved onto another grid: the cells at least
+    half inside it (average resampling of the footprint's rows that reach ``other``, two
+    rows of margin)."""
     share = np.zeros(other.shape, np.float32)
+    west, south, east, north = transform_bounds(
+        other.crs, grid.crs, *array_bounds(*other.shape, other.transform), densify_pts=21
+    )
+    top, bottom = ((~grid.transform) * (west, y) for y in (north, south))
+    row0 = max(int(np.floor(min(top[1], bottom[1]))) - 2, 0)
+    row1 = min(int(np.ceil(max(top[1], bottom[1]))) + 2, grid.shape[0])
+    if row1 <= row0:
+        return share >= 0.5
+    mask = footprint.mask(row0, np.isfinite(read_dem_rows(dem, row0, row1 - row0)))
     reproject(
         mask.astype(np.float32),
         share,
-        src_transform=grid.transform,
+        src_transform=grid.transform @ Affine.translation(0, row0),
         src_crs=grid.crs,
         dst_transform=other.transform,
         dst_crs=other.crs,
@@ -287,17 +347,19 @@ def horizontal_offset(dem: Path, reference: Path, grid: Grid, posting_m: float) 
 
 
 def profiles(
-    dem: Path, reference: Path, heights: np.ndarray, grid: Grid, transects: object | None
+    dem: Path, reference: Path, grid: Grid, transects: object | None
 ) -> tuple[list[dict[str, Any]], list[str]]:
-    """The profiles along the spec's transects (or two across the relief), and warnings."""
+    """The profiles along the spec's transects (or two across the relief, chosen on the
+    DEM averaged onto at most ``FIT_CELLS`` cells), and warnings."""
     out, warnings = [], []
     if transects:
         lines, source = transect_vertices(transects, grid.crs), "spec"
     else:
+        heights, coarse = read_dem(dem, FIT_CELLS)
         try:
             lines = [
                 (f"relief{k}", vertices)
-                for k, vertices in enumerate(relief_transects(heights, grid.transform), 1)
+                for k, vertices in enumerate(relief_transects(heights, coarse.transform), 1)
             ]
         except ProfileError as exc:
             return [], [f"no automatic transect: {exc}"]
@@ -359,18 +421,17 @@ def json_safe(value: Any) -> Any:
 
 
 def coverage(
-    heights: np.ndarray, nac: np.ndarray, reference: Path, grid: Grid
+    valid: int, overlap: int, reference: Path, grid: Grid
 ) -> tuple[dict[str, Any], list[str]]:
-    """How much of the DEM the reference covers, and the warnings that calls for."""
-    valid = np.isfinite(heights)
-    overlap = valid & np.isfinite(nac)
-    nac_void = float(1.0 - overlap.sum() / valid.sum()) if valid.any() else 1.0
+    """How much of the DEM the reference covers (``valid`` DEM cells, ``overlap`` of them
+    with a NAC height), and the warnings that calls for."""
+    nac_void = 1.0 - overlap / valid if valid else 1.0
     figures = {
         "reference_dtm": str(reference),
-        "overlap_cells": int(overlap.sum()),
+        "overlap_cells": overlap,
         "nac_void_over_dem": nac_void,
     }
-    if not overlap.any():
+    if not overlap:
         disjoint = reference_window_grid(reference, grid) is None
         reason = "does not overlap the DEM" if disjoint else "has no height over the DEM"
         return figures, [f"the reference DTM {reference} {reason}: no validation against NAC"]
@@ -382,31 +443,46 @@ def coverage(
     return figures, []
 
 
+def native_difference(dem: Path, reference: Path, path: Path) -> tuple[Summary, int]:
+    """OHRC minus NAC (bilinear onto the DEM's grid), band by band: written to ``path``
+    (float32 COG) and summed up; with the number of valid DEM cells."""
+    grid = Grid.of(dem)
+    differences, valid = Summary(cells_of(grid)), 0
+    with CogWriter(path, grid.shape, "float32", grid.transform, grid.crs, NODATA) as writer:
+        for row, band, heights in dem_bands(dem):
+            difference = heights - resample_onto(reference, band)
+            writer.write(row, dem_values(difference))
+            differences.add(difference)
+            valid += int(np.isfinite(heights).sum())
+    return differences, valid
+
+
 def compare(
-    dem: Path, reference: Path, out: Path, inside: np.ndarray, transects: object | None
+    dem: Path, reference: Path, out: Path, footprint: Footprint, transects: object | None
 ) -> tuple[dict[str, Any], list[str]]:
     """The figures against the reference DTM (``native``, ``nac_posting``,
     ``horizontal_offset``, ``profiles``) and the warnings; writes difference.tif and the
-    profile files into ``out`` when the reference overlaps the DEM. ``inside`` is the
-    DEM's footprint."""
-    heights, grid = read_dem(dem)
-    nac = resample_onto(reference, grid)
-    figures, warnings = coverage(heights, nac, reference, grid)
+    profile files into ``out`` when the reference overlaps the DEM (its footprint
+    ``footprint``)."""
+    grid = Grid.of(dem)
+    differences, valid = native_difference(dem, reference, out / "difference.tif")
+    figures, warnings = coverage(valid, differences.count, reference, grid)
     if not figures["overlap_cells"]:
+        (out / "difference.tif").unlink()
         return figures, warnings
-    write_dem(heights - nac, grid, out / "difference.tif")
-    figures["native"] = accuracy(heights - nac) | {"posting_m": grid.posting_m}
-    figures["nac_posting"] = at_nac_posting(dem, reference, grid, inside)
+    figures["native"] = accuracy(differences) | {"posting_m": grid.posting_m}
+    figures["nac_posting"] = at_nac_posting(dem, reference, grid, footprint)
     with rasterio.open(reference) as src:
         nac_posting = float(abs(src.transform.a))
+    bounded = grid.posting_m * math.sqrt(cells_of(grid) / OFFSET_CELLS)
     offset = horizontal_offset(
-        dem, reference, grid, max(nac_posting, OFFSET_DEM_POSTINGS * grid.posting_m)
+        dem, reference, grid, max(nac_posting, OFFSET_DEM_POSTINGS * grid.posting_m, bounded)
     )
     if not offset.get("confident"):
         detail = offset.get("note") or f"correlation {offset['confidence']:.2f}"
         warnings.append(f"the horizontal offset is not confident ({detail})")
     figures["horizontal_offset"] = offset
-    lines, line_warnings = profiles(dem, reference, heights, grid, transects)
+    lines, line_warnings = profiles(dem, reference, grid, transects)
     write_profiles(lines, out)
     figures["profiles"] = [{k: v for k, v in line.items() if k != "rows"} for line in lines]
     return figures, warnings + line_warnings
@@ -423,12 +499,11 @@ def validate(
 ) -> dict[str, Any]:
     """All the figures of the module docstring for one DEM (``voids``: the void causes of
     pipeline.stages.voids, reported as given); writes ``out/figures.json``."""
-    heights, grid = read_dem(dem)
-    inside = valid_footprint(np.isfinite(heights))
+    footprint = dem_footprint(dem)
     figures: dict[str, Any] = {
         "dem": str(dem),
-        "posting_m": grid.posting_m,
-        **void_figures(heights, inside),
+        "posting_m": Grid.of(dem).posting_m,
+        **void_figures(dem, footprint),
         "triangulation_error": triangulation_error(error),
         "definitions": DEFINITIONS,
     }
@@ -445,7 +520,7 @@ def validate(
             "and triangulation error only)"
         ]
     else:
-        compared, warnings = compare(dem, reference, out, inside, transects)
+        compared, warnings = compare(dem, reference, out, footprint, transects)
         figures.update(compared)
     if figures["void_fraction_high"]:
         warnings.append(
