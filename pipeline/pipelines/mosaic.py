@@ -31,7 +31,7 @@ from pipeline.formats.raster import Grid
 from pipeline.parameters import Parameter, ParameterError, resolve
 from pipeline.stage import Progress, Stage, StageContext, run_stages
 from pipeline.stages.mosaic import PARAMETERS as BLEND_PARAMETERS
-from pipeline.stages.mosaic import mosaic, mosaic_grid
+from pipeline.stages.mosaic import mosaic, mosaic_grid, window_cells
 
 KIND = "mosaic"
 SPEC_FIELDS = (
@@ -48,8 +48,9 @@ BYTES_PER_CELL = 9
 """Disk per mosaic cell: float32 heights, uint8 source index, float32 weight (bytes)."""
 MEMORY_BYTES_PER_CELL_LAYER = 32
 MEMORY_BYTES_PER_CELL = 64
-"""The mosaic is built in memory: about 32 bytes per cell and input (float64 heights,
-weight, share and its stack) plus 64 per cell (the composite and its temporaries)."""
+"""The mosaic is built by bands (pipeline.stages.mosaic): about 32 bytes per cell of a
+band's window and input (float64 heights, weight, share) plus 64 per cell (the composite
+and its temporaries)."""
 MEMORY_LIMIT_BYTES = 6_000_000_000
 """Memory a mosaic job may take (bytes): a quarter of the 24 GB machine."""
 
@@ -124,15 +125,17 @@ def grid_of(spec: dict[str, Any]) -> Grid:
 
 
 def check_memory(spec: dict[str, Any], grid: Grid) -> None:
-    """Raise OhrcError when building the mosaic on ``grid`` would take more memory than
+    """Raise OhrcError when one band of the mosaic on ``grid`` (its rows of the grid's
+    whole width: ``pipeline.stages.mosaic.window_cells``) would take more memory than
     MEMORY_LIMIT_BYTES (the figures and what to change said)."""
     layers = len(spec["dems"]) + (spec.get("reference_dtm") is not None)
-    cells = grid.shape[0] * grid.shape[1]
+    cells = window_cells(grid, layers, spec["blend_px"])
     need = cells * (MEMORY_BYTES_PER_CELL_LAYER * layers + MEMORY_BYTES_PER_CELL)
     if need > MEMORY_LIMIT_BYTES:
         raise OhrcError(
             f"the mosaic grid would be {grid.shape[1]} x {grid.shape[0]} cells at "
-            f"{grid.posting_m:g} m with {layers} inputs, about {need / 1e9:.1f} GB of memory, "
+            f"{grid.posting_m:g} m with {layers} inputs, bands of its width about "
+            f"{need / 1e9:.1f} GB of memory, "
             f"more than the {MEMORY_LIMIT_BYTES / 1e9:.0f} GB a mosaic job may take: give a "
             "coarser posting_m, or mosaic DEMs that lie closer together"
         )
