@@ -268,7 +268,7 @@ def _footprint_onto(dem: Path, grid: Grid, footprint: Footprint, other: Grid) ->
     west, south, east, north = transform_bounds(
         other.crs, grid.crs, *array_bounds(*other.shape, other.transform), densify_pts=21
     )
-    top, bottom = ((~grid.transform) * (west, y) for y in (north, south))
+    top, bottom = ((~grid.transform) @ (west, y) for y in (north, south))
     row0 = max(int(np.floor(min(top[1], bottom[1]))) - 2, 0)
     row1 = min(int(np.ceil(max(top[1], bottom[1]))) + 2, grid.shape[0])
     if row1 <= row0:
