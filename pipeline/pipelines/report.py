@@ -12,7 +12,9 @@ PNG embedded as base64): OHRC and NAC hillshades side by side on the OHRC grid, 
 difference map (diverging colours, limits symmetric at the 98th percentile of |d|) with its
 colour bar, the landing-site hazard map (slope and roughness of planes over 2 m and 5 m
 lander baselines, thresholds 15 deg and 0.3 m: ``pipeline.geometry.hazards``), and the
-profiles (OHRC red, NAC green). The geolocation table leads: what the align stage moved
+profiles (OHRC red, NAC green). The hillshades and the difference map are drawn from the
+rasters averaged onto at most ``PLOT_CELLS`` cells (the whole raster when smaller); the
+hazards still read the DEM whole. The geolocation table leads: what the align stage moved
 the DEM by (``pipeline.pipelines.geolocation``) beside the residual offset after it. A
 region without a NAC DTM shows its hillshade alone and says that it has no NAC validation
 (and why: no NAC DTM, or one that the validate stage could not use, whose warning the page
@@ -51,6 +53,10 @@ from pipeline.pipelines.stereo import STAGES
 from pipeline.stage import read_done
 from pipeline.stages.validate import VOID_FRACTION_HIGH, json_safe
 
+PLOT_CELLS = 1_000_000
+"""Most cells a map plot draws: a larger raster is averaged onto a coarser grid
+(``read_dem``), so that memory does not grow with it (a 4.2-inch panel at 90 dpi shows
+about 380 pixels a side)."""
 HAZARD_BASELINES_M = (2.0, 5.0)
 HAZARD_MAX_SLOPE_DEG = 15.0
 HAZARD_MAX_ROUGHNESS_M = 0.3
@@ -161,8 +167,9 @@ def _png(figure: Figure) -> str:
 
 
 def hillshade_plot(entry: dict[str, Any]) -> str:
-    """OHRC and NAC hillshades side by side on the OHRC grid (PNG, base64)."""
-    heights, grid = read_dem(entry["dem"])
+    """OHRC and NAC hillshades side by side on the OHRC grid, averaged onto at most
+    ``PLOT_CELLS`` cells (PNG, base64)."""
+    heights, grid = read_dem(entry["dem"], PLOT_CELLS)
     panels = [("OHRC DEM", heights)]
     if entry["reference_dtm"]:
         panels.append(("NAC DTM", resample_onto(entry["reference_dtm"], grid)))
@@ -185,11 +192,12 @@ def _extent(grid) -> tuple[float, float, float, float]:
 
 
 def difference_plot(entry: dict[str, Any]) -> str | None:
-    """The OHRC minus NAC map with a diverging, symmetric colour bar (PNG, base64)."""
+    """The OHRC minus NAC map with a diverging, symmetric colour bar, averaged onto at
+    most ``PLOT_CELLS`` cells (PNG, base64)."""
     path = Path(entry["job_dir"]) / "95-validate" / "difference.tif"
     if not path.is_file():
         return None
-    difference, grid = read_dem(path)
+    difference, grid = read_dem(path, PLOT_CELLS)
     finite = difference[np.isfinite(difference)]
     limit = float(np.percentile(np.abs(finite), 98)) if finite.size else 1.0
     figure = Figure(figsize=(5.4, 4.2))
