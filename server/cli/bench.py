@@ -13,6 +13,7 @@ BENCHMARKS = {
     "align": "pipeline.bench.align",
     "scale": "pipeline.bench.scale",
     "hazards": "pipeline.bench.hazards",
+    "windowed": "pipeline.bench.windowed",
 }
 
 
