@@ -21,6 +21,7 @@ import numpy as np
 from scipy.ndimage import uniform_filter
 
 from pipeline.errors import OhrcError
+from pipeline.geometry.stats import Summary
 
 MIN_VALID_SHARE = 0.5
 """Least share of a window's cells holding a height for its plane to be fitted."""
@@ -158,33 +159,54 @@ def ellipse_figures(codes: np.ndarray, x: np.ndarray, y: np.ndarray, ellipse: El
     }
 
 
-def fit_figures(fit: PlaneFit) -> dict:
-    """Median, 95th percentile and maximum of a fit's slope (deg) and roughness (m)."""
+def fit_figures(
+    fit: PlaneFit, slope: Summary | None = None, roughness: Summary | None = None
+) -> dict:
+    """Median, 95th percentile and maximum of a fit's slope (deg) and roughness (m): of the
+    fit's own arrays, or of ``slope`` and ``roughness`` gathered over bands of a DEM
+    (their percentiles on the summaries' bounded samples, the maximum exact)."""
 
-    def stats(values: np.ndarray) -> dict:
-        finite = values[np.isfinite(values)]
-        if finite.size == 0:
+    def stats(values: Summary) -> dict:
+        if values.count == 0:
             return {"median": None, "p95": None, "max": None}
-        p50, p95 = np.percentile(finite, [50, 95])
-        return {"median": float(p50), "p95": float(p95), "max": float(finite.max())}
+        p50, p95 = np.percentile(values.sample(), [50, 95])
+        return {"median": float(p50), "p95": float(p95), "max": values.high}
 
     return {
         "baseline_m": fit.baseline_m,
         "window_m": fit.window_m,
         "window_cells": fit.window_cells,
-        "slope_deg": stats(fit.slope_deg),
-        "roughness_m": stats(fit.roughness_m),
+        "slope_deg": stats(slope or Summary().add(fit.slope_deg)),
+        "roughness_m": stats(roughness or Summary().add(fit.roughness_m)),
     }
+
+
+def hazard_counts(codes: np.ndarray) -> np.ndarray:
+    """Cells with a height, and of them the safe, steep and rough ones (int64, 4)."""
+    known = codes[codes != NO_DATA]
+    return np.array(
+        [
+            known.size,
+            (known == 0).sum(),
+            ((known & SLOPE_HAZARD) > 0).sum(),
+            ((known & ROUGHNESS_HAZARD) > 0).sum(),
+        ],
+        np.int64,
+    )
 
 
 def hazard_fractions(codes: np.ndarray) -> dict:
     """Shares of the cells with a height that are safe, steep, rough (either may be both)."""
-    known = codes != NO_DATA
-    total = int(known.sum())
+    return fractions_of(hazard_counts(codes))
+
+
+def fractions_of(counts: np.ndarray) -> dict:
+    """The shares of ``hazard_fractions`` from ``hazard_counts`` (summed over bands)."""
+    total, safe, steep, rough = counts
     if total == 0:
         return {"safe": None, "steep": None, "rough": None}
     return {
-        "safe": float((codes[known] == 0).sum() / total),
-        "steep": float(((codes[known] & SLOPE_HAZARD) > 0).sum() / total),
-        "rough": float(((codes[known] & ROUGHNESS_HAZARD) > 0).sum() / total),
+        "safe": float(safe / total),
+        "steep": float(steep / total),
+        "rough": float(rough / total),
     }

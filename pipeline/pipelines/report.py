@@ -14,8 +14,9 @@ colour bar, the landing-site hazard map (slope and roughness of planes over 2 m 
 lander baselines, thresholds 15 deg and 0.3 m: ``pipeline.geometry.hazards``), and the
 profiles (OHRC red, NAC green). The hillshades and the difference map are drawn from the
 rasters averaged onto at most ``PLOT_CELLS`` cells (the whole raster when smaller); the
-hazards still read the DEM whole. The geolocation table leads: what the align stage moved
-the DEM by (``pipeline.pipelines.geolocation``) beside the residual offset after it. A
+hazards are fitted by bands of rows (``hazards``). The geolocation table leads: what the
+align stage moved the DEM by (``pipeline.pipelines.geolocation``) beside the residual
+offset after it. A
 region without a NAC DTM shows its hillshade alone and says that it has no NAC validation
 (and why: no NAC DTM, or one that the validate stage could not use, whose warning the page
 repeats).
@@ -27,6 +28,7 @@ import base64
 import html
 import io
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -40,13 +42,23 @@ from rasterio.transform import array_bounds
 from pipeline.errors import OhrcError
 from pipeline.fileio import atomic_output
 from pipeline.formats.product import open_side
-from pipeline.formats.raster import hillshade, read_dem, resample_onto
+from pipeline.formats.raster import (
+    Grid,
+    band_grids,
+    hillshade,
+    read_dem,
+    read_dem_rows,
+    resample_onto,
+)
 from pipeline.geometry.hazards import (
     fit_figures,
-    hazard_fractions,
+    fractions_of,
+    hazard_counts,
     hazard_map,
     plane_fit,
+    window_cells,
 )
+from pipeline.geometry.stats import Summary
 from pipeline.pairs import View, find_pairs
 from pipeline.pipelines.geolocation import applied_shift
 from pipeline.pipelines.stereo import STAGES
@@ -143,17 +155,36 @@ def region(job_dir: Path) -> dict[str, Any]:
 
 def hazards(dem_path: Path) -> dict[str, Any]:
     """The DEM's landing-site hazards at the report's baselines and thresholds: each
-    baseline's slope and roughness figures, the class shares, and the hazard codes."""
-    heights, grid = read_dem(dem_path)
-    baselines = [b for b in HAZARD_BASELINES_M if b <= grid.posting_m * min(heights.shape)]
+    baseline's slope and roughness figures, the class shares, and the hazard codes (every
+    k-th row and column: at most ``PLOT_CELLS``). By bands of rows grown by the widest
+    window (a cell's plane spans only its window): the shares and maxima exact, the
+    percentiles on the bounded samples of pipeline.geometry.stats.Summary."""
+    grid = Grid.of(dem_path)
+    cells = grid.shape[0] * grid.shape[1]
+    baselines = [b for b in HAZARD_BASELINES_M if b <= grid.posting_m * min(grid.shape)]
     if not baselines:
         return {"note": "the DEM is smaller than the lander baselines", "baselines": []}
-    fits = [plane_fit(heights, grid.posting_m, b) for b in baselines]
-    codes = hazard_map(fits, HAZARD_MAX_SLOPE_DEG, HAZARD_MAX_ROUGHNESS_M)
+    size = max(window_cells(b, grid.posting_m) for b in baselines)
+    step = max(1, math.ceil(math.sqrt(cells / PLOT_CELLS)))
+    spreads = [(Summary(cells), Summary(cells)) for _ in baselines]
+    counts, shown = np.zeros(4, np.int64), []
+    for row, band in band_grids(grid):
+        bottom = min(row + band.shape[0] + size // 2, grid.shape[0])
+        top = max(min(row - size // 2, bottom - size), 0)  # at least one window of rows
+        bottom = min(max(bottom, top + size), grid.shape[0])
+        heights = read_dem_rows(dem_path, top, bottom - top)
+        keep = np.s_[row - top : row - top + band.shape[0]]
+        fits = [plane_fit(heights, grid.posting_m, b) for b in baselines]
+        for fit, (slope, roughness) in zip(fits, spreads):
+            slope.add(fit.slope_deg[keep])
+            roughness.add(fit.roughness_m[keep])
+        codes = hazard_map(fits, HAZARD_MAX_SLOPE_DEG, HAZARD_MAX_ROUGHNESS_M)[keep]
+        counts += hazard_counts(codes)
+        shown.append(codes[(-row) % step :: step, ::step])
     return {
-        "baselines": [fit_figures(fit) for fit in fits],
-        "fractions": hazard_fractions(codes),
-        "codes": codes,
+        "baselines": [fit_figures(fit, *spread) for fit, spread in zip(fits, spreads)],
+        "fractions": fractions_of(counts),
+        "codes": np.concatenate(shown),
         "extent": _extent(grid),
     }
 

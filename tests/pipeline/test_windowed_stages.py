@@ -2,7 +2,7 @@
 band equal the whole array's (the median-based ones on every k-th value), the footprint's
 hull gathered by bands is the whole mask's, mosaic and validate on many bands give the
 rasters of one band bit for bit and the same figures, and their numpy memory (tracemalloc)
-stays a small fraction of the DEM's size."""
+stays a small fraction of the DEM's size; the report's hazards by bands are one band's."""
 
 from __future__ import annotations
 
@@ -19,6 +19,7 @@ from pipeline.formats import dtm, raster
 from pipeline.formats.raster import Footprint, Grid, read_dem, valid_footprint, write_dem
 from pipeline.geometry import stats
 from pipeline.geometry.stats import Summary, difference_stats, nmad
+from pipeline.pipelines import report
 from pipeline.stages import validate as validate_stage
 from pipeline.stages.mosaic import mosaic
 from pipeline.stages.validate import validate
@@ -160,3 +161,20 @@ def test_mosaic_and_validate_hold_their_numpy_memory_to_a_few_bands(tmp_path, mo
     # pipeline.geometry.profile.WINDOW_CELLS squared cells (5 MB whatever the DEM's size)
     assert peaks["mosaic"] < 0.4 * whole_bytes, peaks
     assert peaks["validate"] < 0.4 * whole_bytes, peaks
+
+
+def test_the_reports_hazards_by_bands_equal_one_band(tmp_path, monkeypatch):
+    grid = Grid(Affine(0.25, 0, 0, 0, -0.25, 0), (400, 300), LOCAL)
+    x, y = grid.centres()
+    heights = relief(x, y) + np.random.default_rng(4).normal(0, 0.1, grid.shape)
+    heights[np.hypot(x - 30, y + 50) < 10] = np.nan
+    write_dem(heights, grid, tmp_path / "dem.tif")
+    one = report.hazards(tmp_path / "dem.tif")
+    monkeypatch.setattr(raster, "BAND_CELLS", 3000)  # 10 rows, under the 21-cell window
+    many = report.hazards(tmp_path / "dem.tif")
+    assert np.array_equal(one["codes"], many["codes"])
+    same_figures(one["baselines"], many["baselines"])
+    assert one["fractions"] == many["fractions"] and 0 < one["fractions"]["safe"] < 1
+    monkeypatch.setattr(report, "PLOT_CELLS", 20_000)
+    shown = report.hazards(tmp_path / "dem.tif")["codes"]
+    assert np.array_equal(shown, one["codes"][::3, ::3])
