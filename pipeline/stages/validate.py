@@ -52,8 +52,8 @@ bounded deterministic sample (every k-th finite value in row-major order, at mos
 The footprint is the convex hull of every row's first and last valid cell, gathered by
 bands (``pipeline.formats.raster.Footprint``). The automatic transects are chosen on the
 DEM averaged onto at most ``FIT_CELLS`` cells, and the horizontal offset is correlated on
-at most ``OFFSET_CELLS`` cells (a coarser posting for a larger DEM); the void causes
-(pipeline.stages.voids) still read the grid stage's DEM whole.
+at most ``OFFSET_CELLS`` cells (a coarser posting for a larger DEM); the void causes work
+by bands likewise (pipeline.stages.voids).
 
 Warnings (``warnings``, never silent): no reference DTM (the validation against NAC is
 skipped; triangulation error and void fractions are still given), a NAC that does not

@@ -31,6 +31,12 @@ def add_bench_command(commands: argparse._SubParsersAction) -> None:
         help="scale: the strip's length in image lines (default 16000: windows of "
         "12000 x 8000 and 12000 x 16000 px)",
     )
+    bench.add_argument(
+        "--size",
+        type=int,
+        metavar="N",
+        help="windowed: the synthetic DEM's side in cells (default 20000: 400 M cells)",
+    )
     bench.set_defaults(command=cmd_bench)
 
 
@@ -38,7 +44,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
     module = importlib.import_module(BENCHMARKS[args.benchmark])
     if args.lines and args.benchmark != "scale":
         raise SystemExit("ohrc bench: --lines is an option of the scale benchmark only")
-    options = {"lines": args.lines} if args.lines else {}
+    if args.size and args.benchmark != "windowed":
+        raise SystemExit("ohrc bench: --size is an option of the windowed benchmark only")
+    options = {"lines": args.lines} if args.lines else {"size": args.size} if args.size else {}
     figures = module.run(Path(args.work) if args.work else None, **options)
     if not args.json and hasattr(module, "table"):  # a benchmark with its own table
         print(module.table(figures))

@@ -2,7 +2,8 @@
 band equal the whole array's (the median-based ones on every k-th value), the footprint's
 hull gathered by bands is the whole mask's, mosaic and validate on many bands give the
 rasters of one band bit for bit and the same figures, and their numpy memory (tracemalloc)
-stays a small fraction of the DEM's size; the report's hazards by bands are one band's."""
+stays a small fraction of the DEM's size; the report's hazards and the void causes' shadow
+windows by bands are one band's."""
 
 from __future__ import annotations
 
@@ -13,16 +14,19 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+import rasterio
 from affine import Affine
 
 from pipeline.formats import dtm, raster
 from pipeline.formats.raster import Footprint, Grid, read_dem, valid_footprint, write_dem
 from pipeline.geometry import stats
 from pipeline.geometry.stats import Summary, difference_stats, nmad
+from pipeline.matching.shadow_edges import touches
 from pipeline.pipelines import report
 from pipeline.stages import validate as validate_stage
 from pipeline.stages.mosaic import mosaic
 from pipeline.stages.validate import validate
+from pipeline.stages.voids import near_shadow
 
 LOCAL = "+proj=stere +lat_0=-13 +lon_0=25 +k=1 +x_0=0 +y_0=0 +R=1737400 +units=m +no_defs"
 EXACT = ("count", "bias", "rmse", "std", "min", "max")
@@ -178,3 +182,18 @@ def test_the_reports_hazards_by_bands_equal_one_band(tmp_path, monkeypatch):
     monkeypatch.setattr(report, "PLOT_CELLS", 20_000)
     shown = report.hazards(tmp_path / "dem.tif")["codes"]
     assert np.array_equal(shown, one["codes"][::3, ::3])
+
+
+def test_shadow_windows_by_bands_equal_the_dilated_whole_chip(tmp_path, monkeypatch):
+    chip = np.random.default_rng(5).uniform(0.2, 1.0, (120, 90)).astype(np.float32)
+    chip[np.random.default_rng(6).random(chip.shape) < 0.01] = 0.05
+    chip[40:44, :] = np.nan  # no data counts as lit
+    with rasterio.open(
+        tmp_path / "left.tif", "w", driver="GTiff", width=90, height=120, count=1, dtype="float32"
+    ) as dst:
+        dst.write(chip, 1)
+    rows, cols = np.divmod(np.arange(0, chip.size, 7), 90)
+    whole = touches(np.nan_to_num(chip, nan=1.0) <= 0.1, 3)[rows, cols]
+    monkeypatch.setattr(raster, "BAND_CELLS", 900)  # 10 rows a band
+    banded = near_shadow(tmp_path / "left.tif", rows, cols, 0.1, {"ncc_radius": 3})
+    assert np.array_equal(banded, whole) and 0.1 < whole.mean() < 0.9
