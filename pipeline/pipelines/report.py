@@ -12,8 +12,11 @@ PNG embedded as base64): OHRC and NAC hillshades side by side on the OHRC grid, 
 difference map (diverging colours, limits symmetric at the 98th percentile of |d|) with its
 colour bar, the landing-site hazard map (slope and roughness of planes over 2 m and 5 m
 lander baselines, thresholds 15 deg and 0.3 m: ``pipeline.geometry.hazards``), and the
-profiles (OHRC red, NAC green). The geolocation table leads: what the align stage moved
-the DEM by (``pipeline.pipelines.geolocation``) beside the residual offset after it. A
+profiles (OHRC red, NAC green). The hillshades and the difference map are drawn from the
+rasters averaged onto at most ``PLOT_CELLS`` cells (the whole raster when smaller); the
+hazards are fitted by bands of rows (``hazards``). The geolocation table leads: what the
+align stage moved the DEM by (``pipeline.pipelines.geolocation``) beside the residual
+offset after it. A
 region without a NAC DTM shows its hillshade alone and says that it has no NAC validation
 (and why: no NAC DTM, or one that the validate stage could not use, whose warning the page
 repeats).
@@ -25,6 +28,7 @@ import base64
 import html
 import io
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -38,19 +42,33 @@ from rasterio.transform import array_bounds
 from pipeline.errors import OhrcError
 from pipeline.fileio import atomic_output
 from pipeline.formats.product import open_side
-from pipeline.formats.raster import hillshade, read_dem, resample_onto
+from pipeline.formats.raster import (
+    Grid,
+    band_grids,
+    hillshade,
+    read_dem,
+    read_dem_rows,
+    resample_onto,
+)
 from pipeline.geometry.hazards import (
     fit_figures,
-    hazard_fractions,
+    fractions_of,
+    hazard_counts,
     hazard_map,
     plane_fit,
+    window_cells,
 )
+from pipeline.geometry.stats import Summary
 from pipeline.pairs import View, find_pairs
 from pipeline.pipelines.geolocation import applied_shift
 from pipeline.pipelines.stereo import STAGES
 from pipeline.stage import read_done
 from pipeline.stages.validate import VOID_FRACTION_HIGH, json_safe
 
+PLOT_CELLS = 1_000_000
+"""Most cells a map plot draws: a larger raster is averaged onto a coarser grid
+(``read_dem``), so that memory does not grow with it (a 4.2-inch panel at 90 dpi shows
+about 380 pixels a side)."""
 HAZARD_BASELINES_M = (2.0, 5.0)
 HAZARD_MAX_SLOPE_DEG = 15.0
 HAZARD_MAX_ROUGHNESS_M = 0.3
@@ -137,17 +155,36 @@ def region(job_dir: Path) -> dict[str, Any]:
 
 def hazards(dem_path: Path) -> dict[str, Any]:
     """The DEM's landing-site hazards at the report's baselines and thresholds: each
-    baseline's slope and roughness figures, the class shares, and the hazard codes."""
-    heights, grid = read_dem(dem_path)
-    baselines = [b for b in HAZARD_BASELINES_M if b <= grid.posting_m * min(heights.shape)]
+    baseline's slope and roughness figures, the class shares, and the hazard codes (every
+    k-th row and column: at most ``PLOT_CELLS``). By bands of rows grown by the widest
+    window (a cell's plane spans only its window): the shares and maxima exact, the
+    percentiles on the bounded samples of pipeline.geometry.stats.Summary."""
+    grid = Grid.of(dem_path)
+    cells = grid.shape[0] * grid.shape[1]
+    baselines = [b for b in HAZARD_BASELINES_M if b <= grid.posting_m * min(grid.shape)]
     if not baselines:
         return {"note": "the DEM is smaller than the lander baselines", "baselines": []}
-    fits = [plane_fit(heights, grid.posting_m, b) for b in baselines]
-    codes = hazard_map(fits, HAZARD_MAX_SLOPE_DEG, HAZARD_MAX_ROUGHNESS_M)
+    size = max(window_cells(b, grid.posting_m) for b in baselines)
+    step = max(1, math.ceil(math.sqrt(cells / PLOT_CELLS)))
+    spreads = [(Summary(cells), Summary(cells)) for _ in baselines]
+    counts, shown = np.zeros(4, np.int64), []
+    for row, band in band_grids(grid):
+        bottom = min(row + band.shape[0] + size // 2, grid.shape[0])
+        top = max(min(row - size // 2, bottom - size), 0)  # at least one window of rows
+        bottom = min(max(bottom, top + size), grid.shape[0])
+        heights = read_dem_rows(dem_path, top, bottom - top)
+        keep = np.s_[row - top : row - top + band.shape[0]]
+        fits = [plane_fit(heights, grid.posting_m, b) for b in baselines]
+        for fit, (slope, roughness) in zip(fits, spreads):
+            slope.add(fit.slope_deg[keep])
+            roughness.add(fit.roughness_m[keep])
+        codes = hazard_map(fits, HAZARD_MAX_SLOPE_DEG, HAZARD_MAX_ROUGHNESS_M)[keep]
+        counts += hazard_counts(codes)
+        shown.append(codes[(-row) % step :: step, ::step])
     return {
-        "baselines": [fit_figures(fit) for fit in fits],
-        "fractions": hazard_fractions(codes),
-        "codes": codes,
+        "baselines": [fit_figures(fit, *spread) for fit, spread in zip(fits, spreads)],
+        "fractions": fractions_of(counts),
+        "codes": np.concatenate(shown),
         "extent": _extent(grid),
     }
 
@@ -161,8 +198,9 @@ def _png(figure: Figure) -> str:
 
 
 def hillshade_plot(entry: dict[str, Any]) -> str:
-    """OHRC and NAC hillshades side by side on the OHRC grid (PNG, base64)."""
-    heights, grid = read_dem(entry["dem"])
+    """OHRC and NAC hillshades side by side on the OHRC grid, averaged onto at most
+    ``PLOT_CELLS`` cells (PNG, base64)."""
+    heights, grid = read_dem(entry["dem"], PLOT_CELLS)
     panels = [("OHRC DEM", heights)]
     if entry["reference_dtm"]:
         panels.append(("NAC DTM", resample_onto(entry["reference_dtm"], grid)))
@@ -185,11 +223,12 @@ def _extent(grid) -> tuple[float, float, float, float]:
 
 
 def difference_plot(entry: dict[str, Any]) -> str | None:
-    """The OHRC minus NAC map with a diverging, symmetric colour bar (PNG, base64)."""
+    """The OHRC minus NAC map with a diverging, symmetric colour bar, averaged onto at
+    most ``PLOT_CELLS`` cells (PNG, base64)."""
     path = Path(entry["job_dir"]) / "95-validate" / "difference.tif"
     if not path.is_file():
         return None
-    difference, grid = read_dem(path)
+    difference, grid = read_dem(path, PLOT_CELLS)
     finite = difference[np.isfinite(difference)]
     limit = float(np.percentile(np.abs(finite), 98)) if finite.size else 1.0
     figure = Figure(figsize=(5.4, 4.2))
