@@ -26,12 +26,14 @@
   all (``OHRC_MAX_STREAMS``, 256: answered 503), with ``Retry-After``. A stream holds no
   thread and no connection (``server.jobs.broadcast``).
 - ``GET /api/health`` reads nothing from the request pool (``server.api.monitor``).
+- The interpreter lock changes hands every millisecond (``SWITCH_INTERVAL_S``), not every 5.
 """
 
 from __future__ import annotations
 
 import os
 import re
+import sys
 from collections import Counter, OrderedDict, deque
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
@@ -374,9 +376,20 @@ that sends its headers slowly is not timed out by uvicorn (a reverse proxy's
 ``client_header_timeout`` does that)."""
 
 
+SWITCH_INTERVAL_S = 0.001
+"""How long a thread holding the interpreter lock runs before another waiting one may take
+it (Python's default: 5 ms). A request thread gives the lock up at each database call and
+each write; when it comes back, a busy thread (a tile being encoded, a listing being
+built) keeps the lock up to this long, so a route making 20 such calls waited up to 100 ms
+for nothing at 5 ms: measured with the load benchmark (``tests/bench/test_bench_load.py``,
+2 cores), the API's p50 fell from 31 to 9 ms and its p99 from 380 to 228 ms at 1 ms."""
+
+
 def set_request_threads(limits: ServiceLimits) -> None:
-    """Size the thread pool of the synchronous routes (call in the running event loop)."""
+    """Size the thread pool of the synchronous routes and set the interpreter's switch
+    interval (``SWITCH_INTERVAL_S``); call in the running event loop."""
     anyio.to_thread.current_default_thread_limiter().total_tokens = limits.api_threads
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
 
 
 def client_address(scope) -> str:  # noqa: ANN001 (an ASGI scope)

@@ -219,6 +219,7 @@ def test_a_bad_bbox_gives_422_naming_it(client: TestClient):
 
 def test_changed_criteria_rescore_every_pair(client: TestClient, ingested):
     before = {i["id"]: i["b_over_h"] for i in pairs(client)["items"]}
+    seen = {i: client.get(f"/api/pairs/{i}").json()["rejections"] for i in before}  # kept
     changed = client.put(
         "/api/pairs/criteria", json={"b_over_h_max": 0.6, "recommended_b_over_h_max": 0.6}
     )
@@ -228,6 +229,7 @@ def test_changed_criteria_rescore_every_pair(client: TestClient, ingested):
     (rejected,) = pairs(client, status="rejected")["items"]
     detail = client.get(f"/api/pairs/{rejected['id']}").json()
     assert detail["rejections"] == [f"B/H {rejected['b_over_h']:.2f} outside 0.2-0.6"]
+    assert rejected["rejections"] == detail["rejections"] and seen[rejected["id"]] == []
     assert rejected["b_over_h"] == before[rejected["id"]]  # the geometry is kept
     assert client.get("/api/pairs/criteria").json() == changed.json()
     assert client.post("/api/pairs/rebuild").json() == {

@@ -13,7 +13,7 @@ from sqlalchemy import Row, select
 from sqlalchemy.orm import Session
 
 from pipeline.errors import OhrcError
-from pipeline.pairs import PairCriteria, explain
+from pipeline.pairs import PairCriteria, PairScore, explain
 from server.api.deps import (
     SessionDep,
     SettingsDep,
@@ -34,6 +34,7 @@ from server.api.schemas import (
     ProposeWindowOut,
 )
 from server.catalog.checks import checked_window
+from server.catalog.memo import VersionMemo, version_key
 from server.catalog.pair_geometry import (
     matched_shift,
     open_product,
@@ -52,6 +53,8 @@ from server.catalog.pairs import (
 from server.core.models import Pair, Product
 
 router = APIRouter(prefix="/pairs", tags=["pairs"])
+VERDICTS: VersionMemo[PairScore] = VersionMemo()
+FOOTPRINTS: VersionMemo[dict | None] = VersionMemo()
 
 if TYPE_CHECKING:  # one of the sort columns, '-' first for descending
     SortKey = str
@@ -120,16 +123,23 @@ def list_pairs(session: SessionDep, query: Annotated[PairQuery, Query()]) -> Pai
             404, f"no product {query.product!r} in the catalog: list ids with GET /api/products"
         )
     box = parse_bbox(query.bbox) if query.bbox is not None else None
+    version = version_key(session)  # before the rows: what is kept is at least this new
     total, rows = page_of_pairs(session, query, box)
-    criteria = load_criteria(session)
-    items = [PairOut.model_validate(row._asdict() | _verdict(row, criteria)) for row in rows]
+    items = []
+    for row in rows:
+        verdict = _verdict(session, version, row)
+        items.append(
+            PairOut.model_validate(
+                row._asdict() | {"flags": verdict.flags, "rejections": verdict.rejections}
+            )
+        )
     return PairPage(total=total, limit=query.limit, offset=query.offset, items=items)
 
 
-def _verdict(row: Row, criteria: PairCriteria) -> dict[str, list[str]]:
-    """The risk flags and the failed hard criteria of a pair row."""
-    verdict = explain(row, criteria)
-    return {"flags": verdict.flags, "rejections": verdict.rejections}
+def _verdict(session: Session, version: tuple[str, int], row: Row) -> PairScore:
+    """The score terms, risk flags and failed hard criteria of a pair row under the
+    criteria in force, computed once per pair table version."""
+    return VERDICTS.get(version, row.id, lambda: explain(row, load_criteria(session)))
 
 
 @router.get("/criteria", response_model=PairCriteriaOut)
@@ -167,17 +177,20 @@ def get_pair(pair_id: int, session: SessionDep) -> PairDetailOut:
     """One pair with its score terms, flags, rejections and common footprint; 404 if
     unknown."""
     table = Pair.__table__
+    version = version_key(session)
     row = session.execute(select(table).where(table.c.id == pair_id)).first()
     if row is None:
         raise unknown_pair(pair_id)
-    verdict = explain(row, load_criteria(session))
+    verdict = _verdict(session, version, row)
     return PairDetailOut.model_validate(
         row._asdict()
         | {
             "flags": verdict.flags,
             "rejections": verdict.rejections,
             "terms": [asdict(term) for term in verdict.terms],
-            "common_footprint": common_footprint_geojson(session, row),
+            "common_footprint": FOOTPRINTS.get(
+                version, row.id, lambda: common_footprint_geojson(session, row)
+            ),
         }
     )
 
