@@ -145,3 +145,21 @@ class PointHeightOut(BaseModel):
     height_m: float | None
     source: str | None
     source_id: str | None
+
+
+class GroundGridOut(BaseModel):
+    """Where a lattice of the image's positions lies on the ground, through its camera:
+    ``lonlat[row][column]`` is [lon, lat] degrees of image fraction (column / (size - 1)
+    along the samples, row / (size - 1) down the lines), the first and last row and
+    column on the image's outer pixel edges; longitudes continuous from the first point
+    (past 360 or below 0 across the seam); every point on the sphere of 1737.4 km +
+    ``height_m``, the height of ``source`` (a reference DTM) under the image centre, 0
+    without one. ``footprint_offset_m``: the mean distance (m) from the lattice's corners
+    to the catalogued footprint's (the label's corners), null without a footprint: how far
+    the camera places the image from where its label says it lies."""
+
+    size: int
+    height_m: float
+    source: str | None
+    lonlat: list[list[list[float]]]
+    footprint_offset_m: float | None

@@ -22,7 +22,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from pipeline.formats.product import Product as ImageProduct
-from pipeline.geometry.geodesy import LonLatBox, xyz_to_lonlat
+from pipeline.geometry.geodesy import LonLatBox, lonlat_to_xyz, xyz_to_lonlat
 from server.core.file_access import FileRefused
 from server.core.models import ReferenceDtm, bbox_overlaps
 from server.review.profiles import LUNAR_LONLAT
@@ -129,3 +129,53 @@ def _ray_lonlat(product: ImageProduct, x: float, y: float, height_m: float) -> t
     if not (np.isfinite(lon).all() and np.isfinite(lat).all()):
         raise ReviewError(f"the ray of image pixel ({x:g}, {y:g}) misses the Moon")
     return float(lon[0]), float(lat[0])
+
+
+@dataclass(frozen=True)
+class GroundGrid:
+    """Where a lattice of image positions lies on the ground: ``lonlat[row][column]`` =
+    [lon, lat] degrees (longitudes continuous from the first point, so they may pass 360
+    or fall below 0 across the seam) of the image fraction (column / (size - 1) of the
+    samples, row / (size - 1) of the lines), pixel edges (CSM: the first row and column
+    are the image's outer edges); all on the sphere of 1737.4 km + ``height_m``, the height
+    of ``source`` under the image centre (0 without a covering raster).
+    ``footprint_offset_m``: the mean distance (m) from the lattice's corners to the
+    catalogued footprint's corners (the label's), None without a footprint."""
+
+    size: int
+    height_m: float
+    source: str | None
+    lonlat: list[list[list[float]]]
+    footprint_offset_m: float | None
+
+
+def ground_grid(
+    product: ImageProduct,
+    size: int,
+    height_at: HeightAt,
+    footprint: Sequence[Sequence[float]] | None = None,
+) -> GroundGrid:
+    """The product's image on the ground through its camera, on a ``size`` x ``size``
+    lattice (see ``GroundGrid``), for draping the image on a map: unlike the bilinear map
+    of the footprint's four corners, it follows the camera's attitude and rate along the
+    strip. ``footprint``: the label's corners (lon, lat degrees; upper-left, upper-right,
+    lower-right, lower-left in image order). ReviewError when a ray misses the Moon."""
+    lines, samples = product.camera.lines, product.camera.samples
+    centre = pixel_ground(product, samples / 2, lines / 2, height_at)
+    height = centre.height_m if centre.height_m is not None else 0.0
+    fraction = np.linspace(0.0, 1.0, size)
+    row, column = np.meshgrid(fraction * lines, fraction * samples, indexing="ij")
+    xyz = product.camera.image_to_ground(row.ravel(), column.ravel(), height)
+    lon, lat, _ = xyz_to_lonlat(xyz)
+    if not (np.isfinite(lon).all() and np.isfinite(lat).all()):
+        raise ReviewError("a ray of the image misses the Moon: its camera does not see it")
+    lon = lon[0] + (lon - lon[0] + 180.0) % 360.0 - 180.0
+    offset = None
+    if footprint is not None:
+        corners = xyz.reshape(size, size, 3)[[0, 0, -1, -1], [0, -1, -1, 0]]
+        ring = np.asarray(footprint, dtype=float)[:4]
+        label = lonlat_to_xyz(ring[:, 0], ring[:, 1], height)
+        offset = float(np.linalg.norm(corners - label, axis=-1).mean())
+    points = np.stack([lon, lat], axis=-1).reshape(size, size, 2)
+    source = centre.source if centre.height_m is not None else None
+    return GroundGrid(size, height, source, points.round(9).tolist(), offset)

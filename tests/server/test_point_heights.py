@@ -6,6 +6,7 @@ through its camera and onto the NAC DTM (it projects back onto the same pixel), 
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -183,3 +184,40 @@ def test_positions_off_the_image_are_refused(
     assert tiny_api.get(f"/api/products/{row.id}/ground", params=query).status_code == status
     unknown = tiny_api.get("/api/products/nothing/ground", params={"x": 1, "y": 1})
     assert unknown.status_code == 404
+
+
+def test_an_images_ground_lattice_projects_back_onto_its_positions(
+    tiny_api: TestClient, tiny_catalog: Session
+):
+    row = products_by_time(tiny_catalog)[0]
+    product = Product.open(row.label_path)
+    answer = tiny_api.get(f"/api/products/{row.id}/ground-grid", params={"size": 5})
+    assert answer.status_code == 200, answer.text
+    grid = answer.json()
+    assert grid["size"] == 5 and grid["height_m"] == 0.0 and grid["source"] is None
+    lonlat = np.array(grid["lonlat"])
+    assert lonlat.shape == (5, 5, 2)
+    xyz = lonlat_to_xyz(lonlat[..., 0].ravel(), lonlat[..., 1].ravel(), 0.0)
+    line, sample = product.camera.ground_to_image(xyz)
+    fraction = np.linspace(0.0, 1.0, 5)
+    rows, columns = np.meshgrid(fraction * row.lines, fraction * row.samples, indexing="ij")
+    assert np.abs(line - rows.ravel()).max() < 0.01
+    assert np.abs(sample - columns.ravel()).max() < 0.01
+    # The supplied camera puts the image away from its label's footprint (the synthetic
+    # labels give the true corners; the cameras are off by 300 to 2000 m): said in metres.
+    ring = np.array(json.loads(row.footprint_geojson)["coordinates"][0][:4])
+    corners = lonlat[[0, 0, -1, -1], [0, -1, -1, 0]].reshape(-1, 2)
+    apart = np.linalg.norm(
+        lonlat_to_xyz(*corners.T, 0.0) - lonlat_to_xyz(*ring.T, 0.0), axis=-1
+    ).mean()
+    assert 200.0 < grid["footprint_offset_m"] == pytest.approx(apart, rel=1e-6)
+
+
+def test_a_ground_lattice_needs_a_known_product_and_a_size_in_range(
+    tiny_api: TestClient, tiny_catalog: Session
+):
+    row = products_by_time(tiny_catalog)[0]
+    for size in (1, 66, "x"):
+        query = {"size": size}
+        assert tiny_api.get(f"/api/products/{row.id}/ground-grid", params=query).status_code == 422
+    assert tiny_api.get("/api/products/nothing/ground-grid").status_code == 404

@@ -119,14 +119,21 @@ def test_product_imagery_drapes_each_image_on_its_footprint(live_server, browser
     context = browser.new_context(viewport=WINDOW)
     page = context.new_page()
     try:
-        drapes = []
+        drapes, grids = [], []
         page.on("response", lambda r: drapes.append(r) if "/tiles/0/0/0.png" in r.url else None)
+        page.on("response", lambda r: grids.append(r) if "/ground-grid" in r.url else None)
         _open(page, f"{live_server.base}/?view={SITE[0]},{SITE[1]},0.3&proj=equirectangular"
                     "&basemap=imagery&color=processing_level")
         page.wait_for_function("() => document.querySelector('#basemap').value === 'imagery'")
         page.wait_for_timeout(1500)
         assert len({r.url for r in drapes if r.ok}) == 3  # the site's three images
+        assert len({r.url for r in grids if r.ok}) == 3  # each shaped by its camera
         x, y = _map_centre(page)
+        page.mouse.move(x, y)
+        tooltip = page.locator("#map-tooltip")
+        tooltip.wait_for()
+        assert re.search(r"shaped by its camera, which puts it \d+ m from this footprint",
+                         tooltip.inner_text()), tooltip.inner_text()
         page.mouse.move(x + 60, y + 40)
         page.wait_for_timeout(300)
         # Images draped: the map's middle shows terrain texture, not a flat fill.

@@ -3,7 +3,7 @@
 // job results' figures with units, and the user basemap's tile addresses.
 import { describe, expect, it } from "vitest";
 import { basemapTileUrl } from "../src/catalog/basemapLayer";
-import { bilinear, inverseBilinear } from "../src/catalog/imageryLayer";
+import { bilinear, inverseBilinear, inverseLattice, latticePoint, registered, type Lattice } from "../src/catalog/imageryLayer";
 import { figureName, figureUnit, figureValue, finalDem, headlineFigures } from "../src/jobs/results";
 import { coveringDtm } from "../src/pair/jobForm";
 import { formatLatitude, formatLongitude, GRATICULE_INTERVALS } from "../src/geo/projections";
@@ -66,6 +66,40 @@ describe("the product imagery drape", () => {
       expect(uu).toBeCloseTo(u, 9);
       expect(vv).toBeCloseTo(v, 9);
     }
+  });
+});
+
+describe("the camera lattice drape", () => {
+  // A 5 x 5 lattice of a strip that bends (its attitude drifting): x = 100 u + 8 v^2,
+  // y = 400 v, so the four corners' bilinear map misses its middle by up to 2 units.
+  const size = 5;
+  const bent = (u: number, v: number): [number, number] => [100 * u + 8 * v * v, 400 * v];
+  const points = new Float64Array(2 * size * size);
+  for (let r = 0; r < size; r += 1) for (let c = 0; c < size; c += 1) points.set(bent(c / 4, r / 4), 2 * (r * size + c));
+  const lattice: Lattice = { size, points };
+
+  it("passes through every lattice point and inverts to 1e-9 inside the cells", () => {
+    for (let r = 0; r < size; r += 1) for (let c = 0; c < size; c += 1) expect(latticePoint(lattice, c / 4, r / 4)).toEqual(bent(c / 4, r / 4));
+    for (const [u, v] of [[0.1, 0.2], [0.5, 0.5], [0.93, 0.71], [0.25, 0.999]]) {
+      const [x, y] = latticePoint(lattice, u, v);
+      const [uu, vv] = inverseLattice(lattice, x, y);
+      expect(uu).toBeCloseTo(u, 9);
+      expect(vv).toBeCloseTo(v, 9);
+    }
+    const corners: [number, number][] = [bent(0, 0), bent(1, 0), bent(1, 1), bent(0, 1)];
+    const [x] = latticePoint(lattice, 0, 0.5);
+    expect(x - bilinear(corners, 0, 0.5)[0]).toBeCloseTo(-2, 9);  // the bend the corners miss
+  });
+
+  it("is moved onto the footprint by the corner quads' difference, keeping its bend", () => {
+    const footprint: [number, number][] = [[1000, 0], [1100, 0], [1108, 400], [1008, 400]];  // 1000 east
+    const moved = registered(lattice, footprint);
+    expect(latticePoint(moved, 0, 0)).toEqual([1000, 0]);
+    expect(latticePoint(moved, 1, 1)).toEqual([1108, 400]);
+    const [x, y] = latticePoint(moved, 0.3, 0.5);
+    const [bx, by] = bent(0.3, 0.5);
+    expect(x - bx).toBeCloseTo(1000, 9);
+    expect(y - by).toBeCloseTo(0, 9);
   });
 });
 

@@ -15,6 +15,7 @@ import type {
   Page,
   Pair,
   PairDetail,
+  GroundGrid,
   PointHeight,
   Product,
   ReferenceDtm,
@@ -48,6 +49,8 @@ export const api = {
     request<PointHeight>(`/api/reference-dtms/height${queryString({ lon, lat })}`),
   ground: (productId: string, x: number, y: number) =>
     request<PointHeight>(`/api/products/${enc(productId)}/ground${queryString({ x, y })}`),
+  groundGrid: (productId: string, size: number) =>
+    request<GroundGrid>(`/api/products/${enc(productId)}/ground-grid${queryString({ size })}`),
   submitJob: (body: JobRequest) => send<JobDetail>("/api/jobs", body),
   submitMosaic: (body: MosaicRequest) => send<JobDetail>("/api/mosaics", body),
   jobs: (query: Query) => request<Page<Job>>(`/api/jobs${queryString(query)}`),

@@ -59,6 +59,7 @@ export type Estimate = Schemas["EstimateOut"];
 export type ReferenceDtm = Schemas["ReferenceDtmOut"];
 /** A ground point (degrees) and the height there (m above the 1737.4 km sphere). */
 export type PointHeight = Schemas["PointHeightOut"];
+export type GroundGrid = Schemas["GroundGridOut"];
 export type Job = Schemas["JobOut"];
 export type JobState = Job["state"];
 export type JobKind = Job["kind"];

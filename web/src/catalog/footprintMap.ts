@@ -73,10 +73,12 @@ const HIGHLIGHT = {
 };
 
 
-/** One footprint's tooltip: its short id, acquisition time, level and sun elevation. */
-export function footprintTooltip(props: FootprintProperties): string {
+/** One footprint's tooltip: its short id, acquisition time, level and sun elevation; with
+ * ``cameraOffsetM`` (its image draped), how far its camera puts the image from it. */
+export function footprintTooltip(props: FootprintProperties, cameraOffsetM?: number): string {
   const sun = props.sun_elevation_deg === null ? "" : `, sun ${props.sun_elevation_deg.toFixed(1)}° high`;
-  return `${props.id}\n${utc(props.start_utc)}, ${props.processing_level}${sun}`;
+  const camera = cameraOffsetM === undefined ? "" : `\nits camera puts the image ${cameraOffsetM.toFixed(0)} m off this outline`;
+  return `${props.id}\n${utc(props.start_utc)}, ${props.processing_level}${sun}${camera}`;
 }
 
 export class FootprintMap {
@@ -131,7 +133,7 @@ export class FootprintMap {
     this.map.on("pointermove", (event) => {
       const hits = event.dragging ? [] : this.hitsAt(event.coordinate);
       this.tooltip.textContent = hits.length
-        ? footprintTooltip(this.footprints[hits[0]].props) + (hits.length > 1 ? `\n(+${hits.length - 1} more under the pointer: click to choose)` : "")
+        ? this.tooltipOf(this.footprints[hits[0]].props) + (hits.length > 1 ? `\n(+${hits.length - 1} more under the pointer: click to choose)` : "")
         : "";
       this.tooltipOverlay.setPosition(hits.length ? event.coordinate : undefined);
     });
@@ -300,6 +302,11 @@ export class FootprintMap {
     const selected = this.footprints.find((f) => f.props.id === this.selectedId);
     if (selected) add({ type: "Polygon", coordinates: [selected.ring] }, "product");
     if (this.site) this.highlight.addFeature(new Feature({ geometry: new Point(toMap(this.projectionName, ...this.site)), kind: "site" }));
+  }
+
+  private tooltipOf(props: FootprintProperties): string {
+    const offset = this.imagery.visible ? this.imagery.footprintOffsets.get(props.id) : undefined;
+    return footprintTooltip(props, offset);
   }
 
   /** Show one basemap: none, the product imagery, or the user's basemap (if added). */

@@ -1,11 +1,17 @@
 // The "product imagery" basemap: each product's own image (the coarsest level of its
-// browse pyramid, GET /api/products/{id}/tiles/0/0/0.png) draped on its footprint. The
-// image's pixel frame is tied to the map by the bilinear map of its four footprint corners
-// (upper-left, upper-right, lower-right, lower-left in image order, as the labels give
-// them), registered as an OpenLayers projection, so OpenLayers warps it onto the view as it
-// reprojects any image. Only footprints in view and at least DRAPE_ABOVE_PX wide are
-// draped, the largest MAX_DRAPED of them: the image of a footprint a few pixels wide adds
-// nothing, and each costs one request.
+// browse pyramid, GET /api/products/{id}/tiles/0/0/0.png) draped on its footprint through
+// its camera. The camera gives the image's shape on the ground: a lattice of image
+// positions taken to the ground (GET /api/products/{id}/ground-grid), which follows the
+// attitude and the line rate along the strip where the four corners' bilinear map cannot.
+// The footprint (the label's corners, which the outlines show) gives its place: the
+// lattice is moved onto the footprint by the difference of the two corner quads'
+// bilinear maps, so the image fills its outline; how far the camera itself puts the image
+// from its footprint is kept (``footprintOffsets``) for the tooltip. A product without a
+// camera is draped by its corners alone. The image's pixel frame is tied to the map by
+// that piecewise bilinear map, registered as an OpenLayers projection, so OpenLayers warps
+// it onto the view as it reprojects any image. Only footprints in view and at least
+// DRAPE_ABOVE_PX wide are draped, the largest MAX_DRAPED of them: the image of a
+// footprint a few pixels wide adds nothing, and each costs two requests.
 import type OlMap from "ol/Map";
 import LayerGroup from "ol/layer/Group";
 import ImageLayer from "ol/layer/Image";
@@ -14,14 +20,22 @@ import Projection from "ol/proj/Projection";
 import type ImageWrapper from "ol/Image";
 import ImageStatic from "ol/source/ImageStatic";
 import { api } from "../api/endpoints";
-import type { FootprintProperties, TileInfo } from "../api/types";
+import type { FootprintProperties, GroundGrid, TileInfo } from "../api/types";
 import { olProjection, ringToMap, type MapProjectionName } from "../geo/projections";
 import type { FootprintGeometry } from "./footprintLayer";
 
 export const DRAPE_ABOVE_PX = 24;
 export const MAX_DRAPED = 40;
+export const LATTICE_SIZE = 9;
 
 type Quad = [number, number][];
+
+/** Map points of an image's lattice: ``size`` x ``size`` (x, y) pairs, row by row (rows
+ * down the lines, columns along the samples, both from one image edge to the other). */
+export interface Lattice {
+  size: number;
+  points: Float64Array;
+}
 
 /** The map point at image fraction (u, v) (u along samples, v down the lines) of a quad
  * of map corners in image order (upper-left, upper-right, lower-right, lower-left). */
@@ -56,6 +70,75 @@ export function inverseBilinear(quad: Quad, x: number, y: number): [number, numb
   return [u, v];
 }
 
+/** The lattice moved onto the footprint: each point shifted by the footprint quad's
+ * bilinear point minus the lattice's own corner quad's, at its image fraction. */
+export function registered(lattice: Lattice, footprint: Quad): Lattice {
+  const { size, points } = lattice;
+  const corner = (r: number, c: number): [number, number] => [points[2 * (r * size + c)], points[2 * (r * size + c) + 1]];
+  const own: Quad = [corner(0, 0), corner(0, size - 1), corner(size - 1, size - 1), corner(size - 1, 0)];
+  const moved = new Float64Array(points.length);
+  for (let r = 0; r < size; r += 1) {
+    for (let c = 0; c < size; c += 1) {
+      const [u, v] = [c / (size - 1), r / (size - 1)];
+      const [fx, fy] = bilinear(footprint, u, v);
+      const [ox, oy] = bilinear(own, u, v);
+      const k = 2 * (r * size + c);
+      moved[k] = points[k] + fx - ox;
+      moved[k + 1] = points[k + 1] + fy - oy;
+    }
+  }
+  return { size, points: moved };
+}
+
+/** The lattice cell holding image fraction (u, v) (clamped to the image) and the
+ * fraction within it. */
+function cellOf(size: number, u: number, v: number): [number, number, number, number] {
+  const cells = size - 1;
+  const c = Math.min(cells - 1, Math.max(0, Math.floor(u * cells)));
+  const r = Math.min(cells - 1, Math.max(0, Math.floor(v * cells)));
+  return [r, c, u * cells - c, v * cells - r];
+}
+
+function cellQuad(lattice: Lattice, r: number, c: number): Quad {
+  const { size, points } = lattice;
+  const at = (rr: number, cc: number): [number, number] => [points[2 * (rr * size + cc)], points[2 * (rr * size + cc) + 1]];
+  return [at(r, c), at(r, c + 1), at(r + 1, c + 1), at(r + 1, c)];
+}
+
+/** The map point at image fraction (u, v): bilinear in the lattice cell holding it. */
+export function latticePoint(lattice: Lattice, u: number, v: number): [number, number] {
+  const [r, c, s, t] = cellOf(lattice.size, u, v);
+  return bilinear(cellQuad(lattice, r, c), s, t);
+}
+
+/** The image fraction (u, v) of map point (x, y): the inverse of ``latticePoint`` by
+ * Newton's method from the inverse of the lattice's corner quad, each step in the cell
+ * of the current estimate. */
+export function inverseLattice(lattice: Lattice, x: number, y: number): [number, number] {
+  const cells = lattice.size - 1;
+  const outline = cellQuad({ size: 2, points: cornerPoints(lattice) }, 0, 0);
+  let [u, v] = inverseBilinear(outline, x, y);
+  for (let step = 0; step < 12; step += 1) {
+    const [r, c] = cellOf(lattice.size, u, v);
+    const [s, t] = inverseBilinear(cellQuad(lattice, r, c), x, y);
+    const [nu, nv] = [(c + s) / cells, (r + t) / cells];
+    const moved = Math.abs(nu - u) + Math.abs(nv - v);
+    [u, v] = [nu, nv];
+    if (moved < 1e-12) break;
+  }
+  return [u, v];
+}
+
+function cornerPoints(lattice: Lattice): Float64Array {
+  const { size, points } = lattice;
+  const out = new Float64Array(8);
+  [0, size - 1, size * (size - 1), size * size - 1].forEach((k, i) => {
+    out[2 * i] = points[2 * k];
+    out[2 * i + 1] = points[2 * k + 1];
+  });
+  return out;
+}
+
 interface Draped {
   id: string;
   layer: ImageLayer<ImageStatic>;
@@ -64,6 +147,9 @@ interface Draped {
 export class ImageryLayer {
   readonly group = new LayerGroup({ visible: false });
   private readonly info = new Map<string, Promise<TileInfo | null>>();
+  private readonly grids = new Map<string, Promise<GroundGrid | null>>();
+  /** Metres from each draped product's footprint to where its camera puts the image. */
+  readonly footprintOffsets = new Map<string, number>();
   private draped: Draped[] = [];
   private projection: MapProjectionName | null = null;
 
@@ -113,17 +199,30 @@ export class ImageryLayer {
     return info;
   }
 
+  private groundGrid(id: string): Promise<GroundGrid | null> {
+    let grid = this.grids.get(id);
+    if (!grid) {
+      grid = api.groundGrid(id, LATTICE_SIZE).catch(() => null);  // no camera: the corners
+      this.grids.set(id, grid);
+    }
+    return grid;
+  }
+
   private async drape(id: string, ring: number[][], projection: MapProjectionName): Promise<void> {
-    const info = await this.tileInfo(id);
+    const [info, grid] = await Promise.all([this.tileInfo(id), this.groundGrid(id)]);
     if (!info || projection !== this.projection || this.draped.some((d) => d.id === id)) return;
     const flat = ringToMap(projection, ring.slice(0, 4));
     const quad: Quad = [0, 1, 2, 3].map((k) => [flat[2 * k], flat[2 * k + 1]] as [number, number]);
+    const lattice = grid
+      ? registered({ size: grid.size, points: Float64Array.from(ringToMap(projection, grid.lonlat.flat())) }, quad)
+      : { size: 2, points: Float64Array.from([...quad[0], ...quad[1], ...quad[3], ...quad[2]]) };
+    if (grid?.footprint_offset_m != null) this.footprintOffsets.set(id, grid.footprint_offset_m);
     const [width, height] = [info.width, info.height];
     const pixels = new Projection({ code: `browse:${id}:${projection}`, units: "pixels", extent: [0, -height, width, 0] });
     addCoordinateTransforms(pixels, olProjection(projection),
-      ([x, y]) => bilinear(quad, x / width, -y / height),
+      ([x, y]) => latticePoint(lattice, x / width, -y / height),
       ([x, y]) => {
-        const [u, v] = inverseBilinear(quad, x, y);
+        const [u, v] = inverseLattice(lattice, x, y);
         return [u * width, -v * height];
       });
     const scale = info.resolutions[0];
