@@ -132,7 +132,7 @@ def test_product_imagery_drapes_each_image_on_its_footprint(live_server, browser
         page.mouse.move(x, y)
         tooltip = page.locator("#map-tooltip")
         tooltip.wait_for()
-        assert re.search(r"shaped by its camera, which puts it \d+ m from this footprint",
+        assert re.search(r"its camera puts the image \d+ m off this outline",
                          tooltip.inner_text()), tooltip.inner_text()
         page.mouse.move(x + 60, y + 40)
         page.wait_for_timeout(300)
