@@ -33,7 +33,10 @@ export function basemapTileUrl(info: BasemapInfo, z: number, x: number, y: numbe
   return Object.entries(keys).reduce((url, [key, value]) => url.replaceAll(key, value), info.url);
 }
 
-/** A hidden tile layer of the basemap ``info`` describes. */
+/** A hidden tile layer of the basemap ``info`` describes. Its tiles appear at once, without
+ * OpenLayers' 250 ms fade-in: each faded frame redraws the whole map, 10 000 footprints
+ * included (measured with the catalog page benchmark: 6 frames until the first view is
+ * complete with the fade, 4 without). */
 export function userBasemapLayer(info: BasemapInfo): TileLayer<XYZ> {
   const source = new XYZ({
     tileUrlFunction: ([z, x, y]) => basemapTileUrl(info, z, x, y),
@@ -41,6 +44,7 @@ export function userBasemapLayer(info: BasemapInfo): TileLayer<XYZ> {
     tileGrid: basemapTileGrid(info.max_zoom, info.tile_size),
     wrapX: false,
     attributions: `Basemap: ${info.name}`,
+    transition: 0,
   });
   return new TileLayer({ source, visible: false, properties: { basemap: info.name } });
 }
