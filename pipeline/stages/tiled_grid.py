@@ -36,7 +36,7 @@ from pipeline.stages.tiles import Tile, map_tiles, read_tile_done, tile_folder
 
 SAMPLE_POINTS = 200_000
 """Points of the whole cloud the map frame's centre is the median of."""
-BAND_CELLS = 4_000_000
+BAND_CELLS = 1_000_000
 """Grid cells assembled at a time (rows of the whole width)."""
 PART = "part.npy"
 
