@@ -46,6 +46,8 @@ from fastapi.responses import JSONResponse
 from sqlalchemy.exc import TimeoutError as PoolTimeoutError
 from starlette.types import ASGIApp, Receive, Scope, Send
 
+from server.core.slow_clients import TimedHttpProtocol
+
 WAIT_S = 2.0
 """Longest a request waits for a rendering slot."""
 DOORS_PER_SLOT = 8
@@ -365,15 +367,15 @@ def install_admission(app: FastAPI, limits: ServiceLimits) -> None:
 
 
 UVICORN_OPTIONS: dict[str, Any] = {
+    "http": TimedHttpProtocol,  # slow request heads and bodies time out (server.core.slow_clients)
     "timeout_keep_alive": 5,  # an idle keep-alive connection is closed after 5 s
     "timeout_graceful_shutdown": 5,  # open streams and slow clients are cut 5 s after SIGTERM
     "limit_concurrency": 1024,  # connections and tasks at once; beyond, 503
     "h11_max_incomplete_event_size": 16 * 1024,  # h11's buffer for a head in pieces
 }
-"""How ``ohrc serve`` runs uvicorn (its HTTP parser: httptools when installed, else h11).
-Heads past 16 kB are refused by ``server.limits`` whichever parser read them. A client
-that sends its headers slowly is not timed out by uvicorn (a reverse proxy's
-``client_header_timeout`` does that)."""
+"""How ``ohrc serve`` runs uvicorn: its httptools parser with the slow-client timeouts of
+``server.core.slow_clients`` (a request head within 10 s, body pauses of 30 s at most).
+Heads past 16 kB are refused by ``server.limits``."""
 
 
 SWITCH_INTERVAL_S = 0.001

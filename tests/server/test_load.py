@@ -32,7 +32,8 @@ from jobs_support import REPO_ROOT, WINDOW
 from server.api.app import create_app
 from server.catalog.browse import browse_folder
 from server.catalog.ingest import ingest_paths
-from server.core.admission import ServiceLimits
+from server.core import slow_clients
+from server.core.admission import UVICORN_OPTIONS, ServiceLimits
 from server.core.db import make_engine, make_sessionmaker, upgrade_to_head
 from server.core.models import Product
 from server.core.settings import Settings, sqlite_url
@@ -307,10 +308,12 @@ def test_oversized_bodies_are_refused_at_once_and_health_keeps_answering(
 
 
 @contextmanager
-def live(app: FastAPI) -> Iterator[str]:
-    """The app served by uvicorn on a free loopback port in a thread; its base URL."""
+def live(app: FastAPI, **options: object) -> Iterator[str]:
+    """The app served by uvicorn (with ``options``) on a free loopback port in a thread;
+    its base URL."""
     port = _free_port()
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="error"))
+    config = uvicorn.Config(app, host="127.0.0.1", port=port, log_level="error", **options)
+    server = uvicorn.Server(config)
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
     deadline = time.monotonic() + 20
@@ -591,3 +594,57 @@ def test_renders_waiting_must_leave_request_threads_free():
     assert ServiceLimits.from_env({"OHRC_TILE_QUEUE": "31"}).tile_queue == 31
     with pytest.raises(AdmissionError, match="OHRC_TILE_QUEUE .32. must be less than"):
         ServiceLimits.from_env({"OHRC_TILE_QUEUE": "32"})
+
+
+# --- slow clients ------------------------------------------------------------------------
+
+
+def _raw(url: str) -> socket.socket:
+    host, port = url.removeprefix("http://").split(":")
+    connection = socket.create_connection((host, int(port)), timeout=10)
+    return connection
+
+
+def _until_closed(connection: socket.socket) -> tuple[bytes, float]:
+    """Everything the server sends until it closes the connection, and how long it took."""
+    started, received = time.monotonic(), b""
+    while chunk := connection.recv(4096):
+        received += chunk
+    return received, time.monotonic() - started
+
+
+def test_slow_heads_and_paused_bodies_are_cut_off(
+    load_settings: Settings, monkeypatch: pytest.MonkeyPatch
+):
+    """The options ``ohrc serve`` runs uvicorn with, the timeouts cut to 1 s: a connection
+    that sends nothing, and one that trickles its headers, get 408 and are closed; a body
+    that pauses is closed; a request sent in time is answered."""
+    monkeypatch.setattr(slow_clients, "HEAD_TIMEOUT_S", 1.0)
+    monkeypatch.setattr(slow_clients, "BODY_IDLE_S", 1.0)
+    with live(create_app(load_settings), **UVICORN_OPTIONS) as url:
+        silent = _raw(url)
+        answer, seconds = _until_closed(silent)
+        assert answer.startswith(b"HTTP/1.1 408 ") and 0.8 < seconds < 3
+
+        trickle = _raw(url)
+        trickle.sendall(b"GET /api/health HTTP/1.1\r\nHost: x\r\n")
+        started, answer = time.monotonic(), b""
+        trickle.settimeout(0.2)
+        for n in range(30):  # a header line every 0.2 s until the server answers
+            try:
+                answer = trickle.recv(4096)
+                break
+            except TimeoutError:
+                trickle.sendall(f"X-Slow-{n}: 1\r\n".encode())
+        assert 0.8 < time.monotonic() - started < 3 and answer.startswith(b"HTTP/1.1 408 ")
+
+        paused = _raw(url)
+        paused.sendall(
+            b"POST /api/jobs/estimate HTTP/1.1\r\nHost: x\r\ncontent-type: application/json"
+            b"\r\ncontent-length: 200\r\n\r\n{\"left_window\": "
+        )
+        answer, seconds = _until_closed(paused)
+        assert answer == b"" and 0.8 < seconds < 3
+
+        assert httpx.get(f"{url}/api/health", timeout=5).status_code == 200
+        assert UVICORN_OPTIONS["http"] is slow_clients.TimedHttpProtocol
