@@ -641,7 +641,7 @@ def test_slow_heads_and_paused_bodies_are_cut_off(
         paused = _raw(url)
         paused.sendall(
             b"POST /api/jobs/estimate HTTP/1.1\r\nHost: x\r\ncontent-type: application/json"
-            b"\r\ncontent-length: 200\r\n\r\n{\"left_window\": "
+            b'\r\ncontent-length: 200\r\n\r\n{"left_window": '
         )
         answer, seconds = _until_closed(paused)
         assert answer == b"" and 0.8 < seconds < 3
