@@ -1,5 +1,6 @@
 """Heights under a point, for the maps' cursor readout: a DEM's own raster, the catalogued
-reference DTMs covering a point, and an image pixel taken to the ground through its camera.
+reference DTMs covering a point, and an image pixel taken to the ground through its camera;
+and a lattice of an image's positions on the ground, to drape the image on a map.
 
 Points are longitude (east, degrees, any wrap; answered 0..360) and planetocentric
 latitude (degrees) on the IAU 2015 lunar sphere of 1737.4 km. Heights are metres above
