@@ -141,6 +141,19 @@ def layout(width: int, height: int, tile_px: int) -> list[Tile]:
     ]
 
 
+def tile_count(width: int, height: int, tile_px: int) -> int:
+    """How many tiles ``layout`` cuts a chip of ``width`` x ``height`` px into, counted
+    without listing them (an estimate may be asked for any window)."""
+    return _cut_count(width, tile_px) * _cut_count(height, tile_px)
+
+
+def _cut_count(size: int, step: int) -> int:
+    count = max(1, -(-size // step))
+    if count > 1 and size - (count - 1) * step < step // 4:
+        count -= 1  # the sliver merged into its neighbour, as _cuts does
+    return count
+
+
 def _cuts(size: int, step: int) -> list[tuple[int, int]]:
     edges = list(range(0, size, step)) + [size]
     if len(edges) > 2 and size - edges[-2] < step // 4:

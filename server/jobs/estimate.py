@@ -21,7 +21,7 @@ import math
 from dataclasses import dataclass
 
 from pipeline.formats.product import Window
-from pipeline.stages.tiles import layout
+from pipeline.stages.tiles import tile_count
 
 CHAIN_SECONDS = 34.0
 CHAIN_PIXELS = 2048 * 2048
@@ -54,7 +54,7 @@ bands of the DEM's assembly); bounded whatever the window (docs/architecture.md,
 class Estimate:
     """Seconds on this machine, output bytes, DEM size (columns, rows), point count, and the
     peak resident memory of the largest process of the job (bytes) and the number of tiles
-    its tiled stages run (``pipeline.stages.tiles.layout`` of the left window)."""
+    its tiled stages run (``pipeline.stages.tiles.tile_count`` of the left window)."""
 
     seconds: float
     output_bytes: int
@@ -101,5 +101,5 @@ def estimate(
         (columns, rows),
         left_pixels,
         peak_memory(tile_px),
-        len(layout(left.width, left.height, tile_px)),
+        tile_count(left.width, left.height, tile_px),
     )

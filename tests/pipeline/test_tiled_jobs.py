@@ -15,7 +15,7 @@ import rasterio
 from pipeline.errors import OhrcError
 from pipeline.pipelines.stereo import run_pipeline
 from pipeline.stage import Cancelled, StageError
-from pipeline.stages.tiles import Tile, layout, load_layout
+from pipeline.stages.tiles import Tile, layout, load_layout, tile_count
 from pipeline.synthetic.archive import build_archive
 from pipeline.synthetic.presets import tiny
 
@@ -63,6 +63,9 @@ def test_layout_partitions_the_window():
     assert (covered == 1).all()
     # a remainder under a quarter tile joins its neighbour: 1000 = 3 x 256 + 232, 530 = 2 x 256 + 18
     assert {t.width for t in tiles} == {256, 232} and {t.height for t in tiles} == {256, 274}
+    for width, height in ((1000, 530), (1, 1), (256, 64), (257, 320), (2048 * 5 + 511, 100)):
+        assert tile_count(width, height, 256) == len(layout(width, height, 256))
+    assert tile_count(10**12, 10**12, 2048) == (10**12 // 2048) ** 2  # counted, not listed
     edge = Tile("t", 0, 0, 2, 2)
     assert edge.contains(np.array([-0.5, 1.49, 1.5]), np.zeros(3)).tolist() == [True, True, False]
 
