@@ -53,6 +53,10 @@ band's window and input (float64 heights, weight, share) plus 64 per cell (the c
 and its temporaries)."""
 MEMORY_LIMIT_BYTES = 6_000_000_000
 """Memory a mosaic job may take (bytes): a quarter of the 24 GB machine."""
+MAX_GRID_CELLS = 4_000_000_000
+"""Cells a mosaic grid may have: 16 GB of float32 heights, three whole OHRC strips at their
+0.25 m GSD. The mosaic is built by bands, so its memory alone would let a grid of any
+height through, to fail later for want of disk."""
 
 
 def blend_stage(context: StageContext) -> dict[str, Any]:
@@ -125,9 +129,17 @@ def grid_of(spec: dict[str, Any]) -> Grid:
 
 
 def check_memory(spec: dict[str, Any], grid: Grid) -> None:
-    """Raise OhrcError when one band of the mosaic on ``grid`` (its rows of the grid's
-    whole width: ``pipeline.stages.mosaic.window_cells``) would take more memory than
+    """Raise OhrcError when the grid has more than MAX_GRID_CELLS cells, or one band of the
+    mosaic on it (its rows of the grid's whole width:
+    ``pipeline.stages.mosaic.window_cells``) would take more memory than
     MEMORY_LIMIT_BYTES (the figures and what to change said)."""
+    cells = grid.shape[0] * grid.shape[1]
+    if cells > MAX_GRID_CELLS:
+        raise OhrcError(
+            f"the mosaic grid would be {grid.shape[1]} x {grid.shape[0]} cells at "
+            f"{grid.posting_m:g} m, more than the {MAX_GRID_CELLS:,} cells a mosaic may have: "
+            "give a coarser posting_m, or mosaic DEMs that lie closer together"
+        )
     layers = len(spec["dems"]) + (spec.get("reference_dtm") is not None)
     cells = window_cells(grid, layers, spec["blend_px"])
     need = cells * (MEMORY_BYTES_PER_CELL_LAYER * layers + MEMORY_BYTES_PER_CELL)

@@ -207,7 +207,7 @@ def _write_mars_dem(path: Path) -> Path:
         ({"blend_px": 0}, ("blend_px",), "greater than 0"),
         ({"blend_px": -3}, ("blend_px",), "greater than 0"),
         ({"posting_m": 0}, ("posting_m",), "greater than 0"),
-        ({"posting_m": 0.0001}, ("posting_m",), "GB of memory"),
+        ({"posting_m": 0.0001}, ("posting_m",), "cells a mosaic may have"),
         ({"reference_dtm": "mosaic:b"}, ("reference_dtm",), "not a reference DTM"),
         ({"reference_dtm": "dtm:999"}, ("reference_dtm",), "GET /api/dems"),
         ({"dems": ["mosaic:a", "mosaic:mars"]}, ("dems", 1), "another body"),

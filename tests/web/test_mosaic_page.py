@@ -53,7 +53,7 @@ def test_build_a_mosaic_and_review_it(live_server, finished_job, page):  # noqa:
     page.fill("#posting-m", "0.0001")
     page.click("#submit-mosaic")
     page.locator("#alert").wait_for()
-    assert "posting_m" in page.inner_text("#alert") and "GB of memory" in page.inner_text("#alert")
+    assert "posting_m" in page.inner_text("#alert") and "cells at" in page.inner_text("#alert")
     assert page.locator("#mosaic-result").is_hidden()
 
     # Queued, followed to its end, with a link to the job.
