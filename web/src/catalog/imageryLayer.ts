@@ -74,8 +74,7 @@ export function inverseBilinear(quad: Quad, x: number, y: number): [number, numb
  * bilinear point minus the lattice's own corner quad's, at its image fraction. */
 export function registered(lattice: Lattice, footprint: Quad): Lattice {
   const { size, points } = lattice;
-  const corner = (r: number, c: number): [number, number] => [points[2 * (r * size + c)], points[2 * (r * size + c) + 1]];
-  const own: Quad = [corner(0, 0), corner(0, size - 1), corner(size - 1, size - 1), corner(size - 1, 0)];
+  const own = cornerQuad(lattice);
   const moved = new Float64Array(points.length);
   for (let r = 0; r < size; r += 1) {
     for (let c = 0; c < size; c += 1) {
@@ -99,10 +98,19 @@ function cellOf(size: number, u: number, v: number): [number, number, number, nu
   return [r, c, u * cells - c, v * cells - r];
 }
 
-function cellQuad(lattice: Lattice, r: number, c: number): Quad {
-  const { size, points } = lattice;
-  const at = (rr: number, cc: number): [number, number] => [points[2 * (rr * size + cc)], points[2 * (rr * size + cc) + 1]];
-  return [at(r, c), at(r, c + 1), at(r + 1, c + 1), at(r + 1, c)];
+function pointAt(lattice: Lattice, r: number, c: number): [number, number] {
+  const k = 2 * (r * lattice.size + c);
+  return [lattice.points[k], lattice.points[k + 1]];
+}
+
+/** The quad of lattice cell (r, c), or of rows r..r2 and columns c..c2, in image order. */
+function cellQuad(lattice: Lattice, r: number, c: number, r2 = r + 1, c2 = c + 1): Quad {
+  return [pointAt(lattice, r, c), pointAt(lattice, r, c2), pointAt(lattice, r2, c2), pointAt(lattice, r2, c)];
+}
+
+/** The lattice's outer corners: upper-left, upper-right, lower-right, lower-left. */
+function cornerQuad(lattice: Lattice): Quad {
+  return cellQuad(lattice, 0, 0, lattice.size - 1, lattice.size - 1);
 }
 
 /** The map point at image fraction (u, v): bilinear in the lattice cell holding it. */
@@ -116,8 +124,7 @@ export function latticePoint(lattice: Lattice, u: number, v: number): [number, n
  * of the current estimate. */
 export function inverseLattice(lattice: Lattice, x: number, y: number): [number, number] {
   const cells = lattice.size - 1;
-  const outline = cellQuad({ size: 2, points: cornerPoints(lattice) }, 0, 0);
-  let [u, v] = inverseBilinear(outline, x, y);
+  let [u, v] = inverseBilinear(cornerQuad(lattice), x, y);
   for (let step = 0; step < 12; step += 1) {
     const [r, c] = cellOf(lattice.size, u, v);
     const [s, t] = inverseBilinear(cellQuad(lattice, r, c), x, y);
@@ -127,16 +134,6 @@ export function inverseLattice(lattice: Lattice, x: number, y: number): [number,
     if (moved < 1e-12) break;
   }
   return [u, v];
-}
-
-function cornerPoints(lattice: Lattice): Float64Array {
-  const { size, points } = lattice;
-  const out = new Float64Array(8);
-  [0, size - 1, size * (size - 1), size * size - 1].forEach((k, i) => {
-    out[2 * i] = points[2 * k];
-    out[2 * i + 1] = points[2 * k + 1];
-  });
-  return out;
 }
 
 interface Draped {
