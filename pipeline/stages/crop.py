@@ -1,7 +1,12 @@
 """Stage crop: check the crop windows, propose the right one if absent, write normalised chips.
 
 Chips keep the full-image camera: chip pixel (col, row) is image pixel (x + col, y + row).
-They are normalised as ASP does: mean - 2 sigma .. mean + 2 sigma maps to 0 .. 1, clipped.
+They are normalised as ASP does, mean - 2 sigma .. mean + 2 sigma mapping to 0 .. 1, but
+not clipped: a crater floor darker than mean - 2 sigma or a slope brighter than mean + 2
+sigma keeps its texture for the dense matcher, and a cast shadow stays below the shadow
+threshold (``pipeline.matching.shadow_edges``; clipped, a chip whose mean - 2 sigma lies
+above 5 % of its mean put every shadow at 0, above a threshold below 0, so no shadow was
+ever seen). Conversions to 8 bits (SIFT, OpenCV's matchers) clip to 0 .. 1 themselves.
 """
 
 from __future__ import annotations
@@ -152,7 +157,8 @@ def write_normalised(product: Product, window: Window, path: Path) -> tuple[floa
 def normalise(
     chip: np.ndarray, mean: float | None = None, sigma: float | None = None
 ) -> np.ndarray:
-    """Map mean +/- 2 sigma (DN; the chip's own when not given) to 0..1, clipped."""
+    """Map mean +/- 2 sigma (DN; the chip's own when not given) to 0..1, linearly (values
+    beyond are kept: see the module's docstring)."""
     mean = float(chip.mean()) if mean is None else mean
     sigma = float(chip.std()) if sigma is None else sigma
     if sigma == 0:
@@ -161,7 +167,7 @@ def normalise(
             "choose a window with texture"
         )
     low = mean - 2 * sigma
-    return np.clip((chip - low) / (4 * sigma), 0.0, 1.0).astype(np.float32)
+    return ((chip - low) / (4 * sigma)).astype(np.float32)
 
 
 def project_window(

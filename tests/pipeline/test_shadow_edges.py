@@ -74,3 +74,19 @@ def test_the_threshold_in_normalised_units():
     dn = np.where(chip <= 0.05 * mean)
     assert (normalised[dn] <= threshold + 1e-6).all()
     assert (normalised[chip > 0.05 * mean + 1e-3] > threshold).all()
+
+
+def test_shadows_stay_below_the_threshold_when_mean_minus_two_sigma_is_above_them():
+    """Lit ground of 100..200 DN with a shadow at 1..3 DN: mean - 2 sigma (about 50 DN) lies
+    above the shadow's 5 % of the mean; the shadow must still read as shadow and keep its
+    texture (clipped at 0, it read as lit, textureless ground)."""
+    rng = np.random.default_rng(1)
+    chip = rng.uniform(100, 200, (64, 64)).astype(np.float32)
+    chip[:4] = rng.uniform(1.0, 3.0, (4, 64))
+    mean, sigma = float(chip.mean()), float(chip.std())
+    assert mean - 2 * sigma > 0.05 * mean
+    normalised = normalise(chip)
+    threshold = normalised_threshold({"mean_dn": mean, "sigma_dn": sigma})
+    assert threshold < 0
+    assert (normalised[:4] <= threshold).all() and (normalised[4:] > threshold).all()
+    assert np.corrcoef(normalised[:4].ravel(), chip[:4].ravel())[0, 1] > 0.999
