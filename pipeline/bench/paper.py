@@ -7,11 +7,14 @@ without NAC validation, region 5 flagged for its void fraction, and the void fra
 rising with B/H (Spearman's rank correlation, and whether it is monotonic), both for all
 voids and for the stereo voids (those whose matching window holds no cast shadow of the
 left image: the two polar regions' 12 deg sun adds shadow voids whatever the B/H,
-pipeline.stages.voids); the table is also printed to standard error."""
+pipeline.stages.voids); the table is also printed to standard error. Each region is also
+run with every (matcher, alignment) of ``VARIANTS`` (the stages before stereo shared), and
+their voids and accuracy are tabled side by side, so the choice per B/H can be read off."""
 
 from __future__ import annotations
 
 import json
+import shutil
 import sys
 import tempfile
 import time
@@ -62,14 +65,88 @@ def run(work: Path | None = None) -> dict:
         build_archive(paper(), synthetic, progress=lambda m: print(m, file=sys.stderr))
     build_seconds = time.perf_counter() - started
     manifest = json.loads((synthetic / "manifest.json").read_text())
-    jobs = []
+    jobs: dict[tuple[str, str], list[Path]] = {variant: [] for variant in VARIANTS}
     for site in manifest["sites"]:
-        job = work / "jobs" / site["name"]
-        print(f"{site['name']}: running the chain", file=sys.stderr, flush=True)
-        run_pipeline(region_spec(manifest, site, synthetic), job)
-        jobs.append(job)
-    report = build_report(jobs, work / "report.html")
-    return {"report": report["html"], "build_seconds": build_seconds, **summary(report)}
+        spec = region_spec(manifest, site, synthetic)
+        for matcher, alignment in VARIANTS:
+            job = work / "jobs" / _job_name(site["name"], matcher, alignment)
+            if (matcher, alignment) != VARIANTS[0]:
+                _share_stages(work / "jobs" / site["name"], job)
+            print(f"{job.name}: running the chain", file=sys.stderr, flush=True)
+            run_pipeline({**spec, "matcher": matcher, "alignment": alignment}, job)
+            jobs[(matcher, alignment)].append(job)
+    report = build_report(jobs[VARIANTS[0]], work / "report.html")
+    figures = {"report": report["html"], "build_seconds": build_seconds, **summary(report)}
+    reports = {
+        variant: report
+        if variant == VARIANTS[0]
+        else build_report(found, work / f"report-{_job_name('all', *variant)}.html")
+        for variant, found in jobs.items()
+    }
+    figures["variants"] = variant_table(reports)
+    return figures
+
+
+VARIANTS = (("ncc", "mapproject"), ("ncc", "epipolar"), ("mgm", "mapproject"), ("mgm", "epipolar"))
+"""(matcher, alignment) of the stereo stage each region is run with; the first is the
+pipeline's default, whose jobs make the report."""
+SHARED_STAGES = ("10-crop", "20-match", "30-bundle")
+"""Stage folders a variant's job starts from (copied from the default's: same keys)."""
+
+
+def _job_name(site: str, matcher: str, alignment: str) -> str:
+    return site if (matcher, alignment) == VARIANTS[0] else f"{site}-{matcher}-{alignment}"
+
+
+def _share_stages(source: Path, job: Path) -> None:
+    """Copy the default job's stages before stereo into a variant's job folder (the
+    pipeline reuses them: their keys do not depend on the stereo stage's parameters)."""
+    for name in SHARED_STAGES:
+        if (source / name).is_dir() and not (job / name).exists():
+            shutil.copytree(source / name, job / name)
+
+
+def variant_table(reports: dict[tuple[str, str], dict]) -> list[dict]:
+    """Per region and (matcher, alignment): B/H, void fractions (all, stereo), the DEM's
+    NMAD and RMSE against the NAC DTM (m) and the chain's seconds; printed to standard
+    error as well."""
+    rows = []
+    for (matcher, alignment), report in reports.items():
+        for r in report["regions"]:
+            native = r["native"] or {}
+            rows.append(
+                {
+                    "region": r["name"].split("-")[0],
+                    "matcher": matcher,
+                    "alignment": alignment,
+                    "b_over_h": r["geometry"].get("b_over_h"),
+                    "void_fraction": r["void_fraction"],
+                    "stereo_void_fraction": r["void_causes"].get("void_fraction_stereo"),
+                    "nmad_m": native.get("nmad"),
+                    "rmse_m": native.get("rmse"),
+                    "seconds": r["total_seconds"],
+                }
+            )
+    rows.sort(key=lambda row: (row["b_over_h"], row["matcher"], row["alignment"]))
+    print(
+        f"{'REGION':8} {'B/H':>6} {'MATCHER':8} {'ALIGNMENT':10} {'VOID%':>6} {'STEREO':>6} "
+        f"{'NMAD':>6} {'RMSE':>6} {'SEC':>6}",
+        file=sys.stderr,
+    )
+    for row in rows:
+        numbers = [row["nmad_m"], row["rmse_m"]]
+        print(
+            f"{row['region']:8} {row['b_over_h']:6.3f} {row['matcher']:8} {row['alignment']:10} "
+            + " ".join(
+                "     -" if v is None else f"{100 * v:6.1f}"
+                for v in (row["void_fraction"], row["stereo_void_fraction"])
+            )
+            + " "
+            + " ".join("     -" if v is None else f"{v:6.3f}" for v in numbers)
+            + f" {row['seconds']:6.0f}",
+            file=sys.stderr,
+        )
+    return rows
 
 
 def summary(report: dict) -> dict:

@@ -9,6 +9,7 @@ import json
 import resource
 import tempfile
 import time
+from dataclasses import replace
 from functools import partial
 from pathlib import Path
 
@@ -20,7 +21,7 @@ from scipy.ndimage import gaussian_filter, map_coordinates
 from pipeline.camera import LinescanCamera, load_isd
 from pipeline.camera.surface import DemSurface
 from pipeline.formats.pds4 import read_label
-from pipeline.geometry.rectify import apply, warp
+from pipeline.geometry.rectify import apply, warp, warp_right
 from pipeline.matching.dense import (
     MATCHERS,
     dense_disparity,
@@ -36,7 +37,6 @@ from pipeline.stages.chips import crop_windows, read_chip, write_chip
 from pipeline.stages.stereo import (
     MIN_NCC,
     NCC_RADIUS,
-    right_for_levels,
 )
 from pipeline.stages.tiles import TilePlacement
 from pipeline.synthetic.archive import Scenario, build_archive
@@ -112,7 +112,7 @@ def compare_matchers(job: Path, truth: Path) -> dict:
     left, right, reference = _rectified_pair(job, truth, levels)
     pixels = int(np.isfinite(left).sum())
     _warm_up(levels)
-    out = {}
+    out = {"chain": _chain_disparity(job, reference, pixels)}
     for matcher in MATCHERS:
         started = time.perf_counter()
         disparity, _ = dense_disparity(
@@ -221,13 +221,9 @@ def _rectified_pair(job: Path, truth: Path, levels: int) -> tuple[np.ndarray, np
         rect.width,
         rect.height,
     )
-    right_matrix = _from_chip(right_for_levels(rect, low), placed.right_origin)
-    right = warp(
-        read_chip(job / "10-crop" / "right.tif"),
-        right_matrix,
-        rect.width + levels + 2 * RADIUS,
-        rect.height,
-    )
+    whole = replace(rect, right=_from_chip(rect.right, placed.right_origin))
+    flat = np.zeros((rect.height, rect.width + levels + 2 * RADIUS), np.float32)
+    right = warp_right(read_chip(job / "10-crop" / "right.tif"), whole, flat, low)
     rng = np.random.default_rng(0)
     rows, cols = np.nonzero(np.isfinite(left))
     pick = rng.choice(len(rows), size=min(20000, len(rows)), replace=False)
@@ -243,7 +239,8 @@ def _rectified_pair(job: Path, truth: Path, levels: int) -> tuple[np.ndarray, np
     ground = cameras[0].image_to_ground_dem(*windows["left"].to_image(x, y), dem)
     ok = np.isfinite(ground[:, 0])
     line, sample = cameras[1].ground_to_image(ground[ok])
-    u_right = apply(right_matrix, np.column_stack(windows["right"].to_chip(line, sample)))[:, 0]
+    u_right = apply(whole.right, np.column_stack(windows["right"].to_chip(line, sample)))[:, 0]
+    u_right -= low
     return left, right, {"rows": rows[ok], "cols": cols[ok], "disparity": u_right - cols[ok]}
 
 
@@ -325,6 +322,19 @@ def _pandora(left: np.ndarray, right: np.ndarray, truth: dict, pixels: int, leve
         disparity = result[0]["disparity_map"].values[:, : left.shape[1]]
         out[name] = _score(disparity.astype(np.float32), truth, pixels, seconds)
     return out
+
+
+def _chain_disparity(job: Path, truth: dict, pixels: int) -> dict:
+    """The chain's own disparity (the stereo stage's ``disparity.tif``: its alignment,
+    matcher, sub-pixel step and filters) scored as the matchers are, with the stage's time;
+    its alignment and matcher named."""
+    tile = job / "40-stereo" / "tiles" / "r0c0"
+    low = read_finished(tile)["disparity_min"]
+    stage = read_finished(job / "40-stereo")
+    disparity = read_chip(tile / "disparity.tif") - np.float32(low)
+    scored = _score(disparity, truth, pixels, stage["seconds"])
+    figures = stage["figures"]
+    return {"alignment": figures["alignment"], "matcher": figures["matcher"], **scored}
 
 
 def _score(disparity: np.ndarray, truth: dict, pixels: int, seconds: float) -> dict:

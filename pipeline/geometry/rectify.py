@@ -6,7 +6,11 @@ whose epipolar lines are parallel: the affine fundamental matrix a x2 + b y2 + c
 of its epipolar lines. Both chips are turned so that these run along rows and matching
 rows coincide; the right chip's column axis is then fitted so that tie points line up, so
 the remaining disparity along a row is caused by relief alone and the search stays small.
-Coordinates are chip pixels in OpenCV's convention (the first pixel's centre at 0, 0).
+What the affine model leaves (the views are not exactly affine) is taken out with the tie
+points too: a shear of both frames' rows, then a smooth row correction of the right chip
+(``Rectification.row_shift``), so that true matches lie on the same row to a few
+hundredths of a pixel. Coordinates are chip pixels in OpenCV's convention (the first
+pixel's centre at 0, 0).
 """
 
 from __future__ import annotations
@@ -21,14 +25,36 @@ from pipeline.errors import OhrcError
 
 @dataclass(frozen=True)
 class Rectification:
-    """Affine maps (2 x 3) from each chip to the rectified frame, the rectified size, and
-    the fit's residual row misalignment of the tie points (px)."""
+    """Affine maps (2 x 3) from each chip to the rectified frame, the rectified size, the
+    tie points' residual row misalignment (px, after the row correction), and the right
+    chip's row correction: coefficients of a cubic in (u / width, v / height) giving the
+    rows (px) by which a right point lies off its affine row (``row_shift``; none when
+    empty). Over a tile the two linescan views are close to, not exactly, affine: on the
+    synthetic benchmark (``ohrc bench stereo``) the rows of true matches strayed 0.22 px
+    (std) from the affine model, 0.06 px once sheared and corrected by a quadratic, 0.026 px
+    by the cubic; a window matched across rows that do not coincide finds its column off
+    on slanted texture (the matcher's error against the truth: 0.250, 0.208, 0.204 px)."""
 
     left: np.ndarray
     right: np.ndarray
     width: int
     height: int
     row_residual_px: float
+    rows: tuple[float, ...] = ()
+
+    def row_shift(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Rows (px) the right point matching left rectified row ``v`` lies below it, at
+        right rectified column ``u``."""
+        if not self.rows:
+            return np.zeros(np.broadcast(u, v).shape)
+        return _cubic(np.asarray(u) / self.width, np.asarray(v) / self.height) @ np.asarray(
+            self.rows
+        )
+
+    def right_to_chip(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Right chip (x, y) of the point matching left rectified row ``v`` at right
+        rectified column ``u`` (the row correction applied)."""
+        return self.to_chip(self.right, u, v + self.row_shift(u, v))
 
     def to_chip(
         self, matrix: np.ndarray, u: np.ndarray, v: np.ndarray
@@ -47,6 +73,7 @@ class Rectification:
             "width": self.width,
             "height": self.height,
             "row_residual_px": self.row_residual_px,
+            "rows": list(self.rows),
         }
 
     @classmethod
@@ -57,6 +84,7 @@ class Rectification:
             data["width"],
             data["height"],
             data["row_residual_px"],
+            tuple(data.get("rows", ())),
         )
 
 
@@ -89,23 +117,101 @@ def rectify(
             "the tie points do not define a consistent rectification (the right "
             "chip would be mirrored): check the tie points"
         )
-    rows = apply(left, left_xy)[:, 1] - apply(right, right_xy)[:, 1]
+    if len(left_xy) >= MIN_ROW_FIT:
+        _shear_rows(left, right, apply(left, left_xy), apply(right, right_xy))
     h, w = left_shape
     corners = apply(left, np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], float))
     shift = -np.floor(corners.min(axis=0))
     left[:, 2] += shift
     right[:, 2] += shift
     size = np.ceil(corners.max(axis=0) + shift).astype(int) + 1
-    return Rectification(left, right, int(size[0]), int(size[1]), float(np.sqrt(np.mean(rows**2))))
+    affine = Rectification(left, right, int(size[0]), int(size[1]), 0.0)
+    rows, residual = _row_correction(affine, apply(left, left_xy), apply(right, right_xy))
+    return Rectification(left, right, affine.width, affine.height, residual, rows)
+
+
+MIN_ROW_FIT = 30
+"""Fewest tie points the right chip's row correction is fitted to (else none)."""
+
+
+def _cubic(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The terms 1, u, v, u^2, u v, v^2, u^3, u^2 v, u v^2, v^3 of each point (..., 10)."""
+    terms = (np.ones_like(u), u, v, u * u, u * v, v * v, u**3, u * u * v, u * v * v, v**3)
+    return np.stack(np.broadcast_arrays(*terms), axis=-1)
+
+
+def _shear_rows(
+    left: np.ndarray, right: np.ndarray, left_uv: np.ndarray, right_uv: np.ndarray
+) -> None:
+    """Turn both maps' rows (in place) by the shear that takes the tie points' row misfit's
+    dependence on their disparity out: a fitted epipolar direction a little off (the views
+    are not exactly affine) puts a point of disparity d off its row by a multiple of d,
+    which no correction in the right chip's position alone can remove (the disparity is
+    what is searched). Fitted together with the cubic of ``_row_correction``."""
+    off = right_uv[:, 1] - left_uv[:, 1]
+    scale = max(float(np.ptp(right_uv)), 1.0)
+    design = np.column_stack(
+        [_cubic(right_uv[:, 0] / scale, left_uv[:, 1] / scale), right_uv[:, 0] - left_uv[:, 0]]
+    )
+    per_level = float(np.linalg.lstsq(design, off, rcond=None)[0][-1])
+    for matrix in (left, right):
+        matrix[1] -= per_level * matrix[0]
+
+
+def _row_correction(
+    affine: Rectification, left_uv: np.ndarray, right_uv: np.ndarray
+) -> tuple[tuple[float, ...], float]:
+    """The cubic row correction of the right chip fitted by least squares to the tie
+    points' rows (rectified (u, v) (N, 2) in each frame), the fit repeated without those
+    beyond 3 sigma; and the tie points' RMS row misalignment left by it (px)."""
+    off = right_uv[:, 1] - left_uv[:, 1]
+    if len(off) < MIN_ROW_FIT:
+        return (), float(np.sqrt(np.mean(off**2)))
+    design = _cubic(right_uv[:, 0] / affine.width, left_uv[:, 1] / affine.height)
+    keep = np.ones(len(off), bool)
+    for _ in range(2):
+        coefficients = np.linalg.lstsq(design[keep], off[keep], rcond=None)[0]
+        misfit = off - design @ coefficients
+        keep = np.abs(misfit) <= 3 * max(float(np.std(misfit[keep])), 1e-6)
+    return tuple(float(c) for c in coefficients), float(np.sqrt(np.mean(misfit[keep] ** 2)))
+
+
+def warp_right(
+    right: np.ndarray, rect: Rectification, shift: np.ndarray, first: float
+) -> np.ndarray:
+    """The right chip resampled (bilinear, NaN outside it) so that column u of row v holds
+    the right point matching left rectified row v at rectified column u + shift(v, u) +
+    first (``shift``: float32 levels, the rectified height by the width wanted): a match at
+    level k is the disparity shift + first + k. With ``shift`` 0 and ``first`` the search's
+    first level this is the rectified right chip the search compares."""
+    h, w = shift.shape
+    u = np.arange(w, dtype=np.float64)[None, :] + shift + first
+    v = np.broadcast_to(np.arange(h, dtype=np.float64)[:, None], (h, w))
+    return _remap(right, *rect.right_to_chip(u, v))
 
 
 def warp(chip: np.ndarray, matrix: np.ndarray, width: int, height: int) -> np.ndarray:
-    """The chip resampled (bilinear) into the rectified frame; NaN outside the chip."""
-    return cv2.warpAffine(
+    """The chip resampled (bilinear) into the rectified frame; NaN outside the chip. The
+    chip position of every pixel is computed here, not by OpenCV's ``warpAffine``, whose
+    fixed-point positions depend on how its threads split the rows (the same job gave
+    other bits in a Dask worker than in the job's process)."""
+    inverse = cv2.invertAffineTransform(matrix)
+    u = np.arange(width, dtype=np.float64)[None, :]
+    v = np.arange(height, dtype=np.float64)[:, None]
+    return _remap(
+        chip,
+        inverse[0, 0] * u + inverse[0, 1] * v + inverse[0, 2],
+        inverse[1, 0] * u + inverse[1, 1] * v + inverse[1, 2],
+    )
+
+
+def _remap(chip: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The chip sampled (bilinear) at chip positions (x, y), NaN outside it."""
+    return cv2.remap(
         chip.astype(np.float32),
-        matrix,
-        (width, height),
-        flags=cv2.INTER_LINEAR,
+        x.astype(np.float32),
+        y.astype(np.float32),
+        cv2.INTER_LINEAR,
         borderMode=cv2.BORDER_CONSTANT,
         borderValue=float("nan"),
     )

@@ -10,6 +10,12 @@ takes the tie points around it, so its rectification and its disparity search ra
 own: along a long strip, the views' drift and the relief's range change from tile to tile.
 A tile's chips reach beyond its core by the window's half size and ``PAD_PX``, so its core is
 matched as the whole window would be; its disparities are kept for its core only.
+
+With ``alignment: mapproject`` the tile is then matched a second time, the right chip
+projected through the surface of its tie points and of the first match
+(``pipeline.matching.mapproject``): slopes that the two views see very differently (high
+B/H) match there, and the disparity written is the same rectified one, so triangulation
+does not change.
 """
 
 from __future__ import annotations
@@ -22,8 +28,15 @@ import numpy as np
 
 from pipeline.errors import OhrcError
 from pipeline.fileio import write_json
-from pipeline.geometry.rectify import Rectification, apply, rectify, warp
+from pipeline.geometry.rectify import Rectification, apply, rectify, warp, warp_right
 from pipeline.matching.dense import MATCHERS, SUBPIXEL, dense_disparity
+from pipeline.matching.mapproject import (
+    BLOCK_PX,
+    prior_disparity,
+    residual_range,
+    surface_points,
+    total_disparity,
+)
 from pipeline.matching.shadow_edges import (
     SHADOW_FRACTION,
     filter_shadow_edges,
@@ -45,6 +58,11 @@ NCC_RADIUS = 4
 """Default matching window 9 x 9 (2.25 m at 0.25 m GSD): on the synthetic benchmark it keeps
 crater rims sharper than 15 x 15 (NMAD 0.14 m against 0.17 m, RMSE 0.27 against 0.71 m)."""
 MIN_NCC = 0.7
+ALIGNMENTS = ("epipolar", "mapproject")
+ALIGNMENT = "mapproject"
+"""The default: on ``ohrc bench paper`` it never did worse than ``epipolar`` and halved the
+stereo voids of the steepest region; on ``ohrc bench stereo`` the DEM's NMAD went from
+0.113 to 0.106 m, at twice the stereo stage's time (README, Performance)."""
 MAX_LEVELS = 512
 PARAMETERS = (
     Parameter(
@@ -54,6 +72,17 @@ PARAMETERS = (
         "dense matcher: NCC block matching searched coarse to fine, MGM (census costs, "
         "semi-global aggregation over 8 directions), or OpenCV's semi-global matcher",
         choices=MATCHERS,
+        advanced=False,
+    ),
+    Parameter(
+        "alignment",
+        "string",
+        ALIGNMENT,
+        "how the right chip is laid on the left before matching: affine epipolar "
+        "rectification alone, or then projected through the surface of the tie points and "
+        "a first match (mapproject: a second match, which recovers slopes the two views see "
+        "very differently at high B/H and follows the relief within the windows)",
+        choices=ALIGNMENTS,
         advanced=False,
     ),
     Parameter(
@@ -120,6 +149,7 @@ def run(context: StageContext) -> dict:
         key: spec[key]
         for key in (
             "matcher",
+            "alignment",
             "subpixel",
             "ncc_radius",
             "min_ncc",
@@ -141,6 +171,7 @@ def run(context: StageContext) -> dict:
         "tiles": len(tiles),
         "tile_px": spec["tile_px"],
         "levels": max((f["levels"] for f in matched), default=0),
+        "alignment": spec["alignment"],
         "disparity_min": min((f["disparity_min"] for f in matched), default=0),
         "ncc_radius": spec["ncc_radius"],
         "min_ncc": spec["min_ncc"],
@@ -153,6 +184,11 @@ def run(context: StageContext) -> dict:
 PAD_PX = 8
 """Chip pixels read beyond a tile's core on every side besides the matching window's half
 size, so that the core's edge pixels are matched with their whole window."""
+PRIOR_PAD_PX = 2 * BLOCK_PX
+"""Chip pixels read beyond those with ``alignment: mapproject``: the prior surface at the
+core's edge then rests on the first match's blocks beyond it, not on its extrapolation
+and smoothing at the chip's edge (tiny preset, tiles of 128 px: the error's step across
+seams 1.05 times that between neighbouring cells with them, 1.08 without)."""
 MIN_TILE_TIES = 24
 """Tie points a tile's rectification and search range are fitted to: those around the
 tile, else the nearest ones."""
@@ -171,7 +207,7 @@ def match_tile(
     (levels: rectified left column u matches right column u + d), ``score.tif`` and
     ``tile.json`` (the rectification and where the two sub-chips lie in their chips)."""
     radius = settings["ncc_radius"]
-    pad = radius + PAD_PX
+    pad = radius + PAD_PX + (PRIOR_PAD_PX if settings["alignment"] == "mapproject" else 0)
     left_shape, right_shape = chip_shape(crop / "left.tif"), chip_shape(crop / "right.tif")
     left_box = _clip_box(
         (tile.x - pad, tile.y - pad, tile.x + tile.width + pad, tile.y + tile.height + pad),
@@ -189,27 +225,21 @@ def match_tile(
     rect = rectify(local_left, local_right, left.shape)
     low, levels = search_range(rect, local_left, local_right, settings["disparity_margin_px"])
     left_r = warp(left, rect.left, rect.width, rect.height)
-    right_r = warp(
-        right, right_for_levels(rect, low), rect.width + levels + 2 * radius, rect.height
-    )
-    disparity, score = dense_disparity(
-        left_r,
-        right_r,
-        levels,
-        matcher=settings["matcher"],
-        radius=radius,
-        min_score=settings["min_ncc"],
-        subpixel=settings["subpixel"],
-    )
-    shadow_figures: dict = {}
-    if settings["shadow_thresholds"] is not None:
-        left_dark, right_dark = settings["shadow_thresholds"]
-        disparity, shadow_figures = filter_shadow_edges(
-            disparity, left_r, right_r, left_dark, right_dark, radius
+    flat = np.zeros((rect.height, rect.width + levels + 2 * radius), np.float32)
+    right_r = warp_right(right, rect, flat, low)
+    found, score, shadow_figures = _matched(left_r, right_r, levels, settings)
+    disparity = np.where(np.isfinite(found), found + low, np.nan).astype(np.float32)
+    if settings["alignment"] == "mapproject":
+        at, values = surface_points(
+            rect, local_left, local_right, remove_speckles(disparity, settings["speckle_px"])
         )
+        first, levels = residual_range(at, values, settings["disparity_margin_px"])
+        prior = prior_disparity(at, values, rect.height, rect.width + levels + 2 * radius)
+        right_r = warp_right(right, rect, prior, first)
+        found, score, shadow_figures = _matched(left_r, right_r, levels, settings)
+        disparity = total_disparity(found, prior, first)
     disparity = remove_speckles(disparity, settings["speckle_px"])
-    shifted = np.where(np.isfinite(disparity), disparity + low, np.nan).astype(np.float32)
-    write_chip(shifted, folder / "disparity.tif")
+    write_chip(disparity, folder / "disparity.tif")
     write_chip(score, folder / "score.tif")
     placed = TilePlacement(rect, (lx, ly), (rx, ry))
     write_json(placed.as_dict(), folder / "tile.json")
@@ -224,6 +254,29 @@ def match_tile(
         "rectified_size": [rect.width, rect.height],
         **shadow_figures,
     }
+
+
+def _matched(
+    left: np.ndarray, right: np.ndarray, levels: int, settings: dict
+) -> tuple[np.ndarray, np.ndarray, dict]:
+    """A rectified pair matched over ``levels`` (``dense_disparity``: levels found, NaN
+    where none, and scores), then its shadow-edge matches removed; with that filter's
+    figures."""
+    radius = settings["ncc_radius"]
+    found, score = dense_disparity(
+        left,
+        right,
+        levels,
+        matcher=settings["matcher"],
+        radius=radius,
+        min_score=settings["min_ncc"],
+        subpixel=settings["subpixel"],
+    )
+    if settings["shadow_thresholds"] is None:
+        return found, score, {}
+    left_dark, right_dark = settings["shadow_thresholds"]
+    found, figures = filter_shadow_edges(found, left, right, left_dark, right_dark, radius)
+    return found, score, figures
 
 
 def _empty(tile: Tile) -> dict:
@@ -295,13 +348,6 @@ def chip_tie_points(bundle_dir: Path, crop_dir: Path) -> tuple[np.ndarray, np.nd
         for name in ("left", "right")
     )
     return left, right
-
-
-def right_for_levels(rect: Rectification, low: int) -> np.ndarray:
-    """The right chip's rectifying map shifted so that disparity ``low`` becomes level 0."""
-    matrix = rect.right.copy()
-    matrix[0, 2] -= low
-    return matrix
 
 
 def search_range(

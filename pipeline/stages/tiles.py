@@ -98,7 +98,7 @@ class TilePlacement:
 
     def right_chip(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Right chip (x, y) of rectified (u, v) (u + disparity for a match)."""
-        x, y = self.rect.to_chip(self.rect.right, u, v)
+        x, y = self.rect.right_to_chip(u, v)
         return x + self.right_origin[0], y + self.right_origin[1]
 
     def in_core(self, tile: Tile, mask: np.ndarray) -> np.ndarray:

@@ -5,7 +5,9 @@ development machine (README, Performance: ``ohrc bench stereo``, idle, 2026-12-1
 stage but bundle adjustment (``BUNDLE_SECONDS``, counted once) scales with the pixels it
 reads, so the estimate is the rest of that time times the windows' mean area over 2048**2,
 with the stereo stage (``STEREO_SHARE`` of the chain, same benchmark)
-scaled by the matcher's measured throughput (``MATCHER_MPX_S``).
+scaled by the matcher's measured throughput (``MATCHER_MPX_S``), twice over with
+``alignment: mapproject`` (each tile is matched twice; the pyramid makes the second,
+narrower search cost about as much as the first).
 
 Size: one point per left-window pixel (every valid disparity becomes one: an upper bound)
 at ``POINT_BYTES`` in ``points.npz``; the DEM grid spans the left window's ground (window
@@ -21,6 +23,7 @@ import math
 from dataclasses import dataclass
 
 from pipeline.formats.product import Window
+from pipeline.stages.stereo import ALIGNMENT
 from pipeline.stages.tiles import tile_count
 
 CHAIN_SECONDS = 34.0
@@ -35,6 +38,8 @@ MATCHER_MPX_S = {"ncc": 0.89, "mgm": 0.042, "sgbm": 0.77}
 """Dense matching throughput on the benchmark's rectified pair (README, matchers table),
 for each of the pipeline's matchers (``pipeline.stages.stereo.MATCHERS``); ``mgm`` is
 scaled from its ratio to ``ncc`` in the run of 2026-12-23 (0.048)."""
+MATCHING_PASSES = {"epipolar": 1, "mapproject": 2}
+"""Dense matches a tile takes for each ``alignment`` (``pipeline.stages.stereo.ALIGNMENTS``)."""
 NOMINAL_GSD_M = 0.25
 POINT_BYTES = 3 * 8 + 4 + 4
 """xyz float64, triangulation error float32, intensity float32 (pipeline.stages.triangulate)."""
@@ -74,6 +79,7 @@ def estimate(
     right: Window | None,
     posting_m: float | None = None,
     matcher: str = "ncc",
+    alignment: str = ALIGNMENT,
     gsd_m: tuple[float | None, float | None] = (None, None),
     tile_px: int = 2048,
 ) -> Estimate:
@@ -83,7 +89,8 @@ def estimate(
     posting = posting_m or max(left_gsd, right_gsd)
     left_pixels = left.width * left.height
     right_pixels = right.width * right.height if right is not None else left_pixels
-    matching = MATCHER_MPX_S["ncc"] / MATCHER_MPX_S[matcher]
+    passes = MATCHING_PASSES[alignment]
+    matching = passes * MATCHER_MPX_S["ncc"] / MATCHER_MPX_S[matcher]
     scaled = CHAIN_SECONDS - BUNDLE_SECONDS
     seconds = BUNDLE_SECONDS + (
         scaled

@@ -11,9 +11,10 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, StrictInt, StrictStr, field_validator
 
+from pipeline.stages.stereo import ALIGNMENT
 from server.core.limits import MAX_MOSAIC_DEMS, MAX_PARAMETERS
 from server.core.models import JobKind, JobState
-from server.jobs.estimate import MATCHER_MPX_S
+from server.jobs.estimate import MATCHER_MPX_S, MATCHING_PASSES
 from server.review.dems import MAX_DEM_ID, MOSAIC_STEM
 
 Window = Annotated[
@@ -195,6 +196,7 @@ class EstimateIn(BaseModel):
         None, ge=0.01, le=1000, allow_inf_nan=False, description="DEM posting, metres"
     )
     matcher: Literal[tuple(MATCHER_MPX_S)] = "ncc"  # type: ignore[valid-type]
+    alignment: Literal[tuple(MATCHING_PASSES)] = ALIGNMENT  # type: ignore[valid-type]
     tile_px: int = Field(2048, ge=64, le=8192, description="tile side, pixels")
     pair_id: StrictInt | None = None
 

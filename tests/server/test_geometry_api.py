@@ -25,7 +25,7 @@ from browse_support import (  # noqa: F401
 )
 from pipeline.formats.product import Product, Window
 from pipeline.stages.crop import propose_right_window
-from pipeline.stages.stereo import MATCHERS
+from pipeline.stages.stereo import ALIGNMENTS, MATCHERS
 from server.api.app import create_app
 from server.api.routers.footprints import feature_collection
 from server.catalog.ingest import ingest_paths
@@ -36,7 +36,9 @@ from server.jobs.estimate import (
     BUNDLE_SECONDS,
     CHAIN_SECONDS,
     MATCHER_MPX_S,
+    MATCHING_PASSES,
     POINT_BYTES,
+    STEREO_SHARE,
     TILE_WORKER_BYTES,
 )
 
@@ -197,11 +199,11 @@ def estimate(api: TestClient, **body) -> dict:
 
 
 def test_the_estimate_scales_with_the_window_area(tiny_api: TestClient):
-    reference = estimate(tiny_api, left_window=[0, 0, 2048, 2048])
+    reference = estimate(tiny_api, left_window=[0, 0, 2048, 2048], alignment="epipolar")
     assert reference["seconds"] == pytest.approx(CHAIN_SECONDS, abs=0.1)
     assert reference["points"] == 2048 * 2048
     assert reference["dem_size"] == [2049, 2049]  # 0.25 m GSD at 0.25 m, plus the edge cell
-    quarter = estimate(tiny_api, left_window=[0, 0, 1024, 1024])
+    quarter = estimate(tiny_api, left_window=[0, 0, 1024, 1024], alignment="epipolar")
     scaled = CHAIN_SECONDS - BUNDLE_SECONDS  # bundle adjustment is counted once
     assert quarter["seconds"] == pytest.approx(BUNDLE_SECONDS + scaled / 4, abs=0.1)
     assert quarter["points"] * 4 == reference["points"]
@@ -212,7 +214,16 @@ def test_the_estimate_scales_with_the_window_area(tiny_api: TestClient):
     assert reference["output_bytes"] > coarse["output_bytes"]
     sgbm = estimate(tiny_api, left_window=[0, 0, 2048, 2048], matcher="sgbm")
     assert sgbm["seconds"] > reference["seconds"]
-    wide_right = estimate(tiny_api, left_window=[0, 0, 1024, 1024], right_window=[0, 0, 2048, 2048])
+    # map-projected matching (the default) matches every tile twice: the stereo share
+    # counts twice
+    projected = estimate(tiny_api, left_window=[0, 0, 2048, 2048])
+    assert projected["seconds"] == pytest.approx(CHAIN_SECONDS * (1 + STEREO_SHARE), abs=0.1)
+    wide_right = estimate(
+        tiny_api,
+        left_window=[0, 0, 1024, 1024],
+        right_window=[0, 0, 2048, 2048],
+        alignment="epipolar",
+    )
     assert wide_right["seconds"] == pytest.approx(BUNDLE_SECONDS + scaled * 5 / 8, abs=0.1)
     tiny_window = estimate(tiny_api, left_window=[0, 0, 256, 256])
     assert tiny_window["seconds"] > BUNDLE_SECONDS
@@ -227,8 +238,9 @@ def test_the_estimate_scales_with_the_window_area(tiny_api: TestClient):
     assert estimate(tiny_api, left_window=[0, 0, 2448, 2048])["tiles"] == 1
 
 
-def test_the_estimate_knows_every_matcher_of_the_pipeline():
+def test_the_estimate_knows_every_matcher_and_alignment_of_the_pipeline():
     assert set(MATCHER_MPX_S) == set(MATCHERS)
+    assert set(MATCHING_PASSES) == set(ALIGNMENTS)
 
 
 def test_the_estimate_uses_the_pair_and_checks_its_windows(

@@ -21,6 +21,7 @@ export interface JobChoices {
   /** The tile side (px) the estimate needs: the field's value, else its default. */
   tile_px: number;
   matcher: NonNullable<EstimateRequest["matcher"]>;
+  alignment: NonNullable<EstimateRequest["alignment"]>;
 }
 
 /** "FIRST..LAST" for a range of ``stages`` (the pipeline's names, in order; undefined for
@@ -172,11 +173,13 @@ export class JobForm {
       const value = parameterValue(name, schema, control.value);
       if (value !== undefined) parameters[name] = value;
     }
-    const matcherSchema = this.fields.get("matcher")?.schema;
+    const declared = (name: string, fallback: string) =>
+      parameters[name] ?? this.fields.get(name)?.schema.default ?? fallback;
     return {
       parameters,
       posting_m: parameters.posting_m as number | undefined,
-      matcher: (parameters.matcher ?? matcherSchema?.default ?? "ncc") as JobChoices["matcher"],
+      matcher: declared("matcher", "ncc") as JobChoices["matcher"],
+      alignment: declared("alignment", "mapproject") as JobChoices["alignment"],
       tile_px: this.tilePx(parameters.tile_px),
       reference_dtm: this.dtm.value ? Number(this.dtm.value) : undefined,
       stages: this.stageChoice(),

@@ -186,7 +186,8 @@ class PairPage {
       const right = this.models.right.window;
       const estimate = await api.estimate({
         pair_id: this.pair.id, left_window: toTuple(left), right_window: right && !this.models.right.problem() ? toTuple(right) : undefined,
-        posting_m: choices.posting_m, matcher: choices.matcher, tile_px: choices.tile_px,
+        posting_m: choices.posting_m, matcher: choices.matcher, alignment: choices.alignment,
+        tile_px: choices.tile_px,
       });
       if (request !== this.estimating) return;
       const tiles = estimate.tiles === 1 ? "one tile" : `${estimate.tiles} tiles of ${choices.tile_px} px`;

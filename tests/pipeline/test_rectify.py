@@ -1,0 +1,89 @@
+"""Affine epipolar rectification with the right chip's row correction (pipeline.geometry.rectify)
+against a closed-form pair: views related by an affine map plus relief along the epipolar
+lines and a smooth row error, as linescan views over a tile are."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.geometry.rectify import Rectification, apply, rectify, warp_right
+
+SIZE = 2000
+
+
+def _pair(row_error: float, count: int = 600, seed: int = 2) -> tuple[np.ndarray, ...]:
+    """Tie points (left chip (x, y), right chip (x, y)) and their relief disparity (px):
+    the true rectified frame is the left chip turned by 30 deg; a right point lies
+    ``relief`` columns along its row and ``row_error`` * (a quadratic of its position)
+    rows off it; the right chip is an affine image of that frame."""
+    rng = np.random.default_rng(seed)
+    left = rng.uniform(0, SIZE - 1, (count, 2))
+    turn = np.radians(30.0)
+    rotation = np.array([[np.cos(turn), -np.sin(turn)], [np.sin(turn), np.cos(turn)]])
+    uv = left @ rotation.T
+    relief = 40.0 * np.sin(uv[:, 0] / 300.0) * np.cos(uv[:, 1] / 500.0)
+    a, b = uv[:, 0] / SIZE, uv[:, 1] / SIZE
+    rows = row_error * (0.8 * a * a - 1.1 * a * b + 0.6 * b - 0.3)
+    right_uv = np.column_stack([uv[:, 0] + relief + 25.0, uv[:, 1] + rows])
+    to_right = np.array([[1.02, 0.05, 130.0], [-0.03, 0.97, -60.0]])
+    return left, apply(to_right, right_uv), relief
+
+
+def test_the_row_correction_puts_every_tie_point_on_its_row() -> None:
+    """With a smooth row error of 0.5 px, the affine rows alone leave tie points off their
+    rows by a tenth of a pixel or more (the error also tilts the fitted epipolar direction,
+    which the relief turns into rows: the shear of both frames takes that out); corrected,
+    a tie point's right chip position is found again from its left row and right column
+    within 0.01 px."""
+    left, right, _ = _pair(row_error=0.5)
+    affine_only = rectify(left[:20], right[:20], (SIZE, SIZE))  # too few for a row fit
+    assert affine_only.rows == ()
+    rect = rectify(left, right, (SIZE, SIZE))
+    assert len(rect.rows) == 10 and rect.row_residual_px < 0.005
+    left_uv, right_uv = apply(rect.left, left), apply(rect.right, right)
+    misfit = np.abs(right_uv[:, 1] - left_uv[:, 1])
+    assert misfit.max() > 0.1 and np.sqrt(np.mean(misfit**2)) > 5 * rect.row_residual_px
+    x, y = rect.right_to_chip(right_uv[:, 0], left_uv[:, 1])
+    assert np.hypot(x - right[:, 0], y - right[:, 1]).max() < 0.01
+
+
+def test_a_right_point_goes_to_the_rectified_frame_and_back() -> None:
+    """Chip to rectified frame (the affine map, then the row correction) and back through
+    ``right_to_chip``: the same point to 1e-9 px."""
+    left, right, _ = _pair(row_error=0.5)
+    rect = rectify(left, right, (SIZE, SIZE))
+    u, v = apply(rect.right, right).T
+    row = v - rect.row_shift(u, v)  # the left row it matches (the shift barely varies in v)
+    for _ in range(3):
+        row = v - rect.row_shift(u, row)
+    x, y = rect.right_to_chip(u, row)
+    assert np.hypot(x - right[:, 0], y - right[:, 1]).max() < 1e-9
+
+
+def test_without_a_row_error_the_correction_is_nil_and_survives_its_file() -> None:
+    left, right, _ = _pair(row_error=0.0)
+    rect = rectify(left, right, (SIZE, SIZE))
+    u, v = np.meshgrid(np.linspace(0, rect.width, 7), np.linspace(0, rect.height, 5))
+    assert np.abs(rect.row_shift(u, v)).max() < 1e-6
+    again = Rectification.from_dict(rect.as_dict())
+    assert again.rows == rect.rows
+    legacy = {k: v for k, v in rect.as_dict().items() if k != "rows"}  # written before rows
+    assert Rectification.from_dict(legacy).rows == ()
+
+
+def test_the_warped_right_chip_shows_each_tie_point_on_its_left_row() -> None:
+    """A right chip of a smooth texture warped into the rectified frame: at a tie point's
+    left row and right column it holds the texture of the tie point's right position."""
+    left, right, _ = _pair(row_error=0.5, count=300)
+    rect = rectify(left, right, (SIZE, SIZE))
+    ys, xs = np.mgrid[0:SIZE, 0:SIZE].astype(np.float32)
+    texture = np.sin(xs / 7.0) + np.cos(ys / 5.0)  # smooth: bilinear is exact to 1e-3
+    flat = np.zeros((rect.height, rect.width), np.float32)
+    warped = warp_right(texture, rect, flat, 0.0)
+    u = apply(rect.right, right)[:, 0]
+    v = apply(rect.left, left)[:, 1]
+    column, row = np.rint(u).astype(int), np.rint(v).astype(int)
+    inside = (column >= 0) & (column < rect.width) & (row >= 0) & (row < rect.height)
+    x, y = rect.right_to_chip(column[inside].astype(float), row[inside].astype(float))
+    expected = np.sin(x / 7.0) + np.cos(y / 5.0)
+    assert np.nanmax(np.abs(warped[row[inside], column[inside]] - expected)) < 0.01
