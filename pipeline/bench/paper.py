@@ -65,7 +65,7 @@ def run(work: Path | None = None) -> dict:
         build_archive(paper(), synthetic, progress=lambda m: print(m, file=sys.stderr))
     build_seconds = time.perf_counter() - started
     manifest = json.loads((synthetic / "manifest.json").read_text())
-    jobs: dict[tuple[str, str], list[Path]] = {variant: [] for variant in VARIANTS}
+    jobs: dict[tuple[str, str], list[Path | str]] = {variant: [] for variant in VARIANTS}
     for site in manifest["sites"]:
         spec = region_spec(manifest, site, synthetic)
         for matcher, alignment in VARIANTS:

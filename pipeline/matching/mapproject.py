@@ -57,10 +57,12 @@ def surface_points(
     values = apply(rect.right, right_xy)[:, 0] - at[:, 0]
     if disparity is not None:
         rows, columns = (n // BLOCK_PX for n in disparity.shape)
-        blocks = disparity[: rows * BLOCK_PX, : columns * BLOCK_PX].reshape(
-            rows, BLOCK_PX, columns, BLOCK_PX
+        blocks = (
+            disparity[: rows * BLOCK_PX, : columns * BLOCK_PX]
+            .reshape(rows, BLOCK_PX, columns, BLOCK_PX)
+            .transpose(0, 2, 1, 3)
+            .reshape(rows, columns, -1)
         )
-        blocks = blocks.transpose(0, 2, 1, 3).reshape(rows, columns, -1)
         dense = np.isfinite(blocks).mean(axis=2) >= 0.5
         median = np.nanmedian(blocks[dense], axis=1)
         block_v, block_u = np.nonzero(dense)
