@@ -41,15 +41,19 @@ class Rectification:
     height: int
     row_residual_px: float
     rows: tuple[float, ...] = ()
+    rows_box: tuple[float, ...] = ()
 
     def row_shift(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Rows (px) the right point matching left rectified row ``v`` lies below it, at
-        right rectified column ``u``."""
+        right rectified column ``u``; beyond ``rows_box`` (u0, v0, u1, v1: the tie points'
+        extent, over width and height) that of its nearest point on the box's edge, as a
+        cubic does not hold where no tie point was (seen: 7 px at a frame's corner)."""
         if not self.rows:
             return np.zeros(np.broadcast(u, v).shape)
-        return _cubic(np.asarray(u) / self.width, np.asarray(v) / self.height) @ np.asarray(
-            self.rows
-        )
+        u0, v0, u1, v1 = self.rows_box
+        a = np.clip(np.asarray(u) / self.width, u0, u1)
+        b = np.clip(np.asarray(v) / self.height, v0, v1)
+        return _cubic(a, b) @ np.asarray(self.rows)
 
     def right_to_chip(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Right chip (x, y) of the point matching left rectified row ``v`` at right
@@ -74,6 +78,7 @@ class Rectification:
             "height": self.height,
             "row_residual_px": self.row_residual_px,
             "rows": list(self.rows),
+            "rows_box": list(self.rows_box),
         }
 
     @classmethod
@@ -85,6 +90,7 @@ class Rectification:
             data["height"],
             data["row_residual_px"],
             tuple(data.get("rows", ())),
+            tuple(data.get("rows_box", ())),
         )
 
 
@@ -126,8 +132,17 @@ def rectify(
     right[:, 2] += shift
     size = np.ceil(corners.max(axis=0) + shift).astype(int) + 1
     affine = Rectification(left, right, int(size[0]), int(size[1]), 0.0)
-    rows, residual = _row_correction(affine, apply(left, left_xy), apply(right, right_xy))
-    return Rectification(left, right, affine.width, affine.height, residual, rows)
+    left_uv, right_uv = apply(left, left_xy), apply(right, right_xy)
+    rows, residual = _row_correction(affine, left_uv, right_uv)
+    box = (
+        float(right_uv[:, 0].min() / affine.width),
+        float(left_uv[:, 1].min() / affine.height),
+        float(right_uv[:, 0].max() / affine.width),
+        float(left_uv[:, 1].max() / affine.height),
+    )
+    return Rectification(
+        left, right, affine.width, affine.height, residual, rows, box if rows else ()
+    )
 
 
 MIN_ROW_FIT = 30

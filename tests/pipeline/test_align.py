@@ -14,6 +14,7 @@ import pytest
 import rasterio
 from affine import Affine
 from pyproj import CRS, Transformer
+from scipy.spatial.transform import Rotation
 
 from pipeline.bench.align import displaced_dem, injection, residual, site_terrain, write_reference
 from pipeline.camera import LinescanCamera, load_isd
@@ -82,6 +83,22 @@ def test_injected_offsets_are_recovered(site, centre, shift):
     assert left["horizontal_m"] <= 0.5 and left["vertical_m"] <= 0.15, (left, pipeline.figures)
     assert pipeline.figures["coarse"]["confidence"] > 2.0
     assert pipeline.figures["icp"]["fitness"] > 0.85  # NAC voids and edges
+
+
+def test_a_tilted_dem_is_placed_with_confidence(site):
+    """A DEM tilted by 1 deg (a supplied camera's attitude error) and moved by 1.7 km: the
+    coarse search compares its candidates with the tilt removed, so the true placement
+    wins by far and lands within a coarse cell of the injected shift."""
+    centre = np.array([-300.0, 500.0, 0.0])
+    tilt = np.eye(4)
+    tilt[:3, :3] = Rotation.from_rotvec(np.radians(1.0) * np.array([1.0, 0.4, 0.0])).as_matrix()
+    moved = translation(1200.0, -1200.0, 30.0) @ translation(*centre) @ tilt
+    case, dem = displaced(site, tuple(centre[:2]), moved @ translation(*-centre))
+    coarse = CoarseShift(SEARCH_M)
+    coarse.fit(reference_around(site[1], dem.grid, SEARCH_M), dem)
+    assert coarse.figures["confidence"] > 2.0, coarse.figures
+    shift = np.array([coarse.figures["shift_x_m"], coarse.figures["shift_y_m"]])
+    assert np.hypot(*(shift + np.array([1200.0, -1200.0]))) < 2 * coarse.figures["posting_m"]
 
 
 def test_steps_compose_by_addition(site):

@@ -67,8 +67,21 @@ def test_without_a_row_error_the_correction_is_nil_and_survives_its_file() -> No
     assert np.abs(rect.row_shift(u, v)).max() < 1e-6
     again = Rectification.from_dict(rect.as_dict())
     assert again.rows == rect.rows
-    legacy = {k: v for k, v in rect.as_dict().items() if k != "rows"}  # written before rows
-    assert Rectification.from_dict(legacy).rows == ()
+    legacy = {k: v for k, v in rect.as_dict().items() if k not in ("rows", "rows_box")}
+    assert Rectification.from_dict(legacy).rows == ()  # a tile.json written before rows
+
+
+def test_beyond_the_tie_points_the_row_correction_is_held_at_their_edge() -> None:
+    """Beyond the tie points' extent the correction is that of the extent's edge (a cubic
+    extrapolated there reached several pixels at a frame's corner)."""
+    left, right, _ = _pair(row_error=0.5)
+    rect = rectify(left, right, (SIZE, SIZE))
+    u0, v0, u1, v1 = rect.rows_box
+    v = np.linspace(v0, v1, 9) * rect.height
+    edge = rect.row_shift(np.full(9, u1 * rect.width), v)
+    far = rect.row_shift(np.full(9, u1 * rect.width + 5000.0), v)
+    np.testing.assert_array_equal(far, edge)
+    assert Rectification.from_dict(rect.as_dict()).rows_box == rect.rows_box
 
 
 def test_the_warped_right_chip_shows_each_tie_point_on_its_left_row() -> None:
