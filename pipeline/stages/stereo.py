@@ -229,15 +229,11 @@ def match_tile(
     right_r = warp_right(right, rect, flat, low)
     found, score, shadow_figures = _matched(left_r, right_r, levels, settings)
     disparity = np.where(np.isfinite(found), found + low, np.nan).astype(np.float32)
+    projected: dict = {}
     if settings["alignment"] == "mapproject":
-        at, values = surface_points(
-            rect, local_left, local_right, remove_speckles(disparity, settings["speckle_px"])
+        disparity, score, shadow_figures, projected = _mapprojected(
+            rect, right, left_r, (local_left, local_right), disparity, settings
         )
-        first, levels = residual_range(at, values, settings["disparity_margin_px"])
-        prior = prior_disparity(at, values, rect.height, rect.width + levels + 2 * radius)
-        right_r = warp_right(right, rect, prior, first)
-        found, score, shadow_figures = _matched(left_r, right_r, levels, settings)
-        disparity = total_disparity(found, prior, first)
     disparity = remove_speckles(disparity, settings["speckle_px"])
     write_chip(disparity, folder / "disparity.tif")
     write_chip(score, folder / "score.tif")
@@ -247,6 +243,7 @@ def match_tile(
     return {
         "levels": levels,
         "disparity_min": low,
+        **projected,
         "row_residual_px": rect.row_residual_px,
         "tie_points": int(near.sum()),
         "inside_px": int(in_core.sum()),
@@ -254,6 +251,33 @@ def match_tile(
         "rectified_size": [rect.width, rect.height],
         **shadow_figures,
     }
+
+
+def _mapprojected(
+    rect: Rectification,
+    right: np.ndarray,
+    left_r: np.ndarray,
+    ties: tuple[np.ndarray, np.ndarray],
+    disparity: np.ndarray,
+    settings: dict,
+) -> tuple[np.ndarray, np.ndarray, dict, dict]:
+    """The second match of ``alignment: mapproject``: the right sub-chip projected through
+    the surface of the tile's tie points (sub-chip (x, y) in each) and of the first match's
+    ``disparity`` (rectified levels), matched against the rectified left ``left_r``; its
+    disparity (rectified levels), scores, shadow-edge figures, and the levels searched."""
+    at, values = surface_points(rect, *ties, remove_speckles(disparity, settings["speckle_px"]))
+    first, levels = residual_range(at, values, settings["disparity_margin_px"])
+    width = rect.width + levels + 2 * settings["ncc_radius"]
+    prior = prior_disparity(at, values, rect.height, width)
+    found, score, shadow_figures = _matched(
+        left_r, warp_right(right, rect, prior, first), levels, settings
+    )
+    return (
+        total_disparity(found, prior, first),
+        score,
+        shadow_figures,
+        {"mapproject_levels": levels},
+    )
 
 
 def _matched(
