@@ -47,9 +47,10 @@ CELL_BYTES = 4 + 4 + 4 + 1
 OVERVIEW_FACTOR = 4 / 3
 
 
-TILE_WORKER_BYTES = int(1.12 * 2**30)
-"""Peak resident memory of a Dask worker running 2048 px tiles (``ohrc bench scale``,
-4096 x 4096 window of the strip preset, 2026-12-23); a tile's memory grows with its area."""
+TILE_WORKER_BYTES = int(1.97 * 2**30)
+"""Peak resident memory of a Dask worker running 2048 px tiles with the default alignment
+(``ohrc bench scale --lines 8000``, 12 000 x 8 000 window of the strip preset, 2026-12-23:
+1.97 GB; 1.12 GB before mapproject's second match); a tile's memory grows with its area."""
 JOB_PROCESS_BYTES = int(1.47 * 2**30)
 """Peak resident memory of the job process on that run (tie points, bundle adjustment, the
 bands of the DEM's assembly); bounded whatever the window (docs/architecture.md, Tiles)."""
