@@ -123,14 +123,18 @@ def ncc_peaks(ncc: np.ndarray, count: int) -> list[tuple[int, int]]:
 
 
 def height_spread(
-    reference: np.ndarray, template: np.ndarray, placement: tuple[int, int], min_overlap: int
+    reference: np.ndarray,
+    template: np.ndarray,
+    placement: tuple[int, int],
+    min_overlap: int,
+    detrend: bool = True,
 ) -> float:
     """NMAD (m) of reference minus template heights with the template placed at a
-    ``masked_ncc`` index, once the plane fitted to them is removed (inf with fewer than
-    ``min_overlap`` cells in common). The plane is the DEM's tilt, which the ICP after
-    this search removes: the supplied cameras' attitude error tilts a DEM (1.7 % in the
-    paper preset's region 1, where the true placement's spread was 2.99 m with it and
-    0.43 m without, against 3.70 and 2.74 m at the next candidate)."""
+    ``masked_ncc`` index, once the plane fitted to them is removed unless ``detrend`` is
+    False (inf with fewer than ``min_overlap`` cells in common). The plane is the DEM's
+    tilt, which the ICP after this search removes: the supplied cameras' attitude error
+    tilts a DEM (1.7 % in the paper preset's region 1, where the true placement's spread
+    was 2.99 m with it and 0.43 m without, against 3.70 and 2.74 m at the next candidate)."""
     h, w = template.shape
     padded = np.pad(reference, ((h - 1, h - 1), (w - 1, w - 1)), constant_values=np.nan)
     i, j = placement
@@ -139,6 +143,8 @@ def height_spread(
     if rows.size < max(min_overlap, 3):
         return float("inf")
     values = difference[rows, cols]
+    if not detrend:
+        return nmad(values)
     design = np.column_stack([np.ones(rows.size), cols, rows]).astype(float)
     keep = np.ones(rows.size, bool)
     for _ in range(2):  # least squares, then again without the outliers it showed
@@ -157,13 +163,15 @@ def shade(heights: np.ndarray, posting: float) -> np.ndarray:
 @dataclass(frozen=True)
 class Match:
     """One placement of the DEM on the reference found by ``CoarseShift``: its shift (m),
-    NCC, height NMAD (m) and overlap (cells)."""
+    NCC, height NMAD (m) with the plane of the differences removed, overlap (cells), and
+    the height NMAD (m) with the plane kept."""
 
     dx: float
     dy: float
     ncc: float
     nmad_m: float
     overlap: int
+    plain_nmad_m: float
 
 
 class CoarseShift(Coreg):
@@ -224,7 +232,7 @@ class CoarseShift(Coreg):
             sorted((m for m in refined if m), key=lambda m: m.nmad_m), EXCLUSION_CELLS * posting
         )
         best = matches[0]
-        confidence = matches[1].nmad_m / max(best.nmad_m, 1e-6) if len(matches) > 1 else 1e3
+        confidence = _confidence(matches)
         self.figures.update(
             fine_posting_m=fine.posting_m,
             shift_x_m=best.dx,
@@ -267,12 +275,14 @@ class CoarseShift(Coreg):
         peak = (int(row), int(col))
         di, dj = subcell_peak(ncc, *peak)
         spread = height_spread(heights, template, peak, int(overlap[peak]))
+        plain = height_spread(heights, template, peak, int(overlap[peak]), detrend=False)
         return Match(
             float(dx[peak] + dj * fine.posting_m),
             float(dy[peak] - di * fine.posting_m),
             float(ncc[peak]),
             spread,
             int(overlap[peak]),
+            plain,
         )
 
 
@@ -292,6 +302,25 @@ def _correlate(
     rows = i - (h - 1) - round((search.transform.f - patch.transform.f) / posting)
     cols = j - (w - 1) - round((patch.transform.c - search.transform.c) / posting)
     return ncc, overlap, cols * posting, -rows * posting, heights
+
+
+def _confidence(matches: list[Match]) -> float:
+    """How far the best match (first: the smallest height NMAD with the plane removed)
+    stands out from the next: the ratio of their NMADs, or, where the NMADs with the plane
+    kept rank the same match first, the larger of that ratio and theirs (1e3 for a single
+    match); 1 when the two rankings disagree on the best. Removing the plane rescues a
+    tilted DEM (region 1 of the paper preset: 1.24 with the plane, 6.4 without); on a DEM
+    of a few hundred cells the plane takes up part of the relief too (a 64 m window of
+    the tiny preset: 1.44 without it), where the plain NMADs tell the candidates apart."""
+    if len(matches) < 2:
+        return 1e3
+    plain = sorted(matches, key=lambda m: m.plain_nmad_m)
+    if plain[0] is not matches[0]:
+        return 1.0
+    return max(
+        matches[1].nmad_m / max(matches[0].nmad_m, 1e-6),
+        plain[1].plain_nmad_m / max(plain[0].plain_nmad_m, 1e-6),
+    )
 
 
 def _distinct(matches: list[Match], apart_m: float) -> list[Match]:
