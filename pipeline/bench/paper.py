@@ -107,26 +107,13 @@ def _share_stages(source: Path, job: Path) -> None:
 
 
 def variant_table(reports: dict[tuple[str, str], dict]) -> list[dict]:
-    """Per region and (matcher, alignment): B/H, void fractions (all, stereo), the DEM's
-    NMAD and RMSE against the NAC DTM (m) and the chain's seconds; printed to standard
-    error as well."""
-    rows = []
-    for (matcher, alignment), report in reports.items():
-        for r in report["regions"]:
-            native = r["native"] or {}
-            rows.append(
-                {
-                    "region": r["name"].split("-")[0],
-                    "matcher": matcher,
-                    "alignment": alignment,
-                    "b_over_h": r["geometry"].get("b_over_h"),
-                    "void_fraction": r["void_fraction"],
-                    "stereo_void_fraction": r["void_causes"].get("void_fraction_stereo"),
-                    "nmad_m": native.get("nmad"),
-                    "rmse_m": native.get("rmse"),
-                    "seconds": r["total_seconds"],
-                }
-            )
+    """Per region and (matcher, alignment): the figures of ``region_row`` with the matcher
+    and alignment, ordered by B/H; printed to standard error as well."""
+    rows = [
+        {**region_row(r), "matcher": matcher, "alignment": alignment}
+        for (matcher, alignment), report in reports.items()
+        for r in report["regions"]
+    ]
     rows.sort(key=lambda row: (row["b_over_h"], row["matcher"], row["alignment"]))
     print(
         f"{'REGION':8} {'B/H':>6} {'MATCHER':8} {'ALIGNMENT':10} {'VOID%':>6} {'STEREO':>6} "
@@ -134,43 +121,52 @@ def variant_table(reports: dict[tuple[str, str], dict]) -> list[dict]:
         file=sys.stderr,
     )
     for row in rows:
-        numbers = [row["nmad_m"], row["rmse_m"]]
         print(
             f"{row['region']:8} {row['b_over_h']:6.3f} {row['matcher']:8} {row['alignment']:10} "
-            + " ".join(
-                "     -" if v is None else f"{100 * v:6.1f}"
-                for v in (row["void_fraction"], row["stereo_void_fraction"])
-            )
+            + _cells(row, ("void_fraction", "stereo_void_fraction"), percent=True)
             + " "
-            + " ".join("     -" if v is None else f"{v:6.3f}" for v in numbers)
+            + _cells(row, ("nmad_m", "rmse_m"))
             + f" {row['seconds']:6.0f}",
             file=sys.stderr,
         )
     return rows
 
 
+def region_row(r: dict) -> dict:
+    """One region of a report (``build_report``) as a row of the tables: B/H, void
+    fractions (all, shadow, stereo) and its flag, NAC validation, vertical figures against
+    the NAC DTM (m) and the chain's seconds; the region named by its site (a variant's job
+    is named ``<site>-<matcher>-<alignment>``)."""
+    native = r["native"] or {}
+    return {
+        "region": r["name"].split("-")[0],
+        "b_over_h": r["geometry"].get("b_over_h"),
+        "void_fraction": r["void_fraction"],
+        "void_flag": r["void_fraction_high"],
+        "stereo_void_fraction": r["void_causes"].get("void_fraction_stereo"),
+        "shadow_void_fraction": r["void_causes"].get("void_fraction_shadow"),
+        "nac_validation": r["has_nac_validation"],
+        "nac_dtm": r["reference_dtm"] is not None,
+        "rmse_m": native.get("rmse"),
+        "std_after_bias_removal_m": native.get("std_after_bias_removal"),
+        "nmad_m": native.get("nmad"),
+        "seconds": r["total_seconds"],
+    }
+
+
+def _cells(row: dict, keys: tuple[str, ...], percent: bool = False) -> str:
+    """The row's figures under ``keys`` as 6-character cells (percent: times 100, one
+    decimal; else three decimals), ``-`` where there is none."""
+    return " ".join(
+        "     -" if row[k] is None else (f"{100 * row[k]:6.1f}" if percent else f"{row[k]:6.3f}")
+        for k in keys
+    )
+
+
 def summary(report: dict) -> dict:
     """The regions' table and what the study found: the void fraction against B/H, region 3
     without NAC validation, region 5 flagged; the table is printed to standard error."""
-    table = []
-    for r in report["regions"]:
-        native = r["native"] or {}
-        table.append(
-            {
-                "region": r["name"],
-                "b_over_h": r["geometry"].get("b_over_h"),
-                "void_fraction": r["void_fraction"],
-                "void_flag": r["void_fraction_high"],
-                "stereo_void_fraction": r["void_causes"].get("void_fraction_stereo"),
-                "shadow_void_fraction": r["void_causes"].get("void_fraction_shadow"),
-                "nac_validation": r["has_nac_validation"],
-                "nac_dtm": r["reference_dtm"] is not None,
-                "rmse_m": native.get("rmse"),
-                "std_after_bias_removal_m": native.get("std_after_bias_removal"),
-                "nmad_m": native.get("nmad"),
-                "seconds": r["total_seconds"],
-            }
-        )
+    table = [region_row(r) for r in report["regions"]]
     print_table(table)
     rows = {row["region"]: row for row in table}
     return {
@@ -211,13 +207,12 @@ def print_table(table: list[dict]) -> None:
             if row["nac_validation"]
             else ["no NAC validation" + ("" if row["nac_dtm"] else " (no NAC DTM)")]
         ) + (["void fraction flagged"] if row["void_flag"] else [])
-        numbers = [row[k] for k in ("rmse_m", "std_after_bias_removal_m", "nmad_m")]
-        voids = [row[k] for k in ("void_fraction", "shadow_void_fraction", "stereo_void_fraction")]
+        voids = ("void_fraction", "shadow_void_fraction", "stereo_void_fraction")
         print(
             f"{row['region']:8} {row['b_over_h']:6.3f} "
-            + " ".join("     -" if v is None else f"{100 * v:6.1f}" for v in voids)
+            + _cells(row, voids, percent=True)
             + " "
-            + " ".join("     -" if v is None else f"{v:6.3f}" for v in numbers)
+            + _cells(row, ("rmse_m", "std_after_bias_removal_m", "nmad_m"))
             + f"  {', '.join(notes)}",
             file=sys.stderr,
         )

@@ -5,9 +5,9 @@ masked normalised cross-correlation (NCC) it runs on.
 hillshades (``shade``) on a coarse common grid, over every shift that keeps enough overlap
 within the search radius. The ``CANDIDATES`` highest NCC peaks are then checked on
 heights: the one whose height differences (reference minus DEM), their plane removed
-(``height_spread``), have the smallest NMAD wins. Its confidence is the ratio of the next
-candidate's NMAD to the winner's: 1 means two equally good matches; a true match against
-NAC noise gives several.
+(``height_spreads``), have the smallest NMAD wins. Its confidence is the ratio of the next
+candidate's NMAD to the winner's (``_confidence``: with and without the plane): 1 means two
+equally good matches; a true match against NAC noise gives several.
 
 Frames as in pipeline.coreg.steps: x east, y north (map metres of the DEM's CRS), heights in
 metres; arrays are north-up grids whose row index grows southward, NaN = no data.
@@ -122,36 +122,30 @@ def ncc_peaks(ncc: np.ndarray, count: int) -> list[tuple[int, int]]:
     return chosen
 
 
-def height_spread(
-    reference: np.ndarray,
-    template: np.ndarray,
-    placement: tuple[int, int],
-    min_overlap: int,
-    detrend: bool = True,
-) -> float:
-    """NMAD (m) of reference minus template heights with the template placed at a
-    ``masked_ncc`` index, once the plane fitted to them is removed unless ``detrend`` is
-    False (inf with fewer than ``min_overlap`` cells in common). The plane is the DEM's
-    tilt, which the ICP after this search removes: the supplied cameras' attitude error
-    tilts a DEM (1.7 % in the paper preset's region 1, where the true placement's spread
-    was 2.99 m with it and 0.43 m without, against 3.70 and 2.74 m at the next candidate)."""
+def height_spreads(
+    reference: np.ndarray, template: np.ndarray, placement: tuple[int, int], min_overlap: int
+) -> tuple[float, float]:
+    """NMADs (m) of reference minus template heights with the template placed at a
+    ``masked_ncc`` index: once the plane fitted to them is removed, and as they are (both
+    inf with fewer than ``min_overlap`` cells in common). The plane is the DEM's tilt,
+    which the ICP after this search removes: the supplied cameras' attitude error tilts a
+    DEM (1.7 % in the paper preset's region 1, where the true placement's spread was 2.99 m
+    with it and 0.43 m without, against 3.70 and 2.74 m at the next candidate)."""
     h, w = template.shape
     padded = np.pad(reference, ((h - 1, h - 1), (w - 1, w - 1)), constant_values=np.nan)
     i, j = placement
     difference = padded[i : i + h, j : j + w] - template
     rows, cols = np.nonzero(np.isfinite(difference))
     if rows.size < max(min_overlap, 3):
-        return float("inf")
+        return float("inf"), float("inf")
     values = difference[rows, cols]
-    if not detrend:
-        return nmad(values)
     design = np.column_stack([np.ones(rows.size), cols, rows]).astype(float)
     keep = np.ones(rows.size, bool)
     for _ in range(2):  # least squares, then again without the outliers it showed
         plane = np.linalg.lstsq(design[keep], values[keep], rcond=None)[0]
         misfit = values - design @ plane
         keep = np.abs(misfit - np.median(misfit)) <= 3 * max(nmad(misfit), 1e-6)
-    return nmad(misfit)
+    return nmad(misfit), nmad(values)
 
 
 def shade(heights: np.ndarray, posting: float) -> np.ndarray:
@@ -274,8 +268,7 @@ class CoarseShift(Coreg):
         row, col = np.unravel_index(np.nanargmax(ncc), ncc.shape)
         peak = (int(row), int(col))
         di, dj = subcell_peak(ncc, *peak)
-        spread = height_spread(heights, template, peak, int(overlap[peak]))
-        plain = height_spread(heights, template, peak, int(overlap[peak]), detrend=False)
+        spread, plain = height_spreads(heights, template, peak, int(overlap[peak]))
         return Match(
             float(dx[peak] + dj * fine.posting_m),
             float(dy[peak] - di * fine.posting_m),

@@ -15,6 +15,7 @@ pixel's centre at 0, 0).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import cv2
@@ -53,7 +54,14 @@ class Rectification:
         u0, v0, u1, v1 = self.rows_box
         a = np.clip(np.asarray(u) / self.width, u0, u1)
         b = np.clip(np.asarray(v) / self.height, v0, v1)
-        return _cubic(a, b) @ np.asarray(self.rows)
+        shift = np.zeros(np.broadcast(a, b).shape)
+        for coefficient, term in zip(self.rows, _cubic_terms(a, b), strict=True):
+            shift += coefficient * term  # term by term: a frame's ten terms at once took GBs
+        return shift
+
+    def disparities(self, left_xy: np.ndarray, right_xy: np.ndarray) -> np.ndarray:
+        """The rectified disparities (levels) of matched chip points (N, 2) in each chip."""
+        return apply(self.right, right_xy)[:, 0] - apply(self.left, left_xy)[:, 0]
 
     def right_to_chip(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Right chip (x, y) of the point matching left rectified row ``v`` at right
@@ -131,28 +139,27 @@ def rectify(
     left[:, 2] += shift
     right[:, 2] += shift
     size = np.ceil(corners.max(axis=0) + shift).astype(int) + 1
-    affine = Rectification(left, right, int(size[0]), int(size[1]), 0.0)
+    width, height = int(size[0]), int(size[1])
     left_uv, right_uv = apply(left, left_xy), apply(right, right_xy)
-    rows, residual = _row_correction(affine, left_uv, right_uv)
-    box = (
-        float(right_uv[:, 0].min() / affine.width),
-        float(left_uv[:, 1].min() / affine.height),
-        float(right_uv[:, 0].max() / affine.width),
-        float(left_uv[:, 1].max() / affine.height),
-    )
-    return Rectification(
-        left, right, affine.width, affine.height, residual, rows, box if rows else ()
-    )
+    rows, box, residual = _row_correction(left_uv, right_uv, width, height)
+    return Rectification(left, right, width, height, residual, rows, box)
 
 
 MIN_ROW_FIT = 30
 """Fewest tie points the right chip's row correction is fitted to (else none)."""
 
 
+def _cubic_terms(u: np.ndarray, v: np.ndarray) -> Iterator[np.ndarray]:
+    """The terms 1, u, v, u^2, u v, v^2, u^3, u^2 v, u v^2, v^3, one after the other."""
+    yield np.ones(np.broadcast(u, v).shape)
+    for degree in (1, 2, 3):
+        for power in range(degree, -1, -1):
+            yield u**power * v ** (degree - power)
+
+
 def _cubic(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """The terms 1, u, v, u^2, u v, v^2, u^3, u^2 v, u v^2, v^3 of each point (..., 10)."""
-    terms = (np.ones_like(u), u, v, u * u, u * v, v * v, u**3, u * u * v, u * v * v, v**3)
-    return np.stack(np.broadcast_arrays(*terms), axis=-1)
+    """The cubic's terms of each point (..., 10), in the order of ``_cubic_terms``."""
+    return np.stack(list(_cubic_terms(u, v)), axis=-1)
 
 
 def _shear_rows(
@@ -174,21 +181,25 @@ def _shear_rows(
 
 
 def _row_correction(
-    affine: Rectification, left_uv: np.ndarray, right_uv: np.ndarray
-) -> tuple[tuple[float, ...], float]:
+    left_uv: np.ndarray, right_uv: np.ndarray, width: int, height: int
+) -> tuple[tuple[float, ...], tuple[float, ...], float]:
     """The cubic row correction of the right chip fitted by least squares to the tie
-    points' rows (rectified (u, v) (N, 2) in each frame), the fit repeated without those
-    beyond 3 sigma; and the tie points' RMS row misalignment left by it (px)."""
+    points' rows (rectified (u, v) (N, 2) in each frame of ``width`` x ``height`` px), the
+    fit repeated without those beyond 3 sigma; the extent it holds over (``rows_box``); and
+    the tie points' RMS row misalignment left by it (px). None with too few tie points."""
     off = right_uv[:, 1] - left_uv[:, 1]
     if len(off) < MIN_ROW_FIT:
-        return (), float(np.sqrt(np.mean(off**2)))
-    design = _cubic(right_uv[:, 0] / affine.width, left_uv[:, 1] / affine.height)
+        return (), (), float(np.sqrt(np.mean(off**2)))
+    u, v = right_uv[:, 0] / width, left_uv[:, 1] / height
+    design = _cubic(u, v)
     keep = np.ones(len(off), bool)
     for _ in range(2):
         coefficients = np.linalg.lstsq(design[keep], off[keep], rcond=None)[0]
         misfit = off - design @ coefficients
         keep = np.abs(misfit) <= 3 * max(float(np.std(misfit[keep])), 1e-6)
-    return tuple(float(c) for c in coefficients), float(np.sqrt(np.mean(misfit[keep] ** 2)))
+    box = (float(u.min()), float(v.min()), float(u.max()), float(v.max()))
+    residual = float(np.sqrt(np.mean(misfit[keep] ** 2)))
+    return tuple(float(c) for c in coefficients), box, residual
 
 
 def warp_right(
@@ -200,9 +211,14 @@ def warp_right(
     level k is the disparity shift + first + k. With ``shift`` 0 and ``first`` the search's
     first level this is the rectified right chip the search compares."""
     h, w = shift.shape
-    u = np.arange(w, dtype=np.float64)[None, :] + shift + first
-    v = np.broadcast_to(np.arange(h, dtype=np.float64)[:, None], (h, w))
-    return _remap(right, *rect.right_to_chip(u, v))
+    columns = np.arange(w, dtype=np.float64)[None, :] + first
+
+    def positions(top: int, bottom: int) -> tuple[np.ndarray, np.ndarray]:
+        u = columns + shift[top:bottom]
+        v = np.broadcast_to(np.arange(top, bottom, dtype=np.float64)[:, None], u.shape)
+        return rect.right_to_chip(u, v)
+
+    return _resampled(right, h, w, positions)
 
 
 def warp(chip: np.ndarray, matrix: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -212,21 +228,41 @@ def warp(chip: np.ndarray, matrix: np.ndarray, width: int, height: int) -> np.nd
     other bits in a Dask worker than in the job's process)."""
     inverse = cv2.invertAffineTransform(matrix)
     u = np.arange(width, dtype=np.float64)[None, :]
-    v = np.arange(height, dtype=np.float64)[:, None]
-    return _remap(
-        chip,
-        inverse[0, 0] * u + inverse[0, 1] * v + inverse[0, 2],
-        inverse[1, 0] * u + inverse[1, 1] * v + inverse[1, 2],
-    )
+
+    def positions(top: int, bottom: int) -> tuple[np.ndarray, np.ndarray]:
+        v = np.arange(top, bottom, dtype=np.float64)[:, None]
+        return (
+            inverse[0, 0] * u + inverse[0, 1] * v + inverse[0, 2],
+            inverse[1, 0] * u + inverse[1, 1] * v + inverse[1, 2],
+        )
+
+    return _resampled(chip, height, width, positions)
 
 
-def _remap(chip: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """The chip sampled (bilinear) at chip positions (x, y), NaN outside it."""
-    return cv2.remap(
-        chip.astype(np.float32),
-        x.astype(np.float32),
-        y.astype(np.float32),
-        cv2.INTER_LINEAR,
-        borderMode=cv2.BORDER_CONSTANT,
-        borderValue=float("nan"),
-    )
+BAND_ROWS = 256
+"""Rows of the rectified frame whose chip positions are computed at a time (the positions
+of a whole 2 900 px frame, float64 with the row correction's terms, took 1.3 GB)."""
+
+
+def _resampled(
+    chip: np.ndarray,
+    height: int,
+    width: int,
+    positions: Callable[[int, int], tuple[np.ndarray, np.ndarray]],
+) -> np.ndarray:
+    """A ``height`` x ``width`` frame sampled from the chip at ``positions(top, bottom)``
+    (chip (x, y) of the frame's rows top .. bottom - 1), band by band."""
+    out = np.empty((height, width), np.float32)
+    source = chip.astype(np.float32)
+    for top in range(0, height, BAND_ROWS):
+        bottom = min(top + BAND_ROWS, height)
+        x, y = positions(top, bottom)
+        out[top:bottom] = cv2.remap(
+            source,
+            x.astype(np.float32),
+            y.astype(np.float32),
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=float("nan"),
+        )
+    return out

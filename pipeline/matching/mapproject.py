@@ -54,7 +54,7 @@ def surface_points(
     match's ``disparity`` (rectified frame, NaN where none) is given, the median of each
     ``BLOCK_PX`` block at least half valid, at the block's centre."""
     at = apply(rect.left, left_xy)
-    values = apply(rect.right, right_xy)[:, 0] - at[:, 0]
+    values = rect.disparities(left_xy, right_xy)
     if disparity is not None:
         rows, columns = (n // BLOCK_PX for n in disparity.shape)
         blocks = (

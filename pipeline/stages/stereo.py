@@ -28,7 +28,7 @@ import numpy as np
 
 from pipeline.errors import OhrcError
 from pipeline.fileio import write_json
-from pipeline.geometry.rectify import Rectification, apply, rectify, warp, warp_right
+from pipeline.geometry.rectify import Rectification, rectify, warp, warp_right
 from pipeline.matching.dense import MATCHERS, SUBPIXEL, dense_disparity
 from pipeline.matching.mapproject import (
     BLOCK_PX,
@@ -379,7 +379,7 @@ def search_range(
 ) -> tuple[int, int]:
     """First disparity and number of levels covering the tie points' disparities with a
     margin (px) and a tenth of their spread."""
-    disparity = apply(rect.right, right_xy)[:, 0] - apply(rect.left, left_xy)[:, 0]
+    disparity = rect.disparities(left_xy, right_xy)
     low, high = np.percentile(disparity, [0.5, 99.5])
     pad = margin_px + 0.1 * (high - low)
     first, last = int(np.floor(low - pad)), int(np.ceil(high + pad))

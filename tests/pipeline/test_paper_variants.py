@@ -12,7 +12,10 @@ def _region(name: str, b_over_h: float, void: float) -> dict:
         "name": name,
         "geometry": {"b_over_h": b_over_h},
         "void_fraction": void,
-        "void_causes": {"void_fraction_stereo": void / 2},
+        "void_fraction_high": void > 0.2,
+        "void_causes": {"void_fraction_stereo": void / 2, "void_fraction_shadow": void / 2},
+        "has_nac_validation": True,
+        "reference_dtm": "nac.tif",
         "native": {"nmad": 0.4, "rmse": 0.5},
         "total_seconds": 20.0,
     }
