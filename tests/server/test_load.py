@@ -7,6 +7,7 @@ without end, and oversized bodies are refused at once. Against a real ``ohrc ser
 from __future__ import annotations
 
 import asyncio
+import gc
 import os
 import random
 import signal
@@ -419,18 +420,24 @@ def _at_once(url: str, paths: list[str]) -> list[tuple[int, str | None, float]]:
 def test_tiles_beyond_the_rendering_slots_are_answered_503_at_once(
     load_settings: Settings, monkeypatch: pytest.MonkeyPatch
 ):
-    _slow_renders(monkeypatch, 0.5)
+    """The refusals come while the first render still runs: measured against the first
+    answer rendered, not against the clock, so a pause of the whole process (a garbage
+    collection of a long test session, a busy machine) delays both alike."""
+    _slow_renders(monkeypatch, 1.5)
     limits = replace(ServiceLimits(), tile_concurrency=1, tile_queue=1)
     with live(create_app(replace(load_settings, service=limits))) as url:
         with httpx.Client(base_url=url) as api:
             product = api.get("/api/products").json()["items"][0]["id"]
         tiles = [f"/api/products/{product}/tiles/0/0/0.png?low={n}&high=200" for n in range(6)]
+        gc.collect()
         results = _at_once(url, tiles)
         assert httpx.get(f"{url}/api/health").status_code == 200
     statuses = Counter(status for status, _, _ in results)
     assert statuses == {200: 2, 503: 4}, results  # one rendering, one waiting, 4 refused
+    first_rendered = min(seconds for status, _, seconds in results if status == 200)
     refused = [(retry, seconds) for status, retry, seconds in results if status == 503]
-    assert all(retry == "1" and seconds < 0.4 for retry, seconds in refused), refused
+    assert all(retry == "1" for retry, _ in refused), refused
+    assert all(seconds < first_rendered - 1.0 for _, seconds in refused), results
 
 
 def test_a_rendered_tile_is_answered_while_every_rendering_slot_is_taken(
