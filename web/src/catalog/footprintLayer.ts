@@ -4,12 +4,21 @@
 // coordinates; a footprint narrower than DOT_BELOW_PX screen pixels is drawn as a dot at its
 // centre (a marker DOT_RADIUS_PX across, outlined, so that it shows at global zoom), one
 // wider than LABEL_ABOVE_PX gets its label.
+//
+// In a browser without a GPU (software canvas) drawing the whole catalog is most of a
+// frame's cost, so the canvas is drawn again only when the view, the size or the content
+// changed (a frame for a basemap tile that arrived reuses it), and the dots, over every
+// ring, are stamped into a pixel buffer from one marker per colour, once per screen pixel
+// and colour (dotStamp.ts), instead of filling and stroking thousands of arcs (catalog
+// page benchmark, tests/bench/test_bench_catalog_page.py).
 import type { FrameState } from "ol/Map";
 import Layer from "ol/layer/Layer";
+import { dotMarker, type Marker, stampUnder, unpremultiply } from "./dotStamp";
 
 /** Footprints narrower than this many screen pixels are drawn as dots. */
 export const DOT_BELOW_PX = 6;
 const DOT_RADIUS_PX = 5;
+const DOT_OUTLINE_PX = 1.5;
 /** Footprints wider than this many screen pixels carry their label, the widest first, at
  * most MAX_LABELS of them and none over another (a label holds a LABEL_CELL_PX cell of the
  * screen): thousands of stacked labels say nothing and cost seconds of text drawing. */
@@ -61,6 +70,9 @@ export function ringContains(geometry: FootprintGeometry, i: number, x: number, 
 
 const boxWidth = (b: Float64Array, i: number) => Math.max(b[4 * i + 2] - b[4 * i], b[4 * i + 3] - b[4 * i + 1]);
 
+/** Half the side of a dot marker, CSS pixels: the dot and its outline. */
+const MARKER_HALF_PX = DOT_RADIUS_PX + 2;
+
 export class FootprintLayer extends Layer {
   private geometry: FootprintGeometry = footprintGeometry([]);
   /** Footprint indices grouped by colour, and each group's colour. */
@@ -68,6 +80,13 @@ export class FootprintLayer extends Layer {
   private readonly canvas = document.createElement("canvas");
   private labels: string[] = [];
   private fillAlpha = FILL_ALPHA;
+  /** What the canvas shows: the frame's transform, size and pixel ratio, and the content's
+   * revision (bumped by every setter); the canvas is drawn again when it differs. */
+  private drawn = "";
+  private revision = 0;
+  private readonly markers = new Map<string, Marker>();
+  /** The dots of a frame, stamped in a buffer and drawn over the rings in one go. */
+  private readonly dotCanvas = document.createElement("canvas");
 
   constructor() {
     super({});
@@ -84,6 +103,7 @@ export class FootprintLayer extends Layer {
   /** The opacity of the footprints' fill (0..1; outlines and dots stay opaque). */
   setFillAlpha(alpha: number): void {
     this.fillAlpha = alpha;
+    this.revision += 1;
     this.changed();
   }
 
@@ -95,6 +115,7 @@ export class FootprintLayer extends Layer {
       else byColor.set(color, [i]);
     });
     this.groups = [...byColor].map(([color, members]) => ({ color, members }));
+    this.revision += 1;
     this.changed();
   }
 
@@ -102,6 +123,9 @@ export class FootprintLayer extends Layer {
     if (!frameState) return this.canvas;
     const [width, height] = frameState.size;
     const ratio = frameState.pixelRatio;
+    const shown = [...frameState.coordinateToPixelTransform, width, height, ratio, this.revision].join(",");
+    if (shown === this.drawn) return this.canvas;
+    this.drawn = shown;
     if (this.canvas.width !== Math.round(width * ratio) || this.canvas.height !== Math.round(height * ratio)) {
       this.canvas.width = Math.round(width * ratio);
       this.canvas.height = Math.round(height * ratio);
@@ -115,18 +139,20 @@ export class FootprintLayer extends Layer {
     const [viewMinX, viewMinY, viewMaxX, viewMaxY] = frameState.extent!;
     const { coordinates, starts, boxes } = this.geometry;
     const labelled: number[] = [];
+    const stride = width + 2 * MARKER_HALF_PX;
+    const dots: { color: string; pixels: Set<number> }[] = [];
     for (const { color, members } of this.groups) {
-      const dots = new Path2D();
+      const pixels = new Set<number>();
+      dots.push({ color, pixels });
       const rings = new Path2D();
       for (const i of members) {
         if (boxes[4 * i] > viewMaxX || boxes[4 * i + 2] < viewMinX || boxes[4 * i + 1] > viewMaxY || boxes[4 * i + 3] < viewMinY) continue;
         if (boxWidth(boxes, i) / resolution < DOT_BELOW_PX) {
           const x = (boxes[4 * i] + boxes[4 * i + 2]) / 2;
           const y = (boxes[4 * i + 1] + boxes[4 * i + 3]) / 2;
-          const px = a * x + c * y + e;
-          const py = b * x + d * y + f;
-          dots.moveTo(px + DOT_RADIUS_PX, py);
-          dots.arc(px, py, DOT_RADIUS_PX, 0, 2 * Math.PI);
+          const column = Math.round(a * x + c * y + e) + MARKER_HALF_PX;
+          const row = Math.round(b * x + d * y + f) + MARKER_HALF_PX;
+          if (column >= 0 && column < stride && row >= 0 && row < height + 2 * MARKER_HALF_PX) pixels.add(row * stride + column);
           continue;
         }
         for (let k = starts[i]; k < starts[i + 1]; k += 2) {
@@ -145,13 +171,44 @@ export class FootprintLayer extends Layer {
       context.globalAlpha = 1;
       context.lineWidth = 1.4;
       context.stroke(rings);
-      context.fill(dots);
-      context.lineWidth = 1.5;
-      context.strokeStyle = "rgba(255, 255, 255, 0.9)";
-      context.stroke(dots);
     }
+    this.drawDots(context, dots, stride, ratio);
     this.drawLabels(context, labelled, [a, b, c, d, e, f]);
     return this.canvas;
+  }
+
+  /** Each colour's dot marker at each of its pixels (row * ``stride`` + column, CSS
+   * pixels, of a dot's centre shifted by MARKER_HALF_PX, so that a marker overlapping the
+   * canvas's top or left edge has a place too), over everything drawn so far; stamped in
+   * a buffer of the rows the dots reach. */
+  private drawDots(context: CanvasRenderingContext2D, dots: { color: string; pixels: Set<number> }[], stride: number, ratio: number): void {
+    let [first, last] = [Infinity, -Infinity];
+    for (const { pixels } of dots) {
+      for (const pixel of pixels) [first, last] = [Math.min(first, pixel), Math.max(last, pixel)];
+    }
+    if (first > last) return;
+    const { width, height } = this.canvas;
+    const top = Math.max(0, Math.round((Math.floor(first / stride) - 2 * MARKER_HALF_PX) * ratio));
+    const bottom = Math.min(height, Math.round((Math.floor(last / stride) + 1) * ratio) + 1);
+    if (bottom <= top) return;
+    const image = new ImageData(width, bottom - top);
+    const words = new Uint32Array(image.data.buffer);
+    for (const { color, pixels } of [...dots].reverse()) { // topmost first (stampUnder)
+      const key = `${color}@${ratio}`;
+      let marker = this.markers.get(key);
+      if (!marker) this.markers.set(key, (marker = dotMarker(color, DOT_RADIUS_PX, DOT_OUTLINE_PX, MARKER_HALF_PX, ratio)));
+      for (const pixel of [...pixels].reverse()) {
+        const row = Math.floor(pixel / stride);
+        const left = Math.round((pixel - row * stride - 2 * MARKER_HALF_PX) * ratio);
+        stampUnder(words, width, bottom - top, marker, left, Math.round((row - 2 * MARKER_HALF_PX) * ratio) - top);
+      }
+    }
+    unpremultiply(words);
+    if (this.dotCanvas.width !== width || this.dotCanvas.height !== image.height) [this.dotCanvas.width, this.dotCanvas.height] = [width, image.height];
+    this.dotCanvas.getContext("2d")!.putImageData(image, 0, 0);
+    context.setTransform(1, 0, 0, 1, 0, 0);
+    context.drawImage(this.dotCanvas, 0, top);
+    context.setTransform(ratio, 0, 0, ratio, 0, 0);
   }
 
   /** The labels of the widest labelled footprints at their box centres (white on a dark

@@ -81,8 +81,18 @@ export function footprintTooltip(props: FootprintProperties, cameraOffsetM?: num
   return `${props.id}\n${utc(props.start_utc)}, ${props.processing_level}${sun}${camera}`;
 }
 
+/** An OpenLayers map that can draw a frame and ask for its tiles at once: OpenLayers asks
+ * in a task it queues after each frame, which the browser may run only after the next
+ * frame. */
+class CatalogOlMap extends OlMap {
+  renderNowWithTiles(): void {
+    this.renderSync();
+    this.handlePostRender();
+  }
+}
+
 export class FootprintMap {
-  readonly map: OlMap;
+  readonly map: CatalogOlMap;
   private projectionName: MapProjectionName;
   private footprints: Footprint[] = [];
   private colors: string[] = [];
@@ -107,7 +117,7 @@ export class FootprintMap {
     readout: CursorReadout<[number, number]>) {
     this.projectionName = projection;
     this.graticule = this.makeGraticule();
-    this.map = new OlMap({
+    this.map = new CatalogOlMap({
       target,
       overlays: [this.tooltipOverlay, this.chooserOverlay],
       layers: [
@@ -315,6 +325,22 @@ export class FootprintMap {
     this.userBasemap?.setVisible(kind === "user");
     this.layer.setFillAlpha(kind ? FILL_ALPHA_OVER_BASEMAP : FILL_ALPHA);
     this.imagery.update(this.map, this.projectionName, this.footprints, this.geometry);
+  }
+
+  /** Resolves after the next frame with every tile of its view loaded (the frame already
+   * due, if one is: none is added). */
+  complete(): Promise<void> {
+    return new Promise((resolve) => {
+      this.map.once("rendercomplete", () => resolve());
+      this.map.render();
+    });
+  }
+
+  /** With the user's basemap shown, draw the frame now and ask for its basemap tiles at
+   * once, instead of in the next frame's task (catalog page benchmark: one frame fewer
+   * before the view is complete). */
+  basemapTilesFirst(): void {
+    if (this.userBasemap?.getVisible()) this.map.renderNowWithTiles();
   }
 
   /** Add the user's basemap (hidden until chosen) under every other layer. */

@@ -14,7 +14,7 @@ import { numberParam, updateUrl, urlParams } from "../state/url";
 import { byId, fill, h, reporting, showAlert } from "../ui/dom";
 import { COLOR_ATTRIBUTES, colorFootprints, type ColorAttribute } from "./coloring";
 import { filterFields, pairQuery } from "./filters";
-import { userBasemapLayer } from "./basemapLayer";
+import { type BasemapInfo, userBasemapLayer } from "./basemapLayer";
 import { FootprintMap, meanLatitude, type Basemap } from "./footprintMap";
 import { pairPanel, productPanel } from "./panels";
 import { renderPairTable } from "./pairTable";
@@ -149,9 +149,10 @@ class CatalogPage {
     updateUrl({ basemap: kind || null });
   }
 
-  /** Offer the user's basemap when the server has one (OHRC_BASEMAP). */
-  async loadUserBasemap(): Promise<void> {
-    const [info] = await api.basemaps();
+  /** Offer the user's basemap when the server has one (OHRC_BASEMAP), and show it when
+   * the URL asks for it; the list was requested before the page was built. */
+  async loadUserBasemap(request: Promise<BasemapInfo[]>): Promise<void> {
+    const [info] = await request;
     if (!info) return;
     this.map.addUserBasemap(userBasemapLayer(info));
     const select = byId<HTMLSelectElement>("basemap");
@@ -181,6 +182,7 @@ class CatalogPage {
     const view = (params.get("view") ?? "").split(",").map(Number);
     if (view.length === 3 && view.every(Number.isFinite)) this.map.setViewState({ lon: view[0], lat: view[1], resolution: view[2] });
     else this.map.fit();
+    this.map.basemapTilesFirst();
     this.showRegion();
     this.showSite();
     byId("footprint-count").textContent = `${this.map.footprintCount} footprint(s)`;
@@ -270,19 +272,24 @@ class CatalogPage {
     });
   }
 
-  async start(footprints: Promise<FootprintCollection>, pairs: Promise<Page<Pair>>): Promise<void> {
+  async start(footprints: Promise<FootprintCollection>, pairs: Promise<Page<Pair>>, basemaps: Promise<BasemapInfo[]>): Promise<void> {
     const pairId = numberParam(urlParams(), "pair");
+    // The basemap first (its list is small and soon here): the footprints are then drawn
+    // once, with the fill they have over a basemap, in the frame that asks for the basemap's
+    // tiles of their view.
+    const basemap = reporting("Basemap", () => this.loadUserBasemap(basemaps));
+    let drawn = this.map.complete();
     await Promise.all([
-      reporting("Footprints", () => this.loadFootprints(footprints)),
+      reporting("Footprints", async () => {
+        await basemap;
+        await this.loadFootprints(footprints);
+        drawn = this.map.complete(); // the frame drawing them and every tile of their view
+      }),
       this.loadPairs(pairs),
-      reporting("Basemap", () => this.loadUserBasemap()),
     ]);
     this.trackView();
     if (pairId !== null) await this.explainPair({ id: pairId });
-    await new Promise((resolve) => {
-      this.map.map.once("rendercomplete", resolve);
-      this.map.map.render();
-    });
+    await drawn;
     byId("map").dataset.footprints = String(this.map.footprintCount);
     document.body.dataset.readyMs = String(Math.round(performance.now()));
   }
@@ -293,9 +300,9 @@ function requestPairs(params: URLSearchParams): Promise<Page<Pair>> {
   return api.pairs({ ...pairQuery(params), limit: PAGE_SIZE, offset: numberParam(params, "offset") ?? 0 });
 }
 
-// Both requests leave before the map is built, which takes a while.
+// The requests leave before the map is built, which takes a while.
 const footprints = api.footprints();
 const pairs = requestPairs(urlParams());
-footprints.catch(() => undefined);
-pairs.catch(() => undefined);
-void new CatalogPage().start(footprints, pairs);
+const basemaps = api.basemaps();
+for (const request of [footprints, pairs, basemaps]) request.catch(() => undefined);
+void new CatalogPage().start(footprints, pairs, basemaps);
