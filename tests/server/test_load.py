@@ -381,8 +381,13 @@ def test_event_streams_are_capped_per_client_and_in_all(load_settings: Settings)
 
 
 def _slow_renders(monkeypatch: pytest.MonkeyPatch, seconds: float) -> None:
-    """Every image tile rendered takes ``seconds`` longer."""
+    """Every image tile rendered takes ``seconds`` longer; the tiles kept by the process
+    (``server.api.http_cache.KEPT``, shared by every app in it: earlier tests rendered
+    these tiles) are let go, so that each tile asked is rendered."""
     import server.api.routers.tiles as tile_routes
+    from server.api.http_cache import KEPT
+
+    KEPT.clear()
 
     render = tile_routes.tile_png
     monkeypatch.setattr(
@@ -445,8 +450,9 @@ def test_a_rendered_tile_is_answered_while_every_rendering_slot_is_taken(
 ):
     """A tile already rendered (kept, or the client's own copy: 304) needs no rendering
     slot: it is answered at once while slow renders hold the only slot and wait for it
-    (the queue not full: then tiles are shed at the door)."""
-    _slow_renders(monkeypatch, 1.0)
+    (the queue not full: then tiles are shed at the door). "At once": before the first
+    render is done, half its time ahead (a pause of the whole process delays both)."""
+    _slow_renders(monkeypatch, 1.5)
     limits = replace(ServiceLimits(), tile_concurrency=1, tile_queue=2)
     with live(create_app(replace(load_settings, service=limits))) as url:
         with httpx.Client(base_url=url) as api:
@@ -455,23 +461,26 @@ def test_a_rendered_tile_is_answered_while_every_rendering_slot_is_taken(
             etag = api.get(kept).headers["etag"]  # rendered once, then kept
         renders = [f"{kept}?low={n}&high=200" for n in range(2)]
         with httpx.Client(base_url=url, timeout=30) as viewer:
-            answers: list[int] = []
+            answers: list[tuple[int, float]] = []
             threads = [
-                threading.Thread(target=lambda p=p: answers.append(viewer.get(p).status_code))
+                threading.Thread(
+                    target=lambda p=p: answers.append((viewer.get(p).status_code, time.monotonic()))
+                )
                 for p in renders
             ]
+            gc.collect()
             for thread in threads:
                 thread.start()
             time.sleep(0.3)  # both renders admitted: one rendering, one waiting
-            started = time.monotonic()
             again = viewer.get(kept)
             revalidated = viewer.get(kept, headers={"If-None-Match": etag})
-            seconds = time.monotonic() - started
+            answered = time.monotonic()
             for thread in threads:
                 thread.join()
     assert again.status_code == 200 and revalidated.status_code == 304
-    assert seconds < 0.5, seconds
-    assert sorted(answers) == [200, 200]
+    assert sorted(status for status, _ in answers) == [200, 200]
+    first_rendered = min(done for _, done in answers)
+    assert answered < first_rendered - 0.75, (answered, answers)
 
 
 def test_a_free_rendering_slot_goes_to_the_waiting_clients_in_turn():
