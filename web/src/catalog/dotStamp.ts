@@ -64,14 +64,16 @@ export function stampUnder(target: Uint32Array, width: number, height: number, m
   }
 }
 
+/** The straight value of the channel at bit ``shift`` of premultiplied ``value`` of alpha ``a``. */
+const straight = (value: number, shift: number, a: number) => Math.min(255, Math.round((((value >>> shift) & 255) * 255) / a));
+
 /** ``pixels`` (premultiplied words) as straight RGBA (what ImageData holds), in place. */
 export function unpremultiply(pixels: Uint32Array): void {
   for (let i = 0; i < pixels.length; i += 1) {
     const value = pixels[i];
     const a = value >>> 24;
     if (a === 0 || a === 255) continue;
-    const straight = (channel: number) => Math.min(255, Math.round((((value >>> channel) & 255) * 255) / a));
-    pixels[i] = word(straight(0), straight(8), straight(16), a);
+    pixels[i] = word(straight(value, 0, a), straight(value, 8, a), straight(value, 16, a), a);
   }
 }
 

@@ -70,6 +70,9 @@ export function ringContains(geometry: FootprintGeometry, i: number, x: number, 
 
 const boxWidth = (b: Float64Array, i: number) => Math.max(b[4 * i + 2] - b[4 * i], b[4 * i + 3] - b[4 * i + 1]);
 
+/** The dots of one frame: each colour group's screen pixels (``FootprintLayer.drawDots``). */
+type Dots = { color: string; pixels: Set<number> }[];
+
 /** Half the side of a dot marker, CSS pixels: the dot and its outline. */
 const MARKER_HALF_PX = DOT_RADIUS_PX + 2;
 
@@ -140,7 +143,7 @@ export class FootprintLayer extends Layer {
     const { coordinates, starts, boxes } = this.geometry;
     const labelled: number[] = [];
     const stride = width + 2 * MARKER_HALF_PX;
-    const dots: { color: string; pixels: Set<number> }[] = [];
+    const dots: Dots = [];
     for (const { color, members } of this.groups) {
       const pixels = new Set<number>();
       dots.push({ color, pixels });
@@ -181,7 +184,7 @@ export class FootprintLayer extends Layer {
    * pixels, of a dot's centre shifted by MARKER_HALF_PX, so that a marker overlapping the
    * canvas's top or left edge has a place too), over everything drawn so far; stamped in
    * a buffer of the rows the dots reach. */
-  private drawDots(context: CanvasRenderingContext2D, dots: { color: string; pixels: Set<number> }[], stride: number, ratio: number): void {
+  private drawDots(context: CanvasRenderingContext2D, dots: Dots, stride: number, ratio: number): void {
     let [first, last] = [Infinity, -Infinity];
     for (const { pixels } of dots) {
       for (const pixel of pixels) [first, last] = [Math.min(first, pixel), Math.max(last, pixel)];
