@@ -32,6 +32,8 @@ SCALING_WINDOW = (6144, 4096)
 STAGES = "crop..grid"
 """The tiled chain (the stages after grid hold a DEM in memory)."""
 SAMPLE_S = 0.25
+SCALING_ROUNDS = 2
+"""Runs of the scaling window on each number of workers, in turns."""
 
 
 def run(work: Path | None = None, lines: int = 16000) -> dict:
@@ -73,15 +75,31 @@ def measure(
     if len(sizes) == 2:
         peaks = [figures[s]["peak_rss_gb"]["max"] for s in sizes]
         figures["peak_growth"] = peaks[1] / peaks[0] - 1
-    spec = {**base, "left_window": _window(overlap.as_list(), *scaling_window)}
-    runs = {n: job_figures(spec, work / f"scaling-{n}", workers=n) for n in (1, 2)}
-    figures["scaling"] = {
-        "window": list(scaling_window),
-        "seconds": {n: r["seconds"] for n, r in runs.items()},
-        "speedup": runs[1]["seconds"] / runs[2]["seconds"],
-        "identical_dem": runs[1]["dem_sha256"] == runs[2]["dem_sha256"],
-    }
+    figures["scaling"] = scaling(
+        {**base, "left_window": _window(overlap.as_list(), *scaling_window)}, work
+    )
     return figures
+
+
+def scaling(spec: dict, work: Path) -> dict[str, Any]:
+    """The job on one worker process and on two, ``SCALING_ROUNDS`` times each in turns:
+    the best wall seconds of each (a busy neighbour on the shared host only slows a run
+    down), their ratio, every run's seconds, and whether every run gave the same DEM."""
+    runs: dict[int, list[dict[str, Any]]] = {1: [], 2: []}
+    for round_ in range(SCALING_ROUNDS):
+        for n in runs:
+            runs[n].append(job_figures(spec, work / f"scaling-{n}-{round_}", workers=n))
+    best = {n: min(r["seconds"] for r in done) for n, done in runs.items()}
+    return {
+        "window": spec["left_window"][2:],
+        "seconds": best,
+        "runs_seconds": {n: [r["seconds"] for r in done] for n, done in runs.items()},
+        "stage_seconds": {
+            n: min(done, key=lambda r: r["seconds"])["stage_seconds"] for n, done in runs.items()
+        },
+        "speedup": best[1] / best[2],
+        "identical_dem": len({r["dem_sha256"] for done in runs.values() for r in done}) == 1,
+    }
 
 
 def _window(overlap: list[int], width: int, height: int) -> list[int]:

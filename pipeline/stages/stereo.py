@@ -64,6 +64,14 @@ ALIGNMENT = "mapproject"
 stereo voids of the steepest region; on ``ohrc bench stereo`` the DEM's NMAD went from
 0.113 to 0.106 m, at twice the stereo stage's time (README, Performance)."""
 MAX_LEVELS = 512
+RELIEF_ALLOWANCE = {"ncc": 1.0, "mgm": 0.1, "sgbm": 0.1}
+"""Per matcher, the fraction of a tile's tie points' disparity spread its first match
+searches beyond their range on either side (with the margin): a crater floor or a hill
+between the tie points lies outside that range. ``ncc`` searches coarse to fine, so a cell
+searches the levels around its coarse disparities only and the whole allowance costs little
+(strip preset, 6144 x 4096 px, six tiles: a crater floor that one tile's range had cut off
+at a seam came back, stereo coverage 90.8 -> 94.2 %, the stage's time +4 %; README,
+Performance); the others' costs span every level, so they keep a tenth."""
 PARAMETERS = (
     Parameter(
         "matcher",
@@ -223,7 +231,13 @@ def match_tile(
     right = read_chip_window(crop / "right.tif", right_box)
     local_left, local_right = left_xy[near] - (lx, ly), right_xy[near] - (rx, ry)
     rect = rectify(local_left, local_right, left.shape)
-    low, levels = search_range(rect, local_left, local_right, settings["disparity_margin_px"])
+    low, levels = search_range(
+        rect,
+        local_left,
+        local_right,
+        settings["disparity_margin_px"],
+        RELIEF_ALLOWANCE[settings["matcher"]],
+    )
     left_r = warp(left, rect.left, rect.width, rect.height)
     flat = np.zeros((rect.height, rect.width + levels + 2 * radius), np.float32)
     right_r = warp_right(right, rect, flat, low)
@@ -346,7 +360,9 @@ def _right_box(
     window; None when it lies outside the right chip."""
     design = np.column_stack([left_xy, np.ones(len(left_xy))])
     fit = np.linalg.lstsq(design, right_xy, rcond=None)[0]
-    misfit = float(np.abs(design @ fit - right_xy).max()) if len(left_xy) else 0.0
+    residual = design @ fit - right_xy if len(left_xy) else np.zeros((1, 2))
+    allowance = RELIEF_ALLOWANCE[settings["matcher"]] * float(np.ptp(residual, 0).max())
+    misfit = float(np.abs(residual).max()) + allowance
     x0, y0, x1, y1 = left_box
     corners = np.array([[x0, y0, 1], [x1, y0, 1], [x1, y1, 1], [x0, y1, 1]], float) @ fit
     grow = misfit + settings["disparity_margin_px"] + settings["ncc_radius"] + 2 * PAD_PX
@@ -375,22 +391,30 @@ def chip_tie_points(bundle_dir: Path, crop_dir: Path) -> tuple[np.ndarray, np.nd
 
 
 def search_range(
-    rect: Rectification, left_xy: np.ndarray, right_xy: np.ndarray, margin_px: int
+    rect: Rectification,
+    left_xy: np.ndarray,
+    right_xy: np.ndarray,
+    margin_px: int,
+    allowance: float,
 ) -> tuple[int, int]:
     """First disparity and number of levels covering the tie points' disparities with a
-    margin (px) and a tenth of their spread."""
+    margin (px) and ``allowance`` times their spread on either side (``RELIEF_ALLOWANCE``),
+    at most ``MAX_LEVELS`` levels (the allowance shrinks first; OhrcError when the tie
+    points and the margin alone span more)."""
     disparity = rect.disparities(left_xy, right_xy)
     low, high = np.percentile(disparity, [0.5, 99.5])
-    pad = margin_px + 0.1 * (high - low)
-    first, last = int(np.floor(low - pad)), int(np.ceil(high + pad))
-    levels = last - first + 1
-    if levels > MAX_LEVELS:
+    spread = high - low
+    low, high = low - margin_px, high + margin_px
+    needed = int(np.ceil(high)) - int(np.floor(low)) + 1
+    if needed > MAX_LEVELS:
         raise OhrcError(
-            f"the tie points' disparities span {levels} levels (more than "
+            f"the tie points' disparities span {needed} levels (more than "
             f"{MAX_LEVELS}): the relief is too strong for this window; use a "
             "smaller window or check the tie points"
         )
-    return first, levels
+    beyond = max(0.0, min(allowance * spread, (MAX_LEVELS - needed) / 2 - 1))
+    first, last = int(np.floor(low - beyond)), int(np.ceil(high + beyond))
+    return first, last - first + 1
 
 
 def remove_speckles(disparity: np.ndarray, max_size: int, max_step: float = 1.0) -> np.ndarray:

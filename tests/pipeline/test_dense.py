@@ -10,7 +10,7 @@ import pytest
 from pipeline.errors import OhrcError
 from pipeline.matching.dense import MATCHERS, dense_disparity
 from pipeline.matching.ncc import match
-from pipeline.matching.pyramid import EXHAUSTIVE_LEVELS, coarse_to_fine
+from pipeline.matching.pyramid import EXHAUSTIVE_LEVELS, coarse_to_fine, halve
 from tests.pipeline.stereo_support import fraction_histogram, nmad, rendered_pair
 
 LEVELS = 32
@@ -70,6 +70,15 @@ def test_coarse_to_fine_finds_what_the_exhaustive_search_finds():
     assert both.sum() > 0.98 * np.isfinite(exhaustive.disparity).sum()
     assert np.abs(narrowed.disparity[both] - exhaustive.disparity[both]).max() < 1e-3
     assert np.nanmax(np.abs(narrowed.disparity - truth)) < 1
+
+
+def test_halving_takes_the_means_of_2_x_2_blocks_and_no_data_from_any_of_them():
+    image = np.arange(35, dtype=np.float32).reshape(5, 7)  # the odd last row, column dropped
+    image[0, 1] = np.nan
+    half = halve(image)
+    assert half.shape == (2, 3) and half.dtype == np.float32
+    assert np.isnan(half[0, 0]) and np.isfinite(half).sum() == 5
+    assert half[0, 1] == (2 + 3 + 9 + 10) / 4 and half[1, 2] == (18 + 19 + 25 + 26) / 4
 
 
 def test_an_unknown_matcher_is_refused(pair):
