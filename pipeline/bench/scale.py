@@ -66,6 +66,12 @@ def measure(
     overlap = whole_overlap_window(Product.open(labels[0]), Product.open(labels[1]))
     truth = next((archive / "truth").iterdir())
     figures: dict[str, Any] = {"overlap_window": overlap.as_list(), "cores": _cores()}
+    # first, while the host's page cache holds little: with the large windows' outputs in
+    # it (12 GB at 16 000 lines) a two-worker run took 93.6 s against 82.1 s once they
+    # were deleted, the one-worker run 130.8 against 127.4 s (2026-12-24, same hour)
+    scaling_figures = scaling(
+        {**base, "left_window": _window(overlap.as_list(), *scaling_window)}, work
+    )
     for width, height in windows:
         spec = {**base, "left_window": _window(overlap.as_list(), width, height)}
         name = f"{width}x{height}"
@@ -75,9 +81,7 @@ def measure(
     if len(sizes) == 2:
         peaks = [figures[s]["peak_rss_gb"]["max"] for s in sizes]
         figures["peak_growth"] = peaks[1] / peaks[0] - 1
-    figures["scaling"] = scaling(
-        {**base, "left_window": _window(overlap.as_list(), *scaling_window)}, work
-    )
+    figures["scaling"] = scaling_figures
     return figures
 
 

@@ -19,8 +19,11 @@ from pipeline.geometry.rigid import MovedCamera
 from pipeline.stages.chips import crop_windows, read_chip, read_chip_window
 from pipeline.stages.tiles import Tile, TilePlacement, tile_folder
 
-CHUNK = 1_000_000
-"""Disparities triangulated at a time (bounds the rays' memory)."""
+CHUNK = 65_536
+"""Disparities triangulated at a time: a chunk's rays and their temporaries (a few MB) stay
+in the processor's caches. A tile of the strip preset triangulated in 3.0-3.1 s against
+3.6-4.8 s with chunks of 1 000 000 (one process), 2.4-3.6 s against 3.3-3.7 s with two
+tiles at once; the same points, bit for bit (2026-12-24, AMD EPYC host)."""
 
 
 def adjusted_cameras(bundle_dir: Path, spec: dict) -> list[LinescanCamera]:
