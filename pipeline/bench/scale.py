@@ -93,15 +93,13 @@ def scaling(spec: dict, work: Path) -> dict[str, Any]:
     for round_ in range(SCALING_ROUNDS):
         for n in runs:
             runs[n].append(job_figures(spec, work / f"scaling-{n}-{round_}", workers=n))
-    best = {n: min(r["seconds"] for r in done) for n, done in runs.items()}
+    best = {n: min(done, key=lambda r: r["seconds"]) for n, done in runs.items()}
     return {
         "window": spec["left_window"][2:],
-        "seconds": best,
+        "seconds": {n: r["seconds"] for n, r in best.items()},
         "runs_seconds": {n: [r["seconds"] for r in done] for n, done in runs.items()},
-        "stage_seconds": {
-            n: min(done, key=lambda r: r["seconds"])["stage_seconds"] for n, done in runs.items()
-        },
-        "speedup": best[1] / best[2],
+        "stage_seconds": {n: r["stage_seconds"] for n, r in best.items()},
+        "speedup": best[1]["seconds"] / best[2]["seconds"],
         "identical_dem": len({r["dem_sha256"] for done in runs.values() for r in done}) == 1,
     }
 
