@@ -8,15 +8,14 @@ points (every k-th point of every tile). Each tile splats its own points
 multiples of the posting, covering its points grown by the search radius, holding the
 weighted sums of height, error and intensity, the weight and the count (``part.npy``).
 The parts are then added in tile order band by band into the DEM, error, count and ortho
-COGs (``pipeline.formats.raster.CogWriter``). Since every cell's sums come from all the
-points within reach of it whatever tile they belong to, the DEM is the one gridding the
-whole cloud at once would give: no seam, and the same bits whatever the number of
-workers and the order the tiles finished in.
+COGs (``pipeline.formats.raster.CogWriter``), each COG a unit of work of its own. Since
+every cell's sums come from all the points within reach of it whatever tile they belong
+to, the DEM is the one gridding the whole cloud at once would give: no seam, and the same
+bits whatever the number of workers and the order the tiles finished in.
 """
 
 from __future__ import annotations
 
-from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,7 +31,7 @@ from pipeline.formats.raster import NODATA, CogWriter
 from pipeline.geometry.geodesy import LocalFrame, local_crs, lonlat_to_xyz, xyz_to_lonlat
 from pipeline.geometry.gridding import splat
 from pipeline.stage import StageContext
-from pipeline.stages.tiles import Tile, map_tiles, read_tile_done, tile_folder
+from pipeline.stages.tiles import Tile, map_ordered, map_tiles, read_tile_done, tile_folder
 
 SAMPLE_POINTS = 200_000
 """Points of the whole cloud the map frame's centre is the median of."""
@@ -113,7 +112,7 @@ def grid_tiles(
     centre = (float(lon), float(lat))
     parts = map_tiles(context, tiles, splat_tile, points_stage, centre, posting, radius, move)
     crs = local_crs(*centre)
-    figures = assemble(context.out, tiles, parts, posting, crs)
+    figures = assemble(context, tiles, parts, posting, crs)
     for tile in tiles:
         (tile_folder(context.out, tile) / PART).unlink(missing_ok=True)
     points = sum(p["points"] for p in parts.values())
@@ -137,7 +136,7 @@ def splat_tile(
     radius: float,
     move: MapMove | None,
 ) -> dict[str, Any]:
-    """Splat one tile's points onto its part of the grid (``PART``: rows x cols x 5
+    """Splat one tile's points onto its part of the grid (``PART``: 5 x rows x cols
     float64: weighted sums of height, error, intensity; weight; count); returns the part's
     place: ``bounds`` (west, south, east, north) of its points' cells, ``origin`` (west,
     north) and ``shape`` of the part, grown by the reach of ``radius``."""
@@ -157,7 +156,7 @@ def splat_tile(
     started = time.perf_counter()
     sums, weights, counts = splat(x, y, values, transform, shape, radius)
     seconds = time.perf_counter() - started
-    part = np.concatenate([sums, weights[..., None], counts[..., None]], axis=2)
+    part = np.stack([sums[..., 0], sums[..., 1], sums[..., 2], weights, counts])
     np.save(folder / PART, part)
     return {
         "points": int(len(xyz)),
@@ -168,85 +167,113 @@ def splat_tile(
     }
 
 
+@dataclass(frozen=True)
+class Assembly:
+    """Where the tiles' parts go: the grid covering every tile's points (``shape`` rows x
+    columns of ``posting`` m, its north-west corner at map (``west``, ``north``) m, cells
+    aligned to multiples of the posting) in ``crs``, and the tiles with points and their
+    parts' places (``splat_tile``'s figures), in tile order."""
+
+    placed: list[tuple[Tile, dict[str, Any]]]
+    west: float
+    north: float
+    posting: float
+    shape: tuple[int, int]
+    crs: str
+
+    @property
+    def transform(self) -> Affine:
+        return Affine(self.posting, 0.0, self.west, 0.0, -self.posting, self.north)
+
+
+RASTERS: dict[str, tuple[str, float | None, tuple[int, ...]]] = {
+    "dem.tif": ("float32", NODATA, (0, 3, 4)),
+    "error.tif": ("float32", NODATA, (1, 3, 4)),
+    "count.tif": ("int32", None, (4,)),
+    "ortho.tif": ("uint8", 0, (2, 3, 4)),
+}
+"""The grid stage's rasters: dtype, no-data value and the channels of the parts' sums each
+is made of (the count's last), the largest to write first."""
+
+
 def assemble(
-    out: Path,
+    context: StageContext,
     tiles: list[Tile],
     parts: dict[str, dict[str, Any]],
     posting: float,
     crs: str,
 ) -> dict[str, Any]:
     """Add the tiles' parts, in tile order, band by band into the grid covering every
-    tile's points (cells aligned to multiples of the posting); write the four COGs."""
+    tile's points; write the four COGs, each a unit of work of its own (over Dask when the
+    job has a client: their compression is most of the assembly's time)."""
     placed = [(tile, parts[tile.id]) for tile in tiles if parts[tile.id]["points"]]
     bounds = np.array([p["bounds"] for _, p in placed])
     west, south = bounds[:, 0].min(), bounds[:, 1].min()
     east, north = bounds[:, 2].max(), bounds[:, 3].max()
     shape = (int(round((north - south) / posting)) + 1, int(round((east - west) / posting)) + 1)
-    transform = Affine(posting, 0.0, west, 0.0, -posting, north)
-    outputs = {
-        "dem.tif": ("float32", NODATA),
-        "error.tif": ("float32", NODATA),
-        "count.tif": ("int32", None),
-        "ortho.tif": ("uint8", 0),
-    }
-    band_rows = max(1, BAND_CELLS // shape[1])
-    valid, low, high = 0, np.inf, -np.inf
-    with ExitStack() as stack:
-        writers = {
-            name: stack.enter_context(CogWriter(out / name, shape, dtype, transform, crs, nodata))
-            for name, (dtype, nodata) in outputs.items()
-        }
-        for row in range(0, shape[0], band_rows):
-            rows = min(band_rows, shape[0] - row)
-            band = _band_sums(out, placed, west, north, posting, row, rows, shape[1])
-            for name, raster in _rasters(band).items():
-                writers[name].write(row, raster)
-            heights = band[..., 0][band[..., 4] > 0] / band[..., 3][band[..., 4] > 0]
-            valid += heights.size
-            if heights.size:
-                low, high = min(low, float(heights.min())), max(high, float(heights.max()))
+    assembly = Assembly(placed, float(west), float(north), posting, shape, crs)
+    written = map_ordered(context, write_raster, list(RASTERS), context.out, assembly)
+    dem = written[0]
     return {
         "size": [shape[1], shape[0]],
-        "valid_fraction": valid / (shape[0] * shape[1]),
-        "height_min_m": float(np.float32(low)),
-        "height_max_m": float(np.float32(high)),
+        "valid_fraction": dem["filled"] / (shape[0] * shape[1]),
+        "height_min_m": dem["min"],
+        "height_max_m": dem["max"],
     }
+
+
+def write_raster(name: str, out: Path, assembly: Assembly) -> dict[str, Any]:
+    """Write one of ``RASTERS`` into ``out`` by bands of rows; return its filled cells'
+    count and the least and greatest of their values (None when none is filled)."""
+    dtype, nodata, channels = RASTERS[name]
+    rows_per_band = max(1, BAND_CELLS // assembly.shape[1])
+    filled, low, high = 0, np.inf, -np.inf
+    with CogWriter(
+        out / name, assembly.shape, dtype, assembly.transform, assembly.crs, nodata
+    ) as writer:
+        for row in range(0, assembly.shape[0], rows_per_band):
+            rows = min(rows_per_band, assembly.shape[0] - row)
+            band = _band_sums(out, assembly, row, rows, channels)
+            raster = _raster(name, band)
+            writer.write(row, raster)
+            values = raster[band[-1] > 0]
+            filled += values.size
+            if values.size:
+                low, high = min(low, float(values.min())), max(high, float(values.max()))
+    return {"filled": filled, "min": low if filled else None, "max": high if filled else None}
 
 
 def _band_sums(
-    out: Path,
-    placed: list[tuple[Tile, dict[str, Any]]],
-    west: float,
-    north: float,
-    posting: float,
-    row: int,
-    rows: int,
-    cols: int,
+    out: Path, assembly: Assembly, row: int, rows: int, channels: tuple[int, ...]
 ) -> np.ndarray:
-    """Rows ``row`` .. ``row + rows`` of the parts' sums added in tile order."""
-    band = np.zeros((rows, cols, 5))
-    for tile, part in placed:
-        top = int(round((north - part["origin"][1]) / posting))
-        left = int(round((part["origin"][0] - west) / posting))
+    """Rows ``row`` .. ``row + rows`` of the parts' sums ``channels`` added in tile order
+    (channels x rows x columns)."""
+    cols = assembly.shape[1]
+    band = np.zeros((len(channels), rows, cols))
+    for tile, part in assembly.placed:
+        top = int(round((assembly.north - part["origin"][1]) / assembly.posting))
+        left = int(round((part["origin"][0] - assembly.west) / assembly.posting))
         height, width = part["shape"]
         r0, r1 = max(row, top), min(row + rows, top + height)
         c0, c1 = max(0, left), min(cols, left + width)
         if r0 >= r1 or c0 >= c1:
             continue
         sums = np.load(tile_folder(out, tile) / PART, mmap_mode="r")
-        band[r0 - row : r1 - row, c0:c1] += sums[r0 - top : r1 - top, c0 - left : c1 - left]
+        for index, channel in enumerate(channels):
+            band[index, r0 - row : r1 - row, c0:c1] += sums[
+                channel, r0 - top : r1 - top, c0 - left : c1 - left
+            ]
     return band
 
 
-def _rasters(band: np.ndarray) -> dict[str, np.ndarray]:
-    """The four rasters of a band of sums: mean height, mean error, count, ortho (1..255,
-    0 no data)."""
-    empty = band[..., 4] == 0
+def _raster(name: str, band: np.ndarray) -> np.ndarray:
+    """One raster of a band of its sums (``RASTERS``' channels): the mean height or error,
+    the count, or the ortho (the mean intensity as 1..255, 0 no data)."""
+    if name == "count.tif":
+        return band[0].astype(np.int32)
+    empty = band[-1] == 0
     with np.errstate(invalid="ignore", divide="ignore"):
-        means = band[..., :3] / band[..., 3:4]
-    return {
-        "dem.tif": np.where(empty, NODATA, means[..., 0]).astype(np.float32),
-        "error.tif": np.where(empty, NODATA, means[..., 1]).astype(np.float32),
-        "count.tif": band[..., 4].astype(np.int32),
-        "ortho.tif": np.where(empty, 0, np.clip(means[..., 2] * 254 + 1, 1, 255)).astype(np.uint8),
-    }
+        mean = band[0] / band[1]
+    if name == "ortho.tif":
+        return np.where(empty, 0, np.clip(mean * 254 + 1, 1, 255)).astype(np.uint8)
+    return np.where(empty, NODATA, mean).astype(np.float32)
