@@ -23,6 +23,7 @@ from typing import Any
 from pipeline.formats.product import Product
 from pipeline.pipelines.stereo import run_pipeline
 from pipeline.stages.crop import whole_overlap_window
+from pipeline.stages.tiles import use_dask_settings
 from pipeline.synthetic.archive import build_archive
 from pipeline.synthetic.presets import strip
 from pipeline.synthetic.seams import seam_errors
@@ -116,6 +117,7 @@ def job_figures(spec: dict, job: Path, workers: int) -> dict[str, Any]:
     from distributed import Client, LocalCluster
 
     os.environ["NUMBA_NUM_THREADS"] = "1"  # each worker process computes on one core
+    use_dask_settings()
     try:
         with (
             LocalCluster(n_workers=workers, threads_per_worker=1, processes=True) as cluster,

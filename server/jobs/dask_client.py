@@ -6,7 +6,8 @@ scheduler listens on loopback and so does its dashboard, which has no access con
 unless ``OHRC_DASK_DASHBOARD`` says otherwise. With
 ``OHRC_DASK_SCHEDULER=tcp://host:port`` it connects to that scheduler instead (a cluster
 started with ``dask scheduler`` / ``dask worker``, or with dask-jobqueue on SLURM or PBS).
-``OHRC_DASK_WORKERS=0`` disables Dask: stages then map their tiles serially.
+``OHRC_DASK_WORKERS=0`` disables Dask: stages then map their tiles serially. A local
+cluster's workers start with the pipeline's Dask settings (``pipeline/dask.yaml``).
 
 The job itself runs in a child process, which connects to the same scheduler by address
 (``connect``); results do not depend on where a tile ran.
@@ -18,6 +19,7 @@ import logging
 
 from distributed import Client, LocalCluster, WorkerPlugin
 
+from pipeline.stages.tiles import use_dask_settings
 from server.core.settings import JobSettings
 from server.jobs.niceness import lower_priority
 
@@ -34,6 +36,7 @@ def get_client(settings: JobSettings) -> Client | None:
     workers = settings.local_dask_workers
     if workers == 0:
         return None
+    use_dask_settings()
     cluster = LocalCluster(
         n_workers=workers,
         threads_per_worker=1,

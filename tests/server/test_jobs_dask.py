@@ -39,6 +39,8 @@ def test_tiles_over_a_local_cluster_equal_the_serial_result(tiny_archive: Path, 
         assert bound and set(bound) == {"127.0.0.1"}  # the dashboard: loopback only
         niceness = client.run(os.getpriority, os.PRIO_PROCESS, 0)  # the worker's event loop
         assert set(niceness.values()) == {JobSettings.job_nice}
+        trim = client.run(os.environ.get, "MALLOC_TRIM_THRESHOLD_")  # glibc's own thresholds
+        assert set(trim.values()) == {None}
         over_dask = run_stages(
             list(TEST_STAGES), _spec(tiny_archive), tmp_path / "dask", client=client
         )

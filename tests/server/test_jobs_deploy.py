@@ -109,3 +109,14 @@ def test_make_test_runs_the_suite_beside_postgresql():
     assert "make test" in (REPO / ".ci/run").read_text()
     script = (REPO / "scripts/postgres-test.sh").read_text()
     assert "OHRC_TEST_POSTGRES_URL" in script and "listen_addresses=127.0.0.1" in script
+
+
+def test_the_dask_services_read_the_pipelines_dask_settings(compose: dict):
+    from pipeline.stages.tiles import DASK_SETTINGS
+
+    workdir = re.search(r"^WORKDIR (\S+)$", (REPO / "Dockerfile").read_text(), re.M).group(1)
+    for name in ("dask-scheduler", "dask-worker"):
+        path = Path(compose["services"][name]["environment"]["DASK_CONFIG"])
+        assert path == Path(workdir) / DASK_SETTINGS.relative_to(REPO), name
+    settings = yaml.safe_load(DASK_SETTINGS.read_text())
+    assert settings["distributed"]["nanny"]["pre-spawn-environ"] == {"MALLOC_TRIM_THRESHOLD_": None}
