@@ -47,15 +47,18 @@ CELL_BYTES = 4 + 4 + 4 + 1
 OVERVIEW_FACTOR = 4 / 3
 
 
-TILE_WORKER_BYTES = int(1.18 * 2**30)
+TILE_WORKER_BYTES = int(1.62 * 2**30)
 """Peak resident memory of a Dask worker running 2048 px tiles with the default alignment
 (``ohrc bench scale``, 12 000 x 8 000 and 12 000 x 16 000 windows of the strip preset,
-2026-12-24: 1.18 and 1.17 GB; 1.97 GB on 2026-12-23, before the rectification's warps
-worked by bands of rows); a tile's memory grows with its area."""
-JOB_PROCESS_BYTES = int(1.47 * 2**30)
-"""Peak resident memory of the job process (tie points, bundle adjustment, the bands of the
-DEM's assembly): 1.47 GB on 12 000 x 8 000 on 2026-12-23, 1.01 and 1.25 GB on 12 000 x 8 000
-and 12 000 x 16 000 on 2026-12-24 (docs/architecture.md, Tiles)."""
+2026-12-24: 1.62 and 1.60 GB, since the workers keep glibc's allocator thresholds
+(``pipeline/dask.yaml``; 1.18 and 1.17 GB before, with Dask's, and slower); 1.97 GB on
+2026-12-23, before the rectification's warps worked by bands of rows); a tile's memory
+grows with its area."""
+JOB_PROCESS_BYTES = int(0.93 * 2**30)
+"""Peak resident memory of the job process (tie points, bundle adjustment, a sample of the
+points for the DEM's frame): 0.92 and 0.93 GB on 12 000 x 8 000 and 12 000 x 16 000 on
+2026-12-24, since the DEM's COGs are written by units of work of their own (1.01 and
+1.25 GB when the job process wrote them; docs/architecture.md, Tiles)."""
 
 
 @dataclass(frozen=True)
