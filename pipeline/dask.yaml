@@ -1,5 +1,5 @@
 # Dask settings of the clusters a job's tiles run on: read by
-# pipeline.stages.tiles.use_dask_settings before a local cluster starts, and by `dask
+# pipeline.dask_settings.use_dask_settings before a local cluster starts, and by `dask
 # scheduler` / `dask worker` through DASK_CONFIG (docker-compose.yml).
 distributed:
   nanny:

@@ -14,16 +14,17 @@ from __future__ import annotations
 
 import hashlib
 import os
+import statistics
 import tempfile
 import threading
 import time
 from pathlib import Path
 from typing import Any
 
+from pipeline.dask_settings import use_dask_settings
 from pipeline.formats.product import Product
 from pipeline.pipelines.stereo import run_pipeline
 from pipeline.stages.crop import whole_overlap_window
-from pipeline.stages.tiles import use_dask_settings
 from pipeline.synthetic.archive import build_archive
 from pipeline.synthetic.presets import strip
 from pipeline.synthetic.seams import seam_errors
@@ -33,8 +34,8 @@ SCALING_WINDOW = (6144, 4096)
 STAGES = "crop..grid"
 """The tiled chain (the stages after grid hold a DEM in memory)."""
 SAMPLE_S = 0.25
-SCALING_ROUNDS = 2
-"""Runs of the scaling window on each number of workers, in turns."""
+SCALING_ROUNDS = 3
+"""Rounds of the scaling window: one run on one worker, then one on two."""
 
 
 def run(work: Path | None = None, lines: int = 16000) -> dict:
@@ -87,20 +88,25 @@ def measure(
 
 
 def scaling(spec: dict, work: Path) -> dict[str, Any]:
-    """The job on one worker process and on two, ``SCALING_ROUNDS`` times each in turns:
-    the best wall seconds of each (a busy neighbour on the shared host only slows a run
-    down), their ratio, every run's seconds, and whether every run gave the same DEM."""
+    """The job on one worker process and on two, in ``SCALING_ROUNDS`` rounds of one run
+    each, back to back: the speed-up is the median of the rounds' ratios (this host's
+    speed moves by up to a quarter from one minute to the next, a ratio of neighbouring
+    runs much less); also the best seconds of each and their ratio, every run's seconds,
+    and whether every run gave the same DEM."""
     runs: dict[int, list[dict[str, Any]]] = {1: [], 2: []}
     for round_ in range(SCALING_ROUNDS):
         for n in runs:
             runs[n].append(job_figures(spec, work / f"scaling-{n}-{round_}", workers=n))
     best = {n: min(done, key=lambda r: r["seconds"]) for n, done in runs.items()}
+    ratios = [one["seconds"] / two["seconds"] for one, two in zip(runs[1], runs[2])]
     return {
         "window": spec["left_window"][2:],
         "seconds": {n: r["seconds"] for n, r in best.items()},
         "runs_seconds": {n: [r["seconds"] for r in done] for n, done in runs.items()},
         "stage_seconds": {n: r["stage_seconds"] for n, r in best.items()},
-        "speedup": best[1]["seconds"] / best[2]["seconds"],
+        "round_speedups": ratios,
+        "speedup": statistics.median(ratios),
+        "best_speedup": best[1]["seconds"] / best[2]["seconds"],
         "identical_dem": len({r["dem_sha256"] for done in runs.values() for r in done}) == 1,
     }
 
@@ -207,8 +213,9 @@ def table(figures: dict[str, Any]) -> str:
     scaling = figures["scaling"]
     rows.append(
         f"scaling {scaling['window']}: 1 worker {scaling['seconds'][1]:.0f} s, 2 workers "
-        f"{scaling['seconds'][2]:.0f} s, speed-up {scaling['speedup']:.2f}, identical DEM "
-        f"{scaling['identical_dem']}"
+        f"{scaling['seconds'][2]:.0f} s (best runs), speed-up {scaling['speedup']:.2f} (median "
+        f"of the rounds' {', '.join(f'{r:.2f}' for r in scaling['round_speedups'])}), "
+        f"identical DEM {scaling['identical_dem']}"
     )
     if "peak_growth" in figures:
         rows.append(

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -314,26 +313,6 @@ def run_tile(tile: Tile, work: TileWork, stage_out: Path, *arguments: Any) -> di
     figures = work(tile, folder, *arguments)
     write_json(figures, folder / "done.json")
     return figures
-
-
-DASK_SETTINGS = Path(__file__).resolve().parents[1] / "dask.yaml"
-"""The Dask settings of a job's clusters (``use_dask_settings``)."""
-
-
-def use_dask_settings() -> None:
-    """Apply ``DASK_SETTINGS`` in this process, so that the worker processes of a local
-    cluster started afterwards get them (a ``dask worker`` reads the same file through
-    ``DASK_CONFIG``). A variable the settings leave unset is also removed from this
-    process's environment, which the workers inherit: a nanny started before may have
-    set it there."""
-    import dask
-    import yaml
-
-    settings = yaml.safe_load(DASK_SETTINGS.read_text())
-    dask.config.update(dask.config.config, settings)
-    for name, value in settings["distributed"]["nanny"]["pre-spawn-environ"].items():
-        if value is None:
-            os.environ.pop(name, None)
 
 
 def _use_worker_threads() -> None:

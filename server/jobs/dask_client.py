@@ -19,7 +19,7 @@ import logging
 
 from distributed import Client, LocalCluster, WorkerPlugin
 
-from pipeline.stages.tiles import use_dask_settings
+from pipeline.dask_settings import use_dask_settings
 from server.core.settings import JobSettings
 from server.jobs.niceness import lower_priority
 

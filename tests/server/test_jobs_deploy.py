@@ -112,7 +112,7 @@ def test_make_test_runs_the_suite_beside_postgresql():
 
 
 def test_the_dask_services_read_the_pipelines_dask_settings(compose: dict):
-    from pipeline.stages.tiles import DASK_SETTINGS
+    from pipeline.dask_settings import DASK_SETTINGS
 
     workdir = re.search(r"^WORKDIR (\S+)$", (REPO / "Dockerfile").read_text(), re.M).group(1)
     for name in ("dask-scheduler", "dask-worker"):
