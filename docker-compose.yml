@@ -16,7 +16,7 @@ x-ohrc-environment: &ohrc-environment
   OHRC_ARCHIVE_ROOTS: /data/archive
   DATABASE_URL: postgresql+psycopg://ohrc:ohrc@postgres:5432/ohrc
   OHRC_DASK_SCHEDULER: tcp://dask-scheduler:8786
-  DASK_CONFIG: /app/pipeline/dask.yaml  # the Dask workers' settings (pipeline.stages.tiles)
+  DASK_CONFIG: /app/pipeline/dask.yaml  # the Dask workers' settings (pipeline.dask_settings)
 
 x-ohrc-service: &ohrc-service
   build: .

@@ -16,6 +16,7 @@ bits whatever the number of workers and the order the tiles finished in.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -186,14 +187,34 @@ class Assembly:
         return Affine(self.posting, 0.0, self.west, 0.0, -self.posting, self.north)
 
 
-RASTERS: dict[str, tuple[str, float | None, tuple[int, ...]]] = {
-    "dem.tif": ("float32", NODATA, (0, 3, 4)),
-    "error.tif": ("float32", NODATA, (1, 3, 4)),
-    "count.tif": ("int32", None, (4,)),
-    "ortho.tif": ("uint8", 0, (2, 3, 4)),
+def _mean(band: np.ndarray) -> np.ndarray:
+    """The mean (sums over weights) of a band of (sums, weights, counts), NODATA where empty."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(band[2] == 0, NODATA, band[0] / band[1]).astype(np.float32)
+
+
+def _ortho(band: np.ndarray) -> np.ndarray:
+    """The mean intensity of a band of (sums, weights, counts) as 1..255, 0 where empty."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = band[0] / band[1]
+    return np.where(band[2] == 0, 0, np.clip(mean * 254 + 1, 1, 255)).astype(np.uint8)
+
+
+def _count(band: np.ndarray) -> np.ndarray:
+    """The point counts of a band of (counts,)."""
+    return band[0].astype(np.int32)
+
+
+RASTERS: dict[str, tuple[str, float | None, tuple[int, ...], Callable[[np.ndarray], np.ndarray]]]
+RASTERS = {
+    "dem.tif": ("float32", NODATA, (0, 3, 4), _mean),
+    "error.tif": ("float32", NODATA, (1, 3, 4), _mean),
+    "count.tif": ("int32", None, (4,), _count),
+    "ortho.tif": ("uint8", 0, (2, 3, 4), _ortho),
 }
-"""The grid stage's rasters: dtype, no-data value and the channels of the parts' sums each
-is made of (the count's last), the largest to write first."""
+"""The grid stage's rasters: dtype, no-data value, the channels of the parts' sums each is
+made of (the count's last) and the function making the raster of a band of them; the
+largest to write first."""
 
 
 def assemble(
@@ -225,7 +246,7 @@ def assemble(
 def write_raster(name: str, out: Path, assembly: Assembly) -> dict[str, Any]:
     """Write one of ``RASTERS`` into ``out`` by bands of rows; return its filled cells'
     count and the least and greatest of their values (None when none is filled)."""
-    dtype, nodata, channels = RASTERS[name]
+    dtype, nodata, channels, make = RASTERS[name]
     rows_per_band = max(1, BAND_CELLS // assembly.shape[1])
     filled, low, high = 0, np.inf, -np.inf
     with CogWriter(
@@ -234,7 +255,7 @@ def write_raster(name: str, out: Path, assembly: Assembly) -> dict[str, Any]:
         for row in range(0, assembly.shape[0], rows_per_band):
             rows = min(rows_per_band, assembly.shape[0] - row)
             band = _band_sums(out, assembly, row, rows, channels)
-            raster = _raster(name, band)
+            raster = make(band)
             writer.write(row, raster)
             values = raster[band[-1] > 0]
             filled += values.size
@@ -264,16 +285,3 @@ def _band_sums(
                 channel, r0 - top : r1 - top, c0 - left : c1 - left
             ]
     return band
-
-
-def _raster(name: str, band: np.ndarray) -> np.ndarray:
-    """One raster of a band of its sums (``RASTERS``' channels): the mean height or error,
-    the count, or the ortho (the mean intensity as 1..255, 0 no data)."""
-    if name == "count.tif":
-        return band[0].astype(np.int32)
-    empty = band[-1] == 0
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mean = band[0] / band[1]
-    if name == "ortho.tif":
-        return np.where(empty, 0, np.clip(mean * 254 + 1, 1, 255)).astype(np.uint8)
-    return np.where(empty, NODATA, mean).astype(np.float32)
