@@ -215,7 +215,11 @@ class LinescanCamera:
         """Along-track offset (detector lines) of ground points from the detector at
         image line ``line``, and the sample at which they would be seen then."""
         position, sensor_to_body = self.pose(self.time(line))
-        look = quat.rotate(quat.conjugate(sensor_to_body), ground - position)
+        return self._project(quat.rotate(quat.conjugate(sensor_to_body), ground - position))
+
+    def _project(self, look: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Along-track offset (detector lines) from the detector and image sample of
+        sensor-frame vectors (N, 3); NaN offset behind the camera."""
         with np.errstate(divide="ignore", invalid="ignore"):
             xp = self.isd.focal_length_mm * look[:, 0] / look[:, 2]
             yp = self.isd.focal_length_mm * look[:, 1] / look[:, 2]
@@ -230,6 +234,54 @@ class LinescanCamera:
         sample = (det_sample - isd.starting_detector_sample) / isd.detector_sample_summing
         residual = np.where(look[:, 2] > 0, det_line - self._detector_line, np.nan)
         return residual, sample
+
+    def _projection_partials(self, look: np.ndarray) -> np.ndarray:
+        """Derivatives (N, 2, 3) of ``_project``'s (offset, sample) by the sensor-frame
+        vector (px per unit of the vector), distortion included: the distorted focal-plane
+        point x solves U(x) = x (1 - F(|x|^2)) = x', so dx/dx' is the inverse of dU/dx."""
+        f = self.isd.focal_length_mm
+        z = look[:, 2]
+        ideal = np.zeros((len(look), 2, 3))
+        ideal[:, 0, 0] = ideal[:, 1, 1] = f / z
+        ideal[:, :, 2] = -f * look[:, :2] / (z * z)[:, None]
+        x, y = self._distort(f * look[:, 0] / z, f * look[:, 1] / z)
+        _, k1, k2 = self.isd.radial_distortion
+        r2 = x * x + y * y
+        point = np.stack([x, y], axis=-1)
+        slope = 2 * (k1 + 2 * k2 * r2)[:, None, None] * point[:, :, None] * point[:, None, :]
+        undistort = (1 - self._radial_factor(x, y))[:, None, None] * np.eye(2) - slope
+        to_pixels = np.diag([1.0, 1.0 / self.isd.detector_sample_summing]) @ self._focal_matrix
+        return to_pixels @ np.linalg.solve(undistort, ideal)
+
+    def image_partials(self, ground: np.ndarray, line: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Derivatives of the image (line, sample) of ground points (N, 3) body-fixed m
+        seen at image lines ``line`` (their ``ground_to_image`` lines): by the ground point
+        (N, 2, 3) px/m and by the adjustment's 12-vector (N, 2, 12: px per m, m/s, rad,
+        rad/s; the rotation's to first order in its angle, which bundle adjustments keep
+        far below a milliradian). The line moves so that the point stays on the detector:
+        d line = -(d offset at a fixed line) / (d offset / d line)."""
+        t = self.time(line)
+        position, sensor_to_body = self.pose(t)
+        to_sensor = quat.to_matrix(quat.conjugate(sensor_to_body))
+        reach = ground - position
+        fixed = self._projection_partials(quat.rotate(quat.conjugate(sensor_to_body), reach))
+        by_ground = fixed @ to_sensor
+        ahead = [self._detector_residual(line + h, ground) for h in (0.5, -0.5)]
+        along = np.stack([ahead[0][0] - ahead[1][0], ahead[0][1] - ahead[1][1]], axis=-1)
+        cross = np.zeros((len(ground), 3, 3))
+        cross[:, 0, 1], cross[:, 0, 2], cross[:, 1, 2] = -reach[:, 2], reach[:, 1], -reach[:, 0]
+        cross -= cross.transpose(0, 2, 1)
+        by_rotation = by_ground @ cross
+        dt = t[:, None, None]
+        by_adjustment = np.concatenate(
+            [-by_ground, -dt * by_ground, by_rotation, dt * by_rotation], axis=2
+        )
+
+        def follow(partial: np.ndarray) -> np.ndarray:
+            moved = -partial[:, :1] / along[:, :1, None]
+            return np.concatenate([moved, partial[:, 1:] + along[:, 1:, None] * moved], axis=1)
+
+        return follow(by_ground), follow(by_adjustment)
 
     def ground_to_image(
         self, ground: ArrayLike, initial_line: ArrayLike | None = None

@@ -3,8 +3,9 @@
 Unknowns: per image an ``Adjustment`` (position offset and rotation, optionally drifting
 linearly in time), per tie point its body-fixed position. Residuals: reprojection errors
 (px) under a Cauchy loss of scale ~0.5 px, and priors that keep each camera near its
-supplied state. Solved by scipy's trust-region least squares with a sparse Jacobian, then
-tie points whose reprojection error is an outlier are dropped and the solve repeated.
+supplied state. Solved by scipy's trust-region least squares with a sparse analytic
+Jacobian (the cameras' image partials, ``LinescanCamera.image_partials``), then tie points
+whose reprojection error is an outlier are dropped and the solve repeated.
 
 Optional height constraint from the reference DTM (spec ``bundle_dtm_constraint`` with a
 ``reference_dtm``): one more residual per tie point, (h - H) / sigma, h its height above
@@ -27,7 +28,7 @@ from pyproj import Transformer
 from rasterio.errors import WindowError
 from rasterio.windows import Window, from_bounds
 from scipy.optimize import least_squares
-from scipy.sparse import lil_matrix
+from scipy.sparse import coo_matrix, csr_matrix
 
 from pipeline.camera import Adjustment, LinescanCamera
 from pipeline.camera.surface import MOON_LONLAT, DemSurface
@@ -44,8 +45,7 @@ PRIOR_SIGMAS = np.array([1000.0] * 3 + [10.0] * 3 + [1e-3] * 3 + [1e-5] * 3)
 """Prior standard deviations of the 12 adjustment parameters (m, m/s, rad, rad/s)."""
 UNIT = np.array([1.0] * 6 + [1e-5] * 3 + [1e-7] * 3)
 """Unknowns are solved in these units (about a metre on the ground each, from ~100 km), so
-that finite-difference steps of 1 mm are meaningful for every unknown alike."""
-DIFF_STEP = 1e-3
+that the trust region's steps are alike for every unknown."""
 LOSS_SCALE_PX = 0.5
 OUTLIER_PASSES = 1
 MAX_POINTS = 400
@@ -173,70 +173,106 @@ def solve(
 ) -> tuple[list[np.ndarray], np.ndarray]:
     """Least-squares solves with each loss in turn, with the DTM height residuals when
     given; returns the 12-vectors and the points."""
-    free = np.r_[0:3, 6:9] if not drift else np.arange(12)
-    n_cam, n = len(free), len(points)
-    origin = points.copy()
-
-    def unpack(x: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
-        out = []
-        for i in range(2):
-            v = np.zeros(12)
-            v[free] = x[i * n_cam : (i + 1) * n_cam] * UNIT[free]
-            out.append(v)
-        return out, origin + x[2 * n_cam :].reshape(n, 3)
-
-    def residuals(x: np.ndarray) -> np.ndarray:
-        vecs, pts = unpack(x)
-        parts = []
-        for camera, vec, obs in zip(cameras, vecs, observations):
-            try:
-                adjusted = camera.with_adjustment(Adjustment.from_vector(vec))
-                line, sample = adjusted.ground_to_image(pts, initial_line=obs[:, 0])
-            except GeometryError:
-                line, sample = np.full(n, 1e6), np.full(n, 1e6)
-            parts += [line - obs[:, 0], sample - obs[:, 1]]
-        priors = [vec[free] / PRIOR_SIGMAS[free] for vec in vecs]
-        return np.concatenate(parts + priors + ([heights.residuals(pts)] if heights else []))
-
-    x0 = np.concatenate(
-        [vectors[0][free] / UNIT[free], vectors[1][free] / UNIT[free], np.zeros(3 * n)]
-    )
+    problem = Problem(cameras, observations, points.copy(), free_parameters(drift), heights)
+    x0 = problem.start(vectors)
     # Plain least squares first: with every residual far beyond the Cauchy scale the robust
     # cost is too flat to descend; the robust solve then starts near the optimum.
-    sparsity = _sparsity(n, n_cam, heights is not None)
     for loss in losses:
         x0 = least_squares(
-            residuals,
+            problem.residuals,
             x0,
-            jac_sparsity=sparsity,
+            jac=problem.jacobian,
             loss=loss,
             f_scale=LOSS_SCALE_PX,
-            diff_step=DIFF_STEP,
             method="trf",
             max_nfev=50,
             x_scale="jac",
             ftol=FTOL,
         ).x
-    return unpack(x0)
+    return problem.unpack(x0)
 
 
-def _sparsity(n: int, n_cam: int, with_heights: bool = False) -> lil_matrix:
-    """Which residuals depend on which unknowns: observations of image i on camera i and on
-    their point; priors on their camera; DTM heights (when present) on their point."""
-    rows = 4 * n + 2 * n_cam
-    pattern = lil_matrix((rows + (n if with_heights else 0), 2 * n_cam + 3 * n), dtype=int)
-    if with_heights:
-        for axis in range(3):
-            pattern[rows + np.arange(n), 2 * n_cam + 3 * np.arange(n) + axis] = 1
-    for i in range(2):
-        for component in range(2):
-            block = slice((2 * i + component) * n, (2 * i + component + 1) * n)
-            pattern[block, i * n_cam : (i + 1) * n_cam] = 1
+def free_parameters(drift: bool) -> np.ndarray:
+    """Indices of the adjustment's 12-vector that are solved for."""
+    return np.arange(12) if drift else np.r_[0:3, 6:9]
+
+
+@dataclass(frozen=True)
+class Problem:
+    """The adjustment's least squares. Unknowns x: each image's ``free`` parameters in
+    ``UNIT``, then each tie point's move (m) from ``origin`` (N, 3) body-fixed m. Residuals:
+    image 0's line then sample errors (px, one per point), image 1's, the priors of image
+    0's then 1's parameters, and the DTM heights' (one per point) when given."""
+
+    cameras: list[LinescanCamera]
+    observations: list[np.ndarray]
+    origin: np.ndarray
+    free: np.ndarray
+    heights: DtmHeights | None = None
+
+    def start(self, vectors: list[np.ndarray]) -> np.ndarray:
+        """The unknowns of the cameras' 12-vectors, the points at their origin."""
+        return np.concatenate(
+            [v[self.free] / UNIT[self.free] for v in vectors] + [np.zeros(self.origin.size)]
+        )
+
+    def unpack(self, x: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+        """The two 12-vectors and the points (N, 3) body-fixed m of unknowns ``x``."""
+        n_cam, vectors = len(self.free), []
+        for i in range(2):
+            vector = np.zeros(12)
+            vector[self.free] = x[i * n_cam : (i + 1) * n_cam] * UNIT[self.free]
+            vectors.append(vector)
+        return vectors, self.origin + x[2 * n_cam :].reshape(-1, 3)
+
+    def residuals(self, x: np.ndarray) -> np.ndarray:
+        """The residuals (px, or sigmas for the priors and heights) at unknowns ``x``."""
+        vectors, points = self.unpack(x)
+        parts = []
+        for camera, vector, obs in zip(self.cameras, vectors, self.observations):
+            try:
+                adjusted = camera.with_adjustment(Adjustment.from_vector(vector))
+                line, sample = adjusted.ground_to_image(points, initial_line=obs[:, 0])
+            except GeometryError:
+                line, sample = np.full(len(points), 1e6), np.full(len(points), 1e6)
+            parts += [line - obs[:, 0], sample - obs[:, 1]]
+        priors = [vector[self.free] / PRIOR_SIGMAS[self.free] for vector in vectors]
+        heights = [self.heights.residuals(points)] if self.heights else []
+        return np.concatenate(parts + priors + heights)
+
+    def jacobian(self, x: np.ndarray) -> csr_matrix:
+        """The residuals' derivatives by the unknowns: from the cameras' analytic image
+        partials, the priors' constants, the DTM heights' central differences of 1 cm."""
+        vectors, points = self.unpack(x)
+        n, n_cam, free = len(points), len(self.free), self.free
+        point_cols = 2 * n_cam + 3 * np.arange(n)[:, None] + np.arange(3)
+        entries: list[tuple[np.ndarray, ...]] = []
+
+        def add(rows: np.ndarray, cols: np.ndarray, values: np.ndarray) -> None:
+            entries.append(tuple(a.ravel() for a in np.broadcast_arrays(rows, cols, values)))
+
+        for i, (camera, vector, obs) in enumerate(zip(self.cameras, vectors, self.observations)):
+            own = i * n_cam + np.arange(n_cam)
+            add(4 * n + own, own, UNIT[free] / PRIOR_SIGMAS[free])
+            adjusted = camera.with_adjustment(Adjustment.from_vector(vector))
+            try:
+                line, _ = adjusted.ground_to_image(points, initial_line=obs[:, 0])
+            except GeometryError:  # the residuals are constant there
+                continue
+            by_ground, by_adjustment = adjusted.image_partials(points, line)
+            for component in range(2):
+                rows = ((2 * i + component) * n + np.arange(n))[:, None]
+                add(rows, point_cols, by_ground[:, component])
+                add(rows, own, by_adjustment[:, component, free] * UNIT[free])
+        if self.heights:
+            rows = 4 * n + 2 * n_cam + np.arange(n)
             for axis in range(3):
-                pattern[np.arange(block.start, block.stop), 2 * n_cam + 3 * np.arange(n) + axis] = 1
-        prior_rows = 4 * n + i * n_cam + np.arange(n_cam)
-        pattern[prior_rows, i * n_cam + np.arange(n_cam)] = 1
-    return pattern
+                step = np.eye(3)[axis] * 0.01
+                ends = [self.heights.residuals(points + s * step) for s in (1, -1)]
+                add(rows, point_cols[:, axis], (ends[0] - ends[1]) / 0.02)
+        rows, cols, values = (np.concatenate(column) for column in zip(*entries))
+        shape = (4 * n + 2 * n_cam + (n if self.heights else 0), 2 * n_cam + 3 * n)
+        return coo_matrix((values, (rows, cols)), shape).tocsr()
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,7 @@
 """The bundle adjustment's optional height constraint from the reference DTM, on a tiny
 synthetic archive whose supplied cameras are tens of metres too low and nearly right
 horizontally (the NAC-like DTM is right): with the constraint, the adjusted tie points'
-heights come to the truth's."""
+heights come to the truth's; and the adjustment's Jacobian."""
 
 from __future__ import annotations
 
@@ -14,17 +14,25 @@ import pytest
 import rasterio
 from affine import Affine
 from pyproj import Transformer
+from scipy.optimize._numdiff import approx_derivative
 
 from pipeline.camera import LinescanCamera, load_isd
 from pipeline.camera.surface import MOON_LONLAT, DemSurface
 from pipeline.errors import DtmError, OhrcError
 from pipeline.formats.pds4 import read_label
+from pipeline.formats.product import open_side
 from pipeline.geometry.geodesy import local_crs, lonlat_to_xyz
 from pipeline.parameters import resolve
 from pipeline.pipelines.stereo import run_pipeline, validate_spec
 from pipeline.stage import StageError
 from pipeline.stages.bundle import PARAMETERS as BUNDLE_PARAMETERS
-from pipeline.stages.bundle import DtmHeights, dtm_heights, initial_points
+from pipeline.stages.bundle import (
+    DtmHeights,
+    Problem,
+    dtm_heights,
+    free_parameters,
+    initial_points,
+)
 from pipeline.synthetic.archive import ErrorSpec, build_archive
 from pipeline.synthetic.presets import tiny
 
@@ -188,3 +196,26 @@ def test_spec_keys_are_checked(spec):
     with pytest.raises(OhrcError, match="bundle_dtm_sigma_m must be a number"):
         validate_spec({**spec, "bundle_dtm_sigma_m": "2 m"})
     assert validate_spec({**spec, "bundle_dtm_constraint": True, "bundle_dtm_sigma_m": 3})
+
+
+@pytest.mark.parametrize("drift", [False, True])
+def test_the_jacobian_agrees_with_differences_of_the_residuals(spec, matched, drift):
+    """The adjustment's analytic Jacobian (cameras' image partials, priors, DTM heights)
+    against central differences of its residuals, away from the start."""
+    spec = _resolved({**spec, "bundle_dtm_constraint": True})
+    cameras = [open_side(spec, name).camera for name in ("left", "right")]
+    ties = np.load(matched / "20-match" / "tiepoints.npz")
+    observations = [ties["left"][:40], ties["right"][:40]]
+    points = initial_points(cameras, observations)
+    problem = Problem(
+        cameras, observations, points, free_parameters(drift), dtm_heights(spec, points)
+    )
+    rng = np.random.default_rng(3)
+    x = problem.start([np.zeros(12), np.zeros(12)]) + rng.normal(
+        0, 2.0, 2 * len(problem.free) + 120
+    )
+    analytic = problem.jacobian(x).toarray()
+    # steps of 1 cm / 0.1 urad: far above ground_to_image's 1e-7 px convergence
+    numeric = approx_derivative(problem.residuals, x, method="3-point", abs_step=0.01)
+    scale = np.max(np.abs(numeric), axis=0)
+    assert np.max(np.abs(analytic - numeric) / scale) < 1e-4

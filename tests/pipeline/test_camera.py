@@ -327,3 +327,39 @@ def test_dense_look_vectors_agree_with_the_full_model(camera, mid_line):
     direct_look = quat.rotate(rotation, camera.sensor_looks(samples))
     assert np.max(np.linalg.norm(position - direct_position, axis=1)) < 1e-6
     assert np.max(np.linalg.norm(look - direct_look, axis=1)) < 1e-9
+
+
+@pytest.mark.parametrize("distortion", [None, [0.0, 2e-5, 3e-9]])
+def test_image_partials_agree_with_differences_of_ground_to_image(camera, distortion):
+    """The analytic derivatives of (line, sample) by the ground point and by each of the
+    adjustment's 12 parameters against central differences of the iterative model."""
+    isd = camera.isd
+    if distortion is not None:
+        isd = dataclasses.replace(isd, radial_distortion=np.array(distortion))
+    vector = np.array([30.0, -20, 5, 0.02, -0.01, 0.03, 2e-5, -1e-5, 3e-5, 1e-7, -2e-7, 1e-7])
+    adjusted = LinescanCamera(isd, Adjustment.from_vector(vector))
+    lines, samples = _random_pixels(40, seed=7)
+    ground = adjusted.image_to_ground(lines, samples, 300.0)
+    line, _ = adjusted.ground_to_image(ground, initial_line=lines)
+    by_ground, by_adjustment = adjusted.image_partials(ground, line)
+
+    def image(camera_: LinescanCamera, points: np.ndarray) -> np.ndarray:
+        return np.stack(camera_.ground_to_image(points, line), axis=1)  # (N, 2)
+
+    for axis in range(3):
+        step = np.eye(3)[axis] * 0.05
+        expected = (image(adjusted, ground + step) - image(adjusted, ground - step)) / 0.1
+        assert np.allclose(by_ground[:, :, axis], expected, rtol=1e-5, atol=2e-6)
+    steps = np.array([0.05] * 3 + [0.005] * 3 + [1e-7] * 3 + [1e-9] * 3)
+    for k, h in enumerate(steps):
+        ends = [
+            image(
+                adjusted.with_adjustment(Adjustment.from_vector(vector + h * s * np.eye(12)[k])),
+                ground,
+            )
+            for s in (1.0, -1.0)
+        ]
+        expected = (ends[0] - ends[1]) / (2 * h)
+        assert np.max(np.abs(by_adjustment[:, :, k] - expected)) < 1e-4 * np.max(
+            np.abs(expected)
+        ), k
