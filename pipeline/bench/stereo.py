@@ -6,7 +6,9 @@ rectified pair, each timed and scored against the truth disparity."""
 from __future__ import annotations
 
 import json
+import os
 import resource
+import shutil
 import tempfile
 import time
 from dataclasses import replace
@@ -46,6 +48,9 @@ from pipeline.synthetic.terrain import TerrainSpec
 
 ROI = 2048
 LEVELS, RADIUS = 64, 7
+SUBPIXEL = "affine"
+"""The sub-pixel step of the matchers compared on the rectified pair (the most accurate),
+and of the chain run a second time beside the default one."""
 
 
 def scenario() -> Scenario:
@@ -82,6 +87,7 @@ def run(work: Path | None = None) -> dict:
     started = time.perf_counter()
     results = run_pipeline(spec, work / "job", selection="crop..grid")
     chain_seconds = time.perf_counter() - started
+    refined = _refined_chain(spec, work)
     figures = {
         "chain_seconds": sum(v["seconds"] for v in results.values()),
         "wall_seconds": chain_seconds,
@@ -94,13 +100,28 @@ def run(work: Path | None = None) -> dict:
         ],
         "grid_points_per_second": results["grid"]["figures"]["points_per_second"],
         "dem": dem_errors(work / "job", truth),
-        "matchers": compare_matchers(work / "job", truth),
+        f"{SUBPIXEL}_chain": {
+            "stage_seconds": {k: v["seconds"] for k, v in refined.items()},
+            "dem": dem_errors(work / f"job-{SUBPIXEL}", truth),
+        },
+        "matchers": compare_matchers(work / "job", truth, work / f"job-{SUBPIXEL}"),
     }
     return figures
 
 
-def compare_matchers(job: Path, truth: Path) -> dict:
-    """Every matcher on the job's rectified pair over its disparity range (rounded up to a
+def _refined_chain(spec: dict, work: Path) -> dict:
+    """The chain's stereo to grid stages again with ``subpixel: SUBPIXEL``, in
+    ``job-SUBPIXEL`` beside the default job, on its crop, match and bundle (hard links)."""
+    job = work / f"job-{SUBPIXEL}"
+    for stage in ("10-crop", "20-match", "30-bundle"):
+        if not (job / stage).exists():
+            shutil.copytree(work / "job" / stage, job / stage, copy_function=os.link)
+    return run_pipeline({**spec, "subpixel": SUBPIXEL}, job, selection="stereo..grid")
+
+
+def compare_matchers(job: Path, truth: Path, refined: Path | None = None) -> dict:
+    """The chain's disparity (and that of the ``refined`` job beside it, when given), then
+    every matcher on the job's rectified pair over its disparity range (rounded up to a
     multiple of 16 for OpenCV), one after the other in this run: Mpx/s, valid fraction,
     NMAD and bias (px) against the truth disparity at sampled pixels, the histogram of the
     sub-pixel fractions, and the speed ratio to our NCC; then the throughput figures at
@@ -113,6 +134,8 @@ def compare_matchers(job: Path, truth: Path) -> dict:
     pixels = int(np.isfinite(left).sum())
     _warm_up(levels)
     out = {"chain": _chain_disparity(job, reference, pixels)}
+    if refined is not None:
+        out[f"chain_{SUBPIXEL}"] = _chain_disparity(refined, reference, pixels)
     for matcher in MATCHERS:
         started = time.perf_counter()
         disparity, _ = dense_disparity(
@@ -122,7 +145,7 @@ def compare_matchers(job: Path, truth: Path) -> dict:
             matcher=matcher,
             radius=NCC_RADIUS,
             min_score=MIN_NCC,
-            subpixel="lucas-kanade",
+            subpixel=SUBPIXEL,
         )
         seconds = time.perf_counter() - started
         out[f"ohrc_{matcher}"] = _score(disparity, reference, pixels, seconds)
@@ -174,7 +197,7 @@ def reference_throughput(left: np.ndarray, right: np.ndarray, runs: int = 3) -> 
     bm.setDisp12MaxDiff(1)
     sgbm = opencv_sgbm(LEVELS, cv2.STEREO_SGBM_MODE_SGBM_3WAY)
     ours = partial(
-        dense_disparity, left, right, LEVELS, radius=RADIUS, min_score=0.5, subpixel="lucas-kanade"
+        dense_disparity, left, right, LEVELS, radius=RADIUS, min_score=0.5, subpixel=SUBPIXEL
     )
     candidates = {
         "ohrc_ncc_sweep": lambda: coarse_to_fine(left, right, LEVELS, RADIUS, 0.5),
@@ -375,5 +398,5 @@ def _warm_up(levels: int) -> None:
             matcher=matcher,
             radius=NCC_RADIUS,
             min_score=MIN_NCC,
-            subpixel="lucas-kanade",
+            subpixel=SUBPIXEL,
         )

@@ -3,7 +3,8 @@
 Matchers (``MATCHERS``): ``ncc``, normalised cross-correlation block matching searched
 coarse to fine (``pipeline.matching.pyramid`` over ``pipeline.matching.ncc``); ``mgm``,
 census costs with more-global semi-global aggregation (``pipeline.matching.mgm``); both
-refined to sub-pixel on the images (``pipeline.matching.subpixel``) and left-right checked;
+left-right checked, and refined to sub-pixel by a parabola or on the images
+(``pipeline.matching.subpixel``: a translation step or an affine-adaptive window);
 and ``sgbm``, OpenCV's semi-global matcher (census-like Birchfield-Tomasi costs, 5 x 5
 blocks), its own sub-pixel interpolation. Convention everywhere: float32 chips in [0, 1]
 with NaN for no data, left pixel x matches right pixel x + d, d in [0, levels).
@@ -17,10 +18,10 @@ import numpy as np
 from pipeline.errors import OhrcError
 from pipeline.matching.mgm import mgm
 from pipeline.matching.pyramid import coarse_to_fine
-from pipeline.matching.subpixel import refine
+from pipeline.matching.subpixel import refine, refine_affine
 
 MATCHERS = ("ncc", "mgm", "sgbm")
-SUBPIXEL = ("parabola", "lucas-kanade")
+SUBPIXEL = ("parabola", "lucas-kanade", "affine")
 
 
 def dense_disparity(
@@ -38,12 +39,15 @@ def dense_disparity(
     others) of a rectified pair, ``right`` compared at columns x .. x + levels - 1.
     ``radius``: the NCC window's and the sub-pixel fit's half-width (px); ``min_score``:
     the lowest NCC an ``ncc`` match keeps; ``subpixel`` (``SUBPIXEL``): the parabola through
-    the costs around the best level only (``parabola``), or then the Lucas-Kanade step on the
-    images that removes pixel locking (``lucas-kanade``, several times the matching's cost)
-    for ``ncc`` and ``mgm``."""
+    the costs around the best level only (``parabola``), or then, for ``ncc`` and ``mgm``, a
+    Lucas-Kanade fit on the images that removes pixel locking: one translation step
+    (``lucas-kanade``, about twice the matching's cost) or an affine-adaptive window that
+    also follows the disparity's slope within the window (``affine``, about ten times)."""
     if subpixel not in SUBPIXEL:
         raise OhrcError(f"unknown subpixel {subpixel!r}: choose one of {', '.join(SUBPIXEL)}")
-    step = refine if subpixel == "lucas-kanade" else (lambda _l, _r, d, _radius: d)
+    step = {"lucas-kanade": refine, "affine": refine_affine}.get(
+        subpixel, lambda _l, _r, d, _radius: d
+    )
     if matcher == "ncc":
         result = coarse_to_fine(left, right, levels, radius, min_score)
         return step(left, right, result.disparity, radius), result.score

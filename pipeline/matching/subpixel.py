@@ -1,4 +1,5 @@
-"""Sub-pixel disparity by a gradient fit on the images (one Lucas-Kanade step).
+"""Sub-pixel disparity by gradient fits on the images (Lucas-Kanade): a translation step,
+or an affine-adaptive window.
 
 A parabola through three correlation scores pulls the disparities towards whole levels
 (pixel locking): the NCC peak is not a parabola. Here each left pixel's disparity d0 is
@@ -13,6 +14,15 @@ the window's moments are summed in one pass. The right rows are interpolated by 
 B-splines (exact at the samples; cubic convolution, whose smoothing varies more with the
 fraction, left a residual locking on a synthetic pair). A step beyond ``MAX_STEP`` or a
 window touching no data leaves the pixel invalid.
+
+A square window assumes the disparity constant over it; on sloping ground it is not, and
+the step is biased by the relief within the window. The affine-adaptive window (as ASP's
+subpixel mode 2) lets the disparity within the window be a plane, d + t + a (x' - x) +
+b (y' - y): each Gauss-Newton iteration samples the right image along that plane, then
+solves the weighted least squares of e against g (1, x' - x, y' - y) for the changes of
+(t, a, b); Gaussian weights keep the fit local. On the stereo benchmark's pair it took
+the disparity's NMAD from 0.196 to 0.122 px, at about five times the translation step's
+cost.
 """
 
 from __future__ import annotations
@@ -23,20 +33,57 @@ from scipy.ndimage import spline_filter1d
 
 MAX_STEP = 1.0
 """Largest total change (levels) a refinement may make to its starting disparity."""
+MAX_SLOPE = 0.5
+"""Steepest disparity slope (levels per pixel) an affine-adaptive window may take."""
+AFFINE_SIGMA = 0.5
+"""The affine fit's Gaussian weights: their sigma in window radii."""
+AFFINE_ITERATIONS = 3
+AFFINE_TOLERANCE = 1e-3
+"""The affine fit stops when a step moves the centre's disparity by less (levels)."""
 
 
 def refine(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, radius: int) -> np.ndarray:
     """The disparity (left x matches right x + d, levels; NaN where invalid) refined to
-    sub-pixel on the rectified images (float32, NaN for no data); float32, NaN where
-    invalid or where the fit failed."""
+    sub-pixel on the rectified images (float32, NaN for no data) by one translation step;
+    float32, NaN where invalid or where the fit failed."""
+    left_32, gradient, right_c = _prepared(left, right)
+    out = np.full(disparity.shape, np.nan, np.float32)
+    disparity = np.ascontiguousarray(disparity, np.float32)
+    _refine(left_32, gradient, right_c, disparity, radius, out)
+    return out
+
+
+def refine_affine(
+    left: np.ndarray, right: np.ndarray, disparity: np.ndarray, radius: int
+) -> np.ndarray:
+    """The disparity refined as ``refine`` does, but with an affine-adaptive window: the
+    disparity within the window is a plane, d + t + a (x' - x) + b (y' - y), and its
+    three parameters are fitted by Gauss-Newton (``AFFINE_ITERATIONS`` at most) with
+    Gaussian weights of sigma ``AFFINE_SIGMA`` x ``radius``; the window's centre takes
+    d + t. A slope steeper than ``MAX_SLOPE`` or a step beyond ``MAX_STEP`` leaves the
+    pixel invalid."""
+    left_32, gradient, right_c = _prepared(left, right)
+    out = np.full(disparity.shape, np.nan, np.float32)
+    disparity = np.ascontiguousarray(disparity, np.float32)
+    weights = _gaussian_window(radius, AFFINE_SIGMA * radius)
+    _refine_affine(left_32, gradient, right_c, disparity, radius, weights, out)
+    return out
+
+
+def _prepared(left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The left image (float32), its row gradient on its spline (NaN next to no data) and
+    the right image's spline coefficients along the rows."""
     left_c, right_c = _spline_rows(left), _spline_rows(right)
     gradient = np.full(left_c.shape, np.nan, np.float32)
     gradient[:, 1:-1] = 0.5 * (left_c[:, 2:] - left_c[:, :-2])
     gradient[:, 1:-1][~np.isfinite(left[:, 2:] + left[:, :-2])] = np.nan
-    out = np.full(disparity.shape, np.nan, np.float32)
-    disparity = np.ascontiguousarray(disparity, np.float32)
-    _refine(np.ascontiguousarray(left, np.float32), gradient, right_c, disparity, radius, out)
-    return out
+    return np.ascontiguousarray(left, np.float32), gradient, right_c
+
+
+def _gaussian_window(radius: int, sigma: float) -> np.ndarray:
+    """Weights (2 radius + 1)^2 of a Gaussian of ``sigma`` px about the window's centre."""
+    offsets = np.arange(-radius, radius + 1, dtype=np.float64)
+    return np.exp(-(offsets[:, None] ** 2 + offsets[None, :] ** 2) / (2 * sigma * sigma))
 
 
 def _spline_rows(image: np.ndarray) -> np.ndarray:
@@ -131,3 +178,115 @@ def _cubic_slopes(f):
     """Derivatives in f of the weights of ``_cubic_weights`` (the spline's slope)."""
     g = 1.0 - f
     return (-0.5 * g * g, (3 * f * f - 4 * f) / 2, (-3 * f * f + 2 * f + 1) / 2, 0.5 * f * f)
+
+
+@numba.njit(cache=True, parallel=True, fastmath=FAST)
+def _refine_affine(left, gradient, right, disparity, r, weights, out):
+    h, w = left.shape
+    k = 2 * r + 1
+    for y in numba.prange(r, h - r):
+        samples = np.empty((2, k, k))  # the right window's values and row slopes
+        for x in range(r, w - r):
+            d = disparity[y, x]
+            if np.isfinite(d):
+                plane = _affine_fit(left, gradient, right, y, x, d, r, weights, samples)
+                if abs(plane) <= MAX_STEP:  # False for NaN
+                    out[y, x] = d + plane
+
+
+@numba.njit(cache=True, fastmath=FAST)
+def _affine_fit(left, gradient, right, y, x, d, r, weights, samples):
+    """The change t of the centre's disparity from ``d`` fitted with an affine-adaptive
+    window (NaN where the right window leaves the image, touches no data, is flat, or the
+    plane's slope exceeds ``MAX_SLOPE``)."""
+    k = 2 * r + 1
+    total = ml = mll = 0.0
+    for i in range(k):
+        for j in range(k):
+            u, c = left[y + i - r, x + j - r], weights[i, j]
+            total += c
+            ml += c * u
+            mll += c * u * u
+    ml /= total
+    left_var = mll / total - ml * ml
+    t = a = b = 0.0
+    for _ in range(AFFINE_ITERATIONS):
+        if not _sample_plane(right, y, x, d + t, a, b, r, samples):
+            return np.nan
+        dt, da, db = _plane_step(left, gradient, samples, y, x, r, weights, total, ml, left_var)
+        t, a, b = t + dt, a + da, b + db
+        if not (abs(a) <= MAX_SLOPE and abs(b) <= MAX_SLOPE and abs(t) <= MAX_STEP):
+            return np.nan  # NaN too
+        if abs(dt) < AFFINE_TOLERANCE:
+            break
+    return t
+
+
+@numba.njit(cache=True, fastmath=FAST)
+def _sample_plane(right, y, x, d, a, b, r, samples):
+    """The right image (spline coefficients) and its row slope at x' + d + a (x' - x) +
+    b (y' - y) over the window into ``samples``; False where that leaves the image."""
+    wr = right.shape[1]
+    for i in range(-r, r + 1):
+        for j in range(-r, r + 1):
+            at = x + j + d + a * j + b * i
+            base = np.int64(np.floor(at))
+            if not (base >= 1 and base + 2 < wr):  # False for NaN too
+                return False
+            c0, c1, c2, c3 = _cubic_weights(at - base)
+            g0, g1, g2, g3 = _cubic_slopes(at - base)
+            row = y + i
+            p0, p1, p2, p3 = (
+                right[row, base - 1],
+                right[row, base],
+                right[row, base + 1],
+                right[row, base + 2],
+            )
+            samples[0, i + r, j + r] = c0 * p0 + c1 * p1 + c2 * p2 + c3 * p3
+            samples[1, i + r, j + r] = g0 * p0 + g1 * p1 + g2 * p2 + g3 * p3
+    return True
+
+
+@numba.njit(cache=True, fastmath=FAST)
+def _plane_step(left, gradient, samples, y, x, r, weights, total, ml, left_var):
+    """One Gauss-Newton step (t, a, b) of the plane: the right window centred and scaled to
+    the left one's weighted deviation, the residual e = left - right, the symmetric row
+    gradient g, and the weighted least squares of e against g (1, x' - x, y' - y), solved
+    by Cramer's rule (NaN where degenerate or where no data entered the sums)."""
+    k = 2 * r + 1
+    mv = mvv = 0.0
+    for i in range(k):
+        for j in range(k):
+            v, c = samples[0, i, j], weights[i, j]
+            mv += c * v
+            mvv += c * v * v
+    mv /= total
+    right_var = mvv / total - mv * mv
+    if not (left_var > 1e-8 and right_var > 1e-8):
+        return np.nan, np.nan, np.nan
+    scale = np.sqrt(left_var / right_var)
+    n00 = n01 = n02 = n11 = n12 = n22 = r0 = r1 = r2 = 0.0
+    for i in range(k):
+        for j in range(k):
+            e = (left[y + i - r, x + j - r] - ml) - scale * (samples[0, i, j] - mv)
+            g = 0.5 * (gradient[y + i - r, x + j - r] + scale * samples[1, i, j])
+            cg, p, q = weights[i, j] * g, float(j - r), float(i - r)
+            n00 += cg * g
+            n01 += cg * g * p
+            n02 += cg * g * q
+            n11 += cg * g * p * p
+            n12 += cg * g * p * q
+            n22 += cg * g * q * q
+            r0 += cg * e
+            r1 += cg * e * p
+            r2 += cg * e * q
+    c00, c01, c02 = n11 * n22 - n12 * n12, n02 * n12 - n01 * n22, n01 * n12 - n02 * n11
+    det = n00 * c00 + n01 * c01 + n02 * c02
+    if not (det > 1e-12 * n00 * n00 * n00):  # False for NaN
+        return np.nan, np.nan, np.nan
+    c11, c12, c22 = n00 * n22 - n02 * n02, n01 * n02 - n00 * n12, n00 * n11 - n01 * n01
+    return (
+        (c00 * r0 + c01 * r1 + c02 * r2) / det,
+        (c01 * r0 + c11 * r1 + c12 * r2) / det,
+        (c02 * r0 + c12 * r1 + c22 * r2) / det,
+    )

@@ -98,8 +98,9 @@ PARAMETERS = (
         "string",
         "parabola",
         "sub-pixel refinement of ncc and mgm: the parabola through the matching costs, or "
-        "then a Lucas-Kanade step on the images, which removes pixel locking at several "
-        "times the matching's cost",
+        "then a Lucas-Kanade fit on the images, which removes pixel locking: a translation "
+        "step (lucas-kanade), or an affine-adaptive window that follows the relief's slope "
+        "within it (affine: the most accurate; the stereo stage about twice as long)",
         choices=SUBPIXEL,
     ),
     Parameter(
@@ -241,7 +242,9 @@ def match_tile(
     left_r = warp(left, rect.left, rect.width, rect.height)
     flat = np.zeros((rect.height, rect.width + levels + 2 * radius), np.float32)
     right_r = warp_right(right, rect, flat, low)
-    found, score, shadow_figures = _matched(left_r, right_r, levels, settings)
+    # the first match of mapproject only shapes the surface the second one follows
+    first_subpixel = "parabola" if settings["alignment"] == "mapproject" else None
+    found, score, shadow_figures = _matched(left_r, right_r, levels, settings, first_subpixel)
     disparity = np.where(np.isfinite(found), found + low, np.nan).astype(np.float32)
     projected: dict = {}
     if settings["alignment"] == "mapproject":
@@ -295,11 +298,11 @@ def _mapprojected(
 
 
 def _matched(
-    left: np.ndarray, right: np.ndarray, levels: int, settings: dict
+    left: np.ndarray, right: np.ndarray, levels: int, settings: dict, subpixel: str | None = None
 ) -> tuple[np.ndarray, np.ndarray, dict]:
     """A rectified pair matched over ``levels`` (``dense_disparity``: levels found, NaN
-    where none, and scores), then its shadow-edge matches removed; with that filter's
-    figures."""
+    where none, and scores; sub-pixel by ``subpixel``, the settings' by default), then its
+    shadow-edge matches removed; with that filter's figures."""
     radius = settings["ncc_radius"]
     found, score = dense_disparity(
         left,
@@ -308,7 +311,7 @@ def _matched(
         matcher=settings["matcher"],
         radius=radius,
         min_score=settings["min_ncc"],
-        subpixel=settings["subpixel"],
+        subpixel=subpixel or settings["subpixel"],
     )
     if settings["shadow_thresholds"] is None:
         return found, score, {}

@@ -60,6 +60,20 @@ def test_the_sub_pixel_step_removes_pixel_locking(pair, results):
     assert nmad(results["ncc"][0] - truth) < nmad(parabola - truth)
 
 
+@pytest.mark.parametrize("matcher", ["ncc", "mgm"])
+def test_the_affine_window_beats_the_translation_step(pair, results, matcher):
+    """``subpixel: affine`` on the same pair (its disparity slanted in every window): a
+    third of the translation step's NMAD, the same pixels valid, no pixel locking."""
+    left, right, truth = pair
+    affine, _ = dense_disparity(
+        left, right, LEVELS, matcher=matcher, radius=4, min_score=0.5, subpixel="affine"
+    )
+    translated = results[matcher][0]
+    assert nmad(affine - truth) < min(0.025, 0.4 * nmad(translated - truth))
+    assert np.isfinite(affine).sum() >= 0.999 * np.isfinite(translated).sum()
+    assert np.abs(fraction_histogram(affine) - 1).max() < 0.05
+
+
 def test_coarse_to_fine_finds_what_the_exhaustive_search_finds():
     levels = 96
     assert levels > EXHAUSTIVE_LEVELS
