@@ -25,7 +25,7 @@ from browse_support import (  # noqa: F401
 )
 from pipeline.formats.product import Product, Window
 from pipeline.stages.crop import propose_right_window
-from pipeline.stages.stereo import ALIGNMENTS, MATCHERS
+from pipeline.stages.stereo import ALIGNMENTS, MATCHERS, SUBPIXEL
 from server.api.app import create_app
 from server.api.routers.footprints import feature_collection
 from server.catalog.ingest import ingest_paths
@@ -39,6 +39,7 @@ from server.jobs.estimate import (
     MATCHING_PASSES,
     POINT_BYTES,
     STEREO_SHARE,
+    SUBPIXEL_COST,
     TILE_WORKER_BYTES,
 )
 
@@ -218,6 +219,12 @@ def test_the_estimate_scales_with_the_window_area(tiny_api: TestClient):
     # counts twice
     projected = estimate(tiny_api, left_window=[0, 0, 2048, 2048])
     assert projected["seconds"] == pytest.approx(CHAIN_SECONDS * (1 + STEREO_SHARE), abs=0.1)
+    # the affine sub-pixel window makes the stereo stage SUBPIXEL_COST["affine"] times longer
+    affine = estimate(tiny_api, left_window=[0, 0, 2048, 2048], subpixel="affine")
+    stereo = CHAIN_SECONDS * STEREO_SHARE * 2
+    assert affine["seconds"] == pytest.approx(
+        projected["seconds"] + stereo * (SUBPIXEL_COST["affine"] - 1), abs=0.1
+    )
     wide_right = estimate(
         tiny_api,
         left_window=[0, 0, 1024, 1024],
@@ -238,9 +245,10 @@ def test_the_estimate_scales_with_the_window_area(tiny_api: TestClient):
     assert estimate(tiny_api, left_window=[0, 0, 2448, 2048])["tiles"] == 1
 
 
-def test_the_estimate_knows_every_matcher_and_alignment_of_the_pipeline():
+def test_the_estimate_knows_every_matcher_alignment_and_subpixel_of_the_pipeline():
     assert set(MATCHER_MPX_S) == set(MATCHERS)
     assert set(MATCHING_PASSES) == set(ALIGNMENTS)
+    assert set(SUBPIXEL_COST) == set(SUBPIXEL)
 
 
 def test_the_estimate_uses_the_pair_and_checks_its_windows(

@@ -36,7 +36,16 @@ def estimate_job(body: EstimateIn, session: SessionDep) -> EstimateOut:
     except OhrcError as exc:
         raise HTTPException(422, str(exc)) from None
     gsd = (pair.gsd1_m, pair.gsd2_m) if pair is not None else (None, None)
-    result = estimate(left, right, body.posting_m, body.matcher, body.alignment, gsd, body.tile_px)
+    result = estimate(
+        left,
+        right,
+        body.posting_m,
+        body.matcher,
+        body.alignment,
+        gsd,
+        body.tile_px,
+        body.subpixel,
+    )
     return EstimateOut(
         seconds=round(result.seconds, 1),
         output_bytes=result.output_bytes,

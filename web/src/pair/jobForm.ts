@@ -22,6 +22,7 @@ export interface JobChoices {
   tile_px: number;
   matcher: NonNullable<EstimateRequest["matcher"]>;
   alignment: NonNullable<EstimateRequest["alignment"]>;
+  subpixel: NonNullable<EstimateRequest["subpixel"]>;
 }
 
 /** "FIRST..LAST" for a range of ``stages`` (the pipeline's names, in order; undefined for
@@ -180,6 +181,7 @@ export class JobForm {
       posting_m: parameters.posting_m as number | undefined,
       matcher: declared("matcher", "ncc") as JobChoices["matcher"],
       alignment: declared("alignment", "mapproject") as JobChoices["alignment"],
+      subpixel: declared("subpixel", "parabola") as JobChoices["subpixel"],
       tile_px: this.tilePx(parameters.tile_px),
       reference_dtm: this.dtm.value ? Number(this.dtm.value) : undefined,
       stages: this.stageChoice(),

@@ -187,7 +187,7 @@ class PairPage {
       const estimate = await api.estimate({
         pair_id: this.pair.id, left_window: toTuple(left), right_window: right && !this.models.right.problem() ? toTuple(right) : undefined,
         posting_m: choices.posting_m, matcher: choices.matcher, alignment: choices.alignment,
-        tile_px: choices.tile_px,
+        subpixel: choices.subpixel, tile_px: choices.tile_px,
       });
       if (request !== this.estimating) return;
       const tiles = estimate.tiles === 1 ? "one tile" : `${estimate.tiles} tiles of ${choices.tile_px} px`;
