@@ -118,8 +118,7 @@ def _step(left, gradient, right, y, x, d, r):
     """The Gauss-Newton step of the shift at disparity d, from the window's moments in one
     pass (NaN where a window touches no data or the fit is degenerate)."""
     base = np.int64(np.floor(d))
-    c0, c1, c2, c3 = _cubic_weights(d - base)
-    g0, g1, g2, g3 = _cubic_slopes(d - base)
+    weights, slopes = _cubic_weights(d - base), _cubic_slopes(d - base)
     sl = sll = sgl = slgl = sglgl = 0.0  # left: l, l^2, gl, l gl, gl^2
     sv = svv = sgv = svgv = sgvgv = 0.0  # right: v, v^2, gv, v gv, gv^2
     slgv = svgl = sglgv = 0.0  # cross terms
@@ -127,15 +126,7 @@ def _step(left, gradient, right, y, x, d, r):
         row = y + i
         for j in range(x - r, x + r + 1):
             u, gl = left[row, j], gradient[row, j]
-            at = j + base
-            p0, p1, p2, p3 = (
-                right[row, at - 1],
-                right[row, at],
-                right[row, at + 1],
-                right[row, at + 2],
-            )
-            v = c0 * p0 + c1 * p1 + c2 * p2 + c3 * p3
-            gv = g0 * p0 + g1 * p1 + g2 * p2 + g3 * p3
+            v, gv = _spline_at(right, row, j + base, weights, slopes)
             sl += u
             sll += u * u
             sgl += gl
@@ -159,6 +150,21 @@ def _step(left, gradient, right, y, x, d, r):
     num -= a * a * (svgv - mv * sgv)
     den = 0.5 * (sglgl + 2 * a * sglgv + a * a * sgvgv)
     return num / den if den > 0.0 else np.nan
+
+
+@numba.njit(cache=True, inline="always")
+def _spline_at(coefficients, row, base, weights, slopes):
+    """The spline's value and slope along the row at column ``base`` + f, given the
+    weights and slopes of f (``_cubic_weights``, ``_cubic_slopes``)."""
+    p0, p1, p2, p3 = (
+        coefficients[row, base - 1],
+        coefficients[row, base],
+        coefficients[row, base + 1],
+        coefficients[row, base + 2],
+    )
+    c0, c1, c2, c3 = weights
+    g0, g1, g2, g3 = slopes
+    return c0 * p0 + c1 * p1 + c2 * p2 + c3 * p3, g0 * p0 + g1 * p1 + g2 * p2 + g3 * p3
 
 
 @numba.njit(cache=True, inline="always")
@@ -233,17 +239,10 @@ def _sample_plane(right, y, x, d, a, b, r, samples):
             base = np.int64(np.floor(at))
             if not (base >= 1 and base + 2 < wr):  # False for NaN too
                 return False
-            c0, c1, c2, c3 = _cubic_weights(at - base)
-            g0, g1, g2, g3 = _cubic_slopes(at - base)
-            row = y + i
-            p0, p1, p2, p3 = (
-                right[row, base - 1],
-                right[row, base],
-                right[row, base + 1],
-                right[row, base + 2],
+            fraction = at - base
+            samples[0, i + r, j + r], samples[1, i + r, j + r] = _spline_at(
+                right, y + i, base, _cubic_weights(fraction), _cubic_slopes(fraction)
             )
-            samples[0, i + r, j + r] = c0 * p0 + c1 * p1 + c2 * p2 + c3 * p3
-            samples[1, i + r, j + r] = g0 * p0 + g1 * p1 + g2 * p2 + g3 * p3
     return True
 
 
