@@ -257,9 +257,9 @@ class LinescanCamera:
         """Derivatives of the image (line, sample) of ground points (N, 3) body-fixed m
         seen at image lines ``line`` (their ``ground_to_image`` lines): by the ground point
         (N, 2, 3) px/m and by the adjustment's 12-vector (N, 2, 12: px per m, m/s, rad,
-        rad/s; the rotation's to first order in its angle, which bundle adjustments keep
-        far below a milliradian). The line moves so that the point stays on the detector:
-        d line = -(d offset at a fixed line) / (d offset / d line)."""
+        rad/s). The line moves so that the point stays on the detector: d line = -(d offset
+        at a fixed line) / (d offset / d line). A change dv of the correction's rotation
+        vector v turns the look vectors by J(v) dv (``quaternion.rotvec_jacobian``)."""
         t = self.time(line)
         position, sensor_to_body = self.pose(t)
         to_sensor = quat.to_matrix(quat.conjugate(sensor_to_body))
@@ -268,10 +268,9 @@ class LinescanCamera:
         by_ground = fixed @ to_sensor
         ahead = [self._detector_residual(line + h, ground) for h in (0.5, -0.5)]
         along = np.stack([ahead[0][0] - ahead[1][0], ahead[0][1] - ahead[1][1]], axis=-1)
-        cross = np.zeros((len(ground), 3, 3))
-        cross[:, 0, 1], cross[:, 0, 2], cross[:, 1, 2] = -reach[:, 2], reach[:, 1], -reach[:, 0]
-        cross -= cross.transpose(0, 2, 1)
-        by_rotation = by_ground @ cross
+        adjustment = self.adjustment
+        turn = adjustment.rotation_rad + t[:, None] * adjustment.rotation_rate_rad_s
+        by_rotation = by_ground @ quat.skew(reach) @ quat.rotvec_jacobian(turn)
         dt = t[:, None, None]
         by_adjustment = np.concatenate(
             [-by_ground, -dt * by_ground, by_rotation, dt * by_rotation], axis=2

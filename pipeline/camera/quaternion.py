@@ -40,6 +40,28 @@ def from_rotvec(v: np.ndarray) -> np.ndarray:
     return np.concatenate([np.cos(half), v * scale], axis=-1)
 
 
+def skew(v: np.ndarray) -> np.ndarray:
+    """Cross-product matrices (..., 3, 3) of vectors (..., 3): skew(v) @ w = v x w."""
+    v = np.asarray(v, dtype=float)
+    out = np.zeros(v.shape + (3,))
+    out[..., 0, 1], out[..., 0, 2], out[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    return out - np.swapaxes(out, -1, -2)
+
+
+def rotvec_jacobian(v: np.ndarray) -> np.ndarray:
+    """Matrices J (..., 3, 3) of rotation vectors v (..., 3) such that the rotation of v + dv
+    is, to first order, that of J dv after that of v (SO(3)'s left Jacobian):
+    J = I + (1 - cos a) / a^2 [v]x + (a - sin a) / a^3 [v]x^2, a = |v|."""
+    v = np.asarray(v, dtype=float)
+    angle = np.linalg.norm(v, axis=-1)[..., None, None]
+    small = angle < 1e-4
+    safe = np.where(small, 1.0, angle)
+    first = np.where(small, 0.5 - angle**2 / 24, (1 - np.cos(safe)) / safe**2)
+    second = np.where(small, 1 / 6 - angle**2 / 120, (safe - np.sin(safe)) / safe**3)
+    cross = skew(v)
+    return np.eye(3) + first * cross + second * (cross @ cross)
+
+
 def to_rotvec(q: np.ndarray) -> np.ndarray:
     """Rotation vector of a unit quaternion (the shorter way round)."""
     q = np.where(np.asarray(q)[..., :1] < 0, -np.asarray(q), q)

@@ -41,8 +41,9 @@ def dense_disparity(
     the lowest NCC an ``ncc`` match keeps; ``subpixel`` (``SUBPIXEL``): the parabola through
     the costs around the best level only (``parabola``), or then, for ``ncc`` and ``mgm``, a
     Lucas-Kanade fit on the images that removes pixel locking: one translation step
-    (``lucas-kanade``, about twice the matching's cost) or an affine-adaptive window that
-    also follows the disparity's slope within the window (``affine``, about ten times)."""
+    (``lucas-kanade``, about half an NCC match's time) or an affine-adaptive window that
+    also follows the disparity's slope within the window (``affine``, about 1.7 matches';
+    ``server.jobs.estimate.SUBPIXEL_PASSES``)."""
     if subpixel not in SUBPIXEL:
         raise OhrcError(f"unknown subpixel {subpixel!r}: choose one of {', '.join(SUBPIXEL)}")
     step = {"lucas-kanade": refine, "affine": refine_affine}.get(

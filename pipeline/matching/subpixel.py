@@ -21,8 +21,8 @@ subpixel mode 2) lets the disparity within the window be a plane, d + t + a (x' 
 b (y' - y): each Gauss-Newton iteration samples the right image along that plane, then
 solves the weighted least squares of e against g (1, x' - x, y' - y) for the changes of
 (t, a, b); Gaussian weights keep the fit local. On the stereo benchmark's pair it took
-the disparity's NMAD from 0.196 to 0.122 px, at about five times the translation step's
-cost.
+the disparity's NMAD from 0.196 to 0.122 px, at about 3.4 times the translation step's
+cost (6.8 s against 2.0 s added to the stereo stage, README Performance).
 """
 
 from __future__ import annotations
@@ -219,7 +219,7 @@ def _affine_fit(left, gradient, right, y, x, d, r, weights, samples):
     for _ in range(AFFINE_ITERATIONS):
         if not _sample_plane(right, y, x, d + t, a, b, r, samples):
             return np.nan
-        dt, da, db = _plane_step(left, gradient, samples, y, x, r, weights, total, ml, left_var)
+        dt, da, db = _plane_step(left, gradient, samples, y, x, r, weights, total, ml, left_var, a)
         t, a, b = t + dt, a + da, b + db
         if not (abs(a) <= MAX_SLOPE and abs(b) <= MAX_SLOPE and abs(t) <= MAX_STEP):
             return np.nan  # NaN too
@@ -247,11 +247,13 @@ def _sample_plane(right, y, x, d, a, b, r, samples):
 
 
 @numba.njit(cache=True, fastmath=FAST)
-def _plane_step(left, gradient, samples, y, x, r, weights, total, ml, left_var):
-    """One Gauss-Newton step (t, a, b) of the plane: the right window centred and scaled to
-    the left one's weighted deviation, the residual e = left - right, the symmetric row
-    gradient g, and the weighted least squares of e against g (1, x' - x, y' - y), solved
-    by Cramer's rule (NaN where degenerate or where no data entered the sums)."""
+def _plane_step(left, gradient, samples, y, x, r, weights, total, ml, left_var, a):
+    """One Gauss-Newton step (t, a, b) of the plane of slope ``a`` along the rows so far: the
+    right window centred and scaled to the left one's weighted deviation, the residual
+    e = left - right, the symmetric row gradient g (the left one divided by 1 + a, as the
+    plane stretches the right image's rows by that), and the weighted least squares of e
+    against g (1, x' - x, y' - y), solved by Cramer's rule (NaN where degenerate or where
+    no data entered the sums)."""
     k = 2 * r + 1
     mv = mvv = 0.0
     for i in range(k):
@@ -268,7 +270,7 @@ def _plane_step(left, gradient, samples, y, x, r, weights, total, ml, left_var):
     for i in range(k):
         for j in range(k):
             e = (left[y + i - r, x + j - r] - ml) - scale * (samples[0, i, j] - mv)
-            g = 0.5 * (gradient[y + i - r, x + j - r] + scale * samples[1, i, j])
+            g = 0.5 * (gradient[y + i - r, x + j - r] / (1.0 + a) + scale * samples[1, i, j])
             cg, p, q = weights[i, j] * g, float(j - r), float(i - r)
             n00 += cg * g
             n01 += cg * g * p

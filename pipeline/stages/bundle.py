@@ -242,7 +242,7 @@ class Problem:
 
     def jacobian(self, x: np.ndarray) -> csr_matrix:
         """The residuals' derivatives by the unknowns: from the cameras' analytic image
-        partials, the priors' constants, the DTM heights' central differences of 1 cm."""
+        partials, the priors' constants, and the DTM heights' ``DtmHeights.slopes``."""
         vectors, points = self.unpack(x)
         n, n_cam, free = len(points), len(self.free), self.free
         point_cols = 2 * n_cam + 3 * np.arange(n)[:, None] + np.arange(3)
@@ -265,11 +265,9 @@ class Problem:
                 add(rows, point_cols, by_ground[:, component])
                 add(rows, own, by_adjustment[:, component, free] * UNIT[free])
         if self.heights:
-            rows = 4 * n + 2 * n_cam + np.arange(n)
-            for axis in range(3):
-                step = np.eye(3)[axis] * 0.01
-                ends = [self.heights.residuals(points + s * step) for s in (1, -1)]
-                add(rows, point_cols[:, axis], (ends[0] - ends[1]) / 0.02)
+            add(
+                (4 * n + 2 * n_cam + np.arange(n))[:, None], point_cols, self.heights.slopes(points)
+            )
         rows, cols, values = (np.concatenate(column) for column in zip(*entries))
         shape = (4 * n + 2 * n_cam + (n if self.heights else 0), 2 * n_cam + 3 * n)
         return coo_matrix((values, (rows, cols)), shape).tocsr()
@@ -299,6 +297,19 @@ class DtmHeights:
     def residuals(self, points: np.ndarray) -> np.ndarray:
         """(h - H) / sigma per tie point, 0 where the constraint does not apply."""
         return np.nan_to_num(self.differences(points) / self.sigma_m)
+
+    def slopes(self, points: np.ndarray) -> np.ndarray:
+        """Derivatives (N, 3) per m of ``residuals`` by each point: the sphere's normal less
+        the DTM's slope (central differences of 1 cm), over sigma; 0 where the constraint
+        does not apply or a difference reaches a void."""
+        normal = points / np.linalg.norm(points, axis=1, keepdims=True)
+        slope = np.empty_like(points)
+        for axis in range(3):
+            step = np.eye(3)[axis] * 0.01
+            ends = [self.surface.height_at_xyz(points + sign * step) for sign in (1, -1)]
+            slope[:, axis] = (ends[0] - ends[1]) / 0.02
+        out = (normal - slope) / self.sigma_m
+        return np.where((self.used & np.isfinite(slope).all(axis=1))[:, None], out, 0.0)
 
     def figures(self, points: np.ndarray, keep: np.ndarray) -> dict:
         """The constraint's figures for the kept tie points at their adjusted positions."""

@@ -7,8 +7,8 @@ reads, so the estimate is the rest of that time times the windows' mean area ove
 with the stereo stage (``STEREO_SHARE`` of the chain, same benchmark)
 scaled by the matcher's measured throughput (``MATCHER_MPX_S``), twice over with
 ``alignment: mapproject`` (each tile is matched twice; the pyramid makes the second,
-narrower search cost about as much as the first), and by the sub-pixel step's measured
-cost (``SUBPIXEL_COST``).
+narrower search cost about as much as the first), plus the sub-pixel step's measured cost
+(``SUBPIXEL_PASSES``).
 
 Size: one point per left-window pixel (every valid disparity becomes one: an upper bound)
 at ``POINT_BYTES`` in ``points.npz``; the DEM grid spans the left window's ground (window
@@ -39,10 +39,12 @@ MATCHER_MPX_S = {"ncc": 0.89, "mgm": 0.042, "sgbm": 0.77}
 """Dense matching throughput on the benchmark's rectified pair (README, matchers table),
 for each of the pipeline's matchers (``pipeline.stages.stereo.MATCHERS``); ``mgm`` is
 scaled from its ratio to ``ncc`` in the run of 2026-12-23 (0.048)."""
-SUBPIXEL_COST = {"parabola": 1.0, "lucas-kanade": 1.24, "affine": 1.86}
-"""The stereo stage's time with each ``subpixel`` over its time with the parabola, with the
-default alignment (``ohrc bench stereo``'s pair, 2026-12-24: 7.9 s, 14.7 s with the affine
-window in the same run; 8.4 s and 10.4 s with the translation step, run after it)."""
+SUBPIXEL_PASSES = {"parabola": 0.0, "lucas-kanade": 0.48, "affine": 1.72}
+"""The time each ``subpixel`` step adds to a tile, in NCC matches of it (the step runs once
+per tile and costs the same whatever the matcher; ``sgbm`` takes none): on ``ohrc bench
+stereo``'s pair, 2026-12-24, the stereo stage (two matches: the default alignment) took
+7.9 s with the parabola and 14.7 s with the affine window in the same run, 8.4 s and
+10.4 s with the translation step in a run after it."""
 MATCHING_PASSES = {"epipolar": 1, "mapproject": 2}
 """Dense matches a tile takes for each ``alignment`` (``pipeline.stages.stereo.ALIGNMENTS``)."""
 NOMINAL_GSD_M = 0.25
@@ -102,7 +104,8 @@ def estimate(
     left_pixels = left.width * left.height
     right_pixels = right.width * right.height if right is not None else left_pixels
     passes = MATCHING_PASSES[alignment]
-    matching = passes * MATCHER_MPX_S["ncc"] / MATCHER_MPX_S[matcher] * SUBPIXEL_COST[subpixel]
+    matching = passes * MATCHER_MPX_S["ncc"] / MATCHER_MPX_S[matcher]
+    matching += SUBPIXEL_PASSES[subpixel] if matcher != "sgbm" else 0.0
     scaled = CHAIN_SECONDS - BUNDLE_SECONDS
     seconds = BUNDLE_SECONDS + (
         scaled

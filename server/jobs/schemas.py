@@ -14,7 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field, StrictInt, StrictStr, field_v
 from pipeline.stages.stereo import ALIGNMENT
 from server.core.limits import MAX_MOSAIC_DEMS, MAX_PARAMETERS
 from server.core.models import JobKind, JobState
-from server.jobs.estimate import MATCHER_MPX_S, MATCHING_PASSES, SUBPIXEL_COST
+from server.jobs.estimate import MATCHER_MPX_S, MATCHING_PASSES, SUBPIXEL_PASSES
 from server.review.dems import MAX_DEM_ID, MOSAIC_STEM
 
 Window = Annotated[
@@ -197,7 +197,7 @@ class EstimateIn(BaseModel):
     )
     matcher: Literal[tuple(MATCHER_MPX_S)] = "ncc"  # type: ignore[valid-type]
     alignment: Literal[tuple(MATCHING_PASSES)] = ALIGNMENT  # type: ignore[valid-type]
-    subpixel: Literal[tuple(SUBPIXEL_COST)] = "parabola"  # type: ignore[valid-type]
+    subpixel: Literal[tuple(SUBPIXEL_PASSES)] = "parabola"  # type: ignore[valid-type]
     tile_px: int = Field(2048, ge=64, le=8192, description="tile side, pixels")
     pair_id: StrictInt | None = None
 

@@ -217,5 +217,14 @@ def test_the_jacobian_agrees_with_differences_of_the_residuals(spec, matched, dr
     analytic = problem.jacobian(x).toarray()
     # steps of 1 cm / 0.1 urad: far above ground_to_image's 1e-7 px convergence
     numeric = approx_derivative(problem.residuals, x, method="3-point", abs_step=0.01)
-    scale = np.max(np.abs(numeric), axis=0)
-    assert np.max(np.abs(analytic - numeric) / scale) < 1e-4
+    # a height residual jumps to 0 where a point's 1 cm move reaches a DTM void: there the
+    # Jacobian holds 0, the differences the jump
+    _, moved = problem.unpack(x)
+    near_void = np.zeros(len(moved), bool)
+    for step in np.eye(3) * 0.01:
+        for sign in (1, -1):
+            near_void |= np.isnan(problem.heights.surface.height_at_xyz(moved + sign * step))
+    rows = np.ones(len(numeric), bool)
+    rows[-len(moved) :] = ~near_void
+    assert near_void.sum() < 5
+    assert np.allclose(analytic[rows], numeric[rows], rtol=1e-4, atol=1e-6)

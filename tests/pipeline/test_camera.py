@@ -329,16 +329,23 @@ def test_dense_look_vectors_agree_with_the_full_model(camera, mid_line):
     assert np.max(np.linalg.norm(look - direct_look, axis=1)) < 1e-9
 
 
-@pytest.mark.parametrize("distortion", [None, [0.0, 2e-5, 3e-9]])
-def test_image_partials_agree_with_differences_of_ground_to_image(camera, distortion):
+@pytest.mark.parametrize(
+    "distortion, summing", [([0.0, 0.0, 0.0], 1), ([0.0, 2e-5, 3e-9], 1), ([0.0, 0.0, 0.0], 2)]
+)
+def test_image_partials_agree_with_differences_of_ground_to_image(camera, distortion, summing):
     """The analytic derivatives of (line, sample) by the ground point and by each of the
-    adjustment's 12 parameters against central differences of the iterative model."""
-    isd = camera.isd
-    if distortion is not None:
-        isd = dataclasses.replace(isd, radial_distortion=np.array(distortion))
+    adjustment's 12 parameters against central differences of the iterative model, with
+    and without radial distortion, at full resolution and with samples summed by 2."""
+    isd = dataclasses.replace(
+        camera.isd,
+        radial_distortion=np.array(distortion),
+        detector_sample_summing=summing,
+        image_samples=camera.isd.image_samples // summing,
+    )
     vector = np.array([30.0, -20, 5, 0.02, -0.01, 0.03, 2e-5, -1e-5, 3e-5, 1e-7, -2e-7, 1e-7])
     adjusted = LinescanCamera(isd, Adjustment.from_vector(vector))
     lines, samples = _random_pixels(40, seed=7)
+    samples = samples / summing  # within the image of summed samples
     ground = adjusted.image_to_ground(lines, samples, 300.0)
     line, _ = adjusted.ground_to_image(ground, initial_line=lines)
     by_ground, by_adjustment = adjusted.image_partials(ground, line)
@@ -363,3 +370,18 @@ def test_image_partials_agree_with_differences_of_ground_to_image(camera, distor
         assert np.max(np.abs(by_adjustment[:, :, k] - expected)) < 1e-4 * np.max(
             np.abs(expected)
         ), k
+
+
+def test_the_rotation_vector_jacobian_composes_rotations():
+    """The rotation of v + dv equals that of J(v) dv after that of v, to second order in
+    dv, for angles from 1e-6 rad (the series) to 2 rad."""
+    rng = np.random.default_rng(4)
+    for angle in (1e-6, 1e-3, 0.5, 2.0):
+        v = rng.normal(size=(20, 3))
+        v *= angle / np.linalg.norm(v, axis=1, keepdims=True)
+        dv = rng.normal(size=(20, 3)) * 1e-6
+        moved = Rotation.from_rotvec(v + dv)
+        turn = np.einsum("nij,nj->ni", quat.rotvec_jacobian(v), dv)
+        composed = Rotation.from_rotvec(turn) * Rotation.from_rotvec(v)
+        assert np.max((moved * composed.inv()).magnitude()) < 1e-11
+    assert np.allclose(quat.skew(v) @ dv[..., None], np.cross(v, dv)[..., None])

@@ -39,7 +39,7 @@ from server.jobs.estimate import (
     MATCHING_PASSES,
     POINT_BYTES,
     STEREO_SHARE,
-    SUBPIXEL_COST,
+    SUBPIXEL_PASSES,
     TILE_WORKER_BYTES,
 )
 
@@ -219,12 +219,17 @@ def test_the_estimate_scales_with_the_window_area(tiny_api: TestClient):
     # counts twice
     projected = estimate(tiny_api, left_window=[0, 0, 2048, 2048])
     assert projected["seconds"] == pytest.approx(CHAIN_SECONDS * (1 + STEREO_SHARE), abs=0.1)
-    # the affine sub-pixel window makes the stereo stage SUBPIXEL_COST["affine"] times longer
-    affine = estimate(tiny_api, left_window=[0, 0, 2048, 2048], subpixel="affine")
-    stereo = CHAIN_SECONDS * STEREO_SHARE * 2
-    assert affine["seconds"] == pytest.approx(
-        projected["seconds"] + stereo * (SUBPIXEL_COST["affine"] - 1), abs=0.1
-    )
+    # a sub-pixel step adds the same time to a tile whatever the matcher and alignment: its
+    # cost in NCC matches of the tile (one is STEREO_SHARE of the chain); sgbm takes none
+    match = CHAIN_SECONDS * STEREO_SHARE
+    for matcher, alignment in (("ncc", "mapproject"), ("ncc", "epipolar"), ("mgm", "epipolar")):
+        window = {"left_window": [0, 0, 2048, 2048], "matcher": matcher, "alignment": alignment}
+        plain, affine = (estimate(tiny_api, **window, subpixel=s) for s in ("parabola", "affine"))
+        added = affine["seconds"] - plain["seconds"]
+        assert added == pytest.approx(match * SUBPIXEL_PASSES["affine"], abs=0.15)
+    assert estimate(tiny_api, left_window=[0, 0, 2048, 2048], matcher="sgbm", subpixel="affine")[
+        "seconds"
+    ] == pytest.approx(sgbm["seconds"], abs=0.1)
     wide_right = estimate(
         tiny_api,
         left_window=[0, 0, 1024, 1024],
@@ -248,7 +253,7 @@ def test_the_estimate_scales_with_the_window_area(tiny_api: TestClient):
 def test_the_estimate_knows_every_matcher_alignment_and_subpixel_of_the_pipeline():
     assert set(MATCHER_MPX_S) == set(MATCHERS)
     assert set(MATCHING_PASSES) == set(ALIGNMENTS)
-    assert set(SUBPIXEL_COST) == set(SUBPIXEL)
+    assert set(SUBPIXEL_PASSES) == set(SUBPIXEL)
 
 
 def test_the_estimate_uses_the_pair_and_checks_its_windows(
