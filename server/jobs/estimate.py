@@ -1,14 +1,15 @@
 """Processing time and output size of a job, before it is queued.
 
-Time: the crop-to-grid chain took ``CHAIN_SECONDS`` for a 2048 x 2048 left window on the
-development machine (README, Performance: ``ohrc bench stereo``, idle, 2026-12-14); every
-stage but bundle adjustment (``BUNDLE_SECONDS``, counted once) scales with the pixels it
-reads, so the estimate is the rest of that time times the windows' mean area over 2048**2,
-with the stereo stage (``STEREO_SHARE`` of the chain, same benchmark)
-scaled by the matcher's measured throughput (``MATCHER_MPX_S``), twice over with
-``alignment: mapproject`` (each tile is matched twice; the pyramid makes the second,
-narrower search cost about as much as the first), plus the sub-pixel step's measured cost
-(``SUBPIXEL_PASSES``).
+Time: from the crop-to-grid chain's stages on a 2048 x 2048 left window on the development
+machine (``BENCH_STAGES``: README, Performance, ``ohrc bench stereo``, quiet, 2026-12-24).
+``CHAIN_SECONDS`` is that chain with one NCC match a tile (``alignment: epipolar``), one
+match being ``STEREO_SHARE`` of it (half the stereo stage of the default alignment, which
+matches each tile twice: the pyramid makes the second, narrower search cost about as much
+as the first). Every stage but bundle adjustment (``BUNDLE_SECONDS``, counted once) scales
+with the pixels it reads, so the estimate is the rest of that time times the windows' mean
+area over 2048**2, with the matching scaled by the matcher's measured throughput
+(``MATCHER_MPX_S``), by the alignment's matches (``MATCHING_PASSES``), plus the sub-pixel
+step's measured cost (``SUBPIXEL_PASSES``).
 
 Size: one point per left-window pixel (every valid disparity becomes one: an upper bound)
 at ``POINT_BYTES`` in ``points.npz``; the DEM grid spans the left window's ground (window
@@ -27,14 +28,27 @@ from pipeline.formats.product import Window
 from pipeline.stages.stereo import ALIGNMENT
 from pipeline.stages.tiles import tile_count
 
-CHAIN_SECONDS = 34.0
+BENCH_STAGES = {
+    "crop": 1.4,
+    "match": 4.4,
+    "bundle": 1.5,
+    "stereo": 7.9,
+    "triangulate": 3.5,
+    "grid": 2.8,
+}
+"""Seconds of each stage of the default chain (``alignment: mapproject``, ncc, parabola) on
+``ohrc bench stereo``'s window, 2026-12-24 (the bundle with its analytic Jacobian: 11 s of
+the 2026-12-14 breakdown this replaced were the bundle's finite differences)."""
+MATCHING_PASSES = {"epipolar": 1, "mapproject": 2}
+"""Dense matches a tile takes for each ``alignment`` (``pipeline.stages.stereo.ALIGNMENTS``)."""
+MATCH_SECONDS = BENCH_STAGES["stereo"] / MATCHING_PASSES["mapproject"]
+CHAIN_SECONDS = sum(BENCH_STAGES.values()) - MATCH_SECONDS
 CHAIN_PIXELS = 2048 * 2048
-STEREO_SHARE = 10.4 / 62.7
-"""The stereo stage's part of the chain's time (the loaded run's breakdown)."""
-BUNDLE_SECONDS = CHAIN_SECONDS * 20.6 / 62.7
-"""Bundle adjustment's part of the chain (same breakdown). Its cost follows the number of
-tie points (capped by ``bundle_max_points``), not the window's area, so it is counted once
-whatever the window: a 256 px job takes about this long, not a 64th of the chain."""
+STEREO_SHARE = MATCH_SECONDS / CHAIN_SECONDS
+"""One NCC match's part of the chain's time with one match a tile."""
+BUNDLE_SECONDS = BENCH_STAGES["bundle"]
+"""Its cost follows the number of tie points (capped by ``bundle_max_points``), not the
+window's area, so it is counted once whatever the window."""
 MATCHER_MPX_S = {"ncc": 0.89, "mgm": 0.042, "sgbm": 0.77}
 """Dense matching throughput on the benchmark's rectified pair (README, matchers table),
 for each of the pipeline's matchers (``pipeline.stages.stereo.MATCHERS``); ``mgm`` is
@@ -45,8 +59,6 @@ per tile and costs the same whatever the matcher; ``sgbm`` takes none): on ``ohr
 stereo``'s pair, 2026-12-24, the stereo stage (two matches: the default alignment) took
 7.9 s with the parabola and 14.7 s with the affine window in the same run, 8.4 s and
 10.4 s with the translation step in a run after it."""
-MATCHING_PASSES = {"epipolar": 1, "mapproject": 2}
-"""Dense matches a tile takes for each ``alignment`` (``pipeline.stages.stereo.ALIGNMENTS``)."""
 NOMINAL_GSD_M = 0.25
 POINT_BYTES = 3 * 8 + 4 + 4
 """xyz float64, triangulation error float32, intensity float32 (pipeline.stages.triangulate)."""
