@@ -264,7 +264,7 @@ class LinescanCamera:
         position, sensor_to_body = self.pose(t)
         to_sensor = quat.to_matrix(quat.conjugate(sensor_to_body))
         reach = ground - position
-        fixed = self._projection_partials(quat.rotate(quat.conjugate(sensor_to_body), reach))
+        fixed = self._projection_partials(np.einsum("nij,nj->ni", to_sensor, reach))
         by_ground = fixed @ to_sensor
         ahead = [self._detector_residual(line + h, ground) for h in (0.5, -0.5)]
         along = np.stack([ahead[0][0] - ahead[1][0], ahead[0][1] - ahead[1][1]], axis=-1)

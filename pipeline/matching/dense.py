@@ -22,6 +22,8 @@ from pipeline.matching.subpixel import refine, refine_affine
 
 MATCHERS = ("ncc", "mgm", "sgbm")
 SUBPIXEL = ("parabola", "lucas-kanade", "affine")
+REFINED_MATCHERS = ("ncc", "mgm")
+"""The matchers ``subpixel`` applies to (``sgbm`` has its own sub-pixel interpolation)."""
 
 
 def dense_disparity(

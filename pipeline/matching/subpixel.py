@@ -27,6 +27,8 @@ cost (6.8 s against 2.0 s added to the stereo stage, README Performance).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numba
 import numpy as np
 from scipy.ndimage import spline_filter1d
@@ -46,11 +48,7 @@ def refine(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, radius: i
     """The disparity (left x matches right x + d, levels; NaN where invalid) refined to
     sub-pixel on the rectified images (float32, NaN for no data) by one translation step;
     float32, NaN where invalid or where the fit failed."""
-    left_32, gradient, right_c = _prepared(left, right)
-    out = np.full(disparity.shape, np.nan, np.float32)
-    disparity = np.ascontiguousarray(disparity, np.float32)
-    _refine(left_32, gradient, right_c, disparity, radius, out)
-    return out
+    return _refined(_refine, left, right, disparity, radius)
 
 
 def refine_affine(
@@ -62,11 +60,25 @@ def refine_affine(
     Gaussian weights of sigma ``AFFINE_SIGMA`` x ``radius``; the window's centre takes
     d + t. A slope steeper than ``MAX_SLOPE`` or a step beyond ``MAX_STEP`` leaves the
     pixel invalid."""
+    weights = _gaussian_window(radius, AFFINE_SIGMA * radius)
+    return _refined(_refine_affine, left, right, disparity, radius, weights)
+
+
+def _refined(
+    kernel: Callable[..., None],
+    left: np.ndarray,
+    right: np.ndarray,
+    disparity: np.ndarray,
+    radius: int,
+    *extra: np.ndarray,
+) -> np.ndarray:
+    """A refinement ``kernel``'s output (float32, NaN where it leaves the pixel invalid)
+    on the prepared images (``_prepared``), the disparity and ``extra`` arguments."""
     left_32, gradient, right_c = _prepared(left, right)
     out = np.full(disparity.shape, np.nan, np.float32)
-    disparity = np.ascontiguousarray(disparity, np.float32)
-    weights = _gaussian_window(radius, AFFINE_SIGMA * radius)
-    _refine_affine(left_32, gradient, right_c, disparity, radius, weights, out)
+    kernel(
+        left_32, gradient, right_c, np.ascontiguousarray(disparity, np.float32), radius, *extra, out
+    )
     return out
 
 
@@ -205,27 +217,32 @@ def _affine_fit(left, gradient, right, y, x, d, r, weights, samples):
     """The change t of the centre's disparity from ``d`` fitted with an affine-adaptive
     window (NaN where the right window leaves the image, touches no data, is flat, or the
     plane's slope exceeds ``MAX_SLOPE``)."""
-    k = 2 * r + 1
-    total = ml = mll = 0.0
-    for i in range(k):
-        for j in range(k):
-            u, c = left[y + i - r, x + j - r], weights[i, j]
-            total += c
-            ml += c * u
-            mll += c * u * u
-    ml /= total
-    left_var = mll / total - ml * ml
+    total, ml, left_var = _moments(left[y - r : y + r + 1, x - r : x + r + 1], weights)
     t = a = b = 0.0
     for _ in range(AFFINE_ITERATIONS):
         if not _sample_plane(right, y, x, d + t, a, b, r, samples):
             return np.nan
-        dt, da, db = _plane_step(left, gradient, samples, y, x, r, weights, total, ml, left_var, a)
+        dt, da, db = _plane_step(left, gradient, samples, y, x, r, weights, ml, left_var, a)
         t, a, b = t + dt, a + da, b + db
         if not (abs(a) <= MAX_SLOPE and abs(b) <= MAX_SLOPE and abs(t) <= MAX_STEP):
             return np.nan  # NaN too
         if abs(dt) < AFFINE_TOLERANCE:
             break
     return t
+
+
+@numba.njit(cache=True, fastmath=FAST)
+def _moments(window, weights):
+    """The weights' sum, and the weighted mean and variance of a window's values."""
+    total = mean = square = 0.0
+    for i in range(window.shape[0]):
+        for j in range(window.shape[1]):
+            value, c = window[i, j], weights[i, j]
+            total += c
+            mean += c * value
+            square += c * value * value
+    mean /= total
+    return total, mean, square / total - mean * mean
 
 
 @numba.njit(cache=True, fastmath=FAST)
@@ -247,7 +264,7 @@ def _sample_plane(right, y, x, d, a, b, r, samples):
 
 
 @numba.njit(cache=True, fastmath=FAST)
-def _plane_step(left, gradient, samples, y, x, r, weights, total, ml, left_var, a):
+def _plane_step(left, gradient, samples, y, x, r, weights, ml, left_var, a):
     """One Gauss-Newton step (t, a, b) of the plane of slope ``a`` along the rows so far: the
     right window centred and scaled to the left one's weighted deviation, the residual
     e = left - right, the symmetric row gradient g (the left one divided by 1 + a, as the
@@ -255,14 +272,7 @@ def _plane_step(left, gradient, samples, y, x, r, weights, total, ml, left_var, 
     against g (1, x' - x, y' - y), solved by Cramer's rule (NaN where degenerate or where
     no data entered the sums)."""
     k = 2 * r + 1
-    mv = mvv = 0.0
-    for i in range(k):
-        for j in range(k):
-            v, c = samples[0, i, j], weights[i, j]
-            mv += c * v
-            mvv += c * v * v
-    mv /= total
-    right_var = mvv / total - mv * mv
+    _, mv, right_var = _moments(samples[0], weights)
     if not (left_var > 1e-8 and right_var > 1e-8):
         return np.nan, np.nan, np.nan
     scale = np.sqrt(left_var / right_var)

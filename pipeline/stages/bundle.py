@@ -19,7 +19,7 @@ have wrong by tens of metres.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -209,6 +209,9 @@ class Problem:
     origin: np.ndarray
     free: np.ndarray
     heights: DtmHeights | None = None
+    _seen: list = field(default_factory=list, compare=False, repr=False)
+    """The last unknowns ``_images`` was asked for and its answer (scipy asks for the
+    Jacobian at the unknowns whose residuals it has just had)."""
 
     def start(self, vectors: list[np.ndarray]) -> np.ndarray:
         """The unknowns of the cameras' 12-vectors, the points at their origin."""
@@ -225,16 +228,28 @@ class Problem:
             vectors.append(vector)
         return vectors, self.origin + x[2 * n_cam :].reshape(-1, 3)
 
+    def _images(self, x: np.ndarray) -> list[tuple[LinescanCamera, np.ndarray, np.ndarray] | None]:
+        """Per image, at unknowns ``x``: the adjusted camera and the (line, sample) of the
+        points, None where the camera does not see them all."""
+        if self._seen and np.array_equal(self._seen[0], x):
+            return self._seen[1]
+        vectors, points = self.unpack(x)
+        images: list[tuple[LinescanCamera, np.ndarray, np.ndarray] | None] = []
+        for camera, vector, obs in zip(self.cameras, vectors, self.observations):
+            adjusted = camera.with_adjustment(Adjustment.from_vector(vector))
+            try:
+                images.append((adjusted, *adjusted.ground_to_image(points, initial_line=obs[:, 0])))
+            except GeometryError:
+                images.append(None)
+        self._seen[:] = [x.copy(), images]
+        return images
+
     def residuals(self, x: np.ndarray) -> np.ndarray:
         """The residuals (px, or sigmas for the priors and heights) at unknowns ``x``."""
         vectors, points = self.unpack(x)
         parts = []
-        for camera, vector, obs in zip(self.cameras, vectors, self.observations):
-            try:
-                adjusted = camera.with_adjustment(Adjustment.from_vector(vector))
-                line, sample = adjusted.ground_to_image(points, initial_line=obs[:, 0])
-            except GeometryError:
-                line, sample = np.full(len(points), 1e6), np.full(len(points), 1e6)
+        for image, obs in zip(self._images(x), self.observations):
+            line, sample = image[1:] if image else (np.full(len(points), 1e6),) * 2
             parts += [line - obs[:, 0], sample - obs[:, 1]]
         priors = [vector[self.free] / PRIOR_SIGMAS[self.free] for vector in vectors]
         heights = [self.heights.residuals(points)] if self.heights else []
@@ -243,7 +258,7 @@ class Problem:
     def jacobian(self, x: np.ndarray) -> csr_matrix:
         """The residuals' derivatives by the unknowns: from the cameras' analytic image
         partials, the priors' constants, and the DTM heights' ``DtmHeights.slopes``."""
-        vectors, points = self.unpack(x)
+        _, points = self.unpack(x)
         n, n_cam, free = len(points), len(self.free), self.free
         point_cols = 2 * n_cam + 3 * np.arange(n)[:, None] + np.arange(3)
         entries: list[tuple[np.ndarray, ...]] = []
@@ -251,14 +266,12 @@ class Problem:
         def add(rows: np.ndarray, cols: np.ndarray, values: np.ndarray) -> None:
             entries.append(tuple(a.ravel() for a in np.broadcast_arrays(rows, cols, values)))
 
-        for i, (camera, vector, obs) in enumerate(zip(self.cameras, vectors, self.observations)):
+        for i, image in enumerate(self._images(x)):
             own = i * n_cam + np.arange(n_cam)
             add(4 * n + own, own, UNIT[free] / PRIOR_SIGMAS[free])
-            adjusted = camera.with_adjustment(Adjustment.from_vector(vector))
-            try:
-                line, _ = adjusted.ground_to_image(points, initial_line=obs[:, 0])
-            except GeometryError:  # the residuals are constant there
+            if image is None:  # the residuals are constant there
                 continue
+            adjusted, line, _ = image
             by_ground, by_adjustment = adjusted.image_partials(points, line)
             for component in range(2):
                 rows = ((2 * i + component) * n + np.arange(n))[:, None]

@@ -63,6 +63,9 @@ ALIGNMENT = "mapproject"
 """The default: on ``ohrc bench paper`` it never did worse than ``epipolar`` and halved the
 stereo voids of the steepest region; on ``ohrc bench stereo`` the DEM's NMAD went from
 0.113 to 0.106 m, at twice the stereo stage's time (README, Performance)."""
+SUBPIXEL_STEP = "parabola"
+"""The default sub-pixel step: the affine window is the most accurate but makes the stereo
+stage about twice as long (README, Performance)."""
 MAX_LEVELS = 512
 RELIEF_ALLOWANCE = {"ncc": 1.0, "mgm": 0.1, "sgbm": 0.1}
 """Per matcher, the fraction of a tile's tie points' disparity spread its first match
@@ -96,7 +99,7 @@ PARAMETERS = (
     Parameter(
         "subpixel",
         "string",
-        "parabola",
+        SUBPIXEL_STEP,
         "sub-pixel refinement of ncc and mgm: the parabola through the matching costs, or "
         "then a Lucas-Kanade fit on the images, which removes pixel locking: a translation "
         "step (lucas-kanade), or an affine-adaptive window that follows the relief's slope "
@@ -243,11 +246,12 @@ def match_tile(
     flat = np.zeros((rect.height, rect.width + levels + 2 * radius), np.float32)
     right_r = warp_right(right, rect, flat, low)
     # the first match of mapproject only shapes the surface the second one follows
-    first_subpixel = "parabola" if settings["alignment"] == "mapproject" else None
+    mapproject = settings["alignment"] == "mapproject"
+    first_subpixel = "parabola" if mapproject else settings["subpixel"]
     found, score, shadow_figures = _matched(left_r, right_r, levels, settings, first_subpixel)
     disparity = np.where(np.isfinite(found), found + low, np.nan).astype(np.float32)
     projected: dict = {}
-    if settings["alignment"] == "mapproject":
+    if mapproject:
         disparity, score, shadow_figures, projected = _mapprojected(
             rect, right, left_r, (local_left, local_right), disparity, settings
         )
@@ -287,7 +291,7 @@ def _mapprojected(
     width = rect.width + levels + 2 * settings["ncc_radius"]
     prior = prior_disparity(at, values, rect.height, width)
     found, score, shadow_figures = _matched(
-        left_r, warp_right(right, rect, prior, first), levels, settings
+        left_r, warp_right(right, rect, prior, first), levels, settings, settings["subpixel"]
     )
     return (
         total_disparity(found, prior, first),
@@ -298,11 +302,11 @@ def _mapprojected(
 
 
 def _matched(
-    left: np.ndarray, right: np.ndarray, levels: int, settings: dict, subpixel: str | None = None
+    left: np.ndarray, right: np.ndarray, levels: int, settings: dict, subpixel: str
 ) -> tuple[np.ndarray, np.ndarray, dict]:
     """A rectified pair matched over ``levels`` (``dense_disparity``: levels found, NaN
-    where none, and scores; sub-pixel by ``subpixel``, the settings' by default), then its
-    shadow-edge matches removed; with that filter's figures."""
+    where none, and scores; sub-pixel by ``subpixel``), then its shadow-edge matches
+    removed; with that filter's figures."""
     radius = settings["ncc_radius"]
     found, score = dense_disparity(
         left,
@@ -311,7 +315,7 @@ def _matched(
         matcher=settings["matcher"],
         radius=radius,
         min_score=settings["min_ncc"],
-        subpixel=subpixel or settings["subpixel"],
+        subpixel=subpixel,
     )
     if settings["shadow_thresholds"] is None:
         return found, score, {}

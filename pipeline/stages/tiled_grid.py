@@ -19,7 +19,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from affine import Affine
@@ -205,16 +205,25 @@ def _count(band: np.ndarray) -> np.ndarray:
     return band[0].astype(np.int32)
 
 
-RASTERS: dict[str, tuple[str, float | None, tuple[int, ...], Callable[[np.ndarray], np.ndarray]]]
+class Raster(NamedTuple):
+    """One of the grid stage's rasters: its dtype and no-data value, the channels of the
+    parts' sums it is made of (the count's last), the function making it of a band of
+    them, and whether its filled cells' count and range are wanted (the DEM's)."""
+
+    dtype: str
+    nodata: float | None
+    channels: tuple[int, ...]
+    make: Callable[[np.ndarray], np.ndarray]
+    summarised: bool = False
+
+
 RASTERS = {
-    "dem.tif": ("float32", NODATA, (0, 3, 4), _mean),
-    "error.tif": ("float32", NODATA, (1, 3, 4), _mean),
-    "count.tif": ("int32", None, (4,), _count),
-    "ortho.tif": ("uint8", 0, (2, 3, 4), _ortho),
+    "dem.tif": Raster("float32", NODATA, (0, 3, 4), _mean, summarised=True),
+    "error.tif": Raster("float32", NODATA, (1, 3, 4), _mean),
+    "count.tif": Raster("int32", None, (4,), _count),
+    "ortho.tif": Raster("uint8", 0, (2, 3, 4), _ortho),
 }
-"""The grid stage's rasters: dtype, no-data value, the channels of the parts' sums each is
-made of (the count's last) and the function making the raster of a band of them; the
-largest to write first."""
+"""The grid stage's rasters, the largest to write first."""
 
 
 def assemble(
@@ -244,23 +253,27 @@ def assemble(
 
 
 def write_raster(name: str, out: Path, assembly: Assembly) -> dict[str, Any]:
-    """Write one of ``RASTERS`` into ``out`` by bands of rows; return its filled cells'
-    count and the least and greatest of their values (None when none is filled)."""
-    dtype, nodata, channels, make = RASTERS[name]
+    """Write one of ``RASTERS`` into ``out`` by bands of rows; return, for a summarised one,
+    its filled cells' count and the least and greatest of their values (None when none is
+    filled)."""
+    raster = RASTERS[name]
     rows_per_band = max(1, BAND_CELLS // assembly.shape[1])
     filled, low, high = 0, np.inf, -np.inf
     with CogWriter(
-        out / name, assembly.shape, dtype, assembly.transform, assembly.crs, nodata
+        out / name, assembly.shape, raster.dtype, assembly.transform, assembly.crs, raster.nodata
     ) as writer:
         for row in range(0, assembly.shape[0], rows_per_band):
             rows = min(rows_per_band, assembly.shape[0] - row)
-            band = _band_sums(out, assembly, row, rows, channels)
-            raster = make(band)
-            writer.write(row, raster)
-            values = raster[band[-1] > 0]
-            filled += values.size
-            if values.size:
-                low, high = min(low, float(values.min())), max(high, float(values.max()))
+            band = _band_sums(out, assembly, row, rows, raster.channels)
+            values = raster.make(band)
+            writer.write(row, values)
+            if raster.summarised:
+                values = values[band[-1] > 0]
+                filled += values.size
+                if values.size:
+                    low, high = min(low, float(values.min())), max(high, float(values.max()))
+    if not raster.summarised:
+        return {}
     return {"filled": filled, "min": low if filled else None, "max": high if filled else None}
 
 

@@ -25,7 +25,8 @@ import math
 from dataclasses import dataclass
 
 from pipeline.formats.product import Window
-from pipeline.stages.stereo import ALIGNMENT
+from pipeline.matching.dense import REFINED_MATCHERS
+from pipeline.stages.stereo import ALIGNMENT, SUBPIXEL_STEP
 from pipeline.stages.tiles import tile_count
 
 BENCH_STAGES = {
@@ -55,10 +56,10 @@ for each of the pipeline's matchers (``pipeline.stages.stereo.MATCHERS``); ``mgm
 scaled from its ratio to ``ncc`` in the run of 2026-12-23 (0.048)."""
 SUBPIXEL_PASSES = {"parabola": 0.0, "lucas-kanade": 0.48, "affine": 1.72}
 """The time each ``subpixel`` step adds to a tile, in NCC matches of it (the step runs once
-per tile and costs the same whatever the matcher; ``sgbm`` takes none): on ``ohrc bench
-stereo``'s pair, 2026-12-24, the stereo stage (two matches: the default alignment) took
-7.9 s with the parabola and 14.7 s with the affine window in the same run, 8.4 s and
-10.4 s with the translation step in a run after it."""
+per tile and costs the same whatever the matcher; only ``REFINED_MATCHERS`` take it): on
+``ohrc bench stereo``'s pair, 2026-12-24, the stereo stage (two matches: the default
+alignment) took 7.9 s with the parabola and 14.7 s with the affine window in the same
+run, 8.4 s and 10.4 s with the translation step in a run after it."""
 NOMINAL_GSD_M = 0.25
 POINT_BYTES = 3 * 8 + 4 + 4
 """xyz float64, triangulation error float32, intensity float32 (pipeline.stages.triangulate)."""
@@ -107,7 +108,7 @@ def estimate(
     alignment: str = ALIGNMENT,
     gsd_m: tuple[float | None, float | None] = (None, None),
     tile_px: int = 2048,
-    subpixel: str = "parabola",
+    subpixel: str = SUBPIXEL_STEP,
 ) -> Estimate:
     """The estimate for windows (pixels) of images of GSD ``gsd_m`` (left, right; metres,
     nominal when unknown) at ``posting_m`` (default, as the grid stage: the coarser GSD)."""
@@ -117,7 +118,7 @@ def estimate(
     right_pixels = right.width * right.height if right is not None else left_pixels
     passes = MATCHING_PASSES[alignment]
     matching = passes * MATCHER_MPX_S["ncc"] / MATCHER_MPX_S[matcher]
-    matching += SUBPIXEL_PASSES[subpixel] if matcher != "sgbm" else 0.0
+    matching += SUBPIXEL_PASSES[subpixel] if matcher in REFINED_MATCHERS else 0.0
     scaled = CHAIN_SECONDS - BUNDLE_SECONDS
     seconds = BUNDLE_SECONDS + (
         scaled

@@ -11,7 +11,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, StrictInt, StrictStr, field_validator
 
-from pipeline.stages.stereo import ALIGNMENT
+from pipeline.stages.stereo import ALIGNMENT, SUBPIXEL_STEP
 from server.core.limits import MAX_MOSAIC_DEMS, MAX_PARAMETERS
 from server.core.models import JobKind, JobState
 from server.jobs.estimate import MATCHER_MPX_S, MATCHING_PASSES, SUBPIXEL_PASSES
@@ -197,7 +197,7 @@ class EstimateIn(BaseModel):
     )
     matcher: Literal[tuple(MATCHER_MPX_S)] = "ncc"  # type: ignore[valid-type]
     alignment: Literal[tuple(MATCHING_PASSES)] = ALIGNMENT  # type: ignore[valid-type]
-    subpixel: Literal[tuple(SUBPIXEL_PASSES)] = "parabola"  # type: ignore[valid-type]
+    subpixel: Literal[tuple(SUBPIXEL_PASSES)] = SUBPIXEL_STEP  # type: ignore[valid-type]
     tile_px: int = Field(2048, ge=64, le=8192, description="tile side, pixels")
     pair_id: StrictInt | None = None
 

@@ -39,12 +39,12 @@ def estimate_job(body: EstimateIn, session: SessionDep) -> EstimateOut:
     result = estimate(
         left,
         right,
-        body.posting_m,
-        body.matcher,
-        body.alignment,
-        gsd,
-        body.tile_px,
-        body.subpixel,
+        posting_m=body.posting_m,
+        matcher=body.matcher,
+        alignment=body.alignment,
+        gsd_m=gsd,
+        tile_px=body.tile_px,
+        subpixel=body.subpixel,
     )
     return EstimateOut(
         seconds=round(result.seconds, 1),
