@@ -1,8 +1,8 @@
 """More-global matching (MGM): census costs aggregated semi-globally over 8 directions.
 
 Cost: the Hamming distance of the 5 x 5 census transforms (24 bits: neighbour darker than
-the centre) of the left pixel x and the right pixel x + d, d in [0, levels); a census
-window touching no data gives the uninformative cost ``CENSUS_BITS / 2`` at every level.
+the centre) of the left pixel x and the right pixel x + d; a census window touching no
+data gives the uninformative cost ``CENSUS_BITS / 2`` at every level.
 Aggregation: as in semi-global matching, a path cost L_r(p, d) is propagated along each of
 8 directions r, penalising a change of one level by ``P1`` and larger changes by ``P2``;
 MGM's recursion takes the mean of the terms from two already visited neighbours, p - r and
@@ -12,46 +12,119 @@ minimum over the levels of the sum S of the 8 path costs, with a parabola throug
 it, kept where the right-to-left minimum (over the left pixels x = j - d of each right
 pixel j) agrees within one level.
 
-Memory is bounded by tiles of ``TILE_ROWS`` rows (plus ``TILE_MARGIN`` rows on either side
-for the vertical paths to settle, discarded): each tile holds its cost volume (uint8), the
-path cost of one direction and S (float32) over the columns where its rows hold left data
-(the no-data frame around a turned chip costs nothing), tiles run in parallel threads.
+Search: coarse to fine, as ASP's semi-global matcher does. Above ``2 * BAND`` levels the
+pair at half resolution is matched first; each pixel then searches only a band of
+``BAND`` levels centred on its doubled coarse disparity (``band_starts``), and a
+predecessor's path costs are moved onto the pixel's band, levels outside its own band
+counting as unreachable. A minimum on the inner edge of a band is no match (the true one
+may lie beyond), and at the finest level a pixel whose coarse pixel found no match finds
+none either (its band, taken from the nearest coarse match, is a guess: on the stereo
+benchmark's pair 60 % of such matches were more than a level off). On that pair the
+valid pixels and those more than a level off (94.3 % and 4.3 %) are then those of the
+exhaustive search (95.0 % and 4.4 %). The work per pixel is that of ``BAND`` levels
+whatever the search range.
+
+Path costs are uint16 in half census bits (L <= 2 * 24 + P2 = 96, S <= 8 * 96), so the
+loops over a band's 16 levels are one SIMD register wide. Memory is bounded by tiles of
+``TILE_ROWS`` rows (plus ``TILE_MARGIN`` rows on either side for the vertical paths to
+settle, discarded): each tile holds its cost volume (uint8), the path cost of one
+direction and S (uint16) over the columns where its rows hold left data (the no-data
+frame around a turned chip costs nothing); tiles run in parallel threads.
 """
 
 from __future__ import annotations
 
+import cv2
 import numba
 import numpy as np
+from scipy import ndimage
+
+from pipeline.matching.pyramid import halve
 
 CENSUS_RADIUS = 2
 CENSUS_BITS = (2 * CENSUS_RADIUS + 1) ** 2 - 1
-P1, P2 = np.float32(4.0), np.float32(24.0)
-"""Path penalties (census bits) for a change of one level and of more than one level."""
+P1, P2 = np.uint16(8), np.uint16(48)
+"""Path penalties (half census bits, the path costs' unit) for a change of one level and of
+more than one level."""
 TILE_ROWS, TILE_MARGIN = 128, 16
 DIRECTIONS = ((1, 0), (0, 1), (-1, 0), (0, -1), (1, 1), (-1, -1), (-1, 1), (1, -1))
 """The 8 directions r (dx, dy) along which the path costs propagate."""
-BIG = np.float32(1e9)
-"""Path cost of the padding levels -1 and ``levels`` (never chosen)."""
+BAND = 16
+"""Levels a pixel searches around its doubled coarse disparity at each finer level."""
+MIN_SIZE = 64
+"""Pixels the smaller side of a pyramid level keeps at least."""
+BIG = np.uint16(30000)
+"""Path cost of the levels beyond a band (never chosen; path costs stay below 100)."""
 
 
-def tile_bytes(width: int, levels: int) -> int:
-    """Bytes one tile's volumes take (cost, one direction's path cost, sum)."""
+def tile_bytes(width: int, band: int) -> int:
+    """Bytes one tile's volumes take (cost, one direction's path cost and its least, sum,
+    the bands' first levels) for a band of ``band`` levels a pixel."""
     rows = TILE_ROWS + 2 * TILE_MARGIN
-    return rows * width * (levels + 4 * (levels + 2) + 4 * levels + 4)
+    return rows * width * (band + 2 * (band + 2) + 2 + 2 * band + 4)
 
 
 def mgm(left: np.ndarray, right: np.ndarray, levels: int) -> np.ndarray:
     """Disparity (float32 levels, left x matches right x + d; NaN where invalid) of a
     rectified pair (float32, NaN for no data); ``right`` is compared at columns
-    x .. x + levels - 1 (columns beyond its width count as no data)."""
+    x .. x + levels - 1 (columns beyond its width count as no data). Searched coarse to
+    fine (``_search``); a pixel whose band was a guess has no match."""
+    disparity, guessed = _search(left, right, levels)
+    disparity[guessed] = np.nan
+    return disparity
+
+
+def _search(left: np.ndarray, right: np.ndarray, levels: int) -> tuple[np.ndarray, np.ndarray]:
+    """The disparity (as ``mgm``) and where the pixel's band was a guess (bool): above
+    ``2 * BAND`` levels the pair at half resolution is matched first and each pixel then
+    searches the ``BAND`` levels around its doubled coarse disparity, or around the
+    nearest coarse match's where its coarse pixel found none (a guess: kept at the coarser
+    levels, so that voids do not grow level by level)."""
     h, w = left.shape
+    if levels > 2 * BAND and min(h, w) >= 2 * MIN_SIZE:  # the half-resolution level first
+        coarse, _ = _search(halve(left), halve(right), (levels + 1) // 2 + 1)
+        first = band_starts(coarse, (h, w), levels)
+        if first is not None:
+            guessed = _doubled(~np.isfinite(coarse), (h, w))
+            return match_bands(left, right, levels, first, BAND), guessed
+    full = np.zeros((h, w), np.int32)
+    return match_bands(left, right, levels, full, levels), np.zeros((h, w), np.bool_)
+
+
+def match_bands(
+    left: np.ndarray, right: np.ndarray, levels: int, first: np.ndarray, band: int
+) -> np.ndarray:
+    """MGM's disparity (as ``mgm``) where pixel (y, x) searches the ``band`` levels
+    first[y, x] .. first[y, x] + band - 1 (int32 starts, the band within [0, levels))."""
     census_l, ok_l = census(left)
     census_r, ok_r = census(right)
-    disparity = np.full((h, w), np.nan, np.float32)
-    starts = np.arange(0, h, TILE_ROWS)
+    disparity = np.full(left.shape, np.nan, np.float32)
+    starts = np.arange(0, left.shape[0], TILE_ROWS)
     with numba.parallel_chunksize(1):
-        _tiles(census_l, ok_l, census_r, ok_r, levels, starts, disparity)
+        _tiles(census_l, ok_l, census_r, ok_r, first, band, levels, starts, disparity)
     return disparity
+
+
+def band_starts(coarse: np.ndarray, shape: tuple[int, int], levels: int) -> np.ndarray | None:
+    """The first level (int32) of each full-resolution pixel's band of ``BAND`` levels:
+    centred on the doubled coarse disparity (coarse levels, NaN where none; a 3 x 3
+    median, pixels without one take their nearest coarse match's), within [0, levels);
+    None when the coarse level matched nothing."""
+    valid = np.isfinite(coarse)
+    if not valid.any():
+        return None
+    nearest = ndimage.distance_transform_edt(~valid, return_distances=False, return_indices=True)
+    filled = cv2.medianBlur(coarse[nearest[0], nearest[1]].astype(np.float32), 3)
+    first = np.rint(_doubled(2 * filled, shape)) - BAND // 2
+    return np.clip(first, 0, levels - BAND).astype(np.int32)
+
+
+def _doubled(coarse: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """A half-resolution array at full resolution ``shape``: each coarse pixel repeated
+    over its 2 x 2 block, the last row and column repeated over an odd remainder."""
+    full = np.repeat(np.repeat(coarse, 2, axis=0), 2, axis=1)
+    h, w = shape
+    return np.pad(full, ((0, h - full.shape[0]), (0, w - full.shape[1])), mode="edge")
 
 
 def census(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -66,24 +139,25 @@ def census(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 @numba.njit(cache=True, parallel=True)
 def _census(image, r, bits, ok):
+    """Rows in parallel; within a row, one pass over its columns per neighbour (SIMD)."""
     h, w = image.shape
     for y in numba.prange(r, h - r):
-        for x in range(r, w - r):
-            centre = image[y, x]
-            code = np.uint32(0)
-            finite = np.isfinite(centre)
-            for i in range(-r, r + 1):
-                for j in range(-r, r + 1):
-                    if i != 0 or j != 0:
-                        v = image[y + i, x + j]
-                        finite &= np.isfinite(v)
-                        code = (code << np.uint32(1)) | np.uint32(v < centre)
-            bits[y, x] = code
-            ok[y, x] = finite
+        centre = image[y, r : w - r]
+        code = np.zeros(w - 2 * r, np.uint32)
+        finite = np.isfinite(centre)
+        for i in range(-r, r + 1):
+            for j in range(-r, r + 1):
+                if i != 0 or j != 0:
+                    row = image[y + i, r + j : w - r + j]
+                    for x in range(w - 2 * r):
+                        finite[x] &= np.isfinite(row[x])
+                        code[x] = (code[x] << np.uint32(1)) | np.uint32(row[x] < centre[x])
+        bits[y, r : w - r] = code
+        ok[y, r : w - r] = finite
 
 
 @numba.njit(cache=True, parallel=True)
-def _tiles(census_l, ok_l, census_r, ok_r, levels, starts, disparity):
+def _tiles(census_l, ok_l, census_r, ok_r, first, band, levels, starts, disparity):
     h, w = census_l.shape
     for t in numba.prange(starts.size):
         top = max(starts[t] - TILE_MARGIN, 0)
@@ -95,33 +169,38 @@ def _tiles(census_l, ok_l, census_r, ok_r, levels, starts, disparity):
                     lo, hi = min(lo, x), max(hi, x + 1)
         if lo >= hi:
             continue
-        cost = _costs(census_l, ok_l, census_r, ok_r, levels, top, bottom, lo, hi)
-        total = np.zeros(cost.shape, np.float32)
-        path = np.empty((bottom - top, hi - lo, levels + 2), np.float32)
-        lowest = np.empty((bottom - top, hi - lo), np.float32)
+        starts_here = np.ascontiguousarray(first[top:bottom, lo:hi])
+        cost = _costs(census_l, ok_l, census_r, ok_r, starts_here, band, top, lo)
+        total = np.zeros(cost.shape, np.uint16)
+        path = np.empty((bottom - top, hi - lo, band + 2), np.uint16)
+        lowest = np.empty((bottom - top, hi - lo), np.uint16)
         for dx, dy in DIRECTIONS:
-            _aggregate(cost, path, lowest, total, dx, dy)
+            _aggregate(cost, starts_here, path, lowest, total, dx, dy)
         for y in range(starts[t], min(starts[t] + TILE_ROWS, h)):
-            _winners(total[y - top], ok_l[y, lo:hi], disparity[y, lo:hi])
+            row = y - top
+            _winners(total[row], starts_here[row], ok_l[y, lo:hi], levels, disparity[y, lo:hi])
 
 
 @numba.njit(cache=True)
-def _costs(census_l, ok_l, census_r, ok_r, levels, top, bottom, lo, hi):
-    """The cost volume (rows, columns, levels) of rows top .. bottom - 1 and columns
-    lo .. hi - 1, uint8 Hamming distances."""
+def _costs(census_l, ok_l, census_r, ok_r, first, band, top, lo):
+    """The cost volume (rows, columns, band) of the tile whose pixel (0, 0) is the image's
+    (top, lo): uint8 Hamming distances at the levels first[y, x] .. first[y, x] + band - 1."""
     wr = census_r.shape[1]
-    cost = np.empty((bottom - top, hi - lo, levels), np.uint8)
+    rows, columns = first.shape
+    cost = np.empty((rows, columns, band), np.uint8)
     half = np.uint8(CENSUS_BITS // 2)
-    for y in range(top, bottom):
-        for x in range(lo, hi):
-            row = cost[y - top, x - lo]
+    for i in range(rows):
+        y = top + i
+        for k in range(columns):
+            x = lo + k
+            row = cost[i, k]
             if not ok_l[y, x]:
                 row[:] = half
                 continue
             code = census_l[y, x]
-            for d in range(levels):
-                j = min(x + d, wr - 1)
-                valid = x + d < wr and ok_r[y, j]
+            for d in range(band):
+                j = min(x + first[i, k] + d, wr - 1)
+                valid = x + first[i, k] + d < wr and ok_r[y, j]
                 row[d] = _popcount(code ^ census_r[y, j]) if valid else half
     return cost
 
@@ -135,11 +214,12 @@ def _popcount(v):
 
 
 @numba.njit(cache=True, fastmath=True)
-def _aggregate(cost, path, lowest, total, dx, dy):
+def _aggregate(cost, first, path, lowest, total, dx, dy):
     """Path costs along direction (dx, dy) with MGM's two predecessors p - r and p - r'
     (r' = (-dy, dx)), visited in an order where both come first, added to ``total``.
-    ``path`` (rows, w, levels + 2) holds the levels padded by ``BIG`` on either side."""
-    rows, w, levels = cost.shape
+    ``path`` (rows, w, band + 2) holds each pixel's band padded by ``BIG`` on either side;
+    ``first`` (rows, w) the level each band starts at."""
+    rows, w, band = cost.shape
     ax, ay, bx, by = dx, dy, -dy, dx  # p - (ax, ay) and p - (bx, by) precede p
     by_columns = ax != 0 and bx != 0 and ay != by  # both predecessors in the last column
     if by_columns:
@@ -151,9 +231,9 @@ def _aggregate(cost, path, lowest, total, dx, dy):
         outer_step = ay if ay != 0 else by
         inner_step = ax if ax != 0 else bx
     path[:, :, 0] = BIG
-    path[:, :, levels + 1] = BIG
-    flat = (cost.ravel(), path.ravel(), lowest.ravel(), total.ravel())
-    work = (np.empty(levels + 2, np.float32), np.empty(levels + 2, np.float32))
+    path[:, :, band + 1] = BIG
+    flat = (cost.ravel(), path.ravel(), lowest.ravel(), total.ravel(), first.ravel())
+    work = (np.empty(band + 2, np.uint16), np.empty(band + 2, np.uint16))
     for o in range(outer_n):
         outer = o if outer_step > 0 else outer_n - 1 - o
         for i in range(inner_n):
@@ -166,85 +246,111 @@ def _aggregate(cost, path, lowest, total, dx, dy):
                 y1, x1 = y2, x2
             elif not in2:
                 y2, x2 = y1, x1
-            _pixel(flat, work, U(y * w + x), U(y1 * w + x1), U(y2 * w + x2), in1 or in2, U(levels))
+            if in1 or in2:
+                _pixel(flat, work, U(y * w + x), U(y1 * w + x1), U(y2 * w + x2), U(band))
+            else:
+                _path_start(flat, U(y * w + x), U(band))
 
 
 U = numba.uint64
 """Offsets into the flat volumes are unsigned (no negative-index checks: SIMD loops)."""
+U16, ONE, TWO = numba.uint16, np.uint16(1), np.uint16(2)
+"""Path costs are uint16 in half census bits: SIMD loops over 16 levels at a time."""
 
 
 @numba.njit(cache=True, fastmath=True, inline="always")
-def _pixel(flat, work, p, q1, q2, linked, n):
-    """Pixel p's path cost from predecessors q1 and q2 (flat pixel indices; the cost
-    itself where ``linked`` is False). The predecessors' levels are copied out first: the
-    loop over the levels then reads and writes different arrays and compiles to SIMD."""
-    cost, path, lowest, total = flat
+def _path_start(flat, p, n):
+    """The path cost of pixel p without predecessors: its cost (flat pixel index p)."""
+    cost, path, lowest, total, _ = flat
+    here, c = p * (n + U(2)), p * n
+    for d in range(n):
+        path[here + d + U(1)] = TWO * cost[c + d]
+        total[c + d] += TWO * cost[c + d]
+    lowest[p] = _lowest(path, here, n)
+
+
+@numba.njit(cache=True, fastmath=True, inline="always")
+def _pixel(flat, work, p, q1, q2, n):
+    """Pixel p's path cost from predecessors q1 and q2 (flat pixel indices). Their path
+    costs are copied out first, moved onto p's band (``_onto``): the loop over the levels
+    then reads and writes different arrays and compiles to SIMD."""
+    cost, path, lowest, total, first = flat
     one, two = work
-    here, c = p * (n + 2), p * n
-    if not linked:
-        for d in range(n):
-            path[here + d + U(1)] = np.float32(cost[c + d])
-            total[c + d] += np.float32(cost[c + d])
-        lowest[p] = _lowest(path, here, n)
-        return
-    for d in range(n + U(2)):
-        one[d] = path[q1 * (n + 2) + d]
-        two[d] = path[q2 * (n + 2) + d]
+    here, c = p * (n + U(2)), p * n
+    _onto(one, path, q1 * (n + U(2)), first[p] - first[q1], n)
+    _onto(two, path, q2 * (n + U(2)), first[p] - first[q2], n)
     m1, m2 = lowest[q1], lowest[q2]
-    half = np.float32(0.5)
+    far1, far2 = U16(m1 + P2), U16(m2 + P2)
     for d in range(n):  # one[d + 1] is level d, one[d] and one[d + 2] beside it
-        t1 = _min(_min(one[d + 1], m1 + P2), _min(one[d], one[d + 2]) + P1)
-        t2 = _min(_min(two[d + 1], m2 + P2), _min(two[d], two[d + 2]) + P1)
-        v = np.float32(cost[c + d]) + half * (t1 - m1 + t2 - m2)
+        t1 = min(min(one[d + U(1)], far1), U16(min(one[d], one[d + U(2)]) + P1))
+        t2 = min(min(two[d + U(1)], far2), U16(min(two[d], two[d + U(2)]) + P1))
+        v = U16(TWO * cost[c + d] + (U16(t1 - m1 + t2 - m2) >> ONE))
         path[here + d + U(1)] = v
         total[c + d] += v
     lowest[p] = _lowest(path, here, n)
 
 
 @numba.njit(cache=True, inline="always")
+def _onto(out, path, at, shift, n):
+    """A predecessor's padded band (``path[at .. at + n + 1]``) on the levels of a band
+    starting ``shift`` levels above its own: out[j] = path[at + j + shift], ``BIG`` where
+    that falls outside the predecessor's band."""
+    if shift == 0:
+        for j in range(n + U(2)):
+            out[j] = path[at + j]
+        return
+    size = np.int64(n) + 2
+    lo, hi = max(0, -shift), min(size, size - shift)
+    for j in range(n + U(2)):
+        out[j] = BIG
+    if lo >= hi:
+        return
+    source = at + U(lo + shift)
+    for j in range(U(hi - lo)):
+        out[U(lo) + j] = path[source + j]
+
+
+@numba.njit(cache=True, inline="always")
 def _lowest(path, at, n):
-    """The least of path[at + 1 .. at + n], over the int32 images of the floats: they are
-    non-negative, so the integer order is theirs (an integer minimum compiles to SIMD)."""
-    bits = path.view(np.int32)
-    best = np.int32(2**31 - 1)
+    """The least of path[at + 1 .. at + n]."""
+    best = BIG
     for d in range(n):
-        best = min(best, bits[at + d + U(1)])
-    return np.int32(best).view(np.float32)
-
-
-@numba.njit(cache=True, fastmath=True, inline="always")
-def _min(a, b):
-    """The lesser of two floats (the builtin ``min`` keeps the loops over the levels from
-    compiling to SIMD code)."""
-    return a if a < b else b
+        best = min(best, path[at + d + U(1)])
+    return best
 
 
 @numba.njit(cache=True)
-def _winners(total, ok, out):
+def _winners(total, first, ok, levels, out):
     """One row: the level of least summed cost per left pixel with a parabola through its
-    neighbours, kept where the right-to-left minimum agrees within one level."""
-    w, levels = total.shape
+    neighbours, kept where the right-to-left minimum agrees within one level and the
+    minimum is not on the edge of a band that stops short of [0, levels)."""
+    w, band = total.shape
     best = np.zeros(w, np.int64)
-    rl_cost = np.full(w + levels, np.inf, np.float32)
+    rl_cost = np.full(w + levels, 65535, np.uint16)
     rl_level = np.zeros(w + levels, np.int64)
     for x in range(w):
         top = 0
-        for d in range(levels):
-            v = total[x, d]
+        for k in range(band):
+            v = total[x, k]
             if v < total[x, top]:
-                top = d
+                top = k
+            d = first[x] + k
             if ok[x] and v < rl_cost[x + d]:
                 rl_cost[x + d] = v
                 rl_level[x + d] = d
         best[x] = top
     for x in range(w):
         top = best[x]
-        if not ok[x] or abs(rl_level[x + top] - top) > 1:
+        d = first[x] + top
+        if not ok[x] or abs(rl_level[x + d] - d) > 1:
             continue
+        if (top == 0 and d > 0) or (top == band - 1 and d < levels - 1):
+            continue  # the minimum may lie beyond the band
         offset = 0.0
-        if 0 < top < levels - 1:
-            below, peak, above = total[x, top - 1], total[x, top], total[x, top + 1]
+        if 0 < top < band - 1:
+            below, peak = np.float32(total[x, top - 1]), np.float32(total[x, top])
+            above = np.float32(total[x, top + 1])
             curvature = below - 2.0 * peak + above
             if curvature > 0:
                 offset = min(max(0.5 * (below - above) / curvature, -0.5), 0.5)
-        out[x] = top + offset
+        out[x] = d + offset

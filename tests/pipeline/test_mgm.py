@@ -1,5 +1,6 @@
-"""MGM on a rendered pair (before the sub-pixel step), its handling of no data, and its
-memory: bounded by its tiles, not by the image's cost volume."""
+"""MGM on a rendered pair (before the sub-pixel step), its handling of no data, its
+coarse-to-fine search against the exhaustive one, and its memory: bounded by its tiles,
+not by the image's cost volume."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import sys
 
 import numpy as np
 
-from pipeline.matching.mgm import TILE_ROWS, mgm, tile_bytes
+from pipeline.matching.mgm import BAND, TILE_ROWS, match_bands, mgm, tile_bytes
 from tests.pipeline.stereo_support import nmad, rendered_pair
 
 
@@ -23,6 +24,36 @@ def test_mgm_recovers_the_known_disparity_and_skips_no_data():
     error = disparity - truth
     assert np.mean(np.abs(error[valid]) > 1) < 0.005
     assert nmad(error) < 0.3  # the parabola on the summed costs: pixel-locked
+
+
+def test_the_coarse_to_fine_search_finds_what_the_exhaustive_one_finds():
+    """96 levels: the pair is matched at half resolution first, then each pixel searches 16
+    levels; the exhaustive search over all 96 is the reference."""
+    levels = 96
+    left, right, truth = rendered_pair(256, 320, levels, seed=3)
+    banded = mgm(left, right, levels)
+    exhaustive = match_bands(left, right, levels, np.zeros(left.shape, np.int32), levels)
+    both = np.isfinite(banded) & np.isfinite(exhaustive)
+    assert both.mean() > 0.85
+    assert np.mean(np.abs(banded[both] - exhaustive[both]) < 1e-3) > 0.97
+    error = banded - truth
+    assert np.mean(np.abs(error[np.isfinite(banded)]) > 1) < 0.005
+    assert abs(nmad(error) - nmad(exhaustive - truth)) < 0.01
+
+
+def test_bands_of_their_own_per_pixel_find_the_exhaustive_match():
+    """Each pixel's band of 16 levels starts somewhere from 11 to 5 levels below the truth:
+    neighbours' bands differ, so every predecessor's path costs are moved between bands."""
+    levels = 64
+    left, right, truth = rendered_pair(128, 200, levels, seed=4)
+    jitter = np.random.default_rng(5).integers(-3, 4, truth.shape)
+    first = (np.floor(truth) - BAND // 2 + jitter).astype(np.int32)
+    banded = match_bands(left, right, levels, first, BAND)
+    exhaustive = match_bands(left, right, levels, np.zeros(left.shape, np.int32), levels)
+    both = np.isfinite(banded) & np.isfinite(exhaustive)
+    assert both.mean() > 0.8
+    assert np.mean(np.abs(banded[both] - exhaustive[both]) < 0.05) > 0.95
+    assert nmad(banded - truth) < 0.3
 
 
 MEMORY_PROBE = """
@@ -49,11 +80,12 @@ print(json.dumps({"growth": status("VmHWM") - before}))
 
 
 def test_mgm_memory_is_bounded_by_its_tiles():
-    """A pair of 16 tiles: the whole image's cost, path and sum volumes would take 8 times
-    what two tiles at a time (two threads) and the per-pixel arrays take. The peak resident
+    """A pair of 16 tiles at 64 levels: the whole image's cost, path and sum volumes over
+    every level would take many times what two tiles of 16-level bands at a time (two
+    threads) and the per-pixel arrays of the three pyramid levels take. The peak resident
     size is reset before the call (the compiler's own peak comes before it)."""
     h, w, levels = 16 * TILE_ROWS, 512, 64
-    whole = h * w * (levels + 4 * (levels + 2) + 4 * levels)
+    whole = h * w * (levels + 2 * (levels + 2) + 2 * levels)
     out = subprocess.run(
         [sys.executable, "-c", MEMORY_PROBE, str(h), str(w), str(levels)],
         capture_output=True,
@@ -62,6 +94,8 @@ def test_mgm_memory_is_bounded_by_its_tiles():
         env={"NUMBA_NUM_THREADS": "2", "PYTHONPATH": ".", "PATH": "/usr/bin"},
     )
     growth = json.loads(out.stdout.strip().splitlines()[-1])["growth"]
-    per_pixel = h * w * (4 + 1 + 4 + 1 + 4)  # census codes, flags, disparity
-    assert growth < 2 * tile_bytes(w, levels) + per_pixel + 40e6
+    # census codes and flags of both images, disparity, bands' starts, the nearest coarse
+    # matches' indices; the coarser levels add a third
+    per_pixel = h * w * (2 * (4 + 1) + 4 + 4 + 8) * 4 / 3
+    assert growth < 2 * tile_bytes(w, BAND) + per_pixel + 40e6
     assert growth < whole / 4
