@@ -187,7 +187,9 @@ def reference_throughput(left: np.ndarray, right: np.ndarray, runs: int = 3) -> 
     both directions' winners, left-right check, parabola), the same with the sub-pixel
     step (the ``ncc`` matcher), and OpenCV's StereoBM with its left-right check
     (``setDisp12MaxDiff(1)``), all with (2 ``RADIUS`` + 1)^2 windows; our MGM and OpenCV's
-    SGBM in its 3-way mode (5 x 5 blocks, left-right check), each with its sub-pixel.
+    SGBM in its 3-way mode (5 x 5 blocks, left-right check), each with its own sub-pixel
+    interpolation (MGM's parabola through the summed costs: the matcher against the
+    matcher; the sub-pixel step is the same whatever the matcher and timed in ``ncc``).
     OpenCV is timed on its own call (``compute`` on the 8-bit pair), not the conversions
     around it. Ratios: ours over OpenCV's Mpx/s."""
     right = right[:, : left.shape[1] + LEVELS + 2 * RADIUS]
@@ -203,7 +205,7 @@ def reference_throughput(left: np.ndarray, right: np.ndarray, runs: int = 3) -> 
         "ohrc_ncc_sweep": lambda: coarse_to_fine(left, right, LEVELS, RADIUS, 0.5),
         "ohrc_ncc": lambda: ours(matcher="ncc"),
         "opencv_stereobm_lr": lambda: bm.compute(ours_right, ours_left),
-        "ohrc_mgm": lambda: ours(matcher="mgm"),
+        "ohrc_mgm": lambda: ours(matcher="mgm", subpixel="parabola"),
         "opencv_sgbm_3way": lambda: sgbm.compute(ours_right, ours_left),
     }
     out: dict = {"levels": LEVELS, "window": 2 * RADIUS + 1, "inside_mpx": inside / 1e6}

@@ -67,14 +67,14 @@ SUBPIXEL_STEP = "parabola"
 """The default sub-pixel step: the affine window is the most accurate but makes the stereo
 stage about twice as long (README, Performance)."""
 MAX_LEVELS = 512
-RELIEF_ALLOWANCE = {"ncc": 1.0, "mgm": 0.1, "sgbm": 0.1}
+RELIEF_ALLOWANCE = {"ncc": 1.0, "mgm": 1.0, "sgbm": 0.1}
 """Per matcher, the fraction of a tile's tie points' disparity spread its first match
 searches beyond their range on either side (with the margin): a crater floor or a hill
-between the tie points lies outside that range. ``ncc`` searches coarse to fine, so a cell
-searches the levels around its coarse disparities only and the whole allowance costs little
-(strip preset, 6144 x 4096 px, six tiles: a crater floor that one tile's range had cut off
-at a seam came back, stereo coverage 90.8 -> 94.2 %, the stage's time +4 %; README,
-Performance); the others' costs span every level, so they keep a tenth."""
+between the tie points lies outside that range. ``ncc`` and ``mgm`` search coarse to fine,
+so a pixel searches the levels around its coarse disparity only and the whole allowance
+costs little (strip preset, 6144 x 4096 px, six tiles: a crater floor that one tile's
+range had cut off at a seam came back, stereo coverage 90.8 -> 94.2 %, the stage's time
++4 %; README, Performance); OpenCV's ``sgbm`` costs span every level, so it keeps a tenth."""
 PARAMETERS = (
     Parameter(
         "matcher",
