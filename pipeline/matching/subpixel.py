@@ -248,14 +248,27 @@ def _moments(window, weights):
 @numba.njit(cache=True, fastmath=FAST)
 def _sample_plane(right, y, x, d, a, b, r, samples):
     """The right image (spline coefficients) and its row slope at x' + d + a (x' - x) +
-    b (y' - y) over the window into ``samples``; False where that leaves the image."""
+    b (y' - y) over the window into ``samples``; False where that leaves the image (each
+    row's samples increase along it: |a| <= ``MAX_SLOPE``, so its ends bound them)."""
     wr = right.shape[1]
+    for i in range(-r, r + 1):
+        start, stop = x + d + b * i - (1 + a) * r, x + d + b * i + (1 + a) * r
+        if not (np.floor(start) >= 1 and np.floor(stop) + 2 < wr):  # False for NaN too
+            return False
+    if a == 0.0 and b == 0.0:  # a translation: one fraction for the whole window
+        base = np.int64(np.floor(x + d))
+        fraction = x + d - base
+        weights, slopes = _cubic_weights(fraction), _cubic_slopes(fraction)
+        for i in range(-r, r + 1):
+            for j in range(-r, r + 1):
+                samples[0, i + r, j + r], samples[1, i + r, j + r] = _spline_at(
+                    right, y + i, base + j, weights, slopes
+                )
+        return True
     for i in range(-r, r + 1):
         for j in range(-r, r + 1):
             at = x + j + d + a * j + b * i
             base = np.int64(np.floor(at))
-            if not (base >= 1 and base + 2 < wr):  # False for NaN too
-                return False
             fraction = at - base
             samples[0, i + r, j + r], samples[1, i + r, j + r] = _spline_at(
                 right, y + i, base, _cubic_weights(fraction), _cubic_slopes(fraction)
