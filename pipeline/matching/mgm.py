@@ -10,10 +10,12 @@ p - r' (r' the direction turned by +90 degrees), instead of p - r alone, so that
 cost sees a 2-D neighbourhood and the streaks of plain SGM fade. The disparity is the
 minimum over the levels of the sum S of the 8 path costs, with a parabola through S around
 it, kept where the right-to-left minimum (over the left pixels x = j - d of each right
-pixel j) agrees within one level.
+pixel j) agrees within one level, where the minimum is unique (below ``UNIQUENESS`` times
+the least S more than one level away) and where the right census window holds data.
 
 Search: coarse to fine, as ASP's semi-global matcher does. Above ``2 * BAND`` levels the
-pair at half resolution is matched first; each pixel then searches only a band of
+pair at half resolution is matched first (``MAX_HALVINGS`` levels down at most, the
+coarsest searched over its whole range); each pixel then searches only a band of
 ``BAND`` levels centred on its doubled coarse disparity (``band_starts``), and a
 predecessor's path costs are moved onto the pixel's band, levels outside its own band
 counting as unreachable. A minimum on the inner edge of a band is no match (the true one
@@ -21,8 +23,8 @@ may lie beyond), and at the finest level a pixel whose coarse pixel found no mat
 none either (its band, taken from the nearest coarse match, is a guess: on the stereo
 benchmark's pair 60 % of such matches were more than a level off). On that pair the
 valid pixels and those more than a level off (94.3 % and 4.3 %) are then those of the
-exhaustive search (95.0 % and 4.4 %). The work per pixel is that of ``BAND`` levels
-whatever the search range.
+exhaustive search (95.0 % and 4.4 %; 93.3 % and 3.5 % against 94.2 % and 3.8 % with the
+uniqueness rule). The work per pixel is that of ``BAND`` levels whatever the search range.
 
 Path costs are uint16 in half census bits (L <= 2 * 24 + P2 = 96, S <= 8 * 96), so the
 loops over a band's 16 levels are one SIMD register wide. Memory is bounded by tiles of
@@ -53,6 +55,14 @@ BAND = 16
 """Levels a pixel searches around its doubled coarse disparity at each finer level."""
 MIN_SIZE = 64
 """Pixels the smaller side of a pyramid level keeps at least."""
+UNIQUENESS = np.float32(0.95)
+"""A match's summed cost must be below this share of the next best outside its
+neighbours (OpenCV's SGBM keeps 5 % too)."""
+MAX_HALVINGS = 2
+"""Pyramid levels below the full resolution at most: the coarsest searches its whole range
+(on the steepest region of ``ohrc bench paper``, 510 levels, five halvings let the
+coarsest level, 64 px wide, misplace whole slopes: RMSE 4.85 m against 3.85 m with two,
+both before the uniqueness rule)."""
 BIG = np.uint16(30000)
 """Path cost of the levels beyond a band (never chosen; path costs stay below 100)."""
 
@@ -69,20 +79,23 @@ def mgm(left: np.ndarray, right: np.ndarray, levels: int) -> np.ndarray:
     rectified pair (float32, NaN for no data); ``right`` is compared at columns
     x .. x + levels - 1 (columns beyond its width count as no data). Searched coarse to
     fine (``_search``); a pixel whose band was a guess has no match."""
-    disparity, guessed = _search(left, right, levels)
+    disparity, guessed = _search(left, right, levels, MAX_HALVINGS)
     disparity[guessed] = np.nan
     return disparity
 
 
-def _search(left: np.ndarray, right: np.ndarray, levels: int) -> tuple[np.ndarray, np.ndarray]:
+def _search(
+    left: np.ndarray, right: np.ndarray, levels: int, halvings: int
+) -> tuple[np.ndarray, np.ndarray]:
     """The disparity (as ``mgm``) and where the pixel's band was a guess (bool): above
-    ``2 * BAND`` levels the pair at half resolution is matched first and each pixel then
+    ``2 * BAND`` levels, ``halvings`` > 0 and a large enough pair, the pair at half
+    resolution is matched first (with one halving less) and each pixel then
     searches the ``BAND`` levels around its doubled coarse disparity, or around the
     nearest coarse match's where its coarse pixel found none (a guess: kept at the coarser
     levels, so that voids do not grow level by level)."""
     h, w = left.shape
-    if levels > 2 * BAND and min(h, w) >= 2 * MIN_SIZE:  # the half-resolution level first
-        coarse, _ = _search(halve(left), halve(right), (levels + 1) // 2 + 1)
+    if levels > 2 * BAND and min(h, w) >= 2 * MIN_SIZE and halvings > 0:
+        coarse, _ = _search(halve(left), halve(right), (levels + 1) // 2 + 1, halvings - 1)
         first = band_starts(coarse, (h, w), levels)
         if first is not None:
             guessed = _doubled(~np.isfinite(coarse), (h, w))
@@ -177,8 +190,8 @@ def _tiles(census_l, ok_l, census_r, ok_r, first, band, levels, starts, disparit
         for dx, dy in DIRECTIONS:
             _aggregate(cost, starts_here, path, lowest, total, dx, dy)
         for y in range(starts[t], min(starts[t] + TILE_ROWS, h)):
-            row = y - top
-            _winners(total[row], starts_here[row], ok_l[y, lo:hi], levels, disparity[y, lo:hi])
+            row, out = y - top, disparity[y, lo:hi]
+            _winners(total[row], starts_here[row], ok_l[y, lo:hi], ok_r[y, lo:], levels, out)
 
 
 @numba.njit(cache=True)
@@ -320,10 +333,13 @@ def _lowest(path, at, n):
 
 
 @numba.njit(cache=True)
-def _winners(total, first, ok, levels, out):
+def _winners(total, first, ok, ok_right, levels, out):
     """One row: the level of least summed cost per left pixel with a parabola through its
-    neighbours, kept where the right-to-left minimum agrees within one level and the
-    minimum is not on the edge of a band that stops short of [0, levels)."""
+    neighbours, kept where the right-to-left minimum agrees within one level, the minimum
+    is not on the edge of a band that stops short of [0, levels), is unique (``_unique``)
+    and its right census window is free of no data (``ok_right``: the right row from the
+    tile's first column; where it is not, the costs there were uninformative and the
+    disparity came from the neighbours' alone)."""
     w, band = total.shape
     best = np.zeros(w, np.int64)
     rl_cost = np.full(w + levels, 65535, np.uint16)
@@ -344,8 +360,12 @@ def _winners(total, first, ok, levels, out):
         d = first[x] + top
         if not ok[x] or abs(rl_level[x + d] - d) > 1:
             continue
+        if x + d >= ok_right.size or not ok_right[x + d]:
+            continue
         if (top == 0 and d > 0) or (top == band - 1 and d < levels - 1):
             continue  # the minimum may lie beyond the band
+        if not _unique(total[x], top):
+            continue
         offset = 0.0
         if 0 < top < band - 1:
             below, peak = np.float32(total[x, top - 1]), np.float32(total[x, top])
@@ -354,3 +374,14 @@ def _winners(total, first, ok, levels, out):
             if curvature > 0:
                 offset = min(max(0.5 * (below - above) / curvature, -0.5), 0.5)
         out[x] = d + offset
+
+
+@numba.njit(cache=True, inline="always")
+def _unique(costs, top):
+    """Whether the least summed cost (at ``top``) is below ``UNIQUENESS`` times the least
+    of the levels more than one away from it."""
+    second = np.float32(np.inf)
+    for k in range(costs.size):
+        if abs(k - top) > 1:
+            second = min(second, np.float32(costs[k]))
+    return np.float32(costs[top]) < UNIQUENESS * second
