@@ -44,7 +44,7 @@ def dense_disparity(
     the costs around the best level only (``parabola``), or then, for ``ncc`` and ``mgm``, a
     Lucas-Kanade fit on the images that removes pixel locking: one translation step
     (``lucas-kanade``, about half an NCC match's time) or an affine-adaptive window that
-    also follows the disparity's slope within the window (``affine``, about 1.7 matches';
+    also follows the disparity's slope within the window (``affine``, about 1.9 matches';
     ``server.jobs.estimate.SUBPIXEL_PASSES``)."""
     if subpixel not in SUBPIXEL:
         raise OhrcError(f"unknown subpixel {subpixel!r}: choose one of {', '.join(SUBPIXEL)}")

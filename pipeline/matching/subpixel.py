@@ -22,7 +22,9 @@ b (y' - y): each Gauss-Newton iteration samples the right image along that plane
 solves the weighted least squares of e against g (1, x' - x, y' - y) for the changes of
 (t, a, b); Gaussian weights keep the fit local. On the stereo benchmark's pair it took
 the disparity's NMAD from 0.196 to 0.122 px, at about 3.4 times the translation step's
-cost (6.8 s against 2.0 s added to the stereo stage, README Performance).
+cost (6.8 s against 2.0 s added to the stereo stage; 5.5 s since each row's samples are
+checked against the image at its ends and a translation takes one set of spline weights
+for the whole window; README Performance).
 """
 
 from __future__ import annotations

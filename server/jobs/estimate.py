@@ -30,16 +30,17 @@ from pipeline.stages.stereo import ALIGNMENT, SUBPIXEL_STEP
 from pipeline.stages.tiles import tile_count
 
 BENCH_STAGES = {
-    "crop": 1.4,
-    "match": 4.4,
-    "bundle": 1.5,
-    "stereo": 7.9,
-    "triangulate": 3.5,
-    "grid": 2.8,
+    "crop": 0.8,
+    "match": 3.5,
+    "bundle": 0.7,
+    "stereo": 5.8,
+    "triangulate": 2.8,
+    "grid": 1.9,
 }
 """Seconds of each stage of the default chain (``alignment: mapproject``, ncc, parabola) on
-``ohrc bench stereo``'s window, 2026-12-24 (the bundle with its analytic Jacobian: 11 s of
-the 2026-12-14 breakdown this replaced were the bundle's finite differences)."""
+``ohrc bench stereo``'s window, 2026-12-24 12:27 (the bundle with its analytic Jacobian: 11 s
+of the 2026-12-14 breakdown were the bundle's finite differences; this host's speed moves
+by a quarter between runs, so every figure here comes from that one run)."""
 MATCHING_PASSES = {"epipolar": 1, "mapproject": 2}
 """Dense matches a tile takes for each ``alignment`` (``pipeline.stages.stereo.ALIGNMENTS``)."""
 MATCH_SECONDS = BENCH_STAGES["stereo"] / MATCHING_PASSES["mapproject"]
@@ -56,12 +57,13 @@ for each of the pipeline's matchers (``pipeline.stages.stereo.MATCHERS``); ``mgm
 ``sgbm`` are scaled from their ratios to ``ncc`` on that pair (240 levels), each with its
 parabola only, on 2026-12-24 after MGM's coarse-to-fine search: 0.197 and 0.060 (SGBM's
 time grows with the levels, ours does not)."""
-SUBPIXEL_PASSES = {"parabola": 0.0, "lucas-kanade": 0.48, "affine": 1.72}
+SUBPIXEL_PASSES = {"parabola": 0.0, "lucas-kanade": 0.48, "affine": 1.89}
 """The time each ``subpixel`` step adds to a tile, in NCC matches of it (the step runs once
 per tile and costs the same whatever the matcher; only ``REFINED_MATCHERS`` take it): on
 ``ohrc bench stereo``'s pair, 2026-12-24, the stereo stage (two matches: the default
-alignment) took 7.9 s with the parabola and 14.7 s with the affine window in the same
-run, 8.4 s and 10.4 s with the translation step in a run after it."""
+alignment) took 5.8 s with the parabola and 11.3 s with the affine window in the run of
+``BENCH_STAGES``, 8.4 s with the parabola and 10.4 s with the translation step in a run
+of the morning."""
 NOMINAL_GSD_M = 0.25
 POINT_BYTES = 3 * 8 + 4 + 4
 """xyz float64, triangulation error float32, intensity float32 (pipeline.stages.triangulate)."""
