@@ -56,6 +56,18 @@ def test_bands_of_their_own_per_pixel_find_the_exhaustive_match():
     assert nmad(banded - truth) < 0.3
 
 
+def test_an_ambiguous_match_is_no_match():
+    """A texture repeating every 8 columns: levels 5, 13 and 21 fit equally well, and the
+    matcher must not pick one (the left-right check and the uniqueness rule both refuse
+    such ties; a random texture matches 85 % of its pixels, the first test)."""
+    rng = np.random.default_rng(6)
+    period = rng.random((96, 8)).astype(np.float32)
+    right = np.tile(period, (1, 16))[:, :120]
+    left = np.ascontiguousarray(right[:, 5:101])
+    disparity = mgm(left, right, 24)
+    assert np.isfinite(disparity).mean() < 0.02
+
+
 MEMORY_PROBE = """
 import json, sys
 import numpy as np
