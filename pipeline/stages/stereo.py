@@ -81,7 +81,8 @@ PARAMETERS = (
         "string",
         "ncc",
         "dense matcher: NCC block matching searched coarse to fine, MGM (census costs, "
-        "semi-global aggregation over 8 directions), or OpenCV's semi-global matcher",
+        "semi-global aggregation over 8 directions, searched coarse to fine), or OpenCV's "
+        "semi-global matcher",
         choices=MATCHERS,
         advanced=False,
     ),
