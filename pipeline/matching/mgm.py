@@ -197,24 +197,25 @@ def _tiles(census_l, ok_l, census_r, ok_r, first, band, levels, starts, disparit
 @numba.njit(cache=True)
 def _costs(census_l, ok_l, census_r, ok_r, first, band, top, lo):
     """The cost volume (rows, columns, band) of the tile whose pixel (0, 0) is the image's
-    (top, lo): uint8 Hamming distances at the levels first[y, x] .. first[y, x] + band - 1."""
+    (top, lo): uint8 Hamming distances at the levels first[y, x] .. first[y, x] + band - 1,
+    ``CENSUS_BITS // 2`` where either census window touches no data or the level reaches
+    beyond the right row. The loop over the levels holds no branch (SIMD)."""
     wr = census_r.shape[1]
     rows, columns = first.shape
-    cost = np.empty((rows, columns, band), np.uint8)
+    cost = np.full((rows, columns, band), CENSUS_BITS // 2, np.uint8)
     half = np.uint8(CENSUS_BITS // 2)
     for i in range(rows):
         y = top + i
+        codes, ok = census_r[y], ok_r[y]
         for k in range(columns):
             x = lo + k
-            row = cost[i, k]
             if not ok_l[y, x]:
-                row[:] = half
                 continue
-            code = census_l[y, x]
-            for d in range(band):
-                j = min(x + first[i, k] + d, wr - 1)
-                valid = x + first[i, k] + d < wr and ok_r[y, j]
-                row[d] = _popcount(code ^ census_r[y, j]) if valid else half
+            code, start = census_l[y, x], x + first[i, k]
+            row = cost[i, k]
+            for d in range(max(0, min(band, wr - start))):  # the levels inside the right row
+                distance = _popcount(code ^ codes[start + d])
+                row[d] = distance if ok[start + d] else half
     return cost
 
 
