@@ -11,7 +11,8 @@ cost sees a 2-D neighbourhood and the streaks of plain SGM fade. The disparity i
 minimum over the levels of the sum S of the 8 path costs, with a parabola through S around
 it, kept where the right-to-left minimum (over the left pixels x = j - d of each right
 pixel j) agrees within one level, where the minimum is unique (below ``UNIQUENESS`` times
-the least S more than one level away) and where the right census window holds data.
+the least S more than one level away), where the pixel's own census cost there is at most
+``MAX_COST`` and where the right census window holds data.
 
 Search: coarse to fine, as ASP's semi-global matcher does. Above ``2 * BAND`` levels the
 pair at half resolution is matched first (``MAX_HALVINGS`` levels down at most, the
@@ -24,7 +25,8 @@ none either (its band, taken from the nearest coarse match, is a guess: on the s
 benchmark's pair 60 % of such matches were more than a level off). On that pair the
 valid pixels and those more than a level off (94.3 % and 4.3 %) are then those of the
 exhaustive search (95.0 % and 4.4 %; 93.3 % and 3.5 % against 94.2 % and 3.8 % with the
-uniqueness rule). The work per pixel is that of ``BAND`` levels whatever the search range.
+uniqueness rule, 91.0 % and 2.4 % with the cost rule too). The work per pixel is that of
+``BAND`` levels whatever the search range.
 
 Path costs are uint16 in half census bits (L <= 2 * 24 + P2 = 96, S <= 8 * 96), so the
 loops over a band's 16 levels are one SIMD register wide. Memory is bounded by tiles of
@@ -58,6 +60,12 @@ MIN_SIZE = 64
 UNIQUENESS = np.float32(0.95)
 """A match's summed cost must be below this share of the next best outside its
 neighbours (OpenCV's SGBM keeps 5 % too)."""
+MAX_COST = CENSUS_BITS // 3
+"""A match's own census cost (bits) at most: where more than a third of the bits differ,
+the disparity came from the neighbours' path costs, not from the images (shadow, relief
+the two views see differently). On the steepest region of ``ohrc bench paper`` it took
+MGM's RMSE from 2.72 to 0.47 m (with 9 bits: 2.43 m); on the stereo benchmark's pair the
+valid pixels went from 93.3 to 91.0 % and those more than a level off from 3.5 to 2.4 %."""
 MAX_HALVINGS = 2
 """Pyramid levels below the full resolution at most: the coarsest searches its whole range
 (on the steepest region of ``ohrc bench paper``, 510 levels, five halvings let the
@@ -190,8 +198,8 @@ def _tiles(census_l, ok_l, census_r, ok_r, first, band, levels, starts, disparit
         for dx, dy in DIRECTIONS:
             _aggregate(cost, starts_here, path, lowest, total, dx, dy)
         for y in range(starts[t], min(starts[t] + TILE_ROWS, h)):
-            row, out = y - top, disparity[y, lo:hi]
-            _winners(total[row], starts_here[row], ok_l[y, lo:hi], ok_r[y, lo:], levels, out)
+            i, out = y - top, disparity[y, lo:hi]
+            _winners(total[i], cost[i], starts_here[i], ok_l[y, lo:hi], ok_r[y, lo:], levels, out)
 
 
 @numba.njit(cache=True)
@@ -334,13 +342,13 @@ def _lowest(path, at, n):
 
 
 @numba.njit(cache=True)
-def _winners(total, first, ok, ok_right, levels, out):
+def _winners(total, cost, first, ok, ok_right, levels, out):
     """One row: the level of least summed cost per left pixel with a parabola through its
     neighbours, kept where the right-to-left minimum agrees within one level, the minimum
-    is not on the edge of a band that stops short of [0, levels), is unique (``_unique``)
-    and its right census window is free of no data (``ok_right``: the right row from the
-    tile's first column; where it is not, the costs there were uninformative and the
-    disparity came from the neighbours' alone)."""
+    is not on the edge of a band that stops short of [0, levels), is unique (``_unique``),
+    its own census cost (``cost``, the row's volume) is at most ``MAX_COST`` and its right
+    census window is free of no data (``ok_right``: the right row from the tile's first
+    column; where it is not, the cost there was uninformative)."""
     w, band = total.shape
     best = np.zeros(w, np.int64)
     rl_cost = np.full(w + levels, 65535, np.uint16)
@@ -366,6 +374,8 @@ def _winners(total, first, ok, ok_right, levels, out):
         if (top == 0 and d > 0) or (top == band - 1 and d < levels - 1):
             continue  # the minimum may lie beyond the band
         if not _unique(total[x], top):
+            continue
+        if cost[x, top] > MAX_COST:
             continue
         offset = 0.0
         if 0 < top < band - 1:
