@@ -257,23 +257,19 @@ def _sample_plane(right, y, x, d, a, b, r, samples):
         start, stop = x + d + b * i - (1 + a) * r, x + d + b * i + (1 + a) * r
         if not (np.floor(start) >= 1 and np.floor(stop) + 2 < wr):  # False for NaN too
             return False
-    if a == 0.0 and b == 0.0:  # a translation: one fraction for the whole window
-        base = np.int64(np.floor(x + d))
-        fraction = x + d - base
-        weights, slopes = _cubic_weights(fraction), _cubic_slopes(fraction)
-        for i in range(-r, r + 1):
-            for j in range(-r, r + 1):
-                samples[0, i + r, j + r], samples[1, i + r, j + r] = _spline_at(
-                    right, y + i, base + j, weights, slopes
-                )
-        return True
+    translation = a == 0.0 and b == 0.0  # then one fraction serves the whole window
+    centre = np.floor(x + d)
+    weights, slopes = _cubic_weights(x + d - centre), _cubic_slopes(x + d - centre)
     for i in range(-r, r + 1):
         for j in range(-r, r + 1):
-            at = x + j + d + a * j + b * i
-            base = np.int64(np.floor(at))
-            fraction = at - base
+            if translation:
+                base = np.int64(centre) + j
+            else:
+                at = x + j + d + a * j + b * i
+                base = np.int64(np.floor(at))
+                weights, slopes = _cubic_weights(at - base), _cubic_slopes(at - base)
             samples[0, i + r, j + r], samples[1, i + r, j + r] = _spline_at(
-                right, y + i, base, _cubic_weights(fraction), _cubic_slopes(fraction)
+                right, y + i, base, weights, slopes
             )
     return True
 
