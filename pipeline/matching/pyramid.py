@@ -6,7 +6,12 @@ At each finer level the image is cut into cells of ``CELL_ROWS`` x ``CELL_COLUMN
 and a cell searches only the levels spanned by the doubled coarse disparities over its
 footprint (one coarse pixel wider on every side), ``MARGIN`` levels beyond on either side;
 a cell without any coarse match searches every level. With smooth relief a cell searches
-a handful of levels instead of all of them, so wide search ranges cost little. The windows
+a handful of levels instead of all of them, so wide search ranges cost little. A narrowed
+cell also scores the left pixels up to its level count beyond its sides (the left-right
+check needs every left candidate of the right pixels it reaches): where the coarse pass
+found little, a row of cells searching most levels would do twice the work of one sweep,
+so each row of cells becomes one cell over the whole row and the union of their ranges
+wherever that scores fewer pixel-levels (``_cheaper_rows``). The windows
 keep their size in pixels at every level (a coarse window sees four times the ground).
 A peak on the edge of a narrowed range is no match (``pipeline.matching.ncc``), so a
 coarse miss shows as a void rather than as a wrong disparity.
@@ -47,7 +52,7 @@ def coarse_to_fine(
     ).disparity
     first, count = _cell_ranges(coarse, h, w, radius, levels)
     cells = search_cells(h, w, radius, CELL_ROWS, CELL_COLUMNS, first, count)
-    return match(left, right, levels, radius, min_score, cells)
+    return match(left, right, levels, radius, min_score, _cheaper_rows(cells, w, radius))
 
 
 def halve(image: np.ndarray) -> np.ndarray:
@@ -58,6 +63,22 @@ def halve(image: np.ndarray) -> np.ndarray:
     # OpenCV's area resampling at exactly half is the mean of each 2 x 2 block (NaN in,
     # NaN out); numpy's reshaped mean gave the same bits at 40 times the time
     return cv2.resize(even, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+
+
+def _cheaper_rows(cells: np.ndarray, w: int, radius: int) -> np.ndarray:
+    """``cells`` (rows of ``search_cells``) with each row of cells (same y0) replaced by one
+    cell over the whole matchable row and the union of their ranges where that scores no
+    more pixel-levels: a cell of c columns and n levels scores about (c + 2 (n - 1)) n
+    per row (``pipeline.matching.ncc``), one over the row (w - 2 radius) n."""
+    out = []
+    for y0 in np.unique(cells[:, 0]):
+        row = cells[cells[:, 0] == y0]
+        first, stop = row[:, 4].min(), (row[:, 4] + row[:, 5]).max()
+        narrowed = ((row[:, 3] - row[:, 2] + 2 * (row[:, 5] - 1)) * row[:, 5]).sum()
+        if (w - 2 * radius) * (stop - first) <= narrowed:
+            row = np.array([[y0, row[0, 1], radius, w - radius, first, stop - first]])
+        out.append(row)
+    return np.concatenate(out).astype(np.int64)
 
 
 def _cell_ranges(

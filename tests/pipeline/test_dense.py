@@ -9,8 +9,8 @@ import pytest
 
 from pipeline.errors import OhrcError
 from pipeline.matching.dense import MATCHERS, dense_disparity
-from pipeline.matching.ncc import match
-from pipeline.matching.pyramid import EXHAUSTIVE_LEVELS, coarse_to_fine, halve
+from pipeline.matching.ncc import match, search_cells
+from pipeline.matching.pyramid import EXHAUSTIVE_LEVELS, _cheaper_rows, coarse_to_fine, halve
 from tests.pipeline.stereo_support import fraction_histogram, nmad, rendered_pair
 
 LEVELS = 32
@@ -84,6 +84,36 @@ def test_coarse_to_fine_finds_what_the_exhaustive_search_finds():
     assert both.sum() > 0.98 * np.isfinite(exhaustive.disparity).sum()
     assert np.abs(narrowed.disparity[both] - exhaustive.disparity[both]).max() < 1e-3
     assert np.nanmax(np.abs(narrowed.disparity - truth)) < 1
+
+
+def test_where_the_coarse_pass_finds_nothing_the_search_is_the_exhaustive_one():
+    """The right image unrelated to the left (no match within the range at any level): the
+    rows of cells that would all search every level become one sweep each, whose result
+    is the exhaustive search's, bit for bit."""
+    levels = 96
+    left, _, _ = rendered_pair(256, 320, levels, seed=3)
+    _, right, _ = rendered_pair(256, 320, levels, seed=4)
+    exhaustive = match(left, right, levels, 4, 0.5)
+    narrowed = coarse_to_fine(left, right, levels, 4, 0.5)
+    assert np.array_equal(narrowed.disparity, exhaustive.disparity, equal_nan=True)
+    assert np.array_equal(narrowed.lr_consistent, exhaustive.lr_consistent)
+
+
+def test_a_row_of_cells_is_merged_only_where_one_sweep_scores_fewer_pixel_levels():
+    """Cells 128 columns wide on a 512-column image (radius 4): a row of 8-level ranges
+    stays as it is (about 4 x 142 x 8 pixel-levels against 504 x 11 for their union); a
+    row of three cells searching 64 levels (each scoring 128 + 2 x 63 columns) becomes
+    one cell over the row and levels 0 .. 63."""
+    first = np.array([[10, 11, 12, 13], [0, 0, 0, 20]])
+    count = np.array([[8, 8, 8, 8], [64, 64, 64, 8]])
+    cells = _cheaper_rows(search_cells(136, 512, 4, 64, 128, first, count), 512, 4)
+    assert cells.tolist() == [
+        [4, 68, 4, 132, 10, 8],
+        [4, 68, 132, 260, 11, 8],
+        [4, 68, 260, 388, 12, 8],
+        [4, 68, 388, 508, 13, 8],
+        [68, 132, 4, 508, 0, 64],
+    ]
 
 
 def test_halving_takes_the_means_of_2_x_2_blocks_and_no_data_from_any_of_them():
