@@ -72,6 +72,11 @@ PATCH_STEP_PX = 2048
 COARSE_PX = 1024
 """Longest side of the two chips' coarse match (px), which sends each patch to its right
 area: its affine map needs to hold to a few coarse pixels only (the patches' margin)."""
+COARSE_KEYPOINTS = 2000
+"""Keypoints per chip of the coarse match: its affine map is fitted to hundreds of inliers
+where it would have thousands with ``MAX_KEYPOINTS``, and it runs in the job process
+while the workers wait (on the scale benchmark's window: 1.0 -> 0.5 s, the map's
+corners within 4 px)."""
 
 
 def patch_tie_points(
@@ -83,7 +88,7 @@ def patch_tie_points(
     sends it to. Chip (x, y) in each chip, balanced over the whole left chip, and counts."""
     factor = int(np.ceil(max(shape) / COARSE_PX))
     coarse = [read_chip_decimated(crop / f"{side}.tif", factor) for side in ("left", "right")]
-    c1, c2, _ = tie_points(coarse[0], coarse[1], per_cell)
+    c1, c2, _ = tie_points(coarse[0], coarse[1], per_cell, COARSE_KEYPOINTS)
     affine, _ = cv2.estimateAffine2D(c1 * factor, c2 * factor, ransacReprojThreshold=2 * factor)
     if affine is None:
         raise _too_few(len(c1), after="the coarse match")
@@ -151,14 +156,16 @@ def _mapped_box(
 
 
 def tie_points(
-    left: np.ndarray, right: np.ndarray, per_cell: int
+    left: np.ndarray, right: np.ndarray, per_cell: int, keypoints: int | None = None
 ) -> tuple[np.ndarray, np.ndarray, dict]:
     """Matched (x, y) chip coordinates in each chip (OpenCV convention), counts, and each
-    kept point's ratio-test quality (``quality``: lower is more distinctive)."""
+    kept point's ratio-test quality (``quality``: lower is more distinctive). SIFT keeps
+    the strongest ``keypoints`` per chip (default: ``MAX_KEYPOINTS``, or 8 candidates per
+    tie point asked for where that is more)."""
     cv2.setRNGSeed(RANDOM_SEED)  # RANSAC and FLANN's trees: the same tie points every run
-    sift = cv2.SIFT.create(
-        nfeatures=max(8 * per_cell * GRID * GRID, MAX_KEYPOINTS), contrastThreshold=0.01
-    )
+    if keypoints is None:
+        keypoints = max(8 * per_cell * GRID * GRID, MAX_KEYPOINTS)
+    sift = cv2.SIFT.create(nfeatures=keypoints, contrastThreshold=0.01)
     images = [np.clip(chip * 255.0, 0, 255).astype(np.uint8) for chip in (left, right)]
     (kp1, d1), (kp2, d2) = (sift.detectAndCompute(image, None) for image in images)
     if d1 is None or d2 is None or len(kp1) < 2 or len(kp2) < 2:

@@ -9,7 +9,7 @@ import pytest
 from scipy.ndimage import gaussian_filter
 
 from pipeline.errors import OhrcError
-from pipeline.stages.match import GRID, tie_points
+from pipeline.stages.match import GRID, MIN_MATCHES, tie_points
 
 SHIFT = (7.3, -3.1)  # right = left moved by (x, y) pixels
 
@@ -32,6 +32,15 @@ def test_tie_points_follow_the_shift(pair):
     assert len(left_xy) >= 200 and counts["ransac"] >= len(left_xy)
     assert np.median(offsets, axis=0) == pytest.approx(SHIFT, abs=0.05)
     assert np.percentile(np.linalg.norm(offsets - SHIFT, axis=1), 95) < 0.5
+
+
+def test_a_keypoint_budget_bounds_the_matches_and_keeps_the_shift(pair):
+    """The coarse match's budget: SIFT keeps the strongest 300 keypoints per chip, so at
+    most 300 matches pass the ratio test, and they still follow the shift."""
+    left_xy, right_xy, counts = tie_points(*pair, per_cell=8, keypoints=300)
+    _, _, full = tie_points(*pair, per_cell=8)
+    assert MIN_MATCHES <= counts["ratio"] <= 300 < full["ratio"]
+    assert np.median(right_xy - left_xy, axis=0) == pytest.approx(SHIFT, abs=0.05)
 
 
 def test_tie_points_are_balanced_over_the_grid(pair):
