@@ -5,16 +5,17 @@ is at most ``EXHAUSTIVE_LEVELS`` levels; that coarsest pair is matched over its 
 At each finer level the image is cut into cells of ``CELL_ROWS`` x ``CELL_COLUMNS`` pixels
 and a cell searches only the levels spanned by the doubled coarse disparities over its
 footprint (one coarse pixel wider on every side), ``MARGIN`` levels beyond on either side;
-a cell without any coarse match searches every level. With smooth relief a cell searches
-a handful of levels instead of all of them, so wide search ranges cost little. A narrowed
-cell also scores the left pixels up to its level count beyond its sides (the left-right
-check needs every left candidate of the right pixels it reaches): where the coarse pass
-found little, a row of cells searching most levels would do twice the work of one sweep,
-so each row of cells becomes one cell over the whole row and the union of their ranges
-wherever that scores fewer pixel-levels (``_cheaper_rows``). The windows
-keep their size in pixels at every level (a coarse window sees four times the ground).
-A peak on the edge of a narrowed range is no match (``pipeline.matching.ncc``), so a
-coarse miss shows as a void rather than as a wrong disparity.
+a cell without any coarse match searches every level, and a cell's level count is rounded
+up to a multiple of ``LANES``. With smooth relief a cell searches a handful of levels
+instead of all of them, so wide search ranges cost little. A narrowed cell also scores
+the left pixels up to its level count beyond its sides (the left-right check needs every
+left candidate of the right pixels it reaches): where the coarse pass found little, a row
+of cells searching most levels would do twice the work of one sweep, so each row of cells
+becomes one cell over the whole row and the union of their ranges wherever that scores
+fewer pixel-levels (``_cheaper_rows``). The windows keep their size in pixels at every
+level (a coarse window sees four times the ground). A peak on the edge of a narrowed range
+is no match (``pipeline.matching.ncc``), so a coarse miss shows as a void rather than as a
+wrong disparity.
 """
 
 from __future__ import annotations
@@ -30,6 +31,10 @@ CELL_ROWS, CELL_COLUMNS = 64, 128
 """Pixels of one cell at the finer level; one range of levels is searched per cell."""
 STEP = 4
 """Resolution ratio between two levels of the pyramid (a power of 2)."""
+LANES = 8
+"""A cell's level count is rounded up to a multiple of this: the float32 lanes of one AVX2
+register, so that the sweep's loops over the levels end without scalar iterations (on
+the plain pair at 64 levels, 128-column cells of 13 levels took longer than of 16)."""
 MARGIN = 4
 """Levels searched beyond the coarse disparities' range on either side (a coarse level's
 half-pixel error at the finer level, and as much again)."""
@@ -105,4 +110,5 @@ def _cell_ranges(
     last = np.where(found, np.ceil(STEP * np.where(found, high, 0)) + MARGIN, levels - 1)
     first = np.clip(first, 0, levels - 1).astype(np.int64)
     last = np.clip(last, first, levels - 1).astype(np.int64)
-    return first, last - first + 1
+    count = np.minimum(-(-(last - first + 1) // LANES) * LANES, levels)
+    return np.minimum(first, levels - count), count
