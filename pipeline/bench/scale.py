@@ -91,8 +91,9 @@ def scaling(spec: dict, work: Path) -> dict[str, Any]:
     """The job on one worker process and on two, in ``SCALING_ROUNDS`` rounds of one run
     each, back to back: the speed-up is the median of the rounds' ratios (this host's
     speed moves by up to a quarter from one minute to the next, a ratio of neighbouring
-    runs much less); also the best seconds of each and their ratio, every run's seconds,
-    and whether every run gave the same DEM."""
+    runs much less); also the best seconds of each and their ratio, every run's seconds
+    and DEM digest (its job folder, under ``work``, is kept), and whether every run gave
+    the same DEM."""
     runs: dict[int, list[dict[str, Any]]] = {1: [], 2: []}
     for round_ in range(SCALING_ROUNDS):
         for n in runs:
@@ -107,6 +108,7 @@ def scaling(spec: dict, work: Path) -> dict[str, Any]:
         "round_speedups": ratios,
         "speedup": statistics.median(ratios),
         "best_speedup": best[1]["seconds"] / best[2]["seconds"],
+        "runs_dem_sha256": {n: [r["dem_sha256"] for r in done] for n, done in runs.items()},
         "identical_dem": len({r["dem_sha256"] for done in runs.values() for r in done}) == 1,
     }
 
