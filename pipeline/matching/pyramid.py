@@ -90,7 +90,8 @@ def _cell_ranges(
     coarse: np.ndarray, h: int, w: int, radius: int, levels: int
 ) -> tuple[np.ndarray, np.ndarray]:
     """First level and level count per cell of ``search_cells(h, w, radius, CELL_ROWS,
-    CELL_COLUMNS, ...)``, from the coarse disparity (coarse levels, NaN where none)."""
+    CELL_COLUMNS, ...)``, from the coarse disparity (coarse levels, NaN where none); the
+    count a multiple of ``LANES`` unless it spans all ``levels``."""
     ys, xs = cell_starts(h, w, radius, CELL_ROWS, CELL_COLUMNS)
     low = np.full((ys.size, xs.size), np.inf)
     high = np.full((ys.size, xs.size), -np.inf)

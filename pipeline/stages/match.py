@@ -73,10 +73,10 @@ COARSE_PX = 1024
 """Longest side of the two chips' coarse match (px), which sends each patch to its right
 area: its affine map needs to hold to a few coarse pixels only (the patches' margin)."""
 COARSE_KEYPOINTS = 2000
-"""Keypoints per chip of the coarse match: its affine map is fitted to hundreds of inliers
-where it would have thousands with ``MAX_KEYPOINTS``, and it runs in the job process
-while the workers wait (on the scale benchmark's window: 1.0 -> 0.5 s, the map's
-corners within 4 px)."""
+"""Keypoints per chip of the coarse match: its affine map needs no more (on the scale
+benchmark's window about 1 000 RANSAC inliers against 3 900 with ``MAX_KEYPOINTS``, the
+map's corners within 4 px), and it runs in the job process while the workers wait
+(1.0 -> 0.5 s there)."""
 
 
 def patch_tie_points(
