@@ -16,10 +16,13 @@ are not scored (the sums only slide past them), so the no-data frame around a tu
 costs little.
 
 The inner loops run over the levels of one pixel and compile to SIMD code: offsets into
-flat arrays are unsigned (no negative-index checks), the maximum over the levels is taken
-over integer keys (vectorised, exact), and bands of rows run in parallel threads. The
-images are centred on their mean before the products are summed (the NCC does not change),
-which keeps the float32 running sums far from cancellation.
+flat arrays are unsigned (no negative-index checks), the maxima over the levels (the left
+pixel's best level, each right pixel's best left pixel) are taken over int32 keys that
+hold the score's order in their high bits and the level in their low bits (eight lanes a
+register, as float32: int64 keys took four, and a compare and a blend each), and bands of
+rows run in parallel threads. The images are centred on their mean before the products
+are summed (the NCC does not change), which keeps the float32 running sums far from
+cancellation.
 """
 
 from __future__ import annotations
@@ -291,7 +294,6 @@ def _match_band(
     work = (
         np.zeros(n, np.float32),
         np.zeros(n, np.float32),
-        np.zeros(span + n, np.float32),
         np.zeros(span + n, np.int32),
         np.zeros(span, np.int32),
         np.zeros((2, span), np.float32),
@@ -305,10 +307,10 @@ def _match_band(
 def _match_row(band, y, column, work, left, right, mean_l, inv_l, a_r, b_r, score):
     """Advance the column sums to row y and score its pixels: the best level into
     ``work`` (-1 where the left window has no statistics) with the scores beside it, the
-    best score of the cell's own pixels into ``score``, and the right pixels' winners into
-    ``work``."""
+    best score of the cell's own pixels into ``score``, and the right pixels' winners'
+    keys into ``work``."""
     lo, hi, n, r, wr, first = band.lo, band.hi, band.n, band.r, band.width, band.first
-    box, ncc, rl_score, rl_level, best, sides = work
+    box, ncc, rl_key, best, sides = work
     x0 = lo - r
     nu = U(n)
     y_new, y_old = y + r, max(y - r - 1, 0)  # the rows entering and leaving the window
@@ -328,7 +330,8 @@ def _match_row(band, y, column, work, left, right, mean_l, inv_l, a_r, b_r, scor
     for x in range(lo - r, lo + r):
         for d in range(n):
             box[d] += column[(x - x0) * n + d]
-    rl_score[:] = -2.0
+    rl_key[:] = np.int32(-(2**31))
+    keep = np.int32(~_level_mask(n))
     for x in range(lo, hi):
         c = x + r
         _column_update(
@@ -360,7 +363,7 @@ def _match_row(band, y, column, work, left, right, mean_l, inv_l, a_r, b_r, scor
             ncc,
             nu,
         )
-        _right_winners(ncc, rl_score, rl_level, U(x - lo), nu)
+        _right_winners(ncc, rl_key, keep, U(x - lo), nu)
         best[x - lo] = top
         if band.out_lo <= x < band.out_hi:
             score[y, x] = ncc[top]
@@ -372,13 +375,14 @@ def _check_row(band, y, work, min_score, disparity, score, consistent):
     """The left-right check of the cell's own pixels in row y against the right pixels'
     winners, the score threshold, and the sub-pixel disparity of the pixels that pass. A
     peak on an edge of a narrowed range is no match (the best may lie beyond it)."""
-    _, _, _, rl_level, best, sides = work
+    _, _, rl_key, best, sides = work
     lo, n, first = band.lo, band.n, band.first
+    mask = _level_mask(n)
     for x in range(max(lo, band.out_lo), min(band.hi, band.out_hi)):
         top = best[x - lo]
         if top < 0:
             continue
-        ok = abs(rl_level[x - lo + top] - top) <= 1
+        ok = abs((rl_key[x - lo + top] & mask) - top) <= 1
         consistent[y, x] = ok
         cut = (top == 0 and first > 0) or (top == n - 1 and first + n < band.levels)
         if ok and not cut and score[y, x] >= min_score:
@@ -403,18 +407,18 @@ def _column_update(column, at, right, at_in, at_out, value_in, value_out, n):
 def _score_levels(box, column, at_in, at_out, out_on, a_r, b_r, at_r, mean, inv, ncc, n):
     """Slide the box sums by one column (column sums at ``at_in`` in, ``out_on`` times
     those at ``at_out`` out), write every level's NCC into ``ncc`` and return the first
-    level of the highest. The maximum is taken over 64-bit keys (the score's
-    order-preserving integer image above, the level reversed below): an exact argmax that
-    the compiler vectorises."""
+    level of the highest (``_level_key``: an argmax over int32 keys, which the compiler
+    vectorises in eight lanes)."""
     bits = ncc.view(np.int32)
-    last = np.int64(n) - 1
-    high = np.int64(-(2**62))
+    mask = _level_mask(n)
+    high = np.int32(-(2**31))
     for d in range(n):
         value = box[d] + column[at_in + d] - out_on * column[at_out + d]
         box[d] = value
         ncc[d] = (value * a_r[at_r + d] - mean * b_r[at_r + d]) * inv
-        high = max(high, (np.int64(_ordered(bits[d])) << 32) | (last - np.int64(d)))
-    return last - (high & 0xFFFFFFFF)
+        key = _level_key(bits[d], ~mask, mask - np.int32(d))
+        high = key if key > high else high
+    return mask - (high & mask)
 
 
 @numba.njit(cache=True, fastmath=True, inline="always")
@@ -425,20 +429,35 @@ def _slide_box(box, column, at_in, at_out, out_on, n):
 
 
 @numba.njit(cache=True, inline="always")
-def _ordered(bits):
-    """The int32 bit pattern of a float32 mapped so that integer order is float order."""
-    return bits ^ ((bits >> np.int32(31)) & np.int32(0x7FFFFFFF))
+def _level_mask(n):
+    """The int32 mask of the low bits that hold a level below ``n`` (0 for one level)."""
+    mask = np.int32(0)
+    while mask < n - 1:
+        mask = np.int32(2 * mask + 1)
+    return mask
+
+
+@numba.njit(cache=True, inline="always")
+def _level_key(bits, keep, level):
+    """The int32 key of a float32 score (its bit pattern ``bits``) and a level: the bits of
+    the score mapped so that integer order is float order, the low bits (those not in
+    ``keep``, from ``_level_mask``) replaced by ``level``. Keys order the scores, ties
+    broken by the level; scores closer than the dropped bits (a relative 2^-16 with 128
+    levels) count as ties."""
+    ordered = np.int32(bits ^ np.int32(np.int32(bits >> np.int32(31)) & np.int32(0x7FFFFFFF)))
+    return np.int32(np.int32(ordered & np.int32(keep)) | np.int32(level))
 
 
 @numba.njit(cache=True, fastmath=True, inline="always")
-def _right_winners(ncc, rl_score, rl_level, at, n):
-    """Keep, per right pixel at + d, the level of its best left pixel so far (the first on
-    ties: left pixels come in increasing x)."""
+def _right_winners(ncc, rl_key, keep, at, n):
+    """Keep, per right pixel at + d, the key (``_level_key``) of its best left pixel so
+    far, the level d in its low bits: the first left pixel on ties, as left pixels come in
+    increasing x and so in decreasing d for one right pixel."""
+    bits = ncc.view(np.int32)
     for d in range(n):
-        value = ncc[d]  # read once: a second read after the stores defeats vectorisation
-        better = value > rl_score[at + d]
-        rl_level[at + d] = np.int32(d) if better else rl_level[at + d]
-        rl_score[at + d] = value if better else rl_score[at + d]
+        key = _level_key(bits[d], keep, np.int32(d))
+        old = rl_key[at + d]
+        rl_key[at + d] = key if key > old else old
 
 
 @numba.njit(cache=True, fastmath=True, inline="always")

@@ -11,7 +11,7 @@ import pytest
 from numpy.lib.stride_tricks import sliding_window_view
 from scipy.ndimage import gaussian_filter
 
-from pipeline.matching.ncc import MIN_DEVIATION, match, search_cells
+from pipeline.matching.ncc import MIN_DEVIATION, _level_key, _level_mask, match, search_cells
 
 TIE = 1e-4
 """Decisions closer than this in score are left out of the exact comparison: float32
@@ -110,6 +110,26 @@ def test_matcher_equals_the_numpy_reference(seed, radius):
     both = clear & np.isfinite(disparity)
     assert both.sum() > 0.6 * left.size
     assert np.abs(fast.disparity[both] - disparity[both]).max() < 1e-3
+
+
+@pytest.mark.parametrize("levels", [1, 2, 8, 13, 64, 200])
+def test_level_keys_order_scores_and_hold_levels(levels):
+    """The argmax keys: their order is the scores' (NCC in [-1, 1], both signs) wherever
+    two scores differ by more than the dropped low bits, and their low bits give back the
+    level."""
+    mask = int(_level_mask(levels))
+    assert mask >= levels - 1 and (mask + 1) & mask == 0 and mask < max(2 * levels - 1, 1)
+    scores = np.random.default_rng(levels).uniform(-1, 1, 4000).astype(np.float32)
+    scores[:4] = [-1.0, -0.0, 0.0, 1.0]
+    level = np.arange(scores.size) % levels
+    keys = np.array(
+        [_level_key(b, np.int32(~mask), np.int32(v)) for b, v in zip(scores.view(np.int32), level)]
+    )
+    assert np.array_equal(keys & mask, level)
+    order = np.argsort(scores, kind="stable")
+    apart = np.diff(scores[order]) > 2e-7 * 2 ** mask.bit_length()
+    assert apart.mean() > 0.8
+    assert np.all(np.diff(keys[order])[apart] > 0)
 
 
 def test_bad_windows_give_no_match():
