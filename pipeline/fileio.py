@@ -10,6 +10,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO
 
+import numpy as np
+
 from pipeline.errors import OhrcError
 
 
@@ -54,6 +56,16 @@ def write_json(data: object, path: Path) -> None:
     """Write JSON (indented, UTF-8) atomically."""
     with atomic_output(Path(path)) as stream:
         stream.write(json.dumps(data, indent=2).encode("utf-8"))
+
+
+def save_arrays(path: Path, **arrays: np.ndarray) -> None:
+    """Write arrays atomically: one array as ``.npy`` (pass it as ``array``), several as
+    an uncompressed ``.npz`` under their names."""
+    with atomic_output(Path(path)) as stream:
+        if Path(path).suffix == ".npy":
+            np.save(stream, arrays["array"])
+        else:
+            np.savez(stream, **arrays)
 
 
 def existing_file(path: str | Path, field: str) -> str:

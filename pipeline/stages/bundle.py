@@ -34,7 +34,7 @@ from pipeline.camera import Adjustment, LinescanCamera
 from pipeline.camera.surface import MOON_LONLAT, DemSurface
 from pipeline.constants import MOON_RADIUS_M
 from pipeline.errors import DtmError, GeometryError, OhrcError
-from pipeline.fileio import write_json
+from pipeline.fileio import save_arrays, write_json
 from pipeline.formats.product import open_side
 from pipeline.geometry.geodesy import xyz_to_lonlat
 from pipeline.geometry.rays import midpoint
@@ -126,7 +126,7 @@ def run(context: StageContext) -> dict:
         {"left": vectors[0].tolist(), "right": vectors[1].tolist()},
         context.out / "adjustments.json",
     )
-    np.savez(
+    save_arrays(
         context.out / "tiepoints.npz",
         left=observations[0][keep],
         right=observations[1][keep],

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.camera import Adjustment, LinescanCamera
+from pipeline.fileio import save_arrays
 from pipeline.formats.product import open_side
 from pipeline.geometry.rays import midpoint
 from pipeline.geometry.rigid import MovedCamera
@@ -53,7 +54,7 @@ def triangulate_tile(
     if moved is not None:
         cameras = [MovedCamera(camera, *moved) for camera in cameras]
     xyz, error, intensity = _triangulate(tile, tile_folder(stereo, tile), crop, cameras)
-    np.savez(folder / "points.npz", xyz=xyz, error=error, intensity=intensity)
+    save_arrays(folder / "points.npz", xyz=xyz, error=error, intensity=intensity)
     return {
         "points": int(len(xyz)),
         "error_sum_m": float(np.sum(error, dtype=np.float64)),

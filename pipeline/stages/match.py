@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 
 from pipeline.errors import OhrcError
+from pipeline.fileio import save_arrays
 from pipeline.parameters import Parameter
 from pipeline.stage import StageContext
 from pipeline.stages.chips import (
@@ -54,7 +55,7 @@ def run(context: StageContext) -> dict:
         xy_left, xy_right, found = patch_tie_points(crop, shape, per_cell, context)
     left_ls = np.column_stack(windows["left"].to_image(xy_left[:, 0], xy_left[:, 1]))
     right_ls = np.column_stack(windows["right"].to_image(xy_right[:, 0], xy_right[:, 1]))
-    np.savez(context.out / "tiepoints.npz", left=left_ls, right=right_ls)
+    save_arrays(context.out / "tiepoints.npz", left=left_ls, right=right_ls)
     return {
         "keypoint_matches": found["ratio"],
         "after_ransac": found["ransac"],

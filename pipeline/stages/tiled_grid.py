@@ -28,6 +28,7 @@ from pyproj import Transformer
 from pipeline.camera.surface import MOON_LONLAT
 from pipeline.coreg.steps import transform_points
 from pipeline.errors import OhrcError
+from pipeline.fileio import save_arrays
 from pipeline.formats.raster import NODATA, CogWriter
 from pipeline.geometry.geodesy import LocalFrame, local_crs, lonlat_to_xyz, xyz_to_lonlat
 from pipeline.geometry.gridding import splat
@@ -158,7 +159,7 @@ def splat_tile(
     sums, weights, counts = splat(x, y, values, transform, shape, radius)
     seconds = time.perf_counter() - started
     part = np.stack([sums[..., 0], sums[..., 1], sums[..., 2], weights, counts])
-    np.save(folder / PART, part)
+    save_arrays(folder / PART, array=part)
     return {
         "points": int(len(xyz)),
         "splat_seconds": seconds,
