@@ -331,7 +331,8 @@ def _match_row(band, y, column, work, left, right, mean_l, inv_l, a_r, b_r, scor
         for d in range(n):
             box[d] += column[(x - x0) * n + d]
     rl_key[:] = np.int32(-(2**31))
-    keep = np.int32(~_level_mask(n))
+    mask = _level_mask(n)
+    keep = np.int32(~mask)
     for x in range(lo, hi):
         c = x + r
         _column_update(
@@ -361,6 +362,7 @@ def _match_row(band, y, column, work, left, right, mean_l, inv_l, a_r, b_r, scor
             mean_l[y, x],
             inv_l[y, x],
             ncc,
+            mask,
             nu,
         )
         _right_winners(ncc, rl_key, keep, U(x - lo), nu)
@@ -404,13 +406,12 @@ def _column_update(column, at, right, at_in, at_out, value_in, value_out, n):
 
 
 @numba.njit(cache=True, fastmath=True, inline="always")
-def _score_levels(box, column, at_in, at_out, out_on, a_r, b_r, at_r, mean, inv, ncc, n):
+def _score_levels(box, column, at_in, at_out, out_on, a_r, b_r, at_r, mean, inv, ncc, mask, n):
     """Slide the box sums by one column (column sums at ``at_in`` in, ``out_on`` times
     those at ``at_out`` out), write every level's NCC into ``ncc`` and return the first
-    level of the highest (``_level_key``: an argmax over int32 keys, which the compiler
-    vectorises in eight lanes)."""
+    level of the highest (``_level_key`` with the low bits ``mask`` of ``_level_mask(n)``:
+    an argmax over int32 keys, which the compiler vectorises in eight lanes)."""
     bits = ncc.view(np.int32)
-    mask = _level_mask(n)
     high = np.int32(-(2**31))
     for d in range(n):
         value = box[d] + column[at_in + d] - out_on * column[at_out + d]
