@@ -44,7 +44,8 @@ BLOCK_ROWS = 64
 @dataclass(frozen=True)
 class MatchResult:
     """Sub-pixel disparity (NaN where invalid), its NCC score (NaN where no window fits or
-    the left window has no statistics), and whether the left-right check passed."""
+    the left window has no statistics, 0 where no level scores above 0: no match), and
+    whether the left-right check passed."""
 
     disparity: np.ndarray  # float32 (H, W), in [0, levels)
     score: np.ndarray  # float32 (H, W)
@@ -62,16 +63,17 @@ def match(
     """Best disparity per left pixel over [0, levels): the right image is compared at
     columns x .. x + levels - 1 (columns beyond its width count as no data). Sub-pixel by a
     parabola through the three scores around the peak; invalid where the score is below
-    ``min_score``, the left window is textureless, or the right-to-left winner differs by
-    more than one level. ``cells`` (int64 rows of y0, y1, lo, hi, first, count) narrow the
-    search of the left pixels in rows y0 .. y1 - 1, columns lo .. hi - 1 to the levels
-    first .. first + count - 1 (``search_cells``; default: every level everywhere)."""
+    ``min_score`` (>= 0) or not above 0, the left window is textureless, or the
+    right-to-left winner differs by more than one level. ``cells`` (int64 rows of y0, y1,
+    lo, hi, first, count) narrow the search of the left pixels in rows y0 .. y1 - 1,
+    columns lo .. hi - 1 to the levels first .. first + count - 1 (``search_cells``;
+    default: every level everywhere)."""
     h, w = left.shape
-    if right.shape[0] != h or levels < 1 or radius < 1:
+    if right.shape[0] != h or levels < 1 or radius < 1 or not min_score >= 0:
         raise OhrcError(
-            f"matching needs images of equal heights, levels >= 1 and a window "
-            f"radius >= 1: got {h} and {right.shape[0]} rows, {levels} levels, "
-            f"radius {radius}"
+            f"matching needs images of equal heights, levels >= 1, a window radius >= 1 "
+            f"and a lowest score >= 0: got {h} and {right.shape[0]} rows, {levels} "
+            f"levels, radius {radius}, lowest score {min_score}"
         )
     if cells is None:
         cells = search_cells(h, w, radius, BLOCK_ROWS, w, np.zeros(1, np.int64), np.full(1, levels))
@@ -368,7 +370,7 @@ def _match_row(band, y, column, work, left, right, mean_l, inv_l, a_r, b_r, scor
         _right_winners(ncc, rl_key, keep, U(x - lo), nu)
         best[x - lo] = top
         if band.out_lo <= x < band.out_hi:
-            score[y, x] = ncc[top]
+            score[y, x] = max(ncc[top], np.float32(0.0))  # top is any level if none > 0
         sides[0, x - lo], sides[1, x - lo] = ncc[max(top - 1, 0)], ncc[min(top + 1, n - 1)]
 
 
@@ -387,7 +389,7 @@ def _check_row(band, y, work, min_score, disparity, score, consistent):
         ok = abs((rl_key[x - lo + top] & mask) - top) <= 1
         consistent[y, x] = ok
         cut = (top == 0 and first > 0) or (top == n - 1 and first + n < band.levels)
-        if ok and not cut and score[y, x] >= min_score:
+        if ok and not cut and score[y, x] >= min_score and score[y, x] > 0:
             disparity[y, x] = (
                 first + top + _parabola(sides[0, x - lo], score[y, x], sides[1, x - lo], top, n)
             )
@@ -440,13 +442,14 @@ def _level_mask(n):
 
 @numba.njit(cache=True, inline="always")
 def _level_key(bits, keep, level):
-    """The int32 key of a float32 score (its bit pattern ``bits``) and a level: the bits of
-    the score mapped so that integer order is float order, the low bits (those not in
-    ``keep``, from ``_level_mask``) replaced by ``level``. Keys order the scores, ties
-    broken by the level; scores closer than the dropped bits (a relative 2^-16 with 128
-    levels) count as ties."""
-    ordered = np.int32(bits ^ np.int32(np.int32(bits >> np.int32(31)) & np.int32(0x7FFFFFFF)))
-    return np.int32(np.int32(ordered & np.int32(keep)) | np.int32(level))
+    """The int32 key of a float32 score (its bit pattern ``bits``) and a level: the score's
+    bits, whose integer order is the float order for scores >= 0 (scores below 0 take the
+    key of 0: no match keeps them, ``match`` takes min_score >= 0), the low bits (those
+    not in ``keep``, from ``_level_mask``) replaced by ``level``. Keys order the scores,
+    ties broken by the level; scores closer than the dropped bits (a relative 2^-16 with
+    128 levels) count as ties."""
+    positive = bits if bits > np.int32(0) else np.int32(0)
+    return np.int32(np.int32(positive & np.int32(keep)) | np.int32(level))
 
 
 @numba.njit(cache=True, fastmath=True, inline="always")

@@ -1,7 +1,7 @@
 """The compiled NCC matcher against a plain numpy reference written from the definitions
 (window means and deviations in float64, NCC = mean((L - mean_L)(R - mean_R)) /
-(sigma_L sigma_R), first maximum over the levels, right-to-left winners, parabola), and
-against known shifts."""
+(sigma_L sigma_R), first maximum over the levels, right-to-left winners, parabola, a best
+score below 0 reported as 0 and no match), and against known shifts."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import pytest
 from numpy.lib.stride_tricks import sliding_window_view
 from scipy.ndimage import gaussian_filter
 
+from pipeline.errors import OhrcError
 from pipeline.matching.ncc import MIN_DEVIATION, _level_key, _level_mask, match, search_cells
 
 TIE = 1e-4
@@ -63,7 +64,8 @@ def reference(left, right, levels, r, min_score):
     consistent = np.abs(back - top) <= 1
     margin = np.minimum(margin, rl_margin[rows, np.arange(ww) + top])
     margin = np.minimum(margin, np.abs(best - min_score))
-    valid = consistent & (best >= min_score) & ok_l
+    best = np.maximum(best, 0.0)  # no match below 0: its score counts as 0
+    valid = consistent & (best >= min_score) & (best > 0) & ok_l
     below = np.take_along_axis(cost, np.maximum(top - 1, 0)[..., None], 2)[..., 0]
     above = np.take_along_axis(cost, np.minimum(top + 1, levels - 1)[..., None], 2)[..., 0]
     curvature = below - 2 * best + above
@@ -114,9 +116,9 @@ def test_matcher_equals_the_numpy_reference(seed, radius):
 
 @pytest.mark.parametrize("levels", [1, 2, 8, 13, 64, 200])
 def test_level_keys_order_scores_and_hold_levels(levels):
-    """The argmax keys: their order is the scores' (NCC in [-1, 1], both signs) wherever
-    two scores differ by more than the dropped low bits, and their low bits give back the
-    level."""
+    """The argmax keys: their order is the scores' (NCC in [-1, 1]) wherever two scores
+    differ by more than the dropped low bits and the higher is above 0 (scores below 0
+    all count as 0), and their low bits give back the level."""
     mask = int(_level_mask(levels))
     assert mask >= levels - 1 and (mask + 1) & mask == 0 and mask < max(2 * levels - 1, 1)
     scores = np.random.default_rng(levels).uniform(-1, 1, 4000).astype(np.float32)
@@ -126,10 +128,17 @@ def test_level_keys_order_scores_and_hold_levels(levels):
         [_level_key(b, np.int32(~mask), np.int32(v)) for b, v in zip(scores.view(np.int32), level)]
     )
     assert np.array_equal(keys & mask, level)
+    assert np.all(keys[scores <= 0] >> mask.bit_length() == 0)
     order = np.argsort(scores, kind="stable")
-    apart = np.diff(scores[order]) > 2e-7 * 2 ** mask.bit_length()
-    assert apart.mean() > 0.8
+    apart = (np.diff(scores[order]) > 2e-7 * 2 ** mask.bit_length()) & (scores[order][1:] > 0)
+    assert apart.mean() > 0.4
     assert np.all(np.diff(keys[order])[apart] > 0)
+
+
+def test_negative_lowest_score_is_refused():
+    left, right, levels = pair(0)
+    with pytest.raises(OhrcError, match="lowest score >= 0"):
+        match(left, right, levels, 3, min_score=-0.2)
 
 
 def test_bad_windows_give_no_match():
