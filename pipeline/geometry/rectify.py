@@ -205,7 +205,7 @@ def _row_correction(
 def warp_right(
     right: np.ndarray, rect: Rectification, shift: np.ndarray, first: float
 ) -> np.ndarray:
-    """The right chip resampled (bilinear, NaN outside it) so that column u of row v holds
+    """The right chip resampled (``_resampled``, NaN outside it) so that column u of row v holds
     the right point matching left rectified row v at rectified column u + shift(v, u) +
     first (``shift``: float32 levels, the rectified height by the width wanted): a match at
     level k is the disparity shift + first + k. With ``shift`` 0 and ``first`` the search's
@@ -222,7 +222,7 @@ def warp_right(
 
 
 def warp(chip: np.ndarray, matrix: np.ndarray, width: int, height: int) -> np.ndarray:
-    """The chip resampled (bilinear) into the rectified frame; NaN outside the chip. The
+    """The chip resampled (``_resampled``) into the rectified frame; NaN outside the chip. The
     chip position of every pixel is computed here, not by OpenCV's ``warpAffine``, whose
     fixed-point positions depend on how its threads split the rows (the same job gave
     other bits in a Dask worker than in the job's process)."""
@@ -251,18 +251,24 @@ def _resampled(
     positions: Callable[[int, int], tuple[np.ndarray, np.ndarray]],
 ) -> np.ndarray:
     """A ``height`` x ``width`` frame sampled from the chip at ``positions(top, bottom)``
-    (chip (x, y) of the frame's rows top .. bottom - 1), band by band."""
+    (chip (x, y) of the frame's rows top .. bottom - 1), band by band: Lanczos (8 x 8
+    samples, OpenCV's) wherever its samples hold data, bilinear where only the 2 x 2 do
+    (next to no data), NaN elsewhere. Bilinear alone smooths a sample by an amount that
+    varies with its fraction, so the two chips, resampled at other fractions, differ in
+    sharpness from place to place. On the stereo benchmark's pair (``ohrc bench stereo``,
+    affine sub-pixel step), bilinear chips against these: the disparity's error against
+    the truth 0.1225 -> 0.1171 px (NMAD), the DEM's 0.0911 -> 0.0897 m, its lit coverage
+    99.45 -> 99.02 % (sharper chips score a little lower: matches near ``min_ncc`` drop
+    out). OpenCV's bicubic (a = -0.75) did as well on the pair but is less exact than
+    bilinear on smooth texture; Lanczos costs 0.23 s per 8 Mpx frame, bilinear 0.014 s."""
     out = np.empty((height, width), np.float32)
     source = chip.astype(np.float32)
     for top in range(0, height, BAND_ROWS):
         bottom = min(top + BAND_ROWS, height)
-        x, y = positions(top, bottom)
-        out[top:bottom] = cv2.remap(
-            source,
-            x.astype(np.float32),
-            y.astype(np.float32),
-            cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_CONSTANT,
-            borderValue=float("nan"),
+        x, y = (values.astype(np.float32) for values in positions(top, bottom))
+        sharp, soft = (
+            cv2.remap(source, x, y, kind, borderMode=cv2.BORDER_CONSTANT, borderValue=float("nan"))
+            for kind in (cv2.INTER_LANCZOS4, cv2.INTER_LINEAR)
         )
+        out[top:bottom] = np.where(np.isnan(sharp), soft, sharp)
     return out
