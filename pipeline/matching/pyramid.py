@@ -93,19 +93,10 @@ def _cell_ranges(
     CELL_COLUMNS, ...)``, from the coarse disparity (coarse levels, NaN where none); the
     count a multiple of ``LANES`` unless it spans all ``levels``."""
     ys, xs = cell_starts(h, w, radius, CELL_ROWS, CELL_COLUMNS)
-    low = np.full((ys.size, xs.size), np.inf)
-    high = np.full((ys.size, xs.size), -np.inf)
-    valid = np.isfinite(coarse)
-    padded_low = np.where(valid, coarse, np.inf)
-    padded_high = np.where(valid, coarse, -np.inf)
-    for i, y in enumerate(ys.tolist()):
-        rows = slice(max(y // STEP - 1, 0), -(-min(y + CELL_ROWS, h) // STEP) + 1)
-        row_low = padded_low[rows].min(axis=0, initial=np.inf)
-        row_high = padded_high[rows].max(axis=0, initial=-np.inf)
-        for j, x in enumerate(xs.tolist()):
-            columns = slice(max(x // STEP - 1, 0), -(-min(x + CELL_COLUMNS, w) // STEP) + 1)
-            low[i, j] = row_low[columns].min(initial=np.inf)
-            high[i, j] = row_high[columns].max(initial=-np.inf)
+    rows = _footprints(ys, CELL_ROWS, h, coarse.shape[0])
+    columns = _footprints(xs, CELL_COLUMNS, w, coarse.shape[1])
+    low = _window_reduce(np.fmin, coarse, rows, columns)
+    high = _window_reduce(np.fmax, coarse, rows, columns)
     found = np.isfinite(low)
     first = np.where(found, np.floor(STEP * np.where(found, low, 0)) - MARGIN, 0)
     last = np.where(found, np.ceil(STEP * np.where(found, high, 0)) + MARGIN, levels - 1)
@@ -113,3 +104,27 @@ def _cell_ranges(
     last = np.clip(last, first, levels - 1).astype(np.int64)
     count = np.minimum(-(-(last - first + 1) // LANES) * LANES, levels)
     return np.minimum(first, levels - count), count
+
+
+def _footprints(starts: np.ndarray, size: int, extent: int, coarse: int) -> np.ndarray:
+    """The coarse pixels (start, stop) (N, 2) under cells of ``size`` fine pixels starting
+    at ``starts`` (ending at ``extent`` at most), one coarse pixel wider on either side,
+    within the coarse image's ``coarse`` pixels."""
+    stops = -(-np.minimum(starts + size, extent) // STEP) + 1
+    return np.column_stack([np.maximum(starts // STEP - 1, 0), np.minimum(stops, coarse)])
+
+
+def _window_reduce(
+    reduce: np.ufunc, values: np.ndarray, rows: np.ndarray, columns: np.ndarray
+) -> np.ndarray:
+    """``reduce`` (np.fmin or np.fmax: NaN only where the whole window is) of ``values``
+    over each window of rows (start, stop) x columns (start, stop), non-empty windows in
+    increasing order that may overlap: ``reduceat`` over the starts and stops side by side
+    reduces [start, stop) at the starts' places (a last stop at the end is implied)."""
+    for axis, windows in ((1, columns), (0, rows)):  # the last axis first: numpy is faster
+        bounds = windows.ravel()
+        if bounds[-1] == values.shape[axis]:
+            bounds = bounds[:-1]
+        reduced = reduce.reduceat(values, bounds, axis=axis)
+        values = np.take(reduced, np.arange(0, 2 * len(windows), 2), axis=axis)
+    return values
