@@ -9,8 +9,19 @@ import pytest
 
 from pipeline.errors import OhrcError
 from pipeline.matching.dense import MATCHERS, dense_disparity
-from pipeline.matching.ncc import match, search_cells
-from pipeline.matching.pyramid import EXHAUSTIVE_LEVELS, _cheaper_rows, coarse_to_fine, halve
+from pipeline.matching.ncc import cell_starts, match, search_cells
+from pipeline.matching.pyramid import (
+    CELL_COLUMNS,
+    CELL_ROWS,
+    EXHAUSTIVE_LEVELS,
+    LANES,
+    MARGIN,
+    STEP,
+    _cell_ranges,
+    _cheaper_rows,
+    coarse_to_fine,
+    halve,
+)
 from tests.pipeline.stereo_support import fraction_histogram, nmad, rendered_pair
 
 LEVELS = 32
@@ -114,6 +125,33 @@ def test_a_row_of_cells_is_merged_only_where_one_sweep_scores_fewer_pixel_levels
         [4, 68, 388, 508, 13, 8],
         [68, 132, 4, 508, 0, 64],
     ]
+
+
+@pytest.mark.parametrize("shape", [(700, 900), (130, 1000), (1000, 131)])
+def test_cell_ranges_span_the_coarse_disparities_under_each_cell(shape):
+    """Each cell's levels cover the doubled coarse disparities under its footprint (one
+    coarse pixel wider on every side) with MARGIN to spare, in a multiple of LANES; a cell
+    without any coarse match searches every level."""
+    h, w = shape
+    rng = np.random.default_rng(h)
+    coarse = rng.uniform(0, 15, (h // STEP, w // STEP)).astype(np.float32)
+    coarse[rng.random(coarse.shape) > 0.01] = np.nan
+    first, count = _cell_ranges(coarse, h, w, 7, 64)
+    ys, xs = cell_starts(h, w, 7, CELL_ROWS, CELL_COLUMNS)
+    assert first.shape == count.shape == (ys.size, xs.size)
+    for i, y in enumerate(ys):
+        for j, x in enumerate(xs):
+            under = coarse[
+                max(y // STEP - 1, 0) : -(-min(y + CELL_ROWS, h) // STEP) + 1,
+                max(x // STEP - 1, 0) : -(-min(x + CELL_COLUMNS, w) // STEP) + 1,
+            ]
+            if not np.isfinite(under).any():
+                assert (first[i, j], count[i, j]) == (0, 64)
+                continue
+            low = max(np.floor(STEP * np.nanmin(under)) - MARGIN, 0)
+            high = min(np.ceil(STEP * np.nanmax(under)) + MARGIN, 63)
+            assert first[i, j] <= low and first[i, j] + count[i, j] - 1 >= high
+            assert count[i, j] % LANES == 0 and count[i, j] - LANES < high - low + 1
 
 
 def test_halving_takes_the_means_of_2_x_2_blocks_and_no_data_from_any_of_them():
