@@ -118,13 +118,12 @@ def _window_reduce(
     reduce: np.ufunc, values: np.ndarray, rows: np.ndarray, columns: np.ndarray
 ) -> np.ndarray:
     """``reduce`` (np.fmin or np.fmax: NaN only where the whole window is) of ``values``
-    over each window of rows (start, stop) x columns (start, stop), non-empty windows in
-    increasing order that may overlap: ``reduceat`` over the starts and stops side by side
-    reduces [start, stop) at the starts' places (a last stop at the end is implied)."""
+    over each window of rows (start, stop) x columns (start, stop), non-empty windows that
+    may overlap: ``reduceat`` over the starts and stops side by side reduces [start, stop)
+    at the starts' places (a NaN row and column appended, which the reductions ignore, let
+    a stop be the end)."""
+    values = np.pad(values, ((0, 1), (0, 1)), constant_values=np.nan)
     for axis, windows in ((1, columns), (0, rows)):  # the last axis first: numpy is faster
-        bounds = windows.ravel()
-        if bounds[-1] == values.shape[axis]:
-            bounds = bounds[:-1]
-        reduced = reduce.reduceat(values, bounds, axis=axis)
+        reduced = reduce.reduceat(values, windows.ravel(), axis=axis)
         values = np.take(reduced, np.arange(0, 2 * len(windows), 2), axis=axis)
     return values

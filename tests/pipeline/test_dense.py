@@ -127,7 +127,7 @@ def test_a_row_of_cells_is_merged_only_where_one_sweep_scores_fewer_pixel_levels
     ]
 
 
-@pytest.mark.parametrize("shape", [(700, 900), (130, 1000), (1000, 131)])
+@pytest.mark.parametrize("shape", [(700, 900), (130, 1000), (1000, 131), (300, 783), (911, 300)])
 def test_cell_ranges_span_the_coarse_disparities_under_each_cell(shape):
     """Each cell's levels cover the doubled coarse disparities under its footprint (one
     coarse pixel wider on every side) with MARGIN to spare, in a multiple of LANES; a cell
