@@ -26,6 +26,7 @@ from pipeline.formats.pds4 import read_label
 from pipeline.geometry.rectify import apply, warp, warp_right
 from pipeline.matching.dense import (
     MATCHERS,
+    REFINED_MATCHERS,
     dense_disparity,
     opencv_disparity,
     opencv_inputs,
@@ -131,6 +132,7 @@ def compare_matchers(job: Path, truth: Path, refined: Path | None = None) -> dic
     not). The matchers were compiled before they are timed."""
     levels = -(-read_finished(job / "40-stereo")["figures"]["levels"] // 16) * 16
     left, right, reference = _rectified_pair(job, truth, levels)
+    sharp = _rectified_pair(job, truth, levels, sharp=True)[:2]  # the sub-pixel fit's
     pixels = int(np.isfinite(left).sum())
     _warm_up(levels)
     out = {"chain": _chain_disparity(job, reference, pixels)}
@@ -146,6 +148,7 @@ def compare_matchers(job: Path, truth: Path, refined: Path | None = None) -> dic
             radius=NCC_RADIUS,
             min_score=MIN_NCC,
             subpixel=SUBPIXEL,
+            fit_pair=sharp if matcher in REFINED_MATCHERS else None,
         )
         seconds = time.perf_counter() - started
         out[f"ohrc_{matcher}"] = _score(disparity, reference, pixels, seconds)
@@ -232,23 +235,22 @@ def _from_chip(matrix: np.ndarray, origin: tuple[int, int]) -> np.ndarray:
     return moved
 
 
-def _rectified_pair(job: Path, truth: Path, levels: int) -> tuple[np.ndarray, np.ndarray, dict]:
-    """The stereo stage's rectified chips (levels starting at 0) and the truth disparity at
-    sampled left pixels: ((rows, cols), disparity)."""
+def _rectified_pair(
+    job: Path, truth: Path, levels: int, sharp: bool = False
+) -> tuple[np.ndarray, np.ndarray, dict]:
+    """The stereo stage's rectified chips (levels starting at 0; resampled ``sharp`` or
+    bilinear, ``pipeline.geometry.rectify.warp``) and the truth disparity at sampled left
+    pixels: ((rows, cols), disparity)."""
     tile = job / "40-stereo" / "tiles" / "r0c0"  # the benchmark's window is one tile
     placed = TilePlacement.read(tile)
     rect = placed.rect
     low = read_finished(tile)["disparity_min"]
     left_matrix = _from_chip(rect.left, placed.left_origin)
-    left = warp(
-        read_chip(job / "10-crop" / "left.tif"),
-        left_matrix,
-        rect.width,
-        rect.height,
-    )
+    chip = read_chip(job / "10-crop" / "left.tif")
+    left = warp(chip, left_matrix, rect.width, rect.height, sharp)
     whole = replace(rect, right=_from_chip(rect.right, placed.right_origin))
     flat = np.zeros((rect.height, rect.width + levels + 2 * RADIUS), np.float32)
-    right = warp_right(read_chip(job / "10-crop" / "right.tif"), whole, flat, low)
+    right = warp_right(read_chip(job / "10-crop" / "right.tif"), whole, flat, low, sharp)
     rng = np.random.default_rng(0)
     rows, cols = np.nonzero(np.isfinite(left))
     pick = rng.choice(len(rows), size=min(20000, len(rows)), replace=False)

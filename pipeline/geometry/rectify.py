@@ -203,7 +203,7 @@ def _row_correction(
 
 
 def warp_right(
-    right: np.ndarray, rect: Rectification, shift: np.ndarray, first: float
+    right: np.ndarray, rect: Rectification, shift: np.ndarray, first: float, sharp: bool = False
 ) -> np.ndarray:
     """The right chip resampled (``_resampled``, NaN outside it) so that column u of row v holds
     the right point matching left rectified row v at rectified column u + shift(v, u) +
@@ -218,10 +218,12 @@ def warp_right(
         v = np.broadcast_to(np.arange(top, bottom, dtype=np.float64)[:, None], u.shape)
         return rect.right_to_chip(u, v)
 
-    return _resampled(right, h, w, positions)
+    return _resampled(right, h, w, positions, sharp)
 
 
-def warp(chip: np.ndarray, matrix: np.ndarray, width: int, height: int) -> np.ndarray:
+def warp(
+    chip: np.ndarray, matrix: np.ndarray, width: int, height: int, sharp: bool = False
+) -> np.ndarray:
     """The chip resampled (``_resampled``) into the rectified frame; NaN outside the chip. The
     chip position of every pixel is computed here, not by OpenCV's ``warpAffine``, whose
     fixed-point positions depend on how its threads split the rows (the same job gave
@@ -236,7 +238,7 @@ def warp(chip: np.ndarray, matrix: np.ndarray, width: int, height: int) -> np.nd
             inverse[1, 0] * u + inverse[1, 1] * v + inverse[1, 2],
         )
 
-    return _resampled(chip, height, width, positions)
+    return _resampled(chip, height, width, positions, sharp)
 
 
 BAND_ROWS = 256
@@ -249,26 +251,30 @@ def _resampled(
     height: int,
     width: int,
     positions: Callable[[int, int], tuple[np.ndarray, np.ndarray]],
+    sharp: bool,
 ) -> np.ndarray:
     """A ``height`` x ``width`` frame sampled from the chip at ``positions(top, bottom)``
-    (chip (x, y) of the frame's rows top .. bottom - 1), band by band: Lanczos (8 x 8
-    samples, OpenCV's) wherever its samples hold data, bilinear where only the 2 x 2 do
-    (next to no data), NaN elsewhere. Bilinear alone smooths a sample by an amount that
-    varies with its fraction, so the two chips, resampled at other fractions, differ in
-    sharpness from place to place. On the stereo benchmark's pair (``ohrc bench stereo``,
-    affine sub-pixel step), bilinear chips against these: the disparity's error against
-    the truth 0.1225 -> 0.1171 px (NMAD), the DEM's 0.0911 -> 0.0897 m, its lit coverage
-    99.45 -> 99.02 % (sharper chips score a little lower: matches near ``min_ncc`` drop
-    out). OpenCV's bicubic (a = -0.75) did as well on the pair but is less exact than
-    bilinear on smooth texture; Lanczos costs 0.23 s per 8 Mpx frame, bilinear 0.014 s."""
+    (chip (x, y) of the frame's rows top .. bottom - 1), band by band: bilinear, or
+    ``sharp``: Lanczos (8 x 8 samples, OpenCV's) wherever its samples hold data and
+    bilinear next to no data; NaN elsewhere. Bilinear smooths a sample by an amount that
+    varies with its fraction, so two chips resampled at other fractions differ in
+    sharpness from place to place; the matchers take bilinear chips, the sub-pixel fit on
+    the images sharp ones. On the stereo benchmark's pair (``ohrc bench stereo``, the
+    affine step fitted on bilinear chips against sharp ones, the same matches): the
+    disparity's error against the truth 0.1225 -> 0.1172 px (NMAD). Matching sharp chips
+    too lost matches: their NCC is a little lower, and on the paper preset's polar
+    region 1 (12 deg sun) stereo coverage fell from 77.7 to 73.0 %, around shadows.
+    OpenCV's bicubic (a = -0.75) is less exact than bilinear on smooth texture. Lanczos
+    costs 0.23 s per 8 Mpx frame, bilinear 0.014 s."""
     out = np.empty((height, width), np.float32)
     source = chip.astype(np.float32)
+    kinds = (cv2.INTER_LANCZOS4, cv2.INTER_LINEAR) if sharp else (cv2.INTER_LINEAR,)
     for top in range(0, height, BAND_ROWS):
         bottom = min(top + BAND_ROWS, height)
         x, y = (values.astype(np.float32) for values in positions(top, bottom))
-        sharp, soft = (
+        bands = [
             cv2.remap(source, x, y, kind, borderMode=cv2.BORDER_CONSTANT, borderValue=float("nan"))
-            for kind in (cv2.INTER_LANCZOS4, cv2.INTER_LINEAR)
-        )
-        out[top:bottom] = np.where(np.isnan(sharp), soft, sharp)
+            for kind in kinds
+        ]
+        out[top:bottom] = np.where(np.isnan(bands[0]), bands[-1], bands[0])
     return out

@@ -35,6 +35,7 @@ def dense_disparity(
     radius: int,
     min_score: float,
     subpixel: str,
+    fit_pair: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Disparity (float32 levels, NaN where no match) and score (float32: the NCC of the
     match for ``ncc``, NaN where the left window has no statistics; 1 where valid for the
@@ -45,17 +46,24 @@ def dense_disparity(
     Lucas-Kanade fit on the images that removes pixel locking: one translation step
     (``lucas-kanade``, about half an NCC match's time) or an affine-adaptive window that
     also follows the disparity's slope within the window (``affine``, about 1.9 matches';
-    ``server.jobs.estimate.SUBPIXEL_PASSES``)."""
+    ``server.jobs.estimate.SUBPIXEL_PASSES``). ``fit_pair``: the pair that fit is made on
+    when it is not the matched one (the same frames resampled sharp,
+    ``pipeline.geometry.rectify.warp``)."""
     if subpixel not in SUBPIXEL:
         raise OhrcError(f"unknown subpixel {subpixel!r}: choose one of {', '.join(SUBPIXEL)}")
-    step = {"lucas-kanade": refine, "affine": refine_affine}.get(
+    fitted = {"lucas-kanade": refine, "affine": refine_affine}.get(
         subpixel, lambda _l, _r, d, _radius: d
     )
+    fit_left, fit_right = fit_pair or (left, right)
+
+    def step(disparity: np.ndarray) -> np.ndarray:
+        return fitted(fit_left, fit_right, disparity, radius)
+
     if matcher == "ncc":
         result = coarse_to_fine(left, right, levels, radius, min_score)
-        return step(left, right, result.disparity, radius), result.score
+        return step(result.disparity), result.score
     if matcher == "mgm":
-        disparity = step(left, right, mgm(left, right, levels), radius)
+        disparity = step(mgm(left, right, levels))
     elif matcher == "sgbm":
         disparity = sgbm_disparity(left, right, levels)
     else:

@@ -21,6 +21,7 @@ does not change.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from pathlib import Path
 
 import cv2
@@ -29,7 +30,7 @@ import numpy as np
 from pipeline.errors import OhrcError
 from pipeline.fileio import write_json
 from pipeline.geometry.rectify import Rectification, rectify, warp, warp_right
-from pipeline.matching.dense import MATCHERS, SUBPIXEL, dense_disparity
+from pipeline.matching.dense import MATCHERS, REFINED_MATCHERS, SUBPIXEL, dense_disparity
 from pipeline.matching.mapproject import (
     BLOCK_PX,
     prior_disparity,
@@ -245,16 +246,17 @@ def match_tile(
     )
     left_r = warp(left, rect.left, rect.width, rect.height)
     flat = np.zeros((rect.height, rect.width + levels + 2 * radius), np.float32)
-    right_r = warp_right(right, rect, flat, low)
     # the first match of mapproject only shapes the surface the second one follows
     mapproject = settings["alignment"] == "mapproject"
     first_subpixel = "parabola" if mapproject else settings["subpixel"]
-    found, score, shadow_figures = _matched(left_r, right_r, levels, settings, first_subpixel)
+    found, score, shadow_figures = _matched(
+        _warped(left, right, rect, left_r, flat, low), levels, settings, first_subpixel
+    )
     disparity = np.where(np.isfinite(found), found + low, np.nan).astype(np.float32)
     projected: dict = {}
     if mapproject:
         disparity, score, shadow_figures, projected = _mapprojected(
-            rect, right, left_r, (local_left, local_right), disparity, settings
+            rect, (left, right), left_r, (local_left, local_right), disparity, settings
         )
     disparity = remove_speckles(disparity, settings["speckle_px"])
     write_chip(disparity, folder / "disparity.tif")
@@ -277,7 +279,7 @@ def match_tile(
 
 def _mapprojected(
     rect: Rectification,
-    right: np.ndarray,
+    chips: tuple[np.ndarray, np.ndarray],
     left_r: np.ndarray,
     ties: tuple[np.ndarray, np.ndarray],
     disparity: np.ndarray,
@@ -286,13 +288,14 @@ def _mapprojected(
     """The second match of ``alignment: mapproject``: the right sub-chip projected through
     the surface of the tile's tie points (sub-chip (x, y) in each) and of the first match's
     ``disparity`` (rectified levels), matched against the rectified left ``left_r``; its
-    disparity (rectified levels), scores, shadow-edge figures, and the levels searched."""
+    disparity (rectified levels), scores, shadow-edge figures, and the levels searched.
+    ``chips``: the left and right sub-chips."""
     at, values = surface_points(rect, *ties, remove_speckles(disparity, settings["speckle_px"]))
     first, levels = residual_range(at, values, settings["disparity_margin_px"])
     width = rect.width + levels + 2 * settings["ncc_radius"]
     prior = prior_disparity(at, values, rect.height, width)
     found, score, shadow_figures = _matched(
-        left_r, warp_right(right, rect, prior, first), levels, settings, settings["subpixel"]
+        _warped(*chips, rect, left_r, prior, first), levels, settings, settings["subpixel"]
     )
     return (
         total_disparity(found, prior, first),
@@ -302,13 +305,38 @@ def _mapprojected(
     )
 
 
+def _warped(
+    left: np.ndarray,
+    right: np.ndarray,
+    rect: Rectification,
+    left_r: np.ndarray,
+    shift: np.ndarray,
+    first: float,
+) -> Callable[[bool], tuple[np.ndarray, np.ndarray]]:
+    """The rectified pair of the sub-chips ``left``, ``right`` as ``_matched`` takes it:
+    called with ``sharp``, the left one (``left_r`` when not sharp) and the right one
+    through ``shift`` and ``first`` (``pipeline.geometry.rectify.warp_right``)."""
+
+    def pair(sharp: bool) -> tuple[np.ndarray, np.ndarray]:
+        rectified = warp(left, rect.left, rect.width, rect.height, sharp) if sharp else left_r
+        return rectified, warp_right(right, rect, shift, first, sharp)
+
+    return pair
+
+
 def _matched(
-    left: np.ndarray, right: np.ndarray, levels: int, settings: dict, subpixel: str
+    warped: Callable[[bool], tuple[np.ndarray, np.ndarray]],
+    levels: int,
+    settings: dict,
+    subpixel: str,
 ) -> tuple[np.ndarray, np.ndarray, dict]:
-    """A rectified pair matched over ``levels`` (``dense_disparity``: levels found, NaN
-    where none, and scores; sub-pixel by ``subpixel``), then its shadow-edge matches
-    removed; with that filter's figures."""
+    """A rectified pair (``_warped``) matched over ``levels`` on its bilinear frames
+    (``dense_disparity``: levels found, NaN where none, and scores; sub-pixel by
+    ``subpixel``, a fit on the images made on its sharp frames), then its shadow-edge
+    matches removed; with that filter's figures."""
     radius = settings["ncc_radius"]
+    left, right = warped(False)
+    refined = subpixel != "parabola" and settings["matcher"] in REFINED_MATCHERS
     found, score = dense_disparity(
         left,
         right,
@@ -317,6 +345,7 @@ def _matched(
         radius=radius,
         min_score=settings["min_ncc"],
         subpixel=subpixel,
+        fit_pair=warped(True) if refined else None,
     )
     if settings["shadow_thresholds"] is None:
         return found, score, {}

@@ -86,17 +86,29 @@ def test_beyond_the_tie_points_the_row_correction_is_held_at_their_edge() -> Non
 
 def test_the_warped_right_chip_shows_each_tie_point_on_its_left_row() -> None:
     """A right chip of a smooth texture warped into the rectified frame: at a tie point's
-    left row and right column it holds the texture of the tie point's right position."""
+    left row and right column it holds the texture of the tie point's right position,
+    Lanczos (the sharp resampling) closer than bilinear; with a hole of no data, the sharp
+    frame has data wherever the bilinear one has."""
     left, right, _ = _pair(row_error=0.5, count=300)
     rect = rectify(left, right, (SIZE, SIZE))
     ys, xs = np.mgrid[0:SIZE, 0:SIZE].astype(np.float32)
     texture = np.sin(xs / 7.0) + np.cos(ys / 5.0)  # smooth: bilinear is exact to 1e-3
     flat = np.zeros((rect.height, rect.width), np.float32)
-    warped = warp_right(texture, rect, flat, 0.0)
     u = apply(rect.right, right)[:, 0]
     v = apply(rect.left, left)[:, 1]
     column, row = np.rint(u).astype(int), np.rint(v).astype(int)
     inside = (column >= 0) & (column < rect.width) & (row >= 0) & (row < rect.height)
     x, y = rect.right_to_chip(column[inside].astype(float), row[inside].astype(float))
     expected = np.sin(x / 7.0) + np.cos(y / 5.0)
-    assert np.nanmax(np.abs(warped[row[inside], column[inside]] - expected)) < 0.01
+    errors = [
+        np.nanmax(
+            np.abs(
+                warp_right(texture, rect, flat, 0.0, sharp)[row[inside], column[inside]] - expected
+            )
+        )
+        for sharp in (False, True)
+    ]
+    assert errors[1] < errors[0] < 0.01
+    texture[100:140, 200:260] = np.nan
+    holed = [warp_right(texture, rect, flat, 0.0, sharp) for sharp in (False, True)]
+    assert np.array_equal(np.isnan(holed[0]), np.isnan(holed[1]))
