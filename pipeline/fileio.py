@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import IO
@@ -65,7 +65,8 @@ def save_arrays(path: Path, **arrays: np.ndarray) -> None:
         if Path(path).suffix == ".npy":
             np.save(stream, arrays["array"])
         else:
-            np.savez(stream, **arrays)
+            write_npz: Callable[..., None] = np.savez  # its stubs take no **dict
+            write_npz(stream, **arrays)
 
 
 def existing_file(path: str | Path, field: str) -> str:
