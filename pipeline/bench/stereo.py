@@ -131,8 +131,7 @@ def compare_matchers(job: Path, truth: Path, refined: Path | None = None) -> dic
     turned, holds as many again without data, which our matchers skip and OpenCV's do
     not). The matchers were compiled before they are timed."""
     levels = -(-read_finished(job / "40-stereo")["figures"]["levels"] // 16) * 16
-    left, right, reference = _rectified_pair(job, truth, levels)
-    sharp = _rectified_pair(job, truth, levels, sharp=True)[:2]  # the sub-pixel fit's
+    left, right, reference, sharp = _rectified_pair(job, truth, levels)
     pixels = int(np.isfinite(left).sum())
     _warm_up(levels)
     out = {"chain": _chain_disparity(job, reference, pixels)}
@@ -236,21 +235,26 @@ def _from_chip(matrix: np.ndarray, origin: tuple[int, int]) -> np.ndarray:
 
 
 def _rectified_pair(
-    job: Path, truth: Path, levels: int, sharp: bool = False
-) -> tuple[np.ndarray, np.ndarray, dict]:
-    """The stereo stage's rectified chips (levels starting at 0; resampled ``sharp`` or
-    bilinear, ``pipeline.geometry.rectify.warp``) and the truth disparity at sampled left
-    pixels: ((rows, cols), disparity)."""
+    job: Path, truth: Path, levels: int
+) -> tuple[np.ndarray, np.ndarray, dict, tuple[np.ndarray, np.ndarray]]:
+    """The stereo stage's rectified chips (levels starting at 0; bilinear, as matched), the
+    truth disparity at sampled left pixels ((rows, cols), disparity), and the same chips
+    resampled sharp (the sub-pixel fit's, ``pipeline.geometry.rectify.warp``)."""
     tile = job / "40-stereo" / "tiles" / "r0c0"  # the benchmark's window is one tile
     placed = TilePlacement.read(tile)
     rect = placed.rect
     low = read_finished(tile)["disparity_min"]
     left_matrix = _from_chip(rect.left, placed.left_origin)
-    chip = read_chip(job / "10-crop" / "left.tif")
-    left = warp(chip, left_matrix, rect.width, rect.height, sharp)
     whole = replace(rect, right=_from_chip(rect.right, placed.right_origin))
     flat = np.zeros((rect.height, rect.width + levels + 2 * RADIUS), np.float32)
-    right = warp_right(read_chip(job / "10-crop" / "right.tif"), whole, flat, low, sharp)
+    chips = [read_chip(job / "10-crop" / f"{side}.tif") for side in ("left", "right")]
+    (left, right), sharp = (
+        (
+            warp(chips[0], left_matrix, rect.width, rect.height, kind),
+            warp_right(chips[1], whole, flat, low, kind),
+        )
+        for kind in (False, True)
+    )
     rng = np.random.default_rng(0)
     rows, cols = np.nonzero(np.isfinite(left))
     pick = rng.choice(len(rows), size=min(20000, len(rows)), replace=False)
@@ -268,7 +272,8 @@ def _rectified_pair(
     line, sample = cameras[1].ground_to_image(ground[ok])
     u_right = apply(whole.right, np.column_stack(windows["right"].to_chip(line, sample)))[:, 0]
     u_right -= low
-    return left, right, {"rows": rows[ok], "cols": cols[ok], "disparity": u_right - cols[ok]}
+    reference = {"rows": rows[ok], "cols": cols[ok], "disparity": u_right - cols[ok]}
+    return left, right, reference, sharp
 
 
 PANDORA_PIPELINES = {
