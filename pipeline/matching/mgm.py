@@ -28,12 +28,15 @@ exhaustive search (95.0 % and 4.4 %; 93.3 % and 3.5 % against 94.2 % and 3.8 % w
 uniqueness rule, 91.0 % and 2.4 % with the cost rule too). The work per pixel is that of
 ``BAND`` levels whatever the search range.
 
-Path costs are uint16 in half census bits (L <= 2 * 24 + P2 = 96, S <= 8 * 96), so the
-loops over a band's 16 levels are one SIMD register wide. Memory is bounded by tiles of
-``TILE_ROWS`` rows (plus ``TILE_MARGIN`` rows on either side for the vertical paths to
-settle, discarded): each tile holds its cost volume (uint8), the path cost of one
-direction and S (uint16) over the columns where its rows hold left data (the no-data
-frame around a turned chip costs nothing); tiles run in parallel threads.
+Path costs are uint16 in half census bits (L <= 2 * 24 + P2 = 96, S <= 8 * 96), so a
+band's 16 levels are one SIMD register: costs, path costs and minima are computed 16
+levels at a time by the vector steps of ``pipeline.matching.simd`` (a band of the
+exhaustive search is padded to a multiple of 16 levels that never win). Memory is
+bounded by tiles of ``TILE_ROWS`` rows (plus ``TILE_MARGIN`` rows on either side for the
+vertical paths to settle, discarded): each tile holds its cost volume (uint8) and S
+(uint16) over the columns where its rows hold left data (the no-data frame around a
+turned chip costs nothing), and a direction's path costs of two lines of pixels only,
+the line being visited and the one before; tiles run in parallel threads.
 """
 
 from __future__ import annotations
@@ -44,6 +47,7 @@ import numpy as np
 from scipy import ndimage
 
 from pipeline.matching.pyramid import halve
+from pipeline.matching.simd import LANES, census_step, path_step, winner_step
 
 CENSUS_RADIUS = 2
 CENSUS_BITS = (2 * CENSUS_RADIUS + 1) ** 2 - 1
@@ -73,13 +77,19 @@ coarsest level, 64 px wide, misplace whole slopes: RMSE 4.85 m against 3.85 m wi
 both before the uniqueness rule)."""
 BIG = np.uint16(30000)
 """Path cost of the levels beyond a band (never chosen; path costs stay below 100)."""
+PAD_COST = np.uint8(255)
+"""Census cost of the padding levels beyond a band: their path costs (at least 510) stay
+above every level of the band's (at most 96), so they never win, never lower a
+neighbour's term and never lower a pixel's least path cost."""
 
 
 def tile_bytes(width: int, band: int) -> int:
-    """Bytes one tile's volumes take (cost, one direction's path cost and its least, sum,
-    the bands' first levels) for a band of ``band`` levels a pixel."""
-    rows = TILE_ROWS + 2 * TILE_MARGIN
-    return rows * width * (band + 2 * (band + 2) + 2 + 2 * band + 4)
+    """Bytes one tile's arrays take for a band of ``band`` levels a pixel: its cost (uint8)
+    and summed (uint16) volumes over the padded band, the bands' first levels (int32), and
+    two lines of path costs (uint16, padded bands) with their least."""
+    rows, levels = TILE_ROWS + 2 * TILE_MARGIN, _padded(band)
+    longest = max(rows, width)
+    return rows * width * (3 * levels + 4) + (2 * longest + 2) * (levels + 2) * 2 + 4 * longest
 
 
 def mgm(left: np.ndarray, right: np.ndarray, levels: int) -> np.ndarray:
@@ -118,7 +128,8 @@ def match_bands(
     """MGM's disparity (as ``mgm``) where pixel (y, x) searches the ``band`` levels
     first[y, x] .. first[y, x] + band - 1 (int32 starts, the band within [0, levels))."""
     census_l, ok_l = census(left)
-    census_r, ok_r = census(right)
+    # the right row reaches as far as the widest band read from its last left pixel
+    census_r, ok_r = census(right, max(right.shape[1], left.shape[1] + levels) + _padded(band))
     disparity = np.full(left.shape, np.nan, np.float32)
     starts = np.arange(0, left.shape[0], TILE_ROWS)
     with numba.parallel_chunksize(1):
@@ -148,12 +159,14 @@ def _doubled(coarse: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return np.pad(full, ((0, h - full.shape[0]), (0, w - full.shape[1])), mode="edge")
 
 
-def census(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def census(image: np.ndarray, columns: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The 5 x 5 census transform (uint32, bit set where a neighbour is darker than the
-    centre) and whether the window is free of no data (bool)."""
+    centre) and whether the window is free of no data (bool), over ``columns`` columns
+    (the image's by default; those beyond it hold no data)."""
     image = np.ascontiguousarray(image, np.float32)
-    bits = np.zeros(image.shape, np.uint32)
-    ok = np.zeros(image.shape, np.bool_)
+    shape = (image.shape[0], max(columns or 0, image.shape[1]))
+    bits = np.zeros(shape, np.uint32)
+    ok = np.zeros(shape, np.bool_)
     _census(image, CENSUS_RADIUS, bits, ok)
     return bits, ok
 
@@ -161,7 +174,7 @@ def census(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 @numba.njit(cache=True, parallel=True)
 def _census(image, r, bits, ok):
     """Rows in parallel; within a row, one pass over its columns per neighbour (SIMD)."""
-    h, w = image.shape
+    h, w = image.shape  # bits and ok may hold more columns: left as they are
     for y in numba.prange(r, h - r):
         centre = image[y, r : w - r]
         code = np.zeros(w - 2 * r, np.uint32)
@@ -180,6 +193,7 @@ def _census(image, r, bits, ok):
 @numba.njit(cache=True, parallel=True)
 def _tiles(census_l, ok_l, census_r, ok_r, first, band, levels, starts, disparity):
     h, w = census_l.shape
+    width = _padded(band)
     for t in numba.prange(starts.size):
         top = max(starts[t] - TILE_MARGIN, 0)
         bottom = min(starts[t] + TILE_ROWS + TILE_MARGIN, h)
@@ -191,27 +205,36 @@ def _tiles(census_l, ok_l, census_r, ok_r, first, band, levels, starts, disparit
         if lo >= hi:
             continue
         starts_here = np.ascontiguousarray(first[top:bottom, lo:hi])
-        cost = _costs(census_l, ok_l, census_r, ok_r, starts_here, band, top, lo)
+        cost = _costs(census_l, ok_l, census_r, ok_r, starts_here, band, width, top, lo)
         total = np.zeros(cost.shape, np.uint16)
-        path = np.empty((bottom - top, hi - lo, band + 2), np.uint16)
-        lowest = np.empty((bottom - top, hi - lo), np.uint16)
+        longest = max(bottom - top, hi - lo)
+        lines = np.empty((2 * longest + 2) * (width + 2), np.uint16)
+        lows = np.empty(2 * longest, np.uint16)
         for dx, dy in DIRECTIONS:
-            _aggregate(cost, starts_here, path, lowest, total, dx, dy)
+            _aggregate(cost, starts_here, lines, lows, total, dx, dy)
         for y in range(starts[t], min(starts[t] + TILE_ROWS, h)):
             i, out = y - top, disparity[y, lo:hi]
-            _winners(total[i], cost[i], starts_here[i], ok_l[y, lo:hi], ok_r[y, lo:], levels, out)
+            row_ok = ok_l[y, lo:hi]
+            _winners(total[i], cost[i], starts_here[i], band, row_ok, ok_r[y, lo:], levels, out)
 
 
 @numba.njit(cache=True)
-def _costs(census_l, ok_l, census_r, ok_r, first, band, top, lo):
-    """The cost volume (rows, columns, band) of the tile whose pixel (0, 0) is the image's
-    (top, lo): uint8 Hamming distances at the levels first[y, x] .. first[y, x] + band - 1,
-    ``CENSUS_BITS // 2`` where either census window touches no data or the level reaches
-    beyond the right row. The loop over the levels holds no branch (SIMD)."""
-    wr = census_r.shape[1]
+def _padded(band):
+    """Levels a band of ``band`` levels is held as: a whole number of ``LANES`` steps."""
+    return -(-band // LANES) * LANES
+
+
+@numba.njit(cache=True)
+def _costs(census_l, ok_l, census_r, ok_r, first, band, width, top, lo):
+    """The cost volume (rows, columns, ``width``) of the tile whose pixel (0, 0) is the
+    image's (top, lo): uint8 Hamming distances at the levels first[y, x] .. first[y, x] +
+    band - 1, ``CENSUS_BITS // 2`` where either census window touches no data or the level
+    reaches beyond the right row, ``PAD_COST`` at the padding levels band .. width - 1.
+    The loop over the levels holds no branch (SIMD)."""
     rows, columns = first.shape
-    cost = np.full((rows, columns, band), CENSUS_BITS // 2, np.uint8)
     half = np.uint8(CENSUS_BITS // 2)
+    cost = np.full((rows, columns, width), half, np.uint8)
+    flat = cost.ravel()
     for i in range(rows):
         y = top + i
         codes, ok = census_r[y], ok_r[y]
@@ -219,29 +242,23 @@ def _costs(census_l, ok_l, census_r, ok_r, first, band, top, lo):
             x = lo + k
             if not ok_l[y, x]:
                 continue
-            code, start = census_l[y, x], x + first[i, k]
-            row = cost[i, k]
-            for d in range(max(0, min(band, wr - start))):  # the levels inside the right row
-                distance = _popcount(code ^ codes[start + d])
-                row[d] = distance if ok[start + d] else half
+            code, start, at = census_l[y, x], x + first[i, k], (i * columns + k) * width
+            for d in range(0, width, LANES):
+                census_step(codes, U(start + d), code, ok, half, flat, U(at + d))
+    cost[:, :, band:] = PAD_COST
     return cost
 
 
-@numba.njit(cache=True, inline="always")
-def _popcount(v):
-    v = v - ((v >> np.uint32(1)) & np.uint32(0x55555555))
-    v = (v & np.uint32(0x33333333)) + ((v >> np.uint32(2)) & np.uint32(0x33333333))
-    v = (v + (v >> np.uint32(4))) & np.uint32(0x0F0F0F0F)
-    return np.uint8((v * np.uint32(0x01010101)) >> np.uint32(24))
-
-
-@numba.njit(cache=True, fastmath=True)
-def _aggregate(cost, first, path, lowest, total, dx, dy):
+@numba.njit(cache=True)
+def _aggregate(cost, first, lines, lows, total, dx, dy):
     """Path costs along direction (dx, dy) with MGM's two predecessors p - r and p - r'
-    (r' = (-dy, dx)), visited in an order where both come first, added to ``total``.
-    ``path`` (rows, w, band + 2) holds each pixel's band padded by ``BIG`` on either side;
-    ``first`` (rows, w) the level each band starts at."""
-    rows, w, band = cost.shape
+    (r' = (-dy, dx)), added to ``total``. The pixels are visited line by line (rows, or
+    columns where both predecessors lie in the previous column), in an order where both
+    predecessors come first: each lies in the previous line or earlier in the current one,
+    so only two lines of path costs are kept (``lines``: 2 x line length x (width + 2),
+    each band padded by ``BIG`` on either side; ``lows``: their least). ``first`` (rows, w)
+    holds the level each band starts at."""
+    rows, w, width = cost.shape
     ax, ay, bx, by = dx, dy, -dy, dx  # p - (ax, ay) and p - (bx, by) precede p
     by_columns = ax != 0 and bx != 0 and ay != by  # both predecessors in the last column
     if by_columns:
@@ -252,12 +269,16 @@ def _aggregate(cost, first, path, lowest, total, dx, dy):
         outer_n, inner_n = rows, w
         outer_step = ay if ay != 0 else by
         inner_step = ax if ax != 0 else bx
-    path[:, :, 0] = BIG
-    path[:, :, band + 1] = BIG
-    flat = (cost.ravel(), path.ravel(), lowest.ravel(), total.ravel(), first.ravel())
-    work = (np.empty(band + 2, np.uint16), np.empty(band + 2, np.uint16))
+    stride = U(width + 2)
+    for s in range(2 * inner_n):
+        lines[s * stride] = BIG
+        lines[s * stride + U(width + 1)] = BIG
+    costs, totals = cost.ravel(), total.ravel()
+    moved = U(2 * inner_n) * stride  # two more bands: predecessors moved onto p's levels
     for o in range(outer_n):
         outer = o if outer_step > 0 else outer_n - 1 - o
+        slot = (o & 1) * inner_n  # this line's first pixel in ``lines``; the other's: other
+        other = inner_n - slot
         for i in range(inner_n):
             inner = i if inner_step > 0 else inner_n - 1 - i
             y, x = (inner, outer) if by_columns else (outer, inner)
@@ -268,106 +289,108 @@ def _aggregate(cost, first, path, lowest, total, dx, dy):
                 y1, x1 = y2, x2
             elif not in2:
                 y2, x2 = y1, x1
-            if in1 or in2:
-                _pixel(flat, work, U(y * w + x), U(y1 * w + x1), U(y2 * w + x2), U(band))
-            else:
-                _path_start(flat, U(y * w + x), U(band))
+            here, c = U(slot + inner), U((y * w + x) * width)
+            if not (in1 or in2):
+                lows[here] = _path_start(costs, lines, totals, c, here * stride + U(1), width)
+                continue
+            line1, at1 = (x1, y1) if by_columns else (y1, x1)
+            line2, at2 = (x2, y2) if by_columns else (y2, x2)
+            q1 = U((slot if line1 == outer else other) + at1)
+            q2 = U((slot if line2 == outer else other) + at2)
+            o1 = _band_of(lines, q1 * stride, first[y, x] - first[y1, x1], moved, stride)
+            o2 = _band_of(lines, q2 * stride, first[y, x] - first[y2, x2], moved + stride, stride)
+            m1, m2, best, at = lows[q1], lows[q2], BIG, here * stride + U(1)
+            for k in range(U(0), U(width), U(LANES)):
+                step = path_step(
+                    costs,
+                    c + k,
+                    lines,
+                    at + k,
+                    lines,
+                    o1 + k,
+                    lines,
+                    o2 + k,
+                    totals,
+                    m1,
+                    m2,
+                    P1,
+                    P2,
+                )
+                best = min(best, step)
+            lows[here] = best
 
 
 U = numba.uint64
-"""Offsets into the flat volumes are unsigned (no negative-index checks: SIMD loops)."""
-U16, ONE, TWO = numba.uint16, np.uint16(1), np.uint16(2)
-"""Path costs are uint16 in half census bits: SIMD loops over 16 levels at a time."""
-
-
-@numba.njit(cache=True, fastmath=True, inline="always")
-def _path_start(flat, p, n):
-    """The path cost of pixel p without predecessors: its cost (flat pixel index p)."""
-    cost, path, lowest, total, _ = flat
-    here, c = p * (n + U(2)), p * n
-    for d in range(n):
-        path[here + d + U(1)] = TWO * cost[c + d]
-        total[c + d] += TWO * cost[c + d]
-    lowest[p] = _lowest(path, here, n)
-
-
-@numba.njit(cache=True, fastmath=True, inline="always")
-def _pixel(flat, work, p, q1, q2, n):
-    """Pixel p's path cost from predecessors q1 and q2 (flat pixel indices). Their path
-    costs are copied out first, moved onto p's band (``_onto``): the loop over the levels
-    then reads and writes different arrays and compiles to SIMD."""
-    cost, path, lowest, total, first = flat
-    one, two = work
-    here, c = p * (n + U(2)), p * n
-    _onto(one, path, q1 * (n + U(2)), first[p] - first[q1], n)
-    _onto(two, path, q2 * (n + U(2)), first[p] - first[q2], n)
-    m1, m2 = lowest[q1], lowest[q2]
-    far1, far2 = U16(m1 + P2), U16(m2 + P2)
-    for d in range(n):  # one[d + 1] is level d, one[d] and one[d + 2] beside it
-        t1 = min(min(one[d + U(1)], far1), U16(min(one[d], one[d + U(2)]) + P1))
-        t2 = min(min(two[d + U(1)], far2), U16(min(two[d], two[d + U(2)]) + P1))
-        v = U16(TWO * cost[c + d] + (U16(t1 - m1 + t2 - m2) >> ONE))
-        path[here + d + U(1)] = v
-        total[c + d] += v
-    lowest[p] = _lowest(path, here, n)
+"""Offsets into the flat volumes are unsigned (no negative-index checks)."""
+TWO = np.uint16(2)
+"""Path costs are uint16 in half census bits."""
 
 
 @numba.njit(cache=True, inline="always")
-def _onto(out, path, at, shift, n):
-    """A predecessor's padded band (``path[at .. at + n + 1]``) on the levels of a band
-    starting ``shift`` levels above its own: out[j] = path[at + j + shift], ``BIG`` where
-    that falls outside the predecessor's band."""
-    if shift == 0:
-        for j in range(n + U(2)):
-            out[j] = path[at + j]
-        return
-    size = np.int64(n) + 2
-    lo, hi = max(0, -shift), min(size, size - shift)
-    for j in range(n + U(2)):
-        out[j] = BIG
-    if lo >= hi:
-        return
-    source = at + U(lo + shift)
-    for j in range(U(hi - lo)):
-        out[U(lo) + j] = path[source + j]
-
-
-@numba.njit(cache=True, inline="always")
-def _lowest(path, at, n):
-    """The least of path[at + 1 .. at + n]."""
+def _path_start(cost, lines, total, c, at, width):
+    """The path cost of a pixel without predecessors (its census costs from cost[c], in
+    half bits) written to lines[at ..] and added to total[c ..]; returns its least."""
     best = BIG
-    for d in range(n):
-        best = min(best, path[at + d + U(1)])
+    for k in range(U(width)):
+        v = TWO * cost[c + k]
+        lines[at + k] = v
+        total[c + k] += v
+        best = min(best, v)
     return best
 
 
+@numba.njit(cache=True, inline="always")
+def _band_of(lines, at, shift, moved, size):
+    """The offset in ``lines`` of a predecessor's padded band (``size`` values from
+    ``at``) on the levels of a band starting ``shift`` levels above its own: ``at`` where
+    the bands start together, otherwise ``moved``, where it is moved to (``_onto``)."""
+    if shift == 0:
+        return at
+    _onto(lines, at, shift, moved, size)
+    return moved
+
+
+@numba.njit(cache=True, inline="always")
+def _onto(lines, at, shift, moved, size):
+    """A predecessor's padded band (``size`` values from lines[at], the two pads included)
+    on the levels of a band starting ``shift`` levels above its own, written from
+    lines[moved]: lines[moved + j] = lines[at + j + shift], ``BIG`` where that falls
+    outside the predecessor's band."""
+    lo, hi = max(0, -shift), min(np.int64(size), np.int64(size) - shift)
+    for j in range(size):
+        lines[moved + j] = BIG
+    for j in range(lo, hi):
+        lines[moved + U(j)] = lines[at + U(j + shift)]
+
+
 @numba.njit(cache=True)
-def _winners(total, cost, first, ok, ok_right, levels, out):
+def _winners(total, cost, first, band, ok, ok_right, levels, out):
     """One row: the level of least summed cost per left pixel with a parabola through its
     neighbours, kept where the right-to-left minimum agrees within one level, the minimum
     is not on the edge of a band that stops short of [0, levels), is unique (``_unique``),
     its own census cost (``cost``, the row's volume) is at most ``MAX_COST`` and its right
     census window is free of no data (``ok_right``: the right row from the tile's first
-    column; where it is not, the cost there was uninformative)."""
-    w, band = total.shape
+    column; where it is not, the cost there was uninformative). Minima are found as the
+    least of uint32 keys, the summed cost above the level (SIMD): ties go to the lowest
+    level, and at a right pixel to the leftmost left pixel. The padding levels beyond
+    ``band`` sum far more than any level of the band and never win."""
+    w, width = total.shape
     best = np.zeros(w, np.int64)
-    rl_cost = np.full(w + levels, 65535, np.uint16)
-    rl_level = np.zeros(w + levels, np.int64)
+    right_keys = np.full(w + levels + width, 0xFFFFFFFF, np.uint32)
+    summed = total.ravel()
     for x in range(w):
-        top = 0
-        for k in range(band):
-            v = total[x, k]
-            if v < total[x, top]:
-                top = k
-            d = first[x] + k
-            if ok[x] and v < rl_cost[x + d]:
-                rl_cost[x + d] = v
-                rl_level[x + d] = d
-        best[x] = top
+        if not ok[x]:
+            continue
+        key, level = np.uint32(0xFFFFFFFF), first[x]
+        for k in range(0, width, LANES):
+            at = U(x * width + k)
+            found = winner_step(summed, at, U(k), U(level + k), right_keys, U(x + level + k))
+            key = min(key, found)
+        best[x] = key & 0xFFFF
     for x in range(w):
         top = best[x]
         d = first[x] + top
-        if not ok[x] or abs(rl_level[x + d] - d) > 1:
+        if not ok[x] or abs(0xFFFF - (right_keys[x + d] & 0xFFFF) - d) > 1:
             continue
         if x + d >= ok_right.size or not ok_right[x + d]:
             continue
