@@ -9,8 +9,9 @@ import subprocess
 import sys
 
 import numpy as np
+from scipy import ndimage
 
-from pipeline.matching.mgm import BAND, TILE_ROWS, match_bands, mgm, tile_bytes
+from pipeline.matching.mgm import BAND, TILE_ROWS, match_bands, mgm, nearest_filled, tile_bytes
 from tests.pipeline.stereo_support import nmad, rendered_pair
 
 
@@ -54,6 +55,24 @@ def test_bands_of_their_own_per_pixel_find_the_exhaustive_match():
     assert both.mean() > 0.8
     assert np.mean(np.abs(banded[both] - exhaustive[both]) < 0.05) > 0.95
     assert nmad(banded - truth) < 0.3
+
+
+def test_a_void_takes_the_value_of_a_valid_pixel_at_the_least_distance():
+    """Scattered voids and a large hole: each void's value is that of a valid pixel whose
+    distance is the exact Euclidean least distance (scipy's exact transform)."""
+    rng = np.random.default_rng(8)
+    values = rng.random((300, 280)).astype(np.float32)
+    valid = rng.random(values.shape) > 0.05
+    valid[40:110, 60:150] = False
+    filled = nearest_filled(values, valid)
+    np.testing.assert_array_equal(filled[valid], values[valid])
+    least = ndimage.distance_transform_edt(~valid)
+    rows, cols = np.nonzero(valid)
+    voids = np.transpose(np.nonzero(~valid))
+    for y, x in voids[rng.choice(len(voids), 400, replace=False)]:
+        sources = values[rows, cols] == filled[y, x]
+        distance = np.hypot(rows[sources] - y, cols[sources] - x).min()
+        assert distance <= least[y, x] + 1e-9
 
 
 def test_an_ambiguous_match_is_no_match():
