@@ -46,7 +46,7 @@ import numba
 import numpy as np
 
 from pipeline.matching.pyramid import halve
-from pipeline.matching.simd import LANES, census_step, path_step, winner_step
+from pipeline.matching.simd import LANES, census_step, least_apart, path_step, winner_step
 
 CENSUS_RADIUS = 2
 CENSUS_BITS = (2 * CENSUS_RADIUS + 1) ** 2 - 1
@@ -297,23 +297,27 @@ def _aggregate(cost, first, lines, lows, total, dx, dy):
         outer = o if outer_step > 0 else outer_n - 1 - o
         slot = (o & 1) * inner_n  # this line's first pixel in ``lines``; the other's: other
         other = inner_n - slot
+        # where the predecessors of the line's pixel 0 would lie in ``lines``
+        line1 = (slot if same[0] else other) + along[0]
+        line2 = (slot if same[1] else other) + along[1]
         for i in range(inner_n):
             inner = i if inner_step > 0 else inner_n - 1 - i
             p = outer * pitch[1] + inner * pitch[0]
-            j1, j2 = inner + along[0], inner + along[1]
-            in1 = 0 <= j1 < inner_n and (same[0] or o > 0)
-            in2 = 0 <= j2 < inner_n and (same[1] or o > 0)
             here, c = U(slot + inner), U(p * width)
-            if not (in1 or in2):
-                lows[here] = _path_start(costs, lines, totals, c, here * stride + U(1), width)
-                continue
-            q1 = U((slot if same[0] else other) + j1)
-            q2 = U((slot if same[1] else other) + j2)
-            p1, p2 = p - back[0], p - back[1]
-            if not in1:  # one predecessor inside the tile: it counts twice
-                q1, p1 = q2, p2
-            elif not in2:
-                q2, p2 = q1, p1
+            if o > 0 and 0 < i < inner_n - 1:  # both predecessors inside the tile
+                q1, q2, p1, p2 = U(line1 + inner), U(line2 + inner), p - back[0], p - back[1]
+            else:
+                j1, j2 = inner + along[0], inner + along[1]
+                in1 = 0 <= j1 < inner_n and (same[0] or o > 0)
+                in2 = 0 <= j2 < inner_n and (same[1] or o > 0)
+                if not (in1 or in2):
+                    lows[here] = _path_start(costs, lines, totals, c, here * stride + U(1), width)
+                    continue
+                q1, q2, p1, p2 = U(line1 + inner), U(line2 + inner), p - back[0], p - back[1]
+                if not in1:  # one predecessor inside the tile: it counts twice
+                    q1, p1 = q2, p2
+                elif not in2:
+                    q2, p2 = q1, p1
             o1 = _band_of(lines, q1 * stride, starts[p] - starts[p1], moved, stride)
             o2 = _band_of(lines, q2 * stride, starts[p] - starts[p2], moved + stride, stride)
             m1, m2, best, at = lows[q1], lows[q2], BIG, here * stride + U(1)
@@ -431,8 +435,7 @@ def _winners(total, cost, first, band, ok, ok_right, levels, out):
 def _unique(summed, at, width, top):
     """Whether a pixel's least summed cost (its ``width`` levels from summed[at], the least
     at ``top``) is below ``UNIQUENESS`` times the least of the levels more than one away."""
-    second = np.float32(np.inf)
-    for k in range(width):
-        if abs(k - top) > 1:
-            second = min(second, np.float32(summed[at + k]))
-    return np.float32(summed[at + top]) < UNIQUENESS * second
+    second = np.uint16(0xFFFF)
+    for k in range(0, width, LANES):
+        second = min(second, least_apart(summed, U(at + k), U(k), U(top)))
+    return np.float32(summed[at + top]) < UNIQUENESS * np.float32(second)

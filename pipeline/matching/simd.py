@@ -156,3 +156,28 @@ def winner_step(typingctx, total, t, index, level, keys, k):
         return _least(builder, own)
 
     return signature, codegen
+
+
+@intrinsic
+def least_apart(typingctx, total, t, index, top):
+    """The least of 16 levels' summed costs (total[t ..], uint16; the levels ``index`` ..
+    ``index`` + 15 of a band) among those more than one level from ``top``; 0xFFFF where
+    none is."""
+    signature = types.uint16(total, t, index, top)
+
+    def codegen(context, builder, sig, args):
+        summed = _load(context, builder, sig.args[0], args[0], args[1], _V16)
+        lanes = builder.add(
+            _splat(builder, builder.trunc(args[2], _I32), _V32),
+            ir.Constant(_V32, list(range(LANES))),
+        )
+        apart = builder.sub(lanes, _splat(builder, builder.trunc(args[3], _I32), _V32))
+        near = builder.icmp_unsigned(
+            "<",
+            builder.add(apart, _splat(builder, ir.Constant(_I32, 1), _V32)),
+            _splat(builder, ir.Constant(_I32, 3), _V32),
+        )
+        kept = builder.select(near, ir.Constant(_V16, [0xFFFF] * LANES), summed)
+        return _least(builder, kept)
+
+    return signature, codegen

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from pipeline.matching.simd import LANES, census_step, path_step, winner_step
+from pipeline.matching.simd import LANES, census_step, least_apart, path_step, winner_step
 
 RNG = np.random.default_rng(11)
 
@@ -24,6 +24,11 @@ def _census(codes, at, code, ok, half, out, o):
 @numba.njit
 def _winner(total, t, index, level, keys, k):
     return winner_step(total, t, index, level, keys, k)
+
+
+@numba.njit
+def _apart(total, t, index, top):
+    return least_apart(total, t, index, top)
 
 
 def test_path_step_is_mgm_recursion_over_16_levels():
@@ -92,3 +97,13 @@ def test_winner_step_keys_give_lowest_level_and_leftmost_pixel():
     np.testing.assert_array_equal(
         np.delete(keys, np.s_[k : k + LANES]), np.delete(before, np.s_[k : k + LANES])
     )
+
+
+def test_least_apart_skips_the_levels_next_to_the_top():
+    total = RNG.integers(0, 800, 40).astype(np.uint16)
+    t = 5
+    for index, top in ((0, 0), (0, 7), (0, 15), (16, 3), (16, 16), (16, 31), (32, 16)):
+        levels = index + np.arange(LANES)
+        kept = total[t : t + LANES][np.abs(levels - top) > 1]
+        least = _apart(total, np.uint64(t), np.uint64(index), np.uint64(top))
+        assert least == (kept.min() if kept.size else 0xFFFF)
