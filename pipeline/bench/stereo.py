@@ -183,9 +183,10 @@ def plain_pair(size: int = ROI) -> tuple[np.ndarray, np.ndarray]:
     return left, right
 
 
-def reference_throughput(left: np.ndarray, right: np.ndarray, runs: int = 3) -> dict:
-    """Throughput at ``LEVELS`` levels, best of ``runs`` warm runs, left pixels with data
-    per second of wall time: our NCC sweep (window statistics, coarse-to-fine search,
+def reference_throughput(left: np.ndarray, right: np.ndarray, runs: int = 5) -> dict:
+    """Throughput at ``LEVELS`` levels, best of ``runs`` warm runs taken in turns (one
+    run of every candidate a round), left pixels with data per second of wall time: our
+    NCC sweep (window statistics, coarse-to-fine search,
     both directions' winners, left-right check, parabola), the same with the sub-pixel
     step (the ``ncc`` matcher), and OpenCV's StereoBM with its left-right check
     (``setDisp12MaxDiff(1)``), all with (2 ``RADIUS`` + 1)^2 windows; our MGM and OpenCV's
@@ -212,13 +213,14 @@ def reference_throughput(left: np.ndarray, right: np.ndarray, runs: int = 3) -> 
     }
     out: dict = {"levels": LEVELS, "window": 2 * RADIUS + 1, "inside_mpx": inside / 1e6}
     _warm_up(LEVELS)
-    for name, call in candidates.items():
-        wall = []
-        for _ in range(runs):
+    wall: dict[str, list[float]] = {name: [] for name in candidates}
+    for _ in range(runs):  # in turns: the host's slower minutes fall on every candidate alike
+        for name, call in candidates.items():
             started = time.perf_counter()
             call()
-            wall.append(time.perf_counter() - started)
-        out[name] = {"mpx_per_s": inside / 1e6 / min(wall), "seconds": min(wall)}
+            wall[name].append(time.perf_counter() - started)
+    for name, seconds in wall.items():
+        out[name] = {"mpx_per_s": inside / 1e6 / min(seconds), "seconds": min(seconds)}
     out["threads"] = numba.get_num_threads()
     mpx = {name: out[name]["mpx_per_s"] for name in candidates}
     out["ratio_ncc_sweep_to_stereobm"] = mpx["ohrc_ncc_sweep"] / mpx["opencv_stereobm_lr"]
