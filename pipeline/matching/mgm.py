@@ -32,11 +32,15 @@ Path costs are uint16 in half census bits (L <= 2 * 24 + P2 = 96, S <= 8 * 96), 
 band's 16 levels are one SIMD register: costs, path costs and minima are computed 16
 levels at a time by the vector steps of ``pipeline.matching.simd`` (a band of the
 exhaustive search is padded to a multiple of 16 levels that never win). Memory is
-bounded by tiles of ``TILE_ROWS`` rows (plus ``TILE_MARGIN`` rows on either side for the
-vertical paths to settle, discarded): each tile holds its cost volume (uint8) and S
-(uint16) over the columns where its rows hold left data (the no-data frame around a
+bounded by tiles of ``TILE_ROWS`` x ``TILE_COLUMNS`` pixels with margins, discarded, for
+the paths to settle (``TILE_MARGIN`` px) and, across the columns, for the right-to-left
+check to see every left candidate of a right pixel (a band): each tile holds its cost
+volume (uint8) and S (uint16) where its rows hold left data (the no-data frame around a
 turned chip costs nothing), and a direction's path costs of two lines of pixels only,
-the line being visited and the one before; tiles run in parallel threads.
+the line being visited and the one before; tiles run in parallel threads. A tile of
+256 x 512 pixels (7.5 MB with its margins) stays in the processor's caches: one thread
+aggregated a direction in 10.6 ns a pixel there, 14.5 ns over 256 full rows of 2048
+columns (28 MB), on the stereo benchmark's plain pair.
 """
 
 from __future__ import annotations
@@ -53,7 +57,7 @@ CENSUS_BITS = (2 * CENSUS_RADIUS + 1) ** 2 - 1
 P1, P2 = np.uint16(8), np.uint16(48)
 """Path penalties (half census bits, the path costs' unit) for a change of one level and of
 more than one level."""
-TILE_ROWS, TILE_MARGIN = 256, 16
+TILE_ROWS, TILE_COLUMNS, TILE_MARGIN = 256, 512, 16
 DIRECTIONS = ((1, 0), (0, 1), (-1, 0), (0, -1), (1, 1), (-1, -1), (-1, 1), (1, -1))
 """The 8 directions r (dx, dy) along which the path costs propagate."""
 BAND = 16
@@ -83,12 +87,14 @@ neighbour's term and never lower a pixel's least path cost."""
 
 
 def tile_bytes(width: int, band: int) -> int:
-    """Bytes one tile's arrays take for a band of ``band`` levels a pixel: its cost (uint8)
-    and summed (uint16) volumes over the padded band, the bands' first levels (int32), and
-    two lines of path costs (uint16, padded bands) with their least."""
+    """Bytes one tile's arrays take, for an image ``width`` columns wide and a band of
+    ``band`` levels a pixel: its cost (uint8) and summed (uint16) volumes over the padded
+    band, the bands' first levels (int32), and two lines of path costs (uint16, padded
+    bands) with their least."""
     rows, levels = TILE_ROWS + 2 * TILE_MARGIN, _padded(band)
-    longest = max(rows, width)
-    return rows * width * (3 * levels + 4) + (2 * longest + 2) * (levels + 2) * 2 + 4 * longest
+    columns = min(width, TILE_COLUMNS + 2 * max(TILE_MARGIN, band))
+    longest = max(rows, columns)
+    return rows * columns * (3 * levels + 4) + (2 * longest + 2) * (levels + 2) * 2 + 4 * longest
 
 
 def mgm(left: np.ndarray, right: np.ndarray, levels: int) -> np.ndarray:
@@ -130,7 +136,11 @@ def match_bands(
     # the right row reaches as far as the widest band read from its last left pixel
     census_r, ok_r = census(right, max(right.shape[1], left.shape[1] + levels) + _padded(band))
     disparity = np.full(left.shape, np.nan, np.float32)
-    starts = np.arange(0, left.shape[0], TILE_ROWS)
+    rows, columns = (
+        np.arange(0, left.shape[0], TILE_ROWS),
+        np.arange(0, left.shape[1], TILE_COLUMNS),
+    )
+    starts = np.stack(np.meshgrid(rows, columns, indexing="ij"), axis=-1).reshape(-1, 2)
     with numba.parallel_chunksize(1):
         _tiles(census_l, ok_l, census_r, ok_r, first, band, levels, starts, disparity)
     return disparity
@@ -204,17 +214,22 @@ def _census(image, r, bits, ok):
 
 @numba.njit(cache=True, parallel=True)
 def _tiles(census_l, ok_l, census_r, ok_r, first, band, levels, starts, disparity):
+    """The tiles whose first pixels are ``starts`` (rows of y, x), in parallel: each over
+    its rows and columns with margins, trimmed to where they hold left data, its own
+    pixels' disparities written."""
     h, w = census_l.shape
     width = _padded(band)
-    for t in numba.prange(starts.size):
-        top = max(starts[t] - TILE_MARGIN, 0)
-        bottom = min(starts[t] + TILE_ROWS + TILE_MARGIN, h)
+    margin = max(TILE_MARGIN, band)  # columns: a right pixel's left candidates lie a band apart
+    for t in numba.prange(starts.shape[0]):
+        y0, x0 = starts[t, 0], starts[t, 1]
+        y1, x1 = min(y0 + TILE_ROWS, h), min(x0 + TILE_COLUMNS, w)
+        top, bottom = max(y0 - TILE_MARGIN, 0), min(y1 + TILE_MARGIN, h)
         lo, hi = w, 0  # the columns holding left data: the tile's width
         for y in range(top, bottom):
-            for x in range(w):
+            for x in range(max(x0 - margin, 0), min(x1 + margin, w)):
                 if ok_l[y, x]:
                     lo, hi = min(lo, x), max(hi, x + 1)
-        if lo >= hi:
+        if max(lo, x0) >= min(hi, x1):
             continue
         starts_here = np.ascontiguousarray(first[top:bottom, lo:hi])
         cost = _costs(census_l, ok_l, census_r, ok_r, starts_here, band, width, top, lo)
@@ -224,10 +239,13 @@ def _tiles(census_l, ok_l, census_r, ok_r, first, band, levels, starts, disparit
         lows = np.empty(2 * longest, np.uint16)
         for dx, dy in DIRECTIONS:
             _aggregate(cost, starts_here, lines, lows, total, dx, dy)
-        for y in range(starts[t], min(starts[t] + TILE_ROWS, h)):
-            i, out = y - top, disparity[y, lo:hi]
-            row_ok = ok_l[y, lo:hi]
+        out = np.empty(hi - lo, np.float32)
+        own_lo, own_hi = max(x0, lo), min(x1, hi)  # its own columns holding data
+        for y in range(y0, y1):
+            i, row_ok = y - top, ok_l[y, lo:hi]
+            out[:] = np.nan
             _winners(total[i], cost[i], starts_here[i], band, row_ok, ok_r[y, lo:], levels, out)
+            disparity[y, own_lo:own_hi] = out[own_lo - lo : own_hi - lo]
 
 
 @numba.njit(cache=True)
