@@ -322,16 +322,14 @@ def _aggregate(cost, first, lines, lows, total, dx, dy):
             inner = i if inner_step > 0 else inner_n - 1 - i
             p = outer * pitch[1] + inner * pitch[0]
             here, c = U(slot + inner), U(p * width)
-            if o > 0 and 0 < i < inner_n - 1:  # both predecessors inside the tile
-                q1, q2, p1, p2 = U(line1 + inner), U(line2 + inner), p - back[0], p - back[1]
-            else:
+            q1, q2, p1, p2 = U(line1 + inner), U(line2 + inner), p - back[0], p - back[1]
+            if o == 0 or i == 0 or i == inner_n - 1:  # a predecessor may lie outside the tile
                 j1, j2 = inner + along[0], inner + along[1]
                 in1 = 0 <= j1 < inner_n and (same[0] or o > 0)
                 in2 = 0 <= j2 < inner_n and (same[1] or o > 0)
                 if not (in1 or in2):
                     lows[here] = _path_start(costs, lines, totals, c, here * stride + U(1), width)
                     continue
-                q1, q2, p1, p2 = U(line1 + inner), U(line2 + inner), p - back[0], p - back[1]
                 if not in1:  # one predecessor inside the tile: it counts twice
                     q1, p1 = q2, p2
                 elif not in2:

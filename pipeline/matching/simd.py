@@ -24,18 +24,31 @@ _I8, _I16, _I32 = ir.IntType(8), ir.IntType(16), ir.IntType(32)
 _V8, _V16, _V32 = (ir.VectorType(t, LANES) for t in (_I8, _I16, _I32))
 
 
-def _load(context, builder, array_type, array, offset, vector: ir.VectorType):
-    """The ``LANES`` elements array[offset ..] as one vector (unaligned)."""
+def _address(context, builder, array_type, array, offset, vector: ir.VectorType):
+    """A pointer to array[offset ..] as a ``vector``."""
     data = context.make_array(array_type)(context, builder, array).data
-    pointer = builder.gep(data, [offset])
-    return builder.load(builder.bitcast(pointer, vector.as_pointer()), align=1)
+    return builder.bitcast(builder.gep(data, [offset]), vector.as_pointer())
+
+
+def _load(context, builder, array_type, array, offset, vector: ir.VectorType):
+    """The elements array[offset ..] as one ``vector`` (unaligned)."""
+    return builder.load(_address(context, builder, array_type, array, offset, vector), align=1)
 
 
 def _store(context, builder, array_type, array, offset, value) -> None:
     """Store the vector ``value`` at array[offset ..] (unaligned)."""
-    data = context.make_array(array_type)(context, builder, array).data
-    pointer = builder.gep(data, [offset])
-    builder.store(value, builder.bitcast(pointer, value.type.as_pointer()), align=1)
+    builder.store(value, _address(context, builder, array_type, array, offset, value.type), align=1)
+
+
+def _lanes(value: int, vector: ir.VectorType) -> ir.Constant:
+    """A constant vector holding ``value`` in every lane."""
+    return ir.Constant(vector, [value] * vector.count)
+
+
+def _counted(builder, start):
+    """The uint32 lanes start, start + 1, .., start + 15 (``start`` a 64-bit integer)."""
+    first = _splat(builder, builder.trunc(start, _I32), _V32)
+    return builder.add(first, ir.Constant(_V32, list(range(LANES))))
 
 
 def _splat(builder, scalar, vector: ir.VectorType):
@@ -96,8 +109,8 @@ def path_step(typingctx, cost, c, out, at, one, o1, two, o2, total, m1, m2, p1, 
             beside = builder.add(_min(builder, levels[0], levels[2]), pen1)
             best = _min(builder, _min(builder, levels[1], builder.add(low, pen2)), beside)
             terms.append(builder.sub(best, low))
-        half = builder.lshr(builder.add(*terms), _splat(builder, ir.Constant(_I16, 1), _V16))
-        value = builder.add(builder.shl(costs, _splat(builder, ir.Constant(_I16, 1), _V16)), half)
+        half = builder.lshr(builder.add(*terms), _lanes(1, _V16))
+        value = builder.add(builder.shl(costs, _lanes(1, _V16)), half)
         _store(context, builder, ta[2], args[2], args[3], value)
         summed = _load(context, builder, ta[8], args[8], args[1], _V16)
         _store(context, builder, ta[8], args[8], args[1], builder.add(summed, value))
@@ -121,7 +134,7 @@ def census_step(typingctx, codes, at, code, ok, half, out, o):
         )
         bits = builder.trunc(builder.call(count, [differ]), _V8)
         valid = _load(context, builder, ta[3], args[3], args[1], _V8)
-        inside = builder.icmp_unsigned("!=", valid, ir.Constant(_V8, [0] * LANES))
+        inside = builder.icmp_unsigned("!=", valid, _lanes(0, _V8))
         value = builder.select(inside, bits, _splat(builder, args[4], _V8))
         _store(context, builder, ta[5], args[5], args[6], value)
         return context.get_dummy_value()
@@ -141,16 +154,9 @@ def winner_step(typingctx, total, t, index, level, keys, k):
     def codegen(context, builder, sig, args):
         ta = sig.args
         summed = builder.zext(_load(context, builder, ta[0], args[0], args[1], _V16), _V32)
-        above = builder.shl(summed, _splat(builder, ir.Constant(_I32, 16), _V32))
-        steps = ir.Constant(_V32, list(range(LANES)))
-
-        def counted(start):
-            return builder.add(_splat(builder, builder.trunc(start, _I32), _V32), steps)
-
-        own = builder.or_(above, counted(args[2]))
-        right = builder.or_(
-            above, builder.sub(ir.Constant(_V32, [0xFFFF] * LANES), counted(args[3]))
-        )
+        above = builder.shl(summed, _lanes(16, _V32))
+        own = builder.or_(above, _counted(builder, args[2]))
+        right = builder.or_(above, builder.sub(_lanes(0xFFFF, _V32), _counted(builder, args[3])))
         old = _load(context, builder, ta[4], args[4], args[5], _V32)
         _store(context, builder, ta[4], args[4], args[5], _min(builder, old, right))
         return _least(builder, own)
@@ -167,17 +173,11 @@ def least_apart(typingctx, total, t, index, top):
 
     def codegen(context, builder, sig, args):
         summed = _load(context, builder, sig.args[0], args[0], args[1], _V16)
-        lanes = builder.add(
-            _splat(builder, builder.trunc(args[2], _I32), _V32),
-            ir.Constant(_V32, list(range(LANES))),
+        apart = builder.sub(
+            _counted(builder, args[2]), _splat(builder, builder.trunc(args[3], _I32), _V32)
         )
-        apart = builder.sub(lanes, _splat(builder, builder.trunc(args[3], _I32), _V32))
-        near = builder.icmp_unsigned(
-            "<",
-            builder.add(apart, _splat(builder, ir.Constant(_I32, 1), _V32)),
-            _splat(builder, ir.Constant(_I32, 3), _V32),
-        )
-        kept = builder.select(near, ir.Constant(_V16, [0xFFFF] * LANES), summed)
+        near = builder.icmp_unsigned("<", builder.add(apart, _lanes(1, _V32)), _lanes(3, _V32))
+        kept = builder.select(near, _lanes(0xFFFF, _V16), summed)
         return _least(builder, kept)
 
     return signature, codegen
