@@ -40,7 +40,15 @@ turned chip costs nothing), and a direction's path costs of two lines of pixels 
 the line being visited and the one before; tiles run in parallel threads. A tile of
 256 x 512 pixels (7.5 MB with its margins) stays in the processor's caches: one thread
 aggregated a direction in 10.6 ns a pixel there, 14.5 ns over 256 full rows of 2048
-columns (28 MB), on the stereo benchmark's plain pair.
+columns (28 MB), on the stereo benchmark's plain pair, pixel by pixel. With bands of
+one step, the pixels of a line whose predecessors lie inside the tile run as one vector
+loop (``line_steps_after``, ``line_steps_across``): predecessors are moved onto the
+pixel's levels in registers, and the pixel visited before stays there, so that each
+pixel's steps wait on the one before only through its path costs and their least, not
+on memory. There, a direction with no predecessor in the same line took 4.6 ns a pixel,
+one with the pixel before as a predecessor 7.9 ns, against 7.5 and 11.9 ns pixel by
+pixel in the same run; MGM on the benchmark's rectified chips took 0.46 against 0.72 s
+(a fifth to a third of their pixels' bands start on another level than a neighbour's).
 """
 
 from __future__ import annotations
@@ -50,7 +58,16 @@ import numba
 import numpy as np
 
 from pipeline.matching.pyramid import halve
-from pipeline.matching.simd import LANES, census_step, least_apart, path_step, winner_step
+from pipeline.matching.simd import (
+    BIG,
+    LANES,
+    census_step,
+    least_apart,
+    line_steps_across,
+    line_steps_after,
+    path_step,
+    winner_step,
+)
 
 CENSUS_RADIUS = 2
 CENSUS_BITS = (2 * CENSUS_RADIUS + 1) ** 2 - 1
@@ -78,8 +95,6 @@ MAX_HALVINGS = 2
 (on the steepest region of ``ohrc bench paper``, 510 levels, five halvings let the
 coarsest level, 64 px wide, misplace whole slopes: RMSE 4.85 m against 3.85 m with two,
 both before the uniqueness rule)."""
-BIG = np.uint16(30000)
-"""Path cost of the levels beyond a band (never chosen; path costs stay below 100)."""
 PAD_COST = np.uint8(255)
 """Census cost of the padding levels beyond a band: their path costs (at least 510) stay
 above every level of the band's (at most 96), so they never win, never lower a
@@ -94,7 +109,7 @@ def tile_bytes(width: int, band: int) -> int:
     rows, levels = TILE_ROWS + 2 * TILE_MARGIN, _padded(band)
     columns = min(width, TILE_COLUMNS + 2 * max(TILE_MARGIN, band))
     longest = max(rows, columns)
-    return rows * columns * (3 * levels + 4) + (2 * longest + 2) * (levels + 2) * 2 + 4 * longest
+    return rows * columns * (3 * levels + 4) + (2 * longest + 3) * (levels + 2) * 2 + 4 * longest
 
 
 def mgm(left: np.ndarray, right: np.ndarray, levels: int) -> np.ndarray:
@@ -235,7 +250,8 @@ def _tiles(census_l, ok_l, census_r, ok_r, first, band, levels, starts, disparit
         cost = _costs(census_l, ok_l, census_r, ok_r, starts_here, band, width, top, lo)
         total = np.zeros(cost.shape, np.uint16)
         longest = max(bottom - top, hi - lo)
-        lines = np.empty((2 * longest + 2) * (width + 2), np.uint16)
+        # two lines of bands, two for moved predecessors, one before them all (``line_steps``)
+        lines = np.empty((2 * longest + 3) * (width + 2), np.uint16)[width + 2 :]
         lows = np.empty(2 * longest, np.uint16)
         for dx, dy in DIRECTIONS:
             _aggregate(cost, starts_here, lines, lows, total, dx, dy)
@@ -311,6 +327,10 @@ def _aggregate(cost, first, lines, lows, total, dx, dy):
         lines[s * stride + U(width + 1)] = BIG
     costs, totals, starts = cost.ravel(), total.ravel(), first.ravel()
     moved = U(2 * inner_n) * stride  # two more bands: predecessors moved onto p's levels
+    # in-line runs (``_run``) for bands of one step: the first predecessor in the same
+    # line (visited just before), else both in the line before
+    after, swap = same[0] or same[1], same[1]
+    run = width == LANES
     for o in range(outer_n):
         outer = o if outer_step > 0 else outer_n - 1 - o
         slot = (o & 1) * inner_n  # this line's first pixel in ``lines``; the other's: other
@@ -318,12 +338,21 @@ def _aggregate(cost, first, lines, lows, total, dx, dy):
         # where the predecessors of the line's pixel 0 would lie in ``lines``
         line1 = (slot if same[0] else other) + along[0]
         line2 = (slot if same[1] else other) + along[1]
-        for i in range(inner_n):
+        i = 0
+        while i < inner_n:
+            if run and o > 0 and i == 1 and inner_n > 2:  # the pixels 1 .. inner_n - 2
+                inner = 1 if inner_step > 0 else inner_n - 2
+                p = outer * pitch[1] + inner * pitch[0]
+                places = (slot + inner, line1 + inner, line2 + inner, p)
+                course = (inner_step, pitch[0], back, after, swap)
+                _run(costs, lines, lows, totals, starts, places, inner_n - 2, course)
+                i = inner_n - 1
             inner = i if inner_step > 0 else inner_n - 1 - i
             p = outer * pitch[1] + inner * pitch[0]
             here, c = U(slot + inner), U(p * width)
             q1, q2, p1, p2 = U(line1 + inner), U(line2 + inner), p - back[0], p - back[1]
-            if o == 0 or i == 0 or i == inner_n - 1:  # a predecessor may lie outside the tile
+            i += 1
+            if o == 0 or i == 1 or i == inner_n:  # a predecessor may lie outside the tile
                 j1, j2 = inner + along[0], inner + along[1]
                 in1 = 0 <= j1 < inner_n and (same[0] or o > 0)
                 in2 = 0 <= j2 < inner_n and (same[1] or o > 0)
@@ -355,6 +384,27 @@ def _aggregate(cost, first, lines, lows, total, dx, dy):
                 )
                 best = min(best, step)
             lows[here] = best
+
+
+@numba.njit(cache=True, inline="always")
+def _run(costs, lines, lows, totals, starts, places, count, course):
+    """The path costs of the next ``count`` pixels of a line, visited in turn, by
+    ``line_steps_after`` or ``line_steps_across`` (bands of one step, both predecessors
+    inside the tile). ``places``: the first pixel's place in ``lines``, its predecessors',
+    its flat place in the tile; ``course``: the inner visiting step, the flat step along
+    the line, the predecessors' flat offsets back, whether one predecessor is the pixel
+    visited before and whether it is the second (``swap``)."""
+    inner_step, pitch, back, after, swap = course
+    h, q1, q2, p = places
+    b1, b2 = back
+    if swap:
+        q1, q2, b1, b2 = q2, q1, b2, b1
+    step = 1 if inner_step > 0 else -1
+    args = (h, q1, q2, step, p, step * pitch, b1, b2)
+    if after:
+        line_steps_after(costs, lines, lows, totals, starts, args, count, (P1, P2))
+    else:
+        line_steps_across(costs, lines, lows, totals, starts, args, count, (P1, P2))
 
 
 U = numba.uint64
@@ -415,15 +465,18 @@ def _winners(total, cost, first, band, ok, ok_right, levels, out):
     best = np.zeros(w, np.int64)
     right_keys = np.full(w + levels + width, 0xFFFFFFFF, np.uint32)
     summed = total.ravel()
-    for x in range(w):
-        if not ok[x]:
-            continue
-        key, level = np.uint32(0xFFFFFFFF), first[x]
-        for k in range(0, width, LANES):
-            at = U(x * width + k)
-            found = winner_step(summed, at, U(k), U(level + k), right_keys, U(x + level + k))
-            key = min(key, found)
-        best[x] = key & 0xFFFF
+    # the pixels LANES apart in turn: the right keys a pixel lowers then seldom overlap
+    # those of the pixel before, whose stores it would wait for (minima in any order)
+    for x0 in range(LANES):
+        for x in range(x0, w, LANES):
+            if not ok[x]:
+                continue
+            key, level = np.uint32(0xFFFFFFFF), first[x]
+            for k in range(0, width, LANES):
+                at = U(x * width + k)
+                found = winner_step(summed, at, U(k), U(level + k), right_keys, U(x + level + k))
+                key = min(key, found)
+            best[x] = key & 0xFFFF
     for x in range(w):
         top = best[x]
         d = first[x] + top

@@ -14,12 +14,15 @@ writes do not overlap.
 
 from __future__ import annotations
 
-from llvmlite import ir
-from numba.core import cgutils, types
+import numpy as np
+from llvmlite import binding, ir
+from numba.core import cgutils, config, types
 from numba.extending import intrinsic
 
 LANES = 16
 """Levels a step takes: 16 uint16 path costs, one AVX2 register."""
+BIG = np.uint16(30000)
+"""MGM's path cost of the levels beyond a band (never chosen; path costs stay below 100)."""
 _I8, _I16, _I32 = ir.IntType(8), ir.IntType(16), ir.IntType(32)
 _V8, _V16, _V32 = (ir.VectorType(t, LANES) for t in (_I8, _I16, _I32))
 
@@ -62,6 +65,44 @@ def _splat(builder, scalar, vector: ir.VectorType):
 def _min(builder, a, b):
     """Lane-wise unsigned minimum."""
     return builder.select(builder.icmp_unsigned("<", a, b), a, b)
+
+
+def _spread_least(builder, vector, lows, h):
+    """The unsigned minimum over the 16 uint16 lanes of ``vector`` in every lane, also
+    stored at lows[h]. On x86 with SSE4.1, the horizontal minimum of 8 lanes then a
+    broadcast keep it in vector registers: LLVM's own reduction takes it through a
+    general register, and a line's pixels ran 1.3 times slower (``line_steps_after``, on
+    the stereo benchmark's plain pair)."""
+    if not _HORIZONTAL_MINIMUM:
+        least = _least(builder, vector)
+        builder.store(least, builder.gep(lows, [h]))
+        return _splat(builder, least, _V16)
+    eight = ir.VectorType(_I16, 8)
+    halves = [
+        builder.shuffle_vector(
+            vector, vector, ir.Constant(ir.VectorType(_I32, 8), list(range(k, k + 8)))
+        )
+        for k in (0, 8)
+    ]
+    function = cgutils.get_or_insert_function(
+        builder.module, ir.FunctionType(eight, [eight]), "llvm.x86.sse41.phminposuw"
+    )
+    least = builder.call(function, [_min(builder, *halves)])
+    builder.store(builder.extract_element(least, ir.Constant(_I32, 0)), builder.gep(lows, [h]))
+    return builder.shuffle_vector(least, least, ir.Constant(_V32, [0] * LANES))
+
+
+def _horizontal_minimum() -> bool:
+    """Whether numba compiles for this processor and it is an x86 one with SSE4.1
+    (PHMINPOSUW)."""
+    if config.CPU_NAME not in (None, "host") or not binding.get_process_triple().startswith(
+        "x86_64"
+    ):
+        return False
+    return bool(binding.get_host_cpu_features().get("sse4.1", False))
+
+
+_HORIZONTAL_MINIMUM = _horizontal_minimum()
 
 
 def _least(builder, vector):
@@ -181,3 +222,178 @@ def least_apart(typingctx, total, t, index, top):
         return _least(builder, kept)
 
     return signature, codegen
+
+
+def _line_steps(after: bool):
+    """The intrinsic ``line_steps_after`` (``after``: the first predecessor is the pixel
+    visited just before, in the same line) or ``line_steps_across`` (both predecessors in
+    the line visited before)."""
+
+    def line_steps(typingctx, costs, lines, lows, totals, starts, places, count, penalties):
+        """MGM's path costs of ``count`` pixels of a line, visited in turn, for bands of 16
+        levels (``lines``: ``STRIDE`` values a pixel, its band between two ``BIG`` pads,
+        and ``STRIDE`` values readable before lines[0]). ``places`` (int64): the first
+        pixel's place in ``lines`` and ``lows`` and its predecessors' (h, q1, q2), their
+        step from pixel to pixel, the first pixel's flat place p in the tile (costs,
+        totals at 16 p; ``starts``, int32, the first level of its band, at p), its step,
+        and the predecessors' flat offsets back from p (b1, b2); ``penalties``: (p1, p2).
+        Per pixel as ``path_step`` on ``_moved``'s predecessors, with (m1, m2) =
+        (lows[q1], lows[q2]): writes lines[STRIDE h + 1 ..] and lows[h] and adds to
+        totals[16 p ..]. With ``after``, the first predecessor's path costs and least stay
+        in vector registers from one pixel to the next where its band starts on the
+        pixel's level, so that the chain from pixel to pixel does not wait on memory."""
+        signature = types.none(costs, lines, lows, totals, starts, places, count, penalties)
+
+        def codegen(context, builder, sig, args):
+            arrays = [
+                context.make_array(t)(context, builder, a).data for t, a in zip(sig.args[:5], args)
+            ]
+            places = cgutils.unpack_tuple(builder, args[5], 8)
+            penalties = [
+                _splat(builder, p, _V16) for p in cgutils.unpack_tuple(builder, args[7], 2)
+            ]
+            before = [cgutils.alloca_once(builder, _V16) for _ in range(2)]  # path costs, least
+            if after:
+                builder.store(
+                    _vector(builder, arrays[1], _times(builder, places[1], STRIDE, 1), _V16),
+                    before[0],
+                )
+                least = builder.load(builder.gep(arrays[2], [places[1]]))
+                builder.store(_splat(builder, least, _V16), before[1])
+
+            def step(i):
+                moved = builder.mul(i, places[3])
+                h, q1, q2 = (builder.add(place, moved) for place in places[:3])
+                p = builder.add(places[4], builder.mul(i, places[5]))
+                own = builder.load(builder.gep(arrays[4], [p]))
+                shifts = [
+                    builder.sub(own, builder.load(builder.gep(arrays[4], [builder.sub(p, back)])))
+                    for back in places[6:8]
+                ]
+                if after:
+                    one = _term(
+                        builder, *_after_one(builder, arrays, before, q1, shifts[0]), penalties
+                    )
+                else:
+                    one = _term(builder, *_moved(builder, arrays, q1, shifts[0]), penalties)
+                two = _term(builder, *_moved(builder, arrays, q2, shifts[1]), penalties)
+                value = _pixel_value(builder, arrays, p, h, one, two)
+                builder.store(value, before[0])
+                builder.store(_spread_least(builder, value, arrays[2], h), before[1])
+
+            _counted_loop(builder, args[6], step)
+            return context.get_dummy_value()
+
+        return signature, codegen
+
+    line_steps.__name__ = "line_steps_after" if after else "line_steps_across"
+    return intrinsic(line_steps)
+
+
+def _after_one(builder, arrays, before, place, shift):
+    """The pixel visited before as a predecessor (``_moved``'s levels and least): from the
+    registers where its band starts on the same level (``shift`` 0), else from ``lines``."""
+    kept = [cgutils.alloca_once(builder, _V16) for _ in range(4)]
+    unmoved = builder.icmp_signed("==", shift, ir.Constant(shift.type, 0))
+    with builder.if_else(unmoved) as (same, other):
+        with same:
+            held = _beside(builder, builder.load(before[0])) + [builder.load(before[1])]
+            for slot, value in zip(kept, held):
+                builder.store(value, slot)
+        with other:
+            levels, least = _moved(builder, arrays, place, shift)
+            for slot, value in zip(kept, levels + [least]):
+                builder.store(value, slot)
+    values = [builder.load(slot) for slot in kept]
+    return values[:3], values[3]
+
+
+def _counted_loop(builder, count, step) -> None:
+    """Emit ``step(i)`` for i = 0, 1, .. ``count`` - 1 (int64)."""
+    done = cgutils.alloca_once_value(builder, ir.Constant(ir.IntType(64), 0))
+    head, body, end = (builder.append_basic_block(n) for n in ("head", "body", "end"))
+    builder.branch(head)
+    builder.position_at_end(head)
+    i = builder.load(done)
+    builder.cbranch(builder.icmp_signed("<", i, count), body, end)
+    builder.position_at_end(body)
+    step(i)
+    builder.store(builder.add(i, ir.Constant(i.type, 1)), done)
+    builder.branch(head)
+    builder.position_at_end(end)
+
+
+def _times(builder, index, scale: int, offset: int = 0):
+    """index * scale + offset (int64)."""
+    return builder.add(
+        builder.mul(index, ir.Constant(index.type, scale)), ir.Constant(index.type, offset)
+    )
+
+
+def _vector(builder, pointer, offset, vector: ir.VectorType):
+    """The elements pointer[offset ..] as one ``vector`` (unaligned)."""
+    return builder.load(
+        builder.bitcast(builder.gep(pointer, [offset]), vector.as_pointer()), align=1
+    )
+
+
+def _beside(builder, band):
+    """A band's path costs at the levels below, at and above each of its 16 (the pads
+    ``BIG`` beyond its ends)."""
+    pad = _lanes(int(BIG), _V16)
+    below = builder.shuffle_vector(band, pad, ir.Constant(_V32, [LANES] + list(range(LANES - 1))))
+    above = builder.shuffle_vector(band, pad, ir.Constant(_V32, list(range(1, LANES)) + [LANES]))
+    return [below, band, above]
+
+
+def _moved(builder, arrays, place, shift):
+    """A predecessor's path costs at the levels below, at and above each of the 16 of a
+    band starting ``shift`` (int32) levels above its own, ``BIG`` where those fall outside
+    its band (lines[STRIDE place ..], with its pads), and its least in every lane
+    (lows[place])."""
+    shift = builder.sext(_clamped(builder, shift, STRIDE), ir.IntType(64))
+    start = builder.add(_times(builder, place, STRIDE), shift)
+    lanes = ir.Constant(_V16, list(range(LANES)))
+    lane = builder.add(_splat(builder, builder.trunc(shift, _I16), _V16), lanes)
+    levels = []
+    for k in range(3):
+        loaded = _vector(builder, arrays[1], builder.add(start, ir.Constant(start.type, k)), _V16)
+        inside = builder.icmp_unsigned(
+            "<", builder.add(lane, _lanes(k, _V16)), _lanes(STRIDE, _V16)
+        )
+        levels.append(builder.select(inside, loaded, _lanes(int(BIG), _V16)))
+    return levels, _splat(builder, builder.load(builder.gep(arrays[2], [place])), _V16)
+
+
+def _clamped(builder, value, bound: int):
+    """``value`` (int32) within [-bound, bound]."""
+    low, high = ir.Constant(value.type, -bound), ir.Constant(value.type, bound)
+    value = builder.select(builder.icmp_signed("<", value, low), low, value)
+    return builder.select(builder.icmp_signed(">", value, high), high, value)
+
+
+def _term(builder, levels, least, penalties):
+    """One predecessor's term of MGM's recursion: min(L(d), min(L(d - 1), L(d + 1)) + p1,
+    m + p2) - m (``levels``: L at d - 1, d, d + 1; ``least``: m in every lane)."""
+    beside = builder.add(_min(builder, levels[0], levels[2]), penalties[0])
+    best = _min(builder, _min(builder, levels[1], builder.add(least, penalties[1])), beside)
+    return builder.sub(best, least)
+
+
+def _pixel_value(builder, arrays, p, h, one, two):
+    """A pixel's path costs 2 cost + (one + two) / 2 from its costs at arrays[0][16 p ..]
+    (uint8), written to lines[STRIDE h + 1 ..] and added to totals[16 p ..]."""
+    cost = builder.zext(_vector(builder, arrays[0], _times(builder, p, LANES), _V8), _V16)
+    half = builder.lshr(builder.add(one, two), _lanes(1, _V16))
+    value = builder.add(builder.shl(cost, _lanes(1, _V16)), half)
+    line = builder.gep(arrays[1], [_times(builder, h, STRIDE, 1)])
+    builder.store(value, builder.bitcast(line, _V16.as_pointer()), align=1)
+    total = builder.bitcast(builder.gep(arrays[3], [_times(builder, p, LANES)]), _V16.as_pointer())
+    builder.store(builder.add(builder.load(total, align=1), value), total, align=1)
+    return value
+
+
+STRIDE = LANES + 2
+"""Values a pixel's band of 16 levels takes in MGM's lines of path costs: the band and a
+pad either side."""
+line_steps_after, line_steps_across = _line_steps(True), _line_steps(False)

@@ -3,17 +3,43 @@ random values over their whole ranges, at offsets that are not multiples of 16."
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numba
 import numpy as np
 
-from pipeline.matching.simd import LANES, census_step, least_apart, path_step, winner_step
+from pipeline.matching.simd import (
+    BIG,
+    LANES,
+    STRIDE,
+    census_step,
+    least_apart,
+    line_steps_across,
+    line_steps_after,
+    path_step,
+    winner_step,
+)
 
 RNG = np.random.default_rng(11)
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @numba.njit
 def _path(cost, c, out, at, one, o1, two, o2, total, m1, m2, p1, p2):
     return path_step(cost, c, out, at, one, o1, two, o2, total, m1, m2, p1, p2)
+
+
+@numba.njit
+def _after(costs, lines, lows, totals, starts, places, count, penalties):
+    line_steps_after(costs, lines, lows, totals, starts, places, count, penalties)
+
+
+@numba.njit
+def _across(costs, lines, lows, totals, starts, places, count, penalties):
+    line_steps_across(costs, lines, lows, totals, starts, places, count, penalties)
 
 
 @numba.njit
@@ -56,13 +82,8 @@ def test_path_step_is_mgm_recursion_over_16_levels():
         p2,
     )
 
-    def term(path, o, m):
-        below, same, above = (path[o + s : o + s + LANES].astype(int) for s in range(3))
-        return np.minimum(
-            np.minimum(same, int(m) + int(p2)), np.minimum(below, above) + int(p1)
-        ) - int(m)
-
-    expected = 2 * cost[c : c + LANES].astype(int) + (term(one, o1, m1) + term(two, o2, m2)) // 2
+    terms = _term(one, o1, m1, p1, p2) + _term(two, o2, m2, p1, p2)
+    expected = 2 * cost[c : c + LANES].astype(int) + terms // 2
     np.testing.assert_array_equal(out[at : at + LANES], expected)
     assert np.all(out[:at] == 0) and np.all(out[at + LANES :] == 0)
     np.testing.assert_array_equal(total[c : c + LANES], before[c : c + LANES] + expected)
@@ -70,6 +91,71 @@ def test_path_step_is_mgm_recursion_over_16_levels():
         np.delete(total, np.s_[c : c + LANES]), np.delete(before, np.s_[c : c + LANES])
     )
     assert least == expected.min()
+
+
+def _term(path, o, m, p1, p2):
+    """One predecessor's term of MGM's recursion (``path[o ..]``: its levels from the one
+    below the first), in numpy."""
+    below, same, above = (path[o + s : o + s + LANES].astype(int) for s in range(3))
+    best = np.minimum(np.minimum(same, int(m) + int(p2)), np.minimum(below, above) + int(p1))
+    return best - int(m)
+
+
+def _moved(band: np.ndarray, shift: int) -> np.ndarray:
+    """A band's 18 values (its 16 levels between two pads) on the levels of a band
+    starting ``shift`` levels above its own, BIG beyond them."""
+    out = np.full(STRIDE, BIG, np.int64)
+    for j in range(STRIDE):
+        if 0 <= j + shift < STRIDE:
+            out[j] = band[j + shift]
+    return out
+
+
+def _line_case(after: bool):
+    """Two lines of n pixels as MGM's aggregation holds them (a band of 16 levels between
+    two BIG pads a pixel, places 0 .. n - 1 the line before, n .. 2n - 1 this one, pixel
+    0 of this one done, one band of other values before them), costs and totals of a
+    tile n pixels wide whose row 1 is this line, and band starts that move by up to 20
+    levels from pixel to pixel. The predecessors of pixel x: x - 1 in this line and x in
+    the line before (``after``), or x - 1 and x + 1 in the line before; the recursion in
+    numpy over pixels 1 .. n - 2."""
+    n = 24
+    buffer = np.full((2 * n + 3) * STRIDE, BIG, np.uint16)
+    buffer[:STRIDE] = RNG.integers(0, 97, STRIDE)
+    lines = buffer[STRIDE:]
+    bands = lines.reshape(-1, STRIDE)
+    bands[: n + 1, 1:-1] = RNG.integers(0, 97, (n + 1, LANES))
+    lows = np.zeros(2 * n, np.uint16)
+    lows[: n + 1] = bands[: n + 1, 1:-1].min(axis=1)
+    costs = RNG.integers(0, 25, 2 * n * LANES).astype(np.uint8)
+    totals = RNG.integers(0, 500, 2 * n * LANES).astype(np.uint16)
+    starts = np.where(RNG.random(2 * n) < 0.5, 0, RNG.integers(-20, 21, 2 * n)).astype(np.int32)
+    back = (1, n) if after else (n + 1, n - 1)
+    places = (n + 1, n if after else 0, 1 if after else 2, 1, n + 1, 1, *back)
+    expected = lines.copy().reshape(-1, STRIDE).astype(np.int64)
+    expected_totals = totals.copy()
+    for x in range(1, n - 1):
+        p = n + x
+        terms = 0
+        for q, b in zip((n + x - 1, x) if after else (x - 1, x + 1), back):
+            moved = _moved(expected[q], int(starts[p] - starts[p - b]))
+            terms = terms + _term(moved, 0, expected[q, 1:-1].min(), 8, 48)
+        value = 2 * costs[p * LANES : (p + 1) * LANES].astype(int) + terms // 2
+        expected[p, 1:-1] = value
+        expected_totals[p * LANES : (p + 1) * LANES] += value.astype(np.uint16)
+    state = (costs, lines, lows, totals, starts, places, n - 2, (np.uint16(8), np.uint16(48)))
+    return state, expected, expected_totals
+
+
+def test_line_steps_follow_the_recursion_onto_moved_bands():
+    for after, run in ((True, _after), (False, _across)):
+        state, expected, expected_totals = _line_case(after)
+        lines, lows, totals = state[1], state[2], state[3]
+        run(*state)
+        np.testing.assert_array_equal(lines.reshape(-1, STRIDE), expected)
+        np.testing.assert_array_equal(totals, expected_totals)
+        inner = slice(len(lows) // 2 + 1, len(lows) - 1)  # pixels 1 .. n - 2 of this line
+        np.testing.assert_array_equal(lows[inner], expected[inner, 1:-1].min(axis=1))
 
 
 def test_census_step_counts_differing_bits_and_marks_no_data():
@@ -107,3 +193,16 @@ def test_least_apart_skips_the_levels_next_to_the_top():
         kept = total[t : t + LANES][np.abs(levels - top) > 1]
         least = _apart(total, np.uint64(t), np.uint64(index), np.uint64(top))
         assert least == (kept.min() if kept.size else 0xFFFF)
+
+
+def test_line_steps_on_a_generic_target_follow_the_same_recursion():
+    """numba compiling for a generic processor: the least of a band through LLVM's own
+    reduction instead of SSE4.1's horizontal minimum, the same path costs."""
+    script = (
+        "from pipeline.matching import simd\n"
+        "assert not simd._HORIZONTAL_MINIMUM\n"
+        "from tests.pipeline import test_simd\n"
+        "test_simd.test_line_steps_follow_the_recursion_onto_moved_bands()\n"
+    )
+    env = {**os.environ, "NUMBA_CPU_NAME": "generic"}
+    subprocess.run([sys.executable, "-c", script], check=True, env=env, cwd=ROOT)
