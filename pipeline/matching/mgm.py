@@ -36,19 +36,21 @@ bounded by tiles of ``TILE_ROWS`` x ``TILE_COLUMNS`` pixels with margins, discar
 the paths to settle (``TILE_MARGIN`` px) and, across the columns, for the right-to-left
 check to see every left candidate of a right pixel (a band): each tile holds its cost
 volume (uint8) and S (uint16) where its rows hold left data (the no-data frame around a
-turned chip costs nothing), and a direction's path costs of two lines of pixels only,
-the line being visited and the one before; tiles run in parallel threads. A tile of
+turned chip costs nothing), and a direction's path costs of ``SLOTS`` lines of pixels
+only, the lines being visited and the one before; tiles run in parallel threads. A tile of
 256 x 512 pixels (7.5 MB with its margins) stays in the processor's caches: one thread
 aggregated a direction in 10.6 ns a pixel there, 14.5 ns over 256 full rows of 2048
 columns (28 MB), on the stereo benchmark's plain pair, pixel by pixel. With bands of
 one step, the pixels of a line whose predecessors lie inside the tile run as one vector
-loop (``line_steps_after``, ``line_steps_across``): predecessors are moved onto the
-pixel's levels in registers, and the pixel visited before stays there, so that each
-pixel's steps wait on the one before only through its path costs and their least, not
-on memory. There, a direction with no predecessor in the same line took 4.6 ns a pixel,
-one with the pixel before as a predecessor 7.9 ns, against 7.5 and 11.9 ns pixel by
-pixel in the same run; MGM on the benchmark's rectified chips took 0.46 against 0.72 s
-(a fifth to a third of their pixels' bands start on another level than a neighbour's).
+loop (``line_steps_across``; ``line_pair_after`` where one predecessor is the pixel
+visited before, along an axis): predecessors are moved onto the pixel's levels in
+registers, and the pixel visited before stays there. A pixel's steps then wait on the
+one before only through its path costs and their least, and ``line_pair_after`` runs two
+lines at once so that the processor overlaps the two lines' chains. In one run on the
+plain pair, a direction along an axis took 4.0 ns a pixel there against 7.1 ns on one
+line at a time, a diagonal one 4.4 ns (7.5 to 11.9 ns pixel by pixel); MGM on the
+benchmark's rectified chips, where a fifth to a third of the pixels' bands start on
+another level than a neighbour's, took 0.46 s against 0.72 s pixel by pixel.
 """
 
 from __future__ import annotations
@@ -63,8 +65,8 @@ from pipeline.matching.simd import (
     LANES,
     census_step,
     least_apart,
+    line_pair_after,
     line_steps_across,
-    line_steps_after,
     path_step,
     winner_step,
 )
@@ -109,7 +111,8 @@ def tile_bytes(width: int, band: int) -> int:
     rows, levels = TILE_ROWS + 2 * TILE_MARGIN, _padded(band)
     columns = min(width, TILE_COLUMNS + 2 * max(TILE_MARGIN, band))
     longest = max(rows, columns)
-    return rows * columns * (3 * levels + 4) + (2 * longest + 3) * (levels + 2) * 2 + 4 * longest
+    lines = (SLOTS * longest + 3) * (levels + 2) * 2 + SLOTS * longest * 2
+    return rows * columns * (3 * levels + 4) + lines
 
 
 def mgm(left: np.ndarray, right: np.ndarray, levels: int) -> np.ndarray:
@@ -189,11 +192,16 @@ def nearest_filled(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
 
 
 def _doubled(coarse: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """A half-resolution array at full resolution ``shape``: each coarse pixel repeated
-    over its 2 x 2 block, the last row and column repeated over an odd remainder."""
-    full = np.repeat(np.repeat(coarse, 2, axis=0), 2, axis=1)
+    """A half-resolution array (float32 or bool) at full resolution ``shape``: each coarse
+    pixel repeated over its 2 x 2 block, the last row and column repeated over an odd
+    remainder (OpenCV's nearest-neighbour resize to exactly twice the size: 8 against
+    100 ms for numpy's repeat and pad on the benchmark's rectified chips)."""
     h, w = shape
-    return np.pad(full, ((0, h - full.shape[0]), (0, w - full.shape[1])), mode="edge")
+    source = coarse.view(np.uint8) if coarse.dtype == np.bool_ else coarse
+    size = (2 * source.shape[1], 2 * source.shape[0])
+    full = cv2.resize(source, size, interpolation=cv2.INTER_NEAREST)
+    full = cv2.copyMakeBorder(full, 0, h - size[1], 0, w - size[0], cv2.BORDER_REPLICATE)
+    return full.view(np.bool_) if coarse.dtype == np.bool_ else full
 
 
 def census(image: np.ndarray, columns: int | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -250,9 +258,9 @@ def _tiles(census_l, ok_l, census_r, ok_r, first, band, levels, starts, disparit
         cost = _costs(census_l, ok_l, census_r, ok_r, starts_here, band, width, top, lo)
         total = np.zeros(cost.shape, np.uint16)
         longest = max(bottom - top, hi - lo)
-        # two lines of bands, two for moved predecessors, one before them all (``line_steps``)
-        lines = np.empty((2 * longest + 3) * (width + 2), np.uint16)[width + 2 :]
-        lows = np.empty(2 * longest, np.uint16)
+        # SLOTS lines of bands, two for moved predecessors, one before them (``_moved``)
+        lines = np.empty((SLOTS * longest + 3) * (width + 2), np.uint16)[width + 2 :]
+        lows = np.empty(SLOTS * longest, np.uint16)
         for dx, dy in DIRECTIONS:
             _aggregate(cost, starts_here, lines, lows, total, dx, dy)
         out = np.empty(hi - lo, np.float32)
@@ -322,31 +330,33 @@ def _aggregate(cost, first, lines, lows, total, dx, dy):
     back = (ay * w + ax, by * w + bx)
     pitch = (w, 1) if by_columns else (1, w)  # flat steps along and across the lines
     stride = U(width + 2)
-    for s in range(2 * inner_n):
+    for s in range(SLOTS * inner_n):
         lines[s * stride] = BIG
         lines[s * stride + U(width + 1)] = BIG
     costs, totals, starts = cost.ravel(), total.ravel(), first.ravel()
-    moved = U(2 * inner_n) * stride  # two more bands: predecessors moved onto p's levels
-    # in-line runs (``_run``) for bands of one step: the first predecessor in the same
-    # line (visited just before), else both in the line before
+    moved = U(SLOTS * inner_n) * stride  # two more bands: predecessors moved onto p's levels
+    # runs of a line's pixels (``_run``) for bands of one step: where one predecessor is
+    # the pixel visited before (the directions along an axis), two lines at once, and the
+    # line's last pixel too (its other predecessor lies level with it)
     after, swap = same[0] or same[1], same[1]
-    run = width == LANES
-    for o in range(outer_n):
+    run = width == LANES and inner_n > 2
+    o = 0
+    while o < outer_n:
+        pair = run and after and 0 < o < outer_n - 1
         outer = o if outer_step > 0 else outer_n - 1 - o
-        slot = (o & 1) * inner_n  # this line's first pixel in ``lines``; the other's: other
-        other = inner_n - slot
+        slot = (o & (SLOTS - 1)) * inner_n  # this line's first pixel in ``lines``
+        other = ((o - 1) & (SLOTS - 1)) * inner_n  # the previous line's
         # where the predecessors of the line's pixel 0 would lie in ``lines``
         line1 = (slot if same[0] else other) + along[0]
         line2 = (slot if same[1] else other) + along[1]
         i = 0
         while i < inner_n:
-            if run and o > 0 and i == 1 and inner_n > 2:  # the pixels 1 .. inner_n - 2
-                inner = 1 if inner_step > 0 else inner_n - 2
-                p = outer * pitch[1] + inner * pitch[0]
-                places = (slot + inner, line1 + inner, line2 + inner, p)
-                course = (inner_step, pitch[0], back, after, swap)
-                _run(costs, lines, lows, totals, starts, places, inner_n - 2, course)
-                i = inner_n - 1
+            if run and o > 0 and i == 1:  # pixels 1 .. inner_n - 2, or - 1 along an axis
+                lines_now = (outer, slot, line1, line2, outer + outer_step)
+                course = (inner_step, pitch, inner_n, back, swap)
+                _run(costs, lines, lows, totals, starts, lines_now, course, after, pair)
+                i = inner_n if after else inner_n - 1
+                continue
             inner = i if inner_step > 0 else inner_n - 1 - i
             p = outer * pitch[1] + inner * pitch[0]
             here, c = U(slot + inner), U(p * width)
@@ -384,27 +394,45 @@ def _aggregate(cost, first, lines, lows, total, dx, dy):
                 )
                 best = min(best, step)
             lows[here] = best
+        o += 2 if pair else 1
+
+
+SLOTS = 4
+"""Lines of path costs ``_aggregate`` keeps, in a ring: the line before and the one or two
+being visited."""
 
 
 @numba.njit(cache=True, inline="always")
-def _run(costs, lines, lows, totals, starts, places, count, course):
-    """The path costs of the next ``count`` pixels of a line, visited in turn, by
-    ``line_steps_after`` or ``line_steps_across`` (bands of one step, both predecessors
-    inside the tile). ``places``: the first pixel's place in ``lines``, its predecessors',
-    its flat place in the tile; ``course``: the inner visiting step, the flat step along
-    the line, the predecessors' flat offsets back, whether one predecessor is the pixel
-    visited before and whether it is the second (``swap``)."""
-    inner_step, pitch, back, after, swap = course
-    h, q1, q2, p = places
-    b1, b2 = back
-    if swap:
-        q1, q2, b1, b2 = q2, q1, b2, b1
+def _run(costs, lines, lows, totals, starts, lines_now, course, after, pair):
+    """The path costs of a line's pixels from pixel 1 on, whose predecessors lie inside
+    the tile, by ``line_steps_across`` (pixels 1 .. n - 2) or, ``after`` (one predecessor
+    the pixel visited before), by ``line_pair_after`` (pixels 1 .. n - 1, and the next
+    line's 0 .. n - 1 too with ``pair``). ``lines_now``: the line's place across the tile,
+    its slot in ``lines``, where its pixel 0's predecessors would lie there, the next
+    line's place across the tile; ``course``: the inner visiting step, the flat steps along
+    and across the lines, the pixels of a line, the predecessors' flat offsets back,
+    whether the second predecessor is the pixel visited before (``swap``)."""
+    outer, slot, line1, line2, following = lines_now
+    inner_step, pitch, n, back, swap = course
+    inner = 1 if inner_step > 0 else n - 2
     step = 1 if inner_step > 0 else -1
-    args = (h, q1, q2, step, p, step * pitch, b1, b2)
-    if after:
-        line_steps_after(costs, lines, lows, totals, starts, args, count, (P1, P2))
-    else:
-        line_steps_across(costs, lines, lows, totals, starts, args, count, (P1, P2))
+    b1, b2 = (back[1], back[0]) if swap else back
+    q1, q2 = (line2, line1) if swap else (line1, line2)
+    p = outer * pitch[1] + inner * pitch[0]
+    one = (slot + inner, q1 + inner, q2 + inner, step, p, step * pitch[0], b1, b2)
+    if not after:
+        line_steps_across(costs, lines, lows, totals, starts, one, n - 2, (P1, P2))
+        return
+    # the next line: its slot, its first predecessor in it, its second on this line
+    below = ((slot // n + 1) & (SLOTS - 1)) * n
+    two = (below + inner, below + inner - step, slot + inner, step) + (
+        following * pitch[1] + inner * pitch[0],
+        step * pitch[0],
+        b1,
+        b2,
+    )
+    counts = (n - 1, n - 1 if pair else 0)
+    line_pair_after(costs, lines, lows, totals, starts, one, two, counts, (P1, P2))
 
 
 U = numba.uint64

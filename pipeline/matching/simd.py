@@ -224,70 +224,116 @@ def least_apart(typingctx, total, t, index, top):
     return signature, codegen
 
 
-def _line_steps(after: bool):
-    """The intrinsic ``line_steps_after`` (``after``: the first predecessor is the pixel
-    visited just before, in the same line) or ``line_steps_across`` (both predecessors in
-    the line visited before)."""
+@intrinsic
+def line_steps_across(typingctx, costs, lines, lows, totals, starts, places, count, penalties):
+    """MGM's path costs of ``count`` pixels of a line, visited in turn, whose two
+    predecessors lie on the line visited before, for bands of 16 levels (``lines``:
+    ``STRIDE`` values a pixel, its band between two ``BIG`` pads, and ``STRIDE`` values
+    readable before lines[0]). ``places`` (int64): the first pixel's place in ``lines``
+    and ``lows`` and its predecessors' (h, q1, q2), their step from pixel to pixel, the
+    first pixel's flat place p in the tile (costs and totals at 16 p; ``starts``, int32,
+    the first level of its band, at p), its step, and the predecessors' flat offsets back
+    from p (b1, b2); ``penalties``: (p1, p2). Per pixel as ``path_step`` on ``_moved``'s
+    predecessors, with (m1, m2) = (lows[q1], lows[q2]): writes lines[STRIDE h + 1 ..] and
+    lows[h] and adds to totals[16 p ..]."""
+    signature = types.none(costs, lines, lows, totals, starts, places, count, penalties)
 
-    def line_steps(typingctx, costs, lines, lows, totals, starts, places, count, penalties):
-        """MGM's path costs of ``count`` pixels of a line, visited in turn, for bands of 16
-        levels (``lines``: ``STRIDE`` values a pixel, its band between two ``BIG`` pads,
-        and ``STRIDE`` values readable before lines[0]). ``places`` (int64): the first
-        pixel's place in ``lines`` and ``lows`` and its predecessors' (h, q1, q2), their
-        step from pixel to pixel, the first pixel's flat place p in the tile (costs,
-        totals at 16 p; ``starts``, int32, the first level of its band, at p), its step,
-        and the predecessors' flat offsets back from p (b1, b2); ``penalties``: (p1, p2).
-        Per pixel as ``path_step`` on ``_moved``'s predecessors, with (m1, m2) =
-        (lows[q1], lows[q2]): writes lines[STRIDE h + 1 ..] and lows[h] and adds to
-        totals[16 p ..]. With ``after``, the first predecessor's path costs and least stay
-        in vector registers from one pixel to the next where its band starts on the
-        pixel's level, so that the chain from pixel to pixel does not wait on memory."""
-        signature = types.none(costs, lines, lows, totals, starts, places, count, penalties)
+    def codegen(context, builder, sig, args):
+        arrays, penalties = _line_arrays(context, builder, sig, args)
+        places = cgutils.unpack_tuple(builder, args[5], 8)
+        _counted_loop(builder, args[6], lambda i: _line_step(builder, arrays, penalties, places, i))
+        return context.get_dummy_value()
 
-        def codegen(context, builder, sig, args):
-            arrays = [
-                context.make_array(t)(context, builder, a).data for t, a in zip(sig.args[:5], args)
-            ]
-            places = cgutils.unpack_tuple(builder, args[5], 8)
-            penalties = [
-                _splat(builder, p, _V16) for p in cgutils.unpack_tuple(builder, args[7], 2)
-            ]
-            before = [cgutils.alloca_once(builder, _V16) for _ in range(2)]  # path costs, least
-            if after:
-                builder.store(
-                    _vector(builder, arrays[1], _times(builder, places[1], STRIDE, 1), _V16),
-                    before[0],
-                )
-                least = builder.load(builder.gep(arrays[2], [places[1]]))
-                builder.store(_splat(builder, least, _V16), before[1])
+    return signature, codegen
 
-            def step(i):
-                moved = builder.mul(i, places[3])
-                h, q1, q2 = (builder.add(place, moved) for place in places[:3])
-                p = builder.add(places[4], builder.mul(i, places[5]))
-                own = builder.load(builder.gep(arrays[4], [p]))
-                shifts = [
-                    builder.sub(own, builder.load(builder.gep(arrays[4], [builder.sub(p, back)])))
-                    for back in places[6:8]
-                ]
-                if after:
-                    one = _term(
-                        builder, *_after_one(builder, arrays, before, q1, shifts[0]), penalties
-                    )
-                else:
-                    one = _term(builder, *_moved(builder, arrays, q1, shifts[0]), penalties)
-                two = _term(builder, *_moved(builder, arrays, q2, shifts[1]), penalties)
-                value = _pixel_value(builder, arrays, p, h, one, two)
-                builder.store(value, before[0])
-                builder.store(_spread_least(builder, value, arrays[2], h), before[1])
 
-            _counted_loop(builder, args[6], step)
-            return context.get_dummy_value()
+@intrinsic
+def line_pair_after(
+    typingctx, costs, lines, lows, totals, starts, first, second, counts, penalties
+):
+    """As ``line_steps_across`` for two lines visited at once (``first``, ``second``: the
+    places of their pixel 1; ``counts``: how many pixels from there, 0 for no second line)
+    where one predecessor of a pixel is the pixel visited before it in its line (q1) and
+    the other lies on the line before, level with it (q2: the second line's lie on the
+    first). The first line's pixel 0 is done; the second's, whose only predecessor lies
+    on the first line's pixel 0, counts it twice. The pixel before stays in vector
+    registers where its band starts on the pixel's level, and the second line runs
+    ``SKEW`` pixels behind the first: each line's chain of dependent steps waits on
+    neither memory nor the other line's, so that the processor overlaps the two."""
+    signature = types.none(costs, lines, lows, totals, starts, first, second, counts, penalties)
 
-        return signature, codegen
+    def codegen(context, builder, sig, args):
+        arrays, penalties = _line_arrays(context, builder, sig, args)
+        one, two = (cgutils.unpack_tuple(builder, args[k], 8) for k in (5, 6))
+        counts = cgutils.unpack_tuple(builder, args[7], 2)
+        held = [[cgutils.alloca_once(builder, _V16) for _ in range(2)] for _ in range(2)]
+        _hold(builder, arrays, one[1], held[0])
+        zero = ir.Constant(counts[1].type, 0)
+        with builder.if_then(builder.icmp_signed(">", counts[1], zero)):
+            _line_step(builder, arrays, penalties, two, ir.Constant(zero.type, -1), held[1], True)
+        skew = ir.Constant(zero.type, SKEW)
+        total = builder.add(counts[1], skew)
+        total = builder.select(builder.icmp_signed(">", counts[0], total), counts[0], total)
 
-    line_steps.__name__ = "line_steps_after" if after else "line_steps_across"
-    return intrinsic(line_steps)
+        def step(i):
+            with builder.if_then(builder.icmp_signed("<", i, counts[0])):
+                _line_step(builder, arrays, penalties, one, i, held[0])
+            j = builder.sub(i, skew)
+            inside = builder.and_(
+                builder.icmp_signed(">=", j, zero), builder.icmp_signed("<", j, counts[1])
+            )
+            with builder.if_then(inside):
+                _line_step(builder, arrays, penalties, two, j, held[1])
+
+        _counted_loop(builder, total, step)
+        return context.get_dummy_value()
+
+    return signature, codegen
+
+
+SKEW = 2
+"""Pixels the second line of ``line_pair_after`` runs behind the first: a pixel of the
+second waits on the first line's pixel level with it, done one step before."""
+
+
+def _line_arrays(context, builder, sig, args):
+    """The data pointers of a line intrinsic's five arrays and its penalties as vectors."""
+    arrays = [context.make_array(t)(context, builder, a).data for t, a in zip(sig.args[:5], args)]
+    penalties = [_splat(builder, p, _V16) for p in cgutils.unpack_tuple(builder, args[-1], 2)]
+    return arrays, penalties
+
+
+def _hold(builder, arrays, place, held) -> None:
+    """Keep the path costs and least (every lane) of the pixel at ``place`` in ``held``."""
+    builder.store(_vector(builder, arrays[1], _times(builder, place, STRIDE, 1), _V16), held[0])
+    least = builder.load(builder.gep(arrays[2], [place]))
+    builder.store(_splat(builder, least, _V16), held[1])
+
+
+def _line_step(builder, arrays, penalties, places, i, held=None, alone=False) -> None:
+    """The path costs of the ``i``-th pixel from a line intrinsic's ``places``: its first
+    predecessor from ``held`` (the pixel before, see ``_after_one``) when given, the
+    second counted twice when ``alone``; the result kept in ``held``."""
+    moved = builder.mul(i, places[3])
+    h, q1, q2 = (builder.add(place, moved) for place in places[:3])
+    p = builder.add(places[4], builder.mul(i, places[5]))
+    own = builder.load(builder.gep(arrays[4], [p]))
+
+    def shift(back):
+        return builder.sub(own, builder.load(builder.gep(arrays[4], [builder.sub(p, back)])))
+
+    two = _term(builder, *_moved(builder, arrays, q2, shift(places[7])), penalties)
+    if alone:
+        one = two
+    elif held is not None:
+        one = _term(builder, *_after_one(builder, arrays, held, q1, shift(places[6])), penalties)
+    else:
+        one = _term(builder, *_moved(builder, arrays, q1, shift(places[6])), penalties)
+    value = _pixel_value(builder, arrays, p, h, one, two)
+    least = _spread_least(builder, value, arrays[2], h)
+    if held is not None:
+        builder.store(value, held[0])
+        builder.store(least, held[1])
 
 
 def _after_one(builder, arrays, before, place, shift):
@@ -396,4 +442,3 @@ def _pixel_value(builder, arrays, p, h, one, two):
 STRIDE = LANES + 2
 """Values a pixel's band of 16 levels takes in MGM's lines of path costs: the band and a
 pad either side."""
-line_steps_after, line_steps_across = _line_steps(True), _line_steps(False)

@@ -11,7 +11,15 @@ import sys
 import numpy as np
 from scipy import ndimage
 
-from pipeline.matching.mgm import BAND, TILE_ROWS, match_bands, mgm, nearest_filled, tile_bytes
+from pipeline.matching.mgm import (
+    BAND,
+    TILE_ROWS,
+    _doubled,
+    match_bands,
+    mgm,
+    nearest_filled,
+    tile_bytes,
+)
 from tests.pipeline.stereo_support import nmad, rendered_pair
 
 
@@ -130,3 +138,15 @@ def test_mgm_memory_is_bounded_by_its_tiles():
     per_pixel = h * w * (2 * (4 + 1) + 4 + 4 + 8) * 4 / 3
     assert growth < 2 * tile_bytes(w, BAND) + per_pixel + 40e6
     assert growth < whole / 4
+
+
+def test_a_coarse_level_doubles_onto_the_finer_one_as_numpy_repeats_it():
+    rng = np.random.default_rng(5)
+    for shape in ((9, 12), (8, 13), (11, 11)):
+        coarse_shape = (shape[0] // 2, shape[1] // 2)
+        for coarse in (rng.random(coarse_shape).astype(np.float32), rng.random(coarse_shape) < 0.5):
+            full = np.repeat(np.repeat(coarse, 2, axis=0), 2, axis=1)
+            pad = ((0, shape[0] - full.shape[0]), (0, shape[1] - full.shape[1]))
+            doubled = _doubled(coarse, shape)
+            assert doubled.dtype == coarse.dtype
+            np.testing.assert_array_equal(doubled, np.pad(full, pad, mode="edge"))

@@ -17,8 +17,8 @@ from pipeline.matching.simd import (
     STRIDE,
     census_step,
     least_apart,
+    line_pair_after,
     line_steps_across,
-    line_steps_after,
     path_step,
     winner_step,
 )
@@ -33,8 +33,8 @@ def _path(cost, c, out, at, one, o1, two, o2, total, m1, m2, p1, p2):
 
 
 @numba.njit
-def _after(costs, lines, lows, totals, starts, places, count, penalties):
-    line_steps_after(costs, lines, lows, totals, starts, places, count, penalties)
+def _pair(costs, lines, lows, totals, starts, first, second, counts, penalties):
+    line_pair_after(costs, lines, lows, totals, starts, first, second, counts, penalties)
 
 
 @numba.njit
@@ -111,51 +111,93 @@ def _moved(band: np.ndarray, shift: int) -> np.ndarray:
     return out
 
 
-def _line_case(after: bool):
-    """Two lines of n pixels as MGM's aggregation holds them (a band of 16 levels between
-    two BIG pads a pixel, places 0 .. n - 1 the line before, n .. 2n - 1 this one, pixel
-    0 of this one done, one band of other values before them), costs and totals of a
-    tile n pixels wide whose row 1 is this line, and band starts that move by up to 20
-    levels from pixel to pixel. The predecessors of pixel x: x - 1 in this line and x in
-    the line before (``after``), or x - 1 and x + 1 in the line before; the recursion in
-    numpy over pixels 1 .. n - 2."""
-    n = 24
-    buffer = np.full((2 * n + 3) * STRIDE, BIG, np.uint16)
+N = 24
+"""Pixels a line of the line steps' cases."""
+
+
+def _lines_case():
+    """Three lines of N pixels as MGM's aggregation holds them (a band of 16 levels
+    between two BIG pads a pixel, line k at places k N .. k N + N - 1, one band of other
+    values before them all), line 0 and pixel 0 of line 1 done; costs and totals of a tile
+    N pixels wide whose row k is line k, band starts that move by up to 20 levels from
+    pixel to pixel."""
+    buffer = np.full((3 * N + 3) * STRIDE, BIG, np.uint16)
     buffer[:STRIDE] = RNG.integers(0, 97, STRIDE)
     lines = buffer[STRIDE:]
     bands = lines.reshape(-1, STRIDE)
-    bands[: n + 1, 1:-1] = RNG.integers(0, 97, (n + 1, LANES))
-    lows = np.zeros(2 * n, np.uint16)
-    lows[: n + 1] = bands[: n + 1, 1:-1].min(axis=1)
-    costs = RNG.integers(0, 25, 2 * n * LANES).astype(np.uint8)
-    totals = RNG.integers(0, 500, 2 * n * LANES).astype(np.uint16)
-    starts = np.where(RNG.random(2 * n) < 0.5, 0, RNG.integers(-20, 21, 2 * n)).astype(np.int32)
-    back = (1, n) if after else (n + 1, n - 1)
-    places = (n + 1, n if after else 0, 1 if after else 2, 1, n + 1, 1, *back)
-    expected = lines.copy().reshape(-1, STRIDE).astype(np.int64)
-    expected_totals = totals.copy()
-    for x in range(1, n - 1):
-        p = n + x
-        terms = 0
-        for q, b in zip((n + x - 1, x) if after else (x - 1, x + 1), back):
-            moved = _moved(expected[q], int(starts[p] - starts[p - b]))
-            terms = terms + _term(moved, 0, expected[q, 1:-1].min(), 8, 48)
+    bands[: N + 1, 1:-1] = RNG.integers(0, 97, (N + 1, LANES))
+    lows = np.zeros(3 * N, np.uint16)
+    lows[: N + 1] = bands[: N + 1, 1:-1].min(axis=1)
+    costs = RNG.integers(0, 25, 3 * N * LANES).astype(np.uint8)
+    totals = RNG.integers(0, 500, 3 * N * LANES).astype(np.uint16)
+    starts = np.where(RNG.random(3 * N) < 0.5, 0, RNG.integers(-20, 21, 3 * N)).astype(np.int32)
+    return lines, lows, costs, totals, starts
+
+
+def _recursion(case, pixels):
+    """The bands and totals after MGM's recursion in numpy over ``pixels`` in turn, each
+    (p, q1, q2): its place (in the lines and the tile) and its predecessors' (q1 = q2:
+    the one counted twice)."""
+    lines, _, costs, totals, starts = case
+    bands = lines.copy().reshape(-1, STRIDE).astype(np.int64)
+    totals = totals.copy()
+    for p, q1, q2 in pixels:
+        terms = sum(
+            _term(_moved(bands[q], int(starts[p] - starts[q])), 0, bands[q, 1:-1].min(), 8, 48)
+            for q in (q1, q2)
+        )
         value = 2 * costs[p * LANES : (p + 1) * LANES].astype(int) + terms // 2
-        expected[p, 1:-1] = value
-        expected_totals[p * LANES : (p + 1) * LANES] += value.astype(np.uint16)
-    state = (costs, lines, lows, totals, starts, places, n - 2, (np.uint16(8), np.uint16(48)))
-    return state, expected, expected_totals
+        bands[p, 1:-1] = value
+        totals[p * LANES : (p + 1) * LANES] += value.astype(np.uint16)
+    return bands, totals
 
 
-def test_line_steps_follow_the_recursion_onto_moved_bands():
-    for after, run in ((True, _after), (False, _across)):
-        state, expected, expected_totals = _line_case(after)
-        lines, lows, totals = state[1], state[2], state[3]
-        run(*state)
-        np.testing.assert_array_equal(lines.reshape(-1, STRIDE), expected)
-        np.testing.assert_array_equal(totals, expected_totals)
-        inner = slice(len(lows) // 2 + 1, len(lows) - 1)  # pixels 1 .. n - 2 of this line
-        np.testing.assert_array_equal(lows[inner], expected[inner, 1:-1].min(axis=1))
+def _check(case, pixels, expected) -> None:
+    """The case's arrays after the intrinsic ran: as ``expected`` by ``_recursion``."""
+    lines, lows, _, totals, _ = case
+    bands, expected_totals = expected
+    np.testing.assert_array_equal(lines.reshape(-1, STRIDE), bands)
+    np.testing.assert_array_equal(totals, expected_totals)
+    done = [p for p, _, _ in pixels]
+    np.testing.assert_array_equal(lows[done], bands[done, 1:-1].min(axis=1))
+
+
+def test_line_steps_across_follow_the_recursion_onto_moved_bands():
+    """Line 1's pixels 1 .. N - 2, predecessors x - 1 and x + 1 on line 0."""
+    case = _lines_case()
+    pixels = [(N + x, x - 1, x + 1) for x in range(1, N - 1)]
+    expected = _recursion(case, pixels)
+    places = (N + 1, 0, 2, 1, N + 1, 1, N + 1, N - 1)
+    lines, lows, costs, totals, starts = case
+    _across(costs, lines, lows, totals, starts, places, N - 2, (np.uint16(8), np.uint16(48)))
+    _check(case, pixels, expected)
+
+
+def test_line_pair_after_follows_the_recursion_on_both_lines():
+    """Lines 1 and 2 at once, the predecessors of pixel x the pixel before it and x on the
+    line before; line 2's pixel 0 counts line 1's pixel 0 twice. Then line 1 alone."""
+    for second in (True, False):
+        case = _lines_case()
+        pixels = [(N + x, N + x - 1, x) for x in range(1, N)]
+        if second:
+            pixels += [(2 * N, N, N)] + [(2 * N + x, 2 * N + x - 1, N + x) for x in range(1, N)]
+        expected = _recursion(case, pixels)
+        first = (N + 1, N, 1, 1, N + 1, 1, 1, N)
+        following = (2 * N + 1, 2 * N, N + 1, 1, 2 * N + 1, 1, 1, N)
+        lines, lows, costs, totals, starts = case
+        counts = (N - 1, N - 1 if second else 0)
+        _pair(
+            costs,
+            lines,
+            lows,
+            totals,
+            starts,
+            first,
+            following,
+            counts,
+            (np.uint16(8), np.uint16(48)),
+        )
+        _check(case, pixels, expected)
 
 
 def test_census_step_counts_differing_bits_and_marks_no_data():
@@ -202,7 +244,8 @@ def test_line_steps_on_a_generic_target_follow_the_same_recursion():
         "from pipeline.matching import simd\n"
         "assert not simd._HORIZONTAL_MINIMUM\n"
         "from tests.pipeline import test_simd\n"
-        "test_simd.test_line_steps_follow_the_recursion_onto_moved_bands()\n"
+        "test_simd.test_line_steps_across_follow_the_recursion_onto_moved_bands()\n"
+        "test_simd.test_line_pair_after_follows_the_recursion_on_both_lines()\n"
     )
     env = {**os.environ, "NUMBA_CPU_NAME": "generic"}
     subprocess.run([sys.executable, "-c", script], check=True, env=env, cwd=ROOT)
