@@ -51,12 +51,12 @@ STEREO_SHARE = MATCH_SECONDS / CHAIN_SECONDS
 BUNDLE_SECONDS = BENCH_STAGES["bundle"]
 """Its cost follows the number of tie points (capped by ``bundle_max_points``), not the
 window's area, so it is counted once whatever the window."""
-MATCHER_MPX_S = {"ncc": 0.89, "mgm": 0.31, "sgbm": 0.048}
+MATCHER_MPX_S = {"ncc": 0.89, "mgm": 0.51, "sgbm": 0.047}
 """Dense matching throughput on the benchmark's rectified pair (README, matchers table),
 for each of the pipeline's matchers (``pipeline.stages.stereo.MATCHERS``); ``mgm`` and
 ``sgbm`` are scaled from their ratios to ``ncc`` on that pair (240 levels), each with its
-parabola only (``dense_disparity``, the three in turns, best of 5), on 2026-12-24 after
-MGM's vector steps: 0.348 and 0.054 (0.197 and 0.060 before them; SGBM's time grows with
+parabola only (``dense_disparity``, the three in turns, best of 5), on 2026-12-25 after
+MGM's line loops: 0.572 and 0.053 (0.348 and 0.054 on 2026-12-24; SGBM's time grows with
 the levels, ours does not)."""
 SUBPIXEL_PASSES = {"parabola": 0.0, "lucas-kanade": 0.48, "affine": 1.89}
 """The time each ``subpixel`` step adds to a tile, in NCC matches of it (the step runs once
