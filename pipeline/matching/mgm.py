@@ -206,33 +206,34 @@ def _doubled(coarse: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
 
 def census(image: np.ndarray, columns: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The 5 x 5 census transform (uint32, bit set where a neighbour is darker than the
-    centre) and whether the window is free of no data (bool), over ``columns`` columns
-    (the image's by default; those beyond it hold no data)."""
+    centre) and whether the window is free of no data (bool: the data mask eroded by the
+    window, OpenCV), over ``columns`` columns (the image's by default; those beyond it
+    hold no data)."""
     image = np.ascontiguousarray(image, np.float32)
     shape = (image.shape[0], max(columns or 0, image.shape[1]))
     bits = np.zeros(shape, np.uint32)
-    ok = np.zeros(shape, np.bool_)
-    _census(image, CENSUS_RADIUS, bits, ok)
-    return bits, ok
+    _census(image, CENSUS_RADIUS, bits)
+    finite = np.zeros(shape, np.uint8)
+    finite[:, : image.shape[1]] = np.isfinite(image)
+    window = np.ones((2 * CENSUS_RADIUS + 1,) * 2, np.uint8)
+    ok = cv2.erode(finite, window, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    return bits, ok.view(np.bool_)
 
 
 @numba.njit(cache=True, parallel=True)
-def _census(image, r, bits, ok):
+def _census(image, r, bits):
     """Rows in parallel; within a row, one pass over its columns per neighbour (SIMD)."""
-    h, w = image.shape  # bits and ok may hold more columns: left as they are
+    h, w = image.shape  # bits may hold more columns: left as they are
     for y in numba.prange(r, h - r):
         centre = image[y, r : w - r]
         code = np.zeros(w - 2 * r, np.uint32)
-        finite = np.isfinite(centre)
         for i in range(-r, r + 1):
             for j in range(-r, r + 1):
                 if i != 0 or j != 0:
                     row = image[y + i, r + j : w - r + j]
                     for x in range(w - 2 * r):
-                        finite[x] &= np.isfinite(row[x])
                         code[x] = (code[x] << np.uint32(1)) | np.uint32(row[x] < centre[x])
         bits[y, r : w - r] = code
-        ok[y, r : w - r] = finite
 
 
 @numba.njit(cache=True, parallel=True)
@@ -309,9 +310,9 @@ def _aggregate(cost, first, lines, lows, total, dx, dy):
     (r' = (-dy, dx)), added to ``total``. The pixels are visited line by line (rows, or
     columns where both predecessors lie in the previous column), in an order where both
     predecessors come first: each lies in the previous line or earlier in the current one,
-    so only two lines of path costs are kept (``lines``: 2 x line length x (width + 2),
-    each band padded by ``BIG`` on either side; ``lows``: their least). ``first`` (rows, w)
-    holds the level each band starts at."""
+    so only ``SLOTS`` lines of path costs are kept (``lines``: SLOTS x line length x
+    (width + 2), each band padded by ``BIG`` on either side; ``lows``: their least).
+    ``first`` (rows, w) holds the level each band starts at."""
     rows, w, width = cost.shape
     ax, ay, bx, by = dx, dy, -dy, dx  # p - (ax, ay) and p - (bx, by) precede p
     by_columns = ax != 0 and bx != 0 and ay != by  # both predecessors in the last column
