@@ -95,9 +95,10 @@ def _spread_least(builder, vector, lows, h):
 def _horizontal_minimum() -> bool:
     """Whether numba compiles for this processor and it is an x86 one with SSE4.1
     (PHMINPOSUW)."""
-    if config.CPU_NAME not in (None, "host") or not binding.get_process_triple().startswith(
-        "x86_64"
-    ):
+    if getattr(config, "CPU_NAME", None) not in (
+        None,
+        "host",
+    ) or not binding.get_process_triple().startswith("x86_64"):
         return False
     return bool(binding.get_host_cpu_features().get("sse4.1", False))
 
@@ -132,26 +133,18 @@ def path_step(typingctx, cost, c, out, at, one, o1, two, o2, total, m1, m2, p1, 
     def codegen(context, builder, sig, args):
         ta = sig.args
         costs = builder.zext(_load(context, builder, ta[0], args[0], args[1], _V8), _V16)
-        pen1, pen2 = (_splat(builder, value, _V16) for value in args[11:13])
+        penalties = [_splat(builder, value, _V16) for value in args[11:13]]
         terms = []
-        for array, offset, least, t in ((4, 5, 9, ta[4]), (6, 7, 10, ta[6])):
+        for array, offset, least in ((4, 5, 9), (6, 7, 10)):
             levels = [
                 _load(
-                    context,
-                    builder,
-                    t,
-                    args[array],
-                    builder.add(args[offset], ir.Constant(args[offset].type, step)),
-                    _V16,
+                    context, builder, ta[array], args[array], _plus(builder, args[offset], k), _V16
                 )
-                for step in range(3)
+                for k in range(3)
             ]
-            low = _splat(builder, args[least], _V16)
-            beside = builder.add(_min(builder, levels[0], levels[2]), pen1)
-            best = _min(builder, _min(builder, levels[1], builder.add(low, pen2)), beside)
-            terms.append(builder.sub(best, low))
-        half = builder.lshr(builder.add(*terms), _lanes(1, _V16))
-        value = builder.add(builder.shl(costs, _lanes(1, _V16)), half)
+            predecessor = (levels, _splat(builder, args[least], _V16))
+            terms.append(_term(builder, predecessor, penalties))
+        value = _value(builder, costs, *terms)
         _store(context, builder, ta[2], args[2], args[3], value)
         summed = _load(context, builder, ta[8], args[8], args[1], _V16)
         _store(context, builder, ta[8], args[8], args[1], builder.add(summed, value))
@@ -322,13 +315,13 @@ def _line_step(builder, arrays, penalties, places, i, held=None, alone=False) ->
     def shift(back):
         return builder.sub(own, builder.load(builder.gep(arrays[4], [builder.sub(p, back)])))
 
-    two = _term(builder, *_moved(builder, arrays, q2, shift(places[7])), penalties)
+    two = _term(builder, _moved(builder, arrays, q2, shift(places[7])), penalties)
     if alone:
         one = two
     elif held is not None:
-        one = _term(builder, *_after_one(builder, arrays, held, q1, shift(places[6])), penalties)
+        one = _term(builder, _after_one(builder, arrays, held, q1, shift(places[6])), penalties)
     else:
-        one = _term(builder, *_moved(builder, arrays, q1, shift(places[6])), penalties)
+        one = _term(builder, _moved(builder, arrays, q1, shift(places[6])), penalties)
     value = _pixel_value(builder, arrays, p, h, one, two)
     least = _spread_least(builder, value, arrays[2], h)
     if held is not None:
@@ -371,9 +364,12 @@ def _counted_loop(builder, count, step) -> None:
 
 def _times(builder, index, scale: int, offset: int = 0):
     """index * scale + offset (int64)."""
-    return builder.add(
-        builder.mul(index, ir.Constant(index.type, scale)), ir.Constant(index.type, offset)
-    )
+    return _plus(builder, builder.mul(index, ir.Constant(index.type, scale)), offset)
+
+
+def _plus(builder, value, k: int):
+    """value + k (``value`` an LLVM integer)."""
+    return builder.add(value, ir.Constant(value.type, k))
 
 
 def _vector(builder, pointer, offset, vector: ir.VectorType):
@@ -403,7 +399,7 @@ def _moved(builder, arrays, place, shift):
     lane = builder.add(_splat(builder, builder.trunc(shift, _I16), _V16), lanes)
     levels = []
     for k in range(3):
-        loaded = _vector(builder, arrays[1], builder.add(start, ir.Constant(start.type, k)), _V16)
+        loaded = _vector(builder, arrays[1], _plus(builder, start, k), _V16)
         inside = builder.icmp_unsigned(
             "<", builder.add(lane, _lanes(k, _V16)), _lanes(STRIDE, _V16)
         )
@@ -418,20 +414,27 @@ def _clamped(builder, value, bound: int):
     return builder.select(builder.icmp_signed(">", value, high), high, value)
 
 
-def _term(builder, levels, least, penalties):
+def _term(builder, predecessor, penalties):
     """One predecessor's term of MGM's recursion: min(L(d), min(L(d - 1), L(d + 1)) + p1,
-    m + p2) - m (``levels``: L at d - 1, d, d + 1; ``least``: m in every lane)."""
+    m + p2) - m (``predecessor``: L at d - 1, d, d + 1, and m in every lane)."""
+    levels, least = predecessor
     beside = builder.add(_min(builder, levels[0], levels[2]), penalties[0])
     best = _min(builder, _min(builder, levels[1], builder.add(least, penalties[1])), beside)
     return builder.sub(best, least)
 
 
-def _pixel_value(builder, arrays, p, h, one, two):
-    """A pixel's path costs 2 cost + (one + two) / 2 from its costs at arrays[0][16 p ..]
-    (uint8), written to lines[STRIDE h + 1 ..] and added to totals[16 p ..]."""
-    cost = builder.zext(_vector(builder, arrays[0], _times(builder, p, LANES), _V8), _V16)
+def _value(builder, costs, one, two):
+    """MGM's path costs from a pixel's census costs (uint16 lanes) and its predecessors'
+    terms: 2 cost + (one + two) / 2 (integer halving)."""
     half = builder.lshr(builder.add(one, two), _lanes(1, _V16))
-    value = builder.add(builder.shl(cost, _lanes(1, _V16)), half)
+    return builder.add(builder.shl(costs, _lanes(1, _V16)), half)
+
+
+def _pixel_value(builder, arrays, p, h, one, two):
+    """A pixel's path costs (``_value``) from its costs at arrays[0][16 p ..] (uint8),
+    written to lines[STRIDE h + 1 ..] and added to totals[16 p ..]."""
+    cost = builder.zext(_vector(builder, arrays[0], _times(builder, p, LANES), _V8), _V16)
+    value = _value(builder, cost, one, two)
     line = builder.gep(arrays[1], [_times(builder, h, STRIDE, 1)])
     builder.store(value, builder.bitcast(line, _V16.as_pointer()), align=1)
     total = builder.bitcast(builder.gep(arrays[3], [_times(builder, p, LANES)]), _V16.as_pointer())

@@ -11,17 +11,8 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from pipeline.matching.simd import (
-    BIG,
-    LANES,
-    STRIDE,
-    census_step,
-    least_apart,
-    line_pair_after,
-    line_steps_across,
-    path_step,
-    winner_step,
-)
+from pipeline.matching import simd
+from pipeline.matching.simd import BIG, LANES, STRIDE
 
 RNG = np.random.default_rng(11)
 ROOT = Path(__file__).resolve().parents[2]
@@ -29,32 +20,32 @@ ROOT = Path(__file__).resolve().parents[2]
 
 @numba.njit
 def _path(cost, c, out, at, one, o1, two, o2, total, m1, m2, p1, p2):
-    return path_step(cost, c, out, at, one, o1, two, o2, total, m1, m2, p1, p2)
+    return simd.path_step(cost, c, out, at, one, o1, two, o2, total, m1, m2, p1, p2)
 
 
 @numba.njit
 def _pair(costs, lines, lows, totals, starts, first, second, counts, penalties):
-    line_pair_after(costs, lines, lows, totals, starts, first, second, counts, penalties)
+    simd.line_pair_after(costs, lines, lows, totals, starts, first, second, counts, penalties)
 
 
 @numba.njit
 def _across(costs, lines, lows, totals, starts, places, count, penalties):
-    line_steps_across(costs, lines, lows, totals, starts, places, count, penalties)
+    simd.line_steps_across(costs, lines, lows, totals, starts, places, count, penalties)
 
 
 @numba.njit
 def _census(codes, at, code, ok, half, out, o):
-    census_step(codes, at, code, ok, half, out, o)
+    simd.census_step(codes, at, code, ok, half, out, o)
 
 
 @numba.njit
 def _winner(total, t, index, level, keys, k):
-    return winner_step(total, t, index, level, keys, k)
+    return simd.winner_step(total, t, index, level, keys, k)
 
 
 @numba.njit
 def _apart(total, t, index, top):
-    return least_apart(total, t, index, top)
+    return simd.least_apart(total, t, index, top)
 
 
 def test_path_step_is_mgm_recursion_over_16_levels():
