@@ -127,7 +127,8 @@ def compare_matchers(job: Path, truth: Path, refined: Path | None = None) -> dic
     NMAD and bias (px) against the truth disparity at sampled pixels, the histogram of the
     sub-pixel fractions, and the speed ratio to our NCC; then the throughput figures at
     the reference settings (``reference_throughput``) on this pair and on a plain textured
-    one. Mpx/s count the left pixels inside the chip (the rectified frame around it,
+    one, and MGM against SGBM 3-way over this pair's range (``range_throughput``). Mpx/s
+    count the left pixels inside the chip (the rectified frame around it,
     turned, holds as many again without data, which our matchers skip and OpenCV's do
     not). The matchers were compiled before they are timed."""
     levels = -(-read_finished(job / "40-stereo")["figures"]["levels"] // 16) * 16
@@ -166,6 +167,7 @@ def compare_matchers(job: Path, truth: Path, refined: Path | None = None) -> dic
         "rectified_chips": reference_throughput(left, right),
         "plain_pair": reference_throughput(*plain_pair()),
     }
+    out["range_throughput"] = range_throughput(left, right, levels)
     return out
 
 
@@ -213,19 +215,49 @@ def reference_throughput(left: np.ndarray, right: np.ndarray, runs: int = 5) -> 
     }
     out: dict = {"levels": LEVELS, "window": 2 * RADIUS + 1, "inside_mpx": inside / 1e6}
     _warm_up(LEVELS)
-    wall: dict[str, list[float]] = {name: [] for name in candidates}
-    for _ in range(runs):  # in turns: the host's slower minutes fall on every candidate alike
-        for name, call in candidates.items():
-            started = time.perf_counter()
-            call()
-            wall[name].append(time.perf_counter() - started)
-    for name, seconds in wall.items():
-        out[name] = {"mpx_per_s": inside / 1e6 / min(seconds), "seconds": min(seconds)}
-    out["threads"] = numba.get_num_threads()
+    out.update(_in_turns(candidates, inside, runs))
     mpx = {name: out[name]["mpx_per_s"] for name in candidates}
     out["ratio_ncc_sweep_to_stereobm"] = mpx["ohrc_ncc_sweep"] / mpx["opencv_stereobm_lr"]
     out["ratio_ncc_to_stereobm"] = mpx["ohrc_ncc"] / mpx["opencv_stereobm_lr"]
     out["ratio_mgm_to_sgbm_3way"] = mpx["ohrc_mgm"] / mpx["opencv_sgbm_3way"]
+    return out
+
+
+def range_throughput(left: np.ndarray, right: np.ndarray, levels: int, runs: int = 3) -> dict:
+    """MGM (its parabola) and OpenCV's SGBM 3-way over the pair's own search range
+    (``levels``, a multiple of 16), as ``reference_throughput`` times them, best of
+    ``runs``: the reference setting's 64 levels do not cover the benchmark's rectified
+    chips (their disparities reach 240 levels), and MGM's time, unlike SGBM's, does not
+    grow with the range."""
+    inside = int(np.isfinite(left).sum())
+    ours_right, ours_left = opencv_inputs(left, right, levels)
+    sgbm = opencv_sgbm(levels, cv2.STEREO_SGBM_MODE_SGBM_3WAY)
+    ours = partial(dense_disparity, left, right, levels, radius=RADIUS, min_score=0.5)
+    candidates = {
+        "ohrc_mgm": lambda: ours(matcher="mgm", subpixel="parabola"),
+        "opencv_sgbm_3way": lambda: sgbm.compute(ours_right, ours_left),
+    }
+    out: dict = {"levels": levels, **_in_turns(candidates, inside, runs)}
+    out["ratio_mgm_to_sgbm_3way"] = (
+        out["ohrc_mgm"]["mpx_per_s"] / out["opencv_sgbm_3way"]["mpx_per_s"]
+    )
+    return out
+
+
+def _in_turns(candidates: dict, inside: int, runs: int) -> dict:
+    """Each candidate's best wall time of ``runs`` warm runs taken in turns (one run of
+    every candidate a round, so that the host's slower minutes fall on all of them alike)
+    and its throughput over the ``inside`` left pixels with data (Mpx/s), with the numba
+    threads they ran on."""
+    wall: dict[str, list[float]] = {name: [] for name in candidates}
+    for _ in range(runs):
+        for name, call in candidates.items():
+            started = time.perf_counter()
+            call()
+            wall[name].append(time.perf_counter() - started)
+    out: dict = {"threads": numba.get_num_threads()}
+    for name, seconds in wall.items():
+        out[name] = {"mpx_per_s": inside / 1e6 / min(seconds), "seconds": min(seconds)}
     return out
 
 
