@@ -106,8 +106,9 @@ neighbour's term and never lower a pixel's least path cost."""
 def tile_bytes(width: int, band: int) -> int:
     """Bytes one tile's arrays take, for an image ``width`` columns wide and a band of
     ``band`` levels a pixel: its cost (uint8) and summed (uint16) volumes over the padded
-    band, the bands' first levels (int32), and two lines of path costs (uint16, padded
-    bands) with their least."""
+    band, the bands' first levels (int32), and ``SLOTS`` lines of path costs (uint16,
+    padded bands, with the bands for moved predecessors and the one before them all) with
+    their least."""
     rows, levels = TILE_ROWS + 2 * TILE_MARGIN, _padded(band)
     columns = min(width, TILE_COLUMNS + 2 * max(TILE_MARGIN, band))
     longest = max(rows, columns)
@@ -345,15 +346,15 @@ def _aggregate(cost, first, lines, lows, total, dx, dy):
     while o < outer_n:
         pair = run and after and 0 < o < outer_n - 1
         outer = o if outer_step > 0 else outer_n - 1 - o
-        slot = (o & (SLOTS - 1)) * inner_n  # this line's first pixel in ``lines``
-        other = ((o - 1) & (SLOTS - 1)) * inner_n  # the previous line's
+        slot = _slot(o, inner_n)  # this line's first pixel in ``lines``
+        other = _slot(o - 1, inner_n)  # the previous line's
         # where the predecessors of the line's pixel 0 would lie in ``lines``
         line1 = (slot if same[0] else other) + along[0]
         line2 = (slot if same[1] else other) + along[1]
         i = 0
         while i < inner_n:
             if run and o > 0 and i == 1:  # pixels 1 .. inner_n - 2, or - 1 along an axis
-                lines_now = (outer, slot, line1, line2, outer + outer_step)
+                lines_now = (o, outer, line1, line2, outer + outer_step)
                 course = (inner_step, pitch, inner_n, back, swap)
                 _run(costs, lines, lows, totals, starts, lines_now, course, after, pair)
                 i = inner_n if after else inner_n - 1
@@ -404,17 +405,25 @@ being visited."""
 
 
 @numba.njit(cache=True, inline="always")
+def _slot(o, n):
+    """The first place in ``lines`` of the ``o``-th line visited, of ``n`` pixels."""
+    return (o & (SLOTS - 1)) * n
+
+
+@numba.njit(cache=True, inline="always")
 def _run(costs, lines, lows, totals, starts, lines_now, course, after, pair):
     """The path costs of a line's pixels from pixel 1 on, whose predecessors lie inside
     the tile, by ``line_steps_across`` (pixels 1 .. n - 2) or, ``after`` (one predecessor
     the pixel visited before), by ``line_pair_after`` (pixels 1 .. n - 1, and the next
-    line's 0 .. n - 1 too with ``pair``). ``lines_now``: the line's place across the tile,
-    its slot in ``lines``, where its pixel 0's predecessors would lie there, the next
-    line's place across the tile; ``course``: the inner visiting step, the flat steps along
-    and across the lines, the pixels of a line, the predecessors' flat offsets back,
-    whether the second predecessor is the pixel visited before (``swap``)."""
-    outer, slot, line1, line2, following = lines_now
+    line's 0 .. n - 1 too with ``pair``). ``lines_now``: the line's index in the visiting
+    order and its place across the tile, where its pixel 0's predecessors would lie in
+    ``lines``, the next line's place across the tile; ``course``: the inner visiting step,
+    the flat steps along and across the lines, the pixels of a line, the predecessors'
+    flat offsets back, whether the second predecessor is the pixel visited before
+    (``swap``)."""
+    o, outer, line1, line2, following = lines_now
     inner_step, pitch, n, back, swap = course
+    slot, below = _slot(o, n), _slot(o + 1, n)  # this line's and the next one's
     inner = 1 if inner_step > 0 else n - 2
     step = 1 if inner_step > 0 else -1
     b1, b2 = (back[1], back[0]) if swap else back
@@ -424,8 +433,7 @@ def _run(costs, lines, lows, totals, starts, lines_now, course, after, pair):
     if not after:
         line_steps_across(costs, lines, lows, totals, starts, one, n - 2, (P1, P2))
         return
-    # the next line: its slot, its first predecessor in it, its second on this line
-    below = ((slot // n + 1) & (SLOTS - 1)) * n
+    # the next line: its first predecessor in it, its second on this line
     two = (below + inner, below + inner - step, slot + inner, step) + (
         following * pitch[1] + inner * pitch[0],
         step * pitch[0],

@@ -30,6 +30,11 @@ _V8, _V16, _V32 = (ir.VectorType(t, LANES) for t in (_I8, _I16, _I32))
 def _address(context, builder, array_type, array, offset, vector: ir.VectorType):
     """A pointer to array[offset ..] as a ``vector``."""
     data = context.make_array(array_type)(context, builder, array).data
+    return _pointer(builder, data, offset, vector)
+
+
+def _pointer(builder, data, offset, vector: ir.VectorType):
+    """data[offset ..] (``data`` an array's data pointer) as a pointer to a ``vector``."""
     return builder.bitcast(builder.gep(data, [offset]), vector.as_pointer())
 
 
@@ -71,7 +76,7 @@ def _spread_least(builder, vector, lows, h):
     """The unsigned minimum over the 16 uint16 lanes of ``vector`` in every lane, also
     stored at lows[h]. On x86 with SSE4.1, the horizontal minimum of 8 lanes then a
     broadcast keep it in vector registers: LLVM's own reduction takes it through a
-    general register, and a line's pixels ran 1.3 times slower (``line_steps_after``, on
+    general register, and a line's pixels ran 1.3 times slower (``line_pair_after``, on
     the stereo benchmark's plain pair)."""
     if not _HORIZONTAL_MINIMUM:
         least = _least(builder, vector)
@@ -95,10 +100,8 @@ def _spread_least(builder, vector, lows, h):
 def _horizontal_minimum() -> bool:
     """Whether numba compiles for this processor and it is an x86 one with SSE4.1
     (PHMINPOSUW)."""
-    if getattr(config, "CPU_NAME", None) not in (
-        None,
-        "host",
-    ) or not binding.get_process_triple().startswith("x86_64"):
+    for_host = getattr(config, "CPU_NAME", None) in (None, "host")
+    if not for_host or not binding.get_process_triple().startswith("x86_64"):
         return False
     return bool(binding.get_host_cpu_features().get("sse4.1", False))
 
@@ -372,11 +375,9 @@ def _plus(builder, value, k: int):
     return builder.add(value, ir.Constant(value.type, k))
 
 
-def _vector(builder, pointer, offset, vector: ir.VectorType):
-    """The elements pointer[offset ..] as one ``vector`` (unaligned)."""
-    return builder.load(
-        builder.bitcast(builder.gep(pointer, [offset]), vector.as_pointer()), align=1
-    )
+def _vector(builder, data, offset, vector: ir.VectorType):
+    """The elements data[offset ..] as one ``vector`` (unaligned)."""
+    return builder.load(_pointer(builder, data, offset, vector), align=1)
 
 
 def _beside(builder, band):
@@ -435,9 +436,8 @@ def _pixel_value(builder, arrays, p, h, one, two):
     written to lines[STRIDE h + 1 ..] and added to totals[16 p ..]."""
     cost = builder.zext(_vector(builder, arrays[0], _times(builder, p, LANES), _V8), _V16)
     value = _value(builder, cost, one, two)
-    line = builder.gep(arrays[1], [_times(builder, h, STRIDE, 1)])
-    builder.store(value, builder.bitcast(line, _V16.as_pointer()), align=1)
-    total = builder.bitcast(builder.gep(arrays[3], [_times(builder, p, LANES)]), _V16.as_pointer())
+    builder.store(value, _pointer(builder, arrays[1], _times(builder, h, STRIDE, 1), _V16), align=1)
+    total = _pointer(builder, arrays[3], _times(builder, p, LANES), _V16)
     builder.store(builder.add(builder.load(total, align=1), value), total, align=1)
     return value
 
