@@ -19,6 +19,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import cv2
+import numba
 import numpy as np
 
 from pipeline.errors import OhrcError
@@ -49,15 +50,18 @@ class Rectification:
         right rectified column ``u``; beyond ``rows_box`` (u0, v0, u1, v1: the tie points'
         extent, over width and height) that of its nearest point on the box's edge, as a
         cubic does not hold where no tie point was (seen: 7 px at a frame's corner)."""
+        u, v = np.broadcast_arrays(np.asarray(u, np.float64), np.asarray(v, np.float64))
         if not self.rows:
-            return np.zeros(np.broadcast(u, v).shape)
-        u0, v0, u1, v1 = self.rows_box
-        a = np.clip(np.asarray(u) / self.width, u0, u1)
-        b = np.clip(np.asarray(v) / self.height, v0, v1)
-        shift = np.zeros(np.broadcast(a, b).shape)
-        for coefficient, term in zip(self.rows, _cubic_terms(a, b), strict=True):
-            shift += coefficient * term  # term by term: a frame's ten terms at once took GBs
-        return shift
+            return np.zeros(u.shape)
+        shift = _row_shifts(
+            u.ravel(),
+            v.ravel(),
+            np.array(self.rows),
+            np.array(self.rows_box),
+            float(self.width),
+            float(self.height),
+        )
+        return shift.reshape(u.shape)
 
     def disparities(self, left_xy: np.ndarray, right_xy: np.ndarray) -> np.ndarray:
         """The rectified disparities (levels) of matched chip points (N, 2) in each chip."""
@@ -155,6 +159,40 @@ def _cubic_terms(u: np.ndarray, v: np.ndarray) -> Iterator[np.ndarray]:
     for degree in (1, 2, 3):
         for power in range(degree, -1, -1):
             yield u**power * v ** (degree - power)
+
+
+@numba.njit(cache=True)
+def _row_shifts(
+    u: np.ndarray,
+    v: np.ndarray,
+    rows: np.ndarray,
+    box: np.ndarray,
+    width: float,
+    height: float,
+) -> np.ndarray:
+    """``Rectification.row_shift`` of points (u, v) (1-D, rectified px): the cubic
+    ``rows`` (terms in the order of ``_cubic_terms``) in (u / width, v / height), each
+    clamped to the box (u0, v0, u1, v1, over width and height).
+    Compiled: in numpy, the ten terms' temporaries of a tile's frame made this the
+    stereo stage's costliest step (1.7 of 6.1 s on a tile of the strip preset)."""
+    shift = np.empty(u.size)
+    for i in range(u.size):
+        a = min(max(u[i] / width, box[0]), box[2])
+        b = min(max(v[i] / height, box[1]), box[3])
+        aa, bb = a * a, b * b
+        shift[i] = (
+            rows[0]
+            + rows[1] * a
+            + rows[2] * b
+            + rows[3] * aa
+            + rows[4] * (a * b)
+            + rows[5] * bb
+            + rows[6] * (aa * a)
+            + rows[7] * (aa * b)
+            + rows[8] * (a * bb)
+            + rows[9] * (bb * b)
+        )
+    return shift
 
 
 def _cubic(u: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -25,6 +25,7 @@ disparity d means left column u matches right rectified column u + d.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from scipy.interpolate import LinearNDInterpolator, NearestNDInterpolator
 from scipy.ndimage import gaussian_filter
@@ -126,12 +127,29 @@ def total_disparity(levels: np.ndarray, prior: np.ndarray, first: int) -> np.nda
     matched warped column u + k, which holds the right rectified column u + k + prior(v,
     u + k) + first (``prior`` read by linear interpolation along the row, clamped at its
     ends)."""
+    return _total_disparity(levels.astype(np.float32), prior.astype(np.float32), first)
+
+
+@numba.njit(cache=True)
+def _total_disparity(levels: np.ndarray, prior: np.ndarray, first: int) -> np.ndarray:
+    """``total_disparity``, pixel by pixel (compiled: numpy's gathers of the prior along
+    the rows took 0.7 s on a tile of the strip preset); the prior read and summed in
+    float64, the levels and ``first`` added in float32."""
     h, w = levels.shape
-    valid = np.isfinite(levels)
-    at = np.arange(w, dtype=np.float64)[None, :] + np.where(valid, levels, 0.0)
-    at = np.clip(at, 0.0, prior.shape[1] - 1.0)
-    column = np.minimum(np.floor(at).astype(np.int64), prior.shape[1] - 2)
-    fraction = at - column
-    rows = np.arange(h)[:, None]
-    read = prior[rows, column] * (1 - fraction) + prior[rows, column + 1] * fraction
-    return np.where(valid, first + levels + read, np.nan).astype(np.float32)
+    last = prior.shape[1] - 1
+    out = np.empty((h, w), np.float32)
+    for row in range(h):
+        for u in range(w):
+            level = levels[row, u]
+            if not np.isfinite(level):
+                out[row, u] = np.nan
+                continue
+            at = min(max(u + np.float64(level), 0.0), np.float64(last))
+            column = min(int(np.floor(at)), last - 1)
+            fraction = at - column
+            read = (
+                np.float64(prior[row, column]) * (1 - fraction)
+                + np.float64(prior[row, column + 1]) * fraction
+            )
+            out[row, u] = np.float32(np.float64(np.float32(first) + level) + read)
+    return out

@@ -117,3 +117,23 @@ def test_a_steep_ridge_matches_once_map_projected(subpixel: str) -> None:
     assert plain_valid < 0.6
     assert projected_valid > 0.95
     assert np.median(np.abs(error)) < 0.1
+
+
+def test_the_total_disparity_reads_the_prior_where_the_match_landed() -> None:
+    """Levels k found against the right view warped through a prior linear along its rows
+    give first + k + prior(u + k) (closed form), the prior's ends held beyond them, and
+    NaN where no level was found."""
+    rng = np.random.default_rng(5)
+    width = W + 40
+    u = np.arange(width, dtype=np.float64)
+    rows = np.arange(H, dtype=np.float64)[:, None]
+    prior = (0.25 * u[None, :] - 3.0 + 0.01 * rows).astype(np.float32)
+    levels = rng.uniform(-12, 12, (H, W)).astype(np.float32)
+    levels[rng.random((H, W)) < 0.2] = np.nan
+    at = np.clip(np.arange(W)[None, :] + levels.astype(np.float64), 0, width - 1)
+    expected = -7 + levels + (0.25 * at - 3.0 + 0.01 * rows)
+    total = total_disparity(levels, prior, -7)
+    assert total.dtype == np.float32
+    np.testing.assert_array_equal(np.isnan(total), np.isnan(levels))
+    np.testing.assert_allclose(total, expected, atol=1e-4, equal_nan=True)
+    assert (np.arange(W)[None, :] + levels < 0).any()  # the clamped start is exercised

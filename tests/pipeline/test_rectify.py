@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.geometry.rectify import Rectification, apply, rectify, warp_right
+from pipeline.geometry.rectify import Rectification, _cubic, apply, rectify, warp_right
 
 SIZE = 2000
 
@@ -112,3 +112,20 @@ def test_the_warped_right_chip_shows_each_tie_point_on_its_left_row() -> None:
     texture[100:140, 200:260] = np.nan
     holed = [warp_right(texture, rect, flat, 0.0, sharp) for sharp in (False, True)]
     assert np.array_equal(np.isnan(holed[0]), np.isnan(holed[1]))
+
+
+def test_the_compiled_row_shift_is_the_fitted_cubic_of_the_clamped_positions() -> None:
+    """The row shift (compiled, point by point) against the fit's own design matrix times
+    its coefficients, at points inside the tie points' box and beyond it on every side."""
+    left, right, _ = _pair(row_error=0.5)
+    rect = rectify(left, right, (SIZE, SIZE))
+    u0, v0, u1, v1 = rect.rows_box
+    rng = np.random.default_rng(3)
+    u = rng.uniform(-0.5, 1.5, 500) * rect.width
+    v = rng.uniform(-0.5, 1.5, 500) * rect.height
+    a = np.clip(u / rect.width, u0, u1)
+    b = np.clip(v / rect.height, v0, v1)
+    expected = _cubic(a, b) @ np.array(rect.rows)
+    np.testing.assert_allclose(rect.row_shift(u, v), expected, rtol=0, atol=1e-12)
+    assert rect.row_shift(u.reshape(20, 25), v.reshape(20, 25)).shape == (20, 25)
+    assert np.ptp(expected) > 0.1  # the correction is not nil on this pair
