@@ -66,12 +66,7 @@ def filter_shadow_edges(
     left_band = touches(np.nan_to_num(left, nan=1.0) <= left_dark, radius)
     right_band = touches(np.nan_to_num(right, nan=1.0) <= right_dark, radius)
     valid = np.isfinite(disparity)
-    affected = left_band & valid
-    rows, cols = np.nonzero(valid & ~left_band)
-    matched = np.clip(
-        np.round(cols + disparity[rows, cols]).astype(np.int64), 0, right.shape[1] - 1
-    )
-    affected[rows[right_band[rows, matched]], cols[right_band[rows, matched]]] = True
+    affected = _affected(disparity, left_band, right_band)
     kept = _check(disparity, affected, reach_px, np.float32(tolerance_px), min_support)
     rejected = affected & ~kept
     out = np.where(rejected, np.nan, disparity).astype(np.float32)
@@ -81,6 +76,27 @@ def filter_shadow_edges(
         "shadow_edge_checked_fraction": float(affected.sum() / count),
         "shadow_edge_rejected_fraction": float(rejected.sum() / count),
     }
+
+
+@numba.njit(cache=True)
+def _affected(disparity: np.ndarray, left_band: np.ndarray, right_band: np.ndarray) -> np.ndarray:
+    """The valid pixels (finite ``disparity``, levels) in the left chip's band or matched
+    (column x + d rounded half to even, held inside the right chip) into the right's.
+    Compiled: numpy's index arrays of every valid pixel took 0.3 s a strip preset tile."""
+    h, w = disparity.shape
+    last = right_band.shape[1] - 1
+    affected = np.zeros((h, w), np.bool_)
+    for y in range(h):
+        for x in range(w):
+            d = disparity[y, x]
+            if d != d:  # NaN
+                continue
+            if left_band[y, x]:
+                affected[y, x] = True
+            else:
+                matched = min(max(int(np.rint(x + np.float64(d))), 0), last)
+                affected[y, x] = right_band[y, matched]
+    return affected
 
 
 @numba.njit(parallel=True, cache=True)
