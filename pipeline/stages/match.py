@@ -126,6 +126,7 @@ def match_patch(
             read_chip_window(crop / "left.tif", box),
             read_chip_window(crop / "right.tif", right_box),
             per_cell,
+            candidates(per_cell),
         )
     except OhrcError:
         return None
@@ -161,11 +162,11 @@ def tie_points(
 ) -> tuple[np.ndarray, np.ndarray, dict]:
     """Matched (x, y) chip coordinates in each chip (OpenCV convention), counts, and each
     kept point's ratio-test quality (``quality``: lower is more distinctive). SIFT keeps
-    the strongest ``keypoints`` per chip (default: ``MAX_KEYPOINTS``, or 8 candidates per
-    tie point asked for where that is more)."""
+    the strongest ``keypoints`` per chip (default: ``MAX_KEYPOINTS``, or ``candidates``
+    where that is more)."""
     cv2.setRNGSeed(RANDOM_SEED)  # RANSAC and FLANN's trees: the same tie points every run
     if keypoints is None:
-        keypoints = max(8 * per_cell * GRID * GRID, MAX_KEYPOINTS)
+        keypoints = max(candidates(per_cell), MAX_KEYPOINTS)
     sift = cv2.SIFT.create(nfeatures=keypoints, contrastThreshold=0.01)
     images = [np.clip(chip * 255.0, 0, 255).astype(np.uint8) for chip in (left, right)]
     (kp1, d1), (kp2, d2) = (sift.detectAndCompute(image, None) for image in images)
@@ -193,6 +194,12 @@ def tie_points(
     keep = _balanced(p1, ratios, left.shape, per_cell)
     counts = {"ratio": len(good), "ransac": int(inliers.sum()), "quality": ratios[keep]}
     return p1[keep], p2[keep], counts
+
+
+def candidates(per_cell: int) -> int:
+    """Keypoints a chip or patch keeps for ``per_cell`` tie points in each of its grid's
+    cells: 8 candidates for each."""
+    return 8 * per_cell * GRID * GRID
 
 
 def _balanced(
