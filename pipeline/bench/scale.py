@@ -34,8 +34,9 @@ SCALING_WINDOW = (6144, 4096)
 STAGES = "crop..grid"
 """The tiled chain (the stages after grid hold a DEM in memory)."""
 SAMPLE_S = 0.25
-SCALING_ROUNDS = 3
-"""Rounds of the scaling window: one run on one worker, then one on two."""
+SCALING_ROUNDS = 5
+"""Rounds of the scaling window: one run on one worker, then one on two (five: on this
+host a single round's ratio moved between 1.47 and 1.96 with the same code, 2026-12-25)."""
 
 
 def run(work: Path | None = None, lines: int = 16000) -> dict:
