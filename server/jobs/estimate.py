@@ -1,7 +1,7 @@
 """Processing time and output size of a job, before it is queued.
 
 Time: from the crop-to-grid chain's stages on a 2048 x 2048 left window on the development
-machine (``BENCH_STAGES``: README, Performance, ``ohrc bench stereo``, quiet, 2026-12-24).
+machine (``BENCH_STAGES``: README, Performance, ``ohrc bench stereo``, 2026-12-25).
 ``CHAIN_SECONDS`` is that chain with one NCC match a tile (``alignment: epipolar``), one
 match being ``STEREO_SHARE`` of it (half the stereo stage of the default alignment, which
 matches each tile twice: the pyramid makes the second, narrower search cost about as much
@@ -30,17 +30,18 @@ from pipeline.stages.stereo import ALIGNMENT, SUBPIXEL_STEP
 from pipeline.stages.tiles import tile_count
 
 BENCH_STAGES = {
-    "crop": 0.8,
-    "match": 3.5,
-    "bundle": 0.7,
-    "stereo": 5.8,
-    "triangulate": 2.8,
-    "grid": 1.9,
+    "crop": 0.67,
+    "match": 3.11,
+    "bundle": 0.70,
+    "stereo": 3.02,
+    "triangulate": 2.15,
+    "grid": 2.25,
 }
 """Seconds of each stage of the default chain (``alignment: mapproject``, ncc, parabola) on
-``ohrc bench stereo``'s window, 2026-12-24 12:27 (the bundle with its analytic Jacobian: 11 s
-of the 2026-12-14 breakdown were the bundle's finite differences; this host's speed moves
-by a quarter between runs, so every figure here comes from that one run)."""
+``ohrc bench stereo``'s window, 2026-12-25 03:58, after the stereo tiles' compiled row
+correction, total disparity and shadow-edge pass (5.8 s for the stereo stage on
+2026-12-24; this host's speed moves by a quarter between runs, so every figure here comes
+from that one run)."""
 MATCHING_PASSES = {"epipolar": 1, "mapproject": 2}
 """Dense matches a tile takes for each ``alignment`` (``pipeline.stages.stereo.ALIGNMENTS``)."""
 MATCH_SECONDS = BENCH_STAGES["stereo"] / MATCHING_PASSES["mapproject"]
@@ -58,13 +59,14 @@ for each of the pipeline's matchers (``pipeline.stages.stereo.MATCHERS``); ``mgm
 parabola only (``dense_disparity``, the three in turns, best of 5), on 2026-12-25 after
 MGM's line loops: 0.572 and 0.053 (0.348 and 0.054 on 2026-12-24; SGBM's time grows with
 the levels, ours does not)."""
-SUBPIXEL_PASSES = {"parabola": 0.0, "lucas-kanade": 0.48, "affine": 1.89}
+SUBPIXEL_PASSES = {"parabola": 0.0, "lucas-kanade": 0.99, "affine": 2.51}
 """The time each ``subpixel`` step adds to a tile, in NCC matches of it (the step runs once
 per tile and costs the same whatever the matcher; only ``REFINED_MATCHERS`` take it): on
-``ohrc bench stereo``'s pair, 2026-12-24, the stereo stage (two matches: the default
-alignment) took 5.8 s with the parabola and 11.3 s with the affine window in the run of
-``BENCH_STAGES``, 8.4 s with the parabola and 10.4 s with the translation step in a run
-of the morning."""
+``ohrc bench stereo``'s pair, 2026-12-25 04:01, the stereo stage (two matches: the default
+alignment) rerun in one process on the benchmark's job, its kernels compiled: 3.66 s with
+the parabola, 5.47 s with the translation step, 8.25 s with the affine window (on
+2026-12-24, before the stereo tiles' compiled steps, 5.8 and 11.3 s with the parabola and
+the affine window)."""
 NOMINAL_GSD_M = 0.25
 POINT_BYTES = 3 * 8 + 4 + 4
 """xyz float64, triangulation error float32, intensity float32 (pipeline.stages.triangulate)."""
