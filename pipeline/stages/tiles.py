@@ -24,6 +24,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import cv2
+import numba
 import numpy as np
 
 from pipeline.errors import OhrcError
@@ -73,11 +75,17 @@ class Tile:
     def contains(self, x: Any, y: Any) -> Any:
         """Whether chip points (x, y: OpenCV convention, pixel centres at integers) fall in
         the core, as a boolean array: the cores of a layout partition the chip."""
+        x0, y0, x1, y1 = self.bounds()
+        return (x >= x0) & (x < x1) & (y >= y0) & (y < y1)
+
+    def bounds(self) -> tuple[float, float, float, float]:
+        """The core's extent (x0, y0, x1, y1) in chip px: a point lies in it when x0 <= x <
+        x1 and y0 <= y < y1 (its pixels' edges, half a pixel off their centres)."""
         return (
-            (x >= self.x - 0.5)
-            & (x < self.x + self.width - 0.5)
-            & (y >= self.y - 0.5)
-            & (y < self.y + self.height - 0.5)
+            self.x - 0.5,
+            self.y - 0.5,
+            self.x + self.width - 0.5,
+            self.y + self.height - 0.5,
         )
 
 
@@ -103,13 +111,9 @@ class TilePlacement:
 
     def in_core(self, tile: Tile, mask: np.ndarray) -> np.ndarray:
         """``mask`` (rectified frame) restricted to the pixels whose left chip position
-        lies in the tile's core."""
-        v, u = np.nonzero(mask)
-        x, y = self.left_chip(u.astype(float), v.astype(float))
-        out = np.zeros(mask.shape, bool)
-        keep = tile.contains(x, y)
-        out[v[keep], u[keep]] = True
-        return out
+        (``left_chip``) lies in the tile's core (``Tile.contains``)."""
+        inverse = cv2.invertAffineTransform(self.rect.left)
+        return _in_core(mask, inverse, np.array(self.left_origin, float), np.array(tile.bounds()))
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -127,6 +131,25 @@ class TilePlacement:
             tuple(data["left_origin"]),
             tuple(data["right_origin"]),
         )
+
+
+@numba.njit(cache=True)
+def _in_core(
+    mask: np.ndarray, inverse: np.ndarray, origin: np.ndarray, bounds: np.ndarray
+) -> np.ndarray:
+    """``TilePlacement.in_core`` pixel by pixel: the chip position of rectified (u, v) by
+    the affine ``inverse`` (2 x 3) plus ``origin``, tested against the core's ``bounds``
+    (x0, y0, x1, y1). Compiled: numpy's index and position arrays of every masked pixel
+    of a tile's frame took 0.4 s and 0.4 GB (strip preset, 2026-12-25)."""
+    h, w = mask.shape
+    out = np.zeros((h, w), np.bool_)
+    for v in range(h):
+        for u in range(w):
+            if mask[v, u]:
+                x = inverse[0, 0] * u + inverse[0, 1] * v + inverse[0, 2] + origin[0]
+                y = inverse[1, 0] * u + inverse[1, 1] * v + inverse[1, 2] + origin[1]
+                out[v, u] = bounds[0] <= x < bounds[2] and bounds[1] <= y < bounds[3]
+    return out
 
 
 def layout(width: int, height: int, tile_px: int) -> list[Tile]:

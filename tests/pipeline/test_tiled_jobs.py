@@ -13,9 +13,10 @@ import pytest
 import rasterio
 
 from pipeline.errors import OhrcError
+from pipeline.geometry.rectify import Rectification
 from pipeline.pipelines.stereo import run_pipeline
 from pipeline.stage import Cancelled, StageError
-from pipeline.stages.tiles import Tile, layout, load_layout, tile_count
+from pipeline.stages.tiles import Tile, TilePlacement, layout, load_layout, tile_count
 from pipeline.synthetic.archive import build_archive
 from pipeline.synthetic.presets import tiny
 
@@ -68,6 +69,23 @@ def test_layout_partitions_the_window():
     assert tile_count(10**12, 10**12, 2048) == (10**12 // 2048) ** 2  # counted, not listed
     edge = Tile("t", 0, 0, 2, 2)
     assert edge.contains(np.array([-0.5, 1.49, 1.5]), np.zeros(3)).tolist() == [True, True, False]
+
+
+def test_a_tiles_core_in_its_rectified_frame_is_where_its_chip_points_fall() -> None:
+    """``in_core`` (compiled) against its definition: the rectified pixels whose left chip
+    position (``left_chip``) the tile's core contains, on a frame turned by 30 degrees and
+    shifted off the chip's origin, with a mask that leaves pixels out."""
+    turn = np.radians(30)
+    left = np.array([[np.cos(turn), np.sin(turn), 40.0], [-np.sin(turn), np.cos(turn), 300.0]])
+    rect = Rectification(left, left.copy(), 500, 520, 0.0)
+    placed = TilePlacement(rect, (100, 60), (0, 0))
+    tile = Tile("r0c0", 180, 120, 160, 150)
+    mask = np.random.default_rng(4).random((520, 500)) < 0.8
+    v, u = np.mgrid[0:520, 0:500].astype(float)
+    x, y = placed.left_chip(u, v)
+    expected = mask & tile.contains(x, y)
+    assert expected.sum() > 10000 and (mask & ~expected).sum() > 10000
+    np.testing.assert_array_equal(placed.in_core(tile, mask), expected)
 
 
 def test_several_tiles_make_one_dem(serial):
