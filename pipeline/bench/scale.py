@@ -90,12 +90,15 @@ def measure(
 
 def scaling(spec: dict, work: Path) -> dict[str, Any]:
     """The job on one worker process and on two, in ``SCALING_ROUNDS`` rounds of one run
-    each, back to back: the speed-up is the median of the rounds' ratios (this host's
-    speed moves by up to a quarter from one minute to the next, a ratio of neighbouring
-    runs much less); also the best seconds of each and their ratio, every run's seconds
-    and DEM digest (its job folder, under ``work``, is kept), and whether every run gave
-    the same DEM."""
+    each, back to back, after one untimed run: the speed-up is the median of the rounds'
+    ratios (this host's speed moves by up to a quarter from one minute to the next, a
+    ratio of neighbouring runs much less); also the best seconds of each and their ratio,
+    every run's seconds and DEM digest (its job folder, under ``work``, is kept), and
+    whether every run gave the same DEM."""
     runs: dict[int, list[dict[str, Any]]] = {1: [], 2: []}
+    # untimed: on a fresh install the first job compiles the kernels into numba's cache,
+    # which would slow that round's one-worker run alone (81 against 63-67 s, 2026-12-25)
+    job_figures(spec, work / "scaling-warm-up", workers=2)
     for round_ in range(SCALING_ROUNDS):
         for n in runs:
             runs[n].append(job_figures(spec, work / f"scaling-{n}-{round_}", workers=n))
