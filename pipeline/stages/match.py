@@ -70,6 +70,12 @@ PATCH_PX = 1024
 """Side of the left chip patches a large window's tie points are matched in: one centred
 in each cell of side ``PATCH_STEP_PX``, so they spread over the whole window."""
 PATCH_STEP_PX = 2048
+PATCH_KEYPOINTS = MAX_KEYPOINTS // 4
+"""Fewest keypoints a patch keeps (it keeps ``candidates`` where that is more: 7 680 for
+the default 1 000 tie points): a patch's area is a quarter of a 2 048 px chip's, whose
+``MAX_KEYPOINTS`` it would otherwise hold at 4 times the density. With 20 000 keypoints a
+patch, the strip preset's match stage took 16.5 s, against 5.5 s with 7 680, for the same
+360 tie points (one process, 2026-12-25)."""
 COARSE_PX = 1024
 """Longest side of the two chips' coarse match (px), which sends each patch to its right
 area: its affine map needs to hold to a few coarse pixels only (the patches' margin)."""
@@ -126,7 +132,7 @@ def match_patch(
             read_chip_window(crop / "left.tif", box),
             read_chip_window(crop / "right.tif", right_box),
             per_cell,
-            candidates(per_cell),
+            max(candidates(per_cell), PATCH_KEYPOINTS),
         )
     except OhrcError:
         return None
