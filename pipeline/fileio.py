@@ -5,10 +5,11 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+import zipfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import IO
+from typing import IO, Literal
 
 import numpy as np
 
@@ -67,6 +68,39 @@ def save_arrays(path: Path, **arrays: np.ndarray) -> None:
         else:
             write_npz: Callable[..., None] = np.savez  # its stubs take no **dict
             write_npz(stream, **arrays)
+
+
+def mapped_array(path: Path, name: str) -> np.ndarray:
+    """The array ``name`` of an ``.npz`` written by ``save_arrays``, memory-mapped (read
+    only): a strided sample of it reads only the pages it touches. An array stored
+    compressed (not by ``save_arrays``), or empty, is read whole."""
+    with zipfile.ZipFile(path) as archive:
+        member = archive.getinfo(f"{name}.npy")
+        with archive.open(member) as stream:
+            version = np.lib.format.read_magic(stream)
+            read_header = _NPY_HEADERS.get(version)
+            if member.compress_type != zipfile.ZIP_STORED or read_header is None:
+                with np.load(path) as data:
+                    return np.asarray(data[name])
+            shape, fortran, dtype = read_header(stream)
+            header = stream.tell()
+    if 0 in shape:  # nothing to map
+        return np.empty(shape, dtype)
+    with open(path, "rb") as raw:
+        raw.seek(member.header_offset)
+        local = raw.read(30)  # the local file header: its name and extra field follow
+    start = member.header_offset + 30 + int.from_bytes(local[26:28], "little")
+    start += int.from_bytes(local[28:30], "little") + header
+    order: Literal["C", "F"] = "F" if fortran else "C"
+    return np.memmap(path, dtype=dtype, mode="r", offset=start, shape=shape, order=order)
+
+
+_NPY_HEADERS = {
+    (1, 0): np.lib.format.read_array_header_1_0,
+    (2, 0): np.lib.format.read_array_header_2_0,
+}
+"""The ``.npy`` header readers by format version (numpy writes 1.0, or 2.0 for a very
+long header)."""
 
 
 def existing_file(path: str | Path, field: str) -> str:

@@ -28,7 +28,7 @@ from pyproj import Transformer
 from pipeline.camera.surface import MOON_LONLAT
 from pipeline.coreg.steps import transform_points
 from pipeline.errors import OhrcError
-from pipeline.fileio import save_arrays
+from pipeline.fileio import mapped_array, save_arrays
 from pipeline.formats.raster import NODATA, CogWriter
 from pipeline.geometry.geodesy import LocalFrame, local_crs, lonlat_to_xyz, xyz_to_lonlat
 from pipeline.geometry.gridding import splat
@@ -88,8 +88,8 @@ def sample_cloud(points_stage: Path, tiles: list[Tile], move: MapMove | None = N
     parts = []
     for tile, count in zip(tiles, counts):
         if count:
-            with np.load(tile_folder(points_stage, tile) / "points.npz") as cloud:
-                parts.append(cloud["xyz"][::step].copy())  # not a view holding the tile
+            xyz = mapped_array(tile_folder(points_stage, tile) / "points.npz", "xyz")
+            parts.append(np.array(xyz[::step]))  # the sampled rows' pages read, copied
     if not parts:
         raise OhrcError(
             "no points to grid: the stereo stage found no valid disparity "
