@@ -74,7 +74,7 @@ def mapped_array(path: Path, name: str) -> np.ndarray:
     """The array ``name`` of an ``.npz`` written by ``save_arrays``, memory-mapped (read
     only): a strided sample of it reads only the pages it touches. An array stored
     compressed (not by ``save_arrays``), or empty, is read whole."""
-    with zipfile.ZipFile(path) as archive:
+    with open(path, "rb") as raw, zipfile.ZipFile(raw) as archive:
         member = archive.getinfo(f"{name}.npy")
         with archive.open(member) as stream:
             version = np.lib.format.read_magic(stream)
@@ -84,9 +84,8 @@ def mapped_array(path: Path, name: str) -> np.ndarray:
                     return np.asarray(data[name])
             shape, fortran, dtype = read_header(stream)
             header = stream.tell()
-    if 0 in shape:  # nothing to map
-        return np.empty(shape, dtype)
-    with open(path, "rb") as raw:
+        if 0 in shape:  # nothing to map
+            return np.empty(shape, dtype)
         raw.seek(member.header_offset)
         local = raw.read(30)  # the local file header: its name and extra field follow
     start = member.header_offset + 30 + int.from_bytes(local[26:28], "little")

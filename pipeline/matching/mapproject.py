@@ -127,7 +127,9 @@ def total_disparity(levels: np.ndarray, prior: np.ndarray, first: int) -> np.nda
     matched warped column u + k, which holds the right rectified column u + k + prior(v,
     u + k) + first (``prior`` read by linear interpolation along the row, clamped at its
     ends)."""
-    return _total_disparity(levels.astype(np.float32), prior.astype(np.float32), first)
+    return _total_disparity(
+        np.ascontiguousarray(levels, np.float32), np.ascontiguousarray(prior, np.float32), first
+    )
 
 
 @numba.njit(cache=True)
