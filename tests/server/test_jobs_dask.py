@@ -5,6 +5,7 @@ detail shows the dashboard."""
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -15,6 +16,7 @@ from sqlalchemy.orm import Session
 from jobs_pipeline import TEST_PIPELINE, TEST_STAGES
 from jobs_support import WINDOW, api_state, product_ids
 from pipeline.stage import run_stages
+from pipeline.worker_start import TILE_WORK_MODULES
 from server.api.app import create_app
 from server.core.settings import JobSettings, Settings, SettingsError
 from server.jobs.dask_client import close_client, dashboard_link, get_client
@@ -41,6 +43,8 @@ def test_tiles_over_a_local_cluster_equal_the_serial_result(tiny_archive: Path, 
         assert set(niceness.values()) == {JobSettings.job_nice}
         trim = client.run(os.environ.get, "MALLOC_TRIM_THRESHOLD_")  # glibc's own thresholds
         assert set(trim.values()) == {None}
+        missing = client.run(lambda: sorted(set(TILE_WORK_MODULES) - set(sys.modules)))
+        assert set(map(tuple, missing.values())) == {()}  # imported when the worker started
         over_dask = run_stages(
             list(TEST_STAGES), _spec(tiny_archive), tmp_path / "dask", client=client
         )
