@@ -81,15 +81,27 @@ def prior_disparity(at: np.ndarray, values: np.ndarray, height: int, width: int)
     vs = np.arange(0, height + LATTICE_PX, LATTICE_PX, dtype=np.float64)
     grid_u, grid_v = np.meshgrid(us, vs)
     lattice = gaussian_filter(_surface(at, values, grid_u, grid_v), SMOOTHING, mode="nearest")
-    return _upsampled(_upsampled(lattice, height).T, width).T.astype(np.float32)
+    return _bilinear(lattice, height, width)
 
 
-def _upsampled(lattice: np.ndarray, count: int) -> np.ndarray:
-    """Rows 0 .. count - 1 of a lattice of rows every ``LATTICE_PX``, linearly between them
-    (numpy, so that every process and thread count gives the same bits)."""
-    at = np.arange(count)
-    row, fraction = at // LATTICE_PX, (at % LATTICE_PX / LATTICE_PX)[:, None]
-    return lattice[row] * (1 - fraction) + lattice[row + 1] * fraction
+@numba.njit(cache=True)
+def _bilinear(lattice: np.ndarray, height: int, width: int) -> np.ndarray:
+    """Pixels (float32, ``height`` x ``width``) of a lattice (float64) of a node every
+    ``LATTICE_PX`` px, the first at pixel (0, 0), bilinear between its nodes: linear
+    along the columns first, then along the rows, in float64. Compiled, row by row (the
+    numpy version's full-frame float64 temporaries took 0.2 s on a tile of the strip
+    preset, more with another process streaming memory beside it); the same operations
+    in the same order as that version, so the same bits in every process."""
+    out = np.empty((height, width), np.float32)
+    row = np.empty(lattice.shape[1], np.float64)
+    for i in range(height):
+        node, fraction = i // LATTICE_PX, (i % LATTICE_PX) / LATTICE_PX
+        for c in range(lattice.shape[1]):
+            row[c] = lattice[node, c] * (1 - fraction) + lattice[node + 1, c] * fraction
+        for j in range(width):
+            across, part = j // LATTICE_PX, (j % LATTICE_PX) / LATTICE_PX
+            out[i, j] = np.float32(row[across] * (1 - part) + row[across + 1] * part)
+    return out
 
 
 def residual_range(at: np.ndarray, values: np.ndarray, margin_px: int) -> tuple[int, int]:

@@ -9,6 +9,8 @@ from scipy.ndimage import gaussian_filter, map_coordinates
 from pipeline.geometry.rectify import Rectification, warp_right
 from pipeline.matching.dense import dense_disparity
 from pipeline.matching.mapproject import (
+    LATTICE_PX,
+    _bilinear,
     prior_disparity,
     residual_range,
     surface_points,
@@ -137,3 +139,28 @@ def test_the_total_disparity_reads_the_prior_where_the_match_landed() -> None:
     np.testing.assert_array_equal(np.isnan(total), np.isnan(levels))
     np.testing.assert_allclose(total, expected, atol=1e-4, equal_nan=True)
     assert (np.arange(W)[None, :] + levels < 0).any()  # the clamped start is exercised
+
+
+def test_the_lattice_is_read_bilinearly_between_its_nodes() -> None:
+    """A lattice sampling a bilinear function f(u, v) = a + b u + c v + e u v at nodes
+    every ``LATTICE_PX`` px gives f at every pixel (closed form: bilinear interpolation is
+    exact on it), the nodes' own values at the nodes, for sizes that are and are not a
+    multiple of the spacing."""
+    for height, width in ((64, 96), (61, 7)):
+        nodes_v = np.arange(0, height + LATTICE_PX, LATTICE_PX, dtype=np.float64)
+        nodes_u = np.arange(0, width + LATTICE_PX, LATTICE_PX, dtype=np.float64)
+
+        def f(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+            return 3.0 + 0.5 * u - 0.25 * v + 0.01 * u * v
+
+        lattice = f(*np.meshgrid(nodes_u, nodes_v))
+        pixels = _bilinear(lattice, height, width)
+        assert pixels.dtype == np.float32 and pixels.shape == (height, width)
+        u, v = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
+        np.testing.assert_allclose(pixels, f(u, v), rtol=1e-6, atol=1e-5)
+        np.testing.assert_array_equal(
+            pixels[::LATTICE_PX, ::LATTICE_PX],
+            lattice[: len(range(0, height, LATTICE_PX)), : len(range(0, width, LATTICE_PX))].astype(
+                np.float32
+            ),
+        )
