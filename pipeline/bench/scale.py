@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shutil
 import statistics
 import tempfile
 import threading
@@ -93,15 +94,18 @@ def scaling(spec: dict, work: Path) -> dict[str, Any]:
     each, back to back, after one untimed run: the speed-up is the median of the rounds'
     ratios (this host's speed moves by up to a quarter from one minute to the next, a
     ratio of neighbouring runs much less); also the best seconds of each and their ratio,
-    every run's seconds and DEM digest (its job folder, under ``work``, is kept), and
-    whether every run gave the same DEM."""
+    every run's seconds and DEM digest, and whether every run gave the same DEM. Each
+    run's job folder (under ``work``) is deleted once its figures are taken: eleven runs
+    of the 6 144 x 4 096 window wrote 12 GB, and the outputs of earlier runs in the page
+    cache slowed later ones (see ``run``)."""
     runs: dict[int, list[dict[str, Any]]] = {1: [], 2: []}
     # untimed: on a fresh install the first job compiles the kernels into numba's cache,
     # which would slow that round's one-worker run alone (81 against 63-67 s, 2026-12-25)
-    job_figures(spec, work / "scaling-warm-up", workers=2)
+    _figures_then_delete(spec, work / "scaling-warm-up", workers=2)
     for round_ in range(SCALING_ROUNDS):
         for n in runs:
-            runs[n].append(job_figures(spec, work / f"scaling-{n}-{round_}", workers=n))
+            job = work / f"scaling-{n}-{round_}"
+            runs[n].append(_figures_then_delete(spec, job, workers=n))
     best = {n: min(done, key=lambda r: r["seconds"]) for n, done in runs.items()}
     ratios = [one["seconds"] / two["seconds"] for one, two in zip(runs[1], runs[2])]
     return {
@@ -115,6 +119,12 @@ def scaling(spec: dict, work: Path) -> dict[str, Any]:
         "runs_dem_sha256": {n: [r["dem_sha256"] for r in done] for n, done in runs.items()},
         "identical_dem": len({r["dem_sha256"] for done in runs.values() for r in done}) == 1,
     }
+
+
+def _figures_then_delete(spec: dict, job: Path, workers: int) -> dict[str, Any]:
+    figures = job_figures(spec, job, workers)
+    shutil.rmtree(job)
+    return figures
 
 
 def _window(overlap: list[int], width: int, height: int) -> list[int]:
