@@ -10,7 +10,9 @@ them from the heap instead, up to ``MMAP_THRESHOLD_BYTES``, and keeps up to
 ``TRIM_THRESHOLD_BYTES`` of freed heap for the next ones rather than returning it to the
 system. One stereo tile of the strip preset in one process: 2.03 s against 2.41 s
 (medians of six processes each, in turns), 92 000 against 250 000 page faults in a
-process, 30-60 MB more peak memory.
+process, 10-60 MB more peak memory. A Dask worker's peak on the strip preset's tiles is
+1.5-1.6 GB, as with glibc's own thresholds (1.1 GB with Dask's, which were slower: the
+README's Performance section), and its resident memory stays near that peak between jobs.
 """
 
 from __future__ import annotations
