@@ -3,6 +3,11 @@
 # scheduler` / `dask worker` through DASK_CONFIG (docker-compose.yml).
 distributed:
   worker:
-    # Sets the allocator (pipeline.allocator) and imports the stages' tile functions when a
-    # worker starts, not in a job's first tasks.
+    # Imports the stages' tile functions when a worker starts, not in a job's first tasks.
     preload: [pipeline.worker_start]
+  nanny:
+    pre-spawn-environ:
+      # Dask sets 65536 by default. Any value also fixes glibc's mmap threshold at 128 kB,
+      # so that every numpy temporary above it is mapped afresh and faulted in page by page:
+      # the grid stage's four COGs took 6.2 s on two workers with it, 3.2-3.7 s without.
+      MALLOC_TRIM_THRESHOLD_: null

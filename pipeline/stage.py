@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from pipeline.allocator import tune_allocator
 from pipeline.errors import OhrcError
 from pipeline.fileio import write_json
 from pipeline.parameters import Parameter, resolve
@@ -157,10 +156,8 @@ def run_stages(
     """Run the selected stages of ``stages`` over ``job_dir``; return each stage's done.json.
 
     Stages before the selection must have finished already (their folders are inputs).
-    The spec's parameters are resolved first (defaults filled, values checked), and this
-    process's allocator is set for large arrays (``pipeline.allocator``).
+    The spec's parameters are resolved first (defaults filled, values checked).
     """
-    tune_allocator()
     spec = resolve(declared(stages), spec)
     job_dir = Path(job_dir)
     job_dir.mkdir(parents=True, exist_ok=True)

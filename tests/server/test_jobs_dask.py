@@ -15,7 +15,6 @@ from sqlalchemy.orm import Session
 
 from jobs_pipeline import TEST_PIPELINE, TEST_STAGES
 from jobs_support import WINDOW, api_state, product_ids
-from pipeline.allocator import tune_allocator
 from pipeline.stage import run_stages
 from pipeline.worker_start import TILE_WORK_MODULES
 from server.api.app import create_app
@@ -42,8 +41,8 @@ def test_tiles_over_a_local_cluster_equal_the_serial_result(tiny_archive: Path, 
         assert bound and set(bound) == {"127.0.0.1"}  # the dashboard: loopback only
         niceness = client.run(os.getpriority, os.PRIO_PROCESS, 0)  # the worker's event loop
         assert set(niceness.values()) == {JobSettings.job_nice}
-        tuned = client.run(lambda: tune_allocator.cache_info().currsize)  # by the preload
-        assert set(tuned.values()) == {1}
+        trim = client.run(os.environ.get, "MALLOC_TRIM_THRESHOLD_")  # glibc's own thresholds
+        assert set(trim.values()) == {None}
         missing = client.run(lambda: sorted(set(TILE_WORK_MODULES) - set(sys.modules)))
         assert set(map(tuple, missing.values())) == {()}  # imported when the worker started
         over_dask = run_stages(

@@ -119,4 +119,5 @@ def test_the_dask_services_read_the_pipelines_dask_settings(compose: dict):
         path = Path(compose["services"][name]["environment"]["DASK_CONFIG"])
         assert path == Path(workdir) / DASK_SETTINGS.relative_to(REPO), name
     settings = yaml.safe_load(DASK_SETTINGS.read_text())
+    assert settings["distributed"]["nanny"]["pre-spawn-environ"] == {"MALLOC_TRIM_THRESHOLD_": None}
     assert settings["distributed"]["worker"]["preload"] == ["pipeline.worker_start"]
