@@ -97,7 +97,7 @@ def scaling(spec: dict, work: Path) -> dict[str, Any]:
     every run's seconds and DEM digest, and whether every run gave the same DEM. Each
     run's job folder (under ``work``) is deleted once its figures are taken: eleven runs
     of the 6 144 x 4 096 window wrote 12 GB, and the outputs of earlier runs in the page
-    cache slowed later ones (see ``run``)."""
+    cache slowed later ones (see ``measure``)."""
     runs: dict[int, list[dict[str, Any]]] = {1: [], 2: []}
     # untimed: on a fresh install the first job compiles the kernels into numba's cache,
     # which would slow that round's one-worker run alone (81 against 63-67 s, 2026-12-25)
