@@ -68,7 +68,7 @@ def dense_disparity(
         disparity = sgbm_disparity(left, right, levels)
     else:
         raise OhrcError(f"unknown matcher {matcher!r}: choose one of {', '.join(MATCHERS)}")
-    return disparity, np.where(np.isfinite(disparity), 1.0, np.nan).astype(np.float32)
+    return disparity, np.where(np.isfinite(disparity), np.float32(1), np.float32(np.nan))
 
 
 def sgbm_disparity(left: np.ndarray, right: np.ndarray, levels: int) -> np.ndarray:

@@ -174,8 +174,9 @@ def band_starts(coarse: np.ndarray, shape: tuple[int, int], levels: int) -> np.n
     if not valid.any():
         return None
     filled = cv2.medianBlur(nearest_filled(coarse, valid), 3)
-    first = np.rint(_doubled(2 * filled, shape)) - BAND // 2
-    return np.clip(first, 0, levels - BAND).astype(np.int32)
+    # taken per coarse pixel, then repeated: the same values as at full resolution
+    first = np.clip(np.rint(2 * filled) - BAND // 2, 0, levels - BAND).astype(np.int32)
+    return _doubled(first, shape)
 
 
 def nearest_filled(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
@@ -193,15 +194,16 @@ def nearest_filled(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
 
 
 def _doubled(coarse: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """A half-resolution array (float32 or bool) at full resolution ``shape``: each coarse
-    pixel repeated over its 2 x 2 block, the last row and column repeated over an odd
+    """A half-resolution array (float32, int32 or bool) at full resolution ``shape``: each
+    coarse pixel repeated over its 2 x 2 block, the last row and column repeated over an odd
     remainder (OpenCV's nearest-neighbour resize to exactly twice the size: 8 against
     100 ms for numpy's repeat and pad on the benchmark's rectified chips)."""
     h, w = shape
     source = coarse.view(np.uint8) if coarse.dtype == np.bool_ else coarse
     size = (2 * source.shape[1], 2 * source.shape[0])
     full = cv2.resize(source, size, interpolation=cv2.INTER_NEAREST)
-    full = cv2.copyMakeBorder(full, 0, h - size[1], 0, w - size[0], cv2.BORDER_REPLICATE)
+    if (w, h) != size:
+        full = cv2.copyMakeBorder(full, 0, h - size[1], 0, w - size[0], cv2.BORDER_REPLICATE)
     return full.view(np.bool_) if coarse.dtype == np.bool_ else full
 
 
@@ -249,11 +251,7 @@ def _tiles(census_l, ok_l, census_r, ok_r, first, band, levels, starts, disparit
         y0, x0 = starts[t, 0], starts[t, 1]
         y1, x1 = min(y0 + TILE_ROWS, h), min(x0 + TILE_COLUMNS, w)
         top, bottom = max(y0 - TILE_MARGIN, 0), min(y1 + TILE_MARGIN, h)
-        lo, hi = w, 0  # the columns holding left data: the tile's width
-        for y in range(top, bottom):
-            for x in range(max(x0 - margin, 0), min(x1 + margin, w)):
-                if ok_l[y, x]:
-                    lo, hi = min(lo, x), max(hi, x + 1)
+        lo, hi = _data_columns(ok_l, top, bottom, max(x0 - margin, 0), min(x1 + margin, w))
         if max(lo, x0) >= min(hi, x1):
             continue
         starts_here = np.ascontiguousarray(first[top:bottom, lo:hi])
@@ -272,6 +270,26 @@ def _tiles(census_l, ok_l, census_r, ok_r, first, band, levels, starts, disparit
             out[:] = np.nan
             _winners(total[i], cost[i], starts_here[i], band, row_ok, ok_r[y, lo:], levels, out)
             disparity[y, own_lo:own_hi] = out[own_lo - lo : own_hi - lo]
+
+
+@numba.njit(cache=True)
+def _data_columns(ok, top, bottom, start, stop):
+    """The columns [lo, hi) of ``start`` .. ``stop`` - 1 holding data (``ok``) in any of
+    the rows ``top`` .. ``bottom`` - 1; lo >= hi where none does. Each row is read from
+    either end up to its first data pixel, or up to the columns already found."""
+    lo, hi = stop, start
+    for y in range(top, bottom):
+        a = start
+        while a < lo and not ok[y, a]:
+            a += 1
+        lo = min(lo, a)
+        if lo == stop:  # no data yet, this row read whole
+            continue
+        b = stop
+        while b > hi and not ok[y, b - 1]:
+            b -= 1
+        hi = max(hi, b)
+    return lo, hi
 
 
 @numba.njit(cache=True)

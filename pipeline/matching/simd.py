@@ -393,9 +393,27 @@ def _moved(builder, arrays, place, shift):
     """A predecessor's path costs at the levels below, at and above each of the 16 of a
     band starting ``shift`` (int32) levels above its own, ``BIG`` where those fall outside
     its band (lines[STRIDE place ..], with its pads), and its least in every lane
-    (lows[place])."""
+    (lows[place]). Where the bands start together (most pixels), the pads already give
+    ``BIG`` beyond the band: its values are read as they are, without the lane masks."""
+    base = _times(builder, place, STRIDE)
+    kept = [cgutils.alloca_once(builder, _V16) for _ in range(3)]
+    unmoved = builder.icmp_signed("==", shift, ir.Constant(shift.type, 0))
+    with builder.if_else(unmoved) as (same, other):
+        with same:
+            for k, slot in enumerate(kept):
+                builder.store(_vector(builder, arrays[1], _plus(builder, base, k), _V16), slot)
+        with other:
+            for slot, value in zip(kept, _masked(builder, arrays, base, shift)):
+                builder.store(value, slot)
+    levels = [builder.load(slot) for slot in kept]
+    return levels, _splat(builder, builder.load(builder.gep(arrays[2], [place])), _V16)
+
+
+def _masked(builder, arrays, base, shift):
+    """``_moved``'s three vectors for a band starting ``shift`` levels above the one at
+    lines[base ..]: each lane outside that band ``BIG``."""
     shift = builder.sext(_clamped(builder, shift, STRIDE), ir.IntType(64))
-    start = builder.add(_times(builder, place, STRIDE), shift)
+    start = builder.add(base, shift)
     lanes = ir.Constant(_V16, list(range(LANES)))
     lane = builder.add(_splat(builder, builder.trunc(shift, _I16), _V16), lanes)
     levels = []
@@ -405,7 +423,7 @@ def _moved(builder, arrays, place, shift):
             "<", builder.add(lane, _lanes(k, _V16)), _lanes(STRIDE, _V16)
         )
         levels.append(builder.select(inside, loaded, _lanes(int(BIG), _V16)))
-    return levels, _splat(builder, builder.load(builder.gep(arrays[2], [place])), _V16)
+    return levels
 
 
 def _clamped(builder, value, bound: int):

@@ -14,6 +14,7 @@ from scipy import ndimage
 from pipeline.matching.mgm import (
     BAND,
     TILE_ROWS,
+    _data_columns,
     _doubled,
     match_bands,
     mgm,
@@ -142,11 +143,34 @@ def test_mgm_memory_is_bounded_by_its_tiles():
 
 def test_a_coarse_level_doubles_onto_the_finer_one_as_numpy_repeats_it():
     rng = np.random.default_rng(5)
-    for shape in ((9, 12), (8, 13), (11, 11)):
+    for shape in ((9, 12), (8, 13), (11, 11), (10, 14)):
         coarse_shape = (shape[0] // 2, shape[1] // 2)
-        for coarse in (rng.random(coarse_shape).astype(np.float32), rng.random(coarse_shape) < 0.5):
+        values = rng.random(coarse_shape)
+        for coarse in (values.astype(np.float32), (values * 9).astype(np.int32), values < 0.5):
             full = np.repeat(np.repeat(coarse, 2, axis=0), 2, axis=1)
             pad = ((0, shape[0] - full.shape[0]), (0, shape[1] - full.shape[1]))
             doubled = _doubled(coarse, shape)
             assert doubled.dtype == coarse.dtype
             np.testing.assert_array_equal(doubled, np.pad(full, pad, mode="edge"))
+
+
+def test_a_tile_spans_the_columns_where_its_rows_hold_data():
+    """The first and last column with data in any row of a window, as numpy finds them, on
+    masks with empty rows, a turned chip's no-data corners and no data at all."""
+    rng = np.random.default_rng(6)
+    yy, xx = np.mgrid[0:40, 0:60]
+    masks = [
+        rng.random((40, 60)) < 0.02,
+        (yy + xx > 30) & (xx - yy < 35),
+        np.zeros((40, 60), bool),
+        np.ones((40, 60), bool),
+    ]
+    masks[0][5:9] = False
+    for ok in masks:
+        for top, bottom, start, stop in ((0, 40, 0, 60), (3, 17, 11, 50), (20, 21, 7, 8)):
+            columns = np.flatnonzero(ok[top:bottom, start:stop].any(axis=0)) + start
+            lo, hi = _data_columns(ok, top, bottom, start, stop)
+            if columns.size:
+                assert (lo, hi) == (columns[0], columns[-1] + 1)
+            else:
+                assert lo >= hi
