@@ -104,16 +104,33 @@ neighbour's term and never lower a pixel's least path cost."""
 
 
 def tile_bytes(width: int, band: int) -> int:
-    """Bytes one tile's arrays take, for an image ``width`` columns wide and a band of
-    ``band`` levels a pixel: its cost (uint8) and summed (uint16) volumes over the padded
-    band, the bands' first levels (int32), and ``SLOTS`` lines of path costs (uint16,
-    padded bands, with the bands for moved predecessors and the one before them all) with
-    their least."""
+    """Bytes one thread's tile arrays take (``tile_space``), for an image ``width`` columns
+    wide and a band of ``band`` levels a pixel."""
+    return sum(array.nbytes for array in tile_space(width, band, 1))
+
+
+def tile_space(width: int, band: int, threads: int) -> tuple[np.ndarray, ...]:
+    """The arrays each of ``threads`` threads holds its tiles in (a row each, for the
+    largest tile of an image ``width`` columns wide, a band of ``band`` levels a pixel):
+    the cost (uint8) and summed (uint16) volumes over the padded band, the bands' first
+    levels (int32), ``SLOTS`` lines of path costs (uint16, padded bands, with the bands
+    for moved predecessors and the one before them all) and their least, a row's
+    disparities (float32). Made once a call by numpy, whose large arrays the kernel backs
+    with huge pages where it allows them: a 4 KB page's first touch took about 4.5 us on
+    the benchmark host, and the stereo benchmark's MGM, run between the other matchers,
+    touched 8 000 fresh pages a call with arrays made tile by tile."""
     rows, levels = TILE_ROWS + 2 * TILE_MARGIN, _padded(band)
     columns = min(width, TILE_COLUMNS + 2 * max(TILE_MARGIN, band))
     longest = max(rows, columns)
-    lines = (SLOTS * longest + 3) * (levels + 2) * 2 + SLOTS * longest * 2
-    return rows * columns * (3 * levels + 4) + lines
+    volume = (threads, rows * columns * levels)
+    return (
+        np.empty(volume, np.uint8),
+        np.empty(volume, np.uint16),
+        np.empty((threads, rows * columns), np.int32),
+        np.empty((threads, (SLOTS * longest + 3) * (levels + 2)), np.uint16),
+        np.empty((threads, SLOTS * longest), np.uint16),
+        np.empty((threads, columns), np.float32),
+    )
 
 
 def mgm(left: np.ndarray, right: np.ndarray, levels: int) -> np.ndarray:
@@ -160,8 +177,9 @@ def match_bands(
         np.arange(0, left.shape[1], TILE_COLUMNS),
     )
     starts = np.stack(np.meshgrid(rows, columns, indexing="ij"), axis=-1).reshape(-1, 2)
+    space = tile_space(left.shape[1], band, numba.get_num_threads())
     with numba.parallel_chunksize(1):
-        _tiles(census_l, ok_l, census_r, ok_r, first, band, levels, starts, disparity)
+        _tiles(census_l, ok_l, census_r, ok_r, first, band, levels, starts, disparity, space)
     return disparity
 
 
@@ -240,10 +258,10 @@ def _census(image, r, bits):
 
 
 @numba.njit(cache=True, parallel=True)
-def _tiles(census_l, ok_l, census_r, ok_r, first, band, levels, starts, disparity):
+def _tiles(census_l, ok_l, census_r, ok_r, first, band, levels, starts, disparity, space):
     """The tiles whose first pixels are ``starts`` (rows of y, x), in parallel: each over
-    its rows and columns with margins, trimmed to where they hold left data, its own
-    pixels' disparities written."""
+    its rows and columns with margins, trimmed to where they hold left data, in its
+    thread's row of ``space`` (``tile_space``), its own pixels' disparities written."""
     h, w = census_l.shape
     width = _padded(band)
     margin = max(TILE_MARGIN, band)  # columns: a right pixel's left candidates lie a band apart
@@ -254,16 +272,21 @@ def _tiles(census_l, ok_l, census_r, ok_r, first, band, levels, starts, disparit
         lo, hi = _data_columns(ok_l, top, bottom, max(x0 - margin, 0), min(x1 + margin, w))
         if max(lo, x0) >= min(hi, x1):
             continue
-        starts_here = np.ascontiguousarray(first[top:bottom, lo:hi])
-        cost = _costs(census_l, ok_l, census_r, ok_r, starts_here, band, width, top, lo)
-        total = np.zeros(cost.shape, np.uint16)
-        longest = max(bottom - top, hi - lo)
+        own = numba.get_thread_id()
+        rows, columns = bottom - top, hi - lo
+        starts_here = space[2][own, : rows * columns].reshape((rows, columns))
+        starts_here[:] = first[top:bottom, lo:hi]
+        cost = space[0][own, : rows * columns * width].reshape((rows, columns, width))
+        _costs(census_l, ok_l, census_r, ok_r, starts_here, band, top, lo, cost)
+        total = space[1][own, : cost.size].reshape(cost.shape)
+        total[:] = 0
+        longest = max(rows, columns)
         # SLOTS lines of bands, two for moved predecessors, one before them (``_moved``)
-        lines = np.empty((SLOTS * longest + 3) * (width + 2), np.uint16)[width + 2 :]
-        lows = np.empty(SLOTS * longest, np.uint16)
+        lines = space[3][own, : (SLOTS * longest + 3) * (width + 2)][width + 2 :]
+        lows = space[4][own, : SLOTS * longest]
         for dx, dy in DIRECTIONS:
             _aggregate(cost, starts_here, lines, lows, total, dx, dy)
-        out = np.empty(hi - lo, np.float32)
+        out = space[5][own, :columns]
         own_lo, own_hi = max(x0, lo), min(x1, hi)  # its own columns holding data
         for y in range(y0, y1):
             i, row_ok = y - top, ok_l[y, lo:hi]
@@ -299,15 +322,15 @@ def _padded(band):
 
 
 @numba.njit(cache=True)
-def _costs(census_l, ok_l, census_r, ok_r, first, band, width, top, lo):
-    """The cost volume (rows, columns, ``width``) of the tile whose pixel (0, 0) is the
-    image's (top, lo): uint8 Hamming distances at the levels first[y, x] .. first[y, x] +
-    band - 1, ``CENSUS_BITS // 2`` where either census window touches no data or the level
-    reaches beyond the right row, ``PAD_COST`` at the padding levels band .. width - 1.
-    The loop over the levels holds no branch (SIMD)."""
-    rows, columns = first.shape
+def _costs(census_l, ok_l, census_r, ok_r, first, band, top, lo, cost):
+    """The cost volume ``cost`` (rows, columns, width) of the tile whose pixel (0, 0) is
+    the image's (top, lo): uint8 Hamming distances at the levels first[y, x] .. first[y,
+    x] + band - 1, ``CENSUS_BITS // 2`` where either census window touches no data or the
+    level reaches beyond the right row, ``PAD_COST`` at the padding levels band .. width -
+    1. The loop over the levels holds no branch (SIMD)."""
+    rows, columns, width = cost.shape
     half = np.uint8(CENSUS_BITS // 2)
-    cost = np.full((rows, columns, width), half, np.uint8)
+    cost[:] = half
     flat = cost.ravel()
     for i in range(rows):
         y = top + i
@@ -320,7 +343,6 @@ def _costs(census_l, ok_l, census_r, ok_r, first, band, width, top, lo):
             for d in range(0, width, LANES):
                 census_step(codes, U(start + d), code, ok, half, flat, U(at + d))
     cost[:, :, band:] = PAD_COST
-    return cost
 
 
 @numba.njit(cache=True)

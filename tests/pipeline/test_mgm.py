@@ -8,6 +8,7 @@ import json
 import subprocess
 import sys
 
+import numba
 import numpy as np
 from scipy import ndimage
 
@@ -117,6 +118,23 @@ before = status("VmRSS")
 mgm(left, right, levels)
 print(json.dumps({"growth": status("VmHWM") - before}))
 """
+
+
+def test_threads_share_the_tiles_without_changing_the_result():
+    """Four tiles a thread at most: each thread reuses its own arrays (``tile_space``),
+    tile after tile, whatever number of threads runs them."""
+    left, right, _ = rendered_pair(2 * TILE_ROWS + 40, 700, 40, seed=8)
+    left[300:, :200] = np.nan
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = mgm(left, right, 40)
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+        many = mgm(left, right, 40)
+    finally:
+        numba.set_num_threads(before)
+    assert np.isfinite(one).mean() > 0.6
+    assert np.array_equal(one, many, equal_nan=True)
 
 
 def test_mgm_memory_is_bounded_by_its_tiles():
