@@ -196,7 +196,7 @@ def reference_throughput(left: np.ndarray, right: np.ndarray, runs: int = 5) -> 
     interpolation (MGM's parabola through the summed costs: the matcher against the
     matcher; the sub-pixel step is the same whatever the matcher and timed in ``ncc``).
     OpenCV is timed on its own call (``compute`` on the 8-bit pair), not the conversions
-    around it. Ratios: ours over OpenCV's Mpx/s."""
+    around it. Ratios: ours over OpenCV's Mpx/s (``_ratios``)."""
     right = right[:, : left.shape[1] + LEVELS + 2 * RADIUS]
     inside = int(np.isfinite(left).sum())
     ours_right, ours_left = opencv_inputs(left, right, LEVELS)
@@ -216,10 +216,12 @@ def reference_throughput(left: np.ndarray, right: np.ndarray, runs: int = 5) -> 
     out: dict = {"levels": LEVELS, "window": 2 * RADIUS + 1, "inside_mpx": inside / 1e6}
     _warm_up(LEVELS)
     out.update(_in_turns(candidates, inside, runs))
-    mpx = {name: out[name]["mpx_per_s"] for name in candidates}
-    out["ratio_ncc_sweep_to_stereobm"] = mpx["ohrc_ncc_sweep"] / mpx["opencv_stereobm_lr"]
-    out["ratio_ncc_to_stereobm"] = mpx["ohrc_ncc"] / mpx["opencv_stereobm_lr"]
-    out["ratio_mgm_to_sgbm_3way"] = mpx["ohrc_mgm"] / mpx["opencv_sgbm_3way"]
+    for mine, theirs, name in (
+        ("ohrc_ncc_sweep", "opencv_stereobm_lr", "ncc_sweep_to_stereobm"),
+        ("ohrc_ncc", "opencv_stereobm_lr", "ncc_to_stereobm"),
+        ("ohrc_mgm", "opencv_sgbm_3way", "mgm_to_sgbm_3way"),
+    ):
+        out.update(_ratios(out, mine, theirs, name))
     return out
 
 
@@ -238,17 +240,27 @@ def range_throughput(left: np.ndarray, right: np.ndarray, levels: int, runs: int
         "opencv_sgbm_3way": lambda: sgbm.compute(ours_right, ours_left),
     }
     out: dict = {"levels": levels, **_in_turns(candidates, inside, runs)}
-    out["ratio_mgm_to_sgbm_3way"] = (
-        out["ohrc_mgm"]["mpx_per_s"] / out["opencv_sgbm_3way"]["mpx_per_s"]
-    )
+    out.update(_ratios(out, "ohrc_mgm", "opencv_sgbm_3way", "mgm_to_sgbm_3way"))
     return out
+
+
+def _ratios(timed: dict, ours: str, theirs: str, name: str) -> dict:
+    """Our throughput over theirs (``_in_turns``'s figures): from the best runs
+    (``ratio_<name>``) and the median of the rounds' own ratios
+    (``ratio_<name>_median_of_rounds``, as ``pipeline.bench.scale`` reads its speed-up: a
+    slow spell of the host falls on one round's pair of runs)."""
+    rounds = np.array(timed[theirs]["rounds_s"]) / np.array(timed[ours]["rounds_s"])
+    return {
+        f"ratio_{name}": timed[ours]["mpx_per_s"] / timed[theirs]["mpx_per_s"],
+        f"ratio_{name}_median_of_rounds": float(np.median(rounds)),
+    }
 
 
 def _in_turns(candidates: dict, inside: int, runs: int) -> dict:
     """Each candidate's best wall time of ``runs`` warm runs taken in turns (one run of
-    every candidate a round, so that the host's slower minutes fall on all of them alike)
-    and its throughput over the ``inside`` left pixels with data (Mpx/s), with the numba
-    threads they ran on."""
+    every candidate a round, so that the host's slower minutes fall on all of them alike),
+    its throughput over the ``inside`` left pixels with data (Mpx/s) and every round's
+    time, with the numba threads they ran on."""
     wall: dict[str, list[float]] = {name: [] for name in candidates}
     for _ in range(runs):
         for name, call in candidates.items():
@@ -257,7 +269,11 @@ def _in_turns(candidates: dict, inside: int, runs: int) -> dict:
             wall[name].append(time.perf_counter() - started)
     out: dict = {"threads": numba.get_num_threads()}
     for name, seconds in wall.items():
-        out[name] = {"mpx_per_s": inside / 1e6 / min(seconds), "seconds": min(seconds)}
+        out[name] = {
+            "mpx_per_s": inside / 1e6 / min(seconds),
+            "seconds": min(seconds),
+            "rounds_s": seconds,
+        }
     return out
 
 
