@@ -351,19 +351,33 @@ def _line_step(builder, arrays, penalties, places, i, held=None, alone=False) ->
 def _after_one(builder, arrays, before, place, shift):
     """The pixel visited before as a predecessor (``_moved``'s levels and least): from the
     registers where its band starts on the same level (``shift`` 0), else from ``lines``."""
-    kept = [cgutils.alloca_once(builder, _V16) for _ in range(4)]
-    unmoved = builder.icmp_signed("==", shift, ir.Constant(shift.type, 0))
-    with builder.if_else(unmoved) as (same, other):
-        with same:
-            held = _beside(builder, builder.load(before[0])) + [builder.load(before[1])]
-            for slot, value in zip(kept, held):
-                builder.store(value, slot)
-        with other:
-            levels, least = _moved(builder, arrays, place, shift)
-            for slot, value in zip(kept, levels + [least]):
-                builder.store(value, slot)
-    values = [builder.load(slot) for slot in kept]
+    values = _chosen(
+        builder,
+        shift,
+        lambda: _beside(builder, builder.load(before[0])) + [builder.load(before[1])],
+        lambda: (
+            _masked(builder, arrays, _times(builder, place, STRIDE), shift)
+            + [_lows(builder, arrays, place)]
+        ),
+    )
     return values[:3], values[3]
+
+
+def _chosen(builder, shift, unmoved, moved) -> list:
+    """The vectors ``unmoved()`` gives where ``shift`` (int32) is 0, else those ``moved()``
+    gives (as many, each 16 uint16 lanes): a predecessor read one way where its band
+    starts on the pixel's level, the other where it must be moved."""
+    same = builder.icmp_signed("==", shift, ir.Constant(shift.type, 0))
+    slots: list = []
+    with builder.if_else(same) as (then, other):
+        with then:
+            for value in unmoved():
+                slots.append(cgutils.alloca_once(builder, _V16))
+                builder.store(value, slots[-1])
+        with other:
+            for slot, value in zip(slots, moved(), strict=True):
+                builder.store(value, slot)
+    return [builder.load(slot) for slot in slots]
 
 
 def _counted_loop(builder, count, step) -> None:
@@ -412,17 +426,18 @@ def _moved(builder, arrays, place, shift):
     (lows[place]). Where the bands start together (most pixels), the pads already give
     ``BIG`` beyond the band: its values are read as they are, without the lane masks."""
     base = _times(builder, place, STRIDE)
-    kept = [cgutils.alloca_once(builder, _V16) for _ in range(3)]
-    unmoved = builder.icmp_signed("==", shift, ir.Constant(shift.type, 0))
-    with builder.if_else(unmoved) as (same, other):
-        with same:
-            for k, slot in enumerate(kept):
-                builder.store(_vector(builder, arrays[1], _plus(builder, base, k), _V16), slot)
-        with other:
-            for slot, value in zip(kept, _masked(builder, arrays, base, shift)):
-                builder.store(value, slot)
-    levels = [builder.load(slot) for slot in kept]
-    return levels, _splat(builder, builder.load(builder.gep(arrays[2], [place])), _V16)
+    levels = _chosen(
+        builder,
+        shift,
+        lambda: [_vector(builder, arrays[1], _plus(builder, base, k), _V16) for k in range(3)],
+        lambda: _masked(builder, arrays, base, shift),
+    )
+    return levels, _lows(builder, arrays, place)
+
+
+def _lows(builder, arrays, place):
+    """A predecessor's least path cost (lows[place]) in every lane."""
+    return _splat(builder, builder.load(builder.gep(arrays[2], [place])), _V16)
 
 
 def _masked(builder, arrays, base, shift):
