@@ -15,18 +15,21 @@ the least S more than one level away), where the pixel's own census cost there i
 ``MAX_COST`` and where the right census window holds data.
 
 Search: coarse to fine, as ASP's semi-global matcher does. Above ``2 * BAND`` levels the
-pair at half resolution is matched first (``MAX_HALVINGS`` levels down at most, the
-coarsest searched over its whole range); each pixel then searches only a band of
-``BAND`` levels centred on its doubled coarse disparity (``band_starts``), and a
-predecessor's path costs are moved onto the pixel's band, levels outside its own band
-counting as unreachable. A minimum on the inner edge of a band is no match (the true one
-may lie beyond), and at the finest level a pixel whose coarse pixel found no match finds
-none either (its band, taken from the nearest coarse match, is a guess: on the stereo
-benchmark's pair 60 % of such matches were more than a level off). On that pair the
-valid pixels and those more than a level off (94.3 % and 4.3 %) are then those of the
-exhaustive search (95.0 % and 4.4 %; 93.3 % and 3.5 % against 94.2 % and 3.8 % with the
-uniqueness rule, 91.0 % and 2.4 % with the cost rule too). The work per pixel is that of
-``BAND`` levels whatever the search range.
+pair at half resolution is matched first over half the range, halved again while the
+range is above one band (``MAX_HALVINGS`` levels down at most), the coarsest searched
+over its whole range: at 64 levels the quarter resolution searches 16 levels, one vector
+step, where a coarse range of half the finer one plus a level (18, padded to 32) made
+MGM 8-9 % slower on the stereo benchmark's plain pair, with the same disparities there.
+Each pixel then searches only a band of ``BAND`` levels centred on its doubled coarse
+disparity (``band_starts``), and a predecessor's path costs are moved onto the pixel's
+band, levels outside its own band counting as unreachable. A minimum on the inner edge
+of a band is no match (the true one may lie beyond), and at the finest level a pixel
+whose coarse pixel found no match finds none either (its band, taken from the nearest
+coarse match, is a guess: on the stereo benchmark's pair 60 % of such matches were more
+than a level off). On that pair the valid pixels and those more than a level off (94.3 %
+and 4.3 %) are then those of the exhaustive search (95.0 % and 4.4 %; 93.3 % and 3.5 %
+against 94.2 % and 3.8 % with the uniqueness rule, 91.0 % and 2.4 % with the cost rule
+too). The work per pixel is that of ``BAND`` levels whatever the search range.
 
 Path costs are uint16 in half census bits (L <= 2 * 24 + P2 = 96, S <= 8 * 96), so a
 band's 16 levels are one SIMD register: costs, path costs and minima are computed 16
@@ -137,8 +140,10 @@ def mgm(left: np.ndarray, right: np.ndarray, levels: int) -> np.ndarray:
     """Disparity (float32 levels, left x matches right x + d; NaN where invalid) of a
     rectified pair (float32, NaN for no data); ``right`` is compared at columns
     x .. x + levels - 1 (columns beyond its width count as no data). Searched coarse to
-    fine (``_search``); a pixel whose band was a guess has no match."""
-    disparity, guessed = _search(left, right, levels, MAX_HALVINGS)
+    fine (``_search``) above ``2 * BAND`` levels, exhaustively up to that (a band's edge
+    rule and guessed bands cost 2 % of the valid pixels at 30 levels); a pixel whose band
+    was a guess has no match."""
+    disparity, guessed = _search(left, right, levels, MAX_HALVINGS if levels > 2 * BAND else 0)
     disparity[guessed] = np.nan
     return disparity
 
@@ -147,14 +152,15 @@ def _search(
     left: np.ndarray, right: np.ndarray, levels: int, halvings: int
 ) -> tuple[np.ndarray, np.ndarray]:
     """The disparity (as ``mgm``) and where the pixel's band was a guess (bool): above
-    ``2 * BAND`` levels, ``halvings`` > 0 and a large enough pair, the pair at half
-    resolution is matched first (with one halving less) and each pixel then
+    ``BAND`` levels, ``halvings`` > 0 and a large enough pair, the pair at half
+    resolution is matched first over half the range (levels 0 .. ceil(levels / 2) - 1,
+    whose doubles span the range; with one halving less) and each pixel then
     searches the ``BAND`` levels around its doubled coarse disparity, or around the
     nearest coarse match's where its coarse pixel found none (a guess: kept at the coarser
     levels, so that voids do not grow level by level)."""
     h, w = left.shape
-    if levels > 2 * BAND and min(h, w) >= 2 * MIN_SIZE and halvings > 0:
-        coarse, _ = _search(halve(left), halve(right), (levels + 1) // 2 + 1, halvings - 1)
+    if levels > BAND and min(h, w) >= 2 * MIN_SIZE and halvings > 0:
+        coarse, _ = _search(halve(left), halve(right), (levels + 1) // 2, halvings - 1)
         first = band_starts(coarse, (h, w), levels)
         if first is not None:
             guessed = _doubled(~np.isfinite(coarse), (h, w))
@@ -203,12 +209,14 @@ def nearest_filled(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
     a 1024 x 1024 image with 1.5 % scattered invalid pixels and a 100 x 120 hole, every
     chosen pixel lay at the exact Euclidean least distance, in 10 ms against scipy's exact
     transform's 64 ms; ties go either way)."""
-    holes = np.where(valid, 0, 1).astype(np.uint8)
+    holes = ~valid
     _, labels = cv2.distanceTransformWithLabels(
-        holes, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL
+        holes.view(np.uint8), cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL
     )
+    filled = values.astype(np.float32)
     # the labels number the valid pixels in row-major order, as boolean indexing takes them
-    return values[valid].astype(np.float32)[labels - 1]
+    filled[holes] = filled[valid][labels[holes] - 1]
+    return filled
 
 
 def _doubled(coarse: np.ndarray, shape: tuple[int, int]) -> np.ndarray:

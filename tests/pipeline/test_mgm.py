@@ -52,6 +52,23 @@ def test_the_coarse_to_fine_search_finds_what_the_exhaustive_one_finds():
     assert abs(nmad(error) - nmad(exhaustive - truth)) < 0.01
 
 
+def test_disparities_at_the_top_of_the_range_survive_the_pyramid():
+    """48 levels, searched at half resolution over 24 and at a quarter over 12: where the
+    truth lies in the range's top 6 levels, the coarse-to-fine search finds what the
+    exhaustive one finds there (the bands' edge rule costs some pixels, never a level)."""
+    levels = 48
+    left, right, truth = rendered_pair(256, 320, 64, seed=6)  # the truth up to 46.3 levels
+    right = right[:, : left.shape[1] + levels]
+    banded = mgm(left, right, levels)
+    exhaustive = match_bands(left, right, levels, np.zeros(left.shape, np.int32), levels)
+    top = truth > levels - 6
+    assert top.mean() > 0.08
+    assert np.isfinite(banded[top]).mean() > 0.8 * np.isfinite(exhaustive[top]).mean()
+    error = (banded - truth)[top]
+    assert np.mean(np.abs(error[np.isfinite(error)]) > 1) == 0
+    assert abs(nmad(error) - nmad((exhaustive - truth)[top])) < 0.01
+
+
 def test_bands_of_their_own_per_pixel_find_the_exhaustive_match():
     """Each pixel's band of 16 levels starts somewhere from 11 to 5 levels below the truth:
     neighbours' bands differ, so every predecessor's path costs are moved between bands."""
