@@ -27,8 +27,14 @@ from pipeline.matching.ncc import MatchResult, cell_starts, match, search_cells
 
 EXHAUSTIVE_LEVELS = 16
 """Search ranges up to this many levels are matched exhaustively."""
-CELL_ROWS, CELL_COLUMNS = 64, 128
-"""Pixels of one cell at the finer level; one range of levels is searched per cell."""
+CELL_ROWS, CELL_COLUMNS = 64, 256
+"""Pixels of one cell at the finer level; one range of levels is searched per cell. A cell
+also scores the n - 1 columns beyond either side for the left-right check (n its level
+count): in one process, in turns, the sweep on the stereo benchmark's plain pair at 64
+levels (16 a cell) took 0.92 and 0.93 times the time of 128-column cells in two runs
+(0.97 and 1.08 on its rectified chips, whose rows of cells mostly search every level),
+with the same valid pixels and NMAD; 32-row cells of 256 columns were faster on the
+plain pair and slower on the chips."""
 STEP = 4
 """Resolution ratio between two levels of the pyramid (a power of 2)."""
 LANES = 8

@@ -100,10 +100,11 @@ def test_coarse_to_fine_finds_what_the_exhaustive_search_finds():
 def test_where_the_coarse_pass_finds_nothing_the_search_is_the_exhaustive_one():
     """The right image unrelated to the left (no match within the range at any level): the
     rows of cells that would all search every level become one sweep each, whose result
-    is the exhaustive search's, bit for bit."""
-    levels = 96
-    left, _, _ = rendered_pair(256, 320, levels, seed=3)
-    _, right, _ = rendered_pair(256, 320, levels, seed=4)
+    is the exhaustive search's, bit for bit. Three cells a row and more: a row where a
+    spurious coarse match narrows one cell still costs less as one sweep."""
+    levels, width = 96, 3 * CELL_COLUMNS + 64
+    left, _, _ = rendered_pair(256, width, levels, seed=3)
+    _, right, _ = rendered_pair(256, width, levels, seed=4)
     exhaustive = match(left, right, levels, 4, 0.5)
     narrowed = coarse_to_fine(left, right, levels, 4, 0.5)
     assert np.array_equal(narrowed.disparity, exhaustive.disparity, equal_nan=True)
