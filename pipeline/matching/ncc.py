@@ -11,15 +11,15 @@ left-to-right winners are the maxima over d at each left pixel, the right-to-lef
 the maxima over the left pixels x = j - d of each right pixel j, kept for one row at a time.
 Sub-pixel disparity comes from a parabola through the three scores around the peak.
 Windows touching the image border or a no-data (NaN) pixel give no match, and left windows
-without statistics (no-data, textureless) take no part in either direction: their levels
-are not scored (the sums only slide past them), so the no-data frame around a turned chip
-costs little.
+without statistics (no-data, textureless) take no part in either direction (the sums
+only slide past them); the scored columns of a cell are those between its first and last
+left pixels with statistics, so the no-data frame around a turned chip costs little.
 
-The inner loops run over the levels of one pixel and compile to SIMD code: offsets into
-flat arrays are unsigned (no negative-index checks), the maxima over the levels (the left
-pixel's best level, each right pixel's best left pixel) are taken over int32 keys that
-hold the score's order in their high bits and the level in their low bits (eight lanes a
-register, as float32: int64 keys took four, and a compare and a blend each), and bands of
+A pixel's levels run as one explicit vector loop, 8 float32 levels a step
+(``pipeline.matching.ncc_steps``; a cell's level count rounded up to whole steps, the
+levels beyond it left out of the winners): the maxima over the levels (the left pixel's
+best level, each right pixel's best left pixel) are taken over int32 keys that hold the
+score's order in their high bits and the level in their low bits, and bands of
 rows run in parallel threads. The images are centred on their mean before the products
 are summed (the NCC does not change), which keeps the float32 running sums far from
 cancellation.
@@ -34,6 +34,7 @@ import numba
 import numpy as np
 
 from pipeline.errors import OhrcError
+from pipeline.matching.ncc_steps import STEP, pixel_levels
 
 MIN_DEVIATION = 1e-4
 """Windows whose standard deviation is below this (normalised units) are textureless."""
@@ -77,10 +78,9 @@ def match(
         )
     if cells is None:
         cells = search_cells(h, w, radius, BLOCK_ROWS, w, np.zeros(1, np.int64), np.full(1, levels))
-    left_c, mean_l, inv_l = _prepare(left, w, radius)
-    right_c, b_r, a_r = _prepare(right, w + levels - 1, radius)  # every column searched
-    b_r *= a_r
-    a_r *= np.float32(1.0 / (2 * radius + 1) ** 2)
+    left_c, mean_l, inv_l = _prepare(left, w, radius, False)
+    # every column searched, and those of the levels of a cell's last vector step beyond it
+    right_c, b_r, a_r = _prepare(right, w + levels + STEP - 2, radius, True)
     disparity = np.full((h, w), np.nan, np.float32)
     score = np.full((h, w), np.nan, np.float32)
     consistent = np.zeros((h, w), np.bool_)
@@ -93,6 +93,7 @@ def match(
             a_r,
             b_r,
             cells,
+            levels,
             radius,
             np.float32(min_score),
             disparity,
@@ -135,27 +136,30 @@ def cell_starts(
 
 
 def _prepare(
-    image: np.ndarray, width: int, radius: int
+    image: np.ndarray, width: int, radius: int, right: bool
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The image's first ``width`` columns (columns beyond it count as no data), centred on
     its mean with no-data set to 0, with the window means of the centred image and the
     inverse deviations (both 0 where a window leaves the image or touches no-data, the
-    inverse also where the deviation is below ``MIN_DEVIATION``), all float32 (h, width)."""
+    inverse also where the deviation is below ``MIN_DEVIATION``), all float32 (h, width);
+    for the ``right`` image, the means times the inverses and the inverses over the
+    window's pixel count (b_r and a_r of ``_sweep``) in their place."""
     image = np.ascontiguousarray(image, np.float32)
     sample = image[::8, ::8]
     sample = sample[np.isfinite(sample)]
     centre = float(sample.mean()) if sample.size else 0.0
     centred, mean, inverse = (np.zeros((image.shape[0], width), np.float32) for _ in range(3))
     with numba.parallel_chunksize(1):
-        _window_stats(image, radius, centre, centred, mean, inverse)
+        _window_stats(image, radius, centre, right, centred, mean, inverse)
     return centred, mean, inverse
 
 
 @numba.njit(cache=True, parallel=True)
-def _window_stats(image, r, centre, centred, mean, inverse):
+def _window_stats(image, r, centre, scaled, centred, mean, inverse):
     """Fill ``centred`` with image - centre (0 on no-data) and ``mean``, ``inverse`` with
-    the windows' means and inverse deviations (left 0 where undefined); the columns of the
-    outputs beyond the image stay 0. Running sums in float64, BLOCK_ROWS rows per task."""
+    the windows' means and inverse deviations (left 0 where undefined; ``scaled``: as
+    ``_stats_out``); the columns of the outputs beyond the image stay 0. Running sums in
+    float64, BLOCK_ROWS rows per task."""
     h, w = image.shape
     width = min(w, centred.shape[1])
     k = 2 * r + 1
@@ -187,7 +191,13 @@ def _window_stats(image, r, centre, centred, mean, inverse):
             _slide(count, s1, s2, r, boxes[0], boxes[1], boxes[2])
             stop = min(width, hi - r)  # the windows centred on columns lo + r .. stop - 1
             _stats_out(
-                boxes[0], boxes[1], boxes[2], n, mean[y, lo + r : stop], inverse[y, lo + r : stop]
+                boxes[0],
+                boxes[1],
+                boxes[2],
+                n,
+                scaled,
+                mean[y, lo + r : stop],
+                inverse[y, lo + r : stop],
             )
 
 
@@ -220,19 +230,26 @@ def _slide(count, s1, s2, r, box_c, box_1, box_2):
 
 
 @numba.njit(cache=True, fastmath={"arcp", "contract", "nsz"})
-def _stats_out(count, s1, s2, n, mean, inverse):
+def _stats_out(count, s1, s2, n, scaled, mean, inverse):
     """Means and inverse deviations from window sums (valid, v, v^2) of n pixels, as many
-    as ``mean`` holds; 0 where a window is not full, the inverse 0 where textureless."""
+    as ``mean`` holds; 0 where a window is not full, the inverse 0 where textureless.
+    ``scaled``: the means times the inverses and the inverses over n instead (float32
+    products of the float32 values)."""
+    over_n = np.float32(1.0 / n)
     for i in range(mean.size):
         m = s1[i] / n
         deviation = np.sqrt(max(s2[i] / n - m * m, 0.0))
         full = count[i] > n - 0.5
-        mean[i] = m if full else 0.0
-        inverse[i] = 1.0 / deviation if full and deviation > MIN_DEVIATION else 0.0
+        m32 = np.float32(m if full else 0.0)
+        inv32 = np.float32(1.0 / deviation if full and deviation > MIN_DEVIATION else 0.0)
+        mean[i] = m32 * inv32 if scaled else m32
+        inverse[i] = inv32 * over_n if scaled else inv32
 
 
 @numba.njit(cache=True, parallel=True, fastmath=True)
-def _sweep(left, right, mean_l, inv_l, a_r, b_r, cells, r, min_score, disparity, score, consistent):
+def _sweep(
+    left, right, mean_l, inv_l, a_r, b_r, cells, levels, r, min_score, disparity, score, consistent
+):
     """The matching sweep, cells in parallel, into ``disparity`` (NaN-filled), ``score``
     (NaN-filled) and ``consistent``. ``left``, ``right`` are centred with no-data set to 0;
     per right pixel a_r = inv_r / (2r+1)^2 and b_r = mean_r inv_r, so that NCC(x, d) =
@@ -241,7 +258,6 @@ def _sweep(left, right, mean_l, inv_l, a_r, b_r, cells, r, min_score, disparity,
     pixels up to count - 1 columns beyond its own on either side too, so that every right
     pixel its matches reach has all its left candidates for the left-right check."""
     h, w = left.shape
-    levels = right.shape[1] - w + 1
     for i in numba.prange(cells.shape[0]):
         y0, y1, out_lo, out_hi, first, n = cells[i]
         lo, hi = w, 0  # the scored columns with statistics
@@ -250,7 +266,8 @@ def _sweep(left, right, mean_l, inv_l, a_r, b_r, cells, r, min_score, disparity,
                 if inv_l[y, x] > 0:
                     lo, hi = min(lo, x), max(hi, x + 1)
         if max(lo, out_lo) < min(hi, out_hi) and n > 0:
-            band = Band(y0, y1, lo, hi, out_lo, out_hi, first, n, levels, r, right.shape[1])
+            steps = (n + STEP - 1) // STEP
+            band = Band(y0, y1, lo, hi, out_lo, out_hi, first, n, steps, levels, r, right.shape[1])
             _match_band(
                 band,
                 left,
@@ -266,10 +283,12 @@ def _sweep(left, right, mean_l, inv_l, a_r, b_r, cells, r, min_score, disparity,
             )
 
 
-Band = namedtuple("Band", "y0 y1 lo hi out_lo out_hi first n levels r width")
+Band = namedtuple("Band", "y0 y1 lo hi out_lo out_hi first n steps levels r width")
 """Rows y0 .. y1 - 1 and columns lo .. hi - 1 scored from one set of running sums over the
 levels first .. first + n - 1 (of ``levels`` in all) with windows of radius ``r``, the
-results kept at columns out_lo .. out_hi - 1; ``width`` is the right image's."""
+results kept at columns out_lo .. out_hi - 1; ``width`` is the right image's. The sums
+hold ``steps`` whole vector steps of levels (``pipeline.matching.ncc_steps``), those
+beyond the n-th left out of the winners."""
 
 
 @numba.njit(cache=True, fastmath=True, inline="always")
@@ -277,7 +296,8 @@ def _match_band(
     band, left, right, mean_l, inv_l, a_r, b_r, min_score, disparity, score, consistent
 ):
     """One cell: the column sums over its first window's rows, then row by row."""
-    n, r, wr, first = band.n, band.r, band.width, band.first
+    r, wr, first = band.r, band.width, band.first
+    n = band.steps * STEP  # the levels the sums hold
     x0 = band.lo - r  # the first column of the column sums
     span = band.hi - band.lo
     column = np.zeros((span + 2 * r) * n, np.float32)  # [x - x0, d]: sums of L[x] R[x + d]
@@ -311,10 +331,10 @@ def _match_row(band, y, column, work, left, right, mean_l, inv_l, a_r, b_r, scor
     ``work`` (-1 where the left window has no statistics) with the scores beside it, the
     best score of the cell's own pixels into ``score``, and the right pixels' winners'
     keys into ``work``."""
-    lo, hi, n, r, wr, first = band.lo, band.hi, band.n, band.r, band.width, band.first
+    lo, hi, r, wr, first = band.lo, band.hi, band.r, band.width, band.first
+    n = band.steps * STEP
     box, ncc, rl_key, best, sides = work
     x0 = lo - r
-    nu = U(n)
     y_new, y_old = y + r, max(y - r - 1, 0)  # the rows entering and leaving the window
     on = np.float32(1.0) if y > band.y0 else np.float32(0.0)  # none leaves at the start
     for x in range(lo - r, lo + r):
@@ -326,48 +346,43 @@ def _match_row(band, y, column, work, left, right, mean_l, inv_l, a_r, b_r, scor
             U(y_old * wr + x + first),
             left[y_new, x],
             on * left[y_old, x],
-            nu,
+            U(n),
         )
-    box[:] = 0.0
+    # element loops, not slice assignments: numba's parallel passes would turn those into
+    # loops of their own and move them past the steps, whose writes they do not see
+    for d in range(n):
+        box[d] = 0.0
+    for d in range(band.hi - band.lo + n):
+        rl_key[d] = np.int32(-(2**31))
     for x in range(lo - r, lo + r):
         for d in range(n):
             box[d] += column[(x - x0) * n + d]
-    rl_key[:] = np.int32(-(2**31))
     mask = _level_mask(n)
-    keep = np.int32(~mask)
     for x in range(lo, hi):
         c = x + r
-        _column_update(
-            column,
+        places = (
             U((c - x0) * n),
-            right,
+            U((x - r - 1 - x0 if x > lo else c - x0) * n),  # the first pixel's weight is 0
             U(y_new * wr + c + first),
             U(y_old * wr + c + first),
+            U(y * wr + x + first),
+            U(x - lo),
+        )
+        values = (
             left[y_new, c],
             on * left[y_old, c],
-            nu,
-        )
-        at_out, out_on = U((x - r - 1 - x0 if x > lo else c - x0) * n), np.float32(x > lo)
-        if inv_l[y, x] == 0:  # no statistics: slide the sums, take no part
-            _slide_box(box, column, U((c - x0) * n), at_out, out_on, nu)
-            best[x - lo] = -1
-            continue
-        top = _score_levels(
-            box,
-            column,
-            U((c - x0) * n),
-            at_out,
-            out_on,
-            a_r,
-            b_r,
-            U(y * wr + x + first),
+            np.float32(x > lo),
             mean_l[y, x],
             inv_l[y, x],
-            ncc,
-            mask,
-            nu,
         )
-        _right_winners(ncc, rl_key, keep, U(x - lo), nu)
+        scoring = inv_l[y, x] != 0  # no statistics: slide the sums, take no part
+        high = pixel_levels(
+            column, right, box, a_r, b_r, ncc, rl_key, places, values, mask, U(band.n), scoring
+        )
+        if not scoring:
+            best[x - lo] = -1
+            continue
+        top = mask - (high & mask)
         best[x - lo] = top
         if band.out_lo <= x < band.out_hi:
             score[y, x] = max(ncc[top], np.float32(0.0))  # top is any level if none > 0
@@ -381,7 +396,7 @@ def _check_row(band, y, work, min_score, disparity, score, consistent):
     peak on an edge of a narrowed range is no match (the best may lie beyond it)."""
     _, _, rl_key, best, sides = work
     lo, n, first = band.lo, band.n, band.first
-    mask = _level_mask(n)
+    mask = _level_mask(band.steps * STEP)
     for x in range(max(lo, band.out_lo), min(band.hi, band.out_hi)):
         top = best[x - lo]
         if top < 0:
@@ -407,30 +422,6 @@ def _column_update(column, at, right, at_in, at_out, value_in, value_out, n):
         column[at + d] += value_in * right[at_in + d] - value_out * right[at_out + d]
 
 
-@numba.njit(cache=True, fastmath=True, inline="always")
-def _score_levels(box, column, at_in, at_out, out_on, a_r, b_r, at_r, mean, inv, ncc, mask, n):
-    """Slide the box sums by one column (column sums at ``at_in`` in, ``out_on`` times
-    those at ``at_out`` out), write every level's NCC into ``ncc`` and return the first
-    level of the highest (``_level_key`` with the low bits ``mask`` of ``_level_mask(n)``:
-    an argmax over int32 keys, which the compiler vectorises in eight lanes)."""
-    bits = ncc.view(np.int32)
-    high = np.int32(-(2**31))
-    for d in range(n):
-        value = box[d] + column[at_in + d] - out_on * column[at_out + d]
-        box[d] = value
-        ncc[d] = (value * a_r[at_r + d] - mean * b_r[at_r + d]) * inv
-        key = _level_key(bits[d], ~mask, mask - np.int32(d))
-        high = key if key > high else high
-    return mask - (high & mask)
-
-
-@numba.njit(cache=True, fastmath=True, inline="always")
-def _slide_box(box, column, at_in, at_out, out_on, n):
-    """Slide the box sums by one column only (see ``_score_levels``)."""
-    for d in range(n):
-        box[d] += column[at_in + d] - out_on * column[at_out + d]
-
-
 @numba.njit(cache=True, inline="always")
 def _level_mask(n):
     """The int32 mask of the low bits that hold a level below ``n`` (0 for one level)."""
@@ -438,30 +429,6 @@ def _level_mask(n):
     while mask < n - 1:
         mask = np.int32(2 * mask + 1)
     return mask
-
-
-@numba.njit(cache=True, inline="always")
-def _level_key(bits, keep, level):
-    """The int32 key of a float32 score (its bit pattern ``bits``) and a level: the score's
-    bits, whose integer order is the float order for scores >= 0 (scores below 0 take the
-    key of 0: no match keeps them, ``match`` takes min_score >= 0), the low bits (those
-    not in ``keep``, from ``_level_mask``) replaced by ``level``. Keys order the scores,
-    ties broken by the level; scores closer than the dropped bits (a relative 2^-16 with
-    128 levels) count as ties."""
-    positive = bits if bits > np.int32(0) else np.int32(0)
-    return np.int32(np.int32(positive & np.int32(keep)) | np.int32(level))
-
-
-@numba.njit(cache=True, fastmath=True, inline="always")
-def _right_winners(ncc, rl_key, keep, at, n):
-    """Keep, per right pixel at + d, the key (``_level_key``) of its best left pixel so
-    far, the level d in its low bits: the first left pixel on ties, as left pixels come in
-    increasing x and so in decreasing d for one right pixel."""
-    bits = ncc.view(np.int32)
-    for d in range(n):
-        key = _level_key(bits[d], keep, np.int32(d))
-        old = rl_key[at + d]
-        rl_key[at + d] = key if key > old else old
 
 
 @numba.njit(cache=True, fastmath=True, inline="always")

@@ -12,7 +12,8 @@ from numpy.lib.stride_tricks import sliding_window_view
 from scipy.ndimage import gaussian_filter
 
 from pipeline.errors import OhrcError
-from pipeline.matching.ncc import MIN_DEVIATION, _level_key, _level_mask, match, search_cells
+from pipeline.matching.ncc import MIN_DEVIATION, U, _level_mask, match, search_cells
+from pipeline.matching.ncc_steps import pixel_levels
 
 TIE = 1e-4
 """Decisions closer than this in score are left out of the exact comparison: float32
@@ -114,25 +115,50 @@ def test_matcher_equals_the_numpy_reference(seed, radius):
     assert np.abs(fast.disparity[both] - disparity[both]).max() < 1e-3
 
 
-@pytest.mark.parametrize("levels", [1, 2, 8, 13, 64, 200])
+@numba.njit
+def step_keys(scores, mask, scoring):
+    """``pixel_levels`` on one pixel whose box sums are 1 and whose right statistics give
+    back ``scores`` (a_r = scores, mean 0, inverse 1; the column sums stay 0): the
+    returned left key and the right keys (from the lowest int32)."""
+    n = scores.size
+    column, right = np.zeros(2 * n, np.float32), np.zeros(2 * n, np.float32)
+    box, out = np.ones(n, np.float32), np.zeros(n, np.float32)
+    keys = np.full(n, np.int32(-(2**31)))
+    places = (U(0), U(n), U(0), U(n), U(0), U(0))
+    values = (np.float32(0), np.float32(0), np.float32(1), np.float32(0), np.float32(1))
+    high = pixel_levels(
+        column, right, box, scores, out, out, keys, places, values, mask, U(n), scoring
+    )
+    return high, keys
+
+
+@pytest.mark.parametrize("levels", [8, 16, 64, 200])
 def test_level_keys_order_scores_and_hold_levels(levels):
-    """The argmax keys: their order is the scores' (NCC in [-1, 1]) wherever two scores
-    differ by more than the dropped low bits and the higher is above 0 (scores below 0
-    all count as 0), and their low bits give back the level."""
+    """The vector step's keys: the right keys' order is the scores' (NCC in [-1, 1])
+    wherever two scores differ by more than the dropped low bits and the higher is above 0
+    (scores below 0 all count as 0), their low bits give back the level, and the left key
+    gives back the first level of the highest score (``mask`` - level in the low bits)."""
     mask = int(_level_mask(levels))
     assert mask >= levels - 1 and (mask + 1) & mask == 0 and mask < max(2 * levels - 1, 1)
-    scores = np.random.default_rng(levels).uniform(-1, 1, 4000).astype(np.float32)
-    scores[:4] = [-1.0, -0.0, 0.0, 1.0]
-    level = np.arange(scores.size) % levels
-    keys = np.array(
-        [_level_key(b, np.int32(~mask), np.int32(v)) for b, v in zip(scores.view(np.int32), level)]
-    )
+    rng = np.random.default_rng(levels)
+    scores = rng.uniform(-1, 1, (max(4000 // levels, 8), levels)).astype(np.float32)
+    scores[0, :4] = [-1.0, -0.0, 0.0, 1.0]
+    scores[1, -2:] = scores[1].max() + 0.01  # a tie: the first level wins
+    results = [step_keys(row, np.int32(mask), True) for row in scores]
+    keys = np.array([k for _, k in results]).ravel()
+    level = np.tile(np.arange(levels), len(scores))
+    flat = scores.ravel()
     assert np.array_equal(keys & mask, level)
-    assert np.all(keys[scores <= 0] >> mask.bit_length() == 0)
-    order = np.argsort(scores, kind="stable")
-    apart = (np.diff(scores[order]) > 2e-7 * 2 ** mask.bit_length()) & (scores[order][1:] > 0)
+    assert np.all(keys[flat <= 0] >> mask.bit_length() == 0)
+    order = np.argsort(flat, kind="stable")
+    apart = (np.diff(flat[order]) > 2e-7 * 2 ** mask.bit_length()) & (flat[order][1:] > 0)
     assert apart.mean() > 0.4
     assert np.all(np.diff(keys[order])[apart] > 0)
+    tops = np.array([mask - (high & mask) for high, _ in results])
+    assert np.array_equal(tops, np.argmax(keys.reshape(scores.shape) >> mask.bit_length(), axis=1))
+    assert tops[1] == levels - 2
+    high, unchanged = step_keys(scores[0], np.int32(mask), False)
+    assert high == 0 and np.all(unchanged == -(2**31))
 
 
 def test_negative_lowest_score_is_refused():
