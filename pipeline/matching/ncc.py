@@ -183,11 +183,11 @@ def _window_stats(image, r, centre, scaled, centred, mean, inverse):
         count, s1, s2 = np.zeros(hi - lo), np.zeros(hi - lo), np.zeros(hi - lo)
         boxes = np.zeros((3, hi - lo))  # over the whole window, per centre column
         for y in range(y0 - r, y0 + r + 1):
-            _stats_row(image[y, lo:hi], centre, 1.0, count, s1, s2)
+            _stats_rows(image[y, lo:hi], image[y, lo:hi], centre, 0.0, count, s1, s2)
         for y in range(y0, y1):
             if y > y0:
-                _stats_row(image[y + r, lo:hi], centre, 1.0, count, s1, s2)
-                _stats_row(image[y - r - 1, lo:hi], centre, -1.0, count, s1, s2)
+                entering, leaving = image[y + r, lo:hi], image[y - r - 1, lo:hi]
+                _stats_rows(entering, leaving, centre, 1.0, count, s1, s2)
             _slide(count, s1, s2, r, boxes[0], boxes[1], boxes[2])
             stop = min(width, hi - r)  # the windows centred on columns lo + r .. stop - 1
             _stats_out(
@@ -202,15 +202,17 @@ def _window_stats(image, r, centre, scaled, centred, mean, inverse):
 
 
 @numba.njit(cache=True)
-def _stats_row(row, centre, sign, count, s1, s2):
-    """Add (sign 1) or remove (-1) one image row from the column sums of valid, v, v^2."""
-    for x in range(row.size):
-        v = row[x]
-        ok = np.isfinite(v)
-        v = v - centre if ok else 0.0
-        count[x] += sign if ok else 0.0
-        s1[x] += sign * v
-        s2[x] += sign * v * v
+def _stats_rows(entering, leaving, centre, out, count, s1, s2):
+    """Add the ``entering`` image row to the column sums of valid, v, v^2 (v the value
+    minus ``centre``) and remove ``out`` times the ``leaving`` one (1, or 0: none)."""
+    for x in range(entering.size):
+        a, b = entering[x], leaving[x]
+        a_ok, b_ok = np.isfinite(a), np.isfinite(b)
+        va = a - centre if a_ok else 0.0
+        vb = b - centre if b_ok else 0.0
+        count[x] += (1.0 if a_ok else 0.0) - (out if b_ok else 0.0)
+        s1[x] += va - out * vb
+        s2[x] += va * va - out * vb * vb
 
 
 @numba.njit(cache=True)
