@@ -269,8 +269,8 @@ def _sweep(
                 if row[U(x)] > 0:
                     lo, hi = min(lo, x), max(hi, x + 1)
         if max(lo, out_lo) < min(hi, out_hi) and n > 0:
-            steps = (n + STEP - 1) // STEP
-            band = Band(y0, y1, lo, hi, out_lo, out_hi, first, n, steps, levels, r, right.shape[1])
+            held = -(-n // STEP) * STEP
+            band = Band(y0, y1, lo, hi, out_lo, out_hi, first, n, held, levels, r, right.shape[1])
             _match_band(
                 band,
                 left,
@@ -286,12 +286,12 @@ def _sweep(
             )
 
 
-Band = namedtuple("Band", "y0 y1 lo hi out_lo out_hi first n steps levels r width")
+Band = namedtuple("Band", "y0 y1 lo hi out_lo out_hi first n held levels r width")
 """Rows y0 .. y1 - 1 and columns lo .. hi - 1 scored from one set of running sums over the
 levels first .. first + n - 1 (of ``levels`` in all) with windows of radius ``r``, the
 results kept at columns out_lo .. out_hi - 1; ``width`` is the right image's. The sums
-hold ``steps`` whole vector steps of levels (``pipeline.matching.ncc_steps``), those
-beyond the n-th left out of the winners."""
+hold ``held`` levels, n rounded up to whole vector steps (``pipeline.matching.ncc_steps``),
+those beyond the n-th left out of the winners."""
 
 
 @numba.njit(cache=True, fastmath=True, inline="always")
@@ -300,7 +300,7 @@ def _match_band(
 ):
     """One cell: the column sums over its first window's rows, then row by row."""
     r, wr, first = band.r, band.width, band.first
-    n = band.steps * STEP  # the levels the sums hold
+    n = band.held
     x0 = band.lo - r  # the first column of the column sums
     span = band.hi - band.lo
     column = np.zeros((span + 2 * r) * n, np.float32)  # [x - x0, d]: sums of L[x] R[x + d]
@@ -335,7 +335,7 @@ def _match_row(band, y, column, work, left, right, mean_l, inv_l, a_r, b_r, scor
     best score of the cell's own pixels into ``score``, and the right pixels' winners'
     keys into ``work``."""
     lo, hi, r, wr, first = band.lo, band.hi, band.r, band.width, band.first
-    n = band.steps * STEP
+    n = band.held
     box, ncc, rl_key, best, sides = work
     x0 = lo - r
     y_new, y_old = y + r, max(y - r - 1, 0)  # the rows entering and leaving the window
@@ -397,7 +397,7 @@ def _check_row(band, y, work, min_score, disparity, score, consistent):
     peak on an edge of a narrowed range is no match (the best may lie beyond it)."""
     _, _, rl_key, best, sides = work
     lo, n, first = band.lo, band.n, band.first
-    mask = _level_mask(band.steps * STEP)
+    mask = _level_mask(band.held)
     scores, checked, out = score[y], consistent[y], disparity[y]  # as in _match_row
     for x in range(max(lo, band.out_lo), min(band.hi, band.out_hi)):
         at = U(x - lo)

@@ -20,13 +20,13 @@ from llvmlite import ir
 from numba.core import cgutils, types
 from numba.extending import intrinsic
 
-from pipeline.matching.simd import _counted_loop, _pointer, _splat
+from pipeline.matching.simd import _counted_loop, _lanes, _pointer, _splat
 
 STEP = 8
 """Levels a step takes: 8 float32 lanes, one AVX2 register."""
 _F32, _I32, _I64 = ir.FloatType(), ir.IntType(32), ir.IntType(64)
 _VF, _VI = ir.VectorType(_F32, STEP), ir.VectorType(_I32, STEP)
-_LOWEST = ir.Constant(_VI, [-(2**31)] * STEP)
+_LOWEST = _lanes(-(2**31), _VI)
 
 
 @intrinsic
@@ -131,7 +131,7 @@ def _keep_keys(builder, score, mask, level, real, high, keys):
     decreasing d for one right pixel). Scores closer than the dropped bits (a relative
     2^-16 with 128 levels) count as ties."""
     bits = builder.bitcast(score, _VI)
-    zero = ir.Constant(_VI, [0] * STEP)
+    zero = _lanes(0, _VI)
     positive = builder.select(builder.icmp_signed(">", bits, zero), bits, zero)
     kept = builder.and_(positive, builder.not_(mask))
     left = builder.select(real, builder.or_(kept, builder.sub(mask, level)), _LOWEST)
